@@ -1,0 +1,17 @@
+//! Pose estimators. Each error model of the thesis is a residual-and-Jacobian
+//! function in [`residuals`]; one Gauss-Newton / Levenberg-Marquardt solver in
+//! [`solver`] minimizes any of them; the named variants of chapter 2 are in
+//! [`least_squares`] and the pose without an initial estimate in [`sampling`].
+
+pub mod error;
+pub mod least_squares;
+pub mod problem;
+pub mod residuals;
+pub mod sampling;
+pub mod solver;
+
+pub use error::PoseError;
+pub use least_squares::{estimate_pose, PoseEstimate, Variant};
+pub use problem::{LineCorrespondence, PointCorrespondence, PoseProblem};
+pub use sampling::{estimate_pose_without_initial, LocalMinimum, SamplingOptions, SamplingResult};
+pub use solver::{Prior, SolveOptions};

@@ -1,0 +1,328 @@
+//! The one Gauss-Newton solver over the six pose parameters (eqs. 2.35-2.42),
+//! with the Levenberg-Marquardt fallback of section 2.4.3 and the prior of
+//! section 2.4.5 (eq. 2.44). Every estimator in the crate calls this.
+
+use super::residuals::{Objective, Row};
+use super::PoseError;
+use crate::geometry::{Mat3, Mat6, Pose, Vec3, Vec6};
+
+/// Solver settings. Defaults are the ones every estimator uses unless told otherwise.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SolveOptions {
+    /// Cap on accepted Gauss-Newton steps. Default 30.
+    pub max_iterations: usize,
+    /// Stop when the rotation step (radians) and the center step relative
+    /// to the landmarks' distance are both below this. Default 1e-9.
+    pub step_tolerance: f64,
+    /// Factor on the diagonal of A after a step that raised the error (section 2.4.3). Default 10.
+    pub lm_factor: f64,
+    /// Damped retries of one step before the solver stops. Default 10.
+    pub max_lm_retries: usize,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        SolveOptions {
+            max_iterations: 30,
+            step_tolerance: 1e-9,
+            lm_factor: 10.0,
+            max_lm_retries: 10,
+        }
+    }
+}
+
+impl SolveOptions {
+    /// Rejects settings the solver cannot run with (COLMAP's `Check()`).
+    pub fn check(&self) -> Result<(), String> {
+        if self.max_iterations == 0 {
+            return Err("max_iterations must be at least 1".into());
+        }
+        if !(self.step_tolerance > 0.0) || !(self.lm_factor > 1.0) {
+            return Err("step_tolerance must be positive and lm_factor above 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// A prior pose (eq. 2.44): the mean and the inverse of its covariance
+/// Lambda_Q over (small rotation in world axes, radians; camera center).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Prior {
+    pub mean: Pose,
+    pub information: Mat6,
+}
+
+impl Prior {
+    /// A diagonal prior: orientation sigmas about the world axes (degrees)
+    /// and camera-center sigmas along them (model units).
+    pub fn from_sigmas(mean: Pose, sigma_rot_deg: [f64; 3], sigma_center: [f64; 3]) -> Self {
+        let mut info = Mat6::zeros();
+        for i in 0..3 {
+            info[(i, i)] = 1.0 / sigma_rot_deg[i].to_radians().powi(2);
+            info[(i + 3, i + 3)] = 1.0 / sigma_center[i].powi(2);
+        }
+        Prior {
+            mean,
+            information: info,
+        }
+    }
+
+    /// The prior from its 6x6 covariance; `None` if that is not positive definite.
+    pub fn from_covariance(mean: Pose, cov: &Mat6) -> Option<Self> {
+        let info = cov.cholesky()?.inverse();
+        Some(Prior {
+            mean,
+            information: info,
+        })
+    }
+}
+
+/// Which parameters move.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Params {
+    All,
+    /// Rotation only, for the first stage of `r_then_t` (eq. 2.30).
+    RotationOnly,
+    /// Center only: with the rotation fixed E_1 is linear in it, so this is
+    /// the linear least squares of `r_then_t`'s second stage (eq. 2.31).
+    CenterOnly,
+}
+
+impl Params {
+    fn range(self) -> std::ops::Range<usize> {
+        match self {
+            Params::All => 0..6,
+            Params::RotationOnly => 0..3,
+            Params::CenterOnly => 3..6,
+        }
+    }
+}
+
+/// What the solver returns.
+#[derive(Clone, Debug)]
+pub struct Solution {
+    pub pose: Pose,
+    /// `A + Lambda_Q^-1` at the final pose (eq. 2.44); its inverse is the covariance.
+    pub information: Mat6,
+    /// Weighted sum of squares, prior term included.
+    pub cost: f64,
+    pub iterations: usize,
+    pub converged: bool,
+    /// The residual rows at the final pose.
+    pub rows: Vec<Row>,
+}
+
+/// Normal equations of the rows: `A = sum w J^T J`, `g = sum w J^T r`, `E = sum w r^2`.
+pub fn accumulate(rows: &[Row]) -> (Mat6, Vec6, f64) {
+    let mut a = Mat6::zeros();
+    let mut g = Vec6::zeros();
+    let mut e = 0.0;
+    for row in rows {
+        let j = row.j.transpose();
+        a += (row.w * j) * row.j;
+        g += j * (row.w * row.r);
+        e += row.w * row.r * row.r;
+    }
+    (a, g, e)
+}
+
+struct State {
+    pose: Pose,
+    a: Mat6,
+    g: Vec6,
+    cost: f64,
+}
+
+fn evaluate(
+    obj: &Objective,
+    prior: Option<&Prior>,
+    pose: Pose,
+    rows: &mut Vec<Row>,
+) -> Option<State> {
+    obj.linearize(&pose, rows).ok()?;
+    let (mut a, mut g, mut cost) = accumulate(rows);
+    if let Some(p) = prior {
+        // eq. 2.44: (A + L^-1) dx = f - L^-1 (theta - Q), f = -g
+        let d = pose.difference(&p.mean);
+        a += p.information;
+        g += p.information * d;
+        cost += d.dot(&(p.information * d));
+    }
+    if !cost.is_finite() {
+        return None;
+    }
+    Some(State { pose, a, g, cost })
+}
+
+/// Scale for the center step: the landmarks' distance from the camera.
+fn scene_scale(obj: &Objective, pose: &Pose) -> f64 {
+    let c = pose.center();
+    let mut s = 0.0f64;
+    for p in obj.problem.landmark_points() {
+        s = s.max((p - c).norm());
+    }
+    s.max(1e-12)
+}
+
+/// Minimizes the objective from `start`.
+pub fn minimize(
+    obj: &Objective,
+    start: &Pose,
+    prior: Option<&Prior>,
+    params: Params,
+    opts: &SolveOptions,
+) -> Result<Solution, PoseError> {
+    let mut rows = Vec::with_capacity(2 * obj.problem.n_obs() + 2);
+    let mut st = match evaluate(obj, prior, *start, &mut rows) {
+        Some(s) => s,
+        None => return Err(behind_error(obj, start)),
+    };
+    let n = params.range();
+    let mut iterations = 0;
+    let mut converged = false;
+    let mut trial_rows = Vec::with_capacity(rows.capacity());
+    while iterations < opts.max_iterations {
+        let mut damping = 1.0;
+        let mut accepted = None;
+        for _ in 0..=opts.max_lm_retries {
+            let step = solve_step(&st.a, &st.g, n.clone(), damping);
+            let Some(step) = step else {
+                if damping == 1.0 {
+                    // The undamped system has no solution: singular information.
+                    return Err(PoseError::SingularInformation {
+                        rcond: rcond(&st.a, n.clone()),
+                    });
+                }
+                damping *= opts.lm_factor;
+                continue;
+            };
+            let cand = st.pose.perturbed(&step);
+            match evaluate(obj, prior, cand, &mut trial_rows) {
+                Some(new) if new.cost <= st.cost * (1.0 + 1e-12) + 1e-300 => {
+                    accepted = Some((new, step));
+                    break;
+                }
+                _ => {
+                    damping = if damping == 1.0 {
+                        opts.lm_factor
+                    } else {
+                        damping * opts.lm_factor
+                    }
+                }
+            }
+        }
+        let Some((new, step)) = accepted else {
+            // No step lowers the error: we are at the minimum to working precision.
+            converged = true;
+            break;
+        };
+        iterations += 1;
+        let rot = Vec3::new(step[0], step[1], step[2]).norm();
+        let ctr = Vec3::new(step[3], step[4], step[5]).norm() / scene_scale(obj, &new.pose);
+        st = new;
+        std::mem::swap(&mut rows, &mut trial_rows);
+        if rot < opts.step_tolerance && ctr < opts.step_tolerance {
+            converged = true;
+            break;
+        }
+    }
+    if !st.pose.is_finite() {
+        return Err(PoseError::NonFinite("pose estimate".into()));
+    }
+    let rc = rcond(&st.a, n);
+    if !(rc > 1e-12) {
+        return Err(PoseError::SingularInformation { rcond: rc });
+    }
+    Ok(Solution {
+        pose: st.pose,
+        information: st.a,
+        cost: st.cost,
+        iterations,
+        converged,
+        rows,
+    })
+}
+
+/// The damped Gauss-Newton step on the parameters in `n` (the rest stay 0).
+fn solve_step(a: &Mat6, g: &Vec6, n: std::ops::Range<usize>, damping: f64) -> Option<Vec6> {
+    let mut m = *a;
+    if damping != 1.0 {
+        for i in 0..6 {
+            m[(i, i)] *= damping;
+        }
+    }
+    let mut step = Vec6::zeros();
+    if n.len() == 6 {
+        step = -(m.cholesky()?.solve(g));
+    } else {
+        let o = n.start;
+        let m3: Mat3 = m.fixed_view::<3, 3>(o, o).into();
+        let g3 = Vec3::new(g[o], g[o + 1], g[o + 2]);
+        let s = -(m3.cholesky()?.solve(&g3));
+        step.fixed_rows_mut::<3>(o).copy_from(&s);
+    }
+    step.iter().all(|v| v.is_finite()).then_some(step)
+}
+
+/// Reciprocal condition of the Jacobi-scaled information matrix (its
+/// smallest over largest eigenvalue after scaling to a unit diagonal), so
+/// that units of rotation and translation do not count as ill-conditioning.
+pub fn rcond(a: &Mat6, n: std::ops::Range<usize>) -> f64 {
+    let (o, n) = (n.start, n.len());
+    let m = a.view((o, o), (n, n)).clone_owned();
+    let d: Vec<f64> = (0..n).map(|i| m[(i, i)]).collect();
+    if d.iter().any(|v| !(*v > 0.0) || !v.is_finite()) {
+        return 0.0;
+    }
+    let mut s = m.clone();
+    for i in 0..n {
+        for j in 0..n {
+            s[(i, j)] /= (d[i] * d[j]).sqrt();
+        }
+    }
+    let ev = s.symmetric_eigenvalues();
+    let (lo, hi) = ev.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
+        (lo.min(v), hi.max(v))
+    });
+    if hi > 0.0 {
+        (lo / hi).max(0.0)
+    } else {
+        0.0
+    }
+}
+
+/// The error for a pose at which some landmarks are behind the camera.
+pub fn behind_error(obj: &Objective, pose: &Pose) -> PoseError {
+    let p = obj.problem;
+    let mut ids: Vec<String> = Vec::new();
+    for pt in &p.points {
+        if pose.transform(&pt.xyz).z <= 0.0 {
+            ids.push(pt.id.clone());
+        }
+    }
+    for l in &p.lines {
+        if pose.transform(&l.a).z <= 0.0 || pose.transform(&l.b).z <= 0.0 {
+            ids.push(l.id.clone());
+        }
+    }
+    if ids.is_empty() {
+        return PoseError::NonFinite("objective at the start pose".into());
+    }
+    PoseError::BehindCamera { ids }
+}
+
+/// Covariance `(A + Lambda_Q^-1)^-1` over (world rotation, center).
+pub fn covariance(information: &Mat6) -> Result<Mat6, PoseError> {
+    let cov =
+        information
+            .cholesky()
+            .map(|c| c.inverse())
+            .ok_or(PoseError::SingularInformation {
+                rcond: rcond(information, 0..6),
+            })?;
+    if cov.iter().all(|v| v.is_finite()) {
+        Ok(cov)
+    } else {
+        Err(PoseError::NonFinite("pose covariance".into()))
+    }
+}

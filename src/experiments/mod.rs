@@ -1,0 +1,169 @@
+//! Monte-Carlo reproductions of the thesis' synthetic tables
+//! (`waymark experiment NAME`). Each experiment returns typed rows; the
+//! CLI prints them beside the thesis' numbers and writes their CSV.
+
+pub mod covariance;
+pub mod fragmentation;
+pub mod ls_lines;
+pub mod sampling;
+pub mod scenes;
+pub mod thesis_tables;
+
+use crate::estimators::{LineCorrespondence, PointCorrespondence, PoseProblem};
+use crate::geometry::{Intrinsics, Pose, Segment, Vec3, Vec6};
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+
+/// What every experiment prints and writes.
+pub struct Report {
+    /// The table for the terminal, ours beside the thesis'.
+    pub table: String,
+    /// The CSV, header included.
+    pub csv: String,
+}
+
+/// The experiments `waymark experiment` knows, with their default trial counts (the thesis').
+pub const EXPERIMENTS: &[(&str, usize, &str)] = &[
+    (
+        "ls-lines",
+        100,
+        "Tables 2.3-2.4: r_and_t against r_then_t on the outdoor scene",
+    ),
+    (
+        "fragmentation",
+        1000,
+        "Tables 2.5-2.6: r_and_t_img against r_and_t_mod under line fragmentation",
+    ),
+    (
+        "covariance",
+        1000,
+        "Table 4.1 (image-noise rows): computed against experimental pose std",
+    ),
+    (
+        "sampling",
+        1,
+        "Table 2.2: the 12 tetrahedral starts without an initial estimate",
+    ),
+];
+
+/// Runs one experiment by name.
+pub fn run(name: &str, trials: Option<usize>, seed: u64) -> Result<Report, String> {
+    let default = EXPERIMENTS
+        .iter()
+        .find(|e| e.0 == name)
+        .map(|e| e.1)
+        .ok_or_else(|| {
+            let names: Vec<_> = EXPERIMENTS.iter().map(|e| e.0).collect();
+            format!(
+                "unknown experiment '{name}' (expected one of: {})",
+                names.join(", ")
+            )
+        })?;
+    let trials = trials.unwrap_or(default);
+    if trials == 0 {
+        return Err("--trials must be at least 1".into());
+    }
+    Ok(match name {
+        "ls-lines" => ls_lines::report(&ls_lines::run(trials, seed)),
+        "fragmentation" => fragmentation::report(&fragmentation::run(trials, seed)),
+        "covariance" => covariance::report(&covariance::run(trials, seed)),
+        _ => sampling::report(&sampling::run(seed)),
+    })
+}
+
+/// A reproducible generator for one (row, trial) of an experiment, so that
+/// rows do not share noise and a row's numbers do not depend on the others.
+pub fn trial_rng(seed: u64, row: u64, trial: u64) -> StdRng {
+    let mix = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(row.wrapping_mul(0xC2B2_AE3D_27D4_EB4F))
+        .wrapping_add(trial.wrapping_mul(0x1656_67B1_9E37_79F9));
+    StdRng::seed_from_u64(mix)
+}
+
+/// The pose a solve starts from: the truth turned 1 degree and moved by 1 %
+/// of the scene distance, so that the zero-noise rows show convergence
+/// rather than a start at the answer.
+pub fn offset_start(truth: &Pose, scene_distance: f64) -> Pose {
+    let d = 1f64.to_radians() / 3f64.sqrt();
+    let c = 0.01 * scene_distance / 3f64.sqrt();
+    truth.perturbed(&Vec6::new(d, -d, d, c, c, -c))
+}
+
+/// A line problem from true scene lines and their (noisy) image segments.
+pub fn line_problem(
+    camera: Intrinsics,
+    lines: &[scenes::SceneLine],
+    segments: Vec<Segment>,
+    sigma: f64,
+) -> PoseProblem {
+    let mut p = PoseProblem::new(camera);
+    for (l, s) in lines.iter().zip(segments) {
+        p.lines.push(LineCorrespondence {
+            id: l.id.clone(),
+            a: l.a,
+            b: l.b,
+            segment: s,
+            sigma,
+        });
+    }
+    p
+}
+
+/// A point problem from model points and their pixels.
+pub fn point_problem(
+    camera: Intrinsics,
+    pts: &[(String, Vec3)],
+    uvs: Vec<crate::geometry::Vec2>,
+    sigma: f64,
+) -> PoseProblem {
+    let mut p = PoseProblem::new(camera);
+    for ((id, xyz), uv) in pts.iter().zip(uvs) {
+        p.points.push(PointCorrespondence {
+            id: id.clone(),
+            xyz: *xyz,
+            uv,
+            sigma,
+        });
+    }
+    p
+}
+
+/// Mean and sample standard deviation of each column.
+pub fn column_stats<const N: usize>(rows: &[[f64; N]]) -> ([f64; N], [f64; N]) {
+    let n = rows.len().max(1) as f64;
+    let mut mean = [0.0; N];
+    for r in rows {
+        for i in 0..N {
+            mean[i] += r[i] / n;
+        }
+    }
+    let mut sd = [0.0; N];
+    for r in rows {
+        for i in 0..N {
+            sd[i] += (r[i] - mean[i]).powi(2);
+        }
+    }
+    let dof = (rows.len().max(2) - 1) as f64;
+    for v in &mut sd {
+        *v = (*v / dof).sqrt();
+    }
+    (mean, sd)
+}
+
+/// Formats numbers for a table cell.
+pub fn cells(v: &[f64], width: usize, prec: usize) -> String {
+    v.iter()
+        .map(|x| format!("{:>width$.prec$}", x))
+        .collect::<Vec<_>>()
+        .join("")
+}
+
+/// A CSV number: finite values only (the results never hold NaN).
+pub fn num(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.6}")
+    } else {
+        String::new()
+    }
+}

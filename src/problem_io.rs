@@ -1,0 +1,246 @@
+//! JSON pose problems for `waymark pose` and `waymark project`: a way to
+//! hand single frames to waymark from other tools (the cross-check scripts
+//! use it) without writing a sequence folder.
+//!
+//! ```json
+//! {"camera": {"width": 640, "height": 480, "fx": 500, "fy": 500, "cx": 320, "cy": 240},
+//!  "points": [{"id": "p0", "xyz": [0, 0, 5], "uv": [320, 240], "sigma": 1.0}],
+//!  "lines":  [{"id": "l0", "a": [0, 0, 5], "b": [1, 0, 5], "uv": [320, 240, 420, 240]}],
+//!  "initial": {"q": [1, 0, 0, 0], "t": [0, 0, 0]}}
+//! ```
+//! `initial` is optional (without it the rotation groups are sampled); a file
+//! may also hold `{"problems": [ ... ]}`.
+
+use crate::estimators::{LineCorrespondence, PointCorrespondence, PoseEstimate, PoseProblem};
+use crate::geometry::{Intrinsics, Pose, Segment, Vec2, Vec3};
+use nalgebra::{Quaternion, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PointJson {
+    #[serde(default)]
+    pub id: Option<String>,
+    pub xyz: [f64; 3],
+    pub uv: [f64; 2],
+    #[serde(default)]
+    pub sigma: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LineJson {
+    #[serde(default)]
+    pub id: Option<String>,
+    pub a: [f64; 3],
+    pub b: [f64; 3],
+    pub uv: [f64; 4],
+    #[serde(default)]
+    pub sigma: Option<f64>,
+}
+
+#[derive(Deserialize, Serialize, Clone, Copy)]
+pub struct PoseJson {
+    /// w, x, y, z; world to camera.
+    pub q: [f64; 4],
+    pub t: [f64; 3],
+}
+
+impl PoseJson {
+    pub fn to_pose(&self) -> Result<Pose, String> {
+        let q = Quaternion::new(self.q[0], self.q[1], self.q[2], self.q[3]);
+        let n = q.norm();
+        if !(n.is_finite() && n > 1e-9) || !self.t.iter().all(|v| v.is_finite()) {
+            return Err("pose: q must be a finite non-zero quaternion and t finite".into());
+        }
+        Ok(Pose::new(
+            UnitQuaternion::new_normalize(q),
+            Vec3::from(self.t),
+        ))
+    }
+    pub fn from_pose(p: &Pose) -> Self {
+        let q = p.rotation.quaternion();
+        PoseJson {
+            q: [q.w, q.i, q.j, q.k],
+            t: p.translation.into(),
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProblemJson {
+    pub camera: Intrinsics,
+    #[serde(default)]
+    pub points: Vec<PointJson>,
+    #[serde(default)]
+    pub lines: Vec<LineJson>,
+    #[serde(default)]
+    pub initial: Option<PoseJson>,
+    /// Pixel sigma for rows that give none. Default 1.
+    #[serde(default)]
+    pub pixel_sigma: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ManyJson {
+    problems: Vec<ProblemJson>,
+}
+
+/// One problem as read: the pose problem and its optional start.
+pub struct Loaded {
+    pub problem: PoseProblem,
+    pub initial: Option<Pose>,
+}
+
+/// Reads a problem file; errors name the file, and serde's line and column.
+pub fn read_problems(path: &Path) -> Result<Vec<Loaded>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let err = |e: serde_json::Error| format!("{}: {e}", path.display());
+    // Look at the top level first, then parse the concrete type from the
+    // text, so that errors keep serde's line and column.
+    let top: serde_json::Value = serde_json::from_str(&text).map_err(err)?;
+    let list = if top.get("problems").is_some() {
+        serde_json::from_str::<ManyJson>(&text)
+            .map_err(err)?
+            .problems
+    } else {
+        vec![serde_json::from_str::<ProblemJson>(&text).map_err(err)?]
+    };
+    list.into_iter()
+        .enumerate()
+        .map(|(i, p)| convert(p).map_err(|e| format!("{}: problem {i}: {e}", path.display())))
+        .collect()
+}
+
+fn convert(p: ProblemJson) -> Result<Loaded, String> {
+    p.camera.check()?;
+    let default_sigma = p.pixel_sigma.unwrap_or(1.0);
+    let mut problem = PoseProblem::new(p.camera);
+    for (i, pt) in p.points.into_iter().enumerate() {
+        problem.points.push(PointCorrespondence {
+            id: pt.id.unwrap_or_else(|| format!("p{i}")),
+            xyz: Vec3::from(pt.xyz),
+            uv: Vec2::from(pt.uv),
+            sigma: pt.sigma.unwrap_or(default_sigma),
+        });
+    }
+    for (i, l) in p.lines.into_iter().enumerate() {
+        problem.lines.push(LineCorrespondence {
+            id: l.id.unwrap_or_else(|| format!("l{i}")),
+            a: Vec3::from(l.a),
+            b: Vec3::from(l.b),
+            segment: Segment::new(Vec2::new(l.uv[0], l.uv[1]), Vec2::new(l.uv[2], l.uv[3])),
+            sigma: l.sigma.unwrap_or(default_sigma),
+        });
+    }
+    let initial = p.initial.map(|j| j.to_pose()).transpose()?;
+    Ok(Loaded { problem, initial })
+}
+
+/// One solved (or failed) problem, as `waymark pose` prints it.
+#[derive(Serialize)]
+pub struct ResultJson {
+    pub status: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q: Option<[f64; 4]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t: Option<[f64; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub center: Option<[f64; 3]>,
+    /// Row-major 6x6 over (world rotation, center), as in `poses.json`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cov: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rms_px: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iterations: Option<usize>,
+    pub time_ms: f64,
+}
+
+impl ResultJson {
+    pub fn from_result(
+        r: &Result<PoseEstimate, crate::estimators::PoseError>,
+        time_ms: f64,
+    ) -> Self {
+        match r {
+            Ok(e) => {
+                let pj = PoseJson::from_pose(&e.pose);
+                ResultJson {
+                    status: "ok".into(),
+                    q: Some(pj.q),
+                    t: Some(pj.t),
+                    center: Some(e.pose.center().into()),
+                    cov: Some(e.covariance.transpose().iter().copied().collect()),
+                    rms_px: Some(e.rms_px),
+                    iterations: Some(e.iterations),
+                    time_ms,
+                }
+            }
+            Err(err) => ResultJson {
+                status: format!("failed: {err}"),
+                q: None,
+                t: None,
+                center: None,
+                cov: None,
+                rms_px: None,
+                iterations: None,
+                time_ms,
+            },
+        }
+    }
+}
+
+/// `waymark project`: a camera, a pose and 3D points.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProjectJson {
+    pub camera: Intrinsics,
+    pub pose: PoseJson,
+    pub points: Vec<[f64; 3]>,
+}
+
+/// Pixels of the points (`null` behind the camera).
+pub fn project(path: &Path) -> Result<Vec<Option<[f64; 2]>>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let p: ProjectJson =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    p.camera
+        .check()
+        .map_err(|e| format!("{}: camera: {e}", path.display()))?;
+    let pose = p
+        .pose
+        .to_pose()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(p.points
+        .iter()
+        .map(|x| {
+            p.camera
+                .project(&pose.transform(&Vec3::from(*x)))
+                .map(|uv| [uv.x, uv.y])
+        })
+        .collect())
+}
+
+/// Writes a file whole: to a temporary file beside it, then renamed over it.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .ok_or_else(|| format!("{}: not a file name", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        format!("{}: {e}", path.display())
+    })
+}
