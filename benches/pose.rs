@@ -1,1 +1,82 @@
-fn main() {}
+//! `cargo bench`: the least-squares pose solve of the convergence
+//! goal, 100 points with 1 px noise from a start 10 degrees and 10 % off, and
+//! 20 lines by `r_and_t_mod`. `scripts/peer_timing.py` times OpenCV and
+//! PoseLib on problems drawn the same way.
+
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use waymark::estimators::*;
+use waymark::geometry::*;
+
+fn problem(seed: u64, n_points: usize, n_lines: usize) -> (PoseProblem, Pose) {
+    let k = Intrinsics::new(640.0, 480.0, 600.0, 600.0, 320.0, 240.0);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let truth = Pose::from_center(
+        exp_so3(&Vec3::new(0.2, -0.1, 0.3)),
+        &Vec3::new(1.0, -0.5, 0.2),
+    );
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    let px = |rng: &mut rand::rngs::StdRng| Vec2::new(noise.sample(rng), noise.sample(rng));
+    let mut p = PoseProblem::new(k);
+    let world =
+        |uv: Vec2, z: f64| truth.rotation.inverse() * (k.backproject(&uv, z) - truth.translation);
+    for i in 0..n_points {
+        let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
+        let xyz = world(uv, rng.gen_range(4.0..12.0));
+        let obs = uv + px(&mut rng);
+        p.points.push(PointCorrespondence {
+            id: format!("p{i}"),
+            xyz,
+            uv: obs,
+            sigma: 1.0,
+        });
+    }
+    for i in 0..n_lines {
+        let ua = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
+        let ub = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
+        let (a, b) = (
+            world(ua, rng.gen_range(4.0..12.0)),
+            world(ub, rng.gen_range(4.0..12.0)),
+        );
+        let seg = Segment::new(ua + px(&mut rng), ub + px(&mut rng));
+        p.lines.push(LineCorrespondence {
+            id: format!("l{i}"),
+            a,
+            b,
+            segment: seg,
+            sigma: 1.0,
+        });
+    }
+    (p, truth)
+}
+
+fn start(truth: &Pose) -> Pose {
+    let a = Vec3::new(1.0, -2.0, 0.5).normalize() * 10f64.to_radians();
+    let c = Vec3::new(0.3, 1.0, -0.6).normalize() * 0.8;
+    truth.perturbed(&Vec6::new(a.x, a.y, a.z, c.x, c.y, c.z))
+}
+
+fn bench(c: &mut Criterion) {
+    let opts = SolveOptions::default();
+    let (pts, truth) = problem(1, 100, 0);
+    let s = start(&truth);
+    c.bench_function("r_and_t 100 points, 10 deg / 10 % start", |b| {
+        b.iter(|| estimate_pose(black_box(&pts), Variant::RAndT, &s, None, &opts).unwrap())
+    });
+    let (lines, truth) = problem(2, 0, 20);
+    let s = start(&truth);
+    c.bench_function("r_and_t_mod 20 lines, 10 deg / 10 % start", |b| {
+        b.iter(|| estimate_pose(black_box(&lines), Variant::RAndTMod, &s, None, &opts).unwrap())
+    });
+    let (pts, _) = problem(3, 9, 0);
+    c.bench_function("no initial estimate, 9 points, 12 starts", |b| {
+        b.iter(|| {
+            estimate_pose_without_initial(black_box(&pts), &SamplingOptions::default(), &opts)
+                .unwrap()
+        })
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -3,6 +3,27 @@
 //! from a Sequence of 2D Images" (UMass, 1992).
 //!
 //! The library computes; the `waymark` binary parses arguments and prints.
+//!
+//! ```
+//! use waymark::estimators::{estimate_pose, PointCorrespondence, PoseProblem, SolveOptions, Variant};
+//! use waymark::geometry::{exp_so3, Intrinsics, Pose, Vec3, Vec6};
+//!
+//! // A camera and four model points seen exactly.
+//! let camera = Intrinsics::new(640.0, 480.0, 600.0, 600.0, 320.0, 240.0);
+//! let truth = Pose::from_center(exp_so3(&Vec3::new(0.0, 0.1, 0.0)), &Vec3::new(0.5, 0.0, -1.0));
+//! let mut problem = PoseProblem::new(camera);
+//! for (i, p) in [[0.0, 0.0, 5.0], [1.0, 0.0, 6.0], [0.0, 1.0, 7.0], [1.0, 1.0, 5.5]].iter().enumerate() {
+//!     let xyz = Vec3::from(*p);
+//!     let uv = camera.project(&truth.transform(&xyz)).unwrap();
+//!     problem.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv, sigma: 1.0 });
+//! }
+//! // Start 3 degrees and 0.2 units off; r_and_t (eq. 2.34) finds the pose.
+//! let start = truth.perturbed(&Vec6::new(0.05, 0.0, 0.0, 0.2, 0.0, 0.0));
+//! let est = estimate_pose(&problem, Variant::RAndT, &start, None, &SolveOptions::default()).unwrap();
+//! assert!(est.pose.angle_to(&truth) < 1e-9);
+//! // Its covariance is over (rotation about world axes, camera center).
+//! assert!(est.covariance[(5, 5)] > 0.0);
+//! ```
 
 pub mod estimators;
 pub mod experiments;

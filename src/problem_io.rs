@@ -51,7 +51,7 @@ impl PoseJson {
     pub fn to_pose(&self) -> Result<Pose, String> {
         let q = Quaternion::new(self.q[0], self.q[1], self.q[2], self.q[3]);
         let n = q.norm();
-        if !(n.is_finite() && n > 1e-9) || !self.t.iter().all(|v| v.is_finite()) {
+        if !(n.is_finite() && n > 1e-9 && self.t.iter().all(|v| v.is_finite())) {
             return Err("pose: q must be a finite non-zero quaternion and t finite".into());
         }
         Ok(Pose::new(

@@ -221,7 +221,7 @@ fn finish(
         cost += d.dot(&(p.information * d));
     }
     let rc = solver::rcond(&information, 0..6);
-    if !(rc > 1e-12) {
+    if rc.is_nan() || rc <= 1e-12 {
         return Err(PoseError::SingularInformation { rcond: rc });
     }
     let covariance = solver::covariance(&information)?;

@@ -3,9 +3,9 @@
 //! camera about world axes and a step of its center.
 //!
 //! The thesis linearizes in camera axes (`dT`, `domega`, eqs. 2.35-2.42); ours
-//! is the same linear system in world axes (`domega = -R dphi`, `dT = -R dC
-//! - ...`), chosen so that a prior on the camera center or on the orientation
-//! about a world axis is a prior on single parameters (section 2.4.5).
+//! is the same linear system in world axes (`domega = -R dphi`, and `dT`
+//! follows from `dC`), chosen so that a prior on the camera center or on the
+//! orientation about a world axis is a prior on single parameters (section 2.4.5).
 //!
 //! For the rational objectives (E_2, E_3, E_p1) the thesis holds the
 //! denominator fixed within an iteration; like PoseLib and COLMAP we use the
@@ -221,7 +221,7 @@ impl<'a> Objective<'a> {
                     let kit = k.k_inv().transpose();
                     let m = kit * pc1.cross(&pc2);
                     let s = (m.x * m.x + m.y * m.y).sqrt();
-                    if !(s > 1e-300) {
+                    if s.is_nan() || s <= 1e-300 {
                         return Err(Behind { obs });
                     }
                     // dm/dx = K^-T (-[p_c2]x J1 + [p_c1]x J2)

@@ -37,7 +37,11 @@ impl SolveOptions {
         if self.max_iterations == 0 {
             return Err("max_iterations must be at least 1".into());
         }
-        if !(self.step_tolerance > 0.0) || !(self.lm_factor > 1.0) {
+        if self.step_tolerance.is_nan()
+            || self.step_tolerance <= 0.0
+            || self.lm_factor.is_nan()
+            || self.lm_factor <= 1.0
+        {
             return Err("step_tolerance must be positive and lm_factor above 1".into());
         }
         Ok(())
@@ -230,7 +234,7 @@ pub fn minimize(
         return Err(PoseError::NonFinite("pose estimate".into()));
     }
     let rc = rcond(&st.a, n);
-    if !(rc > 1e-12) {
+    if rc.is_nan() || rc <= 1e-12 {
         return Err(PoseError::SingularInformation { rcond: rc });
     }
     Ok(Solution {
@@ -271,7 +275,7 @@ pub fn rcond(a: &Mat6, n: std::ops::Range<usize>) -> f64 {
     let (o, n) = (n.start, n.len());
     let m = a.view((o, o), (n, n)).clone_owned();
     let d: Vec<f64> = (0..n).map(|i| m[(i, i)]).collect();
-    if d.iter().any(|v| !(*v > 0.0) || !v.is_finite()) {
+    if d.iter().any(|v| !v.is_finite() || *v <= 0.0) {
         return 0.0;
     }
     let mut s = m.clone();

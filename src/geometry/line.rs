@@ -33,7 +33,7 @@ impl ImageLine {
     /// Normalizes a homogeneous line; `None` for the line at infinity.
     pub fn from_homogeneous(l: Vec3) -> Option<Self> {
         let n = (l.x * l.x + l.y * l.y).sqrt();
-        if !(n > 1e-300) || !l.iter().all(|v| v.is_finite()) {
+        if n.is_nan() || n <= 1e-300 || !l.iter().all(|v| v.is_finite()) {
             return None;
         }
         Some(ImageLine { l: l / n })

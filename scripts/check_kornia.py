@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""Cross-check waymark's projection and point pose against kornia and OpenCV
+on the same random problems; exits non-zero when they disagree.
+
+    target/venv/bin/python scripts/check_kornia.py [--problems 50] [--seed 1]
+
+Tolerances, and why:
+- projection: the three agree to 1e-6 px (float64 arithmetic, same pinhole).
+- pose, exact data: waymark (no initial estimate: rotation sampling, then
+  r_and_t), OpenCV's solvePnP (EPnP + LM) and kornia's solve_pnp_dlt (linear
+  DLT, in float64) all recover the truth to 1e-6 deg (measured: about 1e-13).
+- pose, 0.5 px noise: waymark and OpenCV minimize the same reprojection
+  error, so they agree to 1e-3 deg and 1e-4 of the scene distance; the DLT
+  minimizes an algebraic error, so it only agrees within 1 deg and 2 %.
+"""
+import argparse
+import sys
+
+import cv2
+import numpy as np
+import torch
+import kornia.geometry as kg
+from kornia.geometry.camera.perspective import project_points
+
+from common import angle_deg, camera_json, mat_to_quat, pose_payload, quat_to_mat, random_problem, waymark
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--problems", type=int, default=50)
+ap.add_argument("--seed", type=int, default=1)
+a = ap.parse_args()
+rng = np.random.default_rng(a.seed)
+failures = []
+checks = 0
+
+
+def check(name, value, tol):
+    global checks
+    checks += 1
+    if not (value <= tol):
+        failures.append(f"{name}: {value:.3g} > {tol:g}")
+    return value
+
+
+# 1. projection
+worst = 0.0
+for i in range(a.problems):
+    p = random_problem(rng, 20, 0.0)
+    payload = {"camera": camera_json(p), "pose": {"q": list(mat_to_quat(p["R"])), "t": list(p["t"])},
+               "points": [list(x) for x in p["xyz"]]}
+    ours = np.array(waymark(["project"], payload)["uv"], dtype=float)
+    pc = (p["R"] @ p["xyz"].T).T + p["t"]
+    kor = project_points(torch.from_numpy(pc), torch.from_numpy(p["K"])[None]).numpy()
+    ocv, _ = cv2.projectPoints(p["xyz"], cv2.Rodrigues(p["R"])[0], p["t"], p["K"], None)
+    worst = max(worst, np.abs(ours - kor).max(), np.abs(ours - ocv.reshape(-1, 2)).max())
+check("projection, waymark vs kornia/OpenCV (px)", worst, 1e-6)
+print(f"projection: {a.problems} problems x 20 points, largest difference {worst:.2e} px")
+
+
+def solve_all(problems):
+    res = waymark(["pose", "--variant", "r_and_t"], pose_payload(problems))["results"]
+    rows = []
+    for p, r in zip(problems, res):
+        if r["status"] != "ok":
+            check(f"waymark solved the problem ({r['status']})", 1, 0)
+            continue
+        rw = quat_to_mat(np.array(r["q"]))
+        cw = np.array(r["center"])
+        ok, rvec, tvec = cv2.solvePnP(p["xyz"], p["uv"], p["K"], None, flags=cv2.SOLVEPNP_EPNP)
+        ok, rvec, tvec = cv2.solvePnP(p["xyz"], p["uv"], p["K"], None, rvec, tvec, True, cv2.SOLVEPNP_ITERATIVE)
+        ro = cv2.Rodrigues(rvec)[0]
+        co = -ro.T @ tvec.ravel()
+        rt = kg.solve_pnp_dlt(torch.from_numpy(p["xyz"])[None], torch.from_numpy(p["uv"])[None],
+                              torch.from_numpy(p["K"])[None])[0].numpy()
+        rk, ck = rt[:, :3], -rt[:, :3].T @ rt[:, 3]
+        dist = np.mean(np.linalg.norm(p["xyz"] - p["C"], axis=1))
+        rows.append({
+            "ours_truth_deg": angle_deg(rw, p["R"]), "ocv_truth_deg": angle_deg(ro, p["R"]), "dlt_truth_deg": angle_deg(rk, p["R"]),
+            "ours_ocv_deg": angle_deg(rw, ro), "ours_ocv_c": np.linalg.norm(cw - co) / dist,
+            "ours_dlt_deg": angle_deg(rw, rk), "ours_dlt_c": np.linalg.norm(cw - ck) / dist,
+        })
+    return rows
+
+
+exact = solve_all([random_problem(rng, 20, 0.0) for _ in range(a.problems)])
+mx = lambda rows, k: max(r[k] for r in rows)
+check("exact: waymark vs truth (deg)", mx(exact, "ours_truth_deg"), 1e-6)
+check("exact: OpenCV vs truth (deg)", mx(exact, "ocv_truth_deg"), 1e-6)
+check("exact: kornia DLT vs truth (deg)", mx(exact, "dlt_truth_deg"), 1e-6)
+print(f"exact data: largest rotation error waymark {mx(exact, 'ours_truth_deg'):.1e}, OpenCV "
+      f"{mx(exact, 'ocv_truth_deg'):.1e}, kornia DLT {mx(exact, 'dlt_truth_deg'):.1e} deg")
+
+noisy = solve_all([random_problem(rng, 20, 0.5) for _ in range(a.problems)])
+check("0.5 px: waymark vs OpenCV (deg)", mx(noisy, "ours_ocv_deg"), 1e-3)
+check("0.5 px: waymark vs OpenCV (center / distance)", mx(noisy, "ours_ocv_c"), 1e-4)
+check("0.5 px: waymark vs kornia DLT (deg)", mx(noisy, "ours_dlt_deg"), 1.0)
+check("0.5 px: waymark vs kornia DLT (center / distance)", mx(noisy, "ours_dlt_c"), 0.02)
+med = lambda rows, k: float(np.median([r[k] for r in rows]))
+print(f"0.5 px noise: waymark-OpenCV largest {mx(noisy, 'ours_ocv_deg'):.1e} deg, {mx(noisy, 'ours_ocv_c'):.1e} of distance; "
+      f"waymark-DLT largest {mx(noisy, 'ours_dlt_deg'):.3f} deg, {mx(noisy, 'ours_dlt_c'):.4f}; "
+      f"median error vs truth: waymark {med(noisy, 'ours_truth_deg'):.4f}, OpenCV {med(noisy, 'ocv_truth_deg'):.4f}, "
+      f"DLT {med(noisy, 'dlt_truth_deg'):.4f} deg")
+if failures:
+    print("DISAGREEMENT:\n  " + "\n  ".join(failures))
+print(f"check_kornia: {checks - len(failures)} passed, {len(failures)} failed")
+sys.exit(1 if failures else 0)

@@ -1,0 +1,71 @@
+#!/usr/bin/env python3
+"""Times waymark's least-squares point pose beside OpenCV's solvePnP
+(iterative LM from the same start) and PoseLib's refine_absolute_pose on the
+same problems: 100 points, 1 px noise, a start 10 deg and 10 % off.
+
+    cargo build --release && target/venv/bin/python scripts/peer_timing.py [--problems 200]
+
+waymark's time is measured inside the binary around the solve alone (no
+process start or JSON); the peers' with perf_counter around the call, which
+adds Python's call overhead (a microsecond or two).
+"""
+import argparse
+import time
+
+import cv2
+import numpy as np
+import poselib
+
+from common import angle_deg, offset_start, pose_payload, quat_to_mat, random_problem, waymark
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--problems", type=int, default=200)
+ap.add_argument("--points", type=int, default=100)
+ap.add_argument("--seed", type=int, default=7)
+a = ap.parse_args()
+rng = np.random.default_rng(a.seed)
+probs = [random_problem(rng, a.points, 1.0) for _ in range(a.problems)]
+starts = [offset_start(p, 10.0, 0.10, rng) for p in probs]
+
+
+def best_of(f, reps=5):
+    t = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        out = f()
+        t.append(time.perf_counter() - t0)
+    return min(t) * 1e3, out
+
+
+# PoseLib refines with a Cauchy loss by default; plain least squares is ours.
+LSQ = {"loss_type": "TRIVIAL"}
+stats = {k: {"ms": [], "deg": [], "iters": []} for k in ["waymark r_and_t", "OpenCV solvePnP", "PoseLib refine"]}
+res = waymark(["pose", "--variant", "r_and_t"], pose_payload(probs, starts))["results"]
+for p, (r0, t0), r in zip(probs, starts, res):
+    s = stats["waymark r_and_t"]
+    s["ms"].append(r["time_ms"])
+    s["deg"].append(angle_deg(quat_to_mat(np.array(r["q"])), p["R"]))
+    s["iters"].append(r["iterations"])
+
+    rvec0, tvec0 = cv2.Rodrigues(r0)[0], t0.reshape(3, 1).copy()
+    ms, out = best_of(lambda: cv2.solvePnP(p["xyz"], p["uv"], p["K"], None, rvec0.copy(), tvec0.copy(), True,
+                                           cv2.SOLVEPNP_ITERATIVE))
+    stats["OpenCV solvePnP"]["ms"].append(ms)
+    stats["OpenCV solvePnP"]["deg"].append(angle_deg(cv2.Rodrigues(out[1])[0], p["R"]))
+
+    cam = {"model": "PINHOLE", "width": p["width"], "height": p["height"],
+           "params": [p["K"][0, 0], p["K"][1, 1], p["K"][0, 2], p["K"][1, 2]]}
+    init = poselib.CameraPose()
+    init.R = r0
+    init.t = t0
+    ms, (pose, info) = best_of(lambda: poselib.refine_absolute_pose(p["uv"], p["xyz"], init, cam, LSQ))
+    stats["PoseLib refine"]["ms"].append(ms)
+    stats["PoseLib refine"]["deg"].append(angle_deg(pose.R, p["R"]))
+    stats["PoseLib refine"]["iters"].append(info.get("iterations", 0))
+
+print(f"{a.problems} problems, {a.points} points, 1 px noise, start 10 deg / 10 % off")
+print(f"{'method':<18} {'median ms':>10} {'p90 ms':>8} {'median err deg':>15} {'max err deg':>12} {'median iters':>13}")
+for k, s in stats.items():
+    it = f"{np.median(s['iters']):.0f}" if s["iters"] else "-"
+    print(f"{k:<18} {np.median(s['ms']):>10.4f} {np.percentile(s['ms'], 90):>8.4f} {np.median(s['deg']):>15.5f} "
+          f"{np.max(s['deg']):>12.5f} {it:>13}")
