@@ -1,0 +1,110 @@
+//! The 3D model: landmark points and lines with optional covariances
+//! (`model.json` of the sequence format).
+
+use crate::geometry::{Mat3, Vec3};
+use serde::{Deserialize, Serialize};
+
+/// Where a landmark came from (results `model.json`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    Model,
+    Refined,
+    New,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelPoint {
+    pub id: String,
+    pub xyz: Vec3,
+    /// 3x3 covariance, model units squared; `None` when exact.
+    pub cov: Option<Mat3>,
+    pub status: Status,
+    pub n_views: usize,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelLine {
+    pub id: String,
+    pub a: Vec3,
+    pub b: Vec3,
+    /// Covariance of each end point, when given.
+    pub cov: Option<Mat3>,
+    pub status: Status,
+    pub n_views: usize,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Model {
+    pub points: Vec<ModelPoint>,
+    pub lines: Vec<ModelLine>,
+}
+
+/// A landmark by id.
+#[derive(Clone, Copy, Debug)]
+pub enum Landmark<'a> {
+    Point(&'a ModelPoint),
+    Line(&'a ModelLine),
+}
+
+impl Model {
+    pub fn find(&self, id: &str) -> Option<Landmark<'_>> {
+        if let Some(p) = self.points.iter().find(|p| p.id == id) {
+            return Some(Landmark::Point(p));
+        }
+        self.lines.iter().find(|l| l.id == id).map(Landmark::Line)
+    }
+
+    /// The JSON of the results folder: the input schema plus `status`, `cov` and `n_views`.
+    pub fn to_results_json(&self) -> serde_json::Value {
+        let cov = |c: &Option<Mat3>| match c {
+            Some(m) => serde_json::json!(m.transpose().iter().copied().collect::<Vec<f64>>()),
+            None => serde_json::Value::Null,
+        };
+        let points: Vec<_> = self
+            .points
+            .iter()
+            .map(|p| {
+                serde_json::json!({"id": p.id, "xyz": [p.xyz.x, p.xyz.y, p.xyz.z], "status": p.status,
+                                   "cov": cov(&p.cov), "n_views": p.n_views})
+            })
+            .collect();
+        let lines: Vec<_> = self
+            .lines
+            .iter()
+            .map(|l| {
+                serde_json::json!({"id": l.id, "a": [l.a.x, l.a.y, l.a.z], "b": [l.b.x, l.b.y, l.b.z],
+                                   "status": l.status, "cov": cov(&l.cov), "n_views": l.n_views})
+            })
+            .collect();
+        serde_json::json!({ "points": points, "lines": lines })
+    }
+
+    /// The input-format JSON (as `waymark synth` and `import` write it).
+    pub fn to_input_json(&self) -> serde_json::Value {
+        let sig = |c: &Option<Mat3>| c.map(|m| (m.trace() / 3.0).sqrt());
+        let points: Vec<_> = self
+            .points
+            .iter()
+            .map(|p| {
+                let mut v = serde_json::json!({"id": p.id, "xyz": [p.xyz.x, p.xyz.y, p.xyz.z]});
+                if let Some(s) = sig(&p.cov) {
+                    v["sigma"] = serde_json::json!(s);
+                }
+                v
+            })
+            .collect();
+        let lines: Vec<_> = self
+            .lines
+            .iter()
+            .map(|l| {
+                let mut v = serde_json::json!({"id": l.id, "a": [l.a.x, l.a.y, l.a.z], "b": [l.b.x, l.b.y, l.b.z]});
+                if let Some(s) = sig(&l.cov) {
+                    v["sigma"] = serde_json::json!(s);
+                }
+                v
+            })
+            .collect();
+        serde_json::json!({ "points": points, "lines": lines })
+    }
+}

@@ -1,0 +1,626 @@
+//! Reading a sequence folder.
+
+use super::csv::Csv;
+use super::{Measurement, Observation, PriorRecord, SeqError, Sequence};
+use crate::geometry::{Intrinsics, Mat3, Pose, Segment, Vec2, Vec3};
+use crate::model::{Model, ModelLine, ModelPoint, Status};
+use nalgebra::{Quaternion, UnitQuaternion};
+use serde::Deserialize;
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::path::{Component, Path, PathBuf};
+
+pub const FORMAT: &str = "waymark-sequence/1";
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SequenceToml {
+    format: String,
+    #[serde(default)]
+    name: Option<String>,
+    #[serde(default)]
+    units: Option<String>,
+    #[serde(default)]
+    frames: Option<String>,
+    #[serde(default)]
+    model: Option<String>,
+    #[serde(default)]
+    observations: Option<String>,
+    camera: CameraToml,
+    #[serde(default)]
+    noise: Option<NoiseToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraToml {
+    width: f64,
+    height: f64,
+    fx: Option<f64>,
+    fy: Option<f64>,
+    fov_x_deg: Option<f64>,
+    fov_y_deg: Option<f64>,
+    cx: Option<f64>,
+    cy: Option<f64>,
+    #[serde(default)]
+    skew: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NoiseToml {
+    pixel_sigma: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelJson {
+    #[serde(default)]
+    points: Vec<PointJson>,
+    #[serde(default)]
+    lines: Vec<LineJson>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PointJson {
+    id: String,
+    xyz: [f64; 3],
+    #[serde(default)]
+    sigma: Option<f64>,
+    #[serde(default)]
+    cov: Option<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LineJson {
+    id: String,
+    a: [f64; 3],
+    b: [f64; 3],
+    #[serde(default)]
+    sigma: Option<f64>,
+    #[serde(default)]
+    cov: Option<Vec<f64>>,
+}
+
+/// A path named inside the sequence, refused if it leaves the folder.
+fn inside(root: &Path, from: &Path, field: &str, rel: &str) -> Result<PathBuf, SeqError> {
+    let p = Path::new(rel);
+    let leaves = p.is_absolute()
+        || p.components().any(|c| {
+            matches!(
+                c,
+                Component::ParentDir | Component::RootDir | Component::Prefix(_)
+            )
+        });
+    if leaves || rel.is_empty() {
+        return Err(SeqError::field(
+            from,
+            field,
+            format!("path '{rel}' leaves the sequence folder"),
+        ));
+    }
+    let full = root.join(p);
+    // a symbolic link may still lead out
+    if let (Ok(r), Ok(f)) = (root.canonicalize(), full.canonicalize()) {
+        if !f.starts_with(&r) {
+            return Err(SeqError::field(
+                from,
+                field,
+                format!("path '{rel}' leads out of the sequence folder"),
+            ));
+        }
+    }
+    Ok(full)
+}
+
+/// The 1-based line of the `n`-th (0-based) occurrence of `needle` in `text`.
+fn line_of(text: &str, needle: &str, n: usize) -> Option<usize> {
+    let pos = text.match_indices(needle).nth(n)?.0;
+    Some(text[..pos].matches('\n').count() + 1)
+}
+
+fn cov_of(
+    file: &Path,
+    text: &str,
+    id: &str,
+    sigma: Option<f64>,
+    cov: Option<Vec<f64>>,
+) -> Result<Option<Mat3>, SeqError> {
+    let line = line_of(text, &format!("\"{id}\""), 0).unwrap_or(1);
+    match (sigma, cov) {
+        (Some(_), Some(_)) => Err(SeqError::at(
+            file,
+            line,
+            "sigma",
+            format!("{id}: give sigma or cov, not both"),
+        )),
+        (Some(s), None) => {
+            if !(s.is_finite() && s >= 0.0) {
+                return Err(SeqError::at(
+                    file,
+                    line,
+                    "sigma",
+                    format!("{id}: {s} must be finite and not negative"),
+                ));
+            }
+            Ok((s > 0.0).then(|| Mat3::identity() * (s * s)))
+        }
+        (None, Some(c)) => {
+            if c.len() != 9 || !c.iter().all(|v| v.is_finite()) {
+                return Err(SeqError::at(
+                    file,
+                    line,
+                    "cov",
+                    format!("{id}: cov must be 9 finite numbers (row-major 3x3)"),
+                ));
+            }
+            let m = Mat3::from_row_slice(&c);
+            if (m - m.transpose()).norm() > 1e-9 * (1.0 + m.norm()) {
+                return Err(SeqError::at(
+                    file,
+                    line,
+                    "cov",
+                    format!("{id}: cov is not symmetric"),
+                ));
+            }
+            if m.symmetric_eigenvalues()
+                .iter()
+                .any(|e| *e < -1e-12 * (1.0 + m.norm()))
+            {
+                return Err(SeqError::at(
+                    file,
+                    line,
+                    "cov",
+                    format!("{id}: cov is not positive semi-definite"),
+                ));
+            }
+            Ok(Some(m))
+        }
+        (None, None) => Ok(None),
+    }
+}
+
+fn read_model(path: &Path) -> Result<Model, SeqError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
+    let m: ModelJson =
+        serde_json::from_str(&text).map_err(|e| SeqError::line(path, e.line(), e.to_string()))?;
+    let mut seen: HashMap<String, usize> = HashMap::new();
+    let mut check_id = |id: &str| -> Result<(), SeqError> {
+        let n = seen.entry(id.to_string()).or_insert(0);
+        *n += 1;
+        if id.is_empty() {
+            return Err(SeqError::line(
+                path,
+                line_of(&text, "\"id\": \"\"", 0).unwrap_or(1),
+                "empty id",
+            ));
+        }
+        if *n > 1 {
+            let line = line_of(&text, &format!("\"{id}\""), 1).unwrap_or(1);
+            return Err(SeqError::at(
+                path,
+                line,
+                "id",
+                format!("duplicate id '{id}' (ids are unique across points and lines)"),
+            ));
+        }
+        Ok(())
+    };
+    let mut model = Model::default();
+    for p in m.points {
+        check_id(&p.id)?;
+        let cov = cov_of(path, &text, &p.id, p.sigma, p.cov)?;
+        model.points.push(ModelPoint {
+            id: p.id,
+            xyz: Vec3::from(p.xyz),
+            cov,
+            status: Status::Model,
+            n_views: 0,
+        });
+    }
+    for l in m.lines {
+        check_id(&l.id)?;
+        let cov = cov_of(path, &text, &l.id, l.sigma, l.cov)?;
+        if (Vec3::from(l.a) - Vec3::from(l.b)).norm() == 0.0 {
+            let line = line_of(&text, &format!("\"{}\"", l.id), 0).unwrap_or(1);
+            return Err(SeqError::at(
+                path,
+                line,
+                "b",
+                format!("line {}: end points coincide", l.id),
+            ));
+        }
+        model.lines.push(ModelLine {
+            id: l.id,
+            a: Vec3::from(l.a),
+            b: Vec3::from(l.b),
+            cov,
+            status: Status::Model,
+            n_views: 0,
+        });
+    }
+    Ok(model)
+}
+
+fn unit_quaternion(
+    row: &super::csv::Row,
+    cols: [&str; 4],
+) -> Result<UnitQuaternion<f64>, SeqError> {
+    let v = [
+        row.f64(cols[0])?,
+        row.f64(cols[1])?,
+        row.f64(cols[2])?,
+        row.f64(cols[3])?,
+    ];
+    let q = Quaternion::new(v[0], v[1], v[2], v[3]);
+    let n = q.norm();
+    if (n - 1.0).abs() > 1e-3 {
+        return Err(row.err(cols[0], format!("quaternion norm {n:.6} is not 1")));
+    }
+    Ok(UnitQuaternion::new_normalize(q))
+}
+
+fn check_frame(
+    row: &super::csv::Row,
+    frame: usize,
+    n_images: Option<usize>,
+) -> Result<(), SeqError> {
+    if let Some(n) = n_images {
+        if frame >= n {
+            return Err(row.err(
+                "frame",
+                format!("frame {frame} but frames/ holds {n} images"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Reads and checks a whole sequence folder.
+pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
+    let toml_path = root.join("sequence.toml");
+    if !root.is_dir() {
+        return Err(SeqError::file(
+            root,
+            "not a sequence folder (no such directory)",
+        ));
+    }
+    let text = std::fs::read_to_string(&toml_path)
+        .map_err(|e| SeqError::file(&toml_path, format!("cannot read: {e}")))?;
+    let cfg: SequenceToml = toml::from_str(&text).map_err(|e| {
+        let line = e.span().map(|s| text[..s.start].matches('\n').count() + 1);
+        SeqError {
+            file: toml_path.clone(),
+            line,
+            field: None,
+            message: e.message().to_string(),
+        }
+    })?;
+    let tline = |key: &str| line_of(&text, key, 0).unwrap_or(1);
+    if cfg.format != FORMAT {
+        return Err(SeqError::at(
+            &toml_path,
+            tline("format"),
+            "format",
+            format!("'{}' is not '{FORMAT}'", cfg.format),
+        ));
+    }
+    let c = &cfg.camera;
+    let field_err =
+        |f: &str, m: String| SeqError::at(&toml_path, tline(f), &format!("camera.{f}"), m);
+    for (name, v) in [
+        ("width", Some(c.width)),
+        ("height", Some(c.height)),
+        ("fx", c.fx),
+        ("fy", c.fy),
+        ("fov_x_deg", c.fov_x_deg),
+        ("fov_y_deg", c.fov_y_deg),
+        ("cx", c.cx),
+        ("cy", c.cy),
+        ("skew", Some(c.skew)),
+    ] {
+        if let Some(v) = v {
+            if !v.is_finite() {
+                return Err(field_err(name, format!("{v} is not finite")));
+            }
+        }
+    }
+    if c.width <= 0.0 || c.height <= 0.0 {
+        return Err(field_err(
+            "width",
+            "width and height must be positive".into(),
+        ));
+    }
+    let camera = match (c.fx, c.fy, c.fov_x_deg, c.fov_y_deg) {
+        (Some(fx), Some(fy), None, None) => Intrinsics {
+            width: c.width,
+            height: c.height,
+            fx,
+            fy,
+            cx: c.cx.unwrap_or(c.width / 2.0),
+            cy: c.cy.unwrap_or(c.height / 2.0),
+            skew: c.skew,
+        },
+        (None, None, Some(ax), Some(ay)) => {
+            if !(ax > 0.0 && ax < 180.0 && ay > 0.0 && ay < 180.0) {
+                return Err(field_err(
+                    "fov_x_deg",
+                    "fields of view must be between 0 and 180 degrees".into(),
+                ));
+            }
+            let mut k = Intrinsics::from_fov(c.width, c.height, ax, ay);
+            k.cx = c.cx.unwrap_or(k.cx);
+            k.cy = c.cy.unwrap_or(k.cy);
+            k.skew = c.skew;
+            k
+        }
+        _ => {
+            return Err(field_err(
+                "fx",
+                "give fx and fy, or fov_x_deg and fov_y_deg".into(),
+            ))
+        }
+    };
+    camera.check().map_err(|m| field_err("fx", m))?;
+    let pixel_sigma = cfg.noise.as_ref().map(|n| n.pixel_sigma).unwrap_or(1.0);
+    if !(pixel_sigma.is_finite() && pixel_sigma > 0.0) {
+        return Err(SeqError::at(
+            &toml_path,
+            tline("pixel_sigma"),
+            "noise.pixel_sigma",
+            "must be positive and finite",
+        ));
+    }
+
+    // frames/
+    let mut frames = Vec::new();
+    let frames_dir = match &cfg.frames {
+        Some(rel) => Some(inside(root, &toml_path, "frames", rel)?),
+        None => Some(root.join("frames")).filter(|p| p.is_dir()),
+    };
+    if let Some(dir) = &frames_dir {
+        let entries = std::fs::read_dir(dir)
+            .map_err(|e| SeqError::file(dir, format!("cannot list the frames folder: {e}")))?;
+        for e in entries {
+            let p = e.map_err(|e| SeqError::file(dir, e.to_string()))?.path();
+            let ext = p
+                .extension()
+                .and_then(|x| x.to_str())
+                .map(|x| x.to_ascii_lowercase());
+            if matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg" | "pgm")) {
+                frames.push(p);
+            }
+        }
+        frames.sort();
+        for p in &frames {
+            let dims = image::ImageReader::open(p)
+                .and_then(|r| r.with_guessed_format())
+                .map_err(|e| SeqError::file(p, format!("unreadable image: {e}")))?
+                .into_dimensions()
+                .map_err(|e| SeqError::file(p, format!("unreadable image: {e}")))?;
+            if dims.0 as f64 != camera.width || dims.1 as f64 != camera.height {
+                return Err(SeqError::file(
+                    p,
+                    format!(
+                        "image is {}x{}, the camera says {}x{}",
+                        dims.0, dims.1, camera.width, camera.height
+                    ),
+                ));
+            }
+        }
+    }
+    let n_images = (!frames.is_empty() || frames_dir.is_some()).then_some(frames.len());
+
+    let model_path = inside(
+        root,
+        &toml_path,
+        "model",
+        cfg.model.as_deref().unwrap_or("model.json"),
+    )?;
+    let model = read_model(&model_path)?;
+
+    // observations.csv
+    let obs_path = inside(
+        root,
+        &toml_path,
+        "observations",
+        cfg.observations.as_deref().unwrap_or("observations.csv"),
+    )?;
+    let mut observations = Vec::new();
+    if obs_path.exists() || cfg.observations.is_some() {
+        let csv = Csv::read(
+            &obs_path,
+            &["frame", "kind", "id", "u", "v", "u2", "v2"],
+            &["sigma"],
+        )?;
+        let mut seen = HashSet::new();
+        for row in csv.iter() {
+            let frame = row.index("frame")?;
+            check_frame(&row, frame, n_images)?;
+            let id = row.text("id")?.to_string();
+            let kind = row.text("kind")?;
+            let (u, v) = (row.f64("u")?, row.f64("v")?);
+            let measurement = match kind {
+                "point" => {
+                    if !row.str("u2").is_empty() || !row.str("v2").is_empty() {
+                        return Err(row.err("u2", "a point row leaves u2 and v2 empty"));
+                    }
+                    Measurement::Point(Vec2::new(u, v))
+                }
+                "line" => {
+                    let (u2, v2) = (row.f64("u2")?, row.f64("v2")?);
+                    if (u2 - u).hypot(v2 - v) < 1e-9 {
+                        return Err(row.err("u2", "the segment has zero length"));
+                    }
+                    Measurement::Line(Segment::new(Vec2::new(u, v), Vec2::new(u2, v2)))
+                }
+                other => return Err(row.err("kind", format!("'{other}' is not 'point' or 'line'"))),
+            };
+            match (model.find(&id), &measurement) {
+                (Some(crate::model::Landmark::Line(_)), Measurement::Point(_)) => {
+                    return Err(row.err(
+                        "kind",
+                        format!("'{id}' is a model line, the row says point"),
+                    ))
+                }
+                (Some(crate::model::Landmark::Point(_)), Measurement::Line(_)) => {
+                    return Err(row.err(
+                        "kind",
+                        format!("'{id}' is a model point, the row says line"),
+                    ))
+                }
+                _ => {}
+            }
+            let sigma = if csv.has("sigma") && !row.str("sigma").is_empty() {
+                Some(row.positive("sigma")?)
+            } else {
+                None
+            };
+            // Several fragments of one model line may be seen in a frame; a
+            // point is seen once.
+            if matches!(measurement, Measurement::Point(_)) && !seen.insert((frame, id.clone())) {
+                return Err(row.err("id", format!("'{id}' is observed twice in frame {frame}")));
+            }
+            observations.push(Observation {
+                frame,
+                id,
+                measurement,
+                sigma,
+            });
+        }
+    } else if frames.is_empty() {
+        return Err(SeqError::file(
+            &obs_path,
+            "missing: a sequence without frames needs observations.csv",
+        ));
+    }
+    observations.sort_by_key(|o| o.frame);
+
+    let mut last_frame = observations.last().map(|o| o.frame + 1).unwrap_or(0);
+    let optional = |name: &str| Some(root.join(name)).filter(|p| p.exists());
+
+    let mut cameras = BTreeMap::new();
+    if let Some(p) = optional("cameras.csv") {
+        let csv = Csv::read(&p, &["frame", "fx", "fy", "cx", "cy"], &["skew"])?;
+        for row in csv.iter() {
+            let frame = row.index("frame")?;
+            check_frame(&row, frame, n_images)?;
+            let k = Intrinsics {
+                width: camera.width,
+                height: camera.height,
+                fx: row.positive("fx")?,
+                fy: row.positive("fy")?,
+                cx: row.f64("cx")?,
+                cy: row.f64("cy")?,
+                skew: row.opt_f64("skew")?.unwrap_or(0.0),
+            };
+            if cameras.insert(frame, k).is_some() {
+                return Err(row.err("frame", format!("frame {frame} is listed twice")));
+            }
+            last_frame = last_frame.max(frame + 1);
+        }
+    }
+    let mut priors = BTreeMap::new();
+    if let Some(p) = optional("priors.csv") {
+        let cols = [
+            "frame",
+            "qw",
+            "qx",
+            "qy",
+            "qz",
+            "cx",
+            "cy",
+            "cz",
+            "sigma_rot_deg",
+            "sigma_cx",
+            "sigma_cy",
+            "sigma_cz",
+        ];
+        let csv = Csv::read(&p, &cols, &[])?;
+        for row in csv.iter() {
+            let frame = row.index("frame")?;
+            check_frame(&row, frame, n_images)?;
+            let q = unit_quaternion(&row, ["qw", "qx", "qy", "qz"])?;
+            let c = Vec3::new(row.f64("cx")?, row.f64("cy")?, row.f64("cz")?);
+            let s = row.positive("sigma_rot_deg")?;
+            let rec = PriorRecord {
+                pose: Pose::from_center(q, &c),
+                sigma_rot_deg: [s; 3],
+                sigma_center: [
+                    row.positive("sigma_cx")?,
+                    row.positive("sigma_cy")?,
+                    row.positive("sigma_cz")?,
+                ],
+            };
+            if priors.insert(frame, rec).is_some() {
+                return Err(row.err("frame", format!("frame {frame} is listed twice")));
+            }
+            last_frame = last_frame.max(frame + 1);
+        }
+    }
+    let mut ground_truth = BTreeMap::new();
+    if let Some(p) = optional("ground_truth.csv") {
+        let head = std::fs::read_to_string(&p).unwrap_or_default();
+        let centers = head
+            .lines()
+            .next()
+            .is_some_and(|h| h.split(',').any(|c| c.trim() == "cx"));
+        let tcols = if centers {
+            ["cx", "cy", "cz"]
+        } else {
+            ["tx", "ty", "tz"]
+        };
+        let req = [
+            "frame", "qw", "qx", "qy", "qz", tcols[0], tcols[1], tcols[2],
+        ];
+        let csv = Csv::read(&p, &req, &[])?;
+        for row in csv.iter() {
+            let frame = row.index("frame")?;
+            check_frame(&row, frame, n_images)?;
+            let q = unit_quaternion(&row, ["qw", "qx", "qy", "qz"])?;
+            let v = Vec3::new(row.f64(tcols[0])?, row.f64(tcols[1])?, row.f64(tcols[2])?);
+            let pose = if centers {
+                Pose::from_center(q, &v)
+            } else {
+                Pose::new(q, v)
+            };
+            if ground_truth.insert(frame, pose).is_some() {
+                return Err(row.err("frame", format!("frame {frame} is listed twice")));
+            }
+            last_frame = last_frame.max(frame + 1);
+        }
+    }
+    let mut ground_truth_points = BTreeMap::new();
+    if let Some(p) = optional("ground_truth_points.csv") {
+        let csv = Csv::read(&p, &["id", "x", "y", "z"], &[])?;
+        for row in csv.iter() {
+            let id = row.text("id")?.to_string();
+            let xyz = Vec3::new(row.f64("x")?, row.f64("y")?, row.f64("z")?);
+            if ground_truth_points.insert(id.clone(), xyz).is_some() {
+                return Err(row.err("id", format!("'{id}' is listed twice")));
+            }
+        }
+    }
+    let n_frames = n_images.unwrap_or(last_frame);
+    Ok(Sequence {
+        root: root.to_path_buf(),
+        name: cfg.name.unwrap_or_else(|| {
+            root.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        }),
+        units: cfg.units.unwrap_or_default(),
+        camera,
+        pixel_sigma,
+        model,
+        observations,
+        frames,
+        n_frames,
+        cameras,
+        priors,
+        ground_truth,
+        ground_truth_points,
+    })
+}
