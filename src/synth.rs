@@ -1,0 +1,735 @@
+//! `waymark synth`: synthetic sequences with ground truth and rendered
+//! frames, for the scenes of the thesis' experiments.
+//!
+//! - `hallway`: the indoor hallway of section 2.6.2 (ft), the robot driving
+//!   20 ft toward the door with small turns;
+//! - `outdoor`: the walkway of section 2.6.1 (ft), lines 50-300 ft away, the
+//!   camera moving 5 ft a frame;
+//! - `box`: section 4.4.1's box (mm) turning 3.6 degrees a frame in front of
+//!   a fixed camera, 30 marked points of which 15 are the model.
+//!
+//! Each scene also has points that are not in the model (tracks, ids `t*`),
+//! whose true positions go to `ground_truth_points.csv`. Outliers are
+//! mismatches: an observation given another landmark's id, listed in
+//! `ground_truth_outliers.csv` (`frame,kind,id,true_id`).
+
+use crate::experiments::scenes;
+use crate::geometry::{exp_so3, Intrinsics, Pose, Segment, Vec2, Vec3};
+use crate::model::{Model, ModelLine, ModelPoint, Status};
+use crate::sequence::{Measurement, Observation, Sequence};
+use image::GrayImage;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use std::collections::BTreeMap;
+
+/// Settings of `waymark synth`, with its defaults.
+#[derive(Clone, Debug)]
+pub struct SynthOptions {
+    /// Default 10.
+    pub frames: usize,
+    /// Default 1.
+    pub seed: u64,
+    /// Image noise of every observation, pixels (across lines). Default 1.
+    pub pixel_sigma: f64,
+    /// Noise of line end points along the line, percent of its length. Default 0.
+    pub along_line_pct: f64,
+    /// Fraction of each frame's model observations given a wrong id. Default 0.
+    pub outliers: f64,
+    /// Gaussian noise on the model's coordinates (model units). Default 0.
+    pub model_noise: f64,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        SynthOptions {
+            frames: 10,
+            seed: 1,
+            pixel_sigma: 1.0,
+            along_line_pct: 0.0,
+            outliers: 0.0,
+            model_noise: 0.0,
+        }
+    }
+}
+
+impl SynthOptions {
+    pub fn check(&self) -> Result<(), String> {
+        if self.frames == 0 {
+            return Err("--frames must be at least 1".into());
+        }
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !ok(self.pixel_sigma) || !ok(self.along_line_pct) || !ok(self.model_noise) {
+            return Err(
+                "--pixel-sigma, --along-line-pct and --model-noise must be finite and not negative"
+                    .into(),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.outliers) {
+            return Err("--outliers is a fraction between 0 and 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// Named 3D points and named 3D segments.
+pub type NamedPoints = Vec<(String, Vec3)>;
+pub type NamedLines = Vec<(String, Vec3, Vec3)>;
+
+/// A scene: model, tracks and the camera's path.
+pub struct Scene {
+    pub name: &'static str,
+    pub units: &'static str,
+    pub camera: Intrinsics,
+    pub points: NamedPoints,
+    pub lines: NamedLines,
+    pub tracks: NamedPoints,
+    pub poses: Vec<Pose>,
+    /// Outward normals of box faces a point or line lies on (empty: always visible).
+    pub normals: BTreeMap<String, Vec<Vec3>>,
+}
+
+pub const SCENES: [&str; 3] = ["hallway", "outdoor", "box"];
+
+pub fn scene(name: &str, frames: usize, seed: u64) -> Result<Scene, String> {
+    match name {
+        "hallway" => Ok(hallway(frames, seed)),
+        "outdoor" => Ok(outdoor(frames, seed)),
+        "box" => Ok(box_scene(frames, seed)),
+        _ => Err(format!(
+            "unknown scene '{name}' (expected one of: {})",
+            SCENES.join(", ")
+        )),
+    }
+}
+
+fn rect(id: &str, x0: f64, x1: f64, y: f64, z0: f64, z1: f64) -> (NamedPoints, NamedLines) {
+    let c = [
+        Vec3::new(x0, y, z0),
+        Vec3::new(x1, y, z0),
+        Vec3::new(x1, y, z1),
+        Vec3::new(x0, y, z1),
+    ];
+    let pts = (0..4).map(|i| (format!("{id}_c{i}"), c[i])).collect();
+    let lines = (0..4)
+        .map(|i| (format!("{id}_e{i}"), c[i], c[(i + 1) % 4]))
+        .collect();
+    (pts, lines)
+}
+
+fn hallway(frames: usize, seed: u64) -> Scene {
+    let mut lines: Vec<(String, Vec3, Vec3)> = scenes::hallway_lines()
+        .into_iter()
+        .map(|l| (l.id, l.a, l.b))
+        .collect();
+    let mut points: Vec<(String, Vec3)> = Vec::new();
+    for (i, p) in [
+        [-1.5, 40.0, 0.0],
+        [1.5, 40.0, 0.0],
+        [-1.5, 40.0, 7.0],
+        [1.5, 40.0, 7.0],
+        [-4.0, 40.0, 10.0],
+        [4.0, 40.0, 10.0],
+        [-4.0, 40.0, 0.0],
+        [4.0, 40.0, 0.0],
+    ]
+    .iter()
+    .enumerate()
+    {
+        points.push((format!("door_c{i}"), Vec3::from(*p)));
+    }
+    // a window and a poster on the far wall, a sign hanging from the
+    // ceiling and a cabinet by the door: features that stay in the 24 degree
+    // view as the robot nears the door, off the far wall's plane
+    for (id, x0, x1, y, z0, z1) in [
+        ("window", -3.5, -2.2, 40.0, 4.0, 7.0),
+        ("poster", 2.2, 3.5, 40.0, 3.0, 6.0),
+        ("sign", -0.8, 0.8, 34.0, 6.4, 7.2),
+        ("cabinet", 1.6, 2.8, 36.0, 0.0, 3.5),
+    ] {
+        let (p, l) = rect(id, x0, x1, y, z0, z1);
+        points.extend(p);
+        lines.extend(l);
+    }
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x4a11);
+    let tracks = (0..12)
+        .map(|i| {
+            (
+                format!("t{i}"),
+                Vec3::new(
+                    rng.gen_range(-3.2..3.2),
+                    rng.gen_range(33.0..40.0),
+                    rng.gen_range(2.5..7.5),
+                ),
+            )
+        })
+        .collect();
+    let poses = (0..frames)
+        .map(|k| {
+            let s = if frames > 1 {
+                k as f64 / (frames - 1) as f64
+            } else {
+                0.0
+            };
+            let c = Vec3::new(
+                0.3 * (2.0 * s * 3.0).sin(),
+                20.0 * s,
+                5.0 + 0.05 * (5.0 * s).sin(),
+            );
+            let yaw = 2f64.to_radians() * (7.0 * s).sin();
+            let target = c + Vec3::new(yaw.sin(), yaw.cos(), -0.01);
+            Pose::look_at(&c, &target, &Vec3::z())
+        })
+        .collect();
+    Scene {
+        name: "hallway",
+        units: "ft",
+        camera: scenes::outdoor_camera(),
+        points,
+        lines,
+        tracks,
+        poses,
+        normals: BTreeMap::new(),
+    }
+}
+
+fn outdoor(frames: usize, seed: u64) -> Scene {
+    let mut lines: Vec<(String, Vec3, Vec3)> = scenes::outdoor_lines(14)
+        .into_iter()
+        .map(|l| (l.id, l.a, l.b))
+        .collect();
+    // the sidewalk edge starts 60 ft out, ahead of the last camera
+    for l in lines.iter_mut().filter(|l| l.0 == "sidewalk") {
+        l.1.y = 60.0;
+    }
+    let mut points = Vec::new();
+    for (id, p) in [
+        ("v_roof", [0.0, 300.0, 40.0]),
+        ("v_roof_left", [-45.0, 340.0, 40.0]),
+        ("v_roof_right", [48.0, 332.0, 40.0]),
+        ("v_base", [0.0, 300.0, 0.0]),
+        ("v_pole_top", [-8.0, 50.0, 14.0]),
+    ] {
+        points.push((id.to_string(), Vec3::from(p)));
+    }
+    for (i, (x, y)) in [
+        (-20.0, 150.0),
+        (22.0, 170.0),
+        (-28.0, 200.0),
+        (30.0, 230.0),
+        (-35.0, 260.0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        points.push((format!("lamp{i}_top"), Vec3::new(*x, *y, 15.0)));
+    }
+    let mut rng = StdRng::seed_from_u64(seed ^ 0x0d0d);
+    let tracks = (0..10)
+        .map(|i| {
+            (
+                format!("t{i}"),
+                Vec3::new(
+                    rng.gen_range(-30.0..30.0),
+                    rng.gen_range(150.0..320.0),
+                    rng.gen_range(2.0..35.0),
+                ),
+            )
+        })
+        .collect();
+    let poses = (0..frames)
+        .map(|k| {
+            let c = Vec3::new(0.5 * (k as f64 * 0.6).sin(), 5.0 * k as f64, 5.0);
+            Pose::look_at(&c, &Vec3::new(0.0, 300.0, 12.0), &Vec3::z())
+        })
+        .collect();
+    Scene {
+        name: "outdoor",
+        units: "ft",
+        camera: scenes::outdoor_camera(),
+        points,
+        lines,
+        tracks,
+        poses,
+        normals: BTreeMap::new(),
+    }
+}
+
+fn box_scene(frames: usize, seed: u64) -> Scene {
+    // a 200 x 150 x 120 mm box on a turntable (z up through its center)
+    let (hx, hy, h) = (100.0, 75.0, 120.0);
+    let corners: Vec<Vec3> = [
+        [-hx, -hy, 0.0],
+        [hx, -hy, 0.0],
+        [hx, hy, 0.0],
+        [-hx, hy, 0.0],
+        [-hx, -hy, h],
+        [hx, -hy, h],
+        [hx, hy, h],
+        [-hx, hy, h],
+    ]
+    .iter()
+    .map(|c| Vec3::from(*c))
+    .collect();
+    let (nx, ny, nz) = (Vec3::x(), Vec3::y(), Vec3::z());
+    let corner_normals = |c: &Vec3| -> Vec<Vec3> {
+        let mut v = vec![nx * c.x.signum(), ny * c.y.signum()];
+        if c.z > 0.0 {
+            v.push(nz);
+        }
+        v
+    };
+    let mut normals = BTreeMap::new();
+    let mut all: Vec<(String, Vec3)> = Vec::new();
+    for (i, c) in corners.iter().enumerate().filter(|(_, c)| c.z > 0.0) {
+        all.push((format!("k{i}"), *c));
+    }
+    // 26 marks on the top and the four sides, so that 30 points in all
+    let mut rng = StdRng::seed_from_u64(seed ^ 0xb0c5);
+    let faces = [(nz, 6), (-ny, 6), (nx, 5), (ny, 5), (-nx, 4)];
+    for (n, count) in faces {
+        for _ in 0..count {
+            let (u, v) = (rng.gen_range(-0.8..0.8), rng.gen_range(0.15..0.85));
+            let p = if n == nz {
+                Vec3::new(u * hx, v * 2.0 * hy - hy, h)
+            } else if n.x != 0.0 {
+                Vec3::new(n.x * hx, u * hy, v * h)
+            } else {
+                Vec3::new(u * hx, n.y * hy, v * h)
+            };
+            all.push((format!("m{}", all.len()), p));
+            normals.insert(all.last().unwrap().0.clone(), vec![n]);
+        }
+    }
+    for (i, c) in corners.iter().enumerate().filter(|(_, c)| c.z > 0.0) {
+        normals.insert(format!("k{i}"), corner_normals(c));
+    }
+    // every other mark is the model ("crosses"), the rest are tracks ("circles")
+    let (mut points, mut tracks) = (Vec::new(), Vec::new());
+    for (i, p) in all.into_iter().enumerate() {
+        if i % 2 == 0 {
+            points.push(p);
+        } else {
+            tracks.push((format!("t{}", tracks.len()), p.1));
+            normals.insert(
+                format!("t{}", tracks.len() - 1),
+                normals.get(&p.0).cloned().unwrap_or_default(),
+            );
+        }
+    }
+    let mut lines = Vec::new();
+    for (i, (a, b)) in [
+        (4, 5),
+        (5, 6),
+        (6, 7),
+        (7, 4),
+        (0, 4),
+        (1, 5),
+        (2, 6),
+        (3, 7),
+        (0, 1),
+        (1, 2),
+        (2, 3),
+        (3, 0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let id = format!("edge{i}");
+        let (ca, cb) = (corners[*a], corners[*b]);
+        // the faces an edge lies on: normals shared by both corners
+        let na = corner_normals(&ca);
+        let mut nb = corner_normals(&cb);
+        if ca.z == 0.0 && cb.z == 0.0 {
+            nb.push(-nz);
+        }
+        let shared: Vec<Vec3> = na
+            .iter()
+            .filter(|n| nb.iter().any(|m| (*m - **n).norm() < 1e-9))
+            .copied()
+            .collect();
+        normals.insert(id.clone(), shared);
+        lines.push((id, ca, cb));
+    }
+    // camera 650 mm from the top front corner, looking down at the box
+    let c0 = Vec3::new(194.0, -642.0, 424.0);
+    let base = Pose::look_at(&c0, &Vec3::new(0.0, 0.0, 50.0), &nz);
+    let poses = (0..frames)
+        .map(|k| {
+            let r = exp_so3(&(nz * (3.6f64.to_radians() * k as f64)));
+            Pose::new(base.rotation * r, base.translation)
+        })
+        .collect();
+    let camera = Intrinsics::from_fov(256.0, 242.0, 23.0, 23.0);
+    Scene {
+        name: "box",
+        units: "mm",
+        camera,
+        points,
+        lines,
+        tracks,
+        poses,
+        normals,
+    }
+}
+
+/// Whether a feature faces the camera (box faces), or has no faces at all.
+fn faces_camera(normals: &BTreeMap<String, Vec<Vec3>>, id: &str, at: &Vec3, pose: &Pose) -> bool {
+    match normals.get(id) {
+        None => true,
+        Some(ns) if ns.is_empty() => true,
+        Some(ns) => ns.iter().any(|n| n.dot(&(pose.center() - at)) > 0.0),
+    }
+}
+
+/// The part of a 3D segment in front of the camera, projected and clipped
+/// to the image (Liang-Barsky), or `None` when too little of it is seen.
+pub fn visible_segment(
+    k: &Intrinsics,
+    pose: &Pose,
+    a: &Vec3,
+    b: &Vec3,
+    min_len: f64,
+) -> Option<Segment> {
+    let (mut pa, mut pb) = (pose.transform(a), pose.transform(b));
+    let near = 1e-3 * (pa.norm() + pb.norm()).max(1e-9);
+    if pa.z < near && pb.z < near {
+        return None;
+    }
+    if pa.z < near {
+        pa = pa + (pb - pa) * ((near - pa.z) / (pb.z - pa.z));
+    } else if pb.z < near {
+        pb = pb + (pa - pb) * ((near - pb.z) / (pa.z - pb.z));
+    }
+    let (ua, ub) = (k.project(&pa)?, k.project(&pb)?);
+    let d = ub - ua;
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-d.x, ua.x),
+        (d.x, k.width - ua.x),
+        (-d.y, ua.y),
+        (d.y, k.height - ua.y),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    if t0 >= t1 {
+        return None;
+    }
+    let s = Segment::new(ua + d * t0, ua + d * t1);
+    (s.length() >= min_len).then_some(s)
+}
+
+/// What `synthesize` makes.
+pub struct Synthetic {
+    pub sequence: Sequence,
+    pub images: Vec<GrayImage>,
+    /// (frame, kind, given id, true id) of every mismatched observation.
+    pub outliers: Vec<(usize, &'static str, String, String)>,
+}
+
+pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
+    let mut rng = StdRng::seed_from_u64(opts.seed);
+    let k = scene.camera;
+    let px = Normal::new(0.0, opts.pixel_sigma.max(1e-300)).expect("sigma");
+    let gauss = |rng: &mut StdRng, s: f64| {
+        if s > 0.0 {
+            px.sample(rng) * s / opts.pixel_sigma.max(1e-300)
+        } else {
+            0.0
+        }
+    };
+    let mut model = Model::default();
+    let mut truth_points = BTreeMap::new();
+    let mn = opts.model_noise;
+    let cov = (mn > 0.0).then(|| crate::geometry::Mat3::identity() * (mn * mn));
+    for (id, p) in &scene.points {
+        let noisy = p + Vec3::new(
+            gauss(&mut rng, mn),
+            gauss(&mut rng, mn),
+            gauss(&mut rng, mn),
+        );
+        model.points.push(ModelPoint {
+            id: id.clone(),
+            xyz: noisy,
+            cov,
+            status: Status::Model,
+            n_views: 0,
+        });
+        if mn > 0.0 {
+            truth_points.insert(id.clone(), *p);
+        }
+    }
+    for (id, a, b) in &scene.lines {
+        let na = a + Vec3::new(
+            gauss(&mut rng, mn),
+            gauss(&mut rng, mn),
+            gauss(&mut rng, mn),
+        );
+        let nb = b + Vec3::new(
+            gauss(&mut rng, mn),
+            gauss(&mut rng, mn),
+            gauss(&mut rng, mn),
+        );
+        model.lines.push(ModelLine {
+            id: id.clone(),
+            a: na,
+            b: nb,
+            cov,
+            status: Status::Model,
+            n_views: 0,
+        });
+    }
+    for (id, p) in &scene.tracks {
+        truth_points.insert(id.clone(), *p);
+    }
+    let mut observations = Vec::new();
+    let mut outliers = Vec::new();
+    let mut images = Vec::new();
+    let mut ground_truth = BTreeMap::new();
+    let margin = 2.0;
+    for (f, pose) in scene.poses.iter().enumerate() {
+        ground_truth.insert(f, *pose);
+        let mut frame_obs: Vec<(Observation, bool)> = Vec::new(); // (obs, is model landmark)
+        let mut drawn_pts = Vec::new();
+        let mut drawn_segs = Vec::new();
+        for (is_model, (id, p)) in scene
+            .points
+            .iter()
+            .map(|x| (true, x))
+            .chain(scene.tracks.iter().map(|x| (false, x)))
+        {
+            if !faces_camera(&scene.normals, id, p, pose) {
+                continue;
+            }
+            let Some(uv) = k.project(&pose.transform(p)) else {
+                continue;
+            };
+            if uv.x < margin || uv.y < margin || uv.x > k.width - margin || uv.y > k.height - margin
+            {
+                continue;
+            }
+            drawn_pts.push(uv);
+            let obs = uv
+                + Vec2::new(
+                    gauss(&mut rng, opts.pixel_sigma),
+                    gauss(&mut rng, opts.pixel_sigma),
+                );
+            frame_obs.push((
+                Observation {
+                    frame: f,
+                    id: id.clone(),
+                    measurement: Measurement::Point(obs),
+                    sigma: None,
+                },
+                is_model,
+            ));
+        }
+        for (id, a, b) in &scene.lines {
+            let mid = (a + b) / 2.0;
+            if !faces_camera(&scene.normals, id, &mid, pose) {
+                continue;
+            }
+            let Some(seg) = visible_segment(&k, pose, a, b, 15.0) else {
+                continue;
+            };
+            drawn_segs.push(seg);
+            let d = (seg.b - seg.a) / seg.length();
+            let n = Vec2::new(-d.y, d.x);
+            let along = opts.along_line_pct / 100.0 * seg.length();
+            let end = |q: Vec2, rng: &mut StdRng| {
+                q + n * gauss(rng, opts.pixel_sigma) + d * gauss(rng, along)
+            };
+            let (ea, eb) = (end(seg.a, &mut rng), end(seg.b, &mut rng));
+            if (eb - ea).norm() < 2.0 {
+                continue;
+            }
+            let obs = Observation {
+                frame: f,
+                id: id.clone(),
+                measurement: Measurement::Line(Segment::new(ea, eb)),
+                sigma: None,
+            };
+            frame_obs.push((obs, true));
+        }
+        // mismatches: a fraction of the model observations take another id of their kind
+        if opts.outliers > 0.0 {
+            for kind in ["point", "line"] {
+                let idx: Vec<usize> = (0..frame_obs.len())
+                    .filter(|&i| {
+                        frame_obs[i].1
+                            && matches!(
+                                (&frame_obs[i].0.measurement, kind),
+                                (Measurement::Point(_), "point") | (Measurement::Line(_), "line")
+                            )
+                    })
+                    .collect();
+                let n_out = (opts.outliers * idx.len() as f64).round() as usize;
+                let mut chosen = idx.clone();
+                for i in 0..chosen.len() {
+                    let j = rng.gen_range(i..chosen.len());
+                    chosen.swap(i, j);
+                }
+                let pool: Vec<String> = if kind == "point" {
+                    scene.points.iter().map(|p| p.0.clone()).collect()
+                } else {
+                    scene.lines.iter().map(|l| l.0.clone()).collect()
+                };
+                let seen: std::collections::HashSet<String> =
+                    idx.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
+                let chosen: Vec<usize> = chosen.into_iter().take(n_out).collect();
+                let true_ids: Vec<String> =
+                    chosen.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
+                if chosen.len() >= 2 {
+                    // a cyclic shift of the chosen ids: every one is wrong and
+                    // no id is used twice in the frame (a point is seen once)
+                    for (j, &i) in chosen.iter().enumerate() {
+                        let wrong = true_ids[(j + 1) % chosen.len()].clone();
+                        outliers.push((f, kind, wrong.clone(), true_ids[j].clone()));
+                        frame_obs[i].0.id = wrong;
+                    }
+                } else if let Some(&i) = chosen.first() {
+                    let candidates: Vec<&String> = pool
+                        .iter()
+                        .filter(|c| **c != true_ids[0] && (kind == "line" || !seen.contains(*c)))
+                        .collect();
+                    if !candidates.is_empty() {
+                        let wrong = candidates[rng.gen_range(0..candidates.len())].clone();
+                        outliers.push((f, kind, wrong.clone(), true_ids[0].clone()));
+                        frame_obs[i].0.id = wrong;
+                    }
+                }
+            }
+        }
+        observations.extend(frame_obs.into_iter().map(|(o, _)| o));
+        images.push(render(
+            &k,
+            &drawn_segs,
+            &drawn_pts,
+            opts.seed.wrapping_add(f as u64),
+        ));
+    }
+    let sequence = Sequence {
+        root: std::path::PathBuf::new(),
+        name: scene.name.to_string(),
+        units: scene.units.to_string(),
+        camera: k,
+        pixel_sigma: opts.pixel_sigma.max(0.1),
+        model,
+        observations,
+        frames: Vec::new(),
+        n_frames: scene.poses.len(),
+        cameras: BTreeMap::new(),
+        priors: BTreeMap::new(),
+        ground_truth,
+        ground_truth_points: truth_points,
+    };
+    Synthetic {
+        sequence,
+        images,
+        outliers,
+    }
+}
+
+/// A grey frame: a smooth random texture, the visible lines dark and
+/// anti-aliased (coverage from the distance to the segment), the points as
+/// small bright discs.
+pub fn render(k: &Intrinsics, segs: &[Segment], pts: &[Vec2], seed: u64) -> GrayImage {
+    let (w, h) = (k.width as u32, k.height as u32);
+    let mut rng = StdRng::seed_from_u64(seed);
+    // value noise: two octaves of bilinearly interpolated random grids
+    let mut buf = vec![120.0f32; (w * h) as usize];
+    for (cell, amp) in [(48.0f32, 28.0f32), (12.0, 12.0)] {
+        let gw = (w as f32 / cell) as usize + 2;
+        let gh = (h as f32 / cell) as usize + 2;
+        let grid: Vec<f32> = (0..gw * gh).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        for y in 0..h {
+            for x in 0..w {
+                let (fx, fy) = (x as f32 / cell, y as f32 / cell);
+                let (ix, iy) = (fx as usize, fy as usize);
+                let (tx, ty) = (fx - ix as f32, fy - iy as f32);
+                let g = |i: usize, j: usize| grid[j * gw + i];
+                let v = g(ix, iy) * (1.0 - tx) * (1.0 - ty)
+                    + g(ix + 1, iy) * tx * (1.0 - ty)
+                    + g(ix, iy + 1) * (1.0 - tx) * ty
+                    + g(ix + 1, iy + 1) * tx * ty;
+                buf[(y * w + x) as usize] += amp * v;
+            }
+        }
+    }
+    let mut paint = |cx: f64, cy: f64, r: f64, value: f32, cover: &dyn Fn(f64, f64) -> f64| {
+        let (x0, x1) = (
+            (cx - r).floor().max(0.0) as u32,
+            ((cx + r).ceil() as u32).min(w - 1),
+        );
+        let (y0, y1) = (
+            (cy - r).floor().max(0.0) as u32,
+            ((cy + r).ceil() as u32).min(h - 1),
+        );
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let c = cover(x as f64 + 0.5, y as f64 + 0.5).clamp(0.0, 1.0) as f32;
+                if c > 0.0 {
+                    let p = &mut buf[(y * w + x) as usize];
+                    *p = *p * (1.0 - c) + value * c;
+                }
+            }
+        }
+    };
+    let half_width = 0.9;
+    for s in segs {
+        let (a, b) = (s.a, s.b);
+        let d = b - a;
+        let len2 = d.norm_squared().max(1e-12);
+        let mid = (a + b) / 2.0;
+        let r = d.norm() / 2.0 + 2.0;
+        paint(mid.x, mid.y, r, 25.0, &|x, y| {
+            let p = Vec2::new(x, y);
+            let t = ((p - a).dot(&d) / len2).clamp(0.0, 1.0);
+            let dist = (p - (a + d * t)).norm();
+            half_width + 0.5 - dist
+        });
+    }
+    for p in pts {
+        let c = *p;
+        paint(c.x, c.y, 4.0, 235.0, &|x, y| {
+            2.2 + 0.5 - (Vec2::new(x, y) - c).norm()
+        });
+    }
+    let noise = Normal::new(0.0f32, 2.0).expect("sigma");
+    let data: Vec<u8> = buf
+        .iter()
+        .map(|v| (v + noise.sample(&mut rng)).round().clamp(0.0, 255.0) as u8)
+        .collect();
+    GrayImage::from_raw(w, h, data).expect("buffer size")
+}
+
+/// Writes a synthetic sequence folder: the sequence files, `frames/` and
+/// `ground_truth_outliers.csv`.
+pub fn write(s: &Synthetic, dir: &std::path::Path) -> Result<(), String> {
+    crate::sequence::write_sequence(&s.sequence, dir, true)?;
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).map_err(|e| format!("{}: {e}", frames.display()))?;
+    for (i, img) in s.images.iter().enumerate() {
+        let path = frames.join(format!("{i:04}.png"));
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut bytes, image::ImageFormat::Png)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        crate::problem_io::write_atomic(&path, &bytes.into_inner())?;
+    }
+    let mut csv = String::from("frame,kind,id,true_id\n");
+    for (f, kind, id, true_id) in &s.outliers {
+        csv += &format!("{f},{kind},{id},{true_id}\n");
+    }
+    crate::problem_io::write_atomic(&dir.join("ground_truth_outliers.csv"), csv.as_bytes())
+}
