@@ -28,4 +28,11 @@
 pub mod estimators;
 pub mod experiments;
 pub mod geometry;
+pub mod import_vgg;
+pub mod model;
+pub mod pipeline;
 pub mod problem_io;
+pub mod recorder;
+pub mod results;
+pub mod sequence;
+pub mod synth;

@@ -8,6 +8,7 @@ use waymark::estimators::{
     estimate_pose, estimate_pose_without_initial, SamplingOptions, SolveOptions, Variant,
 };
 use waymark::geometry::RotationGroup;
+use waymark::pipeline::{Features, Motion, RunOptions};
 use waymark::problem_io::{self, ResultJson};
 
 #[derive(Parser)]
@@ -47,6 +48,70 @@ enum Command {
     },
     /// Project 3D points with a camera and pose from a JSON file.
     Project { file: PathBuf },
+    /// Solve every frame of a sequence folder with every variant; write a
+    /// Rerun recording and a results folder.
+    Run {
+        /// The sequence folder (format 1, see the README).
+        seq: PathBuf,
+        /// Comma-separated estimators.
+        #[arg(long, value_delimiter = ',', default_value = "r_and_t,r_and_t_mod")]
+        variants: Vec<Variant>,
+        /// Which correspondences to use: points, lines or both.
+        #[arg(long, default_value = "both")]
+        features: Features,
+        /// The Rerun recording to write.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// The results folder (poses.json, model.json, trajectory_<variant>.tum).
+        #[arg(long)]
+        results: Option<PathBuf>,
+        /// How the last good poses predict the next frame: static or constant-velocity.
+        #[arg(long, default_value = "constant-velocity")]
+        motion: Motion,
+        /// Prior sigma on the predicted orientation, degrees (default: the prediction is a start only).
+        #[arg(long)]
+        prior_sigma_deg: Option<f64>,
+        /// Prior sigma on the predicted camera center, model units.
+        #[arg(long)]
+        prior_sigma_center: Option<f64>,
+    },
+    /// Write a synthetic sequence with ground truth and rendered frames.
+    Synth {
+        /// hallway, outdoor or box.
+        scene: String,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 10)]
+        frames: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Image noise, pixels.
+        #[arg(long, default_value_t = 1.0)]
+        pixel_sigma: f64,
+        /// Line end-point noise along the line, percent of its length.
+        #[arg(long, default_value_t = 0.0)]
+        along_line_pct: f64,
+        /// Fraction of the model observations given a wrong id.
+        #[arg(long, default_value_t = 0.0)]
+        outliers: f64,
+        /// Gaussian noise on the model coordinates, model units.
+        #[arg(long, default_value_t = 0.0)]
+        model_noise: f64,
+    },
+    /// Convert another dataset layout into a sequence folder.
+    Import {
+        /// The layout: vgg (the Oxford multi-view data).
+        format: String,
+        /// The dataset folder.
+        dir: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Fraction of the 3D points and lines that form the model; the rest are tracks.
+        #[arg(long, default_value_t = 1.0)]
+        model_fraction: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -111,5 +176,172 @@ fn run(cli: Cli) -> Result<(), String> {
             println!("{}", serde_json::json!({ "uv": uv }));
             Ok(())
         }
+        Command::Run {
+            seq,
+            variants,
+            features,
+            out,
+            results,
+            motion,
+            prior_sigma_deg,
+            prior_sigma_center,
+        } => {
+            let opts = RunOptions {
+                variants,
+                features,
+                motion,
+                prior_sigma_deg,
+                prior_sigma_center,
+                ..RunOptions::default()
+            };
+            run_sequence(&seq, &opts, out.as_deref(), results.as_deref())
+        }
+        Command::Synth {
+            scene,
+            out,
+            frames,
+            seed,
+            pixel_sigma,
+            along_line_pct,
+            outliers,
+            model_noise,
+        } => {
+            let opts = waymark::synth::SynthOptions {
+                frames,
+                seed,
+                pixel_sigma,
+                along_line_pct,
+                outliers,
+                model_noise,
+            };
+            opts.check()?;
+            let s = waymark::synth::scene(&scene, frames, seed)?;
+            let made = waymark::synth::synthesize(&s, &opts);
+            waymark::synth::write(&made, &out)?;
+            eprintln!(
+                "wrote {}: {} frames, {} observations ({} mismatched), {} model points, {} model lines, {} tracks",
+                out.display(),
+                made.sequence.n_frames,
+                made.sequence.observations.len(),
+                made.outliers.len(),
+                made.sequence.model.points.len(),
+                made.sequence.model.lines.len(),
+                s.tracks.len()
+            );
+            Ok(())
+        }
+        Command::Import {
+            format,
+            dir,
+            out,
+            model_fraction,
+            seed,
+        } => {
+            if format != "vgg" {
+                return Err(format!("unknown import format '{format}' (expected: vgg)"));
+            }
+            let report = waymark::import_vgg::import(&dir, &out, model_fraction, seed)?;
+            eprintln!("{report}");
+            Ok(())
+        }
     }
+}
+
+/// `waymark run`: read, solve, log, write; prints the per-variant summary
+/// and how the time split between the stages.
+fn run_sequence(
+    seq_dir: &std::path::Path,
+    opts: &RunOptions,
+    out: Option<&std::path::Path>,
+    results: Option<&std::path::Path>,
+) -> Result<(), String> {
+    opts.check()?;
+    let t_read = Instant::now();
+    let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
+    let read_ms = t_read.elapsed().as_secs_f64() * 1e3;
+    let names: Vec<&str> = opts.variants.iter().map(|v| v.name()).collect();
+    let mut recorder = match out {
+        Some(p) => Some(waymark::recorder::Recorder::create(p, &seq, &names)?),
+        None => None,
+    };
+    let bar = indicatif::ProgressBar::new(seq.n_frames as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let (mut log_ms, mut log_err) = (0.0, None);
+    let all = waymark::pipeline::run(&seq, opts, &mut |frame, rs| {
+        for r in rs {
+            if let Err(why) = &r.result {
+                bar.suspend(|| eprintln!("frame {frame}, {}: failed: {why}", r.variant));
+            }
+        }
+        if let Some(rec) = recorder.as_mut() {
+            let t = Instant::now();
+            let image = seq
+                .frames
+                .get(frame)
+                .map(|p| waymark::recorder::encoded_image(p))
+                .transpose();
+            let logged = image.and_then(|img| rec.log_frame(&seq, frame, rs, img.as_deref()));
+            if let Err(e) = logged {
+                log_err.get_or_insert(e);
+            }
+            log_ms += t.elapsed().as_secs_f64() * 1e3;
+        }
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    if let Some(e) = log_err {
+        return Err(e);
+    }
+    let t_write = Instant::now();
+    if let Some(rec) = recorder {
+        rec.finish()?;
+    }
+    if let Some(dir) = results {
+        waymark::results::write_results(dir, &seq, &all)?;
+    }
+    let write_ms = t_write.elapsed().as_secs_f64() * 1e3;
+    let solve_ms: f64 = all.iter().flatten().map(|r| r.time_ms).sum();
+    println!(
+        "{} frames of {} ({})",
+        seq.n_frames,
+        seq.name,
+        seq_dir.display()
+    );
+    println!(
+        "{:<14} {:>7} {:>12} {:>12} {:>12} {:>12} {:>8} {:>9} {:>10}",
+        "variant",
+        "solved",
+        "rot_med_deg",
+        "rot_max_deg",
+        "ctr_med",
+        "ctr_max",
+        "inliers",
+        "mean_ms",
+        "total_ms"
+    );
+    let f = |v: Option<(f64, f64)>, i: usize| {
+        v.map(|x| format!("{:.4}", if i == 0 { x.0 } else { x.1 }))
+            .unwrap_or("-".into())
+    };
+    for v in &all {
+        let s = waymark::pipeline::summarize(&seq, v);
+        println!(
+            "{:<14} {:>3}/{:<3} {:>12} {:>12} {:>12} {:>12} {:>8.1} {:>9.3} {:>10.2}",
+            s.variant.name(),
+            s.solved,
+            s.frames,
+            f(s.rot_err_deg, 0),
+            f(s.rot_err_deg, 1),
+            f(s.center_err, 0),
+            f(s.center_err, 1),
+            s.mean_inliers,
+            s.mean_time_ms,
+            s.total_time_ms
+        );
+    }
+    println!("time: reading {read_ms:.1} ms, solving {solve_ms:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms");
+    Ok(())
 }

@@ -1,0 +1,80 @@
+#!/usr/bin/env python3
+"""Reads a waymark recording back with rerun-sdk (0.36.3) and checks that,
+for every frame and every variant of the run, it holds what the README
+promises: a camera transform, a pinhole, an image, the projected model,
+residuals, a center ellipsoid and the metric scalars; and that every failed
+frame of poses.json appears in the text log.
+
+    target/venv/bin/python scripts/check_recording.py RUN.rrd RESULTS_DIR
+"""
+import json
+import os
+import sys
+from collections import defaultdict
+
+from rerun.experimental import RrdReader
+
+rrd, results = sys.argv[1], sys.argv[2]
+poses = json.load(open(os.path.join(results, "poses.json")))
+frames = sorted({p["frame"] for p in poses})
+variants = sorted({p["variant"] for p in poses})
+ok = {(p["frame"], p["variant"]) for p in poses if p["status"] == "ok"}
+failed = {(p["frame"], p["variant"]) for p in poses if p["status"] != "ok"}
+
+# (entity, component) -> frames at which it was logged
+seen = defaultdict(set)
+log_texts = []
+for chunk in RrdReader(rrd).stream().to_chunks():
+    rb = chunk.to_record_batch()
+    names = rb.schema.names
+    path = chunk.entity_path
+    fr = rb.column("frame").to_pylist() if "frame" in names else [None] * rb.num_rows
+    for col in names:
+        if ":" not in col:
+            continue
+        values = rb.column(col).to_pylist()
+        for f, v in zip(fr, values):
+            if v is not None:
+                seen[(path, col.split(":")[0])].add(f)
+        if path == "/log" and col == "TextLog:text":
+            log_texts += [str(t) for t in values]
+
+checks, problems = 0, []
+
+
+def need(entity, archetype, frame_set, what):
+    global checks
+    checks += 1
+    missing = sorted(set(frame_set) - seen[(entity, archetype)])
+    if missing:
+        problems.append(f"{entity}: {what} missing at frames {missing[:10]}")
+
+
+for v in variants:
+    every = frames
+    solved = [f for f in frames if (f, v) in ok]
+    cam = f"/world/{v}/camera"
+    need(cam, "Pinhole", every, "pinhole")
+    need(cam + "/image", "EncodedImage", every, "image")
+    need(cam + "/observed/points", "Points2D", every, "observed points")
+    need(cam, "Transform3D", solved, "camera transform")
+    need(cam + "/projected/lines", "LineStrips2D", solved, "projected model lines")
+    need(cam + "/projected/points", "Points2D", solved, "projected model points")
+    need(cam + "/residuals", "LineStrips2D", solved, "residuals")
+    need(f"/world/{v}/center_ellipsoid", "Ellipsoids3D", solved, "center ellipsoid")
+    for m in ["rms_px", "inliers", "outliers", "iterations", "center_sigma"]:
+        need(f"/metrics/{v}/{m}", "Scalars", solved, f"scalar {m}")
+    need(f"/metrics/{v}/time_ms", "Scalars", every, "scalar time_ms")
+checks += 1
+if not any(k[0] == "/world/model/points" for k in seen):
+    problems.append("the model points are missing")
+for f, v in sorted(failed):
+    checks += 1
+    if not any(f"frame {f}, {v}: failed" in t for t in log_texts):
+        problems.append(f"failed frame {f} of {v} is not in the text log")
+
+for p in problems:
+    print("MISSING:", p)
+print(f"check_recording: {len(frames)} frames x {len(variants)} variants, {len(failed)} failed frame(s) in the log")
+print(f"check_recording: {checks - len(problems)} passed, {len(problems)} failed")
+sys.exit(1 if problems else 0)

@@ -1,0 +1,460 @@
+//! The Rerun recording of a run: the only module that talks to Rerun.
+//!
+//! Entity tree (timeline `frame`):
+//! - `world/model/points`, `world/model/lines`: the model, colored by status;
+//! - `world/<variant>/camera`: camera-to-world transform, pinhole (RDF), the
+//!   frame's image, and in image space `observed`, `projected` (the model
+//!   through that variant's pose), `residuals` (observation to prediction);
+//! - `world/<variant>/center_ellipsoid` (3 sigma), `world/<variant>/trajectory`;
+//! - `world/ground_truth/camera`, `world/ground_truth/trajectory`;
+//! - `metrics/<variant>/...`: per-frame scalars; `log`: warnings.
+
+use crate::geometry::{Intrinsics, Mat3, Pose, Vec2, Vec3};
+use crate::model::{Model, Status};
+use crate::pipeline::FrameResult;
+use crate::sequence::{Measurement, Sequence};
+use rerun::blueprint::{
+    Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView,
+    Vertical,
+};
+use rerun::{RecordingStream, Rgba32};
+use std::path::Path;
+
+/// Class ids of the annotation context.
+pub mod class {
+    pub const INLIER: u16 = 0;
+    pub const OUTLIER: u16 = 1;
+    pub const PROJECTED: u16 = 2;
+    pub const RESIDUAL: u16 = 3;
+    pub const MODEL: u16 = 10;
+    pub const REFINED: u16 = 11;
+    pub const NEW: u16 = 12;
+    pub const GROUND_TRUTH: u16 = 20;
+    pub const ELLIPSOID: u16 = 21;
+}
+
+/// The per-variant scalars under `metrics/<variant>/`, each given its own plot.
+pub const METRICS: [&str; 8] = [
+    "center_err",
+    "rot_err_deg",
+    "rms_px",
+    "center_sigma",
+    "inliers",
+    "outliers",
+    "iterations",
+    "time_ms",
+];
+
+pub struct Recorder {
+    rec: RecordingStream,
+    trajectories: Vec<Vec<[f32; 3]>>,
+    truth_trajectory: Vec<[f32; 3]>,
+}
+
+fn v3(v: &Vec3) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+fn v2(v: &Vec2) -> [f32; 2] {
+    [v.x as f32, v.y as f32]
+}
+
+fn err(e: impl std::fmt::Display) -> String {
+    format!("recording: {e}")
+}
+
+fn pinhole(k: &Intrinsics) -> rerun::Pinhole {
+    // columns of K
+    rerun::Pinhole::new([
+        [k.fx as f32, 0.0, 0.0],
+        [k.skew as f32, k.fy as f32, 0.0],
+        [k.cx as f32, k.cy as f32, 1.0],
+    ])
+    .with_resolution([k.width as f32, k.height as f32])
+    .with_camera_xyz(rerun::components::ViewCoordinates::RDF)
+}
+
+/// Camera to world, as Rerun's parent-from-child transform.
+fn camera_transform(p: &Pose) -> rerun::Transform3D {
+    let q = p.rotation.inverse();
+    let q = q.quaternion();
+    rerun::Transform3D::from_translation_rotation(
+        v3(&p.center()),
+        rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]),
+    )
+}
+
+/// The 3-sigma ellipsoid of a 3x3 covariance: half sizes and orientation.
+pub fn ellipsoid(cov: &Mat3) -> ([f32; 3], rerun::Quaternion) {
+    let eig = cov.symmetric_eigen();
+    let mut axes = eig.eigenvectors;
+    if axes.determinant() < 0.0 {
+        axes.column_mut(2).neg_mut();
+    }
+    let q = nalgebra::UnitQuaternion::from_matrix(&axes);
+    let half = eig.eigenvalues.map(|l| 3.0 * l.max(0.0).sqrt());
+    let q = q.quaternion();
+    (
+        [half.x as f32, half.y as f32, half.z as f32],
+        rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]),
+    )
+}
+
+/// The image bytes to log: PNG and JPEG as they are, PGM converted to PNG.
+pub fn encoded_image(path: &Path) -> Result<Vec<u8>, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    if ext == "pgm" {
+        let img =
+            image::load_from_memory(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, image::ImageFormat::Png)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        return Ok(out.into_inner());
+    }
+    Ok(bytes)
+}
+
+impl Recorder {
+    /// Opens the recording file and logs what does not change: the annotation
+    /// context, the layout (blueprint) and the input model.
+    pub fn create(path: &Path, seq: &Sequence, variants: &[&str]) -> Result<Recorder, String> {
+        let rec = rerun::RecordingStreamBuilder::new("waymark")
+            .save(path)
+            .map_err(err)?;
+        let ctx = rerun::AnnotationContext::new([
+            (class::INLIER, "inlier", Rgba32::from_rgb(60, 220, 90)),
+            (class::OUTLIER, "outlier", Rgba32::from_rgb(240, 50, 50)),
+            (
+                class::PROJECTED,
+                "projected model",
+                Rgba32::from_rgb(80, 200, 255),
+            ),
+            (class::RESIDUAL, "residual", Rgba32::from_rgb(255, 170, 0)),
+            (class::MODEL, "model", Rgba32::from_rgb(220, 220, 220)),
+            (class::REFINED, "refined", Rgba32::from_rgb(90, 140, 255)),
+            (class::NEW, "new", Rgba32::from_rgb(60, 220, 90)),
+            (
+                class::GROUND_TRUTH,
+                "ground truth",
+                Rgba32::from_rgb(255, 220, 0),
+            ),
+            (
+                class::ELLIPSOID,
+                "center 3 sigma",
+                Rgba32::from_rgb(255, 120, 200),
+            ),
+        ]);
+        rec.log_static("/", &ctx).map_err(err)?;
+        // World z up for the scenes that have it: the viewer's default up is
+        // fine for the rest, so the view coordinates are left to the viewer.
+        let cams: Vec<rerun::blueprint::ContainerLike> = variants
+            .iter()
+            .map(|v| {
+                Spatial2DView::new(*v)
+                    .with_origin(format!("world/{v}/camera"))
+                    .into()
+            })
+            .collect();
+        // one plot per quantity, the variants side by side in it
+        let plots: Vec<rerun::blueprint::ContainerLike> = METRICS
+            .iter()
+            .map(|m| {
+                let contents: Vec<String> = variants
+                    .iter()
+                    .map(|v| format!("+ /metrics/{v}/{m}"))
+                    .collect();
+                TimeSeriesView::new(*m)
+                    .with_origin("metrics")
+                    .with_contents(contents)
+                    .into()
+            })
+            .collect();
+        let blueprint = Blueprint::new(Horizontal::new([
+            Vertical::new(cams).into(),
+            Vertical::new([
+                Spatial3DView::new("world").with_origin("world").into(),
+                rerun::blueprint::Tabs::new(plots).into(),
+            ])
+            .into(),
+        ]));
+        blueprint
+            .send(&rec, BlueprintActivation::default())
+            .map_err(err)?;
+        let mut r = Recorder {
+            rec,
+            trajectories: vec![Vec::new(); variants.len()],
+            truth_trajectory: Vec::new(),
+        };
+        r.rec.set_time_sequence("frame", 0);
+        r.log_model(&seq.model)?;
+        Ok(r)
+    }
+
+    /// The model under `world/model`, colored by status.
+    pub fn log_model(&mut self, model: &Model) -> Result<(), String> {
+        let cls = |s: Status| match s {
+            Status::Model => class::MODEL,
+            Status::Refined => class::REFINED,
+            Status::New => class::NEW,
+        };
+        let pts: Vec<[f32; 3]> = model.points.iter().map(|p| v3(&p.xyz)).collect();
+        let ids: Vec<u16> = model.points.iter().map(|p| cls(p.status)).collect();
+        let labels: Vec<String> = model.points.iter().map(|p| p.id.clone()).collect();
+        self.rec
+            .log(
+                "world/model/points",
+                &rerun::Points3D::new(pts)
+                    .with_class_ids(ids)
+                    .with_labels(labels)
+                    .with_show_labels(false),
+            )
+            .map_err(err)?;
+        let strips: Vec<Vec<[f32; 3]>> = model
+            .lines
+            .iter()
+            .map(|l| vec![v3(&l.a), v3(&l.b)])
+            .collect();
+        let ids: Vec<u16> = model.lines.iter().map(|l| cls(l.status)).collect();
+        let labels: Vec<String> = model.lines.iter().map(|l| l.id.clone()).collect();
+        self.rec
+            .log(
+                "world/model/lines",
+                &rerun::LineStrips3D::new(strips)
+                    .with_class_ids(ids)
+                    .with_labels(labels)
+                    .with_show_labels(false),
+            )
+            .map_err(err)?;
+        Ok(())
+    }
+
+    /// One frame: every variant's camera, image, overlays, ellipsoid and metrics.
+    pub fn log_frame(
+        &mut self,
+        seq: &Sequence,
+        frame: usize,
+        results: &[FrameResult],
+        image: Option<&[u8]>,
+    ) -> Result<(), String> {
+        let rec = &self.rec;
+        rec.set_time_sequence("frame", frame as i64);
+        let k = seq.camera_for(frame);
+        let truth = seq.ground_truth.get(&frame);
+        if let Some(gt) = truth {
+            rec.log("world/ground_truth/camera", &camera_transform(gt))
+                .map_err(err)?;
+            rec.log(
+                "world/ground_truth/camera",
+                &pinhole(&k).with_image_plane_distance(0.5),
+            )
+            .map_err(err)?;
+            self.truth_trajectory.push(v3(&gt.center()));
+            rec.log(
+                "world/ground_truth/trajectory",
+                &rerun::LineStrips3D::new([self.truth_trajectory.clone()])
+                    .with_class_ids([class::GROUND_TRUTH])
+                    .with_show_labels(false),
+            )
+            .map_err(err)?;
+        }
+        for (vi, r) in results.iter().enumerate() {
+            let v = r.variant.name();
+            let cam = format!("world/{v}/camera");
+            rec.log(cam.as_str(), &pinhole(&k)).map_err(err)?;
+            if let Some(bytes) = image {
+                rec.log(
+                    format!("{cam}/image"),
+                    &rerun::EncodedImage::from_file_contents(bytes.to_vec()),
+                )
+                .map_err(err)?;
+            }
+            self.log_observed(seq, r, &cam)?;
+            let m = format!("metrics/{v}");
+            rec.log(format!("{m}/time_ms"), &rerun::Scalars::single(r.time_ms))
+                .map_err(err)?;
+            match &r.result {
+                Ok(e) => {
+                    rec.log(cam.as_str(), &camera_transform(&e.pose))
+                        .map_err(err)?;
+                    self.log_projection(seq, r, &e.pose, &cam)?;
+                    let cc: Mat3 = e.covariance.fixed_view::<3, 3>(3, 3).into();
+                    let (half, q) = ellipsoid(&cc);
+                    rec.log(
+                        format!("world/{v}/center_ellipsoid"),
+                        &rerun::Ellipsoids3D::from_centers_and_half_sizes(
+                            [v3(&e.pose.center())],
+                            [half],
+                        )
+                        .with_quaternions([q])
+                        .with_class_ids([class::ELLIPSOID])
+                        .with_show_labels(false),
+                    )
+                    .map_err(err)?;
+                    self.trajectories[vi].push(v3(&e.pose.center()));
+                    rec.log(
+                        format!("world/{v}/trajectory"),
+                        &rerun::LineStrips3D::new([self.trajectories[vi].clone()]),
+                    )
+                    .map_err(err)?;
+                    let scal = [
+                        ("rms_px", e.rms_px),
+                        ("inliers", r.n_obs() as f64),
+                        ("outliers", 0.0),
+                        ("iterations", e.iterations as f64),
+                        ("center_sigma", cc.trace().sqrt()),
+                    ];
+                    for (name, val) in scal {
+                        rec.log(format!("{m}/{name}"), &rerun::Scalars::single(val))
+                            .map_err(err)?;
+                    }
+                    if let Some(gt) = truth {
+                        rec.log(
+                            format!("{m}/rot_err_deg"),
+                            &rerun::Scalars::single(e.pose.angle_to(gt).to_degrees()),
+                        )
+                        .map_err(err)?;
+                        rec.log(
+                            format!("{m}/center_err"),
+                            &rerun::Scalars::single((e.pose.center() - gt.center()).norm()),
+                        )
+                        .map_err(err)?;
+                    }
+                }
+                Err(why) => {
+                    rec.log(
+                        "log",
+                        &rerun::TextLog::new(format!("frame {frame}, {v}: failed: {why}"))
+                            .with_level(rerun::TextLogLevel::WARN),
+                    )
+                    .map_err(err)?;
+                    // clear the previous frame's overlays so they do not linger
+                    for sub in ["projected/points", "projected/lines", "residuals"] {
+                        rec.log(format!("{cam}/{sub}"), &rerun::Clear::flat())
+                            .map_err(err)?;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn log_observed(&self, seq: &Sequence, r: &FrameResult, cam: &str) -> Result<(), String> {
+        let (mut pts, mut plab) = (Vec::new(), Vec::new());
+        let (mut segs, mut slab) = (Vec::new(), Vec::new());
+        for o in seq.frame_observations(r.frame) {
+            match &o.measurement {
+                Measurement::Point(uv) => {
+                    pts.push(v2(uv));
+                    plab.push(o.id.clone());
+                }
+                Measurement::Line(s) => {
+                    segs.push(vec![v2(&s.a), v2(&s.b)]);
+                    slab.push(o.id.clone());
+                }
+            }
+        }
+        let n = pts.len();
+        self.rec
+            .log(
+                format!("{cam}/observed/points"),
+                &rerun::Points2D::new(pts)
+                    .with_labels(plab)
+                    .with_class_ids(vec![class::INLIER; n])
+                    .with_show_labels(false),
+            )
+            .map_err(err)?;
+        let n = segs.len();
+        self.rec
+            .log(
+                format!("{cam}/observed/lines"),
+                &rerun::LineStrips2D::new(segs)
+                    .with_labels(slab)
+                    .with_class_ids(vec![class::INLIER; n])
+                    .with_show_labels(false),
+            )
+            .map_err(err)?;
+        Ok(())
+    }
+
+    fn log_projection(
+        &self,
+        seq: &Sequence,
+        r: &FrameResult,
+        pose: &Pose,
+        cam: &str,
+    ) -> Result<(), String> {
+        let k = r.problem.camera;
+        // the whole model through this pose (what lies in front of the camera)
+        let pts: Vec<[f32; 2]> = seq
+            .model
+            .points
+            .iter()
+            .filter_map(|p| k.project(&pose.transform(&p.xyz)))
+            .map(|uv| v2(&uv))
+            .collect();
+        let n = pts.len();
+        self.rec
+            .log(
+                format!("{cam}/projected/points"),
+                &rerun::Points2D::new(pts)
+                    .with_class_ids(vec![class::PROJECTED; n])
+                    .with_show_labels(false),
+            )
+            .map_err(err)?;
+        let lines: Vec<Vec<[f32; 2]>> = seq
+            .model
+            .lines
+            .iter()
+            .filter_map(|l| {
+                Some(vec![
+                    v2(&k.project(&pose.transform(&l.a))?),
+                    v2(&k.project(&pose.transform(&l.b))?),
+                ])
+            })
+            .collect();
+        let n = lines.len();
+        self.rec
+            .log(
+                format!("{cam}/projected/lines"),
+                &rerun::LineStrips2D::new(lines)
+                    .with_class_ids(vec![class::PROJECTED; n])
+                    .with_show_labels(false),
+            )
+            .map_err(err)?;
+        // residuals: point to its prediction; line end points to the projected model line
+        let mut res = Vec::new();
+        for p in &r.problem.points {
+            if let Some(uv) = k.project(&pose.transform(&p.xyz)) {
+                res.push(vec![v2(&p.uv), v2(&uv)]);
+            }
+        }
+        for l in &r.problem.lines {
+            let m = k.k_inv().transpose() * pose.transform(&l.a).cross(&pose.transform(&l.b));
+            if let Some(line) = crate::geometry::ImageLine::from_homogeneous(m) {
+                for q in [l.segment.a, l.segment.b] {
+                    res.push(vec![v2(&q), v2(&line.closest_point(&q))]);
+                }
+            }
+        }
+        let n = res.len();
+        self.rec
+            .log(
+                format!("{cam}/residuals"),
+                &rerun::LineStrips2D::new(res)
+                    .with_class_ids(vec![class::RESIDUAL; n])
+                    .with_show_labels(false),
+            )
+            .map_err(err)?;
+        Ok(())
+    }
+
+    /// Flushes the file.
+    pub fn finish(self) -> Result<(), String> {
+        self.rec.flush_blocking().map_err(err)
+    }
+}

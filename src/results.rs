@@ -1,0 +1,83 @@
+//! The results folder (`waymark run --results DIR`): `poses.json`,
+//! `model.json` and `trajectory_<variant>.tum`, each written whole.
+
+use crate::pipeline::FrameResult;
+use crate::problem_io::write_atomic;
+use crate::sequence::Sequence;
+use serde_json::{json, Value};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// One `poses.json` record; a failed frame has `null` pose fields, never NaN.
+pub fn pose_record(r: &FrameResult) -> Value {
+    match &r.result {
+        Ok(e) => {
+            let q = e.pose.rotation.quaternion();
+            let t = e.pose.translation;
+            let c = e.pose.center();
+            json!({
+                "frame": r.frame, "variant": r.variant.name(), "status": "ok",
+                "q": [q.w, q.i, q.j, q.k], "t": [t.x, t.y, t.z], "center": [c.x, c.y, c.z],
+                "cov": e.covariance.transpose().iter().copied().collect::<Vec<f64>>(),
+                "rms_px": e.rms_px, "n_obs": r.n_obs(), "n_inliers": r.n_obs(), "outliers": Vec::<String>::new(),
+                "iterations": e.iterations, "time_ms": r.time_ms,
+            })
+        }
+        Err(why) => json!({
+            "frame": r.frame, "variant": r.variant.name(), "status": format!("failed: {why}"),
+            "q": null, "t": null, "center": null, "cov": null, "rms_px": null,
+            "n_obs": r.n_obs(), "n_inliers": 0, "outliers": Vec::<String>::new(),
+            "iterations": null, "time_ms": r.time_ms,
+        }),
+    }
+}
+
+/// TUM trajectory lines `frame tx ty tz qx qy qz qw`, camera to world.
+pub fn tum(results: &[FrameResult]) -> String {
+    let mut s = String::from("# frame tx ty tz qx qy qz qw (camera to world)\n");
+    for r in results {
+        if let Ok(e) = &r.result {
+            let c = e.pose.center();
+            let q = e.pose.rotation.inverse();
+            let q = q.quaternion();
+            let _ = writeln!(
+                s,
+                "{} {} {} {} {} {} {} {}",
+                r.frame, c.x, c.y, c.z, q.i, q.j, q.k, q.w
+            );
+        }
+    }
+    s
+}
+
+/// Writes the whole results folder.
+pub fn write_results(
+    dir: &Path,
+    seq: &Sequence,
+    per_variant: &[Vec<FrameResult>],
+) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut records = Vec::new();
+    let frames = per_variant.iter().map(|v| v.len()).max().unwrap_or(0);
+    for f in 0..frames {
+        for v in per_variant {
+            if let Some(r) = v.get(f) {
+                records.push(pose_record(r));
+            }
+        }
+    }
+    let text = serde_json::to_string_pretty(&Value::Array(records)).map_err(|e| e.to_string())?;
+    write_atomic(&dir.join("poses.json"), text.as_bytes())?;
+    let model =
+        serde_json::to_string_pretty(&seq.model.to_results_json()).map_err(|e| e.to_string())?;
+    write_atomic(&dir.join("model.json"), model.as_bytes())?;
+    for v in per_variant {
+        if let Some(first) = v.first() {
+            write_atomic(
+                &dir.join(format!("trajectory_{}.tum", first.variant.name())),
+                tum(v).as_bytes(),
+            )?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,296 @@
+//! `waymark run` on synthetic and real sequences.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use waymark::estimators::Variant;
+use waymark::pipeline::{run, summarize, Features, RunOptions};
+use waymark::synth::{scene, synthesize, write, SynthOptions};
+
+fn waymark(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_waymark"))
+        .args(args)
+        .output()
+        .expect("runs")
+}
+
+fn synth_dir(name: &str, opts: &SynthOptions) -> (tempfile::TempDir, PathBuf) {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join(name);
+    let s = scene(name, opts.frames, opts.seed).unwrap();
+    write(&synthesize(&s, opts), &dir).unwrap();
+    (tmp, dir)
+}
+
+/// Mean distance from each ground-truth camera to the model landmarks it sees.
+fn mean_depth(seq: &waymark::sequence::Sequence) -> f64 {
+    let (mut sum, mut n) = (0.0, 0);
+    for (f, gt) in &seq.ground_truth {
+        for o in seq.frame_observations(*f) {
+            if let Some(waymark::model::Landmark::Point(p)) = seq.model.find(&o.id) {
+                sum += gt.transform(&p.xyz).z;
+                n += 1;
+            }
+        }
+    }
+    sum / n as f64
+}
+
+/// The check: on `synth hallway` (1 px) every frame is solved by
+/// r_and_t_mod with median center error under 1 % of the mean landmark depth.
+#[test]
+fn synthetic_scenes_are_solved_every_frame() {
+    for name in ["hallway", "outdoor", "box"] {
+        let (_tmp, dir) = synth_dir(name, &SynthOptions::default());
+        let seq = waymark::sequence::read_sequence(&dir).unwrap();
+        let opts = RunOptions {
+            variants: vec![Variant::RAndTMod, Variant::RAndT],
+            ..RunOptions::default()
+        };
+        let all = run(&seq, &opts, &mut |_, _| {});
+        let depth = mean_depth(&seq);
+        for results in &all {
+            let s = summarize(&seq, results);
+            assert_eq!(
+                s.solved,
+                s.frames,
+                "{name} {}: {:?}",
+                s.variant,
+                results
+                    .iter()
+                    .map(|r| &r.result)
+                    .filter(|r| r.is_err())
+                    .collect::<Vec<_>>()
+            );
+            let (med, _) = s.center_err.unwrap();
+            assert!(
+                med < 0.01 * depth,
+                "{name} {}: median center error {med} vs depth {depth}",
+                s.variant
+            );
+        }
+    }
+}
+
+/// The printed summary and poses.json tell the same story.
+#[test]
+fn summary_agrees_with_poses_json_and_results_are_whole() {
+    let (tmp, dir) = synth_dir("hallway", &SynthOptions::default());
+    let res = tmp.path().join("res");
+    let rrd = tmp.path().join("out.rrd");
+    let out = waymark(&[
+        "run",
+        dir.to_str().unwrap(),
+        "--out",
+        rrd.to_str().unwrap(),
+        "--results",
+        res.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let poses: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
+    let poses = poses.as_array().unwrap();
+    assert_eq!(poses.len(), 20, "10 frames x 2 variants");
+    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    for v in ["r_and_t", "r_and_t_mod"] {
+        let mine: Vec<&serde_json::Value> = poses.iter().filter(|p| p["variant"] == v).collect();
+        let solved = mine.iter().filter(|p| p["status"] == "ok").count();
+        let mut errs: Vec<f64> = mine
+            .iter()
+            .filter(|p| p["status"] == "ok")
+            .map(|p| {
+                let c: Vec<f64> = p["center"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect();
+                let gt = seq.ground_truth[&(p["frame"].as_u64().unwrap() as usize)].center();
+                ((c[0] - gt.x).powi(2) + (c[1] - gt.y).powi(2) + (c[2] - gt.z).powi(2)).sqrt()
+            })
+            .collect();
+        errs.sort_by(f64::total_cmp);
+        let med = 0.5 * (errs[4] + errs[5]);
+        let row = stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("{v} ")))
+            .expect("summary row");
+        let cols: Vec<&str> = row.split_whitespace().collect();
+        assert_eq!(cols[1], format!("{solved}/10"), "{row}");
+        let printed: f64 = cols[4].parse().unwrap();
+        assert!(
+            (printed - med).abs() < 1e-4,
+            "{v}: printed median {printed}, poses.json gives {med}"
+        );
+        assert!(
+            std::fs::read_to_string(res.join(format!("trajectory_{v}.tum")))
+                .unwrap()
+                .lines()
+                .count()
+                == 11
+        );
+    }
+    assert!(!std::fs::read_to_string(res.join("poses.json"))
+        .unwrap()
+        .contains("NaN"));
+    let model: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("model.json")).unwrap()).unwrap();
+    assert_eq!(
+        model["points"].as_array().unwrap().len(),
+        seq.model.points.len()
+    );
+    assert!(
+        std::fs::metadata(&rrd).unwrap().len() > 100_000,
+        "the recording holds the images"
+    );
+    assert!(!std::fs::read_dir(&res).unwrap().any(|e| e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains(".tmp")));
+}
+
+/// A frame that cannot be solved is reported as failed; the next frame
+/// starts from the last good pose and is solved.
+#[test]
+fn a_failed_frame_is_reported_and_the_run_goes_on() {
+    let (_tmp, dir) = synth_dir("hallway", &SynthOptions::default());
+    let obs = dir.join("observations.csv");
+    let text = std::fs::read_to_string(&obs).unwrap();
+    let mut kept = 0;
+    let filtered: Vec<&str> = text
+        .lines()
+        .filter(|l| {
+            if !l.starts_with("4,") {
+                return true;
+            }
+            kept += 1;
+            kept <= 2
+        })
+        .collect();
+    std::fs::write(&obs, filtered.join("\n") + "\n").unwrap();
+    let out = waymark(&["run", dir.to_str().unwrap(), "--variants", "r_and_t_mod"]);
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("frame 4, r_and_t_mod: failed: too few correspondences"),
+        "{err}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains(" 9/10 "));
+}
+
+/// `sequences/hallway` is what its documented command makes.
+#[test]
+fn shipped_hallway_is_rebuilt_by_its_command() {
+    let (_tmp, dir) = synth_dir("hallway", &SynthOptions::default());
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway");
+    for f in [
+        "sequence.toml",
+        "model.json",
+        "observations.csv",
+        "ground_truth.csv",
+        "ground_truth_points.csv",
+    ] {
+        assert_eq!(
+            std::fs::read(dir.join(f)).unwrap(),
+            std::fs::read(shipped.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+    assert_eq!(
+        std::fs::read(dir.join("frames/0003.png")).unwrap(),
+        std::fs::read(shipped.join("frames/0003.png")).unwrap()
+    );
+}
+
+/// Mismatches are listed in ground_truth_outliers.csv, at the asked fraction.
+#[test]
+fn synthetic_outliers_are_listed() {
+    let opts = SynthOptions {
+        outliers: 0.2,
+        ..SynthOptions::default()
+    };
+    let (_tmp, dir) = synth_dir("hallway", &opts);
+    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let listed = std::fs::read_to_string(dir.join("ground_truth_outliers.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    let model_obs = seq
+        .observations
+        .iter()
+        .filter(|o| seq.model.find(&o.id).is_some())
+        .count();
+    let frac = listed as f64 / model_obs as f64;
+    assert!(
+        (frac - 0.2).abs() < 0.03,
+        "{listed} of {model_obs} model observations mismatched"
+    );
+}
+
+fn frame_to_frame_rot_err_deg(
+    seq: &waymark::sequence::Sequence,
+    poses: &[(usize, waymark::geometry::Pose)],
+) -> f64 {
+    let mut worst = 0.0f64;
+    for w in poses.windows(2) {
+        let (f0, p0) = w[0];
+        let (f1, p1) = w[1];
+        let (g0, g1) = (seq.ground_truth[&f0], seq.ground_truth[&f1]);
+        let ours = p1.rotation * p0.rotation.inverse();
+        let theirs = g1.rotation * g0.rotation.inverse();
+        worst = worst.max(ours.angle_to(&theirs).to_degrees());
+    }
+    worst
+}
+
+/// The Model House: every frame solved from points (r_and_t) and from lines
+/// (r_and_t_mod), frame-to-frame rotation within 1 degree of the reference.
+#[test]
+fn model_house_is_solved_from_points_and_from_lines() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+    assert!(
+        data.is_dir(),
+        "the Model House is expected at {} (../shared beside the repository)",
+        data.display()
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("house");
+    waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
+    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    assert_eq!(seq.n_frames, 10);
+    for (variant, features, limit) in [
+        (Variant::RAndT, Features::Points, 0.05),
+        (Variant::RAndTMod, Features::Lines, 1.0),
+    ] {
+        let opts = RunOptions {
+            variants: vec![variant],
+            features,
+            ..RunOptions::default()
+        };
+        let all = run(&seq, &opts, &mut |_, _| {});
+        let poses: Vec<(usize, waymark::geometry::Pose)> = all[0]
+            .iter()
+            .filter_map(|r| r.result.as_ref().ok().map(|e| (r.frame, e.pose)))
+            .collect();
+        assert_eq!(
+            poses.len(),
+            10,
+            "{variant}: {:?}",
+            all[0]
+                .iter()
+                .filter_map(|r| r.result.as_ref().err())
+                .collect::<Vec<_>>()
+        );
+        let worst = frame_to_frame_rot_err_deg(&seq, &poses);
+        assert!(
+            worst < limit,
+            "{variant}: frame-to-frame rotation error {worst} deg"
+        );
+    }
+}
