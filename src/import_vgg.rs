@@ -19,6 +19,19 @@ use rand::SeedableRng;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// Rows of whitespace-separated numbers, each with at least `min` of them.
+fn numbers_at_least(path: &Path, min: usize) -> Result<Vec<Vec<f64>>, String> {
+    let rows = numbers(path)?;
+    if let Some((i, _)) = rows.iter().enumerate().find(|(_, r)| r.len() < min) {
+        return Err(format!(
+            "{}: row {}: at least {min} numbers are expected",
+            path.display(),
+            i + 1
+        ));
+    }
+    Ok(rows)
+}
+
 fn numbers(path: &Path) -> Result<Vec<Vec<f64>>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     text.lines()
@@ -149,14 +162,15 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
         cameras.insert(f, k);
         ground_truth.insert(f, pose);
     }
-    let pts3: Vec<Vec3> = numbers(&dir.join("3D").join(find_name(dir, "3D", ".p3d")?))?
+    let pts3: Vec<Vec3> = numbers_at_least(&dir.join("3D").join(find_name(dir, "3D", ".p3d")?), 3)?
         .iter()
         .map(|r| mirror(r))
         .collect();
-    let lines3: Vec<(Vec3, Vec3)> = numbers(&dir.join("3D").join(find_name(dir, "3D", ".l3d")?))?
-        .iter()
-        .map(|r| (mirror(&r[0..3]), mirror(&r[3..6])))
-        .collect();
+    let lines3: Vec<(Vec3, Vec3)> =
+        numbers_at_least(&dir.join("3D").join(find_name(dir, "3D", ".l3d")?), 6)?
+            .iter()
+            .map(|r| (mirror(&r[0..3]), mirror(&r[3..6])))
+            .collect();
     let corner_files = find("correspondences", ".corners")?;
     let line_files = find("correspondences", ".lines")?;
     let corners: Vec<Vec<Vec<f64>>> = corner_files

@@ -286,7 +286,8 @@ fn box_scene(frames: usize, seed: u64) -> Scene {
     }
     // 26 marks on the top and the four sides, so that 30 points in all
     let mut rng = StdRng::seed_from_u64(seed ^ 0xb0c5);
-    let faces = [(nz, 6), (-ny, 6), (nx, 5), (ny, 5), (-nx, 4)];
+    // most marks on the three faces the camera sees (top, front, right), as in Fig. 4.2
+    let faces = [(nz, 8), (-ny, 8), (nx, 6), (ny, 2), (-nx, 2)];
     for (n, count) in faces {
         for _ in 0..count {
             let (u, v) = (rng.gen_range(-0.8..0.8), rng.gen_range(0.15..0.85));
