@@ -51,6 +51,15 @@ fn problem(seed: u64, n_points: usize, n_lines: usize) -> (PoseProblem, Pose) {
     (p, truth)
 }
 
+/// Gives a fraction of the lines another line's segment (a mismatch).
+fn mismatch_lines(p: &mut PoseProblem, frac: f64) {
+    let n = (p.lines.len() as f64 * frac) as usize;
+    let segs: Vec<Segment> = p.lines[..n].iter().map(|l| l.segment).collect();
+    for i in 0..n {
+        p.lines[i].segment = segs[(i + 1) % n];
+    }
+}
+
 fn start(truth: &Pose) -> Pose {
     let a = Vec3::new(1.0, -2.0, 0.5).normalize() * 10f64.to_radians();
     let c = Vec3::new(0.3, 1.0, -0.6).normalize() * 0.8;
@@ -75,6 +84,38 @@ fn bench(c: &mut Criterion) {
             estimate_pose_without_initial(black_box(&pts), &SamplingOptions::default(), &opts)
                 .unwrap()
         })
+    });
+    // the robust-pose issue's goals: 20 lines, 500 subsets (LMedS draws all
+    // 500); 200 points with 40 % mismatched (MSAC stops when it may)
+    let (mut lines, truth) = problem(4, 0, 20);
+    mismatch_lines(&mut lines, 0.3);
+    let s = start(&truth);
+    let robust = RobustOptions::default();
+    c.bench_function(
+        "med_r_and_t_mod 20 lines (30 % mismatched), 500 subsets",
+        |b| {
+            b.iter(|| {
+                estimate(
+                    black_box(&lines),
+                    Variant::MedRAndTMod,
+                    &s,
+                    None,
+                    &opts,
+                    &robust,
+                )
+                .unwrap()
+            })
+        },
+    );
+    let (mut pts, truth) = problem(5, 200, 0);
+    let n_out = 80;
+    let uvs: Vec<Vec2> = pts.points[..n_out].iter().map(|p| p.uv).collect();
+    for i in 0..n_out {
+        pts.points[i].uv = uvs[(i + 1) % n_out];
+    }
+    let s = start(&truth);
+    c.bench_function("msac 200 points (40 % mismatched)", |b| {
+        b.iter(|| estimate(black_box(&pts), Variant::Msac, &s, None, &opts, &robust).unwrap())
     });
 }
 

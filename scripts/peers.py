@@ -20,6 +20,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 import tomllib
 
 import cv2
@@ -32,7 +33,9 @@ ap = argparse.ArgumentParser()
 ap.add_argument("seq")
 ap.add_argument("--variant", default="r_and_t_mod")
 ap.add_argument("--features", default="both", choices=["points", "lines", "both"])
-ap.add_argument("--threshold-px", type=float, default=4.0, help="PoseLib's RANSAC threshold (no outliers expected)")
+ap.add_argument("--threshold-px", type=float, default=4.0, help="the peers' RANSAC inlier threshold, pixels")
+ap.add_argument("--robust", action="store_true",
+                help="the sequence has mismatches: OpenCV's solvePnPRansac and PoseLib's RANSAC with its robust loss")
 a = ap.parse_args()
 
 cfg = tomllib.load(open(os.path.join(a.seq, "sequence.toml"), "rb"))
@@ -74,7 +77,9 @@ with tempfile.TemporaryDirectory() as tmp:
                    check=True, capture_output=True)
     ours = {p["frame"]: p for p in json.load(open(os.path.join(tmp, "poses.json")))}
 
-res = {"waymark " + a.variant: {}, "OpenCV solvePnP": {}, "PoseLib": {}}
+OCV = "OpenCV solvePnPRansac" if a.robust else "OpenCV solvePnP"
+res = {"waymark " + a.variant: {}, OCV: {}, "PoseLib": {}}
+times = {k: [] for k in res}
 for f in sorted(gt):
     k = K.get(f, K_default)
     k0 = k.copy()
@@ -98,17 +103,25 @@ for f in sorted(gt):
     o = ours.get(f)
     if o and o["status"] == "ok":
         res["waymark " + a.variant][f] = (quat_to_mat(np.array(o["q"])), np.array(o["center"]))
+        times["waymark " + a.variant].append(o["time_ms"])
     if len(p2) >= 4 and not l2a:
-        ok, rv, tv = cv2.solvePnP(np.array(p3), np.array(p2), k0, None, flags=cv2.SOLVEPNP_EPNP)
-        if ok:
-            ok, rv, tv = cv2.solvePnP(np.array(p3), np.array(p2), k0, None, rv, tv, True, cv2.SOLVEPNP_ITERATIVE)
+        t0 = time.perf_counter()
+        if a.robust:
+            ok, rv, tv, _ = cv2.solvePnPRansac(np.array(p3), np.array(p2), k0, None, reprojectionError=a.threshold_px,
+                                               iterationsCount=500, confidence=0.99)
+        else:
+            ok, rv, tv = cv2.solvePnP(np.array(p3), np.array(p2), k0, None, flags=cv2.SOLVEPNP_EPNP)
+            if ok:
+                ok, rv, tv = cv2.solvePnP(np.array(p3), np.array(p2), k0, None, rv, tv, True, cv2.SOLVEPNP_ITERATIVE)
+        times[OCV].append((time.perf_counter() - t0) * 1e3)
         if ok:
             R = cv2.Rodrigues(rv)[0]
-            res["OpenCV solvePnP"][f] = (R, -R.T @ tv.ravel())
+            res[OCV][f] = (R, -R.T @ tv.ravel())
     camd = {"model": "PINHOLE", "width": int(cam["width"]), "height": int(cam["height"]),
             "params": [k0[0, 0], k0[1, 1], k0[0, 2], k0[1, 2]]}
     ransac = {"max_reproj_error": a.threshold_px, "max_epipolar_error": a.threshold_px}
-    bundle = {"loss_type": "TRIVIAL"}
+    bundle = {} if a.robust else {"loss_type": "TRIVIAL"}
+    t0 = time.perf_counter()
     try:
         if l2a:
             z2, z3 = np.zeros((0, 2)), np.zeros((0, 3))
@@ -118,12 +131,13 @@ for f in sorted(gt):
         else:
             pose, info = poselib.estimate_absolute_pose(np.array(p2), np.array(p3), camd, ransac, bundle)
         res["PoseLib"][f] = (pose.R, pose.center())
+        times["PoseLib"].append((time.perf_counter() - t0) * 1e3)
     except Exception as e:  # a frame a peer cannot do is left out for that peer
         print(f"frame {f}: PoseLib: {e}", file=sys.stderr)
 
 frames = sorted(gt)
 print(f"{a.seq}: {len(frames)} frames, waymark {a.variant} with {a.features}")
-print(f"{'method':<22} {'solved':>7} {'ctr_med':>10} {'ctr_max':>10} {'f2f_rot_med':>12} {'f2f_rot_max':>12}")
+print(f"{'method':<22} {'solved':>7} {'ctr_med':>10} {'ctr_max':>10} {'f2f_rot_med':>12} {'f2f_rot_max':>12} {'ms/frame':>9}")
 summary = {}
 for name, poses in res.items():
     if not poses:
@@ -137,11 +151,12 @@ for name, poses in res.items():
             f2f.append(angle_deg(ours_rel, ref_rel))
     summary[name] = poses
     print(f"{name:<22} {len(poses):>3}/{len(frames):<3} {np.median(ce):>10.5f} {np.max(ce):>10.5f} "
-          f"{(np.median(f2f) if f2f else float('nan')):>12.5f} {(np.max(f2f) if f2f else float('nan')):>12.5f}")
+          f"{(np.median(f2f) if f2f else float('nan')):>12.5f} {(np.max(f2f) if f2f else float('nan')):>12.5f} "
+          f"{(np.median(times[name]) if times[name] else float('nan')):>9.3f}")
 mine = res["waymark " + a.variant]
 ratios = []
 for f in mine:
-    peers = [np.linalg.norm(res[p][f][1] - gt[f][1]) for p in ["OpenCV solvePnP", "PoseLib"] if f in res[p]]
+    peers = [np.linalg.norm(res[p][f][1] - gt[f][1]) for p in [OCV, "PoseLib"] if f in res[p]]
     if peers:
         ratios.append(np.linalg.norm(mine[f][1] - gt[f][1]) / max(min(peers), 1e-12))
 if ratios:

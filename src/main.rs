@@ -114,6 +114,14 @@ enum Command {
     },
 }
 
+/// `println!` that is quiet when stdout has gone away (`waymark ... | head`).
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
@@ -133,7 +141,10 @@ fn run(cli: Cli) -> Result<(), String> {
             csv,
         } => {
             let report = waymark::experiments::run(&name, trials, seed)?;
-            print!("{}", report.table);
+            {
+                use std::io::Write as _;
+                let _ = write!(std::io::stdout(), "{}", report.table);
+            }
             if let Some(path) = csv {
                 problem_io::write_atomic(&path, report.csv.as_bytes())?;
                 eprintln!("wrote {}", path.display());
@@ -168,12 +179,12 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             let text = serde_json::to_string_pretty(&serde_json::json!({ "results": out }))
                 .map_err(|e| e.to_string())?;
-            println!("{text}");
+            out!("{text}");
             Ok(())
         }
         Command::Project { file } => {
             let uv = problem_io::project(&file)?;
-            println!("{}", serde_json::json!({ "uv": uv }));
+            out!("{}", serde_json::json!({ "uv": uv }));
             Ok(())
         }
         Command::Run {
@@ -304,13 +315,13 @@ fn run_sequence(
     }
     let write_ms = t_write.elapsed().as_secs_f64() * 1e3;
     let solve_ms: f64 = all.iter().flatten().map(|r| r.time_ms).sum();
-    println!(
+    out!(
         "{} frames of {} ({})",
         seq.n_frames,
         seq.name,
         seq_dir.display()
     );
-    println!(
+    out!(
         "{:<14} {:>7} {:>12} {:>12} {:>12} {:>12} {:>8} {:>9} {:>10}",
         "variant",
         "solved",
@@ -328,7 +339,7 @@ fn run_sequence(
     };
     for v in &all {
         let s = waymark::pipeline::summarize(&seq, v);
-        println!(
+        out!(
             "{:<14} {:>3}/{:<3} {:>12} {:>12} {:>12} {:>12} {:>8.1} {:>9.3} {:>10.2}",
             s.variant.name(),
             s.solved,
@@ -342,6 +353,6 @@ fn run_sequence(
             s.total_time_ms
         );
     }
-    println!("time: reading {read_ms:.1} ms, solving {solve_ms:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms");
+    out!("time: reading {read_ms:.1} ms, solving {solve_ms:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms");
     Ok(())
 }

@@ -318,7 +318,7 @@ pub fn summarize(seq: &Sequence, results: &[FrameResult]) -> Summary {
         mean_inliers: if ok.is_empty() {
             0.0
         } else {
-            ok.iter().map(|(r, _)| r.n_obs() as f64).sum::<f64>() / ok.len() as f64
+            ok.iter().map(|(_, e)| e.n_inliers() as f64).sum::<f64>() / ok.len() as f64
         },
         mean_time_ms: if results.is_empty() {
             0.0

@@ -26,6 +26,8 @@ pub mod class {
     pub const OUTLIER: u16 = 1;
     pub const PROJECTED: u16 = 2;
     pub const RESIDUAL: u16 = 3;
+    pub const UNMODELED: u16 = 4;
+    pub const HIGH_LEVERAGE: u16 = 5;
     pub const MODEL: u16 = 10;
     pub const REFINED: u16 = 11;
     pub const NEW: u16 = 12;
@@ -135,6 +137,16 @@ impl Recorder {
                 Rgba32::from_rgb(80, 200, 255),
             ),
             (class::RESIDUAL, "residual", Rgba32::from_rgb(255, 170, 0)),
+            (
+                class::UNMODELED,
+                "unmodeled track",
+                Rgba32::from_rgb(150, 150, 150),
+            ),
+            (
+                class::HIGH_LEVERAGE,
+                "high leverage",
+                Rgba32::from_rgb(200, 90, 255),
+            ),
             (class::MODEL, "model", Rgba32::from_rgb(220, 220, 220)),
             (class::REFINED, "refined", Rgba32::from_rgb(90, 140, 255)),
             (class::NEW, "new", Rgba32::from_rgb(60, 220, 90)),
@@ -303,8 +315,8 @@ impl Recorder {
                     .map_err(err)?;
                     let scal = [
                         ("rms_px", e.rms_px),
-                        ("inliers", r.n_obs() as f64),
-                        ("outliers", 0.0),
+                        ("inliers", e.n_inliers() as f64),
+                        ("outliers", (r.n_obs() - e.n_inliers()) as f64),
                         ("iterations", e.iterations as f64),
                         ("center_sigma", cc.trace().sqrt()),
                     ];
@@ -343,38 +355,71 @@ impl Recorder {
         Ok(())
     }
 
+    /// The frame's observations, classed as inlier, outlier, high-leverage
+    /// or unmodeled; the label carries the id, and for a solved frame the
+    /// residual (px) and the final weight.
     fn log_observed(&self, seq: &Sequence, r: &FrameResult, cam: &str) -> Result<(), String> {
-        let (mut pts, mut plab) = (Vec::new(), Vec::new());
-        let (mut segs, mut slab) = (Vec::new(), Vec::new());
-        for o in seq.frame_observations(r.frame) {
+        let base = seq.observations.partition_point(|o| o.frame < r.frame);
+        let est = r.result.as_ref().ok();
+        let mut report = std::collections::HashMap::new();
+        for (pi, &si) in r.obs_index.iter().enumerate() {
+            report.insert(si, pi);
+        }
+        let (mut pts, mut pc, mut pl) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut segs, mut sc, mut sl) = (Vec::new(), Vec::new(), Vec::new());
+        for (k, o) in seq.frame_observations(r.frame).iter().enumerate() {
+            let (cls, label) = match report.get(&(base + k)) {
+                None => (class::UNMODELED, o.id.clone()),
+                Some(&pi) => match est.map(|e| &e.observations[pi]) {
+                    None => (class::INLIER, o.id.clone()),
+                    Some(rep) => {
+                        let cls = if !rep.inlier {
+                            class::OUTLIER
+                        } else if rep.high_leverage {
+                            class::HIGH_LEVERAGE
+                        } else {
+                            class::INLIER
+                        };
+                        let res = if rep.residual_px.is_finite() {
+                            format!("{:.2}", rep.residual_px)
+                        } else {
+                            "behind".into()
+                        };
+                        (
+                            cls,
+                            format!("{} r={res}px w={:.2} h={:.2}", o.id, rep.weight, rep.hat),
+                        )
+                    }
+                },
+            };
             match &o.measurement {
                 Measurement::Point(uv) => {
                     pts.push(v2(uv));
-                    plab.push(o.id.clone());
+                    pc.push(cls);
+                    pl.push(label);
                 }
                 Measurement::Line(s) => {
                     segs.push(vec![v2(&s.a), v2(&s.b)]);
-                    slab.push(o.id.clone());
+                    sc.push(cls);
+                    sl.push(label);
                 }
             }
         }
-        let n = pts.len();
         self.rec
             .log(
                 format!("{cam}/observed/points"),
                 &rerun::Points2D::new(pts)
-                    .with_labels(plab)
-                    .with_class_ids(vec![class::INLIER; n])
+                    .with_labels(pl)
+                    .with_class_ids(pc)
                     .with_show_labels(false),
             )
             .map_err(err)?;
-        let n = segs.len();
         self.rec
             .log(
                 format!("{cam}/observed/lines"),
                 &rerun::LineStrips2D::new(segs)
-                    .with_labels(slab)
-                    .with_class_ids(vec![class::INLIER; n])
+                    .with_labels(sl)
+                    .with_class_ids(sc)
                     .with_show_labels(false),
             )
             .map_err(err)?;

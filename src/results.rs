@@ -12,6 +12,19 @@ use std::path::Path;
 pub fn pose_record(r: &FrameResult) -> Value {
     match &r.result {
         Ok(e) => {
+            let outliers: Vec<&str> = e
+                .observations
+                .iter()
+                .enumerate()
+                .filter(|(_, o)| !o.inlier)
+                .map(|(i, _)| r.problem.obs_id(i))
+                .collect();
+            let leverage: serde_json::Map<String, Value> = e
+                .observations
+                .iter()
+                .enumerate()
+                .map(|(i, o)| (r.problem.obs_id(i).to_string(), json!(o.hat)))
+                .collect();
             let q = e.pose.rotation.quaternion();
             let t = e.pose.translation;
             let c = e.pose.center();
@@ -19,15 +32,15 @@ pub fn pose_record(r: &FrameResult) -> Value {
                 "frame": r.frame, "variant": r.variant.name(), "status": "ok",
                 "q": [q.w, q.i, q.j, q.k], "t": [t.x, t.y, t.z], "center": [c.x, c.y, c.z],
                 "cov": e.covariance.transpose().iter().copied().collect::<Vec<f64>>(),
-                "rms_px": e.rms_px, "n_obs": r.n_obs(), "n_inliers": r.n_obs(), "outliers": Vec::<String>::new(),
-                "iterations": e.iterations, "time_ms": r.time_ms,
+                "rms_px": e.rms_px, "n_obs": r.n_obs(), "n_inliers": e.n_inliers(), "outliers": outliers,
+                "leverage": leverage, "iterations": e.iterations, "time_ms": r.time_ms,
             })
         }
         Err(why) => json!({
             "frame": r.frame, "variant": r.variant.name(), "status": format!("failed: {why}"),
             "q": null, "t": null, "center": null, "cov": null, "rms_px": null,
             "n_obs": r.n_obs(), "n_inliers": 0, "outliers": Vec::<String>::new(),
-            "iterations": null, "time_ms": r.time_ms,
+            "leverage": {}, "iterations": null, "time_ms": r.time_ms,
         }),
     }
 }

@@ -294,3 +294,92 @@ fn model_house_is_solved_from_points_and_from_lines() {
         );
     }
 }
+
+/// With 30 % mismatches, the consensus variants solve every frame of the
+/// hallway and outdoor sequences and flag the mismatches that
+/// ground_truth_outliers.csv lists with precision and recall of at least 0.9.
+#[test]
+fn robust_variants_solve_sequences_with_mismatches() {
+    for (name, seed) in [("hallway", 5), ("outdoor", 6)] {
+        let opts = SynthOptions {
+            outliers: 0.3,
+            seed,
+            ..SynthOptions::default()
+        };
+        let (tmp, dir) = synth_dir(name, &opts);
+        let res = tmp.path().join("res");
+        let out = waymark(&[
+            "run",
+            dir.to_str().unwrap(),
+            "--variants",
+            "med_r_and_t_mod,msac_mod,r_and_t_mod",
+            "--results",
+            res.to_str().unwrap(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let poses: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap())
+                .unwrap();
+        let truth: std::collections::HashSet<(u64, String)> =
+            std::fs::read_to_string(dir.join("ground_truth_outliers.csv"))
+                .unwrap()
+                .lines()
+                .skip(1)
+                .map(|l| {
+                    let f: Vec<&str> = l.split(',').collect();
+                    (f[0].parse().unwrap(), f[2].to_string())
+                })
+                .collect();
+        let seq = waymark::sequence::read_sequence(&dir).unwrap();
+        let depth = mean_depth(&seq);
+        for v in ["med_r_and_t_mod", "msac_mod"] {
+            let (mut tp, mut fp, mut fn_) = (0, 0, 0);
+            for p in poses
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|p| p["variant"] == v)
+            {
+                assert_eq!(p["status"], "ok", "{name} {v}: {p}");
+                let f = p["frame"].as_u64().unwrap();
+                let found: std::collections::HashSet<(u64, String)> = p["outliers"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|i| (f, i.as_str().unwrap().to_string()))
+                    .collect();
+                let here: std::collections::HashSet<&(u64, String)> =
+                    truth.iter().filter(|t| t.0 == f).collect();
+                tp += found.iter().filter(|x| here.contains(x)).count();
+                fp += found.iter().filter(|x| !here.contains(x)).count();
+                fn_ += here.iter().filter(|x| !found.contains(**x)).count();
+                assert!(
+                    p["leverage"].as_object().unwrap().len()
+                        == p["n_obs"].as_u64().unwrap() as usize
+                );
+                let c: Vec<f64> = p["center"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect();
+                let gt = seq.ground_truth[&(f as usize)].center();
+                let err =
+                    ((c[0] - gt.x).powi(2) + (c[1] - gt.y).powi(2) + (c[2] - gt.z).powi(2)).sqrt();
+                assert!(
+                    err < 0.01 * depth,
+                    "{name} {v} frame {f}: center error {err}"
+                );
+            }
+            let (prec, rec) = (tp as f64 / (tp + fp) as f64, tp as f64 / (tp + fn_) as f64);
+            assert!(
+                prec >= 0.9 && rec >= 0.9,
+                "{name} {v}: precision {prec}, recall {rec}"
+            );
+        }
+    }
+}

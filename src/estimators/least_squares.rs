@@ -8,7 +8,8 @@ use crate::geometry::{Mat6, Pose, Segment};
 use std::fmt;
 use std::str::FromStr;
 
-/// The estimators of section 2.4, named as in the thesis.
+/// The estimators of chapters 2 and 3, named as in the thesis (and the
+/// modern consensus baseline `msac*`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Variant {
     /// Rotation from E_R (eq. 2.30), then translation from E_1 (eq. 2.31).
@@ -19,14 +20,54 @@ pub enum Variant {
     RAndTImg,
     /// Lines by E_3 (eq. 2.33): image end points to the infinite projected model line.
     RAndTMod,
+    /// Tukey's biweight (eqs. 3.4, 3.7) by IRLS on E_2 (section 3.3.1).
+    TukWts,
+    /// Tukey's biweight on E_3.
+    TukeyMod,
+    /// Huber's minimax (eq. 3.3) on E_2.
+    HuberImg,
+    /// Huber's minimax on E_3.
+    HuberMod,
+    /// Least median of squares (section 3.4) over E_p1 (points).
+    MedRAndT,
+    /// Least median of squares over E_2 (eq. 3.11).
+    MedRAndTImg,
+    /// Least median of squares over E_3 (eq. 3.14).
+    MedRAndTMod,
+    /// MSAC with local optimization over E_p1, as PoseLib and COLMAP do.
+    Msac,
+    /// MSAC over E_2.
+    MsacImg,
+    /// MSAC over E_3.
+    MsacMod,
+}
+
+/// How a variant treats outliers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    LeastSquares,
+    /// Iteratively reweighted least squares with this loss.
+    MEstimator(super::robust::LossKind),
+    LeastMedian,
+    Msac,
 }
 
 impl Variant {
-    pub const ALL: [Variant; 4] = [
+    pub const ALL: [Variant; 14] = [
         Variant::RThenT,
         Variant::RAndT,
         Variant::RAndTImg,
         Variant::RAndTMod,
+        Variant::TukWts,
+        Variant::TukeyMod,
+        Variant::HuberImg,
+        Variant::HuberMod,
+        Variant::MedRAndT,
+        Variant::MedRAndTImg,
+        Variant::MedRAndTMod,
+        Variant::Msac,
+        Variant::MsacImg,
+        Variant::MsacMod,
     ];
 
     pub fn name(self) -> &'static str {
@@ -35,16 +76,49 @@ impl Variant {
             Variant::RAndT => "r_and_t",
             Variant::RAndTImg => "r_and_t_img",
             Variant::RAndTMod => "r_and_t_mod",
+            Variant::TukWts => "tuk_wts",
+            Variant::TukeyMod => "tukey_mod",
+            Variant::HuberImg => "huber_img",
+            Variant::HuberMod => "huber_mod",
+            Variant::MedRAndT => "med_r_and_t",
+            Variant::MedRAndTImg => "med_r_and_t_img",
+            Variant::MedRAndTMod => "med_r_and_t_mod",
+            Variant::Msac => "msac",
+            Variant::MsacImg => "msac_img",
+            Variant::MsacMod => "msac_mod",
+        }
+    }
+
+    /// The least-squares variant whose error models this one uses.
+    pub fn base(self) -> Variant {
+        use Variant::*;
+        match self {
+            RThenT | RAndT | RAndTImg | RAndTMod => self,
+            TukWts | HuberImg | MedRAndTImg | MsacImg => RAndTImg,
+            TukeyMod | HuberMod | MedRAndTMod | MsacMod => RAndTMod,
+            MedRAndT | Msac => RAndT,
+        }
+    }
+
+    pub fn method(self) -> Method {
+        use super::robust::LossKind;
+        use Variant::*;
+        match self {
+            RThenT | RAndT | RAndTImg | RAndTMod => Method::LeastSquares,
+            TukWts | TukeyMod => Method::MEstimator(LossKind::Tukey),
+            HuberImg | HuberMod => Method::MEstimator(LossKind::Huber),
+            MedRAndT | MedRAndTImg | MedRAndTMod => Method::LeastMedian,
+            Msac | MsacImg | MsacMod => Method::Msac,
         }
     }
 
     /// The error models of the joint solve (for `r_then_t`, of its covariance).
     pub fn models(self) -> (PointModel, LineModel) {
-        match self {
+        match self.base() {
             Variant::RThenT => (PointModel::E1, LineModel::E1),
             Variant::RAndT => (PointModel::Ep1, LineModel::E1),
             Variant::RAndTImg => (PointModel::Ep1, LineModel::E2),
-            Variant::RAndTMod => (PointModel::Ep1, LineModel::E3),
+            _ => (PointModel::Ep1, LineModel::E3),
         }
     }
 }
@@ -89,8 +163,32 @@ pub struct PoseEstimate {
     pub cost: f64,
     /// Per observation (points first, then lines), the image error in pixels.
     pub image_errors: Vec<f64>,
-    /// RMS of `image_errors`.
+    /// RMS of `image_errors` (over the inliers for a robust variant).
     pub rms_px: f64,
+    /// Per observation: residual, weight, inlier flag and leverage.
+    pub observations: Vec<ObsReport>,
+}
+
+/// What a fit says of one observation (points first, then lines).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObsReport {
+    /// Image error in pixels (as `PoseEstimate::image_errors`).
+    pub residual_px: f64,
+    /// Final weight: 1 in least squares, the loss's weight in an M-estimator,
+    /// 1 or 0 for the consensus methods.
+    pub weight: f64,
+    pub inlier: bool,
+    /// Diagonal of the hat matrix of the final fit (Appendix C): the largest
+    /// over the observation's rows, `w j (A + L^-1)^-1 j^T`, at nominal weight.
+    pub hat: f64,
+    /// `hat > 2p/n` (p = 6, n = the fit's residual rows), for inliers.
+    pub high_leverage: bool,
+}
+
+impl PoseEstimate {
+    pub fn n_inliers(&self) -> usize {
+        self.observations.iter().filter(|o| o.inlier).count()
+    }
 }
 
 /// Estimates the pose of one frame from `start` (and `prior`, when given).
@@ -101,8 +199,31 @@ pub fn estimate_pose(
     prior: Option<&Prior>,
     opts: &SolveOptions,
 ) -> Result<PoseEstimate, PoseError> {
+    estimate(
+        problem,
+        variant,
+        start,
+        prior,
+        opts,
+        &super::robust::RobustOptions::default(),
+    )
+}
+
+/// [`estimate_pose`] with the robust estimators' options.
+pub fn estimate(
+    problem: &PoseProblem,
+    variant: Variant,
+    start: &Pose,
+    prior: Option<&Prior>,
+    opts: &SolveOptions,
+    robust: &super::robust::RobustOptions,
+) -> Result<PoseEstimate, PoseError> {
     problem.check()?;
     opts.check().map_err(PoseError::InvalidInput)?;
+    if variant.method() != Method::LeastSquares {
+        robust.check().map_err(PoseError::InvalidInput)?;
+        return super::robust::estimate_robust(problem, variant, start, prior, opts, robust);
+    }
     let (pm, lm) = variant.models();
     let (pose, iterations, converged) = match variant {
         Variant::RThenT => r_then_t(problem, start, prior, opts)?,
@@ -112,7 +233,17 @@ pub fn estimate_pose(
             (sol.pose, sol.iterations, sol.converged)
         }
     };
-    finish(problem, variant, pose, start, prior, iterations, converged)
+    let n = problem.n_obs();
+    finish(
+        problem,
+        variant,
+        pose,
+        start,
+        prior,
+        iterations,
+        converged,
+        &vec![1.0; n],
+    )
 }
 
 /// Section 2.4.1: rotation alone from E_R, from the start rotation; then the
@@ -174,8 +305,11 @@ fn with_virtual_lines(problem: &PoseProblem) -> PoseProblem {
     out
 }
 
-/// Checks the final pose and attaches the covariance and image errors.
-fn finish(
+/// Checks the final pose and attaches the covariance, the image errors and
+/// the per-observation report. `weights` are the final observation weights
+/// (0 for an outlier); the covariance is that of the weighted fit.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish(
     problem: &PoseProblem,
     variant: Variant,
     pose: Pose,
@@ -183,21 +317,29 @@ fn finish(
     prior: Option<&Prior>,
     iterations: usize,
     converged: bool,
+    weights: &[f64],
 ) -> Result<PoseEstimate, PoseError> {
     let (pm, lm) = variant.models();
     // A 3D objective (E_1) is as happy with the mirror image behind the
     // camera as with the scene in front: reject that here.
+    let np = problem.points.len();
     let behind: Vec<String> = problem
         .points
         .iter()
-        .filter(|p| pose.transform(&p.xyz).z <= 0.0)
-        .map(|p| p.id.clone())
+        .enumerate()
+        .filter(|(i, p)| weights[*i] > 0.0 && pose.transform(&p.xyz).z <= 0.0)
+        .map(|(_, p)| p.id.clone())
         .chain(
             problem
                 .lines
                 .iter()
-                .filter(|l| pose.transform(&l.a).z <= 0.0 && pose.transform(&l.b).z <= 0.0)
-                .map(|l| l.id.clone()),
+                .enumerate()
+                .filter(|(i, l)| {
+                    weights[np + i] > 0.0
+                        && pose.transform(&l.a).z <= 0.0
+                        && pose.transform(&l.b).z <= 0.0
+                })
+                .map(|(_, l)| l.id.clone()),
         )
         .collect();
     if !behind.is_empty() {
@@ -226,14 +368,51 @@ fn finish(
     }
     let covariance = solver::covariance(&information)?;
     let errs = Objective::image_errors(problem, &pose);
+    // An outlier (weight 0) may lie behind the camera: its error is infinite
+    // here and `null` in the results; an observation the fit uses may not.
     let image_errors: Vec<f64> = errs.iter().map(|e| e.unwrap_or(f64::INFINITY)).collect();
-    if image_errors.iter().any(|e| !e.is_finite()) {
+    if image_errors
+        .iter()
+        .zip(weights)
+        .any(|(e, w)| *w > 0.0 && !e.is_finite())
+    {
         return Err(PoseError::NonFinite(
             "image errors at the final pose".into(),
         ));
     }
-    let rms_px =
-        (image_errors.iter().map(|e| e * e).sum::<f64>() / image_errors.len() as f64).sqrt();
+    let inl: Vec<f64> = image_errors
+        .iter()
+        .zip(weights)
+        .filter(|(_, w)| **w > 0.0)
+        .map(|(e, _)| *e)
+        .collect();
+    let rms_px = (inl.iter().map(|e| e * e).sum::<f64>() / inl.len().max(1) as f64).sqrt();
+    // Leverage (Appendix C): h = w j A^-1 j^T per row, at the nominal weight
+    // 1/sigma^2, so that an outlier shows the leverage it would have had.
+    let nominal = Objective::new(problem, pm, lm, &weights_from);
+    let (mut hat, mut one) = (vec![0.0f64; problem.n_obs()], Vec::new());
+    let (r, c) = (pose.matrix(), pose.center());
+    for (i, h) in hat.iter_mut().enumerate() {
+        one.clear();
+        if nominal.rows_of(i, &r, &c, &mut one).is_ok() {
+            for row in &one {
+                *h = h.max(row.w * (row.j * covariance * row.j.transpose())[(0, 0)]);
+            }
+        }
+    }
+    let n_rows = rows.len().max(1) as f64;
+    let observations = (0..problem.n_obs())
+        .map(|i| {
+            let inlier = weights[i] > 0.0;
+            ObsReport {
+                residual_px: image_errors[i],
+                weight: weights[i],
+                inlier,
+                hat: hat[i],
+                high_leverage: inlier && hat[i] > 2.0 * 6.0 / n_rows,
+            }
+        })
+        .collect();
     Ok(PoseEstimate {
         variant,
         pose,
@@ -244,5 +423,6 @@ fn finish(
         cost,
         image_errors,
         rms_px,
+        observations,
     })
 }

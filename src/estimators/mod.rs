@@ -7,11 +7,13 @@ pub mod error;
 pub mod least_squares;
 pub mod problem;
 pub mod residuals;
+pub mod robust;
 pub mod sampling;
 pub mod solver;
 
 pub use error::PoseError;
-pub use least_squares::{estimate_pose, PoseEstimate, Variant};
+pub use least_squares::{estimate, estimate_pose, ObsReport, PoseEstimate, Variant};
 pub use problem::{LineCorrespondence, PointCorrespondence, PoseProblem};
+pub use robust::RobustOptions;
 pub use sampling::{estimate_pose_without_initial, LocalMinimum, SamplingOptions, SamplingResult};
 pub use solver::{Prior, SolveOptions};

@@ -14,7 +14,7 @@
 
 use super::PoseProblem;
 use crate::geometry::{skew, Mat3, Pose, Vec2, Vec3, Vec6};
-use nalgebra::{Matrix3x6, RowVector3, RowVector6};
+use nalgebra::{Matrix3x6, RowVector6};
 
 /// One linearized scalar residual with its weight and the observation it belongs to.
 #[derive(Clone, Copy, Debug)]
@@ -113,34 +113,122 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// All residual rows at `pose`, into `rows` (cleared first).
+    /// All residual rows at `pose`, into `rows` (cleared first); observations
+    /// with weight 0 are left out.
     pub fn linearize(&self, pose: &Pose, rows: &mut Vec<Row>) -> Result<(), Behind> {
         rows.clear();
+        let r = pose.matrix();
+        let c = pose.center();
+        for i in 0..self.problem.n_obs() {
+            let ow = self.obs_weights[i];
+            if ow != 0.0 {
+                self.linearize_obs(i, ow, &r, &c, rows)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Per observation, the RMS of its rows' residuals over their sigmas
+    /// (about 1 for an inlier), at weight 1 whatever `obs_weights` says;
+    /// infinity where the landmark is behind the camera. The robust
+    /// estimators score poses by this, so it computes residuals only: the
+    /// same numbers as the rows of [`Objective::linearize`] without their Jacobians.
+    pub fn normalized_errors(&self, pose: &Pose, _rows: &mut Vec<Row>, out: &mut Vec<f64>) {
+        out.clear();
         let k = &self.problem.camera;
         let r = pose.matrix();
         let c = pose.center();
+        let kit = k.k_inv().transpose();
+        let inf = f64::INFINITY;
+        for p in &self.problem.points {
+            let pc = r * (p.xyz - c);
+            let e = match self.points {
+                PointModel::Ep1 => k
+                    .project(&pc)
+                    .map(|uv| (uv - p.uv).norm() / (2f64.sqrt() * p.sigma))
+                    .unwrap_or(inf),
+                PointModel::E1 => {
+                    let i = out.len();
+                    let w = self.e1_point_weights[i];
+                    let [n1, n2] = pixel_planes(k, &p.uv);
+                    (w * (n1.dot(&pc).powi(2) + n2.dot(&pc).powi(2)) / 2.0).sqrt()
+                }
+            };
+            out.push(e);
+        }
+        for (li, l) in self.problem.lines.iter().enumerate() {
+            let (line, n) = &self.image_lines[li];
+            let (pa, pb) = (r * (l.a - c), r * (l.b - c));
+            let e = match self.lines {
+                LineModel::ER => {
+                    let f = k.focal();
+                    (n.dot(&(r * (l.b - l.a).normalize())) * f / l.sigma).abs()
+                }
+                LineModel::E1 => {
+                    let w = &self.e1_weights[li];
+                    ((w[0] * n.dot(&pa).powi(2) + w[1] * n.dot(&pb).powi(2)) / 2.0).sqrt()
+                }
+                LineModel::E2 => match (k.project(&pa), k.project(&pb)) {
+                    (Some(ua), Some(ub)) => {
+                        ((line.distance(&ua).powi(2) + line.distance(&ub).powi(2)) / 2.0).sqrt()
+                            / l.sigma
+                    }
+                    _ => inf,
+                },
+                LineModel::E3 => {
+                    let m = kit * pa.cross(&pb);
+                    let s = (m.x * m.x + m.y * m.y).sqrt();
+                    if (pa.z <= 0.0 && pb.z <= 0.0) || s.is_nan() || s <= 1e-300 {
+                        inf
+                    } else {
+                        let d = |q: &Vec2| (m.x * q.x + m.y * q.y + m.z) / s;
+                        ((d(&l.segment.a).powi(2) + d(&l.segment.b).powi(2)) / 2.0).sqrt() / l.sigma
+                    }
+                }
+            };
+            out.push(if e.is_finite() { e } else { inf });
+        }
+    }
+
+    /// The rows of observation `i` at its nominal weight, appended to `rows`.
+    pub fn rows_of(&self, i: usize, r: &Mat3, c: &Vec3, rows: &mut Vec<Row>) -> Result<(), Behind> {
+        self.linearize_obs(i, 1.0, r, c, rows)
+    }
+
+    /// The rows of observation `i` at weight factor `ow`, appended to `rows`.
+    /// Each row's Jacobian is its gradient `g` with respect to the camera-
+    /// frame point chained through `[R [u]x | -R]` ([`chain`]): no 3x6
+    /// matrices are formed.
+    fn linearize_obs(
+        &self,
+        i: usize,
+        ow: f64,
+        r: &Mat3,
+        c: &Vec3,
+        rows: &mut Vec<Row>,
+    ) -> Result<(), Behind> {
+        let k = &self.problem.camera;
         let np = self.problem.points.len();
-        for (i, p) in self.problem.points.iter().enumerate() {
-            let ow = self.obs_weights[i];
-            if ow == 0.0 {
-                continue;
-            }
-            let (pc, jpc) = point_jacobian(&r, &c, &p.xyz);
+        if i < np {
+            let p = &self.problem.points[i];
+            let u = p.xyz - c;
+            let pc = r * u;
             match self.points {
                 PointModel::Ep1 => {
                     let (uv, jp) = k.project_with_jacobian(&pc).ok_or(Behind { obs: i })?;
-                    let j = jp * jpc;
                     let w = ow / (p.sigma * p.sigma);
                     let d = uv - p.uv;
+                    let gx = Vec3::new(jp[(0, 0)], jp[(0, 1)], jp[(0, 2)]);
+                    let gy = Vec3::new(jp[(1, 0)], jp[(1, 1)], jp[(1, 2)]);
                     rows.push(Row {
                         r: d.x,
-                        j: j.row(0).into(),
+                        j: chain(r, &u, &gx),
                         w,
                         obs: i,
                     });
                     rows.push(Row {
                         r: d.y,
-                        j: j.row(1).into(),
+                        j: chain(r, &u, &gy),
                         w,
                         obs: i,
                     });
@@ -150,94 +238,96 @@ impl<'a> Objective<'a> {
                     for n in pixel_planes(k, &p.uv) {
                         rows.push(Row {
                             r: n.dot(&pc),
-                            j: n.transpose() * jpc,
+                            j: chain(r, &u, &n),
                             w,
                             obs: i,
                         });
                     }
                 }
             }
+            return Ok(());
         }
-        for (li, l) in self.problem.lines.iter().enumerate() {
-            let obs = np + li;
-            let ow = self.obs_weights[obs];
-            if ow == 0.0 {
-                continue;
+        let li = i - np;
+        let obs = i;
+        let l = &self.problem.lines[li];
+        let (line, n) = &self.image_lines[li];
+        let w_img = ow / (l.sigma * l.sigma);
+        match self.lines {
+            LineModel::ER => {
+                // eq. 2.30; d(R d)/d(dphi) = R [d]x (see Pose::perturbed)
+                let d = (l.b - l.a).normalize();
+                let rd = r * d;
+                let rn = r.transpose() * n;
+                let jphi = rn.cross(&d);
+                let f = k.focal();
+                let w = ow * (f * f) / (l.sigma * l.sigma);
+                let j = RowVector6::new(jphi[0], jphi[1], jphi[2], 0.0, 0.0, 0.0);
+                rows.push(Row {
+                    r: n.dot(&rd),
+                    j,
+                    w,
+                    obs,
+                });
             }
-            let (line, n) = &self.image_lines[li];
-            let w_img = ow / (l.sigma * l.sigma);
-            match self.lines {
-                LineModel::ER => {
-                    // eq. 2.30; d(R d)/d(dphi) = R [d]x (see Pose::perturbed)
-                    let d = (l.b - l.a).normalize();
-                    let rd = r * d;
-                    let jphi = n.transpose() * r * skew(&d);
-                    let f = k.focal();
-                    let w = ow * (f * f) / (l.sigma * l.sigma);
-                    let j = RowVector6::new(jphi[0], jphi[1], jphi[2], 0.0, 0.0, 0.0);
+            LineModel::E1 => {
+                // eq. 2.31, one row per model end point
+                for (e, p) in [&l.a, &l.b].into_iter().enumerate() {
+                    let u = p - c;
+                    let w = ow * self.e1_weights[li][e];
                     rows.push(Row {
-                        r: n.dot(&rd),
-                        j,
+                        r: n.dot(&(r * u)),
+                        j: chain(r, &u, n),
                         w,
                         obs,
                     });
                 }
-                LineModel::E1 => {
-                    // eq. 2.31, one row per model end point
-                    for (e, p) in [&l.a, &l.b].into_iter().enumerate() {
-                        let (pc, jpc) = point_jacobian(&r, &c, p);
-                        let w = ow * self.e1_weights[li][e];
-                        rows.push(Row {
-                            r: n.dot(&pc),
-                            j: n.transpose() * jpc,
-                            w,
-                            obs,
-                        });
-                    }
+            }
+            LineModel::E2 => {
+                // eq. 2.32: projected model end point to the infinite image line
+                for p in [&l.a, &l.b] {
+                    let u = p - c;
+                    let (uv, jp) = k.project_with_jacobian(&(r * u)).ok_or(Behind { obs })?;
+                    let g = Vec3::new(
+                        line.l.x * jp[(0, 0)] + line.l.y * jp[(1, 0)],
+                        line.l.x * jp[(0, 1)] + line.l.y * jp[(1, 1)],
+                        line.l.x * jp[(0, 2)] + line.l.y * jp[(1, 2)],
+                    );
+                    rows.push(Row {
+                        r: line.distance(&uv),
+                        j: chain(r, &u, &g),
+                        w: w_img,
+                        obs,
+                    });
                 }
-                LineModel::E2 => {
-                    // eq. 2.32: projected model end point to the infinite image line
-                    let lrow = RowVector3::new(line.l.x, line.l.y, 0.0);
-                    for p in [&l.a, &l.b] {
-                        let (pc, jpc) = point_jacobian(&r, &c, p);
-                        let (uv, jp) = k.project_with_jacobian(&pc).ok_or(Behind { obs })?;
-                        let j = lrow.fixed_columns::<2>(0) * jp * jpc;
-                        rows.push(Row {
-                            r: line.distance(&uv),
-                            j,
-                            w: w_img,
-                            obs,
-                        });
-                    }
+            }
+            LineModel::E3 => {
+                // eq. 2.33: image end point to the infinite projected model line,
+                // the line m = K^-T (p_c1 x p_c2) (eqs. 2.17-2.21 for general K)
+                let (u1, u2) = (l.a - c, l.b - c);
+                let (pc1, pc2) = (r * u1, r * u2);
+                if pc1.z <= 0.0 && pc2.z <= 0.0 {
+                    return Err(Behind { obs });
                 }
-                LineModel::E3 => {
-                    // eq. 2.33: image end point to the infinite projected model line,
-                    // the line m = K^-T (p_c1 x p_c2) (eqs. 2.17-2.21 for general K)
-                    let (pc1, j1) = point_jacobian(&r, &c, &l.a);
-                    let (pc2, j2) = point_jacobian(&r, &c, &l.b);
-                    if pc1.z <= 0.0 && pc2.z <= 0.0 {
-                        return Err(Behind { obs });
-                    }
-                    let kit = k.k_inv().transpose();
-                    let m = kit * pc1.cross(&pc2);
-                    let s = (m.x * m.x + m.y * m.y).sqrt();
-                    if s.is_nan() || s <= 1e-300 {
-                        return Err(Behind { obs });
-                    }
-                    // dm/dx = K^-T (-[p_c2]x J1 + [p_c1]x J2)
-                    let dm: Matrix3x6<f64> = kit * (skew(&pc1) * j2 - skew(&pc2) * j1);
-                    for q in [&l.segment.a, &l.segment.b] {
-                        let h = Vec3::new(q.x, q.y, 1.0);
-                        let mh = m.dot(&h);
-                        let dr_dm =
-                            h.transpose() / s - RowVector3::new(m.x, m.y, 0.0) * (mh / (s * s * s));
-                        rows.push(Row {
-                            r: mh / s,
-                            j: dr_dm * dm,
-                            w: w_img,
-                            obs,
-                        });
-                    }
+                let kinv = k.k_inv();
+                let m = kinv.transpose() * pc1.cross(&pc2);
+                let s = (m.x * m.x + m.y * m.y).sqrt();
+                if s.is_nan() || s <= 1e-300 {
+                    return Err(Behind { obs });
+                }
+                for q in [&l.segment.a, &l.segment.b] {
+                    let h = Vec3::new(q.x, q.y, 1.0);
+                    let mh = m.dot(&h);
+                    // dr/dm, then through K^-T to dr/dn: q = K^-1 (dr/dm)^T;
+                    // dn = -[p_c2]x dp_c1 + [p_c1]x dp_c2, and q^T [a]x = (q x a)^T
+                    let dr_dm = h / s - Vec3::new(m.x, m.y, 0.0) * (mh / (s * s * s));
+                    let qv = kinv * dr_dm;
+                    let j = chain(r, &u1, &pc2.cross(&qv)) + chain(r, &u2, &qv.cross(&pc1));
+                    rows.push(Row {
+                        r: mh / s,
+                        j,
+                        w: w_img,
+                        obs,
+                    });
                 }
             }
         }
@@ -271,6 +361,15 @@ impl<'a> Objective<'a> {
         }
         out
     }
+}
+
+/// The Jacobian row `g^T [R [u]x | -R] = [(R^T g) x u, -R^T g]` of a residual
+/// whose gradient with respect to the camera-frame point `p_c = R u` is `g`
+/// (`u = p - C`; from eq. 2.35 in world axes).
+pub fn chain(r: &Mat3, u: &Vec3, g: &Vec3) -> RowVector6<f64> {
+    let w = r.tr_mul(g);
+    let a = w.cross(u);
+    RowVector6::new(a.x, a.y, a.z, -w.x, -w.y, -w.z)
 }
 
 /// `p_c = R (p - C)` and its 3x6 Jacobian `[R [p - C]x | -R]` (from eq. 2.35 in world axes).
@@ -338,6 +437,33 @@ mod tests {
             sigma: 1.0,
         });
         (prob, pose)
+    }
+
+    /// The residual-only scoring gives the RMS of each observation's rows.
+    #[test]
+    fn normalized_errors_match_the_rows() {
+        let (prob, pose) = problem();
+        let off = pose.perturbed(&Vec6::new(0.01, 0.02, -0.01, 0.1, -0.1, 0.05));
+        for (pm, lm) in [
+            (PointModel::Ep1, LineModel::E3),
+            (PointModel::E1, LineModel::E1),
+            (PointModel::Ep1, LineModel::E2),
+            (PointModel::Ep1, LineModel::ER),
+        ] {
+            let obj = Objective::new(&prob, pm, lm, &pose);
+            let (mut rows, mut out) = (Vec::new(), Vec::new());
+            obj.normalized_errors(&off, &mut rows, &mut out);
+            obj.linearize(&off, &mut rows).unwrap();
+            for (i, e) in out.iter().enumerate() {
+                let mine: Vec<&Row> = rows.iter().filter(|r| r.obs == i).collect();
+                let rms =
+                    (mine.iter().map(|r| r.w * r.r * r.r).sum::<f64>() / mine.len() as f64).sqrt();
+                assert!(
+                    (rms - e).abs() < 1e-9 * (1.0 + rms),
+                    "{pm:?}/{lm:?} obs {i}: {rms} vs {e}"
+                );
+            }
+        }
     }
 
     /// Every error model's analytic Jacobian agrees with central differences

@@ -70,6 +70,27 @@ pub fn estimate_pose_without_initial(
     solve: &SolveOptions,
 ) -> Result<SamplingResult, PoseError> {
     problem.check()?;
+    if opts.refine.method() != super::least_squares::Method::LeastSquares {
+        // outliers would mislead r_then_t: find the start by consensus first
+        let ropts = super::RobustOptions::default();
+        let start = super::robust::robust_start(problem, opts.refine, opts, solve, &ropts)?;
+        let best = super::estimate(problem, opts.refine, &start, None, solve, &ropts)?;
+        let minima = vec![LocalMinimum {
+            label: "P0".into(),
+            estimate: best.clone(),
+            starts: 1,
+        }];
+        let starts = vec![StartOutcome {
+            start: start.rotation,
+            result: Ok(best.clone()),
+            minimum: Some(0),
+        }];
+        return Ok(SamplingResult {
+            best,
+            minima,
+            starts,
+        });
+    }
     // Only the rotation is sampled; r_then_t solves the center linearly, so
     // the start center only seeds its weights: put it at the landmarks' centroid.
     let n = problem.landmark_points().count() as f64;

@@ -18,6 +18,10 @@ pub struct SolveOptions {
     pub lm_factor: f64,
     /// Damped retries of one step before the solver stops. Default 10.
     pub max_lm_retries: usize,
+    /// Refuse an ill-conditioned final information matrix. Default true;
+    /// the robust estimators' subset fits skip it (a failed Cholesky still
+    /// rejects a singular subset) and check the final fit instead.
+    pub condition_check: bool,
 }
 
 impl Default for SolveOptions {
@@ -27,6 +31,7 @@ impl Default for SolveOptions {
             step_tolerance: 1e-9,
             lm_factor: 10.0,
             max_lm_retries: 10,
+            condition_check: true,
         }
     }
 }
@@ -233,9 +238,11 @@ pub fn minimize(
     if !st.pose.is_finite() {
         return Err(PoseError::NonFinite("pose estimate".into()));
     }
-    let rc = rcond(&st.a, n);
-    if rc.is_nan() || rc <= 1e-12 {
-        return Err(PoseError::SingularInformation { rcond: rc });
+    if opts.condition_check {
+        let rc = rcond(&st.a, n);
+        if rc.is_nan() || rc <= 1e-12 {
+            return Err(PoseError::SingularInformation { rcond: rc });
+        }
     }
     Ok(Solution {
         pose: st.pose,

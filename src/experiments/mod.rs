@@ -5,6 +5,7 @@
 pub mod covariance;
 pub mod fragmentation;
 pub mod ls_lines;
+pub mod outliers;
 pub mod sampling;
 pub mod scenes;
 pub mod thesis_tables;
@@ -44,6 +45,11 @@ pub const EXPERIMENTS: &[(&str, usize, &str)] = &[
         1,
         "Table 2.2: the 12 tetrahedral starts without an initial estimate",
     ),
+    (
+        "outliers",
+        100,
+        "Section 3.5: robust estimators under 0-50 % mismatched lines, and the two hard cases",
+    ),
 ];
 
 /// Runs one experiment by name.
@@ -67,6 +73,7 @@ pub fn run(name: &str, trials: Option<usize>, seed: u64) -> Result<Report, Strin
         "ls-lines" => ls_lines::report(&ls_lines::run(trials, seed)),
         "fragmentation" => fragmentation::report(&fragmentation::run(trials, seed)),
         "covariance" => covariance::report(&covariance::run(trials, seed)),
+        "outliers" => outliers::report(&outliers::run(trials, seed)),
         _ => sampling::report(&sampling::run(seed)),
     })
 }

@@ -1,0 +1,667 @@
+//! Robust pose (thesis ch. 3): M-estimators by iteratively reweighted least
+//! squares (section 3.3), least median of squares over random subsets
+//! (section 3.4), and MSAC with local optimization, the consensus baseline
+//! of PoseLib and COLMAP. All of them wrap the one solver: a subset or a
+//! weighting is a set of observation weights on the variant's objective.
+//!
+//! Errors are scored per observation as `u`, the RMS of its rows' residuals
+//! over their sigmas ([`Objective::normalized_errors`]): about 1 for an
+//! inlier whatever the mix of points and lines.
+
+use super::least_squares::{finish, Method, PoseEstimate, Variant};
+use super::residuals::{Objective, Row};
+use super::solver::{minimize, Params, Prior, SolveOptions};
+use super::{PoseError, PoseProblem};
+use crate::geometry::{Mat3, Pose, Vec3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+/// A robust loss `rho(u)` of a normalized residual, and its IRLS weight
+/// `psi(u) / u` (eq. 3.8). Losses are tiny types, as in PoseLib.
+pub trait Loss {
+    fn rho(&self, u: f64) -> f64;
+    fn weight(&self, u: f64) -> f64;
+}
+
+/// Tukey's biweight, eqs. 3.4 and 3.7: quadratic near 0, constant beyond `a`.
+#[derive(Clone, Copy, Debug)]
+pub struct Tukey {
+    pub a: f64,
+}
+
+impl Loss for Tukey {
+    fn rho(&self, u: f64) -> f64 {
+        let a2 = self.a * self.a;
+        if u.abs() <= self.a {
+            let u2 = u * u;
+            u2 / 2.0 - u2 * u2 / (2.0 * a2) + u2 * u2 * u2 / (6.0 * a2 * a2)
+        } else {
+            a2 / 6.0
+        }
+    }
+    fn weight(&self, u: f64) -> f64 {
+        if u.abs() <= self.a {
+            let t = 1.0 - (u / self.a).powi(2);
+            t * t
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Huber's minimax, eq. 3.3: quadratic up to `a`, linear beyond.
+#[derive(Clone, Copy, Debug)]
+pub struct Huber {
+    pub a: f64,
+}
+
+impl Loss for Huber {
+    fn rho(&self, u: f64) -> f64 {
+        if u.abs() <= self.a {
+            0.5 * u * u
+        } else {
+            self.a * u.abs() - 0.5 * self.a * self.a
+        }
+    }
+    fn weight(&self, u: f64) -> f64 {
+        if u.abs() <= self.a {
+            1.0
+        } else {
+            self.a / u.abs()
+        }
+    }
+}
+
+/// The truncated quadratic `min(u^2, a^2) / 2`: MSAC's score.
+#[derive(Clone, Copy, Debug)]
+pub struct TruncatedQuadratic {
+    pub a: f64,
+}
+
+impl Loss for TruncatedQuadratic {
+    fn rho(&self, u: f64) -> f64 {
+        0.5 * u.abs().min(self.a).powi(2)
+    }
+    fn weight(&self, u: f64) -> f64 {
+        if u.abs() <= self.a {
+            1.0
+        } else {
+            0.0
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LossKind {
+    Tukey,
+    Huber,
+}
+
+/// Settings of the robust estimators, with the defaults every caller gets.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobustOptions {
+    /// Tukey's `a` in units of the scale. Default 4 (section 3.3.1).
+    pub tukey_a: f64,
+    /// Huber's `a`. Default 1.345, the 95 %-efficiency value of modern use
+    /// (the thesis plots a = 2 but does not fix it).
+    pub huber_a: f64,
+    /// A fixed scale, in units of the observations' sigma; `None` (default):
+    /// eq. 3.5 from the residuals, re-estimated every iteration, and never
+    /// below [`INLIER_SCALE`], what eq. 3.5 gives on inliers of the stated noise.
+    pub scale: Option<f64>,
+    /// IRLS iterations at most. Default 50.
+    pub max_irls: usize,
+    /// Subset size m. Default 6 (the thesis found m = 3 leads to local minima).
+    pub subset_size: usize,
+    /// Subsets k. Default 500 (section 3.5); MSAC stops earlier when its
+    /// inlier ratio says it may (eq. 3.15 at `confidence`).
+    pub subsets: usize,
+    /// Expected outlier fraction: when given, LMedS draws k from eq. 3.15.
+    pub outlier_fraction: Option<f64>,
+    /// Probability that one subset is outlier-free. Default 0.99.
+    pub confidence: f64,
+    /// The order statistic LMedS minimizes. Default 0.5 (the median).
+    pub quantile: f64,
+    /// Outliers lie beyond `threshold` times the scale. Default 2 (section 3.4, step 4).
+    pub threshold: f64,
+    /// Seed of the subset draws. Default 0.
+    pub seed: u64,
+}
+
+impl Default for RobustOptions {
+    fn default() -> Self {
+        RobustOptions {
+            tukey_a: 4.0,
+            huber_a: 1.345,
+            scale: None,
+            max_irls: 50,
+            subset_size: 6,
+            subsets: 500,
+            outlier_fraction: None,
+            confidence: 0.99,
+            quantile: 0.5,
+            threshold: 2.0,
+            seed: 0,
+        }
+    }
+}
+
+impl RobustOptions {
+    pub fn check(&self) -> Result<(), String> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !pos(self.tukey_a)
+            || !pos(self.huber_a)
+            || !pos(self.threshold)
+            || self.scale.is_some_and(|s| !pos(s))
+        {
+            return Err("robust: tukey_a, huber_a, threshold and scale must be positive".into());
+        }
+        if self.subset_size < 3 || self.subsets == 0 {
+            return Err(
+                "robust: subsets of at least 3 correspondences, at least one subset".into(),
+            );
+        }
+        if !(self.confidence > 0.0
+            && self.confidence < 1.0
+            && self.quantile > 0.0
+            && self.quantile < 1.0)
+        {
+            return Err("robust: confidence and quantile lie strictly between 0 and 1".into());
+        }
+        if self
+            .outlier_fraction
+            .is_some_and(|e| !(0.0..1.0).contains(&e))
+        {
+            return Err("robust: the outlier fraction lies in [0, 1)".into());
+        }
+        Ok(())
+    }
+
+    /// Eq. 3.15 solved for k: subsets so that one is outlier-free with `confidence`.
+    pub fn subsets_needed(&self, outlier_fraction: f64, m: usize) -> usize {
+        let good = (1.0 - outlier_fraction).powi(m as i32);
+        if good >= 1.0 {
+            return 1;
+        }
+        if good <= 0.0 {
+            return self.subsets;
+        }
+        ((1.0 - self.confidence).ln() / (1.0 - good).ln())
+            .ceil()
+            .max(1.0) as usize
+    }
+}
+
+/// The scale eq. 3.5 gives for pure inliers: `u` is the RMS of two N(0, 1)
+/// components, whose median is sqrt(ln 2), so median(u) / 0.6745 = 1.234.
+/// The scale estimates never go below it (nor below the stated noise).
+pub const INLIER_SCALE: f64 = 0.832_554_611_157_697_7 / 0.6745;
+
+fn median_scale(u: &[f64]) -> f64 {
+    // eq. 3.5: s = median |e| / 0.6745
+    let mut v: Vec<f64> = u.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::INFINITY;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2] / 0.6745
+}
+
+fn quantile(u: &[f64], q: f64, buf: &mut Vec<f64>) -> f64 {
+    buf.clear();
+    buf.extend(u.iter().map(|x| x * x));
+    let k = ((buf.len() as f64 * q).ceil() as usize).clamp(1, buf.len()) - 1;
+    let (_, v, _) = buf.select_nth_unstable_by(k, f64::total_cmp);
+    *v
+}
+
+/// Entry point for every robust variant.
+pub fn estimate_robust(
+    problem: &PoseProblem,
+    variant: Variant,
+    start: &Pose,
+    prior: Option<&Prior>,
+    solve: &SolveOptions,
+    opts: &RobustOptions,
+) -> Result<PoseEstimate, PoseError> {
+    let (pm, lm) = variant.models();
+    let scorer = Objective::new(problem, pm, lm, start);
+    match variant.method() {
+        Method::MEstimator(kind) => {
+            irls(problem, variant, kind, &scorer, start, prior, solve, opts)
+        }
+        Method::LeastMedian | Method::Msac => {
+            consensus(problem, variant, &scorer, start, prior, solve, opts)
+        }
+        Method::LeastSquares => unreachable!("least squares is not robust"),
+    }
+}
+
+/// Section 3.3.1, the modified-weights method: weights from the loss at the
+/// current residuals (eq. 3.8), the scale re-estimated each iteration
+/// (eq. 3.5), one Gauss-Newton step, until the pose settles.
+#[allow(clippy::too_many_arguments)]
+fn irls(
+    problem: &PoseProblem,
+    variant: Variant,
+    kind: LossKind,
+    scorer: &Objective,
+    start: &Pose,
+    prior: Option<&Prior>,
+    solve: &SolveOptions,
+    opts: &RobustOptions,
+) -> Result<PoseEstimate, PoseError> {
+    let loss: Box<dyn Loss> = match kind {
+        LossKind::Tukey => Box::new(Tukey { a: opts.tukey_a }),
+        LossKind::Huber => Box::new(Huber { a: opts.huber_a }),
+    };
+    let (pm, lm) = variant.models();
+    let mut fit = Objective::new(problem, pm, lm, start);
+    let step = SolveOptions {
+        max_iterations: 1,
+        condition_check: false,
+        ..solve.clone()
+    };
+    let (mut rows, mut u): (Vec<Row>, Vec<f64>) = (Vec::new(), Vec::new());
+    let mut pose = *start;
+    let mut iterations = 0;
+    let mut converged = false;
+    let mut scale = 1.0;
+    for _ in 0..opts.max_irls {
+        scorer.normalized_errors(&pose, &mut rows, &mut u);
+        scale = opts
+            .scale
+            .unwrap_or_else(|| median_scale(&u).max(INLIER_SCALE));
+        fit.obs_weights = u
+            .iter()
+            .map(|e| {
+                if e.is_finite() {
+                    loss.weight(e / scale)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        if fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 3 {
+            return Err(PoseError::Degenerate(format!(
+                "{variant}: fewer than 3 observations keep a weight"
+            )));
+        }
+        let sol = minimize(&fit, &pose, prior, Params::All, &step)?;
+        iterations += 1;
+        let d = sol.pose.difference(&pose);
+        let scale_3d = problem
+            .landmark_points()
+            .map(|p| (p - pose.center()).norm())
+            .fold(1e-12, f64::max);
+        pose = sol.pose;
+        if Vec3::new(d[0], d[1], d[2]).norm() < 1e-9
+            && Vec3::new(d[3], d[4], d[5]).norm() < 1e-9 * scale_3d
+        {
+            converged = true;
+            break;
+        }
+    }
+    scorer.normalized_errors(&pose, &mut rows, &mut u);
+    // An observation beyond Tukey's a (in scale units) is an outlier; Tukey
+    // gives it weight 0, Huber a small weight, and both flag it.
+    let cut = opts.tukey_a * scale;
+    let weights: Vec<f64> = u
+        .iter()
+        .map(|e| {
+            if e.is_finite() {
+                loss.weight(e / scale)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let mut est = finish(
+        problem, variant, pose, start, prior, iterations, converged, &weights,
+    )?;
+    for (o, e) in est.observations.iter_mut().zip(&u) {
+        o.inlier = e.is_finite() && *e <= cut;
+        o.high_leverage &= o.inlier;
+    }
+    Ok(est)
+}
+
+/// The degeneracies a subset is rejected for before it is solved: lines
+/// all (nearly) parallel, or (three lines) directions nearly coplanar (the
+/// determinant test of section 3.4); points nearly collinear.
+fn degenerate_subset(problem: &PoseProblem, subset: &[usize]) -> bool {
+    let np = problem.points.len();
+    let (pts, lines): (Vec<usize>, Vec<usize>) = subset.iter().partition(|&&i| i < np);
+    if !pts.is_empty() && lines.is_empty() {
+        let c: Vec<Vec3> = pts.iter().map(|&i| problem.points[i].xyz).collect();
+        let mean = c.iter().sum::<Vec3>() / c.len() as f64;
+        let mut s = Mat3::zeros();
+        for p in &c {
+            let d = p - mean;
+            s += d * d.transpose();
+        }
+        let ev = s.symmetric_eigenvalues();
+        let mut v = [ev[0], ev[1], ev[2]];
+        v.sort_by(f64::total_cmp);
+        // collinear: the second principal spread vanishes
+        return v[1] <= 1e-6 * v[2];
+    }
+    if pts.is_empty() {
+        let d: Vec<Vec3> = lines
+            .iter()
+            .map(|&i| {
+                let l = &problem.lines[i - np];
+                (l.b - l.a).normalize()
+            })
+            .collect();
+        if d.iter().all(|x| x.cross(&d[0]).norm() < 0.02) {
+            return true;
+        }
+        if d.len() == 3 {
+            let m = Mat3::from_rows(&[d[0].transpose(), d[1].transpose(), d[2].transpose()]);
+            return m.determinant().abs() < 0.05;
+        }
+    }
+    false
+}
+
+/// One subset's least-squares pose from the start (and the prior).
+fn fit_subset(
+    fit: &mut Objective,
+    subset: &[usize],
+    start: &Pose,
+    prior: Option<&Prior>,
+    opts: &SolveOptions,
+) -> Option<Pose> {
+    fit.obs_weights.iter_mut().for_each(|w| *w = 0.0);
+    for &i in subset {
+        fit.obs_weights[i] = 1.0;
+    }
+    minimize(fit, start, prior, Params::All, opts)
+        .ok()
+        .map(|s| s.pose)
+}
+
+/// Least-squares fit on `inliers` from `pose`, then the inliers again with
+/// the new pose, until they settle (at most `rounds`).
+#[allow(clippy::too_many_arguments)]
+fn refit(
+    fit: &mut Objective,
+    scorer: &Objective,
+    pose: Pose,
+    prior: Option<&Prior>,
+    opts: &SolveOptions,
+    cut: f64,
+    rounds: usize,
+    rows: &mut Vec<Row>,
+    u: &mut Vec<f64>,
+) -> (Pose, Vec<bool>, usize) {
+    let mut pose = pose;
+    scorer.normalized_errors(&pose, rows, u);
+    let mut inl: Vec<bool> = u.iter().map(|e| *e <= cut).collect();
+    let mut iters = 0;
+    for _ in 0..rounds {
+        if inl.iter().filter(|b| **b).count() < 3 {
+            break;
+        }
+        for (w, b) in fit.obs_weights.iter_mut().zip(&inl) {
+            *w = if *b { 1.0 } else { 0.0 };
+        }
+        let Ok(sol) = minimize(fit, &pose, prior, Params::All, opts) else {
+            break;
+        };
+        iters += sol.iterations;
+        pose = sol.pose;
+        scorer.normalized_errors(&pose, rows, u);
+        let next: Vec<bool> = u.iter().map(|e| *e <= cut).collect();
+        if next == inl {
+            break;
+        }
+        inl = next;
+    }
+    (pose, inl, iters)
+}
+
+/// Least median of squares (section 3.4, steps 1-5) or MSAC with local
+/// optimization: random subsets of m correspondences, each solved by the
+/// variant's least squares from the start; the pose with the least
+/// `quantile` of squared errors (LMedS) or the least truncated-quadratic cost
+/// (MSAC) wins; outliers lie beyond `threshold` times the scale; the final
+/// least-squares fit runs on the rest.
+fn consensus(
+    problem: &PoseProblem,
+    variant: Variant,
+    scorer: &Objective,
+    start: &Pose,
+    prior: Option<&Prior>,
+    solve: &SolveOptions,
+    opts: &RobustOptions,
+) -> Result<PoseEstimate, PoseError> {
+    let n = problem.n_obs();
+    let m = opts.subset_size.min(n.saturating_sub(1)).max(3);
+    if n < 4 {
+        return Err(PoseError::TooFewCorrespondences { n });
+    }
+    let msac = variant.method() == Method::Msac;
+    let (pm, lm) = variant.models();
+    let mut fit = Objective::new(problem, pm, lm, start);
+    // a subset's pose only has to rank: four Gauss-Newton steps from the
+    // start (quadratic convergence takes 10 degrees to 1e-6), the final
+    // refit on the inliers polishes the winner
+    let sub_opts = SolveOptions {
+        max_iterations: 4,
+        step_tolerance: 1e-6,
+        condition_check: false,
+        ..solve.clone()
+    };
+    let mut rng = StdRng::seed_from_u64(opts.seed);
+    let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+    let mut idx: Vec<usize> = (0..n).collect();
+    let fixed_cut = opts.threshold * opts.scale.unwrap_or(INLIER_SCALE);
+    let trunc = TruncatedQuadratic { a: fixed_cut };
+    let mut k = match (msac, opts.outlier_fraction) {
+        (false, Some(eps)) => opts.subsets_needed(eps, m).min(opts.subsets.max(1) * 10),
+        _ => opts.subsets,
+    };
+    let mut best: Option<(f64, Pose)> = None;
+    let mut drawn = 0;
+    while drawn < k {
+        drawn += 1;
+        for i in 0..m {
+            let j = rng.gen_range(i..n);
+            idx.swap(i, j);
+        }
+        let subset = &idx[..m];
+        if degenerate_subset(problem, subset) {
+            continue;
+        }
+        let Some(pose) = fit_subset(&mut fit, subset, start, prior, &sub_opts) else {
+            continue;
+        };
+        scorer.normalized_errors(&pose, &mut rows, &mut u);
+        let score = if msac {
+            u.iter().map(|e| trunc.rho(*e)).sum::<f64>()
+        } else {
+            quantile(&u, opts.quantile, &mut buf)
+        };
+        if best.as_ref().is_none_or(|(b, _)| score < *b) {
+            let mut cand = (score, pose);
+            if msac {
+                // local optimization: least squares on the inliers, kept if it scores better
+                let (p2, _, _) = refit(
+                    &mut fit, scorer, pose, prior, &sub_opts, fixed_cut, 2, &mut rows, &mut u,
+                );
+                let s2 = u.iter().map(|e| trunc.rho(*e)).sum::<f64>();
+                if s2 < score {
+                    cand = (s2, p2);
+                }
+                let inliers = u.iter().filter(|e| **e <= fixed_cut).count();
+                k = k.min(
+                    opts.subsets_needed(1.0 - inliers as f64 / n as f64, m)
+                        .max(drawn),
+                );
+            }
+            best = Some(cand);
+        }
+    }
+    let Some((best_score, best_pose)) = best else {
+        return Err(PoseError::Degenerate(format!(
+            "{variant}: no subset gave a pose"
+        )));
+    };
+    // Step 3: the scale from the best median (eq. 3.5), unless fixed; MSAC's threshold is fixed.
+    let cut = if msac {
+        fixed_cut
+    } else {
+        let s = opts
+            .scale
+            .unwrap_or_else(|| (best_score.sqrt() / 0.6745).max(INLIER_SCALE));
+        opts.threshold * s
+    };
+    let (pose, _, iters) = refit(
+        &mut fit, scorer, best_pose, prior, solve, cut, 4, &mut rows, &mut u,
+    );
+    // Step 5, as PoseLib ends its RANSAC: a robust refinement over all the
+    // data (Tukey's biweight with a = 2 cut) rather than plain least squares
+    // on a hard inlier set, so that an inlier just past the cut, which in
+    // an impoverished set may carry the depth, still pulls; then the
+    // outliers are those beyond the cut at the final pose.
+    let soft = Tukey { a: 2.0 * cut };
+    let step = SolveOptions {
+        max_iterations: 1,
+        condition_check: false,
+        ..solve.clone()
+    };
+    let mut pose = pose;
+    for _ in 0..opts.max_irls {
+        scorer.normalized_errors(&pose, &mut rows, &mut u);
+        fit.obs_weights = u
+            .iter()
+            .map(|e| if e.is_finite() { soft.weight(*e) } else { 0.0 })
+            .collect();
+        let Ok(sol) = minimize(&fit, &pose, prior, Params::All, &step) else {
+            break;
+        };
+        let d = sol.pose.difference(&pose);
+        pose = sol.pose;
+        if d.norm() < 1e-10 * (1.0 + pose.center().norm()) {
+            break;
+        }
+    }
+    scorer.normalized_errors(&pose, &mut rows, &mut u);
+    let weights: Vec<f64> = u
+        .iter()
+        .map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 })
+        .collect();
+    finish(
+        problem,
+        variant,
+        pose,
+        start,
+        prior,
+        iters.max(1),
+        true,
+        &weights,
+    )
+}
+
+/// A start for a robust variant with no initial estimate and no prior: the
+/// consensus version of section 2.4.4. Random subsets (as many as eq. 3.15
+/// asks for 40 % outliers at `confidence`, at most `subsets`) are each
+/// solved with no initial estimate (rotation sampling, `r_then_t`, then the
+/// variant's least squares); the pose with the least median error over all
+/// the data wins. Modern systems use minimal solvers (P3P, P3L) here; the
+/// thesis' own machinery does the same job at the cost of a few tens of
+/// milliseconds, once per sequence.
+pub fn robust_start(
+    problem: &PoseProblem,
+    variant: Variant,
+    sampling: &super::SamplingOptions,
+    solve: &SolveOptions,
+    opts: &RobustOptions,
+) -> Result<Pose, PoseError> {
+    let n = problem.n_obs();
+    let m = opts.subset_size.min(n.saturating_sub(1)).max(3);
+    let k = opts.subsets_needed(0.4, m).min(opts.subsets);
+    let base = variant.base();
+    let (pm, lm) = base.models();
+    let mut rng = StdRng::seed_from_u64(opts.seed ^ 0x5eed);
+    let mut idx: Vec<usize> = (0..n).collect();
+    let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+    let inner = super::SamplingOptions {
+        refine: base,
+        ..sampling.clone()
+    };
+    let mut best: Option<(f64, Pose)> = None;
+    let np = problem.points.len();
+    for _ in 0..k {
+        for i in 0..m {
+            let j = rng.gen_range(i..n);
+            idx.swap(i, j);
+        }
+        if degenerate_subset(problem, &idx[..m]) {
+            continue;
+        }
+        let mut sub = PoseProblem::new(problem.camera);
+        for &i in &idx[..m] {
+            if i < np {
+                sub.points.push(problem.points[i].clone());
+            } else {
+                sub.lines.push(problem.lines[i - np].clone());
+            }
+        }
+        let Ok(r) = super::estimate_pose_without_initial(&sub, &inner, solve) else {
+            continue;
+        };
+        let scorer = Objective::new(problem, pm, lm, &r.best.pose);
+        scorer.normalized_errors(&r.best.pose, &mut rows, &mut u);
+        let score = quantile(&u, opts.quantile, &mut buf);
+        if best.as_ref().is_none_or(|(b, _)| score < *b) {
+            best = Some((score, r.best.pose));
+        }
+    }
+    best.map(|(_, p)| p).ok_or_else(|| {
+        PoseError::Degenerate(format!(
+            "{variant}: no subset could be solved without an initial estimate"
+        ))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn losses_follow_their_equations() {
+        let t = Tukey { a: 4.0 };
+        assert_eq!(t.weight(0.0), 1.0);
+        assert_eq!(t.weight(4.5), 0.0);
+        assert!(
+            (t.rho(10.0) - 16.0 / 6.0).abs() < 1e-12,
+            "eq. 3.4: a^2/6 beyond a"
+        );
+        // psi(u) = u (1 - u^2/a^2)^2 = u w(u) (eqs. 3.7, 3.8), and psi = d rho / du
+        let h = 1e-6;
+        for x in [0.3, 1.7, 3.2] {
+            let psi = (t.rho(x + h) - t.rho(x - h)) / (2.0 * h);
+            assert!((psi - x * t.weight(x)).abs() < 1e-6);
+        }
+        let hu = Huber { a: 2.0 };
+        assert_eq!(hu.weight(1.0), 1.0);
+        assert!((hu.weight(4.0) - 0.5).abs() < 1e-15);
+        assert!((hu.rho(4.0) - (8.0 - 2.0)).abs() < 1e-12, "eq. 3.3");
+        assert_eq!(TruncatedQuadratic { a: 2.0 }.rho(5.0), 2.0);
+    }
+
+    #[test]
+    fn subsets_needed_follows_eq_3_15() {
+        let o = RobustOptions::default();
+        // the thesis' example: 99 %, 30 % outliers, m = 3 -> 11 subsets (37 is for 20 lines of all 1140)
+        let k = o.subsets_needed(0.3, 3);
+        let p = (1.0 - 0.7f64.powi(3)).powi(k as i32);
+        assert!(
+            p <= 0.01 && (1.0 - 0.7f64.powi(3)).powi(k as i32 - 1) > 0.01,
+            "k = {k}"
+        );
+    }
+}
