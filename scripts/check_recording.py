@@ -24,6 +24,7 @@ failed = {(p["frame"], p["variant"]) for p in poses if p["status"] != "ok"}
 # (entity, component) -> frames at which it was logged
 seen = defaultdict(set)
 log_texts = []
+classes = defaultdict(set)  # (entity, frame) -> class ids drawn
 for chunk in RrdReader(rrd).stream().to_chunks():
     rb = chunk.to_record_batch()
     names = rb.schema.names
@@ -36,6 +37,9 @@ for chunk in RrdReader(rrd).stream().to_chunks():
         for f, v in zip(fr, values):
             if v is not None:
                 seen[(path, col.split(":")[0])].add(f)
+        if col.endswith(":class_ids") and "/observed/" in path:
+            for f, v in zip(fr, values):
+                classes[(path, f)].update(v or [])
         if path == "/log" and col == "TextLog:text":
             log_texts += [str(t) for t in values]
 
@@ -65,6 +69,14 @@ for v in variants:
     for m in ["rms_px", "inliers", "outliers", "iterations", "center_sigma"]:
         need(f"/metrics/{v}/{m}", "Scalars", solved, f"scalar {m}")
     need(f"/metrics/{v}/time_ms", "Scalars", every, "scalar time_ms")
+# frames with outliers draw them in the outlier class (1)
+for p in poses:
+    if p["status"] == "ok" and p["outliers"]:
+        checks += 1
+        cam = f"/world/{p['variant']}/camera/observed"
+        drawn = classes[(cam + "/points", p["frame"])] | classes[(cam + "/lines", p["frame"])]
+        if 1 not in drawn:
+            problems.append(f"frame {p['frame']} of {p['variant']}: {len(p['outliers'])} outliers but none drawn as outliers")
 checks += 1
 if not any(k[0] == "/world/model/points" for k in seen):
     problems.append("the model points are missing")

@@ -411,7 +411,8 @@ impl Recorder {
                 &rerun::Points2D::new(pts)
                     .with_labels(pl)
                     .with_class_ids(pc)
-                    .with_show_labels(false),
+                    .with_show_labels(false)
+                    .with_draw_order(30.0),
             )
             .map_err(err)?;
         self.rec
@@ -420,7 +421,8 @@ impl Recorder {
                 &rerun::LineStrips2D::new(segs)
                     .with_labels(sl)
                     .with_class_ids(sc)
-                    .with_show_labels(false),
+                    .with_show_labels(false)
+                    .with_draw_order(30.0),
             )
             .map_err(err)?;
         Ok(())
@@ -448,7 +450,8 @@ impl Recorder {
                 format!("{cam}/projected/points"),
                 &rerun::Points2D::new(pts)
                     .with_class_ids(vec![class::PROJECTED; n])
-                    .with_show_labels(false),
+                    .with_show_labels(false)
+                    .with_draw_order(20.0),
             )
             .map_err(err)?;
         let lines: Vec<Vec<[f32; 2]>> = seq
@@ -468,7 +471,8 @@ impl Recorder {
                 format!("{cam}/projected/lines"),
                 &rerun::LineStrips2D::new(lines)
                     .with_class_ids(vec![class::PROJECTED; n])
-                    .with_show_labels(false),
+                    .with_show_labels(false)
+                    .with_draw_order(20.0),
             )
             .map_err(err)?;
         // residuals: point to its prediction; line end points to the projected model line
@@ -492,7 +496,8 @@ impl Recorder {
                 format!("{cam}/residuals"),
                 &rerun::LineStrips2D::new(res)
                     .with_class_ids(vec![class::RESIDUAL; n])
-                    .with_show_labels(false),
+                    .with_show_labels(false)
+                    .with_draw_order(25.0),
             )
             .map_err(err)?;
         Ok(())
