@@ -92,13 +92,35 @@ fn bench(c: &mut Criterion) {
     let s = start(&truth);
     let robust = RobustOptions::default();
     c.bench_function(
-        "med_r_and_t_mod 20 lines (30 % mismatched), 500 subsets",
+        "med_r_and_t_mod 20 lines (30 % mismatched), 500 subsets, 10 deg / 10 % start",
         |b| {
             b.iter(|| {
                 estimate(
                     black_box(&lines),
                     Variant::MedRAndTMod,
                     &s,
+                    None,
+                    &opts,
+                    &robust,
+                )
+                .unwrap()
+            })
+        },
+    );
+    // the same from the start a sequence gives: the motion model's prediction, 2 deg and 2 % off
+    let near = {
+        let a = Vec3::new(1.0, -2.0, 0.5).normalize() * 2f64.to_radians();
+        let c = Vec3::new(0.3, 1.0, -0.6).normalize() * 0.16;
+        truth.perturbed(&Vec6::new(a.x, a.y, a.z, c.x, c.y, c.z))
+    };
+    c.bench_function(
+        "med_r_and_t_mod 20 lines (30 % mismatched), 500 subsets, 2 deg / 2 % start",
+        |b| {
+            b.iter(|| {
+                estimate(
+                    black_box(&lines),
+                    Variant::MedRAndTMod,
+                    &near,
                     None,
                     &opts,
                     &robust,

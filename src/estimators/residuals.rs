@@ -61,6 +61,8 @@ pub struct Objective<'a> {
     /// carried back onto the projection plane at the start pose (section 2.4.1).
     e1_weights: Vec<[f64; 2]>,
     e1_point_weights: Vec<f64>,
+    /// K^-1, once.
+    kinv: Mat3,
 }
 
 /// The point is behind the camera (or on its plane): the model cannot be evaluated.
@@ -110,6 +112,7 @@ impl<'a> Objective<'a> {
             image_lines,
             e1_weights,
             e1_point_weights,
+            kinv: k.k_inv(),
         }
     }
 
@@ -308,8 +311,8 @@ impl<'a> Objective<'a> {
                 if pc1.z <= 0.0 && pc2.z <= 0.0 {
                     return Err(Behind { obs });
                 }
-                let kinv = k.k_inv();
-                let m = kinv.transpose() * pc1.cross(&pc2);
+                let kinv = &self.kinv;
+                let m = kinv.tr_mul(&pc1.cross(&pc2));
                 let s = (m.x * m.x + m.y * m.y).sqrt();
                 if s.is_nan() || s <= 1e-300 {
                     return Err(Behind { obs });

@@ -445,13 +445,14 @@ fn consensus(
     let msac = variant.method() == Method::Msac;
     let (pm, lm) = variant.models();
     let mut fit = Objective::new(problem, pm, lm, start);
-    // a subset's pose only has to rank: four Gauss-Newton steps from the
-    // start (quadratic convergence takes 10 degrees to 1e-6), the final
-    // refit on the inliers polishes the winner
+    // a subset's pose only has to rank: three plain Gauss-Newton steps from
+    // the start (quadratic convergence takes 10 degrees to about 1e-4), the
+    // score judges them; the refit on the inliers polishes the winner
     let sub_opts = SolveOptions {
-        max_iterations: 4,
+        max_iterations: 3,
         step_tolerance: 1e-6,
         condition_check: false,
+        unchecked_steps: true,
         ..solve.clone()
     };
     let mut rng = StdRng::seed_from_u64(opts.seed);

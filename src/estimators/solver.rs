@@ -22,6 +22,11 @@ pub struct SolveOptions {
     /// the robust estimators' subset fits skip it (a failed Cholesky still
     /// rejects a singular subset) and check the final fit instead.
     pub condition_check: bool,
+    /// Take every Gauss-Newton step without evaluating the error after it
+    /// (no Levenberg-Marquardt fallback). Default false; the consensus
+    /// estimators' subset fits use it, since they score the pose anyway.
+    /// The returned information and rows are then those before the last step.
+    pub unchecked_steps: bool,
 }
 
 impl Default for SolveOptions {
@@ -32,6 +37,7 @@ impl Default for SolveOptions {
             lm_factor: 10.0,
             max_lm_retries: 10,
             condition_check: true,
+            unchecked_steps: false,
         }
     }
 }
@@ -121,16 +127,26 @@ pub struct Solution {
     pub rows: Vec<Row>,
 }
 
-/// Normal equations of the rows: `A = sum w J^T J`, `g = sum w J^T r`, `E = sum w r^2`.
+/// Normal equations of the rows: `A = sum w J^T J`, `g = sum w J^T r`, `E = sum w r^2`
+/// (the upper triangle accumulated, then mirrored).
 pub fn accumulate(rows: &[Row]) -> (Mat6, Vec6, f64) {
     let mut a = Mat6::zeros();
     let mut g = Vec6::zeros();
     let mut e = 0.0;
     for row in rows {
-        let j = row.j.transpose();
-        a += (row.w * j) * row.j;
-        g += j * (row.w * row.r);
+        let wj = row.j * row.w;
+        for c in 0..6 {
+            for r in 0..=c {
+                a[(r, c)] += wj[r] * row.j[c];
+            }
+            g[c] += wj[c] * row.r;
+        }
         e += row.w * row.r * row.r;
+    }
+    for c in 0..6 {
+        for r in (c + 1)..6 {
+            a[(r, c)] = a[(c, r)];
+        }
     }
     (a, g, e)
 }
@@ -189,7 +205,34 @@ pub fn minimize(
     let n = params.range();
     let mut iterations = 0;
     let mut converged = false;
+    if opts.unchecked_steps {
+        let mut pose = st.pose;
+        for it in 0..opts.max_iterations {
+            let Some(step) = solve_step(&st.a, &st.g, n.clone(), 1.0) else {
+                return Err(PoseError::SingularInformation { rcond: 0.0 });
+            };
+            pose = pose.perturbed(&step);
+            iterations += 1;
+            if it + 1 < opts.max_iterations {
+                st = evaluate(obj, prior, pose, &mut rows)
+                    .ok_or_else(|| behind_error(obj, &pose))?;
+            }
+        }
+        if !pose.is_finite() {
+            return Err(PoseError::NonFinite("pose estimate".into()));
+        }
+        return Ok(Solution {
+            pose,
+            information: st.a,
+            cost: st.cost,
+            iterations,
+            converged: false,
+            rows,
+        });
+    }
     let mut trial_rows = Vec::with_capacity(rows.capacity());
+    // the landmarks' distance, for the relative center tolerance: once per solve
+    let scale = scene_scale(obj, start);
     while iterations < opts.max_iterations {
         let mut damping = 1.0;
         let mut accepted = None;
@@ -227,7 +270,7 @@ pub fn minimize(
         };
         iterations += 1;
         let rot = Vec3::new(step[0], step[1], step[2]).norm();
-        let ctr = Vec3::new(step[3], step[4], step[5]).norm() / scene_scale(obj, &new.pose);
+        let ctr = Vec3::new(step[3], step[4], step[5]).norm() / scale;
         st = new;
         std::mem::swap(&mut rows, &mut trial_rows);
         if rot < opts.step_tolerance && ctr < opts.step_tolerance {
