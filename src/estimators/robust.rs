@@ -237,6 +237,67 @@ pub fn estimate_robust(
     }
 }
 
+/// The loss's weight of each normalized error at `scale` (0 where infinite).
+fn weights_of(loss: &dyn Loss, u: &[f64], scale: f64) -> Vec<f64> {
+    u.iter()
+        .map(|e| {
+            if e.is_finite() {
+                loss.weight(e / scale)
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// Iteratively reweighted least squares (eqs. 3.8-3.9, the modified-weights
+/// method): weights from the loss at the current errors and `scale_of`
+/// them, one Gauss-Newton step, until the pose settles. Returns the pose,
+/// the steps taken, whether it settled and the last scale.
+#[allow(clippy::too_many_arguments)]
+fn reweight(
+    fit: &mut Objective,
+    scorer: &Objective,
+    mut pose: Pose,
+    prior: Option<&Prior>,
+    solve: &SolveOptions,
+    loss: &dyn Loss,
+    scale_of: &dyn Fn(&[f64]) -> f64,
+    max_iterations: usize,
+) -> Result<(Pose, usize, bool, f64), PoseError> {
+    let step = SolveOptions {
+        max_iterations: 1,
+        condition_check: false,
+        ..solve.clone()
+    };
+    let (mut rows, mut u) = (Vec::new(), Vec::new());
+    let scale_3d = fit
+        .problem
+        .landmark_points()
+        .map(|p| (p - pose.center()).norm())
+        .fold(1e-12, f64::max);
+    let mut scale = 1.0;
+    for it in 0..max_iterations {
+        scorer.normalized_errors(&pose, &mut rows, &mut u);
+        scale = scale_of(&u);
+        fit.obs_weights = weights_of(loss, &u, scale);
+        if fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 3 {
+            return Err(PoseError::Degenerate(
+                "fewer than 3 observations keep a weight".into(),
+            ));
+        }
+        let sol = minimize(fit, &pose, prior, Params::All, &step)?;
+        let d = sol.pose.difference(&pose);
+        pose = sol.pose;
+        if Vec3::new(d[0], d[1], d[2]).norm() < 1e-9
+            && Vec3::new(d[3], d[4], d[5]).norm() < 1e-9 * scale_3d
+        {
+            return Ok((pose, it + 1, true, scale));
+        }
+    }
+    Ok((pose, max_iterations, false, scale))
+}
+
 /// Section 3.3.1, the modified-weights method: weights from the loss at the
 /// current residuals (eq. 3.8), the scale re-estimated each iteration
 /// (eq. 3.5), one Gauss-Newton step, until the pose settles.
@@ -257,65 +318,27 @@ fn irls(
     };
     let (pm, lm) = variant.models();
     let mut fit = Objective::new(problem, pm, lm, start);
-    let step = SolveOptions {
-        max_iterations: 1,
-        condition_check: false,
-        ..solve.clone()
+    let scale_of = |u: &[f64]| {
+        opts.scale
+            .unwrap_or_else(|| median_scale(u).max(INLIER_SCALE))
     };
+    let (pose, iterations, converged, scale) = reweight(
+        &mut fit,
+        scorer,
+        *start,
+        prior,
+        solve,
+        loss.as_ref(),
+        &scale_of,
+        opts.max_irls,
+    )
+    .map_err(|e| PoseError::Degenerate(format!("{variant}: {e}")))?;
     let (mut rows, mut u): (Vec<Row>, Vec<f64>) = (Vec::new(), Vec::new());
-    let mut pose = *start;
-    let mut iterations = 0;
-    let mut converged = false;
-    let mut scale = 1.0;
-    for _ in 0..opts.max_irls {
-        scorer.normalized_errors(&pose, &mut rows, &mut u);
-        scale = opts
-            .scale
-            .unwrap_or_else(|| median_scale(&u).max(INLIER_SCALE));
-        fit.obs_weights = u
-            .iter()
-            .map(|e| {
-                if e.is_finite() {
-                    loss.weight(e / scale)
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        if fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 3 {
-            return Err(PoseError::Degenerate(format!(
-                "{variant}: fewer than 3 observations keep a weight"
-            )));
-        }
-        let sol = minimize(&fit, &pose, prior, Params::All, &step)?;
-        iterations += 1;
-        let d = sol.pose.difference(&pose);
-        let scale_3d = problem
-            .landmark_points()
-            .map(|p| (p - pose.center()).norm())
-            .fold(1e-12, f64::max);
-        pose = sol.pose;
-        if Vec3::new(d[0], d[1], d[2]).norm() < 1e-9
-            && Vec3::new(d[3], d[4], d[5]).norm() < 1e-9 * scale_3d
-        {
-            converged = true;
-            break;
-        }
-    }
     scorer.normalized_errors(&pose, &mut rows, &mut u);
     // An observation beyond Tukey's a (in scale units) is an outlier; Tukey
     // gives it weight 0, Huber a small weight, and both flag it.
     let cut = opts.tukey_a * scale;
-    let weights: Vec<f64> = u
-        .iter()
-        .map(|e| {
-            if e.is_finite() {
-                loss.weight(e / scale)
-            } else {
-                0.0
-            }
-        })
-        .collect();
+    let weights = weights_of(loss.as_ref(), &u, scale);
     let mut est = finish(
         problem, variant, pose, start, prior, iterations, converged, &weights,
     )?;
@@ -528,27 +551,19 @@ fn consensus(
     // an impoverished set may carry the depth, still pulls; then the
     // outliers are those beyond the cut at the final pose.
     let soft = Tukey { a: 2.0 * cut };
-    let step = SolveOptions {
-        max_iterations: 1,
-        condition_check: false,
-        ..solve.clone()
-    };
-    let mut pose = pose;
-    for _ in 0..opts.max_irls {
-        scorer.normalized_errors(&pose, &mut rows, &mut u);
-        fit.obs_weights = u
-            .iter()
-            .map(|e| if e.is_finite() { soft.weight(*e) } else { 0.0 })
-            .collect();
-        let Ok(sol) = minimize(&fit, &pose, prior, Params::All, &step) else {
-            break;
-        };
-        let d = sol.pose.difference(&pose);
-        pose = sol.pose;
-        if d.norm() < 1e-10 * (1.0 + pose.center().norm()) {
-            break;
-        }
-    }
+    // (should the refinement fail, the refit's pose stands)
+    let pose = reweight(
+        &mut fit,
+        scorer,
+        pose,
+        prior,
+        solve,
+        &soft,
+        &|_: &[f64]| 1.0,
+        opts.max_irls,
+    )
+    .map(|r| r.0)
+    .unwrap_or(pose);
     scorer.normalized_errors(&pose, &mut rows, &mut u);
     let weights: Vec<f64> = u
         .iter()
