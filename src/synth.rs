@@ -212,16 +212,7 @@ fn outdoor(frames: usize, seed: u64) -> Scene {
     ] {
         points.push((id.to_string(), Vec3::from(p)));
     }
-    for (i, (x, y)) in [
-        (-20.0, 150.0),
-        (22.0, 170.0),
-        (-28.0, 200.0),
-        (30.0, 230.0),
-        (-35.0, 260.0),
-    ]
-    .iter()
-    .enumerate()
-    {
+    for (i, (x, y)) in scenes::LAMPPOSTS.iter().enumerate() {
         points.push((format!("lamp{i}_top"), Vec3::new(*x, *y, 15.0)));
     }
     let mut rng = StdRng::seed_from_u64(seed ^ 0x0d0d);

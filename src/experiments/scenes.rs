@@ -20,6 +20,15 @@ fn line(id: &str, a: [f64; 3], b: [f64; 3]) -> SceneLine {
     }
 }
 
+/// The outdoor lampposts (x, y), 15 ft tall, 150 to 260 ft down the walkway.
+pub const LAMPPOSTS: [(f64, f64); 5] = [
+    (-20.0, 150.0),
+    (22.0, 170.0),
+    (-28.0, 200.0),
+    (30.0, 230.0),
+    (-35.0, 260.0),
+];
+
 /// Section 2.6.1's outdoor camera: 512x484 pixels, 24x23 degrees.
 pub fn outdoor_camera() -> Intrinsics {
     Intrinsics::from_fov(512.0, 484.0, 24.0, 23.0)
@@ -60,16 +69,7 @@ pub fn outdoor_lines(n: usize) -> Vec<SceneLine> {
     v.truncate(4);
     let pole = ([-8.0, 50.0, 0.0], [-8.0, 50.0, 14.0]);
     v.push(line("pole", pole.0, pole.1));
-    for (i, (x, y)) in [
-        (-20.0, 150.0),
-        (22.0, 170.0),
-        (-28.0, 200.0),
-        (30.0, 230.0),
-        (-35.0, 260.0),
-    ]
-    .iter()
-    .enumerate()
-    {
+    for (i, (x, y)) in LAMPPOSTS.iter().enumerate() {
         v.push(line(&format!("lamp{i}"), [*x, *y, 0.0], [*x, *y, 15.0]));
     }
     if n == 10 {
