@@ -74,6 +74,8 @@ enum Command {
         /// Prior sigma on the predicted camera center, model units.
         #[arg(long)]
         prior_sigma_center: Option<f64>,
+        #[command(flatten)]
+        robust: RobustArgs,
     },
     /// Write a synthetic sequence with ground truth and rendered frames.
     Synth {
@@ -120,6 +122,56 @@ macro_rules! out {
         use std::io::Write as _;
         let _ = writeln!(std::io::stdout(), $($t)*);
     }};
+}
+
+/// The robust estimators' settings, named as the fields of `RobustOptions`
+/// (defaults documented there).
+#[derive(clap::Args)]
+struct RobustArgs {
+    /// Tukey's a, in units of the scale.
+    #[arg(long, default_value_t = 4.0)]
+    tukey_a: f64,
+    /// Huber's a.
+    #[arg(long, default_value_t = 1.345)]
+    huber_a: f64,
+    /// A fixed scale in units of the observations' sigma (default: eq. 3.5 from the residuals).
+    #[arg(long)]
+    scale: Option<f64>,
+    /// Subset size m of LMedS and MSAC.
+    #[arg(long, default_value_t = 6)]
+    subset_size: usize,
+    /// Subsets k (MSAC may stop earlier).
+    #[arg(long, default_value_t = 500)]
+    subsets: usize,
+    /// Expected outlier fraction: LMedS then draws k from eq. 3.15.
+    #[arg(long)]
+    outlier_fraction: Option<f64>,
+    /// Probability that one subset is outlier-free.
+    #[arg(long, default_value_t = 0.99)]
+    confidence: f64,
+    /// The order statistic LMedS minimizes.
+    #[arg(long, default_value_t = 0.5)]
+    quantile: f64,
+    /// Outliers lie beyond this many times the scale.
+    #[arg(long, default_value_t = 2.0)]
+    threshold: f64,
+}
+
+impl RobustArgs {
+    fn options(&self) -> waymark::estimators::RobustOptions {
+        waymark::estimators::RobustOptions {
+            tukey_a: self.tukey_a,
+            huber_a: self.huber_a,
+            scale: self.scale,
+            subset_size: self.subset_size,
+            subsets: self.subsets,
+            outlier_fraction: self.outlier_fraction,
+            confidence: self.confidence,
+            quantile: self.quantile,
+            threshold: self.threshold,
+            ..Default::default()
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -196,6 +248,7 @@ fn run(cli: Cli) -> Result<(), String> {
             motion,
             prior_sigma_deg,
             prior_sigma_center,
+            robust,
         } => {
             let opts = RunOptions {
                 variants,
@@ -203,6 +256,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 motion,
                 prior_sigma_deg,
                 prior_sigma_center,
+                robust: robust.options(),
                 ..RunOptions::default()
             };
             run_sequence(&seq, &opts, out.as_deref(), results.as_deref())

@@ -8,8 +8,8 @@
 //! starts from the last good pose.
 
 use crate::estimators::{
-    estimate_pose, estimate_pose_without_initial, LineCorrespondence, PointCorrespondence,
-    PoseEstimate, PoseProblem, Prior, SamplingOptions, SolveOptions, Variant,
+    estimate, estimate_pose_without_initial, LineCorrespondence, PointCorrespondence, PoseEstimate,
+    PoseProblem, Prior, RobustOptions, SamplingOptions, SolveOptions, Variant,
 };
 use crate::geometry::{exp_so3, log_so3, Pose, RotationGroup};
 use crate::model::Landmark;
@@ -71,6 +71,8 @@ pub struct RunOptions {
     /// Prior sigma of the predicted camera center, model units per axis. Default `None`.
     pub prior_sigma_center: Option<f64>,
     pub solve: SolveOptions,
+    /// Settings of the robust variants (defaults: [`RobustOptions`]).
+    pub robust: RobustOptions,
     /// Starting rotations for a first frame with no prior. Default: tetrahedral.
     pub sampling_group: RotationGroup,
 }
@@ -84,6 +86,7 @@ impl Default for RunOptions {
             prior_sigma_deg: None,
             prior_sigma_center: None,
             solve: SolveOptions::default(),
+            robust: RobustOptions::default(),
             sampling_group: RotationGroup::Tetrahedral,
         }
     }
@@ -104,6 +107,7 @@ impl RunOptions {
                 }
             }
         }
+        self.robust.check()?;
         self.solve.check()
     }
 }
@@ -206,7 +210,14 @@ pub fn solve_frame(
         let prior = Prior::from_sigmas(rec.pose, rec.sigma_rot_deg, rec.sigma_center);
         (
             StartKind::PriorFile,
-            estimate_pose(&problem, variant, &rec.pose, Some(&prior), &opts.solve),
+            estimate(
+                &problem,
+                variant,
+                &rec.pose,
+                Some(&prior),
+                &opts.solve,
+                &opts.robust,
+            ),
         )
     } else if let Some(pred) = predict(history, frame, opts.motion) {
         let prior =
@@ -217,12 +228,20 @@ pub fn solve_frame(
             });
         (
             StartKind::Motion,
-            estimate_pose(&problem, variant, &pred, prior.as_ref(), &opts.solve),
+            estimate(
+                &problem,
+                variant,
+                &pred,
+                prior.as_ref(),
+                &opts.solve,
+                &opts.robust,
+            ),
         )
     } else {
         let sampling = SamplingOptions {
             group: opts.sampling_group,
             refine: variant,
+            robust: opts.robust.clone(),
             ..SamplingOptions::default()
         };
         (

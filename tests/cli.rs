@@ -109,3 +109,33 @@ fn pose_command_solves_a_json_problem() {
     );
     assert_eq!(r["cov"].as_array().unwrap().len(), 36);
 }
+
+#[test]
+fn robust_options_reach_the_cli_and_are_checked() {
+    let seq = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/valid_tiny");
+    let out = waymark(&["run", seq, "--variants", "msac_mod", "--subsets", "0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("at least one subset"));
+    let out = waymark(&[
+        "run",
+        seq,
+        "--variants",
+        "med_r_and_t_mod",
+        "--subset-size",
+        "3",
+        "--subsets",
+        "50",
+        "--threshold",
+        "3",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("2/2"),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}

@@ -23,6 +23,8 @@ pub struct SamplingOptions {
     /// ... and their centers closer than this fraction of the landmarks'
     /// distance. Default 0.01.
     pub same_center_rel: f64,
+    /// For a robust `refine`: its settings (default [`super::RobustOptions`]).
+    pub robust: super::RobustOptions,
 }
 
 impl Default for SamplingOptions {
@@ -32,6 +34,7 @@ impl Default for SamplingOptions {
             refine: Variant::RAndT,
             same_rotation_deg: 0.5,
             same_center_rel: 0.01,
+            robust: super::RobustOptions::default(),
         }
     }
 }
@@ -72,9 +75,8 @@ pub fn estimate_pose_without_initial(
     problem.check()?;
     if opts.refine.method() != super::least_squares::Method::LeastSquares {
         // outliers would mislead r_then_t: find the start by consensus first
-        let ropts = super::RobustOptions::default();
-        let start = super::robust::robust_start(problem, opts.refine, opts, solve, &ropts)?;
-        let best = super::estimate(problem, opts.refine, &start, None, solve, &ropts)?;
+        let start = super::robust::robust_start(problem, opts.refine, opts, solve, &opts.robust)?;
+        let best = super::estimate(problem, opts.refine, &start, None, solve, &opts.robust)?;
         let minima = vec![LocalMinimum {
             label: "P0".into(),
             estimate: best.clone(),
