@@ -23,11 +23,7 @@ use std::path::{Path, PathBuf};
 fn numbers_at_least(path: &Path, min: usize) -> Result<Vec<Vec<f64>>, String> {
     let rows = numbers(path)?;
     if let Some((i, _)) = rows.iter().enumerate().find(|(_, r)| r.len() < min) {
-        return Err(format!(
-            "{}: row {}: at least {min} numbers are expected",
-            path.display(),
-            i + 1
-        ));
+        return Err(format!("{}: row {}: at least {min} numbers are expected", path.display(), i + 1));
     }
     Ok(rows)
 }
@@ -39,10 +35,7 @@ fn numbers(path: &Path) -> Result<Vec<Vec<f64>>, String> {
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             l.split_whitespace()
-                .map(|t| {
-                    t.parse::<f64>()
-                        .map_err(|_| format!("{}:{}: '{t}' is not a number", path.display(), i + 1))
-                })
+                .map(|t| t.parse::<f64>().map_err(|_| format!("{}:{}: '{t}' is not a number", path.display(), i + 1)))
                 .collect()
         })
         .collect()
@@ -60,9 +53,9 @@ fn matches(path: &Path) -> Result<Vec<Vec<Option<usize>>>, String> {
                     if t == "*" {
                         Ok(None)
                     } else {
-                        t.parse::<usize>().map(Some).map_err(|_| {
-                            format!("{}:{}: '{t}' is not an index or *", path.display(), i + 1)
-                        })
+                        t.parse::<usize>()
+                            .map(Some)
+                            .map_err(|_| format!("{}:{}: '{t}' is not an index or *", path.display(), i + 1))
                     }
                 })
                 .collect()
@@ -87,11 +80,7 @@ pub fn rq(m: &Mat3) -> (Mat3, Mat3) {
 }
 
 /// A camera matrix (of the mirrored world) as intrinsics and a pose.
-pub fn decompose(
-    p: &Matrix3x4<f64>,
-    width: f64,
-    height: f64,
-) -> Result<(Intrinsics, Pose), String> {
+pub fn decompose(p: &Matrix3x4<f64>, width: f64, height: f64) -> Result<(Intrinsics, Pose), String> {
     let mut p = *p;
     let m: Mat3 = p.fixed_view::<3, 3>(0, 0).into();
     if m.determinant() < 0.0 {
@@ -104,15 +93,8 @@ pub fn decompose(
     }
     let t = k.try_inverse().ok_or("singular camera matrix")? * p.column(3);
     let kn = k / k[(2, 2)];
-    let intr = Intrinsics {
-        width,
-        height,
-        fx: kn[(0, 0)],
-        fy: kn[(1, 1)],
-        cx: kn[(0, 2)],
-        cy: kn[(1, 2)],
-        skew: kn[(0, 1)],
-    };
+    let intr =
+        Intrinsics { width, height, fx: kn[(0, 0)], fy: kn[(1, 1)], cx: kn[(0, 2)], cy: kn[(1, 2)], skew: kn[(0, 1)] };
     let q = UnitQuaternion::from_matrix(&r);
     Ok((intr, Pose::new(q, t)))
 }
@@ -135,15 +117,9 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
     let p_files = find("3D", ".P")?;
     let images = find("images", ".pgm")?;
     if p_files.is_empty() || p_files.len() != images.len() {
-        return Err(format!(
-            "{}: {} camera matrices but {} images",
-            dir.display(),
-            p_files.len(),
-            images.len()
-        ));
+        return Err(format!("{}: {} camera matrices but {} images", dir.display(), p_files.len(), images.len()));
     }
-    let (w, h) =
-        image::image_dimensions(&images[0]).map_err(|e| format!("{}: {e}", images[0].display()))?;
+    let (w, h) = image::image_dimensions(&images[0]).map_err(|e| format!("{}: {e}", images[0].display()))?;
     let mirror = |v: &[f64]| Vec3::new(-v[0], -v[1], -v[2]);
     let mut cameras = BTreeMap::new();
     let mut ground_truth = BTreeMap::new();
@@ -157,40 +133,22 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
         for j in 0..3 {
             p.column_mut(j).neg_mut();
         }
-        let (k, pose) =
-            decompose(&p, w as f64, h as f64).map_err(|e| format!("{}: {e}", path.display()))?;
+        let (k, pose) = decompose(&p, w as f64, h as f64).map_err(|e| format!("{}: {e}", path.display()))?;
         cameras.insert(f, k);
         ground_truth.insert(f, pose);
     }
-    let pts3: Vec<Vec3> = numbers_at_least(&dir.join("3D").join(find_name(dir, "3D", ".p3d")?), 3)?
+    let pts3: Vec<Vec3> =
+        numbers_at_least(&dir.join("3D").join(find_name(dir, "3D", ".p3d")?), 3)?.iter().map(|r| mirror(r)).collect();
+    let lines3: Vec<(Vec3, Vec3)> = numbers_at_least(&dir.join("3D").join(find_name(dir, "3D", ".l3d")?), 6)?
         .iter()
-        .map(|r| mirror(r))
+        .map(|r| (mirror(&r[0..3]), mirror(&r[3..6])))
         .collect();
-    let lines3: Vec<(Vec3, Vec3)> =
-        numbers_at_least(&dir.join("3D").join(find_name(dir, "3D", ".l3d")?), 6)?
-            .iter()
-            .map(|r| (mirror(&r[0..3]), mirror(&r[3..6])))
-            .collect();
     let corner_files = find("correspondences", ".corners")?;
     let line_files = find("correspondences", ".lines")?;
-    let corners: Vec<Vec<Vec<f64>>> = corner_files
-        .iter()
-        .map(|p| numbers(p))
-        .collect::<Result<_, _>>()?;
-    let segs: Vec<Vec<Vec<f64>>> = line_files
-        .iter()
-        .map(|p| numbers(p))
-        .collect::<Result<_, _>>()?;
-    let nv_c = matches(&dir.join("correspondences").join(find_name(
-        dir,
-        "correspondences",
-        ".nview-corners",
-    )?))?;
-    let nv_l = matches(&dir.join("correspondences").join(find_name(
-        dir,
-        "correspondences",
-        ".nview-lines",
-    )?))?;
+    let corners: Vec<Vec<Vec<f64>>> = corner_files.iter().map(|p| numbers(p)).collect::<Result<_, _>>()?;
+    let segs: Vec<Vec<Vec<f64>>> = line_files.iter().map(|p| numbers(p)).collect::<Result<_, _>>()?;
+    let nv_c = matches(&dir.join("correspondences").join(find_name(dir, "correspondences", ".nview-corners")?))?;
+    let nv_l = matches(&dir.join("correspondences").join(find_name(dir, "correspondences", ".nview-lines")?))?;
 
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let pick = |n: usize, rng: &mut rand::rngs::StdRng| -> Vec<bool> {
@@ -210,13 +168,7 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
     for (i, p) in pts3.iter().enumerate() {
         let id = format!("p{i}");
         if in_model_p[i] {
-            model.points.push(ModelPoint {
-                id,
-                xyz: *p,
-                cov: None,
-                status: Status::Model,
-                n_views: 0,
-            });
+            model.points.push(ModelPoint { id, xyz: *p, cov: None, status: Status::Model, n_views: 0 });
         } else {
             gt_points.insert(id, *p);
         }
@@ -237,9 +189,9 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
     for f in 0..p_files.len() {
         for (i, row) in nv_c.iter().enumerate() {
             if let Some(Some(c)) = row.get(f) {
-                let xy = corners[f].get(*c).ok_or_else(|| {
-                    format!("nview-corners row {}: corner {c} not in view {f}", i + 1)
-                })?;
+                let xy = corners[f]
+                    .get(*c)
+                    .ok_or_else(|| format!("nview-corners row {}: corner {c} not in view {f}", i + 1))?;
                 observations.push(Observation {
                     frame: f,
                     id: format!("p{i}"),
@@ -250,9 +202,8 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
         }
         for (i, row) in nv_l.iter().enumerate() {
             if let Some(Some(s)) = row.get(f) {
-                let v = segs[f].get(*s).ok_or_else(|| {
-                    format!("nview-lines row {}: segment {s} not in view {f}", i + 1)
-                })?;
+                let v =
+                    segs[f].get(*s).ok_or_else(|| format!("nview-lines row {}: segment {s} not in view {f}", i + 1))?;
                 let seg = Segment::new(Vec2::new(v[0], v[1]), Vec2::new(v[2], v[3]));
                 observations.push(Observation {
                     frame: f,
@@ -265,10 +216,7 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
     }
     let seq = Sequence {
         root: out.to_path_buf(),
-        name: dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or("vgg".into()),
+        name: dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or("vgg".into()),
         units: "reference".into(),
         camera: cameras[&0],
         pixel_sigma: 0.7,
@@ -286,8 +234,7 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
     std::fs::create_dir_all(&fdir).map_err(|e| format!("{}: {e}", fdir.display()))?;
     for (i, img) in images.iter().enumerate() {
         let dest = fdir.join(format!("{i:04}.pgm"));
-        std::fs::copy(img, &dest)
-            .map_err(|e| format!("{} -> {}: {e}", img.display(), dest.display()))?;
+        std::fs::copy(img, &dest).map_err(|e| format!("{} -> {}: {e}", img.display(), dest.display()))?;
     }
     Ok(format!(
         "wrote {}: {} frames, {} observations, model of {} points and {} lines, {} held-out points",
@@ -317,9 +264,7 @@ mod tests {
     #[test]
     fn rq_recovers_k_and_r() {
         let k = Mat3::new(600.0, 20.0, 380.0, 0.0, 620.0, 290.0, 0.0, 0.0, 1.0);
-        let r = crate::geometry::exp_so3(&Vec3::new(0.3, -0.5, 0.2))
-            .to_rotation_matrix()
-            .into_inner();
+        let r = crate::geometry::exp_so3(&Vec3::new(0.3, -0.5, 0.2)).to_rotation_matrix().into_inner();
         let (k2, r2) = rq(&(k * r * 3.0));
         assert!((k2 / k2[(2, 2)] - k).norm() < 1e-9);
         assert!((r2 - r).norm() < 1e-12);

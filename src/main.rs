@@ -4,19 +4,13 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
-use waymark::estimators::{
-    estimate_pose, estimate_pose_without_initial, SamplingOptions, SolveOptions, Variant,
-};
+use waymark::estimators::{estimate_pose, estimate_pose_without_initial, SamplingOptions, SolveOptions, Variant};
 use waymark::geometry::RotationGroup;
 use waymark::pipeline::{Features, Motion, RunOptions};
 use waymark::problem_io::{self, ResultJson};
 
 #[derive(Parser)]
-#[command(
-    name = "waymark",
-    version,
-    about = "Model-based camera pose and model extension from image sequences"
-)]
+#[command(name = "waymark", version, about = "Model-based camera pose and model extension from image sequences")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -186,12 +180,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Experiment {
-            name,
-            trials,
-            seed,
-            csv,
-        } => {
+        Command::Experiment { name, trials, seed, csv } => {
             let report = waymark::experiments::run(&name, trials, seed)?;
             {
                 use std::io::Write as _;
@@ -203,34 +192,22 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Pose {
-            file,
-            variant,
-            samples,
-        } => {
+        Command::Pose { file, variant, samples } => {
             let group = RotationGroup::from_size(samples)
                 .ok_or_else(|| format!("--samples must be 12, 24 or 60, not {samples}"))?;
             let opts = SolveOptions::default();
-            let sampling = SamplingOptions {
-                group,
-                refine: variant,
-                ..SamplingOptions::default()
-            };
+            let sampling = SamplingOptions { group, refine: variant, ..SamplingOptions::default() };
             let mut out = Vec::new();
             for loaded in problem_io::read_problems(&file)? {
                 let t0 = Instant::now();
                 let result = match &loaded.initial {
                     Some(start) => estimate_pose(&loaded.problem, variant, start, None, &opts),
-                    None => estimate_pose_without_initial(&loaded.problem, &sampling, &opts)
-                        .map(|r| r.best),
+                    None => estimate_pose_without_initial(&loaded.problem, &sampling, &opts).map(|r| r.best),
                 };
-                out.push(ResultJson::from_result(
-                    &result,
-                    t0.elapsed().as_secs_f64() * 1e3,
-                ));
+                out.push(ResultJson::from_result(&result, t0.elapsed().as_secs_f64() * 1e3));
             }
-            let text = serde_json::to_string_pretty(&serde_json::json!({ "results": out }))
-                .map_err(|e| e.to_string())?;
+            let text =
+                serde_json::to_string_pretty(&serde_json::json!({ "results": out })).map_err(|e| e.to_string())?;
             out!("{text}");
             Ok(())
         }
@@ -239,17 +216,7 @@ fn run(cli: Cli) -> Result<(), String> {
             out!("{}", serde_json::json!({ "uv": uv }));
             Ok(())
         }
-        Command::Run {
-            seq,
-            variants,
-            features,
-            out,
-            results,
-            motion,
-            prior_sigma_deg,
-            prior_sigma_center,
-            robust,
-        } => {
+        Command::Run { seq, variants, features, out, results, motion, prior_sigma_deg, prior_sigma_center, robust } => {
             let opts = RunOptions {
                 variants,
                 features,
@@ -261,24 +228,9 @@ fn run(cli: Cli) -> Result<(), String> {
             };
             run_sequence(&seq, &opts, out.as_deref(), results.as_deref())
         }
-        Command::Synth {
-            scene,
-            out,
-            frames,
-            seed,
-            pixel_sigma,
-            along_line_pct,
-            outliers,
-            model_noise,
-        } => {
-            let opts = waymark::synth::SynthOptions {
-                frames,
-                seed,
-                pixel_sigma,
-                along_line_pct,
-                outliers,
-                model_noise,
-            };
+        Command::Synth { scene, out, frames, seed, pixel_sigma, along_line_pct, outliers, model_noise } => {
+            let opts =
+                waymark::synth::SynthOptions { frames, seed, pixel_sigma, along_line_pct, outliers, model_noise };
             opts.check()?;
             let s = waymark::synth::scene(&scene, frames, seed)?;
             let made = waymark::synth::synthesize(&s, &opts);
@@ -295,13 +247,7 @@ fn run(cli: Cli) -> Result<(), String> {
             );
             Ok(())
         }
-        Command::Import {
-            format,
-            dir,
-            out,
-            model_fraction,
-            seed,
-        } => {
+        Command::Import { format, dir, out, model_fraction, seed } => {
             if format != "vgg" {
                 return Err(format!("unknown import format '{format}' (expected: vgg)"));
             }
@@ -343,11 +289,7 @@ fn run_sequence(
         }
         if let Some(rec) = recorder.as_mut() {
             let t = Instant::now();
-            let image = seq
-                .frames
-                .get(frame)
-                .map(|p| waymark::recorder::encoded_image(p))
-                .transpose();
+            let image = seq.frames.get(frame).map(|p| waymark::recorder::encoded_image(p)).transpose();
             let logged = image.and_then(|img| rec.log_frame(&seq, frame, rs, img.as_deref()));
             if let Err(e) = logged {
                 log_err.get_or_insert(e);
@@ -369,12 +311,7 @@ fn run_sequence(
     }
     let write_ms = t_write.elapsed().as_secs_f64() * 1e3;
     let solve_ms: f64 = all.iter().flatten().map(|r| r.time_ms).sum();
-    out!(
-        "{} frames of {} ({})",
-        seq.n_frames,
-        seq.name,
-        seq_dir.display()
-    );
+    out!("{} frames of {} ({})", seq.n_frames, seq.name, seq_dir.display());
     out!(
         "{:<14} {:>7} {:>12} {:>12} {:>12} {:>12} {:>8} {:>9} {:>10}",
         "variant",
@@ -388,8 +325,7 @@ fn run_sequence(
         "total_ms"
     );
     let f = |v: Option<(f64, f64)>, i: usize| {
-        v.map(|x| format!("{:.4}", if i == 0 { x.0 } else { x.1 }))
-            .unwrap_or("-".into())
+        v.map(|x| format!("{:.4}", if i == 0 { x.0 } else { x.1 })).unwrap_or("-".into())
     };
     for v in &all {
         let s = waymark::pipeline::summarize(&seq, v);

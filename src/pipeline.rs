@@ -8,8 +8,8 @@
 //! starts from the last good pose.
 
 use crate::estimators::{
-    estimate, estimate_pose_without_initial, LineCorrespondence, PointCorrespondence, PoseEstimate,
-    PoseProblem, Prior, RobustOptions, SamplingOptions, SolveOptions, Variant,
+    estimate, estimate_pose_without_initial, LineCorrespondence, PointCorrespondence, PoseEstimate, PoseProblem, Prior,
+    RobustOptions, SamplingOptions, SolveOptions, Variant,
 };
 use crate::geometry::{exp_so3, log_so3, Pose, RotationGroup};
 use crate::model::Landmark;
@@ -97,10 +97,9 @@ impl RunOptions {
         if self.variants.is_empty() {
             return Err("at least one variant is needed".into());
         }
-        for (name, v) in [
-            ("--prior-sigma-deg", self.prior_sigma_deg),
-            ("--prior-sigma-center", self.prior_sigma_center),
-        ] {
+        for (name, v) in
+            [("--prior-sigma-deg", self.prior_sigma_deg), ("--prior-sigma-center", self.prior_sigma_center)]
+        {
             if let Some(v) = v {
                 if !(v.is_finite() && v > 0.0) {
                     return Err(format!("{name} must be positive, not {v}"));
@@ -141,11 +140,7 @@ impl FrameResult {
 }
 
 /// The frame's correspondences with the model, as a pose problem.
-pub fn frame_problem(
-    seq: &Sequence,
-    frame: usize,
-    features: Features,
-) -> (PoseProblem, Vec<usize>) {
+pub fn frame_problem(seq: &Sequence, frame: usize, features: Features) -> (PoseProblem, Vec<usize>) {
     let mut p = PoseProblem::new(seq.camera_for(frame));
     let (mut pi, mut li) = (Vec::new(), Vec::new());
     let base = seq.observations.partition_point(|o| o.frame < frame);
@@ -153,22 +148,11 @@ pub fn frame_problem(
         let sigma = o.sigma.unwrap_or(seq.pixel_sigma);
         match (seq.model.find(&o.id), &o.measurement) {
             (Some(Landmark::Point(m)), Measurement::Point(uv)) if features != Features::Lines => {
-                p.points.push(PointCorrespondence {
-                    id: o.id.clone(),
-                    xyz: m.xyz,
-                    uv: *uv,
-                    sigma,
-                });
+                p.points.push(PointCorrespondence { id: o.id.clone(), xyz: m.xyz, uv: *uv, sigma });
                 pi.push(base + k);
             }
             (Some(Landmark::Line(m)), Measurement::Line(s)) if features != Features::Points => {
-                p.lines.push(LineCorrespondence {
-                    id: o.id.clone(),
-                    a: m.a,
-                    b: m.b,
-                    segment: *s,
-                    sigma,
-                });
+                p.lines.push(LineCorrespondence { id: o.id.clone(), a: m.a, b: m.b, segment: *s, sigma });
                 li.push(base + k);
             }
             _ => {}
@@ -189,10 +173,7 @@ pub fn predict(history: &[(usize, Pose)], frame: usize, motion: Motion) -> Optio
     let ahead = (frame as f64 - f2 as f64) / steps;
     let w = log_so3(&(p2.rotation * p1.rotation.inverse())) * ahead;
     let dc = (p2.center() - p1.center()) * ahead;
-    Some(Pose::from_center(
-        exp_so3(&w) * p2.rotation,
-        &(p2.center() + dc),
-    ))
+    Some(Pose::from_center(exp_so3(&w) * p2.rotation, &(p2.center() + dc)))
 }
 
 /// Solves one frame with one variant.
@@ -208,35 +189,14 @@ pub fn solve_frame(
     let big = 1e12;
     let (start_kind, result) = if let Some(rec) = seq.priors.get(&frame) {
         let prior = Prior::from_sigmas(rec.pose, rec.sigma_rot_deg, rec.sigma_center);
-        (
-            StartKind::PriorFile,
-            estimate(
-                &problem,
-                variant,
-                &rec.pose,
-                Some(&prior),
-                &opts.solve,
-                &opts.robust,
-            ),
-        )
+        (StartKind::PriorFile, estimate(&problem, variant, &rec.pose, Some(&prior), &opts.solve, &opts.robust))
     } else if let Some(pred) = predict(history, frame, opts.motion) {
-        let prior =
-            (opts.prior_sigma_deg.is_some() || opts.prior_sigma_center.is_some()).then(|| {
-                let d = opts.prior_sigma_deg.unwrap_or(big);
-                let c = opts.prior_sigma_center.unwrap_or(big);
-                Prior::from_sigmas(pred, [d; 3], [c; 3])
-            });
-        (
-            StartKind::Motion,
-            estimate(
-                &problem,
-                variant,
-                &pred,
-                prior.as_ref(),
-                &opts.solve,
-                &opts.robust,
-            ),
-        )
+        let prior = (opts.prior_sigma_deg.is_some() || opts.prior_sigma_center.is_some()).then(|| {
+            let d = opts.prior_sigma_deg.unwrap_or(big);
+            let c = opts.prior_sigma_center.unwrap_or(big);
+            Prior::from_sigmas(pred, [d; 3], [c; 3])
+        });
+        (StartKind::Motion, estimate(&problem, variant, &pred, prior.as_ref(), &opts.solve, &opts.robust))
     } else {
         let sampling = SamplingOptions {
             group: opts.sampling_group,
@@ -244,10 +204,7 @@ pub fn solve_frame(
             robust: opts.robust.clone(),
             ..SamplingOptions::default()
         };
-        (
-            StartKind::Sampling,
-            estimate_pose_without_initial(&problem, &sampling, &opts.solve).map(|r| r.best),
-        )
+        (StartKind::Sampling, estimate_pose_without_initial(&problem, &sampling, &opts.solve).map(|r| r.best))
     };
     FrameResult {
         frame,
@@ -306,20 +263,14 @@ fn median_max(mut v: Vec<f64>) -> Option<(f64, f64)> {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    let med = if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    };
+    let med = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
     Some((med, v[n - 1]))
 }
 
 pub fn summarize(seq: &Sequence, results: &[FrameResult]) -> Summary {
     let variant = results.first().map(|r| r.variant).unwrap_or(Variant::RAndT);
-    let ok: Vec<(&FrameResult, &PoseEstimate)> = results
-        .iter()
-        .filter_map(|r| r.result.as_ref().ok().map(|e| (r, e)))
-        .collect();
+    let ok: Vec<(&FrameResult, &PoseEstimate)> =
+        results.iter().filter_map(|r| r.result.as_ref().ok().map(|e| (r, e))).collect();
     let (mut rot, mut ctr) = (Vec::new(), Vec::new());
     for (r, e) in &ok {
         if let Some(gt) = seq.ground_truth.get(&r.frame) {
@@ -339,11 +290,7 @@ pub fn summarize(seq: &Sequence, results: &[FrameResult]) -> Summary {
         } else {
             ok.iter().map(|(_, e)| e.n_inliers() as f64).sum::<f64>() / ok.len() as f64
         },
-        mean_time_ms: if results.is_empty() {
-            0.0
-        } else {
-            total / results.len() as f64
-        },
+        mean_time_ms: if results.is_empty() { 0.0 } else { total / results.len() as f64 },
         total_time_ms: total,
     }
 }

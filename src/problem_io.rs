@@ -54,17 +54,11 @@ impl PoseJson {
         if !(n.is_finite() && n > 1e-9 && self.t.iter().all(|v| v.is_finite())) {
             return Err("pose: q must be a finite non-zero quaternion and t finite".into());
         }
-        Ok(Pose::new(
-            UnitQuaternion::new_normalize(q),
-            Vec3::from(self.t),
-        ))
+        Ok(Pose::new(UnitQuaternion::new_normalize(q), Vec3::from(self.t)))
     }
     pub fn from_pose(p: &Pose) -> Self {
         let q = p.rotation.quaternion();
-        PoseJson {
-            q: [q.w, q.i, q.j, q.k],
-            t: p.translation.into(),
-        }
+        PoseJson { q: [q.w, q.i, q.j, q.k], t: p.translation.into() }
     }
 }
 
@@ -103,9 +97,7 @@ pub fn read_problems(path: &Path) -> Result<Vec<Loaded>, String> {
     // text, so that errors keep serde's line and column.
     let top: serde_json::Value = serde_json::from_str(&text).map_err(err)?;
     let list = if top.get("problems").is_some() {
-        serde_json::from_str::<ManyJson>(&text)
-            .map_err(err)?
-            .problems
+        serde_json::from_str::<ManyJson>(&text).map_err(err)?.problems
     } else {
         vec![serde_json::from_str::<ProblemJson>(&text).map_err(err)?]
     };
@@ -161,10 +153,7 @@ pub struct ResultJson {
 }
 
 impl ResultJson {
-    pub fn from_result(
-        r: &Result<PoseEstimate, crate::estimators::PoseError>,
-        time_ms: f64,
-    ) -> Self {
+    pub fn from_result(r: &Result<PoseEstimate, crate::estimators::PoseError>, time_ms: f64) -> Self {
         match r {
             Ok(e) => {
                 let pj = PoseJson::from_pose(&e.pose);
@@ -205,39 +194,17 @@ pub struct ProjectJson {
 /// Pixels of the points (`null` behind the camera).
 pub fn project(path: &Path) -> Result<Vec<Option<[f64; 2]>>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let p: ProjectJson =
-        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    p.camera
-        .check()
-        .map_err(|e| format!("{}: camera: {e}", path.display()))?;
-    let pose = p
-        .pose
-        .to_pose()
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(p.points
-        .iter()
-        .map(|x| {
-            p.camera
-                .project(&pose.transform(&Vec3::from(*x)))
-                .map(|uv| [uv.x, uv.y])
-        })
-        .collect())
+    let p: ProjectJson = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    p.camera.check().map_err(|e| format!("{}: camera: {e}", path.display()))?;
+    let pose = p.pose.to_pose().map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(p.points.iter().map(|x| p.camera.project(&pose.transform(&Vec3::from(*x))).map(|uv| [uv.x, uv.y])).collect())
 }
 
 /// Writes a file whole: to a temporary file beside it, then renamed over it.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .ok_or_else(|| format!("{}: not a file name", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().ok_or_else(|| format!("{}: not a file name", path.display()))?;
+    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
     std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);

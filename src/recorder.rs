@@ -14,8 +14,7 @@ use crate::model::{Model, Status};
 use crate::pipeline::FrameResult;
 use crate::sequence::{Measurement, Sequence};
 use rerun::blueprint::{
-    Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView,
-    Vertical,
+    Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical,
 };
 use rerun::{RecordingStream, Rgba32};
 use std::path::Path;
@@ -36,16 +35,8 @@ pub mod class {
 }
 
 /// The per-variant scalars under `metrics/<variant>/`, each given its own plot.
-pub const METRICS: [&str; 8] = [
-    "center_err",
-    "rot_err_deg",
-    "rms_px",
-    "center_sigma",
-    "inliers",
-    "outliers",
-    "iterations",
-    "time_ms",
-];
+pub const METRICS: [&str; 8] =
+    ["center_err", "rot_err_deg", "rms_px", "center_sigma", "inliers", "outliers", "iterations", "time_ms"];
 
 pub struct Recorder {
     rec: RecordingStream,
@@ -67,13 +58,9 @@ fn err(e: impl std::fmt::Display) -> String {
 
 fn pinhole(k: &Intrinsics) -> rerun::Pinhole {
     // columns of K
-    rerun::Pinhole::new([
-        [k.fx as f32, 0.0, 0.0],
-        [k.skew as f32, k.fy as f32, 0.0],
-        [k.cx as f32, k.cy as f32, 1.0],
-    ])
-    .with_resolution([k.width as f32, k.height as f32])
-    .with_camera_xyz(rerun::components::ViewCoordinates::RDF)
+    rerun::Pinhole::new([[k.fx as f32, 0.0, 0.0], [k.skew as f32, k.fy as f32, 0.0], [k.cx as f32, k.cy as f32, 1.0]])
+        .with_resolution([k.width as f32, k.height as f32])
+        .with_camera_xyz(rerun::components::ViewCoordinates::RDF)
 }
 
 /// Camera to world, as Rerun's parent-from-child transform.
@@ -105,17 +92,11 @@ pub fn ellipsoid(cov: &Mat3) -> ([f32; 3], rerun::Quaternion) {
 /// The image bytes to log: PNG and JPEG as they are, PGM converted to PNG.
 pub fn encoded_image(path: &Path) -> Result<Vec<u8>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     if ext == "pgm" {
-        let img =
-            image::load_from_memory(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+        let img = image::load_from_memory(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
         let mut out = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut out, image::ImageFormat::Png)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+        img.write_to(&mut out, image::ImageFormat::Png).map_err(|e| format!("{}: {e}", path.display()))?;
         return Ok(out.into_inner());
     }
     Ok(bytes)
@@ -125,65 +106,31 @@ impl Recorder {
     /// Opens the recording file and logs what does not change: the annotation
     /// context, the layout (blueprint) and the input model.
     pub fn create(path: &Path, seq: &Sequence, variants: &[&str]) -> Result<Recorder, String> {
-        let rec = rerun::RecordingStreamBuilder::new("waymark")
-            .save(path)
-            .map_err(err)?;
+        let rec = rerun::RecordingStreamBuilder::new("waymark").save(path).map_err(err)?;
         let ctx = rerun::AnnotationContext::new([
             (class::INLIER, "inlier", Rgba32::from_rgb(60, 220, 90)),
             (class::OUTLIER, "outlier", Rgba32::from_rgb(240, 50, 50)),
-            (
-                class::PROJECTED,
-                "projected model",
-                Rgba32::from_rgb(80, 200, 255),
-            ),
+            (class::PROJECTED, "projected model", Rgba32::from_rgb(80, 200, 255)),
             (class::RESIDUAL, "residual", Rgba32::from_rgb(255, 170, 0)),
-            (
-                class::UNMODELED,
-                "unmodeled track",
-                Rgba32::from_rgb(150, 150, 150),
-            ),
-            (
-                class::HIGH_LEVERAGE,
-                "high leverage",
-                Rgba32::from_rgb(200, 90, 255),
-            ),
+            (class::UNMODELED, "unmodeled track", Rgba32::from_rgb(150, 150, 150)),
+            (class::HIGH_LEVERAGE, "high leverage", Rgba32::from_rgb(200, 90, 255)),
             (class::MODEL, "model", Rgba32::from_rgb(220, 220, 220)),
             (class::REFINED, "refined", Rgba32::from_rgb(90, 140, 255)),
             (class::NEW, "new", Rgba32::from_rgb(60, 220, 90)),
-            (
-                class::GROUND_TRUTH,
-                "ground truth",
-                Rgba32::from_rgb(255, 220, 0),
-            ),
-            (
-                class::ELLIPSOID,
-                "center 3 sigma",
-                Rgba32::from_rgb(255, 120, 200),
-            ),
+            (class::GROUND_TRUTH, "ground truth", Rgba32::from_rgb(255, 220, 0)),
+            (class::ELLIPSOID, "center 3 sigma", Rgba32::from_rgb(255, 120, 200)),
         ]);
         rec.log_static("/", &ctx).map_err(err)?;
         // World z up for the scenes that have it: the viewer's default up is
         // fine for the rest, so the view coordinates are left to the viewer.
-        let cams: Vec<rerun::blueprint::ContainerLike> = variants
-            .iter()
-            .map(|v| {
-                Spatial2DView::new(*v)
-                    .with_origin(format!("world/{v}/camera"))
-                    .into()
-            })
-            .collect();
+        let cams: Vec<rerun::blueprint::ContainerLike> =
+            variants.iter().map(|v| Spatial2DView::new(*v).with_origin(format!("world/{v}/camera")).into()).collect();
         // one plot per quantity, the variants side by side in it
         let plots: Vec<rerun::blueprint::ContainerLike> = METRICS
             .iter()
             .map(|m| {
-                let contents: Vec<String> = variants
-                    .iter()
-                    .map(|v| format!("+ /metrics/{v}/{m}"))
-                    .collect();
-                TimeSeriesView::new(*m)
-                    .with_origin("metrics")
-                    .with_contents(contents)
-                    .into()
+                let contents: Vec<String> = variants.iter().map(|v| format!("+ /metrics/{v}/{m}")).collect();
+                TimeSeriesView::new(*m).with_origin("metrics").with_contents(contents).into()
             })
             .collect();
         let blueprint = Blueprint::new(Horizontal::new([
@@ -194,14 +141,8 @@ impl Recorder {
             ])
             .into(),
         ]));
-        blueprint
-            .send(&rec, BlueprintActivation::default())
-            .map_err(err)?;
-        let mut r = Recorder {
-            rec,
-            trajectories: vec![Vec::new(); variants.len()],
-            truth_trajectory: Vec::new(),
-        };
+        blueprint.send(&rec, BlueprintActivation::default()).map_err(err)?;
+        let mut r = Recorder { rec, trajectories: vec![Vec::new(); variants.len()], truth_trajectory: Vec::new() };
         r.rec.set_time_sequence("frame", 0);
         r.log_model(&seq.model)?;
         Ok(r)
@@ -220,26 +161,16 @@ impl Recorder {
         self.rec
             .log(
                 "world/model/points",
-                &rerun::Points3D::new(pts)
-                    .with_class_ids(ids)
-                    .with_labels(labels)
-                    .with_show_labels(false),
+                &rerun::Points3D::new(pts).with_class_ids(ids).with_labels(labels).with_show_labels(false),
             )
             .map_err(err)?;
-        let strips: Vec<Vec<[f32; 3]>> = model
-            .lines
-            .iter()
-            .map(|l| vec![v3(&l.a), v3(&l.b)])
-            .collect();
+        let strips: Vec<Vec<[f32; 3]>> = model.lines.iter().map(|l| vec![v3(&l.a), v3(&l.b)]).collect();
         let ids: Vec<u16> = model.lines.iter().map(|l| cls(l.status)).collect();
         let labels: Vec<String> = model.lines.iter().map(|l| l.id.clone()).collect();
         self.rec
             .log(
                 "world/model/lines",
-                &rerun::LineStrips3D::new(strips)
-                    .with_class_ids(ids)
-                    .with_labels(labels)
-                    .with_show_labels(false),
+                &rerun::LineStrips3D::new(strips).with_class_ids(ids).with_labels(labels).with_show_labels(false),
             )
             .map_err(err)?;
         Ok(())
@@ -258,13 +189,8 @@ impl Recorder {
         let k = seq.camera_for(frame);
         let truth = seq.ground_truth.get(&frame);
         if let Some(gt) = truth {
-            rec.log("world/ground_truth/camera", &camera_transform(gt))
-                .map_err(err)?;
-            rec.log(
-                "world/ground_truth/camera",
-                &pinhole(&k).with_image_plane_distance(0.5),
-            )
-            .map_err(err)?;
+            rec.log("world/ground_truth/camera", &camera_transform(gt)).map_err(err)?;
+            rec.log("world/ground_truth/camera", &pinhole(&k).with_image_plane_distance(0.5)).map_err(err)?;
             self.truth_trajectory.push(v3(&gt.center()));
             rec.log(
                 "world/ground_truth/trajectory",
@@ -279,32 +205,24 @@ impl Recorder {
             let cam = format!("world/{v}/camera");
             rec.log(cam.as_str(), &pinhole(&k)).map_err(err)?;
             if let Some(bytes) = image {
-                rec.log(
-                    format!("{cam}/image"),
-                    &rerun::EncodedImage::from_file_contents(bytes.to_vec()),
-                )
-                .map_err(err)?;
+                rec.log(format!("{cam}/image"), &rerun::EncodedImage::from_file_contents(bytes.to_vec()))
+                    .map_err(err)?;
             }
             self.log_observed(seq, r, &cam)?;
             let m = format!("metrics/{v}");
-            rec.log(format!("{m}/time_ms"), &rerun::Scalars::single(r.time_ms))
-                .map_err(err)?;
+            rec.log(format!("{m}/time_ms"), &rerun::Scalars::single(r.time_ms)).map_err(err)?;
             match &r.result {
                 Ok(e) => {
-                    rec.log(cam.as_str(), &camera_transform(&e.pose))
-                        .map_err(err)?;
+                    rec.log(cam.as_str(), &camera_transform(&e.pose)).map_err(err)?;
                     self.log_projection(seq, r, &e.pose, &cam)?;
                     let cc: Mat3 = e.covariance.fixed_view::<3, 3>(3, 3).into();
                     let (half, q) = ellipsoid(&cc);
                     rec.log(
                         format!("world/{v}/center_ellipsoid"),
-                        &rerun::Ellipsoids3D::from_centers_and_half_sizes(
-                            [v3(&e.pose.center())],
-                            [half],
-                        )
-                        .with_quaternions([q])
-                        .with_class_ids([class::ELLIPSOID])
-                        .with_show_labels(false),
+                        &rerun::Ellipsoids3D::from_centers_and_half_sizes([v3(&e.pose.center())], [half])
+                            .with_quaternions([q])
+                            .with_class_ids([class::ELLIPSOID])
+                            .with_show_labels(false),
                     )
                     .map_err(err)?;
                     self.trajectories[vi].push(v3(&e.pose.center()));
@@ -321,15 +239,11 @@ impl Recorder {
                         ("center_sigma", cc.trace().sqrt()),
                     ];
                     for (name, val) in scal {
-                        rec.log(format!("{m}/{name}"), &rerun::Scalars::single(val))
-                            .map_err(err)?;
+                        rec.log(format!("{m}/{name}"), &rerun::Scalars::single(val)).map_err(err)?;
                     }
                     if let Some(gt) = truth {
-                        rec.log(
-                            format!("{m}/rot_err_deg"),
-                            &rerun::Scalars::single(e.pose.angle_to(gt).to_degrees()),
-                        )
-                        .map_err(err)?;
+                        rec.log(format!("{m}/rot_err_deg"), &rerun::Scalars::single(e.pose.angle_to(gt).to_degrees()))
+                            .map_err(err)?;
                         rec.log(
                             format!("{m}/center_err"),
                             &rerun::Scalars::single((e.pose.center() - gt.center()).norm()),
@@ -346,8 +260,7 @@ impl Recorder {
                     .map_err(err)?;
                     // clear the previous frame's overlays so they do not linger
                     for sub in ["projected/points", "projected/lines", "residuals"] {
-                        rec.log(format!("{cam}/{sub}"), &rerun::Clear::flat())
-                            .map_err(err)?;
+                        rec.log(format!("{cam}/{sub}"), &rerun::Clear::flat()).map_err(err)?;
                     }
                 }
             }
@@ -385,10 +298,7 @@ impl Recorder {
                         } else {
                             "behind".into()
                         };
-                        (
-                            cls,
-                            format!("{} r={res}px w={:.2} h={:.2}", o.id, rep.weight, rep.hat),
-                        )
+                        (cls, format!("{} r={res}px w={:.2} h={:.2}", o.id, rep.weight, rep.hat))
                     }
                 },
             };
@@ -428,22 +338,11 @@ impl Recorder {
         Ok(())
     }
 
-    fn log_projection(
-        &self,
-        seq: &Sequence,
-        r: &FrameResult,
-        pose: &Pose,
-        cam: &str,
-    ) -> Result<(), String> {
+    fn log_projection(&self, seq: &Sequence, r: &FrameResult, pose: &Pose, cam: &str) -> Result<(), String> {
         let k = r.problem.camera;
         // the whole model through this pose (what lies in front of the camera)
-        let pts: Vec<[f32; 2]> = seq
-            .model
-            .points
-            .iter()
-            .filter_map(|p| k.project(&pose.transform(&p.xyz)))
-            .map(|uv| v2(&uv))
-            .collect();
+        let pts: Vec<[f32; 2]> =
+            seq.model.points.iter().filter_map(|p| k.project(&pose.transform(&p.xyz))).map(|uv| v2(&uv)).collect();
         let n = pts.len();
         self.rec
             .log(
@@ -458,12 +357,7 @@ impl Recorder {
             .model
             .lines
             .iter()
-            .filter_map(|l| {
-                Some(vec![
-                    v2(&k.project(&pose.transform(&l.a))?),
-                    v2(&k.project(&pose.transform(&l.b))?),
-                ])
-            })
+            .filter_map(|l| Some(vec![v2(&k.project(&pose.transform(&l.a))?), v2(&k.project(&pose.transform(&l.b))?)]))
             .collect();
         let n = lines.len();
         self.rec

@@ -53,22 +53,14 @@ pub fn tum(results: &[FrameResult]) -> String {
             let c = e.pose.center();
             let q = e.pose.rotation.inverse();
             let q = q.quaternion();
-            let _ = writeln!(
-                s,
-                "{} {} {} {} {} {} {} {}",
-                r.frame, c.x, c.y, c.z, q.i, q.j, q.k, q.w
-            );
+            let _ = writeln!(s, "{} {} {} {} {} {} {} {}", r.frame, c.x, c.y, c.z, q.i, q.j, q.k, q.w);
         }
     }
     s
 }
 
 /// Writes the whole results folder.
-pub fn write_results(
-    dir: &Path,
-    seq: &Sequence,
-    per_variant: &[Vec<FrameResult>],
-) -> Result<(), String> {
+pub fn write_results(dir: &Path, seq: &Sequence, per_variant: &[Vec<FrameResult>]) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let mut records = Vec::new();
     let frames = per_variant.iter().map(|v| v.len()).max().unwrap_or(0);
@@ -81,15 +73,11 @@ pub fn write_results(
     }
     let text = serde_json::to_string_pretty(&Value::Array(records)).map_err(|e| e.to_string())?;
     write_atomic(&dir.join("poses.json"), text.as_bytes())?;
-    let model =
-        serde_json::to_string_pretty(&seq.model.to_results_json()).map_err(|e| e.to_string())?;
+    let model = serde_json::to_string_pretty(&seq.model.to_results_json()).map_err(|e| e.to_string())?;
     write_atomic(&dir.join("model.json"), model.as_bytes())?;
     for v in per_variant {
         if let Some(first) = v.first() {
-            write_atomic(
-                &dir.join(format!("trajectory_{}.tum", first.variant.name())),
-                tum(v).as_bytes(),
-            )?;
+            write_atomic(&dir.join(format!("trajectory_{}.tum", first.variant.name())), tum(v).as_bytes())?;
         }
     }
     Ok(())

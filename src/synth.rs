@@ -42,14 +42,7 @@ pub struct SynthOptions {
 
 impl Default for SynthOptions {
     fn default() -> Self {
-        SynthOptions {
-            frames: 10,
-            seed: 1,
-            pixel_sigma: 1.0,
-            along_line_pct: 0.0,
-            outliers: 0.0,
-            model_noise: 0.0,
-        }
+        SynthOptions { frames: 10, seed: 1, pixel_sigma: 1.0, along_line_pct: 0.0, outliers: 0.0, model_noise: 0.0 }
     }
 }
 
@@ -60,10 +53,7 @@ impl SynthOptions {
         }
         let ok = |v: f64| v.is_finite() && v >= 0.0;
         if !ok(self.pixel_sigma) || !ok(self.along_line_pct) || !ok(self.model_noise) {
-            return Err(
-                "--pixel-sigma, --along-line-pct and --model-noise must be finite and not negative"
-                    .into(),
-            );
+            return Err("--pixel-sigma, --along-line-pct and --model-noise must be finite and not negative".into());
         }
         if !(0.0..=1.0).contains(&self.outliers) {
             return Err("--outliers is a fraction between 0 and 1".into());
@@ -96,32 +86,19 @@ pub fn scene(name: &str, frames: usize, seed: u64) -> Result<Scene, String> {
         "hallway" => Ok(hallway(frames, seed)),
         "outdoor" => Ok(outdoor(frames, seed)),
         "box" => Ok(box_scene(frames, seed)),
-        _ => Err(format!(
-            "unknown scene '{name}' (expected one of: {})",
-            SCENES.join(", ")
-        )),
+        _ => Err(format!("unknown scene '{name}' (expected one of: {})", SCENES.join(", "))),
     }
 }
 
 fn rect(id: &str, x0: f64, x1: f64, y: f64, z0: f64, z1: f64) -> (NamedPoints, NamedLines) {
-    let c = [
-        Vec3::new(x0, y, z0),
-        Vec3::new(x1, y, z0),
-        Vec3::new(x1, y, z1),
-        Vec3::new(x0, y, z1),
-    ];
+    let c = [Vec3::new(x0, y, z0), Vec3::new(x1, y, z0), Vec3::new(x1, y, z1), Vec3::new(x0, y, z1)];
     let pts = (0..4).map(|i| (format!("{id}_c{i}"), c[i])).collect();
-    let lines = (0..4)
-        .map(|i| (format!("{id}_e{i}"), c[i], c[(i + 1) % 4]))
-        .collect();
+    let lines = (0..4).map(|i| (format!("{id}_e{i}"), c[i], c[(i + 1) % 4])).collect();
     (pts, lines)
 }
 
 fn hallway(frames: usize, seed: u64) -> Scene {
-    let mut lines: Vec<(String, Vec3, Vec3)> = scenes::hallway_lines()
-        .into_iter()
-        .map(|l| (l.id, l.a, l.b))
-        .collect();
+    let mut lines: Vec<(String, Vec3, Vec3)> = scenes::hallway_lines().into_iter().map(|l| (l.id, l.a, l.b)).collect();
     let mut points: Vec<(String, Vec3)> = Vec::new();
     for (i, p) in [
         [-1.5, 40.0, 0.0],
@@ -154,28 +131,13 @@ fn hallway(frames: usize, seed: u64) -> Scene {
     let mut rng = StdRng::seed_from_u64(seed ^ 0x4a11);
     let tracks = (0..12)
         .map(|i| {
-            (
-                format!("t{i}"),
-                Vec3::new(
-                    rng.gen_range(-3.2..3.2),
-                    rng.gen_range(33.0..40.0),
-                    rng.gen_range(2.5..7.5),
-                ),
-            )
+            (format!("t{i}"), Vec3::new(rng.gen_range(-3.2..3.2), rng.gen_range(33.0..40.0), rng.gen_range(2.5..7.5)))
         })
         .collect();
     let poses = (0..frames)
         .map(|k| {
-            let s = if frames > 1 {
-                k as f64 / (frames - 1) as f64
-            } else {
-                0.0
-            };
-            let c = Vec3::new(
-                0.3 * (2.0 * s * 3.0).sin(),
-                20.0 * s,
-                5.0 + 0.05 * (5.0 * s).sin(),
-            );
+            let s = if frames > 1 { k as f64 / (frames - 1) as f64 } else { 0.0 };
+            let c = Vec3::new(0.3 * (2.0 * s * 3.0).sin(), 20.0 * s, 5.0 + 0.05 * (5.0 * s).sin());
             let yaw = 2f64.to_radians() * (7.0 * s).sin();
             let target = c + Vec3::new(yaw.sin(), yaw.cos(), -0.01);
             Pose::look_at(&c, &target, &Vec3::z())
@@ -194,10 +156,8 @@ fn hallway(frames: usize, seed: u64) -> Scene {
 }
 
 fn outdoor(frames: usize, seed: u64) -> Scene {
-    let mut lines: Vec<(String, Vec3, Vec3)> = scenes::outdoor_lines(14)
-        .into_iter()
-        .map(|l| (l.id, l.a, l.b))
-        .collect();
+    let mut lines: Vec<(String, Vec3, Vec3)> =
+        scenes::outdoor_lines(14).into_iter().map(|l| (l.id, l.a, l.b)).collect();
     // the sidewalk edge starts 60 ft out, ahead of the last camera
     for l in lines.iter_mut().filter(|l| l.0 == "sidewalk") {
         l.1.y = 60.0;
@@ -220,11 +180,7 @@ fn outdoor(frames: usize, seed: u64) -> Scene {
         .map(|i| {
             (
                 format!("t{i}"),
-                Vec3::new(
-                    rng.gen_range(-30.0..30.0),
-                    rng.gen_range(150.0..320.0),
-                    rng.gen_range(2.0..35.0),
-                ),
+                Vec3::new(rng.gen_range(-30.0..30.0), rng.gen_range(150.0..320.0), rng.gen_range(2.0..35.0)),
             )
         })
         .collect();
@@ -303,29 +259,13 @@ fn box_scene(frames: usize, seed: u64) -> Scene {
             points.push(p);
         } else {
             tracks.push((format!("t{}", tracks.len()), p.1));
-            normals.insert(
-                format!("t{}", tracks.len() - 1),
-                normals.get(&p.0).cloned().unwrap_or_default(),
-            );
+            normals.insert(format!("t{}", tracks.len() - 1), normals.get(&p.0).cloned().unwrap_or_default());
         }
     }
     let mut lines = Vec::new();
-    for (i, (a, b)) in [
-        (4, 5),
-        (5, 6),
-        (6, 7),
-        (7, 4),
-        (0, 4),
-        (1, 5),
-        (2, 6),
-        (3, 7),
-        (0, 1),
-        (1, 2),
-        (2, 3),
-        (3, 0),
-    ]
-    .iter()
-    .enumerate()
+    for (i, (a, b)) in [(4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7), (0, 1), (1, 2), (2, 3), (3, 0)]
+        .iter()
+        .enumerate()
     {
         let id = format!("edge{i}");
         let (ca, cb) = (corners[*a], corners[*b]);
@@ -335,11 +275,7 @@ fn box_scene(frames: usize, seed: u64) -> Scene {
         if ca.z == 0.0 && cb.z == 0.0 {
             nb.push(-nz);
         }
-        let shared: Vec<Vec3> = na
-            .iter()
-            .filter(|n| nb.iter().any(|m| (*m - **n).norm() < 1e-9))
-            .copied()
-            .collect();
+        let shared: Vec<Vec3> = na.iter().filter(|n| nb.iter().any(|m| (*m - **n).norm() < 1e-9)).copied().collect();
         normals.insert(id.clone(), shared);
         lines.push((id, ca, cb));
     }
@@ -353,16 +289,7 @@ fn box_scene(frames: usize, seed: u64) -> Scene {
         })
         .collect();
     let camera = Intrinsics::from_fov(256.0, 242.0, 23.0, 23.0);
-    Scene {
-        name: "box",
-        units: "mm",
-        camera,
-        points,
-        lines,
-        tracks,
-        poses,
-        normals,
-    }
+    Scene { name: "box", units: "mm", camera, points, lines, tracks, poses, normals }
 }
 
 /// Whether a feature faces the camera (box faces), or has no faces at all.
@@ -376,13 +303,7 @@ fn faces_camera(normals: &BTreeMap<String, Vec<Vec3>>, id: &str, at: &Vec3, pose
 
 /// The part of a 3D segment in front of the camera, projected and clipped
 /// to the image (Liang-Barsky), or `None` when too little of it is seen.
-pub fn visible_segment(
-    k: &Intrinsics,
-    pose: &Pose,
-    a: &Vec3,
-    b: &Vec3,
-    min_len: f64,
-) -> Option<Segment> {
+pub fn visible_segment(k: &Intrinsics, pose: &Pose, a: &Vec3, b: &Vec3, min_len: f64) -> Option<Segment> {
     let (mut pa, mut pb) = (pose.transform(a), pose.transform(b));
     let near = 1e-3 * (pa.norm() + pb.norm()).max(1e-9);
     if pa.z < near && pb.z < near {
@@ -396,12 +317,7 @@ pub fn visible_segment(
     let (ua, ub) = (k.project(&pa)?, k.project(&pb)?);
     let d = ub - ua;
     let (mut t0, mut t1) = (0.0f64, 1.0f64);
-    for (p, q) in [
-        (-d.x, ua.x),
-        (d.x, k.width - ua.x),
-        (-d.y, ua.y),
-        (d.y, k.height - ua.y),
-    ] {
+    for (p, q) in [(-d.x, ua.x), (d.x, k.width - ua.x), (-d.y, ua.y), (d.y, k.height - ua.y)] {
         if p == 0.0 {
             if q < 0.0 {
                 return None;
@@ -446,41 +362,16 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
     let mn = opts.model_noise;
     let cov = (mn > 0.0).then(|| crate::geometry::Mat3::identity() * (mn * mn));
     for (id, p) in &scene.points {
-        let noisy = p + Vec3::new(
-            gauss(&mut rng, mn),
-            gauss(&mut rng, mn),
-            gauss(&mut rng, mn),
-        );
-        model.points.push(ModelPoint {
-            id: id.clone(),
-            xyz: noisy,
-            cov,
-            status: Status::Model,
-            n_views: 0,
-        });
+        let noisy = p + Vec3::new(gauss(&mut rng, mn), gauss(&mut rng, mn), gauss(&mut rng, mn));
+        model.points.push(ModelPoint { id: id.clone(), xyz: noisy, cov, status: Status::Model, n_views: 0 });
         if mn > 0.0 {
             truth_points.insert(id.clone(), *p);
         }
     }
     for (id, a, b) in &scene.lines {
-        let na = a + Vec3::new(
-            gauss(&mut rng, mn),
-            gauss(&mut rng, mn),
-            gauss(&mut rng, mn),
-        );
-        let nb = b + Vec3::new(
-            gauss(&mut rng, mn),
-            gauss(&mut rng, mn),
-            gauss(&mut rng, mn),
-        );
-        model.lines.push(ModelLine {
-            id: id.clone(),
-            a: na,
-            b: nb,
-            cov,
-            status: Status::Model,
-            n_views: 0,
-        });
+        let na = a + Vec3::new(gauss(&mut rng, mn), gauss(&mut rng, mn), gauss(&mut rng, mn));
+        let nb = b + Vec3::new(gauss(&mut rng, mn), gauss(&mut rng, mn), gauss(&mut rng, mn));
+        model.lines.push(ModelLine { id: id.clone(), a: na, b: nb, cov, status: Status::Model, n_views: 0 });
     }
     for (id, p) in &scene.tracks {
         truth_points.insert(id.clone(), *p);
@@ -495,11 +386,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         let mut frame_obs: Vec<(Observation, bool)> = Vec::new(); // (obs, is model landmark)
         let mut drawn_pts = Vec::new();
         let mut drawn_segs = Vec::new();
-        for (is_model, (id, p)) in scene
-            .points
-            .iter()
-            .map(|x| (true, x))
-            .chain(scene.tracks.iter().map(|x| (false, x)))
+        for (is_model, (id, p)) in scene.points.iter().map(|x| (true, x)).chain(scene.tracks.iter().map(|x| (false, x)))
         {
             if !faces_camera(&scene.normals, id, p, pose) {
                 continue;
@@ -507,23 +394,13 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
             let Some(uv) = k.project(&pose.transform(p)) else {
                 continue;
             };
-            if uv.x < margin || uv.y < margin || uv.x > k.width - margin || uv.y > k.height - margin
-            {
+            if uv.x < margin || uv.y < margin || uv.x > k.width - margin || uv.y > k.height - margin {
                 continue;
             }
             drawn_pts.push(uv);
-            let obs = uv
-                + Vec2::new(
-                    gauss(&mut rng, opts.pixel_sigma),
-                    gauss(&mut rng, opts.pixel_sigma),
-                );
+            let obs = uv + Vec2::new(gauss(&mut rng, opts.pixel_sigma), gauss(&mut rng, opts.pixel_sigma));
             frame_obs.push((
-                Observation {
-                    frame: f,
-                    id: id.clone(),
-                    measurement: Measurement::Point(obs),
-                    sigma: None,
-                },
+                Observation { frame: f, id: id.clone(), measurement: Measurement::Point(obs), sigma: None },
                 is_model,
             ));
         }
@@ -539,9 +416,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
             let d = (seg.b - seg.a) / seg.length();
             let n = Vec2::new(-d.y, d.x);
             let along = opts.along_line_pct / 100.0 * seg.length();
-            let end = |q: Vec2, rng: &mut StdRng| {
-                q + n * gauss(rng, opts.pixel_sigma) + d * gauss(rng, along)
-            };
+            let end = |q: Vec2, rng: &mut StdRng| q + n * gauss(rng, opts.pixel_sigma) + d * gauss(rng, along);
             let (ea, eb) = (end(seg.a, &mut rng), end(seg.b, &mut rng));
             if (eb - ea).norm() < 2.0 {
                 continue;
@@ -577,11 +452,9 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
                 } else {
                     scene.lines.iter().map(|l| l.0.clone()).collect()
                 };
-                let seen: std::collections::HashSet<String> =
-                    idx.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
+                let seen: std::collections::HashSet<String> = idx.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
                 let chosen: Vec<usize> = chosen.into_iter().take(n_out).collect();
-                let true_ids: Vec<String> =
-                    chosen.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
+                let true_ids: Vec<String> = chosen.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
                 if chosen.len() >= 2 {
                     // a cyclic shift of the chosen ids: every one is wrong and
                     // no id is used twice in the frame (a point is seen once)
@@ -591,10 +464,8 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
                         frame_obs[i].0.id = wrong;
                     }
                 } else if let Some(&i) = chosen.first() {
-                    let candidates: Vec<&String> = pool
-                        .iter()
-                        .filter(|c| **c != true_ids[0] && (kind == "line" || !seen.contains(*c)))
-                        .collect();
+                    let candidates: Vec<&String> =
+                        pool.iter().filter(|c| **c != true_ids[0] && (kind == "line" || !seen.contains(*c))).collect();
                     if !candidates.is_empty() {
                         let wrong = candidates[rng.gen_range(0..candidates.len())].clone();
                         outliers.push((f, kind, wrong.clone(), true_ids[0].clone()));
@@ -604,12 +475,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
             }
         }
         observations.extend(frame_obs.into_iter().map(|(o, _)| o));
-        images.push(render(
-            &k,
-            &drawn_segs,
-            &drawn_pts,
-            opts.seed.wrapping_add(f as u64),
-        ));
+        images.push(render(&k, &drawn_segs, &drawn_pts, opts.seed.wrapping_add(f as u64)));
     }
     let sequence = Sequence {
         root: std::path::PathBuf::new(),
@@ -626,11 +492,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         ground_truth,
         ground_truth_points: truth_points,
     };
-    Synthetic {
-        sequence,
-        images,
-        outliers,
-    }
+    Synthetic { sequence, images, outliers }
 }
 
 /// A grey frame: a smooth random texture, the visible lines dark and
@@ -660,14 +522,8 @@ pub fn render(k: &Intrinsics, segs: &[Segment], pts: &[Vec2], seed: u64) -> Gray
         }
     }
     let mut paint = |cx: f64, cy: f64, r: f64, value: f32, cover: &dyn Fn(f64, f64) -> f64| {
-        let (x0, x1) = (
-            (cx - r).floor().max(0.0) as u32,
-            ((cx + r).ceil() as u32).min(w - 1),
-        );
-        let (y0, y1) = (
-            (cy - r).floor().max(0.0) as u32,
-            ((cy + r).ceil() as u32).min(h - 1),
-        );
+        let (x0, x1) = ((cx - r).floor().max(0.0) as u32, ((cx + r).ceil() as u32).min(w - 1));
+        let (y0, y1) = ((cy - r).floor().max(0.0) as u32, ((cy + r).ceil() as u32).min(h - 1));
         for y in y0..=y1 {
             for x in x0..=x1 {
                 let c = cover(x as f64 + 0.5, y as f64 + 0.5).clamp(0.0, 1.0) as f32;
@@ -694,15 +550,10 @@ pub fn render(k: &Intrinsics, segs: &[Segment], pts: &[Vec2], seed: u64) -> Gray
     }
     for p in pts {
         let c = *p;
-        paint(c.x, c.y, 4.0, 235.0, &|x, y| {
-            2.2 + 0.5 - (Vec2::new(x, y) - c).norm()
-        });
+        paint(c.x, c.y, 4.0, 235.0, &|x, y| 2.2 + 0.5 - (Vec2::new(x, y) - c).norm());
     }
     let noise = Normal::new(0.0f32, 2.0).expect("sigma");
-    let data: Vec<u8> = buf
-        .iter()
-        .map(|v| (v + noise.sample(&mut rng)).round().clamp(0.0, 255.0) as u8)
-        .collect();
+    let data: Vec<u8> = buf.iter().map(|v| (v + noise.sample(&mut rng)).round().clamp(0.0, 255.0) as u8).collect();
     GrayImage::from_raw(w, h, data).expect("buffer size")
 }
 
@@ -715,8 +566,7 @@ pub fn write(s: &Synthetic, dir: &std::path::Path) -> Result<(), String> {
     for (i, img) in s.images.iter().enumerate() {
         let path = frames.join(format!("{i:04}.png"));
         let mut bytes = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut bytes, image::ImageFormat::Png)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+        img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| format!("{}: {e}", path.display()))?;
         crate::problem_io::write_atomic(&path, &bytes.into_inner())?;
     }
     let mut csv = String::from("frame,kind,id,true_id\n");

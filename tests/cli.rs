@@ -3,10 +3,7 @@
 use std::process::Command;
 
 fn waymark(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_waymark"))
-        .args(args)
-        .output()
-        .expect("runs")
+    Command::new(env!("CARGO_BIN_EXE_waymark")).args(args).output().expect("runs")
 }
 
 #[test]
@@ -20,23 +17,9 @@ fn experiment_writes_its_csv_with_the_documented_header() {
     ];
     for (name, header, lines) in cases {
         let csv = dir.path().join(format!("{name}.csv"));
-        let out = waymark(&[
-            "experiment",
-            name,
-            "--trials",
-            "20",
-            "--csv",
-            csv.to_str().unwrap(),
-        ]);
-        assert!(
-            out.status.success(),
-            "{name}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        assert!(
-            String::from_utf8_lossy(&out.stdout).contains("thesis"),
-            "{name} prints the thesis beside ours"
-        );
+        let out = waymark(&["experiment", name, "--trials", "20", "--csv", csv.to_str().unwrap()]);
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(String::from_utf8_lossy(&out.stdout).contains("thesis"), "{name} prints the thesis beside ours");
         let text = std::fs::read_to_string(&csv).unwrap();
         assert_eq!(text.lines().next(), Some(header));
         assert_eq!(text.lines().count(), lines, "{name}");
@@ -52,11 +35,7 @@ fn unknown_experiment_and_bad_problem_files_fail_clearly() {
 
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.json");
-    std::fs::write(
-        &bad,
-        "{\"camera\": {\"width\": 640, \"height\": 480,\n \"fx\": \"wide\"}}",
-    )
-    .unwrap();
+    std::fs::write(&bad, "{\"camera\": {\"width\": 640, \"height\": 480,\n \"fx\": \"wide\"}}").unwrap();
     let out = waymark(&["pose", bad.to_str().unwrap()]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
@@ -70,18 +49,8 @@ fn pose_command_solves_a_json_problem() {
     let f = dir.path().join("p.json");
     let (fx, c) = (500.0, 320.0);
     let mut pts = Vec::new();
-    for (x, y, z) in [
-        (-1.0, -1.0, 5.0),
-        (1.0, -1.0, 5.0),
-        (1.0, 1.0, 6.0),
-        (-1.0, 1.0, 7.0),
-        (0.0, 0.3, 4.0),
-    ] {
-        pts.push(format!(
-            "{{\"xyz\": [{x}, {y}, {z}], \"uv\": [{}, {}]}}",
-            fx * x / z + c,
-            fx * y / z + c
-        ));
+    for (x, y, z) in [(-1.0, -1.0, 5.0), (1.0, -1.0, 5.0), (1.0, 1.0, 6.0), (-1.0, 1.0, 7.0), (0.0, 0.3, 4.0)] {
+        pts.push(format!("{{\"xyz\": [{x}, {y}, {z}], \"uv\": [{}, {}]}}", fx * x / z + c, fx * y / z + c));
     }
     let json = format!(
         "{{\"camera\": {{\"width\": 640, \"height\": 640, \"fx\": {fx}, \"fy\": {fx}, \"cx\": {c}, \"cy\": {c}}}, \"points\": [{}]}}",
@@ -89,24 +58,12 @@ fn pose_command_solves_a_json_problem() {
     );
     std::fs::write(&f, json).unwrap();
     let out = waymark(&["pose", f.to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let r = &v["results"][0];
     assert_eq!(r["status"], "ok");
-    let center: Vec<f64> = r["center"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    assert!(
-        center.iter().all(|x| x.abs() < 1e-6),
-        "found without an initial estimate: {center:?}"
-    );
+    let center: Vec<f64> = r["center"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    assert!(center.iter().all(|x| x.abs() < 1e-6), "found without an initial estimate: {center:?}");
     assert_eq!(r["cov"].as_array().unwrap().len(), 36);
 }
 
@@ -128,14 +85,6 @@ fn robust_options_reach_the_cli_and_are_checked() {
         "--threshold",
         "3",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        String::from_utf8_lossy(&out.stdout).contains("2/2"),
-        "{}",
-        String::from_utf8_lossy(&out.stdout)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("2/2"), "{}", String::from_utf8_lossy(&out.stdout));
 }

@@ -17,20 +17,14 @@ fn ls_lines_r_and_t_beats_r_then_t() {
     let find = |alg, n, th, rho| {
         rows.iter()
             .find(|r: &&ls_lines::Row| {
-                r.algorithm == alg
-                    && r.lines == n
-                    && r.noise_theta_deg == th
-                    && r.noise_rho_px == rho
+                r.algorithm == alg && r.lines == n && r.noise_theta_deg == th && r.noise_rho_px == rho
             })
             .unwrap_or_else(|| panic!("row {alg} {n} {th} {rho}"))
     };
     for r in &rows {
         if r.noise_theta_deg == 0.0 && r.noise_rho_px == 0.0 {
             // exact data: the solver reaches the true pose to rounding
-            assert!(
-                sum(&r.rot_deg) < 1e-6 && sum(&r.t) < 1e-6,
-                "zero-noise row {r:?}"
-            );
+            assert!(sum(&r.rot_deg) < 1e-6 && sum(&r.t) < 1e-6, "zero-noise row {r:?}");
             assert_eq!(r.failures, 0);
             continue;
         }
@@ -39,32 +33,20 @@ fn ls_lines_r_and_t_beats_r_then_t() {
         }
         assert_eq!(r.failures, 0, "r_and_t failed trials in {r:?}");
         let other = find(Variant::RThenT, r.lines, r.noise_theta_deg, r.noise_rho_px);
-        assert!(
-            sum(&r.rot_deg) < sum(&other.rot_deg),
-            "rotation: {r:?} vs {other:?}"
-        );
+        assert!(sum(&r.rot_deg) < sum(&other.rot_deg), "rotation: {r:?} vs {other:?}");
         assert!(sum(&r.t) < sum(&other.t), "translation: {r:?} vs {other:?}");
     }
     for alg in [Variant::RAndT, Variant::RThenT] {
         for n in [5, 10, 14, 30] {
             let (lo, hi) = (find(alg, n, 1.0, 1.0), find(alg, n, 5.0, 5.0));
-            assert!(
-                sum(&hi.rot_deg) > 2.0 * sum(&lo.rot_deg),
-                "{alg} {n} lines: rotation does not grow"
-            );
-            assert!(
-                sum(&hi.t) > 2.0 * sum(&lo.t),
-                "{alg} {n} lines: translation does not grow"
-            );
+            assert!(sum(&hi.rot_deg) > 2.0 * sum(&lo.rot_deg), "{alg} {n} lines: rotation does not grow");
+            assert!(sum(&hi.t) > 2.0 * sum(&lo.t), "{alg} {n} lines: translation does not grow");
         }
         // 5 lines: (1,5) and (5,1) lie between (1,1) and (5,5)
         let (lo, hi) = (find(alg, 5, 1.0, 1.0), find(alg, 5, 5.0, 5.0));
         for mid in [find(alg, 5, 1.0, 5.0), find(alg, 5, 5.0, 1.0)] {
-            let (a, b, c) = (
-                sum(&lo.t) + sum(&lo.rot_deg),
-                sum(&mid.t) + sum(&mid.rot_deg),
-                sum(&hi.t) + sum(&hi.rot_deg),
-            );
+            let (a, b, c) =
+                (sum(&lo.t) + sum(&lo.rot_deg), sum(&mid.t) + sum(&mid.rot_deg), sum(&hi.t) + sum(&hi.rot_deg));
             assert!(a <= b * 1.05 && b <= c * 1.05, "{alg}: {a} {b} {c}");
         }
     }
@@ -78,52 +60,30 @@ fn fragmentation_favours_r_and_t_mod_and_the_low_prior_pins_height() {
     let rows = fragmentation::run(1000, 1);
     let find = |alg, prior: &str, along| {
         rows.iter()
-            .find(|r: &&fragmentation::Row| {
-                r.algorithm == alg && r.prior == prior && r.along_pct == along
-            })
+            .find(|r: &&fragmentation::Row| r.algorithm == alg && r.prior == prior && r.along_pct == along)
             .expect("row")
     };
     for prior in ["high", "low"] {
         for along in [1.0, 10.0] {
-            let (img, m) = (
-                find(Variant::RAndTImg, prior, along),
-                find(Variant::RAndTMod, prior, along),
-            );
+            let (img, m) = (find(Variant::RAndTImg, prior, along), find(Variant::RAndTMod, prior, along));
             // 10 %: the two model the same 1 px across the line; 1000 trials
             // put about 2.2 % sampling error on each std
-            for (a, b) in img
-                .rot_deg
-                .iter()
-                .chain(&img.t)
-                .zip(m.rot_deg.iter().chain(&m.t))
-            {
+            for (a, b) in img.rot_deg.iter().chain(&img.t).zip(m.rot_deg.iter().chain(&m.t)) {
                 if *b > 1e-3 {
-                    assert!(
-                        (a - b).abs() <= 0.10 * b,
-                        "{prior} {along}%: {img:?} vs {m:?}"
-                    );
+                    assert!((a - b).abs() <= 0.10 * b, "{prior} {along}%: {img:?} vs {m:?}");
                 }
             }
         }
-        let (img, m) = (
-            find(Variant::RAndTImg, prior, 40.0),
-            find(Variant::RAndTMod, prior, 40.0),
-        );
+        let (img, m) = (find(Variant::RAndTImg, prior, 40.0), find(Variant::RAndTMod, prior, 40.0));
         let worst = |v: &[f64; 3]| v.iter().cloned().fold(0.0, f64::max);
-        assert!(
-            worst(&img.rot_deg) >= 1.5 * worst(&m.rot_deg),
-            "40 %: {img:?} vs {m:?}"
-        );
+        assert!(worst(&img.rot_deg) >= 1.5 * worst(&m.rot_deg), "40 %: {img:?} vs {m:?}");
     }
     for r in rows.iter().filter(|r| r.prior == "low") {
         assert!(r.t[2] < 0.01, "height not pinned: {r:?}");
         let high = find(r.algorithm, "high", r.along_pct);
         let norm = |v: &[f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
         assert!(norm(&r.t) < norm(&high.t), "center std: {r:?} vs {high:?}");
-        assert!(
-            norm(&r.rot_deg) < norm(&high.rot_deg),
-            "rotation std: {r:?} vs {high:?}"
-        );
+        assert!(norm(&r.rot_deg) < norm(&high.rot_deg), "rotation std: {r:?} vs {high:?}");
         assert_eq!(r.failures, 0);
     }
 }
@@ -135,22 +95,12 @@ fn fragmentation_favours_r_and_t_mod_and_the_low_prior_pins_height() {
 fn covariance_computed_matches_experimental() {
     let rows = covariance::run(1000, 1);
     for sigma in covariance::IMG_SIGMA_PX {
-        let get = |kind| {
-            rows.iter()
-                .find(|r: &&covariance::Row| r.kind == kind && r.img_sigma_px == sigma)
-                .expect("row")
-        };
+        let get =
+            |kind| rows.iter().find(|r: &&covariance::Row| r.kind == kind && r.img_sigma_px == sigma).expect("row");
         let (e, c) = (get("experimental"), get("computed"));
         assert_eq!(e.failures, 0);
-        for (a, b) in
-            e.t.iter()
-                .chain(&e.rot_deg)
-                .zip(c.t.iter().chain(&c.rot_deg))
-        {
-            assert!(
-                (a - b).abs() <= 0.15 * a,
-                "sigma {sigma}: experimental {e:?} computed {c:?}"
-            );
+        for (a, b) in e.t.iter().chain(&e.rot_deg).zip(c.t.iter().chain(&c.rot_deg)) {
+            assert!((a - b).abs() <= 0.15 * a, "sigma {sigma}: experimental {e:?} computed {c:?}");
         }
     }
 }
@@ -166,9 +116,5 @@ fn sampling_best_start_reaches_the_true_pose() {
     assert!(rot < 0.1, "best start is {rot} deg off");
     assert!(best.rms_px < 1.0, "fitting error {} px", best.rms_px);
     assert_eq!(res.minima[0].label, "P0");
-    assert!(
-        res.minima[0].starts >= 2,
-        "P0 reached from {} starts",
-        res.minima[0].starts
-    );
+    assert!(res.minima[0].starts >= 2, "P0 reached from {} starts", res.minima[0].starts);
 }

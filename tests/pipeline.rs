@@ -7,10 +7,7 @@ use waymark::pipeline::{run, summarize, Features, RunOptions};
 use waymark::synth::{scene, synthesize, write, SynthOptions};
 
 fn waymark(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_waymark"))
-        .args(args)
-        .output()
-        .expect("runs")
+    Command::new(env!("CARGO_BIN_EXE_waymark")).args(args).output().expect("runs")
 }
 
 fn synth_dir(name: &str, opts: &SynthOptions) -> (tempfile::TempDir, PathBuf) {
@@ -42,10 +39,7 @@ fn synthetic_scenes_are_solved_every_frame() {
     for name in ["hallway", "outdoor", "box"] {
         let (_tmp, dir) = synth_dir(name, &SynthOptions::default());
         let seq = waymark::sequence::read_sequence(&dir).unwrap();
-        let opts = RunOptions {
-            variants: vec![Variant::RAndTMod, Variant::RAndT],
-            ..RunOptions::default()
-        };
+        let opts = RunOptions { variants: vec![Variant::RAndTMod, Variant::RAndT], ..RunOptions::default() };
         let all = run(&seq, &opts, &mut |_, _| {});
         let depth = mean_depth(&seq);
         for results in &all {
@@ -55,18 +49,10 @@ fn synthetic_scenes_are_solved_every_frame() {
                 s.frames,
                 "{name} {}: {:?}",
                 s.variant,
-                results
-                    .iter()
-                    .map(|r| &r.result)
-                    .filter(|r| r.is_err())
-                    .collect::<Vec<_>>()
+                results.iter().map(|r| &r.result).filter(|r| r.is_err()).collect::<Vec<_>>()
             );
             let (med, _) = s.center_err.unwrap();
-            assert!(
-                med < 0.01 * depth,
-                "{name} {}: median center error {med} vs depth {depth}",
-                s.variant
-            );
+            assert!(med < 0.01 * depth, "{name} {}: median center error {med} vs depth {depth}", s.variant);
         }
     }
 }
@@ -77,19 +63,9 @@ fn summary_agrees_with_poses_json_and_results_are_whole() {
     let (tmp, dir) = synth_dir("hallway", &SynthOptions::default());
     let res = tmp.path().join("res");
     let rrd = tmp.path().join("out.rrd");
-    let out = waymark(&[
-        "run",
-        dir.to_str().unwrap(),
-        "--out",
-        rrd.to_str().unwrap(),
-        "--results",
-        res.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out =
+        waymark(&["run", dir.to_str().unwrap(), "--out", rrd.to_str().unwrap(), "--results", res.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     let poses: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
@@ -103,55 +79,26 @@ fn summary_agrees_with_poses_json_and_results_are_whole() {
             .iter()
             .filter(|p| p["status"] == "ok")
             .map(|p| {
-                let c: Vec<f64> = p["center"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|x| x.as_f64().unwrap())
-                    .collect();
+                let c: Vec<f64> = p["center"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
                 let gt = seq.ground_truth[&(p["frame"].as_u64().unwrap() as usize)].center();
                 ((c[0] - gt.x).powi(2) + (c[1] - gt.y).powi(2) + (c[2] - gt.z).powi(2)).sqrt()
             })
             .collect();
         errs.sort_by(f64::total_cmp);
         let med = 0.5 * (errs[4] + errs[5]);
-        let row = stdout
-            .lines()
-            .find(|l| l.starts_with(&format!("{v} ")))
-            .expect("summary row");
+        let row = stdout.lines().find(|l| l.starts_with(&format!("{v} "))).expect("summary row");
         let cols: Vec<&str> = row.split_whitespace().collect();
         assert_eq!(cols[1], format!("{solved}/10"), "{row}");
         let printed: f64 = cols[4].parse().unwrap();
-        assert!(
-            (printed - med).abs() < 1e-4,
-            "{v}: printed median {printed}, poses.json gives {med}"
-        );
-        assert!(
-            std::fs::read_to_string(res.join(format!("trajectory_{v}.tum")))
-                .unwrap()
-                .lines()
-                .count()
-                == 11
-        );
+        assert!((printed - med).abs() < 1e-4, "{v}: printed median {printed}, poses.json gives {med}");
+        assert!(std::fs::read_to_string(res.join(format!("trajectory_{v}.tum"))).unwrap().lines().count() == 11);
     }
-    assert!(!std::fs::read_to_string(res.join("poses.json"))
-        .unwrap()
-        .contains("NaN"));
+    assert!(!std::fs::read_to_string(res.join("poses.json")).unwrap().contains("NaN"));
     let model: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(res.join("model.json")).unwrap()).unwrap();
-    assert_eq!(
-        model["points"].as_array().unwrap().len(),
-        seq.model.points.len()
-    );
-    assert!(
-        std::fs::metadata(&rrd).unwrap().len() > 100_000,
-        "the recording holds the images"
-    );
-    assert!(!std::fs::read_dir(&res).unwrap().any(|e| e
-        .unwrap()
-        .file_name()
-        .to_string_lossy()
-        .contains(".tmp")));
+    assert_eq!(model["points"].as_array().unwrap().len(), seq.model.points.len());
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 100_000, "the recording holds the images");
+    assert!(!std::fs::read_dir(&res).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().contains(".tmp")));
 }
 
 /// A frame that cannot be solved is reported as failed; the next frame
@@ -176,10 +123,7 @@ fn a_failed_frame_is_reported_and_the_run_goes_on() {
     let out = waymark(&["run", dir.to_str().unwrap(), "--variants", "r_and_t_mod"]);
     assert!(out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("frame 4, r_and_t_mod: failed: too few correspondences"),
-        "{err}"
-    );
+    assert!(err.contains("frame 4, r_and_t_mod: failed: too few correspondences"), "{err}");
     assert!(String::from_utf8_lossy(&out.stdout).contains(" 9/10 "));
 }
 
@@ -188,18 +132,8 @@ fn a_failed_frame_is_reported_and_the_run_goes_on() {
 fn shipped_hallway_is_rebuilt_by_its_command() {
     let (_tmp, dir) = synth_dir("hallway", &SynthOptions::default());
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway");
-    for f in [
-        "sequence.toml",
-        "model.json",
-        "observations.csv",
-        "ground_truth.csv",
-        "ground_truth_points.csv",
-    ] {
-        assert_eq!(
-            std::fs::read(dir.join(f)).unwrap(),
-            std::fs::read(shipped.join(f)).unwrap(),
-            "{f} differs"
-        );
+    for f in ["sequence.toml", "model.json", "observations.csv", "ground_truth.csv", "ground_truth_points.csv"] {
+        assert_eq!(std::fs::read(dir.join(f)).unwrap(), std::fs::read(shipped.join(f)).unwrap(), "{f} differs");
     }
     assert_eq!(
         std::fs::read(dir.join("frames/0003.png")).unwrap(),
@@ -210,33 +144,16 @@ fn shipped_hallway_is_rebuilt_by_its_command() {
 /// Mismatches are listed in ground_truth_outliers.csv, at the asked fraction.
 #[test]
 fn synthetic_outliers_are_listed() {
-    let opts = SynthOptions {
-        outliers: 0.2,
-        ..SynthOptions::default()
-    };
+    let opts = SynthOptions { outliers: 0.2, ..SynthOptions::default() };
     let (_tmp, dir) = synth_dir("hallway", &opts);
     let seq = waymark::sequence::read_sequence(&dir).unwrap();
-    let listed = std::fs::read_to_string(dir.join("ground_truth_outliers.csv"))
-        .unwrap()
-        .lines()
-        .count()
-        - 1;
-    let model_obs = seq
-        .observations
-        .iter()
-        .filter(|o| seq.model.find(&o.id).is_some())
-        .count();
+    let listed = std::fs::read_to_string(dir.join("ground_truth_outliers.csv")).unwrap().lines().count() - 1;
+    let model_obs = seq.observations.iter().filter(|o| seq.model.find(&o.id).is_some()).count();
     let frac = listed as f64 / model_obs as f64;
-    assert!(
-        (frac - 0.2).abs() < 0.03,
-        "{listed} of {model_obs} model observations mismatched"
-    );
+    assert!((frac - 0.2).abs() < 0.03, "{listed} of {model_obs} model observations mismatched");
 }
 
-fn frame_to_frame_rot_err_deg(
-    seq: &waymark::sequence::Sequence,
-    poses: &[(usize, waymark::geometry::Pose)],
-) -> f64 {
+fn frame_to_frame_rot_err_deg(seq: &waymark::sequence::Sequence, poses: &[(usize, waymark::geometry::Pose)]) -> f64 {
     let mut worst = 0.0f64;
     for w in poses.windows(2) {
         let (f0, p0) = w[0];
@@ -254,44 +171,27 @@ fn frame_to_frame_rot_err_deg(
 #[test]
 fn model_house_is_solved_from_points_and_from_lines() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
-    assert!(
-        data.is_dir(),
-        "the Model House is expected at {} (../shared beside the repository)",
-        data.display()
-    );
+    assert!(data.is_dir(), "the Model House is expected at {} (../shared beside the repository)", data.display());
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
     waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
     let seq = waymark::sequence::read_sequence(&dir).unwrap();
     assert_eq!(seq.n_frames, 10);
-    for (variant, features, limit) in [
-        (Variant::RAndT, Features::Points, 0.05),
-        (Variant::RAndTMod, Features::Lines, 1.0),
-    ] {
-        let opts = RunOptions {
-            variants: vec![variant],
-            features,
-            ..RunOptions::default()
-        };
+    for (variant, features, limit) in
+        [(Variant::RAndT, Features::Points, 0.05), (Variant::RAndTMod, Features::Lines, 1.0)]
+    {
+        let opts = RunOptions { variants: vec![variant], features, ..RunOptions::default() };
         let all = run(&seq, &opts, &mut |_, _| {});
-        let poses: Vec<(usize, waymark::geometry::Pose)> = all[0]
-            .iter()
-            .filter_map(|r| r.result.as_ref().ok().map(|e| (r.frame, e.pose)))
-            .collect();
+        let poses: Vec<(usize, waymark::geometry::Pose)> =
+            all[0].iter().filter_map(|r| r.result.as_ref().ok().map(|e| (r.frame, e.pose))).collect();
         assert_eq!(
             poses.len(),
             10,
             "{variant}: {:?}",
-            all[0]
-                .iter()
-                .filter_map(|r| r.result.as_ref().err())
-                .collect::<Vec<_>>()
+            all[0].iter().filter_map(|r| r.result.as_ref().err()).collect::<Vec<_>>()
         );
         let worst = frame_to_frame_rot_err_deg(&seq, &poses);
-        assert!(
-            worst < limit,
-            "{variant}: frame-to-frame rotation error {worst} deg"
-        );
+        assert!(worst < limit, "{variant}: frame-to-frame rotation error {worst} deg");
     }
 }
 
@@ -301,11 +201,7 @@ fn model_house_is_solved_from_points_and_from_lines() {
 #[test]
 fn robust_variants_solve_sequences_with_mismatches() {
     for (name, seed) in [("hallway", 5), ("outdoor", 6)] {
-        let opts = SynthOptions {
-            outliers: 0.3,
-            seed,
-            ..SynthOptions::default()
-        };
+        let opts = SynthOptions { outliers: 0.3, seed, ..SynthOptions::default() };
         let (tmp, dir) = synth_dir(name, &opts);
         let res = tmp.path().join("res");
         let out = waymark(&[
@@ -316,14 +212,9 @@ fn robust_variants_solve_sequences_with_mismatches() {
             "--results",
             res.to_str().unwrap(),
         ]);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let poses: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap())
-                .unwrap();
+            serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
         let truth: std::collections::HashSet<(u64, String)> =
             std::fs::read_to_string(dir.join("ground_truth_outliers.csv"))
                 .unwrap()
@@ -338,48 +229,23 @@ fn robust_variants_solve_sequences_with_mismatches() {
         let depth = mean_depth(&seq);
         for v in ["med_r_and_t_mod", "msac_mod"] {
             let (mut tp, mut fp, mut fn_) = (0, 0, 0);
-            for p in poses
-                .as_array()
-                .unwrap()
-                .iter()
-                .filter(|p| p["variant"] == v)
-            {
+            for p in poses.as_array().unwrap().iter().filter(|p| p["variant"] == v) {
                 assert_eq!(p["status"], "ok", "{name} {v}: {p}");
                 let f = p["frame"].as_u64().unwrap();
-                let found: std::collections::HashSet<(u64, String)> = p["outliers"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|i| (f, i.as_str().unwrap().to_string()))
-                    .collect();
-                let here: std::collections::HashSet<&(u64, String)> =
-                    truth.iter().filter(|t| t.0 == f).collect();
+                let found: std::collections::HashSet<(u64, String)> =
+                    p["outliers"].as_array().unwrap().iter().map(|i| (f, i.as_str().unwrap().to_string())).collect();
+                let here: std::collections::HashSet<&(u64, String)> = truth.iter().filter(|t| t.0 == f).collect();
                 tp += found.iter().filter(|x| here.contains(x)).count();
                 fp += found.iter().filter(|x| !here.contains(x)).count();
                 fn_ += here.iter().filter(|x| !found.contains(**x)).count();
-                assert!(
-                    p["leverage"].as_object().unwrap().len()
-                        == p["n_obs"].as_u64().unwrap() as usize
-                );
-                let c: Vec<f64> = p["center"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|x| x.as_f64().unwrap())
-                    .collect();
+                assert!(p["leverage"].as_object().unwrap().len() == p["n_obs"].as_u64().unwrap() as usize);
+                let c: Vec<f64> = p["center"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
                 let gt = seq.ground_truth[&(f as usize)].center();
-                let err =
-                    ((c[0] - gt.x).powi(2) + (c[1] - gt.y).powi(2) + (c[2] - gt.z).powi(2)).sqrt();
-                assert!(
-                    err < 0.01 * depth,
-                    "{name} {v} frame {f}: center error {err}"
-                );
+                let err = ((c[0] - gt.x).powi(2) + (c[1] - gt.y).powi(2) + (c[2] - gt.z).powi(2)).sqrt();
+                assert!(err < 0.01 * depth, "{name} {v} frame {f}: center error {err}");
             }
             let (prec, rec) = (tp as f64 / (tp + fp) as f64, tp as f64 / (tp + fn_) as f64);
-            assert!(
-                prec >= 0.9 && rec >= 0.9,
-                "{name} {v}: precision {prec}, recall {rec}"
-            );
+            assert!(prec >= 0.9 && rec >= 0.9, "{name} {v}: precision {prec}, recall {rec}");
         }
     }
 }

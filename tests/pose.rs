@@ -13,10 +13,7 @@ fn camera() -> Intrinsics {
 /// `n` random points 4-12 units in front of a camera at the origin, seen with `sigma` px noise.
 fn random_points(n: usize, sigma: f64, seed: u64) -> (PoseProblem, Pose) {
     let k = camera();
-    let truth = Pose::from_center(
-        exp_so3(&Vec3::new(0.05, -0.1, 0.02)),
-        &Vec3::new(0.2, -0.1, 0.3),
-    );
+    let truth = Pose::from_center(exp_so3(&Vec3::new(0.05, -0.1, 0.02)), &Vec3::new(0.2, -0.1, 0.3));
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let noise = Normal::new(0.0, sigma.max(1e-300)).unwrap();
     let mut p = PoseProblem::new(k);
@@ -24,15 +21,8 @@ fn random_points(n: usize, sigma: f64, seed: u64) -> (PoseProblem, Pose) {
         let z = rng.gen_range(4.0..12.0);
         let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
         let xyz = truth.rotation.inverse() * (k.backproject(&uv, z) - truth.translation);
-        let obs = uv
-            + Vec2::new(noise.sample(&mut rng), noise.sample(&mut rng))
-                * (sigma > 0.0) as u8 as f64;
-        p.points.push(PointCorrespondence {
-            id: format!("p{}", p.points.len()),
-            xyz,
-            uv: obs,
-            sigma: sigma.max(1.0),
-        });
+        let obs = uv + Vec2::new(noise.sample(&mut rng), noise.sample(&mut rng)) * (sigma > 0.0) as u8 as f64;
+        p.points.push(PointCorrespondence { id: format!("p{}", p.points.len()), xyz, uv: obs, sigma: sigma.max(1.0) });
     }
     (p, truth)
 }
@@ -50,27 +40,13 @@ fn far_start(truth: &Pose, dist: f64) -> Pose {
 fn hundred_points_converge_in_six_iterations() {
     for seed in 0..5 {
         let (prob, truth) = random_points(100, 1.0, seed);
-        let est = estimate_pose(
-            &prob,
-            Variant::RAndT,
-            &far_start(&truth, 8.0),
-            None,
-            &SolveOptions::default(),
-        )
-        .unwrap();
+        let est =
+            estimate_pose(&prob, Variant::RAndT, &far_start(&truth, 8.0), None, &SolveOptions::default()).unwrap();
         assert!(est.converged);
-        assert!(
-            est.iterations <= 6,
-            "seed {seed}: {} iterations",
-            est.iterations
-        );
+        assert!(est.iterations <= 6, "seed {seed}: {} iterations", est.iterations);
         // 1 px noise on 100 points: the pose is good to a fraction of a degree
         assert!(est.pose.angle_to(&truth).to_degrees() < 0.2);
-        assert!(
-            (est.rms_px - 1.41).abs() < 0.3,
-            "rms {} px for 1 px per axis",
-            est.rms_px
-        );
+        assert!((est.rms_px - 1.41).abs() < 0.3, "rms {} px for 1 px per axis", est.rms_px);
     }
 }
 
@@ -79,11 +55,7 @@ fn hundred_points_converge_in_six_iterations() {
 #[test]
 fn every_variant_recovers_exact_poses() {
     let k = camera();
-    let truth = Pose::look_at(
-        &Vec3::new(1.0, -8.0, 1.5),
-        &Vec3::new(0.0, 0.0, 1.0),
-        &Vec3::z(),
-    );
+    let truth = Pose::look_at(&Vec3::new(1.0, -8.0, 1.5), &Vec3::new(0.0, 0.0, 1.0), &Vec3::z());
     let corners: Vec<Vec3> = [
         [-2., -2., 0.],
         [2., -2., 0.],
@@ -97,37 +69,16 @@ fn every_variant_recovers_exact_poses() {
     .iter()
     .map(|c| Vec3::from(*c))
     .collect();
-    let edges = [
-        (0, 1),
-        (1, 2),
-        (2, 3),
-        (3, 0),
-        (4, 5),
-        (5, 6),
-        (6, 7),
-        (7, 4),
-        (0, 4),
-        (1, 5),
-        (2, 6),
-        (3, 7),
-    ];
+    let edges = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)];
     let mut lines = PoseProblem::new(k);
     for (i, (a, b)) in edges.iter().enumerate() {
         let (pa, pb) = (corners[*a], corners[*b]);
         // image segments shorter than the model lines: their end points do not correspond
         let s = Segment::new(
-            k.project(&truth.transform(&(pa + (pb - pa) * 0.2)))
-                .unwrap(),
-            k.project(&truth.transform(&(pa + (pb - pa) * 0.7)))
-                .unwrap(),
+            k.project(&truth.transform(&(pa + (pb - pa) * 0.2))).unwrap(),
+            k.project(&truth.transform(&(pa + (pb - pa) * 0.7))).unwrap(),
         );
-        lines.lines.push(LineCorrespondence {
-            id: format!("e{i}"),
-            a: pa,
-            b: pb,
-            segment: s,
-            sigma: 1.0,
-        });
+        lines.lines.push(LineCorrespondence { id: format!("e{i}"), a: pa, b: pb, segment: s, sigma: 1.0 });
     }
     let mut mixed = lines.clone();
     mixed.lines.truncate(4);
@@ -146,13 +97,9 @@ fn every_variant_recovers_exact_poses() {
             } else {
                 far_start(&truth, 8.0)
             };
-            let est = estimate_pose(prob, v, &start, None, &SolveOptions::default())
-                .unwrap_or_else(|e| panic!("{v}: {e}"));
-            assert!(
-                est.pose.angle_to(&truth) < 1e-7,
-                "{v}: {} rad",
-                est.pose.angle_to(&truth)
-            );
+            let est =
+                estimate_pose(prob, v, &start, None, &SolveOptions::default()).unwrap_or_else(|e| panic!("{v}: {e}"));
+            assert!(est.pose.angle_to(&truth) < 1e-7, "{v}: {} rad", est.pose.angle_to(&truth));
             assert!((est.pose.center() - truth.center()).norm() < 1e-6, "{v}");
             assert!(est.rms_px < 1e-6);
         }
@@ -170,16 +117,9 @@ fn prior_pins_the_height() {
     mean = mean.perturbed(&Vec6::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.05));
     let tight = Prior::from_sigmas(mean, [57.3; 3], [100.0, 100.0, 0.001]);
     let pinned = estimate_pose(&prob, Variant::RAndT, &truth, Some(&tight), &opts).unwrap();
-    assert!(
-        (pinned.pose.center().z - mean.center().z).abs() < 0.002,
-        "height {}",
-        pinned.pose.center().z
-    );
+    assert!((pinned.pose.center().z - mean.center().z).abs() < 0.002, "height {}", pinned.pose.center().z);
     assert!(pinned.covariance[(5, 5)].sqrt() <= 0.001 + 1e-9);
-    assert!(
-        free.covariance[(5, 5)].sqrt() > 0.005,
-        "the free solve has a looser height"
-    );
+    assert!(free.covariance[(5, 5)].sqrt() > 0.005, "the free solve has a looser height");
     let weak = Prior::from_sigmas(mean, [1e4; 3], [1e4; 3]);
     let loose = estimate_pose(&prob, Variant::RAndT, &truth, Some(&weak), &opts).unwrap();
     assert!((loose.pose.center() - free.pose.center()).norm() < 1e-6);
@@ -189,21 +129,11 @@ fn prior_pins_the_height() {
 #[test]
 fn no_initial_estimate_finds_the_pose() {
     let (prob, truth) = random_points(12, 0.5, 3);
-    for group in [
-        RotationGroup::Tetrahedral,
-        RotationGroup::Octahedral,
-        RotationGroup::Icosahedral,
-    ] {
-        let opts = SamplingOptions {
-            group,
-            ..SamplingOptions::default()
-        };
+    for group in [RotationGroup::Tetrahedral, RotationGroup::Octahedral, RotationGroup::Icosahedral] {
+        let opts = SamplingOptions { group, ..SamplingOptions::default() };
         let res = estimate_pose_without_initial(&prob, &opts, &SolveOptions::default()).unwrap();
         assert_eq!(res.starts.len(), group.samples().len());
-        assert!(
-            res.best.pose.angle_to(&truth).to_degrees() < 0.2,
-            "{group:?}"
-        );
+        assert!(res.best.pose.angle_to(&truth).to_degrees() < 0.2, "{group:?}");
         assert_eq!(res.minima[0].label, "P0");
     }
 }
@@ -215,18 +145,9 @@ fn degenerate_data_gives_typed_errors() {
     let k = camera();
     let truth = Pose::look_at(&Vec3::new(0.0, -10.0, 1.0), &Vec3::zeros(), &Vec3::z());
     let seg = |a: Vec3, b: Vec3| {
-        Segment::new(
-            k.project(&truth.transform(&a)).unwrap(),
-            k.project(&truth.transform(&b)).unwrap(),
-        )
+        Segment::new(k.project(&truth.transform(&a)).unwrap(), k.project(&truth.transform(&b)).unwrap())
     };
-    let line = |id: &str, a: Vec3, b: Vec3| LineCorrespondence {
-        id: id.into(),
-        a,
-        b,
-        segment: seg(a, b),
-        sigma: 1.0,
-    };
+    let line = |id: &str, a: Vec3, b: Vec3| LineCorrespondence { id: id.into(), a, b, segment: seg(a, b), sigma: 1.0 };
 
     let (mut two, t2) = random_points(2, 0.0, 1);
     assert_eq!(
@@ -248,22 +169,11 @@ fn degenerate_data_gives_typed_errors() {
 
     let mut star = PoseProblem::new(k);
     let o = Vec3::new(0.0, 0.0, 1.0);
-    for (i, d) in [
-        Vec3::x(),
-        Vec3::z(),
-        Vec3::new(1.0, 0.0, 1.0),
-        Vec3::new(1.0, 1.0, 1.0),
-    ]
-    .iter()
-    .enumerate()
-    {
+    for (i, d) in [Vec3::x(), Vec3::z(), Vec3::new(1.0, 0.0, 1.0), Vec3::new(1.0, 1.0, 1.0)].iter().enumerate() {
         star.lines.push(line(&format!("s{i}"), o, o + d));
     }
     let r = estimate_pose(&star, Variant::RAndT, &truth, None, &opts);
-    assert!(
-        matches!(&r, Err(PoseError::Degenerate(m)) if m.contains("one point")),
-        "{r:?}"
-    );
+    assert!(matches!(&r, Err(PoseError::Degenerate(m)) if m.contains("one point")), "{r:?}");
 
     // collinear points: rotation about their line is free
     let mut collinear = PoseProblem::new(k);
@@ -284,18 +194,12 @@ fn degenerate_data_gives_typed_errors() {
     // the start puts the points behind the camera
     let (prob, t) = random_points(8, 0.0, 2);
     let behind = t.perturbed(&Vec6::new(0.0, std::f64::consts::PI, 0.0, 0.0, 0.0, 0.0));
-    assert!(matches!(
-        estimate_pose(&prob, Variant::RAndT, &behind, None, &opts),
-        Err(PoseError::BehindCamera { .. })
-    ));
+    assert!(matches!(estimate_pose(&prob, Variant::RAndT, &behind, None, &opts), Err(PoseError::BehindCamera { .. })));
 
     // non-finite input
     two.points.push(two.points[0].clone());
     two.points[2].uv.x = f64::NAN;
-    assert!(matches!(
-        estimate_pose(&two, Variant::RAndT, &t2, None, &opts),
-        Err(PoseError::NonFinite(_))
-    ));
+    assert!(matches!(estimate_pose(&two, Variant::RAndT, &t2, None, &opts), Err(PoseError::NonFinite(_))));
 }
 
 /// No estimate holds NaN: a sweep of random small problems either fails
@@ -314,11 +218,7 @@ fn random_problems_never_give_nan() {
         let start = truth.perturbed(&Vec6::from_fn(|_, _| rng.gen_range(-0.5..0.5)));
         for v in Variant::ALL {
             if let Ok(e) = estimate_pose(&prob, v, &start, None, &SolveOptions::default()) {
-                assert!(
-                    e.pose.is_finite()
-                        && e.covariance.iter().all(|x| x.is_finite())
-                        && e.rms_px.is_finite()
-                );
+                assert!(e.pose.is_finite() && e.covariance.iter().all(|x| x.is_finite()) && e.rms_px.is_finite());
             }
         }
     }

@@ -8,14 +8,7 @@ use waymark::estimators::*;
 use waymark::experiments::outliers::{self, Row};
 use waymark::geometry::*;
 
-fn find<'a>(
-    rows: &'a [Row],
-    scene: &str,
-    case: &str,
-    alg: Variant,
-    prior: &str,
-    pct: f64,
-) -> &'a Row {
+fn find<'a>(rows: &'a [Row], scene: &str, case: &str, alg: Variant, prior: &str, pct: f64) -> &'a Row {
     rows.iter()
         .find(|r| {
             r.scene == scene
@@ -34,10 +27,7 @@ fn outliers_experiment_meets_the_robustness_goals() {
     let rows = outliers::run(100, 1);
     for scene in ["hallway", "outdoor"] {
         let ls = find(&rows, scene, "random", Variant::RAndTMod, "high", 10.0);
-        assert!(
-            ls.success_rate <= 0.2,
-            "{scene}: least squares should break down at 10 %: {ls:?}"
-        );
+        assert!(ls.success_rate <= 0.2, "{scene}: least squares should break down at 10 %: {ls:?}");
         for pct in [0.0, 10.0, 20.0, 30.0, 40.0] {
             let r = find(&rows, scene, "random", Variant::MedRAndTMod, "high", pct);
             assert!(r.success_rate >= 0.95, "{scene} {pct}%: {r:?}");
@@ -48,49 +38,18 @@ fn outliers_experiment_meets_the_robustness_goals() {
         assert!(r.success_rate >= 0.9, "{scene} tuk_wts 20%: {r:?}");
         for alg in [Variant::MedRAndTMod, Variant::MsacMod] {
             let r = find(&rows, scene, "random", alg, "high", 30.0);
-            assert!(
-                r.precision.unwrap() >= 0.9 && r.recall.unwrap() >= 0.9,
-                "{scene} {alg} 30%: {r:?}"
-            );
+            assert!(r.precision.unwrap() >= 0.9 && r.recall.unwrap() >= 0.9, "{scene} {alg} 30%: {r:?}");
         }
     }
     // section 3.5.3: the low prior pins the height and finds the camera
-    let low = find(
-        &rows,
-        "hallway",
-        "indoor-frame-8",
-        Variant::MedRAndTMod,
-        "low",
-        0.0,
-    );
+    let low = find(&rows, "hallway", "indoor-frame-8", Variant::MedRAndTMod, "low", 0.0);
     assert!(low.median_center_err < 0.1, "{low:?}");
-    let high = find(
-        &rows,
-        "hallway",
-        "indoor-frame-8",
-        Variant::MedRAndTMod,
-        "high",
-        0.0,
-    );
-    let lost_in_depth: usize = high
-        .lost_inliers
-        .iter()
-        .filter(|(id, _)| id == "baseboard_left" || id == "ceiling_left")
-        .map(|(_, n)| n)
-        .sum();
-    assert!(
-        lost_in_depth > 0 && high.median_center_err > low.median_center_err,
-        "{high:?}"
-    );
+    let high = find(&rows, "hallway", "indoor-frame-8", Variant::MedRAndTMod, "high", 0.0);
+    let lost_in_depth: usize =
+        high.lost_inliers.iter().filter(|(id, _)| id == "baseboard_left" || id == "ceiling_left").map(|(_, n)| n).sum();
+    assert!(lost_in_depth > 0 && high.median_center_err > low.median_center_err, "{high:?}");
     // section 3.5.4: least squares fails, and the near walkway line has the largest leverage
-    let ls = find(
-        &rows,
-        "outdoor",
-        "outdoor-frame-3",
-        Variant::RAndTMod,
-        "high",
-        0.0,
-    );
+    let ls = find(&rows, "outdoor", "outdoor-frame-3", Variant::RAndTMod, "high", 0.0);
     assert_eq!(ls.success_rate, 0.0);
     for alg in [Variant::RAndTMod, Variant::MedRAndTMod, Variant::TukWts] {
         let r = find(&rows, "outdoor", "outdoor-frame-3", alg, "high", 0.0);
@@ -101,24 +60,15 @@ fn outliers_experiment_meets_the_robustness_goals() {
 
 fn points_problem(n: usize, out_frac: f64, seed: u64) -> (PoseProblem, Pose, Vec<usize>) {
     let k = Intrinsics::new(640.0, 480.0, 600.0, 600.0, 320.0, 240.0);
-    let truth = Pose::from_center(
-        exp_so3(&Vec3::new(0.1, 0.2, -0.1)),
-        &Vec3::new(0.5, -0.2, 0.1),
-    );
+    let truth = Pose::from_center(exp_so3(&Vec3::new(0.1, 0.2, -0.1)), &Vec3::new(0.5, -0.2, 0.1));
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let noise = Normal::new(0.0, 1.0).unwrap();
     let mut p = PoseProblem::new(k);
     for i in 0..n {
         let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
-        let xyz = truth.rotation.inverse()
-            * (k.backproject(&uv, rng.gen_range(4.0..12.0)) - truth.translation);
+        let xyz = truth.rotation.inverse() * (k.backproject(&uv, rng.gen_range(4.0..12.0)) - truth.translation);
         let obs = uv + Vec2::new(noise.sample(&mut rng), noise.sample(&mut rng));
-        p.points.push(PointCorrespondence {
-            id: format!("p{i}"),
-            xyz,
-            uv: obs,
-            sigma: 1.0,
-        });
+        p.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv: obs, sigma: 1.0 });
     }
     let m = (out_frac * n as f64) as usize;
     let uvs: Vec<Vec2> = p.points[..m].iter().map(|q| q.uv).collect();
@@ -133,38 +83,18 @@ fn points_problem(n: usize, out_frac: f64, seed: u64) -> (PoseProblem, Pose, Vec
 #[test]
 fn robust_point_variants_find_the_pose_and_the_outliers() {
     let opts = SolveOptions::default();
-    for (alg, frac) in [
-        (Variant::MedRAndT, 0.4),
-        (Variant::Msac, 0.4),
-        (Variant::TukWts, 0.2),
-        (Variant::HuberImg, 0.1),
-    ] {
+    for (alg, frac) in
+        [(Variant::MedRAndT, 0.4), (Variant::Msac, 0.4), (Variant::TukWts, 0.2), (Variant::HuberImg, 0.1)]
+    {
         let (p, truth, outl) = points_problem(60, frac, 3);
         let start = truth.perturbed(&Vec6::new(0.03, -0.02, 0.02, 0.2, 0.1, -0.1));
         let e = estimate(&p, alg, &start, None, &opts, &RobustOptions::default()).unwrap();
-        assert!(
-            e.pose.angle_to(&truth).to_degrees() < 0.3,
-            "{alg}: {} deg",
-            e.pose.angle_to(&truth).to_degrees()
-        );
-        let flagged: Vec<usize> = e
-            .observations
-            .iter()
-            .enumerate()
-            .filter(|(_, o)| !o.inlier)
-            .map(|(i, _)| i)
-            .collect();
+        assert!(e.pose.angle_to(&truth).to_degrees() < 0.3, "{alg}: {} deg", e.pose.angle_to(&truth).to_degrees());
+        let flagged: Vec<usize> =
+            e.observations.iter().enumerate().filter(|(_, o)| !o.inlier).map(|(i, _)| i).collect();
         let tp = flagged.iter().filter(|i| outl.contains(i)).count();
-        assert!(
-            tp as f64 >= 0.9 * outl.len() as f64,
-            "{alg}: found {tp} of {}",
-            outl.len()
-        );
-        assert!(
-            flagged.len() - tp <= 2,
-            "{alg}: {} inliers flagged",
-            flagged.len() - tp
-        );
+        assert!(tp as f64 >= 0.9 * outl.len() as f64, "{alg}: found {tp} of {}", outl.len());
+        assert!(flagged.len() - tp <= 2, "{alg}: {} inliers flagged", flagged.len() - tp);
         assert!(e.covariance.iter().all(|v| v.is_finite()));
     }
 }
@@ -176,8 +106,7 @@ fn hat_diagonal_sums_to_p_and_finds_the_leverage_point() {
     let (mut p, truth, _) = points_problem(20, 0.0, 9);
     // one point much nearer than the rest
     let k = p.camera;
-    let near = truth.rotation.inverse()
-        * (k.backproject(&Vec2::new(600.0, 450.0), 0.8) - truth.translation);
+    let near = truth.rotation.inverse() * (k.backproject(&Vec2::new(600.0, 450.0), 0.8) - truth.translation);
     p.points.push(PointCorrespondence {
         id: "near".into(),
         xyz: near,
@@ -185,13 +114,7 @@ fn hat_diagonal_sums_to_p_and_finds_the_leverage_point() {
         sigma: 1.0,
     });
     let e = estimate_pose(&p, Variant::RAndT, &truth, None, &SolveOptions::default()).unwrap();
-    let top = e
-        .observations
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.hat.total_cmp(&b.1.hat))
-        .unwrap()
-        .0;
+    let top = e.observations.iter().enumerate().max_by(|a, b| a.1.hat.total_cmp(&b.1.hat)).unwrap().0;
     assert_eq!(p.points[top].id, "near");
     assert!(e.observations[top].high_leverage);
     // the rows' leverages sum to p: recompute the sum over both rows of each point
@@ -207,8 +130,5 @@ fn hat_diagonal_sums_to_p_and_finds_the_leverage_point() {
             trace += (j * cov * j.transpose())[(0, 0)] / (q.sigma * q.sigma);
         }
     }
-    assert!(
-        (trace - 6.0).abs() < 1e-6,
-        "trace of the hat matrix {trace}"
-    );
+    assert!((trace - 6.0).abs() < 1e-6, "trace of the hat matrix {trace}");
 }

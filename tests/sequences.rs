@@ -6,10 +6,7 @@ use std::path::Path;
 use std::process::Command;
 
 fn waymark(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_waymark"))
-        .args(args)
-        .output()
-        .expect("runs")
+    Command::new(env!("CARGO_BIN_EXE_waymark")).args(args).output().expect("runs")
 }
 
 #[test]
@@ -25,33 +22,18 @@ fn every_damaged_sequence_fails_naming_the_damage() {
         assert_eq!(out.status.code(), Some(1), "{}: {err}", dir.display());
         assert!(!err.contains("panicked"), "{}: {err}", dir.display());
         for want in expect.lines().filter(|l| !l.is_empty()) {
-            assert!(
-                err.contains(want),
-                "{}: message lacks '{want}':\n{err}",
-                dir.display()
-            );
+            assert!(err.contains(want), "{}: message lacks '{want}':\n{err}", dir.display());
         }
         n += 1;
     }
-    assert!(
-        n >= 15,
-        "the corpus holds {n} damaged sequences, at least 15 are kept"
-    );
+    assert!(n >= 15, "the corpus holds {n} damaged sequences, at least 15 are kept");
 }
 
 #[test]
 fn a_valid_sequence_reads_and_round_trips() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/valid_tiny");
     let seq = waymark::sequence::read_sequence(&dir).unwrap();
-    assert_eq!(
-        (
-            seq.n_frames,
-            seq.observations.len(),
-            seq.model.points.len(),
-            seq.model.lines.len()
-        ),
-        (2, 10, 4, 1)
-    );
+    assert_eq!((seq.n_frames, seq.observations.len(), seq.model.points.len(), seq.model.lines.len()), (2, 10, 4, 1));
     assert_eq!(seq.pixel_sigma, 0.5);
     assert!(seq.model.points[2].cov.is_some() && seq.model.points[0].cov.is_none());
     let tmp = tempfile::tempdir().unwrap();

@@ -132,16 +132,10 @@ impl fmt::Display for Variant {
 impl FromStr for Variant {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Variant::ALL
-            .into_iter()
-            .find(|v| v.name() == s)
-            .ok_or_else(|| {
-                let names: Vec<_> = Variant::ALL.iter().map(|v| v.name()).collect();
-                format!(
-                    "unknown variant '{s}' (expected one of: {})",
-                    names.join(", ")
-                )
-            })
+        Variant::ALL.into_iter().find(|v| v.name() == s).ok_or_else(|| {
+            let names: Vec<_> = Variant::ALL.iter().map(|v| v.name()).collect();
+            format!("unknown variant '{s}' (expected one of: {})", names.join(", "))
+        })
     }
 }
 
@@ -199,14 +193,7 @@ pub fn estimate_pose(
     prior: Option<&Prior>,
     opts: &SolveOptions,
 ) -> Result<PoseEstimate, PoseError> {
-    estimate(
-        problem,
-        variant,
-        start,
-        prior,
-        opts,
-        &super::robust::RobustOptions::default(),
-    )
+    estimate(problem, variant, start, prior, opts, &super::robust::RobustOptions::default())
 }
 
 /// [`estimate_pose`] with the robust estimators' options.
@@ -234,16 +221,7 @@ pub fn estimate(
         }
     };
     let n = problem.n_obs();
-    finish(
-        problem,
-        variant,
-        pose,
-        start,
-        prior,
-        iterations,
-        converged,
-        &vec![1.0; n],
-    )
+    finish(problem, variant, pose, start, prior, iterations, converged, &vec![1.0; n])
 }
 
 /// Section 2.4.1: rotation alone from E_R, from the start rotation; then the
@@ -259,9 +237,7 @@ fn r_then_t(
 ) -> Result<(Pose, usize, bool), PoseError> {
     let rot_problem = with_virtual_lines(problem);
     if rot_problem.lines.len() < 3 {
-        return Err(PoseError::TooFewCorrespondences {
-            n: rot_problem.lines.len(),
-        });
+        return Err(PoseError::TooFewCorrespondences { n: rot_problem.lines.len() });
     }
     let obj = Objective::new(&rot_problem, PointModel::E1, LineModel::ER, start);
     let rot = minimize(&obj, start, prior, Params::RotationOnly, opts)?;
@@ -278,11 +254,7 @@ fn r_then_t(
 /// The problem's lines, and virtual lines between pairs of its points (each
 /// point with its next two, in order: O(n) lines rather than all O(n^2) pairs).
 fn with_virtual_lines(problem: &PoseProblem) -> PoseProblem {
-    let mut out = PoseProblem {
-        camera: problem.camera,
-        points: Vec::new(),
-        lines: problem.lines.clone(),
-    };
+    let mut out = PoseProblem { camera: problem.camera, points: Vec::new(), lines: problem.lines.clone() };
     let pts = &problem.points;
     for i in 0..pts.len() {
         for j in [i + 1, i + 2] {
@@ -335,9 +307,7 @@ pub(crate) fn finish(
                 .iter()
                 .enumerate()
                 .filter(|(i, l)| {
-                    weights[np + i] > 0.0
-                        && pose.transform(&l.a).z <= 0.0
-                        && pose.transform(&l.b).z <= 0.0
+                    weights[np + i] > 0.0 && pose.transform(&l.a).z <= 0.0 && pose.transform(&l.b).z <= 0.0
                 })
                 .map(|(_, l)| l.id.clone()),
         )
@@ -347,15 +317,10 @@ pub(crate) fn finish(
     }
     // The information of the variant's own objective at the final pose
     // (its E_1 weights taken from the start, as the solve had them).
-    let weights_from = if variant == Variant::RThenT {
-        pose
-    } else {
-        *start
-    };
+    let weights_from = if variant == Variant::RThenT { pose } else { *start };
     let obj = Objective::new(problem, pm, lm, &weights_from);
     let mut rows = Vec::new();
-    obj.linearize(&pose, &mut rows)
-        .map_err(|_| solver::behind_error(&obj, &pose))?;
+    obj.linearize(&pose, &mut rows).map_err(|_| solver::behind_error(&obj, &pose))?;
     let (mut information, _, mut cost) = solver::accumulate(&rows);
     if let Some(p) = prior {
         let d = pose.difference(&p.mean);
@@ -371,21 +336,10 @@ pub(crate) fn finish(
     // An outlier (weight 0) may lie behind the camera: its error is infinite
     // here and `null` in the results; an observation the fit uses may not.
     let image_errors: Vec<f64> = errs.iter().map(|e| e.unwrap_or(f64::INFINITY)).collect();
-    if image_errors
-        .iter()
-        .zip(weights)
-        .any(|(e, w)| *w > 0.0 && !e.is_finite())
-    {
-        return Err(PoseError::NonFinite(
-            "image errors at the final pose".into(),
-        ));
+    if image_errors.iter().zip(weights).any(|(e, w)| *w > 0.0 && !e.is_finite()) {
+        return Err(PoseError::NonFinite("image errors at the final pose".into()));
     }
-    let inl: Vec<f64> = image_errors
-        .iter()
-        .zip(weights)
-        .filter(|(_, w)| **w > 0.0)
-        .map(|(e, _)| *e)
-        .collect();
+    let inl: Vec<f64> = image_errors.iter().zip(weights).filter(|(_, w)| **w > 0.0).map(|(e, _)| *e).collect();
     let rms_px = (inl.iter().map(|e| e * e).sum::<f64>() / inl.len().max(1) as f64).sqrt();
     // Leverage (Appendix C): h = w j A^-1 j^T per row, at the nominal weight
     // 1/sigma^2, so that an outlier shows the leverage it would have had.

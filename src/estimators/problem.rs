@@ -35,11 +35,7 @@ pub struct PoseProblem {
 
 impl PoseProblem {
     pub fn new(camera: Intrinsics) -> Self {
-        PoseProblem {
-            camera,
-            points: Vec::new(),
-            lines: Vec::new(),
-        }
+        PoseProblem { camera, points: Vec::new(), lines: Vec::new() }
     }
 
     /// Observations are indexed points first, then lines.
@@ -57,10 +53,7 @@ impl PoseProblem {
 
     /// All model points the problem touches (point landmarks and line end points).
     pub fn landmark_points(&self) -> impl Iterator<Item = &Vec3> {
-        self.points
-            .iter()
-            .map(|p| &p.xyz)
-            .chain(self.lines.iter().flat_map(|l| [&l.a, &l.b]))
+        self.points.iter().map(|p| &p.xyz).chain(self.lines.iter().flat_map(|l| [&l.a, &l.b]))
     }
 
     /// Rejects what no estimator can use: non-finite numbers, zero sigmas,
@@ -74,38 +67,22 @@ impl PoseProblem {
                 return Err(PoseError::NonFinite(format!("point {}", p.id)));
             }
             if !(p.sigma > 0.0 && p.sigma.is_finite()) {
-                return Err(PoseError::InvalidInput(format!(
-                    "point {}: sigma must be positive",
-                    p.id
-                )));
+                return Err(PoseError::InvalidInput(format!("point {}: sigma must be positive", p.id)));
             }
         }
         for l in &self.lines {
-            let finite =
-                l.a.iter()
-                    .chain(l.b.iter())
-                    .chain(l.segment.a.iter())
-                    .chain(l.segment.b.iter());
+            let finite = l.a.iter().chain(l.b.iter()).chain(l.segment.a.iter()).chain(l.segment.b.iter());
             if !finite.clone().all(|v| v.is_finite()) {
                 return Err(PoseError::NonFinite(format!("line {}", l.id)));
             }
             if !(l.sigma > 0.0 && l.sigma.is_finite()) {
-                return Err(PoseError::InvalidInput(format!(
-                    "line {}: sigma must be positive",
-                    l.id
-                )));
+                return Err(PoseError::InvalidInput(format!("line {}: sigma must be positive", l.id)));
             }
             if (l.b - l.a).norm() <= 1e-12 * (1.0 + l.a.norm()) {
-                return Err(PoseError::Degenerate(format!(
-                    "model line {} has zero length",
-                    l.id
-                )));
+                return Err(PoseError::Degenerate(format!("model line {} has zero length", l.id)));
             }
             if l.segment.length() <= 1e-9 {
-                return Err(PoseError::Degenerate(format!(
-                    "image segment of line {} has zero length",
-                    l.id
-                )));
+                return Err(PoseError::Degenerate(format!("image segment of line {} has zero length", l.id)));
             }
         }
         let n = self.n_obs();
@@ -135,17 +112,8 @@ impl PoseProblem {
             v += p * l.a;
         }
         if let Some(x) = m.try_inverse().map(|mi| mi * v) {
-            let scale = self
-                .lines
-                .iter()
-                .map(|l| (l.b - l.a).norm())
-                .fold(0.0, f64::max);
-            let far = self
-                .lines
-                .iter()
-                .zip(&dirs)
-                .map(|(l, d)| (x - l.a).cross(d).norm())
-                .fold(0.0, f64::max);
+            let scale = self.lines.iter().map(|l| (l.b - l.a).norm()).fold(0.0, f64::max);
+            let far = self.lines.iter().zip(&dirs).map(|(l, d)| (x - l.a).cross(d).norm()).fold(0.0, f64::max);
             if far <= 1e-9 * scale.max(1.0) {
                 return Err(PoseError::Degenerate("all lines meet in one point".into()));
             }

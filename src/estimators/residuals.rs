@@ -73,12 +73,7 @@ pub struct Behind {
 
 impl<'a> Objective<'a> {
     /// `start` fixes the E_1 weights: image sigma times distance over focal length.
-    pub fn new(
-        problem: &'a PoseProblem,
-        points: PointModel,
-        lines: LineModel,
-        start: &Pose,
-    ) -> Self {
+    pub fn new(problem: &'a PoseProblem, points: PointModel, lines: LineModel, start: &Pose) -> Self {
         let k = &problem.camera;
         let f = k.focal();
         let c0 = start.center();
@@ -94,16 +89,8 @@ impl<'a> Objective<'a> {
             let s3 = sigma * (p - c0).norm().max(1e-12) / f;
             1.0 / (s3 * s3)
         };
-        let e1_weights = problem
-            .lines
-            .iter()
-            .map(|l| [w_of(&l.a, l.sigma), w_of(&l.b, l.sigma)])
-            .collect();
-        let e1_point_weights = problem
-            .points
-            .iter()
-            .map(|p| w_of(&p.xyz, p.sigma))
-            .collect();
+        let e1_weights = problem.lines.iter().map(|l| [w_of(&l.a, l.sigma), w_of(&l.b, l.sigma)]).collect();
+        let e1_point_weights = problem.points.iter().map(|p| w_of(&p.xyz, p.sigma)).collect();
         Objective {
             problem,
             points,
@@ -146,10 +133,7 @@ impl<'a> Objective<'a> {
         for p in &self.problem.points {
             let pc = r * (p.xyz - c);
             let e = match self.points {
-                PointModel::Ep1 => k
-                    .project(&pc)
-                    .map(|uv| (uv - p.uv).norm() / (2f64.sqrt() * p.sigma))
-                    .unwrap_or(inf),
+                PointModel::Ep1 => k.project(&pc).map(|uv| (uv - p.uv).norm() / (2f64.sqrt() * p.sigma)).unwrap_or(inf),
                 PointModel::E1 => {
                     let i = out.len();
                     let w = self.e1_point_weights[i];
@@ -173,8 +157,7 @@ impl<'a> Objective<'a> {
                 }
                 LineModel::E2 => match (k.project(&pa), k.project(&pb)) {
                     (Some(ua), Some(ub)) => {
-                        ((line.distance(&ua).powi(2) + line.distance(&ub).powi(2)) / 2.0).sqrt()
-                            / l.sigma
+                        ((line.distance(&ua).powi(2) + line.distance(&ub).powi(2)) / 2.0).sqrt() / l.sigma
                     }
                     _ => inf,
                 },
@@ -202,14 +185,7 @@ impl<'a> Objective<'a> {
     /// Each row's Jacobian is its gradient `g` with respect to the camera-
     /// frame point chained through `[R [u]x | -R]` ([`chain`]): no 3x6
     /// matrices are formed.
-    fn linearize_obs(
-        &self,
-        i: usize,
-        ow: f64,
-        r: &Mat3,
-        c: &Vec3,
-        rows: &mut Vec<Row>,
-    ) -> Result<(), Behind> {
+    fn linearize_obs(&self, i: usize, ow: f64, r: &Mat3, c: &Vec3, rows: &mut Vec<Row>) -> Result<(), Behind> {
         let k = &self.problem.camera;
         let np = self.problem.points.len();
         if i < np {
@@ -223,28 +199,13 @@ impl<'a> Objective<'a> {
                     let d = uv - p.uv;
                     let gx = Vec3::new(jp[(0, 0)], jp[(0, 1)], jp[(0, 2)]);
                     let gy = Vec3::new(jp[(1, 0)], jp[(1, 1)], jp[(1, 2)]);
-                    rows.push(Row {
-                        r: d.x,
-                        j: chain(r, &u, &gx),
-                        w,
-                        obs: i,
-                    });
-                    rows.push(Row {
-                        r: d.y,
-                        j: chain(r, &u, &gy),
-                        w,
-                        obs: i,
-                    });
+                    rows.push(Row { r: d.x, j: chain(r, &u, &gx), w, obs: i });
+                    rows.push(Row { r: d.y, j: chain(r, &u, &gy), w, obs: i });
                 }
                 PointModel::E1 => {
                     let w = ow * self.e1_point_weights[i];
                     for n in pixel_planes(k, &p.uv) {
-                        rows.push(Row {
-                            r: n.dot(&pc),
-                            j: chain(r, &u, &n),
-                            w,
-                            obs: i,
-                        });
+                        rows.push(Row { r: n.dot(&pc), j: chain(r, &u, &n), w, obs: i });
                     }
                 }
             }
@@ -265,24 +226,14 @@ impl<'a> Objective<'a> {
                 let f = k.focal();
                 let w = ow * (f * f) / (l.sigma * l.sigma);
                 let j = RowVector6::new(jphi[0], jphi[1], jphi[2], 0.0, 0.0, 0.0);
-                rows.push(Row {
-                    r: n.dot(&rd),
-                    j,
-                    w,
-                    obs,
-                });
+                rows.push(Row { r: n.dot(&rd), j, w, obs });
             }
             LineModel::E1 => {
                 // eq. 2.31, one row per model end point
                 for (e, p) in [&l.a, &l.b].into_iter().enumerate() {
                     let u = p - c;
                     let w = ow * self.e1_weights[li][e];
-                    rows.push(Row {
-                        r: n.dot(&(r * u)),
-                        j: chain(r, &u, n),
-                        w,
-                        obs,
-                    });
+                    rows.push(Row { r: n.dot(&(r * u)), j: chain(r, &u, n), w, obs });
                 }
             }
             LineModel::E2 => {
@@ -295,12 +246,7 @@ impl<'a> Objective<'a> {
                         line.l.x * jp[(0, 1)] + line.l.y * jp[(1, 1)],
                         line.l.x * jp[(0, 2)] + line.l.y * jp[(1, 2)],
                     );
-                    rows.push(Row {
-                        r: line.distance(&uv),
-                        j: chain(r, &u, &g),
-                        w: w_img,
-                        obs,
-                    });
+                    rows.push(Row { r: line.distance(&uv), j: chain(r, &u, &g), w: w_img, obs });
                 }
             }
             LineModel::E3 => {
@@ -325,12 +271,7 @@ impl<'a> Objective<'a> {
                     let dr_dm = h / s - Vec3::new(m.x, m.y, 0.0) * (mh / (s * s * s));
                     let qv = kinv * dr_dm;
                     let j = chain(r, &u1, &pc2.cross(&qv)) + chain(r, &u2, &qv.cross(&pc1));
-                    rows.push(Row {
-                        r: mh / s,
-                        j,
-                        w: w_img,
-                        obs,
-                    });
+                    rows.push(Row { r: mh / s, j, w: w_img, obs });
                 }
             }
         }
@@ -345,10 +286,7 @@ impl<'a> Objective<'a> {
         let k = &problem.camera;
         let mut out = Vec::with_capacity(problem.n_obs());
         for p in &problem.points {
-            out.push(
-                k.project(&pose.transform(&p.xyz))
-                    .map(|uv| (uv - p.uv).norm()),
-            );
+            out.push(k.project(&pose.transform(&p.xyz)).map(|uv| (uv - p.uv).norm()));
         }
         for l in &problem.lines {
             let (pa, pb) = (pose.transform(&l.a), pose.transform(&l.b));
@@ -390,10 +328,7 @@ pub fn point_jacobian(r: &Mat3, c: &Vec3, p: &Vec3) -> (Vec3, Matrix3x6<f64>) {
 /// projects to the pixel. The E_1 form of a point correspondence.
 pub fn pixel_planes(k: &crate::geometry::Intrinsics, uv: &Vec2) -> [Vec3; 2] {
     let kt = k.k().transpose();
-    [
-        (kt * Vec3::new(1.0, 0.0, -uv.x)).normalize(),
-        (kt * Vec3::new(0.0, 1.0, -uv.y)).normalize(),
-    ]
+    [(kt * Vec3::new(1.0, 0.0, -uv.x)).normalize(), (kt * Vec3::new(0.0, 1.0, -uv.y)).normalize()]
 }
 
 /// The 6-vector view of a row, for accumulating.
@@ -410,35 +345,18 @@ mod tests {
     fn problem() -> (PoseProblem, Pose) {
         let mut k = Intrinsics::new(640.0, 480.0, 500.0, 520.0, 310.0, 250.0);
         k.skew = 3.0;
-        let pose = Pose::from_center(
-            exp_so3(&Vec3::new(0.1, -0.2, 0.05)),
-            &Vec3::new(0.5, -0.3, -6.0),
-        );
+        let pose = Pose::from_center(exp_so3(&Vec3::new(0.1, -0.2, 0.05)), &Vec3::new(0.5, -0.3, -6.0));
         let mut prob = PoseProblem::new(k);
-        for (i, p) in [Vec3::new(1.0, 0.5, 2.0), Vec3::new(-1.0, 1.0, 0.0)]
-            .iter()
-            .enumerate()
-        {
+        for (i, p) in [Vec3::new(1.0, 0.5, 2.0), Vec3::new(-1.0, 1.0, 0.0)].iter().enumerate() {
             let uv = k.project(&pose.transform(p)).unwrap() + Vec2::new(0.7, -0.4);
-            prob.points.push(PointCorrespondence {
-                id: format!("p{i}"),
-                xyz: *p,
-                uv,
-                sigma: 1.0,
-            });
+            prob.points.push(PointCorrespondence { id: format!("p{i}"), xyz: *p, uv, sigma: 1.0 });
         }
         let (a, b) = (Vec3::new(-1.0, -1.0, 1.0), Vec3::new(2.0, 0.5, -1.0));
         let seg = Segment::new(
             k.project(&pose.transform(&a)).unwrap() + Vec2::new(3.0, 1.0),
             k.project(&pose.transform(&(a + (b - a) * 0.7))).unwrap() + Vec2::new(-1.0, 2.0),
         );
-        prob.lines.push(LineCorrespondence {
-            id: "l0".into(),
-            a,
-            b,
-            segment: seg,
-            sigma: 1.0,
-        });
+        prob.lines.push(LineCorrespondence { id: "l0".into(), a, b, segment: seg, sigma: 1.0 });
         (prob, pose)
     }
 
@@ -459,12 +377,8 @@ mod tests {
             obj.linearize(&off, &mut rows).unwrap();
             for (i, e) in out.iter().enumerate() {
                 let mine: Vec<&Row> = rows.iter().filter(|r| r.obs == i).collect();
-                let rms =
-                    (mine.iter().map(|r| r.w * r.r * r.r).sum::<f64>() / mine.len() as f64).sqrt();
-                assert!(
-                    (rms - e).abs() < 1e-9 * (1.0 + rms),
-                    "{pm:?}/{lm:?} obs {i}: {rms} vs {e}"
-                );
+                let rms = (mine.iter().map(|r| r.w * r.r * r.r).sum::<f64>() / mine.len() as f64).sqrt();
+                assert!((rms - e).abs() < 1e-9 * (1.0 + rms), "{pm:?}/{lm:?} obs {i}: {rms} vs {e}");
             }
         }
     }
@@ -494,18 +408,10 @@ mod tests {
                 obj.linearize(&pose.perturbed(&-dx), &mut rm).unwrap();
                 for (i, row) in rows.iter().enumerate() {
                     // E_3 line orientation may flip sign between evaluations: compare magnitudes consistently
-                    let sign = if rp[i].r * row.r < 0.0 && row.r.abs() > 1e-3 {
-                        -1.0
-                    } else {
-                        1.0
-                    };
+                    let sign = if rp[i].r * row.r < 0.0 && row.r.abs() > 1e-3 { -1.0 } else { 1.0 };
                     let num = (sign * rp[i].r - sign * rm[i].r) / (2.0 * h);
                     let tol = 1e-5 * (1.0 + row.j.norm());
-                    assert!(
-                        (num - row.j[k]).abs() < tol,
-                        "{pm:?}/{lm:?} row {i} param {k}: {num} vs {}",
-                        row.j[k]
-                    );
+                    assert!((num - row.j[k]).abs() < tol, "{pm:?}/{lm:?} row {i} param {k}: {num} vs {}", row.j[k]);
                 }
             }
         }

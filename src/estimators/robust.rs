@@ -149,29 +149,16 @@ impl Default for RobustOptions {
 impl RobustOptions {
     pub fn check(&self) -> Result<(), String> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
-        if !pos(self.tukey_a)
-            || !pos(self.huber_a)
-            || !pos(self.threshold)
-            || self.scale.is_some_and(|s| !pos(s))
-        {
+        if !pos(self.tukey_a) || !pos(self.huber_a) || !pos(self.threshold) || self.scale.is_some_and(|s| !pos(s)) {
             return Err("robust: tukey_a, huber_a, threshold and scale must be positive".into());
         }
         if self.subset_size < 3 || self.subsets == 0 {
-            return Err(
-                "robust: subsets of at least 3 correspondences, at least one subset".into(),
-            );
+            return Err("robust: subsets of at least 3 correspondences, at least one subset".into());
         }
-        if !(self.confidence > 0.0
-            && self.confidence < 1.0
-            && self.quantile > 0.0
-            && self.quantile < 1.0)
-        {
+        if !(self.confidence > 0.0 && self.confidence < 1.0 && self.quantile > 0.0 && self.quantile < 1.0) {
             return Err("robust: confidence and quantile lie strictly between 0 and 1".into());
         }
-        if self
-            .outlier_fraction
-            .is_some_and(|e| !(0.0..1.0).contains(&e))
-        {
+        if self.outlier_fraction.is_some_and(|e| !(0.0..1.0).contains(&e)) {
             return Err("robust: the outlier fraction lies in [0, 1)".into());
         }
         Ok(())
@@ -186,9 +173,7 @@ impl RobustOptions {
         if good <= 0.0 {
             return self.subsets;
         }
-        ((1.0 - self.confidence).ln() / (1.0 - good).ln())
-            .ceil()
-            .max(1.0) as usize
+        ((1.0 - self.confidence).ln() / (1.0 - good).ln()).ceil().max(1.0) as usize
     }
 }
 
@@ -227,27 +212,15 @@ pub fn estimate_robust(
     let (pm, lm) = variant.models();
     let scorer = Objective::new(problem, pm, lm, start);
     match variant.method() {
-        Method::MEstimator(kind) => {
-            irls(problem, variant, kind, &scorer, start, prior, solve, opts)
-        }
-        Method::LeastMedian | Method::Msac => {
-            consensus(problem, variant, &scorer, start, prior, solve, opts)
-        }
+        Method::MEstimator(kind) => irls(problem, variant, kind, &scorer, start, prior, solve, opts),
+        Method::LeastMedian | Method::Msac => consensus(problem, variant, &scorer, start, prior, solve, opts),
         Method::LeastSquares => unreachable!("least squares is not robust"),
     }
 }
 
 /// The loss's weight of each normalized error at `scale` (0 where infinite).
 fn weights_of(loss: &dyn Loss, u: &[f64], scale: f64) -> Vec<f64> {
-    u.iter()
-        .map(|e| {
-            if e.is_finite() {
-                loss.weight(e / scale)
-            } else {
-                0.0
-            }
-        })
-        .collect()
+    u.iter().map(|e| if e.is_finite() { loss.weight(e / scale) } else { 0.0 }).collect()
 }
 
 /// Iteratively reweighted least squares (eqs. 3.8-3.9, the modified-weights
@@ -265,33 +238,21 @@ fn reweight(
     scale_of: &dyn Fn(&[f64]) -> f64,
     max_iterations: usize,
 ) -> Result<(Pose, usize, bool, f64), PoseError> {
-    let step = SolveOptions {
-        max_iterations: 1,
-        condition_check: false,
-        ..solve.clone()
-    };
+    let step = SolveOptions { max_iterations: 1, condition_check: false, ..solve.clone() };
     let (mut rows, mut u) = (Vec::new(), Vec::new());
-    let scale_3d = fit
-        .problem
-        .landmark_points()
-        .map(|p| (p - pose.center()).norm())
-        .fold(1e-12, f64::max);
+    let scale_3d = fit.problem.landmark_points().map(|p| (p - pose.center()).norm()).fold(1e-12, f64::max);
     let mut scale = 1.0;
     for it in 0..max_iterations {
         scorer.normalized_errors(&pose, &mut rows, &mut u);
         scale = scale_of(&u);
         fit.obs_weights = weights_of(loss, &u, scale);
         if fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 3 {
-            return Err(PoseError::Degenerate(
-                "fewer than 3 observations keep a weight".into(),
-            ));
+            return Err(PoseError::Degenerate("fewer than 3 observations keep a weight".into()));
         }
         let sol = minimize(fit, &pose, prior, Params::All, &step)?;
         let d = sol.pose.difference(&pose);
         pose = sol.pose;
-        if Vec3::new(d[0], d[1], d[2]).norm() < 1e-9
-            && Vec3::new(d[3], d[4], d[5]).norm() < 1e-9 * scale_3d
-        {
+        if Vec3::new(d[0], d[1], d[2]).norm() < 1e-9 && Vec3::new(d[3], d[4], d[5]).norm() < 1e-9 * scale_3d {
             return Ok((pose, it + 1, true, scale));
         }
     }
@@ -318,30 +279,17 @@ fn irls(
     };
     let (pm, lm) = variant.models();
     let mut fit = Objective::new(problem, pm, lm, start);
-    let scale_of = |u: &[f64]| {
-        opts.scale
-            .unwrap_or_else(|| median_scale(u).max(INLIER_SCALE))
-    };
-    let (pose, iterations, converged, scale) = reweight(
-        &mut fit,
-        scorer,
-        *start,
-        prior,
-        solve,
-        loss.as_ref(),
-        &scale_of,
-        opts.max_irls,
-    )
-    .map_err(|e| PoseError::Degenerate(format!("{variant}: {e}")))?;
+    let scale_of = |u: &[f64]| opts.scale.unwrap_or_else(|| median_scale(u).max(INLIER_SCALE));
+    let (pose, iterations, converged, scale) =
+        reweight(&mut fit, scorer, *start, prior, solve, loss.as_ref(), &scale_of, opts.max_irls)
+            .map_err(|e| PoseError::Degenerate(format!("{variant}: {e}")))?;
     let (mut rows, mut u): (Vec<Row>, Vec<f64>) = (Vec::new(), Vec::new());
     scorer.normalized_errors(&pose, &mut rows, &mut u);
     // An observation beyond Tukey's a (in scale units) is an outlier; Tukey
     // gives it weight 0, Huber a small weight, and both flag it.
     let cut = opts.tukey_a * scale;
     let weights = weights_of(loss.as_ref(), &u, scale);
-    let mut est = finish(
-        problem, variant, pose, start, prior, iterations, converged, &weights,
-    )?;
+    let mut est = finish(problem, variant, pose, start, prior, iterations, converged, &weights)?;
     for (o, e) in est.observations.iter_mut().zip(&u) {
         o.inlier = e.is_finite() && *e <= cut;
         o.high_leverage &= o.inlier;
@@ -400,9 +348,7 @@ fn fit_subset(
     for &i in subset {
         fit.obs_weights[i] = 1.0;
     }
-    minimize(fit, start, prior, Params::All, opts)
-        .ok()
-        .map(|s| s.pose)
+    minimize(fit, start, prior, Params::All, opts).ok().map(|s| s.pose)
 }
 
 /// Least-squares fit on `inliers` from `pose`, then the inliers again with
@@ -503,48 +449,34 @@ fn consensus(
             continue;
         };
         scorer.normalized_errors(&pose, &mut rows, &mut u);
-        let score = if msac {
-            u.iter().map(|e| trunc.rho(*e)).sum::<f64>()
-        } else {
-            quantile(&u, opts.quantile, &mut buf)
-        };
+        let score =
+            if msac { u.iter().map(|e| trunc.rho(*e)).sum::<f64>() } else { quantile(&u, opts.quantile, &mut buf) };
         if best.as_ref().is_none_or(|(b, _)| score < *b) {
             let mut cand = (score, pose);
             if msac {
                 // local optimization: least squares on the inliers, kept if it scores better
-                let (p2, _, _) = refit(
-                    &mut fit, scorer, pose, prior, &sub_opts, fixed_cut, 2, &mut rows, &mut u,
-                );
+                let (p2, _, _) = refit(&mut fit, scorer, pose, prior, &sub_opts, fixed_cut, 2, &mut rows, &mut u);
                 let s2 = u.iter().map(|e| trunc.rho(*e)).sum::<f64>();
                 if s2 < score {
                     cand = (s2, p2);
                 }
                 let inliers = u.iter().filter(|e| **e <= fixed_cut).count();
-                k = k.min(
-                    opts.subsets_needed(1.0 - inliers as f64 / n as f64, m)
-                        .max(drawn),
-                );
+                k = k.min(opts.subsets_needed(1.0 - inliers as f64 / n as f64, m).max(drawn));
             }
             best = Some(cand);
         }
     }
     let Some((best_score, best_pose)) = best else {
-        return Err(PoseError::Degenerate(format!(
-            "{variant}: no subset gave a pose"
-        )));
+        return Err(PoseError::Degenerate(format!("{variant}: no subset gave a pose")));
     };
     // Step 3: the scale from the best median (eq. 3.5), unless fixed; MSAC's threshold is fixed.
     let cut = if msac {
         fixed_cut
     } else {
-        let s = opts
-            .scale
-            .unwrap_or_else(|| (best_score.sqrt() / 0.6745).max(INLIER_SCALE));
+        let s = opts.scale.unwrap_or_else(|| (best_score.sqrt() / 0.6745).max(INLIER_SCALE));
         opts.threshold * s
     };
-    let (pose, _, iters) = refit(
-        &mut fit, scorer, best_pose, prior, solve, cut, 4, &mut rows, &mut u,
-    );
+    let (pose, _, iters) = refit(&mut fit, scorer, best_pose, prior, solve, cut, 4, &mut rows, &mut u);
     // Step 5, as PoseLib ends its RANSAC: a robust refinement over all the
     // data (Tukey's biweight with a = 2 cut) rather than plain least squares
     // on a hard inlier set, so that an inlier just past the cut, which in
@@ -552,33 +484,12 @@ fn consensus(
     // outliers are those beyond the cut at the final pose.
     let soft = Tukey { a: 2.0 * cut };
     // (should the refinement fail, the refit's pose stands)
-    let pose = reweight(
-        &mut fit,
-        scorer,
-        pose,
-        prior,
-        solve,
-        &soft,
-        &|_: &[f64]| 1.0,
-        opts.max_irls,
-    )
-    .map(|r| r.0)
-    .unwrap_or(pose);
+    let pose = reweight(&mut fit, scorer, pose, prior, solve, &soft, &|_: &[f64]| 1.0, opts.max_irls)
+        .map(|r| r.0)
+        .unwrap_or(pose);
     scorer.normalized_errors(&pose, &mut rows, &mut u);
-    let weights: Vec<f64> = u
-        .iter()
-        .map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 })
-        .collect();
-    finish(
-        problem,
-        variant,
-        pose,
-        start,
-        prior,
-        iters.max(1),
-        true,
-        &weights,
-    )
+    let weights: Vec<f64> = u.iter().map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 }).collect();
+    finish(problem, variant, pose, start, prior, iters.max(1), true, &weights)
 }
 
 /// A start for a robust variant with no initial estimate and no prior: the
@@ -604,10 +515,7 @@ pub fn robust_start(
     let mut rng = StdRng::seed_from_u64(opts.seed ^ 0x5eed);
     let mut idx: Vec<usize> = (0..n).collect();
     let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
-    let inner = super::SamplingOptions {
-        refine: base,
-        ..sampling.clone()
-    };
+    let inner = super::SamplingOptions { refine: base, ..sampling.clone() };
     let mut best: Option<(f64, Pose)> = None;
     let np = problem.points.len();
     for _ in 0..k {
@@ -637,9 +545,7 @@ pub fn robust_start(
         }
     }
     best.map(|(_, p)| p).ok_or_else(|| {
-        PoseError::Degenerate(format!(
-            "{variant}: no subset could be solved without an initial estimate"
-        ))
+        PoseError::Degenerate(format!("{variant}: no subset could be solved without an initial estimate"))
     })
 }
 
@@ -652,10 +558,7 @@ mod tests {
         let t = Tukey { a: 4.0 };
         assert_eq!(t.weight(0.0), 1.0);
         assert_eq!(t.weight(4.5), 0.0);
-        assert!(
-            (t.rho(10.0) - 16.0 / 6.0).abs() < 1e-12,
-            "eq. 3.4: a^2/6 beyond a"
-        );
+        assert!((t.rho(10.0) - 16.0 / 6.0).abs() < 1e-12, "eq. 3.4: a^2/6 beyond a");
         // psi(u) = u (1 - u^2/a^2)^2 = u w(u) (eqs. 3.7, 3.8), and psi = d rho / du
         let h = 1e-6;
         for x in [0.3, 1.7, 3.2] {
@@ -675,9 +578,6 @@ mod tests {
         // the thesis' example: 99 %, 30 % outliers, m = 3 -> 11 subsets (37 is for 20 lines of all 1140)
         let k = o.subsets_needed(0.3, 3);
         let p = (1.0 - 0.7f64.powi(3)).powi(k as i32);
-        assert!(
-            p <= 0.01 && (1.0 - 0.7f64.powi(3)).powi(k as i32 - 1) > 0.01,
-            "k = {k}"
-        );
+        assert!(p <= 0.01 && (1.0 - 0.7f64.powi(3)).powi(k as i32 - 1) > 0.01, "k = {k}");
     }
 }

@@ -77,41 +77,21 @@ pub fn estimate_pose_without_initial(
         // outliers would mislead r_then_t: find the start by consensus first
         let start = super::robust::robust_start(problem, opts.refine, opts, solve, &opts.robust)?;
         let best = super::estimate(problem, opts.refine, &start, None, solve, &opts.robust)?;
-        let minima = vec![LocalMinimum {
-            label: "P0".into(),
-            estimate: best.clone(),
-            starts: 1,
-        }];
-        let starts = vec![StartOutcome {
-            start: start.rotation,
-            result: Ok(best.clone()),
-            minimum: Some(0),
-        }];
-        return Ok(SamplingResult {
-            best,
-            minima,
-            starts,
-        });
+        let minima = vec![LocalMinimum { label: "P0".into(), estimate: best.clone(), starts: 1 }];
+        let starts = vec![StartOutcome { start: start.rotation, result: Ok(best.clone()), minimum: Some(0) }];
+        return Ok(SamplingResult { best, minima, starts });
     }
     // Only the rotation is sampled; r_then_t solves the center linearly, so
     // the start center only seeds its weights: put it at the landmarks' centroid.
     let n = problem.landmark_points().count() as f64;
     let centroid: Vec3 = problem.landmark_points().sum::<Vec3>() / n;
-    let scale = problem
-        .landmark_points()
-        .map(|p| (p - centroid).norm())
-        .fold(0.0, f64::max)
-        .max(1e-12);
+    let scale = problem.landmark_points().map(|p| (p - centroid).norm()).fold(0.0, f64::max).max(1e-12);
     let mut starts = Vec::new();
     for q in opts.group.samples() {
         let start = Pose::from_center(q, &(centroid - q.inverse() * Vec3::z() * (3.0 * scale)));
         let result = estimate_pose(problem, Variant::RThenT, &start, None, solve)
             .and_then(|rt| estimate_pose(problem, opts.refine, &rt.pose, None, solve));
-        starts.push(StartOutcome {
-            start: q,
-            result,
-            minimum: None,
-        });
+        starts.push(StartOutcome { start: q, result, minimum: None });
     }
     // Cluster the successful results into distinct minima.
     let mut reps: Vec<(PoseEstimate, usize)> = Vec::new();
@@ -158,11 +138,7 @@ pub fn estimate_pose_without_initial(
     let minima: Vec<LocalMinimum> = order
         .iter()
         .enumerate()
-        .map(|(r, &k)| LocalMinimum {
-            label: format!("P{r}"),
-            estimate: reps[k].0.clone(),
-            starts: reps[k].1,
-        })
+        .map(|(r, &k)| LocalMinimum { label: format!("P{r}"), estimate: reps[k].0.clone(), starts: reps[k].1 })
         .collect();
     // "Best" is the least alignment error of the refined fits (section 2.4.4, footnote 7).
     let best = minima
@@ -171,9 +147,5 @@ pub fn estimate_pose_without_initial(
         .min_by(|a, b| a.cost.total_cmp(&b.cost))
         .expect("at least one minimum")
         .clone();
-    Ok(SamplingResult {
-        best,
-        minima,
-        starts,
-    })
+    Ok(SamplingResult { best, minima, starts })
 }

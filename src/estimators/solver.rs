@@ -76,19 +76,13 @@ impl Prior {
             info[(i, i)] = 1.0 / sigma_rot_deg[i].to_radians().powi(2);
             info[(i + 3, i + 3)] = 1.0 / sigma_center[i].powi(2);
         }
-        Prior {
-            mean,
-            information: info,
-        }
+        Prior { mean, information: info }
     }
 
     /// The prior from its 6x6 covariance; `None` if that is not positive definite.
     pub fn from_covariance(mean: Pose, cov: &Mat6) -> Option<Self> {
         let info = cov.cholesky()?.inverse();
-        Some(Prior {
-            mean,
-            information: info,
-        })
+        Some(Prior { mean, information: info })
     }
 }
 
@@ -158,12 +152,7 @@ struct State {
     cost: f64,
 }
 
-fn evaluate(
-    obj: &Objective,
-    prior: Option<&Prior>,
-    pose: Pose,
-    rows: &mut Vec<Row>,
-) -> Option<State> {
+fn evaluate(obj: &Objective, prior: Option<&Prior>, pose: Pose, rows: &mut Vec<Row>) -> Option<State> {
     obj.linearize(&pose, rows).ok()?;
     let (mut a, mut g, mut cost) = accumulate(rows);
     if let Some(p) = prior {
@@ -214,21 +203,13 @@ pub fn minimize(
             pose = pose.perturbed(&step);
             iterations += 1;
             if it + 1 < opts.max_iterations {
-                st = evaluate(obj, prior, pose, &mut rows)
-                    .ok_or_else(|| behind_error(obj, &pose))?;
+                st = evaluate(obj, prior, pose, &mut rows).ok_or_else(|| behind_error(obj, &pose))?;
             }
         }
         if !pose.is_finite() {
             return Err(PoseError::NonFinite("pose estimate".into()));
         }
-        return Ok(Solution {
-            pose,
-            information: st.a,
-            cost: st.cost,
-            iterations,
-            converged: false,
-            rows,
-        });
+        return Ok(Solution { pose, information: st.a, cost: st.cost, iterations, converged: false, rows });
     }
     let mut trial_rows = Vec::with_capacity(rows.capacity());
     // the landmarks' distance, for the relative center tolerance: once per solve
@@ -241,9 +222,7 @@ pub fn minimize(
             let Some(step) = step else {
                 if damping == 1.0 {
                     // The undamped system has no solution: singular information.
-                    return Err(PoseError::SingularInformation {
-                        rcond: rcond(&st.a, n.clone()),
-                    });
+                    return Err(PoseError::SingularInformation { rcond: rcond(&st.a, n.clone()) });
                 }
                 damping *= opts.lm_factor;
                 continue;
@@ -254,13 +233,7 @@ pub fn minimize(
                     accepted = Some((new, step));
                     break;
                 }
-                _ => {
-                    damping = if damping == 1.0 {
-                        opts.lm_factor
-                    } else {
-                        damping * opts.lm_factor
-                    }
-                }
+                _ => damping = if damping == 1.0 { opts.lm_factor } else { damping * opts.lm_factor },
             }
         }
         let Some((new, step)) = accepted else {
@@ -287,14 +260,7 @@ pub fn minimize(
             return Err(PoseError::SingularInformation { rcond: rc });
         }
     }
-    Ok(Solution {
-        pose: st.pose,
-        information: st.a,
-        cost: st.cost,
-        iterations,
-        converged,
-        rows,
-    })
+    Ok(Solution { pose: st.pose, information: st.a, cost: st.cost, iterations, converged, rows })
 }
 
 /// The damped Gauss-Newton step on the parameters in `n` (the rest stay 0).
@@ -335,9 +301,7 @@ pub fn rcond(a: &Mat6, n: std::ops::Range<usize>) -> f64 {
         }
     }
     let ev = s.symmetric_eigenvalues();
-    let (lo, hi) = ev.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
-        (lo.min(v), hi.max(v))
-    });
+    let (lo, hi) = ev.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| (lo.min(v), hi.max(v)));
     if hi > 0.0 {
         (lo / hi).max(0.0)
     } else {
@@ -367,13 +331,10 @@ pub fn behind_error(obj: &Objective, pose: &Pose) -> PoseError {
 
 /// Covariance `(A + Lambda_Q^-1)^-1` over (world rotation, center).
 pub fn covariance(information: &Mat6) -> Result<Mat6, PoseError> {
-    let cov =
-        information
-            .cholesky()
-            .map(|c| c.inverse())
-            .ok_or(PoseError::SingularInformation {
-                rcond: rcond(information, 0..6),
-            })?;
+    let cov = information
+        .cholesky()
+        .map(|c| c.inverse())
+        .ok_or(PoseError::SingularInformation { rcond: rcond(information, 0..6) })?;
     if cov.iter().all(|v| v.is_finite()) {
         Ok(cov)
     } else {

@@ -45,23 +45,10 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
                 })
                 .collect();
             let prob = super::point_problem(k, &pts, uvs, sigma);
-            match estimate_pose(
-                &prob,
-                Variant::RAndT,
-                &offset_start(&truth, 14.0),
-                None,
-                &opts,
-            ) {
+            match estimate_pose(&prob, Variant::RAndT, &offset_start(&truth, 14.0), None, &opts) {
                 Ok(est) => {
                     let d = est.pose.difference(&truth);
-                    errs.push([
-                        d[3],
-                        d[4],
-                        d[5],
-                        d[0].to_degrees(),
-                        d[1].to_degrees(),
-                        d[2].to_degrees(),
-                    ]);
+                    errs.push([d[3], d[4], d[5], d[0].to_degrees(), d[1].to_degrees(), d[2].to_degrees()]);
                     let c = est.covariance;
                     computed.push([
                         c[(3, 3)].sqrt(),
@@ -110,31 +97,16 @@ pub fn report(rows: &[Row]) -> Report {
                 r.failures,
                 r.trials
             );
-            let hit = thesis_tables::TABLE_4_1
-                .iter()
-                .find(|(k, s, _)| *k == kind && *s == r.img_sigma_px);
+            let hit = thesis_tables::TABLE_4_1.iter().find(|(k, s, _)| *k == kind && *s == r.img_sigma_px);
             if let Some((_, _, v)) = hit {
-                table += &format!(
-                    "       thesis              |{} |{} |\n",
-                    cells(&v[..3], 7, 3),
-                    cells(&v[3..], 7, 3)
-                );
+                table += &format!("       thesis              |{} |{} |\n", cells(&v[..3], 7, 3), cells(&v[3..], 7, 3));
             }
         }
     }
-    let mut csv = String::from(
-        "kind,points,img_sigma_px,model_sigma,t_x,t_y,t_z,rot_x_deg,rot_y_deg,rot_z_deg\n",
-    );
+    let mut csv = String::from("kind,points,img_sigma_px,model_sigma,t_x,t_y,t_z,rot_x_deg,rot_y_deg,rot_z_deg\n");
     for r in rows {
         let v: Vec<String> = r.t.iter().chain(&r.rot_deg).map(|x| num(*x)).collect();
-        csv += &format!(
-            "{},{},{},{},{}\n",
-            r.kind,
-            r.points,
-            r.img_sigma_px,
-            r.model_sigma,
-            v.join(",")
-        );
+        csv += &format!("{},{},{},{},{}\n", r.kind, r.points, r.img_sigma_px, r.model_sigma, v.join(","));
     }
     Report { table, csv }
 }

@@ -87,14 +87,7 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
                     match estimate_pose(&prob, algorithm, &pr.mean, Some(&pr), &opts) {
                         Ok(est) => {
                             let d = est.pose.difference(&truth);
-                            errs.push([
-                                d[0].to_degrees(),
-                                d[1].to_degrees(),
-                                d[2].to_degrees(),
-                                d[3],
-                                d[4],
-                                d[5],
-                            ]);
+                            errs.push([d[0].to_degrees(), d[1].to_degrees(), d[2].to_degrees(), d[3], d[4], d[5]]);
                         }
                         Err(_) => failures += 1,
                     }
@@ -139,29 +132,15 @@ pub fn report(rows: &[Row]) -> Report {
                 .iter()
                 .find(|(a, p, al, _)| *a == r.algorithm.name() && *p == pk && *al == r.along_pct);
             if let Some((_, _, _, v)) = hit {
-                table += &format!(
-                    "       thesis             |{} |{} |\n",
-                    cells(&v[..3], 7, 2),
-                    cells(&v[3..], 7, 3)
-                );
+                table += &format!("       thesis             |{} |{} |\n", cells(&v[..3], 7, 2), cells(&v[3..], 7, 3));
             }
         }
         table.push('\n');
     }
-    let mut csv = String::from(
-        "algorithm,prior,lines,along_pct,perp_px,rot_x_deg,rot_y_deg,rot_z_deg,t_x,t_y,t_z\n",
-    );
+    let mut csv = String::from("algorithm,prior,lines,along_pct,perp_px,rot_x_deg,rot_y_deg,rot_z_deg,t_x,t_y,t_z\n");
     for r in rows {
         let v: Vec<String> = r.rot_deg.iter().chain(&r.t).map(|x| num(*x)).collect();
-        csv += &format!(
-            "{},{},{},{},{},{}\n",
-            r.algorithm,
-            r.prior,
-            r.lines,
-            r.along_pct,
-            r.perp_px,
-            v.join(",")
-        );
+        csv += &format!("{},{},{},{},{},{}\n", r.algorithm, r.prior, r.lines, r.along_pct, r.perp_px, v.join(","));
     }
     Report { table, csv }
 }

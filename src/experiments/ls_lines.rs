@@ -56,16 +56,10 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
                     .map(|l| {
                         let a = k.project(&truth.transform(&l.a)).expect("scene in view");
                         let b = k.project(&truth.transform(&l.b)).expect("scene in view");
-                        let (rho, theta) = ImageLine::through(&a, &b)
-                            .expect("segment")
-                            .rho_theta(&origin);
+                        let (rho, theta) = ImageLine::through(&a, &b).expect("segment").rho_theta(&origin);
                         let dth = nth * rng.gen_range(-1.0..=1.0);
                         let drho = nrho * rng.gen_range(-1.0..=1.0);
-                        let noisy = ImageLine::from_rho_theta(
-                            rho + drho,
-                            theta + dth.to_radians(),
-                            &origin,
-                        );
+                        let noisy = ImageLine::from_rho_theta(rho + drho, theta + dth.to_radians(), &origin);
                         Segment::new(noisy.closest_point(&a), noisy.closest_point(&b))
                     })
                     .collect();
@@ -129,28 +123,16 @@ pub fn report(rows: &[Row]) -> Report {
             );
             let key = (r.lines, r.noise_theta_deg, r.noise_rho_px);
             if let Some((_, _, _, v)) = published.iter().find(|(n, a, b, _)| (*n, *a, *b) == key) {
-                table += &format!(
-                    "       thesis    |{} |{} |\n",
-                    cells(&v[..3], 7, 2),
-                    cells(&v[3..], 7, 2)
-                );
+                table += &format!("       thesis    |{} |{} |\n", cells(&v[..3], 7, 2), cells(&v[3..], 7, 2));
             }
         }
         table.push('\n');
     }
-    let mut csv = String::from(
-        "algorithm,lines,noise_theta_deg,noise_rho_px,rot_x_deg,rot_y_deg,rot_z_deg,t_x,t_y,t_z\n",
-    );
+    let mut csv =
+        String::from("algorithm,lines,noise_theta_deg,noise_rho_px,rot_x_deg,rot_y_deg,rot_z_deg,t_x,t_y,t_z\n");
     for r in rows {
         let v: Vec<String> = r.rot_deg.iter().chain(&r.t).map(|x| num(*x)).collect();
-        csv += &format!(
-            "{},{},{},{},{}\n",
-            r.algorithm,
-            r.lines,
-            r.noise_theta_deg,
-            r.noise_rho_px,
-            v.join(",")
-        );
+        csv += &format!("{},{},{},{},{}\n", r.algorithm, r.lines, r.noise_theta_deg, r.noise_rho_px, v.join(","));
     }
     Report { table, csv }
 }

@@ -25,46 +25,19 @@ pub struct Report {
 
 /// The experiments `waymark experiment` knows, with their default trial counts (the thesis').
 pub const EXPERIMENTS: &[(&str, usize, &str)] = &[
-    (
-        "ls-lines",
-        100,
-        "Tables 2.3-2.4: r_and_t against r_then_t on the outdoor scene",
-    ),
-    (
-        "fragmentation",
-        1000,
-        "Tables 2.5-2.6: r_and_t_img against r_and_t_mod under line fragmentation",
-    ),
-    (
-        "covariance",
-        1000,
-        "Table 4.1 (image-noise rows): computed against experimental pose std",
-    ),
-    (
-        "sampling",
-        1,
-        "Table 2.2: the 12 tetrahedral starts without an initial estimate",
-    ),
-    (
-        "outliers",
-        100,
-        "Section 3.5: robust estimators under 0-50 % mismatched lines, and the two hard cases",
-    ),
+    ("ls-lines", 100, "Tables 2.3-2.4: r_and_t against r_then_t on the outdoor scene"),
+    ("fragmentation", 1000, "Tables 2.5-2.6: r_and_t_img against r_and_t_mod under line fragmentation"),
+    ("covariance", 1000, "Table 4.1 (image-noise rows): computed against experimental pose std"),
+    ("sampling", 1, "Table 2.2: the 12 tetrahedral starts without an initial estimate"),
+    ("outliers", 100, "Section 3.5: robust estimators under 0-50 % mismatched lines, and the two hard cases"),
 ];
 
 /// Runs one experiment by name.
 pub fn run(name: &str, trials: Option<usize>, seed: u64) -> Result<Report, String> {
-    let default = EXPERIMENTS
-        .iter()
-        .find(|e| e.0 == name)
-        .map(|e| e.1)
-        .ok_or_else(|| {
-            let names: Vec<_> = EXPERIMENTS.iter().map(|e| e.0).collect();
-            format!(
-                "unknown experiment '{name}' (expected one of: {})",
-                names.join(", ")
-            )
-        })?;
+    let default = EXPERIMENTS.iter().find(|e| e.0 == name).map(|e| e.1).ok_or_else(|| {
+        let names: Vec<_> = EXPERIMENTS.iter().map(|e| e.0).collect();
+        format!("unknown experiment '{name}' (expected one of: {})", names.join(", "))
+    })?;
     let trials = trials.unwrap_or(default);
     if trials == 0 {
         return Err("--trials must be at least 1".into());
@@ -106,13 +79,7 @@ pub fn line_problem(
 ) -> PoseProblem {
     let mut p = PoseProblem::new(camera);
     for (l, s) in lines.iter().zip(segments) {
-        p.lines.push(LineCorrespondence {
-            id: l.id.clone(),
-            a: l.a,
-            b: l.b,
-            segment: s,
-            sigma,
-        });
+        p.lines.push(LineCorrespondence { id: l.id.clone(), a: l.a, b: l.b, segment: s, sigma });
     }
     p
 }
@@ -126,12 +93,7 @@ pub fn point_problem(
 ) -> PoseProblem {
     let mut p = PoseProblem::new(camera);
     for ((id, xyz), uv) in pts.iter().zip(uvs) {
-        p.points.push(PointCorrespondence {
-            id: id.clone(),
-            xyz: *xyz,
-            uv,
-            sigma,
-        });
+        p.points.push(PointCorrespondence { id: id.clone(), xyz: *xyz, uv, sigma });
     }
     p
 }
@@ -160,10 +122,7 @@ pub fn column_stats<const N: usize>(rows: &[[f64; N]]) -> ([f64; N], [f64; N]) {
 
 /// Formats numbers for a table cell.
 pub fn cells(v: &[f64], width: usize, prec: usize) -> String {
-    v.iter()
-        .map(|x| format!("{:>width$.prec$}", x))
-        .collect::<Vec<_>>()
-        .join("")
+    v.iter().map(|x| format!("{:>width$.prec$}", x)).collect::<Vec<_>>().join("")
 }
 
 /// A CSV number: finite values only (the results never hold NaN).

@@ -7,22 +7,15 @@
 //! away and one near line, 3 mismatched), each with the high and low prior.
 
 use super::{num, scenes, trial_rng, Report};
-use crate::estimators::{
-    estimate, LineCorrespondence, PoseProblem, Prior, RobustOptions, SolveOptions, Variant,
-};
+use crate::estimators::{estimate, LineCorrespondence, PoseProblem, Prior, RobustOptions, SolveOptions, Variant};
 use crate::geometry::{Pose, Segment, Vec2, Vec3, Vec6};
 use crate::synth::visible_segment;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
 pub const OUTLIER_PCT: [f64; 7] = [0.0, 10.0, 20.0, 30.0, 40.0, 45.0, 50.0];
-pub const ALGORITHMS: [Variant; 5] = [
-    Variant::RAndTMod,
-    Variant::TukWts,
-    Variant::TukeyMod,
-    Variant::MedRAndTMod,
-    Variant::MsacMod,
-];
+pub const ALGORITHMS: [Variant; 5] =
+    [Variant::RAndTMod, Variant::TukWts, Variant::TukeyMod, Variant::MedRAndTMod, Variant::MsacMod];
 
 #[derive(Clone, Debug)]
 pub struct Row {
@@ -61,32 +54,19 @@ pub struct LineScene {
 impl LineScene {
     pub fn depth(&self) -> f64 {
         let c = self.truth.center();
-        self.lines
-            .iter()
-            .map(|l| ((l.1 + l.2) / 2.0 - c).norm())
-            .sum::<f64>()
-            / self.lines.len() as f64
+        self.lines.iter().map(|l| ((l.1 + l.2) / 2.0 - c).norm()).sum::<f64>() / self.lines.len() as f64
     }
 }
 
 /// The hallway of the synthetic sequence (26 lines), 40 ft from the door.
 pub fn hallway() -> LineScene {
     let s = crate::synth::scene("hallway", 1, 1).expect("scene");
-    LineScene {
-        name: "hallway",
-        camera: s.camera,
-        truth: scenes::hallway_pose(),
-        lines: s.lines,
-        decoys: vec![],
-    }
+    LineScene { name: "hallway", camera: s.camera, truth: scenes::hallway_pose(), lines: s.lines, decoys: vec![] }
 }
 
 /// The outdoor walkway (section 2.6.1): the 30-line set.
 pub fn outdoor() -> LineScene {
-    let lines = scenes::outdoor_lines(30)
-        .into_iter()
-        .map(|l| (l.id, l.a, l.b))
-        .collect();
+    let lines = scenes::outdoor_lines(30).into_iter().map(|l| (l.id, l.a, l.b)).collect();
     LineScene {
         name: "outdoor",
         camera: scenes::outdoor_camera(),
@@ -101,13 +81,7 @@ pub fn outdoor() -> LineScene {
 /// rest clustered near the door) and 8 lines on the right given wrong ids.
 pub fn indoor_frame_8() -> (LineScene, Vec<usize>) {
     let h = hallway();
-    let pick = |id: &str| {
-        h.lines
-            .iter()
-            .find(|l| l.0 == id)
-            .cloned()
-            .expect("hallway line")
-    };
+    let pick = |id: &str| h.lines.iter().find(|l| l.0 == id).cloned().expect("hallway line");
     let correct = [
         "baseboard_left",
         "ceiling_left",
@@ -134,22 +108,9 @@ pub fn indoor_frame_8() -> (LineScene, Vec<usize>) {
     let mut lines: Vec<_> = correct.iter().map(|i| pick(i)).collect();
     lines.extend(wrong.iter().map(|i| pick(i)));
     // the camera 30 ft from the door, as the indoor frames of section 3.5
-    let truth = Pose::look_at(
-        &Vec3::new(0.4, 10.0, 5.0),
-        &Vec3::new(-0.5, 40.0, 4.6),
-        &Vec3::z(),
-    );
+    let truth = Pose::look_at(&Vec3::new(0.4, 10.0, 5.0), &Vec3::new(-0.5, 40.0, 4.6), &Vec3::z());
     let outliers = (correct.len()..lines.len()).collect();
-    (
-        LineScene {
-            name: "hallway",
-            camera: h.camera,
-            truth,
-            lines,
-            decoys: vec![],
-        },
-        outliers,
-    )
+    (LineScene { name: "hallway", camera: h.camera, truth, lines, decoys: vec![] }, outliers)
 }
 
 /// Section 3.5.4's outdoor frame 3: the building and lampposts about
@@ -157,16 +118,9 @@ pub fn indoor_frame_8() -> (LineScene, Vec<usize>) {
 /// matched to the image of a street light that is not in the model (its
 /// pole, arm and head, 120 ft away on the other side of the walkway).
 pub fn outdoor_frame_3() -> (LineScene, Vec<usize>) {
-    let mut lines: Vec<(String, Vec3, Vec3)> = scenes::outdoor_lines(14)
-        .into_iter()
-        .filter(|l| l.id != "pole")
-        .map(|l| (l.id, l.a, l.b))
-        .collect();
-    lines.push((
-        "window2".into(),
-        Vec3::new(40.0, 327.0, 8.0),
-        Vec3::new(40.0, 327.0, 32.0),
-    ));
+    let mut lines: Vec<(String, Vec3, Vec3)> =
+        scenes::outdoor_lines(14).into_iter().filter(|l| l.id != "pole").map(|l| (l.id, l.a, l.b)).collect();
+    lines.push(("window2".into(), Vec3::new(40.0, 327.0, 8.0), Vec3::new(40.0, 327.0, 32.0)));
     // near line last but one: the walkway edge from 32 ft out
     let outliers: Vec<usize> = lines
         .iter()
@@ -180,13 +134,7 @@ pub fn outdoor_frame_3() -> (LineScene, Vec<usize>) {
         (Vec3::new(8.0, 120.0, 19.0), Vec3::new(8.0, 120.0, 16.5)),
     ];
     (
-        LineScene {
-            name: "outdoor",
-            camera: scenes::outdoor_camera(),
-            truth: scenes::outdoor_pose(),
-            lines,
-            decoys,
-        },
+        LineScene { name: "outdoor", camera: scenes::outdoor_camera(), truth: scenes::outdoor_pose(), lines, decoys },
         outliers,
     )
 }
@@ -222,21 +170,14 @@ fn observe<R: Rng>(scene: &LineScene, outliers: &[usize], rng: &mut R) -> Option
         let n = Vec2::new(-d.y, d.x);
         let seg = Segment::new(s.a + n * noise.sample(rng), s.b + n * noise.sample(rng));
         segs.push(seg);
-        p.lines.push(LineCorrespondence {
-            id: id.clone(),
-            a: *a,
-            b: *b,
-            segment: seg,
-            sigma: 1.0,
-        });
+        p.lines.push(LineCorrespondence { id: id.clone(), a: *a, b: *b, segment: seg, sigma: 1.0 });
     }
     if !scene.decoys.is_empty() {
         for (&i, (a, b)) in outliers.iter().zip(&scene.decoys) {
             let s = visible_segment(&k, &scene.truth, a, b, 5.0)?;
             let d = (s.b - s.a) / s.length();
             let n = Vec2::new(-d.y, d.x);
-            p.lines[i].segment =
-                Segment::new(s.a + n * noise.sample(rng), s.b + n * noise.sample(rng));
+            p.lines[i].segment = Segment::new(s.a + n * noise.sample(rng), s.b + n * noise.sample(rng));
         }
     } else if outliers.len() >= 2 {
         for (j, &i) in outliers.iter().enumerate() {
@@ -304,18 +245,8 @@ fn run_case(
         let Some(prob) = observe(scene, &outl, &mut rng) else {
             continue;
         };
-        let robust = RobustOptions {
-            seed: trial as u64,
-            ..RobustOptions::default()
-        };
-        match estimate(
-            &prob,
-            alg,
-            &st,
-            Some(&pr),
-            &SolveOptions::default(),
-            &robust,
-        ) {
+        let robust = RobustOptions { seed: trial as u64, ..RobustOptions::default() };
+        match estimate(&prob, alg, &st, Some(&pr), &SolveOptions::default(), &robust) {
             Ok(e) => {
                 let ce = (e.pose.center() - scene.truth.center()).norm();
                 t.rot.push(e.pose.angle_to(&scene.truth).to_degrees());
@@ -323,23 +254,13 @@ fn run_case(
                 if ce < 0.01 * depth {
                     t.ok += 1;
                 }
-                let flagged: Vec<usize> = e
-                    .observations
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, o)| !o.inlier)
-                    .map(|(i, _)| i)
-                    .collect();
+                let flagged: Vec<usize> =
+                    e.observations.iter().enumerate().filter(|(_, o)| !o.inlier).map(|(i, _)| i).collect();
                 t.found += flagged.len();
                 t.tp += flagged.iter().filter(|i| outl.contains(i)).count();
                 t.fp += flagged.iter().filter(|i| !outl.contains(i)).count();
                 t.fn_ += outl.iter().filter(|i| !flagged.contains(i)).count();
-                if let Some((i, _)) = e
-                    .observations
-                    .iter()
-                    .enumerate()
-                    .max_by(|a, b| a.1.hat.total_cmp(&b.1.hat))
-                {
+                if let Some((i, _)) = e.observations.iter().enumerate().max_by(|a, b| a.1.hat.total_cmp(&b.1.hat)) {
                     *t.top.entry(prob.lines[i].id.clone()).or_default() += 1;
                 }
                 for &i in flagged.iter().filter(|i| !outl.contains(i)) {
@@ -376,11 +297,7 @@ fn run_case(
         mean_outliers_found: t.found as f64 / done as f64,
         precision: (t.tp + t.fp > 0).then(|| t.tp as f64 / (t.tp + t.fp) as f64),
         recall: (t.tp + t.fn_ > 0).then(|| t.tp as f64 / (t.tp + t.fn_) as f64),
-        top_leverage: t
-            .top
-            .iter()
-            .max_by_key(|(_, n)| **n)
-            .map(|(k, n)| (k.clone(), *n)),
+        top_leverage: t.top.iter().max_by_key(|(_, n)| **n).map(|(k, n)| (k.clone(), *n)),
         lost_inliers: {
             let mut v: Vec<(String, usize)> = t.lost.into_iter().collect();
             v.sort_by_key(|b| std::cmp::Reverse(b.1));
@@ -396,38 +313,15 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
         for (pi, &pct) in OUTLIER_PCT.iter().enumerate() {
             for alg in ALGORITHMS {
                 // the same draws for every algorithm of a row (common random numbers)
-                out.push(run_case(
-                    &scene,
-                    "random",
-                    alg,
-                    "high",
-                    pct,
-                    None,
-                    trials,
-                    seed,
-                    1000 * row + pi as u64,
-                ));
+                out.push(run_case(&scene, "random", alg, "high", pct, None, trials, seed, 1000 * row + pi as u64));
             }
         }
         row += 1;
     }
-    for (case, (scene, outl)) in [
-        ("indoor-frame-8", indoor_frame_8()),
-        ("outdoor-frame-3", outdoor_frame_3()),
-    ] {
+    for (case, (scene, outl)) in [("indoor-frame-8", indoor_frame_8()), ("outdoor-frame-3", outdoor_frame_3())] {
         for pk in ["high", "low"] {
             for alg in ALGORITHMS {
-                out.push(run_case(
-                    &scene,
-                    case,
-                    alg,
-                    pk,
-                    0.0,
-                    Some(&outl),
-                    trials,
-                    seed,
-                    7000 + row,
-                ));
+                out.push(run_case(&scene, case, alg, pk, 0.0, Some(&outl), trials, seed, 7000 + row));
             }
         }
         row += 1;
@@ -457,23 +351,12 @@ pub fn report(rows: &[Row]) -> Report {
             opt(r.recall)
         );
         if r.case != "random" {
-            let top = r
-                .top_leverage
-                .as_ref()
-                .map(|(k, n)| format!("{k} ({n}/{} trials)", r.trials))
-                .unwrap_or("-".into());
-            let lost: Vec<String> = r
-                .lost_inliers
-                .iter()
-                .map(|(k, n)| format!("{k} ({n})"))
-                .collect();
+            let top =
+                r.top_leverage.as_ref().map(|(k, n)| format!("{k} ({n}/{} trials)", r.trials)).unwrap_or("-".into());
+            let lost: Vec<String> = r.lost_inliers.iter().map(|(k, n)| format!("{k} ({n})")).collect();
             table += &format!(
                 "         largest leverage: {top}; correct lines flagged (trials): {}\n",
-                if lost.is_empty() {
-                    "none".to_string()
-                } else {
-                    lost.join(", ")
-                }
+                if lost.is_empty() { "none".to_string() } else { lost.join(", ") }
             );
         }
     }

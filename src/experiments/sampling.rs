@@ -2,9 +2,7 @@
 //! scene with no initial estimate; the local minimum each start reaches.
 
 use super::{num, scenes, thesis_tables, trial_rng, Report};
-use crate::estimators::{
-    estimate_pose_without_initial, SamplingOptions, SamplingResult, SolveOptions,
-};
+use crate::estimators::{estimate_pose_without_initial, SamplingOptions, SamplingResult, SolveOptions};
 use rand_distr::{Distribution, Normal};
 
 /// Image noise of the scene's measurements, pixels: the thesis' real
@@ -30,8 +28,7 @@ pub fn run(seed: u64) -> Outcome {
         })
         .collect();
     let prob = super::point_problem(k, &pts, uvs, IMG_SIGMA_PX);
-    let result =
-        estimate_pose_without_initial(&prob, &SamplingOptions::default(), &SolveOptions::default());
+    let result = estimate_pose_without_initial(&prob, &SamplingOptions::default(), &SolveOptions::default());
     Outcome { result, truth }
 }
 
@@ -51,10 +48,7 @@ pub fn report(o: &Outcome) -> Report {
     for (i, s) in res.starts.iter().enumerate() {
         let q = s.start.quaternion();
         let (w, x, y, z) = (q.w, q.i, q.j, q.k);
-        let thesis = thesis_tables::TABLE_2_2
-            .get(i)
-            .map(|(l, e)| format!("{l} {e:.2}"))
-            .unwrap_or_default();
+        let thesis = thesis_tables::TABLE_2_2.get(i).map(|(l, e)| format!("{l} {e:.2}")).unwrap_or_default();
         match (&s.result, s.minimum) {
             (Ok(est), Some(m)) => {
                 let rot = est.pose.angle_to(&o.truth).to_degrees();
@@ -87,22 +81,9 @@ pub fn report(o: &Outcome) -> Report {
             }
             (r, _) => {
                 let why = r.as_ref().err().map(|e| e.to_string()).unwrap_or_default();
-                table += &format!(
-                    "{:>5} {:>6.2} {:>6.2} {:>6.2} {:>6.2} | failed: {why} | {thesis}\n",
-                    i + 1,
-                    w,
-                    x,
-                    y,
-                    z
-                );
-                csv += &format!(
-                    "{},{},{},{},{},failed,,,\n",
-                    i + 1,
-                    num(w),
-                    num(x),
-                    num(y),
-                    num(z)
-                );
+                table +=
+                    &format!("{:>5} {:>6.2} {:>6.2} {:>6.2} {:>6.2} | failed: {why} | {thesis}\n", i + 1, w, x, y, z);
+                csv += &format!("{},{},{},{},{},failed,,,\n", i + 1, num(w), num(x), num(y), num(z));
             }
         }
     }

@@ -13,21 +13,11 @@ pub struct SceneLine {
 }
 
 fn line(id: &str, a: [f64; 3], b: [f64; 3]) -> SceneLine {
-    SceneLine {
-        id: id.into(),
-        a: Vec3::from(a),
-        b: Vec3::from(b),
-    }
+    SceneLine { id: id.into(), a: Vec3::from(a), b: Vec3::from(b) }
 }
 
 /// The outdoor lampposts (x, y), 15 ft tall, 150 to 260 ft down the walkway.
-pub const LAMPPOSTS: [(f64, f64); 5] = [
-    (-20.0, 150.0),
-    (22.0, 170.0),
-    (-28.0, 200.0),
-    (30.0, 230.0),
-    (-35.0, 260.0),
-];
+pub const LAMPPOSTS: [(f64, f64); 5] = [(-20.0, 150.0), (22.0, 170.0), (-28.0, 200.0), (30.0, 230.0), (-35.0, 260.0)];
 
 /// Section 2.6.1's outdoor camera: 512x484 pixels, 24x23 degrees.
 pub fn outdoor_camera() -> Intrinsics {
@@ -36,11 +26,7 @@ pub fn outdoor_camera() -> Intrinsics {
 
 /// The outdoor camera 5 ft above the walkway, looking down it at the building.
 pub fn outdoor_pose() -> Pose {
-    Pose::look_at(
-        &Vec3::new(0.0, 0.0, 5.0),
-        &Vec3::new(0.0, 300.0, 12.0),
-        &Vec3::z(),
-    )
+    Pose::look_at(&Vec3::new(0.0, 0.0, 5.0), &Vec3::new(0.0, 300.0, 12.0), &Vec3::z())
 }
 
 /// Section 2.6.1's line sets of 5, 10, 14 or 30 lines: a building corner
@@ -85,15 +71,7 @@ pub fn outdoor_lines(n: usize) -> Vec<SceneLine> {
     }
     // 30: 16 virtual lines between real vertices. The thesis names 6 vertices,
     // which give only 15 pairs; we take 16 of the pairs of these 7.
-    let verts = [
-        t0,
-        tl,
-        tr,
-        b0,
-        [-8.0, 50.0, 14.0],
-        [-20.0, 150.0, 15.0],
-        [30.0, 230.0, 15.0],
-    ];
+    let verts = [t0, tl, tr, b0, [-8.0, 50.0, 14.0], [-20.0, 150.0, 15.0], [30.0, 230.0, 15.0]];
     let mut k = 0;
     'outer: for i in 0..verts.len() {
         for j in i + 1..verts.len() {
@@ -114,11 +92,7 @@ pub fn outdoor_lines(n: usize) -> Vec<SceneLine> {
 /// Section 2.6.2's hallway: 8 ft wide, 10 ft high, a door at the far end.
 /// The camera is 40 ft from the door, 5 ft up, looking down the hallway.
 pub fn hallway_pose() -> Pose {
-    Pose::look_at(
-        &Vec3::new(0.3, 0.0, 5.0),
-        &Vec3::new(0.0, 40.0, 4.5),
-        &Vec3::z(),
-    )
+    Pose::look_at(&Vec3::new(0.3, 0.0, 5.0), &Vec3::new(0.0, 40.0, 4.5), &Vec3::z())
 }
 
 /// The hallway's 10 lines: door frame (3), far wall-corner verticals (2),
@@ -166,10 +140,7 @@ pub fn room_points() -> Vec<(String, Vec3)> {
 
 /// Frame 2 of A211: the robot moved 0.38 ft forward along the optical axis.
 pub fn room_pose() -> Pose {
-    Pose::from_center(
-        nalgebra::UnitQuaternion::identity(),
-        &Vec3::new(0.0, 0.0, 0.38),
-    )
+    Pose::from_center(nalgebra::UnitQuaternion::identity(), &Vec3::new(0.0, 0.0, 0.38))
 }
 
 #[cfg(test)]

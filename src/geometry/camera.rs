@@ -23,15 +23,7 @@ pub struct Intrinsics {
 
 impl Intrinsics {
     pub fn new(width: f64, height: f64, fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
-        Intrinsics {
-            width,
-            height,
-            fx,
-            fy,
-            cx,
-            cy,
-            skew: 0.0,
-        }
+        Intrinsics { width, height, fx, fy, cx, cy, skew: 0.0 }
     }
 
     /// Eq. 2.5: `s_x = N_c/2 cot(phi_x/2)`, `s_y = N_r/2 cot(phi_y/2)`, with the
@@ -44,25 +36,13 @@ impl Intrinsics {
 
     /// The calibration matrix K.
     pub fn k(&self) -> Mat3 {
-        Mat3::new(
-            self.fx, self.skew, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0,
-        )
+        Mat3::new(self.fx, self.skew, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
     }
 
     /// K^-1, written out (upper triangular).
     pub fn k_inv(&self) -> Mat3 {
         let (fx, fy, s, cx, cy) = (self.fx, self.fy, self.skew, self.cx, self.cy);
-        Mat3::new(
-            1.0 / fx,
-            -s / (fx * fy),
-            (s * cy - cx * fy) / (fx * fy),
-            0.0,
-            1.0 / fy,
-            -cy / fy,
-            0.0,
-            0.0,
-            1.0,
-        )
+        Mat3::new(1.0 / fx, -s / (fx * fy), (s * cy - cx * fy) / (fx * fy), 0.0, 1.0 / fy, -cy / fy, 0.0, 0.0, 1.0)
     }
 
     /// Mean focal length in pixels, the scale between image and 3D errors.
@@ -76,10 +56,7 @@ impl Intrinsics {
             return None;
         }
         let (x, y) = (pc.x / pc.z, pc.y / pc.z);
-        Some(Vec2::new(
-            self.fx * x + self.skew * y + self.cx,
-            self.fy * y + self.cy,
-        ))
+        Some(Vec2::new(self.fx * x + self.skew * y + self.cx, self.fy * y + self.cy))
     }
 
     /// The pixel and its 2x3 Jacobian with respect to the camera-frame point.
@@ -115,15 +92,7 @@ impl Intrinsics {
 
     /// Intrinsics that are finite and positive where they must be.
     pub fn check(&self) -> Result<(), String> {
-        let all = [
-            self.width,
-            self.height,
-            self.fx,
-            self.fy,
-            self.cx,
-            self.cy,
-            self.skew,
-        ];
+        let all = [self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.skew];
         if all.iter().any(|v| !v.is_finite()) {
             return Err("intrinsics must be finite".into());
         }

@@ -49,9 +49,7 @@ impl ImageLine {
     pub fn from_rho_theta(rho: f64, theta: f64, origin: &Vec2) -> Self {
         let (c, s) = (theta.cos(), theta.sin());
         // c (u - ox) + s (v - oy) - rho = 0
-        ImageLine {
-            l: Vec3::new(c, s, -rho - c * origin.x - s * origin.y),
-        }
+        ImageLine { l: Vec3::new(c, s, -rho - c * origin.x - s * origin.y) }
     }
 
     /// (rho, theta) about `origin`, theta in (-pi, pi] and rho >= 0.
@@ -61,11 +59,7 @@ impl ImageLine {
         let mut theta = s.atan2(c);
         if rho < 0.0 {
             rho = -rho;
-            theta = if theta > 0.0 {
-                theta - std::f64::consts::PI
-            } else {
-                theta + std::f64::consts::PI
-            };
+            theta = if theta > 0.0 { theta - std::f64::consts::PI } else { theta + std::f64::consts::PI };
         }
         (rho, theta)
     }

@@ -13,25 +13,16 @@ pub struct Pose {
 
 impl Pose {
     pub fn identity() -> Self {
-        Pose {
-            rotation: UnitQuaternion::identity(),
-            translation: Vec3::zeros(),
-        }
+        Pose { rotation: UnitQuaternion::identity(), translation: Vec3::zeros() }
     }
 
     pub fn new(rotation: UnitQuaternion<f64>, translation: Vec3) -> Self {
-        Pose {
-            rotation,
-            translation,
-        }
+        Pose { rotation, translation }
     }
 
     /// The pose of a camera with orientation `rotation` (world to camera) at `center`.
     pub fn from_center(rotation: UnitQuaternion<f64>, center: &Vec3) -> Self {
-        Pose {
-            rotation,
-            translation: -(rotation * center),
-        }
+        Pose { rotation, translation: -(rotation * center) }
     }
 
     /// A camera at `center` looking at `target`, with `up` (world) mapped to
@@ -91,8 +82,7 @@ impl Pose {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.rotation.coords.iter().all(|v| v.is_finite())
-            && self.translation.iter().all(|v| v.is_finite())
+        self.rotation.coords.iter().all(|v| v.is_finite()) && self.translation.iter().all(|v| v.is_finite())
     }
 }
 
@@ -106,18 +96,12 @@ mod tests {
         let c = Vec3::new(3.0, -2.0, 5.0);
         let pose = Pose::from_center(q, &c);
         assert!((pose.center() - c).norm() < 1e-12);
-        assert!(
-            pose.transform(&c).norm() < 1e-12,
-            "the center maps to the camera origin"
-        );
+        assert!(pose.transform(&c).norm() < 1e-12, "the center maps to the camera origin");
     }
 
     #[test]
     fn perturbed_and_difference_are_inverse() {
-        let base = Pose::from_center(
-            exp_so3(&Vec3::new(0.4, -0.1, 0.2)),
-            &Vec3::new(1.0, 2.0, 3.0),
-        );
+        let base = Pose::from_center(exp_so3(&Vec3::new(0.4, -0.1, 0.2)), &Vec3::new(1.0, 2.0, 3.0));
         let x = Vec6::new(0.01, -0.02, 0.03, 0.5, -0.25, 0.125);
         let moved = base.perturbed(&x);
         assert!((moved.difference(&base) - x).norm() < 1e-12);
@@ -128,14 +112,7 @@ mod tests {
         // A camera looking along world +x, turned by +90 deg about world z,
         // looks along world +y.
         let pose = Pose::look_at(&Vec3::zeros(), &Vec3::x(), &Vec3::z());
-        let turned = pose.perturbed(&Vec6::new(
-            0.0,
-            0.0,
-            std::f64::consts::FRAC_PI_2,
-            0.0,
-            0.0,
-            0.0,
-        ));
+        let turned = pose.perturbed(&Vec6::new(0.0, 0.0, std::f64::consts::FRAC_PI_2, 0.0, 0.0, 0.0));
         let optical_axis_world = turned.rotation.inverse() * Vec3::z();
         assert!((optical_axis_world - Vec3::y()).norm() < 1e-12);
         // look_at keeps world up as image up (camera -y)

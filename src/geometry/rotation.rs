@@ -109,9 +109,7 @@ impl RotationGroup {
                 }
             }
         }
-        qs.iter()
-            .map(|q| UnitQuaternion::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3])))
-            .collect()
+        qs.iter().map(|q| UnitQuaternion::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3]))).collect()
     }
 }
 
@@ -134,9 +132,7 @@ fn even_permutations_of_4() -> Vec<[usize; 4]> {
 }
 
 fn inversions(p: &[usize; 4]) -> usize {
-    (0..4)
-        .map(|i| (i + 1..4).filter(|&j| p[i] > p[j]).count())
-        .sum()
+    (0..4).map(|i| (i + 1..4).filter(|&j| p[i] > p[j]).count()).sum()
 }
 
 #[cfg(test)]

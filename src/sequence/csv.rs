@@ -20,15 +20,10 @@ pub struct Row<'a> {
 
 impl Csv {
     pub fn read(path: &Path, required: &[&str], optional: &[&str]) -> Result<Csv, SeqError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
-        let (hl, header) = lines
-            .next()
-            .ok_or_else(|| SeqError::file(path, "empty file: a header line is required"))?;
+        let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
+        let mut lines =
+            text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
+        let (hl, header) = lines.next().ok_or_else(|| SeqError::file(path, "empty file: a header line is required"))?;
         let header: Vec<String> = header.split(',').map(|s| s.trim().to_string()).collect();
         for (i, h) in header.iter().enumerate() {
             if !required.contains(&h.as_str()) && !optional.contains(&h.as_str()) {
@@ -40,12 +35,7 @@ impl Csv {
         }
         for r in required {
             if !header.iter().any(|h| h == r) {
-                return Err(SeqError::at(
-                    path,
-                    hl + 1,
-                    r,
-                    "missing column in the header",
-                ));
+                return Err(SeqError::at(path, hl + 1, r, "missing column in the header"));
             }
         }
         let mut rows = Vec::new();
@@ -60,19 +50,11 @@ impl Csv {
             }
             rows.push((i + 1, fields));
         }
-        Ok(Csv {
-            path: path.to_path_buf(),
-            header,
-            rows,
-        })
+        Ok(Csv { path: path.to_path_buf(), header, rows })
     }
 
     pub fn iter(&self) -> impl Iterator<Item = Row<'_>> {
-        self.rows.iter().map(move |(line, fields)| Row {
-            csv: self,
-            line: *line,
-            fields,
-        })
+        self.rows.iter().map(move |(line, fields)| Row { csv: self, line: *line, fields })
     }
 
     pub fn has(&self, col: &str) -> bool {
@@ -87,12 +69,7 @@ impl Row<'_> {
 
     /// The raw text of a column ("" when the column is absent).
     pub fn str(&self, col: &str) -> &str {
-        self.csv
-            .header
-            .iter()
-            .position(|h| h == col)
-            .map(|i| self.fields[i].as_str())
-            .unwrap_or("")
+        self.csv.header.iter().position(|h| h == col).map(|i| self.fields[i].as_str()).unwrap_or("")
     }
 
     pub fn f64(&self, col: &str) -> Result<f64, SeqError> {
@@ -100,9 +77,7 @@ impl Row<'_> {
         if s.is_empty() {
             return Err(self.err(col, "missing value"));
         }
-        let v: f64 = s
-            .parse()
-            .map_err(|_| self.err(col, format!("'{s}' is not a number")))?;
+        let v: f64 = s.parse().map_err(|_| self.err(col, format!("'{s}' is not a number")))?;
         if !v.is_finite() {
             return Err(self.err(col, format!("'{s}' is not finite")));
         }
@@ -127,8 +102,7 @@ impl Row<'_> {
 
     pub fn index(&self, col: &str) -> Result<usize, SeqError> {
         let s = self.str(col);
-        s.parse::<usize>()
-            .map_err(|_| self.err(col, format!("'{s}' is not a frame index (0, 1, 2, ...)")))
+        s.parse::<usize>().map_err(|_| self.err(col, format!("'{s}' is not a frame index (0, 1, 2, ...)")))
     }
 
     pub fn text(&self, col: &str) -> Result<&str, SeqError> {

@@ -83,36 +83,16 @@ pub struct SeqError {
 
 impl SeqError {
     pub fn file(file: &Path, msg: impl Into<String>) -> Self {
-        SeqError {
-            file: file.to_path_buf(),
-            line: None,
-            field: None,
-            message: msg.into(),
-        }
+        SeqError { file: file.to_path_buf(), line: None, field: None, message: msg.into() }
     }
     pub fn line(file: &Path, line: usize, msg: impl Into<String>) -> Self {
-        SeqError {
-            file: file.to_path_buf(),
-            line: Some(line),
-            field: None,
-            message: msg.into(),
-        }
+        SeqError { file: file.to_path_buf(), line: Some(line), field: None, message: msg.into() }
     }
     pub fn at(file: &Path, line: usize, field: &str, msg: impl Into<String>) -> Self {
-        SeqError {
-            file: file.to_path_buf(),
-            line: Some(line),
-            field: Some(field.to_string()),
-            message: msg.into(),
-        }
+        SeqError { file: file.to_path_buf(), line: Some(line), field: Some(field.to_string()), message: msg.into() }
     }
     pub fn field(file: &Path, field: &str, msg: impl Into<String>) -> Self {
-        SeqError {
-            file: file.to_path_buf(),
-            line: None,
-            field: Some(field.to_string()),
-            message: msg.into(),
-        }
+        SeqError { file: file.to_path_buf(), line: None, field: Some(field.to_string()), message: msg.into() }
     }
 }
 

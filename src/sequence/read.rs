@@ -87,28 +87,15 @@ struct LineJson {
 fn inside(root: &Path, from: &Path, field: &str, rel: &str) -> Result<PathBuf, SeqError> {
     let p = Path::new(rel);
     let leaves = p.is_absolute()
-        || p.components().any(|c| {
-            matches!(
-                c,
-                Component::ParentDir | Component::RootDir | Component::Prefix(_)
-            )
-        });
+        || p.components().any(|c| matches!(c, Component::ParentDir | Component::RootDir | Component::Prefix(_)));
     if leaves || rel.is_empty() {
-        return Err(SeqError::field(
-            from,
-            field,
-            format!("path '{rel}' leaves the sequence folder"),
-        ));
+        return Err(SeqError::field(from, field, format!("path '{rel}' leaves the sequence folder")));
     }
     let full = root.join(p);
     // a symbolic link may still lead out
     if let (Ok(r), Ok(f)) = (root.canonicalize(), full.canonicalize()) {
         if !f.starts_with(&r) {
-            return Err(SeqError::field(
-                from,
-                field,
-                format!("path '{rel}' leads out of the sequence folder"),
-            ));
+            return Err(SeqError::field(from, field, format!("path '{rel}' leads out of the sequence folder")));
         }
     }
     Ok(full)
@@ -129,20 +116,10 @@ fn cov_of(
 ) -> Result<Option<Mat3>, SeqError> {
     let line = line_of(text, &format!("\"{id}\""), 0).unwrap_or(1);
     match (sigma, cov) {
-        (Some(_), Some(_)) => Err(SeqError::at(
-            file,
-            line,
-            "sigma",
-            format!("{id}: give sigma or cov, not both"),
-        )),
+        (Some(_), Some(_)) => Err(SeqError::at(file, line, "sigma", format!("{id}: give sigma or cov, not both"))),
         (Some(s), None) => {
             if !(s.is_finite() && s >= 0.0) {
-                return Err(SeqError::at(
-                    file,
-                    line,
-                    "sigma",
-                    format!("{id}: {s} must be finite and not negative"),
-                ));
+                return Err(SeqError::at(file, line, "sigma", format!("{id}: {s} must be finite and not negative")));
             }
             Ok((s > 0.0).then(|| Mat3::identity() * (s * s)))
         }
@@ -157,23 +134,10 @@ fn cov_of(
             }
             let m = Mat3::from_row_slice(&c);
             if (m - m.transpose()).norm() > 1e-9 * (1.0 + m.norm()) {
-                return Err(SeqError::at(
-                    file,
-                    line,
-                    "cov",
-                    format!("{id}: cov is not symmetric"),
-                ));
+                return Err(SeqError::at(file, line, "cov", format!("{id}: cov is not symmetric")));
             }
-            if m.symmetric_eigenvalues()
-                .iter()
-                .any(|e| *e < -1e-12 * (1.0 + m.norm()))
-            {
-                return Err(SeqError::at(
-                    file,
-                    line,
-                    "cov",
-                    format!("{id}: cov is not positive semi-definite"),
-                ));
+            if m.symmetric_eigenvalues().iter().any(|e| *e < -1e-12 * (1.0 + m.norm())) {
+                return Err(SeqError::at(file, line, "cov", format!("{id}: cov is not positive semi-definite")));
             }
             Ok(Some(m))
         }
@@ -182,20 +146,14 @@ fn cov_of(
 }
 
 fn read_model(path: &Path) -> Result<Model, SeqError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
-    let m: ModelJson =
-        serde_json::from_str(&text).map_err(|e| SeqError::line(path, e.line(), e.to_string()))?;
+    let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
+    let m: ModelJson = serde_json::from_str(&text).map_err(|e| SeqError::line(path, e.line(), e.to_string()))?;
     let mut seen: HashMap<String, usize> = HashMap::new();
     let mut check_id = |id: &str| -> Result<(), SeqError> {
         let n = seen.entry(id.to_string()).or_insert(0);
         *n += 1;
         if id.is_empty() {
-            return Err(SeqError::line(
-                path,
-                line_of(&text, "\"id\": \"\"", 0).unwrap_or(1),
-                "empty id",
-            ));
+            return Err(SeqError::line(path, line_of(&text, "\"id\": \"\"", 0).unwrap_or(1), "empty id"));
         }
         if *n > 1 {
             let line = line_of(&text, &format!("\"{id}\""), 1).unwrap_or(1);
@@ -212,25 +170,14 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
     for p in m.points {
         check_id(&p.id)?;
         let cov = cov_of(path, &text, &p.id, p.sigma, p.cov)?;
-        model.points.push(ModelPoint {
-            id: p.id,
-            xyz: Vec3::from(p.xyz),
-            cov,
-            status: Status::Model,
-            n_views: 0,
-        });
+        model.points.push(ModelPoint { id: p.id, xyz: Vec3::from(p.xyz), cov, status: Status::Model, n_views: 0 });
     }
     for l in m.lines {
         check_id(&l.id)?;
         let cov = cov_of(path, &text, &l.id, l.sigma, l.cov)?;
         if (Vec3::from(l.a) - Vec3::from(l.b)).norm() == 0.0 {
             let line = line_of(&text, &format!("\"{}\"", l.id), 0).unwrap_or(1);
-            return Err(SeqError::at(
-                path,
-                line,
-                "b",
-                format!("line {}: end points coincide", l.id),
-            ));
+            return Err(SeqError::at(path, line, "b", format!("line {}: end points coincide", l.id)));
         }
         model.lines.push(ModelLine {
             id: l.id,
@@ -244,16 +191,8 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
     Ok(model)
 }
 
-fn unit_quaternion(
-    row: &super::csv::Row,
-    cols: [&str; 4],
-) -> Result<UnitQuaternion<f64>, SeqError> {
-    let v = [
-        row.f64(cols[0])?,
-        row.f64(cols[1])?,
-        row.f64(cols[2])?,
-        row.f64(cols[3])?,
-    ];
+fn unit_quaternion(row: &super::csv::Row, cols: [&str; 4]) -> Result<UnitQuaternion<f64>, SeqError> {
+    let v = [row.f64(cols[0])?, row.f64(cols[1])?, row.f64(cols[2])?, row.f64(cols[3])?];
     let q = Quaternion::new(v[0], v[1], v[2], v[3]);
     let n = q.norm();
     if (n - 1.0).abs() > 1e-3 {
@@ -262,17 +201,10 @@ fn unit_quaternion(
     Ok(UnitQuaternion::new_normalize(q))
 }
 
-fn check_frame(
-    row: &super::csv::Row,
-    frame: usize,
-    n_images: Option<usize>,
-) -> Result<(), SeqError> {
+fn check_frame(row: &super::csv::Row, frame: usize, n_images: Option<usize>) -> Result<(), SeqError> {
     if let Some(n) = n_images {
         if frame >= n {
-            return Err(row.err(
-                "frame",
-                format!("frame {frame} but frames/ holds {n} images"),
-            ));
+            return Err(row.err("frame", format!("frame {frame} but frames/ holds {n} images")));
         }
     }
     Ok(())
@@ -282,34 +214,20 @@ fn check_frame(
 pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
     let toml_path = root.join("sequence.toml");
     if !root.is_dir() {
-        return Err(SeqError::file(
-            root,
-            "not a sequence folder (no such directory)",
-        ));
+        return Err(SeqError::file(root, "not a sequence folder (no such directory)"));
     }
-    let text = std::fs::read_to_string(&toml_path)
-        .map_err(|e| SeqError::file(&toml_path, format!("cannot read: {e}")))?;
+    let text =
+        std::fs::read_to_string(&toml_path).map_err(|e| SeqError::file(&toml_path, format!("cannot read: {e}")))?;
     let cfg: SequenceToml = toml::from_str(&text).map_err(|e| {
         let line = e.span().map(|s| text[..s.start].matches('\n').count() + 1);
-        SeqError {
-            file: toml_path.clone(),
-            line,
-            field: None,
-            message: e.message().to_string(),
-        }
+        SeqError { file: toml_path.clone(), line, field: None, message: e.message().to_string() }
     })?;
     let tline = |key: &str| line_of(&text, key, 0).unwrap_or(1);
     if cfg.format != FORMAT {
-        return Err(SeqError::at(
-            &toml_path,
-            tline("format"),
-            "format",
-            format!("'{}' is not '{FORMAT}'", cfg.format),
-        ));
+        return Err(SeqError::at(&toml_path, tline("format"), "format", format!("'{}' is not '{FORMAT}'", cfg.format)));
     }
     let c = &cfg.camera;
-    let field_err =
-        |f: &str, m: String| SeqError::at(&toml_path, tline(f), &format!("camera.{f}"), m);
+    let field_err = |f: &str, m: String| SeqError::at(&toml_path, tline(f), &format!("camera.{f}"), m);
     for (name, v) in [
         ("width", Some(c.width)),
         ("height", Some(c.height)),
@@ -328,10 +246,7 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         }
     }
     if c.width <= 0.0 || c.height <= 0.0 {
-        return Err(field_err(
-            "width",
-            "width and height must be positive".into(),
-        ));
+        return Err(field_err("width", "width and height must be positive".into()));
     }
     let camera = match (c.fx, c.fy, c.fov_x_deg, c.fov_y_deg) {
         (Some(fx), Some(fy), None, None) => Intrinsics {
@@ -345,10 +260,7 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         },
         (None, None, Some(ax), Some(ay)) => {
             if !(ax > 0.0 && ax < 180.0 && ay > 0.0 && ay < 180.0) {
-                return Err(field_err(
-                    "fov_x_deg",
-                    "fields of view must be between 0 and 180 degrees".into(),
-                ));
+                return Err(field_err("fov_x_deg", "fields of view must be between 0 and 180 degrees".into()));
             }
             let mut k = Intrinsics::from_fov(c.width, c.height, ax, ay);
             k.cx = c.cx.unwrap_or(k.cx);
@@ -356,22 +268,12 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
             k.skew = c.skew;
             k
         }
-        _ => {
-            return Err(field_err(
-                "fx",
-                "give fx and fy, or fov_x_deg and fov_y_deg".into(),
-            ))
-        }
+        _ => return Err(field_err("fx", "give fx and fy, or fov_x_deg and fov_y_deg".into())),
     };
     camera.check().map_err(|m| field_err("fx", m))?;
     let pixel_sigma = cfg.noise.as_ref().map(|n| n.pixel_sigma).unwrap_or(1.0);
     if !(pixel_sigma.is_finite() && pixel_sigma > 0.0) {
-        return Err(SeqError::at(
-            &toml_path,
-            tline("pixel_sigma"),
-            "noise.pixel_sigma",
-            "must be positive and finite",
-        ));
+        return Err(SeqError::at(&toml_path, tline("pixel_sigma"), "noise.pixel_sigma", "must be positive and finite"));
     }
 
     // frames/
@@ -381,14 +283,11 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         None => Some(root.join("frames")).filter(|p| p.is_dir()),
     };
     if let Some(dir) = &frames_dir {
-        let entries = std::fs::read_dir(dir)
-            .map_err(|e| SeqError::file(dir, format!("cannot list the frames folder: {e}")))?;
+        let entries =
+            std::fs::read_dir(dir).map_err(|e| SeqError::file(dir, format!("cannot list the frames folder: {e}")))?;
         for e in entries {
             let p = e.map_err(|e| SeqError::file(dir, e.to_string()))?.path();
-            let ext = p
-                .extension()
-                .and_then(|x| x.to_str())
-                .map(|x| x.to_ascii_lowercase());
+            let ext = p.extension().and_then(|x| x.to_str()).map(|x| x.to_ascii_lowercase());
             if matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg" | "pgm")) {
                 frames.push(p);
             }
@@ -403,38 +302,21 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
             if dims.0 as f64 != camera.width || dims.1 as f64 != camera.height {
                 return Err(SeqError::file(
                     p,
-                    format!(
-                        "image is {}x{}, the camera says {}x{}",
-                        dims.0, dims.1, camera.width, camera.height
-                    ),
+                    format!("image is {}x{}, the camera says {}x{}", dims.0, dims.1, camera.width, camera.height),
                 ));
             }
         }
     }
     let n_images = (!frames.is_empty() || frames_dir.is_some()).then_some(frames.len());
 
-    let model_path = inside(
-        root,
-        &toml_path,
-        "model",
-        cfg.model.as_deref().unwrap_or("model.json"),
-    )?;
+    let model_path = inside(root, &toml_path, "model", cfg.model.as_deref().unwrap_or("model.json"))?;
     let model = read_model(&model_path)?;
 
     // observations.csv
-    let obs_path = inside(
-        root,
-        &toml_path,
-        "observations",
-        cfg.observations.as_deref().unwrap_or("observations.csv"),
-    )?;
+    let obs_path = inside(root, &toml_path, "observations", cfg.observations.as_deref().unwrap_or("observations.csv"))?;
     let mut observations = Vec::new();
     if obs_path.exists() || cfg.observations.is_some() {
-        let csv = Csv::read(
-            &obs_path,
-            &["frame", "kind", "id", "u", "v", "u2", "v2"],
-            &["sigma"],
-        )?;
+        let csv = Csv::read(&obs_path, &["frame", "kind", "id", "u", "v", "u2", "v2"], &["sigma"])?;
         let mut seen = HashSet::new();
         for row in csv.iter() {
             let frame = row.index("frame")?;
@@ -460,41 +342,24 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
             };
             match (model.find(&id), &measurement) {
                 (Some(crate::model::Landmark::Line(_)), Measurement::Point(_)) => {
-                    return Err(row.err(
-                        "kind",
-                        format!("'{id}' is a model line, the row says point"),
-                    ))
+                    return Err(row.err("kind", format!("'{id}' is a model line, the row says point")))
                 }
                 (Some(crate::model::Landmark::Point(_)), Measurement::Line(_)) => {
-                    return Err(row.err(
-                        "kind",
-                        format!("'{id}' is a model point, the row says line"),
-                    ))
+                    return Err(row.err("kind", format!("'{id}' is a model point, the row says line")))
                 }
                 _ => {}
             }
-            let sigma = if csv.has("sigma") && !row.str("sigma").is_empty() {
-                Some(row.positive("sigma")?)
-            } else {
-                None
-            };
+            let sigma =
+                if csv.has("sigma") && !row.str("sigma").is_empty() { Some(row.positive("sigma")?) } else { None };
             // Several fragments of one model line may be seen in a frame; a
             // point is seen once.
             if matches!(measurement, Measurement::Point(_)) && !seen.insert((frame, id.clone())) {
                 return Err(row.err("id", format!("'{id}' is observed twice in frame {frame}")));
             }
-            observations.push(Observation {
-                frame,
-                id,
-                measurement,
-                sigma,
-            });
+            observations.push(Observation { frame, id, measurement, sigma });
         }
     } else if frames.is_empty() {
-        return Err(SeqError::file(
-            &obs_path,
-            "missing: a sequence without frames needs observations.csv",
-        ));
+        return Err(SeqError::file(&obs_path, "missing: a sequence without frames needs observations.csv"));
     }
     observations.sort_by_key(|o| o.frame);
 
@@ -524,20 +389,8 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
     }
     let mut priors = BTreeMap::new();
     if let Some(p) = optional("priors.csv") {
-        let cols = [
-            "frame",
-            "qw",
-            "qx",
-            "qy",
-            "qz",
-            "cx",
-            "cy",
-            "cz",
-            "sigma_rot_deg",
-            "sigma_cx",
-            "sigma_cy",
-            "sigma_cz",
-        ];
+        let cols =
+            ["frame", "qw", "qx", "qy", "qz", "cx", "cy", "cz", "sigma_rot_deg", "sigma_cx", "sigma_cy", "sigma_cz"];
         let csv = Csv::read(&p, &cols, &[])?;
         for row in csv.iter() {
             let frame = row.index("frame")?;
@@ -548,11 +401,7 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
             let rec = PriorRecord {
                 pose: Pose::from_center(q, &c),
                 sigma_rot_deg: [s; 3],
-                sigma_center: [
-                    row.positive("sigma_cx")?,
-                    row.positive("sigma_cy")?,
-                    row.positive("sigma_cz")?,
-                ],
+                sigma_center: [row.positive("sigma_cx")?, row.positive("sigma_cy")?, row.positive("sigma_cz")?],
             };
             if priors.insert(frame, rec).is_some() {
                 return Err(row.err("frame", format!("frame {frame} is listed twice")));
@@ -563,29 +412,16 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
     let mut ground_truth = BTreeMap::new();
     if let Some(p) = optional("ground_truth.csv") {
         let head = std::fs::read_to_string(&p).unwrap_or_default();
-        let centers = head
-            .lines()
-            .next()
-            .is_some_and(|h| h.split(',').any(|c| c.trim() == "cx"));
-        let tcols = if centers {
-            ["cx", "cy", "cz"]
-        } else {
-            ["tx", "ty", "tz"]
-        };
-        let req = [
-            "frame", "qw", "qx", "qy", "qz", tcols[0], tcols[1], tcols[2],
-        ];
+        let centers = head.lines().next().is_some_and(|h| h.split(',').any(|c| c.trim() == "cx"));
+        let tcols = if centers { ["cx", "cy", "cz"] } else { ["tx", "ty", "tz"] };
+        let req = ["frame", "qw", "qx", "qy", "qz", tcols[0], tcols[1], tcols[2]];
         let csv = Csv::read(&p, &req, &[])?;
         for row in csv.iter() {
             let frame = row.index("frame")?;
             check_frame(&row, frame, n_images)?;
             let q = unit_quaternion(&row, ["qw", "qx", "qy", "qz"])?;
             let v = Vec3::new(row.f64(tcols[0])?, row.f64(tcols[1])?, row.f64(tcols[2])?);
-            let pose = if centers {
-                Pose::from_center(q, &v)
-            } else {
-                Pose::new(q, v)
-            };
+            let pose = if centers { Pose::from_center(q, &v) } else { Pose::new(q, v) };
             if ground_truth.insert(frame, pose).is_some() {
                 return Err(row.err("frame", format!("frame {frame} is listed twice")));
             }
@@ -606,11 +442,9 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
     let n_frames = n_images.unwrap_or(last_frame);
     Ok(Sequence {
         root: root.to_path_buf(),
-        name: cfg.name.unwrap_or_else(|| {
-            root.file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default()
-        }),
+        name: cfg
+            .name
+            .unwrap_or_else(|| root.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()),
         units: cfg.units.unwrap_or_default(),
         camera,
         pixel_sigma,

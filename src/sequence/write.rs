@@ -23,35 +23,19 @@ pub fn write_sequence(seq: &Sequence, dir: &Path, has_frames: bool) -> Result<()
         let _ = writeln!(t, "frames = \"frames\"");
     }
     let _ = writeln!(t, "\n[camera]\nwidth = {}\nheight = {}", k.width, k.height);
-    let _ = writeln!(
-        t,
-        "fx = {}\nfy = {}\ncx = {}\ncy = {}\nskew = {}",
-        g(k.fx),
-        g(k.fy),
-        g(k.cx),
-        g(k.cy),
-        g(k.skew)
-    );
+    let _ = writeln!(t, "fx = {}\nfy = {}\ncx = {}\ncy = {}\nskew = {}", g(k.fx), g(k.fy), g(k.cx), g(k.cy), g(k.skew));
     let _ = writeln!(t, "\n[noise]\npixel_sigma = {}", g(seq.pixel_sigma));
     write_atomic(&dir.join("sequence.toml"), t.as_bytes())?;
 
-    let model =
-        serde_json::to_string_pretty(&seq.model.to_input_json()).map_err(|e| e.to_string())?;
+    let model = serde_json::to_string_pretty(&seq.model.to_input_json()).map_err(|e| e.to_string())?;
     write_atomic(&dir.join("model.json"), model.as_bytes())?;
 
     if !seq.observations.is_empty() {
         let with_sigma = seq.observations.iter().any(|o| o.sigma.is_some());
-        let mut s = String::from(if with_sigma {
-            "frame,kind,id,u,v,u2,v2,sigma\n"
-        } else {
-            "frame,kind,id,u,v,u2,v2\n"
-        });
+        let mut s =
+            String::from(if with_sigma { "frame,kind,id,u,v,u2,v2,sigma\n" } else { "frame,kind,id,u,v,u2,v2\n" });
         for o in &seq.observations {
-            let sig = if with_sigma {
-                format!(",{}", o.sigma.map(g).unwrap_or_default())
-            } else {
-                String::new()
-            };
+            let sig = if with_sigma { format!(",{}", o.sigma.map(g).unwrap_or_default()) } else { String::new() };
             match &o.measurement {
                 Measurement::Point(p) => {
                     let _ = writeln!(s, "{},point,{},{},{},,{sig}", o.frame, o.id, g(p.x), g(p.y));
@@ -75,21 +59,12 @@ pub fn write_sequence(seq: &Sequence, dir: &Path, has_frames: bool) -> Result<()
     if !seq.cameras.is_empty() {
         let mut s = String::from("frame,fx,fy,cx,cy,skew\n");
         for (f, k) in &seq.cameras {
-            let _ = writeln!(
-                s,
-                "{f},{},{},{},{},{}",
-                g(k.fx),
-                g(k.fy),
-                g(k.cx),
-                g(k.cy),
-                g(k.skew)
-            );
+            let _ = writeln!(s, "{f},{},{},{},{},{}", g(k.fx), g(k.fy), g(k.cx), g(k.cy), g(k.skew));
         }
         write_atomic(&dir.join("cameras.csv"), s.as_bytes())?;
     }
     if !seq.priors.is_empty() {
-        let mut s =
-            String::from("frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n");
+        let mut s = String::from("frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n");
         for (f, p) in &seq.priors {
             let q = p.pose.rotation.quaternion();
             let c = p.pose.center();
@@ -116,17 +91,7 @@ pub fn write_sequence(seq: &Sequence, dir: &Path, has_frames: bool) -> Result<()
         for (f, p) in &seq.ground_truth {
             let q = p.rotation.quaternion();
             let t = p.translation;
-            let _ = writeln!(
-                s,
-                "{f},{},{},{},{},{},{},{}",
-                g(q.w),
-                g(q.i),
-                g(q.j),
-                g(q.k),
-                g(t.x),
-                g(t.y),
-                g(t.z)
-            );
+            let _ = writeln!(s, "{f},{},{},{},{},{},{},{}", g(q.w), g(q.i), g(q.j), g(q.k), g(t.x), g(t.y), g(t.z));
         }
         write_atomic(&dir.join("ground_truth.csv"), s.as_bytes())?;
     }
