@@ -148,7 +148,7 @@ pub fn frame_problem(seq: &Sequence, frame: usize, features: Features) -> (PoseP
         let sigma = o.sigma.unwrap_or(seq.pixel_sigma);
         match (seq.model.find(&o.id), &o.measurement) {
             (Some(Landmark::Point(m)), Measurement::Point(uv)) if features != Features::Lines => {
-                p.points.push(PointCorrespondence { id: o.id.clone(), xyz: m.xyz, uv: *uv, sigma });
+                p.points.push(PointCorrespondence { id: o.id.clone(), xyz: m.xyz, uv: *uv, sigma, model_cov: m.cov });
                 pi.push(base + k);
             }
             (Some(Landmark::Line(m)), Measurement::Line(s)) if features != Features::Points => {

@@ -117,6 +117,7 @@ fn convert(p: ProblemJson) -> Result<Loaded, String> {
             xyz: Vec3::from(pt.xyz),
             uv: Vec2::from(pt.uv),
             sigma: pt.sigma.unwrap_or(default_sigma),
+            model_cov: None,
         });
     }
     for (i, l) in p.lines.into_iter().enumerate() {

@@ -11,7 +11,7 @@ fn experiment_writes_its_csv_with_the_documented_header() {
     let dir = tempfile::tempdir().unwrap();
     let cases = [
         ("sampling", "start,q0,q1,q2,q3,final,fitting_error_px,rot_err_deg,center_err", 13),
-        ("covariance", "kind,points,img_sigma_px,model_sigma,t_x,t_y,t_z,rot_x_deg,rot_y_deg,rot_z_deg", 7),
+        ("covariance", "kind,points,img_sigma_px,model_sigma,t_x,t_y,t_z,rot_x_deg,rot_y_deg,rot_z_deg", 13),
         ("ls-lines", "algorithm,lines,noise_theta_deg,noise_rho_px,rot_x_deg,rot_y_deg,rot_z_deg,t_x,t_y,t_z", 29),
         ("fragmentation", "algorithm,prior,lines,along_pct,perp_px,rot_x_deg,rot_y_deg,rot_z_deg,t_x,t_y,t_z", 25),
     ];

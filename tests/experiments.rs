@@ -88,19 +88,25 @@ fn fragmentation_favours_r_and_t_mod_and_the_low_prior_pins_height() {
     }
 }
 
-/// Table 4.1, image-noise rows: computed and experimental standard
-/// deviations agree within 15 % in every column (1000 trials give about
-/// 2.2 % sampling error on an experimental std).
+/// Table 4.1: computed and experimental standard deviations agree within
+/// 15 % in every column for image noise (1000 trials give about 2.2 %
+/// sampling error on an experimental std), and within 25 % with model noise
+/// of 0.5 and 1 ft (section 4.2; the linearization of eqs. 4.7-4.10 is
+/// what separates them there).
 #[test]
 fn covariance_computed_matches_experimental() {
     let rows = covariance::run(1000, 1);
-    for sigma in covariance::IMG_SIGMA_PX {
-        let get =
-            |kind| rows.iter().find(|r: &&covariance::Row| r.kind == kind && r.img_sigma_px == sigma).expect("row");
+    for (sigma, model) in covariance::SETTINGS {
+        let get = |kind| {
+            rows.iter()
+                .find(|r: &&covariance::Row| r.kind == kind && r.img_sigma_px == sigma && r.model_sigma == model)
+                .expect("row")
+        };
         let (e, c) = (get("experimental"), get("computed"));
         assert_eq!(e.failures, 0);
+        let tol = if model == 0.0 { 0.15 } else { 0.25 };
         for (a, b) in e.t.iter().chain(&e.rot_deg).zip(c.t.iter().chain(&c.rot_deg)) {
-            assert!((a - b).abs() <= 0.15 * a, "sigma {sigma}: experimental {e:?} computed {c:?}");
+            assert!((a - b).abs() <= tol * a, "sigma {sigma}, model {model}: experimental {e:?} computed {c:?}");
         }
     }
 }

@@ -22,7 +22,13 @@ fn random_points(n: usize, sigma: f64, seed: u64) -> (PoseProblem, Pose) {
         let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
         let xyz = truth.rotation.inverse() * (k.backproject(&uv, z) - truth.translation);
         let obs = uv + Vec2::new(noise.sample(&mut rng), noise.sample(&mut rng)) * (sigma > 0.0) as u8 as f64;
-        p.points.push(PointCorrespondence { id: format!("p{}", p.points.len()), xyz, uv: obs, sigma: sigma.max(1.0) });
+        p.points.push(PointCorrespondence {
+            id: format!("p{}", p.points.len()),
+            xyz,
+            uv: obs,
+            sigma: sigma.max(1.0),
+            model_cov: None,
+        });
     }
     (p, truth)
 }
@@ -88,6 +94,7 @@ fn every_variant_recovers_exact_poses() {
             xyz: *c,
             uv: k.project(&truth.transform(c)).unwrap(),
             sigma: 1.0,
+            model_cov: None,
         });
     }
     for prob in [&lines, &mixed] {
@@ -184,6 +191,7 @@ fn degenerate_data_gives_typed_errors() {
             xyz: p,
             uv: k.project(&truth.transform(&p)).unwrap(),
             sigma: 1.0,
+            model_cov: None,
         });
     }
     assert!(matches!(

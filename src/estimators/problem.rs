@@ -11,6 +11,9 @@ pub struct PointCorrespondence {
     pub uv: Vec2,
     /// Image noise standard deviation, pixels.
     pub sigma: f64,
+    /// Covariance of the model point (model units squared), when the model
+    /// is noisy: section 4.2 carries it into the image (eqs. 4.9-4.10).
+    pub model_cov: Option<crate::geometry::Mat3>,
 }
 
 /// A model line (any two points on it) and an image segment of it. The

@@ -133,7 +133,16 @@ impl<'a> Objective<'a> {
         for p in &self.problem.points {
             let pc = r * (p.xyz - c);
             let e = match self.points {
-                PointModel::Ep1 => k.project(&pc).map(|uv| (uv - p.uv).norm() / (2f64.sqrt() * p.sigma)).unwrap_or(inf),
+                PointModel::Ep1 => match k.project_with_jacobian(&pc) {
+                    None => inf,
+                    Some((uv, jp)) => {
+                        let d = uv - p.uv;
+                        match whitener(p, &jp, &r) {
+                            Some(li) => ((li * d).norm_squared() / 2.0).sqrt(),
+                            None => d.norm() / (2f64.sqrt() * p.sigma),
+                        }
+                    }
+                },
                 PointModel::E1 => {
                     let i = out.len();
                     let w = self.e1_point_weights[i];
@@ -195,12 +204,26 @@ impl<'a> Objective<'a> {
             match self.points {
                 PointModel::Ep1 => {
                     let (uv, jp) = k.project_with_jacobian(&pc).ok_or(Behind { obs: i })?;
-                    let w = ow / (p.sigma * p.sigma);
                     let d = uv - p.uv;
                     let gx = Vec3::new(jp[(0, 0)], jp[(0, 1)], jp[(0, 2)]);
                     let gy = Vec3::new(jp[(1, 0)], jp[(1, 1)], jp[(1, 2)]);
-                    rows.push(Row { r: d.x, j: chain(r, &u, &gx), w, obs: i });
-                    rows.push(Row { r: d.y, j: chain(r, &u, &gy), w, obs: i });
+                    let (jx, jy) = (chain(r, &u, &gx), chain(r, &u, &gy));
+                    match whitener(p, &jp, r) {
+                        // eqs. 4.7-4.10: the model's noise carried into the image,
+                        // V = s^2 I + J_p Lambda_p J_p^T; the rows are whitened by
+                        // L^-1 (V = L L^T), so that A is the BLUE's J^T V^-1 J (eq. C.3)
+                        Some(li) => {
+                            for row in 0..2 {
+                                let (a, b) = (li[(row, 0)], li[(row, 1)]);
+                                rows.push(Row { r: a * d.x + b * d.y, j: jx * a + jy * b, w: ow, obs: i });
+                            }
+                        }
+                        None => {
+                            let w = ow / (p.sigma * p.sigma);
+                            rows.push(Row { r: d.x, j: jx, w, obs: i });
+                            rows.push(Row { r: d.y, j: jy, w, obs: i });
+                        }
+                    }
                 }
                 PointModel::E1 => {
                     let w = ow * self.e1_point_weights[i];
@@ -304,6 +327,16 @@ impl<'a> Objective<'a> {
     }
 }
 
+/// `L^-1` with `L L^T = s^2 I + J_p Lambda_p J_p^T` (eqs. 4.9-4.10): the
+/// whitening of a point's two image residuals when its model position has
+/// covariance `Lambda_p`; `None` for an exact model point.
+fn whitener(p: &super::PointCorrespondence, jp: &nalgebra::Matrix2x3<f64>, r: &Mat3) -> Option<nalgebra::Matrix2<f64>> {
+    let cov = p.model_cov.as_ref()?;
+    let jw = jp * r;
+    let v = nalgebra::Matrix2::identity() * (p.sigma * p.sigma) + jw * cov * jw.transpose();
+    v.cholesky()?.l().try_inverse()
+}
+
 /// The Jacobian row `g^T [R [u]x | -R] = [(R^T g) x u, -R^T g]` of a residual
 /// whose gradient with respect to the camera-frame point `p_c = R u` is `g`
 /// (`u = p - C`; from eq. 2.35 in world axes).
@@ -349,7 +382,7 @@ mod tests {
         let mut prob = PoseProblem::new(k);
         for (i, p) in [Vec3::new(1.0, 0.5, 2.0), Vec3::new(-1.0, 1.0, 0.0)].iter().enumerate() {
             let uv = k.project(&pose.transform(p)).unwrap() + Vec2::new(0.7, -0.4);
-            prob.points.push(PointCorrespondence { id: format!("p{i}"), xyz: *p, uv, sigma: 1.0 });
+            prob.points.push(PointCorrespondence { id: format!("p{i}"), xyz: *p, uv, sigma: 1.0, model_cov: None });
         }
         let (a, b) = (Vec3::new(-1.0, -1.0, 1.0), Vec3::new(2.0, 0.5, -1.0));
         let seg = Segment::new(

@@ -1,13 +1,18 @@
-//! Table 4.1, image-noise rows: `r_and_t` on the 9 points of the A211 room
-//! with Gaussian image noise; the experimental standard deviations of the
-//! pose errors (world axes) against the average computed ones (the square
-//! roots of the diagonal of `A^-1`).
+//! Table 4.1: `r_and_t` on the 9 points of the A211 room with Gaussian
+//! image noise, and with Gaussian noise on the model points whose
+//! covariance section 4.2 carries into the image; the experimental standard
+//! deviations of the pose errors (world axes) against the average computed
+//! ones (the square roots of the diagonal of `(J^T V^-1 J)^-1`, eq. C.3).
 
 use super::{cells, column_stats, num, offset_start, scenes, thesis_tables, trial_rng, Report};
 use crate::estimators::{estimate_pose, SolveOptions, Variant};
 use rand_distr::{Distribution, Normal};
 
 pub const IMG_SIGMA_PX: [f64; 3] = [1.0, 3.0, 5.0];
+
+/// The rows of Table 4.1: (image sigma px, model sigma ft). The model-noise
+/// rows carry each model point's covariance into the image (section 4.2).
+pub const SETTINGS: [(f64, f64); 6] = [(1.0, 0.0), (3.0, 0.0), (5.0, 0.0), (1.0, 0.5), (1.0, 1.0), (3.0, 1.0)];
 
 #[derive(Clone, Debug)]
 pub struct Row {
@@ -30,8 +35,9 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
     let pts = scenes::room_points();
     let opts = SolveOptions::default();
     let mut out = Vec::new();
-    for (si, &sigma) in IMG_SIGMA_PX.iter().enumerate() {
+    for (si, &(sigma, model_sigma)) in SETTINGS.iter().enumerate() {
         let noise = Normal::new(0.0, sigma).expect("positive sigma");
+        let model_noise = Normal::new(0.0, model_sigma.max(1e-300)).expect("sigma");
         let mut errs = Vec::new();
         let mut computed = Vec::new();
         let mut failures = 0;
@@ -44,7 +50,15 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
                     uv + crate::geometry::Vec2::new(noise.sample(&mut rng), noise.sample(&mut rng))
                 })
                 .collect();
-            let prob = super::point_problem(k, &pts, uvs, sigma);
+            let mut prob = super::point_problem(k, &pts, uvs, sigma);
+            if model_sigma > 0.0 {
+                // the model the estimator is given: the points moved by the
+                // model noise, with that covariance
+                for p in &mut prob.points {
+                    p.xyz += crate::geometry::Vec3::from_fn(|_, _| model_noise.sample(&mut rng));
+                    p.model_cov = Some(crate::geometry::Mat3::identity() * model_sigma * model_sigma);
+                }
+            }
             match estimate_pose(&prob, Variant::RAndT, &offset_start(&truth, 14.0), None, &opts) {
                 Ok(est) => {
                     let d = est.pose.difference(&truth);
@@ -69,7 +83,7 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
                 kind,
                 points: pts.len(),
                 img_sigma_px: sigma,
-                model_sigma: 0.0,
+                model_sigma,
                 t: [v[0], v[1], v[2]],
                 rot_deg: [v[3], v[4], v[5]],
                 trials,
@@ -97,8 +111,10 @@ pub fn report(rows: &[Row]) -> Report {
                 r.failures,
                 r.trials
             );
-            let hit = thesis_tables::TABLE_4_1.iter().find(|(k, s, _)| *k == kind && *s == r.img_sigma_px);
-            if let Some((_, _, v)) = hit {
+            let hit = thesis_tables::TABLE_4_1
+                .iter()
+                .find(|(k, s, m, _)| *k == kind && *s == r.img_sigma_px && *m == r.model_sigma);
+            if let Some((_, _, _, v)) = hit {
                 table += &format!("       thesis              |{} |{} |\n", cells(&v[..3], 7, 3), cells(&v[3..], 7, 3));
             }
         }

@@ -93,7 +93,7 @@ pub fn point_problem(
 ) -> PoseProblem {
     let mut p = PoseProblem::new(camera);
     for ((id, xyz), uv) in pts.iter().zip(uvs) {
-        p.points.push(PointCorrespondence { id: id.clone(), xyz: *xyz, uv, sigma });
+        p.points.push(PointCorrespondence { id: id.clone(), xyz: *xyz, uv, sigma, model_cov: None });
     }
     p
 }
