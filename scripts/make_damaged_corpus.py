@@ -123,6 +123,7 @@ CASES = {
         "frame,fx,fy,cx,cy\n0,60,60,32,24\n0,61,61,32,24\n"), ["cameras.csv:3", "field 'frame'", "twice"]),
     "ground_truth_missing_column": (lambda d: open(os.path.join(d, "ground_truth.csv"), "w").write(
         "frame,qw,qx,qy,qz,tx,ty\n0,1,0,0,0,0,0\n"), ["ground_truth.csv:1", "field 'tz'"]),
+    "named_file_missing": (lambda d: edit(d, "sequence.toml", lambda t: t.replace('units = "m"', 'units = "m"\npriors = "odometry.csv"')), ["sequence.toml", "field 'priors'", "'odometry.csv' does not exist"]),
 }
 
 if __name__ == "__main__":

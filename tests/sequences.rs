@@ -43,3 +43,25 @@ fn a_valid_sequence_reads_and_round_trips() {
     assert_eq!(back.model.points.len(), 4);
     assert_eq!(back.camera, seq.camera);
 }
+
+/// Files named in sequence.toml are read from there.
+#[test]
+fn files_named_in_sequence_toml_are_used() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/valid_tiny");
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    std::fs::copy(src.join("model.json"), d.join("landmarks.json")).unwrap();
+    std::fs::copy(src.join("observations.csv"), d.join("tracks.csv")).unwrap();
+    std::fs::write(
+        d.join("odometry.csv"),
+        "frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n1,1,0,0,0,0.1,0,0,5,1,1,1\n",
+    )
+    .unwrap();
+    let toml = std::fs::read_to_string(src.join("sequence.toml")).unwrap().replace(
+        "units = \"m\"",
+        "units = \"m\"\nmodel = \"landmarks.json\"\nobservations = \"tracks.csv\"\npriors = \"odometry.csv\"",
+    );
+    std::fs::write(d.join("sequence.toml"), toml).unwrap();
+    let seq = waymark::sequence::read_sequence(d).unwrap();
+    assert_eq!((seq.observations.len(), seq.model.points.len(), seq.priors.len()), (10, 4, 1));
+}

@@ -25,6 +25,14 @@ struct SequenceToml {
     model: Option<String>,
     #[serde(default)]
     observations: Option<String>,
+    #[serde(default)]
+    cameras: Option<String>,
+    #[serde(default)]
+    priors: Option<String>,
+    #[serde(default)]
+    ground_truth: Option<String>,
+    #[serde(default)]
+    ground_truth_points: Option<String>,
     camera: CameraToml,
     #[serde(default)]
     noise: Option<NoiseToml>,
@@ -364,10 +372,22 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
     observations.sort_by_key(|o| o.frame);
 
     let mut last_frame = observations.last().map(|o| o.frame + 1).unwrap_or(0);
-    let optional = |name: &str| Some(root.join(name)).filter(|p| p.exists());
+    // an optional file: named in sequence.toml (then it must exist) or by its default name
+    let named = |field: &str, given: &Option<String>, default: &str| -> Result<Option<PathBuf>, SeqError> {
+        match given {
+            Some(rel) => {
+                let p = inside(root, &toml_path, field, rel)?;
+                if !p.exists() {
+                    return Err(SeqError::field(&toml_path, field, format!("'{rel}' does not exist")));
+                }
+                Ok(Some(p))
+            }
+            None => Ok(Some(root.join(default)).filter(|p| p.exists())),
+        }
+    };
 
     let mut cameras = BTreeMap::new();
-    if let Some(p) = optional("cameras.csv") {
+    if let Some(p) = named("cameras", &cfg.cameras, "cameras.csv")? {
         let csv = Csv::read(&p, &["frame", "fx", "fy", "cx", "cy"], &["skew"])?;
         for row in csv.iter() {
             let frame = row.index("frame")?;
@@ -388,7 +408,7 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         }
     }
     let mut priors = BTreeMap::new();
-    if let Some(p) = optional("priors.csv") {
+    if let Some(p) = named("priors", &cfg.priors, "priors.csv")? {
         let cols =
             ["frame", "qw", "qx", "qy", "qz", "cx", "cy", "cz", "sigma_rot_deg", "sigma_cx", "sigma_cy", "sigma_cz"];
         let csv = Csv::read(&p, &cols, &[])?;
@@ -410,7 +430,7 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         }
     }
     let mut ground_truth = BTreeMap::new();
-    if let Some(p) = optional("ground_truth.csv") {
+    if let Some(p) = named("ground_truth", &cfg.ground_truth, "ground_truth.csv")? {
         let head = std::fs::read_to_string(&p).unwrap_or_default();
         let centers = head.lines().next().is_some_and(|h| h.split(',').any(|c| c.trim() == "cx"));
         let tcols = if centers { ["cx", "cy", "cz"] } else { ["tx", "ty", "tz"] };
@@ -429,7 +449,7 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         }
     }
     let mut ground_truth_points = BTreeMap::new();
-    if let Some(p) = optional("ground_truth_points.csv") {
+    if let Some(p) = named("ground_truth_points", &cfg.ground_truth_points, "ground_truth_points.csv")? {
         let csv = Csv::read(&p, &["id", "x", "y", "z"], &[])?;
         for row in csv.iter() {
             let id = row.text("id")?.to_string();
