@@ -12,6 +12,10 @@ Tolerances, and why:
 - pose, 0.5 px noise: waymark and OpenCV minimize the same reprojection
   error, so they agree to 1e-3 deg and 1e-4 of the scene distance; the DLT
   minimizes an algebraic error, so it only agrees within 1 deg and 2 %.
+- two-view triangulation (`waymark triangulate`, section 4.3) against
+  OpenCV's triangulatePoints and kornia's triangulate_points: 1e-6 of the
+  depth on exact data, 2e-3 with 0.5 px noise (DLT against the image-space
+  least squares).
 """
 import argparse
 import sys
@@ -99,6 +103,49 @@ print(f"0.5 px noise: waymark-OpenCV largest {mx(noisy, 'ours_ocv_deg'):.1e} deg
       f"waymark-DLT largest {mx(noisy, 'ours_dlt_deg'):.3f} deg, {mx(noisy, 'ours_dlt_c'):.4f}; "
       f"median error vs truth: waymark {med(noisy, 'ours_truth_deg'):.4f}, OpenCV {med(noisy, 'ocv_truth_deg'):.4f}, "
       f"DLT {med(noisy, 'dlt_truth_deg'):.4f} deg")
+# 3. two-view triangulation (section 4.3) against kornia and OpenCV
+import kornia.geometry.epipolar as ke
+
+
+def two_views(p, noise):
+    """The problem's camera and a second one moved sideways; the points' pixels in both."""
+    r2 = p["R"] @ cv2.Rodrigues(np.array([0.0, 0.15, 0.0]))[0]
+    c2 = p["C"] + np.array([1.5, 0.2, 0.0])
+    t2 = -r2 @ c2
+    out = []
+    for r, t in [(p["R"], p["t"]), (r2, t2)]:
+        pc = (r @ p["xyz"].T).T + t
+        uv = (p["K"] @ pc.T).T
+        uv = uv[:, :2] / uv[:, 2:] + rng.normal(size=(len(pc), 2)) * noise
+        out.append((r, t, uv))
+    return out
+
+
+for noise, tol_cv, tol_k in [(0.0, 1e-6, 1e-6), (0.5, 2e-3, 2e-3)]:
+    worst_cv = worst_k = 0.0
+    for i in range(10):
+        p = random_problem(rng, 10, 0.0)
+        (r1, t1, uv1), (r2, t2, uv2) = two_views(p, noise)
+        P1, P2 = p["K"] @ np.c_[r1, t1], p["K"] @ np.c_[r2, t2]
+        X = cv2.triangulatePoints(P1, P2, uv1.T, uv2.T)
+        X = (X[:3] / X[3]).T
+        Xk = ke.triangulate_points(torch.from_numpy(P1)[None], torch.from_numpy(P2)[None],
+                                   torch.from_numpy(uv1)[None], torch.from_numpy(uv2)[None])[0].numpy()
+        for j in range(len(uv1)):
+            views = [{"camera": camera_json(p), "pose": {"q": list(mat_to_quat(r)), "t": list(t)}, "uv": list(uv[j])}
+                     for r, t, uv in [(r1, t1, uv1), (r2, t2, uv2)]]
+            ours = np.array(waymark(["triangulate"], {"views": views})["xyz"])
+            depth = np.linalg.norm(p["xyz"][j] - p["C"])
+            worst_cv = max(worst_cv, np.linalg.norm(ours - X[j]) / depth)
+            worst_k = max(worst_k, np.linalg.norm(ours - Xk[j]) / depth)
+    # exact data: all three recover the point; with 0.5 px noise waymark's
+    # reprojection-error minimum and the DLTs' algebraic one differ, two
+    # views apart by about 1.5 units at 4-12 deep: measured 2e-4 of the
+    # depth, held to 2e-3
+    check(f"triangulation, {noise} px: waymark vs OpenCV (of depth)", worst_cv, tol_cv)
+    check(f"triangulation, {noise} px: waymark vs kornia (of depth)", worst_k, tol_k)
+    print(f"triangulation, {noise} px noise: largest difference from OpenCV {worst_cv:.1e}, from kornia {worst_k:.1e} of the depth")
+
 if failures:
     print("DISAGREEMENT:\n  " + "\n  ".join(failures))
 print(f"check_kornia: {checks - len(failures)} passed, {len(failures)} failed")

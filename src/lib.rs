@@ -27,6 +27,7 @@
 
 pub mod estimators;
 pub mod experiments;
+pub mod extension;
 pub mod geometry;
 pub mod import_vgg;
 pub mod model;

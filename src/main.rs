@@ -42,6 +42,8 @@ enum Command {
     },
     /// Project 3D points with a camera and pose from a JSON file.
     Project { file: PathBuf },
+    /// Triangulate one point from its views in a JSON file (section 4.3).
+    Triangulate { file: PathBuf },
     /// Solve every frame of a sequence folder with every variant; write a
     /// Rerun recording and a results folder.
     Run {
@@ -209,6 +211,17 @@ fn run(cli: Cli) -> Result<(), String> {
             let text =
                 serde_json::to_string_pretty(&serde_json::json!({ "results": out })).map_err(|e| e.to_string())?;
             out!("{text}");
+            Ok(())
+        }
+        Command::Triangulate { file } => {
+            let views = problem_io::read_views(&file)?;
+            let t = waymark::extension::triangulate(&views, &waymark::extension::TriangulationOptions::default())
+                .map_err(|e| format!("{}: {e}", file.display()))?;
+            let cov: Vec<f64> = t.cov.transpose().iter().copied().collect();
+            out!(
+                "{}",
+                serde_json::json!({"xyz": [t.xyz.x, t.xyz.y, t.xyz.z], "cov": cov, "angle_deg": t.angle_deg, "n_views": t.n_views})
+            );
             Ok(())
         }
         Command::Project { file } => {

@@ -212,3 +212,39 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
         format!("{}: {e}", path.display())
     })
 }
+
+/// `waymark triangulate`: views of one point, each a camera, a pose and a pixel.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TriangulateJson {
+    pub views: Vec<ViewJson>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViewJson {
+    pub camera: Intrinsics,
+    pub pose: PoseJson,
+    pub uv: [f64; 2],
+    #[serde(default)]
+    pub sigma: Option<f64>,
+}
+
+/// Reads the views of a `waymark triangulate` file.
+pub fn read_views(path: &Path) -> Result<Vec<crate::extension::View>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let t: TriangulateJson = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    t.views
+        .into_iter()
+        .enumerate()
+        .map(|(i, v)| {
+            v.camera.check().map_err(|e| format!("{}: view {i}: camera: {e}", path.display()))?;
+            let pose = v.pose.to_pose().map_err(|e| format!("{}: view {i}: {e}", path.display()))?;
+            let sigma = v.sigma.unwrap_or(1.0);
+            if !(sigma.is_finite() && sigma > 0.0 && v.uv.iter().all(|x| x.is_finite())) {
+                return Err(format!("{}: view {i}: uv must be finite and sigma positive", path.display()));
+            }
+            Ok(crate::extension::View { camera: v.camera, pose, pose_cov: None, uv: Vec2::from(v.uv), sigma })
+        })
+        .collect()
+}

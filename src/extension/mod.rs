@@ -1,0 +1,9 @@
+//! Model extension and refinement by induced stereo (thesis ch. 4): points
+//! located in the model's world frame from their images in several frames
+//! of known (uncertain) pose, with their covariances, and fused over time.
+
+pub mod triangulate;
+
+pub use triangulate::{
+    fuse, pseudo_intersection, triangulate, Triangulated, TriangulationError, TriangulationOptions, View,
+};

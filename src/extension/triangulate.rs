@@ -1,0 +1,244 @@
+//! Section 4.3: a point seen in n >= 2 frames. Step 1, the pseudo-
+//! intersection of the projection rays (eq. 4.11, linear); step 2, the
+//! image-space refinement (eqs. 4.12-4.15) weighted by the image noise and
+//! each frame's pose covariance, solved as the best linear unbiased
+//! estimate (eq. C.2) with its 3x3 covariance (eq. C.3). Where the thesis
+//! holds the depth denominator fixed, we use the exact Jacobian, as in the
+//! pose solver.
+
+use crate::estimators::residuals::chain;
+use crate::geometry::{Intrinsics, Mat3, Mat6, Pose, Vec2, Vec3};
+use nalgebra::{Matrix2, Matrix2x3, Matrix2x6};
+use thiserror::Error;
+
+/// One frame's view of the point.
+#[derive(Clone, Debug)]
+pub struct View {
+    pub camera: Intrinsics,
+    pub pose: Pose,
+    /// The pose covariance over (world rotation, center), as the estimators
+    /// give it; `None` for an exact pose.
+    pub pose_cov: Option<Mat6>,
+    pub uv: Vec2,
+    /// Image noise, pixels.
+    pub sigma: f64,
+}
+
+/// Gates and iteration cap, with their defaults.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TriangulationOptions {
+    /// The widest angle between two of the rays must reach this. Default 1 degree.
+    pub min_angle_deg: f64,
+    /// The refined point's RMS residual, in units of each view's combined
+    /// sigma, must stay below this. Default 3.
+    pub max_normalized_rms: f64,
+    /// Gauss-Newton iterations of step 2 at most. Default 10.
+    pub max_iterations: usize,
+}
+
+impl Default for TriangulationOptions {
+    fn default() -> Self {
+        TriangulationOptions { min_angle_deg: 1.0, max_normalized_rms: 3.0, max_iterations: 10 }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Triangulated {
+    pub xyz: Vec3,
+    /// Covariance, model units squared (eq. C.3).
+    pub cov: Mat3,
+    /// The widest angle between two rays, degrees.
+    pub angle_deg: f64,
+    /// RMS of the views' residuals in units of their combined sigma.
+    pub normalized_rms: f64,
+    pub n_views: usize,
+}
+
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum TriangulationError {
+    #[error("{n} view(s): at least 2 are needed")]
+    TooFewViews { n: usize },
+    #[error("rays at most {deg:.3} degrees apart: too small a baseline")]
+    SmallAngle { deg: f64 },
+    #[error("the point falls behind a camera")]
+    Behind,
+    #[error("the rays do not determine the point")]
+    Singular,
+    #[error("normalized RMS residual {rms:.2} beyond the gate")]
+    Residual { rms: f64 },
+}
+
+/// Step 1 (eq. 4.11): the point nearest to all the rays, by linear least
+/// squares: `sum (I - r r^T)` over the world-frame unit rays `r` through the centers.
+pub fn pseudo_intersection(views: &[View]) -> Option<Vec3> {
+    let (mut a, mut b) = (Mat3::zeros(), Vec3::zeros());
+    for v in views {
+        let r = (v.pose.rotation.inverse() * v.camera.ray(&v.uv)).normalize();
+        let p = Mat3::identity() - r * r.transpose();
+        let c = v.pose.center();
+        a += p;
+        b += p * c;
+    }
+    a.try_inverse().map(|ai| ai * b).filter(|x| x.iter().all(|v| v.is_finite()))
+}
+
+fn widest_angle_deg(views: &[View], x: &Vec3) -> f64 {
+    let dirs: Vec<Vec3> = views.iter().map(|v| (x - v.pose.center()).normalize()).collect();
+    let mut best = 0.0f64;
+    for i in 0..dirs.len() {
+        for j in i + 1..dirs.len() {
+            best = best.max(dirs[i].dot(&dirs[j]).clamp(-1.0, 1.0).acos());
+        }
+    }
+    best.to_degrees()
+}
+
+/// Residual, its 2x3 Jacobian in the point and the whitening `L^-1` of its
+/// 2x2 covariance `s^2 I + J_pose Lambda_pose J_pose^T` (eqs. 4.14-4.15).
+fn linearize(v: &View, x: &Vec3) -> Option<(Vec2, Matrix2x3<f64>, Matrix2<f64>)> {
+    let r = v.pose.matrix();
+    let u = x - v.pose.center();
+    let (uv, jp) = v.camera.project_with_jacobian(&(r * u))?;
+    let jx = jp * r;
+    let mut cov = Matrix2::identity() * (v.sigma * v.sigma);
+    if let Some(pc) = &v.pose_cov {
+        let mut jpose = Matrix2x6::zeros();
+        for row in 0..2 {
+            let g = Vec3::new(jp[(row, 0)], jp[(row, 1)], jp[(row, 2)]);
+            jpose.set_row(row, &chain(&r, &u, &g));
+        }
+        cov += jpose * pc * jpose.transpose();
+    }
+    let li = cov.cholesky()?.l().try_inverse()?;
+    Some((uv - v.uv, jx, li))
+}
+
+/// Steps 1 and 2 of section 4.3, with the angle and residual gates.
+pub fn triangulate(views: &[View], opts: &TriangulationOptions) -> Result<Triangulated, TriangulationError> {
+    if views.len() < 2 {
+        return Err(TriangulationError::TooFewViews { n: views.len() });
+    }
+    let mut x = pseudo_intersection(views).ok_or(TriangulationError::Singular)?;
+    let angle = widest_angle_deg(views, &x);
+    if angle.is_nan() || angle < opts.min_angle_deg {
+        return Err(TriangulationError::SmallAngle { deg: angle });
+    }
+    let mut info = Mat3::zeros();
+    for _ in 0..opts.max_iterations.max(1) {
+        let (mut a, mut g) = (Mat3::zeros(), Vec3::zeros());
+        for v in views {
+            let (d, jx, li) = linearize(v, &x).ok_or(TriangulationError::Behind)?;
+            let (wd, wj) = (li * d, li * jx);
+            a += wj.transpose() * wj;
+            g += wj.transpose() * wd;
+        }
+        let step = -(a.cholesky().ok_or(TriangulationError::Singular)?.solve(&g));
+        x += step;
+        info = a;
+        if step.norm() <= 1e-12 * (1.0 + x.norm()) {
+            break;
+        }
+    }
+    // the covariance and residual at the final point (eq. C.3)
+    let (mut a, mut e2) = (Mat3::zeros(), 0.0);
+    for v in views {
+        let (d, jx, li) = linearize(v, &x).ok_or(TriangulationError::Behind)?;
+        let wj = li * jx;
+        a += wj.transpose() * wj;
+        e2 += (li * d).norm_squared();
+    }
+    if a.iter().all(|v| v.is_finite()) {
+        info = a;
+    }
+    let cov = info.cholesky().ok_or(TriangulationError::Singular)?.inverse();
+    let normalized_rms = (e2 / (2 * views.len()) as f64).sqrt();
+    if normalized_rms > opts.max_normalized_rms {
+        return Err(TriangulationError::Residual { rms: normalized_rms });
+    }
+    Ok(Triangulated { xyz: x, cov, angle_deg: angle, normalized_rms, n_views: views.len() })
+}
+
+/// Eqs. 4.16-4.17: two estimates of one point fused by their covariances.
+pub fn fuse(p1: &Vec3, cov1: &Mat3, q: &Vec3, cov_q: &Mat3) -> Option<(Vec3, Mat3)> {
+    let (i1, iq) = (cov1.cholesky()?.inverse(), cov_q.cholesky()?.inverse());
+    let cov = (i1 + iq).cholesky()?.inverse();
+    Some((cov * (i1 * p1 + iq * q), cov))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Vec6;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    fn cameras() -> Vec<Pose> {
+        (0..4)
+            .map(|i| Pose::look_at(&Vec3::new(-1.5 + i as f64, -6.0, 0.5), &Vec3::new(0.0, 0.0, 0.5), &Vec3::z()))
+            .collect()
+    }
+
+    #[test]
+    fn exact_views_give_the_point() {
+        let k = Intrinsics::new(640.0, 480.0, 600.0, 600.0, 320.0, 240.0);
+        let x = Vec3::new(0.3, 0.5, 1.1);
+        let views: Vec<View> = cameras()
+            .into_iter()
+            .map(|p| View { camera: k, pose: p, pose_cov: None, uv: k.project(&p.transform(&x)).unwrap(), sigma: 1.0 })
+            .collect();
+        assert!((pseudo_intersection(&views).unwrap() - x).norm() < 1e-9);
+        let t = triangulate(&views, &TriangulationOptions::default()).unwrap();
+        assert!((t.xyz - x).norm() < 1e-9 && t.normalized_rms < 1e-6 && t.angle_deg > 10.0);
+        let two = triangulate(&views[..1], &TriangulationOptions::default());
+        assert_eq!(two.unwrap_err(), TriangulationError::TooFewViews { n: 1 });
+        // one camera twice: no baseline
+        let same = vec![views[0].clone(), views[0].clone()];
+        assert!(matches!(
+            triangulate(&same, &TriangulationOptions::default()),
+            Err(TriangulationError::SmallAngle { .. })
+        ));
+    }
+
+    /// The covariance is honest: with image noise and pose noise drawn from
+    /// the covariances the views state, the mean normalized estimation
+    /// error squared is 3 (the point's dof); 2000 trials put its standard
+    /// error near 0.06, so 15 % is a wide but real bound.
+    #[test]
+    fn covariance_is_consistent_with_image_and_pose_noise() {
+        let k = Intrinsics::new(640.0, 480.0, 600.0, 600.0, 320.0, 240.0);
+        let x = Vec3::new(0.3, 0.5, 1.1);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let n01 = Normal::new(0.0, 1.0).unwrap();
+        let pose_sd = Vec6::new(0.002, 0.002, 0.002, 0.02, 0.02, 0.02);
+        let pose_cov = Mat6::from_diagonal(&pose_sd.component_mul(&pose_sd));
+        let (mut nees, trials) = (0.0, 2000);
+        for _ in 0..trials {
+            let views: Vec<View> = cameras()
+                .into_iter()
+                .map(|truth| {
+                    // the estimate the view carries is the truth moved by its stated noise
+                    let est = truth.perturbed(&pose_sd.map(|s| s * n01.sample(&mut rng)));
+                    let uv = k.project(&truth.transform(&x)).unwrap()
+                        + Vec2::new(n01.sample(&mut rng), n01.sample(&mut rng));
+                    View { camera: k, pose: est, pose_cov: Some(pose_cov), uv, sigma: 1.0 }
+                })
+                .collect();
+            let t = triangulate(&views, &TriangulationOptions::default()).unwrap();
+            let e = t.xyz - x;
+            nees += (e.transpose() * t.cov.try_inverse().unwrap() * e)[(0, 0)];
+        }
+        let mean = nees / trials as f64;
+        eprintln!("mean NEES over {trials} trials: {mean:.3}");
+        assert!((mean - 3.0).abs() < 0.15 * 3.0, "mean NEES {mean}");
+    }
+
+    #[test]
+    fn fusion_is_the_information_weighted_mean() {
+        let (p, q) = (Vec3::new(1.0, 0.0, 0.0), Vec3::new(3.0, 0.0, 0.0));
+        let (c1, c2) = (Mat3::identity(), Mat3::identity() * 3.0);
+        let (f, c) = fuse(&p, &c1, &q, &c2).unwrap();
+        // weights 1 and 1/3: (1 + 3 * 1/3) / (4/3) = 1.5
+        assert!((f - Vec3::new(1.5, 0.0, 0.0)).norm() < 1e-12);
+        assert!((c - Mat3::identity() * 0.75).norm() < 1e-12);
+    }
+}
