@@ -13,8 +13,8 @@
 //! minimum of the image-space error rather than to a fixed point near it.
 
 use super::PoseProblem;
-use crate::geometry::{skew, Mat3, Pose, Vec2, Vec3, Vec6};
-use nalgebra::{Matrix3x6, RowVector6};
+use crate::geometry::{Mat3, Pose, Vec2, Vec3};
+use nalgebra::RowVector6;
 
 /// One linearized scalar residual with its weight and the observation it belongs to.
 #[derive(Clone, Copy, Debug)]
@@ -346,16 +346,6 @@ pub fn chain(r: &Mat3, u: &Vec3, g: &Vec3) -> RowVector6<f64> {
     RowVector6::new(a.x, a.y, a.z, -w.x, -w.y, -w.z)
 }
 
-/// `p_c = R (p - C)` and its 3x6 Jacobian `[R [p - C]x | -R]` (from eq. 2.35 in world axes).
-pub fn point_jacobian(r: &Mat3, c: &Vec3, p: &Vec3) -> (Vec3, Matrix3x6<f64>) {
-    let u = p - c;
-    let pc = r * u;
-    let mut j = Matrix3x6::zeros();
-    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(r * skew(&u)));
-    j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-r));
-    (pc, j)
-}
-
 /// Unit normals (camera axes) of the planes through the optical center and
 /// the image column and row of a pixel: a point lies on both exactly when it
 /// projects to the pixel. The E_1 form of a point correspondence.
@@ -364,16 +354,11 @@ pub fn pixel_planes(k: &crate::geometry::Intrinsics, uv: &Vec2) -> [Vec3; 2] {
     [(kt * Vec3::new(1.0, 0.0, -uv.x)).normalize(), (kt * Vec3::new(0.0, 1.0, -uv.y)).normalize()]
 }
 
-/// The 6-vector view of a row, for accumulating.
-pub fn row_vec(j: &RowVector6<f64>) -> Vec6 {
-    j.transpose()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::estimators::{LineCorrespondence, PointCorrespondence};
-    use crate::geometry::{exp_so3, Intrinsics, Segment};
+    use crate::geometry::{exp_so3, Intrinsics, Segment, Vec6};
 
     fn problem() -> (PoseProblem, Pose) {
         let mut k = Intrinsics::new(640.0, 480.0, 500.0, 520.0, 310.0, 250.0);
