@@ -77,6 +77,14 @@ for p in poses:
         drawn = classes[(cam + "/points", p["frame"])] | classes[(cam + "/lines", p["frame"])]
         if 1 not in drawn:
             problems.append(f"frame {p['frame']} of {p['variant']}: {len(p['outliers'])} outliers but none drawn as outliers")
+# model extension: new and refined points carry 3-sigma ellipsoids
+model_path = os.path.join(results, "model.json")
+if os.path.exists(model_path):
+    extended = [p for p in json.load(open(model_path))["points"] if p["status"] in ("new", "refined")]
+    if extended:
+        checks += 1
+        if not seen[("/world/model/ellipsoids", "Ellipsoids3D")]:
+            problems.append(f"{len(extended)} new or refined points but no /world/model/ellipsoids")
 checks += 1
 if not any(k[0] == "/world/model/points" for k in seen):
     problems.append("the model points are missing")

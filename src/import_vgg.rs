@@ -168,7 +168,14 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
     for (i, p) in pts3.iter().enumerate() {
         let id = format!("p{i}");
         if in_model_p[i] {
-            model.points.push(ModelPoint { id, xyz: *p, cov: None, status: Status::Model, n_views: 0 });
+            model.points.push(ModelPoint {
+                id,
+                xyz: *p,
+                cov: None,
+                status: Status::Model,
+                n_views: 0,
+                angle_deg: None,
+            });
         } else {
             gt_points.insert(id, *p);
         }

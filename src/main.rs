@@ -72,6 +72,12 @@ enum Command {
         prior_sigma_center: Option<f64>,
         #[command(flatten)]
         robust: RobustArgs,
+        /// Extend and refine the model by induced stereo (section 4.3): batch, or sequential:N.
+        #[arg(long)]
+        extend: Option<waymark::extension::ExtendMode>,
+        /// The variant whose poses extension uses (default: the first of --variants).
+        #[arg(long)]
+        extend_with: Option<Variant>,
     },
     /// Write a synthetic sequence with ground truth and rendered frames.
     Synth {
@@ -229,7 +235,19 @@ fn run(cli: Cli) -> Result<(), String> {
             out!("{}", serde_json::json!({ "uv": uv }));
             Ok(())
         }
-        Command::Run { seq, variants, features, out, results, motion, prior_sigma_deg, prior_sigma_center, robust } => {
+        Command::Run {
+            seq,
+            variants,
+            features,
+            out,
+            results,
+            motion,
+            prior_sigma_deg,
+            prior_sigma_center,
+            robust,
+            extend,
+            extend_with,
+        } => {
             let opts = RunOptions {
                 variants,
                 features,
@@ -239,7 +257,18 @@ fn run(cli: Cli) -> Result<(), String> {
                 robust: robust.options(),
                 ..RunOptions::default()
             };
-            run_sequence(&seq, &opts, out.as_deref(), results.as_deref())
+            let extend = match extend {
+                Some(mode) => {
+                    let v = extend_with.unwrap_or(opts.variants[0]);
+                    if !opts.variants.contains(&v) {
+                        return Err(format!("--extend-with {v} is not one of --variants"));
+                    }
+                    Some((mode, v))
+                }
+                None if extend_with.is_some() => return Err("--extend-with needs --extend".into()),
+                None => None,
+            };
+            run_sequence(&seq, &opts, out.as_deref(), results.as_deref(), extend)
         }
         Command::Synth { scene, out, frames, seed, pixel_sigma, along_line_pct, outliers, model_noise } => {
             let opts =
@@ -278,6 +307,7 @@ fn run_sequence(
     opts: &RunOptions,
     out: Option<&std::path::Path>,
     results: Option<&std::path::Path>,
+    extend: Option<(waymark::extension::ExtendMode, Variant)>,
 ) -> Result<(), String> {
     opts.check()?;
     let t_read = Instant::now();
@@ -315,12 +345,40 @@ fn run_sequence(
     if let Some(e) = log_err {
         return Err(e);
     }
+    // model extension and refinement from one variant's poses
+    let mut model = seq.model.clone();
+    let mut ext_line = None;
+    if let Some((mode, v)) = extend {
+        let vi = opts.variants.iter().position(|x| *x == v).expect("checked: among the variants");
+        let eo = waymark::extension::ExtendOptions { mode, ..Default::default() };
+        let ext = waymark::extension::extend_model(&seq, &all[vi], &eo);
+        let errs: Vec<f64> = ext
+            .model
+            .points
+            .iter()
+            .filter(|p| p.status != waymark::model::Status::Model)
+            .filter_map(|p| seq.ground_truth_points.get(&p.id).map(|g| (p.xyz - g).norm()))
+            .collect();
+        let mean = (!errs.is_empty()).then(|| errs.iter().sum::<f64>() / errs.len() as f64);
+        if let Some(rec) = recorder.as_mut() {
+            rec.log_extension(&ext.model, seq.n_frames.saturating_sub(1), mean)?;
+        }
+        ext_line = Some(format!(
+            "model extension ({v}, {mode:?}): {} new points, {} refined, {} tracks left out{}",
+            ext.count(waymark::model::Status::New),
+            ext.count(waymark::model::Status::Refined),
+            ext.rejected.len(),
+            mean.map(|m| format!("; mean error against ground_truth_points {m:.4} over {}", errs.len()))
+                .unwrap_or_default()
+        ));
+        model = ext.model;
+    }
     let t_write = Instant::now();
     if let Some(rec) = recorder {
         rec.finish()?;
     }
     if let Some(dir) = results {
-        waymark::results::write_results(dir, &seq, &all)?;
+        waymark::results::write_results(dir, &model, &all)?;
     }
     let write_ms = t_write.elapsed().as_secs_f64() * 1e3;
     let solve_ms: f64 = all.iter().flatten().map(|r| r.time_ms).sum();
@@ -355,6 +413,9 @@ fn run_sequence(
             s.mean_time_ms,
             s.total_time_ms
         );
+    }
+    if let Some(line) = ext_line {
+        out!("{line}");
     }
     out!("time: reading {read_ms:.1} ms, solving {solve_ms:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms");
     Ok(())

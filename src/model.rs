@@ -21,6 +21,8 @@ pub struct ModelPoint {
     pub cov: Option<Mat3>,
     pub status: Status,
     pub n_views: usize,
+    /// The widest angle between the rays that located it (new and refined points), degrees.
+    pub angle_deg: Option<f64>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -66,7 +68,7 @@ impl Model {
             .iter()
             .map(|p| {
                 serde_json::json!({"id": p.id, "xyz": [p.xyz.x, p.xyz.y, p.xyz.z], "status": p.status,
-                                   "cov": cov(&p.cov), "n_views": p.n_views})
+                                   "cov": cov(&p.cov), "n_views": p.n_views, "angle_deg": p.angle_deg})
             })
             .collect();
         let lines: Vec<_> = self

@@ -397,6 +397,38 @@ impl Recorder {
         Ok(())
     }
 
+    /// The extended model at `frame`: points colored by status, and the
+    /// 3-sigma ellipsoids of the new and refined ones (oriented by the
+    /// covariance's eigenvectors) under `world/model/ellipsoids`; the mean
+    /// error against ground truth as a scalar when there is one.
+    pub fn log_extension(&mut self, model: &Model, frame: usize, mean_err: Option<f64>) -> Result<(), String> {
+        self.rec.set_time_sequence("frame", frame as i64);
+        self.log_model(model)?;
+        let (mut c, mut h, mut q, mut ids) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for p in model.points.iter().filter(|p| p.status != Status::Model) {
+            if let Some(cov) = &p.cov {
+                let (half, quat) = ellipsoid(cov);
+                c.push(v3(&p.xyz));
+                h.push(half);
+                q.push(quat);
+                ids.push(if p.status == Status::New { class::NEW } else { class::REFINED });
+            }
+        }
+        self.rec
+            .log(
+                "world/model/ellipsoids",
+                &rerun::Ellipsoids3D::from_centers_and_half_sizes(c, h)
+                    .with_quaternions(q)
+                    .with_class_ids(ids)
+                    .with_show_labels(false),
+            )
+            .map_err(err)?;
+        if let Some(e) = mean_err {
+            self.rec.log("metrics/extension/mean_point_err", &rerun::Scalars::single(e)).map_err(err)?;
+        }
+        Ok(())
+    }
+
     /// Flushes the file.
     pub fn finish(self) -> Result<(), String> {
         self.rec.flush_blocking().map_err(err)

@@ -3,7 +3,6 @@
 
 use crate::pipeline::FrameResult;
 use crate::problem_io::write_atomic;
-use crate::sequence::Sequence;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -60,7 +59,7 @@ pub fn tum(results: &[FrameResult]) -> String {
 }
 
 /// Writes the whole results folder.
-pub fn write_results(dir: &Path, seq: &Sequence, per_variant: &[Vec<FrameResult>]) -> Result<(), String> {
+pub fn write_results(dir: &Path, model: &crate::model::Model, per_variant: &[Vec<FrameResult>]) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let mut records = Vec::new();
     let frames = per_variant.iter().map(|v| v.len()).max().unwrap_or(0);
@@ -73,7 +72,7 @@ pub fn write_results(dir: &Path, seq: &Sequence, per_variant: &[Vec<FrameResult>
     }
     let text = serde_json::to_string_pretty(&Value::Array(records)).map_err(|e| e.to_string())?;
     write_atomic(&dir.join("poses.json"), text.as_bytes())?;
-    let model = serde_json::to_string_pretty(&seq.model.to_results_json()).map_err(|e| e.to_string())?;
+    let model = serde_json::to_string_pretty(&model.to_results_json()).map_err(|e| e.to_string())?;
     write_atomic(&dir.join("model.json"), model.as_bytes())?;
     for v in per_variant {
         if let Some(first) = v.first() {

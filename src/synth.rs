@@ -363,7 +363,14 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
     let cov = (mn > 0.0).then(|| crate::geometry::Mat3::identity() * (mn * mn));
     for (id, p) in &scene.points {
         let noisy = p + Vec3::new(gauss(&mut rng, mn), gauss(&mut rng, mn), gauss(&mut rng, mn));
-        model.points.push(ModelPoint { id: id.clone(), xyz: noisy, cov, status: Status::Model, n_views: 0 });
+        model.points.push(ModelPoint {
+            id: id.clone(),
+            xyz: noisy,
+            cov,
+            status: Status::Model,
+            n_views: 0,
+            angle_deg: None,
+        });
         if mn > 0.0 {
             truth_points.insert(id.clone(), *p);
         }

@@ -249,3 +249,79 @@ fn robust_variants_solve_sequences_with_mismatches() {
         }
     }
 }
+
+/// Issue 5's Model House check: with 30 % of the points as the model and
+/// `--extend batch --extend-with r_and_t`, at least 80 % of the held-out
+/// points come back as new points seen in 3 or more frames, with median
+/// error under 1 % of their distance from the cameras.
+#[test]
+fn model_house_held_out_points_are_located() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("house");
+    waymark::import_vgg::import(&data, &dir, 0.3, 1).unwrap();
+    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let opts = RunOptions { variants: vec![Variant::RAndT], features: Features::Points, ..RunOptions::default() };
+    let all = run(&seq, &opts, &mut |_, _| {});
+    let ext = waymark::extension::extend_model(&seq, &all[0], &waymark::extension::ExtendOptions::default());
+    let centers: Vec<_> = seq.ground_truth.values().map(|p| p.center()).collect();
+    let mut rel = Vec::new();
+    for (id, truth) in &seq.ground_truth_points {
+        let Some(p) = ext.model.points.iter().find(|p| &p.id == id && p.status == waymark::model::Status::New) else {
+            continue;
+        };
+        if p.n_views < 3 {
+            continue;
+        }
+        let dist = centers.iter().map(|c| (truth - c).norm()).sum::<f64>() / centers.len() as f64;
+        rel.push((p.xyz - truth).norm() / dist);
+        assert!(p.cov.is_some() && p.angle_deg.unwrap() > 0.0);
+    }
+    let frac = rel.len() as f64 / seq.ground_truth_points.len() as f64;
+    rel.sort_by(f64::total_cmp);
+    let median = rel[rel.len() / 2];
+    assert!(frac >= 0.8, "{} of {} held-out points located from 3+ frames", rel.len(), seq.ground_truth_points.len());
+    assert!(median < 0.01, "median error {median} of the distance");
+}
+
+/// `--extend` writes new points with status, cov, n_views and angle into model.json.
+#[test]
+fn extension_reaches_model_json() {
+    let (tmp, dir) = synth_dir("hallway", &SynthOptions::default());
+    let res = tmp.path().join("res");
+    // sequential batches of 3 frames have short baselines: tracks near the
+    // optical axis miss the 1 degree gate in every batch and are left out
+    let seq_out = waymark(&["run", dir.to_str().unwrap(), "--variants", "r_and_t_mod", "--extend", "sequential:3"]);
+    assert!(seq_out.status.success() && String::from_utf8_lossy(&seq_out.stdout).contains("tracks left out"));
+    let out = waymark(&[
+        "run",
+        dir.to_str().unwrap(),
+        "--variants",
+        "r_and_t_mod",
+        "--extend",
+        "batch",
+        "--results",
+        res.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let model: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("model.json")).unwrap()).unwrap();
+    let new: Vec<&serde_json::Value> =
+        model["points"].as_array().unwrap().iter().filter(|p| p["status"] == "new").collect();
+    assert_eq!(new.len(), 12, "the hallway's 12 tracks");
+    for p in new {
+        assert_eq!(p["cov"].as_array().unwrap().len(), 9);
+        assert!(p["n_views"].as_u64().unwrap() >= 2 && p["angle_deg"].as_f64().unwrap() > 0.0);
+    }
+    let bad = waymark(&[
+        "run",
+        dir.to_str().unwrap(),
+        "--variants",
+        "r_and_t_mod",
+        "--extend",
+        "batch",
+        "--extend-with",
+        "r_and_t",
+    ]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("not one of --variants"));
+}

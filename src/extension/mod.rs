@@ -2,7 +2,10 @@
 //! located in the model's world frame from their images in several frames
 //! of known (uncertain) pose, with their covariances, and fused over time.
 
+pub mod extend;
 pub mod triangulate;
+
+pub use extend::{extend_model, ExtendMode, ExtendOptions, Extension};
 
 pub use triangulate::{
     fuse, pseudo_intersection, triangulate, Triangulated, TriangulationError, TriangulationOptions, View,

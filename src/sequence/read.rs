@@ -178,7 +178,14 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
     for p in m.points {
         check_id(&p.id)?;
         let cov = cov_of(path, &text, &p.id, p.sigma, p.cov)?;
-        model.points.push(ModelPoint { id: p.id, xyz: Vec3::from(p.xyz), cov, status: Status::Model, n_views: 0 });
+        model.points.push(ModelPoint {
+            id: p.id,
+            xyz: Vec3::from(p.xyz),
+            cov,
+            status: Status::Model,
+            n_views: 0,
+            angle_deg: None,
+        });
     }
     for l in m.lines {
         check_id(&l.id)?;
