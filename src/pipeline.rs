@@ -7,6 +7,7 @@
 //! cannot be solved is recorded as failed with its reason, and the next one
 //! starts from the last good pose.
 
+use crate::estimators::least_squares::Method;
 use crate::estimators::{
     estimate, estimate_pose_without_initial, LineCorrespondence, PointCorrespondence, PoseEstimate, PoseProblem, Prior,
     RobustOptions, SamplingOptions, SolveOptions, Variant,
@@ -176,6 +177,14 @@ pub fn predict(history: &[(usize, Pose)], frame: usize, motion: Motion) -> Optio
     Some(Pose::from_center(exp_so3(&w) * p2.rotation, &(p2.center() + dc)))
 }
 
+/// The 99.9 % point of the chi-square distribution with `dof` degrees of
+/// freedom (Wilson-Hilferty; within 1 % from 3 dof up).
+pub fn chi_square_999(dof: usize) -> f64 {
+    let k = dof as f64;
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + 3.090 * a.sqrt()).powi(3)
+}
+
 /// Solves one frame with one variant.
 pub fn solve_frame(
     seq: &Sequence,
@@ -196,7 +205,28 @@ pub fn solve_frame(
             let c = opts.prior_sigma_center.unwrap_or(big);
             Prior::from_sigmas(pred, [d; 3], [c; 3])
         });
-        (StartKind::Motion, estimate(&problem, variant, &pred, prior.as_ref(), &opts.solve, &opts.robust))
+        let mut result = estimate(&problem, variant, &pred, prior.as_ref(), &opts.solve, &opts.robust);
+        // Verify the hypothesis: a least-squares fit whose cost the noise
+        // cannot explain (beyond the 99.9 % point of its chi-square) may be a
+        // local minimum the prediction led into; solve from rotation sampling
+        // too and keep the lower cost. (With a prior the costs differ by the
+        // prior's term, and the prior is the user's word: no re-solve.)
+        if variant.method() == Method::LeastSquares && prior.is_none() {
+            let implausible = match &result {
+                Ok(e) => e.cost > chi_square_999((2 * problem.n_obs()).saturating_sub(6).max(1)),
+                Err(_) => true,
+            };
+            if implausible {
+                let sampling =
+                    SamplingOptions { group: opts.sampling_group, refine: variant, ..SamplingOptions::default() };
+                if let Ok(s) = estimate_pose_without_initial(&problem, &sampling, &opts.solve) {
+                    if result.as_ref().map_or(true, |e| s.best.cost < e.cost) {
+                        result = Ok(s.best);
+                    }
+                }
+            }
+        }
+        (StartKind::Motion, result)
     } else {
         let sampling = SamplingOptions {
             group: opts.sampling_group,

@@ -137,11 +137,17 @@ fn prior_pins_the_height() {
 fn no_initial_estimate_finds_the_pose() {
     let (prob, truth) = random_points(12, 0.5, 3);
     for group in [RotationGroup::Tetrahedral, RotationGroup::Octahedral, RotationGroup::Icosahedral] {
-        let opts = SamplingOptions { group, ..SamplingOptions::default() };
+        // the rotation samples alone, as in the thesis
+        let opts = SamplingOptions { group, linear_start: false, ..SamplingOptions::default() };
         let res = estimate_pose_without_initial(&prob, &opts, &SolveOptions::default()).unwrap();
         assert_eq!(res.starts.len(), group.samples().len());
         assert!(res.best.pose.angle_to(&truth).to_degrees() < 0.2, "{group:?}");
         assert_eq!(res.minima[0].label, "P0");
+        // with the DLT start too: one start more, the same answer
+        let opts = SamplingOptions { group, ..SamplingOptions::default() };
+        let lin = estimate_pose_without_initial(&prob, &opts, &SolveOptions::default()).unwrap();
+        assert_eq!(lin.starts.len(), group.samples().len() + 1);
+        assert!(lin.best.pose.angle_to(&res.best.pose).to_degrees() < 1e-6, "{group:?}");
     }
 }
 

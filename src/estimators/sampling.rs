@@ -25,6 +25,9 @@ pub struct SamplingOptions {
     pub same_center_rel: f64,
     /// For a robust `refine`: its settings (default [`super::RobustOptions`]).
     pub robust: super::RobustOptions,
+    /// Also start from the linear DLT pose when there are six or more
+    /// points (a start beyond the thesis'). Default true.
+    pub linear_start: bool,
 }
 
 impl Default for SamplingOptions {
@@ -35,6 +38,7 @@ impl Default for SamplingOptions {
             same_rotation_deg: 0.5,
             same_center_rel: 0.01,
             robust: super::RobustOptions::default(),
+            linear_start: true,
         }
     }
 }
@@ -93,6 +97,14 @@ pub fn estimate_pose_without_initial(
             .and_then(|rt| estimate_pose(problem, opts.refine, &rt.pose, None, solve));
         starts.push(StartOutcome { start: q, result, minimum: None });
     }
+    // With six or more points in general position, the linear DLT start
+    // (OpenCV's and PoseLib's practice for initialization) also seeds a
+    // refinement: small fields of view put the true minimum in a basin the
+    // twelve rotation samples can miss.
+    if let Some(start) = dlt_start(problem).filter(|_| opts.linear_start) {
+        let result = estimate_pose(problem, opts.refine, &start, None, solve);
+        starts.push(StartOutcome { start: start.rotation, result, minimum: None });
+    }
     // Cluster the successful results into distinct minima.
     let mut reps: Vec<(PoseEstimate, usize)> = Vec::new();
     let mut assignment = vec![None; starts.len()];
@@ -148,4 +160,100 @@ pub fn estimate_pose_without_initial(
         .expect("at least one minimum")
         .clone();
     Ok(SamplingResult { best, minima, starts })
+}
+
+/// The direct linear transform for a calibrated camera: `[R | t]` from six
+/// or more point correspondences in normalized coordinates (3D points
+/// centered and scaled first, as Hartley advises), projected onto a
+/// rotation by the SVD, with the sign that puts the points in front.
+/// `None` for fewer than 6 points or a degenerate (e.g. coplanar) layout.
+pub fn dlt_start(problem: &PoseProblem) -> Option<Pose> {
+    use nalgebra::{DMatrix, Matrix3, Rotation3};
+    let pts = &problem.points;
+    if pts.len() < 6 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let centroid: Vec3 = pts.iter().map(|p| p.xyz).sum::<Vec3>() / n;
+    let scale = (pts.iter().map(|p| (p.xyz - centroid).norm_squared()).sum::<f64>() / n).sqrt();
+    if scale.is_nan() || scale <= 0.0 {
+        return None;
+    }
+    let k_inv = problem.camera.k_inv();
+    let mut a = DMatrix::<f64>::zeros(2 * pts.len(), 12);
+    for (i, p) in pts.iter().enumerate() {
+        let x = (p.xyz - centroid) / scale;
+        let m = k_inv * Vec3::new(p.uv.x, p.uv.y, 1.0);
+        let (u, v) = (m.x / m.z, m.y / m.z);
+        let xh = [x.x, x.y, x.z, 1.0];
+        for j in 0..4 {
+            a[(2 * i, j)] = xh[j];
+            a[(2 * i, 8 + j)] = -u * xh[j];
+            a[(2 * i + 1, 4 + j)] = xh[j];
+            a[(2 * i + 1, 8 + j)] = -v * xh[j];
+        }
+    }
+    let svd = (a.transpose() * &a).symmetric_eigen();
+    let (imin, _) = svd.eigenvalues.iter().enumerate().min_by(|x, y| x.1.total_cmp(y.1))?;
+    let mut sorted: Vec<f64> = svd.eigenvalues.iter().copied().collect();
+    sorted.sort_by(f64::total_cmp);
+    // a second null direction: the layout does not fix the projection
+    if sorted[1] <= 1e-10 * sorted[11].max(1e-300) {
+        return None;
+    }
+    let h = svd.eigenvectors.column(imin);
+    let mut p = nalgebra::Matrix3x4::<f64>::from_fn(|r, c| h[4 * r + c]);
+    // the sign that makes the left 3x3 block a rotation times a positive scale
+    let m: Matrix3<f64> = p.fixed_view::<3, 3>(0, 0).into();
+    if m.determinant() < 0.0 {
+        p = -p;
+    }
+    let m: Matrix3<f64> = p.fixed_view::<3, 3>(0, 0).into();
+    let svd3 = m.svd(true, true);
+    let (u, vt) = (svd3.u?, svd3.v_t?);
+    let r = u * vt;
+    // the points must lie in front: the centroid (the origin of the scaled frame)
+    if r.determinant() < 0.0 || p[(2, 3)] <= 0.0 {
+        return None;
+    }
+    let s = svd3.singular_values.mean();
+    if s.is_nan() || s <= 0.0 {
+        return None;
+    }
+    let t_scaled: Vec3 = p.column(3).into_owned() / s;
+    // x_cam = R (X - c) / scale + t_scaled, so in model units: R X + (scale t_scaled - R c)
+    let t = t_scaled * scale - r * centroid;
+    let rot = nalgebra::UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    let pose = Pose::new(rot, t);
+    pose.translation.iter().all(|v| v.is_finite()).then_some(pose)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimators::PointCorrespondence;
+    use crate::geometry::{Intrinsics, Vec2};
+
+    /// On exact data the DLT recovers the pose to rounding; on coplanar
+    /// points it declines.
+    #[test]
+    fn dlt_recovers_an_exact_pose_and_declines_a_plane() {
+        let k = Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0);
+        let truth = Pose::look_at(&Vec3::new(3.0, -8.0, 2.0), &Vec3::new(0.0, 0.0, 0.5), &Vec3::z());
+        let mut prob = PoseProblem::new(k);
+        for i in 0..10 {
+            let f = i as f64;
+            let x = Vec3::new((f * 1.3).sin() * 2.0, (f * 0.7).cos() * 1.5, (f * 2.1).sin() + 0.5);
+            let uv: Vec2 = k.project(&truth.transform(&x)).unwrap();
+            prob.points.push(PointCorrespondence { id: format!("p{i}"), xyz: x, uv, sigma: 1.0, model_cov: None });
+        }
+        let p = dlt_start(&prob).expect("general position");
+        assert!(p.angle_to(&truth).to_degrees() < 1e-8, "{}", p.angle_to(&truth).to_degrees());
+        assert!((p.center() - truth.center()).norm() < 1e-8);
+        for c in &mut prob.points {
+            c.xyz.z = 0.0;
+            c.uv = k.project(&truth.transform(&c.xyz)).unwrap();
+        }
+        assert!(dlt_start(&prob).is_none());
+    }
 }

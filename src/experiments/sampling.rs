@@ -28,7 +28,11 @@ pub fn run(seed: u64) -> Outcome {
         })
         .collect();
     let prob = super::point_problem(k, &pts, uvs, IMG_SIGMA_PX);
-    let result = estimate_pose_without_initial(&prob, &SamplingOptions::default(), &SolveOptions::default());
+    let result = estimate_pose_without_initial(
+        &prob,
+        &SamplingOptions { linear_start: false, ..SamplingOptions::default() },
+        &SolveOptions::default(),
+    );
     Outcome { result, truth }
 }
 
