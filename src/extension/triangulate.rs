@@ -34,11 +34,20 @@ pub struct TriangulationOptions {
     pub max_normalized_rms: f64,
     /// Gauss-Newton iterations of step 2 at most. Default 10.
     pub max_iterations: usize,
+    /// The point's largest standard deviation over its distance from the
+    /// nearest camera must stay below this: a point the views barely fix
+    /// (poor poses, rays nearly parallel) stays out. Default 0.1.
+    pub max_relative_sigma: f64,
 }
 
 impl Default for TriangulationOptions {
     fn default() -> Self {
-        TriangulationOptions { min_angle_deg: 1.0, max_normalized_rms: 3.0, max_iterations: 10 }
+        TriangulationOptions {
+            min_angle_deg: 1.0,
+            max_normalized_rms: 3.0,
+            max_iterations: 10,
+            max_relative_sigma: 0.1,
+        }
     }
 }
 
@@ -66,6 +75,8 @@ pub enum TriangulationError {
     Singular,
     #[error("normalized RMS residual {rms:.2} beyond the gate")]
     Residual { rms: f64 },
+    #[error("standard deviation {rel:.3} of the distance from the cameras: too uncertain")]
+    Uncertain { rel: f64 },
 }
 
 /// Step 1 (eq. 4.11): the point nearest to all the rays, by linear least
@@ -154,6 +165,11 @@ pub fn triangulate(views: &[View], opts: &TriangulationOptions) -> Result<Triang
     let normalized_rms = (e2 / (2 * views.len()) as f64).sqrt();
     if normalized_rms > opts.max_normalized_rms {
         return Err(TriangulationError::Residual { rms: normalized_rms });
+    }
+    let nearest = views.iter().map(|v| (v.pose.center() - x).norm()).fold(f64::INFINITY, f64::min);
+    let rel = cov.symmetric_eigenvalues().max().max(0.0).sqrt() / nearest;
+    if rel.is_nan() || rel > opts.max_relative_sigma {
+        return Err(TriangulationError::Uncertain { rel });
     }
     Ok(Triangulated { xyz: x, cov, angle_deg: angle, normalized_rms, n_views: views.len() })
 }
