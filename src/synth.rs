@@ -279,17 +279,28 @@ fn box_scene(frames: usize, seed: u64) -> Scene {
         normals.insert(id.clone(), shared);
         lines.push((id, ca, cb));
     }
-    // camera 650 mm from the top front corner, looking down at the box
+    let poses = box_path(frames, 3.6);
+    let camera = box_camera();
+    Scene { name: "box", units: "mm", camera, points, lines, tracks, poses, normals }
+}
+
+/// Section 4.4.1's camera: 256 x 242 pixels, a field of view of 23 degrees.
+pub fn box_camera() -> Intrinsics {
+    Intrinsics::from_fov(256.0, 242.0, 23.0, 23.0)
+}
+
+/// The box's poses (world = the box, on a turntable with z up through its
+/// center): a fixed camera 650 mm from the top front corner, looking down at
+/// the box, which turns `step_deg` about z each frame.
+pub fn box_path(frames: usize, step_deg: f64) -> Vec<Pose> {
     let c0 = Vec3::new(194.0, -642.0, 424.0);
-    let base = Pose::look_at(&c0, &Vec3::new(0.0, 0.0, 50.0), &nz);
-    let poses = (0..frames)
+    let base = Pose::look_at(&c0, &Vec3::new(0.0, 0.0, 50.0), &Vec3::z());
+    (0..frames)
         .map(|k| {
-            let r = exp_so3(&(nz * (3.6f64.to_radians() * k as f64)));
+            let r = exp_so3(&(Vec3::z() * (step_deg.to_radians() * k as f64)));
             Pose::new(base.rotation * r, base.translation)
         })
-        .collect();
-    let camera = Intrinsics::from_fov(256.0, 242.0, 23.0, 23.0);
-    Scene { name: "box", units: "mm", camera, points, lines, tracks, poses, normals }
+        .collect()
 }
 
 /// Whether a feature faces the camera (box faces), or has no faces at all.

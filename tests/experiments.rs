@@ -2,7 +2,7 @@
 //! against what chapter 2 and section 4.2.1 report about them.
 
 use waymark::estimators::Variant;
-use waymark::experiments::{covariance, fragmentation, ls_lines, sampling};
+use waymark::experiments::{box_extension, consistency, covariance, fragmentation, ls_lines, sampling};
 
 fn sum(v: &[f64]) -> f64 {
     v.iter().sum()
@@ -123,4 +123,62 @@ fn sampling_best_start_reaches_the_true_pose() {
     assert!(best.rms_px < 1.0, "fitting error {} px", best.rms_px);
     assert_eq!(res.minima[0].label, "P0");
     assert!(res.minima[0].starts >= 2, "P0 reached from {} starts", res.minima[0].starts);
+}
+
+/// Table 4.2 (50 trials pooled, 750 new points a row). Without model noise
+/// the new points come within 0.25 % of their depth (the thesis: 1.38 mm,
+/// 0.25 % at 650 mm); from 3 mm up the refined model beats its input; and
+/// up to 10 mm the new points stay within 1.5 times the input error (the
+/// thesis' worst ratio there is 0.74 at 3 mm; ours is 0.72 at 3 mm, near 1
+/// at 10 mm). The 20 mm row is looser (see the README): poses from 15
+/// points carrying +/- 20 mm on a 200 mm box fall into wrong minima.
+#[test]
+fn box_refines_the_model_and_locates_new_points() {
+    let rows = box_extension::run_box(50, 1);
+    let row = |mm: f64| rows.iter().find(|r| r.noise_mm == mm).expect("row");
+    let zero = row(0.0);
+    assert_eq!(zero.failed_frames, 0);
+    assert_eq!(zero.located, zero.to_locate, "every new point located without model noise");
+    assert!(zero.new_pct_depth < 0.25, "new points at {:.3} % of depth", zero.new_pct_depth);
+    assert!(zero.rms_refined_mm == 0.0, "an exact model stays as given");
+    for r in rows.iter().filter(|r| r.noise_mm >= 3.0) {
+        assert!(r.rms_refined_mm < r.rms_input_mm, "{r:?}");
+    }
+    for r in rows.iter().filter(|r| r.noise_mm >= 3.0 && r.noise_mm <= 10.0) {
+        assert!(r.rms_new_mm < 1.5 * r.rms_input_mm, "{r:?}");
+        assert_eq!(r.located, r.to_locate, "{r:?}");
+    }
+    // errors grow with the model noise
+    for w in rows.windows(2) {
+        assert!(w[1].rms_refined_mm >= w[0].rms_refined_mm && w[1].rms_new_mm >= w[0].rms_new_mm, "{w:?}");
+    }
+}
+
+/// Fig. 4.3: in sequential mode both errors fall from the first batch to
+/// the last (the thesis: 6.5 to 3.7 mm new, 4.49 to 2.8 mm model).
+#[test]
+fn box_sequence_errors_fall_batch_by_batch() {
+    let rows = box_extension::run_sequence(50, 1);
+    assert_eq!(rows.len(), 4);
+    for w in rows.windows(2) {
+        assert!(w[1].rms_new_mm < w[0].rms_new_mm && w[1].rms_refined_mm < w[0].rms_refined_mm, "{w:?}");
+    }
+    let (first, last) = (&rows[0], &rows[3]);
+    assert!(last.rms_new_mm < 0.6 * first.rms_new_mm, "{first:?} -> {last:?}");
+    // the input RMS of +/- 5 mm uniform noise is 5 mm; the end is well below it
+    assert!(last.rms_refined_mm < 0.7 * 5.0, "{last:?}");
+}
+
+/// Consistency (500 trials: 4000 poses, 7500 points): mean NEES within 15 %
+/// of the dof, and the fraction inside the 3-sigma ellipsoids within three
+/// standard errors of 97.07 %.
+#[test]
+fn covariances_are_consistent() {
+    let rows = consistency::run(500, 1);
+    for r in &rows {
+        assert!((r.mean_nees - r.dof as f64).abs() < 0.15 * r.dof as f64, "{r:?}");
+        let d = (r.inside_3sigma - consistency::INSIDE_3SIGMA_3DOF).abs();
+        assert!(d < 3.0 * r.inside_stderr(), "{r:?}: {d} off");
+    }
+    assert!(rows[0].samples >= 3900 && rows[1].samples >= 7000, "{rows:?}");
 }

@@ -2,6 +2,8 @@
 //! (`waymark experiment NAME`). Each experiment returns typed rows; the
 //! CLI prints them beside the thesis' numbers and writes their CSV.
 
+pub mod box_extension;
+pub mod consistency;
 pub mod covariance;
 pub mod fragmentation;
 pub mod ls_lines;
@@ -29,6 +31,9 @@ pub const EXPERIMENTS: &[(&str, usize, &str)] = &[
     ("fragmentation", 1000, "Tables 2.5-2.6: r_and_t_img against r_and_t_mod under line fragmentation"),
     ("covariance", 1000, "Table 4.1 (image-noise rows): computed against experimental pose std"),
     ("sampling", 1, "Table 2.2: the 12 tetrahedral starts without an initial estimate"),
+    ("box", 50, "Table 4.2: model extension and refinement on the box, batch mode, 0-20 mm model noise"),
+    ("box-sequence", 50, "Fig. 4.3: the box in sequential mode (batches of 2 frames), 5 mm model noise"),
+    ("consistency", 500, "NEES of poses and triangulated points, and the fraction inside the 3-sigma ellipsoids"),
     ("outliers", 100, "Section 3.5: robust estimators under 0-50 % mismatched lines, and the two hard cases"),
 ];
 
@@ -47,6 +52,9 @@ pub fn run(name: &str, trials: Option<usize>, seed: u64) -> Result<Report, Strin
         "fragmentation" => fragmentation::report(&fragmentation::run(trials, seed)),
         "covariance" => covariance::report(&covariance::run(trials, seed)),
         "outliers" => outliers::report(&outliers::run(trials, seed)),
+        "consistency" => consistency::report(&consistency::run(trials, seed)),
+        "box" => box_extension::box_report(&box_extension::run_box(trials, seed)),
+        "box-sequence" => box_extension::sequence_report(&box_extension::run_sequence(trials, seed)),
         _ => sampling::report(&sampling::run(seed)),
     })
 }
