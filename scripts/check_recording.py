@@ -85,6 +85,13 @@ if os.path.exists(model_path):
         checks += 1
         if not seen[("/world/model/ellipsoids", "Ellipsoids3D")]:
             problems.append(f"{len(extended)} new or refined points but no /world/model/ellipsoids")
+        # the extension grows frame by frame, with the frame's rays as their own entity
+        checks += 1
+        if len(seen[("/world/model/ellipsoids", "Ellipsoids3D")]) < min(2, len(frames) - 1):
+            problems.append("the ellipsoids are logged at one frame only, not as the extension grows")
+        checks += 1
+        if not seen[("/world/rays", "LineStrips3D")]:
+            problems.append("no /world/rays for the frames' rays to the new points")
 checks += 1
 if not any(k[0] == "/world/model/points" for k in seen):
     problems.append("the model points are missing")

@@ -351,25 +351,25 @@ fn run_sequence(
     if let Some((mode, v)) = extend {
         let vi = opts.variants.iter().position(|x| *x == v).expect("checked: among the variants");
         let eo = waymark::extension::ExtendOptions { mode, ..Default::default() };
-        let ext = waymark::extension::extend_model(&seq, &all[vi], &eo);
-        let errs: Vec<f64> = ext
-            .model
-            .points
-            .iter()
-            .filter(|p| p.status != waymark::model::Status::Model)
-            .filter_map(|p| seq.ground_truth_points.get(&p.id).map(|g| (p.xyz - g).norm()))
-            .collect();
-        let mean = (!errs.is_empty()).then(|| errs.iter().sum::<f64>() / errs.len() as f64);
-        if let Some(rec) = recorder.as_mut() {
-            rec.log_extension(&ext.model, seq.n_frames.saturating_sub(1), mean)?;
+        // the extension as it grows, shown at up to 200 frames; the last is the result
+        let mut ext = None;
+        for f in waymark::extension::snapshot_frames(seq.n_frames, 200) {
+            let e = waymark::extension::extend_model(&seq, &all[vi][..=f], &eo);
+            if let Some(rec) = recorder.as_mut() {
+                let rays = waymark::extension::frame_rays(&seq, &all[vi][f], &e.model);
+                let mean = waymark::extension::mean_error(&seq, &e.model).map(|m| m.0);
+                rec.log_extension(&e.model, f, mean, &rays)?;
+            }
+            ext = Some(e);
         }
+        let Some(ext) = ext else { return Err("the sequence has no frames".into()) };
+        let mean = waymark::extension::mean_error(&seq, &ext.model);
         ext_line = Some(format!(
             "model extension ({v}, {mode:?}): {} new points, {} refined, {} tracks left out{}",
             ext.count(waymark::model::Status::New),
             ext.count(waymark::model::Status::Refined),
             ext.rejected.len(),
-            mean.map(|m| format!("; mean error against ground_truth_points {m:.4} over {}", errs.len()))
-                .unwrap_or_default()
+            mean.map(|(m, n)| format!("; mean error against ground_truth_points {m:.4} over {n}")).unwrap_or_default()
         ));
         model = ext.model;
     }

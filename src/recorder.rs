@@ -400,8 +400,16 @@ impl Recorder {
     /// The extended model at `frame`: points colored by status, and the
     /// 3-sigma ellipsoids of the new and refined ones (oriented by the
     /// covariance's eigenvectors) under `world/model/ellipsoids`; the mean
-    /// error against ground truth as a scalar when there is one.
-    pub fn log_extension(&mut self, model: &Model, frame: usize, mean_err: Option<f64>) -> Result<(), String> {
+    /// error against ground truth as a scalar when there is one; and the
+    /// frame's rays to the points it sees under `world/rays` (their own
+    /// entity, so they can be hidden).
+    pub fn log_extension(
+        &mut self,
+        model: &Model,
+        frame: usize,
+        mean_err: Option<f64>,
+        rays: &[(Vec3, Vec3)],
+    ) -> Result<(), String> {
         self.rec.set_time_sequence("frame", frame as i64);
         self.log_model(model)?;
         let (mut c, mut h, mut q, mut ids) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -421,6 +429,15 @@ impl Recorder {
                     .with_quaternions(q)
                     .with_class_ids(ids)
                     .with_show_labels(false),
+            )
+            .map_err(err)?;
+        let strips: Vec<[[f32; 3]; 2]> = rays.iter().map(|(a, b)| [v3(a), v3(b)]).collect();
+        self.rec
+            .log(
+                "world/rays",
+                &rerun::LineStrips3D::new(strips)
+                    .with_colors([[255u8, 200, 60, 110]])
+                    .with_radii([rerun::Radius::new_ui_points(0.75)]),
             )
             .map_err(err)?;
         if let Some(e) = mean_err {

@@ -139,3 +139,63 @@ pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOption
     }
     Extension { model, rejected }
 }
+
+/// The frames at which a run shows the extension growing: every frame from
+/// the second on, thinned to at most `max` (the last frame always in), so
+/// that a long sequence does not redo the extension thousands of times.
+pub fn snapshot_frames(n_frames: usize, max: usize) -> Vec<usize> {
+    if n_frames < 2 || max == 0 {
+        return n_frames.checked_sub(1).into_iter().collect();
+    }
+    let span = n_frames - 1;
+    let step = span.div_ceil(max).max(1);
+    let mut v: Vec<usize> = (1..n_frames).filter(|f| (n_frames - 1 - f) % step == 0).collect();
+    if v.last() != Some(&(n_frames - 1)) {
+        v.push(n_frames - 1);
+    }
+    v
+}
+
+/// Mean distance of the new and refined points from `ground_truth_points`,
+/// and over how many; `None` without ground truth for any of them.
+pub fn mean_error(seq: &Sequence, model: &Model) -> Option<(f64, usize)> {
+    let errs: Vec<f64> = model
+        .points
+        .iter()
+        .filter(|p| p.status != Status::Model)
+        .filter_map(|p| seq.ground_truth_points.get(&p.id).map(|g| (p.xyz - g).norm()))
+        .collect();
+    (!errs.is_empty()).then(|| (errs.iter().sum::<f64>() / errs.len() as f64, errs.len()))
+}
+
+/// The rays of one solved frame to the new and refined points it sees:
+/// (camera center, point) pairs; empty when the frame failed.
+pub fn frame_rays(
+    seq: &Sequence,
+    result: &FrameResult,
+    model: &Model,
+) -> Vec<(crate::geometry::Vec3, crate::geometry::Vec3)> {
+    let Ok(e) = &result.result else { return Vec::new() };
+    let c = e.pose.center();
+    seq.frame_observations(result.frame)
+        .iter()
+        .filter(|o| matches!(o.measurement, Measurement::Point(_)))
+        .filter_map(|o| model.points.iter().find(|p| p.id == o.id && p.status != Status::Model))
+        .map(|p| (c, p.xyz))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::snapshot_frames;
+
+    #[test]
+    fn snapshots_end_at_the_last_frame_and_stay_few() {
+        assert_eq!(snapshot_frames(0, 10), Vec::<usize>::new());
+        assert_eq!(snapshot_frames(1, 10), vec![0]);
+        assert_eq!(snapshot_frames(5, 10), vec![1, 2, 3, 4]);
+        let long = snapshot_frames(1001, 100);
+        assert!(long.len() <= 101 && long.len() >= 90, "{}", long.len());
+        assert_eq!(*long.last().unwrap(), 1000);
+    }
+}

@@ -5,7 +5,7 @@
 pub mod extend;
 pub mod triangulate;
 
-pub use extend::{extend_model, ExtendMode, ExtendOptions, Extension};
+pub use extend::{extend_model, frame_rays, mean_error, snapshot_frames, ExtendMode, ExtendOptions, Extension};
 
 pub use triangulate::{
     fuse, pseudo_intersection, triangulate, Triangulated, TriangulationError, TriangulationOptions, View,
