@@ -28,7 +28,7 @@ fn problem(seed: u64, n_points: usize, n_lines: usize) -> (PoseProblem, Pose) {
         let ub = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
         let (a, b) = (world(ua, rng.gen_range(4.0..12.0)), world(ub, rng.gen_range(4.0..12.0)));
         let seg = Segment::new(ua + px(&mut rng), ub + px(&mut rng));
-        p.lines.push(LineCorrespondence { id: format!("l{i}"), a, b, segment: seg, sigma: 1.0 });
+        p.lines.push(LineCorrespondence { id: format!("l{i}"), a, b, segment: seg, sigma: 1.0, model_cov: None });
     }
     (p, truth)
 }

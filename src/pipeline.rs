@@ -153,7 +153,14 @@ pub fn frame_problem(seq: &Sequence, frame: usize, features: Features) -> (PoseP
                 pi.push(base + k);
             }
             (Some(Landmark::Line(m)), Measurement::Line(s)) if features != Features::Points => {
-                p.lines.push(LineCorrespondence { id: o.id.clone(), a: m.a, b: m.b, segment: *s, sigma });
+                p.lines.push(LineCorrespondence {
+                    id: o.id.clone(),
+                    a: m.a,
+                    b: m.b,
+                    segment: *s,
+                    sigma,
+                    model_cov: m.cov,
+                });
                 li.push(base + k);
             }
             _ => {}

@@ -127,6 +127,7 @@ fn convert(p: ProblemJson) -> Result<Loaded, String> {
             b: Vec3::from(l.b),
             segment: Segment::new(Vec2::new(l.uv[0], l.uv[1]), Vec2::new(l.uv[2], l.uv[3])),
             sigma: l.sigma.unwrap_or(default_sigma),
+            model_cov: None,
         });
     }
     let initial = p.initial.map(|j| j.to_pose()).transpose()?;

@@ -84,7 +84,14 @@ fn every_variant_recovers_exact_poses() {
             k.project(&truth.transform(&(pa + (pb - pa) * 0.2))).unwrap(),
             k.project(&truth.transform(&(pa + (pb - pa) * 0.7))).unwrap(),
         );
-        lines.lines.push(LineCorrespondence { id: format!("e{i}"), a: pa, b: pb, segment: s, sigma: 1.0 });
+        lines.lines.push(LineCorrespondence {
+            id: format!("e{i}"),
+            a: pa,
+            b: pb,
+            segment: s,
+            sigma: 1.0,
+            model_cov: None,
+        });
     }
     let mut mixed = lines.clone();
     mixed.lines.truncate(4);
@@ -160,7 +167,14 @@ fn degenerate_data_gives_typed_errors() {
     let seg = |a: Vec3, b: Vec3| {
         Segment::new(k.project(&truth.transform(&a)).unwrap(), k.project(&truth.transform(&b)).unwrap())
     };
-    let line = |id: &str, a: Vec3, b: Vec3| LineCorrespondence { id: id.into(), a, b, segment: seg(a, b), sigma: 1.0 };
+    let line = |id: &str, a: Vec3, b: Vec3| LineCorrespondence {
+        id: id.into(),
+        a,
+        b,
+        segment: seg(a, b),
+        sigma: 1.0,
+        model_cov: None,
+    };
 
     let (mut two, t2) = random_points(2, 0.0, 1);
     assert_eq!(
@@ -235,5 +249,74 @@ fn random_problems_never_give_nan() {
                 assert!(e.pose.is_finite() && e.covariance.iter().all(|x| x.is_finite()) && e.rms_px.is_finite());
             }
         }
+    }
+}
+
+/// Section 4.2 for lines: with Gaussian noise on the model's end points
+/// (0.15 ft on a hallway 28-40 ft away) and 1 px across the segments, the
+/// pose covariance that carries the model's covariance into the image
+/// matches the experimental spread within 25 % (500 trials: the standard
+/// error of a std is about 3 %), for E_2 and E_3; without the model
+/// covariance the computed std is far too small.
+#[test]
+fn line_model_noise_is_carried_into_the_covariance() {
+    use waymark::experiments::scenes;
+    let k = Intrinsics::from_fov(512.0, 512.0, 24.0, 24.0);
+    let truth = scenes::hallway_pose();
+    let lines = scenes::hallway_lines();
+    let (model_sigma, px) = (0.15, 1.0);
+    let cov = Mat3::identity() * model_sigma * model_sigma;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let n01 = Normal::new(0.0, 1.0).unwrap();
+    for variant in [Variant::RAndTImg, Variant::RAndTMod] {
+        let (mut errs, mut computed, mut naive) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..500 {
+            let mut prob = PoseProblem::new(k);
+            for l in &lines {
+                let (a, b) = (k.project(&truth.transform(&l.a)).unwrap(), k.project(&truth.transform(&l.b)).unwrap());
+                let nrm = Vec2::new(-(b - a).y, (b - a).x).normalize();
+                let seg = Segment::new(a + nrm * (px * n01.sample(&mut rng)), b + nrm * (px * n01.sample(&mut rng)));
+                let jitter = |rng: &mut rand::rngs::StdRng| Vec3::from_fn(|_, _| model_sigma * n01.sample(rng));
+                prob.lines.push(LineCorrespondence {
+                    id: l.id.clone(),
+                    a: l.a + jitter(&mut rng),
+                    b: l.b + jitter(&mut rng),
+                    segment: seg,
+                    sigma: px,
+                    model_cov: Some(cov),
+                });
+            }
+            let est = estimate_pose(&prob, variant, &truth, None, &SolveOptions::default()).unwrap();
+            errs.push(est.pose.difference(&truth));
+            computed.push(est.covariance.diagonal().map(f64::sqrt));
+            for l in &mut prob.lines {
+                l.model_cov = None;
+            }
+            let plain = estimate_pose(&prob, variant, &truth, None, &SolveOptions::default()).unwrap();
+            naive.push(plain.covariance.diagonal().map(f64::sqrt));
+        }
+        let n = errs.len() as f64;
+        let mean_err: Vec6 = errs.iter().sum::<Vec6>() / n;
+        let sd: Vec6 = errs
+            .iter()
+            .map(|e| (e - mean_err).component_mul(&(e - mean_err)))
+            .sum::<Vec6>()
+            .map(|v| (v / (n - 1.0)).sqrt());
+        let avg: Vec6 = computed.iter().sum::<Vec6>() / n;
+        let avg_naive: Vec6 = naive.iter().sum::<Vec6>() / n;
+        eprintln!(
+            "{variant}: computed / experimental std {:.3?}; without the model covariance {:.3?}",
+            avg.component_div(&sd).as_slice(),
+            avg_naive.component_div(&sd).as_slice()
+        );
+        for i in 0..6 {
+            assert!(
+                (avg[i] - sd[i]).abs() < 0.25 * sd[i],
+                "{variant} axis {i}: computed {} experimental {}",
+                avg[i],
+                sd[i]
+            );
+        }
+        assert!((0..6).any(|i| avg_naive[i] < 0.6 * sd[i]), "{variant}: ignoring the model noise is not optimistic?");
     }
 }

@@ -271,6 +271,7 @@ fn with_virtual_lines(problem: &PoseProblem) -> PoseProblem {
                 b: q.xyz,
                 segment: Segment::new(p.uv, q.uv),
                 sigma: p.sigma.max(q.sigma),
+                model_cov: None,
             });
         }
     }

@@ -26,6 +26,10 @@ pub struct LineCorrespondence {
     pub segment: Segment,
     /// Noise of the segment's end points across the line, pixels.
     pub sigma: f64,
+    /// 3x3 covariance of each model end point (model units squared) when the
+    /// model is noisy: carried into the image like a point's (section 4.2,
+    /// "easily modified for line correspondences").
+    pub model_cov: Option<crate::geometry::Mat3>,
 }
 
 /// Everything one pose solve needs.

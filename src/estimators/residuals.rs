@@ -255,7 +255,8 @@ impl<'a> Objective<'a> {
                 // eq. 2.31, one row per model end point
                 for (e, p) in [&l.a, &l.b].into_iter().enumerate() {
                     let u = p - c;
-                    let w = ow * self.e1_weights[li][e];
+                    // the end point's model noise adds n^T R Lambda R^T n to the row's variance
+                    let w = ow / (1.0 / self.e1_weights[li][e] + model_variance(l, r, n));
                     rows.push(Row { r: n.dot(&(r * u)), j: chain(r, &u, n), w, obs });
                 }
             }
@@ -269,7 +270,8 @@ impl<'a> Objective<'a> {
                         line.l.x * jp[(0, 1)] + line.l.y * jp[(1, 1)],
                         line.l.x * jp[(0, 2)] + line.l.y * jp[(1, 2)],
                     );
-                    rows.push(Row { r: line.distance(&uv), j: chain(r, &u, &g), w: w_img, obs });
+                    let w = ow / (l.sigma * l.sigma + model_variance(l, r, &g));
+                    rows.push(Row { r: line.distance(&uv), j: chain(r, &u, &g), w, obs });
                 }
             }
             LineModel::E3 => {
@@ -286,15 +288,44 @@ impl<'a> Objective<'a> {
                 if s.is_nan() || s <= 1e-300 {
                     return Err(Behind { obs });
                 }
-                for q in [&l.segment.a, &l.segment.b] {
+                let mut two = [(0.0, RowVector6::zeros(), Vec3::zeros(), Vec3::zeros()); 2];
+                for (k2, q) in [&l.segment.a, &l.segment.b].into_iter().enumerate() {
                     let h = Vec3::new(q.x, q.y, 1.0);
                     let mh = m.dot(&h);
                     // dr/dm, then through K^-T to dr/dn: q = K^-1 (dr/dm)^T;
                     // dn = -[p_c2]x dp_c1 + [p_c1]x dp_c2, and q^T [a]x = (q x a)^T
                     let dr_dm = h / s - Vec3::new(m.x, m.y, 0.0) * (mh / (s * s * s));
                     let qv = kinv * dr_dm;
-                    let j = chain(r, &u1, &pc2.cross(&qv)) + chain(r, &u2, &qv.cross(&pc1));
-                    rows.push(Row { r: mh / s, j, w: w_img, obs });
+                    let (g1, g2) = (pc2.cross(&qv), qv.cross(&pc1));
+                    two[k2] = (mh / s, chain(r, &u1, &g1) + chain(r, &u2, &g2), g1, g2);
+                }
+                match &l.model_cov {
+                    // Both rows depend on both model end points: V = s^2 I +
+                    // J Lambda J^T is a full 2x2 block (J: 2x6 over the end
+                    // points, world axes), whitened like a point's.
+                    Some(cov) => {
+                        let wa = |g: &Vec3| r.tr_mul(g);
+                        let (a0, b0, a1, b1) = (wa(&two[0].2), wa(&two[0].3), wa(&two[1].2), wa(&two[1].3));
+                        let cv = |x: &Vec3, y: &Vec3| x.dot(&(cov * y));
+                        let s2 = l.sigma * l.sigma;
+                        let v = nalgebra::Matrix2::new(
+                            s2 + cv(&a0, &a0) + cv(&b0, &b0),
+                            cv(&a0, &a1) + cv(&b0, &b1),
+                            cv(&a1, &a0) + cv(&b1, &b0),
+                            s2 + cv(&a1, &a1) + cv(&b1, &b1),
+                        );
+                        let li = v.cholesky().ok_or(Behind { obs })?.l().try_inverse().ok_or(Behind { obs })?;
+                        for row in 0..2 {
+                            let (a, b) = (li[(row, 0)], li[(row, 1)]);
+                            let (ra, rb) = (two[0].0, two[1].0);
+                            rows.push(Row { r: a * ra + b * rb, j: two[0].1 * a + two[1].1 * b, w: ow, obs });
+                        }
+                    }
+                    None => {
+                        for (res, j, _, _) in two {
+                            rows.push(Row { r: res, j, w: w_img, obs });
+                        }
+                    }
                 }
             }
         }
@@ -337,6 +368,16 @@ fn whitener(p: &super::PointCorrespondence, jp: &nalgebra::Matrix2x3<f64>, r: &M
     v.cholesky()?.l().try_inverse()
 }
 
+/// The variance a line's model end-point noise adds to a row whose
+/// gradient with respect to that camera-frame end point is `g`: `w^T Lambda w`
+/// with `w = R^T g` (zero for an exact model).
+fn model_variance(l: &super::LineCorrespondence, r: &Mat3, g: &Vec3) -> f64 {
+    l.model_cov.as_ref().map_or(0.0, |cov| {
+        let w = r.tr_mul(g);
+        w.dot(&(cov * w))
+    })
+}
+
 /// The Jacobian row `g^T [R [u]x | -R] = [(R^T g) x u, -R^T g]` of a residual
 /// whose gradient with respect to the camera-frame point `p_c = R u` is `g`
 /// (`u = p - C`; from eq. 2.35 in world axes).
@@ -374,7 +415,7 @@ mod tests {
             k.project(&pose.transform(&a)).unwrap() + Vec2::new(3.0, 1.0),
             k.project(&pose.transform(&(a + (b - a) * 0.7))).unwrap() + Vec2::new(-1.0, 2.0),
         );
-        prob.lines.push(LineCorrespondence { id: "l0".into(), a, b, segment: seg, sigma: 1.0 });
+        prob.lines.push(LineCorrespondence { id: "l0".into(), a, b, segment: seg, sigma: 1.0, model_cov: None });
         (prob, pose)
     }
 

@@ -87,7 +87,7 @@ pub fn line_problem(
 ) -> PoseProblem {
     let mut p = PoseProblem::new(camera);
     for (l, s) in lines.iter().zip(segments) {
-        p.lines.push(LineCorrespondence { id: l.id.clone(), a: l.a, b: l.b, segment: s, sigma });
+        p.lines.push(LineCorrespondence { id: l.id.clone(), a: l.a, b: l.b, segment: s, sigma, model_cov: None });
     }
     p
 }
