@@ -50,12 +50,18 @@ fn mahalanobis2(e: &Vec3, c: &Mat3) -> Option<f64> {
 }
 
 pub fn run(trials: usize, seed: u64) -> Vec<Row> {
+    run_with_model_noise(trials, seed, 0.0)
+}
+
+/// As [`run`], with uniform noise of +/- `noise_mm` on the model points
+/// (and its covariance given), for measuring the approximation above.
+pub fn run_with_model_noise(trials: usize, seed: u64, noise_mm: f64) -> Vec<Row> {
     let (mut pose_nees, mut center_in, mut poses_n) = (0.0, 0usize, 0usize);
     let (mut point_nees, mut point_in, mut points_n) = (0.0, 0usize, 0usize);
     let new_ids: Vec<String> = marks().into_iter().filter(|m| !m.2).map(|m| m.0).collect();
     for t in 0..trials {
         let mut rng = trial_rng(seed, 200, t as u64);
-        let (seq, truth) = sequence(0.0, IMAGE_SIGMA_PX, &mut rng);
+        let (seq, truth) = sequence(noise_mm, IMAGE_SIGMA_PX, &mut rng);
         let results = solve(&seq);
         for (r, truth) in results.iter().zip(&truth) {
             let Ok(e) = &r.result else { continue };
