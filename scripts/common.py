@@ -91,7 +91,10 @@ def waymark(args, payload):
         json.dump(payload, f)
         path = f.name
     try:
-        out = subprocess.run([BIN] + args + [path], check=True, capture_output=True, text=True)
+        out = subprocess.run([BIN] + args + [path], capture_output=True, text=True)
+        if out.returncode != 0:
+            raise RuntimeError(f"waymark {' '.join(args)} failed ({out.returncode}): {out.stderr.strip()}\n"
+                               f"payload: {json.dumps(payload)[:2000]}")
         return json.loads(out.stdout)
     finally:
         os.unlink(path)

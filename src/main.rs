@@ -221,8 +221,11 @@ fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Triangulate { file } => {
             let views = problem_io::read_views(&file)?;
-            let t = waymark::extension::triangulate(&views, &waymark::extension::TriangulationOptions::default())
-                .map_err(|e| format!("{}: {e}", file.display()))?;
+            // the point asked for is reported however loosely it is fixed (its
+            // cov says how loosely): model extension's uncertainty gate is off
+            let opts =
+                waymark::extension::TriangulationOptions { max_relative_sigma: f64::INFINITY, ..Default::default() };
+            let t = waymark::extension::triangulate(&views, &opts).map_err(|e| format!("{}: {e}", file.display()))?;
             let cov: Vec<f64> = t.cov.transpose().iter().copied().collect();
             out!(
                 "{}",
