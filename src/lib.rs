@@ -35,5 +35,6 @@ pub mod pipeline;
 pub mod problem_io;
 pub mod recorder;
 pub mod results;
+pub mod sensitivity;
 pub mod sequence;
 pub mod synth;

@@ -197,6 +197,11 @@ fn run(cli: Cli) -> Result<(), String> {
             if let Some(path) = csv {
                 problem_io::write_atomic(&path, report.csv.as_bytes())?;
                 eprintln!("wrote {}", path.display());
+                for (suffix, csv) in &report.extra {
+                    let p = waymark::experiments::suffixed(&path, suffix);
+                    problem_io::write_atomic(&p, csv.as_bytes())?;
+                    eprintln!("wrote {}", p.display());
+                }
             }
             Ok(())
         }

@@ -2,7 +2,7 @@
 //! against what chapter 2 and section 4.2.1 report about them.
 
 use waymark::estimators::Variant;
-use waymark::experiments::{box_extension, consistency, covariance, fragmentation, ls_lines, sampling};
+use waymark::experiments::{box_extension, camera_errors, consistency, covariance, fragmentation, ls_lines, sampling};
 
 fn sum(v: &[f64]) -> f64 {
     v.iter().sum()
@@ -181,4 +181,46 @@ fn covariances_are_consistent() {
         assert!(d < 3.0 * r.inside_stderr(), "{r:?}: {d} off");
     }
     assert!(rows[0].samples >= 3900 && rows[1].samples >= 7000, "{rows:?}");
+}
+
+/// Table 5.2: eq. 5.29's first-order prediction and the computed depth
+/// error agree within 30 % (or 0.02 points) at every offset, and both grow
+/// with the offset. Table 5.3 (500 trials a row): from 0.5 px of noise up,
+/// the offset changes the depth error by less than a quarter.
+#[test]
+fn center_offset_depth_errors_follow_eq_5_29() {
+    let (offsets, noise) = camera_errors::run_offsets(500, 1);
+    assert_eq!(offsets.len(), 5);
+    for r in &offsets {
+        let tol = (0.3 * r.predicted_pct).max(0.02);
+        assert!((r.computed_pct - r.predicted_pct).abs() <= tol, "{r:?}");
+    }
+    // sorted by offset size: (10,0), (10,10), (20,20), (30,30), (50,50)
+    for w in offsets.windows(2) {
+        assert!(w[1].computed_pct > w[0].computed_pct && w[1].predicted_pct > w[0].predicted_pct, "{w:?}");
+    }
+    for r in noise.iter().filter(|r| r.noise_px >= 0.5) {
+        let rel = (r.with_offset_pct - r.noise_only_pct).abs() / r.noise_only_pct;
+        assert!(rel < 0.25, "{r:?}: {rel:.3}");
+        assert_eq!(r.trials, 500, "{r:?}");
+    }
+    let zero = &noise[0];
+    assert!(zero.noise_only_pct < 1e-6 && zero.with_offset_pct > 0.1, "{zero:?}");
+}
+
+/// Table 5.4: a focal length scaled by s scales the landmarks' mean depth
+/// by s (within 2 %), while T_x, T_y move by under 1 % of that depth and
+/// the rotation angle by under 0.5 degree.
+#[test]
+fn focal_scale_moves_mostly_t_z() {
+    let rows = camera_errors::run_focal();
+    assert_eq!(rows.len(), camera_errors::FOCAL_SCALES.len());
+    let base = rows.iter().find(|r| r.focal_scale == 1.0).expect("scale 1");
+    for r in &rows {
+        let ratio = r.mean_depth / base.mean_depth;
+        assert!((ratio / r.focal_scale - 1.0).abs() < 0.02, "{r:?}: depth ratio {ratio}");
+        let lateral = ((r.t.x - base.t.x).powi(2) + (r.t.y - base.t.y).powi(2)).sqrt();
+        assert!(lateral < 0.01 * base.mean_depth, "{r:?}: T_x, T_y moved {lateral}");
+        assert!((r.angle_deg - base.angle_deg).abs() < 0.5, "{r:?}");
+    }
 }

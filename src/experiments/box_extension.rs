@@ -269,7 +269,7 @@ pub fn box_report(rows: &[BoxRow]) -> Report {
         csv +=
             &format!("{},{},{},{}\n", num(r.noise_mm), num(r.rms_input_mm), num(r.rms_refined_mm), num(r.rms_new_mm));
     }
-    Report { table, csv }
+    Report::new(table, csv)
 }
 
 /// One point of Fig. 4.3: the errors once the batch ending at `frame` is fused.
@@ -320,7 +320,7 @@ pub fn sequence_report(rows: &[SequenceRow]) -> Report {
         table += &format!("{:>6}{:>14.2}{:>18.2}\n", r.frame, r.rms_new_mm, r.rms_refined_mm);
         csv += &format!("{},{},{}\n", r.frame, num(r.rms_new_mm), num(r.rms_refined_mm));
     }
-    Report { table, csv }
+    Report::new(table, csv)
 }
 
 #[cfg(test)]

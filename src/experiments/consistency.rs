@@ -136,5 +136,5 @@ pub fn report(rows: &[Row]) -> Report {
         );
         csv += &format!("{},{},{},{},{}\n", r.quantity, r.dof, r.trials, num(r.mean_nees), num(r.inside_3sigma));
     }
-    Report { table, csv }
+    Report::new(table, csv)
 }

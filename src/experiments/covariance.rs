@@ -124,5 +124,5 @@ pub fn report(rows: &[Row]) -> Report {
         let v: Vec<String> = r.t.iter().chain(&r.rot_deg).map(|x| num(*x)).collect();
         csv += &format!("{},{},{},{},{}\n", r.kind, r.points, r.img_sigma_px, r.model_sigma, v.join(","));
     }
-    Report { table, csv }
+    Report::new(table, csv)
 }

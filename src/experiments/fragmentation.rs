@@ -142,5 +142,5 @@ pub fn report(rows: &[Row]) -> Report {
         let v: Vec<String> = r.rot_deg.iter().chain(&r.t).map(|x| num(*x)).collect();
         csv += &format!("{},{},{},{},{},{}\n", r.algorithm, r.prior, r.lines, r.along_pct, r.perp_px, v.join(","));
     }
-    Report { table, csv }
+    Report::new(table, csv)
 }

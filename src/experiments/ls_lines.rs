@@ -134,5 +134,5 @@ pub fn report(rows: &[Row]) -> Report {
         let v: Vec<String> = r.rot_deg.iter().chain(&r.t).map(|x| num(*x)).collect();
         csv += &format!("{},{},{},{},{}\n", r.algorithm, r.lines, r.noise_theta_deg, r.noise_rho_px, v.join(","));
     }
-    Report { table, csv }
+    Report::new(table, csv)
 }

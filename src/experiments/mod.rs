@@ -3,6 +3,7 @@
 //! CLI prints them beside the thesis' numbers and writes their CSV.
 
 pub mod box_extension;
+pub mod camera_errors;
 pub mod consistency;
 pub mod covariance;
 pub mod fragmentation;
@@ -23,6 +24,24 @@ pub struct Report {
     pub table: String,
     /// The CSV, header included.
     pub csv: String,
+    /// Further CSVs: (suffix put before the file's extension, CSV).
+    pub extra: Vec<(String, String)>,
+}
+
+impl Report {
+    pub fn new(table: String, csv: String) -> Self {
+        Report { table, csv, extra: Vec::new() }
+    }
+}
+
+/// `dir/name.csv` with `suffix` before the extension: `dir/name-noise.csv`.
+pub fn suffixed(path: &std::path::Path, suffix: &str) -> std::path::PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = match path.extension() {
+        Some(e) => format!("{stem}{suffix}.{}", e.to_string_lossy()),
+        None => format!("{stem}{suffix}"),
+    };
+    path.with_file_name(name)
 }
 
 /// The experiments `waymark experiment` knows, with their default trial counts (the thesis').
@@ -34,6 +53,12 @@ pub const EXPERIMENTS: &[(&str, usize, &str)] = &[
     ("box", 50, "Table 4.2: model extension and refinement on the box, batch mode, 0-20 mm model noise"),
     ("box-sequence", 50, "Fig. 4.3: the box in sequential mode (batches of 2 frames), 5 mm model noise"),
     ("consistency", 500, "NEES of poses and triangulated points, and the fraction inside the 3-sigma ellipsoids"),
+    (
+        "center-offset",
+        500,
+        "Tables 5.2-5.3: induced-stereo depth error from a wrong principal point, and against image noise",
+    ),
+    ("focal", 1, "Table 5.4 (synthetic): the pose with the focal length scaled"),
     ("outliers", 100, "Section 3.5: robust estimators under 0-50 % mismatched lines, and the two hard cases"),
 ];
 
@@ -53,6 +78,11 @@ pub fn run(name: &str, trials: Option<usize>, seed: u64) -> Result<Report, Strin
         "covariance" => covariance::report(&covariance::run(trials, seed)),
         "outliers" => outliers::report(&outliers::run(trials, seed)),
         "consistency" => consistency::report(&consistency::run(trials, seed)),
+        "center-offset" => {
+            let (a, b) = camera_errors::offsets_report(&camera_errors::run_offsets(trials, seed));
+            Report { table: format!("{}\n{}", a.table, b.table), csv: a.csv, extra: vec![("-noise".into(), b.csv)] }
+        }
+        "focal" => camera_errors::focal_report(&camera_errors::run_focal()),
         "box" => box_extension::box_report(&box_extension::run_box(trials, seed)),
         "box-sequence" => box_extension::sequence_report(&box_extension::run_sequence(trials, seed)),
         _ => sampling::report(&sampling::run(seed)),

@@ -382,5 +382,5 @@ pub fn report(rows: &[Row]) -> Report {
             r.recall.map(num).unwrap_or_default()
         );
     }
-    Report { table, csv }
+    Report::new(table, csv)
 }

@@ -46,7 +46,7 @@ pub fn report(o: &Outcome) -> Report {
         Ok(r) => r,
         Err(e) => {
             table += &format!("every start failed: {e}\n");
-            return Report { table, csv };
+            return Report::new(table, csv);
         }
     };
     for (i, s) in res.starts.iter().enumerate() {
@@ -100,5 +100,5 @@ pub fn report(o: &Outcome) -> Report {
             m.label, c.x, c.y, c.z, q.w, q.i, q.j, q.k, m.estimate.rms_px, m.starts
         );
     }
-    Report { table, csv }
+    Report::new(table, csv)
 }
