@@ -20,7 +20,8 @@ struct Cli {
 enum Command {
     /// Reproduce one of the thesis' synthetic tables by Monte-Carlo.
     Experiment {
-        /// ls-lines, fragmentation, covariance or sampling.
+        /// ls-lines, fragmentation, covariance, sampling, outliers, box,
+        /// box-sequence, consistency, center-offset or focal.
         name: String,
         /// Trials per row (default: the thesis' count).
         #[arg(long)]
@@ -78,6 +79,31 @@ enum Command {
         /// The variant whose poses extension uses (default: the first of --variants).
         #[arg(long)]
         extend_with: Option<Variant>,
+    },
+    /// Re-solve a sequence with the principal point moved and with the focal
+    /// length scaled (thesis ch. 5); print the change in each frame's camera
+    /// location and rotation against the unchanged run.
+    Sensitivity {
+        seq: PathBuf,
+        #[arg(long, default_value = "r_and_t_mod")]
+        variant: Variant,
+        #[arg(long, default_value = "both")]
+        features: Features,
+        /// Principal point offsets, pixels: "dx,dy;dx,dy;..."
+        #[arg(long)]
+        center_offsets: Option<String>,
+        /// Focal length scales: "s1,s2,..."
+        #[arg(long)]
+        focal_scales: Option<String>,
+        /// Two frames whose shared points are triangulated: the depths under each setting (Table 5.2).
+        #[arg(long)]
+        pair: Option<String>,
+        /// Write frame,setting,center_shift,center_shift_rel,rot_change_deg here.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// A Rerun recording with the unchanged and every perturbed run as variants.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Write a synthetic sequence with ground truth and rendered frames.
     Synth {
@@ -238,6 +264,24 @@ fn run(cli: Cli) -> Result<(), String> {
             );
             Ok(())
         }
+        Command::Sensitivity { seq, variant, features, center_offsets, focal_scales, pair, csv, out } => {
+            let mut settings = Vec::new();
+            if center_offsets.is_none() && focal_scales.is_none() {
+                settings.extend(waymark::sensitivity::parse_offsets("10,0;10,10;20,20")?);
+                settings.extend(waymark::sensitivity::parse_scales("0.928,1.045")?);
+            }
+            if let Some(s) = &center_offsets {
+                settings.extend(waymark::sensitivity::parse_offsets(s)?);
+            }
+            if let Some(s) = &focal_scales {
+                settings.extend(waymark::sensitivity::parse_scales(s)?);
+            }
+            if settings.is_empty() {
+                return Err("no settings: --center-offsets and --focal-scales are empty".into());
+            }
+            let pair = pair.map(|p| parse_pair(&p)).transpose()?;
+            sensitivity(&seq, variant, features, &settings, pair, csv.as_deref(), out.as_deref())
+        }
         Command::Project { file } => {
             let uv = problem_io::project(&file)?;
             out!("{}", serde_json::json!({ "uv": uv }));
@@ -306,6 +350,174 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
     }
+}
+
+fn parse_pair(s: &str) -> Result<(usize, usize), String> {
+    let v: Vec<Option<usize>> = s.split(',').map(|x| x.trim().parse().ok()).collect();
+    match v.as_slice() {
+        [Some(i), Some(j)] if i != j => Ok((*i, *j)),
+        _ => Err(format!("--pair '{s}': expected two different frame numbers 'I,J'")),
+    }
+}
+
+/// `waymark sensitivity`: solve unchanged and under each setting; print
+/// Tables 5.1/5.4 per setting and, with a pair, Table 5.2.
+fn sensitivity(
+    seq_dir: &std::path::Path,
+    variant: Variant,
+    features: Features,
+    settings: &[waymark::sensitivity::Setting],
+    pair: Option<(usize, usize)>,
+    csv: Option<&std::path::Path>,
+    out: Option<&std::path::Path>,
+) -> Result<(), String> {
+    use waymark::sensitivity::Setting;
+    let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
+    if let Some((i, j)) = pair {
+        if i.max(j) >= seq.n_frames {
+            return Err(format!("--pair {i},{j}: the sequence has frames 0 to {}", seq.n_frames.saturating_sub(1)));
+        }
+    }
+    let opts = RunOptions { variants: vec![variant], features, ..RunOptions::default() };
+    let bar = indicatif::ProgressBar::new(settings.len() as u64 + 1);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let run = waymark::sensitivity::run(&seq, &opts, settings, &mut || bar.inc(1));
+    bar.finish_and_clear();
+    for r in &run.base {
+        if let Err(why) = &r.result {
+            eprintln!("frame {}, {variant} (unchanged): failed: {why}", r.frame);
+        }
+    }
+    for (s, _, rs) in &run.runs {
+        for r in rs {
+            if let Err(why) = &r.result {
+                eprintln!("frame {}, {variant} ({s}): failed: {why}", r.frame);
+            }
+        }
+    }
+    let changes = run.changes();
+    out!("{} frames of {} ({}), {variant}, {features:?}", seq.n_frames, seq.name, seq_dir.display());
+    for (s, _, _) in &run.runs {
+        out!("\n{s}: change against the unchanged run ({})", seq.units);
+        out!(
+            "{:>6} {:>11} {:>11} {:>11} {:>11} {:>10} {:>10} {:>22}",
+            "frame",
+            "dC_x",
+            "dC_y",
+            "dC_z",
+            "|dC|",
+            "rel",
+            "rot_deg",
+            "axis (camera)"
+        );
+        for c in changes.iter().filter(|c| c.setting == *s) {
+            out!(
+                "{:>6} {:>11.4} {:>11.4} {:>11.4} {:>11.4} {:>10.5} {:>10.4} {:>7.3},{:>6.3},{:>6.3}",
+                c.frame,
+                c.center_shift.x,
+                c.center_shift.y,
+                c.center_shift.z,
+                c.center_shift.norm(),
+                c.center_shift_rel,
+                c.rot_change_deg,
+                c.rot_axis.x,
+                c.rot_axis.y,
+                c.rot_axis.z
+            );
+        }
+        let mut rel: Vec<f64> = changes.iter().filter(|c| c.setting == *s).map(|c| c.center_shift_rel).collect();
+        let mut rot: Vec<f64> = changes.iter().filter(|c| c.setting == *s).map(|c| c.rot_change_deg).collect();
+        if !rel.is_empty() {
+            rel.sort_by(f64::total_cmp);
+            rot.sort_by(f64::total_cmp);
+            let predicted = match s {
+                Setting::Center { dx, dy } => {
+                    format!(
+                        "; first order (section 5.2): no location change, rotation {:.4} deg",
+                        (dx.hypot(*dy) / seq.camera.focal()).atan().to_degrees()
+                    )
+                }
+                Setting::Focal(_) => String::from("; first order (section 5.4): T_z alone"),
+            };
+            out!(
+                "  median rel shift {:.5}, median rotation {:.4} deg over {} frames{predicted}",
+                rel[rel.len() / 2],
+                rot[rot.len() / 2],
+                rel.len()
+            );
+        }
+        if let Some((i, j)) = pair {
+            let sr = run.runs.iter().find(|x| x.0 == *s).expect("setting run");
+            let d = waymark::sensitivity::pair_depths(&seq, &run.base, &sr.1, &sr.2, (i, j), *s);
+            out!("  pair {i},{j}: {} points seen in both", d.len());
+            if !d.is_empty() {
+                out!("  {:>14} {:>12} {:>12} {:>12} {:>14}", "id", "depth", "depth_set", "computed_%", "predicted_%");
+                const SHOWN: usize = 15;
+                for p in d.iter().take(SHOWN) {
+                    let pred = p.predicted_pct.map(|v| format!("{v:.4}")).unwrap_or("-".into());
+                    out!(
+                        "  {:>14} {:>12.4} {:>12.4} {:>12.4} {:>14}",
+                        p.id,
+                        p.depth,
+                        p.depth_setting,
+                        p.computed_pct,
+                        pred
+                    );
+                }
+                if d.len() > SHOWN {
+                    out!("  ... and {} more", d.len() - SHOWN);
+                }
+                let n = d.len() as f64;
+                let mc = d.iter().map(|p| p.computed_pct.abs()).sum::<f64>() / n;
+                let mp: Option<f64> =
+                    d.iter().map(|p| p.predicted_pct.map(f64::abs)).sum::<Option<f64>>().map(|v| v / n);
+                out!(
+                    "  mean |depth error| computed {mc:.4} %, predicted (eq. 5.29) {}",
+                    mp.map(|v| format!("{v:.4} %")).unwrap_or("-".into())
+                );
+            }
+        }
+    }
+    if let Some(path) = csv {
+        let mut text = String::from("frame,setting,center_shift,center_shift_rel,rot_change_deg\n");
+        for c in &changes {
+            text += &format!(
+                "{},\"{}\",{},{},{}\n",
+                c.frame,
+                c.setting,
+                waymark::experiments::num(c.center_shift.norm()),
+                waymark::experiments::num(c.center_shift_rel),
+                waymark::experiments::num(c.rot_change_deg)
+            );
+        }
+        problem_io::write_atomic(path, text.as_bytes())?;
+        eprintln!("wrote {}", path.display());
+    }
+    if let Some(path) = out {
+        let names: Vec<String> =
+            std::iter::once(variant.name().to_string()).chain(run.runs.iter().map(|(s, _, _)| s.entity())).collect();
+        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+        let mut rec = waymark::recorder::Recorder::create(path, &seq, &refs)?;
+        for f in 0..seq.n_frames {
+            let mut entries: Vec<(&str, &waymark::sequence::Sequence, &waymark::pipeline::FrameResult)> = Vec::new();
+            if let Some(r) = run.base.get(f) {
+                entries.push((refs[0], &seq, r));
+            }
+            for (k, (_, s, rs)) in run.runs.iter().enumerate() {
+                if let Some(r) = rs.get(f) {
+                    entries.push((refs[k + 1], s, r));
+                }
+            }
+            let image = seq.frames.get(f).map(|p| waymark::recorder::encoded_image(p)).transpose()?;
+            rec.log_frame_as(f, &entries, image.as_deref())?;
+        }
+        rec.finish()?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
 }
 
 /// `waymark run`: read, solve, log, write; prints the per-variant summary

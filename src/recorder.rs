@@ -184,10 +184,26 @@ impl Recorder {
         results: &[FrameResult],
         image: Option<&[u8]>,
     ) -> Result<(), String> {
+        let names: Vec<&str> = results.iter().map(|r| r.variant.name()).collect();
+        let entries: Vec<(&str, &Sequence, &FrameResult)> =
+            names.iter().zip(results).map(|(n, r)| (*n, seq, r)).collect();
+        self.log_frame_as(frame, &entries, image)
+    }
+
+    /// One frame of runs named as the recording was created (`names` of
+    /// [`Recorder::create`], in order), each with the sequence it was solved
+    /// on (e.g. with changed intrinsics, `waymark sensitivity`).
+    pub fn log_frame_as(
+        &mut self,
+        frame: usize,
+        entries: &[(&str, &Sequence, &FrameResult)],
+        image: Option<&[u8]>,
+    ) -> Result<(), String> {
+        let Some(&(_, seq, _)) = entries.first() else { return Ok(()) };
         let rec = &self.rec;
         rec.set_time_sequence("frame", frame as i64);
-        let k = seq.camera_for(frame);
         let truth = seq.ground_truth.get(&frame);
+        let k = seq.camera_for(frame);
         if let Some(gt) = truth {
             rec.log("world/ground_truth/camera", &camera_transform(gt)).map_err(err)?;
             rec.log("world/ground_truth/camera", &pinhole(&k).with_image_plane_distance(0.5)).map_err(err)?;
@@ -200,8 +216,8 @@ impl Recorder {
             )
             .map_err(err)?;
         }
-        for (vi, r) in results.iter().enumerate() {
-            let v = r.variant.name();
+        for (vi, &(v, seq, r)) in entries.iter().enumerate() {
+            let k = seq.camera_for(frame);
             let cam = format!("world/{v}/camera");
             rec.log(cam.as_str(), &pinhole(&k)).map_err(err)?;
             if let Some(bytes) = image {

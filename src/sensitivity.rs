@@ -259,6 +259,44 @@ pub fn pair_depths(
     out
 }
 
+/// A sequence solved unchanged and under each setting, with one variant.
+pub struct SensitivityRun {
+    pub base: Vec<FrameResult>,
+    /// Per setting: the sequence as solved (changed intrinsics) and its results.
+    pub runs: Vec<(Setting, Sequence, Vec<FrameResult>)>,
+}
+
+impl SensitivityRun {
+    /// Every setting's frame-by-frame changes, in setting order.
+    pub fn changes(&self) -> Vec<FrameChange> {
+        self.runs.iter().flat_map(|(s, _, r)| compare(&self.base, r, *s)).collect()
+    }
+}
+
+/// Solves `seq` with `opts` (its first variant only) unchanged and under
+/// every setting; `progress` is called after each run.
+pub fn run(
+    seq: &Sequence,
+    opts: &crate::pipeline::RunOptions,
+    settings: &[Setting],
+    progress: &mut dyn FnMut(),
+) -> SensitivityRun {
+    let one = crate::pipeline::RunOptions { variants: opts.variants.iter().take(1).copied().collect(), ..opts.clone() };
+    let solve = |s: &Sequence| crate::pipeline::run(s, &one, &mut |_, _| {}).pop().unwrap_or_default();
+    let base = solve(seq);
+    progress();
+    let runs = settings
+        .iter()
+        .map(|st| {
+            let s = perturbed(seq, st);
+            let r = solve(&s);
+            progress();
+            (*st, s, r)
+        })
+        .collect();
+    SensitivityRun { base, runs }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

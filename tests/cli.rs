@@ -14,17 +14,85 @@ fn experiment_writes_its_csv_with_the_documented_header() {
         ("covariance", "kind,points,img_sigma_px,model_sigma,t_x,t_y,t_z,rot_x_deg,rot_y_deg,rot_z_deg", 13),
         ("ls-lines", "algorithm,lines,noise_theta_deg,noise_rho_px,rot_x_deg,rot_y_deg,rot_z_deg,t_x,t_y,t_z", 29),
         ("fragmentation", "algorithm,prior,lines,along_pct,perp_px,rot_x_deg,rot_y_deg,rot_z_deg,t_x,t_y,t_z", 25),
+        ("box", "noise_mm,rms_input_mm,rms_refined_mm,rms_new_mm", 9),
+        ("box-sequence", "frame,rms_new_mm,rms_refined_mm", 5),
+        ("consistency", "quantity,dof,trials,mean_nees,inside_3sigma", 3),
+        ("center-offset", "offset_x,offset_y,predicted_pct,computed_pct", 6),
+        ("focal", "focal_scale,t_x,t_y,t_z,angle_deg,axis_x,axis_y,axis_z,mean_depth", 6),
     ];
     for (name, header, lines) in cases {
         let csv = dir.path().join(format!("{name}.csv"));
         let out = waymark(&["experiment", name, "--trials", "20", "--csv", csv.to_str().unwrap()]);
         assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
-        assert!(String::from_utf8_lossy(&out.stdout).contains("thesis"), "{name} prints the thesis beside ours");
+        // (the consistency check has no table in the thesis to print)
+        if name != "consistency" {
+            assert!(String::from_utf8_lossy(&out.stdout).contains("thesis"), "{name} prints the thesis beside ours");
+        }
         let text = std::fs::read_to_string(&csv).unwrap();
         assert_eq!(text.lines().next(), Some(header));
         assert_eq!(text.lines().count(), lines, "{name}");
         assert!(!text.to_lowercase().contains("nan"));
     }
+    // center-offset's second table goes beside the first, "-noise" before the extension
+    let noise = std::fs::read_to_string(dir.path().join("center-offset-noise.csv")).unwrap();
+    assert_eq!(noise.lines().next(), Some("noise_px,noise_only_pct,with_offset_pct"));
+    assert_eq!(noise.lines().count(), 11);
+}
+
+/// `waymark sensitivity` on the shipped hallway (24 degree field of view):
+/// a 20,20 px principal point error turns every camera by about its first-
+/// order rotation atan(28.3 px / f) (within 10 %) and moves it by under
+/// 0.5 % of its distance to the landmarks (section 5.2); a focal length 7.2 %
+/// short moves the camera by about 7.2 % of that distance (within 25 %),
+/// mostly along its axis (section 5.4).
+#[test]
+fn sensitivity_on_the_hallway_follows_chapter_5() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("s.csv");
+    let rrd = dir.path().join("s.rrd");
+    let seq = concat!(env!("CARGO_MANIFEST_DIR"), "/sequences/hallway");
+    let out = waymark(&[
+        "sensitivity",
+        seq,
+        "--center-offsets",
+        "20,20",
+        "--focal-scales",
+        "0.928",
+        "--pair",
+        "0,9",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--out",
+        rrd.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("pair 0,9") && stdout.contains("predicted (eq. 5.29)"), "{stdout}");
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().next(), Some("frame,setting,center_shift,center_shift_rel,rot_change_deg"));
+    let seqr = waymark::sequence::read_sequence(std::path::Path::new(seq)).unwrap();
+    let first_order = (20f64.hypot(20.0) / seqr.camera.focal()).atan().to_degrees();
+    let (mut center, mut focal) = (0, 0);
+    for line in text.lines().skip(1) {
+        // frame,"setting",shift,rel,rot
+        let (frame_setting, rest) = line.rsplit_once("\",").expect("quoted setting");
+        let v: Vec<f64> = rest.split(',').map(|x| x.parse().unwrap()).collect();
+        if frame_setting.ends_with("cx+20,cy+20") {
+            center += 1;
+            assert!(v[1] < 0.005, "{line}");
+            assert!((v[2] - first_order).abs() < 0.1 * first_order, "{line}: first order {first_order}");
+        } else {
+            assert!(frame_setting.ends_with("f*0.928"), "{line}");
+            focal += 1;
+            assert!((v[1] - 0.072).abs() < 0.25 * 0.072, "{line}");
+        }
+    }
+    assert_eq!((center, focal), (10, 10));
+    let bad = waymark(&["sensitivity", seq, "--center-offsets", "20"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("expected 'dx,dy'"));
+    let bad = waymark(&["sensitivity", seq, "--pair", "0,99"]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("frames 0 to 9"));
 }
 
 #[test]

@@ -325,3 +325,28 @@ fn extension_reaches_model_json() {
     ]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("not one of --variants"));
 }
+
+/// Section 5.2's small-field rule stops holding on the Model House (about
+/// 60 degrees across): a 20,20 px principal point error moves the camera by
+/// 0.5-2 % of its distance to the landmarks (the hallway at 24 degrees: 0.1
+/// %), and turns it by 10-30 % less than the first-order atan(28.3 px / f).
+#[test]
+fn model_house_sensitivity_is_past_the_small_field_limit() {
+    use waymark::sensitivity::{run as sensitivity, Setting};
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("house");
+    waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
+    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let opts = RunOptions { variants: vec![Variant::RAndT], features: Features::Points, ..RunOptions::default() };
+    let run = sensitivity(&seq, &opts, &[Setting::Center { dx: 20.0, dy: 20.0 }], &mut || {});
+    let ch = run.changes();
+    assert_eq!(ch.len(), 10);
+    let f = seq.camera_for(0).focal();
+    let first_order = (20f64.hypot(20.0) / f).atan().to_degrees();
+    for c in &ch {
+        assert!(c.center_shift_rel > 0.004 && c.center_shift_rel < 0.03, "{c:?}");
+        let less = 1.0 - c.rot_change_deg / first_order;
+        assert!(less > 0.05 && less < 0.35, "frame {}: {} deg against {first_order}", c.frame, c.rot_change_deg);
+    }
+}
