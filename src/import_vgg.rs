@@ -101,8 +101,19 @@ pub fn decompose(p: &Matrix3x4<f64>, width: f64, height: f64) -> Result<(Intrins
 
 /// Converts the dataset at `dir` into a sequence at `out`; returns a one-line report.
 pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<String, String> {
-    if !(0.0..=1.0).contains(&model_fraction) {
-        return Err("--model-fraction is between 0 and 1".into());
+    import_with(dir, out, model_fraction, model_fraction, seed)
+}
+
+/// As [`import`], with the points' and the lines' model fractions apart.
+pub fn import_with(
+    dir: &Path,
+    out: &Path,
+    model_fraction: f64,
+    line_fraction: f64,
+    seed: u64,
+) -> Result<String, String> {
+    if !(0.0..=1.0).contains(&model_fraction) || !(0.0..=1.0).contains(&line_fraction) {
+        return Err("--model-fraction and --line-fraction are between 0 and 1".into());
     }
     let find = |sub: &str, suffix: &str| -> Result<Vec<PathBuf>, String> {
         let d = dir.join(sub);
@@ -151,18 +162,18 @@ pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<
     let nv_l = matches(&dir.join("correspondences").join(find_name(dir, "correspondences", ".nview-lines")?))?;
 
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let pick = |n: usize, rng: &mut rand::rngs::StdRng| -> Vec<bool> {
+    let pick = |n: usize, fraction: f64, rng: &mut rand::rngs::StdRng| -> Vec<bool> {
         let mut idx: Vec<usize> = (0..n).collect();
         idx.shuffle(rng);
-        let keep = (model_fraction * n as f64).round() as usize;
+        let keep = (fraction * n as f64).round() as usize;
         let mut v = vec![false; n];
         for &i in &idx[..keep] {
             v[i] = true;
         }
         v
     };
-    let in_model_p = pick(pts3.len(), &mut rng);
-    let in_model_l = pick(lines3.len(), &mut rng);
+    let in_model_p = pick(pts3.len(), model_fraction, &mut rng);
+    let in_model_l = pick(lines3.len(), line_fraction, &mut rng);
     let mut model = Model::default();
     let mut gt_points = BTreeMap::new();
     for (i, p) in pts3.iter().enumerate() {

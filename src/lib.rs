@@ -28,6 +28,7 @@
 pub mod estimators;
 pub mod experiments;
 pub mod extension;
+pub mod frontend;
 pub mod geometry;
 pub mod import_vgg;
 pub mod model;

@@ -50,9 +50,10 @@ enum Command {
     Run {
         /// The sequence folder (format 1, see the README).
         seq: PathBuf,
-        /// Comma-separated estimators.
-        #[arg(long, value_delimiter = ',', default_value = "r_and_t,r_and_t_mod")]
-        variants: Vec<Variant>,
+        /// Comma-separated estimators (default r_and_t,r_and_t_mod; with the
+        /// image front end med_r_and_t_mod,msac_mod).
+        #[arg(long, value_delimiter = ',')]
+        variants: Option<Vec<Variant>>,
         /// Which correspondences to use: points, lines or both.
         #[arg(long, default_value = "both")]
         features: Features,
@@ -79,6 +80,21 @@ enum Command {
         /// The variant whose poses extension uses (default: the first of --variants).
         #[arg(long)]
         extend_with: Option<Variant>,
+        /// The image front end (corners, tracks, segments, model-guided
+        /// matching): auto runs it when the sequence has frames but no
+        /// observations.csv.
+        #[arg(long, default_value = "auto")]
+        frontend: FrontendMode,
+    },
+    /// Run the image front end alone and write what it found as observations.csv.
+    Features {
+        seq: PathBuf,
+        /// The observations file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// A Rerun recording of the detections, tracks and matches.
+        #[arg(long)]
+        rrd: Option<PathBuf>,
     },
     /// Re-solve a sequence with the principal point moved and with the focal
     /// length scaled (thesis ch. 5); print the change in each frame's camera
@@ -139,9 +155,19 @@ enum Command {
         /// Fraction of the 3D points and lines that form the model; the rest are tracks.
         #[arg(long, default_value_t = 1.0)]
         model_fraction: f64,
+        /// Fraction of the lines that form the model (default: --model-fraction).
+        #[arg(long)]
+        line_fraction: Option<f64>,
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum FrontendMode {
+    Auto,
+    On,
+    Off,
 }
 
 /// `println!` that is quiet when stdout has gone away (`waymark ... | head`).
@@ -299,9 +325,10 @@ fn run(cli: Cli) -> Result<(), String> {
             robust,
             extend,
             extend_with,
+            frontend,
         } => {
             let opts = RunOptions {
-                variants,
+                variants: variants.clone().unwrap_or_default(),
                 features,
                 motion,
                 prior_sigma_deg,
@@ -309,18 +336,57 @@ fn run(cli: Cli) -> Result<(), String> {
                 robust: robust.options(),
                 ..RunOptions::default()
             };
-            let extend = match extend {
-                Some(mode) => {
-                    let v = extend_with.unwrap_or(opts.variants[0]);
-                    if !opts.variants.contains(&v) {
-                        return Err(format!("--extend-with {v} is not one of --variants"));
-                    }
-                    Some((mode, v))
-                }
-                None if extend_with.is_some() => return Err("--extend-with needs --extend".into()),
+            if extend.is_none() && extend_with.is_some() {
+                return Err("--extend-with needs --extend".into());
+            }
+            let given = RunChoices { variants_given: variants.is_some(), extend, extend_with, frontend };
+            run_sequence(&seq, &opts, out.as_deref(), results.as_deref(), given)
+        }
+        Command::Features { seq, out, rrd } => {
+            let seq = waymark::sequence::read_sequence(&seq).map_err(|e| e.to_string())?;
+            if seq.frames.is_empty() {
+                return Err(format!("{}: the sequence has no frames for the front end", seq.root.display()));
+            }
+            let mut rec = match &rrd {
+                Some(p) => Some(waymark::recorder::Recorder::create_with(p, &seq, &[], true)?),
                 None => None,
             };
-            run_sequence(&seq, &opts, out.as_deref(), results.as_deref(), extend)
+            let (reps, log_err) = run_frontend(&seq, rec.as_mut());
+            if let Some(e) = log_err {
+                return Err(e);
+            }
+            let obs: Vec<_> = reps.iter().flat_map(|r| r.observations.clone()).collect();
+            problem_io::write_atomic(&out, waymark::sequence::write::observations_csv(&obs).as_bytes())?;
+            if let Some(r) = rec {
+                r.finish()?;
+            }
+            out!(
+                "{:>6} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>9}  status",
+                "frame",
+                "corners",
+                "tracks",
+                "segments",
+                "points",
+                "lines",
+                "rejected",
+                "ms"
+            );
+            for r in &reps {
+                out!(
+                    "{:>6} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>9.1}  {}",
+                    r.frame,
+                    r.corners.len(),
+                    r.live_tracks,
+                    r.segments.len(),
+                    r.matched.len(),
+                    r.matched_lines.len(),
+                    r.rejected,
+                    r.time_ms,
+                    r.failure.as_deref().map(|w| format!("failed: {w}")).unwrap_or("ok".into())
+                );
+            }
+            eprintln!("wrote {} ({} observations)", out.display(), obs.len());
+            Ok(())
         }
         Command::Synth { scene, out, frames, seed, pixel_sigma, along_line_pct, outliers, model_noise } => {
             let opts =
@@ -341,11 +407,12 @@ fn run(cli: Cli) -> Result<(), String> {
             );
             Ok(())
         }
-        Command::Import { format, dir, out, model_fraction, seed } => {
+        Command::Import { format, dir, out, model_fraction, line_fraction, seed } => {
             if format != "vgg" {
                 return Err(format!("unknown import format '{format}' (expected: vgg)"));
             }
-            let report = waymark::import_vgg::import(&dir, &out, model_fraction, seed)?;
+            let lf = line_fraction.unwrap_or(model_fraction);
+            let report = waymark::import_vgg::import_with(&dir, &out, model_fraction, lf, seed)?;
             eprintln!("{report}");
             Ok(())
         }
@@ -520,6 +587,43 @@ fn sensitivity(
     Ok(())
 }
 
+/// What `waymark run` was told beyond the run options.
+struct RunChoices {
+    variants_given: bool,
+    extend: Option<waymark::extension::ExtendMode>,
+    extend_with: Option<Variant>,
+    frontend: FrontendMode,
+}
+
+/// Runs the image front end with a progress bar, failures on stderr, and
+/// each frame into the recording when there is one.
+fn run_frontend(
+    seq: &waymark::sequence::Sequence,
+    mut rec: Option<&mut waymark::recorder::Recorder>,
+) -> (Vec<waymark::frontend::FrameReport>, Option<String>) {
+    let bar = indicatif::ProgressBar::new(seq.n_frames as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames (front end) {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let mut log_err = None;
+    let fo = waymark::frontend::FrontendOptions::default();
+    let reps = waymark::frontend::run(seq, &fo, &mut |r| {
+        if let Some(why) = &r.failure {
+            bar.suspend(|| eprintln!("frame {}, front end: failed: {why}", r.frame));
+        }
+        if let Some(rec) = rec.as_deref_mut() {
+            let image = seq.frames.get(r.frame).map(|p| waymark::recorder::encoded_image(p)).transpose();
+            if let Err(e) = image.and_then(|img| rec.log_frontend(&seq.camera_for(r.frame), r, img.as_deref())) {
+                log_err.get_or_insert(e);
+            }
+        }
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    (reps, log_err)
+}
+
 /// `waymark run`: read, solve, log, write; prints the per-variant summary
 /// and how the time split between the stages.
 fn run_sequence(
@@ -527,17 +631,56 @@ fn run_sequence(
     opts: &RunOptions,
     out: Option<&std::path::Path>,
     results: Option<&std::path::Path>,
-    extend: Option<(waymark::extension::ExtendMode, Variant)>,
+    given: RunChoices,
 ) -> Result<(), String> {
-    opts.check()?;
     let t_read = Instant::now();
     let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
     let read_ms = t_read.elapsed().as_secs_f64() * 1e3;
-    let names: Vec<&str> = opts.variants.iter().map(|v| v.name()).collect();
-    let mut recorder = match out {
-        Some(p) => Some(waymark::recorder::Recorder::create(p, &seq, &names)?),
+    let use_fe = match given.frontend {
+        FrontendMode::On => true,
+        FrontendMode::Off => false,
+        FrontendMode::Auto => !seq.frames.is_empty() && seq.observations.is_empty(),
+    };
+    if use_fe && seq.frames.is_empty() {
+        return Err(format!("{}: --frontend on needs frames (the sequence has none)", seq_dir.display()));
+    }
+    let mut opts = opts.clone();
+    if !given.variants_given {
+        opts.variants =
+            if use_fe { vec![Variant::MedRAndTMod, Variant::MsacMod] } else { vec![Variant::RAndT, Variant::RAndTMod] };
+    }
+    opts.check()?;
+    let extend = match given.extend {
+        Some(mode) => {
+            let v = given.extend_with.unwrap_or(opts.variants[0]);
+            if !opts.variants.contains(&v) {
+                return Err(format!("--extend-with {v} is not one of --variants"));
+            }
+            Some((mode, v))
+        }
         None => None,
     };
+    let opts = &opts;
+    let names: Vec<&str> = opts.variants.iter().map(|v| v.name()).collect();
+    let mut recorder = match out {
+        Some(p) => Some(waymark::recorder::Recorder::create_with(p, &seq, &names, use_fe)?),
+        None => None,
+    };
+    // the image front end: its observations replace (or, with --frontend
+    // on, extend) the sequence's
+    let t_fe = Instant::now();
+    let (seq, fe_reports) = if use_fe {
+        let (reps, log_err) = run_frontend(&seq, recorder.as_mut());
+        if let Some(e) = log_err {
+            return Err(e);
+        }
+        let mut s = seq.clone();
+        s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
+        (s, Some(reps))
+    } else {
+        (seq, None)
+    };
+    let fe_ms = t_fe.elapsed().as_secs_f64() * 1e3;
     let bar = indicatif::ProgressBar::new(seq.n_frames as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {msg}")
@@ -637,6 +780,24 @@ fn run_sequence(
     if let Some(line) = ext_line {
         out!("{line}");
     }
-    out!("time: reading {read_ms:.1} ms, solving {solve_ms:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms");
+    if let Some(reps) = &fe_reports {
+        let ok = reps.iter().filter(|r| r.failure.is_none()).count();
+        let n = reps.len().max(1) as f64;
+        out!(
+            "front end: {ok}/{} frames matched; per frame {:.1} corners detected, {:.1} live tracks, {:.1} segments, {:.1} point and {:.1} line matches, {:.1} rejected; {:.1} ms",
+            reps.len(),
+            reps.iter().map(|r| r.corners.len()).sum::<usize>() as f64 / n,
+            reps.iter().map(|r| r.live_tracks).sum::<usize>() as f64 / n,
+            reps.iter().map(|r| r.segments.len()).sum::<usize>() as f64 / n,
+            reps.iter().map(|r| r.matched.len()).sum::<usize>() as f64 / n,
+            reps.iter().map(|r| r.matched_lines.len()).sum::<usize>() as f64 / n,
+            reps.iter().map(|r| r.rejected).sum::<usize>() as f64 / n,
+            reps.iter().map(|r| r.time_ms).sum::<f64>() / n
+        );
+    }
+    let fe = if fe_reports.is_some() { format!("front end {fe_ms:.1} ms, ") } else { String::new() };
+    out!(
+        "time: reading {read_ms:.1} ms, {fe}solving {solve_ms:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms"
+    );
     Ok(())
 }

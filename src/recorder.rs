@@ -7,7 +7,12 @@
 //!   through that variant's pose), `residuals` (observation to prediction);
 //! - `world/<variant>/center_ellipsoid` (3 sigma), `world/<variant>/trajectory`;
 //! - `world/ground_truth/camera`, `world/ground_truth/trajectory`;
-//! - `metrics/<variant>/...`: per-frame scalars; `log`: warnings.
+//! - `world/frontend/camera` (with the image front end): the front end's
+//!   pose and image, `corners`, `segments`, `tracks` (recent paths),
+//!   `matched` and `matched_lines` (labelled landmark <- feature), `unmatched`
+//!   (model points in view left unmatched, at their projections);
+//! - `metrics/<variant>/...`, `metrics/frontend/...`: per-frame scalars;
+//!   `log`: warnings.
 
 use crate::geometry::{Intrinsics, Mat3, Pose, Vec2, Vec3};
 use crate::model::{Model, Status};
@@ -32,7 +37,15 @@ pub mod class {
     pub const NEW: u16 = 12;
     pub const GROUND_TRUTH: u16 = 20;
     pub const ELLIPSOID: u16 = 21;
+    pub const CORNER: u16 = 30;
+    pub const SEGMENT: u16 = 31;
+    pub const TRACK: u16 = 32;
+    pub const MATCHED: u16 = 33;
+    pub const UNMATCHED: u16 = 34;
 }
+
+/// The front end's scalars under `metrics/frontend/`.
+pub const FRONTEND_METRICS: [&str; 6] = ["detections", "live_tracks", "segments", "matches", "rejected", "time_ms"];
 
 /// The per-variant scalars under `metrics/<variant>/`, each given its own plot.
 pub const METRICS: [&str; 8] =
@@ -106,6 +119,11 @@ impl Recorder {
     /// Opens the recording file and logs what does not change: the annotation
     /// context, the layout (blueprint) and the input model.
     pub fn create(path: &Path, seq: &Sequence, variants: &[&str]) -> Result<Recorder, String> {
+        Self::create_with(path, seq, variants, false)
+    }
+
+    /// As [`Recorder::create`], with the image front end's view and plots when `frontend`.
+    pub fn create_with(path: &Path, seq: &Sequence, variants: &[&str], frontend: bool) -> Result<Recorder, String> {
         let rec = rerun::RecordingStreamBuilder::new("waymark").save(path).map_err(err)?;
         let ctx = rerun::AnnotationContext::new([
             (class::INLIER, "inlier", Rgba32::from_rgb(60, 220, 90)),
@@ -119,12 +137,20 @@ impl Recorder {
             (class::NEW, "new", Rgba32::from_rgb(60, 220, 90)),
             (class::GROUND_TRUTH, "ground truth", Rgba32::from_rgb(255, 220, 0)),
             (class::ELLIPSOID, "center 3 sigma", Rgba32::from_rgb(255, 120, 200)),
+            (class::CORNER, "corner", Rgba32::from_rgb(255, 230, 80)),
+            (class::SEGMENT, "segment", Rgba32::from_rgb(80, 160, 255)),
+            (class::TRACK, "track", Rgba32::from_rgb(200, 200, 120)),
+            (class::MATCHED, "matched", Rgba32::from_rgb(60, 230, 90)),
+            (class::UNMATCHED, "unmatched", Rgba32::from_rgb(255, 60, 60)),
         ]);
         rec.log_static("/", &ctx).map_err(err)?;
         // World z up for the scenes that have it: the viewer's default up is
         // fine for the rest, so the view coordinates are left to the viewer.
-        let cams: Vec<rerun::blueprint::ContainerLike> =
+        let mut cams: Vec<rerun::blueprint::ContainerLike> =
             variants.iter().map(|v| Spatial2DView::new(*v).with_origin(format!("world/{v}/camera")).into()).collect();
+        if frontend {
+            cams.insert(0, Spatial2DView::new("front end").with_origin("world/frontend/camera").into());
+        }
         // one plot per quantity, the variants side by side in it
         let plots: Vec<rerun::blueprint::ContainerLike> = METRICS
             .iter()
@@ -133,6 +159,11 @@ impl Recorder {
                 TimeSeriesView::new(*m).with_origin("metrics").with_contents(contents).into()
             })
             .collect();
+        let mut plots = plots;
+        if frontend {
+            let contents: Vec<String> = FRONTEND_METRICS.iter().map(|m| format!("+ /metrics/frontend/{m}")).collect();
+            plots.push(TimeSeriesView::new("front end").with_origin("metrics").with_contents(contents).into());
+        }
         let blueprint = Blueprint::new(Horizontal::new([
             Vertical::new(cams).into(),
             Vertical::new([
@@ -410,6 +441,98 @@ impl Recorder {
                     .with_draw_order(25.0),
             )
             .map_err(err)?;
+        Ok(())
+    }
+
+    /// The image front end's frame: its image, detections, tracks and
+    /// matches in `world/frontend/camera`, and its scalars.
+    pub fn log_frontend(
+        &mut self,
+        k: &Intrinsics,
+        rep: &crate::frontend::FrameReport,
+        image: Option<&[u8]>,
+    ) -> Result<(), String> {
+        let rec = &self.rec;
+        rec.set_time_sequence("frame", rep.frame as i64);
+        let cam = "world/frontend/camera";
+        rec.log(cam, &pinhole(k)).map_err(err)?;
+        if let Some(e) = &rep.pose {
+            rec.log(cam, &camera_transform(&e.pose)).map_err(err)?;
+        }
+        if let Some(bytes) = image {
+            rec.log(format!("{cam}/image"), &rerun::EncodedImage::from_file_contents(bytes.to_vec())).map_err(err)?;
+        }
+        let pts = |v: &[Vec2]| v.iter().map(v2).collect::<Vec<_>>();
+        rec.log(
+            format!("{cam}/corners"),
+            &rerun::Points2D::new(pts(&rep.corners))
+                .with_class_ids([class::CORNER])
+                .with_radii([rerun::Radius::new_ui_points(2.0)]),
+        )
+        .map_err(err)?;
+        let segs: Vec<Vec<[f32; 2]>> = rep.segments.iter().map(|s| vec![v2(&s.segment.a), v2(&s.segment.b)]).collect();
+        let seg_labels: Vec<String> = rep.segments.iter().map(|s| s.id.clone()).collect();
+        rec.log(
+            format!("{cam}/segments"),
+            &rerun::LineStrips2D::new(segs)
+                .with_class_ids([class::SEGMENT])
+                .with_labels(seg_labels)
+                .with_show_labels(false),
+        )
+        .map_err(err)?;
+        let paths: Vec<Vec<[f32; 2]>> = rep.paths.iter().filter(|p| p.1.len() >= 2).map(|p| pts(&p.1)).collect();
+        rec.log(format!("{cam}/tracks"), &rerun::LineStrips2D::new(paths).with_class_ids([class::TRACK]))
+            .map_err(err)?;
+        let (mp, ml): (Vec<[f32; 2]>, Vec<String>) =
+            rep.matched.iter().map(|(lm, feat, uv)| (v2(uv), format!("{lm} <- {feat}"))).unzip();
+        rec.log(
+            format!("{cam}/matched"),
+            &rerun::Points2D::new(mp)
+                .with_class_ids([class::MATCHED])
+                .with_labels(ml)
+                .with_show_labels(false)
+                .with_radii([rerun::Radius::new_ui_points(4.0)]),
+        )
+        .map_err(err)?;
+        let lines: Vec<Vec<[f32; 2]>> = rep.matched_lines.iter().map(|(_, s)| vec![v2(&s.a), v2(&s.b)]).collect();
+        let labels: Vec<String> = rep.matched_lines.iter().map(|(lm, _)| lm.clone()).collect();
+        rec.log(
+            format!("{cam}/matched_lines"),
+            &rerun::LineStrips2D::new(lines)
+                .with_class_ids([class::MATCHED])
+                .with_labels(labels)
+                .with_show_labels(false),
+        )
+        .map_err(err)?;
+        let (up, ul): (Vec<[f32; 2]>, Vec<String>) = rep.unmatched.iter().map(|(id, uv)| (v2(uv), id.clone())).unzip();
+        rec.log(
+            format!("{cam}/unmatched"),
+            &rerun::Points2D::new(up)
+                .with_class_ids([class::UNMATCHED])
+                .with_labels(ul)
+                .with_show_labels(false)
+                .with_radii([rerun::Radius::new_ui_points(4.0)]),
+        )
+        .map_err(err)?;
+        let scal = [
+            ("detections", rep.corners.len() as f64),
+            ("live_tracks", rep.live_tracks as f64),
+            ("segments", rep.segments.len() as f64),
+            ("matches", rep.n_matches() as f64),
+            ("rejected", rep.rejected as f64),
+            ("time_ms", rep.time_ms),
+        ];
+        for (name, val) in scal {
+            rec.log(format!("metrics/frontend/{name}"), &rerun::Scalars::single(val)).map_err(err)?;
+        }
+        if let Some(why) = &rep.failure {
+            rec.log(
+                "log",
+                &rerun::TextLog::new(format!("frame {}, front end: failed: {why}", rep.frame))
+                    .with_level(rerun::TextLogLevel::WARN),
+            )
+            .map_err(err)?;
+        }
         Ok(())
     }
 

@@ -77,6 +77,27 @@ pub struct Scene {
     pub poses: Vec<Pose>,
     /// Outward normals of box faces a point or line lies on (empty: always visible).
     pub normals: BTreeMap<String, Vec<Vec3>>,
+    /// Textured surfaces: the texture is fixed to the scene, so that it
+    /// moves with it from frame to frame as real texture does.
+    pub surfaces: Vec<Surface>,
+}
+
+/// A textured rectangle of the scene: `origin + a u + b v` for a in
+/// [a0, a1], b in [b0, b1] (u, v orthonormal), with value noise of this
+/// cell size (scene units).
+#[derive(Clone, Debug)]
+pub struct Surface {
+    pub origin: Vec3,
+    pub u: Vec3,
+    pub v: Vec3,
+    pub extent: [f64; 4],
+    pub cell: f64,
+}
+
+impl Surface {
+    fn new(origin: [f64; 3], u: [f64; 3], v: [f64; 3], extent: [f64; 4], cell: f64) -> Self {
+        Surface { origin: Vec3::from(origin), u: Vec3::from(u), v: Vec3::from(v), extent, cell }
+    }
 }
 
 pub const SCENES: [&str; 3] = ["hallway", "outdoor", "box"];
@@ -152,6 +173,14 @@ fn hallway(frames: usize, seed: u64) -> Scene {
         tracks,
         poses,
         normals: BTreeMap::new(),
+        surfaces: vec![
+            // floor, ceiling, side walls and the far wall, 1.5 ft texture cells
+            Surface::new([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-4.0, 4.0, -5.0, 40.0], 1.5),
+            Surface::new([0.0, 0.0, 10.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-4.0, 4.0, -5.0, 40.0], 1.5),
+            Surface::new([-4.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-5.0, 40.0, 0.0, 10.0], 1.5),
+            Surface::new([4.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-5.0, 40.0, 0.0, 10.0], 1.5),
+            Surface::new([0.0, 40.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [-4.0, 4.0, 0.0, 10.0], 1.5),
+        ],
     }
 }
 
@@ -199,6 +228,11 @@ fn outdoor(frames: usize, seed: u64) -> Scene {
         tracks,
         poses,
         normals: BTreeMap::new(),
+        surfaces: vec![
+            // the ground and a far backdrop, 8 ft cells
+            Surface::new([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-300.0, 300.0, -20.0, 500.0], 8.0),
+            Surface::new([0.0, 500.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [-600.0, 600.0, 0.0, 300.0], 8.0),
+        ],
     }
 }
 
@@ -281,7 +315,16 @@ fn box_scene(frames: usize, seed: u64) -> Scene {
     }
     let poses = box_path(frames, 3.6);
     let camera = box_camera();
-    Scene { name: "box", units: "mm", camera, points, lines, tracks, poses, normals }
+    // the box's faces and the turntable, 25 mm cells
+    let surfaces = vec![
+        Surface::new([0.0, 0.0, h], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-hx, hx, -hy, hy], 25.0),
+        Surface::new([0.0, -hy, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [-hx, hx, 0.0, h], 25.0),
+        Surface::new([0.0, hy, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [-hx, hx, 0.0, h], 25.0),
+        Surface::new([-hx, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-hy, hy, 0.0, h], 25.0),
+        Surface::new([hx, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-hy, hy, 0.0, h], 25.0),
+        Surface::new([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-400.0, 400.0, -400.0, 400.0], 25.0),
+    ];
+    Scene { name: "box", units: "mm", camera, points, lines, tracks, poses, normals, surfaces }
 }
 
 /// Section 4.4.1's camera: 256 x 242 pixels, a field of view of 23 degrees.
@@ -493,7 +536,8 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
             }
         }
         observations.extend(frame_obs.into_iter().map(|(o, _)| o));
-        images.push(render(&k, &drawn_segs, &drawn_pts, opts.seed.wrapping_add(f as u64)));
+        let texture = Texture { surfaces: &scene.surfaces, pose, seed: opts.seed };
+        images.push(render(&k, &drawn_segs, &drawn_pts, &texture, opts.seed.wrapping_add(f as u64)));
     }
     let sequence = Sequence {
         root: std::path::PathBuf::new(),
@@ -513,30 +557,79 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
     Synthetic { sequence, images, outliers }
 }
 
-/// A grey frame: a smooth random texture, the visible lines dark and
-/// anti-aliased (coverage from the distance to the segment), the points as
-/// small bright discs.
-pub fn render(k: &Intrinsics, segs: &[Segment], pts: &[Vec2], seed: u64) -> GrayImage {
+/// The scene's texture as one frame sees it.
+pub struct Texture<'a> {
+    pub surfaces: &'a [Surface],
+    pub pose: &'a Pose,
+    pub seed: u64,
+}
+
+/// Value noise in [-1, 1] on an integer lattice hashed from (i, j, salt).
+fn lattice(i: i64, j: i64, salt: u64) -> f32 {
+    let mut h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+        ^ salt.wrapping_mul(0x1656_67B1_9E37_79F9);
+    h ^= h >> 31;
+    h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    h ^= h >> 29;
+    ((h >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) as f32
+}
+
+fn value_noise(x: f64, y: f64, salt: u64) -> f32 {
+    let (ix, iy) = (x.floor(), y.floor());
+    let (tx, ty) = ((x - ix) as f32, (y - iy) as f32);
+    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+    let (i, j) = (ix as i64, iy as i64);
+    let a = lattice(i, j, salt) * (1.0 - sx) + lattice(i + 1, j, salt) * sx;
+    let b = lattice(i, j + 1, salt) * (1.0 - sx) + lattice(i + 1, j + 1, salt) * sx;
+    a * (1.0 - sy) + b * sy
+}
+
+impl Texture<'_> {
+    /// The texture's offset from mid-grey where the pixel's ray first meets a surface.
+    fn at(&self, k: &Intrinsics, x: f64, y: f64) -> f32 {
+        let c = self.pose.center();
+        let d = self.pose.rotation.inverse() * k.ray(&Vec2::new(x, y));
+        let mut best: Option<(f64, usize, f64, f64)> = None;
+        for (si, s) in self.surfaces.iter().enumerate() {
+            let n = s.u.cross(&s.v);
+            let den = n.dot(&d);
+            if den.abs() < 1e-12 {
+                continue;
+            }
+            let t = n.dot(&(s.origin - c)) / den;
+            if t <= 0.0 || best.is_some_and(|b| t >= b.0) {
+                continue;
+            }
+            let hit = c + d * t - s.origin;
+            let (a, b) = (hit.dot(&s.u), hit.dot(&s.v));
+            if a < s.extent[0] || a > s.extent[1] || b < s.extent[2] || b > s.extent[3] {
+                continue;
+            }
+            best = Some((t, si, a / s.cell, b / s.cell));
+        }
+        match best {
+            Some((_, si, a, b)) => {
+                let salt = self.seed.wrapping_mul(31).wrapping_add(si as u64);
+                28.0 * value_noise(a, b, salt) + 12.0 * value_noise(4.0 * a, 4.0 * b, salt ^ 0xabcd)
+            }
+            None => 0.0,
+        }
+    }
+}
+
+/// A grey frame: the scene's surfaces textured with value noise fixed to
+/// them (so it moves with the scene), the visible lines dark and anti-
+/// aliased (coverage from the distance to the segment), the points as
+/// checker markers, and sensor noise of 2 grey levels (`seed`). Pixel
+/// centers are at integer coordinates.
+pub fn render(k: &Intrinsics, segs: &[Segment], pts: &[Vec2], texture: &Texture, seed: u64) -> GrayImage {
     let (w, h) = (k.width as u32, k.height as u32);
     let mut rng = StdRng::seed_from_u64(seed);
-    // value noise: two octaves of bilinearly interpolated random grids
     let mut buf = vec![120.0f32; (w * h) as usize];
-    for (cell, amp) in [(48.0f32, 28.0f32), (12.0, 12.0)] {
-        let gw = (w as f32 / cell) as usize + 2;
-        let gh = (h as f32 / cell) as usize + 2;
-        let grid: Vec<f32> = (0..gw * gh).map(|_| rng.gen_range(-1.0..1.0)).collect();
-        for y in 0..h {
-            for x in 0..w {
-                let (fx, fy) = (x as f32 / cell, y as f32 / cell);
-                let (ix, iy) = (fx as usize, fy as usize);
-                let (tx, ty) = (fx - ix as f32, fy - iy as f32);
-                let g = |i: usize, j: usize| grid[j * gw + i];
-                let v = g(ix, iy) * (1.0 - tx) * (1.0 - ty)
-                    + g(ix + 1, iy) * tx * (1.0 - ty)
-                    + g(ix, iy + 1) * (1.0 - tx) * ty
-                    + g(ix + 1, iy + 1) * tx * ty;
-                buf[(y * w + x) as usize] += amp * v;
-            }
+    for y in 0..h {
+        for x in 0..w {
+            buf[(y * w + x) as usize] += texture.at(k, x as f64, y as f64);
         }
     }
     let mut paint = |cx: f64, cy: f64, r: f64, value: f32, cover: &dyn Fn(f64, f64) -> f64| {
@@ -544,7 +637,8 @@ pub fn render(k: &Intrinsics, segs: &[Segment], pts: &[Vec2], seed: u64) -> Gray
         let (y0, y1) = ((cy - r).floor().max(0.0) as u32, ((cy + r).ceil() as u32).min(h - 1));
         for y in y0..=y1 {
             for x in x0..=x1 {
-                let c = cover(x as f64 + 0.5, y as f64 + 0.5).clamp(0.0, 1.0) as f32;
+                // pixel centers at integer coordinates, as OpenCV (and the front end) take them
+                let c = cover(x as f64, y as f64).clamp(0.0, 1.0) as f32;
                 if c > 0.0 {
                     let p = &mut buf[(y * w + x) as usize];
                     *p = *p * (1.0 - c) + value * c;
@@ -566,9 +660,24 @@ pub fn render(k: &Intrinsics, segs: &[Segment], pts: &[Vec2], seed: u64) -> Gray
             half_width + 0.5 - dist
         });
     }
+    // the points as checker markers (a saddle point, as calibration targets
+    // have): bright and dark quadrants within 3 px, 4 x 4 supersampled
     for p in pts {
         let c = *p;
-        paint(c.x, c.y, 4.0, 235.0, &|x, y| 2.2 + 0.5 - (Vec2::new(x, y) - c).norm());
+        for (value, sign) in [(235.0f32, 1.0f64), (25.0, -1.0)] {
+            paint(c.x, c.y, 4.0, value, &|x, y| {
+                let mut n = 0;
+                for i in 0..4 {
+                    for j in 0..4 {
+                        let (sx, sy) = (x - 0.375 + 0.25 * i as f64 - c.x, y - 0.375 + 0.25 * j as f64 - c.y);
+                        if sx * sx + sy * sy <= 9.0 && sign * sx * sy > 0.0 {
+                            n += 1;
+                        }
+                    }
+                }
+                n as f64 / 16.0
+            });
+        }
     }
     let noise = Normal::new(0.0f32, 2.0).expect("sigma");
     let data: Vec<u8> = buf.iter().map(|v| (v + noise.sample(&mut rng)).round().clamp(0.0, 255.0) as u8).collect();

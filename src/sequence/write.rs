@@ -31,30 +31,7 @@ pub fn write_sequence(seq: &Sequence, dir: &Path, has_frames: bool) -> Result<()
     write_atomic(&dir.join("model.json"), model.as_bytes())?;
 
     if !seq.observations.is_empty() {
-        let with_sigma = seq.observations.iter().any(|o| o.sigma.is_some());
-        let mut s =
-            String::from(if with_sigma { "frame,kind,id,u,v,u2,v2,sigma\n" } else { "frame,kind,id,u,v,u2,v2\n" });
-        for o in &seq.observations {
-            let sig = if with_sigma { format!(",{}", o.sigma.map(g).unwrap_or_default()) } else { String::new() };
-            match &o.measurement {
-                Measurement::Point(p) => {
-                    let _ = writeln!(s, "{},point,{},{},{},,{sig}", o.frame, o.id, g(p.x), g(p.y));
-                }
-                Measurement::Line(l) => {
-                    let _ = writeln!(
-                        s,
-                        "{},line,{},{},{},{},{}{sig}",
-                        o.frame,
-                        o.id,
-                        g(l.a.x),
-                        g(l.a.y),
-                        g(l.b.x),
-                        g(l.b.y)
-                    );
-                }
-            }
-        }
-        write_atomic(&dir.join("observations.csv"), s.as_bytes())?;
+        write_atomic(&dir.join("observations.csv"), observations_csv(&seq.observations).as_bytes())?;
     }
     if !seq.cameras.is_empty() {
         let mut s = String::from("frame,fx,fy,cx,cy,skew\n");
@@ -103,4 +80,23 @@ pub fn write_sequence(seq: &Sequence, dir: &Path, has_frames: bool) -> Result<()
         write_atomic(&dir.join("ground_truth_points.csv"), s.as_bytes())?;
     }
     Ok(())
+}
+
+/// Observations in the `observations.csv` format, header included.
+pub fn observations_csv(observations: &[crate::sequence::Observation]) -> String {
+    let with_sigma = observations.iter().any(|o| o.sigma.is_some());
+    let mut s = String::from(if with_sigma { "frame,kind,id,u,v,u2,v2,sigma\n" } else { "frame,kind,id,u,v,u2,v2\n" });
+    for o in observations {
+        let sig = if with_sigma { format!(",{}", o.sigma.map(g).unwrap_or_default()) } else { String::new() };
+        match &o.measurement {
+            Measurement::Point(p) => {
+                let _ = writeln!(s, "{},point,{},{},{},,{sig}", o.frame, o.id, g(p.x), g(p.y));
+            }
+            Measurement::Line(l) => {
+                let _ =
+                    writeln!(s, "{},line,{},{},{},{},{}{sig}", o.frame, o.id, g(l.a.x), g(l.a.y), g(l.b.x), g(l.b.y));
+            }
+        }
+    }
+    s
 }

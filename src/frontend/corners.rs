@@ -1,0 +1,259 @@
+//! Corners as `goodFeaturesToTrack` + `cornerSubPix` find them: the minimum
+//! eigenvalue of the 3x3-summed gradient structure tensor (Shi-Tomasi; or
+//! Harris' response), 3x3 non-maximum suppression, a quality threshold
+//! relative to the strongest, a minimum distance kept greedily from the
+//! strongest down; then an even spread (a cap per grid cell, lifted when it
+//! would leave the count short) and sub-pixel refinement by the gradient-
+//! orthogonality condition (Foerstner, as `cornerSubPix`).
+
+use super::image::{sobel, Gray};
+use crate::geometry::Vec2;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Response {
+    MinEigen,
+    Harris,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct CornerOptions {
+    /// At most this many. Default 500.
+    pub max_corners: usize,
+    /// Response threshold as a fraction of the strongest. Default 0.01.
+    pub quality: f32,
+    /// Pixels between corners at least. Default 7.
+    pub min_distance: f32,
+    /// Default min-eigenvalue.
+    pub response: Response,
+    /// Cells per image side for the even spread (0: none). Default 8.
+    pub grid: usize,
+    /// Half-size of the sub-pixel window (0: none). Default 3 (7 x 7).
+    pub subpix_radius: usize,
+}
+
+impl Default for CornerOptions {
+    fn default() -> Self {
+        CornerOptions {
+            max_corners: 500,
+            quality: 0.01,
+            min_distance: 7.0,
+            response: Response::MinEigen,
+            grid: 8,
+            subpix_radius: 3,
+        }
+    }
+}
+
+/// The corner response of every pixel (zero on the 2-pixel border).
+pub fn response(img: &Gray, kind: Response) -> Gray {
+    let (gx, gy) = sobel(img);
+    let (w, h) = (img.w, img.h);
+    // products, then 3x3 box sums
+    let mut xx = Gray::new(w, h);
+    let mut xy = Gray::new(w, h);
+    let mut yy = Gray::new(w, h);
+    for i in 0..w * h {
+        let (a, b) = (gx.data[i], gy.data[i]);
+        xx.data[i] = a * a;
+        xy.data[i] = a * b;
+        yy.data[i] = b * b;
+    }
+    let box3 = |g: &Gray| super::image::separable(g, &[1.0, 1.0, 1.0]);
+    let (sxx, sxy, syy) = (box3(&xx), box3(&xy), box3(&yy));
+    let mut out = Gray::new(w, h);
+    for y in 2..h.saturating_sub(2) {
+        for x in 2..w.saturating_sub(2) {
+            let i = y * w + x;
+            let (a, b, c) = (sxx.data[i], sxy.data[i], syy.data[i]);
+            out.data[i] = match kind {
+                Response::MinEigen => {
+                    let half = (a + c) / 2.0;
+                    half - (((a - c) / 2.0).powi(2) + b * b).sqrt()
+                }
+                Response::Harris => a * c - b * b - 0.04 * (a + c) * (a + c),
+            };
+        }
+    }
+    out
+}
+
+/// Detects corners, strongest first, keeping `min_distance` from `occupied`
+/// (e.g. live tracks) and from each other.
+pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> {
+    let r = response(img, opts.response);
+    let (w, h) = (img.w, img.h);
+    let max = r.data.iter().copied().fold(0.0f32, f32::max);
+    if max <= 0.0 || opts.max_corners == 0 {
+        return Vec::new();
+    }
+    let thr = max * opts.quality;
+    let mut cand: Vec<(f32, usize, usize)> = Vec::new();
+    for y in 2..h.saturating_sub(2) {
+        for x in 2..w.saturating_sub(2) {
+            let v = r.data[y * w + x];
+            if v <= thr {
+                continue;
+            }
+            let mut is_max = true;
+            'n: for dy in -1isize..=1 {
+                for dx in -1isize..=1 {
+                    if (dx != 0 || dy != 0) && r.clamped(x as isize + dx, y as isize + dy) > v {
+                        is_max = false;
+                        break 'n;
+                    }
+                }
+            }
+            if is_max {
+                cand.push((v, x, y));
+            }
+        }
+    }
+    cand.sort_by(|a, b| b.0.total_cmp(&a.0));
+    // greedy minimum distance with a grid of min_distance cells
+    let md = opts.min_distance.max(1.0);
+    let (cw, ch) = ((w as f32 / md).ceil() as usize + 1, (h as f32 / md).ceil() as usize + 1);
+    let mut cells: Vec<Vec<Vec2>> = vec![Vec::new(); cw * ch];
+    let cell_of = |p: &Vec2| ((p.x as f32 / md) as usize).min(cw - 1) + ((p.y as f32 / md) as usize).min(ch - 1) * cw;
+    let free = |cells: &Vec<Vec<Vec2>>, p: &Vec2| {
+        let (cx, cy) = ((p.x as f32 / md) as isize, (p.y as f32 / md) as isize);
+        for yy in (cy - 1).max(0)..=(cy + 1).min(ch as isize - 1) {
+            for xx in (cx - 1).max(0)..=(cx + 1).min(cw as isize - 1) {
+                for q in &cells[yy as usize * cw + xx as usize] {
+                    if (q - p).norm_squared() < (md * md) as f64 {
+                        return false;
+                    }
+                }
+            }
+        }
+        true
+    };
+    for p in occupied {
+        if p.x >= 0.0 && p.y >= 0.0 {
+            let c = cell_of(p);
+            cells[c].push(*p);
+        }
+    }
+    // the even spread: a cap per grid cell on the first pass
+    let g = opts.grid.max(1);
+    let cap = if opts.grid == 0 { usize::MAX } else { (2 * opts.max_corners).div_ceil(g * g).max(1) };
+    let spread_cell = |x: usize, y: usize| (x * g / w).min(g - 1) + (y * g / h).min(g - 1) * g;
+    let mut per_cell = vec![0usize; g * g];
+    for p in occupied {
+        if p.x >= 0.0 && p.y >= 0.0 && (p.x as usize) < w && (p.y as usize) < h {
+            per_cell[spread_cell(p.x as usize, p.y as usize)] += 1;
+        }
+    }
+    let mut out = Vec::new();
+    let mut skipped = Vec::new();
+    for &(v, x, y) in &cand {
+        if out.len() >= opts.max_corners {
+            break;
+        }
+        let p = Vec2::new(x as f64, y as f64);
+        if !free(&cells, &p) {
+            continue;
+        }
+        let sc = spread_cell(x, y);
+        if per_cell[sc] >= cap {
+            skipped.push((v, x, y));
+            continue;
+        }
+        per_cell[sc] += 1;
+        let c = cell_of(&p);
+        cells[c].push(p);
+        out.push(p);
+    }
+    // fill up from what the cap held back, strongest first
+    for &(_, x, y) in &skipped {
+        if out.len() >= opts.max_corners {
+            break;
+        }
+        let p = Vec2::new(x as f64, y as f64);
+        if free(&cells, &p) {
+            let c = cell_of(&p);
+            cells[c].push(p);
+            out.push(p);
+        }
+    }
+    if opts.subpix_radius > 0 {
+        let (gx, gy) = sobel(img);
+        for p in &mut out {
+            *p = refine(&gx, &gy, *p, opts.subpix_radius);
+        }
+    }
+    out
+}
+
+/// Sub-pixel refinement: the point q where the window's gradients are
+/// orthogonal to (p - q), `q = (sum G G^T)^-1 sum G G^T p`, Gaussian-
+/// weighted, iterated; the start is kept when q would move beyond the window.
+pub fn refine(gx: &Gray, gy: &Gray, start: Vec2, radius: usize) -> Vec2 {
+    let r = radius as isize;
+    let s2 = (radius as f32 / 2.0).max(0.5).powi(2) * 2.0;
+    let mut q = start;
+    for _ in 0..20 {
+        let (mut a, mut b, mut c, mut bx, mut by) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (px, py) = (q.x as f32 + dx as f32, q.y as f32 + dy as f32);
+                let wgt = (-((dx * dx + dy * dy) as f32) / s2).exp() as f64;
+                let (ix, iy) = (gx.sample(px, py) as f64, gy.sample(px, py) as f64);
+                let (xx, xy, yy) = (ix * ix * wgt, ix * iy * wgt, iy * iy * wgt);
+                a += xx;
+                b += xy;
+                c += yy;
+                bx += xx * px as f64 + xy * py as f64;
+                by += xy * px as f64 + yy * py as f64;
+            }
+        }
+        let det = a * c - b * b;
+        if det.abs() <= 1e-12 * (a * c).abs().max(1e-30) {
+            return q;
+        }
+        let n = Vec2::new((c * bx - b * by) / det, (a * by - b * bx) / det);
+        let step = (n - q).norm();
+        q = n;
+        if step < 0.01 {
+            break;
+        }
+    }
+    if (q - start).norm() > radius as f64 || !q.x.is_finite() || !q.y.is_finite() {
+        start
+    } else {
+        q
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bright square on a dark ground, blurred: its four corners are found
+    /// within 0.3 px after refinement. (The refinement pulls a blurred corner
+    /// about 0.2 px inward; OpenCV's cornerSubPix on the same image gives the
+    /// same points to 0.02 px: 19.890, 12.308 for the corner at 19.8, 12.1.)
+    #[test]
+    fn finds_the_corners_of_a_square_to_sub_pixel() {
+        let (w, h) = (64, 48);
+        let mut g = Gray::new(w, h);
+        // square covering x in [20.3, 40.3), y in [12.6, 32.6): anti-aliased coverage
+        let cover = |lo: f64, hi: f64, p: usize| {
+            let (a, b) = (p as f64, p as f64 + 1.0);
+            (b.min(hi) - a.max(lo)).clamp(0.0, 1.0)
+        };
+        for y in 0..h {
+            for x in 0..w {
+                g.data[y * w + x] = (20.0 + 200.0 * cover(20.3, 40.3, x) * cover(12.6, 32.6, y)) as f32;
+            }
+        }
+        let g = super::super::image::blur(&g, 0.7);
+        let found = detect(&g, &CornerOptions { max_corners: 10, subpix_radius: 4, ..CornerOptions::default() }, &[]);
+        // pixel centers at integers: the square's corners are at (20.3-0.5, 12.6-0.5) etc.
+        let truth = [(19.8, 12.1), (39.8, 12.1), (19.8, 32.1), (39.8, 32.1)];
+        for (tx, ty) in truth {
+            let t = Vec2::new(tx, ty);
+            let d = found.iter().map(|p| (p - t).norm()).fold(f64::INFINITY, f64::min);
+            assert!(d < 0.3, "corner {t:?}: nearest found {d} px away ({found:?})");
+        }
+    }
+}

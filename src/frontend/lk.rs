@@ -1,0 +1,234 @@
+//! Pyramidal Lucas-Kanade (Bouguet's formulation, as OpenCV's
+//! `calcOpticalFlowPyrLK`): per level from the top, the template window's
+//! spatial gradient matrix G (Scharr gradients of the previous frame), then
+//! Newton steps `G^-1 b` on the intensity difference until the step is
+//! below `eps`; the result, doubled, starts the next level. A point fails
+//! when G is near singular (its smaller eigenvalue per pixel below
+//! `min_eig`), when it leaves the image, or when tracking it back from the
+//! new frame does not return within `fb_threshold` (forward-backward check).
+
+use super::image::Pyramid;
+use crate::geometry::Vec2;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct LkOptions {
+    /// Half-size of the window. Default 10 (21 x 21, OpenCV's default).
+    pub radius: usize,
+    /// Pyramid levels above the image. Default 3.
+    pub levels: usize,
+    /// Newton steps per level at most. Default 30.
+    pub iterations: usize,
+    /// Step size that ends a level, pixels. Default 0.01.
+    pub eps: f32,
+    /// Smaller eigenvalue of G per window pixel at least (intensities
+    /// 0-255). Default 1e-2 (OpenCV's 1e-4 on intensities scaled to 0-1 is
+    /// 6.5 here; ours also drops the flat windows, but keeps edges' ends).
+    pub min_eig: f32,
+    /// Forward-backward distance at most, pixels (0: no check). Default 1.
+    pub fb_threshold: f32,
+}
+
+impl Default for LkOptions {
+    fn default() -> Self {
+        LkOptions { radius: 10, levels: 3, iterations: 30, eps: 0.01, min_eig: 1e-2, fb_threshold: 1.0 }
+    }
+}
+
+/// Tracks one point from `prev` to `next`, starting from `guess` (in
+/// `next`'s pixels; `None`: the point itself).
+pub fn track_point(prev: &Pyramid, next: &Pyramid, p: Vec2, guess: Option<Vec2>, o: &LkOptions) -> Option<Vec2> {
+    let r = o.radius as isize;
+    // levels at least two windows across: on smaller ones the window is
+    // mostly replicated border and the steps are not to be trusted
+    let fits = |p: &Pyramid, l: usize| p.levels[l].w.min(p.levels[l].h) as isize >= 2 * (2 * r + 1);
+    let nl = (0..prev.levels.len().min(next.levels.len()).min(o.levels + 1))
+        .take_while(|&l| l == 0 || (fits(prev, l) && fits(next, l)))
+        .count();
+    let n = ((2 * r + 1) * (2 * r + 1)) as usize;
+    let mut tmpl = vec![0.0f32; n];
+    let mut tix = vec![0.0f32; n];
+    let mut tiy = vec![0.0f32; n];
+    let p = [p.x as f32, p.y as f32];
+    let g0 = guess.map(|g| [g.x as f32, g.y as f32]).unwrap_or(p);
+    // the displacement guess at the top level
+    let top = (nl - 1) as i32;
+    let scale_top = 0.5f32.powi(top);
+    let mut d = [(g0[0] - p[0]) * scale_top, (g0[1] - p[1]) * scale_top];
+    for l in (0..nl).rev() {
+        let s = 0.5f32.powi(l as i32);
+        let (img, gx, gy) = (&prev.levels[l], &prev.gx[l], &prev.gy[l]);
+        let jimg = &next.levels[l];
+        let (px, py) = (p[0] * s, p[1] * s);
+        // the template and its gradients: the window's fractional offset is
+        // the same for every pixel, so the bilinear weights are computed once
+        let (fx, fy) = (px.floor(), py.floor());
+        let (ax, ay) = (px - fx, py - fy);
+        let (w00, w10, w01, w11) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay), (1.0 - ax) * ay, ax * ay);
+        let (bx, by) = (fx as isize, fy as isize);
+        let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
+        let mut k = 0;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (x, y) = (bx + dx, by + dy);
+                let bil = |g: &super::image::Gray| {
+                    w00 * g.clamped(x, y)
+                        + w10 * g.clamped(x + 1, y)
+                        + w01 * g.clamped(x, y + 1)
+                        + w11 * g.clamped(x + 1, y + 1)
+                };
+                tmpl[k] = bil(img);
+                let (ix, iy) = (bil(gx), bil(gy));
+                tix[k] = ix;
+                tiy[k] = iy;
+                a += ix * ix;
+                b += ix * iy;
+                c += iy * iy;
+                k += 1;
+            }
+        }
+        let det = a * c - b * b;
+        let min_eig = ((a + c) - ((a - c) * (a - c) + 4.0 * b * b).sqrt()) / (2.0 * n as f32);
+        if min_eig < o.min_eig || det.abs() < 1e-9 {
+            // as OpenCV: a coarse level without structure is skipped (the
+            // guess carries on); only the full-resolution level must have it
+            if l == 0 {
+                return None;
+            }
+            d = [2.0 * d[0], 2.0 * d[1]];
+            continue;
+        }
+        let mut v = [0.0f32; 2];
+        for _ in 0..o.iterations {
+            let (qx, qy) = (px + d[0] + v[0], py + d[1] + v[1]);
+            if qx < -(r as f32)
+                || qy < -(r as f32)
+                || qx >= (jimg.w as isize + r) as f32
+                || qy >= (jimg.h as isize + r) as f32
+            {
+                // left the image: fatal at full resolution; at a coarse
+                // level the level's steps are dropped and the guess goes on
+                if l == 0 {
+                    return None;
+                }
+                v = [0.0, 0.0];
+                break;
+            }
+            let (gxf, gyf) = (qx.floor(), qy.floor());
+            let (ex, ey) = (qx - gxf, qy - gyf);
+            let (u00, u10, u01, u11) = ((1.0 - ex) * (1.0 - ey), ex * (1.0 - ey), (1.0 - ex) * ey, ex * ey);
+            let (jx, jy) = (gxf as isize, gyf as isize);
+            let (mut e0, mut e1) = (0.0f32, 0.0f32);
+            let mut k = 0;
+            let inside = jx - r >= 0 && jy - r >= 0 && jx + r + 1 < jimg.w as isize && jy + r + 1 < jimg.h as isize;
+            for dy in -r..=r {
+                let (y0, y1) = (jy + dy, jy + dy + 1);
+                if inside {
+                    let row0 = &jimg.data[y0 as usize * jimg.w..];
+                    let row1 = &jimg.data[y1 as usize * jimg.w..];
+                    for dx in -r..=r {
+                        let x0 = (jx + dx) as usize;
+                        let jv = u00 * row0[x0] + u10 * row0[x0 + 1] + u01 * row1[x0] + u11 * row1[x0 + 1];
+                        let diff = tmpl[k] - jv;
+                        e0 += diff * tix[k];
+                        e1 += diff * tiy[k];
+                        k += 1;
+                    }
+                } else {
+                    for dx in -r..=r {
+                        let x0 = jx + dx;
+                        let jv = u00 * jimg.clamped(x0, y0)
+                            + u10 * jimg.clamped(x0 + 1, y0)
+                            + u01 * jimg.clamped(x0, y1)
+                            + u11 * jimg.clamped(x0 + 1, y1);
+                        let diff = tmpl[k] - jv;
+                        e0 += diff * tix[k];
+                        e1 += diff * tiy[k];
+                        k += 1;
+                    }
+                }
+            }
+            let step = [(c * e0 - b * e1) / det, (a * e1 - b * e0) / det];
+            v[0] += step[0];
+            v[1] += step[1];
+            if step[0] * step[0] + step[1] * step[1] < o.eps * o.eps {
+                break;
+            }
+        }
+        // a coarse level's move beyond its window is a false match: dropped
+        if l > 0 && v[0].abs().max(v[1].abs()) > r as f32 {
+            v = [0.0, 0.0];
+        }
+        d = [d[0] + v[0], d[1] + v[1]];
+        if l > 0 {
+            d = [2.0 * d[0], 2.0 * d[1]];
+        }
+    }
+    let out = Vec2::new((p[0] + d[0]) as f64, (p[1] + d[1]) as f64);
+    let (w, h) = (next.levels[0].w as f64, next.levels[0].h as f64);
+    (out.x >= 0.0 && out.y >= 0.0 && out.x <= w - 1.0 && out.y <= h - 1.0 && out.x.is_finite()).then_some(out)
+}
+
+/// Tracks every point, with the forward-backward check; the work is split
+/// over the machine's cores.
+pub fn track(prev: &Pyramid, next: &Pyramid, pts: &[Vec2], o: &LkOptions) -> Vec<Option<Vec2>> {
+    let one = |p: &Vec2| {
+        let q = track_point(prev, next, *p, None, o)?;
+        if o.fb_threshold > 0.0 {
+            let back = track_point(next, prev, q, Some(*p), o)?;
+            if (back - p).norm() > o.fb_threshold as f64 {
+                return None;
+            }
+        }
+        Some(q)
+    };
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(8);
+    if threads <= 1 || pts.len() < 64 {
+        return pts.iter().map(one).collect();
+    }
+    let chunk = pts.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        let handles: Vec<_> =
+            pts.chunks(chunk).map(|c| s.spawn(move || c.iter().map(one).collect::<Vec<_>>())).collect();
+        handles.into_iter().flat_map(|h| h.join().unwrap_or_default()).collect()
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::image::{blur, Gray, Pyramid};
+    use super::*;
+
+    fn texture(w: usize, h: usize, shift: (f32, f32)) -> Gray {
+        let mut g = Gray::new(w, h);
+        for y in 0..h {
+            for x in 0..w {
+                let (u, v) = (x as f32 - shift.0, y as f32 - shift.1);
+                g.data[y * w + x] = 128.0 + 50.0 * (u * 0.21).sin() * (v * 0.17).cos() + 30.0 * ((u + v) * 0.09).sin();
+            }
+        }
+        blur(&g, 0.5)
+    }
+
+    /// A smooth texture moved by (7.3, -4.6) px: points are tracked to within
+    /// a twentieth of a pixel, and pass the forward-backward check.
+    #[test]
+    fn tracks_a_shifted_texture() {
+        let (a, b) = (texture(160, 120, (0.0, 0.0)), texture(160, 120, (7.3, -4.6)));
+        let (pa, pb) = (Pyramid::new(&a, 3), Pyramid::new(&b, 3));
+        let pts: Vec<Vec2> = (0..5)
+            .flat_map(|i| (0..4).map(move |j| Vec2::new(40.0 + 18.0 * i as f64, 35.0 + 15.0 * j as f64)))
+            .collect();
+        let out = track(&pa, &pb, &pts, &LkOptions::default());
+        for (p, q) in pts.iter().zip(&out) {
+            let fwd = track_point(&pa, &pb, *p, None, &LkOptions::default());
+            let q = q.unwrap_or_else(|| panic!("{p:?} not tracked; forward alone: {fwd:?}"));
+            let err = (q - p - Vec2::new(7.3, -4.6)).norm();
+            assert!(err < 0.05, "{p:?} -> {q:?}: {err} px off");
+        }
+        // a blank frame: nothing survives (into it, the backward check has a
+        // flat template; out of it, the forward one)
+        let flat = Pyramid::new(&Gray { w: 160, h: 120, data: vec![100.0; 160 * 120] }, 3);
+        assert!(track(&pa, &flat, &pts, &LkOptions::default()).iter().all(|q| q.is_none()));
+        assert!(track(&flat, &pb, &pts, &LkOptions::default()).iter().all(|q| q.is_none()));
+    }
+}

@@ -1,0 +1,380 @@
+//! The image front end (thesis Fig. 1.1, sections 1.1 and 4.3): corners and
+//! line segments found in each frame, tracked between frames, and matched to
+//! the model from the predicted pose.
+
+pub mod corners;
+pub mod image;
+pub mod lk;
+pub mod lsd;
+pub mod matching;
+pub mod tracks;
+
+use crate::estimators::{
+    estimate, LineCorrespondence, PointCorrespondence, PoseEstimate, PoseProblem, Prior, RobustOptions, SolveOptions,
+    Variant,
+};
+use crate::geometry::{Mat6, Pose, Segment, Vec2};
+use crate::pipeline::{predict, Features, Motion};
+use crate::sequence::{Measurement, Observation, Sequence};
+use matching::{match_model, MatchOptions, Matches};
+use std::time::Instant;
+use tracks::{SegmentTrack, Tracker, TrackerOptions};
+
+/// Settings of the front end, with its defaults.
+#[derive(Clone, Debug)]
+pub struct FrontendOptions {
+    pub tracker: TrackerOptions,
+    pub matching: MatchOptions,
+    /// The robust estimator between the two matching passes. Default `med_r_and_t_mod`.
+    pub variant: Variant,
+    pub features: Features,
+    pub robust: RobustOptions,
+    pub solve: SolveOptions,
+    /// The motion model's uncertainty per frame: rotation sigma (degrees,
+    /// each world axis) and center sigma (fraction of the distance to the
+    /// landmarks). Defaults 1.5 and 0.03.
+    pub motion_sigma_deg: f64,
+    pub motion_sigma_rel: f64,
+    /// A frame needs this many inliers of the robust fit. Default 8.
+    pub min_inliers: usize,
+    /// ... and this fraction of its matches as inliers. Default 0.4.
+    pub min_inlier_fraction: f64,
+    /// Frames whose pixel standard deviation is below this are blank. Default 2.
+    pub blank_std: f32,
+}
+
+impl Default for FrontendOptions {
+    fn default() -> Self {
+        FrontendOptions {
+            tracker: TrackerOptions::default(),
+            matching: MatchOptions::default(),
+            variant: Variant::MedRAndTMod,
+            features: Features::Both,
+            robust: RobustOptions::default(),
+            solve: SolveOptions::default(),
+            motion_sigma_deg: 1.5,
+            motion_sigma_rel: 0.03,
+            min_inliers: 8,
+            min_inlier_fraction: 0.4,
+            blank_std: 2.0,
+        }
+    }
+}
+
+/// What the front end found and did in one frame.
+#[derive(Clone, Debug, Default)]
+pub struct FrameReport {
+    pub frame: usize,
+    /// The frame's observations in the sequence format: matched model
+    /// points and line fragments under the landmarks' ids, unmodeled tracks
+    /// under their own (`c<n>`).
+    pub observations: Vec<Observation>,
+    /// The front end's pose (after the second matching pass), or why not.
+    pub pose: Option<PoseEstimate>,
+    pub failure: Option<String>,
+    pub corners: Vec<Vec2>,
+    pub segments: Vec<SegmentTrack>,
+    /// Each live track's recent path.
+    pub paths: Vec<(String, Vec<Vec2>)>,
+    /// (landmark, feature id, pixel) of the matched points.
+    pub matched: Vec<(String, String, Vec2)>,
+    /// (landmark, fragment) of the matched lines.
+    pub matched_lines: Vec<(String, Segment)>,
+    /// Landmark points in view left unmatched, at their projections.
+    pub unmatched: Vec<(String, Vec2)>,
+    pub live_tracks: usize,
+    pub rejected: usize,
+    pub time_ms: f64,
+}
+
+impl FrameReport {
+    pub fn n_matches(&self) -> usize {
+        self.matched.len() + self.matched_lines.len()
+    }
+}
+
+fn scene_distance(seq: &Sequence, pose: &Pose) -> f64 {
+    let pts: Vec<_> =
+        seq.model.points.iter().map(|p| p.xyz).chain(seq.model.lines.iter().map(|l| (l.a + l.b) / 2.0)).collect();
+    if pts.is_empty() {
+        return 1.0;
+    }
+    let c = pts.iter().sum::<crate::geometry::Vec3>() / pts.len() as f64;
+    (c - pose.center()).norm().max(1e-9)
+}
+
+fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features) -> PoseProblem {
+    let mut p = PoseProblem::new(seq.camera_for(frame));
+    let sigma = seq.pixel_sigma;
+    if features != Features::Lines {
+        for pm in &m.points {
+            if let Some(crate::model::Landmark::Point(mp)) = seq.model.find(&pm.landmark) {
+                p.points.push(PointCorrespondence {
+                    id: pm.landmark.clone(),
+                    xyz: mp.xyz,
+                    uv: pm.uv,
+                    sigma,
+                    model_cov: mp.cov,
+                });
+            }
+        }
+    }
+    if features != Features::Points {
+        for lm in &m.lines {
+            if let Some(crate::model::Landmark::Line(ml)) = seq.model.find(&lm.landmark) {
+                p.lines.push(LineCorrespondence {
+                    id: lm.landmark.clone(),
+                    a: ml.a,
+                    b: ml.b,
+                    segment: lm.fragment,
+                    sigma,
+                    model_cov: ml.cov,
+                });
+            }
+        }
+    }
+    p
+}
+
+/// Runs the front end over the sequence's frames. A frame's prediction
+/// comes from `priors.csv` when it has a row (also used as the prior), else
+/// from the given observations of that frame when there are any (solved
+/// robustly), else from the motion model over the front end's own poses;
+/// with none of these (a first frame with nothing given) the frame fails.
+pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameReport)) -> Vec<FrameReport> {
+    let mut tracker = Tracker::new(o.tracker.clone());
+    let mut history: Vec<(usize, Pose)> = Vec::new();
+    let mut last_cov: Option<(usize, Mat6)> = None;
+    let mut out = Vec::with_capacity(seq.n_frames);
+    for f in 0..seq.n_frames {
+        let t0 = Instant::now();
+        let mut rep = FrameReport { frame: f, ..FrameReport::default() };
+        let fail = |rep: &mut FrameReport, why: String| rep.failure = Some(why);
+        let img = match seq.frames.get(f).map(|p| ::image::open(p).map_err(|e| format!("{}: {e}", p.display()))) {
+            Some(Ok(i)) => Some(image::Gray::from_image(&i)),
+            Some(Err(e)) => {
+                fail(&mut rep, format!("cannot read the frame: {e}"));
+                None
+            }
+            None => {
+                fail(&mut rep, "no image for this frame".into());
+                None
+            }
+        };
+        let Some(gray) = img else {
+            tracker.reset();
+            rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+            on_frame(&rep);
+            out.push(rep);
+            continue;
+        };
+        if gray.std_dev() < o.blank_std {
+            tracker.reset();
+            fail(&mut rep, format!("blank frame (pixel std {:.2})", gray.std_dev()));
+            rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+            on_frame(&rep);
+            out.push(rep);
+            continue;
+        }
+        let ff = tracker.step(&gray);
+        rep.corners = ff.detected.clone();
+        rep.segments = ff.segments.clone();
+        // the prediction and its covariance
+        let given: Vec<&Observation> = seq.frame_observations(f).iter().collect();
+        let k = seq.camera_for(f);
+        let mut prior = None;
+        let pred: Result<(Pose, Mat6), String> = if let Some(rec) = seq.priors.get(&f) {
+            let p = Prior::from_sigmas(rec.pose, rec.sigma_rot_deg, rec.sigma_center);
+            let mut cov = Mat6::zeros();
+            for i in 0..3 {
+                cov[(i, i)] = rec.sigma_rot_deg[i].to_radians().powi(2);
+                cov[(i + 3, i + 3)] = rec.sigma_center[i].powi(2);
+            }
+            prior = Some(p);
+            Ok((rec.pose, cov))
+        } else if !given.is_empty() {
+            let (problem, _) = crate::pipeline::frame_problem(seq, f, o.features);
+            let sampling = crate::estimators::SamplingOptions {
+                refine: o.variant,
+                robust: o.robust.clone(),
+                ..Default::default()
+            };
+            crate::estimators::estimate_pose_without_initial(&problem, &sampling, &o.solve)
+                .map(|r| (r.best.pose, r.best.covariance))
+                .map_err(|e| format!("the frame's given observations: {e}"))
+        } else if let Some(p) = predict(&history, f, Motion::ConstantVelocity) {
+            let (lf, lc) = last_cov.unwrap_or((f.saturating_sub(1), Mat6::zeros()));
+            let steps = (f - lf).max(1) as f64;
+            let d = scene_distance(seq, &p);
+            let rot_sigma = o.motion_sigma_deg;
+            let mut q = Mat6::zeros();
+            for i in 0..3 {
+                q[(i, i)] = rot_sigma.to_radians().powi(2) * steps;
+                q[(i + 3, i + 3)] = (o.motion_sigma_rel * d).powi(2) * steps;
+            }
+            Ok((p, lc + q))
+        } else {
+            Err("no prediction: give the first frame a prior (priors.csv) or observations".into())
+        };
+        match pred {
+            Err(e) => fail(&mut rep, e),
+            Ok((pose, cov)) => match solve_frame(seq, f, &k, &pose, &cov, prior.as_ref(), &tracker, o) {
+                Ok((est, m)) => {
+                    history.push((f, est.pose));
+                    last_cov = Some((f, est.covariance));
+                    // the verified associations carry on with the tracks
+                    for t in &mut tracker.tracks {
+                        t.landmark = None;
+                    }
+                    for pm in &m.points {
+                        tracker.tracks[pm.track].landmark = Some(pm.landmark.clone());
+                    }
+                    for s in &mut tracker.segments {
+                        s.landmark = None;
+                    }
+                    for lm in &m.lines {
+                        tracker.segments[lm.segment].landmark = Some(lm.landmark.clone());
+                    }
+                    rep.rejected = m.rejected();
+                    rep.matched = m
+                        .points
+                        .iter()
+                        .map(|p| (p.landmark.clone(), tracker.tracks[p.track].id.clone(), p.uv))
+                        .collect();
+                    rep.matched_lines = m.lines.iter().map(|l| (l.landmark.clone(), l.fragment)).collect();
+                    rep.unmatched = m.unmatched.iter().map(|p| (p.id.clone(), p.uv)).collect();
+                    rep.pose = Some(est);
+                }
+                Err(b) => {
+                    let (why, m) = *b;
+                    if let Some(m) = m {
+                        rep.rejected = m.rejected();
+                        rep.unmatched = m.unmatched.iter().map(|p| (p.id.clone(), p.uv)).collect();
+                    }
+                    for t in &mut tracker.tracks {
+                        t.landmark = None;
+                    }
+                    for s in &mut tracker.segments {
+                        s.landmark = None;
+                    }
+                    fail(&mut rep, why);
+                }
+            },
+        }
+        // the observations: given rows first, then matches, then unmodeled tracks
+        let mut seen = std::collections::BTreeSet::new();
+        for g in &given {
+            seen.insert(g.id.clone());
+            rep.observations.push((*g).clone());
+        }
+        for (lm, _, uv) in &rep.matched {
+            if seen.insert(lm.clone()) {
+                rep.observations.push(Observation {
+                    frame: f,
+                    id: lm.clone(),
+                    measurement: Measurement::Point(*uv),
+                    sigma: None,
+                });
+            }
+        }
+        for (lm, s) in &rep.matched_lines {
+            rep.observations.push(Observation {
+                frame: f,
+                id: lm.clone(),
+                measurement: Measurement::Line(*s),
+                sigma: None,
+            });
+        }
+        for t in &tracker.tracks {
+            if t.landmark.is_none() && seen.insert(t.id.clone()) {
+                rep.observations.push(Observation {
+                    frame: f,
+                    id: t.id.clone(),
+                    measurement: Measurement::Point(t.pos),
+                    sigma: None,
+                });
+            }
+        }
+        rep.paths = tracker.tracks.iter().map(|t| (t.id.clone(), t.path.clone())).collect();
+        rep.live_tracks = tracker.tracks.len();
+        rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+        on_frame(&rep);
+        out.push(rep);
+    }
+    out
+}
+
+type Solved = Result<(PoseEstimate, Matches), Box<(String, Option<Matches>)>>;
+
+/// Hypothesize and verify: match from the prediction, solve robustly, match
+/// again from the refined pose and its covariance, solve again.
+#[allow(clippy::too_many_arguments)]
+fn solve_frame(
+    seq: &Sequence,
+    f: usize,
+    k: &crate::geometry::Intrinsics,
+    pose: &Pose,
+    cov: &Mat6,
+    prior: Option<&Prior>,
+    tracker: &Tracker,
+    o: &FrontendOptions,
+) -> Solved {
+    let sigma = seq.pixel_sigma;
+    let mut pose = *pose;
+    let mut cov = *cov;
+    let mut last = None;
+    for pass in 0..2 {
+        // pass 1: wide gates, a few candidates per landmark, MSAC chooses;
+        // pass 2: the refined pose's tight gates, one unambiguous match each
+        let mo = if pass == 0 { MatchOptions { candidates: 4, ..o.matching.clone() } } else { o.matching.clone() };
+        let mut m = match_model(&seq.model, k, &pose, &cov, sigma, &tracker.tracks, &tracker.segments, &mo);
+        if pass == 0 {
+            // with enough tracks carrying their landmark from the last frame,
+            // the consensus runs on those alone (the others are mostly wrong
+            // candidates); the second pass brings the rest in
+            let verified: Vec<_> = m
+                .points
+                .iter()
+                .filter(|p| tracker.tracks[p.track].landmark.as_deref() == Some(p.landmark.as_str()))
+                .cloned()
+                .collect();
+            if verified.len() >= 10 {
+                m.points = verified;
+            }
+        }
+        // Lines are the weaker hypotheses under wide gates (parallel edges
+        // pair with the wrong model line consistently): the first consensus
+        // uses the points alone when enough landmarks have candidates.
+        let distinct = m.points.iter().map(|p| p.landmark.as_str()).collect::<std::collections::BTreeSet<_>>().len();
+        let features =
+            if pass == 0 && distinct >= 12 && o.features == Features::Both { Features::Points } else { o.features };
+        let problem = problem_from(seq, f, &m, features);
+        if problem.n_obs() < o.min_inliers {
+            return Err(Box::new((format!("{} matches (pass {}): too few", problem.n_obs(), pass + 1), Some(m))));
+        }
+        let (variant, robust) = if pass == 0 {
+            (Variant::MsacMod, RobustOptions { subset_size: 4, subsets: 5000, ..o.robust.clone() })
+        } else {
+            (o.variant, o.robust.clone())
+        };
+        let est = match estimate(&problem, variant, &pose, prior, &o.solve, &robust) {
+            Ok(e) => e,
+            Err(e) => return Err(Box::new((format!("pass {}: {e}", pass + 1), Some(m)))),
+        };
+        let inl = est.n_inliers();
+        // (pass 1 offers several candidates per landmark: most are wrong by design)
+        let frac_ok = pass == 0 || (inl as f64) >= o.min_inlier_fraction * problem.n_obs() as f64;
+        if inl < o.min_inliers || !frac_ok {
+            let why = format!(
+                "{inl} inliers of {} matches (pass {}): the frame does not match the model",
+                problem.n_obs(),
+                pass + 1
+            );
+            return Err(Box::new((why, Some(m))));
+        }
+        pose = est.pose;
+        cov = est.covariance;
+        last = Some((est, m));
+    }
+    last.ok_or_else(|| Box::new(("no pass ran".to_string(), None)))
+}

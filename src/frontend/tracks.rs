@@ -1,0 +1,314 @@
+//! Point tracks and segment tracks across frames: stable ids, Lucas-Kanade
+//! with the forward-backward check between consecutive frames, re-detection
+//! to keep a target number of live tracks.
+
+use super::corners::{detect as detect_corners, CornerOptions};
+use super::image::{Gray, Pyramid};
+use super::lk::{track, LkOptions};
+use super::lsd::{detect as detect_segments, LsdOptions};
+use crate::geometry::{Segment, Vec2};
+
+/// One live point track.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track {
+    /// Stable across frames: `c<n>`.
+    pub id: String,
+    /// Where it is in the current frame.
+    pub pos: Vec2,
+    /// Its last positions, oldest first, current last (at most `history`).
+    pub path: Vec<Vec2>,
+    /// Frames it has been seen in.
+    pub age: usize,
+    /// The model landmark it was matched to, if any (kept while verified).
+    pub landmark: Option<String>,
+}
+
+/// One segment of the current frame, with the id of the segment track it continues.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SegmentTrack {
+    /// `s<n>`.
+    pub id: String,
+    pub segment: Segment,
+    pub age: usize,
+    /// The model line it was matched to, if any (kept while verified).
+    pub landmark: Option<String>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackerOptions {
+    pub corners: CornerOptions,
+    pub lk: LkOptions,
+    pub lsd: LsdOptions,
+    /// Live tracks to keep; re-detection tops up to this. Default 400.
+    pub target_tracks: usize,
+    /// Positions kept per track for display. Default 10.
+    pub history: usize,
+    /// Segment continuity: angle (degrees), end-point distance to the
+    /// predicted line (px). Defaults 5 and 3.
+    pub segment_angle_deg: f64,
+    pub segment_distance_px: f64,
+}
+
+impl Default for TrackerOptions {
+    fn default() -> Self {
+        TrackerOptions {
+            corners: CornerOptions::default(),
+            lk: LkOptions::default(),
+            lsd: LsdOptions::default(),
+            target_tracks: 400,
+            history: 10,
+            segment_angle_deg: 5.0,
+            segment_distance_px: 3.0,
+        }
+    }
+}
+
+/// What one frame gave the tracker.
+#[derive(Clone, Debug, Default)]
+pub struct FrameFeatures {
+    /// Corners detected this frame (new tracks among them).
+    pub detected: Vec<Vec2>,
+    /// Tracks continued from the last frame.
+    pub continued: usize,
+    /// Tracks lost (LK failed or the backward check).
+    pub lost: usize,
+    pub segments: Vec<SegmentTrack>,
+    /// Time spent, ms: corners, tracking, segments.
+    pub corner_ms: f64,
+    pub track_ms: f64,
+    pub segment_ms: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct Tracker {
+    pub opts: TrackerOptions,
+    pub tracks: Vec<Track>,
+    pub segments: Vec<SegmentTrack>,
+    prev: Option<Pyramid>,
+    next_id: usize,
+    next_seg: usize,
+}
+
+impl Tracker {
+    pub fn new(opts: TrackerOptions) -> Self {
+        Tracker { opts, tracks: Vec::new(), segments: Vec::new(), prev: None, next_id: 0, next_seg: 0 }
+    }
+
+    /// Forgets the tracks (a frame that could not be read, or a blank one):
+    /// the next frame starts afresh.
+    pub fn reset(&mut self) {
+        self.tracks.clear();
+        self.segments.clear();
+        self.prev = None;
+    }
+
+    /// Tracks into `img` and tops up with new corners; finds and links segments.
+    pub fn step(&mut self, img: &Gray) -> FrameFeatures {
+        let mut ff = FrameFeatures::default();
+        let t0 = std::time::Instant::now();
+        let pyr = Pyramid::new(img, self.opts.lk.levels);
+        // point tracks
+        let mut seg_flow = Vec::new();
+        if let Some(prev) = &self.prev {
+            let pts: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
+            // the previous segments' end points ride along, to predict them
+            let ends: Vec<Vec2> = self.segments.iter().flat_map(|s| [s.segment.a, s.segment.b]).collect();
+            let mut all = pts.clone();
+            all.extend(&ends);
+            let mut moved = track(prev, &pyr, &all, &self.opts.lk);
+            // re-localize the tracked corners on the new frame's corner (as
+            // at detection), so that tracks do not drift with appearance
+            if self.opts.corners.subpix_radius > 0 {
+                let (gx, gy) = super::image::sobel(img);
+                for q in moved.iter_mut().take(pts.len()).flatten() {
+                    let r = super::corners::refine(&gx, &gy, *q, self.opts.corners.subpix_radius);
+                    if (r - *q).norm() <= 1.5 {
+                        *q = r;
+                    }
+                }
+            }
+            let mut kept = Vec::with_capacity(self.tracks.len());
+            for (mut t, m) in std::mem::take(&mut self.tracks).into_iter().zip(&moved) {
+                match m {
+                    Some(q) => {
+                        t.pos = *q;
+                        t.path.push(*q);
+                        if t.path.len() > self.opts.history {
+                            t.path.remove(0);
+                        }
+                        t.age += 1;
+                        kept.push(t);
+                    }
+                    None => ff.lost += 1,
+                }
+            }
+            ff.continued = kept.len();
+            self.tracks = kept;
+            seg_flow = moved[pts.len()..].to_vec();
+        } else {
+            ff.lost = self.tracks.len();
+            self.tracks.clear();
+        }
+        ff.track_ms = t0.elapsed().as_secs_f64() * 1e3;
+        // top up
+        let t1 = std::time::Instant::now();
+        let want = self.opts.target_tracks.saturating_sub(self.tracks.len());
+        if want > 0 {
+            let occupied: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
+            let co = CornerOptions { max_corners: want, ..self.opts.corners.clone() };
+            ff.detected = detect_corners(img, &co, &occupied);
+            for p in &ff.detected {
+                self.tracks.push(Track {
+                    id: format!("c{}", self.next_id),
+                    pos: *p,
+                    path: vec![*p],
+                    age: 1,
+                    landmark: None,
+                });
+                self.next_id += 1;
+            }
+        }
+        ff.corner_ms = t1.elapsed().as_secs_f64() * 1e3;
+        // segments, continued from the previous frame's where they line up
+        let t2 = std::time::Instant::now();
+        let found = merge_thin_lines(detect_segments(img, &self.opts.lsd).into_iter().map(|d| d.segment).collect());
+        let predicted: Vec<(usize, Segment)> = self
+            .segments
+            .iter()
+            .enumerate()
+            .filter_map(|(i, _)| match (seg_flow.get(2 * i), seg_flow.get(2 * i + 1)) {
+                (Some(Some(a)), Some(Some(b))) => Some((i, Segment::new(*a, *b))),
+                _ => None,
+            })
+            .collect();
+        let mut taken = vec![false; self.segments.len()];
+        let mut next = Vec::with_capacity(found.len());
+        for s in found {
+            let best = predicted
+                .iter()
+                .filter(|(i, _)| !taken[*i])
+                .filter_map(|(i, p)| {
+                    let ang = segment_angle_deg(&s, p);
+                    let line = p.line()?;
+                    let dist = line.distance(&s.a).abs().max(line.distance(&s.b).abs());
+                    (ang <= self.opts.segment_angle_deg
+                        && dist <= self.opts.segment_distance_px
+                        && overlap(&s, p) > 0.3)
+                        .then_some((*i, dist))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match best {
+                Some((i, _)) => {
+                    taken[i] = true;
+                    let prev = &self.segments[i];
+                    next.push(SegmentTrack {
+                        id: prev.id.clone(),
+                        segment: s,
+                        age: prev.age + 1,
+                        landmark: prev.landmark.clone(),
+                    });
+                }
+                None => {
+                    next.push(SegmentTrack { id: format!("s{}", self.next_seg), segment: s, age: 1, landmark: None });
+                    self.next_seg += 1;
+                }
+            }
+        }
+        self.segments = next;
+        ff.segments = self.segments.clone();
+        ff.segment_ms = t2.elapsed().as_secs_f64() * 1e3;
+        self.prev = Some(pyr);
+        ff
+    }
+}
+
+/// The angle between two segments' directions, degrees in [0, 90].
+pub fn segment_angle_deg(a: &Segment, b: &Segment) -> f64 {
+    let (da, db) = ((a.b - a.a).normalize(), (b.b - b.a).normalize());
+    da.dot(&db).abs().min(1.0).acos().to_degrees()
+}
+
+/// How much of segment `s` lies over segment `p` along `p`'s direction, as
+/// a fraction of the shorter one.
+pub fn overlap(s: &Segment, p: &Segment) -> f64 {
+    let d = p.b - p.a;
+    let len = d.norm();
+    if len <= 0.0 {
+        return 0.0;
+    }
+    let u = d / len;
+    let (t0, t1) = ((s.a - p.a).dot(&u), (s.b - p.a).dot(&u));
+    let (lo, hi) = (t0.min(t1).max(0.0), t0.max(t1).min(len));
+    ((hi - lo).max(0.0)) / (t1 - t0).abs().min(len).max(1e-9)
+}
+
+/// A thin line gives LSD two edges, antiparallel and a line width apart:
+/// each such pair (within 4 px and 3 degrees, overlapping by 30 %) becomes
+/// its midline over the overlap, so the line is measured at its center.
+pub fn merge_thin_lines(segs: Vec<Segment>) -> Vec<Segment> {
+    let mut used = vec![false; segs.len()];
+    let mut out = Vec::with_capacity(segs.len());
+    for i in 0..segs.len() {
+        if used[i] {
+            continue;
+        }
+        let a = segs[i];
+        let Some(la) = a.line() else {
+            out.push(a);
+            continue;
+        };
+        let da = (a.b - a.a).normalize();
+        let mut best: Option<(usize, f64)> = None;
+        for (j, b) in segs.iter().enumerate().skip(i + 1) {
+            if used[j] || (b.b - b.a).dot(&da) >= 0.0 || segment_angle_deg(&a, b) > 3.0 {
+                continue;
+            }
+            let d = la.distance(&b.a).abs().max(la.distance(&b.b).abs());
+            if d <= 4.0 && overlap(b, &a) >= 0.3 && best.is_none_or(|(_, bd)| d < bd) {
+                best = Some((j, d));
+            }
+        }
+        match best {
+            Some((j, _)) => {
+                used[j] = true;
+                let b = segs[j];
+                // b's end points in a's direction, then the overlap along a
+                let (b0, b1) = (b.b, b.a);
+                let t = |p: &Vec2| (p - a.a).dot(&da);
+                let (lo, hi) = (t(&a.a).max(t(&b0)), t(&a.b).min(t(&b1)));
+                let mid = |s: f64| {
+                    let pa = a.a + da * s;
+                    // b's point at the same abscissa along a's direction
+                    let pb = b0 + (b1 - b0) * ((s - t(&b0)) / (t(&b1) - t(&b0)).max(1e-9));
+                    (pa + pb) / 2.0
+                };
+                out.push(Segment::new(mid(lo), mid(hi)));
+            }
+            None => out.push(a),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn two_edges_of_a_thin_line_become_its_midline() {
+        let a = Segment::new(Vec2::new(10.0, 20.9), Vec2::new(110.0, 20.9));
+        let b = Segment::new(Vec2::new(100.0, 19.1), Vec2::new(0.0, 19.1));
+        let lone = Segment::new(Vec2::new(10.0, 60.0), Vec2::new(60.0, 60.0));
+        let m = merge_thin_lines(vec![a, b, lone]);
+        assert_eq!(m.len(), 2);
+        let mid = m[0];
+        assert!(
+            (mid.a - Vec2::new(10.0, 20.0)).norm() < 1e-9 && (mid.b - Vec2::new(100.0, 20.0)).norm() < 1e-9,
+            "{mid:?}"
+        );
+        assert_eq!(m[1], lone);
+        // parallel (same direction) edges are two edges, not a line
+        let c = Segment::new(Vec2::new(0.0, 19.1), Vec2::new(100.0, 19.1));
+        assert_eq!(merge_thin_lines(vec![a, c]).len(), 2);
+    }
+}
