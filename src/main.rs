@@ -95,6 +95,9 @@ enum Command {
         /// A Rerun recording of the detections, tracks and matches.
         #[arg(long)]
         rrd: Option<PathBuf>,
+        /// Live tracks to keep (corners detected to top up). Default 400.
+        #[arg(long, default_value_t = 400)]
+        corners: usize,
     },
     /// Re-solve a sequence with the principal point moved and with the focal
     /// length scaled (thesis ch. 5); print the change in each frame's camera
@@ -342,7 +345,7 @@ fn run(cli: Cli) -> Result<(), String> {
             let given = RunChoices { variants_given: variants.is_some(), extend, extend_with, frontend };
             run_sequence(&seq, &opts, out.as_deref(), results.as_deref(), given)
         }
-        Command::Features { seq, out, rrd } => {
+        Command::Features { seq, out, rrd, corners } => {
             let seq = waymark::sequence::read_sequence(&seq).map_err(|e| e.to_string())?;
             if seq.frames.is_empty() {
                 return Err(format!("{}: the sequence has no frames for the front end", seq.root.display()));
@@ -351,7 +354,9 @@ fn run(cli: Cli) -> Result<(), String> {
                 Some(p) => Some(waymark::recorder::Recorder::create_with(p, &seq, &[], true)?),
                 None => None,
             };
-            let (reps, log_err) = run_frontend(&seq, rec.as_mut());
+            let mut fo = waymark::frontend::FrontendOptions::default();
+            fo.tracker.target_tracks = corners;
+            let (reps, log_err) = run_frontend(&seq, &fo, rec.as_mut());
             if let Some(e) = log_err {
                 return Err(e);
             }
@@ -361,7 +366,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 r.finish()?;
             }
             out!(
-                "{:>6} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>9}  status",
+                "{:>6} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}  status",
                 "frame",
                 "corners",
                 "tracks",
@@ -369,11 +374,14 @@ fn run(cli: Cli) -> Result<(), String> {
                 "points",
                 "lines",
                 "rejected",
-                "ms"
+                "ms",
+                "corner_ms",
+                "track_ms",
+                "seg_ms"
             );
             for r in &reps {
                 out!(
-                    "{:>6} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>9.1}  {}",
+                    "{:>6} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1}  {}",
                     r.frame,
                     r.corners.len(),
                     r.live_tracks,
@@ -382,6 +390,9 @@ fn run(cli: Cli) -> Result<(), String> {
                     r.matched_lines.len(),
                     r.rejected,
                     r.time_ms,
+                    r.corner_ms,
+                    r.track_ms,
+                    r.segment_ms,
                     r.failure.as_deref().map(|w| format!("failed: {w}")).unwrap_or("ok".into())
                 );
             }
@@ -599,6 +610,7 @@ struct RunChoices {
 /// each frame into the recording when there is one.
 fn run_frontend(
     seq: &waymark::sequence::Sequence,
+    fo: &waymark::frontend::FrontendOptions,
     mut rec: Option<&mut waymark::recorder::Recorder>,
 ) -> (Vec<waymark::frontend::FrameReport>, Option<String>) {
     let bar = indicatif::ProgressBar::new(seq.n_frames as u64);
@@ -607,8 +619,7 @@ fn run_frontend(
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let mut log_err = None;
-    let fo = waymark::frontend::FrontendOptions::default();
-    let reps = waymark::frontend::run(seq, &fo, &mut |r| {
+    let reps = waymark::frontend::run(seq, fo, &mut |r| {
         if let Some(why) = &r.failure {
             bar.suspend(|| eprintln!("frame {}, front end: failed: {why}", r.frame));
         }
@@ -670,7 +681,7 @@ fn run_sequence(
     // on, extend) the sequence's
     let t_fe = Instant::now();
     let (seq, fe_reports) = if use_fe {
-        let (reps, log_err) = run_frontend(&seq, recorder.as_mut());
+        let (reps, log_err) = run_frontend(&seq, &waymark::frontend::FrontendOptions::default(), recorder.as_mut());
         if let Some(e) = log_err {
             return Err(e);
         }

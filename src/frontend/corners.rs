@@ -186,12 +186,13 @@ pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> 
 
 /// Sub-pixel refinement: the point q where the window's gradients are
 /// orthogonal to (p - q), `q = (sum G G^T)^-1 sum G G^T p`, Gaussian-
-/// weighted, iterated; the start is kept when q would move beyond the window.
+/// weighted, iterated (at most 8 times: it settles in 2-4); the start is
+/// kept when q would move beyond the window.
 pub fn refine(gx: &Gray, gy: &Gray, start: Vec2, radius: usize) -> Vec2 {
     let r = radius as isize;
     let s2 = (radius as f32 / 2.0).max(0.5).powi(2) * 2.0;
     let mut q = start;
-    for _ in 0..20 {
+    for _ in 0..8 {
         let (mut a, mut b, mut c, mut bx, mut by) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
         for dy in -r..=r {
             for dx in -r..=r {

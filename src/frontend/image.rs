@@ -64,15 +64,23 @@ pub fn separable(img: &Gray, k: &[f32]) -> Gray {
     let r = (k.len() / 2) as isize;
     let (w, h) = (img.w, img.h);
     let mut tmp = Gray::new(w, h);
+    let ru = r as usize;
     for y in 0..h {
         let row = &img.data[y * w..(y + 1) * w];
+        let out = &mut tmp.data[y * w..(y + 1) * w];
         for x in 0..w {
+            if x >= ru && x + ru < w {
+                // the interior: no clamping
+                let win = &row[x - ru..x + ru + 1];
+                out[x] = win.iter().zip(k).map(|(a, b)| a * b).sum();
+                continue;
+            }
             let mut s = 0.0;
             for (i, kv) in k.iter().enumerate() {
                 let xx = (x as isize + i as isize - r).clamp(0, w as isize - 1) as usize;
                 s += kv * row[xx];
             }
-            tmp.data[y * w + x] = s;
+            out[x] = s;
         }
     }
     let mut out = Gray::new(w, h);
@@ -109,7 +117,19 @@ fn gradients(img: &Gray, smooth: [f32; 3]) -> (Gray, Gray) {
     for y in 0..h {
         let ym = y.saturating_sub(1);
         let yp = (y + 1).min(h - 1);
-        for x in 0..w {
+        let (ra, rb, rc) =
+            (&img.data[ym * w..(ym + 1) * w], &img.data[y * w..(y + 1) * w], &img.data[yp * w..(yp + 1) * w]);
+        for x in 1..w.saturating_sub(1) {
+            // the interior, from three row slices
+            let dx = smooth[0] * (ra[x + 1] - ra[x - 1])
+                + smooth[1] * (rb[x + 1] - rb[x - 1])
+                + smooth[2] * (rc[x + 1] - rc[x - 1]);
+            let dy =
+                smooth[0] * (rc[x - 1] - ra[x - 1]) + smooth[1] * (rc[x] - ra[x]) + smooth[2] * (rc[x + 1] - ra[x + 1]);
+            gx.data[y * w + x] = dx * 0.5;
+            gy.data[y * w + x] = dy * 0.5;
+        }
+        for x in [0, w - 1] {
             let xm = x.saturating_sub(1);
             let xp = (x + 1).min(w - 1);
             let p = |xx: usize, yy: usize| img.data[yy * w + xx];

@@ -18,7 +18,8 @@ pub struct LkOptions {
     pub levels: usize,
     /// Newton steps per level at most. Default 30.
     pub iterations: usize,
-    /// Step size that ends a level, pixels. Default 0.01.
+    /// Step size that ends the full-resolution level, pixels (coarser levels
+    /// scale it). Default 0.01, as OpenCV.
     pub eps: f32,
     /// Smaller eigenvalue of G per window pixel at least (intensities
     /// 0-255). Default 1e-2 (OpenCV's 1e-4 on intensities scaled to 0-1 is
@@ -67,9 +68,29 @@ pub fn track_point(prev: &Pyramid, next: &Pyramid, p: Vec2, guess: Option<Vec2>,
         let (bx, by) = (fx as isize, fy as isize);
         let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
         let mut k = 0;
+        let inside_t = bx - r >= 0 && by - r >= 0 && bx + r + 1 < img.w as isize && by + r + 1 < img.h as isize;
         for dy in -r..=r {
+            let y = by + dy;
+            if inside_t {
+                // rows straight from the buffers
+                let w = img.w;
+                let (o0, o1) = (y as usize * w, (y as usize + 1) * w);
+                for dx in -r..=r {
+                    let x = (bx + dx) as usize;
+                    let bil = |d: &[f32]| w00 * d[o0 + x] + w10 * d[o0 + x + 1] + w01 * d[o1 + x] + w11 * d[o1 + x + 1];
+                    tmpl[k] = bil(&img.data);
+                    let (ix, iy) = (bil(&gx.data), bil(&gy.data));
+                    tix[k] = ix;
+                    tiy[k] = iy;
+                    a += ix * ix;
+                    b += ix * iy;
+                    c += iy * iy;
+                    k += 1;
+                }
+                continue;
+            }
             for dx in -r..=r {
-                let (x, y) = (bx + dx, by + dy);
+                let x = bx + dx;
                 let bil = |g: &super::image::Gray| {
                     w00 * g.clamped(x, y)
                         + w10 * g.clamped(x + 1, y)
@@ -98,7 +119,8 @@ pub fn track_point(prev: &Pyramid, next: &Pyramid, p: Vec2, guess: Option<Vec2>,
             continue;
         }
         let mut v = [0.0f32; 2];
-        for _ in 0..o.iterations {
+        let mut prev = [0.0f32; 2];
+        for it in 0..o.iterations {
             let (qx, qy) = (px + d[0] + v[0], py + d[1] + v[1]);
             if qx < -(r as f32)
                 || qy < -(r as f32)
@@ -123,16 +145,34 @@ pub fn track_point(prev: &Pyramid, next: &Pyramid, p: Vec2, guess: Option<Vec2>,
             for dy in -r..=r {
                 let (y0, y1) = (jy + dy, jy + dy + 1);
                 if inside {
-                    let row0 = &jimg.data[y0 as usize * jimg.w..];
-                    let row1 = &jimg.data[y1 as usize * jimg.w..];
-                    for dx in -r..=r {
-                        let x0 = (jx + dx) as usize;
-                        let jv = u00 * row0[x0] + u10 * row0[x0 + 1] + u01 * row1[x0] + u11 * row1[x0 + 1];
-                        let diff = tmpl[k] - jv;
-                        e0 += diff * tix[k];
-                        e1 += diff * tiy[k];
-                        k += 1;
+                    // exact-length slices and 8 lanes of partial sums, so the
+                    // compiler drops the bounds checks and vectorizes
+                    let wl = (2 * r + 1) as usize;
+                    let xs = (jx - r) as usize;
+                    let o0 = y0 as usize * jimg.w + xs;
+                    let o1 = y1 as usize * jimg.w + xs;
+                    let (r0, r1) = (&jimg.data[o0..o0 + wl + 1], &jimg.data[o1..o1 + wl + 1]);
+                    let (t, gxs, gys) = (&tmpl[k..k + wl], &tix[k..k + wl], &tiy[k..k + wl]);
+                    let (mut s0, mut s1) = ([0.0f32; 8], [0.0f32; 8]);
+                    let chunks = wl / 8;
+                    for c in 0..chunks {
+                        for l in 0..8 {
+                            let i = c * 8 + l;
+                            let jv = u00 * r0[i] + u10 * r0[i + 1] + u01 * r1[i] + u11 * r1[i + 1];
+                            let diff = t[i] - jv;
+                            s0[l] += diff * gxs[i];
+                            s1[l] += diff * gys[i];
+                        }
                     }
+                    for i in chunks * 8..wl {
+                        let jv = u00 * r0[i] + u10 * r0[i + 1] + u01 * r1[i] + u11 * r1[i + 1];
+                        let diff = t[i] - jv;
+                        e0 += diff * gxs[i];
+                        e1 += diff * gys[i];
+                    }
+                    e0 += s0.iter().sum::<f32>();
+                    e1 += s1.iter().sum::<f32>();
+                    k += wl;
                 } else {
                     for dx in -r..=r {
                         let x0 = jx + dx;
@@ -148,9 +188,23 @@ pub fn track_point(prev: &Pyramid, next: &Pyramid, p: Vec2, guess: Option<Vec2>,
                 }
             }
             let step = [(c * e0 - b * e1) / det, (a * e1 - b * e0) / det];
+            // an oscillation between two points: settle halfway (as OpenCV)
+            if it > 0 && (step[0] + prev[0]).abs() < o.eps && (step[1] + prev[1]).abs() < o.eps {
+                v[0] += step[0] * 0.5;
+                v[1] += step[1] * 0.5;
+                break;
+            }
             v[0] += step[0];
             v[1] += step[1];
-            if step[0] * step[0] + step[1] * step[1] < o.eps * o.eps {
+            prev = step;
+            // ran beyond the window: no convergence to wait for
+            if v[0].abs().max(v[1].abs()) > r as f32 {
+                break;
+            }
+            // a coarse level only has to hand the next one a start: its
+            // tolerance grows with its scale (full resolution keeps `eps`)
+            let eps = o.eps * (1u32 << l) as f32;
+            if step[0] * step[0] + step[1] * step[1] < eps * eps {
                 break;
             }
         }

@@ -84,7 +84,11 @@ pub struct FrameReport {
     pub unmatched: Vec<(String, Vec2)>,
     pub live_tracks: usize,
     pub rejected: usize,
+    /// The whole frame, and its parts: corner detection, tracking, segments.
     pub time_ms: f64,
+    pub corner_ms: f64,
+    pub track_ms: f64,
+    pub segment_ms: f64,
 }
 
 impl FrameReport {
@@ -178,6 +182,7 @@ pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameR
         }
         let ff = tracker.step(&gray);
         rep.corners = ff.detected.clone();
+        (rep.corner_ms, rep.track_ms, rep.segment_ms) = (ff.corner_ms, ff.track_ms, ff.segment_ms);
         rep.segments = ff.segments.clone();
         // the prediction and its covariance
         let given: Vec<&Observation> = seq.frame_observations(f).iter().collect();

@@ -113,9 +113,10 @@ impl Tracker {
             let pts: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
             // the previous segments' end points ride along, to predict them
             let ends: Vec<Vec2> = self.segments.iter().flat_map(|s| [s.segment.a, s.segment.b]).collect();
-            let mut all = pts.clone();
-            all.extend(&ends);
-            let mut moved = track(prev, &pyr, &all, &self.opts.lk);
+            // (they only predict where to look, so without the backward check)
+            let mut moved = track(prev, &pyr, &pts, &self.opts.lk);
+            let no_fb = LkOptions { fb_threshold: 0.0, ..self.opts.lk.clone() };
+            moved.extend(track(prev, &pyr, &ends, &no_fb));
             // re-localize the tracked corners on the new frame's corner (as
             // at detection), so that tracks do not drift with appearance
             if self.opts.corners.subpix_radius > 0 {

@@ -1,0 +1,125 @@
+#!/usr/bin/env python3
+"""The image front end against OpenCV on the Model House images.
+
+    target/venv/bin/python scripts/frontend_bench.py [--corners 2000]
+
+Imports ../shared/datasets/vgg-model-house (read in place), runs
+`waymark features --corners N` over its 10 frames, and on the same images:
+- corner quality: the fraction of the dataset's reference corners
+  (`.corners`, from a Harris detector) that have one of our first-frame
+  detections within 1.5 and 3 px, beside OpenCV's goodFeaturesToTrack +
+  cornerSubPix with the same count;
+- tracking: of the dataset's frame-to-frame corner matches (`nview-corners`)
+  whose frame-k corner lies within 1.5 px of one of our tracks, the
+  fraction our track carries to within 2 px of the frame-(k+1) corner;
+  OpenCV's calcOpticalFlowPyrLK (21 x 21, 3 levels, forward-backward check
+  at 1 px) from the same frame-k track positions, scored the same way;
+- time per frame: detection, tracking and line segments (waymark's own
+  timers), beside goodFeaturesToTrack + cornerSubPix,
+  calcOpticalFlowPyrLK (forward and back) and createLineSegmentDetector.
+"""
+import argparse
+import csv
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import cv2
+import numpy as np
+
+from common import BIN
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--corners", type=int, default=2000)
+ap.add_argument("--data", default=os.path.join(os.path.dirname(__file__), "..", "..", "shared", "datasets", "vgg-model-house"))
+a = ap.parse_args()
+cv2.setNumThreads(2)
+
+data = os.path.abspath(a.data)
+imgs = [cv2.imread(os.path.join(data, "images", f"house.{i:03d}.pgm"), cv2.IMREAD_GRAYSCALE) for i in range(10)]
+ref = [np.loadtxt(os.path.join(data, "correspondences", f"house.{i:03d}.corners")) for i in range(10)]
+nview = [line.split() for line in open(os.path.join(data, "correspondences", "house.nview-corners"))]
+
+with tempfile.TemporaryDirectory() as tmp:
+    seq = os.path.join(tmp, "house")
+    subprocess.run([BIN, "import", "vgg", data, "--out", seq], check=True, capture_output=True)
+    os.unlink(os.path.join(seq, "observations.csv"))
+    feat = os.path.join(tmp, "found.csv")
+    out = subprocess.run([BIN, "features", seq, "--out", feat, "--corners", str(a.corners)],
+                         check=True, capture_output=True, text=True).stdout
+    rows = [l.split() for l in out.strip().splitlines()[1:]]
+    times = np.array([[float(r[8]), float(r[9]), float(r[10])] for r in rows])
+    tracks = {}
+    for r in csv.DictReader(open(feat)):
+        if r["kind"] == "point" and r["id"].startswith("c"):
+            tracks.setdefault(int(r["frame"]), {})[r["id"]] = np.array([float(r["u"]), float(r["v"])])
+
+
+def recall(found, reference, radius):
+    d = np.linalg.norm(reference[:, None, :] - found[None, :, :], axis=2).min(axis=1)
+    return float((d <= radius).mean())
+
+
+# corner quality, frame 0
+ours0 = np.array(list(tracks[0].values()))
+t0 = time.perf_counter()
+cv_c = cv2.goodFeaturesToTrack(imgs[0], len(ours0), 0.01, 7)
+cv_c = cv2.cornerSubPix(imgs[0], cv_c, (3, 3), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.01))
+cv_c = cv_c.reshape(-1, 2)
+print(f"corners, frame 0: waymark {len(ours0)}, OpenCV {len(cv_c)}; reference {len(ref[0])}")
+for r in (1.5, 3.0):
+    print(f"  reference corners within {r} px: waymark {recall(ours0, ref[0], r):.3f}, OpenCV {recall(cv_c, ref[0], r):.3f}")
+
+# tracking: the dataset's consecutive matches, both trackers from our frame-k positions
+lk = dict(winSize=(21, 21), maxLevel=3, criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+ours_ok = cv_ok = total = 0
+lk_ms = []
+for k in range(9):
+    ids = list(tracks.get(k, {}).keys())
+    if not ids:
+        continue
+    p0 = np.array([tracks[k][i] for i in ids], np.float32)
+    t = time.perf_counter()
+    p1, st, _ = cv2.calcOpticalFlowPyrLK(imgs[k], imgs[k + 1], p0.reshape(-1, 1, 2), None, **lk)
+    pb, st2, _ = cv2.calcOpticalFlowPyrLK(imgs[k + 1], imgs[k], p1, None, **lk)
+    lk_ms.append((time.perf_counter() - t) * 1e3)
+    good = (st.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm((pb - p0.reshape(-1, 1, 2)).reshape(-1, 2), axis=1) <= 1.0)
+    p1 = p1.reshape(-1, 2)
+    for row in nview:
+        ci, cj = row[k], row[k + 1]
+        if ci == "*" or cj == "*":
+            continue
+        a0, a1 = ref[k][int(ci)], ref[k + 1][int(cj)]
+        d = np.linalg.norm(p0 - a0, axis=1)
+        n = int(d.argmin())
+        if d[n] > 1.5:
+            continue
+        total += 1
+        nxt = tracks.get(k + 1, {}).get(ids[n])
+        if nxt is not None and np.linalg.norm(nxt - a1) <= 2.0:
+            ours_ok += 1
+        if good[n] and np.linalg.norm(p1[n] - a1) <= 2.0:
+            cv_ok += 1
+print(f"tracking: {total} reference matches start at a track; carried to within 2 px: "
+      f"waymark {ours_ok / max(total, 1):.3f}, OpenCV LK {cv_ok / max(total, 1):.3f}")
+
+# time per frame
+gftt_ms, lsd_ms = [], []
+lsd = cv2.createLineSegmentDetector()
+for im in imgs:
+    t = time.perf_counter()
+    c = cv2.goodFeaturesToTrack(im, a.corners, 0.01, 7)
+    cv2.cornerSubPix(im, c, (3, 3), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.01))
+    gftt_ms.append((time.perf_counter() - t) * 1e3)
+    t = time.perf_counter()
+    lsd.detect(im)
+    lsd_ms.append((time.perf_counter() - t) * 1e3)
+med = np.median
+print(f"time per 768x576 frame, median ms (waymark / OpenCV): detection {med(times[:, 0]):.1f} / {med(gftt_ms):.1f}, "
+      f"tracking {med(times[1:, 1]):.1f} / {med(lk_ms):.1f} (forward and back), "
+      f"segments {med(times[:, 2]):.1f} / {med(lsd_ms):.1f}")
+ours_total = med(times[:, 0]) + med(times[1:, 1]) + med(times[:, 2])
+cv_total = med(gftt_ms) + med(lk_ms) + med(lsd_ms)
+print(f"front end's image work per frame: waymark {ours_total:.1f} ms, OpenCV {cv_total:.1f} ms ({ours_total / cv_total:.2f}x)")

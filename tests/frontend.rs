@@ -1,0 +1,163 @@
+//! The image front end on rendered frames: the synthetic truth says where
+//! every landmark is, so matches and poses can be checked.
+
+use std::path::PathBuf;
+use waymark::estimators::Variant;
+use waymark::frontend::{run as frontend, FrameReport, FrontendOptions};
+use waymark::model::Landmark;
+use waymark::pipeline::{run, RunOptions};
+use waymark::sequence::{read_sequence, PriorRecord, Sequence};
+use waymark::synth::{scene, synthesize, write, SynthOptions};
+
+/// A synthetic sequence with frames, read back without its observations
+/// and with frame 0's true pose as a prior (1 degree, `center_sigma`).
+fn frames_only(name: &str, frames: usize, center_sigma: f64) -> (tempfile::TempDir, PathBuf, Sequence) {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join(name);
+    let s = scene(name, frames, 1).unwrap();
+    write(&synthesize(&s, &SynthOptions { frames, ..SynthOptions::default() }), &dir).unwrap();
+    std::fs::remove_file(dir.join("observations.csv")).unwrap();
+    let mut seq = read_sequence(&dir).unwrap();
+    assert!(seq.observations.is_empty());
+    let gt = seq.ground_truth[&0];
+    seq.priors.insert(0, PriorRecord { pose: gt, sigma_rot_deg: [1.0; 3], sigma_center: [center_sigma; 3] });
+    (tmp, dir, seq)
+}
+
+/// (correct, wrong) matches against the truth: a point within 3 px (3
+/// sigma of the sequences' 1 px) of its landmark's true projection, a
+/// segment with both ends within 3 px of its model line's true projection.
+/// A wrong match is to another landmark: neighbouring features are 5 px
+/// apart or more.
+fn score(seq: &Sequence, reps: &[FrameReport]) -> (usize, usize) {
+    let (mut good, mut bad) = (0, 0);
+    for r in reps {
+        let (k, truth) = (seq.camera_for(r.frame), seq.ground_truth[&r.frame]);
+        for (lm, _, uv) in &r.matched {
+            let Some(Landmark::Point(p)) = seq.model.find(lm) else { continue };
+            let t = k.project(&truth.transform(&p.xyz)).unwrap();
+            if (t - uv).norm() < 3.0 {
+                good += 1;
+            } else {
+                bad += 1;
+            }
+        }
+        for (lm, s) in &r.matched_lines {
+            let Some(Landmark::Line(l)) = seq.model.find(lm) else { continue };
+            let (a, b) = (k.project(&truth.transform(&l.a)).unwrap(), k.project(&truth.transform(&l.b)).unwrap());
+            let line = waymark::geometry::Segment::new(a, b).line().unwrap();
+            if line.distance(&s.a).abs() < 3.0 && line.distance(&s.b).abs() < 3.0 {
+                good += 1;
+            } else {
+                bad += 1;
+            }
+        }
+    }
+    (good, bad)
+}
+
+/// The front end's observations solved by `med_r_and_t_mod`: per frame the
+/// center error over the mean depth of the model landmarks it matched.
+fn solve(seq: &Sequence, reps: &[FrameReport]) -> Vec<Option<f64>> {
+    let mut s = seq.clone();
+    s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
+    let opts = RunOptions { variants: vec![Variant::MedRAndTMod], ..RunOptions::default() };
+    let all = run(&s, &opts, &mut |_, _| {});
+    all[0]
+        .iter()
+        .map(|r| {
+            let e = r.result.as_ref().ok()?;
+            let gt = seq.ground_truth[&r.frame];
+            let depths: Vec<f64> = r.problem.points.iter().map(|p| gt.transform(&p.xyz).z).collect();
+            let depth = depths.iter().sum::<f64>() / depths.len().max(1) as f64;
+            Some((e.pose.center() - gt.center()).norm() / depth)
+        })
+        .collect()
+}
+
+/// The hallway's 10 rendered frames with no observations, frame 0's pose
+/// given to 1 degree and 0.5 ft: every frame is matched and solved by
+/// med_r_and_t_mod with the center within 2 % of the depth (measured: under
+/// 0.3 %), at least 95 % of the matches are right (measured: all but one of
+/// about 580), and the unmodeled tracks become observations of their own.
+#[test]
+fn hallway_frames_alone_are_matched_and_solved() {
+    let (_tmp, _dir, seq) = frames_only("hallway", 10, 0.5);
+    let reps = frontend(&seq, &FrontendOptions::default(), &mut |_| {});
+    assert!(reps.iter().all(|r| r.failure.is_none()), "{:?}", reps.iter().map(|r| &r.failure).collect::<Vec<_>>());
+    let (good, bad) = score(&seq, &reps);
+    eprintln!("hallway: {good} right, {bad} wrong matches");
+    assert!(good as f64 >= 0.95 * (good + bad) as f64 && good > 400, "{good} right, {bad} wrong");
+    let errs = solve(&seq, &reps);
+    eprintln!("hallway center errors over depth: {errs:.4?}");
+    assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.02)), "{errs:?}");
+    let tracks = reps.iter().flat_map(|r| &r.observations).filter(|o| o.id.starts_with('c')).count();
+    assert!(tracks > 100, "{tracks} unmodeled track observations");
+}
+
+/// The box (256 x 242 pixels, a 190 px object): every frame is matched and
+/// solved, at least 95 % of the matches are right. Its poses are weakly
+/// conditioned (the same scene's given observations at 1 px put the centers
+/// about 2 % off); the front end's stay within 4 % of the depth (measured:
+/// median 0.7 %, worst 2.3 %), short of the 2 % on the worst frame.
+#[test]
+fn box_frames_alone_are_matched_and_solved() {
+    let (_tmp, _dir, seq) = frames_only("box", 8, 10.0);
+    let reps = frontend(&seq, &FrontendOptions::default(), &mut |_| {});
+    assert!(reps.iter().all(|r| r.failure.is_none()), "{:?}", reps.iter().map(|r| &r.failure).collect::<Vec<_>>());
+    let (good, bad) = score(&seq, &reps);
+    eprintln!("box: {good} right, {bad} wrong matches");
+    assert!(good as f64 >= 0.95 * (good + bad) as f64 && good > 100, "{good} right, {bad} wrong");
+    let errs = solve(&seq, &reps);
+    eprintln!("box center errors over depth: {errs:.4?}");
+    assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.04)), "{errs:?}");
+}
+
+/// A blank frame and a frame of another scene are reported as failed, and
+/// the frames after them are matched again.
+#[test]
+fn blank_and_foreign_frames_fail_and_tracking_recovers() {
+    let (_tmp, dir, seq) = frames_only("hallway", 10, 0.5);
+    let frames = dir.join("frames");
+    let blank = image::GrayImage::from_pixel(512, 512, image::Luma([128u8]));
+    blank.save(frames.join("0004.png")).unwrap();
+    // frame 6: the outdoor scene's first frame, the same size
+    let out = scene("outdoor", 1, 2).unwrap();
+    let s = synthesize(&out, &SynthOptions { frames: 1, ..SynthOptions::default() });
+    s.images[0].save(frames.join("0006.png")).unwrap();
+    let reps = frontend(&seq, &FrontendOptions::default(), &mut |_| {});
+    let failed: Vec<usize> = reps.iter().filter(|r| r.failure.is_some()).map(|r| r.frame).collect();
+    eprintln!("{:?}", reps.iter().map(|r| (r.frame, r.failure.clone())).collect::<Vec<_>>());
+    assert_eq!(failed, vec![4, 6]);
+    assert!(reps[4].failure.as_deref().unwrap().contains("blank"));
+    let (good, bad) = score(&seq, &reps);
+    assert!(good as f64 >= 0.95 * (good + bad) as f64, "{good} right, {bad} wrong");
+}
+
+/// `waymark features` writes the front end's observations in the sequence
+/// format, and `waymark run` picks the front end when observations.csv is absent.
+#[test]
+fn features_command_and_run_auto_mode() {
+    let (_tmp, dir, seq) = frames_only("hallway", 4, 0.5);
+    waymark::sequence::write_sequence(&seq, &dir, true).unwrap();
+    assert!(!dir.join("observations.csv").exists());
+    let csv = dir.join("found.csv");
+    let bin = env!("CARGO_BIN_EXE_waymark");
+    let out = std::process::Command::new(bin)
+        .args(["features", dir.to_str().unwrap(), "--out", csv.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().next(), Some("frame,kind,id,u,v,u2,v2"));
+    assert!(text.lines().filter(|l| l.contains(",line,")).count() > 50);
+    // the same rows as the sequence's own observations read back cleanly
+    std::fs::copy(&csv, dir.join("observations.csv")).unwrap();
+    let back = read_sequence(&dir).unwrap();
+    assert!(back.observations.len() > 100);
+    std::fs::remove_file(dir.join("observations.csv")).unwrap();
+    let out = std::process::Command::new(bin).args(["run", dir.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("front end: 4/4 frames matched") && stdout.contains("med_r_and_t_mod"), "{stdout}");
+}
