@@ -149,7 +149,8 @@ fn features_command_and_run_auto_mode() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = std::fs::read_to_string(&csv).unwrap();
-    assert_eq!(text.lines().next(), Some("frame,kind,id,u,v,u2,v2"));
+    // the front end's features carry their own sigma (1.5 px over the sequence's 1)
+    assert_eq!(text.lines().next(), Some("frame,kind,id,u,v,u2,v2,sigma"));
     assert!(text.lines().filter(|l| l.contains(",line,")).count() > 50);
     // the same rows as the sequence's own observations read back cleanly
     std::fs::copy(&csv, dir.join("observations.csv")).unwrap();
@@ -160,4 +161,53 @@ fn features_command_and_run_auto_mode() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("front end: 4/4 frames matched") && stdout.contains("med_r_and_t_mod"), "{stdout}");
+}
+
+/// The Model House with no observations, a model of 30 % of its points and
+/// all its lines, and frame 0's reference pose as a prior (1 degree, 0.1):
+/// all 10 frames are solved with frame-to-frame rotation errors under 1
+/// degree (measured: 0.15-0.55), and model extension triangulates the
+/// front end's tracks into new points, a hundred or more of them within 1 %
+/// of a held-out reference point.
+#[test]
+fn model_house_frames_alone_are_solved_and_extended() {
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("house");
+    waymark::import_vgg::import_with(&data, &dir, 0.3, 1.0, 1).unwrap();
+    std::fs::remove_file(dir.join("observations.csv")).unwrap();
+    let mut seq = read_sequence(&dir).unwrap();
+    assert_eq!(seq.model.lines.len(), 30);
+    let gt = seq.ground_truth[&0];
+    seq.priors.insert(0, PriorRecord { pose: gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.1; 3] });
+    let reps = frontend(&seq, &FrontendOptions::default(), &mut |_| {});
+    assert!(reps.iter().all(|r| r.failure.is_none()), "{:?}", reps.iter().map(|r| &r.failure).collect::<Vec<_>>());
+    let mut s = seq.clone();
+    s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
+    let opts = RunOptions { variants: vec![Variant::MedRAndTMod], ..RunOptions::default() };
+    let all = run(&s, &opts, &mut |_, _| {});
+    let poses: Vec<_> = all[0].iter().map(|r| r.result.as_ref().expect("solved").pose).collect();
+    let mut f2f = Vec::new();
+    for f in 1..poses.len() {
+        let rel = poses[f].rotation * poses[f - 1].rotation.inverse();
+        let relg = seq.ground_truth[&f].rotation * seq.ground_truth[&(f - 1)].rotation.inverse();
+        f2f.push(rel.angle_to(&relg).to_degrees());
+    }
+    eprintln!("frame-to-frame rotation errors: {f2f:.3?}");
+    assert!(f2f.iter().all(|e| *e < 1.0), "{f2f:?}");
+    let ext = waymark::extension::extend_model(&s, &all[0], &waymark::extension::ExtendOptions::default());
+    let new: Vec<_> = ext.model.points.iter().filter(|p| p.status == waymark::model::Status::New).collect();
+    // a track is one of the held-out points when it lands within 1 % of the distance of one
+    let c0 = gt.center();
+    let near = new
+        .iter()
+        .filter(|p| {
+            let d = seq.ground_truth_points.values().map(|g| (g - p.xyz).norm()).fold(f64::INFINITY, f64::min);
+            d < 0.01 * (p.xyz - c0).norm()
+        })
+        .count();
+    eprintln!("{} new points, {near} within 1 % of a held-out reference point", new.len());
+    // (measured: 452 new points, 216 of them within 1 %: our corners are not
+    // the reference's Harris corners, so many tracks are other points)
+    assert!(new.len() >= 200 && near >= 100, "{} new, {near} near", new.len());
 }

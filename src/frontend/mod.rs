@@ -41,6 +41,11 @@ pub struct FrontendOptions {
     pub min_inlier_fraction: f64,
     /// Frames whose pixel standard deviation is below this are blank. Default 2.
     pub blank_std: f32,
+    /// Accuracy of the front end's features, pixels: gates and solves use
+    /// the larger of it and the sequence's `pixel_sigma`, and the
+    /// observations carry it. Default 1.5 (corners land 1-2 px from a
+    /// model's reference points; the sequences' sigma is about the latter).
+    pub feature_sigma_px: f64,
 }
 
 impl Default for FrontendOptions {
@@ -57,6 +62,7 @@ impl Default for FrontendOptions {
             min_inliers: 8,
             min_inlier_fraction: 0.4,
             blank_std: 2.0,
+            feature_sigma_px: 1.5,
         }
     }
 }
@@ -107,9 +113,8 @@ fn scene_distance(seq: &Sequence, pose: &Pose) -> f64 {
     (c - pose.center()).norm().max(1e-9)
 }
 
-fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features) -> PoseProblem {
+fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, sigma: f64) -> PoseProblem {
     let mut p = PoseProblem::new(seq.camera_for(frame));
-    let sigma = seq.pixel_sigma;
     if features != Features::Lines {
         for pm in &m.points {
             if let Some(crate::model::Landmark::Point(mp)) = seq.model.find(&pm.landmark) {
@@ -267,6 +272,7 @@ pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameR
             },
         }
         // the observations: given rows first, then matches, then unmodeled tracks
+        let fsig = (o.feature_sigma_px > seq.pixel_sigma).then_some(o.feature_sigma_px);
         let mut seen = std::collections::BTreeSet::new();
         for g in &given {
             seen.insert(g.id.clone());
@@ -278,7 +284,7 @@ pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameR
                     frame: f,
                     id: lm.clone(),
                     measurement: Measurement::Point(*uv),
-                    sigma: None,
+                    sigma: fsig,
                 });
             }
         }
@@ -287,7 +293,7 @@ pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameR
                 frame: f,
                 id: lm.clone(),
                 measurement: Measurement::Line(*s),
-                sigma: None,
+                sigma: fsig,
             });
         }
         for t in &tracker.tracks {
@@ -296,7 +302,7 @@ pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameR
                     frame: f,
                     id: t.id.clone(),
                     measurement: Measurement::Point(t.pos),
-                    sigma: None,
+                    sigma: fsig,
                 });
             }
         }
@@ -324,7 +330,7 @@ fn solve_frame(
     tracker: &Tracker,
     o: &FrontendOptions,
 ) -> Solved {
-    let sigma = seq.pixel_sigma;
+    let sigma = seq.pixel_sigma.max(o.feature_sigma_px);
     let mut pose = *pose;
     let mut cov = *cov;
     let mut last = None;
@@ -353,7 +359,7 @@ fn solve_frame(
         let distinct = m.points.iter().map(|p| p.landmark.as_str()).collect::<std::collections::BTreeSet<_>>().len();
         let features =
             if pass == 0 && distinct >= 12 && o.features == Features::Both { Features::Points } else { o.features };
-        let problem = problem_from(seq, f, &m, features);
+        let problem = problem_from(seq, f, &m, features, sigma);
         if problem.n_obs() < o.min_inliers {
             return Err(Box::new((format!("{} matches (pass {}): too few", problem.n_obs(), pass + 1), Some(m))));
         }
