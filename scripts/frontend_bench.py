@@ -47,10 +47,14 @@ with tempfile.TemporaryDirectory() as tmp:
     subprocess.run([BIN, "import", "vgg", data, "--out", seq], check=True, capture_output=True)
     os.unlink(os.path.join(seq, "observations.csv"))
     feat = os.path.join(tmp, "found.csv")
-    out = subprocess.run([BIN, "features", seq, "--out", feat, "--corners", str(a.corners)],
-                         check=True, capture_output=True, text=True).stdout
-    rows = [l.split() for l in out.strip().splitlines()[1:]]
-    times = np.array([[float(r[8]), float(r[9]), float(r[10])] for r in rows])
+    # timings on a shared 2-core machine vary run to run: the best of 3 runs
+    # (of the per-frame medians), for waymark and for OpenCV alike
+    runs = []
+    for _ in range(3):
+        out = subprocess.run([BIN, "features", seq, "--out", feat, "--corners", str(a.corners)],
+                             check=True, capture_output=True, text=True).stdout
+        rows = [l.split() for l in out.strip().splitlines()[1:]]
+        runs.append(np.array([[float(r[8]), float(r[9]), float(r[10])] for r in rows]))
     tracks = {}
     for r in csv.DictReader(open(feat)):
         if r["kind"] == "point" and r["id"].startswith("c"):
@@ -106,20 +110,30 @@ print(f"tracking: {total} reference matches start at a track; carried to within 
       f"waymark {ours_ok / max(total, 1):.3f}, OpenCV LK {cv_ok / max(total, 1):.3f}")
 
 # time per frame
-gftt_ms, lsd_ms = [], []
-lsd = cv2.createLineSegmentDetector()
-for im in imgs:
-    t = time.perf_counter()
-    c = cv2.goodFeaturesToTrack(im, a.corners, 0.01, 7)
-    cv2.cornerSubPix(im, c, (3, 3), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.01))
-    gftt_ms.append((time.perf_counter() - t) * 1e3)
-    t = time.perf_counter()
-    lsd.detect(im)
-    lsd_ms.append((time.perf_counter() - t) * 1e3)
 med = np.median
-print(f"time per 768x576 frame, median ms (waymark / OpenCV): detection {med(times[:, 0]):.1f} / {med(gftt_ms):.1f}, "
-      f"tracking {med(times[1:, 1]):.1f} / {med(lk_ms):.1f} (forward and back), "
-      f"segments {med(times[:, 2]):.1f} / {med(lsd_ms):.1f}")
+lsd = cv2.createLineSegmentDetector()
+best = None
+for _ in range(3):
+    gftt_ms, lsd_ms, lk2 = [], [], []
+    for k, im in enumerate(imgs):
+        t = time.perf_counter()
+        c = cv2.goodFeaturesToTrack(im, a.corners, 0.01, 7)
+        cv2.cornerSubPix(im, c, (3, 3), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.01))
+        gftt_ms.append((time.perf_counter() - t) * 1e3)
+        t = time.perf_counter()
+        lsd.detect(im)
+        lsd_ms.append((time.perf_counter() - t) * 1e3)
+        if k + 1 < len(imgs):
+            t = time.perf_counter()
+            q, st, _ = cv2.calcOpticalFlowPyrLK(im, imgs[k + 1], c, None, **lk)
+            cv2.calcOpticalFlowPyrLK(imgs[k + 1], im, q, None, **lk)
+            lk2.append((time.perf_counter() - t) * 1e3)
+    cv = (med(gftt_ms), med(lk2), med(lsd_ms))
+    best = cv if best is None or sum(cv) < sum(best) else best
+times = min(runs, key=lambda r: med(r[:, 0]) + med(r[1:, 1]) + med(r[:, 2]))
+print(f"time per 768x576 frame, median ms (waymark / OpenCV), best of 3: detection {med(times[:, 0]):.1f} / {best[0]:.1f}, "
+      f"tracking {med(times[1:, 1]):.1f} / {best[1]:.1f} ({a.corners} points forward and back), "
+      f"segments {med(times[:, 2]):.1f} / {best[2]:.1f}")
 ours_total = med(times[:, 0]) + med(times[1:, 1]) + med(times[:, 2])
-cv_total = med(gftt_ms) + med(lk_ms) + med(lsd_ms)
+cv_total = sum(best)
 print(f"front end's image work per frame: waymark {ours_total:.1f} ms, OpenCV {cv_total:.1f} ms ({ours_total / cv_total:.2f}x)")

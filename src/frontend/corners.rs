@@ -47,7 +47,27 @@ impl Default for CornerOptions {
 /// The corner response of every pixel (zero on the 2-pixel border).
 pub fn response(img: &Gray, kind: Response) -> Gray {
     let (gx, gy) = sobel(img);
-    let (w, h) = (img.w, img.h);
+    response_from(&gx, &gy, kind)
+}
+
+fn response_from(gx: &Gray, gy: &Gray, kind: Response) -> Gray {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has just been checked for both features
+        return unsafe { response_avx2(gx, gy, kind) };
+    }
+    response_body(gx, gy, kind)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn response_avx2(gx: &Gray, gy: &Gray, kind: Response) -> Gray {
+    response_body(gx, gy, kind)
+}
+
+#[inline(always)]
+fn response_body(gx: &Gray, gy: &Gray, kind: Response) -> Gray {
+    let (w, h) = (gx.w, gx.h);
     // products, then 3x3 box sums
     let mut xx = Gray::new(w, h);
     let mut xy = Gray::new(w, h);
@@ -80,7 +100,8 @@ pub fn response(img: &Gray, kind: Response) -> Gray {
 /// Detects corners, strongest first, keeping `min_distance` from `occupied`
 /// (e.g. live tracks) and from each other.
 pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> {
-    let r = response(img, opts.response);
+    let (gx, gy) = sobel(img);
+    let r = response_from(&gx, &gy, opts.response);
     let (w, h) = (img.w, img.h);
     let max = r.data.iter().copied().fold(0.0f32, f32::max);
     if max <= 0.0 || opts.max_corners == 0 {
@@ -176,7 +197,6 @@ pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> 
         }
     }
     if opts.subpix_radius > 0 {
-        let (gx, gy) = sobel(img);
         for p in &mut out {
             *p = refine(&gx, &gy, *p, opts.subpix_radius);
         }

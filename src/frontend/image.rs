@@ -59,8 +59,25 @@ impl Gray {
     }
 }
 
-/// Convolves rows then columns with the same odd kernel, border replicated.
+/// Convolves rows then columns with the same odd kernel, border replicated
+/// (compiled a second time for AVX2 and FMA, taken when the CPU has them).
 pub fn separable(img: &Gray, k: &[f32]) -> Gray {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has just been checked for both features
+        return unsafe { separable_avx2(img, k) };
+    }
+    separable_body(img, k)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn separable_avx2(img: &Gray, k: &[f32]) -> Gray {
+    separable_body(img, k)
+}
+
+#[inline(always)]
+fn separable_body(img: &Gray, k: &[f32]) -> Gray {
     let r = (k.len() / 2) as isize;
     let (w, h) = (img.w, img.h);
     let mut tmp = Gray::new(w, h);
@@ -68,13 +85,18 @@ pub fn separable(img: &Gray, k: &[f32]) -> Gray {
     for y in 0..h {
         let row = &img.data[y * w..(y + 1) * w];
         let out = &mut tmp.data[y * w..(y + 1) * w];
-        for x in 0..w {
-            if x >= ru && x + ru < w {
-                // the interior: no clamping
-                let win = &row[x - ru..x + ru + 1];
-                out[x] = win.iter().zip(k).map(|(a, b)| a * b).sum();
-                continue;
+        // the interior, tap by tap over the row (no clamping; vectorizes)
+        if w > 2 * ru {
+            let len = w - 2 * ru;
+            let o = &mut out[ru..ru + len];
+            o.fill(0.0);
+            for (i, kv) in k.iter().enumerate() {
+                for (d, s) in o.iter_mut().zip(&row[i..i + len]) {
+                    *d += kv * s;
+                }
             }
+        }
+        for x in (0..w).filter(|&x| x < ru || x + ru >= w) {
             let mut s = 0.0;
             for (i, kv) in k.iter().enumerate() {
                 let xx = (x as isize + i as isize - r).clamp(0, w as isize - 1) as usize;

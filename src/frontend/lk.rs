@@ -38,6 +38,51 @@ impl Default for LkOptions {
 /// Tracks one point from `prev` to `next`, starting from `guess` (in
 /// `next`'s pixels; `None`: the point itself).
 pub fn track_point(prev: &Pyramid, next: &Pyramid, p: Vec2, guess: Option<Vec2>, o: &LkOptions) -> Option<Vec2> {
+    track_point_with(prev, next, p, guess, o, &mut Vec::new())
+}
+
+/// [`track_point`] with a reusable buffer for the template and its gradients;
+/// compiled a second time for AVX2 and FMA, taken when the CPU has them
+/// (the window loops vectorize 8 lanes wide; the default x86-64 target
+/// stops at SSE2).
+fn track_point_with(
+    prev: &Pyramid,
+    next: &Pyramid,
+    p: Vec2,
+    guess: Option<Vec2>,
+    o: &LkOptions,
+    scratch: &mut Vec<f32>,
+) -> Option<Vec2> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has just been checked for both features
+        return unsafe { track_point_avx2(prev, next, p, guess, o, scratch) };
+    }
+    track_point_body(prev, next, p, guess, o, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn track_point_avx2(
+    prev: &Pyramid,
+    next: &Pyramid,
+    p: Vec2,
+    guess: Option<Vec2>,
+    o: &LkOptions,
+    scratch: &mut Vec<f32>,
+) -> Option<Vec2> {
+    track_point_body(prev, next, p, guess, o, scratch)
+}
+
+#[inline(always)]
+fn track_point_body(
+    prev: &Pyramid,
+    next: &Pyramid,
+    p: Vec2,
+    guess: Option<Vec2>,
+    o: &LkOptions,
+    scratch: &mut Vec<f32>,
+) -> Option<Vec2> {
     let r = o.radius as isize;
     // levels at least two windows across: on smaller ones the window is
     // mostly replicated border and the steps are not to be trusted
@@ -46,9 +91,9 @@ pub fn track_point(prev: &Pyramid, next: &Pyramid, p: Vec2, guess: Option<Vec2>,
         .take_while(|&l| l == 0 || (fits(prev, l) && fits(next, l)))
         .count();
     let n = ((2 * r + 1) * (2 * r + 1)) as usize;
-    let mut tmpl = vec![0.0f32; n];
-    let mut tix = vec![0.0f32; n];
-    let mut tiy = vec![0.0f32; n];
+    scratch.resize(3 * n, 0.0);
+    let (tmpl, rest) = scratch.split_at_mut(n);
+    let (tix, tiy) = rest.split_at_mut(n);
     let p = [p.x as f32, p.y as f32];
     let g0 = guess.map(|g| [g.x as f32, g.y as f32]).unwrap_or(p);
     // the displacement guess at the top level
@@ -225,10 +270,10 @@ pub fn track_point(prev: &Pyramid, next: &Pyramid, p: Vec2, guess: Option<Vec2>,
 /// Tracks every point, with the forward-backward check; the work is split
 /// over the machine's cores.
 pub fn track(prev: &Pyramid, next: &Pyramid, pts: &[Vec2], o: &LkOptions) -> Vec<Option<Vec2>> {
-    let one = |p: &Vec2| {
-        let q = track_point(prev, next, *p, None, o)?;
+    let one = |p: &Vec2, buf: &mut Vec<f32>| {
+        let q = track_point_with(prev, next, *p, None, o, buf)?;
         if o.fb_threshold > 0.0 {
-            let back = track_point(next, prev, q, Some(*p), o)?;
+            let back = track_point_with(next, prev, q, Some(*p), o, buf)?;
             if (back - p).norm() > o.fb_threshold as f64 {
                 return None;
             }
@@ -236,13 +281,16 @@ pub fn track(prev: &Pyramid, next: &Pyramid, pts: &[Vec2], o: &LkOptions) -> Vec
         Some(q)
     };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(8);
+    let run = |c: &[Vec2]| {
+        let mut buf = Vec::new();
+        c.iter().map(|p| one(p, &mut buf)).collect::<Vec<_>>()
+    };
     if threads <= 1 || pts.len() < 64 {
-        return pts.iter().map(one).collect();
+        return run(pts);
     }
     let chunk = pts.len().div_ceil(threads);
     std::thread::scope(|s| {
-        let handles: Vec<_> =
-            pts.chunks(chunk).map(|c| s.spawn(move || c.iter().map(one).collect::<Vec<_>>())).collect();
+        let handles: Vec<_> = pts.chunks(chunk).map(|c| s.spawn(move || run(c))).collect();
         handles.into_iter().flat_map(|h| h.join().unwrap_or_default()).collect()
     })
 }

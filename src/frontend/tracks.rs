@@ -111,18 +111,14 @@ impl Tracker {
         let mut seg_flow = Vec::new();
         if let Some(prev) = &self.prev {
             let pts: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
-            // the previous segments' end points ride along, to predict them
-            let ends: Vec<Vec2> = self.segments.iter().flat_map(|s| [s.segment.a, s.segment.b]).collect();
-            // (they only predict where to look, so without the backward check)
             let mut moved = track(prev, &pyr, &pts, &self.opts.lk);
-            let no_fb = LkOptions { fb_threshold: 0.0, ..self.opts.lk.clone() };
-            moved.extend(track(prev, &pyr, &ends, &no_fb));
             // re-localize the tracked corners on the new frame's corner (as
             // at detection), so that tracks do not drift with appearance
             if self.opts.corners.subpix_radius > 0 {
-                let (gx, gy) = super::image::sobel(img);
-                for q in moved.iter_mut().take(pts.len()).flatten() {
-                    let r = super::corners::refine(&gx, &gy, *q, self.opts.corners.subpix_radius);
+                // (the pyramid's own full-resolution gradients)
+                let (gx, gy) = (&pyr.gx[0], &pyr.gy[0]);
+                for q in moved.iter_mut().flatten() {
+                    let r = super::corners::refine(gx, gy, *q, self.opts.corners.subpix_radius);
                     if (r - *q).norm() <= 1.5 {
                         *q = r;
                     }
@@ -144,8 +140,28 @@ impl Tracker {
                 }
             }
             ff.continued = kept.len();
+            // the previous segments move as the point tracks near their
+            // middle did (the mean flow within 40 px; none: in place), which
+            // predicts where to look for them without tracking edges, whose
+            // flow along the edge is unobservable anyway
+            let flows: Vec<(Vec2, Vec2)> = pts.iter().zip(&moved).filter_map(|(p, m)| m.map(|q| (*p, q - p))).collect();
+            seg_flow = self
+                .segments
+                .iter()
+                .flat_map(|sg| {
+                    let mid = (sg.segment.a + sg.segment.b) / 2.0;
+                    let (mut sum, mut n) = (Vec2::zeros(), 0);
+                    for (p, d) in &flows {
+                        if (p - mid).norm_squared() < 1600.0 {
+                            sum += d;
+                            n += 1;
+                        }
+                    }
+                    let d = if n > 0 { sum / n as f64 } else { Vec2::zeros() };
+                    [Some(sg.segment.a + d), Some(sg.segment.b + d)]
+                })
+                .collect();
             self.tracks = kept;
-            seg_flow = moved[pts.len()..].to_vec();
         } else {
             ff.lost = self.tracks.len();
             self.tracks.clear();
