@@ -92,6 +92,15 @@ if os.path.exists(model_path):
         checks += 1
         if not seen[("/world/rays", "LineStrips3D")]:
             problems.append("no /world/rays for the frames' rays to the new points")
+# the image front end, when it ran: its detections, tracks, matches and scalars every frame
+if any(k[0].startswith("/world/frontend/") for k in seen):
+    fe = "/world/frontend/camera"
+    for entity, arch in [(fe + "/corners", "Points2D"), (fe + "/segments", "LineStrips2D"),
+                         (fe + "/tracks", "LineStrips2D"), (fe + "/matched", "Points2D"),
+                         (fe + "/unmatched", "Points2D"), (fe + "/image", "EncodedImage")]:
+        need(entity, arch, every, "front-end " + entity.rsplit("/", 1)[1])
+    for m in ["detections", "live_tracks", "segments", "matches", "rejected", "time_ms"]:
+        need(f"/metrics/frontend/{m}", "Scalars", every, f"front-end scalar {m}")
 checks += 1
 if not any(k[0] == "/world/model/points" for k in seen):
     problems.append("the model points are missing")

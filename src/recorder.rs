@@ -467,6 +467,7 @@ impl Recorder {
             format!("{cam}/corners"),
             &rerun::Points2D::new(pts(&rep.corners))
                 .with_class_ids([class::CORNER])
+                .with_show_labels(false)
                 .with_radii([rerun::Radius::new_ui_points(2.0)]),
         )
         .map_err(err)?;
@@ -481,8 +482,11 @@ impl Recorder {
         )
         .map_err(err)?;
         let paths: Vec<Vec<[f32; 2]>> = rep.paths.iter().filter(|p| p.1.len() >= 2).map(|p| pts(&p.1)).collect();
-        rec.log(format!("{cam}/tracks"), &rerun::LineStrips2D::new(paths).with_class_ids([class::TRACK]))
-            .map_err(err)?;
+        rec.log(
+            format!("{cam}/tracks"),
+            &rerun::LineStrips2D::new(paths).with_class_ids([class::TRACK]).with_show_labels(false),
+        )
+        .map_err(err)?;
         let (mp, ml): (Vec<[f32; 2]>, Vec<String>) =
             rep.matched.iter().map(|(lm, feat, uv)| (v2(uv), format!("{lm} <- {feat}"))).unzip();
         rec.log(
