@@ -96,10 +96,10 @@ fn hallway_frames_alone_are_matched_and_solved() {
 }
 
 /// The box (256 x 242 pixels, a 190 px object): every frame is matched and
-/// solved, at least 95 % of the matches are right. Its poses are weakly
-/// conditioned (the same scene's given observations at 1 px put the centers
-/// about 2 % off); the front end's stay within 4 % of the depth (measured:
-/// median 0.7 %, worst 2.3 %), short of the 2 % on the worst frame.
+/// solved, at least 95 % of the matches are right, and the centers stay
+/// within 2 % of the depth (measured: median 0.7 %, worst 1.3 %; the same
+/// scene's given observations at 1 px put them about 2 % off, its poses
+/// being weakly conditioned).
 #[test]
 fn box_frames_alone_are_matched_and_solved() {
     let (_tmp, _dir, seq) = frames_only("box", 8, 10.0);
@@ -110,7 +110,7 @@ fn box_frames_alone_are_matched_and_solved() {
     assert!(good as f64 >= 0.95 * (good + bad) as f64 && good > 100, "{good} right, {bad} wrong");
     let errs = solve(&seq, &reps);
     eprintln!("box center errors over depth: {errs:.4?}");
-    assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.04)), "{errs:?}");
+    assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.02)), "{errs:?}");
 }
 
 /// A blank frame and a frame of another scene are reported as failed, and
@@ -166,7 +166,7 @@ fn features_command_and_run_auto_mode() {
 /// The Model House with no observations, a model of 30 % of its points and
 /// all its lines, and frame 0's reference pose as a prior (1 degree, 0.1):
 /// all 10 frames are solved with frame-to-frame rotation errors under 1
-/// degree (measured: 0.15-0.55), and model extension triangulates the
+/// degree (measured: 0.10-0.87), and model extension triangulates the
 /// front end's tracks into new points, a hundred or more of them within 1 %
 /// of a held-out reference point.
 #[test]
@@ -207,7 +207,7 @@ fn model_house_frames_alone_are_solved_and_extended() {
         })
         .count();
     eprintln!("{} new points, {near} within 1 % of a held-out reference point", new.len());
-    // (measured: 452 new points, 216 of them within 1 %: our corners are not
+    // (measured: 449 new points, 214 of them within 1 %: our corners are not
     // the reference's Harris corners, so many tracks are other points)
     assert!(new.len() >= 200 && near >= 100, "{} new, {near} near", new.len());
 }
