@@ -245,7 +245,14 @@ pub fn read_views(path: &Path) -> Result<Vec<crate::extension::View>, String> {
             if !(sigma.is_finite() && sigma > 0.0 && v.uv.iter().all(|x| x.is_finite())) {
                 return Err(format!("{}: view {i}: uv must be finite and sigma positive", path.display()));
             }
-            Ok(crate::extension::View { camera: v.camera, pose, pose_cov: None, uv: Vec2::from(v.uv), sigma })
+            Ok(crate::extension::View {
+                camera: v.camera,
+                pose,
+                pose_cov: None,
+                uv: Vec2::from(v.uv),
+                sigma,
+                model_terms: None,
+            })
         })
         .collect()
 }

@@ -194,6 +194,7 @@ fn point_views(seq: &Sequence, r: &FrameResult) -> Vec<(String, View)> {
                     pose_cov: Some(e.covariance),
                     uv: *uv,
                     sigma: o.sigma.unwrap_or(seq.pixel_sigma),
+                    model_terms: None,
                 },
             )),
             Measurement::Line(_) => None,

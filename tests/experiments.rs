@@ -224,3 +224,15 @@ fn focal_scale_moves_mostly_t_z() {
         assert!((r.angle_deg - base.angle_deg).abs() < 0.5, "{r:?}");
     }
 }
+
+/// With +/- 3 mm of model noise every frame's pose shares the model's
+/// error; the triangulated points' covariance carries that shared part
+/// (without it the mean NEES was 14), so it stays consistent: mean NEES
+/// within 15 % of 3 over 300 trials, and the poses' within 15 % of 6.
+#[test]
+fn point_covariances_stay_consistent_with_a_noisy_model() {
+    let rows = consistency::run_with_model_noise(300, 1, 3.0);
+    for r in &rows {
+        assert!((r.mean_nees - r.dof as f64).abs() < 0.15 * r.dof as f64, "{r:?}");
+    }
+}

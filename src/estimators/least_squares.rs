@@ -381,3 +381,39 @@ pub(crate) fn finish(
         observations,
     })
 }
+
+/// The model points' share of a pose estimate's error (eq. C.2 taken
+/// apart): for each point correspondence with a model covariance that the
+/// fit used, the 6x3 matrix `S_i` with `d pose = S_i d X_i` to first order,
+/// `S_i = -Cov J_i^T V_i^-1 M_i` (`J_i`, `M_i`: the point's image residual
+/// differentiated by the pose and by its model position; `V_i = s^2 I +
+/// M_i Lambda_i M_i^T`). Frames solved from the same noisy model share these
+/// errors, which independent pose covariances cannot say. Image-space point
+/// models only (`r_then_t`'s E_1 gives none).
+pub fn model_point_sensitivity(problem: &PoseProblem, est: &PoseEstimate) -> Vec<(String, nalgebra::Matrix6x3<f64>)> {
+    let (pm, _) = est.variant.models();
+    if pm != PointModel::Ep1 {
+        return Vec::new();
+    }
+    let r = est.pose.rotation.to_rotation_matrix().into_inner();
+    let c = est.pose.center();
+    let mut out = Vec::new();
+    for (i, p) in problem.points.iter().enumerate() {
+        let (Some(lc), Some(obs)) = (p.model_cov.as_ref(), est.observations.get(i)) else { continue };
+        if obs.weight <= 0.0 {
+            continue;
+        }
+        let u = p.xyz - c;
+        let Some((_, jp)) = problem.camera.project_with_jacobian(&(r * u)) else { continue };
+        let mut j = nalgebra::Matrix2x6::<f64>::zeros();
+        for row in 0..2 {
+            let g = crate::geometry::Vec3::new(jp[(row, 0)], jp[(row, 1)], jp[(row, 2)]);
+            j.set_row(row, &super::residuals::chain(&r, &u, &g));
+        }
+        let m = jp * r;
+        let v = nalgebra::Matrix2::identity() * (p.sigma * p.sigma) + m * lc * m.transpose();
+        let Some(vi) = v.try_inverse() else { continue };
+        out.push((p.id.clone(), -(est.covariance * j.transpose() * vi * m) * obs.weight));
+    }
+    out
+}

@@ -12,7 +12,7 @@ pub mod sampling;
 pub mod solver;
 
 pub use error::PoseError;
-pub use least_squares::{estimate, estimate_pose, ObsReport, PoseEstimate, Variant};
+pub use least_squares::{estimate, estimate_pose, model_point_sensitivity, ObsReport, PoseEstimate, Variant};
 pub use problem::{LineCorrespondence, PointCorrespondence, PoseProblem};
 pub use robust::RobustOptions;
 pub use sampling::{estimate_pose_without_initial, LocalMinimum, SamplingOptions, SamplingResult};

@@ -6,10 +6,11 @@
 //! centers and points inside the 3-sigma ellipsoids the recording draws
 //! (`e^T C^-1 e <= 9`; a calibrated Gaussian puts 97.07 % inside for 3 dof).
 //!
-//! The model is exact here: with model noise, every frame's pose shares the
-//! same model error, the views of a point are no longer independent, and
-//! the point covariance of section 4.3 (which treats them as independent)
-//! is optimistic; that is the thesis' approximation, not tested here.
+//! The model is exact here. With model noise every frame's pose shares the
+//! model's error, so the views of a point are not independent as section
+//! 4.3 takes them; the triangulation adds those cross terms back from each
+//! pose's sensitivity to its model points, and
+//! [`run_with_model_noise`] checks the result.
 
 use super::box_extension::{marks, sequence, solve, IMAGE_SIGMA_PX};
 use super::{num, trial_rng, Report};

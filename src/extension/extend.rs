@@ -67,6 +67,16 @@ pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOption
     let mut views: BTreeMap<String, Vec<(usize, View)>> = BTreeMap::new();
     for r in results {
         let Ok(e) = &r.result else { continue };
+        // the model points' shares of this frame's pose error (shared with
+        // every other frame that saw them)
+        let terms: Vec<_> = crate::estimators::model_point_sensitivity(&r.problem, e)
+            .into_iter()
+            .filter_map(|(id, s)| match seq.model.find(&id) {
+                Some(Landmark::Point(p)) => p.cov.map(|c| (id, s, c)),
+                _ => None,
+            })
+            .collect();
+        let terms = (!terms.is_empty()).then(|| std::sync::Arc::new(terms));
         for o in seq.frame_observations(r.frame) {
             if let Measurement::Point(uv) = &o.measurement {
                 if matches!(seq.model.find(&o.id), Some(Landmark::Line(_))) {
@@ -78,6 +88,7 @@ pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOption
                     pose_cov: Some(e.covariance),
                     uv: *uv,
                     sigma: o.sigma.unwrap_or(seq.pixel_sigma),
+                    model_terms: terms.clone(),
                 };
                 views.entry(o.id.clone()).or_default().push((r.frame, v));
             }

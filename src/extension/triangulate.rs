@@ -22,7 +22,15 @@ pub struct View {
     pub uv: Vec2,
     /// Image noise, pixels.
     pub sigma: f64,
+    /// The frame's pose error shared with the other frames through the
+    /// model: per model point `(id, S, Lambda)` with `d pose = S d X`
+    /// ([`crate::estimators::model_point_sensitivity`]) and the point's
+    /// covariance. `None`: the pose errors of the views are independent.
+    pub model_terms: Option<ModelTerms>,
 }
+
+/// The model points' shares of one frame's pose error, shared by its views.
+pub type ModelTerms = std::sync::Arc<Vec<(String, nalgebra::Matrix6x3<f64>, Mat3)>>;
 
 /// Gates and iteration cap, with their defaults.
 #[derive(Clone, Debug, PartialEq)]
@@ -36,7 +44,7 @@ pub struct TriangulationOptions {
     pub max_iterations: usize,
     /// The point's largest standard deviation over its distance from the
     /// nearest camera must stay below this: a point the views barely fix
-    /// (poor poses, rays nearly parallel) stays out. Default 0.1.
+    /// (poor poses, rays nearly parallel) stays out. Default 0.05.
     pub max_relative_sigma: f64,
 }
 
@@ -46,7 +54,7 @@ impl Default for TriangulationOptions {
             min_angle_deg: 1.0,
             max_normalized_rms: 3.0,
             max_iterations: 10,
-            max_relative_sigma: 0.1,
+            max_relative_sigma: 0.05,
         }
     }
 }
@@ -107,21 +115,26 @@ fn widest_angle_deg(views: &[View], x: &Vec3) -> f64 {
 /// Residual, its 2x3 Jacobian in the point and the whitening `L^-1` of its
 /// 2x2 covariance `s^2 I + J_pose Lambda_pose J_pose^T` (eqs. 4.14-4.15).
 fn linearize(v: &View, x: &Vec3) -> Option<(Vec2, Matrix2x3<f64>, Matrix2<f64>)> {
+    linearize_with_pose(v, x).map(|(d, jx, li, _)| (d, jx, li))
+}
+
+/// As [`linearize`], with the residual's pose Jacobian too.
+fn linearize_with_pose(v: &View, x: &Vec3) -> Option<(Vec2, Matrix2x3<f64>, Matrix2<f64>, Matrix2x6<f64>)> {
     let r = v.pose.matrix();
     let u = x - v.pose.center();
     let (uv, jp) = v.camera.project_with_jacobian(&(r * u))?;
     let jx = jp * r;
     let mut cov = Matrix2::identity() * (v.sigma * v.sigma);
+    let mut jpose = Matrix2x6::zeros();
+    for row in 0..2 {
+        let g = Vec3::new(jp[(row, 0)], jp[(row, 1)], jp[(row, 2)]);
+        jpose.set_row(row, &chain(&r, &u, &g));
+    }
     if let Some(pc) = &v.pose_cov {
-        let mut jpose = Matrix2x6::zeros();
-        for row in 0..2 {
-            let g = Vec3::new(jp[(row, 0)], jp[(row, 1)], jp[(row, 2)]);
-            jpose.set_row(row, &chain(&r, &u, &g));
-        }
         cov += jpose * pc * jpose.transpose();
     }
     let li = cov.cholesky()?.l().try_inverse()?;
-    Some((uv - v.uv, jx, li))
+    Some((uv - v.uv, jx, li, jpose))
 }
 
 /// Steps 1 and 2 of section 4.3, with the angle and residual gates.
@@ -161,7 +174,16 @@ pub fn triangulate(views: &[View], opts: &TriangulationOptions) -> Result<Triang
     if a.iter().all(|v| v.is_finite()) {
         info = a;
     }
-    let cov = info.cholesky().ok_or(TriangulationError::Singular)?.inverse();
+    let mut cov = info.cholesky().ok_or(TriangulationError::Singular)?.inverse();
+    if let Some(extra) = shared_model_term(views, &x) {
+        // the views' pose errors share the model's: their cross terms,
+        // which the independent weighting leaves out, added back (the
+        // estimator stays the same; its covariance becomes honest)
+        let full = cov + cov * extra * cov;
+        if full.symmetric_eigenvalues().min() > 0.0 {
+            cov = (full + full.transpose()) * 0.5;
+        }
+    }
     let normalized_rms = (e2 / (2 * views.len()) as f64).sqrt();
     if normalized_rms > opts.max_normalized_rms {
         return Err(TriangulationError::Residual { rms: normalized_rms });
@@ -172,6 +194,33 @@ pub fn triangulate(views: &[View], opts: &TriangulationOptions) -> Result<Triang
         return Err(TriangulationError::Uncertain { rel });
     }
     Ok(Triangulated { xyz: x, cov, angle_deg: angle, normalized_rms, n_views: views.len() })
+}
+
+/// `sum_id [(sum_k A_k) Lambda (sum_k A_k)^T - sum_k A_k Lambda A_k^T]` with
+/// `A_k = (L^-1 G_k)^T (L^-1 P_k) S_k,id`: the covariance between views that
+/// a model point's error causes through their poses. `None` when no view
+/// carries model terms.
+fn shared_model_term(views: &[View], x: &Vec3) -> Option<Mat3> {
+    use std::collections::BTreeMap;
+    let mut per_id: BTreeMap<&str, (Mat3, Mat3, Mat3)> = BTreeMap::new(); // (sum A, sum A L A^T, Lambda)
+    let mut any = false;
+    for v in views {
+        let Some(terms) = &v.model_terms else { continue };
+        let (_, jx, li, jpose) = linearize_with_pose(v, x)?;
+        let (gw, pw) = (li * jx, li * jpose);
+        let gp = gw.transpose() * pw; // 3x6
+        for (id, s, lam) in terms.iter() {
+            let a = gp * s;
+            let e = per_id.entry(id.as_str()).or_insert((Mat3::zeros(), Mat3::zeros(), *lam));
+            e.0 += a;
+            e.1 += a * lam * a.transpose();
+            any = true;
+        }
+    }
+    if !any {
+        return None;
+    }
+    Some(per_id.values().map(|(sa, sala, lam)| sa * lam * sa.transpose() - sala).sum())
 }
 
 /// Eqs. 4.16-4.17: two estimates of one point fused by their covariances.
@@ -200,7 +249,14 @@ mod tests {
         let x = Vec3::new(0.3, 0.5, 1.1);
         let views: Vec<View> = cameras()
             .into_iter()
-            .map(|p| View { camera: k, pose: p, pose_cov: None, uv: k.project(&p.transform(&x)).unwrap(), sigma: 1.0 })
+            .map(|p| View {
+                camera: k,
+                pose: p,
+                pose_cov: None,
+                uv: k.project(&p.transform(&x)).unwrap(),
+                sigma: 1.0,
+                model_terms: None,
+            })
             .collect();
         assert!((pseudo_intersection(&views).unwrap() - x).norm() < 1e-9);
         let t = triangulate(&views, &TriangulationOptions::default()).unwrap();
@@ -236,7 +292,7 @@ mod tests {
                     let est = truth.perturbed(&pose_sd.map(|s| s * n01.sample(&mut rng)));
                     let uv = k.project(&truth.transform(&x)).unwrap()
                         + Vec2::new(n01.sample(&mut rng), n01.sample(&mut rng));
-                    View { camera: k, pose: est, pose_cov: Some(pose_cov), uv, sigma: 1.0 }
+                    View { camera: k, pose: est, pose_cov: Some(pose_cov), uv, sigma: 1.0, model_terms: None }
                 })
                 .collect();
             let t = triangulate(&views, &TriangulationOptions::default()).unwrap();
