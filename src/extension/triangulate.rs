@@ -118,8 +118,11 @@ fn linearize(v: &View, x: &Vec3) -> Option<(Vec2, Matrix2x3<f64>, Matrix2<f64>)>
     linearize_with_pose(v, x).map(|(d, jx, li, _)| (d, jx, li))
 }
 
+/// Residual, point Jacobian, whitening and pose Jacobian of one view.
+type Linearized = (Vec2, Matrix2x3<f64>, Matrix2<f64>, Matrix2x6<f64>);
+
 /// As [`linearize`], with the residual's pose Jacobian too.
-fn linearize_with_pose(v: &View, x: &Vec3) -> Option<(Vec2, Matrix2x3<f64>, Matrix2<f64>, Matrix2x6<f64>)> {
+fn linearize_with_pose(v: &View, x: &Vec3) -> Option<Linearized> {
     let r = v.pose.matrix();
     let u = x - v.pose.center();
     let (uv, jp) = v.camera.project_with_jacobian(&(r * u))?;
