@@ -210,30 +210,52 @@ pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> 
 /// kept when q would move beyond the window.
 pub fn refine(gx: &Gray, gy: &Gray, start: Vec2, radius: usize) -> Vec2 {
     let r = radius as isize;
+    let n = 2 * radius + 1;
     let s2 = (radius as f32 / 2.0).max(0.5).powi(2) * 2.0;
+    // the Gaussian window, once
+    let wts: Vec<f64> =
+        (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (-((dx * dx + dy * dy) as f32) / s2).exp() as f64)).collect();
     let mut q = start;
     for _ in 0..8 {
         let (mut a, mut b, mut c, mut bx, mut by) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        for dy in -r..=r {
-            for dx in -r..=r {
-                let (px, py) = (q.x as f32 + dx as f32, q.y as f32 + dy as f32);
-                let wgt = (-((dx * dx + dy * dy) as f32) / s2).exp() as f64;
-                let (ix, iy) = (gx.sample(px, py) as f64, gy.sample(px, py) as f64);
+        // every sample shares q's sub-pixel offset: one set of bilinear weights
+        let (fx, fy) = (q.x.floor(), q.y.floor());
+        let (ax, ay) = ((q.x - fx) as f32, (q.y - fy) as f32);
+        let (w00, w10, w01, w11) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay), (1.0 - ax) * ay, ax * ay);
+        let (ix0, iy0) = (fx as isize, fy as isize);
+        let inside = ix0 - r >= 0 && iy0 - r >= 0 && ix0 + r + 1 < gx.w as isize && iy0 + r + 1 < gx.h as isize;
+        for (j, dy) in (-r..=r).enumerate() {
+            for (i, dx) in (-r..=r).enumerate() {
+                let (x, y) = (ix0 + dx, iy0 + dy);
+                let bil = |g: &Gray| {
+                    if inside {
+                        let (o0, o1) = (y as usize * g.w + x as usize, (y as usize + 1) * g.w + x as usize);
+                        w00 * g.data[o0] + w10 * g.data[o0 + 1] + w01 * g.data[o1] + w11 * g.data[o1 + 1]
+                    } else {
+                        w00 * g.clamped(x, y)
+                            + w10 * g.clamped(x + 1, y)
+                            + w01 * g.clamped(x, y + 1)
+                            + w11 * g.clamped(x + 1, y + 1)
+                    }
+                };
+                let (px, py) = (q.x + dx as f64, q.y + dy as f64);
+                let wgt = wts[j * n + i];
+                let (ix, iy) = (bil(gx) as f64, bil(gy) as f64);
                 let (xx, xy, yy) = (ix * ix * wgt, ix * iy * wgt, iy * iy * wgt);
                 a += xx;
                 b += xy;
                 c += yy;
-                bx += xx * px as f64 + xy * py as f64;
-                by += xy * px as f64 + yy * py as f64;
+                bx += xx * px + xy * py;
+                by += xy * px + yy * py;
             }
         }
         let det = a * c - b * b;
         if det.abs() <= 1e-12 * (a * c).abs().max(1e-30) {
             return q;
         }
-        let n = Vec2::new((c * bx - b * by) / det, (a * by - b * bx) / det);
-        let step = (n - q).norm();
-        q = n;
+        let next = Vec2::new((c * bx - b * by) / det, (a * by - b * bx) / det);
+        let step = (next - q).norm();
+        q = next;
         if step < 0.01 {
             break;
         }

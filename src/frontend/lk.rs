@@ -58,7 +58,7 @@ fn track_point_with(
         // SAFETY: the CPU has just been checked for both features
         return unsafe { track_point_avx2(prev, next, p, guess, o, scratch) };
     }
-    track_point_body(prev, next, p, guess, o, scratch)
+    track_point_body(prev, next, p, guess, o, scratch, false)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -71,7 +71,92 @@ unsafe fn track_point_avx2(
     o: &LkOptions,
     scratch: &mut Vec<f32>,
 ) -> Option<Vec2> {
-    track_point_body(prev, next, p, guess, o, scratch)
+    track_point_body(prev, next, p, guess, o, scratch, true)
+}
+
+/// `out[i] = u0 r0[i] + u1 r0[i + 1] + u2 r1[i] + u3 r1[i + 1]`: one
+/// window row sampled at a fixed sub-pixel offset (8 lanes with AVX2 when `avx`).
+#[inline(always)]
+fn bilinear_row(r0: &[f32], r1: &[f32], u: [f32; 4], out: &mut [f32], avx: bool) {
+    let wl = out.len();
+    let mut start = 0;
+    #[cfg(target_arch = "x86_64")]
+    if avx {
+        // SAFETY: as in `row_error`: the AVX2+FMA path only, loads and
+        // stores of 8 floats inside the slices (r0, r1 hold wl + 1)
+        unsafe {
+            use std::arch::x86_64::*;
+            let (w00, w10, w01, w11) =
+                (_mm256_set1_ps(u[0]), _mm256_set1_ps(u[1]), _mm256_set1_ps(u[2]), _mm256_set1_ps(u[3]));
+            while start + 8 <= wl {
+                let i = start;
+                let a = _mm256_loadu_ps(r0.as_ptr().add(i));
+                let b = _mm256_loadu_ps(r0.as_ptr().add(i + 1));
+                let c = _mm256_loadu_ps(r1.as_ptr().add(i));
+                let d = _mm256_loadu_ps(r1.as_ptr().add(i + 1));
+                let v =
+                    _mm256_fmadd_ps(w11, d, _mm256_fmadd_ps(w01, c, _mm256_fmadd_ps(w10, b, _mm256_mul_ps(w00, a))));
+                _mm256_storeu_ps(out.as_mut_ptr().add(i), v);
+                start += 8;
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = avx;
+    for i in start..wl {
+        out[i] = u[0] * r0[i] + u[1] * r0[i + 1] + u[2] * r1[i] + u[3] * r1[i + 1];
+    }
+}
+
+/// One window row's share of the Newton step's right side: `sum (T - J)
+/// (Ix, Iy)` with `J` bilinear from the rows `r0`, `r1` (weights `u`);
+/// 8 lanes at a time with AVX2 and FMA when `avx` (the caller checked the
+/// CPU), else plain.
+#[inline(always)]
+fn row_error(r0: &[f32], r1: &[f32], t: &[f32], gx: &[f32], gy: &[f32], u: [f32; 4], avx: bool) -> (f32, f32) {
+    let wl = t.len();
+    let (mut e0, mut e1) = (0.0f32, 0.0f32);
+    let mut start = 0;
+    #[cfg(target_arch = "x86_64")]
+    if avx {
+        // SAFETY: `avx` is only true on the AVX2+FMA path, taken after the
+        // CPU check; every load reads 8 floats inside the slices (i + 8 <= wl
+        // and r0, r1 hold wl + 1)
+        unsafe {
+            use std::arch::x86_64::*;
+            let (w00, w10, w01, w11) =
+                (_mm256_set1_ps(u[0]), _mm256_set1_ps(u[1]), _mm256_set1_ps(u[2]), _mm256_set1_ps(u[3]));
+            let (mut s0, mut s1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+            while start + 8 <= wl {
+                let i = start;
+                let a = _mm256_loadu_ps(r0.as_ptr().add(i));
+                let b = _mm256_loadu_ps(r0.as_ptr().add(i + 1));
+                let c = _mm256_loadu_ps(r1.as_ptr().add(i));
+                let d = _mm256_loadu_ps(r1.as_ptr().add(i + 1));
+                let jv =
+                    _mm256_fmadd_ps(w11, d, _mm256_fmadd_ps(w01, c, _mm256_fmadd_ps(w10, b, _mm256_mul_ps(w00, a))));
+                let diff = _mm256_sub_ps(_mm256_loadu_ps(t.as_ptr().add(i)), jv);
+                s0 = _mm256_fmadd_ps(diff, _mm256_loadu_ps(gx.as_ptr().add(i)), s0);
+                s1 = _mm256_fmadd_ps(diff, _mm256_loadu_ps(gy.as_ptr().add(i)), s1);
+                start += 8;
+            }
+            let mut b0 = [0.0f32; 8];
+            let mut b1 = [0.0f32; 8];
+            _mm256_storeu_ps(b0.as_mut_ptr(), s0);
+            _mm256_storeu_ps(b1.as_mut_ptr(), s1);
+            e0 = b0.iter().sum();
+            e1 = b1.iter().sum();
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = avx;
+    for i in start..wl {
+        let jv = u[0] * r0[i] + u[1] * r0[i + 1] + u[2] * r1[i] + u[3] * r1[i + 1];
+        let diff = t[i] - jv;
+        e0 += diff * gx[i];
+        e1 += diff * gy[i];
+    }
+    (e0, e1)
 }
 
 #[inline(always)]
@@ -82,6 +167,7 @@ fn track_point_body(
     guess: Option<Vec2>,
     o: &LkOptions,
     scratch: &mut Vec<f32>,
+    avx: bool,
 ) -> Option<Vec2> {
     let r = o.radius as isize;
     // levels at least two windows across: on smaller ones the window is
@@ -117,21 +203,21 @@ fn track_point_body(
         for dy in -r..=r {
             let y = by + dy;
             if inside_t {
-                // rows straight from the buffers
-                let w = img.w;
-                let (o0, o1) = (y as usize * w, (y as usize + 1) * w);
-                for dx in -r..=r {
-                    let x = (bx + dx) as usize;
-                    let bil = |d: &[f32]| w00 * d[o0 + x] + w10 * d[o0 + x + 1] + w01 * d[o1 + x] + w11 * d[o1 + x + 1];
-                    tmpl[k] = bil(&img.data);
-                    let (ix, iy) = (bil(&gx.data), bil(&gy.data));
-                    tix[k] = ix;
-                    tiy[k] = iy;
+                // rows straight from the buffers, 8 lanes at a time with AVX2
+                let wl = (2 * r + 1) as usize;
+                let xs = (bx - r) as usize;
+                let (o0, o1) = (y as usize * img.w + xs, (y as usize + 1) * img.w + xs);
+                let u = [w00, w10, w01, w11];
+                bilinear_row(&img.data[o0..o0 + wl + 1], &img.data[o1..o1 + wl + 1], u, &mut tmpl[k..k + wl], avx);
+                bilinear_row(&gx.data[o0..o0 + wl + 1], &gx.data[o1..o1 + wl + 1], u, &mut tix[k..k + wl], avx);
+                bilinear_row(&gy.data[o0..o0 + wl + 1], &gy.data[o1..o1 + wl + 1], u, &mut tiy[k..k + wl], avx);
+                for i in k..k + wl {
+                    let (ix, iy) = (tix[i], tiy[i]);
                     a += ix * ix;
                     b += ix * iy;
                     c += iy * iy;
-                    k += 1;
                 }
+                k += wl;
                 continue;
             }
             for dx in -r..=r {
@@ -198,25 +284,9 @@ fn track_point_body(
                     let o1 = y1 as usize * jimg.w + xs;
                     let (r0, r1) = (&jimg.data[o0..o0 + wl + 1], &jimg.data[o1..o1 + wl + 1]);
                     let (t, gxs, gys) = (&tmpl[k..k + wl], &tix[k..k + wl], &tiy[k..k + wl]);
-                    let (mut s0, mut s1) = ([0.0f32; 8], [0.0f32; 8]);
-                    let chunks = wl / 8;
-                    for c in 0..chunks {
-                        for l in 0..8 {
-                            let i = c * 8 + l;
-                            let jv = u00 * r0[i] + u10 * r0[i + 1] + u01 * r1[i] + u11 * r1[i + 1];
-                            let diff = t[i] - jv;
-                            s0[l] += diff * gxs[i];
-                            s1[l] += diff * gys[i];
-                        }
-                    }
-                    for i in chunks * 8..wl {
-                        let jv = u00 * r0[i] + u10 * r0[i + 1] + u01 * r1[i] + u11 * r1[i + 1];
-                        let diff = t[i] - jv;
-                        e0 += diff * gxs[i];
-                        e1 += diff * gys[i];
-                    }
-                    e0 += s0.iter().sum::<f32>();
-                    e1 += s1.iter().sum::<f32>();
+                    let (a0, a1) = row_error(r0, r1, t, gxs, gys, [u00, u10, u01, u11], avx);
+                    e0 += a0;
+                    e1 += a1;
                     k += wl;
                 } else {
                     for dx in -r..=r {
