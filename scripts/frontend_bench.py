@@ -16,7 +16,9 @@ Imports ../shared/datasets/vgg-model-house (read in place), runs
   at 1 px) from the same frame-k track positions, scored the same way;
 - time per frame: detection, tracking and line segments (waymark's own
   timers), beside goodFeaturesToTrack + cornerSubPix,
-  calcOpticalFlowPyrLK (forward and back) and createLineSegmentDetector.
+  calcOpticalFlowPyrLK (forward and back) and createLineSegmentDetector,
+  on the Model House images and on the rendered frames of a synthetic
+  scene (`waymark synth hallway`).
 """
 import argparse
 import csv
@@ -33,6 +35,7 @@ from common import BIN
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--corners", type=int, default=2000)
+ap.add_argument("--synthetic", default="hallway", help="a synth scene whose rendered frames are timed too")
 ap.add_argument("--data", default=os.path.join(os.path.dirname(__file__), "..", "..", "shared", "datasets", "vgg-model-house"))
 a = ap.parse_args()
 cv2.setNumThreads(2)
@@ -112,28 +115,56 @@ print(f"tracking: {total} reference matches start at a track; carried to within 
 # time per frame
 med = np.median
 lsd = cv2.createLineSegmentDetector()
-best = None
-for _ in range(3):
-    gftt_ms, lsd_ms, lk2 = [], [], []
-    for k, im in enumerate(imgs):
-        t = time.perf_counter()
-        c = cv2.goodFeaturesToTrack(im, a.corners, 0.01, 7)
-        cv2.cornerSubPix(im, c, (3, 3), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.01))
-        gftt_ms.append((time.perf_counter() - t) * 1e3)
-        t = time.perf_counter()
-        lsd.detect(im)
-        lsd_ms.append((time.perf_counter() - t) * 1e3)
-        if k + 1 < len(imgs):
+
+
+def opencv_times(images, n):
+    """Best of 3 of the per-frame medians: detection, LK forward and back, LSD."""
+    best = None
+    for _ in range(3):
+        gftt_ms, lsd_ms, lk2 = [], [], []
+        for k, im in enumerate(images):
             t = time.perf_counter()
-            q, st, _ = cv2.calcOpticalFlowPyrLK(im, imgs[k + 1], c, None, **lk)
-            cv2.calcOpticalFlowPyrLK(imgs[k + 1], im, q, None, **lk)
-            lk2.append((time.perf_counter() - t) * 1e3)
-    cv = (med(gftt_ms), med(lk2), med(lsd_ms))
-    best = cv if best is None or sum(cv) < sum(best) else best
-times = min(runs, key=lambda r: med(r[:, 0]) + med(r[1:, 1]) + med(r[:, 2]))
-print(f"time per 768x576 frame, median ms (waymark / OpenCV), best of 3: detection {med(times[:, 0]):.1f} / {best[0]:.1f}, "
-      f"tracking {med(times[1:, 1]):.1f} / {best[1]:.1f} ({a.corners} points forward and back), "
-      f"segments {med(times[:, 2]):.1f} / {best[2]:.1f}")
-ours_total = med(times[:, 0]) + med(times[1:, 1]) + med(times[:, 2])
-cv_total = sum(best)
-print(f"front end's image work per frame: waymark {ours_total:.1f} ms, OpenCV {cv_total:.1f} ms ({ours_total / cv_total:.2f}x)")
+            c = cv2.goodFeaturesToTrack(im, n, 0.01, 7)
+            cv2.cornerSubPix(im, c, (3, 3), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 20, 0.01))
+            gftt_ms.append((time.perf_counter() - t) * 1e3)
+            t = time.perf_counter()
+            lsd.detect(im)
+            lsd_ms.append((time.perf_counter() - t) * 1e3)
+            if k + 1 < len(images):
+                t = time.perf_counter()
+                q, st, _ = cv2.calcOpticalFlowPyrLK(im, images[k + 1], c, None, **lk)
+                cv2.calcOpticalFlowPyrLK(images[k + 1], im, q, None, **lk)
+                lk2.append((time.perf_counter() - t) * 1e3)
+        cv = (med(gftt_ms), med(lk2), med(lsd_ms))
+        best = cv if best is None or sum(cv) < sum(best) else best
+    return best
+
+
+def report(name, runs, images, n):
+    best = opencv_times(images, n)
+    times = min(runs, key=lambda r: med(r[:, 0]) + med(r[1:, 1]) + med(r[:, 2]))
+    h, w = images[0].shape
+    print(f"{name}, {w}x{h}, median ms per frame (waymark / OpenCV), best of 3: detection {med(times[:, 0]):.1f} / {best[0]:.1f}, "
+          f"tracking {med(times[1:, 1]):.1f} / {best[1]:.1f} ({n} points forward and back), "
+          f"segments {med(times[:, 2]):.1f} / {best[2]:.1f}")
+    ours_total = med(times[:, 0]) + med(times[1:, 1]) + med(times[:, 2])
+    print(f"  image work per frame: waymark {ours_total:.1f} ms, OpenCV {sum(best):.1f} ms ({ours_total / sum(best):.2f}x)")
+
+
+report("Model House", runs, imgs, a.corners)
+
+# the rendered frames of a synthetic scene (its own corner count: 400, the front end's default)
+with tempfile.TemporaryDirectory() as tmp:
+    seq = os.path.join(tmp, a.synthetic)
+    subprocess.run([BIN, "synth", a.synthetic, "--out", seq], check=True, capture_output=True)
+    os.unlink(os.path.join(seq, "observations.csv"))
+    feat = os.path.join(tmp, "found.csv")
+    runs = []
+    for _ in range(3):
+        out = subprocess.run([BIN, "features", seq, "--out", feat, "--corners", "400"],
+                             check=True, capture_output=True, text=True).stdout
+        rows = [l.split() for l in out.strip().splitlines()[1:]]
+        runs.append(np.array([[float(r[8]), float(r[9]), float(r[10])] for r in rows]))
+    frames = sorted(os.listdir(os.path.join(seq, "frames")))
+    synth_imgs = [cv2.imread(os.path.join(seq, "frames", f), cv2.IMREAD_GRAYSCALE) for f in frames]
+    report(f"synthetic {a.synthetic}", runs, synth_imgs, 400)
