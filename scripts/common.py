@@ -113,3 +113,26 @@ def pose_payload(problems, starts=None):
             item["initial"] = {"q": list(mat_to_quat(r0)), "t": list(t0)}
         items.append(item)
     return {"problems": items}
+
+
+def sequence_cameras(seq):
+    """A sequence folder's intrinsics: (sequence.toml's camera table, {frame: K}
+    from cameras.csv, the default K), each K 3x3 with its skew."""
+    import csv
+    import tomllib
+    cam = tomllib.load(open(os.path.join(seq, "sequence.toml"), "rb"))["camera"]
+
+    def k_of(row):
+        return np.array([[float(row["fx"]), float(row.get("skew") or 0), float(row["cx"])],
+                         [0, float(row["fy"]), float(row["cy"])], [0, 0, 1.0]])
+
+    per_frame = {}
+    if os.path.exists(os.path.join(seq, "cameras.csv")):
+        for r in csv.DictReader(open(os.path.join(seq, "cameras.csv"))):
+            per_frame[int(r["frame"])] = k_of(r)
+    if "fx" not in cam:
+        cam["fx"] = cam["width"] / 2 / np.tan(np.radians(cam["fov_x_deg"]) / 2)
+        cam["fy"] = cam["height"] / 2 / np.tan(np.radians(cam["fov_y_deg"]) / 2)
+    default = k_of({"fx": cam["fx"], "fy": cam["fy"], "cx": cam.get("cx", cam["width"] / 2),
+                    "cy": cam.get("cy", cam["height"] / 2), "skew": cam.get("skew", 0)})
+    return cam, per_frame, default

@@ -21,13 +21,12 @@ import subprocess
 import sys
 import tempfile
 import time
-import tomllib
 
 import cv2
 import numpy as np
 import poselib
 
-from common import BIN, angle_deg, quat_to_mat
+from common import BIN, angle_deg, quat_to_mat, sequence_cameras
 
 ap = argparse.ArgumentParser()
 ap.add_argument("seq")
@@ -38,27 +37,10 @@ ap.add_argument("--robust", action="store_true",
                 help="the sequence has mismatches: OpenCV's solvePnPRansac and PoseLib's RANSAC with its robust loss")
 a = ap.parse_args()
 
-cfg = tomllib.load(open(os.path.join(a.seq, "sequence.toml"), "rb"))
-cam = cfg["camera"]
-if "fx" not in cam:
-    cam["fx"] = cam["width"] / 2 / np.tan(np.radians(cam["fov_x_deg"]) / 2)
-    cam["fy"] = cam["height"] / 2 / np.tan(np.radians(cam["fov_y_deg"]) / 2)
+cam, K, K_default = sequence_cameras(a.seq)
 model = json.load(open(os.path.join(a.seq, "model.json")))
 mp = {p["id"]: np.array(p["xyz"], float) for p in model.get("points", [])}
 ml = {l["id"]: (np.array(l["a"], float), np.array(l["b"], float)) for l in model.get("lines", [])}
-
-
-def k_of(row):
-    return np.array([[float(row["fx"]), float(row.get("skew") or 0), float(row["cx"])],
-                     [0, float(row["fy"]), float(row["cy"])], [0, 0, 1.0]])
-
-
-K = {}
-if os.path.exists(os.path.join(a.seq, "cameras.csv")):
-    for r in csv.DictReader(open(os.path.join(a.seq, "cameras.csv"))):
-        K[int(r["frame"])] = k_of(r)
-K_default = k_of({"fx": cam["fx"], "fy": cam["fy"], "cx": cam.get("cx", cam["width"] / 2),
-                  "cy": cam.get("cy", cam["height"] / 2), "skew": cam.get("skew", 0)})
 gt = {}
 for r in csv.DictReader(open(os.path.join(a.seq, "ground_truth.csv"))):
     R = quat_to_mat(np.array([float(r[k]) for k in ["qw", "qx", "qy", "qz"]]))

@@ -19,12 +19,11 @@ import os
 import subprocess
 import sys
 import tempfile
-import tomllib
 
 import cv2
 import numpy as np
 
-from common import BIN, angle_deg
+from common import BIN, angle_deg, sequence_cameras
 
 ap = argparse.ArgumentParser()
 ap.add_argument("seq")
@@ -33,26 +32,9 @@ ap.add_argument("--tolerance", type=float, default=0.10)
 a = ap.parse_args()
 dx, dy = (float(v) for v in a.offset.split(","))
 
-cfg = tomllib.load(open(os.path.join(a.seq, "sequence.toml"), "rb"))
-cam = cfg["camera"]
+cam, K, K_default = sequence_cameras(a.seq)
 model = json.load(open(os.path.join(a.seq, "model.json")))
 mp = {p["id"]: np.array(p["xyz"], float) for p in model.get("points", [])}
-
-
-def k_of(row):
-    return np.array([[float(row["fx"]), float(row.get("skew") or 0), float(row["cx"])],
-                     [0, float(row["fy"]), float(row["cy"])], [0, 0, 1.0]])
-
-
-K = {}
-if os.path.exists(os.path.join(a.seq, "cameras.csv")):
-    for r in csv.DictReader(open(os.path.join(a.seq, "cameras.csv"))):
-        K[int(r["frame"])] = k_of(r)
-if "fx" not in cam:
-    cam["fx"] = cam["width"] / 2 / np.tan(np.radians(cam["fov_x_deg"]) / 2)
-    cam["fy"] = cam["height"] / 2 / np.tan(np.radians(cam["fov_y_deg"]) / 2)
-K_default = k_of({"fx": cam["fx"], "fy": cam["fy"], "cx": cam.get("cx", cam["width"] / 2),
-                  "cy": cam.get("cy", cam["height"] / 2), "skew": cam.get("skew", 0)})
 obs = {}
 for r in csv.DictReader(open(os.path.join(a.seq, "observations.csv"))):
     if r["kind"] == "point" and r["id"] in mp:
