@@ -211,3 +211,29 @@ fn model_house_frames_alone_are_solved_and_extended() {
     // the reference's Harris corners, so many tracks are other points)
     assert!(new.len() >= 200 && near >= 100, "{} new, {near} near", new.len());
 }
+
+/// The first frame's correspondences instead of a prior: with
+/// `observations.csv` holding frame 0 only and `--frontend on`, the front
+/// end solves frame 0 from them (no initial estimate) and finds the rest.
+#[test]
+fn first_frame_observations_start_the_front_end() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("hallway");
+    let s = scene("hallway", 6, 1).unwrap();
+    write(&synthesize(&s, &SynthOptions { frames: 6, ..SynthOptions::default() }), &dir).unwrap();
+    let obs = std::fs::read_to_string(dir.join("observations.csv")).unwrap();
+    let first: String =
+        obs.lines().filter(|l| l.starts_with("frame,") || l.starts_with("0,")).map(|l| format!("{l}\n")).collect();
+    std::fs::write(dir.join("observations.csv"), first).unwrap();
+    let bin = env!("CARGO_BIN_EXE_waymark");
+    let out = std::process::Command::new(bin)
+        .args(["run", dir.to_str().unwrap(), "--frontend", "on", "--variants", "med_r_and_t_mod"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("front end: 6/6 frames matched") && stdout.contains("6/6"), "{stdout}");
+    // without --frontend on, frames 1-5 have nothing to solve from
+    let out = std::process::Command::new(bin).args(["run", dir.to_str().unwrap()]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("frame 1, r_and_t: failed"));
+}
