@@ -681,7 +681,9 @@ fn run_sequence(
     // on, extend) the sequence's
     let t_fe = Instant::now();
     let (seq, fe_reports) = if use_fe {
-        let (reps, log_err) = run_frontend(&seq, &waymark::frontend::FrontendOptions::default(), recorder.as_mut());
+        // the front end matches the features the run asked for
+        let fo = waymark::frontend::FrontendOptions { features: opts.features, ..Default::default() };
+        let (reps, log_err) = run_frontend(&seq, &fo, recorder.as_mut());
         if let Some(e) = log_err {
             return Err(e);
         }
