@@ -227,11 +227,14 @@ fn focal_scale_moves_mostly_t_z() {
 
 /// With +/- 3 mm of model noise every frame's pose shares the model's
 /// error; the triangulated points' covariance carries that shared part
-/// (without it the mean NEES was 14), so it stays consistent: mean NEES
-/// within 15 % of 3 over 300 trials, and the poses' within 15 % of 6.
+/// (without it the mean NEES was 14), and a refined model point is fused
+/// with its given position knowing they are correlated (plain fusion gave
+/// 3.75): mean NEES within 15 % of 3 for new and refined points over 300
+/// trials, and the poses' within 15 % of 6.
 #[test]
 fn point_covariances_stay_consistent_with_a_noisy_model() {
     let rows = consistency::run_with_model_noise(300, 1, 3.0);
+    assert_eq!(rows.iter().map(|r| r.quantity).collect::<Vec<_>>(), ["pose", "point", "refined"]);
     for r in &rows {
         assert!((r.mean_nees - r.dof as f64).abs() < 0.15 * r.dof as f64, "{r:?}");
     }

@@ -59,6 +59,7 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
 pub fn run_with_model_noise(trials: usize, seed: u64, noise_mm: f64) -> Vec<Row> {
     let (mut pose_nees, mut center_in, mut poses_n) = (0.0, 0usize, 0usize);
     let (mut point_nees, mut point_in, mut points_n) = (0.0, 0usize, 0usize);
+    let (mut ref_nees, mut ref_in, mut refs_n) = (0.0, 0usize, 0usize);
     let new_ids: Vec<String> = marks().into_iter().filter(|m| !m.2).map(|m| m.0).collect();
     for t in 0..trials {
         let mut rng = trial_rng(seed, 200, t as u64);
@@ -84,9 +85,17 @@ pub fn run_with_model_noise(trials: usize, seed: u64, noise_mm: f64) -> Vec<Row>
             point_in += usize::from(m <= 9.0);
             points_n += 1;
         }
+        // the model points refined by fusion (with a noisy model only)
+        for p in ext.model.points.iter().filter(|p| p.status == Status::Refined) {
+            let (Some(c), Some(x)) = (p.cov, seq.ground_truth_points.get(&p.id)) else { continue };
+            let Some(m) = mahalanobis2(&(p.xyz - x), &c) else { continue };
+            ref_nees += m;
+            ref_in += usize::from(m <= 9.0);
+            refs_n += 1;
+        }
     }
     let frac = |a: usize, n: usize| if n == 0 { f64::NAN } else { a as f64 / n as f64 };
-    vec![
+    let mut rows = vec![
         Row {
             quantity: "pose",
             dof: 6,
@@ -103,7 +112,18 @@ pub fn run_with_model_noise(trials: usize, seed: u64, noise_mm: f64) -> Vec<Row>
             mean_nees: frac(1, points_n) * point_nees,
             inside_3sigma: frac(point_in, points_n),
         },
-    ]
+    ];
+    if refs_n > 0 {
+        rows.push(Row {
+            quantity: "refined",
+            dof: 3,
+            trials,
+            samples: refs_n,
+            mean_nees: ref_nees / refs_n as f64,
+            inside_3sigma: frac(ref_in, refs_n),
+        });
+    }
+    rows
 }
 
 pub fn report(rows: &[Row]) -> Report {

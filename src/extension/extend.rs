@@ -6,7 +6,7 @@
 //! In batch mode all frames are used at once; in sequential mode batches of
 //! `n` frames are triangulated and fused one after the other.
 
-use super::{fuse, triangulate, TriangulationOptions, View};
+use super::{fuse, fuse_correlated, triangulate, TriangulationOptions, View};
 use crate::model::{Landmark, Model, ModelPoint, Status};
 use crate::pipeline::FrameResult;
 use crate::sequence::{Measurement, Sequence};
@@ -111,13 +111,24 @@ pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOption
         // the running estimate: a model point's given position and covariance, or none
         let mut est = existing.and_then(|i| model.points[i].cov.map(|c| (model.points[i].xyz, c)));
         let (mut used, mut angle, mut last_err) = (0usize, 0.0f64, None);
+        let mut first = true;
         for b in batches.iter().filter(|b| b.len() >= 2) {
             match triangulate(b, &opts.triangulation) {
                 Ok(t) => {
+                    // a model point's views were posed from its own given
+                    // position: the measurement is correlated with it
+                    // (Cov = Lambda gain^T), taken into account on the first
+                    // fusion, when the estimate is still the given position
+                    let gain = t.model_gain.iter().find(|(g, _)| g == id).map(|(_, m)| *m).filter(|_| first);
                     est = match est {
-                        Some((p, c)) => fuse(&p, &c, &t.xyz, &t.cov).or(Some((t.xyz, t.cov))),
+                        Some((p, c)) => match gain {
+                            Some(g) => fuse_correlated(&p, &c, &t.xyz, &t.cov, &(c * g.transpose())),
+                            None => fuse(&p, &c, &t.xyz, &t.cov),
+                        }
+                        .or(Some((t.xyz, t.cov))),
                         None => Some((t.xyz, t.cov)),
                     };
+                    first = false;
                     used += t.n_views;
                     angle = angle.max(t.angle_deg);
                 }

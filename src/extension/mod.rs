@@ -8,5 +8,6 @@ pub mod triangulate;
 pub use extend::{extend_model, frame_rays, mean_error, snapshot_frames, ExtendMode, ExtendOptions, Extension};
 
 pub use triangulate::{
-    fuse, pseudo_intersection, triangulate, Triangulated, TriangulationError, TriangulationOptions, View,
+    fuse, fuse_correlated, pseudo_intersection, triangulate, ModelTerms, Triangulated, TriangulationError,
+    TriangulationOptions, View,
 };

@@ -69,6 +69,11 @@ pub struct Triangulated {
     /// RMS of the views' residuals in units of their combined sigma.
     pub normalized_rms: f64,
     pub n_views: usize,
+    /// How the point moves with the errors of the model points behind the
+    /// views' poses, to first order: `d xyz = sum gain_j d X_j` (empty
+    /// without model terms). A model point refined by its own views is
+    /// correlated with its given position through this.
+    pub model_gain: Vec<(String, Mat3)>,
 }
 
 #[derive(Clone, Debug, Error, PartialEq)]
@@ -178,10 +183,12 @@ pub fn triangulate(views: &[View], opts: &TriangulationOptions) -> Result<Triang
         info = a;
     }
     let mut cov = info.cholesky().ok_or(TriangulationError::Singular)?.inverse();
-    if let Some(extra) = shared_model_term(views, &x) {
+    let mut model_gain = Vec::new();
+    if let Some((extra, sums)) = shared_model_term(views, &x) {
         // the views' pose errors share the model's: their cross terms,
         // which the independent weighting leaves out, added back (the
         // estimator stays the same; its covariance becomes honest)
+        model_gain = sums.into_iter().map(|(id, sa)| (id, -(cov * sa))).collect();
         let full = cov + cov * extra * cov;
         if full.symmetric_eigenvalues().min() > 0.0 {
             cov = (full + full.transpose()) * 0.5;
@@ -196,14 +203,15 @@ pub fn triangulate(views: &[View], opts: &TriangulationOptions) -> Result<Triang
     if rel.is_nan() || rel > opts.max_relative_sigma {
         return Err(TriangulationError::Uncertain { rel });
     }
-    Ok(Triangulated { xyz: x, cov, angle_deg: angle, normalized_rms, n_views: views.len() })
+    Ok(Triangulated { xyz: x, cov, angle_deg: angle, normalized_rms, n_views: views.len(), model_gain })
 }
 
 /// `sum_id [(sum_k A_k) Lambda (sum_k A_k)^T - sum_k A_k Lambda A_k^T]` with
 /// `A_k = (L^-1 G_k)^T (L^-1 P_k) S_k,id`: the covariance between views that
 /// a model point's error causes through their poses. `None` when no view
-/// carries model terms.
-fn shared_model_term(views: &[View], x: &Vec3) -> Option<Mat3> {
+/// carries model terms. Also each model point's `sum_k A_k` (the point's
+/// error is `-H^-1 sum_j (sum_k A_k,j) d X_j`).
+fn shared_model_term(views: &[View], x: &Vec3) -> Option<(Mat3, Vec<(String, Mat3)>)> {
     use std::collections::BTreeMap;
     let mut per_id: BTreeMap<&str, (Mat3, Mat3, Mat3)> = BTreeMap::new(); // (sum A, sum A L A^T, Lambda)
     let mut any = false;
@@ -223,7 +231,19 @@ fn shared_model_term(views: &[View], x: &Vec3) -> Option<Mat3> {
     if !any {
         return None;
     }
-    Some(per_id.values().map(|(sa, sala, lam)| sa * lam * sa.transpose() - sala).sum())
+    let extra = per_id.values().map(|(sa, sala, lam)| sa * lam * sa.transpose() - sala).sum();
+    Some((extra, per_id.into_iter().map(|(id, (sa, _, _))| (id.to_string(), sa)).collect()))
+}
+
+/// Two estimates of one point with correlated errors, `cross = Cov(e1, e2)`:
+/// the best linear unbiased combination `p1 + K (q - p1)`, `K = (C1 - X)
+/// (C1 + C2 - X - X^T)^-1`. With `cross` zero it is eqs. 4.16-4.17.
+pub fn fuse_correlated(p1: &Vec3, cov1: &Mat3, q: &Vec3, cov_q: &Mat3, cross: &Mat3) -> Option<(Vec3, Mat3)> {
+    let s = cov1 + cov_q - cross - cross.transpose();
+    let k = (cov1 - cross) * s.cholesky()?.inverse();
+    let cov = cov1 - k * (cov1 - cross).transpose();
+    let cov = (cov + cov.transpose()) * 0.5;
+    (cov.symmetric_eigenvalues().min() > 0.0).then(|| (p1 + k * (q - p1), cov))
 }
 
 /// Eqs. 4.16-4.17: two estimates of one point fused by their covariances.
