@@ -58,6 +58,7 @@ with tempfile.TemporaryDirectory() as tmp:
                              check=True, capture_output=True, text=True).stdout
         rows = [l.split() for l in out.strip().splitlines()[1:]]
         runs.append(np.array([[float(r[8]), float(r[9]), float(r[10])] for r in rows]))
+    house_segments = [int(r[3]) for r in rows]
     tracks = {}
     for r in csv.DictReader(open(feat)):
         if r["kind"] == "point" and r["id"].startswith("c"):
@@ -140,8 +141,10 @@ def opencv_times(images, n):
     return best
 
 
-def report(name, runs, images, n):
+def report(name, runs, images, n, segments):
     best = opencv_times(images, n)
+    cv_segs = [int((np.linalg.norm(l[:, 0, 2:] - l[:, 0, :2], axis=1) >= 10).sum()) for l in (lsd.detect(im)[0] for im in images)]
+    print(f"{name}: segments of 10 px or more per frame, median: waymark {med(segments):.0f}, OpenCV LSD {med(cv_segs):.0f}")
     times = min(runs, key=lambda r: med(r[:, 0]) + med(r[1:, 1]) + med(r[:, 2]))
     h, w = images[0].shape
     print(f"{name}, {w}x{h}, median ms per frame (waymark / OpenCV), best of 3: detection {med(times[:, 0]):.1f} / {best[0]:.1f}, "
@@ -151,7 +154,7 @@ def report(name, runs, images, n):
     print(f"  image work per frame: waymark {ours_total:.1f} ms, OpenCV {sum(best):.1f} ms ({ours_total / sum(best):.2f}x)")
 
 
-report("Model House", runs, imgs, a.corners)
+report("Model House", runs, imgs, a.corners, house_segments)
 
 # the rendered frames of a synthetic scene (its own corner count: 400, the front end's default)
 with tempfile.TemporaryDirectory() as tmp:
@@ -165,6 +168,7 @@ with tempfile.TemporaryDirectory() as tmp:
                              check=True, capture_output=True, text=True).stdout
         rows = [l.split() for l in out.strip().splitlines()[1:]]
         runs.append(np.array([[float(r[8]), float(r[9]), float(r[10])] for r in rows]))
+    synth_segments = [int(r[3]) for r in rows]
     frames = sorted(os.listdir(os.path.join(seq, "frames")))
     synth_imgs = [cv2.imread(os.path.join(seq, "frames", f), cv2.IMREAD_GRAYSCALE) for f in frames]
-    report(f"synthetic {a.synthetic}", runs, synth_imgs, 400)
+    report(f"synthetic {a.synthetic}", runs, synth_imgs, 400, synth_segments)
