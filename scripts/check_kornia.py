@@ -64,7 +64,8 @@ def solve_all(problems):
     res = waymark(["pose", "--variant", "r_and_t"], pose_payload(problems))["results"]
     rows = []
     for p, r in zip(problems, res):
-        if r["status"] != "ok":
+        # a pose, ok or suspect (a 99.9 % test fails 0.1 % of correct fits)
+        if r["status"].startswith("failed"):
             check(f"waymark solved the problem ({r['status']})", 1, 0)
             continue
         rw = quat_to_mat(np.array(r["q"]))

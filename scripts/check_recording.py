@@ -2,8 +2,10 @@
 """Reads a waymark recording back with rerun-sdk (0.36.3) and checks that,
 for every frame and every variant of the run, it holds what the README
 promises: a camera transform, a pinhole, an image, the projected model,
-residuals, a center ellipsoid and the metric scalars; and that every failed
-frame of poses.json appears in the text log.
+residuals, a center ellipsoid and the metric scalars (sigma0 and the
+verdict among them); that every failed or suspect frame of poses.json
+appears in the text log with its verdict, and that a suspect frame's
+projected model is drawn in the suspect class.
 
     target/venv/bin/python scripts/check_recording.py RUN.rrd RESULTS_DIR
 """
@@ -19,7 +21,10 @@ poses = json.load(open(os.path.join(results, "poses.json")))
 frames = sorted({p["frame"] for p in poses})
 variants = sorted({p["variant"] for p in poses})
 ok = {(p["frame"], p["variant"]) for p in poses if p["status"] == "ok"}
-failed = {(p["frame"], p["variant"]) for p in poses if p["status"] != "ok"}
+suspect = {(p["frame"], p["variant"]) for p in poses if p["status"].startswith("suspect: ")}
+failed = {(p["frame"], p["variant"]) for p in poses if p["status"].startswith("failed: ")}
+assert len(ok) + len(suspect) + len(failed) == len(poses), "a status is neither ok, suspect: nor failed:"
+SUSPECT_CLASS = 41
 
 # (entity, component) -> frames at which it was logged
 seen = defaultdict(set)
@@ -37,7 +42,7 @@ for chunk in RrdReader(rrd).stream().to_chunks():
         for f, v in zip(fr, values):
             if v is not None:
                 seen[(path, col.split(":")[0])].add(f)
-        if col.endswith(":class_ids") and "/observed/" in path:
+        if col.endswith(":class_ids") and ("/observed/" in path or "/projected/" in path):
             for f, v in zip(fr, values):
                 classes[(path, f)].update(v or [])
         if path == "/log" and col == "TextLog:text":
@@ -56,7 +61,7 @@ def need(entity, archetype, frame_set, what):
 
 for v in variants:
     every = frames
-    solved = [f for f in frames if (f, v) in ok]
+    solved = [f for f in frames if (f, v) in ok or (f, v) in suspect]
     cam = f"/world/{v}/camera"
     need(cam, "Pinhole", every, "pinhole")
     need(cam + "/image", "EncodedImage", every, "image")
@@ -69,6 +74,9 @@ for v in variants:
     for m in ["rms_px", "inliers", "outliers", "iterations", "center_sigma"]:
         need(f"/metrics/{v}/{m}", "Scalars", solved, f"scalar {m}")
     need(f"/metrics/{v}/time_ms", "Scalars", every, "scalar time_ms")
+    need(f"/metrics/{v}/verdict", "Scalars", every, "scalar verdict")
+    with_sigma0 = [p["frame"] for p in poses if p["variant"] == v and p["sigma0"] is not None]
+    need(f"/metrics/{v}/sigma0", "Scalars", with_sigma0, "scalar sigma0")
 # frames with outliers draw them in the outlier class (1)
 for p in poses:
     if p["status"] == "ok" and p["outliers"]:
@@ -108,9 +116,16 @@ for f, v in sorted(failed):
     checks += 1
     if not any(f"frame {f}, {v}: failed" in t for t in log_texts):
         problems.append(f"failed frame {f} of {v} is not in the text log")
+for f, v in sorted(suspect):
+    checks += 2
+    if not any(f"frame {f}, {v}: suspect: " in t for t in log_texts):
+        problems.append(f"suspect frame {f} of {v} is not in the text log")
+    if SUSPECT_CLASS not in classes[(f"/world/{v}/camera/projected/points", f)]:
+        problems.append(f"suspect frame {f} of {v}: projected model not drawn in the suspect class")
 
 for p in problems:
     print("MISSING:", p)
-print(f"check_recording: {len(frames)} frames x {len(variants)} variants, {len(failed)} failed frame(s) in the log")
+print(f"check_recording: {len(frames)} frames x {len(variants)} variants, {len(suspect)} suspect and "
+      f"{len(failed)} failed frame(s) in the log")
 print(f"check_recording: {checks - len(problems)} passed, {len(problems)} failed")
 sys.exit(1 if problems else 0)

@@ -85,6 +85,10 @@ enum Command {
         /// observations.csv.
         #[arg(long, default_value = "auto")]
         frontend: FrontendMode,
+        /// Exit with status 2 (after writing everything) when any frame of
+        /// any variant is not `ok`, so that scripts can gate on the verdicts.
+        #[arg(long)]
+        strict: bool,
     },
     /// Run the image front end alone and write what it found as observations.csv.
     Features {
@@ -233,7 +237,7 @@ impl RobustArgs {
 
 fn main() -> ExitCode {
     match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("waymark: {e}");
             ExitCode::FAILURE
@@ -241,8 +245,52 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> Result<(), String> {
+/// The exit status of `waymark run --strict` when a frame is not `ok`.
+const NOT_ALL_OK: u8 = 2;
+
+fn run(cli: Cli) -> Result<ExitCode, String> {
     match cli.command {
+        Command::Run {
+            seq,
+            variants,
+            features,
+            out,
+            results,
+            motion,
+            prior_sigma_deg,
+            prior_sigma_center,
+            robust,
+            extend,
+            extend_with,
+            frontend,
+            strict,
+        } => {
+            let opts = RunOptions {
+                variants: variants.clone().unwrap_or_default(),
+                features,
+                motion,
+                prior_sigma_deg,
+                prior_sigma_center,
+                robust: robust.options(),
+                ..RunOptions::default()
+            };
+            if extend.is_none() && extend_with.is_some() {
+                return Err("--extend-with needs --extend".into());
+            }
+            let given = RunChoices { variants_given: variants.is_some(), extend, extend_with, frontend };
+            let all_ok = run_sequence(&seq, &opts, out.as_deref(), results.as_deref(), given)?;
+            if strict && !all_ok {
+                eprintln!("waymark: --strict: not every frame is ok");
+                return Ok(ExitCode::from(NOT_ALL_OK));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        other => run_other(other).map(|()| ExitCode::SUCCESS),
+    }
+}
+
+fn run_other(command: Command) -> Result<(), String> {
+    match command {
         Command::Experiment { name, trials, seed, csv } => {
             let report = waymark::experiments::run(&name, trials, seed)?;
             {
@@ -316,35 +364,7 @@ fn run(cli: Cli) -> Result<(), String> {
             out!("{}", serde_json::json!({ "uv": uv }));
             Ok(())
         }
-        Command::Run {
-            seq,
-            variants,
-            features,
-            out,
-            results,
-            motion,
-            prior_sigma_deg,
-            prior_sigma_center,
-            robust,
-            extend,
-            extend_with,
-            frontend,
-        } => {
-            let opts = RunOptions {
-                variants: variants.clone().unwrap_or_default(),
-                features,
-                motion,
-                prior_sigma_deg,
-                prior_sigma_center,
-                robust: robust.options(),
-                ..RunOptions::default()
-            };
-            if extend.is_none() && extend_with.is_some() {
-                return Err("--extend-with needs --extend".into());
-            }
-            let given = RunChoices { variants_given: variants.is_some(), extend, extend_with, frontend };
-            run_sequence(&seq, &opts, out.as_deref(), results.as_deref(), given)
-        }
+        Command::Run { .. } => unreachable!("handled by run"),
         Command::Features { seq, out, rrd, corners } => {
             let seq = waymark::sequence::read_sequence(&seq).map_err(|e| e.to_string())?;
             if seq.frames.is_empty() {
@@ -643,7 +663,7 @@ fn run_sequence(
     out: Option<&std::path::Path>,
     results: Option<&std::path::Path>,
     given: RunChoices,
-) -> Result<(), String> {
+) -> Result<bool, String> {
     let t_read = Instant::now();
     let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
     let read_ms = t_read.elapsed().as_secs_f64() * 1e3;
@@ -702,8 +722,8 @@ fn run_sequence(
     let (mut log_ms, mut log_err) = (0.0, None);
     let all = waymark::pipeline::run(&seq, opts, &mut |frame, rs| {
         for r in rs {
-            if let Err(why) = &r.result {
-                bar.suspend(|| eprintln!("frame {frame}, {}: failed: {why}", r.variant));
+            if r.class() != waymark::pipeline::VerdictClass::Ok {
+                bar.suspend(|| eprintln!("frame {frame}, {}: {}", r.variant, r.status()));
             }
         }
         if let Some(rec) = recorder.as_mut() {
@@ -740,8 +760,13 @@ fn run_sequence(
         }
         let Some(ext) = ext else { return Err("the sequence has no frames".into()) };
         let mean = waymark::extension::mean_error(&seq, &ext.model);
+        let skipped = if ext.skipped_frames > 0 {
+            format!("; {} views of {} frame(s) not ok left out", ext.skipped_views, ext.skipped_frames)
+        } else {
+            String::new()
+        };
         ext_line = Some(format!(
-            "model extension ({v}, {mode:?}): {} new points, {} refined, {} tracks left out{}",
+            "model extension ({v}, {mode:?}): {} new points, {} refined, {} tracks left out{skipped}{}",
             ext.count(waymark::model::Status::New),
             ext.count(waymark::model::Status::Refined),
             ext.rejected.len(),
@@ -759,37 +784,8 @@ fn run_sequence(
     let write_ms = t_write.elapsed().as_secs_f64() * 1e3;
     let solve_ms: f64 = all.iter().flatten().map(|r| r.time_ms).sum();
     out!("{} frames of {} ({})", seq.n_frames, seq.name, seq_dir.display());
-    out!(
-        "{:<14} {:>7} {:>12} {:>12} {:>12} {:>12} {:>8} {:>9} {:>10}",
-        "variant",
-        "solved",
-        "rot_med_deg",
-        "rot_max_deg",
-        "ctr_med",
-        "ctr_max",
-        "inliers",
-        "mean_ms",
-        "total_ms"
-    );
-    let f = |v: Option<(f64, f64)>, i: usize| {
-        v.map(|x| format!("{:.4}", if i == 0 { x.0 } else { x.1 })).unwrap_or("-".into())
-    };
-    for v in &all {
-        let s = waymark::pipeline::summarize(&seq, v);
-        out!(
-            "{:<14} {:>3}/{:<3} {:>12} {:>12} {:>12} {:>12} {:>8.1} {:>9.3} {:>10.2}",
-            s.variant.name(),
-            s.solved,
-            s.frames,
-            f(s.rot_err_deg, 0),
-            f(s.rot_err_deg, 1),
-            f(s.center_err, 0),
-            f(s.center_err, 1),
-            s.mean_inliers,
-            s.mean_time_ms,
-            s.total_time_ms
-        );
-    }
+    let summaries: Vec<_> = all.iter().map(|v| waymark::pipeline::summarize(&seq, v)).collect();
+    print_summary(&summaries);
     if let Some(line) = ext_line {
         out!("{line}");
     }
@@ -812,5 +808,66 @@ fn run_sequence(
     out!(
         "time: reading {read_ms:.1} ms, {fe}solving {solve_ms:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms"
     );
-    Ok(())
+    Ok(summaries.iter().all(|s| s.ok == s.frames))
+}
+
+/// The per-variant table: verdict counts, median sigma0, errors against
+/// ground truth over the `ok` frames (the suspect frames' on a line of their own).
+fn print_summary(summaries: &[waymark::pipeline::Summary]) {
+    out!(
+        "{:<16} {:>7} {:>7} {:>6} {:>7} {:>11} {:>11} {:>10} {:>10} {:>7} {:>8} {:>9}",
+        "variant",
+        "ok",
+        "suspect",
+        "failed",
+        "sigma0",
+        "rot_med_deg",
+        "rot_max_deg",
+        "ctr_med",
+        "ctr_max",
+        "inliers",
+        "mean_ms",
+        "total_ms"
+    );
+    let f = |v: Option<(f64, f64)>, i: usize| {
+        v.map(|x| format!("{:.4}", if i == 0 { x.0 } else { x.1 })).unwrap_or("-".into())
+    };
+    for s in summaries {
+        out!(
+            "{:<16} {:>3}/{:<3} {:>7} {:>6} {:>7} {:>11} {:>11} {:>10} {:>10} {:>7.1} {:>8.3} {:>9.2}",
+            s.variant.name(),
+            s.ok,
+            s.frames,
+            s.suspect,
+            s.failed,
+            s.median_sigma0.map(|v| format!("{v:.3}")).unwrap_or("-".into()),
+            f(s.rot_err_deg, 0),
+            f(s.rot_err_deg, 1),
+            f(s.center_err, 0),
+            f(s.center_err, 1),
+            s.mean_inliers,
+            s.mean_time_ms,
+            s.total_time_ms
+        );
+    }
+    for s in summaries.iter().filter(|s| s.suspect_rot_err_deg.is_some()) {
+        out!(
+            "  {} suspect frames: rot med {} max {} deg, ctr med {} max {}",
+            s.variant.name(),
+            f(s.suspect_rot_err_deg, 0),
+            f(s.suspect_rot_err_deg, 1),
+            f(s.suspect_center_err, 0),
+            f(s.suspect_center_err, 1)
+        );
+    }
+    for s in summaries {
+        if let Some(s0) = s.median_sigma0.filter(|v| *v < 0.2) {
+            out!(
+                "  {}: median sigma0 {s0:.3}: the residuals are {:.0}x smaller than pixel_sigma says; the \
+                 covariances are that much too wide (scale them by sigma0^2, see the README)",
+                s.variant.name(),
+                1.0 / s0
+            );
+        }
+    }
 }

@@ -134,9 +134,48 @@ pub struct FrameResult {
     pub time_ms: f64,
 }
 
+/// A frame's verdict, as a class (the recording colors by it, the summary counts it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum VerdictClass {
+    Ok,
+    Suspect,
+    Failed,
+}
+
+impl VerdictClass {
+    pub fn name(self) -> &'static str {
+        match self {
+            VerdictClass::Ok => "ok",
+            VerdictClass::Suspect => "suspect",
+            VerdictClass::Failed => "failed",
+        }
+    }
+}
+
 impl FrameResult {
     pub fn n_obs(&self) -> usize {
         self.problem.n_obs()
+    }
+
+    pub fn class(&self) -> VerdictClass {
+        match &self.result {
+            Ok(e) if e.verdict.is_ok() => VerdictClass::Ok,
+            Ok(_) => VerdictClass::Suspect,
+            Err(_) => VerdictClass::Failed,
+        }
+    }
+
+    /// `ok`, `suspect: reason` or `failed: reason`, as `poses.json` writes it.
+    pub fn status(&self) -> String {
+        match &self.result {
+            Ok(e) => e.verdict.status(),
+            Err(why) => format!("failed: {why}"),
+        }
+    }
+
+    /// The estimate when its verdict is `ok`.
+    pub fn ok_estimate(&self) -> Option<&PoseEstimate> {
+        self.result.as_ref().ok().filter(|e| e.verdict.is_ok())
     }
 }
 
@@ -184,13 +223,7 @@ pub fn predict(history: &[(usize, Pose)], frame: usize, motion: Motion) -> Optio
     Some(Pose::from_center(exp_so3(&w) * p2.rotation, &(p2.center() + dc)))
 }
 
-/// The 99.9 % point of the chi-square distribution with `dof` degrees of
-/// freedom (Wilson-Hilferty; within 1 % from 3 dof up).
-pub fn chi_square_999(dof: usize) -> f64 {
-    let k = dof as f64;
-    let a = 2.0 / (9.0 * k);
-    k * (1.0 - a + 3.090 * a.sqrt()).powi(3)
-}
+pub use crate::estimators::verdict::chi_square_999;
 
 /// Solves one frame with one variant.
 pub fn solve_frame(
@@ -220,7 +253,7 @@ pub fn solve_frame(
         // prior's term, and the prior is the user's word: no re-solve.)
         if variant.method() == Method::LeastSquares && prior.is_none() {
             let implausible = match &result {
-                Ok(e) => e.cost > chi_square_999((2 * problem.n_obs()).saturating_sub(6).max(1)),
+                Ok(e) => e.verdict.residuals_fail(),
                 Err(_) => true,
             };
             if implausible {
@@ -285,10 +318,19 @@ pub fn run(
 pub struct Summary {
     pub variant: Variant,
     pub frames: usize,
+    /// Frames with a pose (`ok` or `suspect`).
     pub solved: usize,
-    /// Against `ground_truth.csv`, when there is one: (median, max).
+    pub ok: usize,
+    pub suspect: usize,
+    pub failed: usize,
+    /// Median `sigma0` over the frames with a pose.
+    pub median_sigma0: Option<f64>,
+    /// Against `ground_truth.csv`, when there is one, over the `ok` frames: (median, max).
     pub rot_err_deg: Option<(f64, f64)>,
     pub center_err: Option<(f64, f64)>,
+    /// The same over the `suspect` frames, shown apart.
+    pub suspect_rot_err_deg: Option<(f64, f64)>,
+    pub suspect_center_err: Option<(f64, f64)>,
     pub mean_inliers: f64,
     pub mean_time_ms: f64,
     pub total_time_ms: f64,
@@ -308,20 +350,33 @@ pub fn summarize(seq: &Sequence, results: &[FrameResult]) -> Summary {
     let variant = results.first().map(|r| r.variant).unwrap_or(Variant::RAndT);
     let ok: Vec<(&FrameResult, &PoseEstimate)> =
         results.iter().filter_map(|r| r.result.as_ref().ok().map(|e| (r, e))).collect();
-    let (mut rot, mut ctr) = (Vec::new(), Vec::new());
-    for (r, e) in &ok {
-        if let Some(gt) = seq.ground_truth.get(&r.frame) {
-            rot.push(e.pose.angle_to(gt).to_degrees());
-            ctr.push((e.pose.center() - gt.center()).norm());
+    let errors = |class: VerdictClass| {
+        let (mut rot, mut ctr) = (Vec::new(), Vec::new());
+        for (r, e) in ok.iter().filter(|(r, _)| r.class() == class) {
+            if let Some(gt) = seq.ground_truth.get(&r.frame) {
+                rot.push(e.pose.angle_to(gt).to_degrees());
+                ctr.push((e.pose.center() - gt.center()).norm());
+            }
         }
-    }
+        (median_max(rot), median_max(ctr))
+    };
+    let (rot, ctr) = errors(VerdictClass::Ok);
+    let (srot, sctr) = errors(VerdictClass::Suspect);
+    let count = |c: VerdictClass| results.iter().filter(|r| r.class() == c).count();
+    let sigma0 = median_max(ok.iter().filter_map(|(_, e)| e.sigma0).collect()).map(|m| m.0);
     let total: f64 = results.iter().map(|r| r.time_ms).sum();
     Summary {
         variant,
         frames: results.len(),
         solved: ok.len(),
-        rot_err_deg: median_max(rot),
-        center_err: median_max(ctr),
+        ok: count(VerdictClass::Ok),
+        suspect: count(VerdictClass::Suspect),
+        failed: count(VerdictClass::Failed),
+        median_sigma0: sigma0,
+        rot_err_deg: rot,
+        center_err: ctr,
+        suspect_rot_err_deg: srot,
+        suspect_center_err: sctr,
         mean_inliers: if ok.is_empty() {
             0.0
         } else {

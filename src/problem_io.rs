@@ -149,6 +149,11 @@ pub struct ResultJson {
     pub cov: Option<Vec<f64>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rms_px: Option<f64>,
+    /// The a posteriori standard deviation of unit weight and its dof.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sigma0: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dof: Option<usize>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub iterations: Option<usize>,
     pub time_ms: f64,
@@ -160,12 +165,14 @@ impl ResultJson {
             Ok(e) => {
                 let pj = PoseJson::from_pose(&e.pose);
                 ResultJson {
-                    status: "ok".into(),
+                    status: e.verdict.status(),
                     q: Some(pj.q),
                     t: Some(pj.t),
                     center: Some(e.pose.center().into()),
                     cov: Some(e.covariance.transpose().iter().copied().collect()),
                     rms_px: Some(e.rms_px),
+                    sigma0: e.sigma0,
+                    dof: Some(e.dof),
                     iterations: Some(e.iterations),
                     time_ms,
                 }
@@ -177,6 +184,8 @@ impl ResultJson {
                 center: None,
                 cov: None,
                 rms_px: None,
+                sigma0: None,
+                dof: None,
                 iterations: None,
                 time_ms,
             },

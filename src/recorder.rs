@@ -42,14 +42,38 @@ pub mod class {
     pub const TRACK: u16 = 32;
     pub const MATCHED: u16 = 33;
     pub const UNMATCHED: u16 = 34;
+    /// A frame's verdict: its projected model, ellipsoid and camera take the color.
+    pub const VERDICT_OK: u16 = 40;
+    pub const VERDICT_SUSPECT: u16 = 41;
+    pub const VERDICT_FAILED: u16 = 42;
+}
+
+/// The verdict colors (the annotation classes' and the camera frustum's).
+const OK_COLOR: (u8, u8, u8) = (80, 200, 255);
+const SUSPECT_COLOR: (u8, u8, u8) = (255, 150, 0);
+const FAILED_COLOR: (u8, u8, u8) = (240, 50, 50);
+
+fn rgb(c: (u8, u8, u8)) -> Rgba32 {
+    Rgba32::from_rgb(c.0, c.1, c.2)
 }
 
 /// The front end's scalars under `metrics/frontend/`.
 pub const FRONTEND_METRICS: [&str; 6] = ["detections", "live_tracks", "segments", "matches", "rejected", "time_ms"];
 
 /// The per-variant scalars under `metrics/<variant>/`, each given its own plot.
-pub const METRICS: [&str; 8] =
-    ["center_err", "rot_err_deg", "rms_px", "center_sigma", "inliers", "outliers", "iterations", "time_ms"];
+/// `verdict` is 0 (ok), 1 (suspect) or 2 (failed).
+pub const METRICS: [&str; 10] = [
+    "center_err",
+    "rot_err_deg",
+    "rms_px",
+    "sigma0",
+    "verdict",
+    "center_sigma",
+    "inliers",
+    "outliers",
+    "iterations",
+    "time_ms",
+];
 
 pub struct Recorder {
     rec: RecordingStream,
@@ -142,6 +166,9 @@ impl Recorder {
             (class::TRACK, "track", Rgba32::from_rgb(200, 200, 120)),
             (class::MATCHED, "matched", Rgba32::from_rgb(60, 230, 90)),
             (class::UNMATCHED, "unmatched", Rgba32::from_rgb(255, 60, 60)),
+            (class::VERDICT_OK, "verdict ok", rgb(OK_COLOR)),
+            (class::VERDICT_SUSPECT, "verdict suspect", rgb(SUSPECT_COLOR)),
+            (class::VERDICT_FAILED, "verdict failed", rgb(FAILED_COLOR)),
         ]);
         rec.log_static("/", &ctx).map_err(err)?;
         // World z up for the scenes that have it: the viewer's default up is
@@ -250,7 +277,12 @@ impl Recorder {
         for (vi, &(v, seq, r)) in entries.iter().enumerate() {
             let k = seq.camera_for(frame);
             let cam = format!("world/{v}/camera");
-            rec.log(cam.as_str(), &pinhole(&k)).map_err(err)?;
+            let (verdict_class, color, code) = match r.class() {
+                crate::pipeline::VerdictClass::Ok => (class::VERDICT_OK, OK_COLOR, 0.0),
+                crate::pipeline::VerdictClass::Suspect => (class::VERDICT_SUSPECT, SUSPECT_COLOR, 1.0),
+                crate::pipeline::VerdictClass::Failed => (class::VERDICT_FAILED, FAILED_COLOR, 2.0),
+            };
+            rec.log(cam.as_str(), &pinhole(&k).with_color(rgb(color))).map_err(err)?;
             if let Some(bytes) = image {
                 rec.log(format!("{cam}/image"), &rerun::EncodedImage::from_file_contents(bytes.to_vec()))
                     .map_err(err)?;
@@ -258,17 +290,27 @@ impl Recorder {
             self.log_observed(seq, r, &cam)?;
             let m = format!("metrics/{v}");
             rec.log(format!("{m}/time_ms"), &rerun::Scalars::single(r.time_ms)).map_err(err)?;
+            rec.log(format!("{m}/verdict"), &rerun::Scalars::single(code)).map_err(err)?;
             match &r.result {
                 Ok(e) => {
                     rec.log(cam.as_str(), &camera_transform(&e.pose)).map_err(err)?;
-                    self.log_projection(seq, r, &e.pose, &cam)?;
+                    if !e.verdict.is_ok() {
+                        rec.log(
+                            "log",
+                            &rerun::TextLog::new(format!("frame {frame}, {v}: {}", e.verdict.status()))
+                                .with_level(rerun::TextLogLevel::WARN),
+                        )
+                        .map_err(err)?;
+                    }
+                    let projected = if e.verdict.is_ok() { class::PROJECTED } else { verdict_class };
+                    self.log_projection(seq, r, &e.pose, &cam, projected)?;
                     let cc: Mat3 = e.covariance.fixed_view::<3, 3>(3, 3).into();
                     let (half, q) = ellipsoid(&cc);
                     rec.log(
                         format!("world/{v}/center_ellipsoid"),
                         &rerun::Ellipsoids3D::from_centers_and_half_sizes([v3(&e.pose.center())], [half])
                             .with_quaternions([q])
-                            .with_class_ids([class::ELLIPSOID])
+                            .with_class_ids([if e.verdict.is_ok() { class::ELLIPSOID } else { verdict_class }])
                             .with_show_labels(false),
                     )
                     .map_err(err)?;
@@ -278,6 +320,9 @@ impl Recorder {
                         &rerun::LineStrips3D::new([self.trajectories[vi].clone()]),
                     )
                     .map_err(err)?;
+                    if let Some(s0) = e.sigma0 {
+                        rec.log(format!("{m}/sigma0"), &rerun::Scalars::single(s0)).map_err(err)?;
+                    }
                     let scal = [
                         ("rms_px", e.rms_px),
                         ("inliers", e.n_inliers() as f64),
@@ -385,7 +430,9 @@ impl Recorder {
         Ok(())
     }
 
-    fn log_projection(&self, seq: &Sequence, r: &FrameResult, pose: &Pose, cam: &str) -> Result<(), String> {
+    /// The model through `pose` in class `cls` (the projected-model class
+    /// for an `ok` frame, the verdict's otherwise), and the residuals.
+    fn log_projection(&self, seq: &Sequence, r: &FrameResult, pose: &Pose, cam: &str, cls: u16) -> Result<(), String> {
         let k = r.problem.camera;
         // the whole model through this pose (what lies in front of the camera)
         let pts: Vec<[f32; 2]> =
@@ -394,10 +441,7 @@ impl Recorder {
         self.rec
             .log(
                 format!("{cam}/projected/points"),
-                &rerun::Points2D::new(pts)
-                    .with_class_ids(vec![class::PROJECTED; n])
-                    .with_show_labels(false)
-                    .with_draw_order(20.0),
+                &rerun::Points2D::new(pts).with_class_ids(vec![cls; n]).with_show_labels(false).with_draw_order(20.0),
             )
             .map_err(err)?;
         let lines: Vec<Vec<[f32; 2]>> = seq
@@ -411,7 +455,7 @@ impl Recorder {
             .log(
                 format!("{cam}/projected/lines"),
                 &rerun::LineStrips2D::new(lines)
-                    .with_class_ids(vec![class::PROJECTED; n])
+                    .with_class_ids(vec![cls; n])
                     .with_show_labels(false)
                     .with_draw_order(20.0),
             )

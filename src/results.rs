@@ -28,16 +28,16 @@ pub fn pose_record(r: &FrameResult) -> Value {
             let t = e.pose.translation;
             let c = e.pose.center();
             json!({
-                "frame": r.frame, "variant": r.variant.name(), "status": "ok",
+                "frame": r.frame, "variant": r.variant.name(), "status": r.status(),
                 "q": [q.w, q.i, q.j, q.k], "t": [t.x, t.y, t.z], "center": [c.x, c.y, c.z],
                 "cov": e.covariance.transpose().iter().copied().collect::<Vec<f64>>(),
-                "rms_px": e.rms_px, "n_obs": r.n_obs(), "n_inliers": e.n_inliers(), "outliers": outliers,
+                "rms_px": e.rms_px, "sigma0": e.sigma0, "dof": e.dof, "n_obs": r.n_obs(), "n_inliers": e.n_inliers(), "outliers": outliers,
                 "leverage": leverage, "iterations": e.iterations, "time_ms": r.time_ms,
             })
         }
         Err(why) => json!({
             "frame": r.frame, "variant": r.variant.name(), "status": format!("failed: {why}"),
-            "q": null, "t": null, "center": null, "cov": null, "rms_px": null,
+            "q": null, "t": null, "center": null, "cov": null, "rms_px": null, "sigma0": null, "dof": null,
             "n_obs": r.n_obs(), "n_inliers": 0, "outliers": Vec::<String>::new(),
             "leverage": {}, "iterations": null, "time_ms": r.time_ms,
         }),

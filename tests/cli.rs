@@ -154,5 +154,10 @@ fn robust_options_reach_the_cli_and_are_checked() {
         "3",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("2/2"), "{}", String::from_utf8_lossy(&out.stdout));
+    // both frames get a pose; with 5 exact observations each, a consensus
+    // is too small to be `ok` (fewer than twice the minimal set)
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let row = stdout.lines().find(|l| l.starts_with("med_r_and_t_mod ")).expect("summary row");
+    let cols: Vec<&str> = row.split_whitespace().collect();
+    assert_eq!((cols[1], cols[2], cols[3]), ("0/2", "2", "0"), "{stdout}");
 }

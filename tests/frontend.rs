@@ -160,7 +160,11 @@ fn features_command_and_run_auto_mode() {
     let out = std::process::Command::new(bin).args(["run", dir.to_str().unwrap()]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("front end: 4/4 frames matched") && stdout.contains("med_r_and_t_mod"), "{stdout}");
+    assert!(
+        stdout.contains("front end: 4/4 frames matched") && stdout.contains("med_r_and_t_mod"),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// The Model House with no observations, a model of 30 % of its points and

@@ -74,8 +74,19 @@ fn summary_agrees_with_poses_json_and_results_are_whole() {
     let seq = waymark::sequence::read_sequence(&dir).unwrap();
     for v in ["r_and_t", "r_and_t_mod"] {
         let mine: Vec<&serde_json::Value> = poses.iter().filter(|p| p["variant"] == v).collect();
-        let solved = mine.iter().filter(|p| p["status"] == "ok").count();
-        let mut errs: Vec<f64> = mine
+        let ok = mine.iter().filter(|p| p["status"] == "ok").count();
+        let suspect = mine.iter().filter(|p| p["status"].as_str().unwrap().starts_with("suspect: ")).count();
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            let n = v.len();
+            if n % 2 == 1 {
+                v[n / 2]
+            } else {
+                0.5 * (v[n / 2 - 1] + v[n / 2])
+            }
+        };
+        // errors against the truth over the ok frames
+        let errs: Vec<f64> = mine
             .iter()
             .filter(|p| p["status"] == "ok")
             .map(|p| {
@@ -84,12 +95,16 @@ fn summary_agrees_with_poses_json_and_results_are_whole() {
                 ((c[0] - gt.x).powi(2) + (c[1] - gt.y).powi(2) + (c[2] - gt.z).powi(2)).sqrt()
             })
             .collect();
-        errs.sort_by(f64::total_cmp);
-        let med = 0.5 * (errs[4] + errs[5]);
+        let med = median(errs);
+        let sigma0 = median(mine.iter().filter_map(|p| p["sigma0"].as_f64()).collect());
         let row = stdout.lines().find(|l| l.starts_with(&format!("{v} "))).expect("summary row");
         let cols: Vec<&str> = row.split_whitespace().collect();
-        assert_eq!(cols[1], format!("{solved}/10"), "{row}");
+        assert_eq!(cols[1], format!("{ok}/10"), "{row}");
+        assert_eq!(cols[2], suspect.to_string(), "{row}");
+        assert_eq!(cols[3], (10 - ok - suspect).to_string(), "{row}");
         let printed: f64 = cols[4].parse().unwrap();
+        assert!((printed - sigma0).abs() < 1e-3, "{v}: printed sigma0 {printed}, poses.json gives {sigma0}");
+        let printed: f64 = cols[7].parse().unwrap();
         assert!((printed - med).abs() < 1e-4, "{v}: printed median {printed}, poses.json gives {med}");
         assert!(std::fs::read_to_string(res.join(format!("trajectory_{v}.tum"))).unwrap().lines().count() == 11);
     }

@@ -161,6 +161,19 @@ pub struct PoseEstimate {
     pub rms_px: f64,
     /// Per observation: residual, weight, inlier flag and leverage.
     pub observations: Vec<ObsReport>,
+    /// Chi-square of the kept observations' residuals at their nominal
+    /// weights (the stated noise, and the model's covariance carried into
+    /// the image), prior excluded.
+    pub chi2: f64,
+    /// Their residual rows less the 6 parameters.
+    pub dof: usize,
+    /// `sqrt(chi2 / dof)`, the a posteriori standard deviation of unit
+    /// weight (1 when the stated noise is right); `None` when `dof` is 0.
+    pub sigma0: Option<f64>,
+    /// A robust variant's inlier threshold on the normalized error.
+    pub inlier_cut: Option<f64>,
+    /// What the estimate's own evidence says of it ([`super::verdict`]).
+    pub verdict: super::verdict::Verdict,
 }
 
 /// What a fit says of one observation (points first, then lines).
@@ -177,11 +190,39 @@ pub struct ObsReport {
     pub hat: f64,
     /// `hat > 2p/n` (p = 6, n = the fit's residual rows), for inliers.
     pub high_leverage: bool,
+    /// Sum over the observation's rows of the squared residual at nominal
+    /// weight (infinite where it cannot be evaluated).
+    pub chi2: f64,
+    /// Its residual rows.
+    pub rows: usize,
 }
 
 impl PoseEstimate {
     pub fn n_inliers(&self) -> usize {
         self.observations.iter().filter(|o| o.inlier).count()
+    }
+
+    /// Computes `chi2`, `dof`, `sigma0` and the verdict from the final
+    /// inlier flags (and the prior the estimate was solved with).
+    pub fn judge(&mut self, problem: &PoseProblem, prior: Option<&Prior>) {
+        let kept: Vec<bool> = self.observations.iter().map(|o| o.inlier).collect();
+        let chi2: Vec<f64> = self.observations.iter().map(|o| o.chi2).collect();
+        let rows: Vec<usize> = self.observations.iter().map(|o| o.rows).collect();
+        let ev = super::verdict::Evidence {
+            problem,
+            pose: &self.pose,
+            information: &self.information,
+            kept: &kept,
+            chi2: &chi2,
+            rows: &rows,
+            inlier_cut: self.inlier_cut,
+            prior,
+        };
+        let (c, _, dof) = super::verdict::fit_statistics(&ev);
+        self.verdict = super::verdict::assess(&ev);
+        self.chi2 = c;
+        self.dof = dof;
+        self.sigma0 = (dof > 0 && c.is_finite()).then(|| (c / dof as f64).sqrt());
     }
 }
 
@@ -209,7 +250,9 @@ pub fn estimate(
     opts.check().map_err(PoseError::InvalidInput)?;
     if variant.method() != Method::LeastSquares {
         robust.check().map_err(PoseError::InvalidInput)?;
-        return super::robust::estimate_robust(problem, variant, start, prior, opts, robust);
+        let mut est = super::robust::estimate_robust(problem, variant, start, prior, opts, robust)?;
+        est.judge(problem, prior);
+        return Ok(est);
     }
     let (pm, lm) = variant.models();
     let (pose, iterations, converged) = match variant {
@@ -221,7 +264,9 @@ pub fn estimate(
         }
     };
     let n = problem.n_obs();
-    finish(problem, variant, pose, start, prior, iterations, converged, &vec![1.0; n])
+    let mut est = finish(problem, variant, pose, start, prior, iterations, converged, &vec![1.0; n])?;
+    est.judge(problem, prior);
+    Ok(est)
 }
 
 /// Section 2.4.1: rotation alone from E_R, from the start rotation; then the
@@ -319,7 +364,9 @@ pub(crate) fn finish(
     // The information of the variant's own objective at the final pose
     // (its E_1 weights taken from the start, as the solve had them).
     let weights_from = if variant == Variant::RThenT { pose } else { *start };
-    let obj = Objective::new(problem, pm, lm, &weights_from);
+    // (the fit's own weights: an outlier adds no information)
+    let mut obj = Objective::new(problem, pm, lm, &weights_from);
+    obj.obs_weights = weights.to_vec();
     let mut rows = Vec::new();
     obj.linearize(&pose, &mut rows).map_err(|_| solver::behind_error(&obj, &pose))?;
     let (mut information, _, mut cost) = solver::accumulate(&rows);
@@ -346,13 +393,20 @@ pub(crate) fn finish(
     // 1/sigma^2, so that an outlier shows the leverage it would have had.
     let nominal = Objective::new(problem, pm, lm, &weights_from);
     let (mut hat, mut one) = (vec![0.0f64; problem.n_obs()], Vec::new());
+    let (mut chi2, mut n_rows_of) = (vec![f64::INFINITY; problem.n_obs()], vec![0usize; problem.n_obs()]);
     let (r, c) = (pose.matrix(), pose.center());
     for (i, h) in hat.iter_mut().enumerate() {
         one.clear();
         if nominal.rows_of(i, &r, &c, &mut one).is_ok() {
             for row in &one {
-                *h = h.max(row.w * (row.j * covariance * row.j.transpose())[(0, 0)]);
+                let h0 = row.w * (row.j * covariance * row.j.transpose())[(0, 0)];
+                // an observation the fit left out (weight 0) adds nothing to
+                // the covariance: the leverage it would have had is that of
+                // the row added to the fit, h0 / (1 + h0) (a rank-one update)
+                *h = h.max(if weights[i] > 0.0 { h0 } else { h0 / (1.0 + h0) });
             }
+            chi2[i] = one.iter().map(|row| row.w * row.r * row.r).sum();
+            n_rows_of[i] = one.len();
         }
     }
     let n_rows = rows.len().max(1) as f64;
@@ -365,6 +419,8 @@ pub(crate) fn finish(
                 inlier,
                 hat: hat[i],
                 high_leverage: inlier && hat[i] > 2.0 * 6.0 / n_rows,
+                chi2: chi2[i],
+                rows: n_rows_of[i],
             }
         })
         .collect();
@@ -379,6 +435,11 @@ pub(crate) fn finish(
         image_errors,
         rms_px,
         observations,
+        chi2: 0.0,
+        dof: 0,
+        sigma0: None,
+        inlier_cut: None,
+        verdict: Default::default(),
     })
 }
 

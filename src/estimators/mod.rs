@@ -10,6 +10,7 @@ pub mod residuals;
 pub mod robust;
 pub mod sampling;
 pub mod solver;
+pub mod verdict;
 
 pub use error::PoseError;
 pub use least_squares::{estimate, estimate_pose, model_point_sensitivity, ObsReport, PoseEstimate, Variant};
@@ -17,3 +18,4 @@ pub use problem::{LineCorrespondence, PointCorrespondence, PoseProblem};
 pub use robust::RobustOptions;
 pub use sampling::{estimate_pose_without_initial, LocalMinimum, SamplingOptions, SamplingResult};
 pub use solver::{Prior, SolveOptions};
+pub use verdict::{Suspicion, Verdict};

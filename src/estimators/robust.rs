@@ -294,6 +294,7 @@ fn irls(
         o.inlier = e.is_finite() && *e <= cut;
         o.high_leverage &= o.inlier;
     }
+    est.inlier_cut = Some(cut);
     Ok(est)
 }
 
@@ -489,7 +490,9 @@ fn consensus(
         .unwrap_or(pose);
     scorer.normalized_errors(&pose, &mut rows, &mut u);
     let weights: Vec<f64> = u.iter().map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 }).collect();
-    finish(problem, variant, pose, start, prior, iters.max(1), true, &weights)
+    let mut est = finish(problem, variant, pose, start, prior, iters.max(1), true, &weights)?;
+    est.inlier_cut = Some(cut);
+    Ok(est)
 }
 
 /// A start for a robust variant with no initial estimate and no prior: the

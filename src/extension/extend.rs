@@ -53,6 +53,11 @@ pub struct Extension {
     pub model: Model,
     /// Tracks that were not added, with the reason.
     pub rejected: Vec<(String, String)>,
+    /// Frames with a pose whose verdict is not `ok` (their views are left
+    /// out: a suspect pose would carry its error into every point it sees),
+    /// and the point views they had.
+    pub skipped_frames: usize,
+    pub skipped_views: usize,
 }
 
 impl Extension {
@@ -65,8 +70,21 @@ impl Extension {
 pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOptions) -> Extension {
     // every point observation of a solved frame, by id, in frame order
     let mut views: BTreeMap<String, Vec<(usize, View)>> = BTreeMap::new();
+    let (mut skipped_frames, mut skipped_views) = (0, 0);
     for r in results {
         let Ok(e) = &r.result else { continue };
+        if !e.verdict.is_ok() {
+            skipped_frames += 1;
+            skipped_views += seq
+                .frame_observations(r.frame)
+                .iter()
+                .filter(|o| {
+                    matches!(o.measurement, Measurement::Point(_))
+                        && !matches!(seq.model.find(&o.id), Some(Landmark::Line(_)))
+                })
+                .count();
+            continue;
+        }
         // the model points' shares of this frame's pose error (shared with
         // every other frame that saw them)
         let terms: Vec<_> = crate::estimators::model_point_sensitivity(&r.problem, e)
@@ -159,7 +177,7 @@ pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOption
             }
         }
     }
-    Extension { model, rejected }
+    Extension { model, rejected, skipped_frames, skipped_views }
 }
 
 /// The frames at which a run shows the extension growing: every frame from

@@ -43,8 +43,10 @@ pub struct FrontendOptions {
     pub blank_std: f32,
     /// Accuracy of the front end's features, pixels: gates and solves use
     /// the larger of it and the sequence's `pixel_sigma`, and the
-    /// observations carry it. Default 1.5 (corners land 1-2 px from a
-    /// model's reference points; the sequences' sigma is about the latter).
+    /// observations carry it. Default 2.0: corners land 1-2 px from a
+    /// model's reference points, and on the Model House the second pass's
+    /// fits gave sigma0 1.2-1.6 at 1.5 px (1.8-2.4 px accuracy), which the
+    /// verdict rightly flagged.
     pub feature_sigma_px: f64,
 }
 
@@ -62,7 +64,7 @@ impl Default for FrontendOptions {
             min_inliers: 8,
             min_inlier_fraction: 0.4,
             blank_std: 2.0,
-            feature_sigma_px: 1.5,
+            feature_sigma_px: 2.0,
         }
     }
 }
@@ -375,6 +377,19 @@ fn solve_frame(
         let inl = est.n_inliers();
         // (pass 1 offers several candidates per landmark: most are wrong by design)
         let frac_ok = pass == 0 || (inl as f64) >= o.min_inlier_fraction * problem.n_obs() as f64;
+        // the second pass's hypothesis is verified as every estimate is: a
+        // consensus its support, degeneracy or prior contradict does not
+        // match the model (the first pass is a hypothesis among wrong
+        // candidates by design, judged by the second). Residuals above the
+        // stated noise alone say the features are noisier than stated, not
+        // that the gated matches are wrong: the frame's matches go on, and
+        // the pipeline's own solve reports it `suspect`.
+        let contradicted =
+            est.verdict.suspicions.iter().any(|s| !matches!(s, crate::estimators::Suspicion::Residuals { .. }));
+        if pass == 1 && contradicted {
+            let why = format!("pass {}: the frame does not match the model: {}", pass + 1, est.verdict.status());
+            return Err(Box::new((why, Some(m))));
+        }
         if inl < o.min_inliers || !frac_ok {
             let why = format!(
                 "{inl} inliers of {} matches (pass {}): the frame does not match the model",

@@ -1,0 +1,522 @@
+//! The verdict on a pose estimate, from its own evidence: how well the kept
+//! observations fit at the stated noise, whether a robust consensus is
+//! large enough to mean anything, whether the support is degenerate, and
+//! whether the estimate agrees with its prior.
+//!
+//! The thesis reports the least-squares estimate and its covariance; it
+//! never asks whether the data support them. Photogrammetric adjustment
+//! does (the a posteriori variance of unit weight and its chi-square test,
+//! Baarda's global test), COLMAP's registration checks the inlier count and
+//! ratio before it accepts an image, and a Kalman filter gates on the
+//! normalized innovation squared. These are those three tests, at 99.9 %:
+//! an estimate that fails one keeps its pose and fields but is `suspect`.
+
+use super::problem::PoseProblem;
+use super::solver::Prior;
+use crate::geometry::{Mat3, Mat6};
+use std::fmt;
+
+/// The one-sided level of every test: a correct estimate at the stated
+/// noise fails one with probability 0.1 %.
+pub const CONFIDENCE: f64 = 0.999;
+
+/// The smallest set that determines a pose (P3P, P3L): a consensus needs
+/// twice this many inliers before it says anything.
+pub const MINIMAL_SET: usize = 3;
+
+/// The 99.9 % point of the chi-square distribution with `dof` degrees of
+/// freedom, solved from the regularized incomplete gamma function (to a
+/// relative 1e-10; the Wilson-Hilferty formula used before was 1.7 % high
+/// at 3 dof and 2.2 % at 2).
+pub fn chi_square_999(dof: usize) -> f64 {
+    chi_square_quantile(dof.max(1), CONFIDENCE)
+}
+
+/// The `p` quantile of the chi-square distribution with `dof` degrees of freedom.
+pub fn chi_square_quantile(dof: usize, p: f64) -> f64 {
+    let a = dof as f64 / 2.0;
+    let (mut lo, mut hi) = (0.0, dof as f64 + 20.0 * (dof as f64).sqrt() + 50.0);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if gamma_p(a, mid / 2.0) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo <= 1e-10 * hi {
+            break;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// ln Gamma(x), Lanczos (g = 7, 9 terms; about 1e-15 relative).
+fn ln_gamma(x: f64) -> f64 {
+    const C: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    let x = x - 1.0;
+    let t = x + 7.5;
+    let mut s = C[0];
+    for (i, c) in C.iter().enumerate().skip(1) {
+        s += c / (x + i as f64);
+    }
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + s.ln()
+}
+
+/// The regularized lower incomplete gamma function P(a, x): its series
+/// below a + 1, Lentz's continued fraction for the upper tail above.
+fn gamma_p(a: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    let front = (-x + a * x.ln() - ln_gamma(a)).exp();
+    if x < a + 1.0 {
+        let (mut term, mut sum, mut n) = (1.0 / a, 1.0 / a, a);
+        for _ in 0..1000 {
+            n += 1.0;
+            term *= x / n;
+            sum += term;
+            if term.abs() < sum.abs() * 1e-16 {
+                break;
+            }
+        }
+        (sum * front).min(1.0)
+    } else {
+        let tiny = 1e-300;
+        let mut b = x + 1.0 - a;
+        let mut c = 1.0 / tiny;
+        let mut d = 1.0 / b;
+        let mut h = d;
+        for i in 1..1000 {
+            let an = -(i as f64) * (i as f64 - a);
+            b += 2.0;
+            d = an * d + b;
+            if d.abs() < tiny {
+                d = tiny;
+            }
+            c = b + an / c;
+            if c.abs() < tiny {
+                c = tiny;
+            }
+            d = 1.0 / d;
+            let delta = d * c;
+            h *= delta;
+            if (delta - 1.0).abs() < 1e-16 {
+                break;
+            }
+        }
+        (1.0 - front * h).max(0.0)
+    }
+}
+
+/// The smallest `k` with `P(X > k) < 0.1 %` for `X ~ Poisson(mu)`: more
+/// inliers than this are not chance.
+pub fn poisson_999(mu: f64) -> usize {
+    if !(mu.is_finite() && mu > 0.0) {
+        return 0;
+    }
+    let (mut k, mut pmf) = (0usize, (-mu).exp());
+    let mut cdf = pmf;
+    // for large mu the normal approximation is within one count
+    if pmf == 0.0 {
+        return (mu + 3.09 * mu.sqrt() + 1.0).ceil() as usize;
+    }
+    while 1.0 - cdf >= 1.0 - CONFIDENCE {
+        k += 1;
+        pmf *= mu / k as f64;
+        cdf += pmf;
+    }
+    k
+}
+
+/// Why an estimate is suspect. Each names the number that failed its test.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Suspicion {
+    /// The kept observations' chi-square exceeds its 99.9 % point.
+    Residuals { sigma0: f64, dof: usize },
+    /// As many residual rows as parameters: nothing checks the fit.
+    NoRedundancy { rows: usize },
+    /// A robust consensus of fewer than `needed` inliers.
+    TooFewInliers { inliers: usize, needed: usize },
+    /// No more inliers than observations would give by chance at the
+    /// method's threshold (99.9 % Poisson bound on `chance` expected).
+    ChanceSupport { inliers: usize, chance: f64, bound: usize },
+    /// The kept observations' rays lie in one plane through the camera center.
+    DegenerateSupport { inliers: usize, ratio: f64 },
+    /// A robust consensus on one plane that every observation off it refutes.
+    PlanarConsensus { inliers: usize, thickness: f64, off_plane_outliers: usize },
+    /// The estimate's departure from its prior, as a chi-square with 6 dof.
+    PriorDisagreement { nis: f64, bound: f64, rot_deg: f64, center: f64 },
+}
+
+impl fmt::Display for Suspicion {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Suspicion::Residuals { sigma0, dof } => {
+                let factor = if *sigma0 >= 10.0 { format!("{sigma0:.0}") } else { format!("{sigma0:.1}") };
+                write!(
+                    f,
+                    "residuals {factor}x the stated noise (sigma0 {sigma0:.2}, dof {dof}): is pixel_sigma right, \
+                     or is the model in another frame?"
+                )
+            }
+            Suspicion::NoRedundancy { rows } => {
+                write!(f, "no redundancy ({rows} residual rows for 6 parameters): the fit cannot be checked")
+            }
+            Suspicion::TooFewInliers { inliers, needed } => {
+                write!(f, "{inliers} inliers, fewer than the {needed} a consensus needs")
+            }
+            Suspicion::ChanceSupport { inliers, chance, bound } => write!(
+                f,
+                "{inliers} inliers, no more than chance gives at the threshold ({chance:.1} expected, up to {bound})"
+            ),
+            Suspicion::DegenerateSupport { inliers, ratio } => write!(
+                f,
+                "degenerate support: the {inliers} inliers lie in one plane through the camera center \
+                 (spread ratio {ratio:.1e})"
+            ),
+            Suspicion::PlanarConsensus { inliers, thickness, off_plane_outliers } => write!(
+                f,
+                "the {inliers} inliers lie on one plane (thickness {:.1} % of their extent) and the \
+                 {off_plane_outliers} observations off it are outliers: a planar consensus cannot tell the \
+                 scene from its mirror image (is the model point-reflected?)",
+                100.0 * thickness
+            ),
+            Suspicion::PriorDisagreement { nis, bound, rot_deg, center } => write!(
+                f,
+                "disagrees with the prior by {rot_deg:.2} deg and {center:.3} units (chi-square {nis:.1}, 6 dof, \
+                 99.9 % point {bound:.1})"
+            ),
+        }
+    }
+}
+
+/// The verdict of one estimate.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Verdict {
+    /// Empty: `ok`.
+    pub suspicions: Vec<Suspicion>,
+}
+
+impl Verdict {
+    pub fn is_ok(&self) -> bool {
+        self.suspicions.is_empty()
+    }
+
+    /// `ok` or `suspect: reason; reason`, as `poses.json` writes it.
+    pub fn status(&self) -> String {
+        if self.is_ok() {
+            "ok".into()
+        } else {
+            let why: Vec<String> = self.suspicions.iter().map(|s| s.to_string()).collect();
+            format!("suspect: {}", why.join("; "))
+        }
+    }
+
+    /// The goodness-of-fit test alone failed (or passed).
+    pub fn residuals_fail(&self) -> bool {
+        self.suspicions.iter().any(|s| matches!(s, Suspicion::Residuals { .. }))
+    }
+}
+
+/// What the verdict reads of an estimate.
+pub struct Evidence<'a> {
+    pub problem: &'a PoseProblem,
+    pub pose: &'a crate::geometry::Pose,
+    /// `A + Lambda_Q^-1` at the estimate.
+    pub information: &'a Mat6,
+    /// Per observation: kept (inlier), its chi-square at nominal weight and its residual rows.
+    pub kept: &'a [bool],
+    pub chi2: &'a [f64],
+    pub rows: &'a [usize],
+    /// A robust variant's inlier threshold on the normalized error `u`
+    /// (the RMS of an observation's rows over their sigmas); `None` for least squares.
+    pub inlier_cut: Option<f64>,
+    pub prior: Option<&'a Prior>,
+}
+
+/// The kept observations' chi-square, residual rows and `dof = rows - 6`.
+pub fn fit_statistics(e: &Evidence) -> (f64, usize, usize) {
+    let (mut chi2, mut rows) = (0.0, 0usize);
+    for i in 0..e.kept.len() {
+        if e.kept[i] {
+            chi2 += e.chi2[i];
+            rows += e.rows[i];
+        }
+    }
+    (chi2, rows, rows.saturating_sub(6))
+}
+
+/// All the tests; the verdict lists every one that failed.
+pub fn assess(e: &Evidence) -> Verdict {
+    let mut s = Vec::new();
+    let (chi2, rows, dof) = fit_statistics(e);
+    if dof == 0 {
+        s.push(Suspicion::NoRedundancy { rows });
+    } else if chi2 > chi_square_999(dof) {
+        s.push(Suspicion::Residuals { sigma0: (chi2 / dof as f64).sqrt(), dof });
+    }
+    let inliers = e.kept.iter().filter(|k| **k).count();
+    if let Some(cut) = e.inlier_cut {
+        support(e, cut, inliers, &mut s);
+        if let Some((thickness, off)) = planar_consensus(e) {
+            s.push(Suspicion::PlanarConsensus { inliers, thickness, off_plane_outliers: off });
+        }
+    }
+    if let Some(ratio) = planar_support(e) {
+        s.push(Suspicion::DegenerateSupport { inliers, ratio });
+    }
+    if let Some(p) = e.prior {
+        if let Some(d) = prior_disagreement(e, p) {
+            s.push(d);
+        }
+    }
+    Verdict { suspicions: s }
+}
+
+/// Consensus support: twice the minimal set, and more than chance. An
+/// outlier lands uniformly in the image; the chance that it passes the
+/// threshold is the area of its acceptance region over the image's: a disk
+/// of radius `sqrt(2) cut sigma` for a point (`u` is the RMS of two
+/// components), for a segment the band of that half-width about the
+/// projected line, taken over the image's diagonal (one end point's
+/// chance: an upper bound on both ends').
+fn support(e: &Evidence, cut: f64, inliers: usize, s: &mut Vec<Suspicion>) {
+    let needed = 2 * MINIMAL_SET;
+    if inliers < needed {
+        s.push(Suspicion::TooFewInliers { inliers, needed });
+        return;
+    }
+    let k = &e.problem.camera;
+    let area = (k.width * k.height).max(1.0);
+    let diag = k.width.hypot(k.height);
+    let r = |sigma: f64| std::f64::consts::SQRT_2 * cut * sigma;
+    let chance: f64 =
+        e.problem.points.iter().map(|p| (std::f64::consts::PI * r(p.sigma).powi(2) / area).min(1.0)).sum::<f64>()
+            + e.problem.lines.iter().map(|l| (2.0 * r(l.sigma) * diag / area).min(1.0)).sum::<f64>();
+    let bound = poisson_999(chance);
+    if inliers <= bound {
+        s.push(Suspicion::ChanceSupport { inliers, chance, bound });
+    }
+}
+
+/// A consensus on one plane (the kept points' thickness under 6 % of
+/// their extent) while the observations off that plane (farther than 5
+/// thicknesses and 5 % of the extent) are outliers: at least 6 of them,
+/// 10 % of all, and four times as many as the kept ones off it. A plane
+/// is its own mirror image, so a pose can fit it exactly in a world that
+/// is point-reflected (or with the planar pose ambiguity); the rest of
+/// the model is what refutes it. Measured on the Model House reflected:
+/// msac's consensus is one wall at 0.3-4.2 % thickness with 91-182 of the
+/// off-wall observations rejected; the true pose keeps 20-30 %.
+fn planar_consensus(e: &Evidence) -> Option<(f64, usize)> {
+    let np = e.problem.points.len();
+    let mut kept = Vec::new();
+    let mut rejected = Vec::new();
+    for (i, p) in e.problem.points.iter().enumerate() {
+        if e.kept[i] {
+            kept.push(vec![p.xyz])
+        } else {
+            rejected.push(vec![p.xyz])
+        }
+    }
+    for (i, l) in e.problem.lines.iter().enumerate() {
+        if e.kept[np + i] {
+            kept.push(vec![l.a, l.b])
+        } else {
+            rejected.push(vec![l.a, l.b])
+        }
+    }
+    // the plane of the kept points (lines, fewer and longer, are tested against it)
+    let kept_points: Vec<crate::geometry::Vec3> = kept.iter().filter(|x| x.len() == 1).flatten().copied().collect();
+    let pts: Vec<crate::geometry::Vec3> =
+        if kept_points.len() >= 4 { kept_points } else { kept.iter().flatten().copied().collect() };
+    if pts.len() < 3 || rejected.len() < 2 * MINIMAL_SET || rejected.len() * 10 < e.kept.len() {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let mean = pts.iter().sum::<crate::geometry::Vec3>() / n;
+    let mut m = Mat3::zeros();
+    for p in &pts {
+        let d = p - mean;
+        m += d * d.transpose();
+    }
+    let eig = m.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
+    let thick = (eig.eigenvalues[order[0]].max(0.0) / n).sqrt();
+    let extent = (eig.eigenvalues[order[2]].max(0.0) / n).sqrt();
+    if extent.is_nan() || extent <= 0.0 || thick >= 0.06 * extent {
+        return None;
+    }
+    let normal = eig.eigenvectors.column(order[0]).into_owned();
+    let far = (5.0 * thick).max(0.05 * extent);
+    let off = |x: &Vec<crate::geometry::Vec3>| x.iter().any(|p| normal.dot(&(p - mean)).abs() > far);
+    let off_rejected = rejected.iter().filter(|x| off(x)).count();
+    let off_kept = kept.iter().filter(|x| off(x)).count();
+    let enough = off_rejected >= 2 * MINIMAL_SET && off_rejected * 10 >= e.kept.len() && off_rejected >= 4 * off_kept;
+    enough.then_some((thick / extent, off_rejected))
+}
+
+/// The ratio of the smallest to the middle eigenvalue of the kept rays'
+/// scatter `sum b b^T` (unit bearings from the camera center to each point
+/// and line end point), when it is below 1e-4: all rays in one plane
+/// through the center (collinear points, or points and lines on one plane
+/// seen edge-on), where the pose turns freely about that plane.
+fn planar_support(e: &Evidence) -> Option<f64> {
+    let c = e.pose.center();
+    let mut m = Mat3::zeros();
+    let mut n = 0;
+    let mut add = |x: &crate::geometry::Vec3| {
+        let d = x - c;
+        let len = d.norm();
+        if len > 0.0 && len.is_finite() {
+            let b = d / len;
+            m += b * b.transpose();
+            n += 1;
+        }
+    };
+    let np = e.problem.points.len();
+    for (i, p) in e.problem.points.iter().enumerate() {
+        if e.kept[i] {
+            add(&p.xyz);
+        }
+    }
+    for (i, l) in e.problem.lines.iter().enumerate() {
+        if e.kept[np + i] {
+            add(&l.a);
+            add(&l.b);
+        }
+    }
+    if n < 3 {
+        return None;
+    }
+    let mut ev: Vec<f64> = m.symmetric_eigenvalues().iter().copied().collect();
+    ev.sort_by(f64::total_cmp);
+    let ratio = ev[0].max(0.0) / ev[1].max(1e-300);
+    (ratio < 1e-4).then_some(ratio)
+}
+
+/// The normalized innovation squared of the data against the prior. With
+/// `L` the prior's information, `A` the data's (the estimate's information
+/// less `L`) and `d` the estimate's departure from the prior mean, the
+/// data-only estimate departs by `A^-1 (A + L) d` with covariance
+/// `A^-1 + L^-1`, which gives `d^T L d + (L d)^T A^-1 (L d)` (a
+/// pseudo-inverse where the data alone leave a direction free).
+fn prior_disagreement(e: &Evidence, p: &Prior) -> Option<Suspicion> {
+    let d = e.pose.difference(&p.mean);
+    let l = &p.information;
+    let a = e.information - l;
+    let ld = l * d;
+    let eig = nalgebra::SymmetricEigen::new(0.5 * (a + a.transpose()));
+    let top = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
+    let mut q = 0.0;
+    for k in 0..6 {
+        let lam = eig.eigenvalues[k];
+        if lam > 1e-12 * top {
+            q += eig.eigenvectors.column(k).dot(&ld).powi(2) / lam;
+        }
+    }
+    let nis = d.dot(&ld) + q;
+    let bound = chi_square_999(6);
+    (nis.is_finite() && nis > bound).then(|| Suspicion::PriorDisagreement {
+        nis,
+        bound,
+        rot_deg: e.pose.angle_to(&p.mean).to_degrees(),
+        center: (e.pose.center() - p.mean.center()).norm(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chi_square_points_match_tables() {
+        // tabulated 99.9 % points (to the tables' 5 digits): 1 dof 10.828,
+        // 2 dof 13.816 (exactly -2 ln 0.001 = 13.8155), 3 dof 16.266, 6 dof 22.458, 100 dof 149.449
+        for (dof, table, tol) in
+            [(1, 10.828, 1e-4), (2, 13.8155, 1e-4), (3, 16.266, 1e-4), (6, 22.458, 1e-4), (100, 149.449, 1e-4)]
+        {
+            let got = chi_square_999(dof);
+            assert!((got / table - 1.0).abs() < tol, "dof {dof}: {got} against {table}");
+        }
+    }
+
+    /// A consensus of fewer than twice the minimal set is suspect however
+    /// well it fits; with every observation kept it is not (the control);
+    /// and a consensus no larger than chance at a wide threshold is suspect.
+    #[test]
+    fn consensus_support_is_tested() {
+        use crate::estimators::PointCorrespondence;
+        use crate::geometry::{Intrinsics, Pose, Vec2, Vec3};
+        let mut problem = PoseProblem::new(Intrinsics::new(512.0, 484.0, 1200.0, 1200.0, 256.0, 242.0));
+        for i in 0..20 {
+            let xyz = Vec3::new((i % 5) as f64 - 2.0, (i / 5) as f64 - 1.5, 10.0 + (i % 3) as f64);
+            problem.points.push(PointCorrespondence {
+                id: format!("p{i}"),
+                xyz,
+                uv: Vec2::zeros(),
+                sigma: 1.0,
+                model_cov: None,
+            });
+        }
+        let (pose, info) = (Pose::identity(), Mat6::identity());
+        let (chi2, rows) = (vec![2.0; 20], vec![2; 20]);
+        let judge = |kept: &[bool], cut: f64| {
+            assess(&Evidence {
+                problem: &problem,
+                pose: &pose,
+                information: &info,
+                kept,
+                chi2: &chi2,
+                rows: &rows,
+                inlier_cut: Some(cut),
+                prior: None,
+            })
+        };
+        let five: Vec<bool> = (0..20).map(|i| i < 5).collect();
+        let v = judge(&five, 2.47);
+        assert!(v.suspicions.contains(&Suspicion::TooFewInliers { inliers: 5, needed: 6 }), "{}", v.status());
+        assert!(judge(&[true; 20], 2.47).is_ok());
+        // at a threshold of 60 sigma a point's acceptance disk covers 9 % of
+        // the image: 20 points give 1.8 by chance, so 7 inliers are no evidence
+        let seven: Vec<bool> = (0..20).map(|i| i < 7).collect();
+        let v = judge(&seven, 60.0);
+        assert!(
+            v.suspicions.iter().any(|s| matches!(s, Suspicion::ChanceSupport { inliers: 7, .. })),
+            "{}",
+            v.status()
+        );
+        assert!(judge(&seven, 2.47).is_ok(), "{}", judge(&seven, 2.47).status());
+    }
+
+    #[test]
+    fn poisson_bound_is_the_999_quantile() {
+        // P(X > k) for Poisson(mu), summed directly
+        let tail = |mu: f64, k: usize| {
+            let mut pmf = (-mu).exp();
+            let mut cdf = pmf;
+            for j in 1..=k {
+                pmf *= mu / j as f64;
+                cdf += pmf;
+            }
+            1.0 - cdf
+        };
+        for mu in [0.01, 0.5, 3.0, 20.0] {
+            let k = poisson_999(mu);
+            assert!(tail(mu, k) < 1e-3, "mu {mu}: k {k}");
+            assert!(k == 0 || tail(mu, k - 1) >= 1e-3, "mu {mu}: k {k} is not the smallest");
+        }
+        assert_eq!(poisson_999(0.0), 0);
+    }
+}

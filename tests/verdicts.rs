@@ -1,0 +1,275 @@
+//! Honest verdicts: an estimate is `ok` only when its own evidence (fit at
+//! the stated noise, consensus support, agreement with its prior) does not
+//! contradict it. Each test runs the case the verdict must call and, where
+//! the call could pass by accident, the case it must not.
+
+use std::path::Path;
+use std::process::Command;
+use waymark::estimators::{estimate, Prior, RobustOptions, SolveOptions, Suspicion, Variant};
+use waymark::pipeline::{run, FrameResult, RunOptions, VerdictClass};
+use waymark::sequence::{read_sequence, Sequence};
+use waymark::synth::{scene, synthesize, SynthOptions};
+
+fn synthetic(name: &str, opts: &SynthOptions) -> Sequence {
+    let s = scene(name, opts.frames, opts.seed).unwrap();
+    synthesize(&s, opts).sequence
+}
+
+fn solve(seq: &Sequence, variants: &[Variant]) -> Vec<Vec<FrameResult>> {
+    let opts = RunOptions { variants: variants.to_vec(), ..RunOptions::default() };
+    run(seq, &opts, &mut |_, _| {})
+}
+
+fn not_ok(results: &[FrameResult]) -> usize {
+    results.iter().filter(|r| r.class() != VerdictClass::Ok).count()
+}
+
+fn rot_err(seq: &Sequence, r: &FrameResult) -> Option<f64> {
+    let e = r.result.as_ref().ok()?;
+    Some(e.pose.angle_to(seq.ground_truth.get(&r.frame)?).to_degrees())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The variants whose error model is the measurement's: points by E_p1,
+/// lines by E_3 (image end points to the projected model line), alone or
+/// inside the robust methods.
+const CONSISTENT: [Variant; 9] = [
+    Variant::RAndTMod,
+    Variant::TukeyMod,
+    Variant::HuberMod,
+    Variant::MedRAndT,
+    Variant::MedRAndTImg,
+    Variant::MedRAndTMod,
+    Variant::Msac,
+    Variant::MsacImg,
+    Variant::MsacMod,
+];
+
+/// No false alarms: 3 scenes x 8 seeds x 10 frames (240 frames) at their
+/// stated 1 px. The tests are at 99.9 %, so about 0.1 % of correct frames
+/// are expected to fail one; at most 0.5 % may (measured: none of 2160).
+/// E_1 and E_2 (`r_and_t`, `r_and_t_img`) weight a model line's end points
+/// as if they were measured in the image; on the hallway, whose baseboards
+/// run past the camera, that is wrong and they are flagged on 20-25 % of
+/// frames. Those flags are not false: the flagged frames' rotation error is
+/// several times the unflagged ones' (measured 4-5x), which is checked too.
+#[test]
+fn no_false_alarms_at_the_stated_noise() {
+    let (mut bad, mut total) = (0, 0);
+    let (mut flagged, mut clean) = (Vec::new(), Vec::new());
+    for name in ["hallway", "outdoor", "box"] {
+        for seed in 1..=8 {
+            let seq = synthetic(name, &SynthOptions { seed, ..SynthOptions::default() });
+            for results in solve(&seq, &CONSISTENT) {
+                total += results.len();
+                bad += not_ok(&results);
+                for r in results.iter().filter(|r| r.class() != VerdictClass::Ok) {
+                    eprintln!("{name} seed {seed} frame {} {}: {}", r.frame, r.variant, r.status());
+                }
+            }
+            if name == "hallway" {
+                for results in solve(&seq, &[Variant::RAndT, Variant::RAndTImg]) {
+                    for r in &results {
+                        let e = rot_err(&seq, r).unwrap();
+                        if r.class() == VerdictClass::Ok {
+                            clean.push(e)
+                        } else {
+                            flagged.push(e)
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(total, 240 * CONSISTENT.len());
+    assert!(bad as f64 <= 0.005 * total as f64, "{bad} of {total} frames not ok");
+    let (f, c) = (median(flagged.clone()), median(clean));
+    eprintln!("E_1/E_2 on the hallway: {} flagged, median rotation error {f:.3} deg against {c:.3}", flagged.len());
+    assert!(f > 2.0 * c, "flagged frames {f} deg, unflagged {c} deg: the flags do not single out worse poses");
+}
+
+/// sigma0 on the shipped hallway is about 1 (its noise is the stated 1 px):
+/// the median over 10 frames of a chi-square with ~80 dof has a spread of
+/// about 0.03, so 0.8-1.25 is wide; a sigma0 computed from the wrong rows
+/// or with the wrong weights (the prior included, or sigma not squared)
+/// lands outside it.
+#[test]
+fn sigma0_is_one_at_the_stated_noise() {
+    let seq = read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
+    let all = solve(&seq, &[Variant::RAndTMod, Variant::MsacMod]);
+    for results in &all {
+        let s0 = median(results.iter().filter_map(|r| r.result.as_ref().ok()?.sigma0).collect());
+        eprintln!("{}: median sigma0 {s0:.3}", results[0].variant);
+        assert!((0.8..=1.25).contains(&s0), "{}: median sigma0 {s0}", results[0].variant);
+        for r in results {
+            let e = r.result.as_ref().unwrap();
+            // dof: 2 rows an observation, less the 6 parameters
+            assert_eq!(e.dof, 2 * e.n_inliers() - 6, "frame {}", r.frame);
+        }
+    }
+}
+
+/// Stated noise 20x too small: nearly every frame is suspect and says why
+/// (measured: 49 of 50; one msac_mod frame keeps 6 inliers at the 0.12 px
+/// threshold and fits them); 20x too large: every frame is `ok` with
+/// sigma0 about 0.05, which the summary and README turn into advice.
+#[test]
+fn a_wrong_pixel_sigma_shows() {
+    let mut seq = read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
+    let variants = [Variant::RAndT, Variant::RAndTMod, Variant::MsacMod, Variant::MedRAndTMod, Variant::TukeyMod];
+    seq.pixel_sigma = 0.05;
+    let all = solve(&seq, &variants);
+    let n: usize = all.iter().map(|v| v.len()).sum();
+    let suspect: Vec<&FrameResult> = all.iter().flatten().filter(|r| r.class() == VerdictClass::Suspect).collect();
+    assert!(suspect.len() as f64 >= 0.9 * n as f64, "{} of {n} suspect", suspect.len());
+    let named = suspect.iter().filter(|r| r.status().contains("pixel_sigma")).count();
+    assert!(named as f64 >= 0.8 * n as f64, "{named} of {n} name pixel_sigma");
+    seq.pixel_sigma = 20.0;
+    for results in solve(&seq, &variants) {
+        assert_eq!(not_ok(&results), 0, "{}", results[0].variant);
+        let s0 = median(results.iter().filter_map(|r| r.result.as_ref().ok()?.sigma0).collect());
+        assert!((0.04..0.07).contains(&s0), "{}: sigma0 {s0} at 20x the noise", results[0].variant);
+    }
+}
+
+/// A corridor with 30 % mismatched landmarks: least squares fits them all
+/// and must be suspect on every frame; the consensus variants reject them
+/// and must be `ok` on every frame (three seeds; measured: 30/30 each).
+#[test]
+fn mismatches_make_least_squares_suspect_and_leave_consensus_ok() {
+    for seed in [5, 6, 7] {
+        let seq = synthetic("hallway", &SynthOptions { outliers: 0.3, seed, ..SynthOptions::default() });
+        let ls = solve(&seq, &[Variant::RAndT, Variant::RAndTImg, Variant::RAndTMod]);
+        for results in &ls {
+            assert_eq!(not_ok(results), results.len(), "seed {seed} {}", results[0].variant);
+        }
+        for results in solve(&seq, &[Variant::MsacMod, Variant::MedRAndTMod]) {
+            let why: Vec<String> =
+                results.iter().filter(|r| r.class() != VerdictClass::Ok).map(|r| r.status()).collect();
+            assert!(why.is_empty(), "seed {seed} {}: {why:?}", results[0].variant);
+        }
+    }
+}
+
+fn model_house() -> (tempfile::TempDir, Sequence) {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("house");
+    waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
+    let seq = read_sequence(&dir).unwrap();
+    (tmp, seq)
+}
+
+/// The Model House as imported: every frame of every variant but the
+/// two-stage `r_then_t` is `ok` (measured: all 130, least squares included:
+/// sigma0 0.63-0.67 at the stated 0.7 px). Point-reflected (every model
+/// coordinate negated, the mistake of issue 11): no frame of any variant
+/// is `ok`, with points and lines or points alone. Least squares is caught
+/// by its residuals (sigma0 12-90); the consensus variants fit one wall of
+/// the house, which is its own mirror image, and are caught by the rest of
+/// the model refuting that plane.
+#[test]
+fn the_model_house_is_ok_and_its_mirror_image_is_not() {
+    let (_tmp, mut seq) = model_house();
+    let variants: Vec<Variant> = Variant::ALL.iter().copied().filter(|v| *v != Variant::RThenT).collect();
+    for results in solve(&seq, &variants) {
+        let why: Vec<String> = results.iter().filter(|r| r.class() != VerdictClass::Ok).map(|r| r.status()).collect();
+        assert!(why.is_empty(), "{}: {why:?}", results[0].variant);
+    }
+    for p in &mut seq.model.points {
+        p.xyz = -p.xyz;
+    }
+    for l in &mut seq.model.lines {
+        l.a = -l.a;
+        l.b = -l.b;
+    }
+    for features in [waymark::pipeline::Features::Both, waymark::pipeline::Features::Points] {
+        let opts = RunOptions { variants: Variant::ALL.to_vec(), features, ..RunOptions::default() };
+        for results in run(&seq, &opts, &mut |_, _| {}) {
+            let ok: Vec<usize> = results.iter().filter(|r| r.class() == VerdictClass::Ok).map(|r| r.frame).collect();
+            assert!(ok.is_empty(), "{features:?} {}: frames {ok:?} ok in a mirrored world", results[0].variant);
+        }
+    }
+}
+
+/// A prior the data contradict is reported; the same prior at the truth is
+/// not. Frame 3 of the shipped hallway with a prior 3 degrees off at 0.5
+/// degree and 0.05 ft: its normalized innovation is far beyond 22.5 (the
+/// 99.9 % point of 6 dof); the prior at the true pose passes.
+#[test]
+fn a_contradicted_prior_is_suspect() {
+    let seq = read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
+    let (problem, _) = waymark::pipeline::frame_problem(&seq, 3, waymark::pipeline::Features::Both);
+    let truth = seq.ground_truth[&3];
+    let solve = SolveOptions::default();
+    let robust = RobustOptions::default();
+    let turned = waymark::geometry::Pose::from_center(
+        waymark::geometry::exp_so3(&waymark::geometry::Vec3::new(0.0, 3f64.to_radians(), 0.0)) * truth.rotation,
+        &truth.center(),
+    );
+    for variant in [Variant::RAndTMod, Variant::MsacMod] {
+        let at_truth = Prior::from_sigmas(truth, [0.5; 3], [0.05; 3]);
+        let e = estimate(&problem, variant, &truth, Some(&at_truth), &solve, &robust).unwrap();
+        assert!(e.verdict.is_ok(), "{variant}: {}", e.verdict.status());
+        let off = Prior::from_sigmas(turned, [0.5; 3], [0.05; 3]);
+        let e = estimate(&problem, variant, &turned, Some(&off), &solve, &robust).unwrap();
+        let nis = e.verdict.suspicions.iter().find_map(|s| match s {
+            Suspicion::PriorDisagreement { nis, .. } => Some(*nis),
+            _ => None,
+        });
+        assert!(nis.is_some_and(|n| n > 22.5), "{variant}: {}", e.verdict.status());
+        assert!(e.verdict.status().contains("disagrees with the prior"));
+    }
+}
+
+/// Model extension takes views from `ok` frames only: on the shipped
+/// hallway `r_and_t` is suspect on frame 7 (E_1's weighting of the
+/// baseboards), and that frame's views stay out.
+#[test]
+fn extension_leaves_out_frames_that_are_not_ok() {
+    let seq = read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
+    let all = solve(&seq, &[Variant::RAndT, Variant::RAndTMod]);
+    let eo = waymark::extension::ExtendOptions::default();
+    let suspect = not_ok(&all[0]);
+    assert!(suspect >= 1, "r_and_t: every frame ok");
+    let e = waymark::extension::extend_model(&seq, &all[0], &eo);
+    assert_eq!(e.skipped_frames, suspect);
+    assert!(e.skipped_views > 0);
+    let e = waymark::extension::extend_model(&seq, &all[1], &eo);
+    assert_eq!((e.skipped_frames, e.skipped_views), (0, 0));
+}
+
+fn waymark(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_waymark")).args(args).output().expect("runs")
+}
+
+/// `--strict` exits 2 when a frame is not `ok` (after writing the results)
+/// and 0 when every frame is; without it a run with suspect frames exits 0.
+#[test]
+fn strict_gates_on_the_verdicts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let hallway = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway");
+    let seq = hallway.to_str().unwrap();
+    let res = tmp.path().join("res");
+    let out = waymark(&["run", seq, "--variants", "r_and_t_mod", "--strict"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = waymark(&["run", seq, "--variants", "r_and_t", "--strict", "--results", res.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    let poses: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
+    let suspect: Vec<&serde_json::Value> =
+        poses.as_array().unwrap().iter().filter(|p| p["status"].as_str().unwrap().starts_with("suspect: ")).collect();
+    assert!(!suspect.is_empty());
+    // a suspect frame keeps its pose and gains sigma0 and dof
+    for p in &suspect {
+        assert!(p["q"].is_array() && p["sigma0"].as_f64().unwrap() > 1.0 && p["dof"].as_u64().unwrap() > 0, "{p}");
+    }
+    let out = waymark(&["run", seq, "--variants", "r_and_t"]);
+    assert_eq!(out.status.code(), Some(0));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("suspect frames"), "{stdout}");
+}
