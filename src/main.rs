@@ -863,7 +863,8 @@ fn print_summary(summaries: &[waymark::pipeline::Summary]) {
     for s in summaries {
         if let Some(s0) = s.median_sigma0.filter(|v| *v < 0.2) {
             out!(
-                "  {}: median sigma0 {s0:.3}: the residuals are {:.0}x smaller than pixel_sigma says; the \
+                "  {}: median sigma0 {s0:.3}: the residuals are {:.0}x smaller than the stated noise (pixel_sigma or the \
+                 observations' sigma) says; the \
                  covariances are that much too wide (scale them by sigma0^2, see the README)",
                 s.variant.name(),
                 1.0 / s0
