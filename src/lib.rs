@@ -32,6 +32,7 @@ pub mod frontend;
 pub mod geometry;
 pub mod import_vgg;
 pub mod model;
+pub mod numeric;
 pub mod pipeline;
 pub mod problem_io;
 pub mod recorder;

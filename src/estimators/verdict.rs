@@ -14,6 +14,7 @@
 use super::problem::PoseProblem;
 use super::solver::Prior;
 use crate::geometry::{Mat3, Mat6};
+use crate::numeric::ln_gamma;
 use std::fmt;
 
 /// The one-sided level of every test: a correct estimate at the stated
@@ -48,28 +49,6 @@ pub fn chi_square_quantile(dof: usize, p: f64) -> f64 {
         }
     }
     0.5 * (lo + hi)
-}
-
-/// ln Gamma(x), Lanczos (g = 7, 9 terms; about 1e-15 relative).
-fn ln_gamma(x: f64) -> f64 {
-    const C: [f64; 9] = [
-        0.999_999_999_999_809_9,
-        676.520_368_121_885_1,
-        -1_259.139_216_722_402_8,
-        771.323_428_777_653_1,
-        -176.615_029_162_140_6,
-        12.507_343_278_686_905,
-        -0.138_571_095_265_720_12,
-        9.984_369_578_019_572e-6,
-        1.505_632_735_149_311_6e-7,
-    ];
-    let x = x - 1.0;
-    let t = x + 7.5;
-    let mut s = C[0];
-    for (i, c) in C.iter().enumerate().skip(1) {
-        s += c / (x + i as f64);
-    }
-    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + s.ln()
 }
 
 /// The regularized lower incomplete gamma function P(a, x): its series
