@@ -88,27 +88,44 @@ fn fragmentation_favours_r_and_t_mod_and_the_low_prior_pins_height() {
     }
 }
 
+/// The largest relative difference between the experimental and the
+/// computed std over the six columns of a Table 4.1 setting.
+fn covariance_gap(rows: &[covariance::Row], sigma: f64, model: f64) -> f64 {
+    let get = |kind| {
+        rows.iter()
+            .find(|r: &&covariance::Row| r.kind == kind && r.img_sigma_px == sigma && r.model_sigma == model)
+            .expect("row")
+    };
+    let (e, c) = (get("experimental"), get("computed"));
+    assert_eq!(e.failures, 0);
+    e.t.iter().chain(&e.rot_deg).zip(c.t.iter().chain(&c.rot_deg)).map(|(a, b)| (a - b).abs() / a).fold(0.0, f64::max)
+}
+
 /// Table 4.1: computed and experimental standard deviations agree within
-/// 15 % in every column for image noise (1000 trials give about 2.2 %
-/// sampling error on an experimental std), and within 25 % with model noise
-/// of 0.5 and 1 ft (section 4.2; the linearization of eqs. 4.7-4.10 is
-/// what separates them there).
+/// 15 % in every column for image noise and for 0.5 ft of model noise
+/// (1000 trials give about 2.2 % sampling error on an experimental std;
+/// measured at most 5 %). At 1 ft of model noise on a room of 10-20 ft the
+/// first-order propagation of eqs. 4.7-4.10 is off by 21 % (measured), so
+/// those rows get 25 %; that this is linearization and not a wrong
+/// covariance is shown below it: the same propagation is within 10 % at
+/// 0.1 and 0.25 ft, and without the model's covariance carried into the
+/// image (the negative control) the computed std is off by more than 50 %.
 #[test]
 fn covariance_computed_matches_experimental() {
     let rows = covariance::run(1000, 1);
     for (sigma, model) in covariance::SETTINGS {
-        let get = |kind| {
-            rows.iter()
-                .find(|r: &&covariance::Row| r.kind == kind && r.img_sigma_px == sigma && r.model_sigma == model)
-                .expect("row")
-        };
-        let (e, c) = (get("experimental"), get("computed"));
-        assert_eq!(e.failures, 0);
-        let tol = if model == 0.0 { 0.15 } else { 0.25 };
-        for (a, b) in e.t.iter().chain(&e.rot_deg).zip(c.t.iter().chain(&c.rot_deg)) {
-            assert!((a - b).abs() <= tol * a, "sigma {sigma}, model {model}: experimental {e:?} computed {c:?}");
-        }
+        let tol = if model < 1.0 { 0.15 } else { 0.25 };
+        let gap = covariance_gap(&rows, sigma, model);
+        assert!(gap <= tol, "sigma {sigma}, model {model}: computed std off by {gap:.3}");
     }
+    let ladder = covariance::run_settings(&[(1.0, 0.1), (1.0, 0.25)], 1000, 2, true);
+    for model in [0.1, 0.25] {
+        let gap = covariance_gap(&ladder, 1.0, model);
+        assert!(gap <= 0.10, "model {model}: computed std off by {gap:.3}");
+    }
+    let without = covariance::run_settings(&[(1.0, 0.5)], 1000, 1, false);
+    let gap = covariance_gap(&without, 1.0, 0.5);
+    assert!(gap > 0.5, "without the model covariance the computed std is only {gap:.3} off");
 }
 
 /// Table 2.2: the best of the 12 tetrahedral starts reaches the true pose.

@@ -24,6 +24,13 @@ fn frames_only(name: &str, frames: usize, center_sigma: f64) -> (tempfile::TempD
     (tmp, dir, seq)
 }
 
+/// The mean depth of the model points in front of frame `f`'s true camera.
+fn mean_depth(seq: &Sequence, f: usize) -> f64 {
+    let gt = seq.ground_truth[&f];
+    let d: Vec<f64> = seq.model.points.iter().map(|p| gt.transform(&p.xyz).z).filter(|z| *z > 0.0).collect();
+    d.iter().sum::<f64>() / d.len() as f64
+}
+
 /// (correct, wrong) matches against the truth: a point within 3 px (3
 /// sigma of the sequences' 1 px) of its landmark's true projection, a
 /// segment with both ends within 3 px of its model line's true projection.
@@ -230,13 +237,33 @@ fn first_frame_observations_start_the_front_end() {
         obs.lines().filter(|l| l.starts_with("frame,") || l.starts_with("0,")).map(|l| format!("{l}\n")).collect();
     std::fs::write(dir.join("observations.csv"), first).unwrap();
     let bin = env!("CARGO_BIN_EXE_waymark");
+    let res = tmp.path().join("res");
     let out = std::process::Command::new(bin)
         .args(["run", dir.to_str().unwrap(), "--frontend", "on", "--variants", "med_r_and_t_mod"])
+        .args(["--results", res.to_str().unwrap()])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("front end: 6/6 frames matched") && stdout.contains("6/6"), "{stdout}");
+    assert!(stdout.contains("front end: 6/6 frames matched"), "{stdout}");
+    // and the solver's poses: every frame ok, the centers within 0.5 % of
+    // the depth (measured: at most 0.26 %, so twice that; a frame solved
+    // from a wrong match set lands percents off)
+    let seq = read_sequence(&dir).unwrap();
+    let poses: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
+    let mut worst = 0.0f64;
+    for p in poses.as_array().unwrap() {
+        assert_eq!(p["status"], "ok", "{p}");
+        let f = p["frame"].as_u64().unwrap() as usize;
+        let c: Vec<f64> = p["center"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let gt = seq.ground_truth[&f];
+        let err = (waymark::geometry::Vec3::new(c[0], c[1], c[2]) - gt.center()).norm();
+        worst = worst.max(err / mean_depth(&seq, f));
+    }
+    eprintln!("first-frame start: worst center error {:.4} % of the depth", 100.0 * worst);
+    assert_eq!(poses.as_array().unwrap().len(), 6);
+    assert!(worst < 0.005, "worst center error {:.3} % of the depth", 100.0 * worst);
     // without --frontend on, frames 1-5 have nothing to solve from
     let out = std::process::Command::new(bin).args(["run", dir.to_str().unwrap()]).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("frame 1, r_and_t: failed"));

@@ -99,10 +99,16 @@ fn robust_point_variants_find_the_pose_and_the_outliers() {
     }
 }
 
-/// Appendix C: without a prior, the hat diagonal of a least-squares fit sums
-/// to p = 6 over its rows, and a lone near point has high leverage.
+/// Appendix C: the reported hat diagonal is that of an independent
+/// computation: the design matrix built by central differences of the
+/// projection (not by the library's Jacobians), whitened, and
+/// `H = J (J^T J)^-1 J^T`; an observation's `hat` is the larger of its two
+/// rows'. Central differences at h = 1e-6 are good to about 1e-8 relative
+/// here; the bound 1e-5 leaves room and still fails for a wrong Jacobian
+/// row, a wrong covariance or the hat of the wrong rows. A lone near point
+/// has the highest leverage, and the diagonal sums to p = 6.
 #[test]
-fn hat_diagonal_sums_to_p_and_finds_the_leverage_point() {
+fn hat_diagonal_matches_an_independent_design_matrix() {
     let (mut p, truth, _) = points_problem(20, 0.0, 9);
     // one point much nearer than the rest
     let k = p.camera;
@@ -115,21 +121,45 @@ fn hat_diagonal_sums_to_p_and_finds_the_leverage_point() {
         model_cov: None,
     });
     let e = estimate_pose(&p, Variant::RAndT, &truth, None, &SolveOptions::default()).unwrap();
+    let n = p.points.len();
+    let h = 1e-6;
+    let mut j = nalgebra::DMatrix::<f64>::zeros(2 * n, 6);
+    for c in 0..6 {
+        let mut dx = Vec6::zeros();
+        dx[c] = h;
+        let (plus, minus) = (e.pose.perturbed(&dx), e.pose.perturbed(&-dx));
+        for (i, q) in p.points.iter().enumerate() {
+            let d = (k.project(&plus.transform(&q.xyz)).unwrap() - k.project(&minus.transform(&q.xyz)).unwrap())
+                / (2.0 * h * q.sigma);
+            j[(2 * i, c)] = d.x;
+            j[(2 * i + 1, c)] = d.y;
+        }
+    }
+    let jtj = (j.transpose() * &j).try_inverse().unwrap();
+    let hat = &j * &jtj * j.transpose();
+    let mut worst = 0.0f64;
+    for (i, o) in e.observations.iter().enumerate() {
+        let mine = hat[(2 * i, 2 * i)].max(hat[(2 * i + 1, 2 * i + 1)]);
+        worst = worst.max((o.hat - mine).abs() / mine.max(1e-3));
+    }
+    assert!(worst < 1e-5, "reported hat differs from the design matrix's by {worst:.2e} (relative)");
+    assert!((hat.trace() - 6.0).abs() < 1e-6, "trace {}", hat.trace());
     let top = e.observations.iter().enumerate().max_by(|a, b| a.1.hat.total_cmp(&b.1.hat)).unwrap().0;
     assert_eq!(p.points[top].id, "near");
     assert!(e.observations[top].high_leverage);
-    // the rows' leverages sum to p: recompute the sum over both rows of each point
-    let cov = e.covariance;
-    let mut trace = 0.0;
-    for q in &p.points {
-        let pc = e.pose.transform(&q.xyz);
-        let (_, jp) = k.project_with_jacobian(&pc).unwrap();
-        let u = q.xyz - e.pose.center();
-        for row in 0..2 {
-            let g = Vec3::new(jp[(row, 0)], jp[(row, 1)], jp[(row, 2)]);
-            let j = waymark::estimators::residuals::chain(&e.pose.matrix(), &u, &g);
-            trace += (j * cov * j.transpose())[(0, 0)] / (q.sigma * q.sigma);
-        }
+    // and the covariance is that design matrix's (J^T J)^-1, at the stated noise
+    let cov = nalgebra::DMatrix::from_iterator(6, 6, e.covariance.iter().copied());
+    let rel = (&cov - &jtj).norm() / jtj.norm();
+    assert!(rel < 1e-5, "covariance differs from (J^T J)^-1 by {rel:.2e}");
+}
+
+/// The success criterion is strictly better than the start: an estimator
+/// that returned its start (2 degrees and exactly 1 % of the depth off)
+/// fails it; the truth passes.
+#[test]
+fn returning_the_start_is_not_a_success() {
+    for scene in [outliers::hallway(), outliers::outdoor()] {
+        assert!(!outliers::success(&scene, &outliers::start(&scene)), "{}", scene.name);
+        assert!(outliers::success(&scene, &scene.truth), "{}", scene.name);
     }
-    assert!((trace - 6.0).abs() < 1e-6, "trace of the hat matrix {trace}");
 }

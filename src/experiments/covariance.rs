@@ -30,12 +30,19 @@ pub struct Row {
 }
 
 pub fn run(trials: usize, seed: u64) -> Vec<Row> {
+    run_settings(&SETTINGS, trials, seed, true)
+}
+
+/// [`run`] over other (image sigma, model sigma) settings; with
+/// `carry_model_cov` false the estimator is not told the model's
+/// covariance (the negative control of section 4.2).
+pub fn run_settings(settings: &[(f64, f64)], trials: usize, seed: u64, carry_model_cov: bool) -> Vec<Row> {
     let k = scenes::room_camera();
     let truth = scenes::room_pose();
     let pts = scenes::room_points();
     let opts = SolveOptions::default();
     let mut out = Vec::new();
-    for (si, &(sigma, model_sigma)) in SETTINGS.iter().enumerate() {
+    for (si, &(sigma, model_sigma)) in settings.iter().enumerate() {
         let noise = Normal::new(0.0, sigma).expect("positive sigma");
         let model_noise = Normal::new(0.0, model_sigma.max(1e-300)).expect("sigma");
         let mut errs = Vec::new();
@@ -56,7 +63,9 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
                 // model noise, with that covariance
                 for p in &mut prob.points {
                     p.xyz += crate::geometry::Vec3::from_fn(|_, _| model_noise.sample(&mut rng));
-                    p.model_cov = Some(crate::geometry::Mat3::identity() * model_sigma * model_sigma);
+                    if carry_model_cov {
+                        p.model_cov = Some(crate::geometry::Mat3::identity() * model_sigma * model_sigma);
+                    }
                 }
             }
             match estimate_pose(&prob, Variant::RAndT, &offset_start(&truth, 14.0), None, &opts) {

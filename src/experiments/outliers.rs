@@ -1,6 +1,7 @@
 //! Section 3.5: robust pose under mismatched lines. For 0-50 % mismatches
 //! on the hallway and outdoor scenes, the success rate (camera center
-//! within 1 % of the landmarks' mean depth), median errors and the
+//! within 1 % of the landmarks' mean depth and orientation within 0.5
+//! degree: both strictly better than the start, see [`success`]), median errors and the
 //! precision and recall of the flagged outliers; and the two hard cases of
 //! section 3.5: `indoor-frame-8` (19 lines, 8 mismatched, only the lines
 //! near the left wall correct) and `outdoor-frame-3` (15 lines about 300 ft
@@ -147,10 +148,20 @@ fn prior(kind: &str, mean: Pose) -> Prior {
     }
 }
 
+/// Success (section 3.5's "center within 1 % of the depth", and the
+/// orientation within 0.5 degree): the start is 2 degrees and exactly 1 %
+/// off, so an estimator that returned its start would fail on the
+/// rotation rather than sit on the pass line. Measured medians of the
+/// robust variants: 0.04-0.2 degree, 0.1-0.45 % of the depth.
+pub fn success(scene: &LineScene, pose: &Pose) -> bool {
+    let ce = (pose.center() - scene.truth.center()).norm();
+    ce < 0.01 * scene.depth() && pose.angle_to(&scene.truth).to_degrees() < 0.5
+}
+
 /// The start (and prior mean): the truth turned 2 degrees and moved 1 % of
 /// the depth sideways, the accuracy of a dead-reckoning prediction; the
 /// height is kept (the low prior pins it).
-fn start(scene: &LineScene) -> Pose {
+pub fn start(scene: &LineScene) -> Pose {
     let d = 2f64.to_radians() / 3f64.sqrt();
     let c = 0.01 * scene.depth() / 2f64.sqrt();
     scene.truth.perturbed(&Vec6::new(d, -d, d, c, -c, 0.0))
@@ -214,7 +225,6 @@ fn run_case(
 ) -> Row {
     let st = start(scene);
     let pr = prior(pk, st);
-    let depth = scene.depth();
     let mut t = Tally {
         ok: 0,
         rot: vec![],
@@ -251,7 +261,7 @@ fn run_case(
                 let ce = (e.pose.center() - scene.truth.center()).norm();
                 t.rot.push(e.pose.angle_to(&scene.truth).to_degrees());
                 t.ctr.push(ce);
-                if ce < 0.01 * depth {
+                if success(scene, &e.pose) {
                     t.ok += 1;
                 }
                 let flagged: Vec<usize> =
@@ -332,7 +342,7 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
 pub fn report(rows: &[Row]) -> Report {
     let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or("-".into());
     let mut table = String::from(
-        "Section 3.5: robust pose under mismatched lines (success: center within 1 % of the depth)\n\
+        "Section 3.5: robust pose under mismatched lines (success: center within 1 % of the depth, rotation within 0.5 deg)\n\
          scene    case             algorithm        prior  out% |  success  med_rot  med_ctr  found  precision  recall\n",
     );
     for r in rows {
