@@ -161,3 +161,38 @@ fn robust_options_reach_the_cli_and_are_checked() {
     let cols: Vec<&str> = row.split_whitespace().collect();
     assert_eq!((cols[1], cols[2], cols[3]), ("0/2", "2", "0"), "{stdout}");
 }
+
+/// `--threshold` and `--subset-size` change what the robust variants do:
+/// on a hallway with 30 % mismatches, a threshold of 1 (in units of the
+/// inlier scale) keeps fewer inliers than 4 does, and LMedS with subsets
+/// of 3 and of 8 ends on different poses (each subset's least squares
+/// differs). The same run twice is identical (the control: the draws are
+/// seeded, so a difference is the option's).
+#[test]
+fn robust_options_change_the_result() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("mm");
+    let s = waymark::synth::scene("hallway", 6, 5).unwrap();
+    let opts = waymark::synth::SynthOptions { frames: 6, seed: 5, outliers: 0.3, ..Default::default() };
+    waymark::synth::write(&waymark::synth::synthesize(&s, &opts), &dir).unwrap();
+    let run = |variant: &str, extra: &[&str], tag: &str| -> Vec<serde_json::Value> {
+        let res = tmp.path().join(tag);
+        let mut args = vec!["run", dir.to_str().unwrap(), "--variants", variant, "--results", res.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let out = waymark(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
+        v.as_array().unwrap().clone()
+    };
+    let inliers = |poses: &[serde_json::Value]| poses.iter().map(|p| p["n_inliers"].as_u64().unwrap()).sum::<u64>();
+    let tight = run("msac_mod", &["--threshold", "1"], "t1");
+    let wide = run("msac_mod", &["--threshold", "4"], "t4");
+    assert!(inliers(&tight) < inliers(&wide), "threshold 1: {} inliers, 4: {}", inliers(&tight), inliers(&wide));
+    let qs = |poses: &[serde_json::Value]| poses.iter().map(|p| p["q"].clone()).collect::<Vec<_>>();
+    let m3 = run("med_r_and_t_mod", &["--subset-size", "3"], "m3");
+    let m8 = run("med_r_and_t_mod", &["--subset-size", "8"], "m8");
+    let again = run("med_r_and_t_mod", &["--subset-size", "8"], "m8b");
+    assert_eq!(qs(&m8), qs(&again), "the same options twice");
+    assert_ne!(qs(&m3), qs(&m8), "--subset-size changed nothing");
+}

@@ -268,3 +268,43 @@ fn first_frame_observations_start_the_front_end() {
     let out = std::process::Command::new(bin).args(["run", dir.to_str().unwrap()]).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("frame 1, r_and_t: failed"));
 }
+
+/// The forced-scalar switch: the whole front end with `WAYMARK_NO_SIMD=1`
+/// finds the same observations as with the AVX2/FMA kernels (the filters
+/// and corner response are equal to the bit; the LK differs by about 1e-5
+/// px per solve, so positions are compared to 1e-3 px).
+#[test]
+fn the_front_end_is_the_same_without_simd() {
+    let (_tmp, dir, seq) = frames_only("hallway", 5, 0.5);
+    waymark::sequence::write_sequence(&seq, &dir, true).unwrap();
+    let bin = env!("CARGO_BIN_EXE_waymark");
+    let mut found = Vec::new();
+    for scalar in [false, true] {
+        let csv = dir.join(format!("found_{scalar}.csv"));
+        let mut cmd = std::process::Command::new(bin);
+        cmd.args(["features", dir.to_str().unwrap(), "--out", csv.to_str().unwrap()]);
+        if scalar {
+            cmd.env("WAYMARK_NO_SIMD", "1");
+        } else {
+            cmd.env_remove("WAYMARK_NO_SIMD");
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let rows: Vec<Vec<String>> = text.lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
+        found.push(rows);
+    }
+    assert_eq!(found[0].len(), found[1].len());
+    assert!(found[0].len() > 200);
+    let mut worst = 0.0f64;
+    for (a, b) in found[0].iter().zip(&found[1]) {
+        assert_eq!(a[..3], b[..3], "frame, kind and id");
+        for (x, y) in a[3..].iter().zip(&b[3..]) {
+            if let (Ok(x), Ok(y)) = (x.parse::<f64>(), y.parse::<f64>()) {
+                worst = worst.max((x - y).abs());
+            }
+        }
+    }
+    eprintln!("SIMD against scalar: {} rows, largest coordinate difference {worst:.2e} px", found[0].len());
+    assert!(worst < 1e-3, "{worst} px");
+}

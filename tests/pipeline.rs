@@ -168,21 +168,27 @@ fn synthetic_outliers_are_listed() {
     assert!((frac - 0.2).abs() < 0.03, "{listed} of {model_obs} model observations mismatched");
 }
 
-fn frame_to_frame_rot_err_deg(seq: &waymark::sequence::Sequence, poses: &[(usize, waymark::geometry::Pose)]) -> f64 {
-    let mut worst = 0.0f64;
-    for w in poses.windows(2) {
-        let (f0, p0) = w[0];
-        let (f1, p1) = w[1];
-        let (g0, g1) = (seq.ground_truth[&f0], seq.ground_truth[&f1]);
-        let ours = p1.rotation * p0.rotation.inverse();
-        let theirs = g1.rotation * g0.rotation.inverse();
-        worst = worst.max(ours.angle_to(&theirs).to_degrees());
+/// The worst absolute rotation error (deg) and center error over the
+/// distance to the scene's centroid against the reference poses. (The
+/// frame-to-frame rotation used before would cancel an error common to
+/// every frame, such as a mirrored or rotated world.)
+fn worst_absolute(seq: &waymark::sequence::Sequence, poses: &[(usize, waymark::geometry::Pose)]) -> (f64, f64) {
+    let n = seq.model.points.len() as f64;
+    let centroid = seq.model.points.iter().map(|p| p.xyz).sum::<waymark::geometry::Vec3>() / n;
+    let (mut rot, mut ctr) = (0.0f64, 0.0f64);
+    for (f, p) in poses {
+        let g = seq.ground_truth[f];
+        rot = rot.max(p.angle_to(&g).to_degrees());
+        ctr = ctr.max((p.center() - g.center()).norm() / (g.center() - centroid).norm());
     }
-    worst
+    (rot, ctr)
 }
 
-/// The Model House: every frame solved from points (r_and_t) and from lines
-/// (r_and_t_mod), frame-to-frame rotation within 1 degree of the reference.
+/// The Model House: every frame solved, and `ok`, from points (r_and_t) and
+/// from lines (r_and_t_mod), against the reference poses absolutely.
+/// Measured: points 0.00028 degree and 0.0005 % of the distance at worst
+/// (the reference cameras were computed from these very points), lines
+/// 0.46 degree and 0.85 %; the bounds are 2-6 times those.
 #[test]
 fn model_house_is_solved_from_points_and_from_lines() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
@@ -192,21 +198,17 @@ fn model_house_is_solved_from_points_and_from_lines() {
     waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
     let seq = waymark::sequence::read_sequence(&dir).unwrap();
     assert_eq!(seq.n_frames, 10);
-    for (variant, features, limit) in
-        [(Variant::RAndT, Features::Points, 0.05), (Variant::RAndTMod, Features::Lines, 1.0)]
+    for (variant, features, rot_limit, ctr_limit) in
+        [(Variant::RAndT, Features::Points, 0.001, 3e-5), (Variant::RAndTMod, Features::Lines, 1.5, 0.02)]
     {
         let opts = RunOptions { variants: vec![variant], features, ..RunOptions::default() };
         let all = run(&seq, &opts, &mut |_, _| {});
         let poses: Vec<(usize, waymark::geometry::Pose)> =
-            all[0].iter().filter_map(|r| r.result.as_ref().ok().map(|e| (r.frame, e.pose))).collect();
-        assert_eq!(
-            poses.len(),
-            10,
-            "{variant}: {:?}",
-            all[0].iter().filter_map(|r| r.result.as_ref().err()).collect::<Vec<_>>()
-        );
-        let worst = frame_to_frame_rot_err_deg(&seq, &poses);
-        assert!(worst < limit, "{variant}: frame-to-frame rotation error {worst} deg");
+            all[0].iter().filter_map(|r| r.ok_estimate().map(|e| (r.frame, e.pose))).collect();
+        assert_eq!(poses.len(), 10, "{variant}: {:?}", all[0].iter().map(|r| r.status()).collect::<Vec<_>>());
+        let (rot, ctr) = worst_absolute(&seq, &poses);
+        eprintln!("{variant} {features:?}: worst {rot:.5} deg, {:.4} % of the distance", 100.0 * ctr);
+        assert!(rot < rot_limit && ctr < ctr_limit, "{variant}: {rot} deg, {ctr} of the distance");
     }
 }
 
@@ -268,7 +270,7 @@ fn robust_variants_solve_sequences_with_mismatches() {
 /// Issue 5's Model House check: with 30 % of the points as the model and
 /// `--extend batch --extend-with r_and_t`, at least 80 % of the held-out
 /// points come back as new points seen in 3 or more frames, with median
-/// error under 1 % of their distance from the cameras.
+/// error under 0.1 % of their distance from the cameras (measured 0.023 %).
 #[test]
 fn model_house_held_out_points_are_located() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
@@ -296,7 +298,8 @@ fn model_house_held_out_points_are_located() {
     rel.sort_by(f64::total_cmp);
     let median = rel[rel.len() / 2];
     assert!(frac >= 0.8, "{} of {} held-out points located from 3+ frames", rel.len(), seq.ground_truth_points.len());
-    assert!(median < 0.01, "median error {median} of the distance");
+    // measured: a median of 0.023 % of the distance; four times that
+    assert!(median < 0.001, "median error {median} of the distance");
 }
 
 /// `--extend` writes new points with status, cov, n_views and angle into model.json.

@@ -29,19 +29,56 @@ fn every_damaged_sequence_fails_naming_the_damage() {
     assert!(n >= 15, "the corpus holds {n} damaged sequences, at least 15 are kept");
 }
 
+/// A valid folder reads as written, and writing it back and reading again
+/// gives the same sequence in every field: the model (ids, positions,
+/// sigmas and covariances), the observations, the camera and per-frame
+/// cameras, the noise, priors, ground truth and ground-truth points (the
+/// last three added here, since the tiny folder has none).
 #[test]
 fn a_valid_sequence_reads_and_round_trips() {
+    use waymark::geometry::{exp_so3, Pose, Vec3};
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/valid_tiny");
-    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let mut seq = waymark::sequence::read_sequence(&dir).unwrap();
     assert_eq!((seq.n_frames, seq.observations.len(), seq.model.points.len(), seq.model.lines.len()), (2, 10, 4, 1));
     assert_eq!(seq.pixel_sigma, 0.5);
     assert!(seq.model.points[2].cov.is_some() && seq.model.points[0].cov.is_none());
+    let pose =
+        |k: f64| Pose::from_center(exp_so3(&Vec3::new(0.01 * k, -0.02, 0.03 * k)), &Vec3::new(0.1 * k, -0.3, 0.7));
+    seq.ground_truth.insert(0, pose(1.0));
+    seq.ground_truth.insert(1, pose(2.0));
+    seq.priors.insert(
+        1,
+        waymark::sequence::PriorRecord {
+            pose: pose(2.5),
+            sigma_rot_deg: [2.0, 3.0, 4.0],
+            sigma_center: [0.1, 0.2, 0.3],
+        },
+    );
+    let mut k1 = seq.camera;
+    k1.fx *= 1.01;
+    k1.skew = 0.5;
+    seq.cameras.insert(1, k1);
+    seq.ground_truth_points.insert("t7".into(), Vec3::new(0.25, -1.5, 4.125));
     let tmp = tempfile::tempdir().unwrap();
     waymark::sequence::write_sequence(&seq, tmp.path(), false).unwrap();
     let back = waymark::sequence::read_sequence(tmp.path()).unwrap();
-    assert_eq!(back.observations, seq.observations);
-    assert_eq!(back.model.points.len(), 4);
+    assert_eq!((&back.name, &back.units, back.pixel_sigma, back.n_frames), (&seq.name, &seq.units, seq.pixel_sigma, 2));
     assert_eq!(back.camera, seq.camera);
+    assert_eq!(back.cameras, seq.cameras);
+    assert_eq!(back.model, seq.model);
+    assert_eq!(back.observations, seq.observations);
+    assert_eq!(back.ground_truth_points, seq.ground_truth_points);
+    // poses go through text as quaternions and translations (or centers):
+    // equal to 1e-12
+    let same = |a: &Pose, b: &Pose| a.angle_to(b) < 1e-12 && (a.center() - b.center()).norm() < 1e-12;
+    assert_eq!(back.ground_truth.len(), 2);
+    for (f, p) in &seq.ground_truth {
+        assert!(same(p, &back.ground_truth[f]), "ground truth of frame {f}");
+    }
+    assert_eq!(back.priors.len(), 1);
+    // (priors.csv has one orientation sigma for the three axes: the largest is written)
+    let (a, b) = (&seq.priors[&1], &back.priors[&1]);
+    assert!(same(&a.pose, &b.pose) && b.sigma_rot_deg == [4.0; 3] && a.sigma_center == b.sigma_center, "{a:?} {b:?}");
 }
 
 /// Files named in sequence.toml are read from there.

@@ -52,8 +52,8 @@ pub fn response(img: &Gray, kind: Response) -> Gray {
 
 fn response_from(gx: &Gray, gy: &Gray, kind: Response) -> Gray {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU has just been checked for both features
+    if super::simd_enabled() {
+        // SAFETY: simd_enabled checked the CPU for both features
         return unsafe { response_avx2(gx, gy, kind) };
     }
     response_body(gx, gy, kind)
@@ -270,6 +270,28 @@ pub fn refine(gx: &Gray, gy: &Gray, start: Vec2, radius: usize) -> Vec2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The AVX2/FMA build of the corner response against the scalar one on
+    /// the same gradients, both responses: equal to the bit (the same code
+    /// compiled twice). Skipped, with a message, without AVX2 and FMA.
+    #[test]
+    fn response_simd_and_scalar_agree() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !(std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")) {
+                eprintln!("no AVX2/FMA here: only the scalar path exists");
+                return;
+            }
+            let g = super::super::image::tests::test_image(83, 45);
+            let (gx, gy) = sobel(&g);
+            for kind in [Response::MinEigen, Response::Harris] {
+                let scalar = response_body(&gx, &gy, kind);
+                // SAFETY: the CPU was checked for both features above
+                let simd = unsafe { response_avx2(&gx, &gy, kind) };
+                assert_eq!(scalar.data, simd.data, "{kind:?}");
+            }
+        }
+    }
 
     /// A bright square on a dark ground, blurred: its four corners are found
     /// within 0.3 px after refinement. (The refinement pulls a blurred corner

@@ -63,8 +63,8 @@ impl Gray {
 /// (compiled a second time for AVX2 and FMA, taken when the CPU has them).
 pub fn separable(img: &Gray, k: &[f32]) -> Gray {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU has just been checked for both features
+    if super::simd_enabled() {
+        // SAFETY: simd_enabled checked the CPU for both features
         return unsafe { separable_avx2(img, k) };
     }
     separable_body(img, k)
@@ -214,8 +214,44 @@ impl Pyramid {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
+    /// A textured test image with edges, odd size (the vector loops' tails).
+    pub(crate) fn test_image(w: usize, h: usize) -> Gray {
+        let mut g = Gray::new(w, h);
+        for y in 0..h {
+            for x in 0..w {
+                let (u, v) = (x as f32, y as f32);
+                let step = if (x / 7 + y / 5) % 2 == 0 { 40.0 } else { 0.0 };
+                g.data[y * w + x] = 100.0 + step + 30.0 * (u * 0.31).sin() * (v * 0.23).cos();
+            }
+        }
+        g
+    }
+
+    /// The AVX2/FMA build of the separable filter against the scalar one on
+    /// the same input: the same code compiled twice, without fused
+    /// multiply-adds in Rust's float semantics, so equal to the bit; a
+    /// scalar path off by a pixel or a tap fails. (Skipped, with a message,
+    /// on a CPU without AVX2 and FMA.)
+    #[test]
+    fn separable_simd_and_scalar_agree() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !(std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")) {
+                eprintln!("no AVX2/FMA here: only the scalar path exists");
+                return;
+            }
+            let g = test_image(77, 41);
+            for k in [vec![0.25f32, 0.5, 0.25], vec![0.05, 0.1, 0.2, 0.3, 0.2, 0.1, 0.05]] {
+                let scalar = separable_body(&g, &k);
+                // SAFETY: the CPU was checked for both features above
+                let simd = unsafe { separable_avx2(&g, &k) };
+                assert_eq!(scalar.data, simd.data, "kernel of {} taps", k.len());
+            }
+        }
+    }
 
     #[test]
     fn gradients_and_samples_of_a_ramp() {

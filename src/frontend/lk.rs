@@ -54,8 +54,8 @@ fn track_point_with(
     scratch: &mut Vec<f32>,
 ) -> Option<Vec2> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU has just been checked for both features
+    if super::simd_enabled() {
+        // SAFETY: simd_enabled checked the CPU for both features
         return unsafe { track_point_avx2(prev, next, p, guess, o, scratch) };
     }
     track_point_body(prev, next, p, guess, o, scratch, false)
@@ -379,6 +379,47 @@ mod tests {
             }
         }
         blur(&g, 0.5)
+    }
+
+    /// The AVX2/FMA LK (explicit 8-lane intrinsics with fused multiply-adds)
+    /// against the scalar LK from the same points: the fused rounding moves
+    /// a result by about 1e-5 px (measured 7.6e-6), so the bound is
+    /// 1e-3 px, a thousandth of the one-pixel error a broken scalar window
+    /// row would make; and both track the same points. Skipped, with a
+    /// message, without AVX2 and FMA.
+    #[test]
+    fn lk_simd_and_scalar_agree() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !(std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")) {
+                eprintln!("no AVX2/FMA here: only the scalar path exists");
+                return;
+            }
+            let (a, b) = (texture(160, 120, (0.0, 0.0)), texture(160, 120, (5.6, 3.1)));
+            let (pa, pb) = (Pyramid::new(&a, 3), Pyramid::new(&b, 3));
+            let o = LkOptions::default();
+            let (mut s1, mut s2) = (Vec::new(), Vec::new());
+            let mut worst = 0.0f64;
+            let mut tracked = 0;
+            for i in 0..6 {
+                for j in 0..5 {
+                    let p = Vec2::new(30.0 + 19.0 * i as f64 + 0.37, 25.0 + 16.0 * j as f64 + 0.61);
+                    let scalar = track_point_body(&pa, &pb, p, None, &o, &mut s1, false);
+                    // SAFETY: the CPU was checked for both features above
+                    let simd = unsafe { track_point_avx2(&pa, &pb, p, None, &o, &mut s2) };
+                    match (scalar, simd) {
+                        (Some(x), Some(y)) => {
+                            worst = worst.max((x - y).norm());
+                            tracked += 1;
+                        }
+                        (None, None) => {}
+                        other => panic!("{p:?}: scalar and SIMD disagree on tracking: {other:?}"),
+                    }
+                }
+            }
+            eprintln!("LK: {tracked} points, largest SIMD-scalar difference {worst:.2e} px");
+            assert!(tracked >= 25 && worst < 1e-3, "{tracked} tracked, {worst} px apart");
+        }
     }
 
     /// A smooth texture moved by (7.3, -4.6) px: points are tracked to within

@@ -55,7 +55,9 @@ pub fn write_sequence(seq: &Sequence, dir: &Path, has_frames: bool) -> Result<()
                 g(c.x),
                 g(c.y),
                 g(c.z),
-                g(p.sigma_rot_deg[0]),
+                // the format has one orientation sigma for all three axes:
+                // the largest, so that the prior written is never tighter
+                g(p.sigma_rot_deg.iter().copied().fold(0.0, f64::max)),
                 g(p.sigma_center[0]),
                 g(p.sigma_center[1]),
                 g(p.sigma_center[2])
