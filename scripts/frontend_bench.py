@@ -19,6 +19,12 @@ Imports ../shared/datasets/vgg-model-house (read in place), runs
   calcOpticalFlowPyrLK (forward and back) and createLineSegmentDetector,
   on the Model House images and on the rendered frames of a synthetic
   scene (`waymark synth hallway`).
+
+With --check, exits 1 when one of the README's claims no longer holds:
+corner recall within 3 px and track reproduction each at least OpenCV's
+less one point (measured 0.635 / 0.616 and 0.685 / 0.676), and the Model
+House image work at most --time-ratio (2.0) times OpenCV's (measured
+1.5-1.8x on this 2-core VM, whose timings vary by 10 % and more).
 """
 import argparse
 import csv
@@ -37,7 +43,16 @@ ap = argparse.ArgumentParser()
 ap.add_argument("--corners", type=int, default=2000)
 ap.add_argument("--synthetic", default="hallway", help="a synth scene whose rendered frames are timed too")
 ap.add_argument("--data", default=os.path.join(os.path.dirname(__file__), "..", "..", "shared", "datasets", "vgg-model-house"))
+ap.add_argument("--check", action="store_true", help="exit 1 when a README claim no longer holds")
+ap.add_argument("--time-ratio", type=float, default=2.0,
+                help="with --check: the largest Model House time ratio to OpenCV allowed (CI, on a shared VM, passes 3)")
 a = ap.parse_args()
+failures = []
+
+
+def claim(ok, what):
+    if not ok:
+        failures.append(what)
 cv2.setNumThreads(2)
 
 data = os.path.abspath(a.data)
@@ -79,6 +94,8 @@ cv_c = cv_c.reshape(-1, 2)
 print(f"corners, frame 0: waymark {len(ours0)}, OpenCV {len(cv_c)}; reference {len(ref[0])}")
 for r in (1.5, 3.0):
     print(f"  reference corners within {r} px: waymark {recall(ours0, ref[0], r):.3f}, OpenCV {recall(cv_c, ref[0], r):.3f}")
+mine, theirs = recall(ours0, ref[0], 3.0), recall(cv_c, ref[0], 3.0)
+claim(mine >= theirs - 0.01, f"corner recall within 3 px {mine:.3f} against OpenCV's {theirs:.3f}")
 
 # tracking: the dataset's consecutive matches, both trackers from our frame-k positions
 lk = dict(winSize=(21, 21), maxLevel=3, criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01))
@@ -112,6 +129,7 @@ for k in range(9):
             cv_ok += 1
 print(f"tracking: {total} reference matches start at a track; carried to within 2 px: "
       f"waymark {ours_ok / max(total, 1):.3f}, OpenCV LK {cv_ok / max(total, 1):.3f}")
+claim(ours_ok >= cv_ok - 0.01 * total, f"track reproduction {ours_ok}/{total} against OpenCV's {cv_ok}/{total}")
 
 # time per frame
 med = np.median
@@ -152,9 +170,11 @@ def report(name, runs, images, n, segments):
           f"segments {med(times[:, 2]):.1f} / {best[2]:.1f}")
     ours_total = med(times[:, 0]) + med(times[1:, 1]) + med(times[:, 2])
     print(f"  image work per frame: waymark {ours_total:.1f} ms, OpenCV {sum(best):.1f} ms ({ours_total / sum(best):.2f}x)")
+    return ours_total / sum(best)
 
 
-report("Model House", runs, imgs, a.corners, house_segments)
+ratio = report("Model House", runs, imgs, a.corners, house_segments)
+claim(ratio <= a.time_ratio, f"Model House image work {ratio:.2f}x OpenCV's time (at most {a.time_ratio})")
 
 # the rendered frames of a synthetic scene (its own corner count: 400, the front end's default)
 with tempfile.TemporaryDirectory() as tmp:
@@ -172,3 +192,9 @@ with tempfile.TemporaryDirectory() as tmp:
     frames = sorted(os.listdir(os.path.join(seq, "frames")))
     synth_imgs = [cv2.imread(os.path.join(seq, "frames", f), cv2.IMREAD_GRAYSCALE) for f in frames]
     report(f"synthetic {a.synthetic}", runs, synth_imgs, 400, synth_segments)
+
+if a.check:
+    for f in failures:
+        print("CLAIM FAILED:", f)
+    print(f"frontend_bench: {3 - len(failures)} passed, {len(failures)} failed")
+    sys.exit(1 if failures else 0)

@@ -8,8 +8,14 @@ same problems: 100 points, 1 px noise, a start 10 deg and 10 % off.
 waymark's time is measured inside the binary around the solve alone (no
 process start or JSON); the peers' with perf_counter around the call, which
 adds Python's call overhead (a microsecond or two).
+
+With --check, exits 1 when a claim no longer holds: waymark's estimates are
+PoseLib's (the same least-squares minimum: median and largest error equal
+to 1e-6 degree), and its median time is at most 2x PoseLib's and below
+OpenCV's (measured 47 / 36 / 119 us on this 2-core VM).
 """
 import argparse
+import sys
 import time
 
 import cv2
@@ -22,6 +28,7 @@ ap = argparse.ArgumentParser()
 ap.add_argument("--problems", type=int, default=200)
 ap.add_argument("--points", type=int, default=100)
 ap.add_argument("--seed", type=int, default=7)
+ap.add_argument("--check", action="store_true", help="exit 1 when a claim no longer holds")
 a = ap.parse_args()
 rng = np.random.default_rng(a.seed)
 probs = [random_problem(rng, a.points, 1.0) for _ in range(a.problems)]
@@ -69,3 +76,18 @@ for k, s in stats.items():
     it = f"{np.median(s['iters']):.0f}" if s["iters"] else "-"
     print(f"{k:<18} {np.median(s['ms']):>10.4f} {np.percentile(s['ms'], 90):>8.4f} {np.median(s['deg']):>15.5f} "
           f"{np.max(s['deg']):>12.5f} {it:>13}")
+
+if a.check:
+    w, pl, cv = stats["waymark r_and_t"], stats["PoseLib refine"], stats["OpenCV solvePnP"]
+    failures = []
+    for f, name in [(np.median, "median"), (np.max, "largest")]:
+        if abs(f(w["deg"]) - f(pl["deg"])) > 1e-6:
+            failures.append(f"{name} error {f(w['deg']):.7f} deg against PoseLib's {f(pl['deg']):.7f}")
+    if np.median(w["ms"]) > 2.0 * np.median(pl["ms"]):
+        failures.append(f"median time {np.median(w['ms']) * 1e3:.1f} us, over 2x PoseLib's {np.median(pl['ms']) * 1e3:.1f}")
+    if np.median(w["ms"]) >= np.median(cv["ms"]):
+        failures.append(f"median time {np.median(w['ms']) * 1e3:.1f} us, not below OpenCV's {np.median(cv['ms']) * 1e3:.1f}")
+    for f in failures:
+        print("CLAIM FAILED:", f)
+    print(f"peer_timing: {4 - len(failures)} passed, {len(failures)} failed")
+    sys.exit(1 if failures else 0)

@@ -12,6 +12,12 @@ the dataset README advises (pixels mapped through K0 K^-1, K0 = K without
 skew) for the peers, which ignore it. Prints per method the median and
 largest center error and frame-to-frame rotation error against
 ground_truth.csv, and waymark's center error over the best peer's.
+
+With --check, exits 1 when the README's claim on the sequence no longer
+holds: waymark solves (`ok`) every frame a peer solves, and its center
+error is at most the best peer's at the median over frames and within
+--worst (default 1.1) times it on every frame (measured on the Model
+House: medians 0.85-0.89, largest 0.99-1.02).
 """
 import argparse
 import csv
@@ -35,6 +41,8 @@ ap.add_argument("--features", default="both", choices=["points", "lines", "both"
 ap.add_argument("--threshold-px", type=float, default=4.0, help="the peers' RANSAC inlier threshold, pixels")
 ap.add_argument("--robust", action="store_true",
                 help="the sequence has mismatches: OpenCV's solvePnPRansac and PoseLib's RANSAC with its robust loss")
+ap.add_argument("--check", action="store_true", help="exit 1 when a claim no longer holds")
+ap.add_argument("--worst", type=float, default=1.1, help="with --check: the largest per-frame ratio allowed")
 a = ap.parse_args()
 
 cam, K, K_default = sequence_cameras(a.seq)
@@ -143,3 +151,19 @@ for f in mine:
         ratios.append(np.linalg.norm(mine[f][1] - gt[f][1]) / max(min(peers), 1e-12))
 if ratios:
     print(f"waymark center error / best peer's, per frame: median {np.median(ratios):.3f}, largest {np.max(ratios):.3f}")
+
+if a.check:
+    failures = []
+    solved_by_peers = set(res[OCV]) | set(res["PoseLib"])
+    missing = sorted(solved_by_peers - set(mine))
+    if missing:
+        failures.append(f"frames {missing} solved by a peer are not ok for waymark")
+    if not ratios:
+        failures.append("no frame to compare")
+    elif np.median(ratios) > 1.0 or np.max(ratios) > a.worst:
+        failures.append(f"center error over the best peer's: median {np.median(ratios):.3f} (at most 1), "
+                        f"largest {np.max(ratios):.3f} (at most {a.worst})")
+    for f in failures:
+        print("CLAIM FAILED:", f)
+    print(f"peers: {2 - min(len(failures), 2)} passed, {min(len(failures), 2)} failed")
+    sys.exit(1 if failures else 0)

@@ -146,7 +146,7 @@ fn sampling_best_start_reaches_the_true_pose() {
 /// the new points come within 0.25 % of their depth (the thesis: 1.38 mm,
 /// 0.25 % at 650 mm); from 3 mm up the refined model beats its input; and
 /// up to 10 mm the new points stay within 1.5 times the input error (the
-/// thesis' worst ratio there is 0.74 at 3 mm; ours is 0.72 at 3 mm, near 1
+/// thesis' worst ratio there is 0.74 at 3 mm; ours is 0.74 at 3 mm, 0.95
 /// at 10 mm). The 20 mm row is looser (see the README): poses from 15
 /// points carrying +/- 20 mm on a 200 mm box fall into wrong minima.
 #[test]

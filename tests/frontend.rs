@@ -84,9 +84,9 @@ fn solve(seq: &Sequence, reps: &[FrameReport]) -> Vec<Option<f64>> {
 
 /// The hallway's 10 rendered frames with no observations, frame 0's pose
 /// given to 1 degree and 0.5 ft: every frame is matched and solved by
-/// med_r_and_t_mod with the center within 2 % of the depth (measured: under
-/// 0.3 %), at least 95 % of the matches are right (measured: all but one of
-/// about 580), and the unmodeled tracks become observations of their own.
+/// med_r_and_t_mod with the center within 1 % of the depth (measured: at
+/// most 0.33 %), at least 97 % of the matches are right (measured: 500 of
+/// 505, 99 %), and the unmodeled tracks become observations of their own.
 #[test]
 fn hallway_frames_alone_are_matched_and_solved() {
     let (_tmp, _dir, seq) = frames_only("hallway", 10, 0.5);
@@ -94,10 +94,10 @@ fn hallway_frames_alone_are_matched_and_solved() {
     assert!(reps.iter().all(|r| r.failure.is_none()), "{:?}", reps.iter().map(|r| &r.failure).collect::<Vec<_>>());
     let (good, bad) = score(&seq, &reps);
     eprintln!("hallway: {good} right, {bad} wrong matches");
-    assert!(good as f64 >= 0.95 * (good + bad) as f64 && good > 400, "{good} right, {bad} wrong");
+    assert!(good as f64 >= 0.97 * (good + bad) as f64 && good > 400, "{good} right, {bad} wrong");
     let errs = solve(&seq, &reps);
     eprintln!("hallway center errors over depth: {errs:.4?}");
-    assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.02)), "{errs:?}");
+    assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.01)), "{errs:?}");
     let tracks = reps.iter().flat_map(|r| &r.observations).filter(|o| o.id.starts_with('c')).count();
     assert!(tracks > 100, "{tracks} unmodeled track observations");
 }
