@@ -50,7 +50,8 @@ pub mod class {
 
 /// The verdict colors (the annotation classes' and the camera frustum's).
 const OK_COLOR: (u8, u8, u8) = (80, 200, 255);
-const SUSPECT_COLOR: (u8, u8, u8) = (255, 150, 0);
+// (yellow: apart from the residuals' orange and the outliers' red in the 2D views)
+const SUSPECT_COLOR: (u8, u8, u8) = (255, 255, 0);
 const FAILED_COLOR: (u8, u8, u8) = (240, 50, 50);
 
 fn rgb(c: (u8, u8, u8)) -> Rgba32 {
