@@ -25,6 +25,7 @@
 //! assert!(est.covariance[(5, 5)] > 0.0);
 //! ```
 
+pub mod error;
 pub mod estimators;
 pub mod experiments;
 pub mod extension;
@@ -35,8 +36,11 @@ pub mod model;
 pub mod numeric;
 pub mod pipeline;
 pub mod problem_io;
+pub mod progress;
 pub mod recorder;
 pub mod results;
 pub mod sensitivity;
 pub mod sequence;
 pub mod synth;
+
+pub use error::{Error, Result};

@@ -212,14 +212,14 @@ pub fn project(path: &Path) -> Result<Vec<Option<[f64; 2]>>, String> {
 }
 
 /// Writes a file whole: to a temporary file beside it, then renamed over it.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), crate::Error> {
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().ok_or_else(|| format!("{}: not a file name", path.display()))?;
+    let name = path.file_name().ok_or_else(|| crate::Error::io(path, "not a file name"))?;
     let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::write(&tmp, bytes).map_err(|e| crate::Error::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-        format!("{}: {e}", path.display())
+        crate::Error::io(path, e)
     })
 }
 
@@ -264,4 +264,42 @@ pub fn read_views(path: &Path) -> Result<Vec<crate::extension::View>, String> {
             })
         })
         .collect()
+}
+
+/// `waymark pose`: every problem of a JSON file solved with `variant` (from
+/// its `initial` pose, or with none by sampling `samples` rotations), as
+/// `{"results": [...]}`.
+pub fn solve_file(
+    file: &Path,
+    variant: crate::estimators::Variant,
+    samples: usize,
+) -> Result<serde_json::Value, String> {
+    use crate::estimators::{estimate_pose, estimate_pose_without_initial, SamplingOptions, SolveOptions};
+    let group = crate::geometry::RotationGroup::from_size(samples)
+        .ok_or_else(|| format!("--samples must be 12, 24 or 60, not {samples}"))?;
+    let opts = SolveOptions::default();
+    let sampling = SamplingOptions { group, refine: variant, ..SamplingOptions::default() };
+    let mut out = Vec::new();
+    for loaded in read_problems(file)? {
+        let t0 = std::time::Instant::now();
+        let result = match &loaded.initial {
+            Some(start) => estimate_pose(&loaded.problem, variant, start, None, &opts),
+            None => estimate_pose_without_initial(&loaded.problem, &sampling, &opts).map(|r| r.best),
+        };
+        out.push(ResultJson::from_result(&result, t0.elapsed().as_secs_f64() * 1e3));
+    }
+    Ok(serde_json::json!({ "results": out }))
+}
+
+/// `waymark triangulate`: the point of a JSON file's views, however loosely
+/// they fix it (its `cov` says how loosely: model extension's uncertainty
+/// gate is off), as `{"xyz", "cov", "angle_deg", "n_views"}`.
+pub fn triangulate_file(file: &Path) -> Result<serde_json::Value, String> {
+    let views = read_views(file)?;
+    let opts = crate::extension::TriangulationOptions { max_relative_sigma: f64::INFINITY, ..Default::default() };
+    let t = crate::extension::triangulate(&views, &opts).map_err(|e| format!("{}: {e}", file.display()))?;
+    let cov: Vec<f64> = t.cov.transpose().iter().copied().collect();
+    Ok(
+        serde_json::json!({"xyz": [t.xyz.x, t.xyz.y, t.xyz.z], "cov": cov, "angle_deg": t.angle_deg, "n_views": t.n_views}),
+    )
 }

@@ -18,6 +18,7 @@ use crate::geometry::{Intrinsics, Mat3, Pose, Vec2, Vec3};
 use crate::model::{Model, Status};
 use crate::pipeline::FrameResult;
 use crate::sequence::{Measurement, Sequence};
+use crate::Error;
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical,
 };
@@ -90,8 +91,8 @@ fn v2(v: &Vec2) -> [f32; 2] {
     [v.x as f32, v.y as f32]
 }
 
-fn err(e: impl std::fmt::Display) -> String {
-    format!("recording: {e}")
+fn err(e: impl std::fmt::Display) -> Error {
+    Error::Recording(e.to_string())
 }
 
 fn pinhole(k: &Intrinsics) -> rerun::Pinhole {
@@ -128,13 +129,13 @@ pub fn ellipsoid(cov: &Mat3) -> ([f32; 3], rerun::Quaternion) {
 }
 
 /// The image bytes to log: PNG and JPEG as they are, PGM converted to PNG.
-pub fn encoded_image(path: &Path) -> Result<Vec<u8>, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn encoded_image(path: &Path) -> Result<Vec<u8>, Error> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     if ext == "pgm" {
-        let img = image::load_from_memory(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+        let img = image::load_from_memory(&bytes).map_err(|e| Error::io(path, e))?;
         let mut out = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut out, image::ImageFormat::Png).map_err(|e| format!("{}: {e}", path.display()))?;
+        img.write_to(&mut out, image::ImageFormat::Png).map_err(|e| Error::io(path, e))?;
         return Ok(out.into_inner());
     }
     Ok(bytes)
@@ -143,12 +144,12 @@ pub fn encoded_image(path: &Path) -> Result<Vec<u8>, String> {
 impl Recorder {
     /// Opens the recording file and logs what does not change: the annotation
     /// context, the layout (blueprint) and the input model.
-    pub fn create(path: &Path, seq: &Sequence, variants: &[&str]) -> Result<Recorder, String> {
+    pub fn create(path: &Path, seq: &Sequence, variants: &[&str]) -> Result<Recorder, Error> {
         Self::create_with(path, seq, variants, false)
     }
 
     /// As [`Recorder::create`], with the image front end's view and plots when `frontend`.
-    pub fn create_with(path: &Path, seq: &Sequence, variants: &[&str], frontend: bool) -> Result<Recorder, String> {
+    pub fn create_with(path: &Path, seq: &Sequence, variants: &[&str], frontend: bool) -> Result<Recorder, Error> {
         let rec = rerun::RecordingStreamBuilder::new("waymark").save(path).map_err(err)?;
         let ctx = rerun::AnnotationContext::new([
             (class::INLIER, "inlier", Rgba32::from_rgb(60, 220, 90)),
@@ -208,7 +209,7 @@ impl Recorder {
     }
 
     /// The model under `world/model`, colored by status.
-    pub fn log_model(&mut self, model: &Model) -> Result<(), String> {
+    pub fn log_model(&mut self, model: &Model) -> Result<(), Error> {
         let cls = |s: Status| match s {
             Status::Model => class::MODEL,
             Status::Refined => class::REFINED,
@@ -242,7 +243,7 @@ impl Recorder {
         frame: usize,
         results: &[FrameResult],
         image: Option<&[u8]>,
-    ) -> Result<(), String> {
+    ) -> Result<(), Error> {
         let names: Vec<&str> = results.iter().map(|r| r.variant.name()).collect();
         let entries: Vec<(&str, &Sequence, &FrameResult)> =
             names.iter().zip(results).map(|(n, r)| (*n, seq, r)).collect();
@@ -257,7 +258,7 @@ impl Recorder {
         frame: usize,
         entries: &[(&str, &Sequence, &FrameResult)],
         image: Option<&[u8]>,
-    ) -> Result<(), String> {
+    ) -> Result<(), Error> {
         let Some(&(_, seq, _)) = entries.first() else { return Ok(()) };
         let rec = &self.rec;
         rec.set_time_sequence("frame", frame as i64);
@@ -364,7 +365,7 @@ impl Recorder {
     /// The frame's observations, classed as inlier, outlier, high-leverage
     /// or unmodeled; the label carries the id, and for a solved frame the
     /// residual (px) and the final weight.
-    fn log_observed(&self, seq: &Sequence, r: &FrameResult, cam: &str) -> Result<(), String> {
+    fn log_observed(&self, seq: &Sequence, r: &FrameResult, cam: &str) -> Result<(), Error> {
         let base = seq.observations.partition_point(|o| o.frame < r.frame);
         let est = r.result.as_ref().ok();
         let mut report = std::collections::HashMap::new();
@@ -433,7 +434,7 @@ impl Recorder {
 
     /// The model through `pose` in class `cls` (the projected-model class
     /// for an `ok` frame, the verdict's otherwise), and the residuals.
-    fn log_projection(&self, seq: &Sequence, r: &FrameResult, pose: &Pose, cam: &str, cls: u16) -> Result<(), String> {
+    fn log_projection(&self, seq: &Sequence, r: &FrameResult, pose: &Pose, cam: &str, cls: u16) -> Result<(), Error> {
         let k = r.problem.camera;
         // the whole model through this pose (what lies in front of the camera)
         let pts: Vec<[f32; 2]> =
@@ -496,7 +497,7 @@ impl Recorder {
         k: &Intrinsics,
         rep: &crate::frontend::FrameReport,
         image: Option<&[u8]>,
-    ) -> Result<(), String> {
+    ) -> Result<(), Error> {
         let rec = &self.rec;
         rec.set_time_sequence("frame", rep.frame as i64);
         let cam = "world/frontend/camera";
@@ -597,7 +598,7 @@ impl Recorder {
         frame: usize,
         mean_err: Option<f64>,
         rays: &[(Vec3, Vec3)],
-    ) -> Result<(), String> {
+    ) -> Result<(), Error> {
         self.rec.set_time_sequence("frame", frame as i64);
         self.log_model(model)?;
         let (mut c, mut h, mut q, mut ids) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -635,7 +636,100 @@ impl Recorder {
     }
 
     /// Flushes the file.
-    pub fn finish(self) -> Result<(), String> {
+    pub fn finish(self) -> Result<(), Error> {
         self.rec.flush_blocking().map_err(err)
     }
+}
+
+/// The recording as an observer of a run: opened when the run starts (the
+/// plan names the variants and whether the front end's view is wanted),
+/// then every front-end frame, every solved frame with its image, and the
+/// extension as it grows.
+pub struct RecordingObserver {
+    path: std::path::PathBuf,
+    rec: Option<Recorder>,
+    /// Time spent logging, milliseconds.
+    pub log_ms: f64,
+}
+
+impl RecordingObserver {
+    pub fn new(path: &Path) -> Self {
+        RecordingObserver { path: path.to_path_buf(), rec: None, log_ms: 0.0 }
+    }
+
+    /// Closes the file (flushing what is buffered).
+    pub fn finish(self) -> Result<(), Error> {
+        self.rec.map_or(Ok(()), Recorder::finish)
+    }
+
+    fn recorder(&mut self) -> Result<&mut Recorder, Error> {
+        self.rec.as_mut().ok_or_else(|| Error::Recording("the run has not started".into()))
+    }
+}
+
+fn frame_image(seq: &Sequence, frame: usize) -> Result<Option<Vec<u8>>, Error> {
+    seq.frames.get(frame).map(|p| encoded_image(p)).transpose()
+}
+
+impl crate::pipeline::Observer for RecordingObserver {
+    fn start(&mut self, seq: &Sequence, plan: &crate::pipeline::Plan) -> Result<(), Error> {
+        let names: Vec<&str> = plan.variants.iter().map(|v| v.name()).collect();
+        self.rec = Some(Recorder::create_with(&self.path, seq, &names, plan.frontend)?);
+        Ok(())
+    }
+
+    fn frontend_frame(&mut self, seq: &Sequence, report: &crate::frontend::FrameReport) -> Result<(), Error> {
+        let image = frame_image(seq, report.frame)?;
+        self.recorder()?.log_frontend(&seq.camera_for(report.frame), report, image.as_deref())
+    }
+
+    fn frame(&mut self, seq: &Sequence, frame: usize, results: &[FrameResult]) -> Result<(), Error> {
+        let t = std::time::Instant::now();
+        let image = frame_image(seq, frame)?;
+        let r = self.recorder()?.log_frame(seq, frame, results, image.as_deref());
+        self.log_ms += t.elapsed().as_secs_f64() * 1e3;
+        r
+    }
+
+    fn wants_extension_snapshots(&self) -> bool {
+        true
+    }
+
+    fn extension(
+        &mut self,
+        frame: usize,
+        ext: &crate::extension::Extension,
+        rays: &[(Vec3, Vec3)],
+        mean: Option<f64>,
+    ) -> Result<(), Error> {
+        self.recorder()?.log_extension(&ext.model, frame, mean, rays)
+    }
+}
+
+/// `waymark sensitivity --out`: the unchanged run and every perturbed one
+/// as variants of one recording, each on its own intrinsics.
+pub fn record_sensitivity(
+    path: &Path,
+    seq: &Sequence,
+    run: &crate::sensitivity::SensitivityRun,
+    base_name: &str,
+) -> Result<(), Error> {
+    let names: Vec<String> =
+        std::iter::once(base_name.to_string()).chain(run.runs.iter().map(|(s, _, _)| s.entity())).collect();
+    let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let mut rec = Recorder::create(path, seq, &refs)?;
+    for f in 0..seq.n_frames {
+        let mut entries: Vec<(&str, &Sequence, &FrameResult)> = Vec::new();
+        if let Some(r) = run.base.get(f) {
+            entries.push((refs[0], seq, r));
+        }
+        for (k, (_, s, rs)) in run.runs.iter().enumerate() {
+            if let Some(r) = rs.get(f) {
+                entries.push((refs[k + 1], s, r));
+            }
+        }
+        let image = frame_image(seq, f)?;
+        rec.log_frame_as(f, &entries, image.as_deref())?;
+    }
+    rec.finish()
 }

@@ -59,8 +59,12 @@ pub fn tum(results: &[FrameResult]) -> String {
 }
 
 /// Writes the whole results folder.
-pub fn write_results(dir: &Path, model: &crate::model::Model, per_variant: &[Vec<FrameResult>]) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+pub fn write_results(
+    dir: &Path,
+    model: &crate::model::Model,
+    per_variant: &[Vec<FrameResult>],
+) -> Result<(), crate::Error> {
+    std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
     let mut records = Vec::new();
     let frames = per_variant.iter().map(|v| v.len()).max().unwrap_or(0);
     for f in 0..frames {
@@ -70,9 +74,9 @@ pub fn write_results(dir: &Path, model: &crate::model::Model, per_variant: &[Vec
             }
         }
     }
-    let text = serde_json::to_string_pretty(&Value::Array(records)).map_err(|e| e.to_string())?;
+    let text = serde_json::to_string_pretty(&Value::Array(records)).map_err(|e| crate::Error::io(dir, e))?;
     write_atomic(&dir.join("poses.json"), text.as_bytes())?;
-    let model = serde_json::to_string_pretty(&model.to_results_json()).map_err(|e| e.to_string())?;
+    let model = serde_json::to_string_pretty(&model.to_results_json()).map_err(|e| crate::Error::io(dir, e))?;
     write_atomic(&dir.join("model.json"), model.as_bytes())?;
     for v in per_variant {
         if let Some(first) = v.first() {

@@ -5,9 +5,10 @@
 //! [`pair_depths`] triangulates the points two frames share under both
 //! (Table 5.2, with the prediction of eq. 5.29).
 
+use crate::estimators::Variant;
 use crate::extension::{triangulate, TriangulationOptions, View};
 use crate::geometry::{Intrinsics, Pose, Vec3};
-use crate::pipeline::FrameResult;
+use crate::pipeline::{Features, FrameResult};
 use crate::sequence::{Measurement, Sequence};
 use std::fmt;
 
@@ -269,6 +270,18 @@ pub struct SensitivityRun {
 
 impl SensitivityRun {
     /// Every setting's frame-by-frame changes, in setting order.
+    /// `frame F, V (setting): failed: why` for every frame that failed.
+    pub fn failures(&self) -> Vec<String> {
+        let named = self.base.iter().map(|r| ("unchanged".to_string(), r));
+        let perturbed = self.runs.iter().flat_map(|(s, _, rs)| rs.iter().map(move |r| (s.to_string(), r)));
+        named
+            .chain(perturbed)
+            .filter_map(|(s, r)| {
+                r.result.as_ref().err().map(|why| format!("frame {}, {} ({s}): failed: {why}", r.frame, r.variant))
+            })
+            .collect()
+    }
+
     pub fn changes(&self) -> Vec<FrameChange> {
         self.runs.iter().flat_map(|(s, _, r)| compare(&self.base, r, *s)).collect()
     }
@@ -314,5 +327,181 @@ mod tests {
         assert_eq!((c.cx, c.cy, c.fx), (276.0, 276.0, 1200.0));
         let f = Setting::Focal(0.5).apply(&k);
         assert_eq!((f.fx, f.fy, f.cx), (600.0, 600.0, 256.0));
+    }
+}
+
+/// The printed report of a run (Tables 5.1/5.4 per setting and, with a
+/// pair, Table 5.2): what `waymark sensitivity` shows.
+pub fn report_table(
+    seq: &Sequence,
+    run: &SensitivityRun,
+    variant: Variant,
+    features: Features,
+    pair: Option<(usize, usize)>,
+) -> String {
+    use std::fmt::Write as _;
+    let mut text = String::new();
+    macro_rules! o {
+        ($($t:tt)*) => {{
+            let _ = writeln!(text, $($t)*);
+        }};
+    }
+    let changes = run.changes();
+    let seq_dir = &seq.root;
+    o!("{} frames of {} ({}), {variant}, {features:?}", seq.n_frames, seq.name, seq_dir.display());
+    for (s, _, _) in &run.runs {
+        o!("\n{s}: change against the unchanged run ({})", seq.units);
+        o!(
+            "{:>6} {:>11} {:>11} {:>11} {:>11} {:>10} {:>10} {:>22}",
+            "frame",
+            "dC_x",
+            "dC_y",
+            "dC_z",
+            "|dC|",
+            "rel",
+            "rot_deg",
+            "axis (camera)"
+        );
+        for c in changes.iter().filter(|c| c.setting == *s) {
+            o!(
+                "{:>6} {:>11.4} {:>11.4} {:>11.4} {:>11.4} {:>10.5} {:>10.4} {:>7.3},{:>6.3},{:>6.3}",
+                c.frame,
+                c.center_shift.x,
+                c.center_shift.y,
+                c.center_shift.z,
+                c.center_shift.norm(),
+                c.center_shift_rel,
+                c.rot_change_deg,
+                c.rot_axis.x,
+                c.rot_axis.y,
+                c.rot_axis.z
+            );
+        }
+        let mut rel: Vec<f64> = changes.iter().filter(|c| c.setting == *s).map(|c| c.center_shift_rel).collect();
+        let mut rot: Vec<f64> = changes.iter().filter(|c| c.setting == *s).map(|c| c.rot_change_deg).collect();
+        if !rel.is_empty() {
+            rel.sort_by(f64::total_cmp);
+            rot.sort_by(f64::total_cmp);
+            let predicted = match s {
+                Setting::Center { dx, dy } => {
+                    format!(
+                        "; first order (section 5.2): no location change, rotation {:.4} deg",
+                        (dx.hypot(*dy) / seq.camera.focal()).atan().to_degrees()
+                    )
+                }
+                Setting::Focal(_) => String::from("; first order (section 5.4): T_z alone"),
+            };
+            o!(
+                "  median rel shift {:.5}, median rotation {:.4} deg over {} frames{predicted}",
+                rel[rel.len() / 2],
+                rot[rot.len() / 2],
+                rel.len()
+            );
+        }
+        if let Some((i, j)) = pair {
+            let sr = run.runs.iter().find(|x| x.0 == *s).expect("setting run");
+            let d = pair_depths(seq, &run.base, &sr.1, &sr.2, (i, j), *s);
+            o!("  pair {i},{j}: {} points seen in both", d.len());
+            if !d.is_empty() {
+                o!("  {:>14} {:>12} {:>12} {:>12} {:>14}", "id", "depth", "depth_set", "computed_%", "predicted_%");
+                const SHOWN: usize = 15;
+                for p in d.iter().take(SHOWN) {
+                    let pred = p.predicted_pct.map(|v| format!("{v:.4}")).unwrap_or("-".into());
+                    o!(
+                        "  {:>14} {:>12.4} {:>12.4} {:>12.4} {:>14}",
+                        p.id,
+                        p.depth,
+                        p.depth_setting,
+                        p.computed_pct,
+                        pred
+                    );
+                }
+                if d.len() > SHOWN {
+                    o!("  ... and {} more", d.len() - SHOWN);
+                }
+                let n = d.len() as f64;
+                let mc = d.iter().map(|p| p.computed_pct.abs()).sum::<f64>() / n;
+                let mp: Option<f64> =
+                    d.iter().map(|p| p.predicted_pct.map(f64::abs)).sum::<Option<f64>>().map(|v| v / n);
+                o!(
+                    "  mean |depth error| computed {mc:.4} %, predicted (eq. 5.29) {}",
+                    mp.map(|v| format!("{v:.4} %")).unwrap_or("-".into())
+                );
+            }
+        }
+    }
+    text
+}
+
+/// `frame,setting,center_shift,center_shift_rel,rot_change_deg`, the
+/// setting quoted (`cx+20,cy+20` holds a comma).
+pub fn report_csv(run: &SensitivityRun) -> String {
+    let mut text = String::from("frame,setting,center_shift,center_shift_rel,rot_change_deg\n");
+    for c in &run.changes() {
+        text += &format!(
+            "{},\"{}\",{},{},{}\n",
+            c.frame,
+            c.setting,
+            crate::experiments::num(c.center_shift.norm()),
+            crate::experiments::num(c.center_shift_rel),
+            crate::experiments::num(c.rot_change_deg)
+        );
+    }
+    text
+}
+
+/// What `waymark sensitivity` is asked, as the command line takes it.
+#[derive(Clone, Debug, clap::Args)]
+pub struct SensitivityOptions {
+    #[arg(long, default_value = "r_and_t_mod")]
+    pub variant: Variant,
+    #[arg(long, default_value_t = Features::Both)]
+    pub features: Features,
+    /// Principal point offsets, pixels: "dx,dy;dx,dy;..." (default, with no
+    /// --focal-scales either: "10,0;10,10;20,20").
+    #[arg(long)]
+    pub center_offsets: Option<String>,
+    /// Focal length scales: "s1,s2,..." (default, with no --center-offsets
+    /// either: "0.928,1.045").
+    #[arg(long)]
+    pub focal_scales: Option<String>,
+    /// Two frames whose shared points are triangulated: the depths under each setting (Table 5.2).
+    #[arg(long)]
+    pub pair: Option<String>,
+}
+
+impl SensitivityOptions {
+    /// The settings asked for, or the defaults.
+    pub fn settings(&self) -> Result<Vec<Setting>, String> {
+        let mut settings = Vec::new();
+        if self.center_offsets.is_none() && self.focal_scales.is_none() {
+            settings.extend(parse_offsets("10,0;10,10;20,20")?);
+            settings.extend(parse_scales("0.928,1.045")?);
+        }
+        if let Some(s) = &self.center_offsets {
+            settings.extend(parse_offsets(s)?);
+        }
+        if let Some(s) = &self.focal_scales {
+            settings.extend(parse_scales(s)?);
+        }
+        if settings.is_empty() {
+            return Err("no settings: --center-offsets and --focal-scales are empty".into());
+        }
+        Ok(settings)
+    }
+
+    /// `--pair I,J`, checked against the sequence's frames.
+    pub fn pair(&self, n_frames: usize) -> Result<Option<(usize, usize)>, String> {
+        let Some(s) = &self.pair else { return Ok(None) };
+        let v: Vec<Option<usize>> = s.split(',').map(|x| x.trim().parse().ok()).collect();
+        match v.as_slice() {
+            [Some(i), Some(j)] if i != j => {
+                if (*i).max(*j) >= n_frames {
+                    return Err(format!("--pair {i},{j}: the sequence has frames 0 to {}", n_frames.saturating_sub(1)));
+                }
+                Ok(Some((*i, *j)))
+            }
+            _ => Err(format!("--pair '{s}': expected two different frame numbers 'I,J'")),
+        }
     }
 }

@@ -23,20 +23,26 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use std::collections::BTreeMap;
 
-/// Settings of `waymark synth`, with its defaults.
-#[derive(Clone, Debug)]
+/// Settings of `waymark synth`, with its defaults (written once, in `Default`).
+#[derive(Clone, Debug, clap::Args)]
 pub struct SynthOptions {
-    /// Default 10.
+    /// Frames to render. Default 10.
+    #[arg(long, default_value_t = SynthOptions::default().frames)]
     pub frames: usize,
-    /// Default 1.
+    /// Seed of the noise and the mismatches. Default 1.
+    #[arg(long, default_value_t = SynthOptions::default().seed)]
     pub seed: u64,
     /// Image noise of every observation, pixels (across lines). Default 1.
+    #[arg(long, default_value_t = SynthOptions::default().pixel_sigma)]
     pub pixel_sigma: f64,
     /// Noise of line end points along the line, percent of its length. Default 0.
+    #[arg(long, default_value_t = SynthOptions::default().along_line_pct)]
     pub along_line_pct: f64,
     /// Fraction of each frame's model observations given a wrong id. Default 0.
+    #[arg(long, default_value_t = SynthOptions::default().outliers)]
     pub outliers: f64,
     /// Gaussian noise on the model's coordinates (model units). Default 0.
+    #[arg(long, default_value_t = SynthOptions::default().model_noise)]
     pub model_noise: f64,
 }
 
@@ -400,6 +406,22 @@ pub struct Synthetic {
     pub outliers: Vec<(usize, &'static str, String, String)>,
 }
 
+impl Synthetic {
+    /// `10 frames, 579 observations (0 mismatched), 24 model points, ...`
+    pub fn describe(&self, tracks: usize) -> String {
+        let q = &self.sequence;
+        format!(
+            "{} frames, {} observations ({} mismatched), {} model points, {} model lines, {} tracks",
+            q.n_frames,
+            q.observations.len(),
+            self.outliers.len(),
+            q.model.points.len(),
+            q.model.lines.len(),
+            tracks
+        )
+    }
+}
+
 pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
     let mut rng = StdRng::seed_from_u64(opts.seed);
     let k = scene.camera;
@@ -700,5 +722,5 @@ pub fn write(s: &Synthetic, dir: &std::path::Path) -> Result<(), String> {
     for (f, kind, id, true_id) in &s.outliers {
         csv += &format!("{f},{kind},{id},{true_id}\n");
     }
-    crate::problem_io::write_atomic(&dir.join("ground_truth_outliers.csv"), csv.as_bytes())
+    crate::problem_io::write_atomic(&dir.join("ground_truth_outliers.csv"), csv.as_bytes()).map_err(String::from)
 }

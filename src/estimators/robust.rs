@@ -97,34 +97,47 @@ pub enum LossKind {
     Huber,
 }
 
-/// Settings of the robust estimators, with the defaults every caller gets.
-#[derive(Clone, Debug, PartialEq)]
+/// Settings of the robust estimators, with the defaults every caller gets
+/// (written once, in `Default`; the command line takes them as
+/// `--tukey-a` ... `--threshold`).
+#[derive(Clone, Debug, PartialEq, clap::Args)]
 pub struct RobustOptions {
     /// Tukey's `a` in units of the scale. Default 4 (section 3.3.1).
+    #[arg(long, default_value_t = RobustOptions::default().tukey_a)]
     pub tukey_a: f64,
     /// Huber's `a`. Default 1.345, the 95 %-efficiency value of modern use
     /// (the thesis plots a = 2 but does not fix it).
+    #[arg(long, default_value_t = RobustOptions::default().huber_a)]
     pub huber_a: f64,
     /// A fixed scale, in units of the observations' sigma; `None` (default):
     /// eq. 3.5 from the residuals, re-estimated every iteration, and never
     /// below [`INLIER_SCALE`], what eq. 3.5 gives on inliers of the stated noise.
+    #[arg(long)]
     pub scale: Option<f64>,
     /// IRLS iterations at most. Default 50.
+    #[arg(skip = RobustOptions::default().max_irls)]
     pub max_irls: usize,
-    /// Subset size m. Default 6 (the thesis found m = 3 leads to local minima).
+    /// Subset size m of LMedS and MSAC. Default 6 (the thesis found m = 3 leads to local minima).
+    #[arg(long, default_value_t = RobustOptions::default().subset_size)]
     pub subset_size: usize,
     /// Subsets k. Default 500 (section 3.5); MSAC stops earlier when its
     /// inlier ratio says it may (eq. 3.15 at `confidence`).
+    #[arg(long, default_value_t = RobustOptions::default().subsets)]
     pub subsets: usize,
     /// Expected outlier fraction: when given, LMedS draws k from eq. 3.15.
+    #[arg(long)]
     pub outlier_fraction: Option<f64>,
     /// Probability that one subset is outlier-free. Default 0.99.
+    #[arg(long, default_value_t = RobustOptions::default().confidence)]
     pub confidence: f64,
     /// The order statistic LMedS minimizes. Default 0.5 (the median).
+    #[arg(long, default_value_t = RobustOptions::default().quantile)]
     pub quantile: f64,
     /// Outliers lie beyond `threshold` times the scale. Default 2 (section 3.4, step 4).
+    #[arg(long, default_value_t = RobustOptions::default().threshold)]
     pub threshold: f64,
     /// Seed of the subset draws. Default 0.
+    #[arg(skip = RobustOptions::default().seed)]
     pub seed: u64,
 }
 

@@ -425,3 +425,62 @@ fn solve_frame(
     }
     last.ok_or_else(|| Box::new(("no pass ran".to_string(), None)))
 }
+
+/// The per-frame table `waymark features` prints: detections, tracks,
+/// segments, matches, rejections, stage times and status.
+pub fn report_table(reps: &[FrameReport]) -> String {
+    use std::fmt::Write as _;
+    let mut s = format!(
+        "{:>6} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}  status\n",
+        "frame",
+        "corners",
+        "tracks",
+        "segments",
+        "points",
+        "lines",
+        "rejected",
+        "ms",
+        "corner_ms",
+        "track_ms",
+        "seg_ms"
+    );
+    for r in reps {
+        let _ = writeln!(
+            s,
+            "{:>6} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>9.1} {:>9.1} {:>9.1} {:>9.1}  {}",
+            r.frame,
+            r.corners.len(),
+            r.live_tracks,
+            r.segments.len(),
+            r.matched.len(),
+            r.matched_lines.len(),
+            r.rejected,
+            r.time_ms,
+            r.corner_ms,
+            r.track_ms,
+            r.segment_ms,
+            r.failure.as_deref().map(|w| format!("failed: {w}")).unwrap_or("ok".into())
+        );
+    }
+    s
+}
+
+/// [`run`] with an observer watching (the recording, a progress bar), as
+/// `waymark features` runs it: the observer is started with a plan of the
+/// front end alone; its first error stops the run.
+pub fn run_observed(
+    seq: &Sequence,
+    o: &FrontendOptions,
+    observer: &mut dyn crate::pipeline::Observer,
+) -> crate::Result<Vec<FrameReport>> {
+    use crate::pipeline::{Plan, Stage};
+    observer.start(seq, &Plan { variants: Vec::new(), frontend: true, extend: None })?;
+    observer.stage(Stage::FrontEnd, seq.n_frames);
+    let mut failure = None;
+    let reps = run(seq, o, &mut |r| {
+        if failure.is_none() {
+            failure = observer.frontend_frame(seq, r).err();
+        }
+    });
+    failure.map_or(Ok(reps), Err)
+}

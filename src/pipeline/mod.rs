@@ -9,13 +9,19 @@
 
 use crate::estimators::least_squares::Method;
 use crate::estimators::{
-    estimate, estimate_pose_without_initial, LineCorrespondence, PointCorrespondence, PoseEstimate, PoseProblem, Prior,
-    RobustOptions, SamplingOptions, SolveOptions, Variant,
+    estimate, estimate_pose_without_initial, LineCorrespondence, PointCorrespondence, PoseError, PoseEstimate,
+    PoseProblem, Prior, RobustOptions, SamplingOptions, SolveOptions, Variant,
 };
 use crate::geometry::{exp_so3, log_so3, Pose, RotationGroup};
 use crate::model::Landmark;
 use crate::sequence::{Measurement, Sequence};
 use std::time::Instant;
+
+mod stages;
+pub use stages::{
+    run_sequence, ExtensionReport, FrontendMode, NoObserver, Observer, Observers, PipelineOptions, Plan, RunReport,
+    Stage, StageTimes,
+};
 
 /// Which correspondences the estimators use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -23,6 +29,16 @@ pub enum Features {
     Points,
     Lines,
     Both,
+}
+
+impl std::fmt::Display for Features {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Features::Points => "points",
+            Features::Lines => "lines",
+            Features::Both => "both",
+        })
+    }
 }
 
 impl std::str::FromStr for Features {
@@ -46,6 +62,15 @@ pub enum Motion {
     ConstantVelocity,
 }
 
+impl std::fmt::Display for Motion {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Motion::Static => "static",
+            Motion::ConstantVelocity => "constant-velocity",
+        })
+    }
+}
+
 impl std::str::FromStr for Motion {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
@@ -57,24 +82,34 @@ impl std::str::FromStr for Motion {
     }
 }
 
-/// Options of a run, with the defaults `waymark run` uses.
-#[derive(Clone, Debug)]
+/// Options of a run, with the defaults `waymark run` uses (written once,
+/// in `Default`; the command line shows them).
+#[derive(Clone, Debug, clap::Args)]
 pub struct RunOptions {
-    /// Default: `r_and_t` and `r_and_t_mod`.
+    /// Default: `r_and_t` and `r_and_t_mod` (the command line's
+    /// `--variants` is [`PipelineOptions::variants`]).
+    #[arg(skip = RunOptions::default().variants)]
     pub variants: Vec<Variant>,
-    /// Default: both.
+    /// Which correspondences the estimators use: points, lines or both.
+    #[arg(long, default_value_t = RunOptions::default().features)]
     pub features: Features,
-    /// Default: constant velocity.
+    /// How the last good poses predict the next frame: static or constant-velocity.
+    #[arg(long, default_value_t = RunOptions::default().motion)]
     pub motion: Motion,
     /// Prior sigma of the predicted orientation, degrees per world axis.
     /// `None` (the default): the prediction is a starting guess only.
+    #[arg(long)]
     pub prior_sigma_deg: Option<f64>,
     /// Prior sigma of the predicted camera center, model units per axis. Default `None`.
+    #[arg(long)]
     pub prior_sigma_center: Option<f64>,
+    #[arg(skip)]
     pub solve: SolveOptions,
     /// Settings of the robust variants (defaults: [`RobustOptions`]).
+    #[command(flatten)]
     pub robust: RobustOptions,
     /// Starting rotations for a first frame with no prior. Default: tetrahedral.
+    #[arg(skip = RotationGroup::Tetrahedral)]
     pub sampling_group: RotationGroup,
 }
 
@@ -125,7 +160,7 @@ pub enum StartKind {
 pub struct FrameResult {
     pub frame: usize,
     pub variant: Variant,
-    pub result: Result<PoseEstimate, String>,
+    pub result: Result<PoseEstimate, PoseError>,
     /// The frame's problem; `obs_index[i]` is problem observation i's index
     /// into `Sequence::observations`.
     pub problem: PoseProblem,
@@ -276,15 +311,7 @@ pub fn solve_frame(
         };
         (StartKind::Sampling, estimate_pose_without_initial(&problem, &sampling, &opts.solve).map(|r| r.best))
     };
-    FrameResult {
-        frame,
-        variant,
-        result: result.map_err(|e| e.to_string()),
-        problem,
-        obs_index,
-        start_kind,
-        time_ms: t0.elapsed().as_secs_f64() * 1e3,
-    }
+    FrameResult { frame, variant, result, problem, obs_index, start_kind, time_ms: t0.elapsed().as_secs_f64() * 1e3 }
 }
 
 /// Solves every frame with every variant; `on_frame` sees each frame's

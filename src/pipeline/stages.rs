@@ -1,0 +1,424 @@
+//! The stage order of `waymark run`, in the library: the image front end
+//! (when it runs) -> pose per frame and variant -> model extension ->
+//! results. Whatever watches the run (the recording, a progress bar, a
+//! user's own code) is an [`Observer`]; the stages do not know who listens.
+
+use super::{run, summarize, FrameResult, RunOptions, Summary, VerdictClass};
+use crate::estimators::Variant;
+use crate::extension::{ExtendMode, ExtendOptions, Extension};
+use crate::frontend::{FrameReport, FrontendOptions};
+use crate::geometry::Vec3;
+use crate::model::Model;
+use crate::sequence::Sequence;
+use crate::{Error, Result};
+use std::time::Instant;
+
+/// When the image front end runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum FrontendMode {
+    /// When the sequence has frames but no observations.
+    #[default]
+    Auto,
+    /// Always (its matches extend the given observations).
+    On,
+    Off,
+}
+
+/// Everything `waymark run` is told, as the command line takes it.
+#[derive(Clone, Debug, clap::Args)]
+pub struct PipelineOptions {
+    /// Comma-separated estimators (default r_and_t,r_and_t_mod; with the
+    /// image front end med_r_and_t_mod,msac_mod).
+    #[arg(long, value_delimiter = ',')]
+    pub variants: Option<Vec<Variant>>,
+    #[command(flatten)]
+    pub run: RunOptions,
+    /// Extend and refine the model by induced stereo (section 4.3): batch, or sequential:N.
+    #[arg(long)]
+    pub extend: Option<ExtendMode>,
+    /// The variant whose poses extension uses (default: the first of --variants).
+    #[arg(long)]
+    pub extend_with: Option<Variant>,
+    /// The image front end (corners, tracks, segments, model-guided
+    /// matching): auto runs it when the sequence has frames but no
+    /// observations.csv.
+    #[arg(long, value_enum, default_value_t)]
+    pub frontend: FrontendMode,
+    /// The front end's settings (its features follow `--features`).
+    #[arg(skip)]
+    pub frontend_options: FrontendOptions,
+}
+
+impl Default for PipelineOptions {
+    fn default() -> Self {
+        PipelineOptions {
+            variants: None,
+            run: RunOptions::default(),
+            extend: None,
+            extend_with: None,
+            frontend: FrontendMode::Auto,
+            frontend_options: FrontendOptions::default(),
+        }
+    }
+}
+
+/// What a run will do, decided from the options and the sequence.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    pub variants: Vec<Variant>,
+    pub frontend: bool,
+    /// The extension's mode and the variant whose poses it takes.
+    pub extend: Option<(ExtendMode, Variant)>,
+}
+
+impl PipelineOptions {
+    /// Checks the options against each other and decides the plan.
+    pub fn plan(&self, seq: &Sequence) -> Result<Plan> {
+        let frontend = match self.frontend {
+            FrontendMode::On => true,
+            FrontendMode::Off => false,
+            FrontendMode::Auto => !seq.frames.is_empty() && seq.observations.is_empty(),
+        };
+        if frontend && seq.frames.is_empty() {
+            return Err(Error::Options(format!(
+                "{}: --frontend on needs frames (the sequence has none)",
+                seq.root.display()
+            )));
+        }
+        let variants = match &self.variants {
+            Some(v) => v.clone(),
+            None if frontend => vec![Variant::MedRAndTMod, Variant::MsacMod],
+            None => vec![Variant::RAndT, Variant::RAndTMod],
+        };
+        RunOptions { variants: variants.clone(), ..self.run.clone() }.check().map_err(Error::Options)?;
+        let extend = match (self.extend, self.extend_with) {
+            (None, Some(_)) => return Err(Error::Options("--extend-with needs --extend".into())),
+            (None, None) => None,
+            (Some(mode), with) => {
+                let v = with.unwrap_or(variants[0]);
+                if !variants.contains(&v) {
+                    return Err(Error::Options(format!("--extend-with {v} is not one of --variants")));
+                }
+                Some((mode, v))
+            }
+        };
+        Ok(Plan { variants, frontend, extend })
+    }
+}
+
+/// A stage of the run, for progress reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    FrontEnd,
+    Pose,
+    Extension,
+}
+
+/// Watches a run. Every method has a default that does nothing; an error
+/// stops the run (the recording could not be written, say).
+pub trait Observer {
+    /// Before anything runs: the sequence and what will be done.
+    fn start(&mut self, _seq: &Sequence, _plan: &Plan) -> Result<()> {
+        Ok(())
+    }
+    /// A stage begins with this many steps.
+    fn stage(&mut self, _stage: Stage, _steps: usize) {}
+    /// The front end finished a frame.
+    fn frontend_frame(&mut self, _seq: &Sequence, _report: &FrameReport) -> Result<()> {
+        Ok(())
+    }
+    /// Every variant solved a frame (`seq` holds the observations solved from).
+    fn frame(&mut self, _seq: &Sequence, _frame: usize, _results: &[FrameResult]) -> Result<()> {
+        Ok(())
+    }
+    /// Whether [`Observer::extension`] should see the model as it grows
+    /// (computing it costs a solve of the extension per snapshot).
+    fn wants_extension_snapshots(&self) -> bool {
+        false
+    }
+    /// The extension from the frames up to `frame`, the rays of that frame
+    /// to the new and refined points, and the mean error against
+    /// `ground_truth_points.csv` when there is one.
+    fn extension(&mut self, _frame: usize, _ext: &Extension, _rays: &[(Vec3, Vec3)], _mean: Option<f64>) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// An observer that watches nothing.
+pub struct NoObserver;
+impl Observer for NoObserver {}
+
+/// Several observers, each told everything in turn.
+pub struct Observers<'a>(pub Vec<&'a mut dyn Observer>);
+
+impl Observer for Observers<'_> {
+    fn start(&mut self, seq: &Sequence, plan: &Plan) -> Result<()> {
+        self.0.iter_mut().try_for_each(|o| o.start(seq, plan))
+    }
+    fn stage(&mut self, stage: Stage, steps: usize) {
+        self.0.iter_mut().for_each(|o| o.stage(stage, steps))
+    }
+    fn frontend_frame(&mut self, seq: &Sequence, report: &FrameReport) -> Result<()> {
+        self.0.iter_mut().try_for_each(|o| o.frontend_frame(seq, report))
+    }
+    fn frame(&mut self, seq: &Sequence, frame: usize, results: &[FrameResult]) -> Result<()> {
+        self.0.iter_mut().try_for_each(|o| o.frame(seq, frame, results))
+    }
+    fn wants_extension_snapshots(&self) -> bool {
+        self.0.iter().any(|o| o.wants_extension_snapshots())
+    }
+    fn extension(&mut self, frame: usize, ext: &Extension, rays: &[(Vec3, Vec3)], mean: Option<f64>) -> Result<()> {
+        self.0.iter_mut().try_for_each(|o| o.extension(frame, ext, rays, mean))
+    }
+}
+
+/// The extension a run made.
+#[derive(Clone, Debug)]
+pub struct ExtensionReport {
+    pub mode: ExtendMode,
+    pub variant: Variant,
+    pub extension: Extension,
+    /// Mean error of the new and refined points against `ground_truth_points.csv`, and over how many.
+    pub mean_error: Option<(f64, usize)>,
+}
+
+/// How long each stage took, milliseconds.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StageTimes {
+    pub frontend_ms: f64,
+    /// The solves themselves (the sum of the frames' `time_ms`).
+    pub solve_ms: f64,
+    /// The pose stage with its observers.
+    pub pose_stage_ms: f64,
+    pub extension_ms: f64,
+}
+
+/// What a run found.
+#[derive(Clone, Debug)]
+pub struct RunReport {
+    /// The sequence as solved: with the front end, its observations in place of (or after) the given ones.
+    pub sequence: Sequence,
+    pub plan: Plan,
+    /// Per variant (in `plan.variants` order), per frame.
+    pub results: Vec<Vec<FrameResult>>,
+    pub summaries: Vec<Summary>,
+    pub frontend: Option<Vec<FrameReport>>,
+    pub extension: Option<ExtensionReport>,
+    /// The model after extension (the input model without it).
+    pub model: Model,
+    pub times: StageTimes,
+}
+
+impl RunReport {
+    /// Every frame of every variant is `ok`.
+    pub fn all_ok(&self) -> bool {
+        self.results.iter().flatten().all(|r| r.class() == VerdictClass::Ok)
+    }
+
+    /// Writes `poses.json`, `model.json` and the trajectories (each whole).
+    pub fn write_results(&self, dir: &std::path::Path) -> Result<()> {
+        crate::results::write_results(dir, &self.model, &self.results)
+    }
+}
+
+/// Runs a sequence: the front end when the plan says so, every frame with
+/// every variant, the extension when asked for; the observer sees each step.
+pub fn run_sequence(seq: &Sequence, opts: &PipelineOptions, observer: &mut dyn Observer) -> Result<RunReport> {
+    let plan = opts.plan(seq)?;
+    observer.start(seq, &plan)?;
+    let run_opts = RunOptions { variants: plan.variants.clone(), ..opts.run.clone() };
+    let mut times = StageTimes::default();
+    // the image front end: its observations replace (or, with --frontend on, extend) the sequence's
+    let t = Instant::now();
+    let (seq, frontend) = if plan.frontend {
+        let fo = FrontendOptions { features: run_opts.features, ..opts.frontend_options.clone() };
+        observer.stage(Stage::FrontEnd, seq.n_frames);
+        let mut failure = None;
+        let reps = crate::frontend::run(seq, &fo, &mut |r| {
+            if failure.is_none() {
+                failure = observer.frontend_frame(seq, r).err();
+            }
+        });
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        let mut s = seq.clone();
+        s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
+        (s, Some(reps))
+    } else {
+        (seq.clone(), None)
+    };
+    times.frontend_ms = t.elapsed().as_secs_f64() * 1e3;
+    // pose, frame by frame
+    let t = Instant::now();
+    observer.stage(Stage::Pose, seq.n_frames);
+    let mut failure = None;
+    let results = run(&seq, &run_opts, &mut |frame, rs| {
+        if failure.is_none() {
+            failure = observer.frame(&seq, frame, rs).err();
+        }
+    });
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    times.pose_stage_ms = t.elapsed().as_secs_f64() * 1e3;
+    times.solve_ms = results.iter().flatten().map(|r| r.time_ms).sum();
+    // model extension from one variant's poses
+    let t = Instant::now();
+    let extension = match plan.extend {
+        Some((mode, variant)) => Some(extend(&seq, &plan, &results, mode, variant, observer)?),
+        None => None,
+    };
+    times.extension_ms = t.elapsed().as_secs_f64() * 1e3;
+    let summaries = results.iter().map(|v| summarize(&seq, v)).collect();
+    let model = extension.as_ref().map(|e| e.extension.model.clone()).unwrap_or_else(|| seq.model.clone());
+    Ok(RunReport { sequence: seq, plan, results, summaries, frontend, extension, model, times })
+}
+
+/// The extension, and for an observer that asks, the model as it grows:
+/// at up to 200 frames, each from the frames up to it.
+fn extend(
+    seq: &Sequence,
+    plan: &Plan,
+    results: &[Vec<FrameResult>],
+    mode: ExtendMode,
+    variant: Variant,
+    observer: &mut dyn Observer,
+) -> Result<ExtensionReport> {
+    let vi = plan.variants.iter().position(|v| *v == variant).expect("plan: among the variants");
+    let eo = ExtendOptions { mode, ..Default::default() };
+    let mine = &results[vi];
+    if mine.is_empty() {
+        return Err(Error::Options("the sequence has no frames".into()));
+    }
+    if observer.wants_extension_snapshots() {
+        let snaps = crate::extension::snapshot_frames(seq.n_frames, 200);
+        observer.stage(Stage::Extension, snaps.len());
+        for &f in snaps.iter().filter(|f| **f + 1 < mine.len()) {
+            let e = crate::extension::extend_model(seq, &mine[..=f], &eo);
+            let rays = crate::extension::frame_rays(seq, &mine[f], &e.model);
+            let mean = crate::extension::mean_error(seq, &e.model).map(|m| m.0);
+            observer.extension(f, &e, &rays, mean)?;
+        }
+    }
+    let e = crate::extension::extend_model(seq, mine, &eo);
+    let mean_error = crate::extension::mean_error(seq, &e.model);
+    if observer.wants_extension_snapshots() {
+        let last = mine.len() - 1;
+        let rays = crate::extension::frame_rays(seq, &mine[last], &e.model);
+        observer.extension(last, &e, &rays, mean_error.map(|m| m.0))?;
+    }
+    Ok(ExtensionReport { mode, variant, extension: e, mean_error })
+}
+
+impl RunReport {
+    /// The summary `waymark run` prints: per variant the verdict counts,
+    /// median sigma0 and errors against ground truth over the `ok` frames
+    /// (the suspect frames' on lines of their own), advice when the stated
+    /// noise looks too large, and what the extension and the front end did.
+    pub fn summary_text(&self) -> String {
+        use std::fmt::Write as _;
+        let mut text = String::new();
+        macro_rules! o {
+            ($($t:tt)*) => {{
+                let _ = writeln!(text, $($t)*);
+            }};
+        }
+        let summaries = &self.summaries;
+
+        o!(
+            "{:<16} {:>7} {:>7} {:>6} {:>7} {:>11} {:>11} {:>10} {:>10} {:>7} {:>8} {:>9}",
+            "variant",
+            "ok",
+            "suspect",
+            "failed",
+            "sigma0",
+            "rot_med_deg",
+            "rot_max_deg",
+            "ctr_med",
+            "ctr_max",
+            "inliers",
+            "mean_ms",
+            "total_ms"
+        );
+        let f = |v: Option<(f64, f64)>, i: usize| {
+            v.map(|x| format!("{:.4}", if i == 0 { x.0 } else { x.1 })).unwrap_or("-".into())
+        };
+        for s in summaries {
+            o!(
+                "{:<16} {:>3}/{:<3} {:>7} {:>6} {:>7} {:>11} {:>11} {:>10} {:>10} {:>7.1} {:>8.3} {:>9.2}",
+                s.variant.name(),
+                s.ok,
+                s.frames,
+                s.suspect,
+                s.failed,
+                s.median_sigma0.map(|v| format!("{v:.3}")).unwrap_or("-".into()),
+                f(s.rot_err_deg, 0),
+                f(s.rot_err_deg, 1),
+                f(s.center_err, 0),
+                f(s.center_err, 1),
+                s.mean_inliers,
+                s.mean_time_ms,
+                s.total_time_ms
+            );
+        }
+        for s in summaries.iter().filter(|s| s.suspect_rot_err_deg.is_some()) {
+            o!(
+                "  {} suspect frames: rot med {} max {} deg, ctr med {} max {}",
+                s.variant.name(),
+                f(s.suspect_rot_err_deg, 0),
+                f(s.suspect_rot_err_deg, 1),
+                f(s.suspect_center_err, 0),
+                f(s.suspect_center_err, 1)
+            );
+        }
+        for s in summaries {
+            if let Some(s0) = s.median_sigma0.filter(|v| *v < 0.2) {
+                o!(
+                "  {}: median sigma0 {s0:.3}: the residuals are {:.0}x smaller than the stated noise (pixel_sigma or the \
+                 observations' sigma) says; the \
+                 covariances are that much too wide (scale them by sigma0^2, see the README)",
+                s.variant.name(),
+                1.0 / s0
+            );
+            }
+        }
+
+        if let Some(x) = &self.extension {
+            let e = &x.extension;
+            let skipped = if e.skipped_frames > 0 {
+                format!("; {} views of {} frame(s) not ok left out", e.skipped_views, e.skipped_frames)
+            } else {
+                String::new()
+            };
+            o!(
+                "model extension ({}, {:?}): {} new points, {} refined, {} tracks left out{skipped}{}",
+                x.variant,
+                x.mode,
+                e.count(crate::model::Status::New),
+                e.count(crate::model::Status::Refined),
+                e.rejected.len(),
+                x.mean_error
+                    .map(|(m, n)| format!("; mean error against ground_truth_points {m:.4} over {n}"))
+                    .unwrap_or_default()
+            );
+        }
+        if let Some(reps) = &self.frontend {
+            let ok = reps.iter().filter(|r| r.failure.is_none()).count();
+            let n = reps.len().max(1) as f64;
+            o!(
+                "front end: {ok}/{} frames matched; per frame {:.1} corners detected, {:.1} live tracks, {:.1} \
+                 segments, {:.1} point and {:.1} line matches, {:.1} rejected; {:.1} ms",
+                reps.len(),
+                reps.iter().map(|r| r.corners.len()).sum::<usize>() as f64 / n,
+                reps.iter().map(|r| r.live_tracks).sum::<usize>() as f64 / n,
+                reps.iter().map(|r| r.segments.len()).sum::<usize>() as f64 / n,
+                reps.iter().map(|r| r.matched.len()).sum::<usize>() as f64 / n,
+                reps.iter().map(|r| r.matched_lines.len()).sum::<usize>() as f64 / n,
+                reps.iter().map(|r| r.rejected).sum::<usize>() as f64 / n,
+                reps.iter().map(|r| r.time_ms).sum::<f64>() / n
+            );
+        }
+        text
+    }
+}

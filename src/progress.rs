@@ -1,0 +1,57 @@
+//! Progress on a terminal: an [`Observer`] that shows one bar per stage
+//! (frames per second and time to go; hidden when stderr is not a
+//! terminal) and, above it, every frame that is not `ok`.
+
+use crate::pipeline::{FrameResult, Observer, Stage, VerdictClass};
+use crate::sequence::Sequence;
+
+/// A progress bar per stage on a terminal (hidden in pipes) and, above it,
+/// every frame that is not `ok`.
+pub struct Progress(indicatif::ProgressBar);
+
+impl Default for Progress {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Progress {
+    pub fn new() -> Self {
+        Progress(indicatif::ProgressBar::hidden())
+    }
+
+    /// Clears the bar from the terminal.
+    pub fn finish(&self) {
+        self.0.finish_and_clear();
+    }
+}
+
+impl Observer for Progress {
+    fn stage(&mut self, stage: Stage, steps: usize) {
+        self.0.finish_and_clear();
+        let what = match stage {
+            Stage::FrontEnd => "frames (front end)",
+            Stage::Pose => "frames",
+            Stage::Extension => "extension snapshots",
+        };
+        self.0 = indicatif::ProgressBar::new(steps as u64);
+        self.0.set_style(
+            indicatif::ProgressStyle::with_template(&format!("{{bar:40}} {{pos}}/{{len}} {what} {{per_sec}} {{eta}}"))
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+    }
+    fn frontend_frame(&mut self, _seq: &Sequence, r: &crate::frontend::FrameReport) -> crate::Result<()> {
+        if let Some(why) = &r.failure {
+            self.0.suspend(|| eprintln!("frame {}, front end: failed: {why}", r.frame));
+        }
+        self.0.inc(1);
+        Ok(())
+    }
+    fn frame(&mut self, _seq: &Sequence, frame: usize, results: &[FrameResult]) -> crate::Result<()> {
+        for r in results.iter().filter(|r| r.class() != VerdictClass::Ok) {
+            self.0.suspend(|| eprintln!("frame {frame}, {}: {}", r.variant, r.status()));
+        }
+        self.0.inc(1);
+        Ok(())
+    }
+}
