@@ -24,6 +24,38 @@
 //! // Its covariance is over (rotation about world axes, camera center).
 //! assert!(est.covariance[(5, 5)] > 0.0);
 //! ```
+//!
+//! A whole sequence runs through [`pipeline::run_sequence`], which owns the
+//! stage order (the image front end when it runs, every frame with every
+//! variant, model extension); whatever watches the run is an
+//! [`pipeline::Observer`] (the recording and the progress bar are two), and
+//! the result is a [`pipeline::RunReport`]. `examples/observer.rs` does this
+//! on a folder given on its command line:
+//!
+//! ```
+//! use waymark::pipeline::{run_sequence, FrameResult, Observer, PipelineOptions};
+//! use waymark::sequence::Sequence;
+//!
+//! struct PrintFrames(usize);
+//! impl Observer for PrintFrames {
+//!     fn frame(&mut self, _: &Sequence, frame: usize, results: &[FrameResult]) -> waymark::Result<()> {
+//!         for r in results {
+//!             let center = r.result.as_ref().map(|e| e.pose.center());
+//!             println!("{frame} {} {} {center:?}", r.variant, r.status());
+//!             self.0 += 1;
+//!         }
+//!         Ok(())
+//!     }
+//! }
+//!
+//! let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway");
+//! let seq = waymark::sequence::read_sequence(&dir).unwrap();
+//! let mut printer = PrintFrames(0);
+//! let report = run_sequence(&seq, &PipelineOptions::default(), &mut printer).unwrap();
+//! // 10 frames, two variants (r_and_t, r_and_t_mod), each seen by the observer
+//! assert_eq!(printer.0, 20);
+//! assert_eq!(report.summaries[1].ok, 10, "r_and_t_mod is ok on every frame of the shipped hallway");
+//! ```
 
 pub mod error;
 pub mod estimators;

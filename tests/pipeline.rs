@@ -368,3 +368,31 @@ fn model_house_sensitivity_is_past_the_small_field_limit() {
         assert!(less > 0.05 && less < 0.35, "frame {}: {} deg against {first_order}", c.frame, c.rot_change_deg);
     }
 }
+
+/// The extension built frame by frame (as the recording shows it growing)
+/// is, at every step, the extension of the frames so far: the same model
+/// to the bit as `extend_model` over that prefix, in batch and sequential
+/// mode, whatever was cached from the steps before.
+#[test]
+fn the_incremental_extension_equals_the_batch_one_at_every_step() {
+    let seq =
+        waymark::sequence::read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
+    let all = run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {});
+    for mode in [waymark::extension::ExtendMode::Batch, waymark::extension::ExtendMode::Sequential(3)] {
+        let eo = waymark::extension::ExtendOptions { mode, ..Default::default() };
+        let mut b = waymark::extension::ExtensionBuilder::new(&seq, &eo);
+        let mut added = 0;
+        for end in [1, 2, 4, 7, 9] {
+            b.add(&all[0][added..=end]);
+            added = end + 1;
+            let inc = b.extension();
+            let whole = waymark::extension::extend_model(&seq, &all[0][..=end], &eo);
+            assert_eq!(inc.model, whole.model, "{mode:?} up to frame {end}");
+            assert_eq!(inc.rejected, whole.rejected, "{mode:?} up to frame {end}");
+        }
+        if mode == waymark::extension::ExtendMode::Batch {
+            // (the shipped hallway's 12 tracks all become points in batch mode)
+            assert_eq!(b.extension().count(waymark::model::Status::New), 12);
+        }
+    }
+}

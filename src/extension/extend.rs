@@ -68,53 +68,138 @@ impl Extension {
 
 /// Extends and refines `seq.model` from one variant's results.
 pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOptions) -> Extension {
-    // every point observation of a solved frame, by id, in frame order
-    let mut views: BTreeMap<String, Vec<(usize, View)>> = BTreeMap::new();
-    let (mut skipped_frames, mut skipped_views) = (0, 0);
-    for r in results {
-        let Ok(e) = &r.result else { continue };
-        if !e.verdict.is_ok() {
-            skipped_frames += 1;
-            skipped_views += seq
-                .frame_observations(r.frame)
-                .iter()
-                .filter(|o| {
-                    matches!(o.measurement, Measurement::Point(_))
-                        && !matches!(seq.model.find(&o.id), Some(Landmark::Line(_)))
-                })
-                .count();
-            continue;
+    let mut b = ExtensionBuilder::new(seq, opts);
+    b.add(results);
+    b.extension()
+}
+
+/// What one track (or model point) came to.
+#[derive(Clone, Debug)]
+enum TrackOutcome {
+    /// A model point with a covariance, re-measured and fused.
+    Refined {
+        xyz: crate::geometry::Vec3,
+        cov: crate::geometry::Mat3,
+        used: usize,
+        angle: f64,
+    },
+    /// A model point left as given (seen in this many views).
+    Seen(usize),
+    New(ModelPoint),
+    Rejected(String),
+}
+
+/// The extension built as frames arrive: each frame's views are collected
+/// once, and a track is estimated again only when it has gained views
+/// since it was last estimated, so that showing the extension as it grows
+/// (a snapshot every few frames) costs about one extension in all rather
+/// than one per snapshot. [`ExtensionBuilder::extension`] at any point is
+/// what [`extend_model`] over the frames added so far gives.
+pub struct ExtensionBuilder<'a> {
+    seq: &'a Sequence,
+    opts: ExtendOptions,
+    /// Every point observation of a solved `ok` frame, by id, in frame order.
+    views: BTreeMap<String, Vec<(usize, View)>>,
+    skipped_frames: usize,
+    skipped_views: usize,
+    /// Per id: the views it had when last estimated, and the outcome.
+    done: BTreeMap<String, (usize, TrackOutcome)>,
+}
+
+impl<'a> ExtensionBuilder<'a> {
+    pub fn new(seq: &'a Sequence, opts: &ExtendOptions) -> Self {
+        ExtensionBuilder {
+            seq,
+            opts: opts.clone(),
+            views: BTreeMap::new(),
+            skipped_frames: 0,
+            skipped_views: 0,
+            done: BTreeMap::new(),
         }
-        // the model points' shares of this frame's pose error (shared with
-        // every other frame that saw them)
-        let terms: Vec<_> = crate::estimators::model_point_sensitivity(&r.problem, e)
-            .into_iter()
-            .filter_map(|(id, s)| match seq.model.find(&id) {
-                Some(Landmark::Point(p)) => p.cov.map(|c| (id, s, c)),
-                _ => None,
-            })
-            .collect();
-        let terms = (!terms.is_empty()).then(|| std::sync::Arc::new(terms));
-        for o in seq.frame_observations(r.frame) {
-            if let Measurement::Point(uv) = &o.measurement {
-                if matches!(seq.model.find(&o.id), Some(Landmark::Line(_))) {
-                    continue;
+    }
+
+    /// Adds frames' results (in frame order, after those added before).
+    pub fn add(&mut self, results: &[FrameResult]) {
+        let seq = self.seq;
+        let (views, skipped_frames, skipped_views) =
+            (&mut self.views, &mut self.skipped_frames, &mut self.skipped_views);
+        for r in results {
+            let Ok(e) = &r.result else { continue };
+            if !e.verdict.is_ok() {
+                *skipped_frames += 1;
+                *skipped_views += seq
+                    .frame_observations(r.frame)
+                    .iter()
+                    .filter(|o| {
+                        matches!(o.measurement, Measurement::Point(_))
+                            && !matches!(seq.model.find(&o.id), Some(Landmark::Line(_)))
+                    })
+                    .count();
+                continue;
+            }
+            // the model points' shares of this frame's pose error (shared with
+            // every other frame that saw them)
+            let terms: Vec<_> = crate::estimators::model_point_sensitivity(&r.problem, e)
+                .into_iter()
+                .filter_map(|(id, s)| match seq.model.find(&id) {
+                    Some(Landmark::Point(p)) => p.cov.map(|c| (id, s, c)),
+                    _ => None,
+                })
+                .collect();
+            let terms = (!terms.is_empty()).then(|| std::sync::Arc::new(terms));
+            for o in seq.frame_observations(r.frame) {
+                if let Measurement::Point(uv) = &o.measurement {
+                    if matches!(seq.model.find(&o.id), Some(Landmark::Line(_))) {
+                        continue;
+                    }
+                    let v = View {
+                        camera: seq.camera_for(r.frame),
+                        pose: e.pose,
+                        pose_cov: Some(e.covariance),
+                        uv: *uv,
+                        sigma: o.sigma.unwrap_or(seq.pixel_sigma),
+                        model_terms: terms.clone(),
+                    };
+                    views.entry(o.id.clone()).or_default().push((r.frame, v));
                 }
-                let v = View {
-                    camera: seq.camera_for(r.frame),
-                    pose: e.pose,
-                    pose_cov: Some(e.covariance),
-                    uv: *uv,
-                    sigma: o.sigma.unwrap_or(seq.pixel_sigma),
-                    model_terms: terms.clone(),
-                };
-                views.entry(o.id.clone()).or_default().push((r.frame, v));
             }
         }
     }
-    let mut model = seq.model.clone();
-    let mut rejected = Vec::new();
-    for (id, vs) in &views {
+
+    /// The extended and refined model from the frames added so far.
+    pub fn extension(&mut self) -> Extension {
+        let mut model = self.seq.model.clone();
+        let mut rejected = Vec::new();
+        for (id, vs) in &self.views {
+            let fresh = self.done.get(id).is_some_and(|(n, _)| *n == vs.len());
+            if !fresh {
+                let outcome = self.estimate(id, vs);
+                self.done.insert(id.clone(), (vs.len(), outcome));
+            }
+            let existing = model.points.iter().position(|p| &p.id == id);
+            match (&self.done[id].1, existing) {
+                (TrackOutcome::Refined { xyz, cov, used, angle }, Some(i)) => {
+                    let mp = &mut model.points[i];
+                    mp.xyz = *xyz;
+                    mp.cov = Some(*cov);
+                    mp.status = Status::Refined;
+                    mp.n_views = *used;
+                    mp.angle_deg = Some(*angle);
+                }
+                (TrackOutcome::Seen(n), Some(i)) => model.points[i].n_views = *n,
+                (TrackOutcome::New(p), _) => model.points.push(p.clone()),
+                (TrackOutcome::Rejected(why), _) => rejected.push((id.clone(), why.clone())),
+                _ => {}
+            }
+        }
+        Extension { model, rejected, skipped_frames: self.skipped_frames, skipped_views: self.skipped_views }
+    }
+
+    /// One id's views triangulated (batch, or batch by batch and fused)
+    /// and, for a model point with a covariance, fused with its given position.
+    fn estimate(&self, id: &str, vs: &[(usize, View)]) -> TrackOutcome {
+        let opts = &self.opts;
+        let model = &self.seq.model;
         let batches: Vec<Vec<View>> = match opts.mode {
             ExtendMode::Batch => vec![vs.iter().map(|(_, v)| v.clone()).collect()],
             ExtendMode::Sequential(n) => {
@@ -125,7 +210,7 @@ pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOption
                 groups.into_values().collect()
             }
         };
-        let existing = model.points.iter().position(|p| &p.id == id);
+        let existing = model.points.iter().position(|p| p.id == id);
         // the running estimate: a model point's given position and covariance, or none
         let mut est = existing.and_then(|i| model.points[i].cov.map(|c| (model.points[i].xyz, c)));
         let (mut used, mut angle, mut last_err) = (0usize, 0.0f64, None);
@@ -155,16 +240,11 @@ pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOption
         }
         match (existing, est) {
             (Some(i), Some((p, c))) if used > 0 && model.points[i].cov.is_some() => {
-                let mp = &mut model.points[i];
-                mp.xyz = p;
-                mp.cov = Some(c);
-                mp.status = Status::Refined;
-                mp.n_views = used;
-                mp.angle_deg = Some(angle);
+                TrackOutcome::Refined { xyz: p, cov: c, used, angle }
             }
-            (Some(i), _) => model.points[i].n_views = vs.len(),
-            (None, Some((p, c))) if used >= opts.min_views => model.points.push(ModelPoint {
-                id: id.clone(),
+            (Some(_), _) => TrackOutcome::Seen(vs.len()),
+            (None, Some((p, c))) if used >= opts.min_views => TrackOutcome::New(ModelPoint {
+                id: id.to_string(),
                 xyz: p,
                 cov: Some(c),
                 status: Status::New,
@@ -172,12 +252,10 @@ pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOption
                 angle_deg: Some(angle),
             }),
             (None, _) => {
-                let why = last_err.unwrap_or_else(|| format!("seen in {} frame(s) of a batch", vs.len()));
-                rejected.push((id.clone(), why));
+                TrackOutcome::Rejected(last_err.unwrap_or_else(|| format!("seen in {} frame(s) of a batch", vs.len())))
             }
         }
     }
-    Extension { model, rejected, skipped_frames, skipped_views }
 }
 
 /// The frames at which a run shows the extension growing: every frame from

@@ -5,7 +5,9 @@
 pub mod extend;
 pub mod triangulate;
 
-pub use extend::{extend_model, frame_rays, mean_error, snapshot_frames, ExtendMode, ExtendOptions, Extension};
+pub use extend::{
+    extend_model, frame_rays, mean_error, snapshot_frames, ExtendMode, ExtendOptions, Extension, ExtensionBuilder,
+};
 
 pub use triangulate::{
     fuse, fuse_correlated, pseudo_intersection, triangulate, ModelTerms, Triangulated, TriangulationError,

@@ -291,17 +291,23 @@ fn extend(
     if mine.is_empty() {
         return Err(Error::Options("the sequence has no frames".into()));
     }
+    // frames are added once; a snapshot re-estimates only the tracks that gained views
+    let mut builder = crate::extension::ExtensionBuilder::new(seq, &eo);
+    let mut added = 0;
     if observer.wants_extension_snapshots() {
         let snaps = crate::extension::snapshot_frames(seq.n_frames, 200);
         observer.stage(Stage::Extension, snaps.len());
         for &f in snaps.iter().filter(|f| **f + 1 < mine.len()) {
-            let e = crate::extension::extend_model(seq, &mine[..=f], &eo);
+            builder.add(&mine[added..=f]);
+            added = f + 1;
+            let e = builder.extension();
             let rays = crate::extension::frame_rays(seq, &mine[f], &e.model);
             let mean = crate::extension::mean_error(seq, &e.model).map(|m| m.0);
             observer.extension(f, &e, &rays, mean)?;
         }
     }
-    let e = crate::extension::extend_model(seq, mine, &eo);
+    builder.add(&mine[added..]);
+    let e = builder.extension();
     let mean_error = crate::extension::mean_error(seq, &e.model);
     if observer.wants_extension_snapshots() {
         let last = mine.len() - 1;

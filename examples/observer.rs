@@ -1,0 +1,39 @@
+//! Runs the pipeline on a sequence folder with an observer of your own:
+//! one line per frame and variant (frame, variant, status, camera center).
+//!
+//!     cargo build --release --examples
+//!     target/release/examples/observer sequences/hallway
+
+use waymark::pipeline::{run_sequence, FrameResult, Observer, PipelineOptions};
+use waymark::sequence::{read_sequence, Sequence};
+
+/// Prints every solved frame as it comes.
+struct PrintFrames;
+
+impl Observer for PrintFrames {
+    fn frame(&mut self, _seq: &Sequence, frame: usize, results: &[FrameResult]) -> waymark::Result<()> {
+        for r in results {
+            let center = match &r.result {
+                Ok(e) => {
+                    let c = e.pose.center();
+                    format!("{:.4} {:.4} {:.4}", c.x, c.y, c.z)
+                }
+                Err(_) => "-".into(),
+            };
+            // (quiet when the reader has gone away: `observer SEQ | head`)
+            use std::io::Write as _;
+            let _ = writeln!(std::io::stdout(), "{frame} {} {} {center}", r.variant, r.status());
+        }
+        Ok(())
+    }
+}
+
+fn main() -> Result<(), String> {
+    let dir = std::env::args().nth(1).ok_or("usage: observer SEQUENCE_FOLDER")?;
+    let seq = read_sequence(std::path::Path::new(&dir)).map_err(|e| e.to_string())?;
+    let report = run_sequence(&seq, &PipelineOptions::default(), &mut PrintFrames)?;
+    let ok: usize = report.summaries.iter().map(|s| s.ok).sum();
+    let all: usize = report.summaries.iter().map(|s| s.frames).sum();
+    eprintln!("{ok} of {all} frame results ok");
+    Ok(())
+}
