@@ -140,6 +140,11 @@ fn a_failed_frame_is_reported_and_the_run_goes_on() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("frame 4, r_and_t_mod: failed: too few correspondences"), "{err}");
     assert!(String::from_utf8_lossy(&out.stdout).contains(" 9/10 "));
+    // the library keeps the estimator's error value: matched by kind
+    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let all = run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {});
+    assert_eq!(all[0][4].result.as_ref().err(), Some(&waymark::estimators::PoseError::TooFewCorrespondences { n: 2 }));
+    assert!(all[0][5].ok_estimate().is_some(), "frame 5 starts from frame 3's pose and is solved");
 }
 
 /// `sequences/hallway` is what its documented command makes.
