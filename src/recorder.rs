@@ -25,6 +25,39 @@ use rerun::blueprint::{
 use rerun::{RecordingStream, Rgba32};
 use std::path::Path;
 
+/// The entity paths of the recording, in one place (the tree in the
+/// module's documentation; `scripts/check_recording.py` reads the same).
+pub mod entity {
+    pub const MODEL_POINTS: &str = "world/model/points";
+    pub const MODEL_LINES: &str = "world/model/lines";
+    pub const MODEL_ELLIPSOIDS: &str = "world/model/ellipsoids";
+    pub const RAYS: &str = "world/rays";
+    pub const TRUTH_CAMERA: &str = "world/ground_truth/camera";
+    pub const TRUTH_TRAJECTORY: &str = "world/ground_truth/trajectory";
+    pub const FRONTEND_CAMERA: &str = "world/frontend/camera";
+    pub const LOG: &str = "log";
+    pub const EXTENSION_MEAN_ERR: &str = "metrics/extension/mean_point_err";
+
+    /// `world/<variant>/camera`; its image and overlays are below it.
+    pub fn camera(variant: &str) -> String {
+        format!("world/{variant}/camera")
+    }
+    pub fn center_ellipsoid(variant: &str) -> String {
+        format!("world/{variant}/center_ellipsoid")
+    }
+    pub fn trajectory(variant: &str) -> String {
+        format!("world/{variant}/trajectory")
+    }
+    /// `metrics/<variant>/<name>`, `metrics/frontend/<name>`.
+    pub fn metric(owner: &str, name: &str) -> String {
+        format!("metrics/{owner}/{name}")
+    }
+    /// A camera's child: `image`, `observed/points`, `projected/lines`, `residuals`, ...
+    pub fn below(camera: &str, child: &str) -> String {
+        format!("{camera}/{child}")
+    }
+}
+
 /// Class ids of the annotation context.
 pub mod class {
     pub const INLIER: u16 = 0;
@@ -176,9 +209,9 @@ impl Recorder {
         // World z up for the scenes that have it: the viewer's default up is
         // fine for the rest, so the view coordinates are left to the viewer.
         let mut cams: Vec<rerun::blueprint::ContainerLike> =
-            variants.iter().map(|v| Spatial2DView::new(*v).with_origin(format!("world/{v}/camera")).into()).collect();
+            variants.iter().map(|v| Spatial2DView::new(*v).with_origin(entity::camera(v)).into()).collect();
         if frontend {
-            cams.insert(0, Spatial2DView::new("front end").with_origin("world/frontend/camera").into());
+            cams.insert(0, Spatial2DView::new("front end").with_origin(entity::FRONTEND_CAMERA).into());
         }
         // one plot per quantity, the variants side by side in it
         let plots: Vec<rerun::blueprint::ContainerLike> = METRICS
@@ -220,7 +253,7 @@ impl Recorder {
         let labels: Vec<String> = model.points.iter().map(|p| p.id.clone()).collect();
         self.rec
             .log(
-                "world/model/points",
+                entity::MODEL_POINTS,
                 &rerun::Points3D::new(pts).with_class_ids(ids).with_labels(labels).with_show_labels(false),
             )
             .map_err(err)?;
@@ -229,7 +262,7 @@ impl Recorder {
         let labels: Vec<String> = model.lines.iter().map(|l| l.id.clone()).collect();
         self.rec
             .log(
-                "world/model/lines",
+                entity::MODEL_LINES,
                 &rerun::LineStrips3D::new(strips).with_class_ids(ids).with_labels(labels).with_show_labels(false),
             )
             .map_err(err)?;
@@ -265,11 +298,11 @@ impl Recorder {
         let truth = seq.ground_truth.get(&frame);
         let k = seq.camera_for(frame);
         if let Some(gt) = truth {
-            rec.log("world/ground_truth/camera", &camera_transform(gt)).map_err(err)?;
-            rec.log("world/ground_truth/camera", &pinhole(&k).with_image_plane_distance(0.5)).map_err(err)?;
+            rec.log(entity::TRUTH_CAMERA, &camera_transform(gt)).map_err(err)?;
+            rec.log(entity::TRUTH_CAMERA, &pinhole(&k).with_image_plane_distance(0.5)).map_err(err)?;
             self.truth_trajectory.push(v3(&gt.center()));
             rec.log(
-                "world/ground_truth/trajectory",
+                entity::TRUTH_TRAJECTORY,
                 &rerun::LineStrips3D::new([self.truth_trajectory.clone()])
                     .with_class_ids([class::GROUND_TRUTH])
                     .with_show_labels(false),
@@ -278,7 +311,7 @@ impl Recorder {
         }
         for (vi, &(v, seq, r)) in entries.iter().enumerate() {
             let k = seq.camera_for(frame);
-            let cam = format!("world/{v}/camera");
+            let cam = entity::camera(v);
             let (verdict_class, color, code) = match r.class() {
                 crate::pipeline::VerdictClass::Ok => (class::VERDICT_OK, OK_COLOR, 0.0),
                 crate::pipeline::VerdictClass::Suspect => (class::VERDICT_SUSPECT, SUSPECT_COLOR, 1.0),
@@ -286,19 +319,18 @@ impl Recorder {
             };
             rec.log(cam.as_str(), &pinhole(&k).with_color(rgb(color))).map_err(err)?;
             if let Some(bytes) = image {
-                rec.log(format!("{cam}/image"), &rerun::EncodedImage::from_file_contents(bytes.to_vec()))
+                rec.log(entity::below(&cam, "image"), &rerun::EncodedImage::from_file_contents(bytes.to_vec()))
                     .map_err(err)?;
             }
             self.log_observed(seq, r, &cam)?;
-            let m = format!("metrics/{v}");
-            rec.log(format!("{m}/time_ms"), &rerun::Scalars::single(r.time_ms)).map_err(err)?;
-            rec.log(format!("{m}/verdict"), &rerun::Scalars::single(code)).map_err(err)?;
+            rec.log(entity::metric(v, "time_ms"), &rerun::Scalars::single(r.time_ms)).map_err(err)?;
+            rec.log(entity::metric(v, "verdict"), &rerun::Scalars::single(code)).map_err(err)?;
             match &r.result {
                 Ok(e) => {
                     rec.log(cam.as_str(), &camera_transform(&e.pose)).map_err(err)?;
                     if !e.verdict.is_ok() {
                         rec.log(
-                            "log",
+                            entity::LOG,
                             &rerun::TextLog::new(format!("frame {frame}, {v}: {}", e.verdict.status()))
                                 .with_level(rerun::TextLogLevel::WARN),
                         )
@@ -309,7 +341,7 @@ impl Recorder {
                     let cc: Mat3 = e.covariance.fixed_view::<3, 3>(3, 3).into();
                     let (half, q) = ellipsoid(&cc);
                     rec.log(
-                        format!("world/{v}/center_ellipsoid"),
+                        entity::center_ellipsoid(v),
                         &rerun::Ellipsoids3D::from_centers_and_half_sizes([v3(&e.pose.center())], [half])
                             .with_quaternions([q])
                             .with_class_ids([if e.verdict.is_ok() { class::ELLIPSOID } else { verdict_class }])
@@ -317,13 +349,10 @@ impl Recorder {
                     )
                     .map_err(err)?;
                     self.trajectories[vi].push(v3(&e.pose.center()));
-                    rec.log(
-                        format!("world/{v}/trajectory"),
-                        &rerun::LineStrips3D::new([self.trajectories[vi].clone()]),
-                    )
-                    .map_err(err)?;
+                    rec.log(entity::trajectory(v), &rerun::LineStrips3D::new([self.trajectories[vi].clone()]))
+                        .map_err(err)?;
                     if let Some(s0) = e.sigma0 {
-                        rec.log(format!("{m}/sigma0"), &rerun::Scalars::single(s0)).map_err(err)?;
+                        rec.log(entity::metric(v, "sigma0"), &rerun::Scalars::single(s0)).map_err(err)?;
                     }
                     let scal = [
                         ("rms_px", e.rms_px),
@@ -333,13 +362,16 @@ impl Recorder {
                         ("center_sigma", cc.trace().sqrt()),
                     ];
                     for (name, val) in scal {
-                        rec.log(format!("{m}/{name}"), &rerun::Scalars::single(val)).map_err(err)?;
+                        rec.log(entity::metric(v, name), &rerun::Scalars::single(val)).map_err(err)?;
                     }
                     if let Some(gt) = truth {
-                        rec.log(format!("{m}/rot_err_deg"), &rerun::Scalars::single(e.pose.angle_to(gt).to_degrees()))
-                            .map_err(err)?;
                         rec.log(
-                            format!("{m}/center_err"),
+                            entity::metric(v, "rot_err_deg"),
+                            &rerun::Scalars::single(e.pose.angle_to(gt).to_degrees()),
+                        )
+                        .map_err(err)?;
+                        rec.log(
+                            entity::metric(v, "center_err"),
                             &rerun::Scalars::single((e.pose.center() - gt.center()).norm()),
                         )
                         .map_err(err)?;
@@ -347,14 +379,14 @@ impl Recorder {
                 }
                 Err(why) => {
                     rec.log(
-                        "log",
+                        entity::LOG,
                         &rerun::TextLog::new(format!("frame {frame}, {v}: failed: {why}"))
                             .with_level(rerun::TextLogLevel::WARN),
                     )
                     .map_err(err)?;
                     // clear the previous frame's overlays so they do not linger
                     for sub in ["projected/points", "projected/lines", "residuals"] {
-                        rec.log(format!("{cam}/{sub}"), &rerun::Clear::flat()).map_err(err)?;
+                        rec.log(entity::below(&cam, sub), &rerun::Clear::flat()).map_err(err)?;
                     }
                 }
             }
@@ -411,7 +443,7 @@ impl Recorder {
         }
         self.rec
             .log(
-                format!("{cam}/observed/points"),
+                entity::below(cam, "observed/points"),
                 &rerun::Points2D::new(pts)
                     .with_labels(pl)
                     .with_class_ids(pc)
@@ -421,7 +453,7 @@ impl Recorder {
             .map_err(err)?;
         self.rec
             .log(
-                format!("{cam}/observed/lines"),
+                entity::below(cam, "observed/lines"),
                 &rerun::LineStrips2D::new(segs)
                     .with_labels(sl)
                     .with_class_ids(sc)
@@ -442,7 +474,7 @@ impl Recorder {
         let n = pts.len();
         self.rec
             .log(
-                format!("{cam}/projected/points"),
+                entity::below(cam, "projected/points"),
                 &rerun::Points2D::new(pts).with_class_ids(vec![cls; n]).with_show_labels(false).with_draw_order(20.0),
             )
             .map_err(err)?;
@@ -455,7 +487,7 @@ impl Recorder {
         let n = lines.len();
         self.rec
             .log(
-                format!("{cam}/projected/lines"),
+                entity::below(cam, "projected/lines"),
                 &rerun::LineStrips2D::new(lines)
                     .with_class_ids(vec![cls; n])
                     .with_show_labels(false)
@@ -480,7 +512,7 @@ impl Recorder {
         let n = res.len();
         self.rec
             .log(
-                format!("{cam}/residuals"),
+                entity::below(cam, "residuals"),
                 &rerun::LineStrips2D::new(res)
                     .with_class_ids(vec![class::RESIDUAL; n])
                     .with_show_labels(false)
@@ -500,17 +532,18 @@ impl Recorder {
     ) -> Result<(), Error> {
         let rec = &self.rec;
         rec.set_time_sequence("frame", rep.frame as i64);
-        let cam = "world/frontend/camera";
+        let cam = entity::FRONTEND_CAMERA;
         rec.log(cam, &pinhole(k)).map_err(err)?;
         if let Some(e) = &rep.pose {
             rec.log(cam, &camera_transform(&e.pose)).map_err(err)?;
         }
         if let Some(bytes) = image {
-            rec.log(format!("{cam}/image"), &rerun::EncodedImage::from_file_contents(bytes.to_vec())).map_err(err)?;
+            rec.log(entity::below(cam, "image"), &rerun::EncodedImage::from_file_contents(bytes.to_vec()))
+                .map_err(err)?;
         }
         let pts = |v: &[Vec2]| v.iter().map(v2).collect::<Vec<_>>();
         rec.log(
-            format!("{cam}/corners"),
+            entity::below(cam, "corners"),
             &rerun::Points2D::new(pts(&rep.corners))
                 .with_class_ids([class::CORNER])
                 .with_show_labels(false)
@@ -520,7 +553,7 @@ impl Recorder {
         let segs: Vec<Vec<[f32; 2]>> = rep.segments.iter().map(|s| vec![v2(&s.segment.a), v2(&s.segment.b)]).collect();
         let seg_labels: Vec<String> = rep.segments.iter().map(|s| s.id.clone()).collect();
         rec.log(
-            format!("{cam}/segments"),
+            entity::below(cam, "segments"),
             &rerun::LineStrips2D::new(segs)
                 .with_class_ids([class::SEGMENT])
                 .with_labels(seg_labels)
@@ -529,14 +562,14 @@ impl Recorder {
         .map_err(err)?;
         let paths: Vec<Vec<[f32; 2]>> = rep.paths.iter().filter(|p| p.1.len() >= 2).map(|p| pts(&p.1)).collect();
         rec.log(
-            format!("{cam}/tracks"),
+            entity::below(cam, "tracks"),
             &rerun::LineStrips2D::new(paths).with_class_ids([class::TRACK]).with_show_labels(false),
         )
         .map_err(err)?;
         let (mp, ml): (Vec<[f32; 2]>, Vec<String>) =
             rep.matched.iter().map(|(lm, feat, uv)| (v2(uv), format!("{lm} <- {feat}"))).unzip();
         rec.log(
-            format!("{cam}/matched"),
+            entity::below(cam, "matched"),
             &rerun::Points2D::new(mp)
                 .with_class_ids([class::MATCHED])
                 .with_labels(ml)
@@ -547,7 +580,7 @@ impl Recorder {
         let lines: Vec<Vec<[f32; 2]>> = rep.matched_lines.iter().map(|(_, s)| vec![v2(&s.a), v2(&s.b)]).collect();
         let labels: Vec<String> = rep.matched_lines.iter().map(|(lm, _)| lm.clone()).collect();
         rec.log(
-            format!("{cam}/matched_lines"),
+            entity::below(cam, "matched_lines"),
             &rerun::LineStrips2D::new(lines)
                 .with_class_ids([class::MATCHED])
                 .with_labels(labels)
@@ -556,7 +589,7 @@ impl Recorder {
         .map_err(err)?;
         let (up, ul): (Vec<[f32; 2]>, Vec<String>) = rep.unmatched.iter().map(|(id, uv)| (v2(uv), id.clone())).unzip();
         rec.log(
-            format!("{cam}/unmatched"),
+            entity::below(cam, "unmatched"),
             &rerun::Points2D::new(up)
                 .with_class_ids([class::UNMATCHED])
                 .with_labels(ul)
@@ -573,11 +606,11 @@ impl Recorder {
             ("time_ms", rep.time_ms),
         ];
         for (name, val) in scal {
-            rec.log(format!("metrics/frontend/{name}"), &rerun::Scalars::single(val)).map_err(err)?;
+            rec.log(entity::metric("frontend", name), &rerun::Scalars::single(val)).map_err(err)?;
         }
         if let Some(why) = &rep.failure {
             rec.log(
-                "log",
+                entity::LOG,
                 &rerun::TextLog::new(format!("frame {}, front end: failed: {why}", rep.frame))
                     .with_level(rerun::TextLogLevel::WARN),
             )
@@ -613,7 +646,7 @@ impl Recorder {
         }
         self.rec
             .log(
-                "world/model/ellipsoids",
+                entity::MODEL_ELLIPSOIDS,
                 &rerun::Ellipsoids3D::from_centers_and_half_sizes(c, h)
                     .with_quaternions(q)
                     .with_class_ids(ids)
@@ -623,14 +656,14 @@ impl Recorder {
         let strips: Vec<[[f32; 3]; 2]> = rays.iter().map(|(a, b)| [v3(a), v3(b)]).collect();
         self.rec
             .log(
-                "world/rays",
+                entity::RAYS,
                 &rerun::LineStrips3D::new(strips)
                     .with_colors([[255u8, 200, 60, 110]])
                     .with_radii([rerun::Radius::new_ui_points(0.75)]),
             )
             .map_err(err)?;
         if let Some(e) = mean_err {
-            self.rec.log("metrics/extension/mean_point_err", &rerun::Scalars::single(e)).map_err(err)?;
+            self.rec.log(entity::EXTENSION_MEAN_ERR, &rerun::Scalars::single(e)).map_err(err)?;
         }
         Ok(())
     }

@@ -13,9 +13,9 @@
 //! mismatches: an observation given another landmark's id, listed in
 //! `ground_truth_outliers.csv` (`frame,kind,id,true_id`).
 
-use crate::experiments::scenes;
 use crate::geometry::{exp_so3, Intrinsics, Pose, Segment, Vec2, Vec3};
 use crate::model::{Model, ModelLine, ModelPoint, Status};
+use crate::scenes;
 use crate::sequence::{Measurement, Observation, Sequence};
 use image::GrayImage;
 use rand::rngs::StdRng;
@@ -716,11 +716,11 @@ pub fn write(s: &Synthetic, dir: &std::path::Path) -> Result<(), String> {
         let path = frames.join(format!("{i:04}.png"));
         let mut bytes = std::io::Cursor::new(Vec::new());
         img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| format!("{}: {e}", path.display()))?;
-        crate::problem_io::write_atomic(&path, &bytes.into_inner())?;
+        crate::io::write_atomic(&path, &bytes.into_inner())?;
     }
     let mut csv = String::from("frame,kind,id,true_id\n");
     for (f, kind, id, true_id) in &s.outliers {
         csv += &format!("{f},{kind},{id},{true_id}\n");
     }
-    crate::problem_io::write_atomic(&dir.join("ground_truth_outliers.csv"), csv.as_bytes()).map_err(String::from)
+    crate::io::write_atomic(&dir.join("ground_truth_outliers.csv"), csv.as_bytes()).map_err(String::from)
 }

@@ -10,7 +10,8 @@ pub mod fragmentation;
 pub mod ls_lines;
 pub mod outliers;
 pub mod sampling;
-pub mod scenes;
+// (the scenes sit below both the experiments and `synth`)
+pub use crate::scenes;
 pub mod thesis_tables;
 
 use crate::estimators::{LineCorrespondence, PointCorrespondence, PoseProblem};

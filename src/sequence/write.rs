@@ -3,7 +3,7 @@
 //! each file whole (temporary file, then rename).
 
 use super::{Measurement, Sequence};
-use crate::problem_io::write_atomic;
+use crate::io::write_atomic;
 use std::fmt::Write as _;
 use std::path::Path;
 
