@@ -5,8 +5,8 @@
 //! [`PoseError`](crate::estimators::PoseError).
 
 use crate::estimators::{PoseError, Variant};
-use crate::sequence::SeqError;
-use std::path::PathBuf;
+use std::fmt;
+use std::path::{Path, PathBuf};
 use thiserror::Error as ThisError;
 
 #[derive(Debug, ThisError)]
@@ -41,3 +41,42 @@ impl From<Error> for String {
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// A problem with a sequence folder, located as precisely as it can be.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SeqError {
+    pub file: PathBuf,
+    pub line: Option<usize>,
+    pub field: Option<String>,
+    pub message: String,
+}
+
+impl SeqError {
+    pub fn file(file: &Path, msg: impl Into<String>) -> Self {
+        SeqError { file: file.to_path_buf(), line: None, field: None, message: msg.into() }
+    }
+    pub fn line(file: &Path, line: usize, msg: impl Into<String>) -> Self {
+        SeqError { file: file.to_path_buf(), line: Some(line), field: None, message: msg.into() }
+    }
+    pub fn at(file: &Path, line: usize, field: &str, msg: impl Into<String>) -> Self {
+        SeqError { file: file.to_path_buf(), line: Some(line), field: Some(field.to_string()), message: msg.into() }
+    }
+    pub fn field(file: &Path, field: &str, msg: impl Into<String>) -> Self {
+        SeqError { file: file.to_path_buf(), line: None, field: Some(field.to_string()), message: msg.into() }
+    }
+}
+
+impl fmt::Display for SeqError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(l) = self.line {
+            write!(f, ":{l}")?;
+        }
+        if let Some(field) = &self.field {
+            write!(f, ": field '{field}'")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for SeqError {}

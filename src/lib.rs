@@ -76,5 +76,6 @@ pub mod scenes;
 pub mod sensitivity;
 pub mod sequence;
 pub mod synth;
+pub mod tracking;
 
 pub use error::{Error, Result};

@@ -245,7 +245,7 @@ fn features(seq_dir: &Path, out: &Path, rrd: Option<&Path>, corners: usize) -> R
     fo.tracker.target_tracks = corners;
     let mut progress = waymark::progress::Progress::new();
     let mut recording = rrd.map(waymark::recorder::RecordingObserver::new);
-    let reps = waymark::frontend::run_observed(&seq, &fo, &mut watchers(&mut progress, recording.as_mut()));
+    let reps = waymark::pipeline::run_frontend(&seq, &fo, &mut watchers(&mut progress, recording.as_mut()));
     progress.finish();
     let reps = reps?;
     let obs: Vec<_> = reps.iter().flat_map(|r| r.observations.clone()).collect();

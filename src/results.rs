@@ -2,7 +2,7 @@
 //! `model.json` and `trajectory_<variant>.tum`, each written whole.
 
 use crate::io::write_atomic;
-use crate::pipeline::FrameResult;
+use crate::tracking::FrameResult;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::Path;

@@ -8,9 +8,11 @@
 //! over their sigmas ([`Objective::normalized_errors`]): about 1 for an
 //! inlier whatever the mix of points and lines.
 
-use super::least_squares::{finish, Method, PoseEstimate, Variant};
+use super::estimate::{finish, PoseEstimate};
 use super::residuals::{Objective, Row};
 use super::solver::{minimize, Params, Prior, SolveOptions};
+pub use super::variant::LossKind;
+use super::variant::{Method, Variant};
 use super::{PoseError, PoseProblem};
 use crate::geometry::{Mat3, Pose, Vec3};
 use rand::rngs::StdRng;
@@ -89,12 +91,6 @@ impl Loss for TruncatedQuadratic {
             0.0
         }
     }
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum LossKind {
-    Tukey,
-    Huber,
 }
 
 /// Settings of the robust estimators, with the defaults every caller gets
@@ -205,7 +201,7 @@ fn median_scale(u: &[f64]) -> f64 {
     v[v.len() / 2] / 0.6745
 }
 
-fn quantile(u: &[f64], q: f64, buf: &mut Vec<f64>) -> f64 {
+pub(super) fn quantile(u: &[f64], q: f64, buf: &mut Vec<f64>) -> f64 {
     buf.clear();
     buf.extend(u.iter().map(|x| x * x));
     let k = ((buf.len() as f64 * q).ceil() as usize).clamp(1, buf.len()) - 1;
@@ -314,7 +310,7 @@ fn irls(
 /// The degeneracies a subset is rejected for before it is solved: lines
 /// all (nearly) parallel, or (three lines) directions nearly coplanar (the
 /// determinant test of section 3.4); points nearly collinear.
-fn degenerate_subset(problem: &PoseProblem, subset: &[usize]) -> bool {
+pub(super) fn degenerate_subset(problem: &PoseProblem, subset: &[usize]) -> bool {
     let np = problem.points.len();
     let (pts, lines): (Vec<usize>, Vec<usize>) = subset.iter().partition(|&&i| i < np);
     if !pts.is_empty() && lines.is_empty() {
@@ -506,63 +502,6 @@ fn consensus(
     let mut est = finish(problem, variant, pose, start, prior, iters.max(1), true, &weights)?;
     est.inlier_cut = Some(cut);
     Ok(est)
-}
-
-/// A start for a robust variant with no initial estimate and no prior: the
-/// consensus version of section 2.4.4. Random subsets (as many as eq. 3.15
-/// asks for 40 % outliers at `confidence`, at most `subsets`) are each
-/// solved with no initial estimate (rotation sampling, `r_then_t`, then the
-/// variant's least squares); the pose with the least median error over all
-/// the data wins. Modern systems use minimal solvers (P3P, P3L) here; the
-/// thesis' own machinery does the same job at the cost of a few tens of
-/// milliseconds, once per sequence.
-pub fn robust_start(
-    problem: &PoseProblem,
-    variant: Variant,
-    sampling: &super::SamplingOptions,
-    solve: &SolveOptions,
-    opts: &RobustOptions,
-) -> Result<Pose, PoseError> {
-    let n = problem.n_obs();
-    let m = opts.subset_size.min(n.saturating_sub(1)).max(3);
-    let k = opts.subsets_needed(0.4, m).min(opts.subsets);
-    let base = variant.base();
-    let (pm, lm) = base.models();
-    let mut rng = StdRng::seed_from_u64(opts.seed ^ 0x5eed);
-    let mut idx: Vec<usize> = (0..n).collect();
-    let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
-    let inner = super::SamplingOptions { refine: base, ..sampling.clone() };
-    let mut best: Option<(f64, Pose)> = None;
-    let np = problem.points.len();
-    for _ in 0..k {
-        for i in 0..m {
-            let j = rng.gen_range(i..n);
-            idx.swap(i, j);
-        }
-        if degenerate_subset(problem, &idx[..m]) {
-            continue;
-        }
-        let mut sub = PoseProblem::new(problem.camera);
-        for &i in &idx[..m] {
-            if i < np {
-                sub.points.push(problem.points[i].clone());
-            } else {
-                sub.lines.push(problem.lines[i - np].clone());
-            }
-        }
-        let Ok(r) = super::estimate_pose_without_initial(&sub, &inner, solve) else {
-            continue;
-        };
-        let scorer = Objective::new(problem, pm, lm, &r.best.pose);
-        scorer.normalized_errors(&r.best.pose, &mut rows, &mut u);
-        let score = quantile(&u, opts.quantile, &mut buf);
-        if best.as_ref().is_none_or(|(b, _)| score < *b) {
-            best = Some((score, r.best.pose));
-        }
-    }
-    best.map(|(_, p)| p).ok_or_else(|| {
-        PoseError::Degenerate(format!("{variant}: no subset could be solved without an initial estimate"))
-    })
 }
 
 #[cfg(test)]

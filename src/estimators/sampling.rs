@@ -3,11 +3,16 @@
 //! chosen variant; the lowest alignment error wins, and the distinct local
 //! minima are reported as Table 2.2 lists P0-P3.
 
-use super::least_squares::{estimate_pose, PoseEstimate, Variant};
+use super::dispatch::estimate_pose;
+use super::estimate::PoseEstimate;
+use super::residuals::Objective;
 use super::solver::SolveOptions;
+use super::variant::Variant;
 use super::{PoseError, PoseProblem};
 use crate::geometry::{Pose, RotationGroup, Vec3};
 use nalgebra::UnitQuaternion;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
 
 /// Settings of the rotation sampling.
 #[derive(Clone, Debug, PartialEq)]
@@ -77,10 +82,10 @@ pub fn estimate_pose_without_initial(
     solve: &SolveOptions,
 ) -> Result<SamplingResult, PoseError> {
     problem.check()?;
-    if opts.refine.method() != super::least_squares::Method::LeastSquares {
+    if opts.refine.method() != super::variant::Method::LeastSquares {
         // outliers would mislead r_then_t: find the start by consensus first
-        let start = super::robust::robust_start(problem, opts.refine, opts, solve, &opts.robust)?;
-        let best = super::estimate(problem, opts.refine, &start, None, solve, &opts.robust)?;
+        let start = robust_start(problem, opts.refine, opts, solve, &opts.robust)?;
+        let best = super::dispatch::estimate(problem, opts.refine, &start, None, solve, &opts.robust)?;
         let minima = vec![LocalMinimum { label: "P0".into(), estimate: best.clone(), starts: 1 }];
         let starts = vec![StartOutcome { start: start.rotation, result: Ok(best.clone()), minimum: Some(0) }];
         return Ok(SamplingResult { best, minima, starts });
@@ -226,6 +231,63 @@ pub fn dlt_start(problem: &PoseProblem) -> Option<Pose> {
     let rot = nalgebra::UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     let pose = Pose::new(rot, t);
     pose.translation.iter().all(|v| v.is_finite()).then_some(pose)
+}
+
+/// A start for a robust variant with no initial estimate and no prior: the
+/// consensus version of section 2.4.4. Random subsets (as many as eq. 3.15
+/// asks for 40 % outliers at `confidence`, at most `subsets`) are each
+/// solved with no initial estimate (rotation sampling, `r_then_t`, then the
+/// variant's least squares); the pose with the least median error over all
+/// the data wins. Modern systems use minimal solvers (P3P, P3L) here; the
+/// thesis' own machinery does the same job at the cost of a few tens of
+/// milliseconds, once per sequence.
+pub(super) fn robust_start(
+    problem: &PoseProblem,
+    variant: Variant,
+    sampling: &SamplingOptions,
+    solve: &SolveOptions,
+    opts: &super::RobustOptions,
+) -> Result<Pose, PoseError> {
+    let n = problem.n_obs();
+    let m = opts.subset_size.min(n.saturating_sub(1)).max(3);
+    let k = opts.subsets_needed(0.4, m).min(opts.subsets);
+    let base = variant.base();
+    let (pm, lm) = base.models();
+    let mut rng = StdRng::seed_from_u64(opts.seed ^ 0x5eed);
+    let mut idx: Vec<usize> = (0..n).collect();
+    let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+    let inner = SamplingOptions { refine: base, ..sampling.clone() };
+    let mut best: Option<(f64, Pose)> = None;
+    let np = problem.points.len();
+    for _ in 0..k {
+        for i in 0..m {
+            let j = rng.gen_range(i..n);
+            idx.swap(i, j);
+        }
+        if super::robust::degenerate_subset(problem, &idx[..m]) {
+            continue;
+        }
+        let mut sub = PoseProblem::new(problem.camera);
+        for &i in &idx[..m] {
+            if i < np {
+                sub.points.push(problem.points[i].clone());
+            } else {
+                sub.lines.push(problem.lines[i - np].clone());
+            }
+        }
+        let Ok(r) = estimate_pose_without_initial(&sub, &inner, solve) else {
+            continue;
+        };
+        let scorer = Objective::new(problem, pm, lm, &r.best.pose);
+        scorer.normalized_errors(&r.best.pose, &mut rows, &mut u);
+        let score = super::robust::quantile(&u, opts.quantile, &mut buf);
+        if best.as_ref().is_none_or(|(b, _)| score < *b) {
+            best = Some((score, r.best.pose));
+        }
+    }
+    best.map(|(_, p)| p).ok_or_else(|| {
+        PoseError::Degenerate(format!("{variant}: no subset could be solved without an initial estimate"))
+    })
 }
 
 #[cfg(test)]

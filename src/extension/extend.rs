@@ -8,8 +8,8 @@
 
 use super::{fuse, fuse_correlated, triangulate, TriangulationOptions, View};
 use crate::model::{Landmark, Model, ModelPoint, Status};
-use crate::pipeline::FrameResult;
 use crate::sequence::{Measurement, Sequence};
+use crate::tracking::FrameResult;
 use std::collections::BTreeMap;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

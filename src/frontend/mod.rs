@@ -14,8 +14,8 @@ use crate::estimators::{
     Variant,
 };
 use crate::geometry::{Mat6, Pose, Segment, Vec2};
-use crate::pipeline::{predict, Features, Motion};
 use crate::sequence::{Measurement, Observation, Sequence};
+use crate::tracking::{predict, Features, Motion};
 use matching::{match_model, MatchOptions, Matches};
 use std::time::Instant;
 use tracks::{SegmentTrack, Tracker, TrackerOptions};
@@ -226,7 +226,7 @@ pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameR
             prior = Some(p);
             Ok((rec.pose, cov))
         } else if !given.is_empty() {
-            let (problem, _) = crate::pipeline::frame_problem(seq, f, o.features);
+            let (problem, _) = crate::tracking::frame_problem(seq, f, o.features);
             let sampling = crate::estimators::SamplingOptions {
                 refine: o.variant,
                 robust: o.robust.clone(),
@@ -463,24 +463,4 @@ pub fn report_table(reps: &[FrameReport]) -> String {
         );
     }
     s
-}
-
-/// [`run`] with an observer watching (the recording, a progress bar), as
-/// `waymark features` runs it: the observer is started with a plan of the
-/// front end alone; its first error stops the run.
-pub fn run_observed(
-    seq: &Sequence,
-    o: &FrontendOptions,
-    observer: &mut dyn crate::pipeline::Observer,
-) -> crate::Result<Vec<FrameReport>> {
-    use crate::pipeline::{Plan, Stage};
-    observer.start(seq, &Plan { variants: Vec::new(), frontend: true, extend: None })?;
-    observer.stage(Stage::FrontEnd, seq.n_frames);
-    let mut failure = None;
-    let reps = run(seq, o, &mut |r| {
-        if failure.is_none() {
-            failure = observer.frontend_frame(seq, r).err();
-        }
-    });
-    failure.map_or(Ok(reps), Err)
 }

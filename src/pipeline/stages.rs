@@ -428,3 +428,22 @@ impl RunReport {
         text
     }
 }
+
+/// The image front end ([`crate::frontend::run`]) alone, with an observer watching (the recording, a progress bar), as
+/// `waymark features` runs it: the observer is started with a plan of the
+/// front end alone; its first error stops the run.
+pub fn run_frontend(
+    seq: &Sequence,
+    o: &crate::frontend::FrontendOptions,
+    observer: &mut dyn Observer,
+) -> Result<Vec<FrameReport>> {
+    observer.start(seq, &Plan { variants: Vec::new(), frontend: true, extend: None })?;
+    observer.stage(Stage::FrontEnd, seq.n_frames);
+    let mut failure = None;
+    let reps = crate::frontend::run(seq, o, &mut |r| {
+        if failure.is_none() {
+            failure = observer.frontend_frame(seq, r).err();
+        }
+    });
+    failure.map_or(Ok(reps), Err)
+}

@@ -8,8 +8,8 @@ pub mod write;
 use crate::geometry::{Intrinsics, Pose, Segment, Vec2, Vec3};
 use crate::model::Model;
 use std::collections::BTreeMap;
-use std::fmt;
-use std::path::{Path, PathBuf};
+
+use std::path::PathBuf;
 
 pub use read::read_sequence;
 pub use write::write_sequence;
@@ -72,41 +72,4 @@ impl Sequence {
     }
 }
 
-/// A problem with a sequence folder, located as precisely as it can be.
-#[derive(Clone, Debug, PartialEq)]
-pub struct SeqError {
-    pub file: PathBuf,
-    pub line: Option<usize>,
-    pub field: Option<String>,
-    pub message: String,
-}
-
-impl SeqError {
-    pub fn file(file: &Path, msg: impl Into<String>) -> Self {
-        SeqError { file: file.to_path_buf(), line: None, field: None, message: msg.into() }
-    }
-    pub fn line(file: &Path, line: usize, msg: impl Into<String>) -> Self {
-        SeqError { file: file.to_path_buf(), line: Some(line), field: None, message: msg.into() }
-    }
-    pub fn at(file: &Path, line: usize, field: &str, msg: impl Into<String>) -> Self {
-        SeqError { file: file.to_path_buf(), line: Some(line), field: Some(field.to_string()), message: msg.into() }
-    }
-    pub fn field(file: &Path, field: &str, msg: impl Into<String>) -> Self {
-        SeqError { file: file.to_path_buf(), line: None, field: Some(field.to_string()), message: msg.into() }
-    }
-}
-
-impl fmt::Display for SeqError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}", self.file.display())?;
-        if let Some(l) = self.line {
-            write!(f, ":{l}")?;
-        }
-        if let Some(field) = &self.field {
-            write!(f, ": field '{field}'")?;
-        }
-        write!(f, ": {}", self.message)
-    }
-}
-
-impl std::error::Error for SeqError {}
+pub use crate::error::SeqError;

@@ -1,0 +1,252 @@
+//! A pose estimate with its evidence: the covariance, the per-observation
+//! report (residual, weight, inlier flag, leverage), the fit statistics and
+//! the verdict; and [`finish`], which every estimator ends with.
+
+use super::residuals::{Objective, PointModel};
+use super::solver::{self, Prior};
+use super::variant::Variant;
+use super::{PoseError, PoseProblem};
+use crate::geometry::{Mat6, Pose};
+
+/// A pose with its uncertainty and how it was found.
+#[derive(Clone, Debug)]
+pub struct PoseEstimate {
+    pub variant: Variant,
+    pub pose: Pose,
+    /// Covariance over (small rotation of the camera in world axes, radians;
+    /// camera center, model units): `(A + Lambda_Q^-1)^-1` (eq. 2.44). For
+    /// `r_then_t` it is that of the joint E_1 fit at its pose, a lower bound
+    /// on the two-stage estimate's true spread.
+    pub covariance: Mat6,
+    /// `A + Lambda_Q^-1` at the final pose.
+    pub information: Mat6,
+    pub iterations: usize,
+    pub converged: bool,
+    /// The minimized weighted sum of squares (prior included).
+    pub cost: f64,
+    /// Per observation (points first, then lines), the image error in pixels.
+    pub image_errors: Vec<f64>,
+    /// RMS of `image_errors` (over the inliers for a robust variant).
+    pub rms_px: f64,
+    /// Per observation: residual, weight, inlier flag and leverage.
+    pub observations: Vec<ObsReport>,
+    /// Chi-square of the kept observations' residuals at their nominal
+    /// weights (the stated noise, and the model's covariance carried into
+    /// the image), prior excluded.
+    pub chi2: f64,
+    /// Their residual rows less the 6 parameters.
+    pub dof: usize,
+    /// `sqrt(chi2 / dof)`, the a posteriori standard deviation of unit
+    /// weight (1 when the stated noise is right); `None` when `dof` is 0.
+    pub sigma0: Option<f64>,
+    /// A robust variant's inlier threshold on the normalized error.
+    pub inlier_cut: Option<f64>,
+    /// What the estimate's own evidence says of it ([`super::verdict`]).
+    pub verdict: super::verdict::Verdict,
+}
+
+/// What a fit says of one observation (points first, then lines).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObsReport {
+    /// Image error in pixels (as `PoseEstimate::image_errors`).
+    pub residual_px: f64,
+    /// Final weight: 1 in least squares, the loss's weight in an M-estimator,
+    /// 1 or 0 for the consensus methods.
+    pub weight: f64,
+    pub inlier: bool,
+    /// Diagonal of the hat matrix of the final fit (Appendix C): the largest
+    /// over the observation's rows, `w j (A + L^-1)^-1 j^T`, at nominal weight.
+    pub hat: f64,
+    /// `hat > 2p/n` (p = 6, n = the fit's residual rows), for inliers.
+    pub high_leverage: bool,
+    /// Sum over the observation's rows of the squared residual at nominal
+    /// weight (infinite where it cannot be evaluated).
+    pub chi2: f64,
+    /// Its residual rows.
+    pub rows: usize,
+}
+
+impl PoseEstimate {
+    pub fn n_inliers(&self) -> usize {
+        self.observations.iter().filter(|o| o.inlier).count()
+    }
+
+    /// Computes `chi2`, `dof`, `sigma0` and the verdict from the final
+    /// inlier flags (and the prior the estimate was solved with).
+    pub fn judge(&mut self, problem: &PoseProblem, prior: Option<&Prior>) {
+        let kept: Vec<bool> = self.observations.iter().map(|o| o.inlier).collect();
+        let chi2: Vec<f64> = self.observations.iter().map(|o| o.chi2).collect();
+        let rows: Vec<usize> = self.observations.iter().map(|o| o.rows).collect();
+        let ev = super::verdict::Evidence {
+            problem,
+            pose: &self.pose,
+            information: &self.information,
+            kept: &kept,
+            chi2: &chi2,
+            rows: &rows,
+            inlier_cut: self.inlier_cut,
+            prior,
+        };
+        let (c, _, dof) = super::verdict::fit_statistics(&ev);
+        self.verdict = super::verdict::assess(&ev);
+        self.chi2 = c;
+        self.dof = dof;
+        self.sigma0 = (dof > 0 && c.is_finite()).then(|| (c / dof as f64).sqrt());
+    }
+}
+
+/// Checks the final pose and attaches the covariance, the image errors and
+/// the per-observation report. `weights` are the final observation weights
+/// (0 for an outlier); the covariance is that of the weighted fit.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish(
+    problem: &PoseProblem,
+    variant: Variant,
+    pose: Pose,
+    start: &Pose,
+    prior: Option<&Prior>,
+    iterations: usize,
+    converged: bool,
+    weights: &[f64],
+) -> Result<PoseEstimate, PoseError> {
+    let (pm, lm) = variant.models();
+    // A 3D objective (E_1) is as happy with the mirror image behind the
+    // camera as with the scene in front: reject that here.
+    let np = problem.points.len();
+    let behind: Vec<String> = problem
+        .points
+        .iter()
+        .enumerate()
+        .filter(|(i, p)| weights[*i] > 0.0 && pose.transform(&p.xyz).z <= 0.0)
+        .map(|(_, p)| p.id.clone())
+        .chain(
+            problem
+                .lines
+                .iter()
+                .enumerate()
+                .filter(|(i, l)| {
+                    weights[np + i] > 0.0 && pose.transform(&l.a).z <= 0.0 && pose.transform(&l.b).z <= 0.0
+                })
+                .map(|(_, l)| l.id.clone()),
+        )
+        .collect();
+    if !behind.is_empty() {
+        return Err(PoseError::BehindCamera { ids: behind });
+    }
+    // The information of the variant's own objective at the final pose
+    // (its E_1 weights taken from the start, as the solve had them).
+    let weights_from = if variant == Variant::RThenT { pose } else { *start };
+    // (the fit's own weights: an outlier adds no information)
+    let mut obj = Objective::new(problem, pm, lm, &weights_from);
+    obj.obs_weights = weights.to_vec();
+    let mut rows = Vec::new();
+    obj.linearize(&pose, &mut rows).map_err(|_| solver::behind_error(&obj, &pose))?;
+    let (mut information, _, mut cost) = solver::accumulate(&rows);
+    if let Some(p) = prior {
+        let d = pose.difference(&p.mean);
+        information += p.information;
+        cost += d.dot(&(p.information * d));
+    }
+    let rc = solver::rcond(&information, 0..6);
+    if rc.is_nan() || rc <= 1e-12 {
+        return Err(PoseError::SingularInformation { rcond: rc });
+    }
+    let covariance = solver::covariance(&information)?;
+    let errs = Objective::image_errors(problem, &pose);
+    // An outlier (weight 0) may lie behind the camera: its error is infinite
+    // here and `null` in the results; an observation the fit uses may not.
+    let image_errors: Vec<f64> = errs.iter().map(|e| e.unwrap_or(f64::INFINITY)).collect();
+    if image_errors.iter().zip(weights).any(|(e, w)| *w > 0.0 && !e.is_finite()) {
+        return Err(PoseError::NonFinite("image errors at the final pose".into()));
+    }
+    let inl: Vec<f64> = image_errors.iter().zip(weights).filter(|(_, w)| **w > 0.0).map(|(e, _)| *e).collect();
+    let rms_px = (inl.iter().map(|e| e * e).sum::<f64>() / inl.len().max(1) as f64).sqrt();
+    // Leverage (Appendix C): h = w j A^-1 j^T per row, at the nominal weight
+    // 1/sigma^2, so that an outlier shows the leverage it would have had.
+    let nominal = Objective::new(problem, pm, lm, &weights_from);
+    let (mut hat, mut one) = (vec![0.0f64; problem.n_obs()], Vec::new());
+    let (mut chi2, mut n_rows_of) = (vec![f64::INFINITY; problem.n_obs()], vec![0usize; problem.n_obs()]);
+    let (r, c) = (pose.matrix(), pose.center());
+    for (i, h) in hat.iter_mut().enumerate() {
+        one.clear();
+        if nominal.rows_of(i, &r, &c, &mut one).is_ok() {
+            for row in &one {
+                let h0 = row.w * (row.j * covariance * row.j.transpose())[(0, 0)];
+                // an observation the fit left out (weight 0) adds nothing to
+                // the covariance: the leverage it would have had is that of
+                // the row added to the fit, h0 / (1 + h0) (a rank-one update)
+                *h = h.max(if weights[i] > 0.0 { h0 } else { h0 / (1.0 + h0) });
+            }
+            chi2[i] = one.iter().map(|row| row.w * row.r * row.r).sum();
+            n_rows_of[i] = one.len();
+        }
+    }
+    let n_rows = rows.len().max(1) as f64;
+    let observations = (0..problem.n_obs())
+        .map(|i| {
+            let inlier = weights[i] > 0.0;
+            ObsReport {
+                residual_px: image_errors[i],
+                weight: weights[i],
+                inlier,
+                hat: hat[i],
+                high_leverage: inlier && hat[i] > 2.0 * 6.0 / n_rows,
+                chi2: chi2[i],
+                rows: n_rows_of[i],
+            }
+        })
+        .collect();
+    Ok(PoseEstimate {
+        variant,
+        pose,
+        covariance,
+        information,
+        iterations,
+        converged,
+        cost,
+        image_errors,
+        rms_px,
+        observations,
+        chi2: 0.0,
+        dof: 0,
+        sigma0: None,
+        inlier_cut: None,
+        verdict: Default::default(),
+    })
+}
+
+/// The model points' share of a pose estimate's error (eq. C.2 taken
+/// apart): for each point correspondence with a model covariance that the
+/// fit used, the 6x3 matrix `S_i` with `d pose = S_i d X_i` to first order,
+/// `S_i = -Cov J_i^T V_i^-1 M_i` (`J_i`, `M_i`: the point's image residual
+/// differentiated by the pose and by its model position; `V_i = s^2 I +
+/// M_i Lambda_i M_i^T`). Frames solved from the same noisy model share these
+/// errors, which independent pose covariances cannot say. Image-space point
+/// models only (`r_then_t`'s E_1 gives none).
+pub fn model_point_sensitivity(problem: &PoseProblem, est: &PoseEstimate) -> Vec<(String, nalgebra::Matrix6x3<f64>)> {
+    let (pm, _) = est.variant.models();
+    if pm != PointModel::Ep1 {
+        return Vec::new();
+    }
+    let r = est.pose.rotation.to_rotation_matrix().into_inner();
+    let c = est.pose.center();
+    let mut out = Vec::new();
+    for (i, p) in problem.points.iter().enumerate() {
+        let (Some(lc), Some(obs)) = (p.model_cov.as_ref(), est.observations.get(i)) else { continue };
+        if obs.weight <= 0.0 {
+            continue;
+        }
+        let u = p.xyz - c;
+        let Some((_, jp)) = problem.camera.project_with_jacobian(&(r * u)) else { continue };
+        let mut j = nalgebra::Matrix2x6::<f64>::zeros();
+        for row in 0..2 {
+            let g = crate::geometry::Vec3::new(jp[(row, 0)], jp[(row, 1)], jp[(row, 2)]);
+            j.set_row(row, &super::residuals::chain(&r, &u, &g));
+        }
+        let m = jp * r;
+        let v = nalgebra::Matrix2::identity() * (p.sigma * p.sigma) + m * lc * m.transpose();
+        let Some(vi) = v.try_inverse() else { continue };
+        out.push((p.id.clone(), -(est.covariance * j.transpose() * vi * m) * obs.weight));
+    }
+    out
+}
