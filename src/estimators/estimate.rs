@@ -236,14 +236,8 @@ pub fn model_point_sensitivity(problem: &PoseProblem, est: &PoseEstimate) -> Vec
         if obs.weight <= 0.0 {
             continue;
         }
-        let u = p.xyz - c;
-        let Some((_, jp)) = problem.camera.project_with_jacobian(&(r * u)) else { continue };
-        let mut j = nalgebra::Matrix2x6::<f64>::zeros();
-        for row in 0..2 {
-            let g = crate::geometry::Vec3::new(jp[(row, 0)], jp[(row, 1)], jp[(row, 2)]);
-            j.set_row(row, &super::residuals::chain(&r, &u, &g));
-        }
-        let m = jp * r;
+        let Some(proj) = super::residuals::PointProjection::new(&problem.camera, &r, &c, &p.xyz) else { continue };
+        let (j, m) = (proj.d_pose, proj.d_world);
         let v = nalgebra::Matrix2::identity() * (p.sigma * p.sigma) + m * lc * m.transpose();
         let Some(vi) = v.try_inverse() else { continue };
         out.push((p.id.clone(), -(est.covariance * j.transpose() * vi * m) * obs.weight));

@@ -112,7 +112,7 @@ impl<'a> Objective<'a> {
         for i in 0..self.problem.n_obs() {
             let ow = self.obs_weights[i];
             if ow != 0.0 {
-                self.linearize_obs(i, ow, &r, &c, rows)?;
+                self.obs_rows(i, ow, &r, &c, true, rows)?;
             }
         }
         Ok(())
@@ -121,215 +121,56 @@ impl<'a> Objective<'a> {
     /// Per observation, the RMS of its rows' residuals over their sigmas
     /// (about 1 for an inlier), at weight 1 whatever `obs_weights` says;
     /// infinity where the landmark is behind the camera. The robust
-    /// estimators score poses by this, so it computes residuals only: the
-    /// same numbers as the rows of [`Objective::linearize`] without their Jacobians.
-    pub fn normalized_errors(&self, pose: &Pose, _rows: &mut Vec<Row>, out: &mut Vec<f64>) {
+    /// estimators score poses by this: the rows of the observation's error
+    /// model (the same rows the fit uses, model covariance included), with
+    /// their Jacobians left out.
+    pub fn normalized_errors(&self, pose: &Pose, rows: &mut Vec<Row>, out: &mut Vec<f64>) {
         out.clear();
-        let k = &self.problem.camera;
-        let r = pose.matrix();
-        let c = pose.center();
-        let kit = k.k_inv().transpose();
-        let inf = f64::INFINITY;
-        for p in &self.problem.points {
-            let pc = r * (p.xyz - c);
-            let e = match self.points {
-                PointModel::Ep1 => match k.project_with_jacobian(&pc) {
-                    None => inf,
-                    Some((uv, jp)) => {
-                        let d = uv - p.uv;
-                        match whitener(p, &jp, &r) {
-                            Some(li) => ((li * d).norm_squared() / 2.0).sqrt(),
-                            None => d.norm() / (2f64.sqrt() * p.sigma),
-                        }
-                    }
-                },
-                PointModel::E1 => {
-                    let i = out.len();
-                    let w = self.e1_point_weights[i];
-                    let [n1, n2] = pixel_planes(k, &p.uv);
-                    (w * (n1.dot(&pc).powi(2) + n2.dot(&pc).powi(2)) / 2.0).sqrt()
+        let (r, c) = (pose.matrix(), pose.center());
+        for i in 0..self.problem.n_obs() {
+            rows.clear();
+            let e = match self.obs_rows(i, 1.0, &r, &c, false, rows) {
+                Ok(()) if !rows.is_empty() => {
+                    (rows.iter().map(|row| row.w * row.r * row.r).sum::<f64>() / rows.len() as f64).sqrt()
                 }
+                _ => f64::INFINITY,
             };
-            out.push(e);
-        }
-        for (li, l) in self.problem.lines.iter().enumerate() {
-            let (line, n) = &self.image_lines[li];
-            let (pa, pb) = (r * (l.a - c), r * (l.b - c));
-            let e = match self.lines {
-                LineModel::ER => {
-                    let f = k.focal();
-                    (n.dot(&(r * (l.b - l.a).normalize())) * f / l.sigma).abs()
-                }
-                LineModel::E1 => {
-                    let w = &self.e1_weights[li];
-                    ((w[0] * n.dot(&pa).powi(2) + w[1] * n.dot(&pb).powi(2)) / 2.0).sqrt()
-                }
-                LineModel::E2 => match (k.project(&pa), k.project(&pb)) {
-                    (Some(ua), Some(ub)) => {
-                        ((line.distance(&ua).powi(2) + line.distance(&ub).powi(2)) / 2.0).sqrt() / l.sigma
-                    }
-                    _ => inf,
-                },
-                LineModel::E3 => {
-                    let m = kit * pa.cross(&pb);
-                    let s = (m.x * m.x + m.y * m.y).sqrt();
-                    if (pa.z <= 0.0 && pb.z <= 0.0) || s.is_nan() || s <= 1e-300 {
-                        inf
-                    } else {
-                        let d = |q: &Vec2| (m.x * q.x + m.y * q.y + m.z) / s;
-                        ((d(&l.segment.a).powi(2) + d(&l.segment.b).powi(2)) / 2.0).sqrt() / l.sigma
-                    }
-                }
-            };
-            out.push(if e.is_finite() { e } else { inf });
+            out.push(if e.is_finite() { e } else { f64::INFINITY });
         }
     }
 
     /// The rows of observation `i` at its nominal weight, appended to `rows`.
     pub fn rows_of(&self, i: usize, r: &Mat3, c: &Vec3, rows: &mut Vec<Row>) -> Result<(), Behind> {
-        self.linearize_obs(i, 1.0, r, c, rows)
+        self.obs_rows(i, 1.0, r, c, true, rows)
     }
 
-    /// The rows of observation `i` at weight factor `ow`, appended to `rows`.
-    /// Each row's Jacobian is its gradient `g` with respect to the camera-
-    /// frame point chained through `[R [u]x | -R]` ([`chain`]): no 3x6
-    /// matrices are formed.
-    fn linearize_obs(&self, i: usize, ow: f64, r: &Mat3, c: &Vec3, rows: &mut Vec<Row>) -> Result<(), Behind> {
-        let k = &self.problem.camera;
+    /// The rows of observation `i` at weight factor `ow`, from its error
+    /// model (one type per equation below); with `jacobian` false the rows'
+    /// Jacobians are left zero (scoring needs the residuals only).
+    fn obs_rows(
+        &self,
+        i: usize,
+        ow: f64,
+        r: &Mat3,
+        c: &Vec3,
+        jacobian: bool,
+        rows: &mut Vec<Row>,
+    ) -> Result<(), Behind> {
+        let at = At { o: self, i, ow, r, c, jacobian };
         let np = self.problem.points.len();
         if i < np {
-            let p = &self.problem.points[i];
-            let u = p.xyz - c;
-            let pc = r * u;
             match self.points {
-                PointModel::Ep1 => {
-                    let (uv, jp) = k.project_with_jacobian(&pc).ok_or(Behind { obs: i })?;
-                    let d = uv - p.uv;
-                    let gx = Vec3::new(jp[(0, 0)], jp[(0, 1)], jp[(0, 2)]);
-                    let gy = Vec3::new(jp[(1, 0)], jp[(1, 1)], jp[(1, 2)]);
-                    let (jx, jy) = (chain(r, &u, &gx), chain(r, &u, &gy));
-                    match whitener(p, &jp, r) {
-                        // eqs. 4.7-4.10: the model's noise carried into the image,
-                        // V = s^2 I + J_p Lambda_p J_p^T; the rows are whitened by
-                        // L^-1 (V = L L^T), so that A is the BLUE's J^T V^-1 J (eq. C.3)
-                        Some(li) => {
-                            for row in 0..2 {
-                                let (a, b) = (li[(row, 0)], li[(row, 1)]);
-                                rows.push(Row { r: a * d.x + b * d.y, j: jx * a + jy * b, w: ow, obs: i });
-                            }
-                        }
-                        None => {
-                            let w = ow / (p.sigma * p.sigma);
-                            rows.push(Row { r: d.x, j: jx, w, obs: i });
-                            rows.push(Row { r: d.y, j: jy, w, obs: i });
-                        }
-                    }
-                }
-                PointModel::E1 => {
-                    let w = ow * self.e1_point_weights[i];
-                    for n in pixel_planes(k, &p.uv) {
-                        rows.push(Row { r: n.dot(&pc), j: chain(r, &u, &n), w, obs: i });
-                    }
-                }
+                PointModel::Ep1 => Ep1.rows(&at, rows),
+                PointModel::E1 => PixelPlanes.rows(&at, rows),
             }
-            return Ok(());
-        }
-        let li = i - np;
-        let obs = i;
-        let l = &self.problem.lines[li];
-        let (line, n) = &self.image_lines[li];
-        let w_img = ow / (l.sigma * l.sigma);
-        match self.lines {
-            LineModel::ER => {
-                // eq. 2.30; d(R d)/d(dphi) = R [d]x (see Pose::perturbed)
-                let d = (l.b - l.a).normalize();
-                let rd = r * d;
-                let rn = r.transpose() * n;
-                let jphi = rn.cross(&d);
-                let f = k.focal();
-                let w = ow * (f * f) / (l.sigma * l.sigma);
-                let j = RowVector6::new(jphi[0], jphi[1], jphi[2], 0.0, 0.0, 0.0);
-                rows.push(Row { r: n.dot(&rd), j, w, obs });
-            }
-            LineModel::E1 => {
-                // eq. 2.31, one row per model end point
-                for (e, p) in [&l.a, &l.b].into_iter().enumerate() {
-                    let u = p - c;
-                    // the end point's model noise adds n^T R Lambda R^T n to the row's variance
-                    let w = ow / (1.0 / self.e1_weights[li][e] + model_variance(l, r, n));
-                    rows.push(Row { r: n.dot(&(r * u)), j: chain(r, &u, n), w, obs });
-                }
-            }
-            LineModel::E2 => {
-                // eq. 2.32: projected model end point to the infinite image line
-                for p in [&l.a, &l.b] {
-                    let u = p - c;
-                    let (uv, jp) = k.project_with_jacobian(&(r * u)).ok_or(Behind { obs })?;
-                    let g = Vec3::new(
-                        line.l.x * jp[(0, 0)] + line.l.y * jp[(1, 0)],
-                        line.l.x * jp[(0, 1)] + line.l.y * jp[(1, 1)],
-                        line.l.x * jp[(0, 2)] + line.l.y * jp[(1, 2)],
-                    );
-                    let w = ow / (l.sigma * l.sigma + model_variance(l, r, &g));
-                    rows.push(Row { r: line.distance(&uv), j: chain(r, &u, &g), w, obs });
-                }
-            }
-            LineModel::E3 => {
-                // eq. 2.33: image end point to the infinite projected model line,
-                // the line m = K^-T (p_c1 x p_c2) (eqs. 2.17-2.21 for general K)
-                let (u1, u2) = (l.a - c, l.b - c);
-                let (pc1, pc2) = (r * u1, r * u2);
-                if pc1.z <= 0.0 && pc2.z <= 0.0 {
-                    return Err(Behind { obs });
-                }
-                let kinv = &self.kinv;
-                let m = kinv.tr_mul(&pc1.cross(&pc2));
-                let s = (m.x * m.x + m.y * m.y).sqrt();
-                if s.is_nan() || s <= 1e-300 {
-                    return Err(Behind { obs });
-                }
-                let mut two = [(0.0, RowVector6::zeros(), Vec3::zeros(), Vec3::zeros()); 2];
-                for (k2, q) in [&l.segment.a, &l.segment.b].into_iter().enumerate() {
-                    let h = Vec3::new(q.x, q.y, 1.0);
-                    let mh = m.dot(&h);
-                    // dr/dm, then through K^-T to dr/dn: q = K^-1 (dr/dm)^T;
-                    // dn = -[p_c2]x dp_c1 + [p_c1]x dp_c2, and q^T [a]x = (q x a)^T
-                    let dr_dm = h / s - Vec3::new(m.x, m.y, 0.0) * (mh / (s * s * s));
-                    let qv = kinv * dr_dm;
-                    let (g1, g2) = (pc2.cross(&qv), qv.cross(&pc1));
-                    two[k2] = (mh / s, chain(r, &u1, &g1) + chain(r, &u2, &g2), g1, g2);
-                }
-                match &l.model_cov {
-                    // Both rows depend on both model end points: V = s^2 I +
-                    // J Lambda J^T is a full 2x2 block (J: 2x6 over the end
-                    // points, world axes), whitened like a point's.
-                    Some(cov) => {
-                        let wa = |g: &Vec3| r.tr_mul(g);
-                        let (a0, b0, a1, b1) = (wa(&two[0].2), wa(&two[0].3), wa(&two[1].2), wa(&two[1].3));
-                        let cv = |x: &Vec3, y: &Vec3| x.dot(&(cov * y));
-                        let s2 = l.sigma * l.sigma;
-                        let v = nalgebra::Matrix2::new(
-                            s2 + cv(&a0, &a0) + cv(&b0, &b0),
-                            cv(&a0, &a1) + cv(&b0, &b1),
-                            cv(&a1, &a0) + cv(&b1, &b0),
-                            s2 + cv(&a1, &a1) + cv(&b1, &b1),
-                        );
-                        let li = v.cholesky().ok_or(Behind { obs })?.l().try_inverse().ok_or(Behind { obs })?;
-                        for row in 0..2 {
-                            let (a, b) = (li[(row, 0)], li[(row, 1)]);
-                            let (ra, rb) = (two[0].0, two[1].0);
-                            rows.push(Row { r: a * ra + b * rb, j: two[0].1 * a + two[1].1 * b, w: ow, obs });
-                        }
-                    }
-                    None => {
-                        for (res, j, _, _) in two {
-                            rows.push(Row { r: res, j, w: w_img, obs });
-                        }
-                    }
-                }
+        } else {
+            match self.lines {
+                LineModel::ER => ER.rows(&at, rows),
+                LineModel::E1 => E1.rows(&at, rows),
+                LineModel::E2 => E2.rows(&at, rows),
+                LineModel::E3 => E3.rows(&at, rows),
             }
         }
-        Ok(())
     }
 
     /// Per observation, its image-space error in pixels at `pose`: a point's
@@ -355,6 +196,258 @@ impl<'a> Objective<'a> {
             });
         }
         out
+    }
+}
+
+/// Where and how one observation's rows are asked for.
+pub struct At<'o, 'a> {
+    o: &'o Objective<'a>,
+    /// The observation (points first, then lines).
+    i: usize,
+    /// Weight factor on top of the model's own weights.
+    ow: f64,
+    r: &'o Mat3,
+    c: &'o Vec3,
+    /// Fill in the Jacobians (else zero: scoring needs residuals only).
+    jacobian: bool,
+}
+
+impl At<'_, '_> {
+    /// [`chain`], or zero when the Jacobians are not wanted.
+    fn chain(&self, u: &Vec3, g: &Vec3) -> RowVector6<f64> {
+        if self.jacobian {
+            chain(self.r, u, g)
+        } else {
+            RowVector6::zeros()
+        }
+    }
+    fn point(&self) -> &super::PointCorrespondence {
+        &self.o.problem.points[self.i]
+    }
+    fn line_index(&self) -> usize {
+        self.i - self.o.problem.points.len()
+    }
+    fn line(&self) -> &super::LineCorrespondence {
+        &self.o.problem.lines[self.line_index()]
+    }
+}
+
+/// One error model of the thesis: the residual rows of one observation at
+/// a pose, each with its weight and its Jacobian over the pose parameters
+/// (eqs. 2.35-2.42 in world axes). Written once per equation; the fit, the
+/// robust scoring ([`Objective::normalized_errors`]), the hat matrix and
+/// the covariance all read these rows.
+pub trait ErrorModel {
+    fn rows(&self, at: &At, rows: &mut Vec<Row>) -> Result<(), Behind>;
+}
+
+/// A world point through the camera at a pose: its pixel, and the pixel's
+/// Jacobians by the pose parameters (2x6, via [`chain`]) and by the world
+/// point (2x3). E_p1's projection, which the front end's gates and
+/// triangulation use too.
+pub struct PointProjection {
+    pub uv: Vec2,
+    /// By the camera-frame point.
+    pub d_camera: nalgebra::Matrix2x3<f64>,
+    pub d_pose: nalgebra::Matrix2x6<f64>,
+    pub d_world: nalgebra::Matrix2x3<f64>,
+}
+
+impl PointProjection {
+    /// `None` behind the camera.
+    pub fn new(k: &crate::geometry::Intrinsics, r: &Mat3, c: &Vec3, x: &Vec3) -> Option<Self> {
+        let u = x - c;
+        let (uv, jp) = k.project_with_jacobian(&(r * u))?;
+        let mut d_pose = nalgebra::Matrix2x6::zeros();
+        for row in 0..2 {
+            let g = Vec3::new(jp[(row, 0)], jp[(row, 1)], jp[(row, 2)]);
+            d_pose.set_row(row, &chain(r, &u, &g));
+        }
+        Some(PointProjection { uv, d_camera: jp, d_pose, d_world: jp * r })
+    }
+}
+
+/// Eq. 2.34 (E_p1): the projected model point's image distance from the
+/// measured point, two rows; with a model covariance the rows are whitened
+/// by `V = s^2 I + J_p Lambda_p J_p^T` (eqs. 4.7-4.10), so that the fit is
+/// the BLUE of eq. C.3.
+pub struct Ep1;
+
+impl ErrorModel for Ep1 {
+    fn rows(&self, at: &At, rows: &mut Vec<Row>) -> Result<(), Behind> {
+        let (p, r, obs) = (at.point(), at.r, at.i);
+        let u = p.xyz - at.c;
+        let (uv, jp) = at.o.problem.camera.project_with_jacobian(&(r * u)).ok_or(Behind { obs })?;
+        let d = uv - p.uv;
+        let gx = Vec3::new(jp[(0, 0)], jp[(0, 1)], jp[(0, 2)]);
+        let gy = Vec3::new(jp[(1, 0)], jp[(1, 1)], jp[(1, 2)]);
+        let (jx, jy) = (at.chain(&u, &gx), at.chain(&u, &gy));
+        match whitener(p, &jp, r) {
+            Some(li) => {
+                for row in 0..2 {
+                    let (a, b) = (li[(row, 0)], li[(row, 1)]);
+                    rows.push(Row { r: a * d.x + b * d.y, j: jx * a + jy * b, w: at.ow, obs });
+                }
+            }
+            None => {
+                let w = at.ow / (p.sigma * p.sigma);
+                rows.push(Row { r: d.x, j: jx, w, obs });
+                rows.push(Row { r: d.y, j: jy, w, obs });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// E_1 for a point: its 3D distance from the two planes through the
+/// optical center and the measured pixel's row and column
+/// ([`pixel_planes`]), weighted by the image noise carried back to them.
+pub struct PixelPlanes;
+
+impl ErrorModel for PixelPlanes {
+    fn rows(&self, at: &At, rows: &mut Vec<Row>) -> Result<(), Behind> {
+        let p = at.point();
+        let u = p.xyz - at.c;
+        let pc = at.r * u;
+        let w = at.ow * at.o.e1_point_weights[at.i];
+        for n in pixel_planes(&at.o.problem.camera, &p.uv) {
+            rows.push(Row { r: n.dot(&pc), j: at.chain(&u, &n), w, obs: at.i });
+        }
+        Ok(())
+    }
+}
+
+/// Eq. 2.30 (E_R): the cosine between the projection plane's normal and
+/// the rotated model direction, one row over the rotation alone.
+pub struct ER;
+
+impl ErrorModel for ER {
+    fn rows(&self, at: &At, rows: &mut Vec<Row>) -> Result<(), Behind> {
+        let l = at.line();
+        let (_, n) = &at.o.image_lines[at.line_index()];
+        // d(R d)/d(dphi) = R [d]x (see Pose::perturbed)
+        let d = (l.b - l.a).normalize();
+        let rd = at.r * d;
+        let j = if at.jacobian {
+            let jphi = (at.r.transpose() * n).cross(&d);
+            RowVector6::new(jphi[0], jphi[1], jphi[2], 0.0, 0.0, 0.0)
+        } else {
+            RowVector6::zeros()
+        };
+        let f = at.o.problem.camera.focal();
+        let w = at.ow * (f * f) / (l.sigma * l.sigma);
+        rows.push(Row { r: n.dot(&rd), j, w, obs: at.i });
+        Ok(())
+    }
+}
+
+/// Eq. 2.31 (E_1): the model end points' 3D distances from the projection
+/// plane, one row each, weighted by the image noise carried back to the
+/// plane (section 2.4.1) plus the end point's model noise.
+pub struct E1;
+
+impl ErrorModel for E1 {
+    fn rows(&self, at: &At, rows: &mut Vec<Row>) -> Result<(), Behind> {
+        let (l, li) = (at.line(), at.line_index());
+        let (_, n) = &at.o.image_lines[li];
+        for (e, p) in [&l.a, &l.b].into_iter().enumerate() {
+            let u = p - at.c;
+            // the end point's model noise adds n^T R Lambda R^T n to the row's variance
+            let w = at.ow / (1.0 / at.o.e1_weights[li][e] + model_variance(l, at.r, n));
+            rows.push(Row { r: n.dot(&(at.r * u)), j: at.chain(&u, n), w, obs: at.i });
+        }
+        Ok(())
+    }
+}
+
+/// Eq. 2.32 (E_2): the projected model end points' image distances from
+/// the infinite measured image line, one row each.
+pub struct E2;
+
+impl ErrorModel for E2 {
+    fn rows(&self, at: &At, rows: &mut Vec<Row>) -> Result<(), Behind> {
+        let l = at.line();
+        let (line, _) = &at.o.image_lines[at.line_index()];
+        let obs = at.i;
+        for p in [&l.a, &l.b] {
+            let u = p - at.c;
+            let (uv, jp) = at.o.problem.camera.project_with_jacobian(&(at.r * u)).ok_or(Behind { obs })?;
+            let g = Vec3::new(
+                line.l.x * jp[(0, 0)] + line.l.y * jp[(1, 0)],
+                line.l.x * jp[(0, 1)] + line.l.y * jp[(1, 1)],
+                line.l.x * jp[(0, 2)] + line.l.y * jp[(1, 2)],
+            );
+            let w = at.ow / (l.sigma * l.sigma + model_variance(l, at.r, &g));
+            rows.push(Row { r: line.distance(&uv), j: at.chain(&u, &g), w, obs });
+        }
+        Ok(())
+    }
+}
+
+/// Eq. 2.33 (E_3): the measured image end points' distances from the
+/// infinite projected model line `m = K^-T (p_c1 x p_c2)` (eqs. 2.17-2.21
+/// for a general K), one row each; with a model covariance both rows
+/// depend on both end points and are whitened by their full 2x2 block.
+pub struct E3;
+
+impl ErrorModel for E3 {
+    fn rows(&self, at: &At, rows: &mut Vec<Row>) -> Result<(), Behind> {
+        let (l, r, c, obs) = (at.line(), at.r, at.c, at.i);
+        let (u1, u2) = (l.a - c, l.b - c);
+        let (pc1, pc2) = (r * u1, r * u2);
+        if pc1.z <= 0.0 && pc2.z <= 0.0 {
+            return Err(Behind { obs });
+        }
+        let kinv = &at.o.kinv;
+        let m = kinv.tr_mul(&pc1.cross(&pc2));
+        let s = (m.x * m.x + m.y * m.y).sqrt();
+        if s.is_nan() || s <= 1e-300 {
+            return Err(Behind { obs });
+        }
+        // the gradients by the camera-frame end points are needed for the
+        // Jacobians and, with a model covariance, for the whitening
+        let gradients = at.jacobian || l.model_cov.is_some();
+        let mut two = [(0.0, RowVector6::zeros(), Vec3::zeros(), Vec3::zeros()); 2];
+        for (k2, q) in [&l.segment.a, &l.segment.b].into_iter().enumerate() {
+            let h = Vec3::new(q.x, q.y, 1.0);
+            let mh = m.dot(&h);
+            two[k2].0 = mh / s;
+            if gradients {
+                // dr/dm, then through K^-T to dr/dn: q = K^-1 (dr/dm)^T;
+                // dn = -[p_c2]x dp_c1 + [p_c1]x dp_c2, and q^T [a]x = (q x a)^T
+                let dr_dm = h / s - Vec3::new(m.x, m.y, 0.0) * (mh / (s * s * s));
+                let qv = kinv * dr_dm;
+                let (g1, g2) = (pc2.cross(&qv), qv.cross(&pc1));
+                two[k2] = (mh / s, at.chain(&u1, &g1) + at.chain(&u2, &g2), g1, g2);
+            }
+        }
+        match &l.model_cov {
+            Some(cov) => {
+                let wa = |g: &Vec3| r.tr_mul(g);
+                let (a0, b0, a1, b1) = (wa(&two[0].2), wa(&two[0].3), wa(&two[1].2), wa(&two[1].3));
+                let cv = |x: &Vec3, y: &Vec3| x.dot(&(cov * y));
+                let s2 = l.sigma * l.sigma;
+                let v = nalgebra::Matrix2::new(
+                    s2 + cv(&a0, &a0) + cv(&b0, &b0),
+                    cv(&a0, &a1) + cv(&b0, &b1),
+                    cv(&a1, &a0) + cv(&b1, &b0),
+                    s2 + cv(&a1, &a1) + cv(&b1, &b1),
+                );
+                let li = v.cholesky().ok_or(Behind { obs })?.l().try_inverse().ok_or(Behind { obs })?;
+                for row in 0..2 {
+                    let (a, b) = (li[(row, 0)], li[(row, 1)]);
+                    let (ra, rb) = (two[0].0, two[1].0);
+                    rows.push(Row { r: a * ra + b * rb, j: two[0].1 * a + two[1].1 * b, w: at.ow, obs });
+                }
+            }
+            None => {
+                let w = at.ow / (l.sigma * l.sigma);
+                for (res, j, _, _) in two {
+                    rows.push(Row { r: res, j, w, obs });
+                }
+            }
+        }
+        Ok(())
     }
 }
 

@@ -6,7 +6,6 @@
 //! holds the depth denominator fixed, we use the exact Jacobian, as in the
 //! pose solver.
 
-use crate::estimators::residuals::chain;
 use crate::geometry::{Intrinsics, Mat3, Mat6, Pose, Vec2, Vec3};
 use nalgebra::{Matrix2, Matrix2x3, Matrix2x6};
 use thiserror::Error;
@@ -128,16 +127,9 @@ type Linearized = (Vec2, Matrix2x3<f64>, Matrix2<f64>, Matrix2x6<f64>);
 
 /// As [`linearize`], with the residual's pose Jacobian too.
 fn linearize_with_pose(v: &View, x: &Vec3) -> Option<Linearized> {
-    let r = v.pose.matrix();
-    let u = x - v.pose.center();
-    let (uv, jp) = v.camera.project_with_jacobian(&(r * u))?;
-    let jx = jp * r;
+    let proj = crate::estimators::residuals::PointProjection::new(&v.camera, &v.pose.matrix(), &v.pose.center(), x)?;
+    let (uv, jx, jpose) = (proj.uv, proj.d_world, proj.d_pose);
     let mut cov = Matrix2::identity() * (v.sigma * v.sigma);
-    let mut jpose = Matrix2x6::zeros();
-    for row in 0..2 {
-        let g = Vec3::new(jp[(row, 0)], jp[(row, 1)], jp[(row, 2)]);
-        jpose.set_row(row, &chain(&r, &u, &g));
-    }
     if let Some(pc) = &v.pose_cov {
         cov += jpose * pc * jpose.transpose();
     }

@@ -8,10 +8,9 @@
 //! line fit (several fragments of one model line are allowed).
 
 use super::tracks::{overlap, segment_angle_deg, SegmentTrack, Track};
-use crate::estimators::residuals::chain;
 use crate::geometry::{Intrinsics, Mat3, Mat6, Pose, Segment, Vec2, Vec3};
 use crate::model::Model;
-use nalgebra::{Matrix2, RowVector6};
+use nalgebra::Matrix2;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct MatchOptions {
@@ -107,27 +106,16 @@ pub fn project_with_cov(
     x_cov: Option<&Mat3>,
     sigma: f64,
 ) -> Option<(Vec2, Matrix2<f64>)> {
-    let r = pose.rotation.to_rotation_matrix().into_inner();
-    let c = pose.center();
-    let u = x - c;
-    let pc = r * u;
-    if pc.z <= 0.0 {
+    let (r, c) = (pose.matrix(), pose.center());
+    if (r * (x - c)).z <= 0.0 {
         return None;
     }
-    let (uv, jp) = k.project_with_jacobian(&pc)?;
-    let gx = Vec3::new(jp[(0, 0)], jp[(0, 1)], jp[(0, 2)]);
-    let gy = Vec3::new(jp[(1, 0)], jp[(1, 1)], jp[(1, 2)]);
-    let (jx, jy): (RowVector6<f64>, RowVector6<f64>) = (chain(&r, &u, &gx), chain(&r, &u, &gy));
-    let mut cov = Matrix2::new(
-        (jx * pose_cov * jx.transpose())[(0, 0)],
-        (jx * pose_cov * jy.transpose())[(0, 0)],
-        (jy * pose_cov * jx.transpose())[(0, 0)],
-        (jy * pose_cov * jy.transpose())[(0, 0)],
-    );
+    let p = crate::estimators::residuals::PointProjection::new(k, &r, &c, x)?;
+    let mut cov = p.d_pose * pose_cov * p.d_pose.transpose();
     if let Some(lc) = x_cov {
-        let jw = jp * r;
-        cov += jw * lc * jw.transpose();
+        cov += p.d_world * lc * p.d_world.transpose();
     }
+    let uv = p.uv;
     cov += Matrix2::identity() * (sigma * sigma);
     Some((uv, cov))
 }
