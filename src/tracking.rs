@@ -178,3 +178,95 @@ pub fn predict(history: &[(usize, Pose)], frame: usize, motion: Motion) -> Optio
     let dc = (p2.center() - p1.center()) * ahead;
     Some(Pose::from_center(exp_so3(&w) * p2.rotation, &(p2.center() + dc)))
 }
+
+/// A frame's pose solved, as the predictor keeps it.
+#[derive(Clone, Copy, Debug)]
+pub struct Tracked {
+    pub frame: usize,
+    pub pose: crate::geometry::Pose,
+    /// The estimate's covariance (world rotation, center).
+    pub cov: crate::geometry::Mat6,
+}
+
+/// A frame's prediction: where its camera is expected, how uncertain that
+/// is (the front end's gates), and the prior its solve gets, if any.
+#[derive(Clone, Debug)]
+pub struct Prediction {
+    pub pose: Pose,
+    pub cov: crate::geometry::Mat6,
+    pub prior: Option<crate::estimators::Prior>,
+    pub kind: StartKind,
+}
+
+/// How the predictor turns the poses so far into the next frame's prediction.
+#[derive(Clone, Debug)]
+pub struct PredictOptions {
+    pub motion: Motion,
+    /// The motion prediction as a prior on the solve (degrees per world
+    /// axis, model units per axis); `None`: a starting guess only.
+    pub prior_sigma_deg: Option<f64>,
+    pub prior_sigma_center: Option<f64>,
+    /// The motion model's uncertainty per frame, for the front end's gates:
+    /// rotation (degrees, each world axis) and center (fraction of the
+    /// distance to the landmarks). Defaults 1.5 and 0.03.
+    pub motion_sigma_deg: f64,
+    pub motion_sigma_rel: f64,
+}
+
+impl Default for PredictOptions {
+    fn default() -> Self {
+        PredictOptions {
+            motion: Motion::ConstantVelocity,
+            prior_sigma_deg: None,
+            prior_sigma_center: None,
+            motion_sigma_deg: 1.5,
+            motion_sigma_rel: 0.03,
+        }
+    }
+}
+
+/// The one predictor of every frame: `priors.csv` when the frame has a row
+/// there (its pose, covariance and prior); else the motion model over the
+/// poses solved so far (the last covariance grown by the motion noise per
+/// frame; a prior only with `prior_sigma_*`); else none (the solve samples
+/// rotations, the front end needs the frame's given observations).
+pub fn prediction(seq: &Sequence, frame: usize, history: &[Tracked], o: &PredictOptions) -> Option<Prediction> {
+    use crate::estimators::Prior;
+    use crate::geometry::Mat6;
+    if let Some(rec) = seq.priors.get(&frame) {
+        let mut cov = Mat6::zeros();
+        for i in 0..3 {
+            cov[(i, i)] = rec.sigma_rot_deg[i].to_radians().powi(2);
+            cov[(i + 3, i + 3)] = rec.sigma_center[i].powi(2);
+        }
+        let prior = Prior::from_sigmas(rec.pose, rec.sigma_rot_deg, rec.sigma_center);
+        return Some(Prediction { pose: rec.pose, cov, prior: Some(prior), kind: StartKind::PriorFile });
+    }
+    let poses: Vec<(usize, Pose)> = history.iter().map(|t| (t.frame, t.pose)).collect();
+    let pose = predict(&poses, frame, o.motion)?;
+    let last = history.last()?;
+    let steps = (frame.saturating_sub(last.frame)).max(1) as f64;
+    let d = scene_distance(seq, &pose);
+    let mut cov = last.cov;
+    for i in 0..3 {
+        cov[(i, i)] += o.motion_sigma_deg.to_radians().powi(2) * steps;
+        cov[(i + 3, i + 3)] += (o.motion_sigma_rel * d).powi(2) * steps;
+    }
+    let prior = (o.prior_sigma_deg.is_some() || o.prior_sigma_center.is_some()).then(|| {
+        let big = 1e12;
+        let (s, c) = (o.prior_sigma_deg.unwrap_or(big), o.prior_sigma_center.unwrap_or(big));
+        Prior::from_sigmas(pose, [s; 3], [c; 3])
+    });
+    Some(Prediction { pose, cov, prior, kind: StartKind::Motion })
+}
+
+/// The distance from `pose`'s center to the model's centroid (points and line midpoints).
+pub fn scene_distance(seq: &Sequence, pose: &Pose) -> f64 {
+    let pts: Vec<_> =
+        seq.model.points.iter().map(|p| p.xyz).chain(seq.model.lines.iter().map(|l| (l.a + l.b) / 2.0)).collect();
+    if pts.is_empty() {
+        return 1.0;
+    }
+    let c = pts.iter().sum::<crate::geometry::Vec3>() / pts.len() as f64;
+    (c - pose.center()).norm().max(1e-9)
+}

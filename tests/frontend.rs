@@ -3,11 +3,17 @@
 
 use std::path::PathBuf;
 use waymark::estimators::Variant;
-use waymark::frontend::{run as frontend, FrameReport, FrontendOptions};
+use waymark::frontend::{FrameReport, FrontendOptions};
 use waymark::model::Landmark;
 use waymark::pipeline::{run, RunOptions};
 use waymark::sequence::{read_sequence, PriorRecord, Sequence};
 use waymark::synth::{scene, synthesize, write, SynthOptions};
+
+/// The front end with the tracking it needs (the pipeline's predictor and
+/// its own variant), as `waymark features` runs it.
+fn frontend(seq: &Sequence, o: &FrontendOptions, _: &mut dyn FnMut(&FrameReport)) -> Vec<FrameReport> {
+    waymark::pipeline::run_frontend(seq, o, &mut waymark::pipeline::NoObserver).unwrap()
+}
 
 /// A synthetic sequence with frames, read back without its observations
 /// and with frame 0's true pose as a prior (1 degree, `center_sigma`).

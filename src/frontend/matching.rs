@@ -33,6 +33,21 @@ pub struct MatchOptions {
     /// no test, for a consensus estimator to choose among (the first,
     /// wide-gated pass).
     pub candidates: usize,
+    /// The first, wide-gated pass: candidates kept per landmark point. Default 4.
+    pub first_pass_candidates: usize,
+    /// ... the consensus that chooses among them, and its subsets. Defaults
+    /// `msac_mod`, subsets of 4, at most 5000 of them (many candidates are
+    /// wrong by design, so subsets are small and many).
+    pub first_pass_variant: crate::estimators::Variant,
+    pub first_pass_subset_size: usize,
+    pub first_pass_subsets: usize,
+    /// With this many tracks carrying their landmark from the last frame,
+    /// the first consensus uses those alone. Default 10.
+    pub min_verified_tracks: usize,
+    /// With this many distinct landmark points among the candidates, the
+    /// first consensus uses the points alone (lines are the weaker
+    /// hypotheses under wide gates). Default 12.
+    pub min_point_landmarks: usize,
 }
 
 impl Default for MatchOptions {
@@ -45,6 +60,12 @@ impl Default for MatchOptions {
             min_overlap: 0.5,
             min_segment_px: 15.0,
             candidates: 1,
+            first_pass_candidates: 4,
+            first_pass_variant: crate::estimators::Variant::MsacMod,
+            first_pass_subset_size: 4,
+            first_pass_subsets: 5000,
+            min_verified_tracks: 10,
+            min_point_landmarks: 12,
         }
     }
 }

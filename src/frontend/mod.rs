@@ -15,7 +15,7 @@ use crate::estimators::{
 };
 use crate::geometry::{Mat6, Pose, Segment, Vec2};
 use crate::sequence::{Measurement, Observation, Sequence};
-use crate::tracking::{predict, Features, Motion};
+use crate::tracking::{Features, Prediction};
 use matching::{match_model, MatchOptions, Matches};
 use std::time::Instant;
 use tracks::{SegmentTrack, Tracker, TrackerOptions};
@@ -51,11 +51,6 @@ pub struct FrontendOptions {
     pub features: Features,
     pub robust: RobustOptions,
     pub solve: SolveOptions,
-    /// The motion model's uncertainty per frame: rotation sigma (degrees,
-    /// each world axis) and center sigma (fraction of the distance to the
-    /// landmarks). Defaults 1.5 and 0.03.
-    pub motion_sigma_deg: f64,
-    pub motion_sigma_rel: f64,
     /// A frame needs this many inliers of the robust fit. Default 8.
     pub min_inliers: usize,
     /// ... and this fraction of its matches as inliers. Default 0.4.
@@ -80,8 +75,6 @@ impl Default for FrontendOptions {
             features: Features::Both,
             robust: RobustOptions::default(),
             solve: SolveOptions::default(),
-            motion_sigma_deg: 1.5,
-            motion_sigma_rel: 0.03,
             min_inliers: 8,
             min_inlier_fraction: 0.4,
             blank_std: 2.0,
@@ -126,16 +119,6 @@ impl FrameReport {
     }
 }
 
-fn scene_distance(seq: &Sequence, pose: &Pose) -> f64 {
-    let pts: Vec<_> =
-        seq.model.points.iter().map(|p| p.xyz).chain(seq.model.lines.iter().map(|l| (l.a + l.b) / 2.0)).collect();
-    if pts.is_empty() {
-        return 1.0;
-    }
-    let c = pts.iter().sum::<crate::geometry::Vec3>() / pts.len() as f64;
-    (c - pose.center()).norm().max(1e-9)
-}
-
 fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, sigma: f64) -> PoseProblem {
     let mut p = PoseProblem::new(seq.camera_for(frame));
     if features != Features::Lines {
@@ -168,17 +151,25 @@ fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, s
     p
 }
 
-/// Runs the front end over the sequence's frames. A frame's prediction
-/// comes from `priors.csv` when it has a row (also used as the prior), else
-/// from the given observations of that frame when there are any (solved
-/// robustly), else from the motion model over the front end's own poses;
-/// with none of these (a first frame with nothing given) the frame fails.
-pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameReport)) -> Vec<FrameReport> {
-    let mut tracker = Tracker::new(o.tracker.clone());
-    let mut history: Vec<(usize, Pose)> = Vec::new();
-    let mut last_cov: Option<(usize, Mat6)> = None;
-    let mut out = Vec::with_capacity(seq.n_frames);
-    for f in 0..seq.n_frames {
+/// The front end as a matcher: it keeps the tracks between frames and, given
+/// a frame's prediction (from the one predictor, [`crate::tracking::prediction`]),
+/// finds, tracks and matches the frame's features and returns them as
+/// observations. It verifies its matches by a robust consensus of its own
+/// (hypothesize and verify), whose pose it reports for the recording only;
+/// the frame's poses are the pipeline's solves of these observations.
+pub struct Matcher {
+    o: FrontendOptions,
+    tracker: Tracker,
+}
+
+impl Matcher {
+    pub fn new(o: &FrontendOptions) -> Self {
+        Matcher { o: o.clone(), tracker: Tracker::new(o.tracker.clone()) }
+    }
+
+    /// Frame `f` from its prediction (or why there is none).
+    pub fn frame(&mut self, seq: &Sequence, f: usize, pred: Result<Prediction, String>) -> FrameReport {
+        let (o, tracker) = (&self.o, &mut self.tracker);
         let t0 = Instant::now();
         let mut rep = FrameReport { frame: f, ..FrameReport::default() };
         let fail = |rep: &mut FrameReport, why: String| rep.failure = Some(why);
@@ -196,65 +187,24 @@ pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameR
         let Some(gray) = img else {
             tracker.reset();
             rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
-            on_frame(&rep);
-            out.push(rep);
-            continue;
+            return rep;
         };
         if gray.std_dev() < o.blank_std {
             tracker.reset();
             fail(&mut rep, format!("blank frame (pixel std {:.2})", gray.std_dev()));
             rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
-            on_frame(&rep);
-            out.push(rep);
-            continue;
+            return rep;
         }
         let ff = tracker.step(&gray);
         rep.corners = ff.detected.clone();
         (rep.corner_ms, rep.track_ms, rep.segment_ms) = (ff.corner_ms, ff.track_ms, ff.segment_ms);
         rep.segments = ff.segments.clone();
-        // the prediction and its covariance
         let given: Vec<&Observation> = seq.frame_observations(f).iter().collect();
         let k = seq.camera_for(f);
-        let mut prior = None;
-        let pred: Result<(Pose, Mat6), String> = if let Some(rec) = seq.priors.get(&f) {
-            let p = Prior::from_sigmas(rec.pose, rec.sigma_rot_deg, rec.sigma_center);
-            let mut cov = Mat6::zeros();
-            for i in 0..3 {
-                cov[(i, i)] = rec.sigma_rot_deg[i].to_radians().powi(2);
-                cov[(i + 3, i + 3)] = rec.sigma_center[i].powi(2);
-            }
-            prior = Some(p);
-            Ok((rec.pose, cov))
-        } else if !given.is_empty() {
-            let (problem, _) = crate::tracking::frame_problem(seq, f, o.features);
-            let sampling = crate::estimators::SamplingOptions {
-                refine: o.variant,
-                robust: o.robust.clone(),
-                ..Default::default()
-            };
-            crate::estimators::estimate_pose_without_initial(&problem, &sampling, &o.solve)
-                .map(|r| (r.best.pose, r.best.covariance))
-                .map_err(|e| format!("the frame's given observations: {e}"))
-        } else if let Some(p) = predict(&history, f, Motion::ConstantVelocity) {
-            let (lf, lc) = last_cov.unwrap_or((f.saturating_sub(1), Mat6::zeros()));
-            let steps = (f - lf).max(1) as f64;
-            let d = scene_distance(seq, &p);
-            let rot_sigma = o.motion_sigma_deg;
-            let mut q = Mat6::zeros();
-            for i in 0..3 {
-                q[(i, i)] = rot_sigma.to_radians().powi(2) * steps;
-                q[(i + 3, i + 3)] = (o.motion_sigma_rel * d).powi(2) * steps;
-            }
-            Ok((p, lc + q))
-        } else {
-            Err("no prediction: give the first frame a prior (priors.csv) or observations".into())
-        };
         match pred {
             Err(e) => fail(&mut rep, e),
-            Ok((pose, cov)) => match solve_frame(seq, f, &k, &pose, &cov, prior.as_ref(), &tracker, o) {
+            Ok(p) => match solve_frame(seq, f, &k, &p.pose, &p.cov, p.prior.as_ref(), tracker, o) {
                 Ok((est, m)) => {
-                    history.push((f, est.pose));
-                    last_cov = Some((f, est.covariance));
                     // the verified associations carry on with the tracks
                     for t in &mut tracker.tracks {
                         t.landmark = None;
@@ -332,10 +282,8 @@ pub fn run(seq: &Sequence, o: &FrontendOptions, on_frame: &mut dyn FnMut(&FrameR
         rep.paths = tracker.tracks.iter().map(|t| (t.id.clone(), t.path.clone())).collect();
         rep.live_tracks = tracker.tracks.len();
         rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
-        on_frame(&rep);
-        out.push(rep);
+        rep
     }
-    out
 }
 
 type Solved = Result<(PoseEstimate, Matches), Box<(String, Option<Matches>)>>;
@@ -360,7 +308,11 @@ fn solve_frame(
     for pass in 0..2 {
         // pass 1: wide gates, a few candidates per landmark, MSAC chooses;
         // pass 2: the refined pose's tight gates, one unambiguous match each
-        let mo = if pass == 0 { MatchOptions { candidates: 4, ..o.matching.clone() } } else { o.matching.clone() };
+        let mo = if pass == 0 {
+            MatchOptions { candidates: o.matching.first_pass_candidates, ..o.matching.clone() }
+        } else {
+            o.matching.clone()
+        };
         let mut m = match_model(&seq.model, k, &pose, &cov, sigma, &tracker.tracks, &tracker.segments, &mo);
         if pass == 0 {
             // with enough tracks carrying their landmark from the last frame,
@@ -372,7 +324,7 @@ fn solve_frame(
                 .filter(|p| tracker.tracks[p.track].landmark.as_deref() == Some(p.landmark.as_str()))
                 .cloned()
                 .collect();
-            if verified.len() >= 10 {
+            if verified.len() >= o.matching.min_verified_tracks {
                 m.points = verified;
             }
         }
@@ -380,14 +332,23 @@ fn solve_frame(
         // pair with the wrong model line consistently): the first consensus
         // uses the points alone when enough landmarks have candidates.
         let distinct = m.points.iter().map(|p| p.landmark.as_str()).collect::<std::collections::BTreeSet<_>>().len();
-        let features =
-            if pass == 0 && distinct >= 12 && o.features == Features::Both { Features::Points } else { o.features };
+        let features = if pass == 0 && distinct >= o.matching.min_point_landmarks && o.features == Features::Both {
+            Features::Points
+        } else {
+            o.features
+        };
         let problem = problem_from(seq, f, &m, features, sigma);
         if problem.n_obs() < o.min_inliers {
             return Err(Box::new((format!("{} matches (pass {}): too few", problem.n_obs(), pass + 1), Some(m))));
         }
         let (variant, robust) = if pass == 0 {
-            (Variant::MsacMod, RobustOptions { subset_size: 4, subsets: 5000, ..o.robust.clone() })
+            let m = &o.matching;
+            let robust = RobustOptions {
+                subset_size: m.first_pass_subset_size,
+                subsets: m.first_pass_subsets,
+                ..o.robust.clone()
+            };
+            (m.first_pass_variant, robust)
         } else {
             (o.variant, o.robust.clone())
         };

@@ -9,14 +9,17 @@
 
 use crate::estimators::least_squares::Method;
 use crate::estimators::{
-    estimate, estimate_pose_without_initial, PoseEstimate, Prior, RobustOptions, SamplingOptions, SolveOptions, Variant,
+    estimate, estimate_pose_without_initial, PoseEstimate, RobustOptions, SamplingOptions, SolveOptions, Variant,
 };
-use crate::geometry::{Pose, RotationGroup};
+use crate::geometry::RotationGroup;
 use crate::sequence::Sequence;
 use std::time::Instant;
 
 mod stages;
-pub use crate::tracking::{frame_problem, predict, Features, FrameResult, Motion, StartKind, VerdictClass};
+pub use crate::tracking::{
+    frame_problem, predict, prediction, Features, FrameResult, Motion, PredictOptions, Prediction, StartKind, Tracked,
+    VerdictClass,
+};
 pub use stages::{
     run_frontend, run_sequence, ExtensionReport, FrontendMode, NoObserver, Observer, Observers, PipelineOptions, Plan,
     RunReport, Stage, StageTimes,
@@ -69,6 +72,16 @@ impl Default for RunOptions {
 }
 
 impl RunOptions {
+    /// The predictor's settings (the motion model's gate noise at its defaults).
+    pub fn predict_options(&self) -> PredictOptions {
+        PredictOptions {
+            motion: self.motion,
+            prior_sigma_deg: self.prior_sigma_deg,
+            prior_sigma_center: self.prior_sigma_center,
+            ..PredictOptions::default()
+        }
+    }
+
     pub fn check(&self) -> Result<(), String> {
         if self.variants.is_empty() {
             return Err("at least one variant is needed".into());
@@ -94,53 +107,69 @@ pub fn solve_frame(
     seq: &Sequence,
     frame: usize,
     variant: Variant,
-    history: &[(usize, Pose)],
+    history: &[Tracked],
     opts: &RunOptions,
 ) -> FrameResult {
     let t0 = Instant::now();
     let (problem, obs_index) = frame_problem(seq, frame, opts.features);
-    let big = 1e12;
-    let (start_kind, result) = if let Some(rec) = seq.priors.get(&frame) {
-        let prior = Prior::from_sigmas(rec.pose, rec.sigma_rot_deg, rec.sigma_center);
-        (StartKind::PriorFile, estimate(&problem, variant, &rec.pose, Some(&prior), &opts.solve, &opts.robust))
-    } else if let Some(pred) = predict(history, frame, opts.motion) {
-        let prior = (opts.prior_sigma_deg.is_some() || opts.prior_sigma_center.is_some()).then(|| {
-            let d = opts.prior_sigma_deg.unwrap_or(big);
-            let c = opts.prior_sigma_center.unwrap_or(big);
-            Prior::from_sigmas(pred, [d; 3], [c; 3])
-        });
-        let mut result = estimate(&problem, variant, &pred, prior.as_ref(), &opts.solve, &opts.robust);
-        // Verify the hypothesis: a least-squares fit whose cost the noise
-        // cannot explain (beyond the 99.9 % point of its chi-square) may be a
-        // local minimum the prediction led into; solve from rotation sampling
-        // too and keep the lower cost. (With a prior the costs differ by the
-        // prior's term, and the prior is the user's word: no re-solve.)
-        if variant.method() == Method::LeastSquares && prior.is_none() {
-            let implausible = match &result {
-                Ok(e) => e.verdict.residuals_fail(),
-                Err(_) => true,
-            };
-            if implausible {
-                let sampling =
-                    SamplingOptions { group: opts.sampling_group, refine: variant, ..SamplingOptions::default() };
-                if let Ok(s) = estimate_pose_without_initial(&problem, &sampling, &opts.solve) {
-                    if result.as_ref().map_or(true, |e| s.best.cost < e.cost) {
-                        result = Ok(s.best);
+    let (start_kind, result) = match prediction(seq, frame, history, &opts.predict_options()) {
+        Some(p) if p.kind == StartKind::PriorFile => {
+            (StartKind::PriorFile, estimate(&problem, variant, &p.pose, p.prior.as_ref(), &opts.solve, &opts.robust))
+        }
+        Some(p) => {
+            let mut result = estimate(&problem, variant, &p.pose, p.prior.as_ref(), &opts.solve, &opts.robust);
+            // Verify the hypothesis: a least-squares fit whose cost the noise
+            // cannot explain (beyond the 99.9 % point of its chi-square) may be a
+            // local minimum the prediction led into; solve from rotation sampling
+            // too and keep the lower cost. (With a prior the costs differ by the
+            // prior's term, and the prior is the user's word: no re-solve.)
+            if variant.method() == Method::LeastSquares && p.prior.is_none() {
+                let implausible = match &result {
+                    Ok(e) => e.verdict.residuals_fail(),
+                    Err(_) => true,
+                };
+                if implausible {
+                    let sampling =
+                        SamplingOptions { group: opts.sampling_group, refine: variant, ..SamplingOptions::default() };
+                    if let Ok(s) = estimate_pose_without_initial(&problem, &sampling, &opts.solve) {
+                        if result.as_ref().map_or(true, |e| s.best.cost < e.cost) {
+                            result = Ok(s.best);
+                        }
                     }
                 }
             }
+            (StartKind::Motion, result)
         }
-        (StartKind::Motion, result)
-    } else {
-        let sampling = SamplingOptions {
-            group: opts.sampling_group,
-            refine: variant,
-            robust: opts.robust.clone(),
-            ..SamplingOptions::default()
-        };
-        (StartKind::Sampling, estimate_pose_without_initial(&problem, &sampling, &opts.solve).map(|r| r.best))
+        None => {
+            let sampling = SamplingOptions {
+                group: opts.sampling_group,
+                refine: variant,
+                robust: opts.robust.clone(),
+                ..SamplingOptions::default()
+            };
+            (StartKind::Sampling, estimate_pose_without_initial(&problem, &sampling, &opts.solve).map(|r| r.best))
+        }
     };
     FrameResult { frame, variant, result, problem, obs_index, start_kind, time_ms: t0.elapsed().as_secs_f64() * 1e3 }
+}
+
+/// Solves one frame with every variant, each from its own history, and
+/// appends the solved poses to the histories.
+pub fn solve_frame_all(
+    seq: &Sequence,
+    frame: usize,
+    histories: &mut [Vec<Tracked>],
+    opts: &RunOptions,
+) -> Vec<FrameResult> {
+    let mut this = Vec::with_capacity(opts.variants.len());
+    for (vi, &v) in opts.variants.iter().enumerate() {
+        let r = solve_frame(seq, frame, v, &histories[vi], opts);
+        if let Ok(e) = &r.result {
+            histories[vi].push(Tracked { frame, pose: e.pose, cov: e.covariance });
+        }
+        this.push(r);
+    }
+    this
 }
 
 /// Solves every frame with every variant; `on_frame` sees each frame's
@@ -150,17 +179,10 @@ pub fn run(
     opts: &RunOptions,
     on_frame: &mut dyn FnMut(usize, &[FrameResult]),
 ) -> Vec<Vec<FrameResult>> {
-    let mut histories: Vec<Vec<(usize, Pose)>> = vec![Vec::new(); opts.variants.len()];
+    let mut histories: Vec<Vec<Tracked>> = vec![Vec::new(); opts.variants.len()];
     let mut all: Vec<Vec<FrameResult>> = vec![Vec::new(); opts.variants.len()];
     for frame in 0..seq.n_frames {
-        let mut this = Vec::with_capacity(opts.variants.len());
-        for (vi, &v) in opts.variants.iter().enumerate() {
-            let r = solve_frame(seq, frame, v, &histories[vi], opts);
-            if let Ok(e) = &r.result {
-                histories[vi].push((frame, e.pose));
-            }
-            this.push(r);
-        }
+        let this = solve_frame_all(seq, frame, &mut histories, opts);
         on_frame(frame, &this);
         for (vi, r) in this.into_iter().enumerate() {
             all[vi].push(r);

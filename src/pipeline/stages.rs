@@ -228,39 +228,34 @@ pub fn run_sequence(seq: &Sequence, opts: &PipelineOptions, observer: &mut dyn O
     observer.start(seq, &plan)?;
     let run_opts = RunOptions { variants: plan.variants.clone(), ..opts.run.clone() };
     let mut times = StageTimes::default();
-    // the image front end: its observations replace (or, with --frontend on, extend) the sequence's
     let t = Instant::now();
-    let (seq, frontend) = if plan.frontend {
-        let fo = FrontendOptions { features: run_opts.features, ..opts.frontend_options.clone() };
-        observer.stage(Stage::FrontEnd, seq.n_frames);
+    let (seq, frontend, results) = if plan.frontend {
+        // one tracking stage: per frame, the predictor's prediction (from
+        // the first variant's poses), the front end's matches from it, then
+        // every variant's solve of the frame's observations
+        // (the run's robust settings reach the front end's consensus too)
+        let fo = FrontendOptions {
+            features: run_opts.features,
+            robust: run_opts.robust.clone(),
+            ..opts.frontend_options.clone()
+        };
+        observer.stage(Stage::Pose, seq.n_frames);
+        let (s, reps, results) = track(seq, &run_opts, &fo, observer)?;
+        times.frontend_ms = reps.iter().map(|r| r.time_ms).sum();
+        (s, Some(reps), results)
+    } else {
+        observer.stage(Stage::Pose, seq.n_frames);
         let mut failure = None;
-        let reps = crate::frontend::run(seq, &fo, &mut |r| {
+        let results = run(seq, &run_opts, &mut |frame, rs| {
             if failure.is_none() {
-                failure = observer.frontend_frame(seq, r).err();
+                failure = observer.frame(seq, frame, rs).err();
             }
         });
         if let Some(e) = failure {
             return Err(e);
         }
-        let mut s = seq.clone();
-        s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
-        (s, Some(reps))
-    } else {
-        (seq.clone(), None)
+        (seq.clone(), None, results)
     };
-    times.frontend_ms = t.elapsed().as_secs_f64() * 1e3;
-    // pose, frame by frame
-    let t = Instant::now();
-    observer.stage(Stage::Pose, seq.n_frames);
-    let mut failure = None;
-    let results = run(&seq, &run_opts, &mut |frame, rs| {
-        if failure.is_none() {
-            failure = observer.frame(&seq, frame, rs).err();
-        }
-    });
-    if let Some(e) = failure {
-        return Err(e);
-    }
     times.pose_stage_ms = t.elapsed().as_secs_f64() * 1e3;
     times.solve_ms = results.iter().flatten().map(|r| r.time_ms).sum();
     // model extension from one variant's poses
@@ -429,21 +424,80 @@ impl RunReport {
     }
 }
 
-/// The image front end ([`crate::frontend::run`]) alone, with an observer watching (the recording, a progress bar), as
-/// `waymark features` runs it: the observer is started with a plan of the
-/// front end alone; its first error stops the run.
-pub fn run_frontend(
+/// The tracking stage with the image front end: frame by frame, the one
+/// predictor's prediction (the first variant's poses so far, `priors.csv`,
+/// or the frame's given observations solved with no initial estimate),
+/// the front end's matches from it, and every variant's solve of the
+/// frame's observations (the given ones first, then the matches and the
+/// unmodeled tracks). Returns the sequence with those observations, the
+/// front end's reports and the results.
+fn track(
     seq: &Sequence,
-    o: &crate::frontend::FrontendOptions,
+    opts: &RunOptions,
+    fo: &FrontendOptions,
     observer: &mut dyn Observer,
-) -> Result<Vec<FrameReport>> {
+) -> Result<(Sequence, Vec<FrameReport>, Vec<Vec<FrameResult>>)> {
+    let mut matcher = crate::frontend::Matcher::new(fo);
+    let mut solved = seq.clone();
+    solved.observations.clear();
+    let nv = opts.variants.len();
+    let mut histories: Vec<Vec<crate::tracking::Tracked>> = vec![Vec::new(); nv];
+    let (mut reps, mut results) = (Vec::with_capacity(seq.n_frames), vec![Vec::new(); nv]);
+    let predict = opts.predict_options();
+    for f in 0..seq.n_frames {
+        let pred = crate::tracking::prediction(seq, f, &histories[0], &predict)
+            .map(Ok)
+            .unwrap_or_else(|| given_prediction(seq, f, fo));
+        let rep = matcher.frame(seq, f, pred);
+        observer.frontend_frame(seq, &rep)?;
+        solved.observations.extend(rep.observations.iter().cloned());
+        let rs = super::solve_frame_all(&solved, f, &mut histories, opts);
+        observer.frame(&solved, f, &rs)?;
+        for (vi, r) in rs.into_iter().enumerate() {
+            results[vi].push(r);
+        }
+        reps.push(rep);
+    }
+    Ok((solved, reps, results))
+}
+
+/// The prediction of a frame with no prior and no poses before it: its
+/// given observations solved with no initial estimate, robustly.
+fn given_prediction(
+    seq: &Sequence,
+    f: usize,
+    fo: &FrontendOptions,
+) -> std::result::Result<crate::tracking::Prediction, String> {
+    if seq.frame_observations(f).is_empty() {
+        return Err("no prediction: give the first frame a prior (priors.csv) or observations".into());
+    }
+    let (problem, _) = crate::tracking::frame_problem(seq, f, fo.features);
+    let sampling =
+        crate::estimators::SamplingOptions { refine: fo.variant, robust: fo.robust.clone(), ..Default::default() };
+    let r = crate::estimators::estimate_pose_without_initial(&problem, &sampling, &fo.solve)
+        .map_err(|e| format!("the frame's given observations: {e}"))?;
+    Ok(crate::tracking::Prediction {
+        pose: r.best.pose,
+        cov: r.best.covariance,
+        prior: None,
+        kind: crate::tracking::StartKind::Sampling,
+    })
+}
+
+/// The image front end with the tracking it needs (`waymark features`): the
+/// pipeline with the front end and one variant (the front end's own,
+/// `med_r_and_t_mod` by default) solving each frame for the next one's
+/// prediction; the observer sees the front end's frames.
+pub fn run_frontend(seq: &Sequence, fo: &FrontendOptions, observer: &mut dyn Observer) -> Result<Vec<FrameReport>> {
     observer.start(seq, &Plan { variants: Vec::new(), frontend: true, extend: None })?;
     observer.stage(Stage::FrontEnd, seq.n_frames);
-    let mut failure = None;
-    let reps = crate::frontend::run(seq, o, &mut |r| {
-        if failure.is_none() {
-            failure = observer.frontend_frame(seq, r).err();
+    let opts = RunOptions { variants: vec![fo.variant], features: fo.features, ..RunOptions::default() };
+    struct FrontendOnly<'a>(&'a mut dyn Observer);
+    impl Observer for FrontendOnly<'_> {
+        fn frontend_frame(&mut self, seq: &Sequence, report: &FrameReport) -> Result<()> {
+            self.0.frontend_frame(seq, report)
         }
-    });
-    failure.map_or(Ok(reps), Err)
+    }
+    let (_, reps, _) = track(seq, &opts, fo, &mut FrontendOnly(observer))?;
+    Ok(reps)
 }
