@@ -113,9 +113,9 @@ fn sigma0_is_one_at_the_stated_noise() {
     }
 }
 
-/// Stated noise 20x too small: nearly every frame is suspect and says why
-/// (measured: 49 of 50; one msac_mod frame keeps 6 inliers at the 0.12 px
-/// threshold and fits them); 20x too large: every frame is `ok` with
+/// Stated noise 20x too small: every frame is suspect and says why
+/// (measured: 50 of 50; msac_mod's consensus of 4-6 inliers at its 0.12 px
+/// threshold fits, but the rest pile up just past it); 20x too large: every frame is `ok` with
 /// sigma0 about 0.05, which the summary and README turn into advice.
 #[test]
 fn a_wrong_pixel_sigma_shows() {
@@ -125,7 +125,7 @@ fn a_wrong_pixel_sigma_shows() {
     let all = solve(&seq, &variants);
     let n: usize = all.iter().map(|v| v.len()).sum();
     let suspect: Vec<&FrameResult> = all.iter().flatten().filter(|r| r.class() == VerdictClass::Suspect).collect();
-    assert!(suspect.len() as f64 >= 0.9 * n as f64, "{} of {n} suspect", suspect.len());
+    assert_eq!(suspect.len(), n, "{} of {n} suspect", suspect.len());
     let named = suspect.iter().filter(|r| r.status().contains("pixel_sigma")).count();
     assert!(named as f64 >= 0.8 * n as f64, "{named} of {n} name pixel_sigma");
     seq.pixel_sigma = 20.0;

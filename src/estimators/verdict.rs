@@ -129,6 +129,10 @@ pub enum Suspicion {
     /// No more inliers than observations would give by chance at the
     /// method's threshold (99.9 % Poisson bound on `chance` expected).
     ChanceSupport { inliers: usize, chance: f64, bound: usize },
+    /// More observations just past a robust variant's threshold than its
+    /// inliers' tail and chance can explain: the threshold (the stated
+    /// noise) is too tight for the data.
+    NearMisses { near: usize, expected: f64, bound: usize },
     /// The kept observations' rays lie in one plane through the camera center.
     DegenerateSupport { inliers: usize, ratio: f64 },
     /// A robust consensus on one plane that every observation off it refutes.
@@ -157,6 +161,11 @@ impl fmt::Display for Suspicion {
             Suspicion::ChanceSupport { inliers, chance, bound } => write!(
                 f,
                 "{inliers} inliers, no more than chance gives at the threshold ({chance:.1} expected, up to {bound})"
+            ),
+            Suspicion::NearMisses { near, expected, bound } => write!(
+                f,
+                "{near} observations just past the inlier threshold ({expected:.1} expected, up to {bound}): \
+                 the residuals are larger than the stated noise: is pixel_sigma right?"
             ),
             Suspicion::DegenerateSupport { inliers, ratio } => write!(
                 f,
@@ -285,6 +294,44 @@ fn support(e: &Evidence, cut: f64, inliers: usize, s: &mut Vec<Suspicion>) {
     let bound = poisson_999(chance);
     if inliers <= bound {
         s.push(Suspicion::ChanceSupport { inliers, chance, bound });
+    }
+    near_misses(e, cut, s);
+}
+
+/// Rejections just past the threshold: `u` in (cut, NEAR cut]. A correct
+/// fit at the stated noise puts an inlier there with probability
+/// `exp(-cut^2)` (`u^2` of two rows is chi-square(2) / 2), and an outlier
+/// landing uniformly with the annulus' (or band's) share of the image.
+/// With the stated noise 20 times too small, the true inliers all land
+/// there; with honest mismatches few do. The annulus reaches 20 cuts, so
+/// that a noise understated that much still falls in it.
+fn near_misses(e: &Evidence, cut: f64, s: &mut Vec<Suspicion>) {
+    const NEAR: f64 = 20.0;
+    let k = &e.problem.camera;
+    let area = (k.width * k.height).max(1.0);
+    let diag = k.width.hypot(k.height);
+    let np = e.problem.points.len();
+    let (mut near, mut expected) = (0usize, 0.0f64);
+    for i in 0..e.kept.len() {
+        if e.kept[i] {
+            expected += (-cut * cut).exp();
+            continue;
+        }
+        let u = (e.chi2[i] / e.rows[i].max(1) as f64).sqrt();
+        if u > cut && u <= NEAR * cut {
+            near += 1;
+        }
+        let (sigma, r) = if i < np { (e.problem.points[i].sigma, 0) } else { (e.problem.lines[i - np].sigma, 1) };
+        let (r0, r1) = (std::f64::consts::SQRT_2 * cut * sigma, std::f64::consts::SQRT_2 * NEAR * cut * sigma);
+        expected += if r == 0 {
+            (std::f64::consts::PI * (r1 * r1 - r0 * r0) / area).min(1.0)
+        } else {
+            (2.0 * (r1 - r0) * diag / area).min(1.0)
+        };
+    }
+    let bound = poisson_999(expected);
+    if near > bound {
+        s.push(Suspicion::NearMisses { near, expected, bound });
     }
 }
 
@@ -477,6 +524,24 @@ mod tests {
             v.status()
         );
         assert!(judge(&seven, 2.47).is_ok(), "{}", judge(&seven, 2.47).status());
+        // ten inliers and ten rejections: just past the cut (u = 3, a noise
+        // understated) is suspect; far past it (u = 200, mismatches) is not
+        let ten: Vec<bool> = (0..20).map(|i| i < 10).collect();
+        for (u, suspect) in [(3.0, true), (200.0, false)] {
+            let chi2: Vec<f64> = (0..20).map(|i| if i < 10 { 2.0 } else { 2.0 * u * u }).collect();
+            let v = assess(&Evidence {
+                problem: &problem,
+                pose: &pose,
+                information: &info,
+                kept: &ten,
+                chi2: &chi2,
+                rows: &rows,
+                inlier_cut: Some(2.47),
+                prior: None,
+            });
+            let near = v.suspicions.iter().any(|s| matches!(s, Suspicion::NearMisses { near: 10, .. }));
+            assert_eq!(near, suspect, "u = {u}: {}", v.status());
+        }
     }
 
     #[test]
