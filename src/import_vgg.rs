@@ -1,10 +1,16 @@
-//! `waymark import vgg`: the Oxford multi-view layout (as in the "Model
-//! House" data) into a sequence folder.
+//! `waymark import vgg`: the Oxford multi-view data into a sequence folder,
+//! in each layout the sets are published in ([`Layout`]): `NAME.NNN.*`
+//! under `3D/`, `correspondences/` and `images/` (Model House, Corridor);
+//! `2D/NNN.*` with `3D/p3d`, `3D/l3d` and `images/NNN.jpg` (Merton College,
+//! Wadham, Library); or every file in one folder (many mirrors).
 //!
-//! The reference world is mirrored with respect to the cameras (see the
-//! dataset's README): every 3D coordinate is negated (`P' = P diag(-1,-1,-1,1)`),
-//! after which the RQ decomposition of each `P'` gives `K [R | t]` with a
-//! proper rotation and the points in front. Intrinsics go per frame into
+//! Whether the reference world is mirrored with respect to the cameras is
+//! read from the data: each `P` is signed so that the 3D points lie in
+//! front of it (`(P X)_3 > 0`), and when then `det M < 0` for the cameras
+//! (the Model House, see its README) every 3D coordinate is negated (`P' =
+//! P diag(-1,-1,-1,1)`, `X' = -X`); with `det M > 0` the world is taken as
+//! published. Either way the RQ decomposition of each camera gives `K [R | t]`
+//! with a proper rotation and the points in front. Intrinsics go per frame into
 //! `cameras.csv` (they differ, skew included), the reference poses into
 //! `ground_truth.csv`, the n-view matches into `observations.csv`; a random
 //! `model_fraction` of the points and lines forms `model.json` and the rest
@@ -18,6 +24,86 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// Where a dataset's files are.
+#[derive(Clone, Debug)]
+pub struct Layout {
+    /// `NAME.NNN`, `2D/NNN` or `flat`.
+    pub name: &'static str,
+    pub cameras: Vec<PathBuf>,
+    pub images: Vec<PathBuf>,
+    pub corners: Vec<PathBuf>,
+    pub lines: Vec<PathBuf>,
+    pub points3d: PathBuf,
+    pub lines3d: Option<PathBuf>,
+    pub nview_corners: PathBuf,
+    pub nview_lines: Option<PathBuf>,
+}
+
+const IMAGE_EXTENSIONS: [&str; 4] = [".pgm", ".png", ".jpg", ".jpeg"];
+
+/// Files in `dir/sub` whose name ends with one of `suffixes`, sorted.
+fn files(dir: &Path, sub: &str, suffixes: &[&str]) -> Vec<PathBuf> {
+    let d = if sub.is_empty() { dir.to_path_buf() } else { dir.join(sub) };
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&d)
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .filter(|p| {
+            let n = p.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+            suffixes.iter().any(|s| n.ends_with(s))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// Finds the dataset's files in one of the published layouts; the error
+/// lists what was looked for.
+pub fn locate(dir: &Path) -> Result<Layout, String> {
+    // (layout, cameras' folder, 2D folder, 3D folder, images' folder)
+    let layouts: [(&'static str, &str, &str, &str, &str); 3] = [
+        ("NAME.NNN", "3D", "correspondences", "3D", "images"),
+        ("2D/NNN", "2D", "2D", "3D", "images"),
+        ("flat", "", "", "", ""),
+    ];
+    for (name, cams, two, three, imgs) in layouts {
+        let cameras = files(dir, cams, &[".p"]);
+        if cameras.is_empty() {
+            continue;
+        }
+        let one = |sub: &str, suffix: &str| files(dir, sub, &[suffix]).into_iter().next();
+        let need = |sub: &str, suffix: &str| {
+            one(sub, suffix).ok_or_else(|| {
+                format!("{}: layout {name}: no *{suffix} file in {}", dir.display(), dir.join(sub).display())
+            })
+        };
+        let mut images = files(dir, imgs, &IMAGE_EXTENSIONS);
+        if images.is_empty() && !imgs.is_empty() {
+            images = files(dir, "", &IMAGE_EXTENSIONS);
+        }
+        return Ok(Layout {
+            name,
+            images,
+            corners: files(dir, two, &[".corners"]),
+            lines: files(dir, two, &[".lines"]),
+            points3d: need(three, "p3d")?,
+            lines3d: one(three, "l3d"),
+            nview_corners: need(two, "nview-corners")?,
+            nview_lines: one(two, "nview-lines"),
+            cameras,
+        });
+    }
+    Err(format!(
+        "{}: no Oxford multi-view layout found: looked for camera matrices (*.P) in 3D/ (NAME.NNN.P, as the \
+         Model House), in 2D/ (NNN.P, as Merton College) and in the folder itself (flat)",
+        dir.display()
+    ))
+}
+
+/// A file's rows of numbers.
+type Rows = Vec<Vec<f64>>;
 
 /// Rows of whitespace-separated numbers, each with at least `min` of them.
 fn numbers_at_least(path: &Path, min: usize) -> Result<Vec<Vec<f64>>, String> {
@@ -41,14 +127,16 @@ fn numbers(path: &Path) -> Result<Vec<Vec<f64>>, String> {
         .collect()
 }
 
-/// Match table rows: per view, an index or `None` for `*`.
-fn matches(path: &Path) -> Result<Vec<Vec<Option<usize>>>, String> {
+/// Match table rows: per view, an index or `None` for `*`; every row has
+/// one column per view.
+fn matches(path: &Path, views: usize) -> Result<Vec<Vec<Option<usize>>>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            l.split_whitespace()
+            let row: Vec<Option<usize>> = l
+                .split_whitespace()
                 .map(|t| {
                     if t == "*" {
                         Ok(None)
@@ -58,9 +146,39 @@ fn matches(path: &Path) -> Result<Vec<Vec<Option<usize>>>, String> {
                             .map_err(|_| format!("{}:{}: '{t}' is not an index or *", path.display(), i + 1))
                     }
                 })
-                .collect()
+                .collect::<Result<_, _>>()?;
+            if row.len() != views {
+                return Err(format!("{}:{}: {} columns for {views} views", path.display(), i + 1, row.len()));
+            }
+            Ok(row)
         })
         .collect()
+}
+
+/// Whether the world is point-reflected with respect to the cameras: each
+/// `P` signed so that the points lie in front of it (the median of `(P
+/// X)_3` positive), then the sign of `det M`. The cameras must agree.
+fn mirrored(matrices: &[Matrix3x4<f64>], points: &[Vec3], paths: &[PathBuf]) -> Result<bool, String> {
+    let mut votes = Vec::with_capacity(matrices.len());
+    for (p, path) in matrices.iter().zip(paths) {
+        let mut w: Vec<f64> = points.iter().map(|x| (p * nalgebra::Vector4::new(x.x, x.y, x.z, 1.0))[2]).collect();
+        w.sort_by(f64::total_cmp);
+        let s = if w.get(w.len() / 2).is_some_and(|m| *m < 0.0) { -1.0 } else { 1.0 };
+        let m: Mat3 = p.fixed_view::<3, 3>(0, 0).into();
+        let det = s * s * s * m.determinant();
+        if !det.is_finite() || det == 0.0 {
+            return Err(format!("{}: the camera matrix is singular", path.display()));
+        }
+        votes.push(det < 0.0);
+    }
+    match (votes.iter().all(|v| *v), votes.iter().all(|v| !*v)) {
+        (true, _) => Ok(true),
+        (_, true) => Ok(false),
+        _ => Err(format!(
+            "{}: the cameras disagree on the world's handedness (det M < 0 for some, > 0 for others)",
+            paths.first().map(|p| p.display().to_string()).unwrap_or_default()
+        )),
+    }
 }
 
 /// RQ decomposition `M = K R`, K upper triangular with a positive diagonal, R orthonormal.
@@ -138,52 +256,73 @@ pub fn import_with(
     if !(0.0..=1.0).contains(&model_fraction) || !(0.0..=1.0).contains(&line_fraction) {
         return Err("--model-fraction and --line-fraction are between 0 and 1".into());
     }
-    let find = |sub: &str, suffix: &str| -> Result<Vec<PathBuf>, String> {
-        let d = dir.join(sub);
-        let mut v: Vec<PathBuf> = std::fs::read_dir(&d)
-            .map_err(|e| format!("{}: {e}", d.display()))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.to_string_lossy().ends_with(suffix))
-            .collect();
-        v.sort();
-        Ok(v)
-    };
-    let p_files = find("3D", ".P")?;
-    let images = find("images", ".pgm")?;
-    if p_files.is_empty() || p_files.len() != images.len() {
-        return Err(format!("{}: {} camera matrices but {} images", dir.display(), p_files.len(), images.len()));
+    let layout = locate(dir)?;
+    let (p_files, images) = (&layout.cameras, &layout.images);
+    let views = p_files.len();
+    if images.len() != views {
+        return Err(format!(
+            "{}: {views} camera matrices (*.P) but {} images (*.pgm, *.png, *.jpg) in layout {}",
+            dir.display(),
+            images.len(),
+            layout.name
+        ));
     }
     let (w, h) = image::image_dimensions(&images[0]).map_err(|e| format!("{}: {e}", images[0].display()))?;
-    let mirror = |v: &[f64]| Vec3::new(-v[0], -v[1], -v[2]);
-    let mut cameras = BTreeMap::new();
-    let mut ground_truth = BTreeMap::new();
-    for (f, path) in p_files.iter().enumerate() {
+    let mut matrices = Vec::with_capacity(views);
+    for path in p_files {
         let rows = numbers(path)?;
         if rows.len() != 3 || rows.iter().any(|r| r.len() != 4) {
             return Err(format!("{}: a 3x4 matrix is expected", path.display()));
         }
-        let mut p = Matrix3x4::from_fn(|i, j| rows[i][j]);
-        // P' = P diag(-1, -1, -1, 1)
-        for j in 0..3 {
-            p.column_mut(j).neg_mut();
+        matrices.push(Matrix3x4::from_fn(|i, j| rows[i][j]));
+    }
+    let raw_points: Vec<Vec3> =
+        numbers_at_least(&layout.points3d, 3)?.iter().map(|r| Vec3::new(r[0], r[1], r[2])).collect();
+    let mirror = mirrored(&matrices, &raw_points, p_files)?;
+    let sign = if mirror { -1.0 } else { 1.0 };
+    let mut cameras = BTreeMap::new();
+    let mut ground_truth = BTreeMap::new();
+    for (f, (p, path)) in matrices.iter().zip(p_files).enumerate() {
+        let mut p = *p;
+        if mirror {
+            // P' = P diag(-1, -1, -1, 1)
+            for j in 0..3 {
+                p.column_mut(j).neg_mut();
+            }
         }
         let (k, pose) = decompose(&p, w as f64, h as f64).map_err(|e| format!("{}: {e}", path.display()))?;
         cameras.insert(f, k);
         ground_truth.insert(f, pose);
     }
-    let pts3: Vec<Vec3> =
-        numbers_at_least(&dir.join("3D").join(find_name(dir, "3D", ".p3d")?), 3)?.iter().map(|r| mirror(r)).collect();
-    let lines3: Vec<(Vec3, Vec3)> = numbers_at_least(&dir.join("3D").join(find_name(dir, "3D", ".l3d")?), 6)?
-        .iter()
-        .map(|r| (mirror(&r[0..3]), mirror(&r[3..6])))
-        .collect();
-    let corner_files = find("correspondences", ".corners")?;
-    let line_files = find("correspondences", ".lines")?;
-    let corners: Vec<Vec<Vec<f64>>> = corner_files.iter().map(|p| numbers(p)).collect::<Result<_, _>>()?;
-    let segs: Vec<Vec<Vec<f64>>> = line_files.iter().map(|p| numbers(p)).collect::<Result<_, _>>()?;
-    let nv_c = matches(&dir.join("correspondences").join(find_name(dir, "correspondences", ".nview-corners")?))?;
-    let nv_l = matches(&dir.join("correspondences").join(find_name(dir, "correspondences", ".nview-lines")?))?;
-
+    let pts3: Vec<Vec3> = raw_points.iter().map(|x| x * sign).collect();
+    let lines3: Vec<(Vec3, Vec3)> = match &layout.lines3d {
+        Some(path) => numbers_at_least(path, 6)?
+            .iter()
+            .map(|r| (Vec3::new(r[0], r[1], r[2]) * sign, Vec3::new(r[3], r[4], r[5]) * sign))
+            .collect(),
+        None => Vec::new(),
+    };
+    let per_view = |kind: &str, found: &[PathBuf]| -> Result<(), String> {
+        if found.len() != views {
+            return Err(format!(
+                "{}: {} *.{kind} files for {views} views (*.P) in layout {}",
+                dir.display(),
+                found.len(),
+                layout.name
+            ));
+        }
+        Ok(())
+    };
+    per_view("corners", &layout.corners)?;
+    let corners: Vec<Vec<Vec<f64>>> = layout.corners.iter().map(|p| numbers(p)).collect::<Result<_, _>>()?;
+    let nv_c = matches(&layout.nview_corners, views)?;
+    let (segs, nv_l): (Vec<Rows>, Vec<Vec<Option<usize>>>) = match &layout.nview_lines {
+        Some(nv) if !layout.lines.is_empty() => {
+            per_view("lines", &layout.lines)?;
+            (layout.lines.iter().map(|p| numbers(p)).collect::<Result<_, _>>()?, matches(nv, views)?)
+        }
+        _ => (vec![Vec::new(); views], Vec::new()),
+    };
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let pick = |n: usize, fraction: f64, rng: &mut rand::rngs::StdRng| -> Vec<bool> {
         let mut idx: Vec<usize> = (0..n).collect();
@@ -227,12 +366,18 @@ pub fn import_with(
         }
     }
     let mut observations = Vec::new();
-    for f in 0..p_files.len() {
+    for f in 0..views {
         for (i, row) in nv_c.iter().enumerate() {
             if let Some(Some(c)) = row.get(f) {
-                let xy = corners[f]
-                    .get(*c)
-                    .ok_or_else(|| format!("nview-corners row {}: corner {c} not in view {f}", i + 1))?;
+                let xy = corners[f].get(*c).filter(|r| r.len() >= 2).ok_or_else(|| {
+                    format!(
+                        "{}:{}: corner {c} of view {f} is not in {} ({} corners)",
+                        layout.nview_corners.display(),
+                        i + 1,
+                        layout.corners[f].display(),
+                        corners[f].len()
+                    )
+                })?;
                 observations.push(Observation {
                     frame: f,
                     id: format!("p{i}"),
@@ -243,8 +388,15 @@ pub fn import_with(
         }
         for (i, row) in nv_l.iter().enumerate() {
             if let Some(Some(s)) = row.get(f) {
-                let v =
-                    segs[f].get(*s).ok_or_else(|| format!("nview-lines row {}: segment {s} not in view {f}", i + 1))?;
+                let v = segs[f].get(*s).filter(|r| r.len() >= 4).ok_or_else(|| {
+                    format!(
+                        "{}:{}: segment {s} of view {f} is not in {} ({} segments)",
+                        layout.nview_lines.as_deref().unwrap_or(Path::new("nview-lines")).display(),
+                        i + 1,
+                        layout.lines[f].display(),
+                        segs[f].len()
+                    )
+                })?;
                 let seg = Segment::new(Vec2::new(v[0], v[1]), Vec2::new(v[2], v[3]));
                 observations.push(Observation {
                     frame: f,
@@ -264,7 +416,7 @@ pub fn import_with(
         model,
         observations,
         frames: Vec::new(),
-        n_frames: p_files.len(),
+        n_frames: views,
         cameras,
         priors: BTreeMap::new(),
         ground_truth,
@@ -274,28 +426,25 @@ pub fn import_with(
     let fdir = out.join("frames");
     std::fs::create_dir_all(&fdir).map_err(|e| format!("{}: {e}", fdir.display()))?;
     for (i, img) in images.iter().enumerate() {
-        let dest = fdir.join(format!("{i:04}.pgm"));
+        let ext = img.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or("pgm".into());
+        let dest = fdir.join(format!("{i:04}.{ext}"));
         std::fs::copy(img, &dest).map_err(|e| format!("{} -> {}: {e}", img.display(), dest.display()))?;
     }
     Ok(format!(
-        "wrote {}: {} frames, {} observations, model of {} points and {} lines, {} held-out points",
+        "wrote {} (layout {}; {}): {} frames, {} observations, model of {} points and {} lines, {} held-out points",
         out.display(),
+        layout.name,
+        if mirror {
+            "world point-reflected: the cameras have det M < 0 with the points in front"
+        } else {
+            "world as published: det M > 0"
+        },
         seq.n_frames,
         seq.observations.len(),
         seq.model.points.len(),
         seq.model.lines.len(),
         seq.ground_truth_points.len()
     ))
-}
-
-fn find_name(dir: &Path, sub: &str, suffix: &str) -> Result<String, String> {
-    let d = dir.join(sub);
-    std::fs::read_dir(&d)
-        .map_err(|e| format!("{}: {e}", d.display()))?
-        .filter_map(|e| e.ok())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .find(|n| n.ends_with(suffix))
-        .ok_or_else(|| format!("{}: no *{suffix} file", d.display()))
 }
 
 #[cfg(test)]

@@ -46,14 +46,19 @@ pub fn pose_record(r: &FrameResult) -> Value {
 
 /// TUM trajectory lines `frame tx ty tz qx qy qz qw`, camera to world.
 pub fn tum(results: &[FrameResult]) -> String {
+    tum_poses(results.iter().filter_map(|r| r.result.as_ref().ok().map(|e| (r.frame, e.pose))))
+}
+
+/// The same layout for any poses (the ground truth's, say).
+pub fn tum_poses(poses: impl Iterator<Item = (usize, crate::geometry::Pose)>) -> String {
     let mut s = String::from("# frame tx ty tz qx qy qz qw (camera to world)\n");
-    for r in results {
-        if let Ok(e) = &r.result {
-            let c = e.pose.center();
-            let q = e.pose.rotation.inverse();
-            let q = q.quaternion();
-            let _ = writeln!(s, "{} {} {} {} {} {} {} {}", r.frame, c.x, c.y, c.z, q.i, q.j, q.k, q.w);
-        }
+    for (frame, pose) in poses {
+        let c = pose.center();
+        let q = pose.rotation.inverse();
+        let q = q.quaternion();
+        // (+ 0.0 writes a negative zero as 0)
+        let v = [c.x, c.y, c.z, q.i, q.j, q.k, q.w].map(|x| x + 0.0);
+        let _ = writeln!(s, "{frame} {} {} {} {} {} {} {}", v[0], v[1], v[2], v[3], v[4], v[5], v[6]);
     }
     s
 }
@@ -64,6 +69,23 @@ pub fn write_results(
     model: &crate::model::Model,
     per_variant: &[Vec<FrameResult>],
 ) -> Result<(), crate::Error> {
+    write_results_with_truth(dir, model, per_variant, &std::collections::BTreeMap::new())
+}
+
+/// [`write_results`], and `trajectory_ground_truth.tum` when there is ground
+/// truth, in the same layout (so that `evo_ape tum trajectory_ground_truth.tum
+/// trajectory_<variant>.tum` works as it is).
+pub fn write_results_with_truth(
+    dir: &Path,
+    model: &crate::model::Model,
+    per_variant: &[Vec<FrameResult>],
+    ground_truth: &std::collections::BTreeMap<usize, crate::geometry::Pose>,
+) -> Result<(), crate::Error> {
+    if !ground_truth.is_empty() {
+        std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
+        let text = tum_poses(ground_truth.iter().map(|(f, p)| (*f, *p)));
+        write_atomic(&dir.join("trajectory_ground_truth.tum"), text.as_bytes())?;
+    }
     std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
     let mut records = Vec::new();
     let frames = per_variant.iter().map(|v| v.len()).max().unwrap_or(0);

@@ -108,6 +108,17 @@ fn summary_agrees_with_poses_json_and_results_are_whole() {
         assert!((printed - med).abs() < 1e-4, "{v}: printed median {printed}, poses.json gives {med}");
         assert!(std::fs::read_to_string(res.join(format!("trajectory_{v}.tum"))).unwrap().lines().count() == 11);
     }
+    // the ground truth in the same TUM layout: camera centers and camera-to-world rotations
+    let gt_tum = std::fs::read_to_string(res.join("trajectory_ground_truth.tum")).unwrap();
+    for line in gt_tum.lines().skip(1) {
+        let v: Vec<f64> = line.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        let gt = seq.ground_truth[&(v[0] as usize)];
+        let q = gt.rotation.inverse();
+        let c = gt.center();
+        assert!((c - waymark::geometry::Vec3::new(v[1], v[2], v[3])).norm() < 1e-12, "{line}");
+        assert!((q.i - v[4]).abs() + (q.j - v[5]).abs() + (q.k - v[6]).abs() + (q.w - v[7]).abs() < 1e-12, "{line}");
+    }
+    assert_eq!(gt_tum.lines().count(), 11);
     assert!(!std::fs::read_to_string(res.join("poses.json")).unwrap().contains("NaN"));
     let model: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(res.join("model.json")).unwrap()).unwrap();
