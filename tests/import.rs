@@ -141,12 +141,15 @@ fn a_right_handed_world_is_imported_as_published() {
     assert!(d < 1e-9, "model points differ by {d}");
 }
 
+/// A change to a dataset folder that makes it inconsistent.
+type Damage = Box<dyn Fn(&Path)>;
+
 /// Files that are there but do not agree: each error names the file (and
 /// the line where there is one) and what is wrong; nothing panics.
 #[test]
 fn inconsistent_datasets_are_named() {
     let tmp = tempfile::tempdir().unwrap();
-    let cases: Vec<(&str, Box<dyn Fn(&Path)>, Vec<&str>)> = vec![
+    let cases: Vec<(&str, Damage, Vec<&str>)> = vec![
         (
             "a view short of corners",
             Box::new(|d: &Path| std::fs::remove_file(d.join("house.009.corners")).unwrap()),
