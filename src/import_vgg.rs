@@ -230,9 +230,21 @@ pub struct ImportOptions {
     /// Seed of the split.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// colmap: the folder of the model's images (copied into frames/ by name).
+    #[arg(long)]
+    pub images: Option<PathBuf>,
 }
 
 impl ImportOptions {
+    /// `waymark import FORMAT`: `vgg` or `colmap`.
+    pub fn import_as(&self, format: &str, dir: &Path, out: &Path) -> Result<String, String> {
+        match format {
+            "vgg" => self.import(dir, out),
+            "colmap" => crate::colmap::import(dir, out, self.images.as_deref(), self.model_fraction, self.seed),
+            _ => Err(format!("unknown import format '{format}' (expected: vgg or colmap)")),
+        }
+    }
+
     /// Imports with these settings; returns the one-line report.
     pub fn import(&self, dir: &Path, out: &Path) -> Result<String, String> {
         let lf = self.line_fraction.unwrap_or(self.model_fraction);

@@ -103,14 +103,28 @@ enum Command {
     },
     /// Convert another dataset layout into a sequence folder.
     Import {
-        /// The layout: vgg (the Oxford multi-view data).
+        /// vgg (the Oxford multi-view sets) or colmap (a sparse model, text or binary).
         format: String,
-        /// The dataset folder.
+        /// The dataset or model folder.
         dir: PathBuf,
         #[arg(long)]
         out: PathBuf,
         #[command(flatten)]
         options: waymark::import_vgg::ImportOptions,
+    },
+    /// Write a run's poses and model in another tool's format.
+    Export {
+        /// colmap (a text sparse model).
+        format: String,
+        /// The sequence folder the run solved.
+        seq: PathBuf,
+        /// The run's results folder.
+        results: PathBuf,
+        /// The variant whose `ok` poses are written.
+        #[arg(long)]
+        variant: Variant,
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -153,18 +167,10 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
         Command::Triangulate { file } => out!("{}", problem_io::triangulate_file(&file)?),
         Command::Features { seq, out, rrd, corners } => features(&seq, &out, rrd.as_deref(), corners)?,
         Command::Sensitivity { seq, options, csv, out } => sensitivity(&seq, &options, csv.as_deref(), out.as_deref())?,
-        Command::Synth { scene, out, options } => {
-            options.check()?;
-            let s = waymark::synth::scene(&scene, options.frames, options.seed)?;
-            let made = waymark::synth::synthesize(&s, &options);
-            waymark::synth::write(&made, &out)?;
-            eprintln!("wrote {}: {}", out.display(), made.describe(s.tracks.len()));
-        }
-        Command::Import { format, dir, out, options } => {
-            if format != "vgg" {
-                return Err(format!("unknown import format '{format}' (expected: vgg)"));
-            }
-            eprintln!("{}", options.import(&dir, &out)?);
+        Command::Synth { scene, out, options } => eprintln!("{}", waymark::synth::make(&scene, &out, &options)?),
+        Command::Import { format, dir, out, options } => eprintln!("{}", options.import_as(&format, &dir, &out)?),
+        Command::Export { format, seq, results, variant, out } => {
+            eprintln!("{}", waymark::colmap::export_as(&format, &seq, &results, variant.name(), &out)?)
         }
     }
     Ok(ExitCode::SUCCESS)

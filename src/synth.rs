@@ -406,6 +406,15 @@ pub struct Synthetic {
     pub outliers: Vec<(usize, &'static str, String, String)>,
 }
 
+/// `waymark synth SCENE --out DIR`: the scene made, rendered and written; the one-line report.
+pub fn make(scene_name: &str, out: &std::path::Path, opts: &SynthOptions) -> Result<String, String> {
+    opts.check()?;
+    let s = scene(scene_name, opts.frames, opts.seed)?;
+    let made = synthesize(&s, opts);
+    write(&made, out)?;
+    Ok(format!("wrote {}: {}", out.display(), made.describe(s.tracks.len())))
+}
+
 impl Synthetic {
     /// `10 frames, 579 observations (0 mismatched), 24 model points, ...`
     pub fn describe(&self, tracks: usize) -> String {

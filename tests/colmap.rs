@@ -1,0 +1,150 @@
+//! COLMAP models in and out (pycolmap's side is `scripts/colmap_roundtrip.py`):
+//! a run exported and imported again gives back its poses and points, and
+//! a damaged model is named, never a panic.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn waymark(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_waymark")).args(args).output().expect("runs")
+}
+
+fn ok(args: &[&str]) {
+    let out = waymark(args);
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// The shipped hallway solved by r_and_t_mod and exported: (tmp, export dir, results dir).
+fn exported() -> (tempfile::TempDir, PathBuf, PathBuf) {
+    let tmp = tempfile::tempdir().unwrap();
+    let hallway = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway");
+    let (res, exp) = (tmp.path().join("res"), tmp.path().join("colmap"));
+    ok(&["run", hallway.to_str().unwrap(), "--variants", "r_and_t_mod", "--results", res.to_str().unwrap()]);
+    ok(&[
+        "export",
+        "colmap",
+        hallway.to_str().unwrap(),
+        res.to_str().unwrap(),
+        "--variant",
+        "r_and_t_mod",
+        "--out",
+        exp.to_str().unwrap(),
+    ]);
+    (tmp, exp, res)
+}
+
+/// Exported and imported again: the imported ground truth is the run's
+/// poses (to 1e-9), the model its points (to 1e-9), the observations its
+/// point observations (the frames' pixels to 1e-9: the 0.5 px convention
+/// shift is undone); and the import's own reading of the model agrees.
+#[test]
+fn an_exported_run_imports_back() {
+    let (tmp, exp, res) = exported();
+    let seq_dir = tmp.path().join("back");
+    ok(&["import", "colmap", exp.to_str().unwrap(), "--out", seq_dir.to_str().unwrap()]);
+    let back = waymark::sequence::read_sequence(&seq_dir).unwrap();
+    let poses: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
+    let mut n = 0;
+    for p in poses.as_array().unwrap().iter().filter(|p| p["status"] == "ok") {
+        let f = p["frame"].as_u64().unwrap() as usize;
+        let q: Vec<f64> = p["q"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let c: Vec<f64> = p["center"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let g = back.ground_truth[&n];
+        let gq = g.rotation.quaternion();
+        let dq = (gq.w - q[0]).abs() + (gq.i - q[1]).abs() + (gq.j - q[2]).abs() + (gq.k - q[3]).abs();
+        let dc = (g.center() - waymark::geometry::Vec3::new(c[0], c[1], c[2])).norm();
+        assert!(dq < 1e-9 && dc < 1e-9, "frame {f}: {dq} {dc}");
+        n += 1;
+    }
+    assert_eq!(n, back.n_frames);
+    let hallway =
+        waymark::sequence::read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
+    // every model point seen in an ok frame comes back where it was
+    for p in &back.model.points {
+        let id: usize = p.id[1..].parse().unwrap();
+        let orig = &hallway.model.points[id - 1];
+        assert!((orig.xyz - p.xyz).norm() < 1e-9, "{} against {}", p.id, orig.id);
+    }
+    let first = back.frame_observations(0);
+    let orig: Vec<_> = hallway
+        .frame_observations(0)
+        .iter()
+        .filter(|o| {
+            matches!(o.measurement, waymark::sequence::Measurement::Point(_)) && hallway.model.find(&o.id).is_some()
+        })
+        .collect();
+    assert_eq!(first.len(), orig.len());
+    for (a, b) in first.iter().zip(&orig) {
+        let (waymark::sequence::Measurement::Point(x), waymark::sequence::Measurement::Point(y)) =
+            (&a.measurement, &b.measurement)
+        else {
+            panic!()
+        };
+        assert!((x - y).norm() < 1e-9, "{} {x} against {} {y}", a.id, b.id);
+    }
+    let rec = waymark::colmap::read(&exp).unwrap();
+    assert_eq!(rec.images.len(), back.n_frames);
+    assert_eq!(rec.points.len(), back.model.points.len());
+}
+
+/// Damaged models: each error names the file (and the line or byte) and the
+/// defect; none panics.
+#[test]
+fn damaged_models_are_named() {
+    let (tmp, exp, _) = exported();
+    let copy = |name: &str| -> PathBuf {
+        let d = tmp.path().join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        for f in ["cameras.txt", "images.txt", "points3D.txt"] {
+            std::fs::copy(exp.join(f), d.join(f)).unwrap();
+        }
+        d
+    };
+    let edit = |d: &Path, file: &str, f: &dyn Fn(String) -> String| {
+        let t = std::fs::read_to_string(d.join(file)).unwrap();
+        std::fs::write(d.join(file), f(t)).unwrap();
+    };
+    let mut cases: Vec<(PathBuf, Vec<&str>)> = Vec::new();
+    let d = tmp.path().join("empty");
+    std::fs::create_dir_all(&d).unwrap();
+    cases.push((d, vec!["no COLMAP model"]));
+    let d = copy("bad-number");
+    edit(&d, "images.txt", &|t| t.replacen("\n1 ", "\n1 x", 1));
+    cases.push((d, vec!["images.txt:4: field 'QW'", "is not a number"]));
+    let d = copy("radial");
+    edit(&d, "cameras.txt", &|t| t.replace("PINHOLE", "SIMPLE_RADIAL"));
+    cases.push((d, vec!["cameras.txt:3", "SIMPLE_RADIAL is not supported yet"]));
+    let d = copy("missing-points");
+    std::fs::remove_file(d.join("points3D.txt")).unwrap();
+    cases.push((d, vec!["points3D.txt"]));
+    let d = copy("odd-track");
+    edit(&d, "points3D.txt", &|t| t.trim_end().to_string() + " 7\n");
+    cases.push((d, vec!["points3D.txt:", "TRACK must come in pairs"]));
+    // binary garbage and a truncated binary file
+    let d = tmp.path().join("garbage");
+    std::fs::create_dir_all(&d).unwrap();
+    let junk: Vec<u8> = (0..997u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect();
+    for f in ["cameras.bin", "images.bin", "points3D.bin"] {
+        std::fs::write(d.join(f), &junk).unwrap();
+    }
+    cases.push((d, vec!["cameras.bin: byte"]));
+    let d = tmp.path().join("truncated");
+    std::fs::create_dir_all(&d).unwrap();
+    let mut cams = 1u64.to_le_bytes().to_vec();
+    cams.extend_from_slice(&1i32.to_le_bytes());
+    cams.extend_from_slice(&1i32.to_le_bytes());
+    cams.extend_from_slice(&640u64.to_le_bytes());
+    cams.extend_from_slice(&480u64.to_le_bytes());
+    std::fs::write(d.join("cameras.bin"), cams).unwrap();
+    cases.push((d, vec!["cameras.bin: byte 32", "the file ends inside a camera parameter"]));
+    for (dir, want) in cases {
+        let out =
+            waymark(&["import", "colmap", dir.to_str().unwrap(), "--out", tmp.path().join("x").to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{}: {err}", dir.display());
+        for w in want {
+            assert!(err.contains(w), "{}: '{err}' lacks '{w}'", dir.display());
+        }
+    }
+}
