@@ -385,6 +385,12 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
         ground_truth,
         ground_truth_points: gt_points,
     };
+    // every image is there before anything is written
+    if let Some(src) = images {
+        if let Some(im) = rec.images.iter().find(|im| !src.join(&im.name).is_file()) {
+            return Err(format!("{}: image {} ({}) is not there", src.display(), im.id, im.name));
+        }
+    }
     let with_frames = images.is_some();
     crate::sequence::write_sequence(&seq, out, with_frames)?;
     if let Some(src) = images {

@@ -138,6 +138,20 @@ fn damaged_models_are_named() {
     cams.extend_from_slice(&480u64.to_le_bytes());
     std::fs::write(d.join("cameras.bin"), cams).unwrap();
     cases.push((d, vec!["cameras.bin: byte 32", "the file ends inside a camera parameter"]));
+    // --images without the model's images: refused before anything is written
+    let out = tmp.path().join("no-images-out");
+    let empty = tmp.path().join("no-images");
+    std::fs::create_dir_all(&empty).unwrap();
+    let r = waymark(&[
+        "import",
+        "colmap",
+        exp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--images",
+        empty.to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&r.stderr).contains("is not there") && !out.exists());
     for (dir, want) in cases {
         let out =
             waymark(&["import", "colmap", dir.to_str().unwrap(), "--out", tmp.path().join("x").to_str().unwrap()]);
