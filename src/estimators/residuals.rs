@@ -179,21 +179,17 @@ impl<'a> Objective<'a> {
     /// `None` where the landmark is behind the camera.
     pub fn image_errors(problem: &PoseProblem, pose: &Pose) -> Vec<Option<f64>> {
         let k = &problem.camera;
+        let (r, c) = (pose.matrix(), pose.center());
         let mut out = Vec::with_capacity(problem.n_obs());
         for p in &problem.points {
-            out.push(k.project(&pose.transform(&p.xyz)).map(|uv| (uv - p.uv).norm()));
+            out.push(PointProjection::new(k, &r, &c, &p.xyz).map(|proj| (proj.uv - p.uv).norm()));
         }
+        let kinv = k.k_inv();
         for l in &problem.lines {
-            let (pa, pb) = (pose.transform(&l.a), pose.transform(&l.b));
-            let m = k.k_inv().transpose() * pa.cross(&pb);
-            let line = crate::geometry::ImageLine::from_homogeneous(m);
-            out.push(match line {
-                Some(line) if pa.z > 0.0 || pb.z > 0.0 => {
-                    let (da, db) = (line.distance(&l.segment.a), line.distance(&l.segment.b));
-                    Some(((da * da + db * db) / 2.0).sqrt())
-                }
-                _ => None,
-            });
+            out.push(E3::projected_line(&kinv, &r, &c, l).map(|pl| {
+                let [da, db] = pl.distances(l);
+                ((da * da + db * db) / 2.0).sqrt()
+            }));
         }
         out
     }
@@ -390,20 +386,42 @@ impl ErrorModel for E2 {
 /// depend on both end points and are whitened by their full 2x2 block.
 pub struct E3;
 
+/// The model line projected into the image, `m = K^-T (p_c1 x p_c2)`, with
+/// `s = |(m_x, m_y)|` and the camera-frame end points.
+pub struct ProjectedLine {
+    pub m: Vec3,
+    pub s: f64,
+    pub pc1: Vec3,
+    pub pc2: Vec3,
+}
+
+impl ProjectedLine {
+    /// The signed pixel distances of the measured segment's end points from the line.
+    pub fn distances(&self, l: &super::LineCorrespondence) -> [f64; 2] {
+        [&l.segment.a, &l.segment.b].map(|q| self.m.dot(&Vec3::new(q.x, q.y, 1.0)) / self.s)
+    }
+}
+
+impl E3 {
+    /// `None` when both end points are behind the camera or the line
+    /// passes through the optical center.
+    pub fn projected_line(kinv: &Mat3, r: &Mat3, c: &Vec3, l: &super::LineCorrespondence) -> Option<ProjectedLine> {
+        let (pc1, pc2) = (r * (l.a - c), r * (l.b - c));
+        if pc1.z <= 0.0 && pc2.z <= 0.0 {
+            return None;
+        }
+        let m = kinv.tr_mul(&pc1.cross(&pc2));
+        let s = (m.x * m.x + m.y * m.y).sqrt();
+        (!s.is_nan() && s > 1e-300).then_some(ProjectedLine { m, s, pc1, pc2 })
+    }
+}
+
 impl ErrorModel for E3 {
     fn rows(&self, at: &At, rows: &mut Vec<Row>) -> Result<(), Behind> {
         let (l, r, c, obs) = (at.line(), at.r, at.c, at.i);
         let (u1, u2) = (l.a - c, l.b - c);
-        let (pc1, pc2) = (r * u1, r * u2);
-        if pc1.z <= 0.0 && pc2.z <= 0.0 {
-            return Err(Behind { obs });
-        }
         let kinv = &at.o.kinv;
-        let m = kinv.tr_mul(&pc1.cross(&pc2));
-        let s = (m.x * m.x + m.y * m.y).sqrt();
-        if s.is_nan() || s <= 1e-300 {
-            return Err(Behind { obs });
-        }
+        let ProjectedLine { m, s, pc1, pc2 } = E3::projected_line(kinv, r, c, l).ok_or(Behind { obs })?;
         // the gradients by the camera-frame end points are needed for the
         // Jacobians and, with a model covariance, for the whitening
         let gradients = at.jacobian || l.model_cov.is_some();
