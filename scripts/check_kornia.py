@@ -12,6 +12,11 @@ Tolerances, and why:
 - pose, 0.5 px noise: waymark and OpenCV minimize the same reprojection
   error, so they agree to 1e-3 deg and 1e-4 of the scene distance; the DLT
   minimizes an algebraic error, so it only agrees within 1 deg and 2 %.
+- lens models (`waymark project` with a `lens`): every model of the
+  sequence format against OpenCV (cv2.projectPoints with the coefficients,
+  cv2.fisheye.projectPoints for the fisheye) to 1e-6 px over the whole
+  image, and the undistortion against cv2.undistortPointsIter /
+  cv2.fisheye.undistortPoints run to convergence, to 1e-6 px.
 - two-view triangulation (`waymark triangulate`, section 4.3) against
   OpenCV's triangulatePoints and kornia's triangulate_points: 1e-6 of the
   depth on exact data, 2e-3 with 0.5 px noise (DLT against the image-space
@@ -58,6 +63,42 @@ for i in range(a.problems):
     worst = max(worst, np.abs(ours - kor).max(), np.abs(ours - ocv.reshape(-1, 2)).max())
 check("projection, waymark vs kornia/OpenCV (px)", worst, 1e-6)
 print(f"projection: {a.problems} problems x 20 points, largest difference {worst:.2e} px")
+
+# 1b. lens models against OpenCV, over the whole image (a 60-degree field)
+LENSES = {
+    "simple_radial": {"k1": -0.25},
+    "radial": {"k1": -0.25, "k2": 0.08},
+    "opencv": {"k1": -0.25, "k2": 0.08, "p1": 0.001, "p2": -0.0005},
+    "full_opencv": {"k1": -0.2, "k2": 0.05, "p1": 0.001, "p2": -0.0005, "k3": 0.01, "k4": 0.1, "k5": 0.01, "k6": 0.001},
+    "opencv_fisheye": {"k1": 0.05, "k2": -0.01, "k3": 0.002, "k4": -0.0003},
+}
+W, H, F = 640, 480, 554.0
+K = np.array([[F, 0, 319.5], [0, F, 239.5], [0, 0, 1.0]])
+cam = {"width": W, "height": H, "fx": F, "fy": F, "cx": 319.5, "cy": 239.5}
+gu, gv = np.meshgrid(np.linspace(0, W - 1, 17), np.linspace(0, H - 1, 13))
+grid = np.column_stack([gu.ravel(), gv.ravel()])
+# points whose undistorted pixels cover the image (the pinhole image, 4 units away)
+xyz = np.column_stack([(grid - K[:2, 2]) / F * 4.0, np.full(len(grid), 4.0)])
+crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-15)
+for model, coef in LENSES.items():
+    payload = {"camera": cam, "pose": {"q": [1, 0, 0, 0], "t": [0, 0, 0]}, "points": xyz.tolist(),
+               "lens": {"model": model, **coef}, "undistort": grid.tolist()}
+    out = waymark(["project"], payload)
+    ours = np.array(out["uv"], dtype=float)
+    und = np.array([u if u is not None else [np.nan, np.nan] for u in out["undistorted"]], dtype=float)
+    if model == "opencv_fisheye":
+        d = np.array([coef[k] for k in ["k1", "k2", "k3", "k4"]])
+        ocv, _ = cv2.fisheye.projectPoints(xyz.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, d)
+        ocv_und = cv2.fisheye.undistortPoints(grid.reshape(-1, 1, 2), K, d, P=K, criteria=crit)
+    else:
+        d = np.array([coef.get(k, 0.0) for k in ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"]])
+        ocv, _ = cv2.projectPoints(xyz, np.zeros(3), np.zeros(3), K, d)
+        ocv_und = cv2.undistortPointsIter(grid.reshape(-1, 1, 2), K, d, None, K, crit)
+    dist_err = np.abs(ours - ocv.reshape(-1, 2)).max()
+    und_err = np.nanmax(np.abs(und - ocv_und.reshape(-1, 2))) if np.isfinite(und).all() else np.inf
+    check(f"{model}: distortion vs OpenCV (px)", dist_err, 1e-6)
+    check(f"{model}: undistortion vs OpenCV (px)", und_err, 1e-6)
+    print(f"lens {model}: {len(grid)} pixels over the image, distortion {dist_err:.1e} px, undistortion {und_err:.1e} px from OpenCV")
 
 
 def solve_all(problems):

@@ -163,7 +163,7 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             let results = problem_io::solve_file(&file, variant, samples)?;
             out!("{}", serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?);
         }
-        Command::Project { file } => out!("{}", serde_json::json!({ "uv": problem_io::project(&file)? })),
+        Command::Project { file } => out!("{}", problem_io::project(&file)?),
         Command::Triangulate { file } => out!("{}", problem_io::triangulate_file(&file)?),
         Command::Features { seq, out, rrd, corners } => features(&seq, &out, rrd.as_deref(), corners)?,
         Command::Sensitivity { seq, options, csv, out } => sensitivity(&seq, &options, csv.as_deref(), out.as_deref())?,

@@ -200,15 +200,49 @@ pub struct ProjectJson {
     pub camera: Intrinsics,
     pub pose: PoseJson,
     pub points: Vec<[f64; 3]>,
+    /// A lens: `{"model": "opencv", "k1": ..., ...}` (coefficients absent = 0).
+    #[serde(default)]
+    pub lens: Option<std::collections::BTreeMap<String, serde_json::Value>>,
+    /// Distorted pixels to undistort with the lens.
+    #[serde(default)]
+    pub undistort: Vec<[f64; 2]>,
 }
 
-/// Pixels of the points (`null` behind the camera).
-pub fn project(path: &Path) -> Result<Vec<Option<[f64; 2]>>, String> {
+/// The lens of a JSON object `{"model": ..., "k1": ...}`.
+pub fn lens_from_json(
+    m: &std::collections::BTreeMap<String, serde_json::Value>,
+) -> Result<crate::geometry::Lens, String> {
+    let model: crate::geometry::LensModel =
+        m.get("model").and_then(|v| v.as_str()).ok_or("lens: field 'model' is missing")?.parse()?;
+    let mut named = Vec::new();
+    for (k, v) in m.iter().filter(|(k, _)| *k != "model") {
+        named.push((k.as_str(), v.as_f64().ok_or_else(|| format!("lens: field '{k}' is not a number"))?));
+    }
+    crate::geometry::Lens::new(model, &named)
+}
+
+/// `waymark project`: the points' pixels (`null` behind the camera), through
+/// the lens when there is one; and, for `undistort`, the undistorted pixels
+/// (`null` where the undistortion does not converge).
+pub fn project(path: &Path) -> Result<serde_json::Value, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let p: ProjectJson = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     p.camera.check().map_err(|e| format!("{}: camera: {e}", path.display()))?;
     let pose = p.pose.to_pose().map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(p.points.iter().map(|x| p.camera.project(&pose.transform(&Vec3::from(*x))).map(|uv| [uv.x, uv.y])).collect())
+    let lens = p.lens.as_ref().map(lens_from_json).transpose().map_err(|e| format!("{}: {e}", path.display()))?;
+    let lens = lens.unwrap_or_default();
+    let uv: Vec<Option<[f64; 2]>> = p
+        .points
+        .iter()
+        .map(|x| p.camera.project(&pose.transform(&Vec3::from(*x))).map(|uv| p.camera.distort_pixel(&lens, &uv)))
+        .map(|uv| uv.map(|uv| [uv.x, uv.y]))
+        .collect();
+    let und: Vec<Option<[f64; 2]>> = p
+        .undistort
+        .iter()
+        .map(|d| p.camera.undistort_pixel(&lens, &Vec2::new(d[0], d[1])).map(|(u, _)| [u.x, u.y]))
+        .collect();
+    Ok(serde_json::json!({ "uv": uv, "undistorted": und }))
 }
 
 pub use crate::io::write_atomic;

@@ -3,11 +3,13 @@
 //! camera frame x right / y down / z forward, pixels from the top-left corner).
 
 pub mod camera;
+pub mod lens;
 pub mod line;
 pub mod pose;
 pub mod rotation;
 
 pub use camera::Intrinsics;
+pub use lens::{Lens, LensModel};
 pub use line::{ImageLine, Segment};
 pub use pose::Pose;
 pub use rotation::{exp_so3, log_so3, skew, RotationGroup};

@@ -1,0 +1,317 @@
+//! Lens distortion: the camera models of OpenCV and COLMAP (the table
+//! "Camera models" of the sequence format), on normalized image
+//! coordinates `x = K^-1 u` of the pinhole: [`Lens::distort`], its 2x2
+//! Jacobian, and [`Lens::undistort`] by Newton's method to 1e-10 px with a
+//! convergence check. Coefficient names and meaning are OpenCV's.
+
+use super::{Intrinsics, Vec2};
+use nalgebra::Matrix2;
+use serde::{Deserialize, Serialize};
+
+/// The lens model, by its COLMAP name in lower case.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LensModel {
+    #[default]
+    Pinhole,
+    /// `k1` (COLMAP SIMPLE_RADIAL).
+    SimpleRadial,
+    /// `k1, k2` (COLMAP RADIAL).
+    Radial,
+    /// `k1, k2, p1, p2`: OpenCV's 4 coefficients (COLMAP OPENCV).
+    Opencv,
+    /// `k1, k2, p1, p2, k3, k4, k5, k6`: OpenCV's rational model (COLMAP FULL_OPENCV).
+    FullOpencv,
+    /// `k1, k2, k3, k4`: OpenCV `fisheye` (COLMAP OPENCV_FISHEYE).
+    OpencvFisheye,
+}
+
+impl LensModel {
+    pub const ALL: [LensModel; 6] = [
+        LensModel::Pinhole,
+        LensModel::SimpleRadial,
+        LensModel::Radial,
+        LensModel::Opencv,
+        LensModel::FullOpencv,
+        LensModel::OpencvFisheye,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            LensModel::Pinhole => "pinhole",
+            LensModel::SimpleRadial => "simple_radial",
+            LensModel::Radial => "radial",
+            LensModel::Opencv => "opencv",
+            LensModel::FullOpencv => "full_opencv",
+            LensModel::OpencvFisheye => "opencv_fisheye",
+        }
+    }
+
+    /// The model's coefficients, in order.
+    pub fn coefficients(self) -> &'static [&'static str] {
+        match self {
+            LensModel::Pinhole => &[],
+            LensModel::SimpleRadial => &["k1"],
+            LensModel::Radial => &["k1", "k2"],
+            LensModel::Opencv => &["k1", "k2", "p1", "p2"],
+            LensModel::FullOpencv => &["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"],
+            LensModel::OpencvFisheye => &["k1", "k2", "k3", "k4"],
+        }
+    }
+}
+
+impl std::str::FromStr for LensModel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        LensModel::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            let names: Vec<&str> = LensModel::ALL.iter().map(|m| m.name()).collect();
+            format!("unknown lens model '{s}' (expected one of: {})", names.join(", "))
+        })
+    }
+}
+
+/// A lens: its model and coefficients (by name; absent = 0).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Lens {
+    pub model: LensModel,
+    /// `k1, k2, p1, p2, k3, k4, k5, k6`: OpenCV's order (fisheye: `k1..k4` in the first four).
+    c: [f64; 8],
+}
+
+impl Lens {
+    /// A lens from named coefficients; a name the model does not have, or a
+    /// value that is not finite, is an error naming it.
+    pub fn new(model: LensModel, named: &[(&str, f64)]) -> Result<Lens, String> {
+        let mut c = [0.0; 8];
+        for (name, v) in named {
+            let Some(i) = model.coefficients().iter().position(|n| n == name) else {
+                return Err(format!(
+                    "lens model {} has no coefficient {name} (it has: {})",
+                    model.name(),
+                    model.coefficients().join(", ")
+                ));
+            };
+            if !v.is_finite() {
+                return Err(format!("coefficient {name} = {v} is not finite"));
+            }
+            c[i] = *v;
+        }
+        Ok(Lens { model, c })
+    }
+
+    /// The coefficient values, in the model's order.
+    pub fn values(&self) -> &[f64] {
+        &self.c[..self.model.coefficients().len()]
+    }
+
+    pub fn is_pinhole(&self) -> bool {
+        self.model == LensModel::Pinhole || self.c.iter().all(|v| *v == 0.0)
+    }
+
+    /// The distorted normalized point and the 2x2 Jacobian of the distortion.
+    pub fn distort_with_jacobian(&self, p: &Vec2) -> (Vec2, Matrix2<f64>) {
+        let (x, y) = (p.x, p.y);
+        let r2 = x * x + y * y;
+        match self.model {
+            LensModel::Pinhole => (*p, Matrix2::identity()),
+            LensModel::OpencvFisheye => {
+                let [k1, k2, k3, k4, ..] = self.c;
+                let r = r2.sqrt();
+                if r < 1e-12 {
+                    return (*p, Matrix2::identity());
+                }
+                let t = r.atan();
+                let t2 = t * t;
+                let td = t * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))));
+                let dtd = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)));
+                let s = td / r;
+                // ds/dr = (dtd/dr r - td) / r^2, dt/dr = 1 / (1 + r^2)
+                let ds = (dtd / (1.0 + r2) * r - td) / r2;
+                let j = Matrix2::new(s + ds * x * x / r, ds * x * y / r, ds * x * y / r, s + ds * y * y / r);
+                (Vec2::new(s * x, s * y), j)
+            }
+            _ => {
+                let [k1, k2, p1, p2, k3, k4, k5, k6] = self.c;
+                let num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+                let den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6));
+                let rad = num / den;
+                let dnum = k1 + r2 * (2.0 * k2 + r2 * 3.0 * k3);
+                let dden = k4 + r2 * (2.0 * k5 + r2 * 3.0 * k6);
+                // d rad / d(r^2), and d(r^2)/dx = 2x
+                let drad = (dnum * den - num * dden) / (den * den);
+                let xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+                let yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+                let j = Matrix2::new(
+                    rad + x * drad * 2.0 * x + 2.0 * p1 * y + p2 * 6.0 * x,
+                    x * drad * 2.0 * y + 2.0 * p1 * x + p2 * 2.0 * y,
+                    y * drad * 2.0 * x + p1 * 2.0 * x + 2.0 * p2 * y,
+                    rad + y * drad * 2.0 * y + p1 * 6.0 * y + 2.0 * p2 * x,
+                );
+                (Vec2::new(xd, yd), j)
+            }
+        }
+    }
+
+    pub fn distort(&self, p: &Vec2) -> Vec2 {
+        self.distort_with_jacobian(p).0
+    }
+
+    /// The undistorted normalized point of a distorted one, by Newton's
+    /// method from the point itself, to `tol` (normalized units); `None`
+    /// when it does not converge in 50 steps or the Jacobian is singular.
+    pub fn undistort(&self, pd: &Vec2, tol: f64) -> Option<Vec2> {
+        if self.is_pinhole() {
+            return Some(*pd);
+        }
+        let mut p = *pd;
+        for _ in 0..50 {
+            let (d, j) = self.distort_with_jacobian(&p);
+            let e = d - pd;
+            if e.norm() <= tol {
+                return Some(p);
+            }
+            let step = j.try_inverse()? * e;
+            p -= step;
+            if !(p.x.is_finite() && p.y.is_finite()) {
+                return None;
+            }
+        }
+        let e = self.distort(&p) - pd;
+        (e.norm() <= tol).then_some(p)
+    }
+}
+
+impl Intrinsics {
+    /// The 2x2 linear part of K (pixels per normalized unit).
+    fn k2(&self) -> Matrix2<f64> {
+        Matrix2::new(self.fx, self.skew, 0.0, self.fy)
+    }
+
+    /// The normalized point of a pixel (K^-1), and back.
+    pub fn normalize(&self, uv: &Vec2) -> Vec2 {
+        let y = (uv.y - self.cy) / self.fy;
+        Vec2::new((uv.x - self.cx - self.skew * y) / self.fx, y)
+    }
+    pub fn denormalize(&self, p: &Vec2) -> Vec2 {
+        Vec2::new(self.fx * p.x + self.skew * p.y + self.cx, self.fy * p.y + self.cy)
+    }
+
+    /// The pixel a lens puts an undistorted pixel at.
+    pub fn distort_pixel(&self, lens: &Lens, uv: &Vec2) -> Vec2 {
+        self.denormalize(&lens.distort(&self.normalize(uv)))
+    }
+
+    /// The undistorted pixel of a measured one (to 1e-10 px), and the 2x2
+    /// Jacobian of the undistortion there, which carries a measurement's
+    /// covariance into the pinhole image; `None` where it does not converge.
+    pub fn undistort_pixel(&self, lens: &Lens, uv: &Vec2) -> Option<(Vec2, Matrix2<f64>)> {
+        let tol = 1e-10 / self.fx.abs().max(self.fy.abs()).max(1.0);
+        let p = lens.undistort(&self.normalize(uv), tol)?;
+        let (_, jd) = lens.distort_with_jacobian(&p);
+        let k = self.k2();
+        let ju = k * jd.try_inverse()? * k.try_inverse()?;
+        Some((self.denormalize(&p), ju))
+    }
+
+    /// The lens is invertible over the image: on a 21 x 21 grid of the
+    /// image (borders included) every pixel undistorts, the distortion's
+    /// Jacobian keeps a positive determinant there, and distorting back
+    /// lands within 1e-6 px.
+    pub fn check_lens(&self, lens: &Lens) -> Result<(), String> {
+        if lens.is_pinhole() {
+            return Ok(());
+        }
+        for i in 0..=20 {
+            for j in 0..=20 {
+                let uv = Vec2::new(self.width * i as f64 / 20.0 - 0.5, self.height * j as f64 / 20.0 - 0.5);
+                let bad = || {
+                    format!(
+                        "the {} distortion is not invertible at pixel ({:.0}, {:.0})",
+                        lens.model.name(),
+                        uv.x,
+                        uv.y
+                    )
+                };
+                let (u, _) = self.undistort_pixel(lens, &uv).ok_or_else(bad)?;
+                let (_, jd) = lens.distort_with_jacobian(&self.normalize(&u));
+                if jd.determinant() <= 0.0 || (self.distort_pixel(lens, &u) - uv).norm() > 1e-6 {
+                    return Err(bad());
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lenses() -> Vec<Lens> {
+        vec![
+            Lens::new(LensModel::SimpleRadial, &[("k1", -0.25)]).unwrap(),
+            Lens::new(LensModel::Radial, &[("k1", -0.25), ("k2", 0.08)]).unwrap(),
+            Lens::new(LensModel::Opencv, &[("k1", -0.25), ("k2", 0.08), ("p1", 0.001), ("p2", -0.0005)]).unwrap(),
+            Lens::new(
+                LensModel::FullOpencv,
+                &[
+                    ("k1", -0.2),
+                    ("k2", 0.05),
+                    ("p1", 0.001),
+                    ("p2", -0.0005),
+                    ("k3", 0.01),
+                    ("k4", 0.1),
+                    ("k5", 0.01),
+                    ("k6", 0.001),
+                ],
+            )
+            .unwrap(),
+            Lens::new(LensModel::OpencvFisheye, &[("k1", 0.05), ("k2", -0.01), ("k3", 0.002), ("k4", -0.0003)])
+                .unwrap(),
+        ]
+    }
+
+    /// The analytic Jacobian against central differences (step 1e-6 on
+    /// normalized coordinates of order 0.5: about 1e-10 relative), and
+    /// undistortion inverting distortion to the tolerance asked.
+    #[test]
+    fn jacobian_and_inverse() {
+        for lens in lenses() {
+            for p in [Vec2::new(0.3, -0.2), Vec2::new(-0.45, 0.35), Vec2::new(0.01, 0.02)] {
+                let (_, j) = lens.distort_with_jacobian(&p);
+                let h = 1e-6;
+                for c in 0..2 {
+                    let mut dp = Vec2::zeros();
+                    dp[c] = h;
+                    let num = (lens.distort(&(p + dp)) - lens.distort(&(p - dp))) / (2.0 * h);
+                    for r in 0..2 {
+                        assert!(
+                            (num[r] - j[(r, c)]).abs() < 1e-8,
+                            "{:?} at {p:?}: d{r}/d{c} {} against {}",
+                            lens.model,
+                            j[(r, c)],
+                            num[r]
+                        );
+                    }
+                }
+                let back = lens.undistort(&lens.distort(&p), 1e-13).unwrap();
+                assert!((back - p).norm() < 1e-12, "{:?}: {back:?} against {p:?}", lens.model);
+            }
+        }
+    }
+
+    /// Names and values are checked; and a lens that folds the image over
+    /// (k1 = -0.9 at a 90-degree field) is refused by name, while the issue's
+    /// example lens on a 60-degree image is accepted.
+    #[test]
+    fn lenses_are_checked() {
+        assert!(Lens::new(LensModel::Radial, &[("p1", 0.1)]).unwrap_err().contains("has no coefficient p1"));
+        assert!(Lens::new(LensModel::Opencv, &[("k1", f64::NAN)]).unwrap_err().contains("not finite"));
+        assert!("kannala".parse::<LensModel>().unwrap_err().contains("opencv_fisheye"));
+        let wide = Intrinsics::new(640.0, 480.0, 320.0, 320.0, 319.5, 239.5);
+        let folded = Lens::new(LensModel::SimpleRadial, &[("k1", -0.9)]).unwrap();
+        assert!(wide.check_lens(&folded).unwrap_err().contains("not invertible"));
+        let sixty = Intrinsics::new(640.0, 480.0, 554.0, 554.0, 319.5, 239.5);
+        sixty.check_lens(&lenses()[2]).unwrap();
+    }
+}
