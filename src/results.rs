@@ -63,19 +63,10 @@ pub fn tum_poses(poses: impl Iterator<Item = (usize, crate::geometry::Pose)>) ->
     s
 }
 
-/// Writes the whole results folder.
+/// Writes the whole results folder, and `trajectory_ground_truth.tum` when
+/// there is ground truth, in the variants' layout (so that `evo_ape tum
+/// trajectory_ground_truth.tum trajectory_<variant>.tum` works as it is).
 pub fn write_results(
-    dir: &Path,
-    model: &crate::model::Model,
-    per_variant: &[Vec<FrameResult>],
-) -> Result<(), crate::Error> {
-    write_results_with_truth(dir, model, per_variant, &std::collections::BTreeMap::new())
-}
-
-/// [`write_results`], and `trajectory_ground_truth.tum` when there is ground
-/// truth, in the same layout (so that `evo_ape tum trajectory_ground_truth.tum
-/// trajectory_<variant>.tum` works as it is).
-pub fn write_results_with_truth(
     dir: &Path,
     model: &crate::model::Model,
     per_variant: &[Vec<FrameResult>],

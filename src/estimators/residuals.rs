@@ -421,7 +421,9 @@ impl ErrorModel for E3 {
         let (l, r, c, obs) = (at.line(), at.r, at.c, at.i);
         let (u1, u2) = (l.a - c, l.b - c);
         let kinv = &at.o.kinv;
-        let ProjectedLine { m, s, pc1, pc2 } = E3::projected_line(kinv, r, c, l).ok_or(Behind { obs })?;
+        let pl = E3::projected_line(kinv, r, c, l).ok_or(Behind { obs })?;
+        let dist = pl.distances(l);
+        let ProjectedLine { m, s, pc1, pc2 } = pl;
         // the gradients by the camera-frame end points are needed for the
         // Jacobians and, with a model covariance, for the whitening
         let gradients = at.jacobian || l.model_cov.is_some();
@@ -429,14 +431,14 @@ impl ErrorModel for E3 {
         for (k2, q) in [&l.segment.a, &l.segment.b].into_iter().enumerate() {
             let h = Vec3::new(q.x, q.y, 1.0);
             let mh = m.dot(&h);
-            two[k2].0 = mh / s;
+            two[k2].0 = dist[k2];
             if gradients {
                 // dr/dm, then through K^-T to dr/dn: q = K^-1 (dr/dm)^T;
                 // dn = -[p_c2]x dp_c1 + [p_c1]x dp_c2, and q^T [a]x = (q x a)^T
                 let dr_dm = h / s - Vec3::new(m.x, m.y, 0.0) * (mh / (s * s * s));
                 let qv = kinv * dr_dm;
                 let (g1, g2) = (pc2.cross(&qv), qv.cross(&pc1));
-                two[k2] = (mh / s, at.chain(&u1, &g1) + at.chain(&u2, &g2), g1, g2);
+                two[k2] = (dist[k2], at.chain(&u1, &g1) + at.chain(&u2, &g2), g1, g2);
             }
         }
         match &l.model_cov {

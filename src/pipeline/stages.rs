@@ -217,7 +217,7 @@ impl RunReport {
 
     /// Writes `poses.json`, `model.json` and the trajectories (each whole).
     pub fn write_results(&self, dir: &std::path::Path) -> Result<()> {
-        crate::results::write_results_with_truth(dir, &self.model, &self.results, &self.sequence.ground_truth)
+        crate::results::write_results(dir, &self.model, &self.results, &self.sequence.ground_truth)
     }
 }
 
