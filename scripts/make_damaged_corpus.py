@@ -119,6 +119,16 @@ CASES = {
         "frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n0,2,0,0,0,0,0,0,5,1,1,1\n"), ["priors.csv:2", "field 'qw'", "norm"]),
     "priors_zero_sigma": (lambda d: open(os.path.join(d, "priors.csv"), "w").write(
         "frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n0,1,0,0,0,0,0,0,5,1,0,1\n"), ["priors.csv:2", "field 'sigma_cy'", "positive"]),
+    "camera_unknown_model": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("cy = 24.0", 'cy = 24.0\nmodel = "kannala"')), ["sequence.toml:12", "camera.model", "unknown lens model 'kannala'", "opencv_fisheye"]),
+    "camera_coefficient_not_in_model": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("cy = 24.0", 'cy = 24.0\nmodel = "radial"\nk1 = -0.1\np1 = 0.001')), ["sequence.toml:14", "camera.p1", "radial has no coefficient p1", "k1, k2"]),
+    "camera_nan_coefficient": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("cy = 24.0", 'cy = 24.0\nmodel = "simple_radial"\nk1 = nan')), ["sequence.toml:13", "camera.k1", "not finite"]),
+    "camera_not_invertible": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("cy = 24.0", 'cy = 24.0\nmodel = "simple_radial"\nk1 = -0.9')), ["sequence.toml:12", "camera.model", "not invertible at pixel"]),
+    "cameras_unknown_model": (lambda d: open(os.path.join(d, "cameras.csv"), "w").write(
+        "frame,fx,fy,cx,cy,model,k1\n0,60,60,32,24,fisheye,0.1\n"), ["cameras.csv:2", "field 'model'", "unknown lens model 'fisheye'"]),
+    "cameras_coefficient_not_in_model": (lambda d: open(os.path.join(d, "cameras.csv"), "w").write(
+        "frame,fx,fy,cx,cy,model,k1,p1\n0,60,60,32,24,simple_radial,-0.1,0.002\n"), ["cameras.csv:2", "field 'p1'", "simple_radial has no coefficient p1"]),
+    "cameras_not_invertible": (lambda d: open(os.path.join(d, "cameras.csv"), "w").write(
+        "frame,fx,fy,cx,cy,model,k1\n0,60,60,32,24,simple_radial,0.1\n1,60,60,32,24,simple_radial,-0.95\n"), ["cameras.csv:3", "field 'model'", "not invertible"]),
     "cameras_duplicate_frame": (lambda d: open(os.path.join(d, "cameras.csv"), "w").write(
         "frame,fx,fy,cx,cy\n0,60,60,32,24\n0,61,61,32,24\n"), ["cameras.csv:3", "field 'frame'", "twice"]),
     "ground_truth_missing_column": (lambda d: open(os.path.join(d, "ground_truth.csv"), "w").write(

@@ -381,6 +381,8 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
         frames: Vec::new(),
         n_frames: rec.images.len(),
         cameras,
+        lens: crate::geometry::Lens::default(),
+        lenses: BTreeMap::new(),
         priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: gt_points,

@@ -430,6 +430,8 @@ pub fn import_with(
         frames: Vec::new(),
         n_frames: views,
         cameras,
+        lens: crate::geometry::Lens::default(),
+        lenses: std::collections::BTreeMap::new(),
         priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: gt_points,

@@ -15,7 +15,7 @@
 //! for (i, p) in [[0.0, 0.0, 5.0], [1.0, 0.0, 6.0], [0.0, 1.0, 7.0], [1.0, 1.0, 5.5]].iter().enumerate() {
 //!     let xyz = Vec3::from(*p);
 //!     let uv = camera.project(&truth.transform(&xyz)).unwrap();
-//!     problem.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv, sigma: 1.0, model_cov: None });
+//!     problem.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv, sigma: 1.0, model_cov: None, cov: None });
 //! }
 //! // Start 3 degrees and 0.2 units off; r_and_t (eq. 2.34) finds the pose.
 //! let start = truth.perturbed(&Vec6::new(0.05, 0.0, 0.0, 0.2, 0.0, 0.0));

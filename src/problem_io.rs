@@ -118,6 +118,7 @@ fn convert(p: ProblemJson) -> Result<Loaded, String> {
             uv: Vec2::from(pt.uv),
             sigma: pt.sigma.unwrap_or(default_sigma),
             model_cov: None,
+            cov: None,
         });
     }
     for (i, l) in p.lines.into_iter().enumerate() {
@@ -128,6 +129,7 @@ fn convert(p: ProblemJson) -> Result<Loaded, String> {
             segment: Segment::new(Vec2::new(l.uv[0], l.uv[1]), Vec2::new(l.uv[2], l.uv[3])),
             sigma: l.sigma.unwrap_or(default_sigma),
             model_cov: None,
+            end_sigma: None,
         });
     }
     let initial = p.initial.map(|j| j.to_pose()).transpose()?;
@@ -284,6 +286,7 @@ pub fn read_views(path: &Path) -> Result<Vec<crate::extension::View>, String> {
                 pose_cov: None,
                 uv: Vec2::from(v.uv),
                 sigma,
+                cov: None,
                 model_terms: None,
             })
         })

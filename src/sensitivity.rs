@@ -9,7 +9,7 @@ use crate::estimators::Variant;
 use crate::extension::{triangulate, TriangulationOptions, View};
 use crate::geometry::{Intrinsics, Pose, Vec3};
 use crate::pipeline::{Features, FrameResult};
-use crate::sequence::{Measurement, Sequence};
+use crate::sequence::Sequence;
 use std::fmt;
 
 /// One change of the camera parameters.
@@ -186,19 +186,20 @@ fn point_views(seq: &Sequence, r: &FrameResult) -> Vec<(String, View)> {
     let Ok(e) = &r.result else { return Vec::new() };
     seq.frame_observations(r.frame)
         .iter()
-        .filter_map(|o| match &o.measurement {
-            Measurement::Point(uv) => Some((
+        .filter_map(|o| match seq.pinhole(o)? {
+            crate::sequence::Pinhole::Point { uv, sigma, cov } => Some((
                 o.id.clone(),
                 View {
                     camera: seq.camera_for(r.frame),
                     pose: e.pose,
                     pose_cov: Some(e.covariance),
-                    uv: *uv,
-                    sigma: o.sigma.unwrap_or(seq.pixel_sigma),
+                    uv,
+                    sigma,
+                    cov,
                     model_terms: None,
                 },
             )),
-            Measurement::Line(_) => None,
+            crate::sequence::Pinhole::Line { .. } => None,
         })
         .collect()
 }

@@ -13,7 +13,7 @@
 //! mismatches: an observation given another landmark's id, listed in
 //! `ground_truth_outliers.csv` (`frame,kind,id,true_id`).
 
-use crate::geometry::{exp_so3, Intrinsics, Pose, Segment, Vec2, Vec3};
+use crate::geometry::{exp_so3, Intrinsics, Lens, Pose, Segment, Vec2, Vec3};
 use crate::model::{Model, ModelLine, ModelPoint, Status};
 use crate::scenes;
 use crate::sequence::{Measurement, Observation, Sequence};
@@ -44,12 +44,54 @@ pub struct SynthOptions {
     /// Gaussian noise on the model's coordinates (model units). Default 0.
     #[arg(long, default_value_t = SynthOptions::default().model_noise)]
     pub model_noise: f64,
+    /// A lens: the frames are rendered and the observations measured
+    /// through it, e.g. "k1=-0.25,k2=0.08,p1=0.001,p2=-0.0005" (OpenCV's
+    /// names; the model is --camera-model's). Default: none (pinhole).
+    #[arg(long)]
+    pub distortion: Option<String>,
+    /// The lens model of --distortion (spec: "Camera models"). Default opencv.
+    #[arg(long, default_value = "opencv")]
+    pub camera_model: String,
 }
 
 impl Default for SynthOptions {
     fn default() -> Self {
-        SynthOptions { frames: 10, seed: 1, pixel_sigma: 1.0, along_line_pct: 0.0, outliers: 0.0, model_noise: 0.0 }
+        SynthOptions {
+            frames: 10,
+            seed: 1,
+            pixel_sigma: 1.0,
+            along_line_pct: 0.0,
+            outliers: 0.0,
+            model_noise: 0.0,
+            distortion: None,
+            camera_model: "opencv".into(),
+        }
     }
+}
+
+/// `"k1=-0.25,k2=0.08"` as a lens of `model`: every name the model's, every
+/// value a finite number.
+pub fn parse_lens(model: &str, coefficients: &str) -> Result<crate::geometry::Lens, String> {
+    let model: crate::geometry::LensModel = model.parse().map_err(|e| format!("--camera-model: {e}"))?;
+    let mut named = Vec::new();
+    for part in coefficients.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let (n, v) = part.split_once('=').ok_or_else(|| format!("--distortion: '{part}' is not name=value"))?;
+        let name = model
+            .coefficients()
+            .iter()
+            .find(|c| **c == n.trim())
+            .ok_or_else(|| {
+                format!(
+                    "--distortion: lens model {} has no coefficient {} (it has: {})",
+                    model.name(),
+                    n.trim(),
+                    model.coefficients().join(", ")
+                )
+            })?;
+        let v: f64 = v.trim().parse().map_err(|_| format!("--distortion: {name} = '{}' is not a number", v.trim()))?;
+        named.push((*name, v));
+    }
+    crate::geometry::Lens::new(model, &named).map_err(|e| format!("--distortion: {e}"))
 }
 
 impl SynthOptions {
@@ -64,7 +106,16 @@ impl SynthOptions {
         if !(0.0..=1.0).contains(&self.outliers) {
             return Err("--outliers is a fraction between 0 and 1".into());
         }
+        self.lens()?;
         Ok(())
+    }
+
+    /// The lens of `--distortion` (pinhole without it).
+    pub fn lens(&self) -> Result<crate::geometry::Lens, String> {
+        match &self.distortion {
+            Some(d) => parse_lens(&self.camera_model, d),
+            None => Ok(crate::geometry::Lens::default()),
+        }
     }
 }
 
@@ -398,6 +449,80 @@ pub fn visible_segment(k: &Intrinsics, pose: &Pose, a: &Vec3, b: &Vec3, min_len:
     (s.length() >= min_len).then_some(s)
 }
 
+/// The pixel a lens puts a camera-frame point at; `None` behind the camera
+/// or past the lens' invertible range (where a polynomial folds back and
+/// undistorting the pixel would not give the point).
+pub fn project_lens(k: &Intrinsics, lens: &Lens, pc: &Vec3) -> Option<Vec2> {
+    let uv = k.project(pc)?;
+    if lens.is_pinhole() {
+        return Some(uv);
+    }
+    let d = k.distort_pixel(lens, &uv);
+    let (back, _) = k.undistort_pixel(lens, &d)?;
+    ((back - uv).norm() <= 1e-6 * (1.0 + uv.norm())).then_some(d)
+}
+
+/// The part of a 3D segment a frame shows, as a polyline in its (distorted)
+/// image: the straight segment of [`visible_segment`] for a pinhole; through
+/// a lens, the curve the segment images as, sampled at 128 points, the
+/// longest run inside the image, its ends found on the border by bisection
+/// (every vertex lies exactly on the curve).
+pub fn visible_curve(k: &Intrinsics, lens: &Lens, pose: &Pose, a: &Vec3, b: &Vec3, min_len: f64) -> Option<Vec<Vec2>> {
+    if lens.is_pinhole() {
+        return visible_segment(k, pose, a, b, min_len).map(|s| vec![s.a, s.b]);
+    }
+    let at = |t: f64| -> Option<Vec2> {
+        let pc = pose.transform(&(a + (b - a) * t));
+        let uv = project_lens(k, lens, &pc)?;
+        (uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= k.width && uv.y <= k.height).then_some(uv)
+    };
+    const N: usize = 128;
+    let ok: Vec<bool> = (0..=N).map(|i| at(i as f64 / N as f64).is_some()).collect();
+    let (mut best, mut run) = ((0, 0), None::<usize>);
+    for i in 0..=N {
+        match (ok[i], run) {
+            (true, None) => run = Some(i),
+            (false, Some(s)) => {
+                if i - s > best.1 - best.0 {
+                    best = (s, i);
+                }
+                run = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(s) = run {
+        if N + 1 - s > best.1 - best.0 {
+            best = (s, N + 1);
+        }
+    }
+    let (i0, i1) = (best.0, best.1.checked_sub(1)?);
+    if i1 <= i0 {
+        return None;
+    }
+    // bisection between the last sample in and the first out, at each end
+    let edge = |inside: usize, outside: Option<usize>| -> f64 {
+        let (mut t_in, Some(o)) = (inside as f64 / N as f64, outside) else { return inside as f64 / N as f64 };
+        let mut t_out = o as f64 / N as f64;
+        for _ in 0..40 {
+            let m = (t_in + t_out) / 2.0;
+            if at(m).is_some() {
+                t_in = m;
+            } else {
+                t_out = m;
+            }
+        }
+        t_in
+    };
+    let t0 = edge(i0, i0.checked_sub(1));
+    let t1 = edge(i1, (i1 < N).then_some(i1 + 1));
+    let mut curve = vec![at(t0)?];
+    curve.extend((i0 + 1..i1).filter_map(|i| at(i as f64 / N as f64)));
+    curve.push(at(t1)?);
+    let chord = (curve[curve.len() - 1] - curve[0]).norm();
+    (chord >= min_len).then_some(curve)
+}
+
 /// What `synthesize` makes.
 pub struct Synthetic {
     pub sequence: Sequence,
@@ -410,6 +535,7 @@ pub struct Synthetic {
 pub fn make(scene_name: &str, out: &std::path::Path, opts: &SynthOptions) -> Result<String, String> {
     opts.check()?;
     let s = scene(scene_name, opts.frames, opts.seed)?;
+    s.camera.check_lens(&opts.lens()?).map_err(|e| format!("--distortion on the {scene_name} camera: {e}"))?;
     let made = synthesize(&s, opts);
     write(&made, out)?;
     Ok(format!("wrote {}: {}", out.display(), made.describe(s.tracks.len())))
@@ -431,9 +557,13 @@ impl Synthetic {
     }
 }
 
+/// The scene measured and rendered (through `opts.lens()`, which
+/// [`SynthOptions::check`] and [`make`] check first; an unreadable lens is
+/// taken as none).
 pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
     let mut rng = StdRng::seed_from_u64(opts.seed);
     let k = scene.camera;
+    let lens = opts.lens().unwrap_or_default();
     let px = Normal::new(0.0, opts.pixel_sigma.max(1e-300)).expect("sigma");
     let gauss = |rng: &mut StdRng, s: f64| {
         if s > 0.0 {
@@ -483,7 +613,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
             if !faces_camera(&scene.normals, id, p, pose) {
                 continue;
             }
-            let Some(uv) = k.project(&pose.transform(p)) else {
+            let Some(uv) = project_lens(&k, &lens, &pose.transform(p)) else {
                 continue;
             };
             if uv.x < margin || uv.y < margin || uv.x > k.width - margin || uv.y > k.height - margin {
@@ -501,15 +631,22 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
             if !faces_camera(&scene.normals, id, &mid, pose) {
                 continue;
             }
-            let Some(seg) = visible_segment(&k, pose, a, b, 15.0) else {
+            let Some(curve) = visible_curve(&k, &lens, pose, a, b, 15.0) else {
                 continue;
             };
-            drawn_segs.push(seg);
-            let d = (seg.b - seg.a) / seg.length();
-            let n = Vec2::new(-d.y, d.x);
+            let seg = Segment::new(curve[0], curve[curve.len() - 1]);
+            // the noise across and along the curve at each end (for a
+            // pinhole, the segment's own direction at both)
+            let tangent = |p: Vec2, q: Vec2| (q - p) / (q - p).norm().max(1e-12);
+            let (da, db) = (tangent(curve[0], curve[1]), tangent(curve[curve.len() - 2], curve[curve.len() - 1]));
+            drawn_segs.push(curve);
             let along = opts.along_line_pct / 100.0 * seg.length();
-            let end = |q: Vec2, rng: &mut StdRng| q + n * gauss(rng, opts.pixel_sigma) + d * gauss(rng, along);
-            let (ea, eb) = (end(seg.a, &mut rng), end(seg.b, &mut rng));
+            let end = |q: Vec2, d: Vec2, rng: &mut StdRng| {
+                let n = Vec2::new(-d.y, d.x);
+                q + n * gauss(rng, opts.pixel_sigma) + d * gauss(rng, along)
+            };
+            let ea = end(seg.a, da, &mut rng);
+            let eb = end(seg.b, db, &mut rng);
             if (eb - ea).norm() < 2.0 {
                 continue;
             }
@@ -568,7 +705,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         }
         observations.extend(frame_obs.into_iter().map(|(o, _)| o));
         let texture = Texture { surfaces: &scene.surfaces, pose, seed: opts.seed };
-        images.push(render(&k, &drawn_segs, &drawn_pts, &texture, opts.seed.wrapping_add(f as u64)));
+        images.push(render(&k, &lens, &drawn_segs, &drawn_pts, &texture, opts.seed.wrapping_add(f as u64)));
     }
     let sequence = Sequence {
         root: std::path::PathBuf::new(),
@@ -581,6 +718,8 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         frames: Vec::new(),
         n_frames: scene.poses.len(),
         cameras: BTreeMap::new(),
+        lens,
+        lenses: BTreeMap::new(),
         priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: truth_points,
@@ -618,9 +757,11 @@ fn value_noise(x: f64, y: f64, salt: u64) -> f32 {
 
 impl Texture<'_> {
     /// The texture's offset from mid-grey where the pixel's ray first meets a surface.
-    fn at(&self, k: &Intrinsics, x: f64, y: f64) -> f32 {
+    fn at(&self, k: &Intrinsics, lens: &Lens, x: f64, y: f64) -> f32 {
         let c = self.pose.center();
-        let d = self.pose.rotation.inverse() * k.ray(&Vec2::new(x, y));
+        let px = Vec2::new(x, y);
+        let px = if lens.is_pinhole() { px } else { k.undistort_pixel(lens, &px).map_or(px, |(u, _)| u) };
+        let d = self.pose.rotation.inverse() * k.ray(&px);
         let mut best: Option<(f64, usize, f64, f64)> = None;
         for (si, s) in self.surfaces.iter().enumerate() {
             let n = s.u.cross(&s.v);
@@ -651,16 +792,24 @@ impl Texture<'_> {
 
 /// A grey frame: the scene's surfaces textured with value noise fixed to
 /// them (so it moves with the scene), the visible lines dark and anti-
-/// aliased (coverage from the distance to the segment), the points as
-/// checker markers, and sensor noise of 2 grey levels (`seed`). Pixel
-/// centers are at integer coordinates.
-pub fn render(k: &Intrinsics, segs: &[Segment], pts: &[Vec2], texture: &Texture, seed: u64) -> GrayImage {
+/// aliased (coverage from the distance to the polyline: a straight segment,
+/// or through a lens the curve a line images as), the points as checker
+/// markers, and sensor noise of 2 grey levels (`seed`). Pixel centers are
+/// at integer coordinates.
+pub fn render(
+    k: &Intrinsics,
+    lens: &Lens,
+    curves: &[Vec<Vec2>],
+    pts: &[Vec2],
+    texture: &Texture,
+    seed: u64,
+) -> GrayImage {
     let (w, h) = (k.width as u32, k.height as u32);
     let mut rng = StdRng::seed_from_u64(seed);
     let mut buf = vec![120.0f32; (w * h) as usize];
     for y in 0..h {
         for x in 0..w {
-            buf[(y * w + x) as usize] += texture.at(k, x as f64, y as f64);
+            buf[(y * w + x) as usize] += texture.at(k, lens, x as f64, y as f64);
         }
     }
     let mut paint = |cx: f64, cy: f64, r: f64, value: f32, cover: &dyn Fn(f64, f64) -> f64| {
@@ -678,18 +827,27 @@ pub fn render(k: &Intrinsics, segs: &[Segment], pts: &[Vec2], texture: &Texture,
         }
     };
     let half_width = 0.9;
-    for s in segs {
-        let (a, b) = (s.a, s.b);
+    let distance = |p: Vec2, a: Vec2, b: Vec2| {
         let d = b - a;
-        let len2 = d.norm_squared().max(1e-12);
-        let mid = (a + b) / 2.0;
-        let r = d.norm() / 2.0 + 2.0;
-        paint(mid.x, mid.y, r, 25.0, &|x, y| {
-            let p = Vec2::new(x, y);
-            let t = ((p - a).dot(&d) / len2).clamp(0.0, 1.0);
-            let dist = (p - (a + d * t)).norm();
-            half_width + 0.5 - dist
-        });
+        let t = ((p - a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+        (p - (a + d * t)).norm()
+    };
+    for c in curves {
+        if let [a, b] = c[..] {
+            let mid = (a + b) / 2.0;
+            let r = (b - a).norm() / 2.0 + 2.0;
+            paint(mid.x, mid.y, r, 25.0, &|x, y| half_width + 0.5 - distance(Vec2::new(x, y), a, b));
+        } else {
+            // each pixel once, at its distance from the nearest piece
+            let (lo, hi) = c.iter().fold((c[0], c[0]), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
+            let mid = (lo + hi) / 2.0;
+            let r = (hi - lo).max() / 2.0 + 2.0;
+            paint(mid.x, mid.y, r, 25.0, &|x, y| {
+                let p = Vec2::new(x, y);
+                let dist = c.windows(2).map(|w| distance(p, w[0], w[1])).fold(f64::INFINITY, f64::min);
+                half_width + 0.5 - dist
+            });
+        }
     }
     // the points as checker markers (a saddle point, as calibration targets
     // have): bright and dark quadrants within 3 px, 4 x 4 supersampled

@@ -7,7 +7,7 @@
 use crate::estimators::{LineCorrespondence, PointCorrespondence, PoseError, PoseEstimate, PoseProblem, Variant};
 use crate::geometry::{exp_so3, log_so3, Pose};
 use crate::model::Landmark;
-use crate::sequence::{Measurement, Sequence};
+use crate::sequence::{Measurement, Pinhole, Sequence};
 
 /// Which correspondences the estimators use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -141,20 +141,27 @@ pub fn frame_problem(seq: &Sequence, frame: usize, features: Features) -> (PoseP
     let (mut pi, mut li) = (Vec::new(), Vec::new());
     let base = seq.observations.partition_point(|o| o.frame < frame);
     for (k, o) in seq.frame_observations(frame).iter().enumerate() {
-        let sigma = o.sigma.unwrap_or(seq.pixel_sigma);
-        match (seq.model.find(&o.id), &o.measurement) {
-            (Some(Landmark::Point(m)), Measurement::Point(uv)) if features != Features::Lines => {
-                p.points.push(PointCorrespondence { id: o.id.clone(), xyz: m.xyz, uv: *uv, sigma, model_cov: m.cov });
+        let want = match (seq.model.find(&o.id), &o.measurement) {
+            (Some(Landmark::Point(_)), Measurement::Point(_)) => features != Features::Lines,
+            (Some(Landmark::Line(_)), Measurement::Line(_)) => features != Features::Points,
+            _ => false,
+        };
+        // undistorted once, here (spec: "Camera models")
+        let Some(ph) = want.then(|| seq.pinhole(o)).flatten() else { continue };
+        match (seq.model.find(&o.id), ph) {
+            (Some(Landmark::Point(m)), Pinhole::Point { uv, sigma, cov }) => {
+                p.points.push(PointCorrespondence { id: o.id.clone(), xyz: m.xyz, uv, sigma, model_cov: m.cov, cov });
                 pi.push(base + k);
             }
-            (Some(Landmark::Line(m)), Measurement::Line(s)) if features != Features::Points => {
+            (Some(Landmark::Line(m)), Pinhole::Line { segment, sigma, end_sigma }) => {
                 p.lines.push(LineCorrespondence {
                     id: o.id.clone(),
                     a: m.a,
                     b: m.b,
-                    segment: *s,
+                    segment,
                     sigma,
                     model_cov: m.cov,
+                    end_sigma,
                 });
                 li.push(base + k);
             }

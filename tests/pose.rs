@@ -28,6 +28,7 @@ fn random_points(n: usize, sigma: f64, seed: u64) -> (PoseProblem, Pose) {
             uv: obs,
             sigma: sigma.max(1.0),
             model_cov: None,
+            cov: None,
         });
     }
     (p, truth)
@@ -91,6 +92,7 @@ fn every_variant_recovers_exact_poses() {
             segment: s,
             sigma: 1.0,
             model_cov: None,
+            end_sigma: None,
         });
     }
     let mut mixed = lines.clone();
@@ -102,6 +104,7 @@ fn every_variant_recovers_exact_poses() {
             uv: k.project(&truth.transform(c)).unwrap(),
             sigma: 1.0,
             model_cov: None,
+            cov: None,
         });
     }
     for prob in [&lines, &mixed] {
@@ -174,6 +177,7 @@ fn degenerate_data_gives_typed_errors() {
         segment: seg(a, b),
         sigma: 1.0,
         model_cov: None,
+        end_sigma: None,
     };
 
     let (mut two, t2) = random_points(2, 0.0, 1);
@@ -212,6 +216,7 @@ fn degenerate_data_gives_typed_errors() {
             uv: k.project(&truth.transform(&p)).unwrap(),
             sigma: 1.0,
             model_cov: None,
+            cov: None,
         });
     }
     assert!(matches!(
@@ -284,6 +289,7 @@ fn line_model_noise_is_carried_into_the_covariance() {
                     segment: seg,
                     sigma: px,
                     model_cov: Some(cov),
+                    end_sigma: None,
                 });
             }
             let est = estimate_pose(&prob, variant, &truth, None, &SolveOptions::default()).unwrap();

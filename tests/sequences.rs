@@ -33,7 +33,7 @@ fn every_damaged_sequence_fails_naming_the_damage() {
 /// gives the same sequence in every field: the model (ids, positions,
 /// sigmas and covariances), the observations, the camera and per-frame
 /// cameras, the noise, priors, ground truth and ground-truth points (the
-/// last three added here, since the tiny folder has none).
+/// last three added here, since the tiny folder has none), and lenses.
 #[test]
 fn a_valid_sequence_reads_and_round_trips() {
     use waymark::geometry::{exp_so3, Pose, Vec3};
@@ -58,6 +58,12 @@ fn a_valid_sequence_reads_and_round_trips() {
     k1.fx *= 1.01;
     k1.skew = 0.5;
     seq.cameras.insert(1, k1);
+    // a lens in [camera] and another in cameras.csv, with values that take
+    // all 17 digits to write
+    use waymark::geometry::{Lens, LensModel};
+    let opencv = [("k1", -0.1 / 3.0), ("k2", 0.01), ("p1", 1e-3 / 7.0), ("p2", -5e-4)];
+    seq.lens = Lens::new(LensModel::Opencv, &opencv).unwrap();
+    seq.lenses.insert(1, Lens::new(LensModel::SimpleRadial, &[("k1", 0.02 / 3.0)]).unwrap());
     seq.ground_truth_points.insert("t7".into(), Vec3::new(0.25, -1.5, 4.125));
     let tmp = tempfile::tempdir().unwrap();
     waymark::sequence::write_sequence(&seq, tmp.path(), false).unwrap();
@@ -65,6 +71,7 @@ fn a_valid_sequence_reads_and_round_trips() {
     assert_eq!((&back.name, &back.units, back.pixel_sigma, back.n_frames), (&seq.name, &seq.units, seq.pixel_sigma, 2));
     assert_eq!(back.camera, seq.camera);
     assert_eq!(back.cameras, seq.cameras);
+    assert_eq!((back.lens, back.lens_for(0), back.lens_for(1)), (seq.lens, seq.lens, seq.lens_for(1)));
     assert_eq!(back.model, seq.model);
     assert_eq!(back.observations, seq.observations);
     assert_eq!(back.ground_truth_points, seq.ground_truth_points);

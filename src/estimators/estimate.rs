@@ -238,7 +238,7 @@ pub fn model_point_sensitivity(problem: &PoseProblem, est: &PoseEstimate) -> Vec
         }
         let Some(proj) = super::residuals::PointProjection::new(&problem.camera, &r, &c, &p.xyz) else { continue };
         let (j, m) = (proj.d_pose, proj.d_world);
-        let v = nalgebra::Matrix2::identity() * (p.sigma * p.sigma) + m * lc * m.transpose();
+        let v = p.image_cov() + m * lc * m.transpose();
         let Some(vi) = v.try_inverse() else { continue };
         out.push((p.id.clone(), -(est.covariance * j.transpose() * vi * m) * obs.weight));
     }

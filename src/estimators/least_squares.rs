@@ -73,6 +73,12 @@ fn with_virtual_lines(problem: &PoseProblem) -> PoseProblem {
             if (p.xyz - q.xyz).norm() < 1e-12 || (p.uv - q.uv).norm() < 1e-6 {
                 continue;
             }
+            // each end's noise across the virtual line, from its point's covariance
+            let end_sigma = (p.cov.is_some() || q.cov.is_some()).then(|| {
+                let d = (q.uv - p.uv).normalize();
+                let n = crate::geometry::Vec2::new(-d.y, d.x);
+                [p, q].map(|c| (n.dot(&(c.image_cov() * n))).max(0.0).sqrt())
+            });
             out.lines.push(LineCorrespondence {
                 id: format!("{}-{}", p.id, q.id),
                 a: p.xyz,
@@ -80,6 +86,7 @@ fn with_virtual_lines(problem: &PoseProblem) -> PoseProblem {
                 segment: Segment::new(p.uv, q.uv),
                 sigma: p.sigma.max(q.sigma),
                 model_cov: None,
+                end_sigma,
             });
         }
     }

@@ -11,6 +11,10 @@ pub struct PointCorrespondence {
     pub uv: Vec2,
     /// Image noise standard deviation, pixels.
     pub sigma: f64,
+    /// The full 2x2 image covariance (pixels squared) when it is not
+    /// `sigma^2 I`: a measurement undistorted through a lens has
+    /// `sigma^2 J J^T` ([`crate::geometry::Intrinsics::undistort_point`]).
+    pub cov: Option<nalgebra::Matrix2<f64>>,
     /// Covariance of the model point (model units squared), when the model
     /// is noisy: section 4.2 carries it into the image (eqs. 4.9-4.10).
     pub model_cov: Option<crate::geometry::Mat3>,
@@ -26,10 +30,40 @@ pub struct LineCorrespondence {
     pub segment: Segment,
     /// Noise of the segment's end points across the line, pixels.
     pub sigma: f64,
+    /// Per end point, the noise across the line when the two differ (a
+    /// segment undistorted through a lens:
+    /// [`crate::geometry::Intrinsics::undistort_segment`]); `None`: `sigma` at both.
+    pub end_sigma: Option<[f64; 2]>,
     /// 3x3 covariance of each model end point (model units squared) when the
     /// model is noisy: carried into the image like a point's (section 4.2,
     /// "easily modified for line correspondences").
     pub model_cov: Option<crate::geometry::Mat3>,
+}
+
+impl PointCorrespondence {
+    /// The image covariance of `uv`: `cov`, or `sigma^2 I`.
+    pub fn image_cov(&self) -> nalgebra::Matrix2<f64> {
+        self.cov.unwrap_or_else(|| nalgebra::Matrix2::identity() * (self.sigma * self.sigma))
+    }
+
+    /// The largest standard deviation of `uv` in any direction (the scale
+    /// of gates and search radii).
+    pub fn sigma_max(&self) -> f64 {
+        self.cov.map_or(self.sigma, |c| c.symmetric_eigenvalues().max().max(0.0).sqrt())
+    }
+}
+
+impl LineCorrespondence {
+    /// The noise across the line at end point `e` (0: `segment.a`, 1: `segment.b`).
+    pub fn end_sigma(&self, e: usize) -> f64 {
+        self.end_sigma.map_or(self.sigma, |s| s[e])
+    }
+
+    /// The root mean square of the two end points' noise: the scale of an
+    /// error model whose rows are not the measured end points' (E_R, E_2).
+    pub fn rms_sigma(&self) -> f64 {
+        self.end_sigma.map_or(self.sigma, |[a, b]| ((a * a + b * b) / 2.0).sqrt())
+    }
 }
 
 /// Everything one pose solve needs.
@@ -76,13 +110,19 @@ impl PoseProblem {
             if !(p.sigma > 0.0 && p.sigma.is_finite()) {
                 return Err(PoseError::InvalidInput(format!("point {}: sigma must be positive", p.id)));
             }
+            if let Some(c) = &p.cov {
+                if !(c.iter().all(|v| v.is_finite()) && c.determinant() > 0.0 && c[(0, 0)] > 0.0) {
+                    return Err(PoseError::InvalidInput(format!("point {}: image covariance is not positive definite", p.id)));
+                }
+            }
         }
         for l in &self.lines {
             let finite = l.a.iter().chain(l.b.iter()).chain(l.segment.a.iter()).chain(l.segment.b.iter());
             if !finite.clone().all(|v| v.is_finite()) {
                 return Err(PoseError::NonFinite(format!("line {}", l.id)));
             }
-            if !(l.sigma > 0.0 && l.sigma.is_finite()) {
+            let sigmas = [l.sigma, l.end_sigma(0), l.end_sigma(1)];
+            if !sigmas.iter().all(|s| *s > 0.0 && s.is_finite()) {
                 return Err(PoseError::InvalidInput(format!("line {}: sigma must be positive", l.id)));
             }
             if (l.b - l.a).norm() <= 1e-12 * (1.0 + l.a.norm()) {

@@ -89,8 +89,12 @@ impl<'a> Objective<'a> {
             let s3 = sigma * (p - c0).norm().max(1e-12) / f;
             1.0 / (s3 * s3)
         };
-        let e1_weights = problem.lines.iter().map(|l| [w_of(&l.a, l.sigma), w_of(&l.b, l.sigma)]).collect();
-        let e1_point_weights = problem.points.iter().map(|p| w_of(&p.xyz, p.sigma)).collect();
+        // the model end points' rows take the noise of the measured end
+        // points (their order along the line is the same)
+        let e1_weights = problem.lines.iter().map(|l| [w_of(&l.a, l.end_sigma(0)), w_of(&l.b, l.end_sigma(1))]).collect();
+        // a point with a full image covariance is whitened by it (below): unit sigma here
+        let e1_point_weights =
+            problem.points.iter().map(|p| w_of(&p.xyz, if p.cov.is_some() { 1.0 } else { p.sigma })).collect();
         Objective {
             problem,
             points,
@@ -306,8 +310,22 @@ impl ErrorModel for PixelPlanes {
         let u = p.xyz - at.c;
         let pc = at.r * u;
         let w = at.ow * at.o.e1_point_weights[at.i];
-        for n in pixel_planes(&at.o.problem.camera, &p.uv) {
-            rows.push(Row { r: n.dot(&pc), j: at.chain(&u, &n), w, obs: at.i });
+        let [n0, n1] = pixel_planes(&at.o.problem.camera, &p.uv);
+        let (r0, r1) = (n0.dot(&pc), n1.dot(&pc));
+        let (j0, j1) = (at.chain(&u, &n0), at.chain(&u, &n1));
+        match p.cov.and_then(|c| c.cholesky()).and_then(|c| c.l().try_inverse()) {
+            // the planes' distances are the pixel residuals (u, v) scaled by
+            // depth over focal length: whitened by the pixel covariance
+            Some(li) => {
+                for row in 0..2 {
+                    let (a, b) = (li[(row, 0)], li[(row, 1)]);
+                    rows.push(Row { r: a * r0 + b * r1, j: j0 * a + j1 * b, w, obs: at.i });
+                }
+            }
+            None => {
+                rows.push(Row { r: r0, j: j0, w, obs: at.i });
+                rows.push(Row { r: r1, j: j1, w, obs: at.i });
+            }
         }
         Ok(())
     }
@@ -331,7 +349,7 @@ impl ErrorModel for ER {
             RowVector6::zeros()
         };
         let f = at.o.problem.camera.focal();
-        let w = at.ow * (f * f) / (l.sigma * l.sigma);
+        let w = at.ow * (f * f) / (l.rms_sigma() * l.rms_sigma());
         rows.push(Row { r: n.dot(&rd), j, w, obs: at.i });
         Ok(())
     }
@@ -373,7 +391,7 @@ impl ErrorModel for E2 {
                 line.l.x * jp[(0, 1)] + line.l.y * jp[(1, 1)],
                 line.l.x * jp[(0, 2)] + line.l.y * jp[(1, 2)],
             );
-            let w = at.ow / (l.sigma * l.sigma + model_variance(l, at.r, &g));
+            let w = at.ow / (l.rms_sigma() * l.rms_sigma() + model_variance(l, at.r, &g));
             rows.push(Row { r: line.distance(&uv), j: at.chain(&u, &g), w, obs });
         }
         Ok(())
@@ -446,12 +464,12 @@ impl ErrorModel for E3 {
                 let wa = |g: &Vec3| r.tr_mul(g);
                 let (a0, b0, a1, b1) = (wa(&two[0].2), wa(&two[0].3), wa(&two[1].2), wa(&two[1].3));
                 let cv = |x: &Vec3, y: &Vec3| x.dot(&(cov * y));
-                let s2 = l.sigma * l.sigma;
+                let (sa, sb) = (l.end_sigma(0), l.end_sigma(1));
                 let v = nalgebra::Matrix2::new(
-                    s2 + cv(&a0, &a0) + cv(&b0, &b0),
+                    sa * sa + cv(&a0, &a0) + cv(&b0, &b0),
                     cv(&a0, &a1) + cv(&b0, &b1),
                     cv(&a1, &a0) + cv(&b1, &b0),
-                    s2 + cv(&a1, &a1) + cv(&b1, &b1),
+                    sb * sb + cv(&a1, &a1) + cv(&b1, &b1),
                 );
                 let li = v.cholesky().ok_or(Behind { obs })?.l().try_inverse().ok_or(Behind { obs })?;
                 for row in 0..2 {
@@ -461,9 +479,9 @@ impl ErrorModel for E3 {
                 }
             }
             None => {
-                let w = at.ow / (l.sigma * l.sigma);
-                for (res, j, _, _) in two {
-                    rows.push(Row { r: res, j, w, obs });
+                for (e, (res, j, _, _)) in two.into_iter().enumerate() {
+                    let s = l.end_sigma(e);
+                    rows.push(Row { r: res, j, w: at.ow / (s * s), obs });
                 }
             }
         }
@@ -471,13 +489,20 @@ impl ErrorModel for E3 {
     }
 }
 
-/// `L^-1` with `L L^T = s^2 I + J_p Lambda_p J_p^T` (eqs. 4.9-4.10): the
+/// `L^-1` with `L L^T = Sigma + J_p Lambda_p J_p^T` (eqs. 4.9-4.10): the
 /// whitening of a point's two image residuals when its model position has
-/// covariance `Lambda_p`; `None` for an exact model point.
+/// covariance `Lambda_p` or its image covariance `Sigma` is not `s^2 I`
+/// (an undistorted measurement); `None` for an exact model point seen
+/// with isotropic noise.
 fn whitener(p: &super::PointCorrespondence, jp: &nalgebra::Matrix2x3<f64>, r: &Mat3) -> Option<nalgebra::Matrix2<f64>> {
-    let cov = p.model_cov.as_ref()?;
-    let jw = jp * r;
-    let v = nalgebra::Matrix2::identity() * (p.sigma * p.sigma) + jw * cov * jw.transpose();
+    if p.model_cov.is_none() && p.cov.is_none() {
+        return None;
+    }
+    let mut v = p.image_cov();
+    if let Some(cov) = &p.model_cov {
+        let jw = jp * r;
+        v += jw * cov * jw.transpose();
+    }
     v.cholesky()?.l().try_inverse()
 }
 
@@ -521,14 +546,14 @@ mod tests {
         let mut prob = PoseProblem::new(k);
         for (i, p) in [Vec3::new(1.0, 0.5, 2.0), Vec3::new(-1.0, 1.0, 0.0)].iter().enumerate() {
             let uv = k.project(&pose.transform(p)).unwrap() + Vec2::new(0.7, -0.4);
-            prob.points.push(PointCorrespondence { id: format!("p{i}"), xyz: *p, uv, sigma: 1.0, model_cov: None });
+            prob.points.push(PointCorrespondence { id: format!("p{i}"), xyz: *p, uv, sigma: 1.0, model_cov: None, cov: None });
         }
         let (a, b) = (Vec3::new(-1.0, -1.0, 1.0), Vec3::new(2.0, 0.5, -1.0));
         let seg = Segment::new(
             k.project(&pose.transform(&a)).unwrap() + Vec2::new(3.0, 1.0),
             k.project(&pose.transform(&(a + (b - a) * 0.7))).unwrap() + Vec2::new(-1.0, 2.0),
         );
-        prob.lines.push(LineCorrespondence { id: "l0".into(), a, b, segment: seg, sigma: 1.0, model_cov: None });
+        prob.lines.push(LineCorrespondence { id: "l0".into(), a, b, segment: seg, sigma: 1.0, model_cov: None, end_sigma: None });
         (prob, pose)
     }
 

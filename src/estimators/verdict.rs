@@ -289,8 +289,8 @@ fn support(e: &Evidence, cut: f64, inliers: usize, s: &mut Vec<Suspicion>) {
     let diag = k.width.hypot(k.height);
     let r = |sigma: f64| std::f64::consts::SQRT_2 * cut * sigma;
     let chance: f64 =
-        e.problem.points.iter().map(|p| (std::f64::consts::PI * r(p.sigma).powi(2) / area).min(1.0)).sum::<f64>()
-            + e.problem.lines.iter().map(|l| (2.0 * r(l.sigma) * diag / area).min(1.0)).sum::<f64>();
+        e.problem.points.iter().map(|p| (std::f64::consts::PI * r(p.sigma_max()).powi(2) / area).min(1.0)).sum::<f64>()
+            + e.problem.lines.iter().map(|l| (2.0 * r(l.rms_sigma()) * diag / area).min(1.0)).sum::<f64>();
     let bound = poisson_999(chance);
     if inliers <= bound {
         s.push(Suspicion::ChanceSupport { inliers, chance, bound });
@@ -321,7 +321,8 @@ fn near_misses(e: &Evidence, cut: f64, s: &mut Vec<Suspicion>) {
         if u > cut && u <= NEAR * cut {
             near += 1;
         }
-        let (sigma, r) = if i < np { (e.problem.points[i].sigma, 0) } else { (e.problem.lines[i - np].sigma, 1) };
+        let (sigma, r) =
+            if i < np { (e.problem.points[i].sigma_max(), 0) } else { (e.problem.lines[i - np].rms_sigma(), 1) };
         let (r0, r1) = (std::f64::consts::SQRT_2 * cut * sigma, std::f64::consts::SQRT_2 * NEAR * cut * sigma);
         expected += if r == 0 {
             (std::f64::consts::PI * (r1 * r1 - r0 * r0) / area).min(1.0)
@@ -494,6 +495,7 @@ mod tests {
                 uv: Vec2::zeros(),
                 sigma: 1.0,
                 model_cov: None,
+                cov: None,
             });
         }
         let (pose, info) = (Pose::identity(), Mat6::identity());

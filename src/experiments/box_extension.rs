@@ -120,6 +120,8 @@ pub fn sequence(noise: f64, sigma_px: f64, rng: &mut StdRng) -> (Sequence, Vec<P
         frames: Vec::new(),
         n_frames: FRAMES,
         cameras: BTreeMap::new(),
+        lens: crate::geometry::Lens::default(),
+        lenses: BTreeMap::new(),
         priors: BTreeMap::new(),
         ground_truth: poses.iter().copied().enumerate().collect(),
         ground_truth_points: marks.iter().map(|(id, p, _)| (id.clone(), *p)).collect(),

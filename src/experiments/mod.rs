@@ -118,7 +118,7 @@ pub fn line_problem(
 ) -> PoseProblem {
     let mut p = PoseProblem::new(camera);
     for (l, s) in lines.iter().zip(segments) {
-        p.lines.push(LineCorrespondence { id: l.id.clone(), a: l.a, b: l.b, segment: s, sigma, model_cov: None });
+        p.lines.push(LineCorrespondence { id: l.id.clone(), a: l.a, b: l.b, segment: s, sigma, model_cov: None, end_sigma: None });
     }
     p
 }
@@ -132,7 +132,7 @@ pub fn point_problem(
 ) -> PoseProblem {
     let mut p = PoseProblem::new(camera);
     for ((id, xyz), uv) in pts.iter().zip(uvs) {
-        p.points.push(PointCorrespondence { id: id.clone(), xyz: *xyz, uv, sigma, model_cov: None });
+        p.points.push(PointCorrespondence { id: id.clone(), xyz: *xyz, uv, sigma, model_cov: None, cov: None });
     }
     p
 }

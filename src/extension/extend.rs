@@ -148,16 +148,18 @@ impl<'a> ExtensionBuilder<'a> {
                 .collect();
             let terms = (!terms.is_empty()).then(|| std::sync::Arc::new(terms));
             for o in seq.frame_observations(r.frame) {
-                if let Measurement::Point(uv) = &o.measurement {
-                    if matches!(seq.model.find(&o.id), Some(Landmark::Line(_))) {
-                        continue;
-                    }
+                if matches!(seq.model.find(&o.id), Some(Landmark::Line(_))) {
+                    continue;
+                }
+                // undistorted, as the pose problem's (spec: "Camera models")
+                if let Some(crate::sequence::Pinhole::Point { uv, sigma, cov }) = seq.pinhole(o) {
                     let v = View {
                         camera: seq.camera_for(r.frame),
                         pose: e.pose,
                         pose_cov: Some(e.covariance),
-                        uv: *uv,
-                        sigma: o.sigma.unwrap_or(seq.pixel_sigma),
+                        uv,
+                        sigma,
+                        cov,
                         model_terms: terms.clone(),
                     };
                     views.entry(o.id.clone()).or_default().push((r.frame, v));

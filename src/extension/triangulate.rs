@@ -21,6 +21,9 @@ pub struct View {
     pub uv: Vec2,
     /// Image noise, pixels.
     pub sigma: f64,
+    /// The full image covariance when it is not `sigma^2 I` (an undistorted
+    /// measurement: `sigma^2 J J^T`).
+    pub cov: Option<Matrix2<f64>>,
     /// The frame's pose error shared with the other frames through the
     /// model: per model point `(id, S, Lambda)` with `d pose = S d X`
     /// ([`crate::estimators::model_point_sensitivity`]) and the point's
@@ -129,7 +132,7 @@ type Linearized = (Vec2, Matrix2x3<f64>, Matrix2<f64>, Matrix2x6<f64>);
 fn linearize_with_pose(v: &View, x: &Vec3) -> Option<Linearized> {
     let proj = crate::estimators::residuals::PointProjection::new(&v.camera, &v.pose.matrix(), &v.pose.center(), x)?;
     let (uv, jx, jpose) = (proj.uv, proj.d_world, proj.d_pose);
-    let mut cov = Matrix2::identity() * (v.sigma * v.sigma);
+    let mut cov = v.cov.unwrap_or_else(|| Matrix2::identity() * (v.sigma * v.sigma));
     if let Some(pc) = &v.pose_cov {
         cov += jpose * pc * jpose.transpose();
     }
@@ -270,6 +273,7 @@ mod tests {
                 pose_cov: None,
                 uv: k.project(&p.transform(&x)).unwrap(),
                 sigma: 1.0,
+                cov: None,
                 model_terms: None,
             })
             .collect();
@@ -307,7 +311,7 @@ mod tests {
                     let est = truth.perturbed(&pose_sd.map(|s| s * n01.sample(&mut rng)));
                     let uv = k.project(&truth.transform(&x)).unwrap()
                         + Vec2::new(n01.sample(&mut rng), n01.sample(&mut rng));
-                    View { camera: k, pose: est, pose_cov: Some(pose_cov), uv, sigma: 1.0, model_terms: None }
+                    View { camera: k, pose: est, pose_cov: Some(pose_cov), uv, sigma: 1.0, cov: None, model_terms: None }
                 })
                 .collect();
             let t = triangulate(&views, &TriangulationOptions::default()).unwrap();

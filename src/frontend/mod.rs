@@ -130,6 +130,7 @@ fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, s
                     uv: pm.uv,
                     sigma,
                     model_cov: mp.cov,
+                    cov: None,
                 });
             }
         }
@@ -144,6 +145,7 @@ fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, s
                     segment: lm.fragment,
                     sigma,
                     model_cov: ml.cov,
+                    end_sigma: None,
                 });
             }
         }

@@ -4,7 +4,7 @@
 //! Jacobian, and [`Lens::undistort`] by Newton's method to 1e-10 px with a
 //! convergence check. Coefficient names and meaning are OpenCV's.
 
-use super::{Intrinsics, Vec2};
+use super::{Intrinsics, Segment, Vec2};
 use nalgebra::Matrix2;
 use serde::{Deserialize, Serialize};
 
@@ -213,6 +213,37 @@ impl Intrinsics {
         Some((self.denormalize(&p), ju))
     }
 
+    /// A measured point carried into the pinhole image: its undistorted
+    /// pixel and, for a real lens, its covariance `s^2 J J^T` through the
+    /// undistortion's Jacobian (`None` for a pinhole: `s^2 I`, unchanged).
+    pub fn undistort_point(&self, lens: &Lens, uv: &Vec2, sigma: f64) -> Option<(Vec2, Option<Matrix2<f64>>)> {
+        if lens.is_pinhole() {
+            return Some((*uv, None));
+        }
+        let (u, j) = self.undistort_pixel(lens, uv)?;
+        Some((u, Some(j * j.transpose() * (sigma * sigma))))
+    }
+
+    /// A measured segment carried into the pinhole image: its end points
+    /// undistorted (a straight 3D line's image is a curve through them, so
+    /// the undistorted segment lies on the line's pinhole image), and, for
+    /// a real lens, each end point's noise across the undistorted segment,
+    /// `s |J^T n|` (`None` for a pinhole: `s` at both ends).
+    pub fn undistort_segment(&self, lens: &Lens, seg: &Segment, sigma: f64) -> Option<(Segment, Option<[f64; 2]>)> {
+        if lens.is_pinhole() {
+            return Some((*seg, None));
+        }
+        let (a, ja) = self.undistort_pixel(lens, &seg.a)?;
+        let (b, jb) = self.undistort_pixel(lens, &seg.b)?;
+        let d = b - a;
+        let len = d.norm();
+        if !(len > 0.0) {
+            return None;
+        }
+        let n = Vec2::new(-d.y, d.x) / len;
+        Some((Segment::new(a, b), Some([sigma * (ja.transpose() * n).norm(), sigma * (jb.transpose() * n).norm()])))
+    }
+
     /// The lens is invertible over the image: on a 21 x 21 grid of the
     /// image (borders included) every pixel undistorts, the distortion's
     /// Jacobian keeps a positive determinant there, and distorting back
@@ -226,7 +257,7 @@ impl Intrinsics {
                 let uv = Vec2::new(self.width * i as f64 / 20.0 - 0.5, self.height * j as f64 / 20.0 - 0.5);
                 let bad = || {
                     format!(
-                        "the {} distortion is not invertible at pixel ({:.0}, {:.0})",
+                        "the {} distortion is not invertible at pixel ({:.1}, {:.1})",
                         lens.model.name(),
                         uv.x,
                         uv.y

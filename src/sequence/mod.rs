@@ -5,7 +5,7 @@ pub mod csv;
 pub mod read;
 pub mod write;
 
-use crate::geometry::{Intrinsics, Pose, Segment, Vec2, Vec3};
+use crate::geometry::{Intrinsics, Lens, Pose, Segment, Vec2, Vec3};
 use crate::model::Model;
 use std::collections::BTreeMap;
 
@@ -30,6 +30,16 @@ pub struct Observation {
     pub sigma: Option<f64>,
 }
 
+/// A measurement in its frame's pinhole (undistorted) image, with its
+/// noise: the estimators, covariances and verdicts work on these, so that
+/// they stay pinhole and exact (spec: "Camera models"). For a pinhole lens
+/// the measurement is unchanged and `cov`, `end_sigma` are `None`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Pinhole {
+    Point { uv: Vec2, sigma: f64, cov: Option<nalgebra::Matrix2<f64>> },
+    Line { segment: Segment, sigma: f64, end_sigma: Option<[f64; 2]> },
+}
+
 /// A prior pose from `priors.csv`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PriorRecord {
@@ -46,6 +56,8 @@ pub struct Sequence {
     pub units: String,
     /// Intrinsics of every frame not in `cameras.csv`.
     pub camera: Intrinsics,
+    /// The lens of every frame not in `cameras.csv` (pinhole by default).
+    pub lens: Lens,
     pub pixel_sigma: f64,
     pub model: Model,
     /// Sorted by frame, then as in the file.
@@ -54,6 +66,9 @@ pub struct Sequence {
     pub frames: Vec<PathBuf>,
     pub n_frames: usize,
     pub cameras: BTreeMap<usize, Intrinsics>,
+    /// Per-frame lenses from `cameras.csv` (its frames without lens
+    /// columns keep `lens`).
+    pub lenses: BTreeMap<usize, Lens>,
     pub priors: BTreeMap<usize, PriorRecord>,
     pub ground_truth: BTreeMap<usize, Pose>,
     pub ground_truth_points: BTreeMap<String, Vec3>,
@@ -62,6 +77,33 @@ pub struct Sequence {
 impl Sequence {
     pub fn camera_for(&self, frame: usize) -> Intrinsics {
         self.cameras.get(&frame).copied().unwrap_or(self.camera)
+    }
+
+    pub fn lens_for(&self, frame: usize) -> Lens {
+        self.lenses.get(&frame).copied().unwrap_or(self.lens)
+    }
+
+    /// Whether any frame has a real lens (observations are undistorted).
+    pub fn has_distortion(&self) -> bool {
+        !self.lens.is_pinhole() || self.lenses.values().any(|l| !l.is_pinhole())
+    }
+
+    /// An observation carried into its frame's pinhole image (see
+    /// [`Pinhole`]); `None` where the lens cannot be inverted at it
+    /// (outside the image it was checked over).
+    pub fn pinhole(&self, o: &Observation) -> Option<Pinhole> {
+        let (k, lens) = (self.camera_for(o.frame), self.lens_for(o.frame));
+        let sigma = o.sigma.unwrap_or(self.pixel_sigma);
+        Some(match &o.measurement {
+            Measurement::Point(uv) => {
+                let (uv, cov) = k.undistort_point(&lens, uv, sigma)?;
+                Pinhole::Point { uv, sigma, cov }
+            }
+            Measurement::Line(s) => {
+                let (segment, end_sigma) = k.undistort_segment(&lens, s, sigma)?;
+                Pinhole::Line { segment, sigma, end_sigma }
+            }
+        })
     }
 
     /// The observations of one frame.

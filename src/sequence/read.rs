@@ -2,7 +2,7 @@
 
 use super::csv::Csv;
 use super::{Measurement, Observation, PriorRecord, SeqError, Sequence};
-use crate::geometry::{Intrinsics, Mat3, Pose, Segment, Vec2, Vec3};
+use crate::geometry::{Intrinsics, Lens, LensModel, Mat3, Pose, Segment, Vec2, Vec3};
 use crate::model::{Model, ModelLine, ModelPoint, Status};
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde::Deserialize;
@@ -51,7 +51,20 @@ struct CameraToml {
     cy: Option<f64>,
     #[serde(default)]
     skew: f64,
+    #[serde(default)]
+    model: Option<String>,
+    k1: Option<f64>,
+    k2: Option<f64>,
+    p1: Option<f64>,
+    p2: Option<f64>,
+    k3: Option<f64>,
+    k4: Option<f64>,
+    k5: Option<f64>,
+    k6: Option<f64>,
 }
+
+/// The coefficient names of every lens model (spec: "Camera models").
+const LENS_COEFFICIENTS: [&str; 8] = ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"];
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -110,6 +123,24 @@ fn inside(root: &Path, from: &Path, field: &str, rel: &str) -> Result<PathBuf, S
 }
 
 /// The 1-based line of the `n`-th (0-based) occurrence of `needle` in `text`.
+/// The line of `key = ...` inside `[section]` of a TOML text.
+fn toml_key_line(text: &str, section: &str, key: &str) -> Option<usize> {
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim();
+        if let Some(name) = t.strip_prefix('[').and_then(|r| r.split(']').next()) {
+            current = name.trim().to_string();
+        } else if current == section {
+            if let Some(rest) = t.strip_prefix(key) {
+                if rest.trim_start().starts_with('=') {
+                    return Some(i + 1);
+                }
+            }
+        }
+    }
+    None
+}
+
 fn line_of(text: &str, needle: &str, n: usize) -> Option<usize> {
     let pos = text.match_indices(needle).nth(n)?.0;
     Some(text[..pos].matches('\n').count() + 1)
@@ -242,7 +273,10 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         return Err(SeqError::at(&toml_path, tline("format"), "format", format!("'{}' is not '{FORMAT}'", cfg.format)));
     }
     let c = &cfg.camera;
-    let field_err = |f: &str, m: String| SeqError::at(&toml_path, tline(f), &format!("camera.{f}"), m);
+    let field_err = |f: &str, m: String| {
+        let line = toml_key_line(&text, "camera", f).unwrap_or_else(|| tline("[camera]"));
+        SeqError::at(&toml_path, line, &format!("camera.{f}"), m)
+    };
     for (name, v) in [
         ("width", Some(c.width)),
         ("height", Some(c.height)),
@@ -286,6 +320,21 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         _ => return Err(field_err("fx", "give fx and fy, or fov_x_deg and fov_y_deg".into())),
     };
     camera.check().map_err(|m| field_err("fx", m))?;
+    let lens = {
+        let model = match &c.model {
+            Some(m) => m.parse::<LensModel>().map_err(|e| field_err("model", e))?,
+            None => LensModel::Pinhole,
+        };
+        let given = [c.k1, c.k2, c.p1, c.p2, c.k3, c.k4, c.k5, c.k6];
+        let named: Vec<(&str, f64)> =
+            LENS_COEFFICIENTS.iter().zip(given).filter_map(|(n, v)| v.map(|v| (*n, v))).collect();
+        let lens = Lens::new(model, &named).map_err(|e| {
+            let bad = named.iter().find(|(n, v)| !model.coefficients().contains(n) || !v.is_finite());
+            field_err(bad.map_or("model", |(n, _)| *n), e)
+        })?;
+        camera.check_lens(&lens).map_err(|e| field_err(if c.model.is_some() { "model" } else { "k1" }, e))?;
+        lens
+    };
     let pixel_sigma = cfg.noise.as_ref().map(|n| n.pixel_sigma).unwrap_or(1.0);
     if !(pixel_sigma.is_finite() && pixel_sigma > 0.0) {
         return Err(SeqError::at(&toml_path, tline("pixel_sigma"), "noise.pixel_sigma", "must be positive and finite"));
@@ -394,8 +443,12 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
     };
 
     let mut cameras = BTreeMap::new();
+    let mut lenses = BTreeMap::new();
     if let Some(p) = named("cameras", &cfg.cameras, "cameras.csv")? {
-        let csv = Csv::read(&p, &["frame", "fx", "fy", "cx", "cy"], &["skew"])?;
+        let mut optional = vec!["skew", "model"];
+        optional.extend(LENS_COEFFICIENTS);
+        let csv = Csv::read(&p, &["frame", "fx", "fy", "cx", "cy"], &optional)?;
+        let lens_columns = csv.has("model") || LENS_COEFFICIENTS.iter().any(|c| csv.has(c));
         for row in csv.iter() {
             let frame = row.index("frame")?;
             check_frame(&row, frame, n_images)?;
@@ -408,6 +461,36 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
                 cy: row.f64("cy")?,
                 skew: row.opt_f64("skew")?.unwrap_or(0.0),
             };
+            k.check().map_err(|m| row.err("fx", m))?;
+            if lens_columns {
+                // a row without a model keeps the [camera] section's; an
+                // empty coefficient is 0, a non-zero one the model lacks is an error
+                let model = match row.str("model").trim() {
+                    "" => lens.model,
+                    m => m.parse::<LensModel>().map_err(|e| row.err("model", e))?,
+                };
+                let mut named = Vec::new();
+                for c in LENS_COEFFICIENTS {
+                    let Some(v) = row.opt_f64(c)? else { continue };
+                    if model.coefficients().contains(&c) {
+                        named.push((c, v));
+                    } else if v != 0.0 {
+                        return Err(row.err(
+                            c,
+                            format!(
+                                "lens model {} has no coefficient {c} (it has: {})",
+                                model.name(),
+                                model.coefficients().join(", ")
+                            ),
+                        ));
+                    }
+                }
+                let l = Lens::new(model, &named).map_err(|e| row.err("model", e))?;
+                k.check_lens(&l).map_err(|e| row.err("model", e))?;
+                lenses.insert(frame, l);
+            } else {
+                k.check_lens(&lens).map_err(|e| row.err("fx", format!("with the [camera] lens: {e}")))?;
+            }
             if cameras.insert(frame, k).is_some() {
                 return Err(row.err("frame", format!("frame {frame} is listed twice")));
             }
@@ -474,12 +557,14 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
             .unwrap_or_else(|| root.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()),
         units: cfg.units.unwrap_or_default(),
         camera,
+        lens,
         pixel_sigma,
         model,
         observations,
         frames,
         n_frames,
         cameras,
+        lenses,
         priors,
         ground_truth,
         ground_truth_points,

@@ -24,6 +24,12 @@ pub fn write_sequence(seq: &Sequence, dir: &Path, has_frames: bool) -> Result<()
     }
     let _ = writeln!(t, "\n[camera]\nwidth = {}\nheight = {}", k.width, k.height);
     let _ = writeln!(t, "fx = {}\nfy = {}\ncx = {}\ncy = {}\nskew = {}", g(k.fx), g(k.fy), g(k.cx), g(k.cy), g(k.skew));
+    if !seq.lens.is_pinhole() {
+        let _ = writeln!(t, "model = \"{}\"", seq.lens.model.name());
+        for (n, v) in seq.lens.model.coefficients().iter().zip(seq.lens.values()) {
+            let _ = writeln!(t, "{n} = {}", g(*v));
+        }
+    }
     let _ = writeln!(t, "\n[noise]\npixel_sigma = {}", g(seq.pixel_sigma));
     write_atomic(&dir.join("sequence.toml"), t.as_bytes())?;
 
@@ -34,9 +40,29 @@ pub fn write_sequence(seq: &Sequence, dir: &Path, has_frames: bool) -> Result<()
         write_atomic(&dir.join("observations.csv"), observations_csv(&seq.observations).as_bytes())?;
     }
     if !seq.cameras.is_empty() {
-        let mut s = String::from("frame,fx,fy,cx,cy,skew\n");
+        // lens columns when any frame's lens differs from the [camera] one:
+        // every coefficient name, empty where the row's model lacks it
+        let lensed = seq.cameras.keys().any(|f| seq.lens_for(*f) != seq.lens);
+        const ALL: [&str; 8] = ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"];
+        let mut s = String::from("frame,fx,fy,cx,cy,skew");
+        if lensed {
+            s += ",model";
+            for c in ALL {
+                s += &format!(",{c}");
+            }
+        }
+        s += "\n";
         for (f, k) in &seq.cameras {
-            let _ = writeln!(s, "{f},{},{},{},{},{}", g(k.fx), g(k.fy), g(k.cx), g(k.cy), g(k.skew));
+            let _ = write!(s, "{f},{},{},{},{},{}", g(k.fx), g(k.fy), g(k.cx), g(k.cy), g(k.skew));
+            if lensed {
+                let l = seq.lens_for(*f);
+                let _ = write!(s, ",{}", l.model.name());
+                for c in ALL {
+                    let i = l.model.coefficients().iter().position(|n| *n == c);
+                    let _ = write!(s, ",{}", i.map(|i| g(l.values()[i])).unwrap_or_default());
+                }
+            }
+            s += "\n";
         }
         write_atomic(&dir.join("cameras.csv"), s.as_bytes())?;
     }
