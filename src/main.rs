@@ -77,6 +77,9 @@ enum Command {
         /// Live tracks to keep (corners detected to top up).
         #[arg(long, default_value_t = waymark::frontend::FrontendOptions::default().tracker.target_tracks)]
         corners: usize,
+        /// Through a real lens: undistort the features' coordinates, or resample each frame.
+        #[arg(long, value_enum, default_value_t)]
+        undistort: waymark::frontend::Undistort,
     },
     /// Re-solve a sequence with the principal point moved and with the focal
     /// length scaled (thesis ch. 5); print the change in each frame's camera
@@ -165,7 +168,9 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
         }
         Command::Project { file } => out!("{}", problem_io::project(&file)?),
         Command::Triangulate { file } => out!("{}", problem_io::triangulate_file(&file)?),
-        Command::Features { seq, out, rrd, corners } => features(&seq, &out, rrd.as_deref(), corners)?,
+        Command::Features { seq, out, rrd, corners, undistort } => {
+            features(&seq, &out, rrd.as_deref(), corners, undistort)?
+        }
         Command::Sensitivity { seq, options, csv, out } => sensitivity(&seq, &options, csv.as_deref(), out.as_deref())?,
         Command::Synth { scene, out, options } => eprintln!("{}", waymark::synth::make(&scene, &out, &options)?),
         Command::Import { format, dir, out, options } => eprintln!("{}", options.import_as(&format, &dir, &out)?),
@@ -242,13 +247,20 @@ fn run_sequence(
 }
 
 /// `waymark features`: the front end alone, its observations written as observations.csv.
-fn features(seq_dir: &Path, out: &Path, rrd: Option<&Path>, corners: usize) -> Result<(), String> {
+fn features(
+    seq_dir: &Path,
+    out: &Path,
+    rrd: Option<&Path>,
+    corners: usize,
+    undistort: waymark::frontend::Undistort,
+) -> Result<(), String> {
     let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
     if seq.frames.is_empty() {
         return Err(format!("{}: the sequence has no frames for the front end", seq.root.display()));
     }
     let mut fo = waymark::frontend::FrontendOptions::default();
     fo.tracker.target_tracks = corners;
+    fo.undistort = undistort;
     let mut progress = waymark::progress::Progress::new();
     let mut recording = rrd.map(waymark::recorder::RecordingObserver::new);
     let reps = waymark::pipeline::run_frontend(&seq, &fo, &mut watchers(&mut progress, recording.as_mut()));

@@ -468,9 +468,13 @@ impl Recorder {
     /// for an `ok` frame, the verdict's otherwise), and the residuals.
     fn log_projection(&self, seq: &Sequence, r: &FrameResult, pose: &Pose, cam: &str, cls: u16) -> Result<(), Error> {
         let k = r.problem.camera;
+        // drawn on the frame as it was taken: through its lens (the problem
+        // is in the undistorted image; `raw` takes its pixels back)
+        let lens = seq.lens_for(r.frame);
+        let raw = |uv: &Vec2| if lens.is_pinhole() { *uv } else { k.distort_pixel(&lens, uv) };
         // the whole model through this pose (what lies in front of the camera)
         let pts: Vec<[f32; 2]> =
-            seq.model.points.iter().filter_map(|p| k.project(&pose.transform(&p.xyz))).map(|uv| v2(&uv)).collect();
+            seq.model.points.iter().filter_map(|p| k.project_through(&lens, &pose.transform(&p.xyz))).map(|uv| v2(&uv)).collect();
         let n = pts.len();
         self.rec
             .log(
@@ -482,7 +486,14 @@ impl Recorder {
             .model
             .lines
             .iter()
-            .filter_map(|l| Some(vec![v2(&k.project(&pose.transform(&l.a))?), v2(&k.project(&pose.transform(&l.b))?)]))
+            .filter_map(|l| {
+                if lens.is_pinhole() {
+                    Some(vec![v2(&k.project(&pose.transform(&l.a))?), v2(&k.project(&pose.transform(&l.b))?)])
+                } else {
+                    // a straight line images as a curve: the part in the image
+                    Some(k.visible_curve(&lens, pose, &l.a, &l.b, 0.0)?.iter().map(v2).collect())
+                }
+            })
             .collect();
         let n = lines.len();
         self.rec
@@ -498,14 +509,14 @@ impl Recorder {
         let mut res = Vec::new();
         for p in &r.problem.points {
             if let Some(uv) = k.project(&pose.transform(&p.xyz)) {
-                res.push(vec![v2(&p.uv), v2(&uv)]);
+                res.push(vec![v2(&raw(&p.uv)), v2(&raw(&uv))]);
             }
         }
         for l in &r.problem.lines {
             let m = k.k_inv().transpose() * pose.transform(&l.a).cross(&pose.transform(&l.b));
             if let Some(line) = crate::geometry::ImageLine::from_homogeneous(m) {
                 for q in [l.segment.a, l.segment.b] {
-                    res.push(vec![v2(&q), v2(&line.closest_point(&q))]);
+                    res.push(vec![v2(&raw(&q)), v2(&raw(&line.closest_point(&q)))]);
                 }
             }
         }

@@ -412,117 +412,6 @@ fn faces_camera(normals: &BTreeMap<String, Vec<Vec3>>, id: &str, at: &Vec3, pose
     }
 }
 
-/// The part of a 3D segment in front of the camera, projected and clipped
-/// to the image (Liang-Barsky), or `None` when too little of it is seen.
-pub fn visible_segment(k: &Intrinsics, pose: &Pose, a: &Vec3, b: &Vec3, min_len: f64) -> Option<Segment> {
-    let (mut pa, mut pb) = (pose.transform(a), pose.transform(b));
-    let near = 1e-3 * (pa.norm() + pb.norm()).max(1e-9);
-    if pa.z < near && pb.z < near {
-        return None;
-    }
-    if pa.z < near {
-        pa = pa + (pb - pa) * ((near - pa.z) / (pb.z - pa.z));
-    } else if pb.z < near {
-        pb = pb + (pa - pb) * ((near - pb.z) / (pa.z - pb.z));
-    }
-    let (ua, ub) = (k.project(&pa)?, k.project(&pb)?);
-    let d = ub - ua;
-    let (mut t0, mut t1) = (0.0f64, 1.0f64);
-    for (p, q) in [(-d.x, ua.x), (d.x, k.width - ua.x), (-d.y, ua.y), (d.y, k.height - ua.y)] {
-        if p == 0.0 {
-            if q < 0.0 {
-                return None;
-            }
-        } else {
-            let r = q / p;
-            if p < 0.0 {
-                t0 = t0.max(r);
-            } else {
-                t1 = t1.min(r);
-            }
-        }
-    }
-    if t0 >= t1 {
-        return None;
-    }
-    let s = Segment::new(ua + d * t0, ua + d * t1);
-    (s.length() >= min_len).then_some(s)
-}
-
-/// The pixel a lens puts a camera-frame point at; `None` behind the camera
-/// or past the lens' invertible range (where a polynomial folds back and
-/// undistorting the pixel would not give the point).
-pub fn project_lens(k: &Intrinsics, lens: &Lens, pc: &Vec3) -> Option<Vec2> {
-    let uv = k.project(pc)?;
-    if lens.is_pinhole() {
-        return Some(uv);
-    }
-    let d = k.distort_pixel(lens, &uv);
-    let (back, _) = k.undistort_pixel(lens, &d)?;
-    ((back - uv).norm() <= 1e-6 * (1.0 + uv.norm())).then_some(d)
-}
-
-/// The part of a 3D segment a frame shows, as a polyline in its (distorted)
-/// image: the straight segment of [`visible_segment`] for a pinhole; through
-/// a lens, the curve the segment images as, sampled at 128 points, the
-/// longest run inside the image, its ends found on the border by bisection
-/// (every vertex lies exactly on the curve).
-pub fn visible_curve(k: &Intrinsics, lens: &Lens, pose: &Pose, a: &Vec3, b: &Vec3, min_len: f64) -> Option<Vec<Vec2>> {
-    if lens.is_pinhole() {
-        return visible_segment(k, pose, a, b, min_len).map(|s| vec![s.a, s.b]);
-    }
-    let at = |t: f64| -> Option<Vec2> {
-        let pc = pose.transform(&(a + (b - a) * t));
-        let uv = project_lens(k, lens, &pc)?;
-        (uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= k.width && uv.y <= k.height).then_some(uv)
-    };
-    const N: usize = 128;
-    let ok: Vec<bool> = (0..=N).map(|i| at(i as f64 / N as f64).is_some()).collect();
-    let (mut best, mut run) = ((0, 0), None::<usize>);
-    for i in 0..=N {
-        match (ok[i], run) {
-            (true, None) => run = Some(i),
-            (false, Some(s)) => {
-                if i - s > best.1 - best.0 {
-                    best = (s, i);
-                }
-                run = None;
-            }
-            _ => {}
-        }
-    }
-    if let Some(s) = run {
-        if N + 1 - s > best.1 - best.0 {
-            best = (s, N + 1);
-        }
-    }
-    let (i0, i1) = (best.0, best.1.checked_sub(1)?);
-    if i1 <= i0 {
-        return None;
-    }
-    // bisection between the last sample in and the first out, at each end
-    let edge = |inside: usize, outside: Option<usize>| -> f64 {
-        let (mut t_in, Some(o)) = (inside as f64 / N as f64, outside) else { return inside as f64 / N as f64 };
-        let mut t_out = o as f64 / N as f64;
-        for _ in 0..40 {
-            let m = (t_in + t_out) / 2.0;
-            if at(m).is_some() {
-                t_in = m;
-            } else {
-                t_out = m;
-            }
-        }
-        t_in
-    };
-    let t0 = edge(i0, i0.checked_sub(1));
-    let t1 = edge(i1, (i1 < N).then_some(i1 + 1));
-    let mut curve = vec![at(t0)?];
-    curve.extend((i0 + 1..i1).filter_map(|i| at(i as f64 / N as f64)));
-    curve.push(at(t1)?);
-    let chord = (curve[curve.len() - 1] - curve[0]).norm();
-    (chord >= min_len).then_some(curve)
-}
-
 /// What `synthesize` makes.
 pub struct Synthetic {
     pub sequence: Sequence,
@@ -613,7 +502,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
             if !faces_camera(&scene.normals, id, p, pose) {
                 continue;
             }
-            let Some(uv) = project_lens(&k, &lens, &pose.transform(p)) else {
+            let Some(uv) = k.project_through(&lens, &pose.transform(p)) else {
                 continue;
             };
             if uv.x < margin || uv.y < margin || uv.x > k.width - margin || uv.y > k.height - margin {
@@ -631,7 +520,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
             if !faces_camera(&scene.normals, id, &mid, pose) {
                 continue;
             }
-            let Some(curve) = visible_curve(&k, &lens, pose, a, b, 15.0) else {
+            let Some(curve) = k.visible_curve(&lens, pose, a, b, 15.0) else {
                 continue;
             };
             let seg = Segment::new(curve[0], curve[curve.len() - 1]);

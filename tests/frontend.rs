@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 use waymark::estimators::Variant;
-use waymark::frontend::{FrameReport, FrontendOptions};
+use waymark::frontend::{FrameReport, FrontendOptions, Undistort};
 use waymark::model::Landmark;
 use waymark::pipeline::{run, RunOptions};
 use waymark::sequence::{read_sequence, PriorRecord, Sequence};
@@ -18,10 +18,14 @@ fn frontend(seq: &Sequence, o: &FrontendOptions, _: &mut dyn FnMut(&FrameReport)
 /// A synthetic sequence with frames, read back without its observations
 /// and with frame 0's true pose as a prior (1 degree, `center_sigma`).
 fn frames_only(name: &str, frames: usize, center_sigma: f64) -> (tempfile::TempDir, PathBuf, Sequence) {
+    frames_only_with(name, &SynthOptions { frames, ..SynthOptions::default() }, center_sigma)
+}
+
+fn frames_only_with(name: &str, opts: &SynthOptions, center_sigma: f64) -> (tempfile::TempDir, PathBuf, Sequence) {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join(name);
-    let s = scene(name, frames, 1).unwrap();
-    write(&synthesize(&s, &SynthOptions { frames, ..SynthOptions::default() }), &dir).unwrap();
+    let s = scene(name, opts.frames, opts.seed).unwrap();
+    write(&synthesize(&s, opts), &dir).unwrap();
     std::fs::remove_file(dir.join("observations.csv")).unwrap();
     let mut seq = read_sequence(&dir).unwrap();
     assert!(seq.observations.is_empty());
@@ -41,14 +45,16 @@ fn mean_depth(seq: &Sequence, f: usize) -> f64 {
 /// sigma of the sequences' 1 px) of its landmark's true projection, a
 /// segment with both ends within 3 px of its model line's true projection.
 /// A wrong match is to another landmark: neighbouring features are 5 px
-/// apart or more.
+/// apart or more. Through a lens, a point is compared in the frame as taken
+/// (the true projection distorted), a segment's ends undistorted against
+/// the line's pinhole image.
 fn score(seq: &Sequence, reps: &[FrameReport]) -> (usize, usize) {
     let (mut good, mut bad) = (0, 0);
     for r in reps {
-        let (k, truth) = (seq.camera_for(r.frame), seq.ground_truth[&r.frame]);
+        let (k, truth, lens) = (seq.camera_for(r.frame), seq.ground_truth[&r.frame], seq.lens_for(r.frame));
         for (lm, _, uv) in &r.matched {
             let Some(Landmark::Point(p)) = seq.model.find(lm) else { continue };
-            let t = k.project(&truth.transform(&p.xyz)).unwrap();
+            let t = k.project_through(&lens, &truth.transform(&p.xyz)).unwrap();
             if (t - uv).norm() < 3.0 {
                 good += 1;
             } else {
@@ -59,7 +65,11 @@ fn score(seq: &Sequence, reps: &[FrameReport]) -> (usize, usize) {
             let Some(Landmark::Line(l)) = seq.model.find(lm) else { continue };
             let (a, b) = (k.project(&truth.transform(&l.a)).unwrap(), k.project(&truth.transform(&l.b)).unwrap());
             let line = waymark::geometry::Segment::new(a, b).line().unwrap();
-            if line.distance(&s.a).abs() < 3.0 && line.distance(&s.b).abs() < 3.0 {
+            let (Some((sa, _)), Some((sb, _))) = (k.undistort_pixel(&lens, &s.a), k.undistort_pixel(&lens, &s.b)) else {
+                bad += 1;
+                continue;
+            };
+            if line.distance(&sa).abs() < 3.0 && line.distance(&sb).abs() < 3.0 {
                 good += 1;
             } else {
                 bad += 1;
@@ -106,6 +116,36 @@ fn hallway_frames_alone_are_matched_and_solved() {
     assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.01)), "{errs:?}");
     let tracks = reps.iter().flat_map(|r| &r.observations).filter(|o| o.id.starts_with('c')).count();
     assert!(tracks > 100, "{tracks} unmodeled track observations");
+}
+
+/// The hallway rendered through the issue's lens (k1 -0.25, k2 0.08, p1
+/// 0.001, p2 -0.0005: up to 9 px at the corners), frames only, both ways of
+/// undistorting: every frame solved with the center within 0.5 % of the
+/// depth, and the matches as right as on the undistorted frames (at most 1
+/// point lower in percent, and at least 95 % as many right ones).
+#[test]
+fn distorted_hallway_frames_alone_are_matched_and_solved() {
+    let (_t0, _d0, plain) = frames_only("hallway", 10, 0.5);
+    let (good0, bad0) = score(&plain, &frontend(&plain, &FrontendOptions::default(), &mut |_| {}));
+    let lens = Some("k1=-0.25,k2=0.08,p1=0.001,p2=-0.0005".to_string());
+    let (_tmp, _dir, seq) = frames_only_with("hallway", &SynthOptions { distortion: lens, ..SynthOptions::default() }, 0.5);
+    assert!(!seq.lens.is_pinhole());
+    for undistort in [Undistort::Features, Undistort::Image] {
+        let t = std::time::Instant::now();
+        let reps = frontend(&seq, &FrontendOptions { undistort, ..FrontendOptions::default() }, &mut |_| {});
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        assert!(reps.iter().all(|r| r.failure.is_none()), "{undistort:?}: {:?}", reps.iter().map(|r| &r.failure).collect::<Vec<_>>());
+        let (good, bad) = score(&seq, &reps);
+        let errs = solve(&seq, &reps);
+        eprintln!(
+            "distorted hallway, {undistort:?}: {good} right, {bad} wrong (undistorted frames: {good0}, {bad0}); \
+             center errors over depth {errs:.4?}; {ms:.0} ms"
+        );
+        let frac = |g: usize, b: usize| g as f64 / (g + b).max(1) as f64;
+        assert!(frac(good, bad) >= frac(good0, bad0) - 0.01, "{undistort:?}: {good} right, {bad} wrong against {good0}, {bad0}");
+        assert!(good as f64 >= 0.95 * good0 as f64, "{undistort:?}: {good} right against {good0}");
+        assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.005)), "{undistort:?}: {errs:?}");
+    }
 }
 
 /// The box (256 x 242 pixels, a 190 px object): every frame is matched and

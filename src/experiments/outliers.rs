@@ -10,7 +10,6 @@
 use super::{num, scenes, trial_rng, Report};
 use crate::estimators::{estimate, LineCorrespondence, PoseProblem, Prior, RobustOptions, SolveOptions, Variant};
 use crate::geometry::{Pose, Segment, Vec2, Vec3, Vec6};
-use crate::synth::visible_segment;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -176,7 +175,7 @@ fn observe<R: Rng>(scene: &LineScene, outliers: &[usize], rng: &mut R) -> Option
     let mut p = PoseProblem::new(k);
     let mut segs = Vec::new();
     for (id, a, b) in &scene.lines {
-        let s = visible_segment(&k, &scene.truth, a, b, 15.0)?;
+        let s = k.visible_segment(&scene.truth, a, b, 15.0)?;
         let d = (s.b - s.a) / s.length();
         let n = Vec2::new(-d.y, d.x);
         let seg = Segment::new(s.a + n * noise.sample(rng), s.b + n * noise.sample(rng));
@@ -185,7 +184,7 @@ fn observe<R: Rng>(scene: &LineScene, outliers: &[usize], rng: &mut R) -> Option
     }
     if !scene.decoys.is_empty() {
         for (&i, (a, b)) in outliers.iter().zip(&scene.decoys) {
-            let s = visible_segment(&k, &scene.truth, a, b, 5.0)?;
+            let s = k.visible_segment(&scene.truth, a, b, 5.0)?;
             let d = (s.b - s.a) / s.length();
             let n = Vec2::new(-d.y, d.x);
             p.lines[i].segment = Segment::new(s.a + n * noise.sample(rng), s.b + n * noise.sample(rng));

@@ -64,6 +64,26 @@ pub struct FrontendOptions {
     /// fits gave sigma0 1.2-1.6 at 1.5 px (1.8-2.4 px accuracy), which the
     /// verdict rightly flagged.
     pub feature_sigma_px: f64,
+    /// Through a real lens, how the front end reaches the pinhole image its
+    /// matching needs. Default [`Undistort::Features`] (measured in
+    /// `scripts/frontend_bench.py --lens`: see the README).
+    pub undistort: Undistort,
+}
+
+/// How the front end works through a lens. Either way its report and the
+/// observations it makes are in the frame's own (distorted) pixels, as the
+/// sequence format measures them, and the pipeline's pose problem
+/// undistorts them with their covariances like any other observation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Undistort {
+    /// Detect and track in the frame as taken; undistort the features'
+    /// coordinates for matching (exact: Newton to 1e-10 px per feature).
+    #[default]
+    Features,
+    /// Resample the frame into the pinhole image once (a map precomputed
+    /// per camera, bilinear), detect and track there, and distort the
+    /// features back for the report.
+    Image,
 }
 
 impl Default for FrontendOptions {
@@ -79,6 +99,7 @@ impl Default for FrontendOptions {
             min_inlier_fraction: 0.4,
             blank_std: 2.0,
             feature_sigma_px: 2.0,
+            undistort: Undistort::default(),
         }
     }
 }
@@ -119,18 +140,28 @@ impl FrameReport {
     }
 }
 
+/// The matches (in the pinhole image) as a pose problem; through a lens,
+/// each feature's noise (stated in the frame as taken) is carried through
+/// the undistortion's Jacobian at its raw pixel, as the pipeline's problems are.
 fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, sigma: f64) -> PoseProblem {
-    let mut p = PoseProblem::new(seq.camera_for(frame));
+    let (k, lens) = (seq.camera_for(frame), seq.lens_for(frame));
+    let mut p = PoseProblem::new(k);
+    let raw = |uv: &Vec2| k.distort_pixel(&lens, uv);
     if features != Features::Lines {
         for pm in &m.points {
             if let Some(crate::model::Landmark::Point(mp)) = seq.model.find(&pm.landmark) {
+                let cov = if lens.is_pinhole() {
+                    None
+                } else {
+                    k.undistort_point(&lens, &raw(&pm.uv), sigma).and_then(|(_, c)| c)
+                };
                 p.points.push(PointCorrespondence {
                     id: pm.landmark.clone(),
                     xyz: mp.xyz,
                     uv: pm.uv,
                     sigma,
                     model_cov: mp.cov,
-                    cov: None,
+                    cov,
                 });
             }
         }
@@ -138,6 +169,12 @@ fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, s
     if features != Features::Points {
         for lm in &m.lines {
             if let Some(crate::model::Landmark::Line(ml)) = seq.model.find(&lm.landmark) {
+                let end_sigma = if lens.is_pinhole() {
+                    None
+                } else {
+                    let s = Segment::new(raw(&lm.fragment.a), raw(&lm.fragment.b));
+                    k.undistort_segment(&lens, &s, sigma).and_then(|(_, e)| e)
+                };
                 p.lines.push(LineCorrespondence {
                     id: lm.landmark.clone(),
                     a: ml.a,
@@ -145,12 +182,69 @@ fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, s
                     segment: lm.fragment,
                     sigma,
                     model_cov: ml.cov,
-                    end_sigma: None,
+                    end_sigma,
                 });
             }
         }
     }
     p
+}
+
+/// The pixel map of [`Undistort::Image`] for one camera and lens: for each
+/// pinhole pixel, where the lens puts it in the frame.
+struct UndistortMap {
+    k: crate::geometry::Intrinsics,
+    lens: crate::geometry::Lens,
+    map: Vec<(f32, f32)>,
+}
+
+impl UndistortMap {
+    fn new(k: crate::geometry::Intrinsics, lens: crate::geometry::Lens, w: usize, h: usize) -> Self {
+        let mut map = Vec::with_capacity(w * h);
+        for y in 0..h {
+            for x in 0..w {
+                let d = k.distort_pixel(&lens, &Vec2::new(x as f64, y as f64));
+                map.push((d.x as f32, d.y as f32));
+            }
+        }
+        UndistortMap { k, lens, map }
+    }
+
+    /// The frame resampled into the pinhole image (border replicated).
+    fn apply(&self, img: &image::Gray) -> image::Gray {
+        let mut out = image::Gray::new(img.w, img.h);
+        for (o, &(x, y)) in out.data.iter_mut().zip(&self.map) {
+            *o = img.sample(x, y);
+        }
+        out
+    }
+}
+
+/// Coordinates between the frame as taken (raw) and the pinhole image.
+#[derive(Clone, Copy)]
+struct LensPixels {
+    k: crate::geometry::Intrinsics,
+    lens: crate::geometry::Lens,
+}
+
+impl LensPixels {
+    fn raw(&self, uv: &Vec2) -> Vec2 {
+        if self.lens.is_pinhole() {
+            *uv
+        } else {
+            self.k.distort_pixel(&self.lens, uv)
+        }
+    }
+    fn raw_segment(&self, s: &Segment) -> Segment {
+        Segment::new(self.raw(&s.a), self.raw(&s.b))
+    }
+    /// `None` where the lens cannot be inverted (outside the checked image).
+    fn pinhole(&self, uv: &Vec2) -> Option<Vec2> {
+        if self.lens.is_pinhole() {
+            return Some(*uv);
+        }
+        self.k.undistort_pixel(&self.lens, uv).map(|(u, _)| u)
+    }
 }
 
 /// The front end as a matcher: it keeps the tracks between frames and, given
@@ -162,11 +256,12 @@ fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, s
 pub struct Matcher {
     o: FrontendOptions,
     tracker: Tracker,
+    map: Option<UndistortMap>,
 }
 
 impl Matcher {
     pub fn new(o: &FrontendOptions) -> Self {
-        Matcher { o: o.clone(), tracker: Tracker::new(o.tracker.clone()) }
+        Matcher { o: o.clone(), tracker: Tracker::new(o.tracker.clone()), map: None }
     }
 
     /// Frame `f` from its prediction (or why there is none).
@@ -197,15 +292,55 @@ impl Matcher {
             rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
             return rep;
         }
+        let k = seq.camera_for(f);
+        let px = LensPixels { k, lens: seq.lens_for(f) };
+        // where the tracker works: the frame as taken, or (Image) resampled
+        // into the pinhole image; `in_pinhole` says which its coordinates are
+        let in_pinhole = !px.lens.is_pinhole() && o.undistort == Undistort::Image;
+        let gray = if in_pinhole {
+            let fresh = self.map.as_ref().is_some_and(|m| m.k == k && m.lens == px.lens && m.map.len() == gray.data.len());
+            if !fresh {
+                self.map = Some(UndistortMap::new(k, px.lens, gray.w, gray.h));
+            }
+            match self.map.as_ref() {
+                Some(m) => m.apply(&gray),
+                None => gray,
+            }
+        } else {
+            gray
+        };
         let ff = tracker.step(&gray);
-        rep.corners = ff.detected.clone();
+        // the report is in the frame's own pixels
+        let to_raw = |uv: &Vec2| if in_pinhole { px.raw(uv) } else { *uv };
+        rep.corners = ff.detected.iter().map(to_raw).collect();
         (rep.corner_ms, rep.track_ms, rep.segment_ms) = (ff.corner_ms, ff.track_ms, ff.segment_ms);
         rep.segments = ff.segments.clone();
+        if in_pinhole {
+            for s in &mut rep.segments {
+                s.segment = px.raw_segment(&s.segment);
+            }
+        }
+        // the features in the pinhole image, for matching
+        let (tracks, segments) = if px.lens.is_pinhole() || in_pinhole {
+            (tracker.tracks.clone(), tracker.segments.clone())
+        } else {
+            let mut tracks = tracker.tracks.clone();
+            for t in &mut tracks {
+                // (a feature where the lens cannot be inverted matches nothing)
+                t.pos = px.pinhole(&t.pos).unwrap_or(Vec2::new(f64::NAN, f64::NAN));
+            }
+            let mut segments = tracker.segments.clone();
+            for s in &mut segments {
+                let ends = px.pinhole(&s.segment.a).zip(px.pinhole(&s.segment.b));
+                let nan = Vec2::new(f64::NAN, f64::NAN);
+                s.segment = ends.map_or(Segment::new(nan, nan), |(a, b)| Segment::new(a, b));
+            }
+            (tracks, segments)
+        };
         let given: Vec<&Observation> = seq.frame_observations(f).iter().collect();
-        let k = seq.camera_for(f);
         match pred {
             Err(e) => fail(&mut rep, e),
-            Ok(p) => match solve_frame(seq, f, &k, &p.pose, &p.cov, p.prior.as_ref(), tracker, o) {
+            Ok(p) => match solve_frame(seq, f, &k, &p.pose, &p.cov, p.prior.as_ref(), &tracks, &segments, o) {
                 Ok((est, m)) => {
                     // the verified associations carry on with the tracks
                     for t in &mut tracker.tracks {
@@ -224,17 +359,17 @@ impl Matcher {
                     rep.matched = m
                         .points
                         .iter()
-                        .map(|p| (p.landmark.clone(), tracker.tracks[p.track].id.clone(), p.uv))
+                        .map(|p| (p.landmark.clone(), tracker.tracks[p.track].id.clone(), px.raw(&p.uv)))
                         .collect();
-                    rep.matched_lines = m.lines.iter().map(|l| (l.landmark.clone(), l.fragment)).collect();
-                    rep.unmatched = m.unmatched.iter().map(|p| (p.id.clone(), p.uv)).collect();
+                    rep.matched_lines = m.lines.iter().map(|l| (l.landmark.clone(), px.raw_segment(&l.fragment))).collect();
+                    rep.unmatched = m.unmatched.iter().map(|p| (p.id.clone(), px.raw(&p.uv))).collect();
                     rep.pose = Some(est);
                 }
                 Err(b) => {
                     let (why, m) = *b;
                     if let Some(m) = m {
                         rep.rejected = m.rejected();
-                        rep.unmatched = m.unmatched.iter().map(|p| (p.id.clone(), p.uv)).collect();
+                        rep.unmatched = m.unmatched.iter().map(|p| (p.id.clone(), px.raw(&p.uv))).collect();
                     }
                     for t in &mut tracker.tracks {
                         t.landmark = None;
@@ -276,12 +411,12 @@ impl Matcher {
                 rep.observations.push(Observation {
                     frame: f,
                     id: t.id.clone(),
-                    measurement: Measurement::Point(t.pos),
+                    measurement: Measurement::Point(to_raw(&t.pos)),
                     sigma: fsig,
                 });
             }
         }
-        rep.paths = tracker.tracks.iter().map(|t| (t.id.clone(), t.path.clone())).collect();
+        rep.paths = tracker.tracks.iter().map(|t| (t.id.clone(), t.path.iter().map(to_raw).collect())).collect();
         rep.live_tracks = tracker.tracks.len();
         rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
         rep
@@ -300,7 +435,8 @@ fn solve_frame(
     pose: &Pose,
     cov: &Mat6,
     prior: Option<&Prior>,
-    tracker: &Tracker,
+    tracks: &[tracks::Track],
+    segments: &[SegmentTrack],
     o: &FrontendOptions,
 ) -> Solved {
     let sigma = seq.pixel_sigma.max(o.feature_sigma_px);
@@ -315,7 +451,7 @@ fn solve_frame(
         } else {
             o.matching.clone()
         };
-        let mut m = match_model(&seq.model, k, &pose, &cov, sigma, &tracker.tracks, &tracker.segments, &mo);
+        let mut m = match_model(&seq.model, k, &pose, &cov, sigma, tracks, segments, &mo);
         if pass == 0 {
             // with enough tracks carrying their landmark from the last frame,
             // the consensus runs on those alone (the others are mostly wrong
@@ -323,7 +459,7 @@ fn solve_frame(
             let verified: Vec<_> = m
                 .points
                 .iter()
-                .filter(|p| tracker.tracks[p.track].landmark.as_deref() == Some(p.landmark.as_str()))
+                .filter(|p| tracks[p.track].landmark.as_deref() == Some(p.landmark.as_str()))
                 .cloned()
                 .collect();
             if verified.len() >= o.matching.min_verified_tracks {

@@ -44,7 +44,12 @@ pub struct PipelineOptions {
     /// observations.csv.
     #[arg(long, value_enum, default_value_t)]
     pub frontend: FrontendMode,
-    /// The front end's settings (its features follow `--features`).
+    /// Through a real lens, how the front end reaches the pinhole image:
+    /// features (undistort the features' coordinates) or image (resample each frame).
+    #[arg(long, value_enum, default_value_t)]
+    pub undistort: crate::frontend::Undistort,
+    /// The front end's settings (its features follow `--features`, its
+    /// undistortion `--undistort`).
     #[arg(skip)]
     pub frontend_options: FrontendOptions,
 }
@@ -57,6 +62,7 @@ impl Default for PipelineOptions {
             extend: None,
             extend_with: None,
             frontend: FrontendMode::Auto,
+            undistort: crate::frontend::Undistort::default(),
             frontend_options: FrontendOptions::default(),
         }
     }
@@ -237,6 +243,7 @@ pub fn run_sequence(seq: &Sequence, opts: &PipelineOptions, observer: &mut dyn O
         let fo = FrontendOptions {
             features: run_opts.features,
             robust: run_opts.robust.clone(),
+            undistort: opts.undistort,
             ..opts.frontend_options.clone()
         };
         observer.stage(Stage::Pose, seq.n_frames);
