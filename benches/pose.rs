@@ -21,14 +21,29 @@ fn problem(seed: u64, n_points: usize, n_lines: usize) -> (PoseProblem, Pose) {
         let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
         let xyz = world(uv, rng.gen_range(4.0..12.0));
         let obs = uv + px(&mut rng);
-        p.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv: obs, sigma: 1.0, model_cov: None, cov: None });
+        p.points.push(PointCorrespondence {
+            id: format!("p{i}"),
+            xyz,
+            uv: obs,
+            sigma: 1.0,
+            model_cov: None,
+            cov: None,
+        });
     }
     for i in 0..n_lines {
         let ua = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
         let ub = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
         let (a, b) = (world(ua, rng.gen_range(4.0..12.0)), world(ub, rng.gen_range(4.0..12.0)));
         let seg = Segment::new(ua + px(&mut rng), ub + px(&mut rng));
-        p.lines.push(LineCorrespondence { id: format!("l{i}"), a, b, segment: seg, sigma: 1.0, model_cov: None, end_sigma: None });
+        p.lines.push(LineCorrespondence {
+            id: format!("l{i}"),
+            a,
+            b,
+            segment: seg,
+            sigma: 1.0,
+            model_cov: None,
+            end_sigma: None,
+        });
     }
     (p, truth)
 }

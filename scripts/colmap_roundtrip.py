@@ -12,6 +12,9 @@
    pycolmap reads the export: every image's pose must equal poses.json to
    1e-9, every point must be there, and every image's RMS reprojection
    error computed by pycolmap must equal waymark's rms_px to 1e-6 px.
+4. A hallway through each lens model, exported: pycolmap reads the camera
+   model and coefficients as written, and projects through them as waymark
+   does (to 1e-6 px); a binary rewrite imports back to the same lens.
 Exits 1 when a check fails.
 """
 import argparse
@@ -132,6 +135,55 @@ with tempfile.TemporaryDirectory() as tmp:
     check(worst_rms < 1e-6, f"pycolmap's reprojection RMS differs from rms_px by {worst_rms:.2e} px")
     print(f"colmap: text and binary imports agree; {back.num_images()} images and {back.num_points3D()} points read back; "
           f"poses to {worst_pose:.1e}, reprojection RMS to {worst_rms:.1e} px, translations {worst_ref:.1e} from COLMAP's")
+
+# 4. lenses: a hallway rendered through each lens model, solved, exported;
+# pycolmap reads the camera back as written and its own projection through
+# that camera (COLMAP's distortion code) reproduces waymark's reprojection
+# errors (the points' ERROR column, computed through waymark's lens) to
+# 1e-6 px; pycolmap's binary rewrite imports back to the same lens.
+# (the hallway's fx != fy: COLMAP's one-focal SIMPLE_RADIAL and RADIAL
+# cannot hold it, so those lenses go out as OPENCV, which extends them exactly)
+LENSES = {
+    "simple_radial": ("OPENCV", "k1=-0.25"),
+    "radial": ("OPENCV", "k1=-0.25,k2=0.08"),
+    "opencv": ("OPENCV", "k1=-0.25,k2=0.08,p1=0.001,p2=-0.0005"),
+    "full_opencv": ("FULL_OPENCV", "k1=-0.2,k2=0.05,p1=0.001,p2=-0.0005,k3=0.01,k4=0.1,k5=0.01,k6=0.001"),
+    "opencv_fisheye": ("OPENCV_FISHEYE", "k1=0.05,k2=-0.01,k3=0.002,k4=-0.0003"),
+}
+with tempfile.TemporaryDirectory() as tmp:
+    worst = 0.0
+    for model, (colmap_name, coeffs) in LENSES.items():
+        seq, res, exp = (os.path.join(tmp, f"{model}-{x}") for x in ("seq", "res", "exp"))
+        wm("synth", "hallway", "--out", seq, "--frames", "4", "--camera-model", model, "--distortion", coeffs)
+        wm("run", seq, "--variants", "r_and_t_mod", "--features", "points", "--results", res)
+        wm("export", "colmap", seq, res, "--variant", "r_and_t_mod", "--out", exp)
+        back = pycolmap.Reconstruction(exp)
+        cam = next(iter(back.cameras.values()))
+        check(cam.model.name == colmap_name, f"{model}: exported as {cam.model.name}, not {colmap_name}")
+        want = dict(kv.split("=") for kv in coeffs.split(","))
+        names = {"SIMPLE_RADIAL": ["k1"], "RADIAL": ["k1", "k2"], "OPENCV": ["k1", "k2", "p1", "p2"],
+                 "FULL_OPENCV": ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"],
+                 "OPENCV_FISHEYE": ["k1", "k2", "k3", "k4"]}[colmap_name]
+        got = list(cam.params)[-len(names):]
+        check(all(abs(g - float(want.get(n, 0))) < 1e-15 for g, n in zip(got, names)), f"{model}: params {got}")
+        for pid, p3 in back.points3D.items():
+            errs = []
+            for el in p3.track.elements:
+                im = back.images[el.image_id]
+                uv = back.cameras[im.camera_id].img_from_cam(im.cam_from_world() * p3.xyz)
+                errs.append(np.linalg.norm(uv - im.points2D[el.point2D_idx].xy))
+            worst = max(worst, abs(float(np.mean(errs)) - p3.error))
+        binary, again = os.path.join(tmp, f"{model}-bin"), os.path.join(tmp, f"{model}-again")
+        os.makedirs(binary)
+        back.write_binary(binary)
+        wm("import", "colmap", binary, "--out", again)
+        toml = open(os.path.join(again, "sequence.toml")).read()
+        back_model = {"OPENCV": "opencv"}.get(colmap_name, model)
+        check(f'model = "{back_model}"' in toml and all(f"{n} = {v}" in toml for n, v in want.items()),
+              f"{model}: imported back as\n{toml}")
+    check(worst < 1e-6, f"pycolmap's reprojection through the lens differs from waymark's by {worst:.2e} px")
+    print(f"colmap lenses: {len(LENSES)} models exported and read by pycolmap as written; its projection through "
+          f"them matches waymark's to {worst:.1e} px; binary rewrites import back to the same model")
 
 for f in failures:
     print("FAILED:", f)

@@ -7,7 +7,7 @@
 //! waymark (as OpenCV) at (0, 0). Coordinates and principal points are
 //! shifted by 0.5 px each way. Poses are world to camera in both.
 
-use crate::geometry::{Intrinsics, Pose, Vec2, Vec3};
+use crate::geometry::{Intrinsics, Lens, LensModel, Pose, Vec2, Vec3};
 use crate::model::{Model, ModelPoint, Status};
 use crate::sequence::{Measurement, Observation, Sequence};
 use nalgebra::{Quaternion, UnitQuaternion};
@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 pub struct Camera {
     pub id: u64,
     pub intrinsics: Intrinsics,
+    pub lens: Lens,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -51,21 +52,67 @@ pub struct Reconstruction {
     pub points: BTreeMap<u64, Point>,
 }
 
-/// COLMAP's camera models waymark takes (the lens models of issue 14 will add the rest).
-fn intrinsics(model: &str, width: f64, height: f64, p: &[f64]) -> Result<Intrinsics, String> {
-    let (fx, fy, cx, cy) = match (model, p.len()) {
-        ("SIMPLE_PINHOLE", 3) => (p[0], p[0], p[1], p[2]),
-        ("PINHOLE", 4) => (p[0], p[1], p[2], p[3]),
-        ("SIMPLE_PINHOLE" | "PINHOLE", n) => return Err(format!("{model} with {n} parameters")),
-        _ => {
-            return Err(format!(
-                "camera model {model} is not supported yet (PINHOLE and SIMPLE_PINHOLE are; the lens models come next)"
-            ))
-        }
+/// COLMAP's camera models as intrinsics and a lens (spec: "Camera
+/// models"; COLMAP's distortion parameters are OpenCV's, in OpenCV's
+/// order). COLMAP's pixel centers are at +0.5.
+fn intrinsics(model: &str, width: f64, height: f64, p: &[f64]) -> Result<(Intrinsics, Lens), String> {
+    let Some((lens_model, n)) = colmap_lens(model) else {
+        return Err(format!(
+            "camera model {model} has no waymark lens (it takes SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, \
+             OPENCV, FULL_OPENCV and OPENCV_FISHEYE)"
+        ));
     };
+    if p.len() != n {
+        return Err(format!("{model} with {} parameters (it has {n})", p.len()));
+    }
+    // one focal length (f, cx, cy, ...) or two (fx, fy, cx, cy, ...)
+    let simple = matches!(model, "SIMPLE_PINHOLE" | "SIMPLE_RADIAL" | "RADIAL");
+    let (fx, fy, cx, cy, rest) =
+        if simple { (p[0], p[0], p[1], p[2], &p[3..]) } else { (p[0], p[1], p[2], p[3], &p[4..]) };
     let k = Intrinsics::new(width, height, fx, fy, cx - 0.5, cy - 0.5);
     k.check()?;
-    Ok(k)
+    let named: Vec<(&str, f64)> = lens_model.coefficients().iter().copied().zip(rest.iter().copied()).collect();
+    let lens = Lens::new(lens_model, &named)?;
+    k.check_lens(&lens)?;
+    Ok((k, lens))
+}
+
+/// A COLMAP camera model's lens model and parameter count.
+fn colmap_lens(model: &str) -> Option<(LensModel, usize)> {
+    Some(match model {
+        "SIMPLE_PINHOLE" => (LensModel::Pinhole, 3),
+        "PINHOLE" => (LensModel::Pinhole, 4),
+        "SIMPLE_RADIAL" => (LensModel::SimpleRadial, 4),
+        "RADIAL" => (LensModel::Radial, 5),
+        "OPENCV" => (LensModel::Opencv, 8),
+        "FULL_OPENCV" => (LensModel::FullOpencv, 12),
+        "OPENCV_FISHEYE" => (LensModel::OpencvFisheye, 8),
+        _ => return None,
+    })
+}
+
+/// The COLMAP camera line's model and parameters of intrinsics and a lens
+/// (the inverse of [`intrinsics`]): PINHOLE for a pinhole, otherwise the
+/// lens' own model, with `fx, fy` where COLMAP's model has them (the one-
+/// focal models take `fx = fy`; with `fx != fy` a SIMPLE_RADIAL or RADIAL
+/// lens is written as OPENCV, whose coefficients extend it exactly).
+pub fn camera_params(k: &Intrinsics, lens: &Lens) -> (&'static str, Vec<f64>) {
+    let (cx, cy) = (k.cx + 0.5, k.cy + 0.5);
+    let c = |n: &str| lens.model.coefficients().iter().position(|x| *x == n).map_or(0.0, |i| lens.values()[i]);
+    let two = vec![k.fx, k.fy, cx, cy];
+    match lens.model {
+        _ if lens.is_pinhole() => ("PINHOLE", two),
+        LensModel::SimpleRadial if k.fx == k.fy => ("SIMPLE_RADIAL", vec![k.fx, cx, cy, c("k1")]),
+        LensModel::Radial if k.fx == k.fy => ("RADIAL", vec![k.fx, cx, cy, c("k1"), c("k2")]),
+        LensModel::SimpleRadial | LensModel::Radial | LensModel::Opencv | LensModel::Pinhole => {
+            ("OPENCV", [two, vec![c("k1"), c("k2"), c("p1"), c("p2")]].concat())
+        }
+        LensModel::FullOpencv => (
+            "FULL_OPENCV",
+            [two, ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"].iter().map(|n| c(n)).collect()].concat(),
+        ),
+        LensModel::OpencvFisheye => ("OPENCV_FISHEYE", [two, vec![c("k1"), c("k2"), c("k3"), c("k4")]].concat()),
+    }
 }
 
 fn pose(q: [f64; 4], t: [f64; 3]) -> Result<Pose, String> {
@@ -113,8 +160,8 @@ fn read_text(dir: &Path) -> Result<Reconstruction, String> {
         let w: f64 = parse(&path, n, "WIDTH", f.get(2))?;
         let h: f64 = parse(&path, n, "HEIGHT", f.get(3))?;
         let p: Vec<f64> = (4..f.len()).map(|i| parse(&path, n, "PARAMS", f.get(i))).collect::<Result<_, String>>()?;
-        let k = intrinsics(model, w, h, &p).map_err(|e| format!("{}:{n}: {e}", path.display()))?;
-        rec.cameras.insert(id, Camera { id, intrinsics: k });
+        let (k, lens) = intrinsics(model, w, h, &p).map_err(|e| format!("{}:{n}: camera {id}: {e}", path.display()))?;
+        rec.cameras.insert(id, Camera { id, intrinsics: k, lens });
     }
     let path = dir.join("images.txt");
     let lines = text_lines(&path)?;
@@ -252,8 +299,8 @@ fn read_binary(dir: &Path) -> Result<Reconstruction, String> {
             .ok_or_else(|| format!("{}: byte {at}: camera model id {model} is not COLMAP's", b.path.display()))?;
         let (w, h) = (b.u64("a width")? as f64, b.u64("a height")? as f64);
         let p: Vec<f64> = (0..np).map(|_| b.f64("a camera parameter")).collect::<Result<_, _>>()?;
-        let k = intrinsics(name, w, h, &p).map_err(|e| format!("{}: camera {id}: {e}", b.path.display()))?;
-        rec.cameras.insert(id, Camera { id, intrinsics: k });
+        let (k, lens) = intrinsics(name, w, h, &p).map_err(|e| format!("{}: camera {id}: {e}", b.path.display()))?;
+        rec.cameras.insert(id, Camera { id, intrinsics: k, lens });
     }
     let mut b = Bin::open(dir.join("images.bin"))?;
     for _ in 0..b.count("the number of images", 64)? {
@@ -356,9 +403,10 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
         model.points.push(ModelPoint { id, xyz: p.xyz, cov, status: Status::Model, n_views: 0, angle_deg: None });
     }
     let mut observations = Vec::new();
-    let (mut cameras, mut ground_truth) = (BTreeMap::new(), BTreeMap::new());
+    let (mut cameras, mut lenses, mut ground_truth) = (BTreeMap::new(), BTreeMap::new(), BTreeMap::new());
     for (f, im) in rec.images.iter().enumerate() {
         cameras.insert(f, rec.cameras[&im.camera].intrinsics);
+        lenses.insert(f, rec.cameras[&im.camera].lens);
         ground_truth.insert(f, im.pose);
         for (uv, pid) in &im.points {
             if let Some(pid) = pid {
@@ -381,8 +429,8 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
         frames: Vec::new(),
         n_frames: rec.images.len(),
         cameras,
-        lens: crate::geometry::Lens::default(),
-        lenses: BTreeMap::new(),
+        lens: lenses[&0],
+        lenses,
         priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: gt_points,
@@ -470,11 +518,11 @@ pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Resu
             angle_deg: None,
         });
     }
-    // cameras: one per distinct intrinsics
-    let mut cams: Vec<Intrinsics> = Vec::new();
+    // cameras: one per distinct intrinsics and lens
+    let mut cams: Vec<(Intrinsics, Lens)> = Vec::new();
     let mut cam_of = BTreeMap::new();
     for f in poses.keys() {
-        let k = seq.camera_for(*f);
+        let k = (seq.camera_for(*f), seq.lens_for(*f));
         let id = cams.iter().position(|c| *c == k).unwrap_or_else(|| {
             cams.push(k);
             cams.len() - 1
@@ -499,13 +547,16 @@ pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Resu
             "{image_id} {} {} {} {} {} {} {} {} {name}",
             q.w, q.i, q.j, q.k, p.translation.x, p.translation.y, p.translation.z, cam_of[f]
         );
-        let k = seq.camera_for(*f);
+        let (k, lens) = (seq.camera_for(*f), seq.lens_for(*f));
         let mut line = Vec::new();
         for o in seq.frame_observations(*f) {
             let (Measurement::Point(uv), Some(&pid)) = (&o.measurement, point_ids.get(o.id.as_str())) else { continue };
             let idx = line.len();
             line.push(format!("{} {} {pid}", uv.x + 0.5, uv.y + 0.5));
-            let err = k.project(&p.transform(&model.points[pid - 1].xyz)).map_or(f64::INFINITY, |q| (q - uv).norm());
+            // (2D points are as measured, in the distorted image, as COLMAP keeps them)
+            let err = k
+                .project_through(&lens, &p.transform(&model.points[pid - 1].xyz))
+                .map_or(f64::INFINITY, |q| (q - uv).norm());
             tracks.entry(pid).or_default().push((image_id, idx, err));
         }
         let _ = writeln!(images, "{}", line.join(" "));
@@ -513,21 +564,13 @@ pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Resu
     let mut cameras = String::from(
         "# Camera list with one line of data per camera:\n#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n",
     );
-    for (i, k) in cams.iter().enumerate() {
+    for (i, (k, lens)) in cams.iter().enumerate() {
         if k.skew != 0.0 {
             return Err(format!("camera {}: skew {} has no COLMAP model", i + 1, k.skew));
         }
-        let _ = writeln!(
-            cameras,
-            "{} PINHOLE {} {} {} {} {} {}",
-            i + 1,
-            k.width,
-            k.height,
-            k.fx,
-            k.fy,
-            k.cx + 0.5,
-            k.cy + 0.5
-        );
+        let (name, params) = camera_params(k, lens);
+        let params: Vec<String> = params.iter().map(|v| v.to_string()).collect();
+        let _ = writeln!(cameras, "{} {name} {} {} {}", i + 1, k.width, k.height, params.join(" "));
     }
     let mut points = String::from("# 3D point list with one line of data per point:\n#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n");
     let mut written = 0;
@@ -549,4 +592,42 @@ pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Resu
         cams.len(),
         poses.len()
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every lens model goes out as a COLMAP camera and comes back the
+    /// same: with square pixels, SIMPLE_RADIAL and RADIAL as themselves;
+    /// with fx != fy, as OPENCV (the same distortion, zeros added).
+    #[test]
+    fn camera_models_round_trip() {
+        let coeffs = [("k1", -0.2), ("k2", 0.05), ("p1", 0.001), ("p2", -0.0005), ("k3", 0.01), ("k4", 0.1)];
+        for model in LensModel::ALL {
+            let named: Vec<(&str, f64)> =
+                coeffs.iter().copied().filter(|(n, _)| model.coefficients().contains(n)).collect();
+            let lens = Lens::new(model, &named).unwrap();
+            for fy in [600.0, 610.0] {
+                let k = Intrinsics::new(640.0, 480.0, 600.0, fy, 319.5, 239.5);
+                let (name, params) = camera_params(&k, &lens);
+                let (k2, lens2) = intrinsics(name, 640.0, 480.0, &params).unwrap();
+                assert_eq!(k2, k, "{model:?} as {name}");
+                let uv = Vec2::new(30.0, 450.0);
+                assert!(
+                    (k.distort_pixel(&lens, &uv) - k2.distort_pixel(&lens2, &uv)).norm() < 1e-12,
+                    "{model:?} as {name}"
+                );
+                let expected = match (model, fy == 600.0) {
+                    (LensModel::Pinhole, _) => "PINHOLE",
+                    (LensModel::SimpleRadial, true) => "SIMPLE_RADIAL",
+                    (LensModel::Radial, true) => "RADIAL",
+                    (LensModel::SimpleRadial | LensModel::Radial | LensModel::Opencv, _) => "OPENCV",
+                    (LensModel::FullOpencv, _) => "FULL_OPENCV",
+                    (LensModel::OpencvFisheye, _) => "OPENCV_FISHEYE",
+                };
+                assert_eq!(name, expected);
+            }
+        }
+    }
 }

@@ -473,8 +473,13 @@ impl Recorder {
         let lens = seq.lens_for(r.frame);
         let raw = |uv: &Vec2| if lens.is_pinhole() { *uv } else { k.distort_pixel(&lens, uv) };
         // the whole model through this pose (what lies in front of the camera)
-        let pts: Vec<[f32; 2]> =
-            seq.model.points.iter().filter_map(|p| k.project_through(&lens, &pose.transform(&p.xyz))).map(|uv| v2(&uv)).collect();
+        let pts: Vec<[f32; 2]> = seq
+            .model
+            .points
+            .iter()
+            .filter_map(|p| k.project_through(&lens, &pose.transform(&p.xyz)))
+            .map(|uv| v2(&uv))
+            .collect();
         let n = pts.len();
         self.rec
             .log(

@@ -76,18 +76,14 @@ pub fn parse_lens(model: &str, coefficients: &str) -> Result<crate::geometry::Le
     let mut named = Vec::new();
     for part in coefficients.split(',').map(str::trim).filter(|p| !p.is_empty()) {
         let (n, v) = part.split_once('=').ok_or_else(|| format!("--distortion: '{part}' is not name=value"))?;
-        let name = model
-            .coefficients()
-            .iter()
-            .find(|c| **c == n.trim())
-            .ok_or_else(|| {
-                format!(
-                    "--distortion: lens model {} has no coefficient {} (it has: {})",
-                    model.name(),
-                    n.trim(),
-                    model.coefficients().join(", ")
-                )
-            })?;
+        let name = model.coefficients().iter().find(|c| **c == n.trim()).ok_or_else(|| {
+            format!(
+                "--distortion: lens model {} has no coefficient {} (it has: {})",
+                model.name(),
+                n.trim(),
+                model.coefficients().join(", ")
+            )
+        })?;
         let v: f64 = v.trim().parse().map_err(|_| format!("--distortion: {name} = '{}' is not a number", v.trim()))?;
         named.push((*name, v));
     }

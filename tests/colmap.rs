@@ -112,9 +112,21 @@ fn damaged_models_are_named() {
     let d = copy("bad-number");
     edit(&d, "images.txt", &|t| t.replacen("\n1 ", "\n1 x", 1));
     cases.push((d, vec!["images.txt:4: field 'QW'", "is not a number"]));
-    let d = copy("radial");
-    edit(&d, "cameras.txt", &|t| t.replace("PINHOLE", "SIMPLE_RADIAL"));
-    cases.push((d, vec!["cameras.txt:3", "SIMPLE_RADIAL is not supported yet"]));
+    let d = copy("thin-prism");
+    edit(&d, "cameras.txt", &|t| t.replace("PINHOLE", "THIN_PRISM_FISHEYE"));
+    cases.push((d, vec!["cameras.txt:3", "camera 1", "THIN_PRISM_FISHEYE has no waymark lens"]));
+    let d = copy("radial-short");
+    edit(&d, "cameras.txt", &|t| t.replace("PINHOLE", "RADIAL"));
+    cases.push((d, vec!["cameras.txt:3", "RADIAL with 4 parameters (it has 5)"]));
+    let d = copy("folded-lens");
+    edit(&d, "cameras.txt", &|t| {
+        let l: Vec<&str> = t.lines().collect();
+        let last = l.last().unwrap().split(' ').collect::<Vec<_>>();
+        // PINHOLE fx fy cx cy -> SIMPLE_RADIAL f cx cy k with a k1 that folds the image over
+        let line = format!("{} SIMPLE_RADIAL {} {} {} {} {} -5", last[0], last[2], last[3], last[4], last[6], last[7]);
+        l[..l.len() - 1].join("\n") + "\n" + &line + "\n"
+    });
+    cases.push((d, vec!["cameras.txt:3", "not invertible"]));
     let d = copy("missing-points");
     std::fs::remove_file(d.join("points3D.txt")).unwrap();
     cases.push((d, vec!["points3D.txt"]));

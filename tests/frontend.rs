@@ -65,7 +65,8 @@ fn score(seq: &Sequence, reps: &[FrameReport]) -> (usize, usize) {
             let Some(Landmark::Line(l)) = seq.model.find(lm) else { continue };
             let (a, b) = (k.project(&truth.transform(&l.a)).unwrap(), k.project(&truth.transform(&l.b)).unwrap());
             let line = waymark::geometry::Segment::new(a, b).line().unwrap();
-            let (Some((sa, _)), Some((sb, _))) = (k.undistort_pixel(&lens, &s.a), k.undistort_pixel(&lens, &s.b)) else {
+            let (Some((sa, _)), Some((sb, _))) = (k.undistort_pixel(&lens, &s.a), k.undistort_pixel(&lens, &s.b))
+            else {
                 bad += 1;
                 continue;
             };
@@ -128,13 +129,18 @@ fn distorted_hallway_frames_alone_are_matched_and_solved() {
     let (_t0, _d0, plain) = frames_only("hallway", 10, 0.5);
     let (good0, bad0) = score(&plain, &frontend(&plain, &FrontendOptions::default(), &mut |_| {}));
     let lens = Some("k1=-0.25,k2=0.08,p1=0.001,p2=-0.0005".to_string());
-    let (_tmp, _dir, seq) = frames_only_with("hallway", &SynthOptions { distortion: lens, ..SynthOptions::default() }, 0.5);
+    let (_tmp, _dir, seq) =
+        frames_only_with("hallway", &SynthOptions { distortion: lens, ..SynthOptions::default() }, 0.5);
     assert!(!seq.lens.is_pinhole());
     for undistort in [Undistort::Features, Undistort::Image] {
         let t = std::time::Instant::now();
         let reps = frontend(&seq, &FrontendOptions { undistort, ..FrontendOptions::default() }, &mut |_| {});
         let ms = t.elapsed().as_secs_f64() * 1e3;
-        assert!(reps.iter().all(|r| r.failure.is_none()), "{undistort:?}: {:?}", reps.iter().map(|r| &r.failure).collect::<Vec<_>>());
+        assert!(
+            reps.iter().all(|r| r.failure.is_none()),
+            "{undistort:?}: {:?}",
+            reps.iter().map(|r| &r.failure).collect::<Vec<_>>()
+        );
         let (good, bad) = score(&seq, &reps);
         let errs = solve(&seq, &reps);
         eprintln!(
@@ -142,7 +148,10 @@ fn distorted_hallway_frames_alone_are_matched_and_solved() {
              center errors over depth {errs:.4?}; {ms:.0} ms"
         );
         let frac = |g: usize, b: usize| g as f64 / (g + b).max(1) as f64;
-        assert!(frac(good, bad) >= frac(good0, bad0) - 0.01, "{undistort:?}: {good} right, {bad} wrong against {good0}, {bad0}");
+        assert!(
+            frac(good, bad) >= frac(good0, bad0) - 0.01,
+            "{undistort:?}: {good} right, {bad} wrong against {good0}, {bad0}"
+        );
         assert!(good as f64 >= 0.95 * good0 as f64, "{undistort:?}: {good} right against {good0}");
         assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.005)), "{undistort:?}: {errs:?}");
     }

@@ -78,8 +78,8 @@ fn a_lens_costs_no_accuracy_and_ignoring_it_does() {
 #[test]
 fn covariances_go_through_the_undistortion_jacobian() {
     let k = Intrinsics::new(640.0, 480.0, 320.0, 320.0, 319.5, 239.5);
-    let lens = Lens::new(LensModel::OpencvFisheye, &[("k1", -0.02), ("k2", 0.01), ("k3", -0.004), ("k4", 0.0005)])
-        .unwrap();
+    let lens =
+        Lens::new(LensModel::OpencvFisheye, &[("k1", -0.02), ("k2", 0.01), ("k3", -0.004), ("k4", 0.0005)]).unwrap();
     k.check_lens(&lens).unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(14);
     let noise = Normal::new(0.0, 1.0).unwrap();
@@ -117,8 +117,9 @@ fn covariances_go_through_the_undistortion_jacobian() {
         }
         let start = truth.perturbed(&waymark::geometry::Vec6::new(0.02, -0.01, 0.01, 0.1, 0.05, -0.1));
         for (i, prob) in [&with_j, &without_j].into_iter().enumerate() {
-            let e = estimate(prob, Variant::RAndTMod, &start, None, &SolveOptions::default(), &RobustOptions::default())
-                .unwrap();
+            let e =
+                estimate(prob, Variant::RAndTMod, &start, None, &SolveOptions::default(), &RobustOptions::default())
+                    .unwrap();
             let d = e.pose.difference(&truth);
             nees[i] += d.dot(&e.covariance.cholesky().unwrap().solve(&d)) / trials as f64;
             s2[i] += e.sigma0.unwrap().powi(2) / trials as f64;

@@ -68,7 +68,14 @@ fn points_problem(n: usize, out_frac: f64, seed: u64) -> (PoseProblem, Pose, Vec
         let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
         let xyz = truth.rotation.inverse() * (k.backproject(&uv, rng.gen_range(4.0..12.0)) - truth.translation);
         let obs = uv + Vec2::new(noise.sample(&mut rng), noise.sample(&mut rng));
-        p.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv: obs, sigma: 1.0, model_cov: None, cov: None });
+        p.points.push(PointCorrespondence {
+            id: format!("p{i}"),
+            xyz,
+            uv: obs,
+            sigma: 1.0,
+            model_cov: None,
+            cov: None,
+        });
     }
     let m = (out_frac * n as f64) as usize;
     let uvs: Vec<Vec2> = p.points[..m].iter().map(|q| q.uv).collect();

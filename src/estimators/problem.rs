@@ -112,7 +112,10 @@ impl PoseProblem {
             }
             if let Some(c) = &p.cov {
                 if !(c.iter().all(|v| v.is_finite()) && c.determinant() > 0.0 && c[(0, 0)] > 0.0) {
-                    return Err(PoseError::InvalidInput(format!("point {}: image covariance is not positive definite", p.id)));
+                    return Err(PoseError::InvalidInput(format!(
+                        "point {}: image covariance is not positive definite",
+                        p.id
+                    )));
                 }
             }
         }

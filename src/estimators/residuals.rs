@@ -91,7 +91,8 @@ impl<'a> Objective<'a> {
         };
         // the model end points' rows take the noise of the measured end
         // points (their order along the line is the same)
-        let e1_weights = problem.lines.iter().map(|l| [w_of(&l.a, l.end_sigma(0)), w_of(&l.b, l.end_sigma(1))]).collect();
+        let e1_weights =
+            problem.lines.iter().map(|l| [w_of(&l.a, l.end_sigma(0)), w_of(&l.b, l.end_sigma(1))]).collect();
         // a point with a full image covariance is whitened by it (below): unit sigma here
         let e1_point_weights =
             problem.points.iter().map(|p| w_of(&p.xyz, if p.cov.is_some() { 1.0 } else { p.sigma })).collect();
@@ -546,14 +547,29 @@ mod tests {
         let mut prob = PoseProblem::new(k);
         for (i, p) in [Vec3::new(1.0, 0.5, 2.0), Vec3::new(-1.0, 1.0, 0.0)].iter().enumerate() {
             let uv = k.project(&pose.transform(p)).unwrap() + Vec2::new(0.7, -0.4);
-            prob.points.push(PointCorrespondence { id: format!("p{i}"), xyz: *p, uv, sigma: 1.0, model_cov: None, cov: None });
+            prob.points.push(PointCorrespondence {
+                id: format!("p{i}"),
+                xyz: *p,
+                uv,
+                sigma: 1.0,
+                model_cov: None,
+                cov: None,
+            });
         }
         let (a, b) = (Vec3::new(-1.0, -1.0, 1.0), Vec3::new(2.0, 0.5, -1.0));
         let seg = Segment::new(
             k.project(&pose.transform(&a)).unwrap() + Vec2::new(3.0, 1.0),
             k.project(&pose.transform(&(a + (b - a) * 0.7))).unwrap() + Vec2::new(-1.0, 2.0),
         );
-        prob.lines.push(LineCorrespondence { id: "l0".into(), a, b, segment: seg, sigma: 1.0, model_cov: None, end_sigma: None });
+        prob.lines.push(LineCorrespondence {
+            id: "l0".into(),
+            a,
+            b,
+            segment: seg,
+            sigma: 1.0,
+            model_cov: None,
+            end_sigma: None,
+        });
         (prob, pose)
     }
 

@@ -307,7 +307,14 @@ mod tests {
             let f = i as f64;
             let x = Vec3::new((f * 1.3).sin() * 2.0, (f * 0.7).cos() * 1.5, (f * 2.1).sin() + 0.5);
             let uv: Vec2 = k.project(&truth.transform(&x)).unwrap();
-            prob.points.push(PointCorrespondence { id: format!("p{i}"), xyz: x, uv, sigma: 1.0, model_cov: None, cov: None });
+            prob.points.push(PointCorrespondence {
+                id: format!("p{i}"),
+                xyz: x,
+                uv,
+                sigma: 1.0,
+                model_cov: None,
+                cov: None,
+            });
         }
         let p = dlt_start(&prob).expect("general position");
         assert!(p.angle_to(&truth).to_degrees() < 1e-8, "{}", p.angle_to(&truth).to_degrees());

@@ -108,7 +108,15 @@ fn depths(s: &Scene, k: &Intrinsics, uvs: &[[Vec2; 2]], sigma: f64, offset: (f64
         .iter()
         .zip(uvs)
         .filter_map(|((_, x), uv)| {
-            let view = |pose: Pose, uv: Vec2| View { camera: *k, pose, pose_cov: None, uv, sigma, cov: None, model_terms: None };
+            let view = |pose: Pose, uv: Vec2| View {
+                camera: *k,
+                pose,
+                pose_cov: None,
+                uv,
+                sigma,
+                cov: None,
+                model_terms: None,
+            };
             let t = triangulate(&[view(p0, uv[0]), view(p1, uv[1])], &opts).ok()?;
             let truth = s.poses[0].transform(x);
             let r = truth.normalize();

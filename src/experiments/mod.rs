@@ -118,7 +118,15 @@ pub fn line_problem(
 ) -> PoseProblem {
     let mut p = PoseProblem::new(camera);
     for (l, s) in lines.iter().zip(segments) {
-        p.lines.push(LineCorrespondence { id: l.id.clone(), a: l.a, b: l.b, segment: s, sigma, model_cov: None, end_sigma: None });
+        p.lines.push(LineCorrespondence {
+            id: l.id.clone(),
+            a: l.a,
+            b: l.b,
+            segment: s,
+            sigma,
+            model_cov: None,
+            end_sigma: None,
+        });
     }
     p
 }

@@ -180,7 +180,15 @@ fn observe<R: Rng>(scene: &LineScene, outliers: &[usize], rng: &mut R) -> Option
         let n = Vec2::new(-d.y, d.x);
         let seg = Segment::new(s.a + n * noise.sample(rng), s.b + n * noise.sample(rng));
         segs.push(seg);
-        p.lines.push(LineCorrespondence { id: id.clone(), a: *a, b: *b, segment: seg, sigma: 1.0, model_cov: None, end_sigma: None });
+        p.lines.push(LineCorrespondence {
+            id: id.clone(),
+            a: *a,
+            b: *b,
+            segment: seg,
+            sigma: 1.0,
+            model_cov: None,
+            end_sigma: None,
+        });
     }
     if !scene.decoys.is_empty() {
         for (&i, (a, b)) in outliers.iter().zip(&scene.decoys) {

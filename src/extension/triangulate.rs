@@ -311,7 +311,15 @@ mod tests {
                     let est = truth.perturbed(&pose_sd.map(|s| s * n01.sample(&mut rng)));
                     let uv = k.project(&truth.transform(&x)).unwrap()
                         + Vec2::new(n01.sample(&mut rng), n01.sample(&mut rng));
-                    View { camera: k, pose: est, pose_cov: Some(pose_cov), uv, sigma: 1.0, cov: None, model_terms: None }
+                    View {
+                        camera: k,
+                        pose: est,
+                        pose_cov: Some(pose_cov),
+                        uv,
+                        sigma: 1.0,
+                        cov: None,
+                        model_terms: None,
+                    }
                 })
                 .collect();
             let t = triangulate(&views, &TriangulationOptions::default()).unwrap();

@@ -298,7 +298,8 @@ impl Matcher {
         // into the pinhole image; `in_pinhole` says which its coordinates are
         let in_pinhole = !px.lens.is_pinhole() && o.undistort == Undistort::Image;
         let gray = if in_pinhole {
-            let fresh = self.map.as_ref().is_some_and(|m| m.k == k && m.lens == px.lens && m.map.len() == gray.data.len());
+            let fresh =
+                self.map.as_ref().is_some_and(|m| m.k == k && m.lens == px.lens && m.map.len() == gray.data.len());
             if !fresh {
                 self.map = Some(UndistortMap::new(k, px.lens, gray.w, gray.h));
             }
@@ -361,7 +362,8 @@ impl Matcher {
                         .iter()
                         .map(|p| (p.landmark.clone(), tracker.tracks[p.track].id.clone(), px.raw(&p.uv)))
                         .collect();
-                    rep.matched_lines = m.lines.iter().map(|l| (l.landmark.clone(), px.raw_segment(&l.fragment))).collect();
+                    rep.matched_lines =
+                        m.lines.iter().map(|l| (l.landmark.clone(), px.raw_segment(&l.fragment))).collect();
                     rep.unmatched = m.unmatched.iter().map(|p| (p.id.clone(), px.raw(&p.uv))).collect();
                     rep.pose = Some(est);
                 }

@@ -278,7 +278,7 @@ impl Intrinsics {
     /// The part of a 3D segment in front of the camera, projected and clipped
     /// to the image (Liang-Barsky), or `None` when too little of it is seen.
     pub fn visible_segment(&self, pose: &Pose, a: &Vec3, b: &Vec3, min_len: f64) -> Option<Segment> {
-            let k = self;
+        let k = self;
         let (mut pa, mut pb) = (pose.transform(a), pose.transform(b));
         let near = 1e-3 * (pa.norm() + pb.norm()).max(1e-9);
         if pa.z < near && pb.z < near {
@@ -317,7 +317,7 @@ impl Intrinsics {
     /// or past the lens' invertible range (where a polynomial folds back and
     /// undistorting the pixel would not give the point).
     pub fn project_through(&self, lens: &Lens, pc: &Vec3) -> Option<Vec2> {
-            let k = self;
+        let k = self;
         let uv = k.project(pc)?;
         if lens.is_pinhole() {
             return Some(uv);
@@ -333,7 +333,7 @@ impl Intrinsics {
     /// longest run inside the image, its ends found on the border by bisection
     /// (every vertex lies exactly on the curve).
     pub fn visible_curve(&self, lens: &Lens, pose: &Pose, a: &Vec3, b: &Vec3, min_len: f64) -> Option<Vec<Vec2>> {
-            let k = self;
+        let k = self;
         if lens.is_pinhole() {
             return k.visible_segment(pose, a, b, min_len).map(|s| vec![s.a, s.b]);
         }
