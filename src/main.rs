@@ -286,6 +286,9 @@ fn sensitivity(
 ) -> Result<(), String> {
     let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
     let settings = o.settings()?;
+    for s in &settings {
+        waymark::sensitivity::check_setting(&seq, s)?;
+    }
     let pair = o.pair(seq.n_frames)?;
     let opts = waymark::pipeline::RunOptions { variants: vec![o.variant], features: o.features, ..Default::default() };
     let bar = indicatif::ProgressBar::new(settings.len() as u64 + 1);

@@ -19,6 +19,8 @@ pub enum Setting {
     Center { dx: f64, dy: f64 },
     /// Both focal lengths multiplied by this.
     Focal(f64),
+    /// Every lens coefficient multiplied by this (0: the lens ignored).
+    Distortion(f64),
 }
 
 impl Setting {
@@ -27,6 +29,7 @@ impl Setting {
         match self {
             Setting::Center { dx, dy } => format!("cx{},cy{}", signed(*dx), signed(*dy)),
             Setting::Focal(s) => format!("f*{s}"),
+            Setting::Distortion(s) => format!("lens*{s}"),
         }
     }
 
@@ -35,6 +38,7 @@ impl Setting {
         match self {
             Setting::Center { dx, dy } => format!("center_{dx}_{dy}"),
             Setting::Focal(s) => format!("focal_{s}"),
+            Setting::Distortion(s) => format!("distortion_{s}"),
         }
     }
 
@@ -50,8 +54,17 @@ impl Setting {
                 k.fy *= s;
                 k.skew *= s;
             }
+            Setting::Distortion(_) => {}
         }
         k
+    }
+
+    /// The lens the frames are solved with under this setting.
+    pub fn apply_lens(&self, lens: &crate::geometry::Lens) -> crate::geometry::Lens {
+        match *self {
+            Setting::Distortion(s) => lens.scaled(s),
+            _ => *lens,
+        }
     }
 }
 
@@ -98,14 +111,46 @@ pub fn parse_scales(s: &str) -> Result<Vec<Setting>, String> {
         .collect()
 }
 
-/// The sequence as solved under `setting`: every frame's intrinsics changed.
+/// `"0,0.5,1.5"` as lens coefficient scales.
+pub fn parse_distortion_scales(s: &str) -> Result<Vec<Setting>, String> {
+    s.split(',')
+        .filter(|p| !p.trim().is_empty())
+        .map(|p| match p.trim().parse::<f64>() {
+            Ok(v) if v.is_finite() && v >= 0.0 => Ok(Setting::Distortion(v)),
+            _ => Err(format!("distortion scale '{p}': expected a number, 0 or more")),
+        })
+        .collect()
+}
+
+/// The sequence as solved under `setting`: every frame's intrinsics (or lens) changed.
 pub fn perturbed(seq: &Sequence, setting: &Setting) -> Sequence {
     let mut s = seq.clone();
     s.camera = setting.apply(&seq.camera);
     for k in s.cameras.values_mut() {
         *k = setting.apply(k);
     }
+    s.lens = setting.apply_lens(&seq.lens);
+    for l in s.lenses.values_mut() {
+        *l = setting.apply_lens(l);
+    }
     s
+}
+
+/// A distortion setting's lenses must stay invertible over the image
+/// (`lens*2` of a strong lens may fold it over): the first frame's camera
+/// that does not, named.
+pub fn check_setting(seq: &Sequence, setting: &Setting) -> Result<(), String> {
+    if !matches!(setting, Setting::Distortion(_)) {
+        return Ok(());
+    }
+    if !seq.has_distortion() {
+        return Err(format!("{setting}: the sequence has no lens to scale (its camera model is pinhole)"));
+    }
+    let s = perturbed(seq, setting);
+    for f in std::iter::once(0).chain(s.lenses.keys().copied()) {
+        s.camera_for(f).check_lens(&s.lens_for(f)).map_err(|e| format!("{setting}: frame {f}: {e}"))?;
+    }
+    Ok(())
 }
 
 /// One frame under one setting against the unchanged run.
@@ -249,7 +294,7 @@ pub fn pair_depths(
                 let r = ebi.pose.transform(&tb.xyz).normalize();
                 Some(predicted_depth_error_pct(dx, dy, k.focal(), &r))
             }
-            Setting::Focal(_) => None,
+            Setting::Focal(_) | Setting::Distortion(_) => None,
         };
         out.push(PairDepth {
             id: id.clone(),
@@ -328,6 +373,15 @@ mod tests {
         assert_eq!((c.cx, c.cy, c.fx), (276.0, 276.0, 1200.0));
         let f = Setting::Focal(0.5).apply(&k);
         assert_eq!((f.fx, f.fy, f.cx), (600.0, 600.0, 256.0));
+        let d = parse_distortion_scales("0, 1.5").unwrap();
+        assert_eq!(d, vec![Setting::Distortion(0.0), Setting::Distortion(1.5)]);
+        assert_eq!((d[1].name(), d[1].entity()), ("lens*1.5".to_string(), "distortion_1.5".to_string()));
+        assert!(parse_distortion_scales("-1").is_err() && parse_distortion_scales("x").is_err());
+        let lens =
+            crate::geometry::Lens::new(crate::geometry::LensModel::Radial, &[("k1", -0.2), ("k2", 0.04)]).unwrap();
+        assert_eq!(d[1].apply_lens(&lens).values(), &[-0.2 * 1.5, 0.04 * 1.5]);
+        assert!(d[0].apply_lens(&lens).is_pinhole());
+        assert_eq!(d[1].apply(&k), k);
     }
 }
 
@@ -391,6 +445,14 @@ pub fn report_table(
                     )
                 }
                 Setting::Focal(_) => String::from("; first order (section 5.4): T_z alone"),
+                Setting::Distortion(x) => {
+                    let (k, lens) = (seq.camera, seq.lens);
+                    format!(
+                        "; the lens as assumed is up to {:.2} px from the true one ({:.1} pixel sigmas)",
+                        k.lens_difference_px(&lens, &lens.scaled(*x)),
+                        k.lens_difference_px(&lens, &lens.scaled(*x)) / seq.pixel_sigma
+                    )
+                }
             };
             o!(
                 "  median rel shift {:.5}, median rotation {:.4} deg over {} frames{predicted}",
@@ -466,6 +528,10 @@ pub struct SensitivityOptions {
     /// either: "0.928,1.045").
     #[arg(long)]
     pub focal_scales: Option<String>,
+    /// Lens coefficient scales: "s1,s2,..." (0: the lens ignored; with no
+    /// other settings, only these run).
+    #[arg(long)]
+    pub distortion_scales: Option<String>,
     /// Two frames whose shared points are triangulated: the depths under each setting (Table 5.2).
     #[arg(long)]
     pub pair: Option<String>,
@@ -475,7 +541,7 @@ impl SensitivityOptions {
     /// The settings asked for, or the defaults.
     pub fn settings(&self) -> Result<Vec<Setting>, String> {
         let mut settings = Vec::new();
-        if self.center_offsets.is_none() && self.focal_scales.is_none() {
+        if self.center_offsets.is_none() && self.focal_scales.is_none() && self.distortion_scales.is_none() {
             settings.extend(parse_offsets("10,0;10,10;20,20")?);
             settings.extend(parse_scales("0.928,1.045")?);
         }
@@ -485,8 +551,11 @@ impl SensitivityOptions {
         if let Some(s) = &self.focal_scales {
             settings.extend(parse_scales(s)?);
         }
+        if let Some(s) = &self.distortion_scales {
+            settings.extend(parse_distortion_scales(s)?);
+        }
         if settings.is_empty() {
-            return Err("no settings: --center-offsets and --focal-scales are empty".into());
+            return Err("no settings: --center-offsets, --focal-scales and --distortion-scales are empty".into());
         }
         Ok(settings)
     }

@@ -137,3 +137,32 @@ fn covariances_go_through_the_undistortion_jacobian() {
     assert!((nees[1] - 6.0).abs() > 4.0 * se && (s2[1] - 1.0).abs() > 0.05, "dropping the Jacobian went unseen");
     assert!(magnification > 2.0, "the lens is not strong enough to tell: {magnification}");
 }
+
+/// `waymark sensitivity --distortion-scales 0,0.5,1.5` on the hallway
+/// through the issue's lens: ignoring the lens moves the cameras by about
+/// 1 % of their distance to the landmarks (measured 0.88 %), and to first
+/// order the change is proportional to the
+/// lens error: scale 0.5 moves them half as far as 0 (ratio 1.7-2.3;
+/// measured 1.99) and as far as 1.5 (0.8-1.25; measured 0.98).
+#[test]
+fn sensitivity_to_a_mis_scaled_lens_is_first_order() {
+    use waymark::sensitivity::{check_setting, parse_distortion_scales, run as sensitivity};
+    let seq = hallway(1, Some(ISSUE_LENS));
+    let settings = parse_distortion_scales("0,0.5,1.5").unwrap();
+    for s in &settings {
+        check_setting(&seq, s).unwrap();
+    }
+    assert!(check_setting(&seq, &parse_distortion_scales("40").unwrap()[0]).unwrap_err().contains("not invertible"));
+    assert!(check_setting(&hallway(1, None), &settings[0]).unwrap_err().contains("no lens"));
+    let opts = RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() };
+    let r = sensitivity(&seq, &opts, &settings, &mut || {});
+    let changes = r.changes();
+    let med = |s: &waymark::sensitivity::Setting| {
+        median(changes.iter().filter(|c| c.setting == *s).map(|c| c.center_shift_rel).collect())
+    };
+    let (m0, m05, m15) = (med(&settings[0]), med(&settings[1]), med(&settings[2]));
+    eprintln!("lens ignored: median rel shift {m0:.5}; x0.5 {m05:.5}; x1.5 {m15:.5}");
+    assert!((0.004..0.02).contains(&m0), "{m0}");
+    assert!((1.7..2.3).contains(&(m0 / m05)), "{m0} / {m05}");
+    assert!((0.8..1.25).contains(&(m05 / m15)), "{m05} / {m15}");
+}

@@ -99,6 +99,11 @@ impl Lens {
         Ok(Lens { model, c })
     }
 
+    /// Every coefficient multiplied by `s` (0: the lens ignored, a pinhole).
+    pub fn scaled(&self, s: f64) -> Lens {
+        Lens { model: self.model, c: self.c.map(|v| v * s) }
+    }
+
     /// The coefficient values, in the model's order.
     pub fn values(&self) -> &[f64] {
         &self.c[..self.model.coefficients().len()]
@@ -237,11 +242,26 @@ impl Intrinsics {
         let (b, jb) = self.undistort_pixel(lens, &seg.b)?;
         let d = b - a;
         let len = d.norm();
-        if !(len > 0.0) {
+        if len.is_nan() || len <= 0.0 {
             return None;
         }
         let n = Vec2::new(-d.y, d.x) / len;
         Some((Segment::new(a, b), Some([sigma * (ja.transpose() * n).norm(), sigma * (jb.transpose() * n).norm()])))
+    }
+
+    /// The largest distance, over a 21 x 21 grid of the image, between
+    /// where `lens` and `other` put the same scene point (pixels).
+    pub fn lens_difference_px(&self, lens: &Lens, other: &Lens) -> f64 {
+        let mut worst = 0.0f64;
+        for i in 0..=20 {
+            for j in 0..=20 {
+                let uv = Vec2::new(self.width * i as f64 / 20.0 - 0.5, self.height * j as f64 / 20.0 - 0.5);
+                if let Some((u, _)) = self.undistort_pixel(lens, &uv) {
+                    worst = worst.max((self.distort_pixel(other, &u) - uv).norm());
+                }
+            }
+        }
+        worst
     }
 
     /// The lens is invertible over the image: on a 21 x 21 grid of the
@@ -345,8 +365,8 @@ impl Intrinsics {
         const N: usize = 128;
         let ok: Vec<bool> = (0..=N).map(|i| at(i as f64 / N as f64).is_some()).collect();
         let (mut best, mut run) = ((0, 0), None::<usize>);
-        for i in 0..=N {
-            match (ok[i], run) {
+        for (i, &inside) in ok.iter().enumerate() {
+            match (inside, run) {
                 (true, None) => run = Some(i),
                 (false, Some(s)) => {
                     if i - s > best.1 - best.0 {
