@@ -5,7 +5,9 @@ promises: a camera transform, a pinhole, an image, the projected model,
 residuals, a center ellipsoid and the metric scalars (sigma0 and the
 verdict among them); that every failed or suspect frame of poses.json
 appears in the text log with its verdict, and that a suspect frame's
-projected model is drawn in the suspect class.
+projected model is drawn in the suspect class; and that the overlays line
+up with the frame (residuals start at the measured features and are a few
+pixels long on ok frames, through a lens too).
 
     target/venv/bin/python scripts/check_recording.py RUN.rrd RESULTS_DIR
 """
@@ -30,6 +32,7 @@ SUSPECT_CLASS = 41
 seen = defaultdict(set)
 log_texts = []
 classes = defaultdict(set)  # (entity, frame) -> class ids drawn
+geometry = {}  # (entity, frame) -> the last positions or strips logged
 for chunk in RrdReader(rrd).stream().to_chunks():
     rb = chunk.to_record_batch()
     names = rb.schema.names
@@ -47,6 +50,11 @@ for chunk in RrdReader(rrd).stream().to_chunks():
                 classes[(path, f)].update(v or [])
         if path == "/log" and col == "TextLog:text":
             log_texts += [str(t) for t in values]
+        if col in ("Points2D:positions", "LineStrips2D:strips") and ("/observed/" in path or "/projected/" in path
+                                                                    or path.endswith("/residuals")):
+            for f, v in zip(fr, values):
+                if v is not None:
+                    geometry[(path, f)] = v
 
 checks, problems = 0, []
 
@@ -122,6 +130,29 @@ for f, v in sorted(suspect):
         problems.append(f"suspect frame {f} of {v} is not in the text log")
     if SUSPECT_CLASS not in classes[(f"/world/{v}/camera/projected/points", f)]:
         problems.append(f"suspect frame {f} of {v}: projected model not drawn in the suspect class")
+
+# the overlays line up with the image: every residual starts at a measured
+# feature as drawn (a point or a segment's end), and an ok frame's residuals
+# (measured feature to the model projected through the frame's lens) are a
+# few pixels at most: a model drawn without the lens would miss by the
+# distortion (several pixels at the corners)
+lengths = []
+for f, v in sorted(ok):
+    cam = f"/world/{v}/camera"
+    res = geometry.get((cam + "/residuals", f)) or []
+    drawn = [tuple(p) for p in geometry.get((cam + "/observed/points", f)) or []]
+    drawn += [tuple(q) for s in geometry.get((cam + "/observed/lines", f)) or [] for q in s]
+    checks += 1
+    far = [r for r in res if not any(abs(r[0][0] - q[0]) + abs(r[0][1] - q[1]) < 1e-2 for q in drawn)]
+    if far:
+        problems.append(f"frame {f} of {v}: {len(far)} residuals do not start at a measured feature, e.g. {far[0]}")
+    lengths += [((r[1][0] - r[0][0]) ** 2 + (r[1][1] - r[0][1]) ** 2) ** 0.5 for r in res]
+if lengths:
+    checks += 1
+    lengths.sort()
+    med = lengths[len(lengths) // 2]
+    if med > 3.0:
+        problems.append(f"the ok frames' residuals have a median of {med:.2f} px: the overlays do not line up")
 
 for p in problems:
     print("MISSING:", p)
