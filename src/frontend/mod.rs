@@ -65,8 +65,10 @@ pub struct FrontendOptions {
     /// verdict rightly flagged.
     pub feature_sigma_px: f64,
     /// Through a real lens, how the front end reaches the pinhole image its
-    /// matching needs. Default [`Undistort::Features`] (measured in
-    /// `scripts/frontend_bench.py --lens`: see the README).
+    /// matching needs. Default [`Undistort::Features`]: on the distorted
+    /// hallway both ways solve every frame, features with 23 % less time
+    /// and centers at most 0.13 % of the depth off against 0.23 %
+    /// (`tests/frontend.rs`; the README's Lenses section).
     pub undistort: Undistort,
 }
 
