@@ -52,6 +52,10 @@ pub struct SynthOptions {
     /// The lens model of --distortion (spec: "Camera models"). Default opencv.
     #[arg(long, default_value = "opencv")]
     pub camera_model: String,
+    /// Render the frames (the library's callers may skip it: long
+    /// sequences for the estimators alone). Default true.
+    #[arg(skip = true)]
+    pub render: bool,
 }
 
 impl Default for SynthOptions {
@@ -65,6 +69,7 @@ impl Default for SynthOptions {
             model_noise: 0.0,
             distortion: None,
             camera_model: "opencv".into(),
+            render: true,
         }
     }
 }
@@ -590,7 +595,9 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         }
         observations.extend(frame_obs.into_iter().map(|(o, _)| o));
         let texture = Texture { surfaces: &scene.surfaces, pose, seed: opts.seed };
-        images.push(render(&k, &lens, &drawn_segs, &drawn_pts, &texture, opts.seed.wrapping_add(f as u64)));
+        if opts.render {
+            images.push(render(&k, &lens, &drawn_segs, &drawn_pts, &texture, opts.seed.wrapping_add(f as u64)));
+        }
     }
     let sequence = Sequence {
         root: std::path::PathBuf::new(),

@@ -323,10 +323,11 @@ fn model_house_held_out_points_are_located() {
 fn extension_reaches_model_json() {
     let (tmp, dir) = synth_dir("hallway", &SynthOptions::default());
     let res = tmp.path().join("res");
-    // sequential batches of 3 frames have short baselines: tracks near the
-    // optical axis miss the 1 degree gate in every batch and are left out
+    // sequential mode keeps every track's views from batch to batch: all
+    // 12 tracks come in, as in batch mode
     let seq_out = waymark(&["run", dir.to_str().unwrap(), "--variants", "r_and_t_mod", "--extend", "sequential:3"]);
-    assert!(seq_out.status.success() && String::from_utf8_lossy(&seq_out.stdout).contains("tracks left out"));
+    let text = String::from_utf8_lossy(&seq_out.stdout);
+    assert!(seq_out.status.success() && text.contains("12 new points, 0 refined, 0 tracks left out"), "{text}");
     let out = waymark(&[
         "run",
         dir.to_str().unwrap(),

@@ -57,6 +57,12 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
 /// As [`run`], with uniform noise of +/- `noise_mm` on the model points
 /// (and its covariance given), for measuring the approximation above.
 pub fn run_with_model_noise(trials: usize, seed: u64, noise_mm: f64) -> Vec<Row> {
+    run_with(trials, seed, noise_mm, &ExtendOptions::default())
+}
+
+/// As [`run_with_model_noise`], extending the model with `extend` (e.g.
+/// sequential mode).
+pub fn run_with(trials: usize, seed: u64, noise_mm: f64, extend: &ExtendOptions) -> Vec<Row> {
     let (mut pose_nees, mut center_in, mut poses_n) = (0.0, 0usize, 0usize);
     let (mut point_nees, mut point_in, mut points_n) = (0.0, 0usize, 0usize);
     let (mut ref_nees, mut ref_in, mut refs_n) = (0.0, 0usize, 0usize);
@@ -77,7 +83,7 @@ pub fn run_with_model_noise(trials: usize, seed: u64, noise_mm: f64) -> Vec<Row>
             }
             poses_n += 1;
         }
-        let ext = extend_model(&seq, &results, &ExtendOptions::default());
+        let ext = extend_model(&seq, &results, extend);
         for p in ext.model.points.iter().filter(|p| p.status == Status::New && new_ids.contains(&p.id)) {
             let (Some(c), Some(x)) = (p.cov, seq.ground_truth_points.get(&p.id)) else { continue };
             let Some(m) = mahalanobis2(&(p.xyz - x), &c) else { continue };

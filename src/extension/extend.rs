@@ -3,8 +3,16 @@
 //! covariance, the pixel, the image noise). A track (an id not in the
 //! model) seen in enough frames becomes a new point; a model point with a
 //! covariance is re-measured and fused with it (eqs. 4.16-4.17), refined.
-//! In batch mode all frames are used at once; in sequential mode batches of
-//! `n` frames are triangulated and fused one after the other.
+//! In batch mode all frames are used at once. In sequential mode every
+//! track is updated after each batch of `n` frames from running sums of
+//! all its views so far ([`super::triangulate::RunningPoint`]), at a cost
+//! per frame that does not grow with the frames seen: the estimate after
+//! each batch is the batch estimate of the frames so far. (The thesis
+//! triangulates each batch alone and fuses the results, eqs. 4.16-4.17;
+//! short batches have short baselines, their estimates are biased and their
+//! covariances do not describe them, so that fused result got worse the
+//! longer the sequence. The fusion with a model point's given position is
+//! kept, once, as in batch mode.)
 
 use super::{fuse, fuse_correlated, triangulate, TriangulationOptions, View};
 use crate::model::{Landmark, Model, ModelPoint, Status};
@@ -15,7 +23,7 @@ use std::collections::BTreeMap;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ExtendMode {
     Batch,
-    /// Batches of this many frames (at least 2), fused in turn.
+    /// Every track updated after each batch of this many frames (at least 2).
     Sequential(usize),
 }
 
@@ -104,6 +112,10 @@ pub struct ExtensionBuilder<'a> {
     skipped_views: usize,
     /// Per id: the views it had when last estimated, and the outcome.
     done: BTreeMap<String, (usize, TrackOutcome)>,
+    /// Sequential mode: per id, the running sums of the views of the
+    /// batches completed so far, and the batch now open.
+    running: BTreeMap<String, super::triangulate::RunningPoint>,
+    open_batch: Option<usize>,
 }
 
 impl<'a> ExtensionBuilder<'a> {
@@ -115,15 +127,43 @@ impl<'a> ExtensionBuilder<'a> {
             skipped_frames: 0,
             skipped_views: 0,
             done: BTreeMap::new(),
+            running: BTreeMap::new(),
+            open_batch: None,
         }
+    }
+
+    /// Sequential mode: the view terms computed so far over all tracks
+    /// (they grow by a constant per view, whatever the frames seen: see
+    /// [`super::triangulate::RunningPoint`]).
+    pub fn sequential_terms(&self) -> usize {
+        self.running.values().map(|r| r.terms).sum()
+    }
+
+    /// Sequential mode: the batch of frame `f`; when it opens a new batch,
+    /// every track's views so far (all of the batches before) go into its
+    /// running sums and its estimate is updated.
+    fn enter_frame(&mut self, f: usize) {
+        let ExtendMode::Sequential(n) = self.opts.mode else { return };
+        let batch = f / n.max(1);
+        if self.open_batch.is_some_and(|b| b != batch) {
+            for (id, vs) in &self.views {
+                let st = self.running.entry(id.clone()).or_default();
+                if st.views() < vs.len() {
+                    st.fold(vs);
+                    // (a failed update leaves the sums for the next batch)
+                    let _ = st.solve(vs, &self.opts.triangulation);
+                }
+            }
+        }
+        self.open_batch = Some(batch);
     }
 
     /// Adds frames' results (in frame order, after those added before).
     pub fn add(&mut self, results: &[FrameResult]) {
-        let seq = self.seq;
-        let (views, skipped_frames, skipped_views) =
-            (&mut self.views, &mut self.skipped_frames, &mut self.skipped_views);
         for r in results {
+            self.enter_frame(r.frame);
+            let (seq, views, skipped_frames, skipped_views) =
+                (self.seq, &mut self.views, &mut self.skipped_frames, &mut self.skipped_views);
             let Ok(e) = &r.result else { continue };
             if !e.verdict.is_ok() {
                 *skipped_frames += 1;
@@ -202,43 +242,41 @@ impl<'a> ExtensionBuilder<'a> {
     fn estimate(&self, id: &str, vs: &[(usize, View)]) -> TrackOutcome {
         let opts = &self.opts;
         let model = &self.seq.model;
-        let batches: Vec<Vec<View>> = match opts.mode {
-            ExtendMode::Batch => vec![vs.iter().map(|(_, v)| v.clone()).collect()],
-            ExtendMode::Sequential(n) => {
-                let mut groups: BTreeMap<usize, Vec<View>> = BTreeMap::new();
-                for (f, v) in vs {
-                    groups.entry(f / n).or_default().push(v.clone());
-                }
-                groups.into_values().collect()
+        // the views' own estimate: batch, or the running sums of the
+        // completed batches with the open one's views added (on a copy,
+        // so that the sums stay those of whole batches)
+        let measured = match opts.mode {
+            ExtendMode::Batch => {
+                triangulate(&vs.iter().map(|(_, v)| v.clone()).collect::<Vec<_>>(), &opts.triangulation)
+            }
+            ExtendMode::Sequential(_) => {
+                let mut st = self.running.get(id).cloned().unwrap_or_default();
+                st.fold(vs);
+                st.solve(vs, &opts.triangulation)
             }
         };
         let existing = model.points.iter().position(|p| p.id == id);
         // the running estimate: a model point's given position and covariance, or none
         let mut est = existing.and_then(|i| model.points[i].cov.map(|c| (model.points[i].xyz, c)));
         let (mut used, mut angle, mut last_err) = (0usize, 0.0f64, None);
-        let mut first = true;
-        for b in batches.iter().filter(|b| b.len() >= 2) {
-            match triangulate(b, &opts.triangulation) {
-                Ok(t) => {
-                    // a model point's views were posed from its own given
-                    // position: the measurement is correlated with it
-                    // (Cov = Lambda gain^T), taken into account on the first
-                    // fusion, when the estimate is still the given position
-                    let gain = t.model_gain.iter().find(|(g, _)| g == id).map(|(_, m)| *m).filter(|_| first);
-                    est = match est {
-                        Some((p, c)) => match gain {
-                            Some(g) => fuse_correlated(&p, &c, &t.xyz, &t.cov, &(c * g.transpose())),
-                            None => fuse(&p, &c, &t.xyz, &t.cov),
-                        }
-                        .or(Some((t.xyz, t.cov))),
-                        None => Some((t.xyz, t.cov)),
-                    };
-                    first = false;
-                    used += t.n_views;
-                    angle = angle.max(t.angle_deg);
-                }
-                Err(e) => last_err = Some(e.to_string()),
+        match measured {
+            Ok(t) => {
+                // a model point's views were posed from its own given
+                // position: the measurement is correlated with it (Cov =
+                // Lambda gain^T)
+                let gain = t.model_gain.iter().find(|(g, _)| g == id).map(|(_, m)| *m);
+                est = match est {
+                    Some((p, c)) => match gain {
+                        Some(g) => fuse_correlated(&p, &c, &t.xyz, &t.cov, &(c * g.transpose())),
+                        None => fuse(&p, &c, &t.xyz, &t.cov),
+                    }
+                    .or(Some((t.xyz, t.cov))),
+                    None => Some((t.xyz, t.cov)),
+                };
+                used = t.n_views;
+                angle = t.angle_deg;
             }
+            Err(e) => last_err = Some(e.to_string()),
         }
         match (existing, est) {
             (Some(i), Some((p, c))) if used > 0 && model.points[i].cov.is_some() => {

@@ -201,6 +201,181 @@ pub fn triangulate(views: &[View], opts: &TriangulationOptions) -> Result<Triang
     Ok(Triangulated { xyz: x, cov, angle_deg: angle, normalized_rms, n_views: views.len(), model_gain })
 }
 
+/// One point's triangulation kept as running sums, for sequential model
+/// extension (past the thesis' fusion of per-batch triangulations, whose
+/// short baselines bias each batch and whose covariances then do not
+/// describe it). The Gauss-Newton normal equations of step 2 over all the
+/// views so far, `H = sum J^T W J`, `g = sum J^T W r` and `e = sum r^T W r`
+/// at a linearization point, with the shared-model sums of the covariance;
+/// adding views adds their terms. The estimate is the minimizer of the
+/// linearized problem, and the sums are rebuilt at the estimate (from all
+/// views: rare, as a converging point stops moving) whenever it moves so
+/// far from the linearization point `x0` that a view's residual misses
+/// more than 1 % of the image noise, `f |x - x0|^2 / (2 z^2)` (z the
+/// distance from the nearest camera), which would move the estimate by
+/// more than about 1 % of its standard deviation. So the
+/// estimate after any view is batch [`triangulate`]'s over the views so far
+/// at a constant cost per view, as the recursive estimators of monocular
+/// SLAM keep their landmarks. The angle gate uses the measured rays (the two
+/// most divergent so far), which need no estimate.
+#[derive(Clone, Debug, Default)]
+pub struct RunningPoint {
+    /// Views summed so far (a prefix of the views given).
+    n: usize,
+    lin: Option<Vec3>,
+    h: Mat3,
+    g: Vec3,
+    e: f64,
+    /// Per model point: (sum A, sum A Lambda A^T, Lambda), as in `shared_model_term`.
+    model: std::collections::BTreeMap<String, (Mat3, Mat3, Mat3)>,
+    /// The two most divergent world rays so far.
+    rays: Option<(Vec3, Vec3)>,
+    /// Distance of the nearest camera center from the linearization point,
+    /// and the views' largest focal length and smallest pixel sigma.
+    nearest: f64,
+    focal: f64,
+    pixel_sigma: f64,
+    /// How often the sums were rebuilt, and how many view terms were
+    /// computed in all (the work done, for the cost-per-frame checks).
+    pub rebuilds: usize,
+    pub terms: usize,
+}
+
+impl RunningPoint {
+    pub fn views(&self) -> usize {
+        self.n
+    }
+
+    /// Adds `vs[self.views()..]` (the views given are the same list, grown).
+    pub fn fold(&mut self, vs: &[(usize, View)]) {
+        for (_, v) in &vs[self.n.min(vs.len())..] {
+            let r = (v.pose.rotation.inverse() * v.camera.ray(&v.uv)).normalize();
+            self.rays = Some(match self.rays {
+                None => (r, r),
+                Some((a, b)) => {
+                    let (ab, ar, br) = (a.dot(&b), a.dot(&r), b.dot(&r));
+                    if ar < ab && ar <= br {
+                        (a, r)
+                    } else if br < ab {
+                        (r, b)
+                    } else {
+                        (a, b)
+                    }
+                }
+            });
+            if let Some(x) = self.lin {
+                if !self.add_view(v, &x) {
+                    // behind a camera at the running estimate: start again from all views
+                    self.lin = None;
+                }
+            }
+        }
+        self.n = vs.len();
+    }
+
+    fn add_view(&mut self, v: &View, x: &Vec3) -> bool {
+        self.terms += 1;
+        self.focal = self.focal.max(v.camera.focal());
+        let s = v.cov.map_or(v.sigma, |c| c.symmetric_eigenvalues().min().max(0.0).sqrt());
+        self.pixel_sigma = if self.pixel_sigma > 0.0 { self.pixel_sigma.min(s) } else { s };
+        let Some((d, jx, li, jpose)) = linearize_with_pose(v, x) else { return false };
+        let (wd, wj) = (li * d, li * jx);
+        self.h += wj.transpose() * wj;
+        self.g += wj.transpose() * wd;
+        self.e += wd.norm_squared();
+        self.nearest = self.nearest.min((v.pose.center() - x).norm());
+        if let Some(terms) = &v.model_terms {
+            let gp = wj.transpose() * (li * jpose);
+            for (id, s, lam) in terms.iter() {
+                let a = gp * s;
+                let e = self.model.entry(id.clone()).or_insert((Mat3::zeros(), Mat3::zeros(), *lam));
+                e.0 += a;
+                e.1 += a * lam * a.transpose();
+            }
+        }
+        true
+    }
+
+    fn rebuild(&mut self, vs: &[(usize, View)], x: &Vec3) -> Result<(), TriangulationError> {
+        (self.h, self.g, self.e, self.nearest) = (Mat3::zeros(), Vec3::zeros(), 0.0, f64::INFINITY);
+        self.model.clear();
+        self.lin = Some(*x);
+        self.rebuilds += 1;
+        for (_, v) in &vs[..self.n] {
+            if !self.add_view(v, x) {
+                self.lin = None;
+                return Err(TriangulationError::Behind);
+            }
+        }
+        Ok(())
+    }
+
+    /// The widest angle between the measured rays so far, degrees.
+    pub fn angle_deg(&self) -> f64 {
+        self.rays.map_or(0.0, |(a, b)| a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees())
+    }
+
+    /// The point from the views summed so far, with [`triangulate`]'s gates.
+    pub fn solve(
+        &mut self,
+        vs: &[(usize, View)],
+        opts: &TriangulationOptions,
+    ) -> Result<Triangulated, TriangulationError> {
+        if self.n < 2 {
+            return Err(TriangulationError::TooFewViews { n: self.n });
+        }
+        let angle = self.angle_deg();
+        if angle.is_nan() || angle < opts.min_angle_deg {
+            return Err(TriangulationError::SmallAngle { deg: angle });
+        }
+        if self.lin.is_none() {
+            let views: Vec<View> = vs[..self.n].iter().map(|(_, v)| v.clone()).collect();
+            let x0 = pseudo_intersection(&views).ok_or(TriangulationError::Singular)?;
+            self.rebuild(vs, &x0)?;
+        }
+        let mut dx = Vec3::zeros();
+        for _ in 0..opts.max_iterations.max(1) {
+            let lin = self.lin.ok_or(TriangulationError::Singular)?;
+            dx = -(self.h.cholesky().ok_or(TriangulationError::Singular)?.solve(&self.g));
+            if !dx.iter().all(|v| v.is_finite()) {
+                return Err(TriangulationError::Singular);
+            }
+            // a view's residual misses its second-order term, about
+            // f |dx|^2 / (2 z^2) px (z the distance from the nearest
+            // camera): kept under 1 % of the image noise, where it moves
+            // the estimate by under 1 % of its standard deviation
+            let tol = self.nearest * (0.02 * self.pixel_sigma / self.focal.max(1e-300)).sqrt();
+            if dx.norm() <= tol {
+                break;
+            }
+            self.rebuild(vs, &(lin + dx))?;
+            dx = Vec3::zeros();
+        }
+        let x = self.lin.ok_or(TriangulationError::Singular)? + dx;
+        let mut cov = self.h.cholesky().ok_or(TriangulationError::Singular)?.inverse();
+        let mut model_gain = Vec::new();
+        if !self.model.is_empty() {
+            let extra: Mat3 = self.model.values().map(|(sa, sala, lam)| sa * lam * sa.transpose() - sala).sum();
+            model_gain = self.model.iter().map(|(id, (sa, _, _))| (id.clone(), -(cov * sa))).collect();
+            let full = cov + cov * extra * cov;
+            if full.symmetric_eigenvalues().min() > 0.0 {
+                cov = (full + full.transpose()) * 0.5;
+            }
+        }
+        // the linearized residual at x: e + 2 g^T dx + dx^T H dx
+        let chi2 = (self.e + 2.0 * self.g.dot(&dx) + dx.dot(&(self.h * dx))).max(0.0);
+        let normalized_rms = (chi2 / (2 * self.n) as f64).sqrt();
+        if normalized_rms > opts.max_normalized_rms {
+            return Err(TriangulationError::Residual { rms: normalized_rms });
+        }
+        let rel = cov.symmetric_eigenvalues().max().max(0.0).sqrt() / self.nearest;
+        if rel.is_nan() || rel > opts.max_relative_sigma {
+            return Err(TriangulationError::Uncertain { rel });
+        }
+        Ok(Triangulated { xyz: x, cov, angle_deg: angle, normalized_rms, n_views: self.n, model_gain })
+    }
+}
+
 /// `sum_id [(sum_k A_k) Lambda (sum_k A_k)^T - sum_k A_k Lambda A_k^T]` with
 /// `A_k = (L^-1 G_k)^T (L^-1 P_k) S_k,id`: the covariance between views that
 /// a model point's error causes through their poses. `None` when no view
