@@ -144,11 +144,14 @@ fn sampling_best_start_reaches_the_true_pose() {
 
 /// Table 4.2 (50 trials pooled, 750 new points a row). Without model noise
 /// the new points come within 0.25 % of their depth (the thesis: 1.38 mm,
-/// 0.25 % at 650 mm); from 3 mm up the refined model beats its input; and
-/// up to 10 mm the new points stay within 1.5 times the input error (the
-/// thesis' worst ratio there is 0.74 at 3 mm; ours is 0.74 at 3 mm, 0.95
-/// at 10 mm). The 20 mm row is looser (see the README): poses from 15
-/// points carrying +/- 20 mm on a 200 mm box fall into wrong minima.
+/// 0.25 % at 650 mm); from 3 mm up the refined model beats its input by a
+/// third at least (measured: 0.51-0.55 of it, 10.9 mm at 20 mm against the
+/// thesis' 10.3); and at every noise the new points stay within 1.5 times
+/// the input error (the thesis' worst ratio is 0.94 at 20 mm; ours 0.74 at
+/// 3 mm, 0.91 at 20 mm), every one located. (Before the first frame's
+/// starts included P3P poses, 16 of 50 first frames at 20 mm settled in a
+/// minimum of twice the chi-square of the one near the truth, and the row
+/// read 16.0 refined and 28.4 new.)
 #[test]
 fn box_refines_the_model_and_locates_new_points() {
     let rows = box_extension::run_box(50, 1);
@@ -159,13 +162,9 @@ fn box_refines_the_model_and_locates_new_points() {
     assert!(zero.new_pct_depth < 0.25, "new points at {:.3} % of depth", zero.new_pct_depth);
     assert!(zero.rms_refined_mm == 0.0, "an exact model stays as given");
     for r in rows.iter().filter(|r| r.noise_mm >= 3.0) {
-        assert!(r.rms_refined_mm < r.rms_input_mm, "{r:?}");
-    }
-    for r in rows.iter().filter(|r| r.noise_mm >= 3.0 && r.noise_mm <= 10.0) {
+        assert!(r.rms_refined_mm < 0.67 * r.rms_input_mm, "{r:?}");
         assert!(r.rms_new_mm < 1.5 * r.rms_input_mm, "{r:?}");
-        // views from frames whose verdict is not ok stay out (a few frames
-        // at 10 mm settle in a wrong minimum): measured 735 of 750 at 10 mm
-        assert!(r.located as f64 >= 0.97 * r.to_locate as f64, "{r:?}");
+        assert!(r.located as f64 >= 0.99 * r.to_locate as f64, "{r:?}");
     }
     // errors grow with the model noise
     for w in rows.windows(2) {

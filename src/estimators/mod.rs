@@ -7,6 +7,7 @@ pub mod dispatch;
 pub mod error;
 pub mod estimate;
 pub mod least_squares;
+pub mod minimal;
 pub mod problem;
 pub mod residuals;
 pub mod robust;

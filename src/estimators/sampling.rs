@@ -33,6 +33,11 @@ pub struct SamplingOptions {
     /// Also start from the linear DLT pose when there are six or more
     /// points (a start beyond the thesis'). Default true.
     pub linear_start: bool,
+    /// Also start from this many P3P poses (beyond the thesis: the best by
+    /// a truncated reprojection error over all the points, of the poses of
+    /// up to 200 triples; [`super::minimal::p3p`]). Default 3; 0 for the
+    /// thesis' starts alone.
+    pub minimal_starts: usize,
 }
 
 impl Default for SamplingOptions {
@@ -44,6 +49,7 @@ impl Default for SamplingOptions {
             same_center_rel: 0.01,
             robust: super::RobustOptions::default(),
             linear_start: true,
+            minimal_starts: 3,
         }
     }
 }
@@ -110,6 +116,13 @@ pub fn estimate_pose_without_initial(
         let result = estimate_pose(problem, opts.refine, &start, None, solve);
         starts.push(StartOutcome { start: start.rotation, result, minimum: None });
     }
+    // P3P hypotheses: a small field of view makes the rotation samples'
+    // basins narrow, and with a noisy model every start may settle in a
+    // wrong minimum (the box at +/- 20 mm: 16 of 50 first frames did)
+    for start in p3p_starts(problem, opts.minimal_starts) {
+        let result = estimate_pose(problem, opts.refine, &start, None, solve);
+        starts.push(StartOutcome { start: start.rotation, result, minimum: None });
+    }
     // Cluster the successful results into distinct minima.
     let mut reps: Vec<(PoseEstimate, usize)> = Vec::new();
     let mut assignment = vec![None; starts.len()];
@@ -165,6 +178,65 @@ pub fn estimate_pose_without_initial(
         .expect("at least one minimum")
         .clone();
     Ok(SamplingResult { best, minima, starts })
+}
+
+/// The `keep` best P3P poses of the problem's points: every triple when
+/// there are at most 200, else 200 random ones (a fixed seed), each pose
+/// scored over all the points by the truncated squared error in sigmas of
+/// E_p1, model covariance included (MSAC's score, at 3 sigma), distinct
+/// poses only.
+pub fn p3p_starts(problem: &PoseProblem, keep: usize) -> Vec<Pose> {
+    let pts = &problem.points;
+    let n = pts.len();
+    if keep == 0 || n < 4 {
+        return Vec::new();
+    }
+    let k = &problem.camera;
+    let bearing = |i: usize| k.ray(&pts[i].uv).normalize();
+    let mut triples = Vec::new();
+    if n * (n - 1) * (n - 2) / 6 <= 200 {
+        for a in 0..n {
+            for b in a + 1..n {
+                for c in b + 1..n {
+                    triples.push([a, b, c]);
+                }
+            }
+        }
+    } else {
+        let mut rng = StdRng::seed_from_u64(0x9393);
+        while triples.len() < 200 {
+            let t = [rng.gen_range(0..n), rng.gen_range(0..n), rng.gen_range(0..n)];
+            if t[0] != t[1] && t[1] != t[2] && t[0] != t[2] {
+                triples.push(t);
+            }
+        }
+    }
+    // the points' errors in sigmas of E_p1 (image noise and model
+    // covariance, eqs. 4.9-4.10), lines left out
+    let only_points = PoseProblem { camera: problem.camera, points: pts.clone(), lines: Vec::new() };
+    let (mut rows, mut u) = (Vec::new(), Vec::new());
+    let mut score = |pose: &Pose| -> f64 {
+        let o = Objective::new(&only_points, super::residuals::PointModel::Ep1, super::residuals::LineModel::E3, pose);
+        o.normalized_errors(pose, &mut rows, &mut u);
+        u.iter().map(|e| (e * e).min(9.0)).sum()
+    };
+    let mut scored: Vec<(f64, Pose)> = Vec::new();
+    for t in triples {
+        for pose in super::minimal::p3p(t.map(bearing), t.map(|i| pts[i].xyz)) {
+            scored.push((score(&pose), pose));
+        }
+    }
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut out: Vec<Pose> = Vec::new();
+    for (_, p) in scored {
+        if out.len() >= keep {
+            break;
+        }
+        if out.iter().all(|q| q.angle_to(&p).to_degrees() > 1.0) {
+            out.push(p);
+        }
+    }
+    out
 }
 
 /// The direct linear transform for a calibrated camera: `[R | t]` from six

@@ -30,7 +30,7 @@ pub fn run(seed: u64) -> Outcome {
     let prob = super::point_problem(k, &pts, uvs, IMG_SIGMA_PX);
     let result = estimate_pose_without_initial(
         &prob,
-        &SamplingOptions { linear_start: false, ..SamplingOptions::default() },
+        &SamplingOptions { linear_start: false, minimal_starts: 0, ..SamplingOptions::default() },
         &SolveOptions::default(),
     );
     Outcome { result, truth }

@@ -1,0 +1,180 @@
+//! Minimal solvers: poses from the fewest correspondences that fix them,
+//! as hypotheses for the starts of the estimators (modern systems'
+//! practice, PoseLib and OpenCV among them: the thesis samples rotations
+//! instead, whose basins a small field of view makes narrow).
+//!
+//! [`p3p`]: three points, Grunert's quartic (Haralick et al. 1994, "Review
+//! and analysis of solutions of the three point perspective pose estimation
+//! problem", section 2.1), the roots polished by Newton's method, and the
+//! pose from the three camera-frame points by Horn's absolute orientation.
+
+use crate::geometry::{Mat3, Pose, Vec3};
+use nalgebra::{Matrix4, Rotation3, UnitQuaternion};
+
+/// The real roots of `c[0] x^4 + c[1] x^3 + c[2] x^2 + c[3] x + c[4]`
+/// (from the companion matrix, each polished by Newton's method).
+pub fn quartic_roots(c: [f64; 5]) -> Vec<f64> {
+    let scale = c.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if !(scale > 0.0 && scale.is_finite()) || c[0].abs() < 1e-14 * scale {
+        return Vec::new();
+    }
+    let a: Vec<f64> = c.iter().map(|v| v / c[0]).collect();
+    let m = Matrix4::new(-a[1], -a[2], -a[3], -a[4], 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0);
+    let f = |x: f64| ((((x + a[1]) * x + a[2]) * x + a[3]) * x) + a[4];
+    let df = |x: f64| ((4.0 * x + 3.0 * a[1]) * x + 2.0 * a[2]) * x + a[3];
+    let mut out = Vec::new();
+    for z in m.complex_eigenvalues().iter() {
+        // keep near-real roots: a double real root splits into a pair with a
+        // small imaginary part under rounding
+        if z.im.abs() > 1e-6 * (1.0 + z.re.abs()) {
+            continue;
+        }
+        let mut x = z.re;
+        for _ in 0..8 {
+            let d = df(x);
+            if d == 0.0 {
+                break;
+            }
+            let step = f(x) / d;
+            x -= step;
+            if step.abs() <= 1e-15 * (1.0 + x.abs()) {
+                break;
+            }
+        }
+        if x.is_finite() {
+            out.push(x);
+        }
+    }
+    out
+}
+
+/// Horn's absolute orientation: the rotation and translation with
+/// `q_i = R p_i + t` in the least-squares sense (three or more pairs).
+pub fn absolute_orientation(p: &[Vec3], q: &[Vec3]) -> Option<Pose> {
+    let n = p.len().min(q.len());
+    if n < 3 {
+        return None;
+    }
+    let (cp, cq) = (p.iter().sum::<Vec3>() / n as f64, q.iter().sum::<Vec3>() / n as f64);
+    let mut h = Mat3::zeros();
+    for i in 0..n {
+        h += (q[i] - cq) * (p[i] - cp).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let d = (u * vt).determinant().signum();
+    let r = u * Mat3::from_diagonal(&Vec3::new(1.0, 1.0, d)) * vt;
+    if !r.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Some(Pose::new(rot, cq - r * cp))
+}
+
+/// Every pose (up to four) that sees the world points `x` along the unit
+/// bearings `f` (camera frame, `f_i ~ R x_i + t`), points in front.
+pub fn p3p(f: [Vec3; 3], x: [Vec3; 3]) -> Vec<Pose> {
+    let f = f.map(|v| v.normalize());
+    // sides opposite the points: a = |x2 - x3|, b = |x1 - x3|, c = |x1 - x2|
+    let (a2, b2, c2) = ((x[1] - x[2]).norm_squared(), (x[0] - x[2]).norm_squared(), (x[0] - x[1]).norm_squared());
+    if a2 <= 0.0 || b2 <= 0.0 || c2 <= 0.0 {
+        return Vec::new();
+    }
+    let (ca, cb, cg) = (f[1].dot(&f[2]), f[0].dot(&f[2]), f[0].dot(&f[1]));
+    let (amc, apc) = ((a2 - c2) / b2, (a2 + c2) / b2);
+    let (bmc, bma) = ((b2 - c2) / b2, (b2 - a2) / b2);
+    let k4 = (amc - 1.0).powi(2) - 4.0 * c2 / b2 * ca * ca;
+    let k3 = 4.0 * (amc * (1.0 - amc) * cb - (1.0 - apc) * ca * cg + 2.0 * c2 / b2 * ca * ca * cb);
+    let k2 = 2.0
+        * (amc * amc - 1.0 + 2.0 * amc * amc * cb * cb + 2.0 * bmc * ca * ca - 4.0 * apc * ca * cb * cg
+            + 2.0 * bma * cg * cg);
+    let k1 = 4.0 * (-amc * (1.0 + amc) * cb + 2.0 * a2 / b2 * cg * cg * cb - (1.0 - apc) * ca * cg);
+    let k0 = (1.0 + amc).powi(2) - 4.0 * a2 / b2 * cg * cg;
+    let mut out = Vec::new();
+    for v in quartic_roots([k4, k3, k2, k1, k0]) {
+        if v <= 0.0 {
+            continue;
+        }
+        let den = 2.0 * (cg - v * ca);
+        if den.abs() < 1e-14 {
+            continue;
+        }
+        let u = ((-1.0 + amc) * v * v - 2.0 * amc * cb * v + 1.0 + amc) / den;
+        let s1sq = b2 / (1.0 + v * v - 2.0 * v * cb);
+        if u <= 0.0 || s1sq.is_nan() || s1sq <= 0.0 {
+            continue;
+        }
+        let s1 = s1sq.sqrt();
+        let q = [f[0] * s1, f[1] * (u * s1), f[2] * (v * s1)];
+        if let Some(pose) = absolute_orientation(&x, &q) {
+            // the three distances must hold (a spurious root does not)
+            let fit = (0..3).map(|i| (pose.transform(&x[i]) - q[i]).norm()).fold(0.0, f64::max);
+            let size = b2.sqrt().max(c2.sqrt());
+            if fit <= 1e-6 * size
+                && out
+                    .iter()
+                    .all(|p: &Pose| p.angle_to(&pose) > 1e-9 || (p.translation - pose.translation).norm() > 1e-9 * size)
+            {
+                out.push(pose);
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::exp_so3;
+    use rand::{Rng, SeedableRng};
+
+    /// On exact data one of P3P's poses is the truth (rotation, and center
+    /// over the scene size) for 500 random configurations: to 1e-10 at the
+    /// median and 1e-6 at worst (near-double roots of the quartic lose
+    /// digits; the estimators refine every start); every pose it returns
+    /// sees the three points along their bearings.
+    #[test]
+    fn p3p_recovers_the_pose() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(17);
+        let mut errs = Vec::new();
+        for _ in 0..500 {
+            let truth = Pose::from_center(
+                exp_so3(&Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0))),
+                &Vec3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0)),
+            );
+            let x: [Vec3; 3] = std::array::from_fn(|_| {
+                let c = Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(4.0..8.0));
+                truth.rotation.inverse() * (c - truth.translation)
+            });
+            let f = x.map(|p| truth.transform(&p).normalize());
+            let poses = p3p(f, x);
+            assert!(!poses.is_empty() && poses.len() <= 4, "{} poses", poses.len());
+            for p in &poses {
+                for i in 0..3 {
+                    let b = p.transform(&x[i]);
+                    assert!(b.z > 0.0 && b.normalize().dot(&f[i]) > 1.0 - 1e-9);
+                }
+            }
+            let best = poses
+                .iter()
+                .map(|p| p.angle_to(&truth) + (p.center() - truth.center()).norm() / 8.0)
+                .fold(f64::INFINITY, f64::min);
+            errs.push(best);
+        }
+        errs.sort_by(f64::total_cmp);
+        let (median, worst) = (errs[250], errs[499]);
+        assert!(median < 1e-10 && worst < 1e-6, "median {median}, worst {worst}");
+    }
+
+    #[test]
+    fn quartic_roots_of_a_known_polynomial() {
+        // (x - 1)(x + 2)(x - 3)(x - 0.5)
+        let mut r = quartic_roots([1.0, -2.5, -4.0, 8.5, -3.0]);
+        r.sort_by(f64::total_cmp);
+        let want = [-2.0, 0.5, 1.0, 3.0];
+        assert_eq!(r.len(), 4);
+        for (a, b) in r.iter().zip(want) {
+            assert!((a - b).abs() < 1e-12, "{r:?}");
+        }
+    }
+}
