@@ -434,6 +434,7 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
         priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: gt_points,
+        ground_truth_lines: BTreeMap::new(),
     };
     // every image is there before anything is written
     if let Some(src) = images {

@@ -365,13 +365,18 @@ pub fn import_with(
             gt_points.insert(id, *p);
         }
     }
+    let mut gt_lines = BTreeMap::new();
     for (i, (a, b)) in lines3.iter().enumerate() {
+        if !in_model_l[i] {
+            gt_lines.insert(format!("l{i}"), (*a, *b));
+        }
         if in_model_l[i] {
             model.lines.push(ModelLine {
                 id: format!("l{i}"),
                 a: *a,
                 b: *b,
                 cov: None,
+                cov6: None,
                 status: Status::Model,
                 n_views: 0,
             });
@@ -435,6 +440,7 @@ pub fn import_with(
         priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: gt_points,
+        ground_truth_lines: gt_lines,
     };
     crate::sequence::write_sequence(&seq, out, true)?;
     let fdir = out.join("frames");

@@ -32,6 +32,8 @@ pub struct ModelLine {
     pub b: Vec3,
     /// Covariance of each end point, when given.
     pub cov: Option<Mat3>,
+    /// For a new or refined line: the 6x6 covariance over its end points (a, b).
+    pub cov6: Option<crate::geometry::Mat6>,
     pub status: Status,
     pub n_views: usize,
 }
@@ -75,8 +77,21 @@ impl Model {
             .lines
             .iter()
             .map(|l| {
+                // 36 numbers over (a, b) (spec: model.json); a given line's
+                // end points are independent, each with its own 3x3
+                let c6 = l.cov6.or_else(|| {
+                    l.cov.map(|c| {
+                        let mut m = crate::geometry::Mat6::zeros();
+                        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&c);
+                        m.fixed_view_mut::<3, 3>(3, 3).copy_from(&c);
+                        m
+                    })
+                });
+                let cov6 = c6.map_or(serde_json::Value::Null, |m| {
+                    serde_json::json!(m.transpose().iter().copied().collect::<Vec<f64>>())
+                });
                 serde_json::json!({"id": l.id, "a": [l.a.x, l.a.y, l.a.z], "b": [l.b.x, l.b.y, l.b.z],
-                                   "status": l.status, "cov": cov(&l.cov), "n_views": l.n_views})
+                                   "status": l.status, "cov": cov6, "n_views": l.n_views})
             })
             .collect();
         serde_json::json!({ "points": points, "lines": lines })

@@ -660,6 +660,19 @@ impl Recorder {
                 ids.push(if p.status == Status::New { class::NEW } else { class::REFINED });
             }
         }
+        // a new or refined line: the 3-sigma ellipsoids of its two end points
+        // (flat along the line, which its extent, not its fit, bounds)
+        for l in model.lines.iter().filter(|l| l.status != Status::Model) {
+            if let Some(c6) = &l.cov6 {
+                for (k, e) in [l.a, l.b].iter().enumerate() {
+                    let (half, quat) = ellipsoid(&c6.fixed_view::<3, 3>(3 * k, 3 * k).into_owned());
+                    c.push(v3(e));
+                    h.push(half);
+                    q.push(quat);
+                    ids.push(if l.status == Status::New { class::NEW } else { class::REFINED });
+                }
+            }
+        }
         self.rec
             .log(
                 entity::MODEL_ELLIPSOIDS,

@@ -52,6 +52,11 @@ pub struct SynthOptions {
     /// The lens model of --distortion (spec: "Camera models"). Default opencv.
     #[arg(long, default_value = "opencv")]
     pub camera_model: String,
+    /// Fraction of the scene's lines left out of the model (still observed
+    /// under their ids; their truth in `ground_truth_lines.csv`), for line
+    /// extension. Default 0.
+    #[arg(long, default_value_t = 0.0)]
+    pub hold_out_lines: f64,
     /// Render the frames (the library's callers may skip it: long
     /// sequences for the estimators alone). Default true.
     #[arg(skip = true)]
@@ -69,6 +74,7 @@ impl Default for SynthOptions {
             model_noise: 0.0,
             distortion: None,
             camera_model: "opencv".into(),
+            hold_out_lines: 0.0,
             render: true,
         }
     }
@@ -106,6 +112,9 @@ impl SynthOptions {
         }
         if !(0.0..=1.0).contains(&self.outliers) {
             return Err("--outliers is a fraction between 0 and 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.hold_out_lines) {
+            return Err("--hold-out-lines is a fraction between 0 and 1".into());
         }
         self.lens()?;
         Ok(())
@@ -483,10 +492,44 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
     for (id, a, b) in &scene.lines {
         let na = a + Vec3::new(gauss(&mut rng, mn), gauss(&mut rng, mn), gauss(&mut rng, mn));
         let nb = b + Vec3::new(gauss(&mut rng, mn), gauss(&mut rng, mn), gauss(&mut rng, mn));
-        model.lines.push(ModelLine { id: id.clone(), a: na, b: nb, cov, status: Status::Model, n_views: 0 });
+        model.lines.push(ModelLine {
+            id: id.clone(),
+            a: na,
+            b: nb,
+            cov,
+            cov6: None,
+            status: Status::Model,
+            n_views: 0,
+        });
     }
     for (id, p) in &scene.tracks {
         truth_points.insert(id.clone(), *p);
+    }
+    // held-out lines: chosen by their own generator, so that the noise
+    // drawn for everything else is the same with and without them
+    let mut truth_lines = BTreeMap::new();
+    if mn > 0.0 {
+        // a noisy model's lines are known truly too (as its points are)
+        for (id, a, b) in &scene.lines {
+            truth_lines.insert(id.clone(), (*a, *b));
+        }
+    }
+    if opts.hold_out_lines > 0.0 {
+        let mut pick = StdRng::seed_from_u64(opts.seed ^ 0x11e5);
+        let mut idx: Vec<usize> = (0..scene.lines.len()).collect();
+        for i in 0..idx.len() {
+            let j = pick.gen_range(i..idx.len());
+            idx.swap(i, j);
+        }
+        let n_out = (opts.hold_out_lines * idx.len() as f64).round() as usize;
+        let out: std::collections::BTreeSet<usize> = idx.into_iter().take(n_out).collect();
+        for &i in &out {
+            let (id, a, b) = &scene.lines[i];
+            truth_lines.insert(id.clone(), (*a, *b));
+        }
+        let keep: Vec<bool> = (0..scene.lines.len()).map(|i| !out.contains(&i)).collect();
+        let mut k = keep.iter();
+        model.lines.retain(|_| *k.next().unwrap_or(&true));
     }
     let mut observations = Vec::new();
     let mut outliers = Vec::new();
@@ -615,6 +658,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: truth_points,
+        ground_truth_lines: truth_lines,
     };
     Synthetic { sequence, images, outliers }
 }

@@ -148,16 +148,21 @@ fn no_initial_estimate_finds_the_pose() {
     let (prob, truth) = random_points(12, 0.5, 3);
     for group in [RotationGroup::Tetrahedral, RotationGroup::Octahedral, RotationGroup::Icosahedral] {
         // the rotation samples alone, as in the thesis
-        let opts = SamplingOptions { group, linear_start: false, ..SamplingOptions::default() };
+        let opts = SamplingOptions { group, linear_start: false, minimal_starts: 0, ..SamplingOptions::default() };
         let res = estimate_pose_without_initial(&prob, &opts, &SolveOptions::default()).unwrap();
         assert_eq!(res.starts.len(), group.samples().len());
         assert!(res.best.pose.angle_to(&truth).to_degrees() < 0.2, "{group:?}");
         assert_eq!(res.minima[0].label, "P0");
         // with the DLT start too: one start more, the same answer
-        let opts = SamplingOptions { group, ..SamplingOptions::default() };
+        let opts = SamplingOptions { group, minimal_starts: 0, ..SamplingOptions::default() };
         let lin = estimate_pose_without_initial(&prob, &opts, &SolveOptions::default()).unwrap();
         assert_eq!(lin.starts.len(), group.samples().len() + 1);
         assert!(lin.best.pose.angle_to(&res.best.pose).to_degrees() < 1e-6, "{group:?}");
+        // and with the three best P3P poses: three starts more, the same answer
+        let opts = SamplingOptions { group, ..SamplingOptions::default() };
+        let p3p = estimate_pose_without_initial(&prob, &opts, &SolveOptions::default()).unwrap();
+        assert_eq!(p3p.starts.len(), group.samples().len() + 4);
+        assert!(p3p.best.pose.angle_to(&res.best.pose).to_degrees() < 1e-6, "{group:?}");
     }
 }
 

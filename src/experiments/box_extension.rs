@@ -125,6 +125,7 @@ pub fn sequence(noise: f64, sigma_px: f64, rng: &mut StdRng) -> (Sequence, Vec<P
         priors: BTreeMap::new(),
         ground_truth: poses.iter().copied().enumerate().collect(),
         ground_truth_points: marks.iter().map(|(id, p, _)| (id.clone(), *p)).collect(),
+        ground_truth_lines: BTreeMap::new(),
     };
     (seq, poses)
 }

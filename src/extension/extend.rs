@@ -14,8 +14,9 @@
 //! longer the sequence. The fusion with a model point's given position is
 //! kept, once, as in batch mode.)
 
+use super::lines::{chart_error, triangulate_line, LineView, TriangulatedLine};
 use super::{fuse, fuse_correlated, triangulate, TriangulationOptions, View};
-use crate::model::{Landmark, Model, ModelPoint, Status};
+use crate::model::{Landmark, Model, ModelLine, ModelPoint, Status};
 use crate::sequence::{Measurement, Sequence};
 use crate::tracking::FrameResult;
 use std::collections::BTreeMap;
@@ -61,6 +62,8 @@ pub struct Extension {
     pub model: Model,
     /// Tracks that were not added, with the reason.
     pub rejected: Vec<(String, String)>,
+    /// Segment tracks (and model lines) that were not added or refined, with the reason.
+    pub rejected_lines: Vec<(String, String)>,
     /// Frames with a pose whose verdict is not `ok` (their views are left
     /// out: a suspect pose would carry its error into every point it sees),
     /// and the point views they had.
@@ -71,6 +74,10 @@ pub struct Extension {
 impl Extension {
     pub fn count(&self, status: Status) -> usize {
         self.model.points.iter().filter(|p| p.status == status).count()
+    }
+
+    pub fn count_lines(&self, status: Status) -> usize {
+        self.model.lines.iter().filter(|l| l.status == status).count()
     }
 }
 
@@ -116,6 +123,19 @@ pub struct ExtensionBuilder<'a> {
     /// batches completed so far, and the batch now open.
     running: BTreeMap<String, super::triangulate::RunningPoint>,
     open_batch: Option<usize>,
+    /// Every line observation of an `ok` frame whose id is not a model
+    /// point (a segment track, or a model line), by id, in frame order.
+    line_views: BTreeMap<String, Vec<LineView>>,
+    lines_done: BTreeMap<String, (usize, LineOutcome)>,
+}
+
+/// What one segment track (or model line) came to.
+#[derive(Clone, Debug)]
+enum LineOutcome {
+    New(ModelLine),
+    Refined(ModelLine),
+    Seen(usize),
+    Rejected(String),
 }
 
 impl<'a> ExtensionBuilder<'a> {
@@ -129,6 +149,8 @@ impl<'a> ExtensionBuilder<'a> {
             done: BTreeMap::new(),
             running: BTreeMap::new(),
             open_batch: None,
+            line_views: BTreeMap::new(),
+            lines_done: BTreeMap::new(),
         }
     }
 
@@ -162,8 +184,8 @@ impl<'a> ExtensionBuilder<'a> {
     pub fn add(&mut self, results: &[FrameResult]) {
         for r in results {
             self.enter_frame(r.frame);
-            let (seq, views, skipped_frames, skipped_views) =
-                (self.seq, &mut self.views, &mut self.skipped_frames, &mut self.skipped_views);
+            let (seq, views, skipped_frames, skipped_views, line_views) =
+                (self.seq, &mut self.views, &mut self.skipped_frames, &mut self.skipped_views, &mut self.line_views);
             let Ok(e) = &r.result else { continue };
             if !e.verdict.is_ok() {
                 *skipped_frames += 1;
@@ -188,6 +210,18 @@ impl<'a> ExtensionBuilder<'a> {
                 .collect();
             let terms = (!terms.is_empty()).then(|| std::sync::Arc::new(terms));
             for o in seq.frame_observations(r.frame) {
+                if let Some(crate::sequence::Pinhole::Line { segment, sigma, end_sigma }) = seq.pinhole(o) {
+                    if !matches!(seq.model.find(&o.id), Some(Landmark::Point(_))) {
+                        line_views.entry(o.id.clone()).or_default().push(LineView {
+                            camera: seq.camera_for(r.frame),
+                            pose: e.pose,
+                            pose_cov: Some(e.covariance),
+                            segment,
+                            end_sigma: end_sigma.unwrap_or([sigma; 2]),
+                        });
+                    }
+                    continue;
+                }
                 if matches!(seq.model.find(&o.id), Some(Landmark::Line(_))) {
                     continue;
                 }
@@ -212,6 +246,7 @@ impl<'a> ExtensionBuilder<'a> {
     pub fn extension(&mut self) -> Extension {
         let mut model = self.seq.model.clone();
         let mut rejected = Vec::new();
+        let mut rejected_lines = Vec::new();
         for (id, vs) in &self.views {
             let fresh = self.done.get(id).is_some_and(|(n, _)| *n == vs.len());
             if !fresh {
@@ -234,7 +269,62 @@ impl<'a> ExtensionBuilder<'a> {
                 _ => {}
             }
         }
-        Extension { model, rejected, skipped_frames: self.skipped_frames, skipped_views: self.skipped_views }
+        for (id, vs) in &self.line_views {
+            let fresh = self.lines_done.get(id).is_some_and(|(n, _)| *n == vs.len());
+            if !fresh {
+                let outcome = self.estimate_line(id, vs);
+                self.lines_done.insert(id.clone(), (vs.len(), outcome));
+            }
+            let existing = model.lines.iter().position(|l| &l.id == id);
+            match (&self.lines_done[id].1, existing) {
+                (LineOutcome::Refined(l), Some(i)) => model.lines[i] = l.clone(),
+                (LineOutcome::Seen(n), Some(i)) => model.lines[i].n_views = *n,
+                (LineOutcome::New(l), None) => model.lines.push(l.clone()),
+                (LineOutcome::Rejected(why), _) => rejected_lines.push((id.clone(), why.clone())),
+                _ => {}
+            }
+        }
+        Extension {
+            model,
+            rejected,
+            rejected_lines,
+            skipped_frames: self.skipped_frames,
+            skipped_views: self.skipped_views,
+        }
+    }
+
+    /// One line id's views triangulated (all of them: lines are few, and
+    /// a line's views cost a 4x4 system each) and, for a model line with a
+    /// covariance, fused with its given position.
+    fn estimate_line(&self, id: &str, vs: &[LineView]) -> LineOutcome {
+        let given = self.seq.model.lines.iter().find(|l| l.id == id);
+        if let Some(l) = given {
+            if l.cov.is_none() {
+                return LineOutcome::Seen(vs.len());
+            }
+        }
+        if vs.len() < self.opts.min_views.max(2) {
+            return LineOutcome::Rejected(format!("seen in {} frame(s)", vs.len()));
+        }
+        let t = match triangulate_line(vs, &self.opts.triangulation) {
+            Ok(t) => t,
+            Err(e) => return LineOutcome::Rejected(e.to_string()),
+        };
+        match given {
+            None => LineOutcome::New(ModelLine {
+                id: id.to_string(),
+                a: t.a,
+                b: t.b,
+                cov: None,
+                cov6: Some(t.cov6),
+                status: Status::New,
+                n_views: t.n_views,
+            }),
+            Some(l) => match fuse_line(&t, l) {
+                Some(f) => LineOutcome::Refined(f),
+                None => LineOutcome::Rejected("the measured line does not fuse with the given one".into()),
+            },
+        }
     }
 
     /// One id's views triangulated (batch, or batch by batch and fused)
@@ -298,6 +388,53 @@ impl<'a> ExtensionBuilder<'a> {
     }
 }
 
+/// A model line with a covariance (each end point's, `Lambda`) fused with
+/// its measurement: in the measured line's chart, the given line is the
+/// point `x0` with covariance `J diag(Lambda, Lambda) J^T` (J the chart's
+/// derivative by the given end points), the measurement the origin with
+/// `cov4`; their information-weighted mean is the refined line, whose end
+/// points are the given ones moved onto it. (The correlation of a model
+/// line with the poses it helped fix is left out: the points carry it, the
+/// lines do not yet.)
+fn fuse_line(t: &TriangulatedLine, l: &ModelLine) -> Option<ModelLine> {
+    let lam = l.cov?;
+    let x0 = chart_error(&t.p, &t.d, &l.a, &l.b);
+    let mut j = nalgebra::Matrix4x6::zeros();
+    let h = 1e-6 * (l.b - l.a).norm().max(1e-9);
+    for k in 0..6 {
+        let (mut a1, mut b1, mut a2, mut b2) = (l.a, l.b, l.a, l.b);
+        if k < 3 {
+            a1[k] += h;
+            a2[k] -= h;
+        } else {
+            b1[k - 3] += h;
+            b2[k - 3] -= h;
+        }
+        let c = (chart_error(&t.p, &t.d, &a1, &b1) - chart_error(&t.p, &t.d, &a2, &b2)) / (2.0 * h);
+        j.set_column(k, &c);
+    }
+    let mut l6 = crate::geometry::Mat6::zeros();
+    l6.fixed_view_mut::<3, 3>(0, 0).copy_from(&lam);
+    l6.fixed_view_mut::<3, 3>(3, 3).copy_from(&lam);
+    let c0 = j * l6 * j.transpose();
+    let (i0, it) = (c0.try_inverse()?, t.cov4.try_inverse()?);
+    let cov = (i0 + it).try_inverse()?;
+    let x = cov * (i0 * x0);
+    let (p, d) = super::lines::update_line(&t.p, &t.d, &x);
+    let onto = |q: &crate::geometry::Vec3| p + d * (q - p).dot(&d);
+    let (a, b) = (onto(&l.a), onto(&l.b));
+    let cov6 = super::lines::end_point_covariance(&d, &[(a - p).dot(&d), (b - p).dot(&d)], &cov);
+    Some(ModelLine {
+        id: l.id.clone(),
+        a,
+        b,
+        cov: l.cov,
+        cov6: Some(cov6),
+        status: Status::Refined,
+        n_views: t.n_views,
+    })
+}
+
 /// The frames at which a run shows the extension growing: every frame from
 /// the second on, thinned to at most `max` (the last frame always in), so
 /// that a long sequence does not redo the extension thousands of times.
@@ -324,6 +461,33 @@ pub fn mean_error(seq: &Sequence, model: &Model) -> Option<(f64, usize)> {
         .filter_map(|p| seq.ground_truth_points.get(&p.id).map(|g| (p.xyz - g).norm()))
         .collect();
     (!errs.is_empty()).then(|| (errs.iter().sum::<f64>() / errs.len() as f64, errs.len()))
+}
+
+/// A new or refined line against `ground_truth_lines`: its id, the angle
+/// to the true line (degrees), and its end points' largest distance from
+/// the true line over their distance from the nearest true camera center.
+pub fn line_errors(seq: &Sequence, model: &Model) -> Vec<(String, f64, f64)> {
+    let centers: Vec<crate::geometry::Vec3> = seq.ground_truth.values().map(|p| p.center()).collect();
+    model
+        .lines
+        .iter()
+        .filter(|l| l.status != Status::Model)
+        .filter_map(|l| {
+            let (ta, tb) = seq.ground_truth_lines.get(&l.id)?;
+            let dt = (tb - ta).normalize();
+            let d = (l.b - l.a).normalize();
+            let angle = d.cross(&dt).norm().min(1.0).asin().to_degrees();
+            let rel = [l.a, l.b]
+                .iter()
+                .map(|e| {
+                    let off = (e - ta).cross(&dt).norm();
+                    let depth = centers.iter().map(|c| (c - e).norm()).fold(f64::INFINITY, f64::min);
+                    off / if depth.is_finite() { depth } else { e.norm().max(1e-12) }
+                })
+                .fold(0.0, f64::max);
+            Some((l.id.clone(), angle, rel))
+        })
+        .collect()
 }
 
 /// The rays of one solved frame to the new and refined points it sees:

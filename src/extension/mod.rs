@@ -3,12 +3,15 @@
 //! of known (uncertain) pose, with their covariances, and fused over time.
 
 pub mod extend;
+pub mod lines;
 pub mod triangulate;
 
 pub use extend::{
-    extend_model, frame_rays, mean_error, snapshot_frames, ExtendMode, ExtendOptions, Extension, ExtensionBuilder,
+    extend_model, frame_rays, line_errors, mean_error, snapshot_frames, ExtendMode, ExtendOptions, Extension,
+    ExtensionBuilder,
 };
 
+pub use lines::{triangulate_line, LineView, TriangulatedLine};
 pub use triangulate::{
     fuse, fuse_correlated, pseudo_intersection, triangulate, ModelTerms, Triangulated, TriangulationError,
     TriangulationOptions, View,

@@ -186,6 +186,8 @@ pub struct ExtensionReport {
     pub extension: Extension,
     /// Mean error of the new and refined points against `ground_truth_points.csv`, and over how many.
     pub mean_error: Option<(f64, usize)>,
+    /// Per new or refined line with a true one: (id, angle deg, end-point offset over depth).
+    pub line_errors: Vec<(String, f64, f64)>,
 }
 
 /// How long each stage took, milliseconds.
@@ -316,7 +318,8 @@ fn extend(
         let rays = crate::extension::frame_rays(seq, &mine[last], &e.model);
         observer.extension(last, &e, &rays, mean_error.map(|m| m.0))?;
     }
-    Ok(ExtensionReport { mode, variant, extension: e, mean_error })
+    let line_errors = crate::extension::line_errors(seq, &e.model);
+    Ok(ExtensionReport { mode, variant, extension: e, mean_error, line_errors })
 }
 
 impl RunReport {
@@ -410,6 +413,25 @@ impl RunReport {
                     .map(|(m, n)| format!("; mean error against ground_truth_points {m:.4} over {n}"))
                     .unwrap_or_default()
             );
+            let (nl, rl) = (e.count_lines(crate::model::Status::New), e.count_lines(crate::model::Status::Refined));
+            if nl + rl + e.rejected_lines.len() > 0 {
+                let errs = &x.line_errors;
+                let med = |mut v: Vec<f64>| {
+                    v.sort_by(f64::total_cmp);
+                    v[v.len() / 2]
+                };
+                let truth = if errs.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        "; against ground_truth_lines: median angle {:.3} deg, median end-point offset {:.3} % of depth, over {}",
+                        med(errs.iter().map(|e| e.1).collect()),
+                        100.0 * med(errs.iter().map(|e| e.2).collect()),
+                        errs.len()
+                    )
+                };
+                o!("  lines: {nl} new, {rl} refined, {} segment tracks left out{truth}", e.rejected_lines.len());
+            }
         }
         if let Some(reps) = &self.frontend {
             let ok = reps.iter().filter(|r| r.failure.is_none()).count();

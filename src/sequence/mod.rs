@@ -72,6 +72,8 @@ pub struct Sequence {
     pub priors: BTreeMap<usize, PriorRecord>,
     pub ground_truth: BTreeMap<usize, Pose>,
     pub ground_truth_points: BTreeMap<String, Vec3>,
+    /// `ground_truth_lines.csv`: two points on each true line.
+    pub ground_truth_lines: BTreeMap<String, (Vec3, Vec3)>,
 }
 
 impl Sequence {

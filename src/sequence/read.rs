@@ -33,6 +33,8 @@ struct SequenceToml {
     ground_truth: Option<String>,
     #[serde(default)]
     ground_truth_points: Option<String>,
+    #[serde(default)]
+    ground_truth_lines: Option<String>,
     camera: CameraToml,
     #[serde(default)]
     noise: Option<NoiseToml>,
@@ -230,6 +232,7 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
             a: Vec3::from(l.a),
             b: Vec3::from(l.b),
             cov,
+            cov6: None,
             status: Status::Model,
             n_views: 0,
         });
@@ -549,6 +552,21 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
             }
         }
     }
+    let mut ground_truth_lines = BTreeMap::new();
+    if let Some(p) = named("ground_truth_lines", &cfg.ground_truth_lines, "ground_truth_lines.csv")? {
+        let csv = Csv::read(&p, &["id", "ax", "ay", "az", "bx", "by", "bz"], &[])?;
+        for row in csv.iter() {
+            let id = row.text("id")?.to_string();
+            let a = Vec3::new(row.f64("ax")?, row.f64("ay")?, row.f64("az")?);
+            let b = Vec3::new(row.f64("bx")?, row.f64("by")?, row.f64("bz")?);
+            if (b - a).norm() <= 1e-12 * (1.0 + a.norm()) {
+                return Err(row.err("bx", format!("'{id}': the two points coincide")));
+            }
+            if ground_truth_lines.insert(id.clone(), (a, b)).is_some() {
+                return Err(row.err("id", format!("'{id}' is listed twice")));
+            }
+        }
+    }
     let n_frames = n_images.unwrap_or(last_frame);
     Ok(Sequence {
         root: root.to_path_buf(),
@@ -568,5 +586,6 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         priors,
         ground_truth,
         ground_truth_points,
+        ground_truth_lines,
     })
 }

@@ -107,6 +107,13 @@ pub fn write_sequence(seq: &Sequence, dir: &Path, has_frames: bool) -> Result<()
         }
         write_atomic(&dir.join("ground_truth_points.csv"), s.as_bytes())?;
     }
+    if !seq.ground_truth_lines.is_empty() {
+        let mut s = String::from("id,ax,ay,az,bx,by,bz\n");
+        for (id, (a, b)) in &seq.ground_truth_lines {
+            let _ = writeln!(s, "{id},{},{},{},{},{},{}", g(a.x), g(a.y), g(a.z), g(b.x), g(b.y), g(b.z));
+        }
+        write_atomic(&dir.join("ground_truth_lines.csv"), s.as_bytes())?;
+    }
     Ok(())
 }
 
