@@ -308,6 +308,11 @@ impl<'a> ExtensionBuilder<'a> {
         }
         let t = match triangulate_line(vs, &self.opts.triangulation) {
             Ok(t) => t,
+            Err(super::TriangulationError::SmallAngle { deg }) => {
+                return LineOutcome::Rejected(format!(
+                    "projection planes at most {deg:.3} degrees apart: too small a baseline"
+                ))
+            }
             Err(e) => return LineOutcome::Rejected(e.to_string()),
         };
         match given {

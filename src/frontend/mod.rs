@@ -420,6 +420,19 @@ impl Matcher {
                 });
             }
         }
+        // unmatched segments under their tracks' ids (`s<n>`): the segment
+        // tracks that line extension makes new lines of
+        for st in &tracker.segments {
+            if st.landmark.is_none() && seen.insert(st.id.clone()) {
+                let seg = if in_pinhole { px.raw_segment(&st.segment) } else { st.segment };
+                rep.observations.push(Observation {
+                    frame: f,
+                    id: st.id.clone(),
+                    measurement: Measurement::Line(seg),
+                    sigma: fsig,
+                });
+            }
+        }
         rep.paths = tracker.tracks.iter().map(|t| (t.id.clone(), t.path.iter().map(to_raw).collect())).collect();
         rep.live_tracks = tracker.tracks.len();
         rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
