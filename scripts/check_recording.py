@@ -70,14 +70,13 @@ def need(entity, archetype, frame_set, what):
 for v in variants:
     every = frames
     solved = [f for f in frames if (f, v) in ok or (f, v) in suspect]
-    cam = f"/world/{v}/camera"
+    cam, ov = f"/world/{v}/camera", f"/frame/{v}"
     need(cam, "Pinhole", every, "pinhole")
-    need(cam + "/image", "EncodedImage", every, "image")
-    need(cam + "/observed/points", "Points2D", every, "observed points")
+    need(ov + "/observed/points", "Points2D", every, "observed points")
     need(cam, "Transform3D", solved, "camera transform")
-    need(cam + "/projected/lines", "LineStrips2D", solved, "projected model lines")
-    need(cam + "/projected/points", "Points2D", solved, "projected model points")
-    need(cam + "/residuals", "LineStrips2D", solved, "residuals")
+    need(ov + "/projected/lines", "LineStrips2D", solved, "projected model lines")
+    need(ov + "/projected/points", "Points2D", solved, "projected model points")
+    need(ov + "/residuals", "LineStrips2D", solved, "residuals")
     need(f"/world/{v}/center_ellipsoid", "Ellipsoids3D", solved, "center ellipsoid")
     for m in ["rms_px", "inliers", "outliers", "iterations", "center_sigma"]:
         need(f"/metrics/{v}/{m}", "Scalars", solved, f"scalar {m}")
@@ -85,11 +84,19 @@ for v in variants:
     need(f"/metrics/{v}/verdict", "Scalars", every, "scalar verdict")
     with_sigma0 = [p["frame"] for p in poses if p["variant"] == v and p["sigma0"] is not None]
     need(f"/metrics/{v}/sigma0", "Scalars", with_sigma0, "scalar sigma0")
+# the frame's image once per frame (with frames), whatever the number of
+# variants: one EncodedImage entity, and none under the variants' cameras
+if any(k[0] == "/frame/image" for k in seen):
+    checks += 1
+    need("/frame/image", "EncodedImage", frames, "the frame's image")
+    extra = sorted({k[0] for k in seen if k[1] == "EncodedImage" and k[0] != "/frame/image"})
+    if extra:
+        problems.append(f"images logged more than once per frame: {extra}")
 # frames with outliers draw them in the outlier class (1)
 for p in poses:
     if p["status"] == "ok" and p["outliers"]:
         checks += 1
-        cam = f"/world/{p['variant']}/camera/observed"
+        cam = f"/frame/{p['variant']}/observed"
         drawn = classes[(cam + "/points", p["frame"])] | classes[(cam + "/lines", p["frame"])]
         if 1 not in drawn:
             problems.append(f"frame {p['frame']} of {p['variant']}: {len(p['outliers'])} outliers but none drawn as outliers")
@@ -110,10 +117,10 @@ if os.path.exists(model_path):
             problems.append("no /world/rays for the frames' rays to the new points")
 # the image front end, when it ran: its detections, tracks, matches and scalars every frame
 if any(k[0].startswith("/world/frontend/") for k in seen):
-    fe = "/world/frontend/camera"
+    fe = "/frame/frontend"
     for entity, arch in [(fe + "/corners", "Points2D"), (fe + "/segments", "LineStrips2D"),
                          (fe + "/tracks", "LineStrips2D"), (fe + "/matched", "Points2D"),
-                         (fe + "/unmatched", "Points2D"), (fe + "/image", "EncodedImage")]:
+                         (fe + "/unmatched", "Points2D"), ("/frame/image", "EncodedImage")]:
         need(entity, arch, every, "front-end " + entity.rsplit("/", 1)[1])
     for m in ["detections", "live_tracks", "segments", "matches", "rejected", "time_ms"]:
         need(f"/metrics/frontend/{m}", "Scalars", every, f"front-end scalar {m}")
@@ -128,7 +135,7 @@ for f, v in sorted(suspect):
     checks += 2
     if not any(f"frame {f}, {v}: suspect: " in t for t in log_texts):
         problems.append(f"suspect frame {f} of {v} is not in the text log")
-    if SUSPECT_CLASS not in classes[(f"/world/{v}/camera/projected/points", f)]:
+    if SUSPECT_CLASS not in classes[(f"/frame/{v}/projected/points", f)]:
         problems.append(f"suspect frame {f} of {v}: projected model not drawn in the suspect class")
 
 # the overlays line up with the image: every residual starts at a measured
@@ -138,7 +145,7 @@ for f, v in sorted(suspect):
 # distortion (several pixels at the corners)
 lengths = []
 for f, v in sorted(ok):
-    cam = f"/world/{v}/camera"
+    cam = f"/frame/{v}"
     res = geometry.get((cam + "/residuals", f)) or []
     drawn = [tuple(p) for p in geometry.get((cam + "/observed/points", f)) or []]
     drawn += [tuple(q) for s in geometry.get((cam + "/observed/lines", f)) or [] for q in s]

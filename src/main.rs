@@ -57,6 +57,10 @@ enum Command {
         /// The Rerun recording to write.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// The frames' images the recording keeps: all, none, or every:N
+        /// (each kept image is stored once, whatever the number of variants).
+        #[arg(long, default_value = "all")]
+        images: waymark::recorder::Images,
         /// The results folder (poses.json, model.json, trajectory_<variant>.tum).
         #[arg(long)]
         results: Option<PathBuf>,
@@ -154,8 +158,8 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, String> {
     match cli.command {
-        Command::Run { seq, pipeline, out, results, strict } => {
-            let all_ok = run_sequence(&seq, &pipeline, out.as_deref(), results.as_deref())?;
+        Command::Run { seq, pipeline, out, images, results, strict } => {
+            let all_ok = run_sequence(&seq, &pipeline, out.as_deref(), images, results.as_deref())?;
             if strict && !all_ok {
                 eprintln!("waymark: --strict: not every frame is ok");
                 return Ok(ExitCode::from(NOT_ALL_OK));
@@ -217,13 +221,14 @@ fn run_sequence(
     seq_dir: &Path,
     opts: &PipelineOptions,
     out: Option<&Path>,
+    images: waymark::recorder::Images,
     results: Option<&Path>,
 ) -> Result<bool, String> {
     let t_read = Instant::now();
     let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
     let read_ms = t_read.elapsed().as_secs_f64() * 1e3;
     let mut progress = waymark::progress::Progress::new();
-    let mut recording = out.map(waymark::recorder::RecordingObserver::new);
+    let mut recording = out.map(|p| waymark::recorder::RecordingObserver::new(p).with_images(images));
     let report = waymark::pipeline::run_sequence(&seq, opts, &mut watchers(&mut progress, recording.as_mut()))?;
     progress.finish();
     let t_write = Instant::now();

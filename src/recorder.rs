@@ -2,15 +2,18 @@
 //!
 //! Entity tree (timeline `frame`):
 //! - `world/model/points`, `world/model/lines`: the model, colored by status;
-//! - `world/<variant>/camera`: camera-to-world transform, pinhole (RDF), the
-//!   frame's image, and in image space `observed`, `projected` (the model
-//!   through that variant's pose), `residuals` (observation to prediction);
+//! - `frame/image`: the frame's image, once whatever the number of variants
+//!   (`--images` thins it); `frame/<variant>/...` that variant's overlays in
+//!   its pixels: `observed`, `projected` (the model through that variant's
+//!   pose), `residuals` (observation to prediction); each variant's 2D view
+//!   shows the image with its own overlays;
+//! - `world/<variant>/camera`: camera-to-world transform and pinhole (RDF);
 //! - `world/<variant>/center_ellipsoid` (3 sigma), `world/<variant>/trajectory`;
 //! - `world/ground_truth/camera`, `world/ground_truth/trajectory`;
 //! - `world/frontend/camera` (with the image front end): the front end's
-//!   pose and image, `corners`, `segments`, `tracks` (recent paths),
-//!   `matched` and `matched_lines` (labelled landmark <- feature), `unmatched`
-//!   (model points in view left unmatched, at their projections);
+//!   pose; `frame/frontend/...` its `corners`, `segments`, `tracks` (recent
+//!   paths), `matched` and `matched_lines` (labelled landmark <- feature),
+//!   `unmatched` (model points in view left unmatched, at their projections);
 //! - `metrics/<variant>/...`, `metrics/frontend/...`: per-frame scalars;
 //!   `log`: warnings.
 
@@ -36,6 +39,14 @@ pub mod entity {
     pub const TRUTH_TRAJECTORY: &str = "world/ground_truth/trajectory";
     pub const FRONTEND_CAMERA: &str = "world/frontend/camera";
     pub const LOG: &str = "log";
+    /// The frame's image, logged once for every view.
+    pub const FRAME_IMAGE: &str = "frame/image";
+    pub const FRAME: &str = "frame";
+
+    /// `frame/<owner>`: a variant's (or the front end's) overlays in the frame's pixels.
+    pub fn overlays(owner: &str) -> String {
+        format!("frame/{owner}")
+    }
     pub const EXTENSION_MEAN_ERR: &str = "metrics/extension/mean_point_err";
 
     /// `world/<variant>/camera`; its image and overlays are below it.
@@ -52,9 +63,9 @@ pub mod entity {
     pub fn metric(owner: &str, name: &str) -> String {
         format!("metrics/{owner}/{name}")
     }
-    /// A camera's child: `image`, `observed/points`, `projected/lines`, `residuals`, ...
-    pub fn below(camera: &str, child: &str) -> String {
-        format!("{camera}/{child}")
+    /// A child: `observed/points`, `projected/lines`, `residuals`, ...
+    pub fn below(parent: &str, child: &str) -> String {
+        format!("{parent}/{child}")
     }
 }
 
@@ -114,6 +125,9 @@ pub struct Recorder {
     rec: RecordingStream,
     trajectories: Vec<Vec<[f32; 3]>>,
     truth_trajectory: Vec<[f32; 3]>,
+    images: Images,
+    /// The frame whose image was logged last (it is logged once).
+    image_frame: Option<usize>,
 }
 
 fn v3(v: &Vec3) -> [f32; 3] {
@@ -208,10 +222,16 @@ impl Recorder {
         rec.log_static("/", &ctx).map_err(err)?;
         // World z up for the scenes that have it: the viewer's default up is
         // fine for the rest, so the view coordinates are left to the viewer.
-        let mut cams: Vec<rerun::blueprint::ContainerLike> =
-            variants.iter().map(|v| Spatial2DView::new(*v).with_origin(entity::camera(v)).into()).collect();
+        // one 2D view per variant: the shared image with that variant's overlays
+        let view = |name: &str, owner: &str| -> rerun::blueprint::ContainerLike {
+            Spatial2DView::new(name)
+                .with_origin(entity::FRAME)
+                .with_contents([format!("+ /{}", entity::FRAME_IMAGE), format!("+ /{}/**", entity::overlays(owner))])
+                .into()
+        };
+        let mut cams: Vec<rerun::blueprint::ContainerLike> = variants.iter().map(|v| view(v, v)).collect();
         if frontend {
-            cams.insert(0, Spatial2DView::new("front end").with_origin(entity::FRONTEND_CAMERA).into());
+            cams.insert(0, view("front end", "frontend"));
         }
         // one plot per quantity, the variants side by side in it
         let plots: Vec<rerun::blueprint::ContainerLike> = METRICS
@@ -235,7 +255,13 @@ impl Recorder {
             .into(),
         ]));
         blueprint.send(&rec, BlueprintActivation::default()).map_err(err)?;
-        let mut r = Recorder { rec, trajectories: vec![Vec::new(); variants.len()], truth_trajectory: Vec::new() };
+        let mut r = Recorder {
+            rec,
+            trajectories: vec![Vec::new(); variants.len()],
+            truth_trajectory: Vec::new(),
+            images: Images::All,
+            image_frame: None,
+        };
         r.rec.set_time_sequence("frame", 0);
         r.log_model(&seq.model)?;
         Ok(r)
@@ -293,8 +319,9 @@ impl Recorder {
         image: Option<&[u8]>,
     ) -> Result<(), Error> {
         let Some(&(_, seq, _)) = entries.first() else { return Ok(()) };
+        self.rec.set_time_sequence("frame", frame as i64);
+        self.log_image(frame, image)?;
         let rec = &self.rec;
-        rec.set_time_sequence("frame", frame as i64);
         let truth = seq.ground_truth.get(&frame);
         let k = seq.camera_for(frame);
         if let Some(gt) = truth {
@@ -318,11 +345,8 @@ impl Recorder {
                 crate::pipeline::VerdictClass::Failed => (class::VERDICT_FAILED, FAILED_COLOR, 2.0),
             };
             rec.log(cam.as_str(), &pinhole(&k).with_color(rgb(color))).map_err(err)?;
-            if let Some(bytes) = image {
-                rec.log(entity::below(&cam, "image"), &rerun::EncodedImage::from_file_contents(bytes.to_vec()))
-                    .map_err(err)?;
-            }
-            self.log_observed(seq, r, &cam)?;
+            let ov = entity::overlays(v);
+            self.log_observed(seq, r, &ov)?;
             rec.log(entity::metric(v, "time_ms"), &rerun::Scalars::single(r.time_ms)).map_err(err)?;
             rec.log(entity::metric(v, "verdict"), &rerun::Scalars::single(code)).map_err(err)?;
             match &r.result {
@@ -337,7 +361,7 @@ impl Recorder {
                         .map_err(err)?;
                     }
                     let projected = if e.verdict.is_ok() { class::PROJECTED } else { verdict_class };
-                    self.log_projection(seq, r, &e.pose, &cam, projected)?;
+                    self.log_projection(seq, r, &e.pose, &ov, projected)?;
                     let cc: Mat3 = e.covariance.fixed_view::<3, 3>(3, 3).into();
                     let (half, q) = ellipsoid(&cc);
                     rec.log(
@@ -386,7 +410,7 @@ impl Recorder {
                     .map_err(err)?;
                     // clear the previous frame's overlays so they do not linger
                     for sub in ["projected/points", "projected/lines", "residuals"] {
-                        rec.log(entity::below(&cam, sub), &rerun::Clear::flat()).map_err(err)?;
+                        rec.log(entity::below(&ov, sub), &rerun::Clear::flat()).map_err(err)?;
                     }
                 }
             }
@@ -473,11 +497,15 @@ impl Recorder {
         let lens = seq.lens_for(r.frame);
         let raw = |uv: &Vec2| if lens.is_pinhole() { *uv } else { k.distort_pixel(&lens, uv) };
         // the whole model through this pose (what lies in front of the camera)
+        // (clipped to the image: the 2D view, which shows every variant over
+        // the one shared image, frames what its entities span)
+        let inside = |uv: &Vec2| uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= k.width && uv.y <= k.height;
         let pts: Vec<[f32; 2]> = seq
             .model
             .points
             .iter()
             .filter_map(|p| k.project_through(&lens, &pose.transform(&p.xyz)))
+            .filter(inside)
             .map(|uv| v2(&uv))
             .collect();
         let n = pts.len();
@@ -493,7 +521,8 @@ impl Recorder {
             .iter()
             .filter_map(|l| {
                 if lens.is_pinhole() {
-                    Some(vec![v2(&k.project(&pose.transform(&l.a))?), v2(&k.project(&pose.transform(&l.b))?)])
+                    let s = k.visible_segment(pose, &l.a, &l.b, 0.0)?;
+                    Some(vec![v2(&s.a), v2(&s.b)])
                 } else {
                     // a straight line images as a curve: the part in the image
                     Some(k.visible_curve(&lens, pose, &l.a, &l.b, 0.0)?.iter().map(v2).collect())
@@ -548,15 +577,14 @@ impl Recorder {
     ) -> Result<(), Error> {
         let rec = &self.rec;
         rec.set_time_sequence("frame", rep.frame as i64);
-        let cam = entity::FRONTEND_CAMERA;
-        rec.log(cam, &pinhole(k)).map_err(err)?;
+        rec.log(entity::FRONTEND_CAMERA, &pinhole(k)).map_err(err)?;
         if let Some(e) = &rep.pose {
-            rec.log(cam, &camera_transform(&e.pose)).map_err(err)?;
+            rec.log(entity::FRONTEND_CAMERA, &camera_transform(&e.pose)).map_err(err)?;
         }
-        if let Some(bytes) = image {
-            rec.log(entity::below(cam, "image"), &rerun::EncodedImage::from_file_contents(bytes.to_vec()))
-                .map_err(err)?;
-        }
+        self.log_image(rep.frame, image)?;
+        let rec = &self.rec;
+        let cam_owned = entity::overlays("frontend");
+        let cam = cam_owned.as_str();
         let pts = |v: &[Vec2]| v.iter().map(v2).collect::<Vec<_>>();
         rec.log(
             entity::below(cam, "corners"),
@@ -697,9 +725,60 @@ impl Recorder {
         Ok(())
     }
 
+    /// Which frames' images the recording keeps (default all).
+    pub fn set_images(&mut self, images: Images) {
+        self.images = images;
+    }
+
+    /// The frame's image at `frame/image`, once per frame (the front end's
+    /// view and every variant's show it), as `images` says.
+    fn log_image(&mut self, frame: usize, image: Option<&[u8]>) -> Result<(), Error> {
+        let (Some(bytes), true) = (image, self.images.keeps(frame)) else { return Ok(()) };
+        if self.image_frame == Some(frame) {
+            return Ok(());
+        }
+        self.rec.log(entity::FRAME_IMAGE, &rerun::EncodedImage::from_file_contents(bytes.to_vec())).map_err(err)?;
+        self.image_frame = Some(frame);
+        Ok(())
+    }
+
     /// Flushes the file.
     pub fn finish(self) -> Result<(), Error> {
         self.rec.flush_blocking().map_err(err)
+    }
+}
+
+/// Which frames' images a recording keeps: `all`, `none`, or `every:N`
+/// (frames 0, N, 2N, ...), for long runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Images {
+    #[default]
+    All,
+    None,
+    Every(usize),
+}
+
+impl Images {
+    pub fn keeps(&self, frame: usize) -> bool {
+        match *self {
+            Images::All => true,
+            Images::None => false,
+            Images::Every(n) => frame % n.max(1) == 0,
+        }
+    }
+}
+
+impl std::str::FromStr for Images {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "all" => Ok(Images::All),
+            "none" => Ok(Images::None),
+            _ => match s.strip_prefix("every:").map(str::parse::<usize>) {
+                Some(Ok(n)) if n >= 1 => Ok(Images::Every(n)),
+                _ => Err(format!("'{s}' is not all, none or every:N with N >= 1")),
+            },
+        }
     }
 }
 
@@ -710,13 +789,20 @@ impl Recorder {
 pub struct RecordingObserver {
     path: std::path::PathBuf,
     rec: Option<Recorder>,
+    images: Images,
     /// Time spent logging, milliseconds.
     pub log_ms: f64,
 }
 
 impl RecordingObserver {
     pub fn new(path: &Path) -> Self {
-        RecordingObserver { path: path.to_path_buf(), rec: None, log_ms: 0.0 }
+        RecordingObserver { path: path.to_path_buf(), rec: None, images: Images::All, log_ms: 0.0 }
+    }
+
+    /// Keeps only the frames' images `images` says (`--images`).
+    pub fn with_images(mut self, images: Images) -> Self {
+        self.images = images;
+        self
     }
 
     /// Closes the file (flushing what is buffered).
@@ -736,7 +822,9 @@ fn frame_image(seq: &Sequence, frame: usize) -> Result<Option<Vec<u8>>, Error> {
 impl crate::pipeline::Observer for RecordingObserver {
     fn start(&mut self, seq: &Sequence, plan: &crate::pipeline::Plan) -> Result<(), Error> {
         let names: Vec<&str> = plan.variants.iter().map(|v| v.name()).collect();
-        self.rec = Some(Recorder::create_with(&self.path, seq, &names, plan.frontend)?);
+        let mut r = Recorder::create_with(&self.path, seq, &names, plan.frontend)?;
+        r.set_images(self.images);
+        self.rec = Some(r);
         Ok(())
     }
 
