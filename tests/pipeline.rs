@@ -413,3 +413,38 @@ fn the_incremental_extension_equals_the_batch_one_at_every_step() {
         }
     }
 }
+
+/// `--jobs`: the variants (each through all frames on its own) and an LMedS
+/// variant's subsets run in parallel, with the same results as one thread:
+/// a hallway with 30 % mismatches (so that the robust variants work), four
+/// variants, poses and covariances equal to the bit, verdicts the same.
+#[test]
+fn results_are_the_same_whatever_the_jobs() {
+    let (_tmp, dir) = synth_dir("hallway", &SynthOptions { outliers: 0.3, seed: 5, ..SynthOptions::default() });
+    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let variants = vec![Variant::RAndTMod, Variant::MedRAndTMod, Variant::MsacMod, Variant::TukeyMod];
+    let solve = |jobs: usize| {
+        run(&seq, &RunOptions { variants: variants.clone(), jobs, ..RunOptions::default() }, &mut |_, _| {})
+    };
+    let one = solve(1);
+    for jobs in [2, 0] {
+        let many = solve(jobs);
+        for (a, b) in one.iter().flatten().zip(many.iter().flatten()) {
+            assert_eq!((a.frame, a.variant), (b.frame, b.variant));
+            match (&a.result, &b.result) {
+                (Ok(x), Ok(y)) => {
+                    assert_eq!(
+                        (x.pose, x.covariance),
+                        (y.pose, y.covariance),
+                        "jobs {jobs}, frame {}, {}",
+                        a.frame,
+                        a.variant
+                    );
+                    assert_eq!(x.verdict.status(), y.verdict.status());
+                }
+                (Err(x), Err(y)) => assert_eq!(x.to_string(), y.to_string()),
+                _ => panic!("jobs {jobs}, frame {}, {}: one failed, the other did not", a.frame, a.variant),
+            }
+        }
+    }
+}

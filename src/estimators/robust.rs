@@ -445,6 +445,46 @@ fn consensus(
     };
     let mut best: Option<(f64, Pose)> = None;
     let mut drawn = 0;
+    if !msac && k >= 16 && rayon::current_num_threads() > 1 {
+        // LMedS draws a fixed number of subsets, each judged alone: the same
+        // subsets (drawn in order from the one generator), solved in
+        // parallel, and the first least score kept, as the loop below would
+        // keep it; the same answer with one thread or many
+        use rayon::prelude::*;
+        let mut subsets = Vec::with_capacity(k);
+        for _ in 0..k {
+            for i in 0..m {
+                let j = rng.gen_range(i..n);
+                idx.swap(i, j);
+            }
+            subsets.push(idx[..m].to_vec());
+        }
+        drawn = k;
+        // a few chunks a thread: each subset is microseconds of work
+        let chunk = k.div_ceil(4 * rayon::current_num_threads()).max(1);
+        let scored: Vec<Vec<Option<(f64, Pose)>>> = subsets
+            .par_chunks(chunk)
+            .map(|part| {
+                let mut fit = Objective::new(problem, pm, lm, start);
+                let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+                part.iter()
+                    .map(|subset| {
+                        if degenerate_subset(problem, subset) {
+                            return None;
+                        }
+                        let pose = fit_subset(&mut fit, subset, start, prior, &sub_opts)?;
+                        scorer.normalized_errors(&pose, &mut rows, &mut u);
+                        Some((quantile(&u, opts.quantile, &mut buf), pose))
+                    })
+                    .collect()
+            })
+            .collect();
+        for s in scored.into_iter().flatten().flatten() {
+            if best.as_ref().is_none_or(|(b, _)| s.0 < *b) {
+                best = Some(s);
+            }
+        }
+    }
     while drawn < k {
         drawn += 1;
         for i in 0..m {

@@ -54,6 +54,11 @@ pub struct RunOptions {
     /// Starting rotations for a first frame with no prior. Default: tetrahedral.
     #[arg(skip = RotationGroup::Tetrahedral)]
     pub sampling_group: RotationGroup,
+    /// Threads (0: all cores): a frame's variants are solved in parallel,
+    /// and an LMedS variant's subsets. The results are the same whatever
+    /// the number. Default 0.
+    #[arg(long, default_value_t = 0)]
+    pub jobs: usize,
 }
 
 impl Default for RunOptions {
@@ -67,6 +72,7 @@ impl Default for RunOptions {
             solve: SolveOptions::default(),
             robust: RobustOptions::default(),
             sampling_group: RotationGroup::Tetrahedral,
+            jobs: 0,
         }
     }
 }
@@ -161,15 +167,22 @@ pub fn solve_frame_all(
     histories: &mut [Vec<Tracked>],
     opts: &RunOptions,
 ) -> Vec<FrameResult> {
-    let mut this = Vec::with_capacity(opts.variants.len());
-    for (vi, &v) in opts.variants.iter().enumerate() {
-        let r = solve_frame(seq, frame, v, &histories[vi], opts);
+    // each variant from its own history: independent, so they run in
+    // parallel (on the pool of `run`, or rayon's global one) with the same
+    // results as one after the other
+    use rayon::prelude::*;
+    let solve = |(vi, h): (usize, &mut Vec<Tracked>)| {
+        let r = solve_frame(seq, frame, opts.variants[vi], h, opts);
         if let Ok(e) = &r.result {
-            histories[vi].push(Tracked { frame, pose: e.pose, cov: e.covariance });
+            h.push(Tracked { frame, pose: e.pose, cov: e.covariance });
         }
-        this.push(r);
+        r
+    };
+    if rayon::current_num_threads() == 1 || opts.variants.len() < 2 {
+        histories.iter_mut().enumerate().map(solve).collect()
+    } else {
+        histories.par_iter_mut().enumerate().map(solve).collect()
     }
-    this
 }
 
 /// Solves every frame with every variant; `on_frame` sees each frame's
@@ -179,16 +192,91 @@ pub fn run(
     opts: &RunOptions,
     on_frame: &mut dyn FnMut(usize, &[FrameResult]),
 ) -> Vec<Vec<FrameResult>> {
-    let mut histories: Vec<Vec<Tracked>> = vec![Vec::new(); opts.variants.len()];
-    let mut all: Vec<Vec<FrameResult>> = vec![Vec::new(); opts.variants.len()];
-    for frame in 0..seq.n_frames {
-        let this = solve_frame_all(seq, frame, &mut histories, opts);
-        on_frame(frame, &this);
-        for (vi, r) in this.into_iter().enumerate() {
-            all[vi].push(r);
+    let nv = opts.variants.len();
+    let mut all: Vec<Vec<FrameResult>> = vec![Vec::new(); nv];
+    let pool = job_pool(opts.jobs);
+    let threads = pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
+    if threads == 1 || nv < 2 {
+        let mut histories: Vec<Vec<Tracked>> = vec![Vec::new(); nv];
+        for frame in 0..seq.n_frames {
+            let this = in_pool(pool.as_ref(), || solve_frame_all(seq, frame, &mut histories, opts));
+            on_frame(frame, &this);
+            for (vi, r) in this.into_iter().enumerate() {
+                all[vi].push(r);
+            }
         }
+        return all;
+    }
+    // Each variant runs through the frames on its own (it depends on its
+    // own poses only), as a task of the pool; this thread hands every
+    // frame's results to `on_frame` in frame order once all variants have
+    // solved it. No frame waits for the others' slowest variant, and an
+    // LMedS variant's subsets spread over the threads left idle.
+    let (tx, rx) = std::sync::mpsc::channel::<(usize, FrameResult)>();
+    let mut collect = |rx: std::sync::mpsc::Receiver<(usize, FrameResult)>| {
+        let mut pending: Vec<std::collections::VecDeque<FrameResult>> = vec![Default::default(); nv];
+        let mut frame = 0;
+        while let Ok((vi, r)) = rx.recv() {
+            pending[vi].push_back(r);
+            while pending.iter().all(|q| !q.is_empty()) {
+                let this: Vec<FrameResult> = pending.iter_mut().filter_map(|q| q.pop_front()).collect();
+                on_frame(frame, &this);
+                for (vi, r) in this.into_iter().enumerate() {
+                    all[vi].push(r);
+                }
+                frame += 1;
+            }
+        }
+    };
+    match &pool {
+        Some(p) => p.in_place_scope(|s| {
+            spawn_variants(s, seq, opts, tx);
+            collect(rx)
+        }),
+        None => rayon::in_place_scope(|s| {
+            spawn_variants(s, seq, opts, tx);
+            collect(rx)
+        }),
     }
     all
+}
+
+/// Every variant's run through the frames as a task of `s`, its results
+/// sent as they come.
+fn spawn_variants<'s>(
+    s: &rayon::Scope<'s>,
+    seq: &'s Sequence,
+    opts: &'s RunOptions,
+    tx: std::sync::mpsc::Sender<(usize, FrameResult)>,
+) {
+    for vi in 0..opts.variants.len() {
+        let tx = tx.clone();
+        s.spawn(move |_| {
+            let mut history = Vec::new();
+            for frame in 0..seq.n_frames {
+                let r = solve_frame(seq, frame, opts.variants[vi], &history, opts);
+                if let Ok(e) = &r.result {
+                    history.push(Tracked { frame, pose: e.pose, cov: e.covariance });
+                }
+                if tx.send((vi, r)).is_err() {
+                    return;
+                }
+            }
+        });
+    }
+}
+
+/// A pool of `jobs` threads; `None` for rayon's global pool (0: all cores).
+pub fn job_pool(jobs: usize) -> Option<rayon::ThreadPool> {
+    (jobs > 0).then(|| rayon::ThreadPoolBuilder::new().num_threads(jobs).build().ok()).flatten()
+}
+
+/// `f` on `pool`, or where it is called without one.
+pub fn in_pool<R: Send>(pool: Option<&rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+    match pool {
+        Some(p) => p.install(f),
+        None => f(),
+    }
 }
 
 /// One variant's summary over the run.

@@ -473,6 +473,7 @@ fn track(
     let mut histories: Vec<Vec<crate::tracking::Tracked>> = vec![Vec::new(); nv];
     let (mut reps, mut results) = (Vec::with_capacity(seq.n_frames), vec![Vec::new(); nv]);
     let predict = opts.predict_options();
+    let pool = super::job_pool(opts.jobs);
     for f in 0..seq.n_frames {
         let pred = crate::tracking::prediction(seq, f, &histories[0], &predict)
             .map(Ok)
@@ -480,7 +481,7 @@ fn track(
         let rep = matcher.frame(seq, f, pred);
         observer.frontend_frame(seq, &rep)?;
         solved.observations.extend(rep.observations.iter().cloned());
-        let rs = super::solve_frame_all(&solved, f, &mut histories, opts);
+        let rs = super::in_pool(pool.as_ref(), || super::solve_frame_all(&solved, f, &mut histories, opts));
         observer.frame(&solved, f, &rs)?;
         for (vi, r) in rs.into_iter().enumerate() {
             results[vi].push(r);
