@@ -57,6 +57,7 @@
 //! assert_eq!(report.summaries[1].ok, 10, "r_and_t_mod is ok on every frame of the shipped hallway");
 //! ```
 
+pub mod batch;
 pub mod colmap;
 pub mod error;
 pub mod estimators;

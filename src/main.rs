@@ -85,6 +85,37 @@ enum Command {
         #[arg(long, value_enum, default_value_t)]
         undistort: waymark::frontend::Undistort,
     },
+    /// Run many sequences, each with its results folder and recording under
+    /// --out-dir, and write one summary row per sequence and variant
+    /// (summary.csv; with --shard I/N, summary.shard-I-of-N.csv).
+    Batch {
+        /// Sequence folders (or --manifest).
+        seqs: Vec<PathBuf>,
+        /// A file listing sequence folders, one a line (# comments).
+        #[arg(long)]
+        manifest: Option<PathBuf>,
+        /// Take every N-th sequence of the sorted list, from the I-th (I/N, 1-based).
+        #[arg(long)]
+        shard: Option<String>,
+        #[arg(long)]
+        out_dir: PathBuf,
+        #[command(flatten)]
+        pipeline: PipelineOptions,
+        /// The frames' images the recordings keep: all, none, or every:N.
+        #[arg(long, default_value = "all")]
+        images: waymark::recorder::Images,
+        /// Results folders and summary only, no recordings.
+        #[arg(long)]
+        no_recording: bool,
+    },
+    /// Merge the summaries of `waymark batch` output directories (or
+    /// shards) into one table, a sequence a row, the variants side by side.
+    Compare {
+        dirs: Vec<PathBuf>,
+        /// CSV instead of the markdown table.
+        #[arg(long)]
+        csv: bool,
+    },
     /// Re-solve a sequence with the principal point moved and with the focal
     /// length scaled (thesis ch. 5); print the change in each frame's camera
     /// location and rotation against the unchanged run.
@@ -175,6 +206,16 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
         Command::Features { seq, out, rrd, corners, undistort } => {
             features(&seq, &out, rrd.as_deref(), corners, undistort)?
         }
+        Command::Batch { seqs, manifest, shard, out_dir, pipeline, images, no_recording } => {
+            let ok = batch(seqs, manifest.as_deref(), shard.as_deref(), &out_dir, &pipeline, images, no_recording)?;
+            if !ok {
+                return Ok(ExitCode::from(1));
+            }
+        }
+        Command::Compare { dirs, csv } => {
+            let rows = waymark::batch::read_summaries(&dirs)?;
+            print!("{}", waymark::batch::compare_table(&rows, csv));
+        }
         Command::Sensitivity { seq, options, csv, out } => sensitivity(&seq, &options, csv.as_deref(), out.as_deref())?,
         Command::Synth { scene, out, options } => eprintln!("{}", waymark::synth::make(&scene, &out, &options)?),
         Command::Import { format, dir, out, options } => eprintln!("{}", options.import_as(&format, &dir, &out)?),
@@ -249,6 +290,66 @@ fn run_sequence(
         t.solve_ms
     );
     Ok(report.all_ok())
+}
+
+/// `waymark batch`: every sequence of the shard in turn (a sequence that
+/// cannot be read or run is reported and the batch goes on); returns
+/// whether all of them ran.
+fn batch(
+    mut seqs: Vec<PathBuf>,
+    manifest: Option<&Path>,
+    shard: Option<&str>,
+    out_dir: &Path,
+    opts: &PipelineOptions,
+    images: waymark::recorder::Images,
+    no_recording: bool,
+) -> Result<bool, String> {
+    if let Some(m) = manifest {
+        seqs.extend(waymark::batch::read_manifest(m)?);
+    }
+    if seqs.is_empty() {
+        return Err("batch: no sequences (give folders or --manifest)".into());
+    }
+    let sh = shard.map(waymark::batch::parse_shard).transpose()?;
+    let mine = waymark::batch::shard(seqs, sh.unwrap_or((1, 1)));
+    let names = waymark::batch::names(&mine);
+    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    let (mut rows, mut all_ran) = (Vec::new(), true);
+    for (seq_dir, name) in mine.iter().zip(&names) {
+        let one = || -> Result<Vec<waymark::batch::Row>, String> {
+            let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
+            let mut progress = waymark::progress::Progress::new();
+            let rrd = out_dir.join(format!("{name}.rrd"));
+            let mut recording =
+                (!no_recording).then(|| waymark::recorder::RecordingObserver::new(&rrd).with_images(images));
+            let report = waymark::pipeline::run_sequence(&seq, opts, &mut watchers(&mut progress, recording.as_mut()))?;
+            progress.finish();
+            if let Some(r) = recording {
+                r.finish()?;
+            }
+            report.write_results(&out_dir.join(name))?;
+            Ok(waymark::batch::rows(name, &report.summaries))
+        };
+        match one() {
+            Ok(r) => {
+                let ok: usize = report_ok(&r);
+                eprintln!("{name}: {} variant(s), {ok} ok frames in all", r.len());
+                rows.extend(r);
+            }
+            Err(e) => {
+                eprintln!("waymark: {}: {e}", seq_dir.display());
+                all_ran = false;
+            }
+        }
+    }
+    let path = out_dir.join(waymark::batch::summary_name(sh));
+    write_atomic(&path, waymark::batch::to_csv(&rows).as_bytes())?;
+    eprintln!("wrote {} ({} sequences, {} rows)", path.display(), mine.len(), rows.len());
+    Ok(all_ran)
+}
+
+fn report_ok(rows: &[waymark::batch::Row]) -> usize {
+    rows.iter().filter_map(|r| r.values.get(1).and_then(|v| v.parse::<usize>().ok())).sum()
 }
 
 /// `waymark features`: the front end alone, its observations written as observations.csv.

@@ -1,0 +1,278 @@
+//! Many sequences: `waymark batch` runs each in turn (one process per
+//! shard: sequences are independent, and a fleet of them goes to the
+//! user's scheduler, Slurm array jobs, GNU parallel or Kubernetes Indexed
+//! Jobs, one command per shard), each with its results folder and
+//! recording under one directory and one summary row per sequence and
+//! variant; `waymark compare` merges the summaries of several directories
+//! (or shards) into one table, variants side by side.
+
+use crate::pipeline::Summary;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The columns of `summary.csv`, in order.
+pub const COLUMNS: [&str; 14] = [
+    "sequence",
+    "variant",
+    "frames",
+    "ok",
+    "suspect",
+    "failed",
+    "sigma0_median",
+    "rot_err_deg_median",
+    "rot_err_deg_max",
+    "center_err_median",
+    "center_err_max",
+    "mean_inliers",
+    "mean_ms",
+    "total_ms",
+];
+
+/// One row of a summary: a sequence solved by a variant.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    pub sequence: String,
+    pub variant: String,
+    /// The other columns as written (empty where there is no value).
+    pub values: Vec<String>,
+}
+
+/// `I/N` (1-based): shard I of N.
+pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("--shard '{s}': expected I/N with 1 <= I <= N");
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if i == 0 || n == 0 || i > n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+/// The sequences of a manifest: one folder a line (relative to the
+/// manifest's own folder), blank lines and `#` comments skipped.
+pub fn read_manifest(path: &Path) -> Result<Vec<PathBuf>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    Ok(text
+        .lines()
+        .map(|l| l.split('#').next().unwrap_or("").trim())
+        .filter(|l| !l.is_empty())
+        .map(|l| if Path::new(l).is_absolute() { PathBuf::from(l) } else { base.join(l) })
+        .collect())
+}
+
+/// The sequences shard `(i, n)` takes: every n-th of the sorted list,
+/// starting at the i-th, so that the shards of one list are disjoint and
+/// cover it whatever order the list was given in.
+pub fn shard(mut seqs: Vec<PathBuf>, (i, n): (usize, usize)) -> Vec<PathBuf> {
+    seqs.sort();
+    seqs.dedup();
+    seqs.into_iter().enumerate().filter(|(k, _)| k % n == i - 1).map(|(_, p)| p).collect()
+}
+
+/// A sequence's name under the output directory: its folder name, with
+/// its parent's prepended when two sequences of the list share one.
+pub fn names(seqs: &[PathBuf]) -> Vec<String> {
+    let base = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or("sequence".into());
+    let mut count: BTreeMap<String, usize> = BTreeMap::new();
+    for s in seqs {
+        *count.entry(base(s)).or_default() += 1;
+    }
+    seqs.iter()
+        .map(|s| {
+            let b = base(s);
+            if count[&b] > 1 {
+                let parent = s.parent().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned());
+                format!("{}-{b}", parent.unwrap_or_default())
+            } else {
+                b
+            }
+        })
+        .collect()
+}
+
+fn num(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.6}")).unwrap_or_default()
+}
+
+/// A run's rows, one per variant.
+pub fn rows(sequence: &str, summaries: &[Summary]) -> Vec<Row> {
+    summaries
+        .iter()
+        .map(|s| Row {
+            sequence: sequence.to_string(),
+            variant: s.variant.name().to_string(),
+            values: vec![
+                s.frames.to_string(),
+                s.ok.to_string(),
+                s.suspect.to_string(),
+                s.failed.to_string(),
+                num(s.median_sigma0),
+                num(s.rot_err_deg.map(|r| r.0)),
+                num(s.rot_err_deg.map(|r| r.1)),
+                num(s.center_err.map(|r| r.0)),
+                num(s.center_err.map(|r| r.1)),
+                format!("{:.2}", s.mean_inliers),
+                format!("{:.3}", s.mean_time_ms),
+                format!("{:.1}", s.total_time_ms),
+            ],
+        })
+        .collect()
+}
+
+/// The summary file of a shard: `summary.csv` unsharded, else
+/// `summary.shard-I-of-N.csv`, so that the shards of one batch can share
+/// an output directory.
+pub fn summary_name(shard: Option<(usize, usize)>) -> String {
+    match shard {
+        Some((i, n)) if n > 1 => format!("summary.shard-{i}-of-{n}.csv"),
+        _ => "summary.csv".into(),
+    }
+}
+
+pub fn to_csv(rows: &[Row]) -> String {
+    let mut s = COLUMNS.join(",") + "\n";
+    for r in rows {
+        s += &format!("{},{},{}\n", r.sequence, r.variant, r.values.join(","));
+    }
+    s
+}
+
+/// Every `summary*.csv` of the directories, merged and sorted by sequence
+/// and variant; a row a directory repeats (the same sequence and variant
+/// twice) is an error naming both files.
+pub fn read_summaries(dirs: &[PathBuf]) -> Result<Vec<Row>, String> {
+    let mut rows: BTreeMap<(String, String), (Row, PathBuf)> = BTreeMap::new();
+    for d in dirs {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(d)
+            .map_err(|e| format!("{}: {e}", d.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                let n = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                n.starts_with("summary") && n.ends_with(".csv")
+            })
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(format!("{}: no summary.csv (is it a `waymark batch` output directory?)", d.display()));
+        }
+        for f in files {
+            let text = std::fs::read_to_string(&f).map_err(|e| format!("{}: {e}", f.display()))?;
+            let mut lines = text.lines();
+            let header = lines.next().unwrap_or("");
+            if header != COLUMNS.join(",") {
+                return Err(format!(
+                    "{}:1: not a waymark summary (expected the header {})",
+                    f.display(),
+                    COLUMNS.join(",")
+                ));
+            }
+            for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+                let cells: Vec<&str> = line.split(',').collect();
+                if cells.len() != COLUMNS.len() {
+                    return Err(format!(
+                        "{}:{}: {} fields, expected {}",
+                        f.display(),
+                        k + 2,
+                        cells.len(),
+                        COLUMNS.len()
+                    ));
+                }
+                let row = Row {
+                    sequence: cells[0].to_string(),
+                    variant: cells[1].to_string(),
+                    values: cells[2..].iter().map(|c| c.to_string()).collect(),
+                };
+                let key = (row.sequence.clone(), row.variant.clone());
+                if let Some((_, other)) = rows.get(&key) {
+                    return Err(format!(
+                        "{}:{}: {} / {} is also in {}",
+                        f.display(),
+                        k + 2,
+                        key.0,
+                        key.1,
+                        other.display()
+                    ));
+                }
+                rows.insert(key, (row, f.clone()));
+            }
+        }
+    }
+    Ok(rows.into_values().map(|(r, _)| r).collect())
+}
+
+/// The merged rows as one table a sequence a row, the variants side by
+/// side (ok of frames, median center and rotation errors, median sigma0):
+/// markdown, or CSV with the same columns.
+pub fn compare_table(rows: &[Row], csv: bool) -> String {
+    let variants: Vec<String> = {
+        let mut v: Vec<String> = Vec::new();
+        for r in rows {
+            if !v.contains(&r.variant) {
+                v.push(r.variant.clone());
+            }
+        }
+        v
+    };
+    let col = |name: &str| COLUMNS.iter().position(|c| *c == name).expect("known column") - 2;
+    let mut header = vec!["sequence".to_string(), "frames".to_string()];
+    for v in &variants {
+        for q in ["ok", "center_err_median", "rot_err_deg_median", "sigma0_median"] {
+            header.push(format!("{v} {q}"));
+        }
+    }
+    let mut by_seq: BTreeMap<&str, BTreeMap<&str, &Row>> = BTreeMap::new();
+    for r in rows {
+        by_seq.entry(&r.sequence).or_default().insert(&r.variant, r);
+    }
+    let mut body = Vec::new();
+    for (seq, vs) in &by_seq {
+        let frames = vs.values().next().map(|r| r.values[col("frames")].clone()).unwrap_or_default();
+        let mut line = vec![seq.to_string(), frames];
+        for v in &variants {
+            match vs.get(v.as_str()) {
+                Some(r) => {
+                    line.push(format!("{}/{}", r.values[col("ok")], r.values[col("frames")]));
+                    for q in ["center_err_median", "rot_err_deg_median", "sigma0_median"] {
+                        line.push(r.values[col(q)].clone());
+                    }
+                }
+                None => line.extend(std::iter::repeat_n(String::new(), 4)),
+            }
+        }
+        body.push(line);
+    }
+    if csv {
+        let mut s = header.iter().map(|h| h.replace(' ', ":")).collect::<Vec<_>>().join(",") + "\n";
+        for l in body {
+            s += &(l.join(",") + "\n");
+        }
+        s
+    } else {
+        let mut s = format!("| {} |\n", header.join(" | "));
+        s += &format!("|{}\n", " --- |".repeat(header.len()));
+        for l in body {
+            s += &format!("| {} |\n", l.join(" | "));
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Shards of a list are disjoint and cover it, whatever its order.
+    #[test]
+    fn shards_partition_the_sorted_list() {
+        let list: Vec<PathBuf> = ["c", "a", "e", "b", "d"].iter().map(PathBuf::from).collect();
+        let mut all: Vec<PathBuf> = (1..=2).flat_map(|i| shard(list.clone(), (i, 2))).collect();
+        assert_eq!(shard(list.clone(), (1, 2)), ["a", "c", "e"].iter().map(PathBuf::from).collect::<Vec<_>>());
+        all.sort();
+        assert_eq!(all, shard(list, (1, 1)));
+        assert_eq!(parse_shard("2/3").unwrap(), (2, 3));
+        assert!(parse_shard("0/3").is_err() && parse_shard("4/3").is_err() && parse_shard("x").is_err());
+        let n = names(&[PathBuf::from("a/house"), PathBuf::from("b/house"), PathBuf::from("b/box")]);
+        assert_eq!(n, ["a-house", "b-house", "box"]);
+    }
+}
