@@ -57,9 +57,9 @@ pub struct SynthOptions {
     /// extension. Default 0.
     #[arg(long, default_value_t = 0.0)]
     pub hold_out_lines: f64,
-    /// Render the frames (the library's callers may skip it: long
-    /// sequences for the estimators alone). Default true.
-    #[arg(skip = true)]
+    /// Render the frames (false: observations only, for long sequences
+    /// that exercise the estimators alone). Default true.
+    #[arg(long = "no-frames", action = clap::ArgAction::SetFalse)]
     pub render: bool,
 }
 
@@ -812,7 +812,10 @@ pub fn render(
 /// Writes a synthetic sequence folder: the sequence files, `frames/` and
 /// `ground_truth_outliers.csv`.
 pub fn write(s: &Synthetic, dir: &std::path::Path) -> Result<(), String> {
-    crate::sequence::write_sequence(&s.sequence, dir, true)?;
+    crate::sequence::write_sequence(&s.sequence, dir, !s.images.is_empty())?;
+    if s.images.is_empty() {
+        return write_outliers(s, dir);
+    }
     let frames = dir.join("frames");
     std::fs::create_dir_all(&frames).map_err(|e| format!("{}: {e}", frames.display()))?;
     for (i, img) in s.images.iter().enumerate() {
@@ -821,6 +824,10 @@ pub fn write(s: &Synthetic, dir: &std::path::Path) -> Result<(), String> {
         img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| format!("{}: {e}", path.display()))?;
         crate::io::write_atomic(&path, &bytes.into_inner())?;
     }
+    write_outliers(s, dir)
+}
+
+fn write_outliers(s: &Synthetic, dir: &std::path::Path) -> Result<(), String> {
     let mut csv = String::from("frame,kind,id,true_id\n");
     for (f, kind, id, true_id) in &s.outliers {
         csv += &format!("{f},{kind},{id},{true_id}\n");
