@@ -24,7 +24,8 @@ pub fn pose_record(r: &FrameResult) -> Value {
                 .enumerate()
                 .map(|(i, o)| (r.problem.obs_id(i).to_string(), json!(o.hat)))
                 .collect();
-            let q = e.pose.rotation.quaternion();
+            // (q and -q are one rotation: written with w >= 0)
+            let q = canonical(e.pose.rotation.quaternion());
             let t = e.pose.translation;
             let c = e.pose.center();
             json!({
@@ -49,13 +50,22 @@ pub fn tum(results: &[FrameResult]) -> String {
     tum_poses(results.iter().filter_map(|r| r.result.as_ref().ok().map(|e| (r.frame, e.pose))))
 }
 
+/// A unit quaternion with `w >= 0` (the same rotation).
+fn canonical(q: &nalgebra::Quaternion<f64>) -> nalgebra::Quaternion<f64> {
+    if q.w < 0.0 {
+        -q
+    } else {
+        *q
+    }
+}
+
 /// The same layout for any poses (the ground truth's, say).
 pub fn tum_poses(poses: impl Iterator<Item = (usize, crate::geometry::Pose)>) -> String {
     let mut s = String::from("# frame tx ty tz qx qy qz qw (camera to world)\n");
     for (frame, pose) in poses {
         let c = pose.center();
         let q = pose.rotation.inverse();
-        let q = q.quaternion();
+        let q = canonical(q.quaternion());
         // (+ 0.0 writes a negative zero as 0)
         let v = [c.x, c.y, c.z, q.i, q.j, q.k, q.w].map(|x| x + 0.0);
         let _ = writeln!(s, "{frame} {} {} {} {} {} {} {}", v[0], v[1], v[2], v[3], v[4], v[5], v[6]);

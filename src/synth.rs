@@ -57,8 +57,8 @@ pub struct SynthOptions {
     /// extension. Default 0.
     #[arg(long, default_value_t = 0.0)]
     pub hold_out_lines: f64,
-    /// Render the frames (false: observations only, for long sequences
-    /// that exercise the estimators alone). Default true.
+    /// Write no frames, observations only (long sequences that exercise
+    /// the estimators alone; `render` false in the library).
     #[arg(long = "no-frames", action = clap::ArgAction::SetFalse)]
     pub render: bool,
 }

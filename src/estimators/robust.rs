@@ -443,7 +443,21 @@ fn consensus(
         (false, Some(eps)) => opts.subsets_needed(eps, m).min(opts.subsets.max(1) * 10),
         _ => opts.subsets,
     };
-    let mut best: Option<(f64, Pose)> = None;
+    // the start is a hypothesis too (a prediction, or a minimal solver's
+    // consensus when there was no estimate): a subset must beat it
+    let mut best: Option<(f64, Pose)> = {
+        scorer.normalized_errors(start, &mut rows, &mut u);
+        let score =
+            if msac { u.iter().map(|e| trunc.rho(*e)).sum::<f64>() } else { quantile(&u, opts.quantile, &mut buf) };
+        score.is_finite().then_some((score, *start))
+    };
+    if msac {
+        if let Some((_, p)) = &best {
+            scorer.normalized_errors(p, &mut rows, &mut u);
+            let inliers = u.iter().filter(|e| **e <= fixed_cut).count();
+            k = k.min(opts.subsets_needed(1.0 - inliers as f64 / n as f64, m).max(1));
+        }
+    }
     let mut drawn = 0;
     if !msac && k >= 16 && rayon::current_num_threads() > 1 {
         // LMedS draws a fixed number of subsets, each judged alone: the same

@@ -33,6 +33,9 @@ pub struct SamplingOptions {
     /// Also start from the linear DLT pose when there are six or more
     /// points (a start beyond the thesis'). Default true.
     pub linear_start: bool,
+    /// A robust variant's start from the thesis' subsets (solved by rotation
+    /// sampling) rather than MSAC over P3P hypotheses. Default false.
+    pub thesis_robust_start: bool,
     /// Also start from this many P3P poses (beyond the thesis: the best by
     /// a truncated reprojection error over all the points, of the poses of
     /// up to 200 triples; [`super::minimal::p3p`]). Default 3; 0 for the
@@ -49,6 +52,7 @@ impl Default for SamplingOptions {
             same_center_rel: 0.01,
             robust: super::RobustOptions::default(),
             linear_start: true,
+            thesis_robust_start: false,
             minimal_starts: 3,
         }
     }
@@ -239,6 +243,48 @@ pub fn p3p_starts(problem: &PoseProblem, keep: usize) -> Vec<Pose> {
     out
 }
 
+/// MSAC over P3P hypotheses (PoseLib's and OpenCV's start for a pose with
+/// no estimate): random point triples, each of P3P's poses scored over all
+/// the observations by the variant's error model, truncated at the robust
+/// threshold; as many triples as eq. 3.15 asks for the best inlier
+/// fraction so far at the robust confidence (three points a sample), up to
+/// 50 times `subsets`. `None` with fewer than four points or no pose.
+pub fn p3p_consensus(problem: &PoseProblem, variant: Variant, opts: &super::RobustOptions) -> Option<Pose> {
+    let pts = &problem.points;
+    let n = pts.len();
+    if n < 4 {
+        return None;
+    }
+    let (pm, lm) = variant.base().models();
+    let k = &problem.camera;
+    let bearings: Vec<Vec3> = pts.iter().map(|p| k.ray(&p.uv).normalize()).collect();
+    let cut = opts.threshold * opts.scale.unwrap_or(super::robust::INLIER_SCALE);
+    let mut rng = StdRng::seed_from_u64(opts.seed ^ 0x9393_0003);
+    let (mut rows, mut u) = (Vec::new(), Vec::new());
+    let mut best: Option<(f64, usize, Pose)> = None;
+    let cap = opts.subsets.max(1) * 50;
+    let mut needed = cap;
+    let mut drawn = 0;
+    while drawn < needed.min(cap) {
+        drawn += 1;
+        let (a, b, c) = (rng.gen_range(0..n), rng.gen_range(0..n), rng.gen_range(0..n));
+        if a == b || b == c || a == c {
+            continue;
+        }
+        for pose in super::minimal::p3p([bearings[a], bearings[b], bearings[c]], [pts[a].xyz, pts[b].xyz, pts[c].xyz]) {
+            let scorer = Objective::new(problem, pm, lm, &pose);
+            scorer.normalized_errors(&pose, &mut rows, &mut u);
+            let score: f64 = u.iter().map(|e| (e * e).min(cut * cut)).sum();
+            if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
+                let inliers = u.iter().filter(|e| **e <= cut).count();
+                needed = opts.subsets_needed(1.0 - inliers as f64 / problem.n_obs() as f64, 3).max(drawn);
+                best = Some((score, inliers, pose));
+            }
+        }
+    }
+    best.filter(|(_, inl, _)| *inl >= 4).map(|(_, _, p)| p)
+}
+
 /// The direct linear transform for a calibrated camera: `[R | t]` from six
 /// or more point correspondences in normalized coordinates (3D points
 /// centered and scaled first, as Hartley advises), projected onto a
@@ -320,6 +366,11 @@ pub(super) fn robust_start(
     solve: &SolveOptions,
     opts: &super::RobustOptions,
 ) -> Result<Pose, PoseError> {
+    if sampling.minimal_starts > 0 && !sampling.thesis_robust_start {
+        if let Some(p) = p3p_consensus(problem, variant, opts) {
+            return Ok(p);
+        }
+    }
     let n = problem.n_obs();
     let m = opts.subset_size.min(n.saturating_sub(1)).max(3);
     let k = opts.subsets_needed(0.4, m).min(opts.subsets);
