@@ -57,6 +57,11 @@ enum Command {
         /// The Rerun recording to write.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Stream the recording to a running viewer (Rerun's gRPC proxy; the
+        /// URL defaults to rerun+http://127.0.0.1:9876/proxy, where `rerun`
+        /// listens), besides or instead of --out.
+        #[arg(long, num_args = 0..=1, default_missing_value = waymark::recorder::DEFAULT_VIEWER)]
+        connect: Option<String>,
         /// The frames' images the recording keeps: all, none, or every:N
         /// (each kept image is stored once, whatever the number of variants).
         #[arg(long, default_value = "all")]
@@ -189,8 +194,9 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, String> {
     match cli.command {
-        Command::Run { seq, pipeline, out, images, results, strict } => {
-            let all_ok = run_sequence(&seq, &pipeline, out.as_deref(), images, results.as_deref())?;
+        Command::Run { seq, pipeline, out, connect, images, results, strict } => {
+            let target = waymark::recorder::Target { file: out, connect };
+            let all_ok = run_sequence(&seq, &pipeline, &target, images, results.as_deref())?;
             if strict && !all_ok {
                 eprintln!("waymark: --strict: not every frame is ok");
                 return Ok(ExitCode::from(NOT_ALL_OK));
@@ -261,7 +267,7 @@ fn watchers<'a>(
 fn run_sequence(
     seq_dir: &Path,
     opts: &PipelineOptions,
-    out: Option<&Path>,
+    target: &waymark::recorder::Target,
     images: waymark::recorder::Images,
     results: Option<&Path>,
 ) -> Result<bool, String> {
@@ -269,7 +275,8 @@ fn run_sequence(
     let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
     let read_ms = t_read.elapsed().as_secs_f64() * 1e3;
     let mut progress = waymark::progress::Progress::new();
-    let mut recording = out.map(|p| waymark::recorder::RecordingObserver::new(p).with_images(images));
+    let recorded = target.file.is_some() || target.connect.is_some();
+    let mut recording = recorded.then(|| waymark::recorder::RecordingObserver::to(target.clone()).with_images(images));
     let report = waymark::pipeline::run_sequence(&seq, opts, &mut watchers(&mut progress, recording.as_mut()))?;
     progress.finish();
     let t_write = Instant::now();

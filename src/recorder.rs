@@ -197,7 +197,24 @@ impl Recorder {
 
     /// As [`Recorder::create`], with the image front end's view and plots when `frontend`.
     pub fn create_with(path: &Path, seq: &Sequence, variants: &[&str], frontend: bool) -> Result<Recorder, Error> {
-        let rec = rerun::RecordingStreamBuilder::new("waymark").save(path).map_err(err)?;
+        Self::create_to(&Target { file: Some(path.to_path_buf()), connect: None }, seq, variants, frontend)
+    }
+
+    /// As [`Recorder::create_with`], to a file, a running viewer, or both.
+    pub fn create_to(target: &Target, seq: &Sequence, variants: &[&str], frontend: bool) -> Result<Recorder, Error> {
+        let b = rerun::RecordingStreamBuilder::new("waymark");
+        let rec = match (&target.file, &target.connect) {
+            (Some(p), None) => b.save(p).map_err(err)?,
+            (None, Some(url)) => b.connect_grpc_opts(url.clone()).map_err(err)?,
+            (Some(p), Some(url)) => {
+                let uri: rerun::external::re_uri::ProxyUri = url
+                    .parse()
+                    .map_err(|e| Error::Recording(format!("--connect {url}: not a Rerun proxy URL ({e})")))?;
+                let file = rerun::sink::FileSink::new(p).map_err(err)?;
+                b.set_sinks((file, rerun::sink::GrpcSink::new(uri))).map_err(err)?
+            }
+            (None, None) => return Err(Error::Recording("a recording needs a file or a viewer to go to".into())),
+        };
         let ctx = rerun::AnnotationContext::new([
             (class::INLIER, "inlier", Rgba32::from_rgb(60, 220, 90)),
             (class::OUTLIER, "outlier", Rgba32::from_rgb(240, 50, 50)),
@@ -748,6 +765,18 @@ impl Recorder {
     }
 }
 
+/// Where a recording goes: a file (`--out`), a running viewer (`--connect
+/// URL`, Rerun's gRPC proxy as `rerun` serves it, by default
+/// `rerun+http://127.0.0.1:9876/proxy`), or both.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Target {
+    pub file: Option<std::path::PathBuf>,
+    pub connect: Option<String>,
+}
+
+/// The viewer `--connect` without a URL streams to.
+pub const DEFAULT_VIEWER: &str = "rerun+http://127.0.0.1:9876/proxy";
+
 /// Which frames' images a recording keeps: `all`, `none`, or `every:N`
 /// (frames 0, N, 2N, ...), for long runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -787,7 +816,7 @@ impl std::str::FromStr for Images {
 /// then every front-end frame, every solved frame with its image, and the
 /// extension as it grows.
 pub struct RecordingObserver {
-    path: std::path::PathBuf,
+    target: Target,
     rec: Option<Recorder>,
     images: Images,
     /// Time spent logging, milliseconds.
@@ -796,7 +825,12 @@ pub struct RecordingObserver {
 
 impl RecordingObserver {
     pub fn new(path: &Path) -> Self {
-        RecordingObserver { path: path.to_path_buf(), rec: None, images: Images::All, log_ms: 0.0 }
+        Self::to(Target { file: Some(path.to_path_buf()), connect: None })
+    }
+
+    /// A recording to a file, a running viewer, or both.
+    pub fn to(target: Target) -> Self {
+        RecordingObserver { target, rec: None, images: Images::All, log_ms: 0.0 }
     }
 
     /// Keeps only the frames' images `images` says (`--images`).
@@ -822,7 +856,7 @@ fn frame_image(seq: &Sequence, frame: usize) -> Result<Option<Vec<u8>>, Error> {
 impl crate::pipeline::Observer for RecordingObserver {
     fn start(&mut self, seq: &Sequence, plan: &crate::pipeline::Plan) -> Result<(), Error> {
         let names: Vec<&str> = plan.variants.iter().map(|v| v.name()).collect();
-        let mut r = Recorder::create_with(&self.path, seq, &names, plan.frontend)?;
+        let mut r = Recorder::create_to(&self.target, seq, &names, plan.frontend)?;
         r.set_images(self.images);
         self.rec = Some(r);
         Ok(())

@@ -196,3 +196,64 @@ fn robust_options_change_the_result() {
     assert_eq!(qs(&m8), qs(&again), "the same options twice");
     assert_ne!(qs(&m3), qs(&m8), "--subset-size changed nothing");
 }
+
+/// `waymark run --connect URL --out FILE`: the recording streams to a
+/// running Rerun server (started here as `rerun --test-receive`, which
+/// exits 0 once it has received a stream and the client has gone) and is
+/// written to the file as well. The `rerun` binary comes from
+/// `WAYMARK_RERUN`, or the Python venv (`WAYMARK_VENV`, `target/venv`);
+/// without one the test says so and passes (CI runs it after making the venv).
+#[test]
+fn connect_streams_to_a_running_viewer() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let candidates = [
+        std::env::var_os("WAYMARK_RERUN").map(std::path::PathBuf::from),
+        std::env::var_os("WAYMARK_VENV").map(|v| std::path::PathBuf::from(v).join("bin/rerun")),
+        Some(root.join("target/venv/bin/rerun")),
+    ];
+    let Some(rerun) = candidates.into_iter().flatten().find(|p| p.is_file()) else {
+        eprintln!("skipped: no rerun binary (set WAYMARK_RERUN or make the venv of the README)");
+        return;
+    };
+    // a free port
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("rerun.log");
+    let mut server = Command::new(&rerun)
+        .args(["--test-receive", "--port", &port.to_string()])
+        .stdout(std::fs::File::create(&log).unwrap())
+        .stderr(std::fs::File::create(tmp.path().join("rerun.err")).unwrap())
+        .spawn()
+        .unwrap();
+    // wait until it listens
+    let t0 = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(t0.elapsed().as_secs() < 30, "rerun did not start listening on {port}");
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    let rrd = tmp.path().join("both.rrd");
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let hallway = root.join("sequences/hallway");
+    let out = Command::new(env!("CARGO_BIN_EXE_waymark"))
+        .args(["run", hallway.to_str().unwrap(), "--connect", &url, "--out", rrd.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 100_000, "the file is written too");
+    // the server ingests the stream and quits when the client has gone
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = server.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed().as_secs() > 60 {
+            let _ = server.kill();
+            panic!("rerun --test-receive did not finish");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(250));
+    };
+    let text = std::fs::read_to_string(&log).unwrap_or_default()
+        + &std::fs::read_to_string(tmp.path().join("rerun.err")).unwrap_or_default();
+    assert!(status.success(), "rerun: {status}\n{text}");
+    assert!(text.contains("Received first message"), "{text}");
+}
