@@ -325,7 +325,7 @@ fn batch(
     for (seq_dir, name) in mine.iter().zip(&names) {
         let one = || -> Result<Vec<waymark::batch::Row>, String> {
             let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
-            let mut progress = waymark::progress::Progress::new();
+            let mut progress = waymark::progress::Progress::named(name);
             let rrd = out_dir.join(format!("{name}.rrd"));
             let mut recording =
                 (!no_recording).then(|| waymark::recorder::RecordingObserver::new(&rrd).with_images(images));

@@ -7,7 +7,7 @@ use crate::sequence::Sequence;
 
 /// A progress bar per stage on a terminal (hidden in pipes) and, above it,
 /// every frame that is not `ok`.
-pub struct Progress(indicatif::ProgressBar);
+pub struct Progress(indicatif::ProgressBar, String);
 
 impl Default for Progress {
     fn default() -> Self {
@@ -17,7 +17,12 @@ impl Default for Progress {
 
 impl Progress {
     pub fn new() -> Self {
-        Progress(indicatif::ProgressBar::hidden())
+        Progress(indicatif::ProgressBar::hidden(), String::new())
+    }
+
+    /// Bars that name what they are for (`waymark batch`: the sequence).
+    pub fn named(name: &str) -> Self {
+        Progress(indicatif::ProgressBar::hidden(), format!("{name} "))
     }
 
     /// Clears the bar from the terminal.
@@ -36,8 +41,11 @@ impl Observer for Progress {
         };
         self.0 = indicatif::ProgressBar::new(steps as u64);
         self.0.set_style(
-            indicatif::ProgressStyle::with_template(&format!("{{bar:40}} {{pos}}/{{len}} {what} {{per_sec}} {{eta}}"))
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(&format!(
+                "{}{{bar:40}} {{pos}}/{{len}} {what} {{per_sec}} {{eta}}",
+                self.1.replace('{', "{{").replace('}', "}}")
+            ))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
     }
     fn frontend_frame(&mut self, _seq: &Sequence, r: &crate::frontend::FrameReport) -> crate::Result<()> {
