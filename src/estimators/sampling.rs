@@ -95,7 +95,18 @@ pub fn estimate_pose_without_initial(
     if opts.refine.method() != super::variant::Method::LeastSquares {
         // outliers would mislead r_then_t: find the start by consensus first
         let start = robust_start(problem, opts.refine, opts, solve, &opts.robust)?;
-        let best = super::dispatch::estimate(problem, opts.refine, &start, None, solve, &opts.robust)?;
+        // from a minimal solver's consensus, the variant's own consensus has
+        // the start as its first hypothesis and little left to find: a few
+        // subsets, then its refinement (the consensus over the thesis'
+        // subsets drew hundreds here, for nothing; PoseLib too ends with a
+        // local refinement of the minimal solvers' best)
+        let minimal = opts.minimal_starts > 0 && !opts.thesis_robust_start && problem.points.len() >= 4;
+        let robust = if minimal {
+            super::RobustOptions { subsets: opts.robust.subsets.min(16), ..opts.robust.clone() }
+        } else {
+            opts.robust.clone()
+        };
+        let best = super::dispatch::estimate(problem, opts.refine, &start, None, solve, &robust)?;
         let minima = vec![LocalMinimum { label: "P0".into(), estimate: best.clone(), starts: 1 }];
         let starts = vec![StartOutcome { start: start.rotation, result: Ok(best.clone()), minimum: Some(0) }];
         return Ok(SamplingResult { best, minima, starts });
@@ -245,7 +256,7 @@ pub fn p3p_starts(problem: &PoseProblem, keep: usize) -> Vec<Pose> {
 
 /// MSAC over P3P hypotheses (PoseLib's and OpenCV's start for a pose with
 /// no estimate): random point triples, each of P3P's poses scored over all
-/// the observations by the variant's error model, truncated at the robust
+/// the observations (E_p1 for points, E_3 for lines), truncated at the robust
 /// threshold; as many triples as eq. 3.15 asks for the best inlier
 /// fraction so far at the robust confidence (three points a sample), up to
 /// 50 times `subsets`. `None` with fewer than four points or no pose.
@@ -255,7 +266,11 @@ pub fn p3p_consensus(problem: &PoseProblem, variant: Variant, opts: &super::Robu
     if n < 4 {
         return None;
     }
-    let (pm, lm) = variant.base().models();
+    let _ = variant;
+    // hypotheses are scored by the measurements' own error models (E_p1,
+    // E_3), whose rows do not depend on a start: one scorer for all
+    let scorer =
+        Objective::new(problem, super::residuals::PointModel::Ep1, super::residuals::LineModel::E3, &Pose::identity());
     let k = &problem.camera;
     let bearings: Vec<Vec3> = pts.iter().map(|p| k.ray(&p.uv).normalize()).collect();
     let cut = opts.threshold * opts.scale.unwrap_or(super::robust::INLIER_SCALE);
@@ -272,7 +287,6 @@ pub fn p3p_consensus(problem: &PoseProblem, variant: Variant, opts: &super::Robu
             continue;
         }
         for pose in super::minimal::p3p([bearings[a], bearings[b], bearings[c]], [pts[a].xyz, pts[b].xyz, pts[c].xyz]) {
-            let scorer = Objective::new(problem, pm, lm, &pose);
             scorer.normalized_errors(&pose, &mut rows, &mut u);
             let score: f64 = u.iter().map(|e| (e * e).min(cut * cut)).sum();
             if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
