@@ -30,7 +30,13 @@ pub const MINIMAL_SET: usize = 3;
 /// relative 1e-10; the Wilson-Hilferty formula used before was 1.7 % high
 /// at 3 dof and 2.2 % at 2).
 pub fn chi_square_999(dof: usize) -> f64 {
-    chi_square_quantile(dof.max(1), CONFIDENCE)
+    // solved once per dof and thread (a bisection over the incomplete
+    // gamma function costs about 10 us, a least-squares solve 40)
+    thread_local! {
+        static CACHE: std::cell::RefCell<std::collections::HashMap<usize, f64>> = Default::default();
+    }
+    let dof = dof.max(1);
+    CACHE.with(|c| *c.borrow_mut().entry(dof).or_insert_with(|| chi_square_quantile(dof, CONFIDENCE)))
 }
 
 /// The `p` quantile of the chi-square distribution with `dof` degrees of freedom.
