@@ -181,28 +181,9 @@ fn returning_the_start_is_not_a_success() {
 #[test]
 fn no_initial_estimate_survives_70_percent_outliers() {
     use waymark::estimators::sampling::{estimate_pose_without_initial, SamplingOptions};
-    let k = waymark::geometry::Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0);
     let mut rng = rand::rngs::StdRng::seed_from_u64(70);
     for trial in 0..20 {
-        let truth = Pose::from_center(
-            waymark::geometry::exp_so3(&Vec3::new(
-                rng.gen_range(-3.0..3.0),
-                rng.gen_range(-3.0..3.0),
-                rng.gen_range(-3.0..3.0),
-            )),
-            &Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)),
-        );
-        let mut p = PoseProblem::new(k);
-        while p.points.len() < 200 {
-            let c = Vec3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-1.5..1.5), rng.gen_range(4.0..8.0));
-            let x = truth.rotation.inverse() * (c - truth.translation);
-            let mut uv = k.project(&c).unwrap() + Vec2::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
-            if rng.gen::<f64>() < 0.7 {
-                uv = Vec2::new(rng.gen_range(0.0..640.0), rng.gen_range(0.0..480.0));
-            }
-            let id = format!("p{}", p.points.len());
-            p.points.push(PointCorrespondence { id, xyz: x, uv, sigma: 1.0, model_cov: None, cov: None });
-        }
+        let (p, truth) = waymark::experiments::mismatched_problem(&mut rng, 200, 0.7);
         let so = SamplingOptions { refine: Variant::Msac, ..SamplingOptions::default() };
         let r = estimate_pose_without_initial(&p, &so, &Default::default()).unwrap();
         let (rot, ctr) = (r.best.pose.angle_to(&truth).to_degrees(), (r.best.pose.center() - truth.center()).norm());

@@ -145,6 +145,32 @@ pub fn point_problem(
     p
 }
 
+/// A pose problem with no initial estimate and mismatches: a random pose
+/// (rotation up to about 170 degrees, center within 1 unit), `n` points 4-8
+/// units in front of it on a 640 x 480 camera (f = 500) with uniform noise
+/// of 1 px, and each point's pixel replaced by a uniform one in the image
+/// with probability `outliers`. Returns the problem and the true pose.
+pub fn mismatched_problem(rng: &mut StdRng, n: usize, outliers: f64) -> (PoseProblem, Pose) {
+    use rand::Rng;
+    let k = Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0);
+    let axis = Vec3::new(rng.gen_range(-3.0..3.0), rng.gen_range(-3.0..3.0), rng.gen_range(-3.0..3.0));
+    let center = Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+    let truth = Pose::from_center(crate::geometry::exp_so3(&axis), &center);
+    let mut p = PoseProblem::new(k);
+    while p.points.len() < n {
+        let c = Vec3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-1.5..1.5), rng.gen_range(4.0..8.0));
+        let xyz = truth.rotation.inverse() * (c - truth.translation);
+        let Some(uv) = k.project(&c) else { continue };
+        let mut uv = uv + crate::geometry::Vec2::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+        if rng.gen::<f64>() < outliers {
+            uv = crate::geometry::Vec2::new(rng.gen_range(0.0..640.0), rng.gen_range(0.0..480.0));
+        }
+        let id = format!("p{}", p.points.len());
+        p.points.push(PointCorrespondence { id, xyz, uv, sigma: 1.0, model_cov: None, cov: None });
+    }
+    (p, truth)
+}
+
 /// Mean and sample standard deviation of each column.
 pub fn column_stats<const N: usize>(rows: &[[f64; N]]) -> ([f64; N], [f64; N]) {
     let n = rows.len().max(1) as f64;
