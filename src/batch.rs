@@ -140,10 +140,17 @@ pub fn to_csv(rows: &[Row]) -> String {
 
 /// Every `summary*.csv` of the directories, merged and sorted by sequence
 /// and variant; a row a directory repeats (the same sequence and variant
-/// twice) is an error naming both files.
+/// twice, e.g. one shard run twice) is an error naming both files. With
+/// several directories (two days' runs of one dataset, say) each variant
+/// is named `<directory>/<variant>`, so that the runs stand side by side.
 pub fn read_summaries(dirs: &[PathBuf]) -> Result<Vec<Row>, String> {
     let mut rows: BTreeMap<(String, String), (Row, PathBuf)> = BTreeMap::new();
     for d in dirs {
+        let prefix = if dirs.len() > 1 {
+            format!("{}/", d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default())
+        } else {
+            String::new()
+        };
         let mut files: Vec<PathBuf> = std::fs::read_dir(d)
             .map_err(|e| format!("{}: {e}", d.display()))?
             .filter_map(|e| e.ok().map(|e| e.path()))
@@ -180,7 +187,7 @@ pub fn read_summaries(dirs: &[PathBuf]) -> Result<Vec<Row>, String> {
                 }
                 let row = Row {
                     sequence: cells[0].to_string(),
-                    variant: cells[1].to_string(),
+                    variant: format!("{prefix}{}", cells[1]),
                     values: cells[2..].iter().map(|c| c.to_string()).collect(),
                 };
                 let key = (row.sequence.clone(), row.variant.clone());
@@ -256,6 +263,68 @@ pub fn compare_table(rows: &[Row], csv: bool) -> String {
         }
         s
     }
+}
+
+/// One run of a sequence by a variant, as its results folder holds it.
+#[derive(Clone, Debug, Default)]
+pub struct RunTrace {
+    /// `<directory>/<sequence>`.
+    pub label: String,
+    pub variant: String,
+    /// Per frame with a pose: (frame, camera center, sigma0, center error
+    /// against `trajectory_ground_truth.tum` when there is one).
+    pub frames: Vec<(usize, [f64; 3], Option<f64>, Option<f64>)>,
+}
+
+/// Every run of every results folder under the batch directories (the
+/// folders `summary*.csv` names), for one recording that compares them.
+pub fn read_traces(dirs: &[PathBuf]) -> Result<Vec<RunTrace>, String> {
+    let rows = read_summaries(dirs)?;
+    let mut out = Vec::new();
+    for d in dirs {
+        let dname = d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let seqs: std::collections::BTreeSet<&str> = rows.iter().map(|r| r.sequence.as_str()).collect();
+        for seq in seqs {
+            let folder = d.join(seq);
+            let poses = folder.join("poses.json");
+            let Ok(text) = std::fs::read_to_string(&poses) else { continue };
+            let records: Vec<serde_json::Value> =
+                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", poses.display()))?;
+            let truth = read_tum_centers(&folder.join("trajectory_ground_truth.tum"));
+            let mut by_variant: BTreeMap<String, RunTrace> = BTreeMap::new();
+            for r in &records {
+                let (Some(v), Some(f)) = (r["variant"].as_str(), r["frame"].as_u64()) else { continue };
+                let c: Vec<f64> = r["center"].as_array().into_iter().flatten().filter_map(|x| x.as_f64()).collect();
+                let t = by_variant.entry(v.to_string()).or_insert_with(|| RunTrace {
+                    label: format!("{dname}/{seq}"),
+                    variant: v.to_string(),
+                    frames: Vec::new(),
+                });
+                if let [x, y, z] = c[..] {
+                    let err = truth
+                        .get(&(f as usize))
+                        .map(|g| ((x - g[0]).powi(2) + (y - g[1]).powi(2) + (z - g[2]).powi(2)).sqrt());
+                    t.frames.push((f as usize, [x, y, z], r["sigma0"].as_f64(), err));
+                }
+            }
+            out.extend(by_variant.into_values());
+        }
+    }
+    Ok(out)
+}
+
+/// Camera centers of a TUM file (`frame tx ty tz ...`); empty when absent.
+fn read_tum_centers(path: &Path) -> BTreeMap<usize, [f64; 3]> {
+    let Ok(text) = std::fs::read_to_string(path) else { return BTreeMap::new() };
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|l| {
+            let v: Vec<&str> = l.split_whitespace().collect();
+            let f = v.first()?.parse().ok()?;
+            let c = [v.get(1)?.parse().ok()?, v.get(2)?.parse().ok()?, v.get(3)?.parse().ok()?];
+            Some((f, c))
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -120,6 +120,10 @@ enum Command {
         /// CSV instead of the markdown table.
         #[arg(long)]
         csv: bool,
+        /// Also one Rerun recording with every run's trajectory and per-frame
+        /// sigma0 and center error, side by side.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Re-solve a sequence with the principal point moved and with the focal
     /// length scaled (thesis ch. 5); print the change in each frame's camera
@@ -218,9 +222,14 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
                 return Ok(ExitCode::from(1));
             }
         }
-        Command::Compare { dirs, csv } => {
+        Command::Compare { dirs, csv, out } => {
             let rows = waymark::batch::read_summaries(&dirs)?;
             print!("{}", waymark::batch::compare_table(&rows, csv));
+            if let Some(path) = out {
+                let traces = waymark::batch::read_traces(&dirs)?;
+                waymark::recorder::record_comparison(&path, &traces)?;
+                eprintln!("wrote {} ({} runs)", path.display(), traces.len());
+            }
         }
         Command::Sensitivity { seq, options, csv, out } => sensitivity(&seq, &options, csv.as_deref(), out.as_deref())?,
         Command::Synth { scene, out, options } => eprintln!("{}", waymark::synth::make(&scene, &out, &options)?),

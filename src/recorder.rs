@@ -890,6 +890,31 @@ impl crate::pipeline::Observer for RecordingObserver {
     }
 }
 
+/// `waymark compare --out`: several runs in one recording, for comparison:
+/// each run's trajectory under `runs/<directory>/<sequence>/<variant>`,
+/// and its `sigma0` and (with ground truth) `center_err` per frame under
+/// `metrics/<directory>/<sequence>/<variant>/`.
+pub fn record_comparison(path: &Path, traces: &[crate::batch::RunTrace]) -> Result<(), Error> {
+    let rec = rerun::RecordingStreamBuilder::new("waymark-compare").save(path).map_err(err)?;
+    let clean = |s: &str| s.replace(|c: char| !(c.is_ascii_alphanumeric() || "-_./".contains(c)), "_");
+    for t in traces {
+        let base = format!("{}/{}", clean(&t.label), clean(&t.variant));
+        let mut strip: Vec<[f32; 3]> = Vec::new();
+        for (f, c, s0, center_err) in &t.frames {
+            rec.set_time_sequence("frame", *f as i64);
+            strip.push([c[0] as f32, c[1] as f32, c[2] as f32]);
+            rec.log(format!("runs/{base}"), &rerun::LineStrips3D::new([strip.clone()])).map_err(err)?;
+            if let Some(s) = s0 {
+                rec.log(format!("metrics/{base}/sigma0"), &rerun::Scalars::single(*s)).map_err(err)?;
+            }
+            if let Some(e) = center_err {
+                rec.log(format!("metrics/{base}/center_err"), &rerun::Scalars::single(*e)).map_err(err)?;
+            }
+        }
+    }
+    rec.flush_blocking().map_err(err)
+}
+
 /// `waymark sensitivity --out`: the unchanged run and every perturbed one
 /// as variants of one recording, each on its own intrinsics.
 pub fn record_sensitivity(

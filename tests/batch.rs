@@ -49,6 +49,11 @@ fn shards_compare_to_the_unsharded_batch() {
     assert_eq!(all, sharded);
     assert_eq!(all.lines().count(), 4, "{all}");
     assert!(all.lines().any(|l| l.starts_with("hall2,4,4/4")), "msac_mod solves the mismatched hallway:\n{all}");
+    // and one recording of all the runs, the shards' included
+    let rrd = d.join("compare.rrd");
+    let out = waymark(&["compare", &s(&d.join("all")), &s(&d.join("sharded")), "--out", &s(&rrd)]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("(12 runs)"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 1000);
     // a damaged sequence is reported, the others run
     let out = Command::new(env!("CARGO_BIN_EXE_waymark"))
         .args(["batch", &seqs[1], &s(&d.join("missing")), "--out-dir", &s(&d.join("partial")), "--no-recording"])
