@@ -273,8 +273,11 @@ pub struct RunTrace {
     pub variant: String,
     /// Per frame with a pose: (frame, camera center, sigma0, center error
     /// against `trajectory_ground_truth.tum` when there is one).
-    pub frames: Vec<(usize, [f64; 3], Option<f64>, Option<f64>)>,
+    pub frames: Vec<TraceFrame>,
 }
+
+/// (frame, camera center, sigma0, center error against the ground truth).
+pub type TraceFrame = (usize, [f64; 3], Option<f64>, Option<f64>);
 
 /// Every run of every results folder under the batch directories (the
 /// folders `summary*.csv` names), for one recording that compares them.
