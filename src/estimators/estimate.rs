@@ -109,6 +109,23 @@ pub(crate) fn finish(
     converged: bool,
     weights: &[f64],
 ) -> Result<PoseEstimate, PoseError> {
+    finish_from(problem, variant, pose, start, prior, iterations, converged, weights, None)
+}
+
+/// As [`finish`], given the fit's rows at `pose` when the solver has them
+/// (the same objective, weights and pose: they need not be evaluated again).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish_from(
+    problem: &PoseProblem,
+    variant: Variant,
+    pose: Pose,
+    start: &Pose,
+    prior: Option<&Prior>,
+    iterations: usize,
+    converged: bool,
+    weights: &[f64],
+    fit_rows: Option<Vec<super::residuals::Row>>,
+) -> Result<PoseEstimate, PoseError> {
     let (pm, lm) = variant.models();
     // A 3D objective (E_1) is as happy with the mirror image behind the
     // camera as with the scene in front: reject that here.
@@ -137,10 +154,16 @@ pub(crate) fn finish(
     // (its E_1 weights taken from the start, as the solve had them).
     let weights_from = if variant == Variant::RThenT { pose } else { *start };
     // (the fit's own weights: an outlier adds no information)
-    let mut obj = Objective::new(problem, pm, lm, &weights_from);
-    obj.obs_weights = weights.to_vec();
-    let mut rows = Vec::new();
-    obj.linearize(&pose, &mut rows).map_err(|_| solver::behind_error(&obj, &pose))?;
+    let rows = match fit_rows {
+        Some(rows) => rows,
+        None => {
+            let mut obj = Objective::new(problem, pm, lm, &weights_from);
+            obj.obs_weights = weights.to_vec();
+            let mut rows = Vec::new();
+            obj.linearize(&pose, &mut rows).map_err(|_| solver::behind_error(&obj, &pose))?;
+            rows
+        }
+    };
     let (mut information, _, mut cost) = solver::accumulate(&rows);
     if let Some(p) = prior {
         let d = pose.difference(&p.mean);
@@ -167,9 +190,26 @@ pub(crate) fn finish(
     let (mut hat, mut one) = (vec![0.0f64; problem.n_obs()], Vec::new());
     let (mut chi2, mut n_rows_of) = (vec![f64::INFINITY; problem.n_obs()], vec![0usize; problem.n_obs()]);
     let (r, c) = (pose.matrix(), pose.center());
+    // an observation the fit weighted 1 has its nominal rows among the
+    // fit's, in order: taken from there rather than evaluated again
+    let mut fit_rows: Vec<std::ops::Range<usize>> = vec![0..0; problem.n_obs()];
+    let mut k = 0;
+    while k < rows.len() {
+        let (o, start_k) = (rows[k].obs, k);
+        while k < rows.len() && rows[k].obs == o {
+            k += 1;
+        }
+        if o < fit_rows.len() {
+            fit_rows[o] = start_k..k;
+        }
+    }
     for (i, h) in hat.iter_mut().enumerate() {
         one.clear();
-        if nominal.rows_of(i, &r, &c, &mut one).is_ok() {
+        let reuse = weights[i] == 1.0 && !fit_rows[i].is_empty();
+        if reuse {
+            one.extend_from_slice(&rows[fit_rows[i].clone()]);
+        }
+        if reuse || nominal.rows_of(i, &r, &c, &mut one).is_ok() {
             for row in &one {
                 let h0 = row.w * (row.j * covariance * row.j.transpose())[(0, 0)];
                 // an observation the fit left out (weight 0) adds nothing to

@@ -20,16 +20,31 @@ pub(super) fn solve(
     opts: &SolveOptions,
 ) -> Result<PoseEstimate, PoseError> {
     let (pm, lm) = variant.models();
-    let (pose, iterations, converged) = match variant {
-        Variant::RThenT => r_then_t(problem, start, prior, opts)?,
+    let n = problem.n_obs();
+    match variant {
+        Variant::RThenT => {
+            let (pose, iterations, converged) = r_then_t(problem, start, prior, opts)?;
+            finish(problem, variant, pose, start, prior, iterations, converged, &vec![1.0; n])
+        }
         _ => {
             let obj = Objective::new(problem, pm, lm, start);
             let sol = minimize(&obj, start, prior, Params::All, opts)?;
-            (sol.pose, sol.iterations, sol.converged)
+            // the checked solver's rows are those of its final pose, with
+            // the objective finish would build (weights from the start, all 1)
+            let rows = (!opts.unchecked_steps).then_some(sol.rows);
+            super::estimate::finish_from(
+                problem,
+                variant,
+                sol.pose,
+                start,
+                prior,
+                sol.iterations,
+                sol.converged,
+                &vec![1.0; n],
+                rows,
+            )
         }
-    };
-    let n = problem.n_obs();
-    finish(problem, variant, pose, start, prior, iterations, converged, &vec![1.0; n])
+    }
 }
 
 /// Section 2.4.1: rotation alone from E_R, from the start rotation; then the
