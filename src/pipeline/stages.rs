@@ -430,7 +430,12 @@ impl RunReport {
                         errs.len()
                     )
                 };
-                o!("  lines: {nl} new, {rl} refined, {} segment tracks left out{truth}", e.rejected_lines.len());
+                // (a segment track seen once is no line yet: counted apart, the
+                // front end makes many)
+                let n_once = e.rejected_lines.iter().filter(|(_, why)| why == "seen in 1 frame(s)").count();
+                let once = if n_once > 0 { format!(" (and {n_once} seen in one frame)") } else { String::new() };
+                let left = e.rejected_lines.len() - n_once;
+                o!("  lines: {nl} new, {rl} refined, {left} segment tracks left out{once}{truth}");
             }
         }
         if let Some(reps) = &self.frontend {
