@@ -231,21 +231,7 @@ fn point_views(seq: &Sequence, r: &FrameResult) -> Vec<(String, View)> {
     let Ok(e) = &r.result else { return Vec::new() };
     seq.frame_observations(r.frame)
         .iter()
-        .filter_map(|o| match seq.pinhole(o)? {
-            crate::sequence::Pinhole::Point { uv, sigma, cov } => Some((
-                o.id.clone(),
-                View {
-                    camera: seq.camera_for(r.frame),
-                    pose: e.pose,
-                    pose_cov: Some(e.covariance),
-                    uv,
-                    sigma,
-                    cov,
-                    model_terms: None,
-                },
-            )),
-            crate::sequence::Pinhole::Line { .. } => None,
-        })
+        .filter_map(|o| crate::extension::extend::point_view(seq, o, e, None).map(|v| (o.id.clone(), v)))
         .collect()
 }
 

@@ -225,17 +225,7 @@ impl<'a> ExtensionBuilder<'a> {
                 if matches!(seq.model.find(&o.id), Some(Landmark::Line(_))) {
                     continue;
                 }
-                // undistorted, as the pose problem's (spec: "Camera models")
-                if let Some(crate::sequence::Pinhole::Point { uv, sigma, cov }) = seq.pinhole(o) {
-                    let v = View {
-                        camera: seq.camera_for(r.frame),
-                        pose: e.pose,
-                        pose_cov: Some(e.covariance),
-                        uv,
-                        sigma,
-                        cov,
-                        model_terms: terms.clone(),
-                    };
+                if let Some(v) = point_view(seq, o, e, terms.clone()) {
                     views.entry(o.id.clone()).or_default().push((r.frame, v));
                 }
             }
@@ -390,6 +380,29 @@ impl<'a> ExtensionBuilder<'a> {
                 TrackOutcome::Rejected(last_err.unwrap_or_else(|| format!("seen in {} frame(s) of a batch", vs.len())))
             }
         }
+    }
+}
+
+/// A point observation as a view of its frame's estimated pose: undistorted
+/// as the pose problem's (spec: "Camera models"); `None` for a segment or
+/// where the lens cannot be inverted.
+pub fn point_view(
+    seq: &Sequence,
+    o: &crate::sequence::Observation,
+    e: &crate::estimators::PoseEstimate,
+    model_terms: Option<super::ModelTerms>,
+) -> Option<View> {
+    match seq.pinhole(o)? {
+        crate::sequence::Pinhole::Point { uv, sigma, cov } => Some(View {
+            camera: seq.camera_for(o.frame),
+            pose: e.pose,
+            pose_cov: Some(e.covariance),
+            uv,
+            sigma,
+            cov,
+            model_terms,
+        }),
+        crate::sequence::Pinhole::Line { .. } => None,
     }
 }
 
