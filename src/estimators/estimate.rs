@@ -98,24 +98,10 @@ impl PoseEstimate {
 /// Checks the final pose and attaches the covariance, the image errors and
 /// the per-observation report. `weights` are the final observation weights
 /// (0 for an outlier); the covariance is that of the weighted fit.
+/// `fit_rows`: the fit's rows at `pose` when the solver has them (the same
+/// objective, weights and pose), so that they are not evaluated again.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn finish(
-    problem: &PoseProblem,
-    variant: Variant,
-    pose: Pose,
-    start: &Pose,
-    prior: Option<&Prior>,
-    iterations: usize,
-    converged: bool,
-    weights: &[f64],
-) -> Result<PoseEstimate, PoseError> {
-    finish_from(problem, variant, pose, start, prior, iterations, converged, weights, None)
-}
-
-/// As [`finish`], given the fit's rows at `pose` when the solver has them
-/// (the same objective, weights and pose: they need not be evaluated again).
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn finish_from(
     problem: &PoseProblem,
     variant: Variant,
     pose: Pose,

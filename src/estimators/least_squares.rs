@@ -24,7 +24,7 @@ pub(super) fn solve(
     match variant {
         Variant::RThenT => {
             let (pose, iterations, converged) = r_then_t(problem, start, prior, opts)?;
-            finish(problem, variant, pose, start, prior, iterations, converged, &vec![1.0; n])
+            finish(problem, variant, pose, start, prior, iterations, converged, &vec![1.0; n], None)
         }
         _ => {
             let obj = Objective::new(problem, pm, lm, start);
@@ -32,17 +32,7 @@ pub(super) fn solve(
             // the checked solver's rows are those of its final pose, with
             // the objective finish would build (weights from the start, all 1)
             let rows = (!opts.unchecked_steps).then_some(sol.rows);
-            super::estimate::finish_from(
-                problem,
-                variant,
-                sol.pose,
-                start,
-                prior,
-                sol.iterations,
-                sol.converged,
-                &vec![1.0; n],
-                rows,
-            )
+            finish(problem, variant, sol.pose, start, prior, sol.iterations, sol.converged, &vec![1.0; n], rows)
         }
     }
 }

@@ -298,7 +298,7 @@ fn irls(
     // gives it weight 0, Huber a small weight, and both flag it.
     let cut = opts.tukey_a * scale;
     let weights = weights_of(loss.as_ref(), &u, scale);
-    let mut est = finish(problem, variant, pose, start, prior, iterations, converged, &weights)?;
+    let mut est = finish(problem, variant, pose, start, prior, iterations, converged, &weights, None)?;
     for (o, e) in est.observations.iter_mut().zip(&u) {
         o.inlier = e.is_finite() && *e <= cut;
         o.high_leverage &= o.inlier;
@@ -553,7 +553,7 @@ fn consensus(
         .unwrap_or(pose);
     scorer.normalized_errors(&pose, &mut rows, &mut u);
     let weights: Vec<f64> = u.iter().map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 }).collect();
-    let mut est = finish(problem, variant, pose, start, prior, iters.max(1), true, &weights)?;
+    let mut est = finish(problem, variant, pose, start, prior, iters.max(1), true, &weights, None)?;
     est.inlier_cut = Some(cut);
     Ok(est)
 }

@@ -260,13 +260,12 @@ pub fn p3p_starts(problem: &PoseProblem, keep: usize) -> Vec<Pose> {
 /// threshold; as many triples as eq. 3.15 asks for the best inlier
 /// fraction so far at the robust confidence (three points a sample), up to
 /// 50 times `subsets`. `None` with fewer than four points or no pose.
-pub fn p3p_consensus(problem: &PoseProblem, variant: Variant, opts: &super::RobustOptions) -> Option<Pose> {
+pub fn p3p_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> Option<Pose> {
     let pts = &problem.points;
     let n = pts.len();
     if n < 4 {
         return None;
     }
-    let _ = variant;
     // hypotheses are scored by the measurements' own error models (E_p1,
     // E_3), whose rows do not depend on a start: one scorer for all
     let scorer =
@@ -381,7 +380,7 @@ pub(super) fn robust_start(
     opts: &super::RobustOptions,
 ) -> Result<Pose, PoseError> {
     if sampling.minimal_starts > 0 && !sampling.thesis_robust_start {
-        if let Some(p) = p3p_consensus(problem, variant, opts) {
+        if let Some(p) = p3p_consensus(problem, opts) {
             return Ok(p);
         }
     }
