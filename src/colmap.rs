@@ -426,6 +426,7 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
         pixel_sigma,
         model,
         observations,
+        observation_file: None,
         frames: Vec::new(),
         n_frames: rec.images.len(),
         cameras,

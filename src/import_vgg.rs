@@ -432,6 +432,7 @@ pub fn import_with(
         pixel_sigma: 0.7,
         model,
         observations,
+        observation_file: None,
         frames: Vec::new(),
         n_frames: views,
         cameras,

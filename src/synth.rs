@@ -650,6 +650,7 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         pixel_sigma: opts.pixel_sigma.max(0.1),
         model,
         observations,
+        observation_file: None,
         frames: Vec::new(),
         n_frames: scene.poses.len(),
         cameras: BTreeMap::new(),

@@ -117,6 +117,7 @@ pub fn sequence(noise: f64, sigma_px: f64, rng: &mut StdRng) -> (Sequence, Vec<P
         pixel_sigma: sigma_px,
         model,
         observations,
+        observation_file: None,
         frames: Vec::new(),
         n_frames: FRAMES,
         cameras: BTreeMap::new(),

@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 
 use std::path::PathBuf;
 
-pub use read::read_sequence;
+pub use read::{open_sequence, read_sequence};
 pub use write::write_sequence;
 
 /// What was measured in one frame.
@@ -40,6 +40,26 @@ pub enum Pinhole {
     Line { segment: Segment, sigma: f64, end_sigma: Option<[f64; 2]> },
 }
 
+/// `observations.csv`, checked and indexed by frame (see [`open_sequence`]).
+#[derive(Clone, Debug)]
+pub struct ObservationFile {
+    pub head: csv::Head,
+    /// Runs of consecutive rows of one frame, sorted by frame, then by offset.
+    pub runs: Vec<ObservationRun>,
+    /// The file's data rows.
+    pub rows: usize,
+}
+
+/// Consecutive rows of one frame in `observations.csv`.
+#[derive(Clone, Copy, Debug)]
+pub struct ObservationRun {
+    pub frame: usize,
+    /// Where the first row's line starts (bytes) and its number.
+    pub offset: u64,
+    pub line: usize,
+    pub rows: usize,
+}
+
 /// A prior pose from `priors.csv`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PriorRecord {
@@ -60,8 +80,13 @@ pub struct Sequence {
     pub lens: Lens,
     pub pixel_sigma: f64,
     pub model: Model,
-    /// Sorted by frame, then as in the file.
+    /// Sorted by frame, then as in the file. A sequence opened with
+    /// [`open_sequence`] holds only the frames [`Sequence::load_frames`]
+    /// loaded last.
     pub observations: Vec<Observation>,
+    /// `observations.csv` indexed by frame, for a sequence opened with
+    /// [`open_sequence`] (`None`: `observations` holds every frame).
+    pub observation_file: Option<std::sync::Arc<ObservationFile>>,
     /// Image files, in frame order (empty without `frames/`).
     pub frames: Vec<PathBuf>,
     pub n_frames: usize,
@@ -106,6 +131,21 @@ impl Sequence {
                 Pinhole::Line { segment, sigma, end_sigma }
             }
         })
+    }
+
+    /// Whether the sequence has any observations (loaded or on disk).
+    pub fn has_observations(&self) -> bool {
+        !self.observations.is_empty() || self.observation_file.as_ref().is_some_and(|f| f.rows > 0)
+    }
+
+    /// For a sequence opened with [`open_sequence`]: reads the observations
+    /// of `frames` in place of those loaded before. (A sequence read whole
+    /// holds every frame already: nothing changes.)
+    pub fn load_frames(&mut self, frames: std::ops::Range<usize>) -> Result<(), SeqError> {
+        if let Some(file) = &self.observation_file {
+            self.observations = file.load(frames)?;
+        }
+        Ok(())
     }
 
     /// The observations of one frame.

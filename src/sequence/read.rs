@@ -1,7 +1,7 @@
 //! Reading a sequence folder.
 
-use super::csv::Csv;
-use super::{Measurement, Observation, PriorRecord, SeqError, Sequence};
+use super::csv::{Csv, CsvLines, Head, Row};
+use super::{Measurement, Observation, ObservationFile, ObservationRun, PriorRecord, SeqError, Sequence};
 use crate::geometry::{Intrinsics, Lens, LensModel, Mat3, Pose, Segment, Vec2, Vec3};
 use crate::model::{Model, ModelLine, ModelPoint, Status};
 use nalgebra::{Quaternion, UnitQuaternion};
@@ -261,6 +261,19 @@ fn check_frame(row: &super::csv::Row, frame: usize, n_images: Option<usize>) -> 
 
 /// Reads and checks a whole sequence folder.
 pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
+    read(root, true)
+}
+
+/// Checks a whole sequence folder as [`read_sequence`] does, but keeps
+/// `observations.csv` on disk, indexed by frame: the sequence's
+/// `observations` stay empty until [`Sequence::load_frames`] reads a range
+/// of frames' rows (a long run streams its frames in windows; memory does
+/// not grow with their number).
+pub fn open_sequence(root: &Path) -> Result<Sequence, SeqError> {
+    read(root, false)
+}
+
+fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
     let toml_path = root.join("sequence.toml");
     if !root.is_dir() {
         return Err(SeqError::file(root, "not a sequence folder (no such directory)"));
@@ -381,56 +394,16 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
 
     // observations.csv
     let obs_path = inside(root, &toml_path, "observations", cfg.observations.as_deref().unwrap_or("observations.csv"))?;
-    let mut observations = Vec::new();
+    let (mut observations, mut observation_file) = (Vec::new(), None);
     if obs_path.exists() || cfg.observations.is_some() {
-        let csv = Csv::read(&obs_path, &["frame", "kind", "id", "u", "v", "u2", "v2"], &["sigma"])?;
-        let mut seen = HashSet::new();
-        for row in csv.iter() {
-            let frame = row.index("frame")?;
-            check_frame(&row, frame, n_images)?;
-            let id = row.text("id")?.to_string();
-            let kind = row.text("kind")?;
-            let (u, v) = (row.f64("u")?, row.f64("v")?);
-            let measurement = match kind {
-                "point" => {
-                    if !row.str("u2").is_empty() || !row.str("v2").is_empty() {
-                        return Err(row.err("u2", "a point row leaves u2 and v2 empty"));
-                    }
-                    Measurement::Point(Vec2::new(u, v))
-                }
-                "line" => {
-                    let (u2, v2) = (row.f64("u2")?, row.f64("v2")?);
-                    if (u2 - u).hypot(v2 - v) < 1e-9 {
-                        return Err(row.err("u2", "the segment has zero length"));
-                    }
-                    Measurement::Line(Segment::new(Vec2::new(u, v), Vec2::new(u2, v2)))
-                }
-                other => return Err(row.err("kind", format!("'{other}' is not 'point' or 'line'"))),
-            };
-            match (model.find(&id), &measurement) {
-                (Some(crate::model::Landmark::Line(_)), Measurement::Point(_)) => {
-                    return Err(row.err("kind", format!("'{id}' is a model line, the row says point")))
-                }
-                (Some(crate::model::Landmark::Point(_)), Measurement::Line(_)) => {
-                    return Err(row.err("kind", format!("'{id}' is a model point, the row says line")))
-                }
-                _ => {}
-            }
-            let sigma =
-                if csv.has("sigma") && !row.str("sigma").is_empty() { Some(row.positive("sigma")?) } else { None };
-            // Several fragments of one model line may be seen in a frame; a
-            // point is seen once.
-            if matches!(measurement, Measurement::Point(_)) && !seen.insert((frame, id.clone())) {
-                return Err(row.err("id", format!("'{id}' is observed twice in frame {frame}")));
-            }
-            observations.push(Observation { frame, id, measurement, sigma });
-        }
+        let scan = scan_observations(&obs_path, &model, n_images, keep)?;
+        observations = scan.observations;
+        observation_file = Some(scan.file);
     } else if frames.is_empty() {
         return Err(SeqError::file(&obs_path, "missing: a sequence without frames needs observations.csv"));
     }
-    observations.sort_by_key(|o| o.frame);
 
-    let mut last_frame = observations.last().map(|o| o.frame + 1).unwrap_or(0);
+    let mut last_frame = observation_file.as_ref().and_then(|f| f.runs.last()).map(|r| r.frame + 1).unwrap_or(0);
     // an optional file: named in sequence.toml (then it must exist) or by its default name
     let named = |field: &str, given: &Option<String>, default: &str| -> Result<Option<PathBuf>, SeqError> {
         match given {
@@ -579,6 +552,7 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         pixel_sigma,
         model,
         observations,
+        observation_file: if keep { None } else { observation_file.map(std::sync::Arc::new) },
         frames,
         n_frames,
         cameras,
@@ -588,4 +562,112 @@ pub fn read_sequence(root: &Path) -> Result<Sequence, SeqError> {
         ground_truth_points,
         ground_truth_lines,
     })
+}
+
+const OBSERVATION_COLUMNS: [&str; 7] = ["frame", "kind", "id", "u", "v", "u2", "v2"];
+
+/// One row of `observations.csv`, parsed (the checks against the model and
+/// the frames are [`scan_observations`]').
+fn parse_observation(row: &Row, head: &Head) -> Result<Observation, SeqError> {
+    let frame = row.index("frame")?;
+    let id = row.text("id")?.to_string();
+    let kind = row.text("kind")?;
+    let (u, v) = (row.f64("u")?, row.f64("v")?);
+    let measurement = match kind {
+        "point" => {
+            if !row.str("u2").is_empty() || !row.str("v2").is_empty() {
+                return Err(row.err("u2", "a point row leaves u2 and v2 empty"));
+            }
+            Measurement::Point(Vec2::new(u, v))
+        }
+        "line" => {
+            let (u2, v2) = (row.f64("u2")?, row.f64("v2")?);
+            if (u2 - u).hypot(v2 - v) < 1e-9 {
+                return Err(row.err("u2", "the segment has zero length"));
+            }
+            Measurement::Line(Segment::new(Vec2::new(u, v), Vec2::new(u2, v2)))
+        }
+        other => return Err(row.err("kind", format!("'{other}' is not 'point' or 'line'"))),
+    };
+    let sigma = if head.has("sigma") && !row.str("sigma").is_empty() { Some(row.positive("sigma")?) } else { None };
+    Ok(Observation { frame, id, measurement, sigma })
+}
+
+struct Scan {
+    /// Sorted by frame, then as in the file (empty unless kept).
+    observations: Vec<Observation>,
+    file: ObservationFile,
+}
+
+/// Reads `observations.csv` a line at a time, checks every row (the
+/// frame, the kind against the model, a point seen twice in a frame),
+/// and indexes the rows by frame; keeps the observations when `keep`.
+/// A file in frame order (as waymark writes it) is checked with one
+/// frame's ids at a time; one out of order is checked again with all.
+fn scan_observations(path: &Path, model: &Model, n_images: Option<usize>, keep: bool) -> Result<Scan, SeqError> {
+    let mut in_order = true;
+    'pass: loop {
+        let mut lines = CsvLines::open(path, &OBSERVATION_COLUMNS, &["sigma"])?;
+        let head = lines.head.clone();
+        let (mut seen, mut observations, mut runs) = (HashSet::new(), Vec::new(), Vec::<ObservationRun>::new());
+        let mut rows = 0;
+        while let Some(raw) = lines.next_row()? {
+            let row = head.row(raw.line, &raw.fields);
+            let o = parse_observation(&row, &head)?;
+            check_frame(&row, o.frame, n_images)?;
+            match (model.find(&o.id), &o.measurement) {
+                (Some(crate::model::Landmark::Line(_)), Measurement::Point(_)) => {
+                    return Err(row.err("kind", format!("'{}' is a model line, the row says point", o.id)))
+                }
+                (Some(crate::model::Landmark::Point(_)), Measurement::Line(_)) => {
+                    return Err(row.err("kind", format!("'{}' is a model point, the row says line", o.id)))
+                }
+                _ => {}
+            }
+            if let Some(last) = runs.last() {
+                if in_order && o.frame < last.frame {
+                    in_order = false;
+                    continue 'pass;
+                }
+                if in_order && o.frame > last.frame {
+                    seen.clear();
+                }
+            }
+            // Several fragments of one model line may be seen in a frame; a
+            // point is seen once.
+            if matches!(o.measurement, Measurement::Point(_)) && !seen.insert((o.frame, o.id.clone())) {
+                return Err(row.err("id", format!("'{}' is observed twice in frame {}", o.id, o.frame)));
+            }
+            match runs.last_mut() {
+                Some(r) if r.frame == o.frame => r.rows += 1,
+                _ => runs.push(ObservationRun { frame: o.frame, offset: raw.offset, line: raw.line, rows: 1 }),
+            }
+            rows += 1;
+            if keep {
+                observations.push(o);
+            }
+        }
+        observations.sort_by_key(|o| o.frame);
+        runs.sort_by_key(|r| (r.frame, r.offset));
+        return Ok(Scan { observations, file: ObservationFile { head, runs, rows } });
+    }
+}
+
+impl ObservationFile {
+    /// The rows of the frames in `frames`, sorted by frame, then as in the file.
+    pub fn load(&self, frames: std::ops::Range<usize>) -> Result<Vec<Observation>, SeqError> {
+        let lo = self.runs.partition_point(|r| r.frame < frames.start);
+        let hi = self.runs.partition_point(|r| r.frame < frames.end);
+        let mut out = Vec::new();
+        for run in &self.runs[lo..hi] {
+            let mut lines = CsvLines::resume(&self.head, run.offset, run.line)?;
+            for _ in 0..run.rows {
+                let Some(raw) = lines.next_row()? else {
+                    return Err(SeqError::file(&self.head.path, "changed while it was read (fewer rows than checked)"));
+                };
+                out.push(parse_observation(&self.head.row(raw.line, &raw.fields), &self.head)?);
+            }
+        }
+        Ok(out)
+    }
 }
