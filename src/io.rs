@@ -15,3 +15,46 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), crate::Error> {
         crate::Error::io(path, e)
     })
 }
+
+/// A file written a piece at a time and still whole to its readers: the
+/// pieces go to a temporary file beside it, renamed over it by
+/// [`AtomicFile::commit`]; dropped uncommitted, the temporary is removed
+/// and the old file (if any) stays.
+pub struct AtomicFile {
+    path: std::path::PathBuf,
+    tmp: std::path::PathBuf,
+    out: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl AtomicFile {
+    pub fn create(path: &Path) -> Result<AtomicFile, crate::Error> {
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let name = path.file_name().ok_or_else(|| crate::Error::io(path, "not a file name"))?;
+        let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
+        let f = std::fs::File::create(&tmp).map_err(|e| crate::Error::io(&tmp, e))?;
+        Ok(AtomicFile { path: path.to_path_buf(), tmp, out: Some(std::io::BufWriter::new(f)) })
+    }
+
+    pub fn write(&mut self, bytes: &[u8]) -> Result<(), crate::Error> {
+        use std::io::Write;
+        let out = self.out.as_mut().expect("AtomicFile: written after commit");
+        out.write_all(bytes).map_err(|e| crate::Error::io(&self.tmp, e))
+    }
+
+    /// Flushes the pieces and renames the file into place.
+    pub fn commit(mut self) -> Result<(), crate::Error> {
+        use std::io::Write;
+        let mut out = self.out.take().expect("AtomicFile: committed once");
+        out.flush().map_err(|e| crate::Error::io(&self.tmp, e))?;
+        drop(out);
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| crate::Error::io(&self.path, e))
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.out.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}

@@ -281,26 +281,30 @@ fn run_sequence(
     results: Option<&Path>,
 ) -> Result<bool, String> {
     let t_read = Instant::now();
-    let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
+    // (checked whole, observations read a window of frames at a time: memory
+    // does not grow with the frames)
+    let mut seq = waymark::sequence::open_sequence(seq_dir).map_err(|e| e.to_string())?;
     let read_ms = t_read.elapsed().as_secs_f64() * 1e3;
     let mut progress = waymark::progress::Progress::new();
     let recorded = target.file.is_some() || target.connect.is_some();
     let mut recording = recorded.then(|| waymark::recorder::RecordingObserver::to(target.clone()).with_images(images));
-    let report = waymark::pipeline::run_sequence(&seq, opts, &mut watchers(&mut progress, recording.as_mut()))?;
+    let report = waymark::pipeline::stream_sequence(
+        &mut seq,
+        opts,
+        &mut watchers(&mut progress, recording.as_mut()),
+        results,
+    )?;
     progress.finish();
     let t_write = Instant::now();
     let log_ms = recording.as_ref().map_or(0.0, |r| r.log_ms);
     if let Some(r) = recording {
         r.finish()?;
     }
-    if let Some(dir) = results {
-        report.write_results(dir)?;
-    }
     let write_ms = t_write.elapsed().as_secs_f64() * 1e3;
     out!("{} frames of {} ({})", seq.n_frames, seq.name, seq_dir.display());
     print!("{}", report.summary_text());
     let t = &report.times;
-    let fe = if report.frontend.is_some() { format!("front end {:.1} ms, ", t.frontend_ms) } else { String::new() };
+    let fe = if report.frontend_totals.is_some() { format!("front end {:.1} ms, ", t.frontend_ms) } else { String::new() };
     out!(
         "time: reading {read_ms:.1} ms, {fe}solving {:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms",
         t.solve_ms
@@ -333,17 +337,21 @@ fn batch(
     let (mut rows, mut all_ran) = (Vec::new(), true);
     for (seq_dir, name) in mine.iter().zip(&names) {
         let one = || -> Result<Vec<waymark::batch::Row>, String> {
-            let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
+            let mut seq = waymark::sequence::open_sequence(seq_dir).map_err(|e| e.to_string())?;
             let mut progress = waymark::progress::Progress::named(name);
             let rrd = out_dir.join(format!("{name}.rrd"));
             let mut recording =
                 (!no_recording).then(|| waymark::recorder::RecordingObserver::new(&rrd).with_images(images));
-            let report = waymark::pipeline::run_sequence(&seq, opts, &mut watchers(&mut progress, recording.as_mut()))?;
+            let report = waymark::pipeline::stream_sequence(
+                &mut seq,
+                opts,
+                &mut watchers(&mut progress, recording.as_mut()),
+                Some(&out_dir.join(name)),
+            )?;
             progress.finish();
             if let Some(r) = recording {
                 r.finish()?;
             }
-            report.write_results(&out_dir.join(name))?;
             Ok(waymark::batch::rows(name, &report.summaries))
         };
         match one() {

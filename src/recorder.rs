@@ -8,8 +8,9 @@
 //!   pose), `residuals` (observation to prediction); each variant's 2D view
 //!   shows the image with its own overlays;
 //! - `world/<variant>/camera`: camera-to-world transform and pinhole (RDF);
-//! - `world/<variant>/center_ellipsoid` (3 sigma), `world/<variant>/trajectory`;
-//! - `world/ground_truth/camera`, `world/ground_truth/trajectory`;
+//! - `world/<variant>/center_ellipsoid` (3 sigma), `world/<variant>/trajectory/<block>`
+//!   (the path in blocks of 32 frames, see [`Trail`]);
+//! - `world/ground_truth/camera`, `world/ground_truth/trajectory/<block>`;
 //! - `world/frontend/camera` (with the image front end): the front end's
 //!   pose; `frame/frontend/...` its `corners`, `segments`, `tracks` (recent
 //!   paths), `matched` and `matched_lines` (labelled landmark <- feature),
@@ -58,6 +59,11 @@ pub mod entity {
     }
     pub fn trajectory(variant: &str) -> String {
         format!("world/{variant}/trajectory")
+    }
+
+    /// Block `k` of a trajectory (see [`super::Trail`]).
+    pub fn trajectory_block(trajectory: &str, k: usize) -> String {
+        format!("{trajectory}/{k}")
     }
     /// `metrics/<variant>/<name>`, `metrics/frontend/<name>`.
     pub fn metric(owner: &str, name: &str) -> String {
@@ -123,11 +129,40 @@ pub const METRICS: [&str; 10] = [
 
 pub struct Recorder {
     rec: RecordingStream,
-    trajectories: Vec<Vec<[f32; 3]>>,
-    truth_trajectory: Vec<[f32; 3]>,
+    trajectories: Vec<Trail>,
+    truth_trajectory: Trail,
     images: Images,
     /// The frame whose image was logged last (it is logged once).
     image_frame: Option<usize>,
+}
+
+/// A trajectory logged as it grows, in blocks of [`Trail::BLOCK`] points:
+/// each frame logs its block again (the viewer shows each entity's latest
+/// strip, so the blocks so far draw the whole path). Logging the whole
+/// path every frame would make the recording grow with the square of the
+/// frames; this keeps it linear, and holds one block in memory.
+#[derive(Clone, Debug, Default)]
+pub struct Trail {
+    block: usize,
+    points: Vec<[f32; 3]>,
+}
+
+impl Trail {
+    pub const BLOCK: usize = 32;
+
+    /// Adds a point; returns the block it is in and the block's strip
+    /// (which starts at the last point of the block before, so the path
+    /// has no gaps).
+    pub fn push(&mut self, p: [f32; 3]) -> (usize, Vec<[f32; 3]>) {
+        if self.points.len() > Self::BLOCK {
+            let last = *self.points.last().expect("a full block");
+            self.points.clear();
+            self.points.push(last);
+            self.block += 1;
+        }
+        self.points.push(p);
+        (self.block, self.points.clone())
+    }
 }
 
 fn v3(v: &Vec3) -> [f32; 3] {
@@ -202,7 +237,17 @@ impl Recorder {
 
     /// As [`Recorder::create_with`], to a file, a running viewer, or both.
     pub fn create_to(target: &Target, seq: &Sequence, variants: &[&str], frontend: bool) -> Result<Recorder, Error> {
-        let b = rerun::RecordingStreamBuilder::new("waymark");
+        // Backpressure at 16 MiB in flight (Rerun's default is 100 MiB): a
+        // run logs faster than the file is encoded, and the backlog would
+        // otherwise grow with the frames. The flush tick stays Rerun's
+        // choice for the sink (200 ms to a file, 8 ms to a viewer).
+        let base = if target.connect.is_some() {
+            rerun::log::ChunkBatcherConfig::LOW_LATENCY
+        } else {
+            rerun::log::ChunkBatcherConfig::DEFAULT
+        };
+        let b = rerun::RecordingStreamBuilder::new("waymark")
+            .batcher_config(rerun::log::ChunkBatcherConfig { max_bytes_in_flight: 16 << 20, ..base }.apply_env().unwrap_or(base));
         let rec = match (&target.file, &target.connect) {
             (Some(p), None) => b.save(p).map_err(err)?,
             (None, Some(url)) => b.connect_grpc_opts(url.clone()).map_err(err)?,
@@ -274,8 +319,8 @@ impl Recorder {
         blueprint.send(&rec, BlueprintActivation::default()).map_err(err)?;
         let mut r = Recorder {
             rec,
-            trajectories: vec![Vec::new(); variants.len()],
-            truth_trajectory: Vec::new(),
+            trajectories: vec![Trail::default(); variants.len()],
+            truth_trajectory: Trail::default(),
             images: Images::All,
             image_frame: None,
         };
@@ -344,12 +389,10 @@ impl Recorder {
         if let Some(gt) = truth {
             rec.log(entity::TRUTH_CAMERA, &camera_transform(gt)).map_err(err)?;
             rec.log(entity::TRUTH_CAMERA, &pinhole(&k).with_image_plane_distance(0.5)).map_err(err)?;
-            self.truth_trajectory.push(v3(&gt.center()));
+            let (k, strip) = self.truth_trajectory.push(v3(&gt.center()));
             rec.log(
-                entity::TRUTH_TRAJECTORY,
-                &rerun::LineStrips3D::new([self.truth_trajectory.clone()])
-                    .with_class_ids([class::GROUND_TRUTH])
-                    .with_show_labels(false),
+                entity::trajectory_block(entity::TRUTH_TRAJECTORY, k),
+                &rerun::LineStrips3D::new([strip]).with_class_ids([class::GROUND_TRUTH]).with_show_labels(false),
             )
             .map_err(err)?;
         }
@@ -389,8 +432,8 @@ impl Recorder {
                             .with_show_labels(false),
                     )
                     .map_err(err)?;
-                    self.trajectories[vi].push(v3(&e.pose.center()));
-                    rec.log(entity::trajectory(v), &rerun::LineStrips3D::new([self.trajectories[vi].clone()]))
+                    let (k, strip) = self.trajectories[vi].push(v3(&e.pose.center()));
+                    rec.log(entity::trajectory_block(&entity::trajectory(v), k), &rerun::LineStrips3D::new([strip]))
                         .map_err(err)?;
                     if let Some(s0) = e.sigma0 {
                         rec.log(entity::metric(v, "sigma0"), &rerun::Scalars::single(s0)).map_err(err)?;
@@ -439,7 +482,6 @@ impl Recorder {
     /// or unmodeled; the label carries the id, and for a solved frame the
     /// residual (px) and the final weight.
     fn log_observed(&self, seq: &Sequence, r: &FrameResult, cam: &str) -> Result<(), Error> {
-        let base = seq.observations.partition_point(|o| o.frame < r.frame);
         let est = r.result.as_ref().ok();
         let mut report = std::collections::HashMap::new();
         for (pi, &si) in r.obs_index.iter().enumerate() {
@@ -448,7 +490,7 @@ impl Recorder {
         let (mut pts, mut pc, mut pl) = (Vec::new(), Vec::new(), Vec::new());
         let (mut segs, mut sc, mut sl) = (Vec::new(), Vec::new(), Vec::new());
         for (k, o) in seq.frame_observations(r.frame).iter().enumerate() {
-            let (cls, label) = match report.get(&(base + k)) {
+            let (cls, label) = match report.get(&k) {
                 None => (class::UNMODELED, o.id.clone()),
                 Some(&pi) => match est.map(|e| &e.observations[pi]) {
                     None => (class::INLIER, o.id.clone()),
@@ -891,7 +933,7 @@ impl crate::pipeline::Observer for RecordingObserver {
 }
 
 /// `waymark compare --out`: several runs in one recording, for comparison:
-/// each run's trajectory under `runs/<directory>/<sequence>/<variant>`,
+/// each run's trajectory under `runs/<directory>/<sequence>/<variant>/<block>`,
 /// and its `sigma0` and (with ground truth) `center_err` per frame under
 /// `metrics/<directory>/<sequence>/<variant>/`.
 pub fn record_comparison(path: &Path, traces: &[crate::batch::RunTrace]) -> Result<(), Error> {
@@ -899,11 +941,12 @@ pub fn record_comparison(path: &Path, traces: &[crate::batch::RunTrace]) -> Resu
     let clean = |s: &str| s.replace(|c: char| !(c.is_ascii_alphanumeric() || "-_./".contains(c)), "_");
     for t in traces {
         let base = format!("{}/{}", clean(&t.label), clean(&t.variant));
-        let mut strip: Vec<[f32; 3]> = Vec::new();
+        let mut trail = Trail::default();
         for (f, c, s0, center_err) in &t.frames {
             rec.set_time_sequence("frame", *f as i64);
-            strip.push([c[0] as f32, c[1] as f32, c[2] as f32]);
-            rec.log(format!("runs/{base}"), &rerun::LineStrips3D::new([strip.clone()])).map_err(err)?;
+            let (k, strip) = trail.push([c[0] as f32, c[1] as f32, c[2] as f32]);
+            rec.log(entity::trajectory_block(&format!("runs/{base}"), k), &rerun::LineStrips3D::new([strip]))
+                .map_err(err)?;
             if let Some(s) = s0 {
                 rec.log(format!("metrics/{base}/sigma0"), &rerun::Scalars::single(*s)).map_err(err)?;
             }

@@ -82,29 +82,91 @@ pub fn write_results(
     per_variant: &[Vec<FrameResult>],
     ground_truth: &std::collections::BTreeMap<usize, crate::geometry::Pose>,
 ) -> Result<(), crate::Error> {
-    if !ground_truth.is_empty() {
-        std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
-        let text = tum_poses(ground_truth.iter().map(|(f, p)| (*f, *p)));
-        write_atomic(&dir.join("trajectory_ground_truth.tum"), text.as_bytes())?;
-    }
-    std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
-    let mut records = Vec::new();
+    let variants: Vec<_> = per_variant.iter().filter_map(|v| v.first().map(|r| r.variant)).collect();
+    let mut w = ResultsWriter::create(dir, &variants, ground_truth)?;
     let frames = per_variant.iter().map(|v| v.len()).max().unwrap_or(0);
+    let mut this = Vec::new();
     for f in 0..frames {
-        for v in per_variant {
-            if let Some(r) = v.get(f) {
-                records.push(pose_record(r));
+        this.clear();
+        this.extend(per_variant.iter().filter_map(|v| v.get(f)));
+        w.frame_refs(&this)?;
+    }
+    w.finish(model)
+}
+
+/// The results folder written as the frames come (a long run keeps none
+/// of them): `poses.json` and the trajectories grow in temporary files,
+/// renamed into place with `model.json` by [`ResultsWriter::finish`]. The
+/// files are byte for byte those [`write_results`] writes.
+pub struct ResultsWriter {
+    dir: std::path::PathBuf,
+    poses: crate::io::AtomicFile,
+    records: usize,
+    tums: Vec<(crate::estimators::Variant, crate::io::AtomicFile)>,
+}
+
+impl ResultsWriter {
+    /// Creates `dir` and writes `trajectory_ground_truth.tum` (when there is ground truth).
+    pub fn create(
+        dir: &Path,
+        variants: &[crate::estimators::Variant],
+        ground_truth: &std::collections::BTreeMap<usize, crate::geometry::Pose>,
+    ) -> Result<ResultsWriter, crate::Error> {
+        std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
+        if !ground_truth.is_empty() {
+            let text = tum_poses(ground_truth.iter().map(|(f, p)| (*f, *p)));
+            write_atomic(&dir.join("trajectory_ground_truth.tum"), text.as_bytes())?;
+        }
+        let poses = crate::io::AtomicFile::create(&dir.join("poses.json"))?;
+        let mut tums = Vec::new();
+        for &v in variants {
+            let mut f = crate::io::AtomicFile::create(&dir.join(format!("trajectory_{}.tum", v.name())))?;
+            f.write(tum_poses(std::iter::empty()).as_bytes())?;
+            tums.push((v, f));
+        }
+        Ok(ResultsWriter { dir: dir.to_path_buf(), poses, records: 0, tums })
+    }
+
+    /// One frame's results (every variant's), in frame order.
+    pub fn frame(&mut self, results: &[FrameResult]) -> Result<(), crate::Error> {
+        let refs: Vec<&FrameResult> = results.iter().collect();
+        self.frame_refs(&refs)
+    }
+
+    fn frame_refs(&mut self, results: &[&FrameResult]) -> Result<(), crate::Error> {
+        for r in results {
+            // as serde_json pretty-prints an array: each element on lines
+            // of its own, indented by two spaces (a JSON string holds no
+            // raw newline, so indenting every line is exact)
+            let text = serde_json::to_string_pretty(&pose_record(r)).map_err(|e| crate::Error::io(&self.dir, e))?;
+            let mut piece = String::with_capacity(text.len() + text.len() / 8 + 4);
+            piece.push_str(if self.records == 0 { "[\n" } else { ",\n" });
+            for (i, line) in text.lines().enumerate() {
+                if i > 0 {
+                    piece.push('\n');
+                }
+                piece.push_str("  ");
+                piece.push_str(line);
+            }
+            self.poses.write(piece.as_bytes())?;
+            self.records += 1;
+            if let (Some((_, tum)), Ok(e)) = (self.tums.iter_mut().find(|(v, _)| *v == r.variant), &r.result) {
+                let line = tum_poses(std::iter::once((r.frame, e.pose)));
+                tum.write(line.split_once('\n').map_or("", |(_, rest)| rest).as_bytes())?;
             }
         }
+        Ok(())
     }
-    let text = serde_json::to_string_pretty(&Value::Array(records)).map_err(|e| crate::Error::io(dir, e))?;
-    write_atomic(&dir.join("poses.json"), text.as_bytes())?;
-    let model = serde_json::to_string_pretty(&model.to_results_json()).map_err(|e| crate::Error::io(dir, e))?;
-    write_atomic(&dir.join("model.json"), model.as_bytes())?;
-    for v in per_variant {
-        if let Some(first) = v.first() {
-            write_atomic(&dir.join(format!("trajectory_{}.tum", first.variant.name())), tum(v).as_bytes())?;
+
+    /// Closes `poses.json` and the trajectories and writes `model.json`.
+    pub fn finish(mut self, model: &crate::model::Model) -> Result<(), crate::Error> {
+        self.poses.write(if self.records == 0 { b"[]" } else { b"\n]" })?;
+        self.poses.commit()?;
+        let text = serde_json::to_string_pretty(&model.to_results_json()).map_err(|e| crate::Error::io(&self.dir, e))?;
+        write_atomic(&self.dir.join("model.json"), text.as_bytes())?;
+        for (_, f) in self.tums {
+            f.commit()?;
         }
+        Ok(())
     }
-    Ok(())
 }

@@ -83,7 +83,7 @@ pub struct FrameResult {
     pub variant: Variant,
     pub result: Result<PoseEstimate, PoseError>,
     /// The frame's problem; `obs_index[i]` is problem observation i's index
-    /// into `Sequence::observations`.
+    /// into the frame's observations (`Sequence::frame_observations(frame)`).
     pub problem: PoseProblem,
     pub obs_index: Vec<usize>,
     pub start_kind: StartKind,
@@ -139,7 +139,6 @@ impl FrameResult {
 pub fn frame_problem(seq: &Sequence, frame: usize, features: Features) -> (PoseProblem, Vec<usize>) {
     let mut p = PoseProblem::new(seq.camera_for(frame));
     let (mut pi, mut li) = (Vec::new(), Vec::new());
-    let base = seq.observations.partition_point(|o| o.frame < frame);
     for (k, o) in seq.frame_observations(frame).iter().enumerate() {
         let want = match (seq.model.find(&o.id), &o.measurement) {
             (Some(Landmark::Point(_)), Measurement::Point(_)) => features != Features::Lines,
@@ -151,7 +150,7 @@ pub fn frame_problem(seq: &Sequence, frame: usize, features: Features) -> (PoseP
         match (seq.model.find(&o.id), ph) {
             (Some(Landmark::Point(m)), Pinhole::Point { uv, sigma, cov }) => {
                 p.points.push(PointCorrespondence { id: o.id.clone(), xyz: m.xyz, uv, sigma, model_cov: m.cov, cov });
-                pi.push(base + k);
+                pi.push(k);
             }
             (Some(Landmark::Line(m)), Pinhole::Line { segment, sigma, end_sigma }) => {
                 p.lines.push(LineCorrespondence {
@@ -163,7 +162,7 @@ pub fn frame_problem(seq: &Sequence, frame: usize, features: Features) -> (PoseP
                     model_cov: m.cov,
                     end_sigma,
                 });
-                li.push(base + k);
+                li.push(k);
             }
             _ => {}
         }

@@ -44,12 +44,14 @@ fn sequential_extension_matches_batch_on_100_frames() {
 /// 1000 frames: sequential:2 and :10 within 1.1x batch with as many new
 /// points (measured 0.0518 ft in all three); and the cost per frame does
 /// not grow with the frames seen: the view terms the running sums compute
-/// over the last 100 frames are at most 1.5x those of the first 100 in
-/// which any track is estimated (frames 100-199: the robot drives toward
-/// the tracks, which reach the 1-degree angle gate only there). Counted,
-/// not timed, so that the check cannot flake; the times are printed
-/// (measured: 15150 terms in 3.7 ms for frames 100-199, 9366 in 2.8 ms for
-/// frames 900-999).
+/// per track view added are at most 20 over the whole run (measured 6.5;
+/// re-linearizing every track at every batch of 2 frames would cost about
+/// half the views so far, hundreds, per view), and over the last 100
+/// frames at most 1.5x the run's (measured 4.1: the rebuilds, when an
+/// estimate moves by 1 % of its sigma, come early and thin out). Exact
+/// model points are counted, not summed, so the terms are the tracks'
+/// alone. Counted, not timed, so that the check cannot flake; the times
+/// are printed.
 #[test]
 fn sequential_extension_over_1000_frames_costs_the_same_per_frame() {
     let (seq, results) = solved_hallway(1000, 1);
@@ -62,17 +64,24 @@ fn sequential_extension_over_1000_frames_costs_the_same_per_frame() {
     }
     let opts = ExtendOptions { mode: ExtendMode::Sequential(2), ..ExtendOptions::default() };
     let mut b = ExtensionBuilder::new(&seq, &opts);
-    let (mut terms, mut times) = (Vec::new(), Vec::new());
+    let (mut per_view, mut times, mut all_views) = (Vec::new(), Vec::new(), 0);
     for chunk in results.chunks(100) {
         let (before, t) = (b.sequential_terms(), std::time::Instant::now());
-        b.add(chunk);
+        b.add(&seq, chunk);
         times.push(t.elapsed().as_secs_f64() * 1e3);
-        terms.push(b.sequential_terms() - before);
+        let views: usize = chunk
+            .iter()
+            .filter(|r| r.ok_estimate().is_some())
+            .map(|r| seq.frame_observations(r.frame).iter().filter(|o| seq.model.find(&o.id).is_none()).count())
+            .sum();
+        per_view.push((b.sequential_terms() - before) as f64 / views.max(1) as f64);
+        all_views += views;
     }
-    eprintln!("view terms per 100 frames: {terms:?}; ms: {times:.2?}");
-    let first = terms.iter().copied().find(|t| *t > 0).expect("some track is estimated");
-    assert!(terms[9] as f64 <= 1.5 * first as f64, "{terms:?}");
-    assert!(terms[9] > 0, "the last frames' views are summed");
+    let run = b.sequential_terms() as f64 / all_views as f64;
+    eprintln!("view terms per track view: {run:.2} over the run, per 100 frames {per_view:.2?}; ms: {times:.2?}");
+    assert!(run <= 20.0, "{run} terms per view");
+    assert!(per_view[9] <= 1.5 * run, "{per_view:?} against {run}");
+    assert!(per_view[9] > 0.0, "the last frames' views are summed");
 }
 
 /// The sequential points' covariances are consistent (the box, 300 trials,

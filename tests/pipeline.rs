@@ -400,7 +400,7 @@ fn the_incremental_extension_equals_the_batch_one_at_every_step() {
         let mut b = waymark::extension::ExtensionBuilder::new(&seq, &eo);
         let mut added = 0;
         for end in [1, 2, 4, 7, 9] {
-            b.add(&all[0][added..=end]);
+            b.add(&seq, &all[0][added..=end]);
             added = end + 1;
             let inc = b.extension();
             let whole = waymark::extension::extend_model(&seq, &all[0][..=end], &eo);
@@ -446,5 +446,94 @@ fn results_are_the_same_whatever_the_jobs() {
                 _ => panic!("jobs {jobs}, frame {}, {}: one failed, the other did not", a.frame, a.variant),
             }
         }
+    }
+}
+
+/// Watches how many observations the sequence holds at each frame.
+struct Held(usize, usize);
+impl waymark::pipeline::Observer for Held {
+    fn frame(
+        &mut self,
+        seq: &waymark::sequence::Sequence,
+        _f: usize,
+        _r: &[waymark::pipeline::FrameResult],
+    ) -> waymark::Result<()> {
+        self.0 = self.0.max(seq.observations.len());
+        self.1 += 1;
+        Ok(())
+    }
+}
+
+/// `poses.json` without the timings (which differ run to run).
+fn poses_without_times(dir: &Path) -> Vec<serde_json::Value> {
+    let mut v: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("poses.json")).unwrap()).unwrap();
+    for r in &mut v {
+        r.as_object_mut().unwrap().remove("time_ms");
+    }
+    v
+}
+
+/// A streamed run (observations read 64 frames at a time, no frame kept)
+/// gives what the in-memory run gives: the same poses.json (to the bit,
+/// timings aside), trajectories, model and summaries, with sequential
+/// extension; and it holds no more than a window of observations. The
+/// same with observations.csv shuffled (rows out of frame order), which
+/// the index reads back in order. 300 frames: five windows.
+#[test]
+fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
+    use waymark::pipeline::{run_sequence, stream_sequence, NoObserver, PipelineOptions};
+    let opts = SynthOptions { frames: 300, seed: 4, render: false, ..SynthOptions::default() };
+    let (tmp, dir) = synth_dir("hallway", &opts);
+    let popts = PipelineOptions {
+        variants: Some(vec![Variant::RAndTMod, Variant::MsacMod]),
+        extend: Some(waymark::extension::ExtendMode::Sequential(10)),
+        ..PipelineOptions::default()
+    };
+    // rows out of frame order: reversed, header first
+    let shuffled = tmp.path().join("shuffled");
+    std::fs::create_dir_all(&shuffled).unwrap();
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), shuffled.join(e.file_name())).unwrap();
+    }
+    let text = std::fs::read_to_string(dir.join("observations.csv")).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines[1..].reverse();
+    std::fs::write(shuffled.join("observations.csv"), lines.join("\n") + "\n").unwrap();
+
+    for src in [&dir, &shuffled] {
+        // (the in-memory run of the same folder: within a frame, rows keep the file's order)
+        let seq = waymark::sequence::read_sequence(src).unwrap();
+        let whole = run_sequence(&seq, &popts, &mut NoObserver).unwrap();
+        let mem_dir = tmp.path().join(format!("in_memory_{}", src.file_name().unwrap().to_string_lossy()));
+        whole.write_results(&mem_dir).unwrap();
+        let total = seq.observations.len();
+        let mut open = waymark::sequence::open_sequence(src).unwrap();
+        assert!(open.observations.is_empty(), "opened, nothing is loaded yet");
+        assert_eq!(open.n_frames, 300);
+        let out = tmp.path().join(format!("streamed_{}", src.file_name().unwrap().to_string_lossy()));
+        let mut held = Held(0, 0);
+        let streamed = stream_sequence(&mut open, &popts, &mut held, Some(&out)).unwrap();
+        assert_eq!(held.1, 300);
+        // a window is 64 of the 300 frames: about a fifth of the rows
+        assert!(held.0 > 0 && held.0 * 3 < total, "held {} of {total} observations at once", held.0);
+        assert!(streamed.results.iter().all(|v| v.is_empty()), "a streamed run keeps no frame");
+        assert!(poses_without_times(&out) == poses_without_times(&mem_dir), "poses.json from {}", src.display());
+        for f in ["model.json", "trajectory_r_and_t_mod.tum", "trajectory_msac_mod.tum", "trajectory_ground_truth.tum"]
+        {
+            let same = std::fs::read(out.join(f)).unwrap() == std::fs::read(mem_dir.join(f)).unwrap();
+            assert!(same, "{f} from {}", src.display());
+        }
+        for (a, b) in streamed.summaries.iter().zip(&whole.summaries) {
+            assert_eq!((a.ok, a.suspect, a.failed), (b.ok, b.suspect, b.failed));
+            assert_eq!(a.rot_err_deg, b.rot_err_deg);
+            assert_eq!(a.center_err, b.center_err);
+            assert_eq!(a.median_sigma0, b.median_sigma0);
+        }
+        let (xa, xb) = (streamed.extension.as_ref().unwrap(), whole.extension.as_ref().unwrap());
+        assert_eq!(xa.extension.model, xb.extension.model);
+        assert_eq!(xa.mean_error, xb.mean_error);
+        assert!(streamed.write_results(&out).is_err(), "a streamed report has nothing to write");
     }
 }

@@ -84,7 +84,7 @@ impl Extension {
 /// Extends and refines `seq.model` from one variant's results.
 pub fn extend_model(seq: &Sequence, results: &[FrameResult], opts: &ExtendOptions) -> Extension {
     let mut b = ExtensionBuilder::new(seq, opts);
-    b.add(results);
+    b.add(seq, results);
     b.extension()
 }
 
@@ -110,8 +110,9 @@ enum TrackOutcome {
 /// (a snapshot every few frames) costs about one extension in all rather
 /// than one per snapshot. [`ExtensionBuilder::extension`] at any point is
 /// what [`extend_model`] over the frames added so far gives.
-pub struct ExtensionBuilder<'a> {
-    seq: &'a Sequence,
+pub struct ExtensionBuilder {
+    /// The model extended (the sequence's, as the builder began).
+    model: Model,
     opts: ExtendOptions,
     /// Every point observation of a solved `ok` frame, by id, in frame order.
     views: BTreeMap<String, Vec<(usize, View)>>,
@@ -127,6 +128,9 @@ pub struct ExtensionBuilder<'a> {
     /// point (a segment track, or a model line), by id, in frame order.
     line_views: BTreeMap<String, Vec<LineView>>,
     lines_done: BTreeMap<String, (usize, LineOutcome)>,
+    /// Views of exact model landmarks (no covariance: nothing to refine),
+    /// counted, not kept: a long run keeps no per-frame state for them.
+    exact_views: BTreeMap<String, usize>,
 }
 
 /// What one segment track (or model line) came to.
@@ -138,10 +142,10 @@ enum LineOutcome {
     Rejected(String),
 }
 
-impl<'a> ExtensionBuilder<'a> {
-    pub fn new(seq: &'a Sequence, opts: &ExtendOptions) -> Self {
+impl ExtensionBuilder {
+    pub fn new(seq: &Sequence, opts: &ExtendOptions) -> Self {
         ExtensionBuilder {
-            seq,
+            model: seq.model.clone(),
             opts: opts.clone(),
             views: BTreeMap::new(),
             skipped_frames: 0,
@@ -151,6 +155,7 @@ impl<'a> ExtensionBuilder<'a> {
             open_batch: None,
             line_views: BTreeMap::new(),
             lines_done: BTreeMap::new(),
+            exact_views: BTreeMap::new(),
         }
     }
 
@@ -180,12 +185,19 @@ impl<'a> ExtensionBuilder<'a> {
         self.open_batch = Some(batch);
     }
 
-    /// Adds frames' results (in frame order, after those added before).
-    pub fn add(&mut self, results: &[FrameResult]) {
+    /// Adds frames' results (in frame order, after those added before);
+    /// `seq` holds their observations (a sequence streamed in windows
+    /// needs only theirs loaded).
+    pub fn add(&mut self, seq: &Sequence, results: &[FrameResult]) {
         for r in results {
             self.enter_frame(r.frame);
-            let (seq, views, skipped_frames, skipped_views, line_views) =
-                (self.seq, &mut self.views, &mut self.skipped_frames, &mut self.skipped_views, &mut self.line_views);
+            let (views, skipped_frames, skipped_views, line_views, exact_views) = (
+                &mut self.views,
+                &mut self.skipped_frames,
+                &mut self.skipped_views,
+                &mut self.line_views,
+                &mut self.exact_views,
+            );
             let Ok(e) = &r.result else { continue };
             if !e.verdict.is_ok() {
                 *skipped_frames += 1;
@@ -210,6 +222,17 @@ impl<'a> ExtensionBuilder<'a> {
                 .collect();
             let terms = (!terms.is_empty()).then(|| std::sync::Arc::new(terms));
             for o in seq.frame_observations(r.frame) {
+                let exact = match seq.model.find(&o.id) {
+                    Some(Landmark::Point(p)) => p.cov.is_none() && matches!(o.measurement, Measurement::Point(_)),
+                    Some(Landmark::Line(l)) => l.cov.is_none() && matches!(o.measurement, Measurement::Line(_)),
+                    None => false,
+                };
+                if exact {
+                    if seq.pinhole(o).is_some() {
+                        *exact_views.entry(o.id.clone()).or_default() += 1;
+                    }
+                    continue;
+                }
                 if let Some(crate::sequence::Pinhole::Line { segment, sigma, end_sigma }) = seq.pinhole(o) {
                     if !matches!(seq.model.find(&o.id), Some(Landmark::Point(_))) {
                         line_views.entry(o.id.clone()).or_default().push(LineView {
@@ -234,7 +257,7 @@ impl<'a> ExtensionBuilder<'a> {
 
     /// The extended and refined model from the frames added so far.
     pub fn extension(&mut self) -> Extension {
-        let mut model = self.seq.model.clone();
+        let mut model = self.model.clone();
         let mut rejected = Vec::new();
         let mut rejected_lines = Vec::new();
         for (id, vs) in &self.views {
@@ -257,6 +280,13 @@ impl<'a> ExtensionBuilder<'a> {
                 (TrackOutcome::New(p), _) => model.points.push(p.clone()),
                 (TrackOutcome::Rejected(why), _) => rejected.push((id.clone(), why.clone())),
                 _ => {}
+            }
+        }
+        for (id, n) in &self.exact_views {
+            if let Some(p) = model.points.iter_mut().find(|p| &p.id == id) {
+                p.n_views = *n;
+            } else if let Some(l) = model.lines.iter_mut().find(|l| &l.id == id) {
+                l.n_views = *n;
             }
         }
         for (id, vs) in &self.line_views {
@@ -287,7 +317,7 @@ impl<'a> ExtensionBuilder<'a> {
     /// a line's views cost a 4x4 system each) and, for a model line with a
     /// covariance, fused with its given position.
     fn estimate_line(&self, id: &str, vs: &[LineView]) -> LineOutcome {
-        let given = self.seq.model.lines.iter().find(|l| l.id == id);
+        let given = self.model.lines.iter().find(|l| l.id == id);
         if let Some(l) = given {
             if l.cov.is_none() {
                 return LineOutcome::Seen(vs.len());
@@ -326,7 +356,7 @@ impl<'a> ExtensionBuilder<'a> {
     /// and, for a model point with a covariance, fused with its given position.
     fn estimate(&self, id: &str, vs: &[(usize, View)]) -> TrackOutcome {
         let opts = &self.opts;
-        let model = &self.seq.model;
+        let model = &self.model;
         // the views' own estimate: batch, or the running sums of the
         // completed batches with the open one's views added (on a copy,
         // so that the sums stay those of whole batches)

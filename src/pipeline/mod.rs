@@ -9,7 +9,7 @@
 
 use crate::estimators::least_squares::Method;
 use crate::estimators::{
-    estimate, estimate_pose_without_initial, PoseEstimate, RobustOptions, SamplingOptions, SolveOptions, Variant,
+    estimate, estimate_pose_without_initial, RobustOptions, SamplingOptions, SolveOptions, Variant,
 };
 use crate::geometry::RotationGroup;
 use crate::sequence::Sequence;
@@ -21,7 +21,8 @@ pub use crate::tracking::{
     VerdictClass,
 };
 pub use stages::{
-    run_frontend, run_sequence, ExtensionReport, FrontendMode, NoObserver, Observer, Observers, PipelineOptions, Plan,
+    run_frontend, run_sequence, stream_sequence, ExtensionReport, FrontendMode, FrontendTotals, NoObserver, Observer,
+    Observers, PipelineOptions, Plan,
     RunReport, Stage, StageTimes,
 };
 
@@ -159,6 +160,18 @@ pub fn solve_frame(
     FrameResult { frame, variant, result, problem, obs_index, start_kind, time_ms: t0.elapsed().as_secs_f64() * 1e3 }
 }
 
+/// The poses a variant's predictor keeps: the motion model reads the last
+/// two, so a long run holds no more.
+const HISTORY: usize = 2;
+
+/// Appends a solved pose to a variant's history (of the last [`HISTORY`]).
+pub fn remember(history: &mut Vec<Tracked>, t: Tracked) {
+    if history.len() >= HISTORY {
+        history.drain(..history.len() + 1 - HISTORY);
+    }
+    history.push(t);
+}
+
 /// Solves one frame with every variant, each from its own history, and
 /// appends the solved poses to the histories.
 pub fn solve_frame_all(
@@ -174,7 +187,7 @@ pub fn solve_frame_all(
     let solve = |(vi, h): (usize, &mut Vec<Tracked>)| {
         let r = solve_frame(seq, frame, opts.variants[vi], h, opts);
         if let Ok(e) = &r.result {
-            h.push(Tracked { frame, pose: e.pose, cov: e.covariance });
+            remember(h, Tracked { frame, pose: e.pose, cov: e.covariance });
         }
         r
     };
@@ -195,17 +208,35 @@ pub fn run(
     let nv = opts.variants.len();
     let mut all: Vec<Vec<FrameResult>> = vec![Vec::new(); nv];
     let pool = job_pool(opts.jobs);
-    let threads = pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
-    if threads == 1 || nv < 2 {
-        let mut histories: Vec<Vec<Tracked>> = vec![Vec::new(); nv];
-        for frame in 0..seq.n_frames {
-            let this = in_pool(pool.as_ref(), || solve_frame_all(seq, frame, &mut histories, opts));
-            on_frame(frame, &this);
-            for (vi, r) in this.into_iter().enumerate() {
-                all[vi].push(r);
-            }
+    let mut histories: Vec<Vec<Tracked>> = vec![Vec::new(); nv];
+    run_frames(seq, 0..seq.n_frames, &mut histories, opts, pool.as_ref(), &mut |frame, this| {
+        on_frame(frame, &this);
+        for (vi, r) in this.into_iter().enumerate() {
+            all[vi].push(r);
         }
-        return all;
+    });
+    all
+}
+
+/// Solves `frames` with every variant, each from its history (which it
+/// extends), on `pool` (or rayon's global one); `on_frame` takes each
+/// frame's results (all variants), in frame order, as soon as they exist.
+pub fn run_frames(
+    seq: &Sequence,
+    frames: std::ops::Range<usize>,
+    histories: &mut [Vec<Tracked>],
+    opts: &RunOptions,
+    pool: Option<&rayon::ThreadPool>,
+    on_frame: &mut dyn FnMut(usize, Vec<FrameResult>),
+) {
+    let nv = opts.variants.len();
+    let threads = pool.map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
+    if threads == 1 || nv < 2 {
+        for frame in frames {
+            let this = in_pool(pool, || solve_frame_all(seq, frame, histories, opts));
+            on_frame(frame, this);
+        }
+        return;
     }
     // Each variant runs through the frames on its own (it depends on its
     // own poses only), as a task of the pool; this thread hands every
@@ -213,50 +244,48 @@ pub fn run(
     // solved it. No frame waits for the others' slowest variant, and an
     // LMedS variant's subsets spread over the threads left idle.
     let (tx, rx) = std::sync::mpsc::channel::<(usize, FrameResult)>();
+    let first = frames.start;
     let mut collect = |rx: std::sync::mpsc::Receiver<(usize, FrameResult)>| {
         let mut pending: Vec<std::collections::VecDeque<FrameResult>> = vec![Default::default(); nv];
-        let mut frame = 0;
+        let mut frame = first;
         while let Ok((vi, r)) = rx.recv() {
             pending[vi].push_back(r);
             while pending.iter().all(|q| !q.is_empty()) {
                 let this: Vec<FrameResult> = pending.iter_mut().filter_map(|q| q.pop_front()).collect();
-                on_frame(frame, &this);
-                for (vi, r) in this.into_iter().enumerate() {
-                    all[vi].push(r);
-                }
+                on_frame(frame, this);
                 frame += 1;
             }
         }
     };
-    match &pool {
+    match pool {
         Some(p) => p.in_place_scope(|s| {
-            spawn_variants(s, seq, opts, tx);
+            spawn_variants(s, seq, frames, histories, opts, tx);
             collect(rx)
         }),
         None => rayon::in_place_scope(|s| {
-            spawn_variants(s, seq, opts, tx);
+            spawn_variants(s, seq, frames, histories, opts, tx);
             collect(rx)
         }),
     }
-    all
 }
 
-/// Every variant's run through the frames as a task of `s`, its results
+/// Every variant's run through `frames` as a task of `s`, its results
 /// sent as they come.
 fn spawn_variants<'s>(
     s: &rayon::Scope<'s>,
     seq: &'s Sequence,
+    frames: std::ops::Range<usize>,
+    histories: &'s mut [Vec<Tracked>],
     opts: &'s RunOptions,
     tx: std::sync::mpsc::Sender<(usize, FrameResult)>,
 ) {
-    for vi in 0..opts.variants.len() {
-        let tx = tx.clone();
+    for (vi, history) in histories.iter_mut().enumerate() {
+        let (tx, frames) = (tx.clone(), frames.clone());
         s.spawn(move |_| {
-            let mut history = Vec::new();
-            for frame in 0..seq.n_frames {
-                let r = solve_frame(seq, frame, opts.variants[vi], &history, opts);
+            for frame in frames {
+                let r = solve_frame(seq, frame, opts.variants[vi], history, opts);
                 if let Ok(e) = &r.result {
-                    history.push(Tracked { frame, pose: e.pose, cov: e.covariance });
+                    remember(history, Tracked { frame, pose: e.pose, cov: e.covariance });
                 }
                 if tx.send((vi, r)).is_err() {
                     return;
@@ -313,42 +342,77 @@ fn median_max(mut v: Vec<f64>) -> Option<(f64, f64)> {
 }
 
 pub fn summarize(seq: &Sequence, results: &[FrameResult]) -> Summary {
-    let variant = results.first().map(|r| r.variant).unwrap_or(Variant::RAndT);
-    let ok: Vec<(&FrameResult, &PoseEstimate)> =
-        results.iter().filter_map(|r| r.result.as_ref().ok().map(|e| (r, e))).collect();
-    let errors = |class: VerdictClass| {
-        let (mut rot, mut ctr) = (Vec::new(), Vec::new());
-        for (r, e) in ok.iter().filter(|(r, _)| r.class() == class) {
-            if let Some(gt) = seq.ground_truth.get(&r.frame) {
-                rot.push(e.pose.angle_to(gt).to_degrees());
-                ctr.push((e.pose.center() - gt.center()).norm());
-            }
+    let mut b = SummaryBuilder::new(results.first().map(|r| r.variant).unwrap_or(Variant::RAndT));
+    for r in results {
+        b.add(seq, r);
+    }
+    b.finish()
+}
+
+/// A [`Summary`] gathered a frame at a time (a long run keeps these
+/// numbers, not its frames).
+#[derive(Clone, Debug)]
+pub struct SummaryBuilder {
+    variant: Variant,
+    frames: usize,
+    solved: usize,
+    counts: [usize; 3],
+    sigma0: Vec<f64>,
+    /// Errors against ground truth: rotation (deg) and center, of the `ok` and the `suspect` frames.
+    rot: [Vec<f64>; 2],
+    ctr: [Vec<f64>; 2],
+    inliers: f64,
+    time_ms: f64,
+}
+
+impl SummaryBuilder {
+    pub fn new(variant: Variant) -> Self {
+        SummaryBuilder {
+            variant,
+            frames: 0,
+            solved: 0,
+            counts: [0; 3],
+            sigma0: Vec::new(),
+            rot: Default::default(),
+            ctr: Default::default(),
+            inliers: 0.0,
+            time_ms: 0.0,
         }
-        (median_max(rot), median_max(ctr))
-    };
-    let (rot, ctr) = errors(VerdictClass::Ok);
-    let (srot, sctr) = errors(VerdictClass::Suspect);
-    let count = |c: VerdictClass| results.iter().filter(|r| r.class() == c).count();
-    let sigma0 = median_max(ok.iter().filter_map(|(_, e)| e.sigma0).collect()).map(|m| m.0);
-    let total: f64 = results.iter().map(|r| r.time_ms).sum();
-    Summary {
-        variant,
-        frames: results.len(),
-        solved: ok.len(),
-        ok: count(VerdictClass::Ok),
-        suspect: count(VerdictClass::Suspect),
-        failed: count(VerdictClass::Failed),
-        median_sigma0: sigma0,
-        rot_err_deg: rot,
-        center_err: ctr,
-        suspect_rot_err_deg: srot,
-        suspect_center_err: sctr,
-        mean_inliers: if ok.is_empty() {
-            0.0
-        } else {
-            ok.iter().map(|(_, e)| e.n_inliers() as f64).sum::<f64>() / ok.len() as f64
-        },
-        mean_time_ms: if results.is_empty() { 0.0 } else { total / results.len() as f64 },
-        total_time_ms: total,
+    }
+
+    /// One frame's result (`seq` for its ground truth).
+    pub fn add(&mut self, seq: &Sequence, r: &FrameResult) {
+        let class = r.class();
+        self.frames += 1;
+        self.time_ms += r.time_ms;
+        self.counts[class as usize] += 1;
+        let Ok(e) = &r.result else { return };
+        self.solved += 1;
+        self.inliers += e.n_inliers() as f64;
+        self.sigma0.extend(e.sigma0);
+        if let Some(gt) = seq.ground_truth.get(&r.frame) {
+            let k = if class == VerdictClass::Ok { 0 } else { 1 };
+            self.rot[k].push(e.pose.angle_to(gt).to_degrees());
+            self.ctr[k].push((e.pose.center() - gt.center()).norm());
+        }
+    }
+
+    pub fn finish(&self) -> Summary {
+        Summary {
+            variant: self.variant,
+            frames: self.frames,
+            solved: self.solved,
+            ok: self.counts[VerdictClass::Ok as usize],
+            suspect: self.counts[VerdictClass::Suspect as usize],
+            failed: self.counts[VerdictClass::Failed as usize],
+            median_sigma0: median_max(self.sigma0.clone()).map(|m| m.0),
+            rot_err_deg: median_max(self.rot[0].clone()),
+            center_err: median_max(self.ctr[0].clone()),
+            suspect_rot_err_deg: median_max(self.rot[1].clone()),
+            suspect_center_err: median_max(self.ctr[1].clone()),
+            mean_inliers: if self.solved == 0 { 0.0 } else { self.inliers / self.solved as f64 },
+            mean_time_ms: if self.frames == 0 { 0.0 } else { self.time_ms / self.frames as f64 },
+            total_time_ms: self.time_ms,
+        }
     }
 }

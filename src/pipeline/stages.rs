@@ -3,7 +3,7 @@
 //! results. Whatever watches the run (the recording, a progress bar, a
 //! user's own code) is an [`Observer`]; the stages do not know who listens.
 
-use super::{run, summarize, FrameResult, RunOptions, Summary, VerdictClass};
+use super::{FrameResult, RunOptions, Summary};
 use crate::estimators::Variant;
 use crate::extension::{ExtendMode, ExtendOptions, Extension};
 use crate::frontend::{FrameReport, FrontendOptions};
@@ -83,7 +83,7 @@ impl PipelineOptions {
         let frontend = match self.frontend {
             FrontendMode::On => true,
             FrontendMode::Off => false,
-            FrontendMode::Auto => !seq.frames.is_empty() && seq.observations.is_empty(),
+            FrontendMode::Auto => !seq.frames.is_empty() && !seq.has_observations(),
         };
         if frontend && seq.frames.is_empty() {
             return Err(Error::Options(format!(
@@ -204,40 +204,238 @@ pub struct StageTimes {
 /// What a run found.
 #[derive(Clone, Debug)]
 pub struct RunReport {
-    /// The sequence as solved: with the front end, its observations in place of (or after) the given ones.
+    /// The sequence as solved: with the front end, its observations in
+    /// place of (or after) the given ones. (A streamed run keeps none.)
     pub sequence: Sequence,
     pub plan: Plan,
-    /// Per variant (in `plan.variants` order), per frame.
+    /// Per variant (in `plan.variants` order), per frame; empty per
+    /// variant after [`stream_sequence`], which keeps no frame.
     pub results: Vec<Vec<FrameResult>>,
     pub summaries: Vec<Summary>,
+    /// The front end's reports per frame ([`run_sequence`] only).
     pub frontend: Option<Vec<FrameReport>>,
+    /// The front end's totals over the frames (either way).
+    pub frontend_totals: Option<FrontendTotals>,
     pub extension: Option<ExtensionReport>,
     /// The model after extension (the input model without it).
     pub model: Model,
     pub times: StageTimes,
+    /// Made by [`stream_sequence`]: its results went to their folder as the frames came.
+    pub streamed: bool,
+}
+
+/// The front end's counts summed over a run's frames (the summary's line).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FrontendTotals {
+    pub frames: usize,
+    pub matched_frames: usize,
+    pub corners: usize,
+    pub live_tracks: usize,
+    pub segments: usize,
+    pub point_matches: usize,
+    pub line_matches: usize,
+    pub rejected: usize,
+    pub time_ms: f64,
+}
+
+impl FrontendTotals {
+    fn add(&mut self, r: &FrameReport) {
+        self.frames += 1;
+        self.matched_frames += r.failure.is_none() as usize;
+        self.corners += r.corners.len();
+        self.live_tracks += r.live_tracks;
+        self.segments += r.segments.len();
+        self.point_matches += r.matched.len();
+        self.line_matches += r.matched_lines.len();
+        self.rejected += r.rejected;
+        self.time_ms += r.time_ms;
+    }
 }
 
 impl RunReport {
     /// Every frame of every variant is `ok`.
     pub fn all_ok(&self) -> bool {
-        self.results.iter().flatten().all(|r| r.class() == VerdictClass::Ok)
+        self.summaries.iter().all(|s| s.ok == s.frames)
     }
 
     /// Writes `poses.json`, `model.json` and the trajectories (each whole).
+    /// (A streamed run wrote them as it went: there is nothing here to write.)
     pub fn write_results(&self, dir: &std::path::Path) -> Result<()> {
+        if self.streamed {
+            return Err(Error::Options(
+                "a streamed run keeps no frames: give stream_sequence the results folder".into(),
+            ));
+        }
         crate::results::write_results(dir, &self.model, &self.results, &self.sequence.ground_truth)
     }
 }
 
 /// Runs a sequence: the front end when the plan says so, every frame with
-/// every variant, the extension when asked for; the observer sees each step.
+/// every variant, the extension when asked for; the observer sees each
+/// step. The report keeps every frame's results (see [`stream_sequence`]
+/// for runs too long for that).
 pub fn run_sequence(seq: &Sequence, opts: &PipelineOptions, observer: &mut dyn Observer) -> Result<RunReport> {
+    drive(&mut seq.clone(), opts, observer, None, true)
+}
+
+/// Runs a sequence as [`run_sequence`] does, but window by window of
+/// frames and keeping none of them: a sequence opened with
+/// [`crate::sequence::open_sequence`] is read a window at a time, and each
+/// frame's results go to the observer, the summaries, the extension and
+/// (with `results`) the results folder, then are dropped. Memory stays flat
+/// however many frames there are (beyond the extension's tracks); the
+/// numbers and files are [`run_sequence`]'s.
+pub fn stream_sequence(
+    seq: &mut Sequence,
+    opts: &PipelineOptions,
+    observer: &mut dyn Observer,
+    results: Option<&std::path::Path>,
+) -> Result<RunReport> {
+    drive(seq, opts, observer, results, false)
+}
+
+/// Frames read (for a streamed sequence) and solved at a time: the
+/// variants run through a window in parallel and wait for each other at
+/// its end.
+const WINDOW: usize = 64;
+
+/// What a run gathers from its frames as they come.
+struct Tally {
+    keep: bool,
+    results: Vec<Vec<FrameResult>>,
+    summaries: Vec<crate::pipeline::SummaryBuilder>,
+    writer: Option<crate::results::ResultsWriter>,
+    extension: Option<ExtensionTally>,
+    reports: Vec<FrameReport>,
+    frontend: FrontendTotals,
+    solve_ms: f64,
+    extension_ms: f64,
+}
+
+/// The extension fed a frame at a time, and, for an observer that asks,
+/// the model as it grows: at up to 200 frames, each from the frames up to it.
+struct ExtensionTally {
+    vi: usize,
+    mode: ExtendMode,
+    variant: Variant,
+    builder: crate::extension::ExtensionBuilder,
+    snapshots: Option<Vec<usize>>,
+    report: Option<ExtensionReport>,
+}
+
+impl Tally {
+    fn new(
+        seq: &Sequence,
+        plan: &Plan,
+        observer: &dyn Observer,
+        keep: bool,
+        writer: Option<crate::results::ResultsWriter>,
+    ) -> Tally {
+        let extension = plan.extend.map(|(mode, variant)| {
+            let eo = ExtendOptions { mode, ..Default::default() };
+            ExtensionTally {
+                vi: plan.variants.iter().position(|v| *v == variant).expect("plan: among the variants"),
+                mode,
+                variant,
+                builder: crate::extension::ExtensionBuilder::new(seq, &eo),
+                snapshots: observer
+                    .wants_extension_snapshots()
+                    .then(|| crate::extension::snapshot_frames(seq.n_frames, 200)),
+                report: None,
+            }
+        });
+        Tally {
+            keep,
+            results: vec![Vec::new(); plan.variants.len()],
+            summaries: plan.variants.iter().map(|v| crate::pipeline::SummaryBuilder::new(*v)).collect(),
+            writer,
+            extension,
+            reports: Vec::new(),
+            frontend: FrontendTotals::default(),
+            solve_ms: 0.0,
+            extension_ms: 0.0,
+        }
+    }
+
+    /// A frame solved by every variant (`seq` holds its observations).
+    fn frame(&mut self, seq: &Sequence, f: usize, rs: Vec<FrameResult>, observer: &mut dyn Observer) -> Result<()> {
+        observer.frame(seq, f, &rs)?;
+        for (b, r) in self.summaries.iter_mut().zip(&rs) {
+            b.add(seq, r);
+            self.solve_ms += r.time_ms;
+        }
+        if let Some(w) = &mut self.writer {
+            w.frame(&rs)?;
+        }
+        if let Some(x) = &mut self.extension {
+            let t = Instant::now();
+            let mine = &rs[x.vi..=x.vi];
+            x.builder.add(seq, mine);
+            let last = f + 1 == seq.n_frames;
+            let snapshot = x.snapshots.as_ref().is_some_and(|s| s.binary_search(&f).is_ok());
+            if snapshot && !last {
+                let e = x.builder.extension();
+                let rays = crate::extension::frame_rays(seq, &mine[0], &e.model);
+                let mean = crate::extension::mean_error(seq, &e.model).map(|m| m.0);
+                observer.extension(f, &e, &rays, mean)?;
+            }
+            if last {
+                let e = x.builder.extension();
+                let mean_error = crate::extension::mean_error(seq, &e.model);
+                if x.snapshots.is_some() {
+                    let rays = crate::extension::frame_rays(seq, &mine[0], &e.model);
+                    observer.extension(f, &e, &rays, mean_error.map(|m| m.0))?;
+                }
+                let line_errors = crate::extension::line_errors(seq, &e.model);
+                x.report =
+                    Some(ExtensionReport { mode: x.mode, variant: x.variant, extension: e, mean_error, line_errors });
+            }
+            self.extension_ms += t.elapsed().as_secs_f64() * 1e3;
+        }
+        if self.keep {
+            for (vi, r) in rs.into_iter().enumerate() {
+                self.results[vi].push(r);
+            }
+        }
+        Ok(())
+    }
+
+    fn frontend_frame(&mut self, rep: FrameReport) {
+        self.frontend.add(&rep);
+        if self.keep {
+            self.reports.push(rep);
+        }
+    }
+}
+
+/// The run itself: window by window of frames (one window of all of them
+/// when the sequence is in memory), each frame's results gathered by a
+/// [`Tally`] as it comes.
+fn drive(
+    seq: &mut Sequence,
+    opts: &PipelineOptions,
+    observer: &mut dyn Observer,
+    results_dir: Option<&std::path::Path>,
+    keep: bool,
+) -> Result<RunReport> {
     let plan = opts.plan(seq)?;
+    if plan.extend.is_some() && seq.n_frames == 0 {
+        return Err(Error::Options("the sequence has no frames".into()));
+    }
     observer.start(seq, &plan)?;
     let run_opts = RunOptions { variants: plan.variants.clone(), ..opts.run.clone() };
-    let mut times = StageTimes::default();
+    let writer = match results_dir {
+        Some(dir) => Some(crate::results::ResultsWriter::create(dir, &plan.variants, &seq.ground_truth)?),
+        None => None,
+    };
+    let mut tally = Tally::new(seq, &plan, observer, keep, writer);
+    let streamed = seq.observation_file.is_some();
+    let window = if streamed { WINDOW } else { seq.n_frames.max(1) };
     let t = Instant::now();
-    let (seq, frontend, results) = if plan.frontend {
+    observer.stage(Stage::Pose, seq.n_frames);
+    let mut histories: Vec<Vec<crate::tracking::Tracked>> = vec![Vec::new(); plan.variants.len()];
+    let pool = super::job_pool(run_opts.jobs);
+    let solved = if plan.frontend {
         // one tracking stage: per frame, the predictor's prediction (from
         // the first variant's poses), the front end's matches from it, then
         // every variant's solve of the frame's observations
@@ -248,78 +446,73 @@ pub fn run_sequence(seq: &Sequence, opts: &PipelineOptions, observer: &mut dyn O
             undistort: opts.undistort,
             ..opts.frontend_options.clone()
         };
-        observer.stage(Stage::Pose, seq.n_frames);
-        let (s, reps, results) = track(seq, &run_opts, &fo, observer)?;
-        times.frontend_ms = reps.iter().map(|r| r.time_ms).sum();
-        (s, Some(reps), results)
-    } else {
-        observer.stage(Stage::Pose, seq.n_frames);
-        let mut failure = None;
-        let results = run(seq, &run_opts, &mut |frame, rs| {
-            if failure.is_none() {
-                failure = observer.frame(seq, frame, rs).err();
+        let mut matcher = crate::frontend::Matcher::new(&fo);
+        let mut solved = seq.clone();
+        solved.observations.clear();
+        solved.observation_file = None;
+        for f in 0..seq.n_frames {
+            if streamed && f % window == 0 {
+                seq.load_frames(f..(f + window).min(seq.n_frames))?;
             }
-        });
-        if let Some(e) = failure {
-            return Err(e);
+            let rep = track_frame(seq, f, &histories, &run_opts, &fo, &mut matcher);
+            observer.frontend_frame(seq, &rep)?;
+            if !keep {
+                solved.observations.clear();
+            }
+            solved.observations.extend(rep.observations.iter().cloned());
+            let rs = super::in_pool(pool.as_ref(), || super::solve_frame_all(&solved, f, &mut histories, &run_opts));
+            tally.frame(&solved, f, rs, observer)?;
+            tally.frontend_frame(rep);
         }
-        (seq.clone(), None, results)
+        if !keep {
+            solved.observations.clear();
+        }
+        solved
+    } else {
+        let mut failure = None;
+        for start in (0..seq.n_frames).step_by(window) {
+            let frames = start..(start + window).min(seq.n_frames);
+            seq.load_frames(frames.clone())?;
+            let s: &Sequence = seq;
+            super::run_frames(s, frames, &mut histories, &run_opts, pool.as_ref(), &mut |f, rs| {
+                if failure.is_none() {
+                    failure = tally.frame(s, f, rs, observer).err();
+                }
+            });
+            if let Some(e) = failure.take() {
+                return Err(e);
+            }
+        }
+        let mut s = seq.clone();
+        if streamed {
+            s.observations.clear();
+        }
+        s
     };
-    times.pose_stage_ms = t.elapsed().as_secs_f64() * 1e3;
-    times.solve_ms = results.iter().flatten().map(|r| r.time_ms).sum();
-    // model extension from one variant's poses
-    let t = Instant::now();
-    let extension = match plan.extend {
-        Some((mode, variant)) => Some(extend(&seq, &plan, &results, mode, variant, observer)?),
-        None => None,
+    // (the extension runs along with the frames; the pose stage's time is shown without it)
+    let times = StageTimes {
+        frontend_ms: tally.frontend.time_ms,
+        solve_ms: tally.solve_ms,
+        pose_stage_ms: t.elapsed().as_secs_f64() * 1e3 - tally.extension_ms,
+        extension_ms: tally.extension_ms,
     };
-    times.extension_ms = t.elapsed().as_secs_f64() * 1e3;
-    let summaries = results.iter().map(|v| summarize(&seq, v)).collect();
+    let extension = tally.extension.and_then(|x| x.report);
     let model = extension.as_ref().map(|e| e.extension.model.clone()).unwrap_or_else(|| seq.model.clone());
-    Ok(RunReport { sequence: seq, plan, results, summaries, frontend, extension, model, times })
-}
-
-/// The extension, and for an observer that asks, the model as it grows:
-/// at up to 200 frames, each from the frames up to it.
-fn extend(
-    seq: &Sequence,
-    plan: &Plan,
-    results: &[Vec<FrameResult>],
-    mode: ExtendMode,
-    variant: Variant,
-    observer: &mut dyn Observer,
-) -> Result<ExtensionReport> {
-    let vi = plan.variants.iter().position(|v| *v == variant).expect("plan: among the variants");
-    let eo = ExtendOptions { mode, ..Default::default() };
-    let mine = &results[vi];
-    if mine.is_empty() {
-        return Err(Error::Options("the sequence has no frames".into()));
+    if let Some(w) = tally.writer {
+        w.finish(&model)?;
     }
-    // frames are added once; a snapshot re-estimates only the tracks that gained views
-    let mut builder = crate::extension::ExtensionBuilder::new(seq, &eo);
-    let mut added = 0;
-    if observer.wants_extension_snapshots() {
-        let snaps = crate::extension::snapshot_frames(seq.n_frames, 200);
-        observer.stage(Stage::Extension, snaps.len());
-        for &f in snaps.iter().filter(|f| **f + 1 < mine.len()) {
-            builder.add(&mine[added..=f]);
-            added = f + 1;
-            let e = builder.extension();
-            let rays = crate::extension::frame_rays(seq, &mine[f], &e.model);
-            let mean = crate::extension::mean_error(seq, &e.model).map(|m| m.0);
-            observer.extension(f, &e, &rays, mean)?;
-        }
-    }
-    builder.add(&mine[added..]);
-    let e = builder.extension();
-    let mean_error = crate::extension::mean_error(seq, &e.model);
-    if observer.wants_extension_snapshots() {
-        let last = mine.len() - 1;
-        let rays = crate::extension::frame_rays(seq, &mine[last], &e.model);
-        observer.extension(last, &e, &rays, mean_error.map(|m| m.0))?;
-    }
-    let line_errors = crate::extension::line_errors(seq, &e.model);
-    Ok(ExtensionReport { mode, variant, extension: e, mean_error, line_errors })
+    Ok(RunReport {
+        sequence: solved,
+        frontend: (plan.frontend && keep).then_some(tally.reports),
+        frontend_totals: plan.frontend.then_some(tally.frontend),
+        plan,
+        results: tally.results,
+        summaries: tally.summaries.iter().map(|b| b.finish()).collect(),
+        extension,
+        model,
+        times,
+        streamed: !keep,
+    })
 }
 
 impl RunReport {
@@ -438,62 +631,43 @@ impl RunReport {
                 o!("  lines: {nl} new, {rl} refined, {left} segment tracks left out{once}{truth}");
             }
         }
-        if let Some(reps) = &self.frontend {
-            let ok = reps.iter().filter(|r| r.failure.is_none()).count();
-            let n = reps.len().max(1) as f64;
+        if let Some(t) = &self.frontend_totals {
+            let n = t.frames.max(1) as f64;
             o!(
-                "front end: {ok}/{} frames matched; per frame {:.1} corners detected, {:.1} live tracks, {:.1} \
+                "front end: {}/{} frames matched; per frame {:.1} corners detected, {:.1} live tracks, {:.1} \
                  segments, {:.1} point and {:.1} line matches, {:.1} rejected; {:.1} ms",
-                reps.len(),
-                reps.iter().map(|r| r.corners.len()).sum::<usize>() as f64 / n,
-                reps.iter().map(|r| r.live_tracks).sum::<usize>() as f64 / n,
-                reps.iter().map(|r| r.segments.len()).sum::<usize>() as f64 / n,
-                reps.iter().map(|r| r.matched.len()).sum::<usize>() as f64 / n,
-                reps.iter().map(|r| r.matched_lines.len()).sum::<usize>() as f64 / n,
-                reps.iter().map(|r| r.rejected).sum::<usize>() as f64 / n,
-                reps.iter().map(|r| r.time_ms).sum::<f64>() / n
+                t.matched_frames,
+                t.frames,
+                t.corners as f64 / n,
+                t.live_tracks as f64 / n,
+                t.segments as f64 / n,
+                t.point_matches as f64 / n,
+                t.line_matches as f64 / n,
+                t.rejected as f64 / n,
+                t.time_ms / n
             );
         }
         text
     }
 }
 
-/// The tracking stage with the image front end: frame by frame, the one
-/// predictor's prediction (the first variant's poses so far, `priors.csv`,
-/// or the frame's given observations solved with no initial estimate),
-/// the front end's matches from it, and every variant's solve of the
-/// frame's observations (the given ones first, then the matches and the
-/// unmodeled tracks). Returns the sequence with those observations, the
-/// front end's reports and the results.
-fn track(
+/// The front end on one frame: the one predictor's prediction (the first
+/// variant's poses so far, `priors.csv`, or the frame's given observations
+/// solved with no initial estimate) and the matches from it. The report's
+/// observations are the frame's: the given ones first, then the matches
+/// and the unmodeled tracks.
+fn track_frame(
     seq: &Sequence,
+    f: usize,
+    histories: &[Vec<crate::tracking::Tracked>],
     opts: &RunOptions,
     fo: &FrontendOptions,
-    observer: &mut dyn Observer,
-) -> Result<(Sequence, Vec<FrameReport>, Vec<Vec<FrameResult>>)> {
-    let mut matcher = crate::frontend::Matcher::new(fo);
-    let mut solved = seq.clone();
-    solved.observations.clear();
-    let nv = opts.variants.len();
-    let mut histories: Vec<Vec<crate::tracking::Tracked>> = vec![Vec::new(); nv];
-    let (mut reps, mut results) = (Vec::with_capacity(seq.n_frames), vec![Vec::new(); nv]);
-    let predict = opts.predict_options();
-    let pool = super::job_pool(opts.jobs);
-    for f in 0..seq.n_frames {
-        let pred = crate::tracking::prediction(seq, f, &histories[0], &predict)
-            .map(Ok)
-            .unwrap_or_else(|| given_prediction(seq, f, fo));
-        let rep = matcher.frame(seq, f, pred);
-        observer.frontend_frame(seq, &rep)?;
-        solved.observations.extend(rep.observations.iter().cloned());
-        let rs = super::in_pool(pool.as_ref(), || super::solve_frame_all(&solved, f, &mut histories, opts));
-        observer.frame(&solved, f, &rs)?;
-        for (vi, r) in rs.into_iter().enumerate() {
-            results[vi].push(r);
-        }
-        reps.push(rep);
-    }
-    Ok((solved, reps, results))
+    matcher: &mut crate::frontend::Matcher,
+) -> FrameReport {
+    let pred = crate::tracking::prediction(seq, f, &histories[0], &opts.predict_options())
+        .map(Ok)
+        .unwrap_or_else(|| given_prediction(seq, f, fo));
+    matcher.frame(seq, f, pred)
 }
 
 /// The prediction of a frame with no prior and no poses before it: its
@@ -527,12 +701,18 @@ pub fn run_frontend(seq: &Sequence, fo: &FrontendOptions, observer: &mut dyn Obs
     observer.start(seq, &Plan { variants: Vec::new(), frontend: true, extend: None })?;
     observer.stage(Stage::FrontEnd, seq.n_frames);
     let opts = RunOptions { variants: vec![fo.variant], features: fo.features, ..RunOptions::default() };
-    struct FrontendOnly<'a>(&'a mut dyn Observer);
-    impl Observer for FrontendOnly<'_> {
-        fn frontend_frame(&mut self, seq: &Sequence, report: &FrameReport) -> Result<()> {
-            self.0.frontend_frame(seq, report)
-        }
+    let mut matcher = crate::frontend::Matcher::new(fo);
+    let mut solved = seq.clone();
+    solved.observations.clear();
+    let mut histories = vec![Vec::new()];
+    let mut reps = Vec::with_capacity(seq.n_frames);
+    for f in 0..seq.n_frames {
+        let rep = track_frame(seq, f, &histories, &opts, fo, &mut matcher);
+        observer.frontend_frame(seq, &rep)?;
+        solved.observations.clear();
+        solved.observations.extend(rep.observations.iter().cloned());
+        super::solve_frame_all(&solved, f, &mut histories, &opts);
+        reps.push(rep);
     }
-    let (_, reps, _) = track(seq, &opts, fo, &mut FrontendOnly(observer))?;
     Ok(reps)
 }
