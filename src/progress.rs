@@ -1,13 +1,18 @@
 //! Progress on a terminal: an [`Observer`] that shows one bar per stage
 //! (frames per second and time to go; hidden when stderr is not a
-//! terminal) and, above it, every frame that is not `ok`.
+//! terminal) and, above it, the frames that are not `ok` (the first
+//! [`SHOWN`] of them; then a count: `poses.json` has every status).
 
 use crate::pipeline::{FrameResult, Observer, Stage, VerdictClass};
 use crate::sequence::Sequence;
 
+/// Lines shown for frames that are not `ok` before they are only counted
+/// (a long run of a poor variant would otherwise print thousands).
+pub const SHOWN: usize = 25;
+
 /// A progress bar per stage on a terminal (hidden in pipes) and, above it,
-/// every frame that is not `ok`.
-pub struct Progress(indicatif::ProgressBar, String);
+/// the frames that are not `ok`.
+pub struct Progress(indicatif::ProgressBar, String, usize);
 
 impl Default for Progress {
     fn default() -> Self {
@@ -17,17 +22,32 @@ impl Default for Progress {
 
 impl Progress {
     pub fn new() -> Self {
-        Progress(indicatif::ProgressBar::hidden(), String::new())
+        Progress(indicatif::ProgressBar::hidden(), String::new(), 0)
     }
 
     /// Bars that name what they are for (`waymark batch`: the sequence).
     pub fn named(name: &str) -> Self {
-        Progress(indicatif::ProgressBar::hidden(), format!("{name} "))
+        Progress(indicatif::ProgressBar::hidden(), format!("{name} "), 0)
     }
 
-    /// Clears the bar from the terminal.
+    /// Clears the bar from the terminal, and says how many lines were not shown.
     pub fn finish(&self) {
         self.0.finish_and_clear();
+        if self.2 > SHOWN {
+            eprintln!(
+                "{}... and {} more frames not ok (not shown; poses.json has every status)",
+                self.1,
+                self.2 - SHOWN
+            );
+        }
+    }
+
+    fn not_ok(&mut self, line: impl FnOnce() -> String) {
+        self.2 += 1;
+        if self.2 <= SHOWN {
+            let l = line();
+            self.0.suspend(|| eprintln!("{l}"));
+        }
     }
 }
 
@@ -50,14 +70,14 @@ impl Observer for Progress {
     }
     fn frontend_frame(&mut self, _seq: &Sequence, r: &crate::frontend::FrameReport) -> crate::Result<()> {
         if let Some(why) = &r.failure {
-            self.0.suspend(|| eprintln!("frame {}, front end: failed: {why}", r.frame));
+            self.not_ok(|| format!("frame {}, front end: failed: {why}", r.frame));
         }
         self.0.inc(1);
         Ok(())
     }
     fn frame(&mut self, _seq: &Sequence, frame: usize, results: &[FrameResult]) -> crate::Result<()> {
         for r in results.iter().filter(|r| r.class() != VerdictClass::Ok) {
-            self.0.suspend(|| eprintln!("frame {frame}, {}: {}", r.variant, r.status()));
+            self.not_ok(|| format!("frame {frame}, {}: {}", r.variant, r.status()));
         }
         self.0.inc(1);
         Ok(())

@@ -1,0 +1,69 @@
+#!/usr/bin/env python3
+"""Flat memory: `waymark run` on synthetic hallways of 300 and 3000 frames
+(observations only, `synth --no-frames`), two variants, results written;
+the peak resident memory (max RSS, from the kernel's rusage of the child)
+compared, and the same with a recording, and with sequential extension.
+
+    python3 scripts/memory_bench.py [--frames 300,3000] [--check]
+
+With --check it exits 1 when the results-only run's peak memory at the
+largest frame count is above 1.3x that at the smallest (the README's
+claim). The recording's and the extension's ratios are printed, not
+checked: Rerun's file footer indexes every chunk of the recording and is
+built when the file closes, and extension keeps every view of its tracks
+(see the README's "Long runs"). Standard library only.
+"""
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+
+BIN = os.environ.get("WAYMARK_BIN", os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "target", "release", "waymark"))
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--frames", default="300,3000")
+ap.add_argument("--variants", default="r_and_t,r_and_t_mod")
+ap.add_argument("--check", action="store_true")
+a = ap.parse_args()
+counts = [int(x) for x in a.frames.split(",")]
+
+
+def peak_mb(args):
+    """The child's max RSS in MB (os.wait4 gives each child's own rusage)."""
+    p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, ru = os.wait4(p.pid, 0)
+    if status != 0:
+        sys.exit(f"memory_bench: {' '.join(args)} failed ({status})")
+    return ru.ru_maxrss / 1024.0
+
+
+with tempfile.TemporaryDirectory() as tmp:
+    rows = {}
+    for n in counts:
+        seq = os.path.join(tmp, f"h{n}")
+        subprocess.run([BIN, "synth", "hallway", "--out", seq, "--frames", str(n), "--no-frames"], check=True,
+                       capture_output=True)
+        size = os.path.getsize(os.path.join(seq, "observations.csv")) / 1e6
+        base = [BIN, "run", seq, "--variants", a.variants, "--results", os.path.join(tmp, f"r{n}")]
+        rrd = os.path.join(tmp, f"r{n}.rrd")
+        rows[n] = {
+            "observations.csv MB": size,
+            "results": peak_mb(base),
+            "results + recording": peak_mb(base + ["--out", rrd]),
+            "results + extension sequential:10": peak_mb(base + ["--extend", "sequential:10"]),
+        }
+        rows[n]["recording MB"] = os.path.getsize(rrd) / 1e6
+    keys = list(rows[counts[0]].keys())
+    print("| run | " + " | ".join(f"{n} frames" for n in counts) + f" | {counts[-1]} / {counts[0]} |")
+    print("| --- |" + " --- |" * (len(counts) + 1))
+    for k in keys:
+        vals = [rows[n][k] for n in counts]
+        unit = "" if "MB" in k else " MB"
+        print(f"| {k} | " + " | ".join(f"{v:.1f}{unit}" for v in vals) + f" | {vals[-1] / vals[0]:.2f}x |")
+    if a.check:
+        r = rows[counts[-1]]["results"] / rows[counts[0]]["results"]
+        bad = r > 1.3
+        print("memory_bench: " + ("CLAIM FAILED" if bad else "claims hold") + f" (results-only peak ratio {r:.2f}, bound 1.3)")
+        sys.exit(1 if bad else 0)
