@@ -535,5 +535,11 @@ fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
         assert_eq!(xa.extension.model, xb.extension.model);
         assert_eq!(xa.mean_error, xb.mean_error);
         assert!(streamed.write_results(&out).is_err(), "a streamed report has nothing to write");
+        // one thread: the variants frame by frame, the same numbers
+        let one = PipelineOptions { run: RunOptions { jobs: 1, ..popts.run.clone() }, ..popts.clone() };
+        let out1 = out.with_extension("jobs1");
+        let mut open = waymark::sequence::open_sequence(src).unwrap();
+        stream_sequence(&mut open, &one, &mut NoObserver, Some(&out1)).unwrap();
+        assert!(poses_without_times(&out1) == poses_without_times(&mem_dir), "--jobs 1, {}", src.display());
     }
 }

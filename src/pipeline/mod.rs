@@ -187,7 +187,7 @@ pub fn solve_frame_all(
     let solve = |(vi, h): (usize, &mut Vec<Tracked>)| {
         let r = solve_frame(seq, frame, opts.variants[vi], h, opts);
         if let Ok(e) = &r.result {
-            remember(h, Tracked { frame, pose: e.pose, cov: e.covariance });
+            remember(h, Tracked { frame, pose: e.pose, cov: e.covariance, time_ms: r.time_ms });
         }
         r
     };
@@ -229,70 +229,246 @@ pub fn run_frames(
     pool: Option<&rayon::ThreadPool>,
     on_frame: &mut dyn FnMut(usize, Vec<FrameResult>),
 ) {
-    let nv = opts.variants.len();
-    let threads = pool.map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
-    if threads == 1 || nv < 2 {
-        for frame in frames {
-            let this = in_pool(pool, || solve_frame_all(seq, frame, histories, opts));
-            on_frame(frame, this);
-        }
-        return;
-    }
-    // Each variant runs through the frames on its own (it depends on its
-    // own poses only), as a task of the pool; this thread hands every
-    // frame's results to `on_frame` in frame order once all variants have
-    // solved it. No frame waits for the others' slowest variant, and an
-    // LMedS variant's subsets spread over the threads left idle.
-    let (tx, rx) = std::sync::mpsc::channel::<(usize, FrameResult)>();
+    let windows = Windows::whole(seq);
     let first = frames.start;
-    let mut collect = |rx: std::sync::mpsc::Receiver<(usize, FrameResult)>| {
-        let mut pending: Vec<std::collections::VecDeque<FrameResult>> = vec![Default::default(); nv];
-        let mut frame = first;
-        while let Ok((vi, r)) = rx.recv() {
-            pending[vi].push_back(r);
-            while pending.iter().all(|q| !q.is_empty()) {
-                let this: Vec<FrameResult> = pending.iter_mut().filter_map(|q| q.pop_front()).collect();
-                on_frame(frame, this);
-                frame += 1;
-            }
+    let frames = first..frames.end.min(seq.n_frames);
+    let _ = run_windows(&windows, frames, histories, opts, pool, &mut |_, f, rs| {
+        on_frame(f, rs);
+        true
+    });
+}
+
+/// Where the variants read the frames' observations: the sequence itself
+/// when it holds them all, or, for a sequence opened with
+/// [`crate::sequence::open_sequence`], windows of `size` frames
+/// ([`Sequence::window`]: their observations and per-frame rows) read on
+/// first use and dropped once every variant and the consumer are past them.
+pub struct Windows<'a> {
+    seq: &'a Sequence,
+    size: usize,
+    cache: std::sync::Mutex<std::collections::BTreeMap<usize, std::sync::Arc<Sequence>>>,
+}
+
+/// One window of a [`Windows`]: the sequence with those frames' observations.
+#[derive(Clone)]
+pub enum Window<'a> {
+    Whole(&'a Sequence),
+    Part(std::sync::Arc<Sequence>),
+}
+
+impl std::ops::Deref for Window<'_> {
+    type Target = Sequence;
+    fn deref(&self) -> &Sequence {
+        match self {
+            Window::Whole(s) => s,
+            Window::Part(s) => s,
         }
-    };
-    match pool {
-        Some(p) => p.in_place_scope(|s| {
-            spawn_variants(s, seq, frames, histories, opts, tx);
-            collect(rx)
-        }),
-        None => rayon::in_place_scope(|s| {
-            spawn_variants(s, seq, frames, histories, opts, tx);
-            collect(rx)
-        }),
     }
 }
 
-/// Every variant's run through `frames` as a task of `s`, its results
-/// sent as they come.
-fn spawn_variants<'s>(
-    s: &rayon::Scope<'s>,
-    seq: &'s Sequence,
+impl<'a> Windows<'a> {
+    /// The sequence's observations as they are (all of them in memory).
+    pub fn whole(seq: &'a Sequence) -> Self {
+        Windows { seq, size: seq.n_frames.max(1), cache: Default::default() }
+    }
+
+    /// Windows of `size` frames when the sequence is opened for streaming, else [`Windows::whole`].
+    pub fn new(seq: &'a Sequence, size: usize) -> Self {
+        match seq.observation_file {
+            Some(_) => Windows { seq, size: size.max(1), cache: Default::default() },
+            None => Self::whole(seq),
+        }
+    }
+
+    pub fn size(&self) -> usize {
+        self.size
+    }
+
+    /// The window that holds `frame`'s observations (read on first use).
+    pub fn get(&self, frame: usize) -> std::result::Result<Window<'a>, crate::sequence::SeqError> {
+        if self.seq.observation_file.is_none() {
+            return Ok(Window::Whole(self.seq));
+        }
+        let w = frame / self.size;
+        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(s) = cache.get(&w) {
+            return Ok(Window::Part(s.clone()));
+        }
+        let s = std::sync::Arc::new(self.seq.window(w * self.size..((w + 1) * self.size).min(self.seq.n_frames))?);
+        cache.insert(w, s.clone());
+        Ok(Window::Part(s))
+    }
+
+    /// Drops the windows before the one of `frame`.
+    fn release_before(&self, frame: usize) {
+        let w = frame / self.size;
+        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        cache.retain(|k, _| *k >= w);
+    }
+}
+
+/// Windows a variant may run ahead of the slowest one (and so of the
+/// consumer): bounds the results and windows held.
+const LEAD_WINDOWS: usize = 3;
+
+/// What the variants' threads and the consumer share: frames consumed,
+/// solve permits free (the `--jobs` threads), and whether to stop.
+struct Gate {
+    state: std::sync::Mutex<(usize, usize, bool)>,
+    cv: std::sync::Condvar,
+}
+
+impl Gate {
+    fn lock(&self) -> std::sync::MutexGuard<'_, (usize, usize, bool)> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Waits until `ok` holds (or the run stops: then false).
+    fn wait(&self, mut ok: impl FnMut(&mut (usize, usize, bool)) -> bool) -> bool {
+        let mut s = self.lock();
+        loop {
+            if s.2 {
+                return false;
+            }
+            if ok(&mut s) {
+                return true;
+            }
+            s = self.cv.wait(s).unwrap_or_else(|e| e.into_inner());
+        }
+    }
+
+    fn update(&self, f: impl FnOnce(&mut (usize, usize, bool))) {
+        f(&mut self.lock());
+        self.cv.notify_all();
+    }
+}
+
+/// Solves `frames` with every variant, each from its history (which it
+/// extends), reading the observations from `windows`; `on_frame` takes each
+/// frame's window, index and results (all variants), in frame order, as
+/// soon as they exist, and returns false to stop the run. With more than
+/// one thread, each variant runs through the frames on a thread of its own
+/// (it depends on its own poses only), at most [`LEAD_WINDOWS`] windows
+/// ahead of the slowest, its solves on one of the pool's threads' worth of
+/// permits; no frame waits for the others' slowest variant, and an LMedS
+/// variant's subsets spread over the pool. The results are the same
+/// whatever the threads.
+pub fn run_windows<'a>(
+    windows: &Windows<'a>,
     frames: std::ops::Range<usize>,
-    histories: &'s mut [Vec<Tracked>],
-    opts: &'s RunOptions,
-    tx: std::sync::mpsc::Sender<(usize, FrameResult)>,
-) {
-    for (vi, history) in histories.iter_mut().enumerate() {
-        let (tx, frames) = (tx.clone(), frames.clone());
-        s.spawn(move |_| {
-            for frame in frames {
-                let r = solve_frame(seq, frame, opts.variants[vi], history, opts);
-                if let Ok(e) = &r.result {
-                    remember(history, Tracked { frame, pose: e.pose, cov: e.covariance });
+    histories: &mut [Vec<Tracked>],
+    opts: &RunOptions,
+    pool: Option<&rayon::ThreadPool>,
+    on_frame: &mut dyn FnMut(&Sequence, usize, Vec<FrameResult>) -> bool,
+) -> std::result::Result<(), crate::sequence::SeqError> {
+    let nv = opts.variants.len();
+    let threads = pool.map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
+    let sequential = |histories: &mut [Vec<Tracked>], on_frame: &mut dyn FnMut(&Sequence, usize, Vec<FrameResult>) -> bool| {
+        for frame in frames.clone() {
+            let win = windows.get(frame)?;
+            let this = in_pool(pool, || solve_frame_all(&win, frame, histories, opts));
+            if !on_frame(&win, frame, this) {
+                break;
+            }
+            windows.release_before(frame);
+        }
+        Ok(())
+    };
+    if threads == 1 || nv < 2 {
+        return sequential(histories, on_frame);
+    }
+    // the solves run on the pool's threads (the variants' own threads only
+    // wait for them): allocation stays in the pool's few malloc arenas,
+    // where freed memory is reused (solved on five threads, glibc's
+    // per-thread arenas grew the peak memory by a third over 3000 frames)
+    let own;
+    let pool = match pool {
+        Some(p) => p,
+        None => match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+            Ok(p) => {
+                own = p;
+                &own
+            }
+            Err(_) => return sequential(histories, on_frame),
+        },
+    };
+    let (size, first) = (windows.size(), frames.start);
+    let gate = Gate { state: std::sync::Mutex::new((first, threads, false)), cv: std::sync::Condvar::new() };
+    type Sent = (usize, std::result::Result<FrameResult, crate::sequence::SeqError>);
+    let (tx, rx) = std::sync::mpsc::channel::<Sent>();
+    std::thread::scope(|s| {
+        for (vi, history) in histories.iter_mut().enumerate() {
+            let (tx, frames, gate) = (tx.clone(), frames.clone(), &gate);
+            s.spawn(move || {
+                let mut win: Option<Window> = None;
+                for frame in frames {
+                    if win.is_none() || frame % size == 0 {
+                        // no more than LEAD_WINDOWS windows ahead of the consumer
+                        if !gate.wait(|st| frame < st.0 + LEAD_WINDOWS * size) {
+                            return;
+                        }
+                        match windows.get(frame) {
+                            Ok(w) => win = Some(w),
+                            Err(e) => {
+                                let _ = tx.send((vi, Err(e)));
+                                return;
+                            }
+                        }
+                    }
+                    let seq: &Sequence = win.as_ref().expect("a window");
+                    if !gate.wait(|st| {
+                        let free = st.1 > 0;
+                        if free {
+                            st.1 -= 1;
+                        }
+                        free
+                    }) {
+                        return;
+                    }
+                    let r = pool.install(|| solve_frame(seq, frame, opts.variants[vi], history, opts));
+                    gate.update(|st| st.1 += 1);
+                    if let Ok(e) = &r.result {
+                        remember(history, Tracked { frame, pose: e.pose, cov: e.covariance, time_ms: r.time_ms });
+                    }
+                    if tx.send((vi, Ok(r))).is_err() {
+                        return;
+                    }
                 }
-                if tx.send((vi, r)).is_err() {
-                    return;
+            });
+        }
+        drop(tx);
+        let mut pending: Vec<std::collections::VecDeque<FrameResult>> = vec![Default::default(); nv];
+        let mut frame = first;
+        let mut outcome = Ok(());
+        while let Ok((vi, r)) = rx.recv() {
+            match r {
+                Ok(r) => pending[vi].push_back(r),
+                Err(e) => {
+                    outcome = Err(e);
+                    break;
                 }
             }
-        });
-    }
+            while pending.iter().all(|q| !q.is_empty()) {
+                let this: Vec<FrameResult> = pending.iter_mut().filter_map(|q| q.pop_front()).collect();
+                let go = match windows.get(frame) {
+                    Ok(win) => on_frame(&win, frame, this),
+                    Err(e) => {
+                        outcome = Err(e);
+                        false
+                    }
+                };
+                if !go {
+                    gate.update(|st| st.2 = true);
+                    return outcome;
+                }
+                frame += 1;
+                windows.release_before(frame.saturating_sub(1));
+                gate.update(|st| st.0 = frame);
+            }
+        }
+        gate.update(|st| st.2 = true);
+        outcome
+    })
 }
 
 /// A pool of `jobs` threads; `None` for rayon's global pool (0: all cores).

@@ -297,7 +297,7 @@ pub fn stream_sequence(
 /// Frames read (for a streamed sequence) and solved at a time: the
 /// variants run through a window in parallel and wait for each other at
 /// its end.
-const WINDOW: usize = 64;
+const WINDOW: usize = 32;
 
 /// What a run gathers from its frames as they come.
 struct Tally {
@@ -386,9 +386,14 @@ impl Tally {
                     let rays = crate::extension::frame_rays(seq, &mine[0], &e.model);
                     observer.extension(f, &e, &rays, mean_error.map(|m| m.0))?;
                 }
-                let line_errors = crate::extension::line_errors(seq, &e.model);
-                x.report =
-                    Some(ExtensionReport { mode: x.mode, variant: x.variant, extension: e, mean_error, line_errors });
+                // (line_errors, which need every frame's ground truth, come after the run)
+                x.report = Some(ExtensionReport {
+                    mode: x.mode,
+                    variant: x.variant,
+                    extension: e,
+                    mean_error,
+                    line_errors: Vec::new(),
+                });
             }
             self.extension_ms += t.elapsed().as_secs_f64() * 1e3;
         }
@@ -470,18 +475,13 @@ fn drive(
         solved
     } else {
         let mut failure = None;
-        for start in (0..seq.n_frames).step_by(window) {
-            let frames = start..(start + window).min(seq.n_frames);
-            seq.load_frames(frames.clone())?;
-            let s: &Sequence = seq;
-            super::run_frames(s, frames, &mut histories, &run_opts, pool.as_ref(), &mut |f, rs| {
-                if failure.is_none() {
-                    failure = tally.frame(s, f, rs, observer).err();
-                }
-            });
-            if let Some(e) = failure.take() {
-                return Err(e);
-            }
+        let windows = super::Windows::new(seq, window);
+        super::run_windows(&windows, 0..seq.n_frames, &mut histories, &run_opts, pool.as_ref(), &mut |s, f, rs| {
+            failure = tally.frame(s, f, rs, observer).err();
+            failure.is_none()
+        })?;
+        if let Some(e) = failure {
+            return Err(e);
         }
         let mut s = seq.clone();
         if streamed {
@@ -496,7 +496,10 @@ fn drive(
         pose_stage_ms: t.elapsed().as_secs_f64() * 1e3 - tally.extension_ms,
         extension_ms: tally.extension_ms,
     };
-    let extension = tally.extension.and_then(|x| x.report);
+    let mut extension = tally.extension.and_then(|x| x.report);
+    if let Some(x) = &mut extension {
+        x.line_errors = crate::extension::line_errors(seq, &x.extension.model);
+    }
     let model = extension.as_ref().map(|e| e.extension.model.clone()).unwrap_or_else(|| seq.model.clone());
     if let Some(w) = tally.writer {
         w.finish(&model)?;

@@ -148,6 +148,44 @@ impl Sequence {
         Ok(())
     }
 
+    /// The sequence as `frames` see it, for a streamed run: their
+    /// observations (read from the file, for a sequence opened with
+    /// [`open_sequence`]) and their rows of `cameras.csv`, `priors.csv` and
+    /// `ground_truth.csv`; the rest as it is. A window holds nothing that
+    /// grows with the other frames, but the image paths.
+    pub fn window(&self, frames: std::ops::Range<usize>) -> Result<Sequence, SeqError> {
+        fn rows<T: Clone>(m: &BTreeMap<usize, T>, r: &std::ops::Range<usize>) -> BTreeMap<usize, T> {
+            m.range(r.clone()).map(|(k, v)| (*k, v.clone())).collect()
+        }
+        let observations = match &self.observation_file {
+            Some(file) => file.load(frames.clone())?,
+            None => {
+                let lo = self.observations.partition_point(|o| o.frame < frames.start);
+                let hi = self.observations.partition_point(|o| o.frame < frames.end);
+                self.observations[lo..hi].to_vec()
+            }
+        };
+        Ok(Sequence {
+            root: self.root.clone(),
+            name: self.name.clone(),
+            units: self.units.clone(),
+            camera: self.camera,
+            lens: self.lens,
+            pixel_sigma: self.pixel_sigma,
+            model: self.model.clone(),
+            observations,
+            observation_file: self.observation_file.clone(),
+            frames: self.frames.clone(),
+            n_frames: self.n_frames,
+            cameras: rows(&self.cameras, &frames),
+            lenses: rows(&self.lenses, &frames),
+            priors: rows(&self.priors, &frames),
+            ground_truth: rows(&self.ground_truth, &frames),
+            ground_truth_points: self.ground_truth_points.clone(),
+            ground_truth_lines: self.ground_truth_lines.clone(),
+        })
+    }
+
     /// The observations of one frame.
     pub fn frame_observations(&self, frame: usize) -> &[Observation] {
         let lo = self.observations.partition_point(|o| o.frame < frame);
