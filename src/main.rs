@@ -288,12 +288,8 @@ fn run_sequence(
     let mut progress = waymark::progress::Progress::new();
     let recorded = target.file.is_some() || target.connect.is_some();
     let mut recording = recorded.then(|| waymark::recorder::RecordingObserver::to(target.clone()).with_images(images));
-    let report = waymark::pipeline::stream_sequence(
-        &mut seq,
-        opts,
-        &mut watchers(&mut progress, recording.as_mut()),
-        results,
-    )?;
+    let report =
+        waymark::pipeline::stream_sequence(&mut seq, opts, &mut watchers(&mut progress, recording.as_mut()), results)?;
     progress.finish();
     let t_write = Instant::now();
     let log_ms = recording.as_ref().map_or(0.0, |r| r.log_ms);
@@ -304,7 +300,8 @@ fn run_sequence(
     out!("{} frames of {} ({})", seq.n_frames, seq.name, seq_dir.display());
     print!("{}", report.summary_text());
     let t = &report.times;
-    let fe = if report.frontend_totals.is_some() { format!("front end {:.1} ms, ", t.frontend_ms) } else { String::new() };
+    let fe =
+        if report.frontend_totals.is_some() { format!("front end {:.1} ms, ", t.frontend_ms) } else { String::new() };
     out!(
         "time: reading {read_ms:.1} ms, {fe}solving {:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms",
         t.solve_ms

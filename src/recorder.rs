@@ -246,8 +246,9 @@ impl Recorder {
         } else {
             rerun::log::ChunkBatcherConfig::DEFAULT
         };
-        let b = rerun::RecordingStreamBuilder::new("waymark")
-            .batcher_config(rerun::log::ChunkBatcherConfig { max_bytes_in_flight: 16 << 20, ..base }.apply_env().unwrap_or(base));
+        let b = rerun::RecordingStreamBuilder::new("waymark").batcher_config(
+            rerun::log::ChunkBatcherConfig { max_bytes_in_flight: 16 << 20, ..base }.apply_env().unwrap_or(base),
+        );
         let rec = match (&target.file, &target.connect) {
             (Some(p), None) => b.save(p).map_err(err)?,
             (None, Some(url)) => b.connect_grpc_opts(url.clone()).map_err(err)?,

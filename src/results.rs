@@ -162,7 +162,8 @@ impl ResultsWriter {
     pub fn finish(mut self, model: &crate::model::Model) -> Result<(), crate::Error> {
         self.poses.write(if self.records == 0 { b"[]" } else { b"\n]" })?;
         self.poses.commit()?;
-        let text = serde_json::to_string_pretty(&model.to_results_json()).map_err(|e| crate::Error::io(&self.dir, e))?;
+        let text =
+            serde_json::to_string_pretty(&model.to_results_json()).map_err(|e| crate::Error::io(&self.dir, e))?;
         write_atomic(&self.dir.join("model.json"), text.as_bytes())?;
         for (_, f) in self.tums {
             f.commit()?;

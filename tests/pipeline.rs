@@ -422,9 +422,24 @@ fn the_incremental_extension_equals_the_batch_one_at_every_step() {
 fn results_are_the_same_whatever_the_jobs() {
     let (_tmp, dir) = synth_dir("hallway", &SynthOptions { outliers: 0.3, seed: 5, ..SynthOptions::default() });
     let seq = waymark::sequence::read_sequence(&dir).unwrap();
-    let variants = vec![Variant::RAndTMod, Variant::MedRAndTMod, Variant::MsacMod, Variant::TukeyMod];
+    // and with a prior for every frame (the truth, 1 degree and 0.3 ft),
+    // where a variant's frames are solved in parallel too, one variant or four
+    let mut with_priors = seq.clone();
+    for (f, gt) in &seq.ground_truth {
+        with_priors.priors.insert(
+            *f,
+            waymark::sequence::PriorRecord { pose: *gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.3; 3] },
+        );
+    }
+    let four = vec![Variant::RAndTMod, Variant::MedRAndTMod, Variant::MsacMod, Variant::TukeyMod];
+    for (seq, variants) in [(&seq, four.clone()), (&with_priors, four), (&with_priors, vec![Variant::MsacMod])] {
+        same_whatever_the_jobs(seq, &variants);
+    }
+}
+
+fn same_whatever_the_jobs(seq: &waymark::sequence::Sequence, variants: &[Variant]) {
     let solve = |jobs: usize| {
-        run(&seq, &RunOptions { variants: variants.clone(), jobs, ..RunOptions::default() }, &mut |_, _| {})
+        run(seq, &RunOptions { variants: variants.to_vec(), jobs, ..RunOptions::default() }, &mut |_, _| {})
     };
     let one = solve(1);
     for jobs in [2, 0] {

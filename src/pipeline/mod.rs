@@ -22,8 +22,7 @@ pub use crate::tracking::{
 };
 pub use stages::{
     run_frontend, run_sequence, stream_sequence, ExtensionReport, FrontendMode, FrontendTotals, NoObserver, Observer,
-    Observers, PipelineOptions, Plan,
-    RunReport, Stage, StageTimes,
+    Observers, PipelineOptions, Plan, RunReport, Stage, StageTimes,
 };
 
 /// Options of a run, with the defaults `waymark run` uses (written once,
@@ -348,8 +347,9 @@ impl Gate {
 /// frame's window, index and results (all variants), in frame order, as
 /// soon as they exist, and returns false to stop the run. With more than
 /// one thread, each variant runs through the frames on a thread of its own
-/// (it depends on its own poses only), at most [`LEAD_WINDOWS`] windows
-/// ahead of the slowest, its solves on one of the pool's threads' worth of
+/// (it depends on its own poses only; with a prior for every frame, on
+/// none, and a window's frames are solved in parallel), at most
+/// [`LEAD_WINDOWS`] windows ahead of the slowest, its solves on one of the pool's threads' worth of
 /// permits; no frame waits for the others' slowest variant, and an LMedS
 /// variant's subsets spread over the pool. The results are the same
 /// whatever the threads.
@@ -363,7 +363,8 @@ pub fn run_windows<'a>(
 ) -> std::result::Result<(), crate::sequence::SeqError> {
     let nv = opts.variants.len();
     let threads = pool.map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
-    let sequential = |histories: &mut [Vec<Tracked>], on_frame: &mut dyn FnMut(&Sequence, usize, Vec<FrameResult>) -> bool| {
+    let sequential = |histories: &mut [Vec<Tracked>],
+                      on_frame: &mut dyn FnMut(&Sequence, usize, Vec<FrameResult>) -> bool| {
         for frame in frames.clone() {
             let win = windows.get(frame)?;
             let this = in_pool(pool, || solve_frame_all(&win, frame, histories, opts));
@@ -374,7 +375,10 @@ pub fn run_windows<'a>(
         }
         Ok(())
     };
-    if threads == 1 || nv < 2 {
+    // with a prior for every frame (priors.csv), no frame of a variant
+    // depends on the one before: a variant's frames run in parallel too
+    let independent = frames.clone().all(|f| windows.seq.priors.contains_key(&f));
+    if threads == 1 || (nv < 2 && !independent) {
         return sequential(histories, on_frame);
     }
     // the solves run on the pool's threads (the variants' own threads only
@@ -400,39 +404,62 @@ pub fn run_windows<'a>(
         for (vi, history) in histories.iter_mut().enumerate() {
             let (tx, frames, gate) = (tx.clone(), frames.clone(), &gate);
             s.spawn(move || {
-                let mut win: Option<Window> = None;
-                for frame in frames {
-                    if win.is_none() || frame % size == 0 {
-                        // no more than LEAD_WINDOWS windows ahead of the consumer
-                        if !gate.wait(|st| frame < st.0 + LEAD_WINDOWS * size) {
+                let mut frame = frames.start;
+                while frame < frames.end {
+                    // no more than LEAD_WINDOWS windows ahead of the consumer
+                    if !gate.wait(|st| frame < st.0 + LEAD_WINDOWS * size) {
+                        return;
+                    }
+                    let win = match windows.get(frame) {
+                        Ok(w) => w,
+                        Err(e) => {
+                            let _ = tx.send((vi, Err(e)));
                             return;
                         }
-                        match windows.get(frame) {
-                            Ok(w) => win = Some(w),
-                            Err(e) => {
-                                let _ = tx.send((vi, Err(e)));
+                    };
+                    let seq: &Sequence = &win;
+                    let end = ((frame / size + 1) * size).min(frames.end);
+                    let variant = opts.variants[vi];
+                    if independent {
+                        // every frame has its prior: no frame depends on the
+                        // one before, so the window's frames are solved in
+                        // parallel (the history is never read)
+                        use rayon::prelude::*;
+                        let rs: Vec<FrameResult> = pool.install(|| {
+                            (frame..end).into_par_iter().map(|f| solve_frame(seq, f, variant, &[], opts)).collect()
+                        });
+                        for r in rs {
+                            if tx.send((vi, Ok(r))).is_err() {
                                 return;
                             }
                         }
+                        frame = end;
+                        continue;
                     }
-                    let seq: &Sequence = win.as_ref().expect("a window");
-                    if !gate.wait(|st| {
-                        let free = st.1 > 0;
-                        if free {
-                            st.1 -= 1;
+                    for f in frame..end {
+                        let permit = gate.wait(|st| {
+                            let free = st.1 > 0;
+                            if free {
+                                st.1 -= 1;
+                            }
+                            free
+                        });
+                        if !permit {
+                            return;
                         }
-                        free
-                    }) {
-                        return;
+                        let r = pool.install(|| solve_frame(seq, f, variant, history, opts));
+                        gate.update(|st| st.1 += 1);
+                        if let Ok(e) = &r.result {
+                            remember(
+                                history,
+                                Tracked { frame: f, pose: e.pose, cov: e.covariance, time_ms: r.time_ms },
+                            );
+                        }
+                        if tx.send((vi, Ok(r))).is_err() {
+                            return;
+                        }
                     }
-                    let r = pool.install(|| solve_frame(seq, frame, opts.variants[vi], history, opts));
-                    gate.update(|st| st.1 += 1);
-                    if let Ok(e) = &r.result {
-                        remember(history, Tracked { frame, pose: e.pose, cov: e.covariance, time_ms: r.time_ms });
-                    }
-                    if tx.send((vi, Ok(r))).is_err() {
-                        return;
-                    }
+                    frame = end;
                 }
             });
         }

@@ -58,8 +58,7 @@ impl CsvLines {
     pub fn open(path: &Path, required: &[&str], optional: &[&str]) -> Result<CsvLines, SeqError> {
         let file = std::fs::File::open(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
         let head = Head { path: path.to_path_buf(), header: Vec::new() };
-        let mut r =
-            CsvLines { head, reader: std::io::BufReader::new(file), line: 1, offset: 0, buf: String::new() };
+        let mut r = CsvLines { head, reader: std::io::BufReader::new(file), line: 1, offset: 0, buf: String::new() };
         let (hl, header) = match r.next_line()? {
             Some((_, line, text)) => (line, text),
             None => return Err(SeqError::file(path, "empty file: a header line is required")),
