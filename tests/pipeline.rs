@@ -426,10 +426,9 @@ fn results_are_the_same_whatever_the_jobs() {
     // where a variant's frames are solved in parallel too, one variant or four
     let mut with_priors = seq.clone();
     for (f, gt) in &seq.ground_truth {
-        with_priors.priors.insert(
-            *f,
-            waymark::sequence::PriorRecord { pose: *gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.3; 3] },
-        );
+        with_priors
+            .priors
+            .insert(*f, waymark::sequence::PriorRecord { pose: *gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.3; 3] });
     }
     let four = vec![Variant::RAndTMod, Variant::MedRAndTMod, Variant::MsacMod, Variant::TukeyMod];
     for (seq, variants) in [(&seq, four.clone()), (&with_priors, four), (&with_priors, vec![Variant::MsacMod])] {
