@@ -30,27 +30,59 @@ ap.add_argument("--problems", type=int, default=200)
 ap.add_argument("--points", type=int, default=100)
 ap.add_argument("--seed", type=int, default=7)
 ap.add_argument("--check", action="store_true", help="exit 1 when a claim no longer holds")
+ap.add_argument("--pnpl", action="store_true",
+                help="with --no-initial: 100 points and 100 lines (waymark msac, PoseLib "
+                     "estimate_absolute_pose_pnpl)")
 ap.add_argument("--no-initial", action="store_true",
                 help="instead: pose with no initial estimate at 20-80 %% outliers (waymark msac, PoseLib "
                      "estimate_absolute_pose, OpenCV solvePnPRansac), 200 points, 40 problems a rate")
 a = ap.parse_args()
 
 
+def add_lines(rng, p, n):
+    """`n` segments seen by `p`'s camera: two points 4-12 units in front
+    each, their projections with `p`'s noise."""
+    q = random_problem(rng, 2 * n, p["sigma"], p["width"], p["height"], p["K"][0, 0])
+    # re-pose q's points into p's world: camera-frame points from q, then p's pose
+    pc = (q["R"] @ q["xyz"].T).T + q["t"]
+    xyz = (p["R"].T @ (pc - p["t"]).T).T
+    p["l3d_1"], p["l3d_2"] = xyz[:n], xyz[n:]
+    p["l2d_1"], p["l2d_2"] = q["uv"][:n], q["uv"][n:]
+    return p
+
+
+def mismatch(rng, p, frac):
+    """Each point (and segment) replaced by a uniform one in the image with probability `frac`."""
+    def uniform(m):
+        return np.column_stack([rng.uniform(0, p["width"], m), rng.uniform(0, p["height"], m)])
+    bad = rng.uniform(size=len(p["uv"])) < frac
+    p["uv"][bad] = uniform(bad.sum())
+    if "l2d_1" in p:
+        bad = rng.uniform(size=len(p["l2d_1"])) < frac
+        p["l2d_1"][bad], p["l2d_2"][bad] = uniform(bad.sum()), uniform(bad.sum())
+
+
 def no_initial():
     """Success (rotation within 1 degree, center within 2 % of the points'
     distance), median time and median rotation error of each method with
-    no initial estimate; mismatches are uniform over the image."""
+    no initial estimate; mismatches are uniform over the image. With
+    --pnpl, 100 points and 100 lines against PoseLib's pnpl."""
     rng = np.random.default_rng(a.seed)
-    print("no initial estimate: 200 points, 1 px noise, 40 problems a rate; success = 1 deg and 2 % of the distance")
-    print(f"{'method':<24} {'outliers':>8} {'success':>8} {'median ms':>10} {'median err deg':>15}")
+    n_pts = 100 if a.pnpl else 200
+    what = "100 points and 100 lines" if a.pnpl else "200 points"
+    print(f"no initial estimate: {what}, 1 px noise, 40 problems a rate; success = 1 deg and 2 % of the distance")
+    print(f"{'method':<32} {'outliers':>8} {'success':>8} {'median ms':>10} {'median err deg':>15}")
+    peers = ["PoseLib estimate_absolute_pose_pnpl"] if a.pnpl else ["PoseLib estimate_absolute_pose", "OpenCV solvePnPRansac"]
+    table = []
     for frac in [0.2, 0.4, 0.6, 0.7, 0.8]:
         probs = []
         for _ in range(40):
-            p = random_problem(rng, 200, 1.0)
-            bad = rng.uniform(size=200) < frac
-            p["uv"][bad] = np.column_stack([rng.uniform(0, p["width"], bad.sum()), rng.uniform(0, p["height"], bad.sum())])
+            p = random_problem(rng, n_pts, 1.0)
+            if a.pnpl:
+                add_lines(rng, p, 100)
+            mismatch(rng, p, frac)
             probs.append(p)
-        rows = {k: {"ok": 0, "ms": [], "deg": []} for k in ["waymark msac", "PoseLib estimate_absolute_pose", "OpenCV solvePnPRansac"]}
+        rows = {k: {"ok": 0, "ms": [], "deg": []} for k in ["waymark msac"] + peers}
 
         def score(name, p, r, c, ms):
             s = rows[name]
@@ -61,16 +93,28 @@ def no_initial():
             if deg < 1.0 and np.linalg.norm(c - p["C"]) < 0.02 * dist:
                 s["ok"] += 1
 
-        res = waymark(["pose", "--variant", "msac"], pose_payload(probs))["results"]
+        payload = pose_payload(probs)
+        if a.pnpl:
+            for item, p in zip(payload["problems"], probs):
+                item["lines"] = [{"a": list(x1), "b": list(x2), "uv": [*u1, *u2]}
+                                 for x1, x2, u1, u2 in zip(p["l3d_1"], p["l3d_2"], p["l2d_1"], p["l2d_2"])]
+        res = waymark(["pose", "--variant", "msac"], payload)["results"]
         for p, r in zip(probs, res):
             if r.get("q") is None:
                 rows["waymark msac"]["ms"].append(r.get("time_ms", 0.0))
                 continue
             score("waymark msac", p, quat_to_mat(np.array(r["q"])), np.array(r["center"]), r["time_ms"])
-        cam = None
         for p in probs:
             cam = {"model": "PINHOLE", "width": p["width"], "height": p["height"],
                    "params": [p["K"][0, 0], p["K"][1, 1], p["K"][0, 2], p["K"][1, 2]]}
+            if a.pnpl:
+                t0 = time.perf_counter()
+                pose, _ = poselib.estimate_absolute_pose_pnpl(
+                    p["uv"], p["xyz"], p["l2d_1"], p["l2d_2"], p["l3d_1"], p["l3d_2"], cam,
+                    {"max_reproj_error": 3.0, "max_epipolar_error": 3.0}, {})
+                ms = (time.perf_counter() - t0) * 1e3
+                score("PoseLib estimate_absolute_pose_pnpl", p, pose.R, -pose.R.T @ pose.t, ms)
+                continue
             t0 = time.perf_counter()
             pose, _ = poselib.estimate_absolute_pose(p["uv"], p["xyz"], cam, {"max_reproj_error": 3.0}, {})
             ms = (time.perf_counter() - t0) * 1e3
@@ -86,7 +130,9 @@ def no_initial():
                 rows["OpenCV solvePnPRansac"]["ms"].append(ms)
         for k, s in rows.items():
             deg = f"{np.median(s['deg']):.4f}" if s["deg"] else "-"
-            print(f"{k:<24} {frac * 100:>7.0f}% {s['ok']:>5}/40 {np.median(s['ms']):>10.3f} {deg:>15}")
+            print(f"{k:<32} {frac * 100:>7.0f}% {s['ok']:>5}/40 {np.median(s['ms']):>10.3f} {deg:>15}")
+        table.append((frac, rows))
+    return table
 
 
 if a.no_initial:

@@ -190,3 +190,60 @@ fn no_initial_estimate_survives_70_percent_outliers() {
         assert!(rot < 1.0 && ctr < 0.02 * 6.0, "trial {trial}: {rot} deg, {ctr}");
     }
 }
+
+/// With no initial estimate and lines among the observations, MSAC draws
+/// triples of points and lines alike and solves each by its minimal solver
+/// (P3P, P2P1L, P1P2L, P3L): lines alone (60 segments, 50 % mismatched),
+/// and 20 points with 60 lines (60 % of both mismatched), 10 random poses
+/// each: the consensus alone within 3 degrees (without the line solvers a
+/// problem of lines alone has none: rotation sampling had to find it, 10x
+/// slower), and the refined pose to 1 degree and 2 % of the distance.
+#[test]
+fn no_initial_estimate_from_lines_and_points() {
+    use waymark::estimators::sampling::{estimate_pose_without_initial, SamplingOptions};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(72);
+    for (n_points, outliers) in [(0usize, 0.5), (20, 0.6)] {
+        for trial in 0..10 {
+            let (mut p, truth) = waymark::experiments::mismatched_problem(&mut rng, n_points.max(1), outliers);
+            p.points.truncate(n_points);
+            let k = p.camera;
+            let noise = Normal::new(0.0, 1.0).unwrap();
+            while p.lines.len() < 60 {
+                let ends: Vec<(Vec3, Vec2)> = (0..2)
+                    .filter_map(|_| {
+                        let c = Vec3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-1.5..1.5), rng.gen_range(4.0..8.0));
+                        let uv = k.project(&c)?;
+                        Some((truth.rotation.inverse() * (c - truth.translation), uv))
+                    })
+                    .collect();
+                if ends.len() < 2 || (ends[0].1 - ends[1].1).norm() < 30.0 {
+                    continue;
+                }
+                let mut seg: Vec<Vec2> =
+                    ends.iter().map(|e| e.1 + Vec2::new(noise.sample(&mut rng), noise.sample(&mut rng))).collect();
+                if rng.gen::<f64>() < outliers {
+                    seg = (0..2).map(|_| Vec2::new(rng.gen_range(0.0..640.0), rng.gen_range(0.0..480.0))).collect();
+                }
+                p.lines.push(waymark::estimators::LineCorrespondence {
+                    id: format!("l{}", p.lines.len()),
+                    a: ends[0].0,
+                    b: ends[1].0,
+                    segment: Segment::new(seg[0], seg[1]),
+                    sigma: 1.0,
+                    model_cov: None,
+                    end_sigma: None,
+                });
+            }
+            // the consensus alone (a minimal sample's pose, unrefined) is near already
+            let start = waymark::estimators::sampling::minimal_consensus(&p, &RobustOptions::default())
+                .expect("a consensus from the minimal solvers");
+            let rot0 = start.angle_to(&truth).to_degrees();
+            assert!(rot0 < 3.0, "{n_points} points, trial {trial}: the consensus is {rot0} deg off");
+            let so = SamplingOptions { refine: Variant::Msac, ..SamplingOptions::default() };
+            let r = estimate_pose_without_initial(&p, &so, &Default::default()).unwrap();
+            let (rot, ctr) =
+                (r.best.pose.angle_to(&truth).to_degrees(), (r.best.pose.center() - truth.center()).norm());
+            assert!(rot < 1.0 && ctr < 0.02 * 6.0, "{n_points} points, trial {trial}: {rot} deg, {ctr}");
+        }
+    }
+}

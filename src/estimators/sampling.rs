@@ -254,15 +254,19 @@ pub fn p3p_starts(problem: &PoseProblem, keep: usize) -> Vec<Pose> {
     out
 }
 
-/// MSAC over P3P hypotheses (PoseLib's and OpenCV's start for a pose with
-/// no estimate): random point triples, each of P3P's poses scored over all
-/// the observations (E_p1 for points, E_3 for lines), truncated at the robust
-/// threshold; as many triples as eq. 3.15 asks for the best inlier
-/// fraction so far at the robust confidence (three points a sample), up to
-/// 50 times `subsets`. `None` with fewer than four points or no pose.
-pub fn p3p_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> Option<Pose> {
-    let pts = &problem.points;
-    let n = pts.len();
+/// MSAC over minimal-solver hypotheses (PoseLib's and OpenCV's start for a
+/// pose with no estimate): random triples of the observations, points and
+/// lines alike, each solved by the minimal solver of its kind (P3P, P2P1L,
+/// P1P2L or P3L, as PoseLib's `estimate_absolute_pose_pnpl` draws them),
+/// each pose scored over all the observations (E_p1 for points, E_3 for
+/// lines), truncated at the robust threshold; as many triples as eq. 3.15
+/// asks for the best inlier fraction so far at the robust confidence (three
+/// observations a sample), up to 50 times `subsets`. `None` with fewer than
+/// four observations or no pose.
+pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> Option<Pose> {
+    use super::minimal::{p1p2l, p2p1l, p3l, p3p, SeenLine};
+    let (pts, np) = (&problem.points, problem.points.len());
+    let n = np + problem.lines.len();
     if n < 4 {
         return None;
     }
@@ -272,6 +276,8 @@ pub fn p3p_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> Opti
         Objective::new(problem, super::residuals::PointModel::Ep1, super::residuals::LineModel::E3, &Pose::identity());
     let k = &problem.camera;
     let bearings: Vec<Vec3> = pts.iter().map(|p| k.ray(&p.uv).normalize()).collect();
+    let lines: Vec<Option<SeenLine>> =
+        problem.lines.iter().map(|l| SeenLine::new(&k.ray(&l.segment.a), &k.ray(&l.segment.b), &l.a, &l.b)).collect();
     let cut = opts.threshold * opts.scale.unwrap_or(super::robust::INLIER_SCALE);
     let mut rng = StdRng::seed_from_u64(opts.seed ^ 0x9393_0003);
     let (mut rows, mut u) = (Vec::new(), Vec::new());
@@ -281,11 +287,29 @@ pub fn p3p_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> Opti
     let mut drawn = 0;
     while drawn < needed.min(cap) {
         drawn += 1;
-        let (a, b, c) = (rng.gen_range(0..n), rng.gen_range(0..n), rng.gen_range(0..n));
-        if a == b || b == c || a == c {
+        let mut t = [rng.gen_range(0..n), rng.gen_range(0..n), rng.gen_range(0..n)];
+        if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
             continue;
         }
-        for pose in super::minimal::p3p([bearings[a], bearings[b], bearings[c]], [pts[a].xyz, pts[b].xyz, pts[c].xyz]) {
+        // points first, then lines (a stable sort: a triple of points keeps its order)
+        t.sort_by_key(|&i| i >= np);
+        let line = |i: usize| lines[i - np];
+        let hypotheses = match t.iter().filter(|&&i| i < np).count() {
+            3 => p3p(t.map(|i| bearings[i]), t.map(|i| pts[i].xyz)),
+            2 => match line(t[2]) {
+                Some(l) => p2p1l([bearings[t[0]], bearings[t[1]]], [pts[t[0]].xyz, pts[t[1]].xyz], l),
+                None => continue,
+            },
+            1 => match (line(t[1]), line(t[2])) {
+                (Some(a), Some(b)) => p1p2l(bearings[t[0]], pts[t[0]].xyz, [a, b]),
+                _ => continue,
+            },
+            _ => match (line(t[0]), line(t[1]), line(t[2])) {
+                (Some(a), Some(b), Some(c)) => p3l([a, b, c]),
+                _ => continue,
+            },
+        };
+        for pose in hypotheses {
             scorer.normalized_errors(&pose, &mut rows, &mut u);
             let score: f64 = u.iter().map(|e| (e * e).min(cut * cut)).sum();
             if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
@@ -380,7 +404,7 @@ pub(super) fn robust_start(
     opts: &super::RobustOptions,
 ) -> Result<Pose, PoseError> {
     if sampling.minimal_starts > 0 && !sampling.thesis_robust_start {
-        if let Some(p) = p3p_consensus(problem, opts) {
+        if let Some(p) = minimal_consensus(problem, opts) {
             return Ok(p);
         }
     }

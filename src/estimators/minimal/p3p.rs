@@ -1,75 +1,10 @@
-//! Minimal solvers: poses from the fewest correspondences that fix them,
-//! as hypotheses for the starts of the estimators (modern systems'
-//! practice, PoseLib and OpenCV among them: the thesis samples rotations
-//! instead, whose basins a small field of view makes narrow).
-//!
-//! [`p3p`]: three points, Grunert's quartic (Haralick et al. 1994, "Review
+//! P3P: three points, Grunert's quartic (Haralick et al. 1994, "Review
 //! and analysis of solutions of the three point perspective pose estimation
 //! problem", section 2.1), the roots polished by Newton's method, and the
 //! pose from the three camera-frame points by Horn's absolute orientation.
 
-use crate::geometry::{Mat3, Pose, Vec3};
-use nalgebra::{Matrix4, Rotation3, UnitQuaternion};
-
-/// The real roots of `c[0] x^4 + c[1] x^3 + c[2] x^2 + c[3] x + c[4]`
-/// (from the companion matrix, each polished by Newton's method).
-pub fn quartic_roots(c: [f64; 5]) -> Vec<f64> {
-    let scale = c.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    if !(scale > 0.0 && scale.is_finite()) || c[0].abs() < 1e-14 * scale {
-        return Vec::new();
-    }
-    let a: Vec<f64> = c.iter().map(|v| v / c[0]).collect();
-    let m = Matrix4::new(-a[1], -a[2], -a[3], -a[4], 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0);
-    let f = |x: f64| ((((x + a[1]) * x + a[2]) * x + a[3]) * x) + a[4];
-    let df = |x: f64| ((4.0 * x + 3.0 * a[1]) * x + 2.0 * a[2]) * x + a[3];
-    let mut out = Vec::new();
-    for z in m.complex_eigenvalues().iter() {
-        // keep near-real roots: a double real root splits into a pair with a
-        // small imaginary part under rounding
-        if z.im.abs() > 1e-6 * (1.0 + z.re.abs()) {
-            continue;
-        }
-        let mut x = z.re;
-        for _ in 0..8 {
-            let d = df(x);
-            if d == 0.0 {
-                break;
-            }
-            let step = f(x) / d;
-            x -= step;
-            if step.abs() <= 1e-15 * (1.0 + x.abs()) {
-                break;
-            }
-        }
-        if x.is_finite() {
-            out.push(x);
-        }
-    }
-    out
-}
-
-/// Horn's absolute orientation: the rotation and translation with
-/// `q_i = R p_i + t` in the least-squares sense (three or more pairs).
-pub fn absolute_orientation(p: &[Vec3], q: &[Vec3]) -> Option<Pose> {
-    let n = p.len().min(q.len());
-    if n < 3 {
-        return None;
-    }
-    let (cp, cq) = (p.iter().sum::<Vec3>() / n as f64, q.iter().sum::<Vec3>() / n as f64);
-    let mut h = Mat3::zeros();
-    for i in 0..n {
-        h += (q[i] - cq) * (p[i] - cp).transpose();
-    }
-    let svd = h.svd(true, true);
-    let (u, vt) = (svd.u?, svd.v_t?);
-    let d = (u * vt).determinant().signum();
-    let r = u * Mat3::from_diagonal(&Vec3::new(1.0, 1.0, d)) * vt;
-    if !r.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    Some(Pose::new(rot, cq - r * cp))
-}
+use super::{absolute_orientation, quartic_roots};
+use crate::geometry::{Pose, Vec3};
 
 /// Every pose (up to four) that sees the world points `x` along the unit
 /// bearings `f` (camera frame, `f_i ~ R x_i + t`), points in front.
@@ -164,17 +99,5 @@ mod tests {
         errs.sort_by(f64::total_cmp);
         let (median, worst) = (errs[250], errs[499]);
         assert!(median < 1e-10 && worst < 1e-6, "median {median}, worst {worst}");
-    }
-
-    #[test]
-    fn quartic_roots_of_a_known_polynomial() {
-        // (x - 1)(x + 2)(x - 3)(x - 0.5)
-        let mut r = quartic_roots([1.0, -2.5, -4.0, 8.5, -3.0]);
-        r.sort_by(f64::total_cmp);
-        let want = [-2.0, 0.5, 1.0, 3.0];
-        assert_eq!(r.len(), 4);
-        for (a, b) in r.iter().zip(want) {
-            assert!((a - b).abs() < 1e-12, "{r:?}");
-        }
     }
 }

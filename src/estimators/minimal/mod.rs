@@ -1,0 +1,239 @@
+//! Minimal solvers: poses from the fewest correspondences that fix them,
+//! as hypotheses for the starts of the estimators (modern systems'
+//! practice, PoseLib and OpenCV among them: the thesis samples rotations
+//! instead, whose basins a small field of view makes narrow). One file per
+//! problem, as PoseLib has them:
+//!
+//! - [`p3p`]: three points (Grunert's quartic);
+//! - [`p2p1l`]: two points and a line; [`p1p2l`]: a point and two lines;
+//!   [`p3l`]: three lines. The three with lines share one core
+//!   ([`line_rotation`]): every rotation that keeps one line's direction in
+//!   its image plane and satisfies two more equations linear in the
+//!   rotation's entries, from a polynomial of degree 8 (the problems' known
+//!   degree; PoseLib's p2p1ll / p1p2ll / p3ll solve the same problems).
+//!
+//! A point is a unit bearing `f` (camera frame) and its world point `x`:
+//! `f ~ R x + t`. A line is a [`SeenLine`].
+
+mod line_rotation;
+mod p1p2l;
+mod p2p1l;
+mod p3l;
+mod p3p;
+
+use crate::geometry::{Mat3, Pose, Vec3};
+use nalgebra::{Matrix4, Rotation3, UnitQuaternion};
+
+pub use p1p2l::p1p2l;
+pub use p2p1l::p2p1l;
+pub use p3l::p3l;
+pub use p3p::p3p;
+
+/// A model line as an image sees it: `n`, the unit normal (camera frame)
+/// of the plane through the camera center and the image segment; `x`, a
+/// point of the 3D line (its segment's midpoint: the solvers ask it to be
+/// in front of the camera), `v` its direction (world frame). A pose sees it
+/// when `n . (R x + t) = 0` and `n . (R v) = 0`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SeenLine {
+    pub n: Vec3,
+    pub x: Vec3,
+    pub v: Vec3,
+}
+
+impl SeenLine {
+    /// From the segment's end points as camera-frame rays and the model
+    /// segment's end points `a`, `b`; `None` when either is degenerate.
+    pub fn new(ray_a: &Vec3, ray_b: &Vec3, a: &Vec3, b: &Vec3) -> Option<SeenLine> {
+        let n = ray_a.cross(ray_b);
+        let v = b - a;
+        let (nn, vn) = (n.norm(), v.norm());
+        (nn > 1e-12 * ray_a.norm() * ray_b.norm() && vn > 0.0 && nn.is_finite() && vn.is_finite()).then(|| SeenLine {
+            n: n / nn,
+            x: (a + b) / 2.0,
+            v: v / vn,
+        })
+    }
+
+    /// The pose's larger residual of the two line equations, over the
+    /// distance of `x` (so that it is an angle, radians).
+    pub fn residual(&self, pose: &Pose) -> f64 {
+        let c = pose.transform(&self.x);
+        (self.n.dot(&c).abs() / c.norm().max(1e-300)).max(self.n.dot(&(pose.rotation * self.v)).abs())
+    }
+}
+
+/// The pose's residual of a point: the angle (radians) between the bearing
+/// `f` and the point in the camera frame; `f64::INFINITY` behind the camera.
+pub fn point_residual(pose: &Pose, f: &Vec3, x: &Vec3) -> f64 {
+    let c = pose.transform(x);
+    let cos = c.dot(f) / (c.norm() * f.norm());
+    if cos > 0.0 {
+        (1.0 - cos.min(1.0)).max(0.0).sqrt() * std::f64::consts::SQRT_2
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Whether `pose` is already in `poses` (rotation and translation to 1e-9
+/// of `size`).
+fn known(poses: &[Pose], pose: &Pose, size: f64) -> bool {
+    poses.iter().any(|p| p.angle_to(pose) <= 1e-9 && (p.translation - pose.translation).norm() <= 1e-9 * size)
+}
+
+/// The real roots of `c[0] x^4 + c[1] x^3 + c[2] x^2 + c[3] x + c[4]`
+/// (from the companion matrix, each polished by Newton's method).
+pub fn quartic_roots(c: [f64; 5]) -> Vec<f64> {
+    let scale = c.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if !(scale > 0.0 && scale.is_finite()) || c[0].abs() < 1e-14 * scale {
+        return Vec::new();
+    }
+    let a: Vec<f64> = c.iter().map(|v| v / c[0]).collect();
+    let m = Matrix4::new(-a[1], -a[2], -a[3], -a[4], 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0);
+    let f = |x: f64| ((((x + a[1]) * x + a[2]) * x + a[3]) * x) + a[4];
+    let df = |x: f64| ((4.0 * x + 3.0 * a[1]) * x + 2.0 * a[2]) * x + a[3];
+    let mut out = Vec::new();
+    for z in m.complex_eigenvalues().iter() {
+        // keep near-real roots: a double real root splits into a pair with a
+        // small imaginary part under rounding
+        if z.im.abs() > 1e-6 * (1.0 + z.re.abs()) {
+            continue;
+        }
+        let mut x = z.re;
+        for _ in 0..8 {
+            let d = df(x);
+            if d == 0.0 {
+                break;
+            }
+            let step = f(x) / d;
+            x -= step;
+            if step.abs() <= 1e-15 * (1.0 + x.abs()) {
+                break;
+            }
+        }
+        if x.is_finite() {
+            out.push(x);
+        }
+    }
+    out
+}
+
+/// The real roots of the polynomial with coefficients `c` (ascending
+/// powers: `c[0] + c[1] x + ...`), of any degree: leading coefficients
+/// below 1e-13 of the largest dropped, the roots of the companion matrix
+/// with an imaginary part under 1e-6 of their size kept, each polished by
+/// Newton's method.
+pub fn real_roots(c: &[f64]) -> Vec<f64> {
+    let scale = c.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if !(scale > 0.0 && scale.is_finite()) {
+        return Vec::new();
+    }
+    let mut d = c.len();
+    while d > 0 && c[d - 1].abs() <= 1e-13 * scale {
+        d -= 1;
+    }
+    if d < 2 {
+        return Vec::new();
+    }
+    let deg = d - 1;
+    let lead = c[deg];
+    let mut m = nalgebra::DMatrix::<f64>::zeros(deg, deg);
+    for j in 0..deg {
+        m[(0, j)] = -c[deg - 1 - j] / lead;
+    }
+    for i in 1..deg {
+        m[(i, i - 1)] = 1.0;
+    }
+    let f = |x: f64| c[..d].iter().rev().fold(0.0, |acc, v| acc * x + v);
+    let df = |x: f64| c[1..d].iter().enumerate().rev().fold(0.0, |acc, (i, v)| acc * x + (i + 1) as f64 * v);
+    let mut out = Vec::new();
+    for z in m.complex_eigenvalues().iter() {
+        if z.im.abs() > 1e-6 * (1.0 + z.re.abs()) {
+            continue;
+        }
+        let mut x = z.re;
+        for _ in 0..10 {
+            let dv = df(x);
+            if dv == 0.0 {
+                break;
+            }
+            let step = f(x) / dv;
+            x -= step;
+            if step.abs() <= 1e-15 * (1.0 + x.abs()) {
+                break;
+            }
+        }
+        if x.is_finite() {
+            out.push(x);
+        }
+    }
+    out
+}
+
+/// Horn's absolute orientation: the rotation and translation with
+/// `q_i = R p_i + t` in the least-squares sense (three or more pairs).
+pub fn absolute_orientation(p: &[Vec3], q: &[Vec3]) -> Option<Pose> {
+    let n = p.len().min(q.len());
+    if n < 3 {
+        return None;
+    }
+    let (cp, cq) = (p.iter().sum::<Vec3>() / n as f64, q.iter().sum::<Vec3>() / n as f64);
+    let mut h = Mat3::zeros();
+    for i in 0..n {
+        h += (q[i] - cq) * (p[i] - cp).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let d = (u * vt).determinant().signum();
+    let r = u * Mat3::from_diagonal(&Vec3::new(1.0, 1.0, d)) * vt;
+    if !r.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    Some(Pose::new(rot, cq - r * cp))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quartic_roots_of_a_known_polynomial() {
+        // (x - 1)(x + 2)(x - 3)(x - 0.5)
+        let mut r = quartic_roots([1.0, -2.5, -4.0, 8.5, -3.0]);
+        r.sort_by(f64::total_cmp);
+        let want = [-2.0, 0.5, 1.0, 3.0];
+        assert_eq!(r.len(), 4);
+        for (a, b) in r.iter().zip(want) {
+            assert!((a - b).abs() < 1e-12, "{r:?}");
+        }
+    }
+
+    #[test]
+    fn real_roots_of_a_known_octic() {
+        // (x - 1)(x + 2)(x - 3)(x - 0.5)(x^2 + 1)(x + 0.25)(x - 4): six real roots
+        let roots = [1.0, -2.0, 3.0, 0.5, -0.25, 4.0];
+        let mut c = vec![1.0];
+        let mul = |c: &[f64], q: &[f64]| {
+            let mut out = vec![0.0; c.len() + q.len() - 1];
+            for (i, a) in c.iter().enumerate() {
+                for (j, b) in q.iter().enumerate() {
+                    out[i + j] += a * b;
+                }
+            }
+            out
+        };
+        for r in roots {
+            c = mul(&c, &[-r, 1.0]);
+        }
+        c = mul(&c, &[1.0, 0.0, 1.0]);
+        let mut got = real_roots(&c);
+        got.sort_by(f64::total_cmp);
+        let mut want = roots.to_vec();
+        want.sort_by(f64::total_cmp);
+        assert_eq!(got.len(), 6, "{got:?}");
+        for (a, b) in got.iter().zip(&want) {
+            assert!((a - b).abs() < 1e-10, "{got:?}");
+        }
+    }
+}
