@@ -132,15 +132,42 @@ impl<'a> Objective<'a> {
     pub fn normalized_errors(&self, pose: &Pose, rows: &mut Vec<Row>, out: &mut Vec<f64>) {
         out.clear();
         let (r, c) = (pose.matrix(), pose.center());
+        let (np, k) = (self.problem.points.len(), &self.problem.camera);
         for i in 0..self.problem.n_obs() {
-            rows.clear();
-            let e = match self.obs_rows(i, 1.0, &r, &c, false, rows) {
-                Ok(()) if !rows.is_empty() => {
-                    (rows.iter().map(|row| row.w * row.r * row.r).sum::<f64>() / rows.len() as f64).sqrt()
+            // E_p1 of a point with isotropic noise and an exact model point:
+            // its two rows' sum without building them (the same arithmetic,
+            // so the same bits; RANSAC scores thousands of poses this way)
+            if i < np && self.points == PointModel::Ep1 {
+                let p = &self.problem.points[i];
+                if p.model_cov.is_none() && p.cov.is_none() {
+                    let e = match k.project(&(r * (p.xyz - c))) {
+                        Some(uv) => {
+                            let (d, w) = (uv - p.uv, 1.0 / (p.sigma * p.sigma));
+                            ((w * d.x * d.x + w * d.y * d.y) / 2.0).sqrt()
+                        }
+                        None => f64::INFINITY,
+                    };
+                    out.push(if e.is_finite() { e } else { f64::INFINITY });
+                    continue;
                 }
-                _ => f64::INFINITY,
-            };
-            out.push(if e.is_finite() { e } else { f64::INFINITY });
+            }
+            out.push(self.normalized_error(i, &r, &c, rows));
+        }
+    }
+
+    /// Observation `i`'s entry of [`Objective::normalized_errors`].
+    pub fn normalized_error(&self, i: usize, r: &Mat3, c: &Vec3, rows: &mut Vec<Row>) -> f64 {
+        rows.clear();
+        let e = match self.obs_rows(i, 1.0, r, c, false, rows) {
+            Ok(()) if !rows.is_empty() => {
+                (rows.iter().map(|row| row.w * row.r * row.r).sum::<f64>() / rows.len() as f64).sqrt()
+            }
+            _ => f64::INFINITY,
+        };
+        if e.is_finite() {
+            e
+        } else {
+            f64::INFINITY
         }
     }
 

@@ -279,6 +279,7 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
     let lines: Vec<Option<SeenLine>> =
         problem.lines.iter().map(|l| SeenLine::new(&k.ray(&l.segment.a), &k.ray(&l.segment.b), &l.a, &l.b)).collect();
     let cut = opts.threshold * opts.scale.unwrap_or(super::robust::INLIER_SCALE);
+    let quick = QuickScore::new(problem);
     let mut rng = StdRng::seed_from_u64(opts.seed ^ 0x9393_0003);
     let (mut rows, mut u) = (Vec::new(), Vec::new());
     let mut best: Option<(f64, usize, Pose)> = None;
@@ -310,9 +311,10 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
             },
         };
         for pose in hypotheses {
-            scorer.normalized_errors(&pose, &mut rows, &mut u);
-            let score: f64 = u.iter().map(|e| (e * e).min(cut * cut)).sum();
+            let bound = best.as_ref().map_or(f64::INFINITY, |b| b.0);
+            let score = quick.score(&scorer, &pose, cut * cut, bound, &mut rows);
             if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
+                scorer.normalized_errors(&pose, &mut rows, &mut u);
                 let inliers = u.iter().filter(|e| **e <= cut).count();
                 needed = opts.subsets_needed(1.0 - inliers as f64 / problem.n_obs() as f64, 3).max(drawn);
                 best = Some((score, inliers, pose));
@@ -320,6 +322,100 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
         }
     }
     best.filter(|(_, inl, _)| *inl >= 4).map(|(_, _, p)| p)
+}
+
+/// A consensus score, truncated at `cut2`, of the sum of squared
+/// normalized errors ([`Objective::normalized_errors`] squared): the
+/// points with isotropic noise and exact model points (most of them) in a
+/// tight loop over their coordinates laid out column by column (which the
+/// compiler vectorizes), the rest (lines, points with covariances) by their
+/// error models' rows.
+struct QuickScore {
+    k: crate::geometry::Intrinsics,
+    x: [Vec<f64>; 3],
+    uv: [Vec<f64>; 2],
+    w: Vec<f64>,
+    rest: Vec<usize>,
+}
+
+impl QuickScore {
+    fn new(problem: &PoseProblem) -> Self {
+        let mut q = QuickScore {
+            k: problem.camera,
+            x: Default::default(),
+            uv: Default::default(),
+            w: Vec::new(),
+            rest: Vec::new(),
+        };
+        for (i, p) in problem.points.iter().enumerate() {
+            if p.model_cov.is_none() && p.cov.is_none() {
+                for a in 0..3 {
+                    q.x[a].push(p.xyz[a]);
+                }
+                q.uv[0].push(p.uv.x);
+                q.uv[1].push(p.uv.y);
+                q.w.push(1.0 / (p.sigma * p.sigma));
+            } else {
+                q.rest.push(i);
+            }
+        }
+        q.rest.extend(problem.points.len()..problem.n_obs());
+        q
+    }
+
+    /// The score, or (once it passes `bound`, the best so far) a partial
+    /// sum at least `bound`: the sum only grows, and only a score under the
+    /// best matters.
+    fn score(
+        &self,
+        scorer: &Objective,
+        pose: &Pose,
+        cut2: f64,
+        bound: f64,
+        rows: &mut Vec<super::residuals::Row>,
+    ) -> f64 {
+        let (r, c) = (pose.matrix(), pose.center());
+        let k = &self.k;
+        let mut s = 0.0;
+        // 32 points at a time: their terms in a loop without branches or
+        // bounds checks (vectorized: four divisions at once), then summed in order
+        let mut terms = [0.0f64; 32];
+        let n = self.w.len();
+        let mut j0 = 0;
+        while j0 < n {
+            let j1 = (j0 + 32).min(n);
+            let pts = self.x[0][j0..j1]
+                .iter()
+                .zip(&self.x[1][j0..j1])
+                .zip(&self.x[2][j0..j1])
+                .zip(self.uv[0][j0..j1].iter().zip(&self.uv[1][j0..j1]).zip(&self.w[j0..j1]));
+            for (t, (((x0, x1), x2), ((u, v), w))) in terms.iter_mut().zip(pts) {
+                let (dx, dy, dz) = (x0 - c.x, x1 - c.y, x2 - c.z);
+                let pz = r[(2, 0)] * dx + r[(2, 1)] * dy + r[(2, 2)] * dz;
+                let px = r[(0, 0)] * dx + r[(0, 1)] * dy + r[(0, 2)] * dz;
+                let py = r[(1, 0)] * dx + r[(1, 1)] * dy + r[(1, 2)] * dz;
+                let iz = 1.0 / pz;
+                let (x, y) = (px * iz, py * iz);
+                let ex = k.fx * x + k.skew * y + k.cx - u;
+                let ey = k.fy * y + k.cy - v;
+                let e2 = (w * ex * ex + w * ey * ey) / 2.0;
+                // behind the camera (or not a number): the full cut
+                *t = if pz > crate::geometry::camera::MIN_DEPTH && e2 < cut2 { e2 } else { cut2 };
+            }
+            for t in &terms[..j1 - j0] {
+                s += t;
+            }
+            if s >= bound {
+                return s;
+            }
+            j0 = j1;
+        }
+        for &i in &self.rest {
+            let e = scorer.normalized_error(i, &r, &c, rows);
+            s += (e * e).min(cut2);
+        }
+        s
+    }
 }
 
 /// The direct linear transform for a calibrated camera: `[R | t]` from six

@@ -22,7 +22,7 @@ mod p3l;
 mod p3p;
 
 use crate::geometry::{Mat3, Pose, Vec3};
-use nalgebra::{Matrix4, Rotation3, UnitQuaternion};
+use nalgebra::{Rotation3, UnitQuaternion};
 
 pub use p1p2l::p1p2l;
 pub use p2p1l::p2p1l;
@@ -81,31 +81,72 @@ fn known(poses: &[Pose], pose: &Pose, size: f64) -> bool {
     poses.iter().any(|p| p.angle_to(pose) <= 1e-9 && (p.translation - pose.translation).norm() <= 1e-9 * size)
 }
 
-/// The real roots of `c[0] x^4 + c[1] x^3 + c[2] x^2 + c[3] x + c[4]`
-/// (from the companion matrix, each polished by Newton's method).
+/// The real roots of `c[0] x^4 + c[1] x^3 + c[2] x^2 + c[3] x + c[4]`, in
+/// closed form (Ferrari: the depressed quartic split into two quadratics
+/// by a root of its resolvent cubic; a small negative discriminant, a
+/// double root under rounding, read as zero), each polished by Newton's
+/// method on the quartic itself. A hundred nanoseconds, where the companion
+/// matrix's eigenvalues took microseconds (P3P runs once per RANSAC sample).
 pub fn quartic_roots(c: [f64; 5]) -> Vec<f64> {
     let scale = c.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     if !(scale > 0.0 && scale.is_finite()) || c[0].abs() < 1e-14 * scale {
         return Vec::new();
     }
-    let a: Vec<f64> = c.iter().map(|v| v / c[0]).collect();
-    let m = Matrix4::new(-a[1], -a[2], -a[3], -a[4], 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0);
-    let f = |x: f64| ((((x + a[1]) * x + a[2]) * x + a[3]) * x) + a[4];
-    let df = |x: f64| ((4.0 * x + 3.0 * a[1]) * x + 2.0 * a[2]) * x + a[3];
-    let mut out = Vec::new();
-    for z in m.complex_eigenvalues().iter() {
-        // keep near-real roots: a double real root splits into a pair with a
-        // small imaginary part under rounding
-        if z.im.abs() > 1e-6 * (1.0 + z.re.abs()) {
-            continue;
+    let (a, b, cc, d) = (c[1] / c[0], c[2] / c[0], c[3] / c[0], c[4] / c[0]);
+    // x = y - a/4: y^4 + p y^2 + q y + r
+    let a2 = a * a;
+    let p = b - 3.0 * a2 / 8.0;
+    let q = cc - a * b / 2.0 + a2 * a / 8.0;
+    let r = d - a * cc / 4.0 + a2 * b / 16.0 - 3.0 * a2 * a2 / 256.0;
+    let size = 1.0 + p.abs() + q.abs().sqrt() + r.abs().sqrt();
+    let mut ys: Vec<f64> = Vec::with_capacity(4);
+    let mut quadratic = |s: f64, t: f64| {
+        // y^2 + s y + t = 0
+        let disc = s * s - 4.0 * t;
+        let disc = if disc < 0.0 && disc > -1e-10 * size * size { 0.0 } else { disc };
+        if disc >= 0.0 {
+            let sq = disc.sqrt();
+            ys.push((-s + sq) / 2.0);
+            if sq > 0.0 {
+                ys.push((-s - sq) / 2.0);
+            }
         }
-        let mut x = z.re;
+    };
+    if q.abs() <= 1e-14 * size * size * size {
+        // biquadratic: y^2 = z, z^2 + p z + r = 0
+        let disc = p * p - 4.0 * r;
+        let disc = if disc < 0.0 && disc > -1e-10 * size.powi(4) { 0.0 } else { disc };
+        if disc >= 0.0 {
+            for z in [(-p + disc.sqrt()) / 2.0, (-p - disc.sqrt()) / 2.0] {
+                if z >= 0.0 {
+                    ys.push(z.sqrt());
+                    ys.push(-z.sqrt());
+                } else if z > -1e-10 * size * size {
+                    ys.push(0.0);
+                }
+            }
+        }
+    } else {
+        // the resolvent cubic 8 m^3 + 8 p m^2 + (2 p^2 - 8 r) m - q^2 = 0 has a positive root
+        let m = largest_cubic_root(1.0, p, p * p / 4.0 - r, -q * q / 8.0);
+        if !(m > 0.0 && m.is_finite()) {
+            return Vec::new();
+        }
+        let s = (2.0 * m).sqrt();
+        quadratic(-s, p / 2.0 + m + q / (2.0 * s));
+        quadratic(s, p / 2.0 + m - q / (2.0 * s));
+    }
+    let f = |x: f64| (((c[0] * x + c[1]) * x + c[2]) * x + c[3]) * x + c[4];
+    let df = |x: f64| ((4.0 * c[0] * x + 3.0 * c[1]) * x + 2.0 * c[2]) * x + c[3];
+    let mut out = Vec::with_capacity(4);
+    for y in ys {
+        let mut x = y - a / 4.0;
         for _ in 0..8 {
-            let d = df(x);
-            if d == 0.0 {
+            let dv = df(x);
+            if dv == 0.0 {
                 break;
             }
-            let step = f(x) / d;
+            let step = f(x) / dv;
             x -= step;
             if step.abs() <= 1e-15 * (1.0 + x.abs()) {
                 break;
@@ -116,6 +157,55 @@ pub fn quartic_roots(c: [f64; 5]) -> Vec<f64> {
         }
     }
     out
+}
+
+/// The largest real root of `a m^3 + b m^2 + c m + d` (a != 0), by the
+/// trigonometric or Cardano form and two Newton steps.
+fn largest_cubic_root(a: f64, b: f64, c: f64, d: f64) -> f64 {
+    let (b, c, d) = (b / a, c / a, d / a);
+    // m = z - b/3: z^3 + pz + q
+    let p = c - b * b / 3.0;
+    let q = 2.0 * b * b * b / 27.0 - b * c / 3.0 + d;
+    let disc = q * q / 4.0 + p * p * p / 27.0;
+    let z = if disc > 0.0 {
+        let sq = disc.sqrt();
+        (-q / 2.0 + sq).cbrt() + (-q / 2.0 - sq).cbrt()
+    } else if p < 0.0 {
+        // three real roots: the largest of 2 sqrt(-p/3) cos((acos(...) - 2 pi k) / 3)
+        let rr = (-p / 3.0).sqrt();
+        let arg = (3.0 * q / (2.0 * p * rr)).clamp(-1.0, 1.0);
+        2.0 * rr * (arg.acos() / 3.0).cos()
+    } else {
+        (-q).cbrt()
+    };
+    let mut m = z - b / 3.0;
+    for _ in 0..2 {
+        let fv = ((m + b) * m + c) * m + d;
+        let dv = (3.0 * m + 2.0 * b) * m + c;
+        if dv != 0.0 {
+            m -= fv / dv;
+        }
+    }
+    m
+}
+
+/// The pose taking three world points `x` to the camera-frame points `q`
+/// when their triangles are congruent (a minimal solver's output): the
+/// rotation from the two triangles' orthonormal frames (the triad method),
+/// the translation from the centroids. `None` for a degenerate triangle.
+pub fn triad_pose(x: &[Vec3; 3], q: &[Vec3; 3]) -> Option<Pose> {
+    let frame = |p: &[Vec3; 3]| -> Option<Mat3> {
+        let e1 = (p[1] - p[0]).try_normalize(1e-300)?;
+        let e3 = e1.cross(&(p[2] - p[0])).try_normalize(1e-300)?;
+        Some(Mat3::from_columns(&[e1, e3.cross(&e1), e3]))
+    };
+    let r = frame(q)? * frame(x)?.transpose();
+    if !r.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    let r = *rot.to_rotation_matrix().matrix();
+    Some(Pose::new(rot, (q[0] + q[1] + q[2]) / 3.0 - r * ((x[0] + x[1] + x[2]) / 3.0)))
 }
 
 /// The real roots of the polynomial with coefficients `c` (ascending

@@ -1,9 +1,11 @@
 //! P3P: three points, Grunert's quartic (Haralick et al. 1994, "Review
 //! and analysis of solutions of the three point perspective pose estimation
 //! problem", section 2.1), the roots polished by Newton's method, and the
-//! pose from the three camera-frame points by Horn's absolute orientation.
+//! pose from the three camera-frame points by the triad of each triangle
+//! (exact for congruent triangles; Horn's absolute orientation, an SVD, is
+//! for more points).
 
-use super::{absolute_orientation, quartic_roots};
+use super::{quartic_roots, triad_pose};
 use crate::geometry::{Pose, Vec3};
 
 /// Every pose (up to four) that sees the world points `x` along the unit
@@ -41,7 +43,7 @@ pub fn p3p(f: [Vec3; 3], x: [Vec3; 3]) -> Vec<Pose> {
         }
         let s1 = s1sq.sqrt();
         let q = [f[0] * s1, f[1] * (u * s1), f[2] * (v * s1)];
-        if let Some(pose) = absolute_orientation(&x, &q) {
+        if let Some(pose) = triad_pose(&x, &q) {
             // the three distances must hold (a spurious root does not)
             let fit = (0..3).map(|i| (pose.transform(&x[i]) - q[i]).norm()).fold(0.0, f64::max);
             let size = b2.sqrt().max(c2.sqrt());
