@@ -13,7 +13,10 @@ adds Python's call overhead (a microsecond or two).
 With --check, exits 1 when a claim no longer holds: waymark's estimates are
 PoseLib's (the same least-squares minimum: median and largest error equal
 to 1e-6 degree), and its median time is at most 2x PoseLib's and below
-OpenCV's (measured 47 / 36 / 119 us on this 2-core VM).
+OpenCV's (measured 47 / 36 / 119 us on this 2-core VM). With --no-initial
+(and --pnpl), at every outlier rate: waymark's successes at least PoseLib's
+and its median time at most --time-ratio (default 0.5, the README's claim)
+times PoseLib's.
 """
 import argparse
 import sys
@@ -30,6 +33,8 @@ ap.add_argument("--problems", type=int, default=200)
 ap.add_argument("--points", type=int, default=100)
 ap.add_argument("--seed", type=int, default=7)
 ap.add_argument("--check", action="store_true", help="exit 1 when a claim no longer holds")
+ap.add_argument("--time-ratio", type=float, default=0.5,
+                help="with --no-initial --check: the largest waymark / PoseLib median time allowed")
 ap.add_argument("--pnpl", action="store_true",
                 help="with --no-initial: 100 points and 100 lines (waymark msac, PoseLib "
                      "estimate_absolute_pose_pnpl)")
@@ -136,7 +141,21 @@ def no_initial():
 
 
 if a.no_initial:
-    no_initial()
+    table = no_initial()
+    if a.check:
+        failures = []
+        peer = "PoseLib estimate_absolute_pose_pnpl" if a.pnpl else "PoseLib estimate_absolute_pose"
+        for frac, rows in table:
+            w, pl = rows["waymark msac"], rows[peer]
+            if w["ok"] < pl["ok"]:
+                failures.append(f"{frac:.0%} outliers: {w['ok']}/40 against {pl['ok']}/40")
+            ratio = np.median(w["ms"]) / np.median(pl["ms"])
+            if ratio > a.time_ratio:
+                failures.append(f"{frac:.0%} outliers: median time {ratio:.2f}x PoseLib's, over {a.time_ratio}")
+        for f in failures:
+            print("CLAIM FAILED:", f)
+        print(f"peer_timing --no-initial: {2 * len(table) - len(failures)} passed, {len(failures)} failed")
+        sys.exit(1 if failures else 0)
     sys.exit(0)
 rng = np.random.default_rng(a.seed)
 probs = [random_problem(rng, a.points, 1.0) for _ in range(a.problems)]
