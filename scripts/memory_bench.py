@@ -9,9 +9,10 @@ compared, and the same with a recording, and with sequential extension.
 With --check it exits 1 when the results-only run's peak memory at the
 largest frame count is above 1.3x that at the smallest (the README's
 claim). The recording's and the extension's ratios are printed, not
-checked: Rerun's file footer indexes every chunk of the recording and is
-built when the file closes, and extension keeps every view of its tracks
-(see the README's "Long runs"). Standard library only.
+checked: below 2000 frames the recording carries Rerun's footer (an index
+of every chunk, built in memory), and extension keeps every view of its
+tracks (see the README's "Long runs"). Each figure is the least of two
+runs. Standard library only.
 """
 import argparse
 import os
@@ -30,13 +31,17 @@ a = ap.parse_args()
 counts = [int(x) for x in a.frames.split(",")]
 
 
-def peak_mb(args):
-    """The child's max RSS in MB (os.wait4 gives each child's own rusage)."""
-    p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _, status, ru = os.wait4(p.pid, 0)
-    if status != 0:
-        sys.exit(f"memory_bench: {' '.join(args)} failed ({status})")
-    return ru.ru_maxrss / 1024.0
+def peak_mb(args, runs=2):
+    """The child's max RSS in MB (os.wait4 gives each child's own rusage),
+    the least of `runs` runs (threads and the allocator move it by a few MB)."""
+    best = float("inf")
+    for _ in range(runs):
+        p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _, status, ru = os.wait4(p.pid, 0)
+        if status != 0:
+            sys.exit(f"memory_bench: {' '.join(args)} failed ({status})")
+        best = min(best, ru.ru_maxrss / 1024.0)
+    return best
 
 
 with tempfile.TemporaryDirectory() as tmp:

@@ -249,14 +249,22 @@ impl Recorder {
         let b = rerun::RecordingStreamBuilder::new("waymark").batcher_config(
             rerun::log::ChunkBatcherConfig { max_bytes_in_flight: 16 << 20, ..base }.apply_env().unwrap_or(base),
         );
+        // The file's footer (Rerun's index of every chunk, for fast random
+        // access) is built in memory as the file is written, about 4 KB a
+        // frame here: a long run leaves it out (`rerun rrd optimize FILE`
+        // adds it afterwards), so that memory stays flat.
+        let footer = seq.n_frames <= FOOTER_FRAMES;
+        let file_sink = |p: &std::path::Path| {
+            rerun::sink::FileSink::with_options(p, rerun::sink::FileSinkOptions { write_footer: footer })
+        };
         let rec = match (&target.file, &target.connect) {
-            (Some(p), None) => b.save(p).map_err(err)?,
+            (Some(p), None) => b.set_sinks((file_sink(p).map_err(err)?,)).map_err(err)?,
             (None, Some(url)) => b.connect_grpc_opts(url.clone()).map_err(err)?,
             (Some(p), Some(url)) => {
                 let uri: rerun::external::re_uri::ProxyUri = url
                     .parse()
                     .map_err(|e| Error::Recording(format!("--connect {url}: not a Rerun proxy URL ({e})")))?;
-                let file = rerun::sink::FileSink::new(p).map_err(err)?;
+                let file = file_sink(p).map_err(err)?;
                 b.set_sinks((file, rerun::sink::GrpcSink::new(uri))).map_err(err)?
             }
             (None, None) => return Err(Error::Recording("a recording needs a file or a viewer to go to".into())),
@@ -816,6 +824,11 @@ pub struct Target {
     pub file: Option<std::path::PathBuf>,
     pub connect: Option<String>,
 }
+
+/// Frames up to which a recording file gets Rerun's footer (its chunk
+/// index); longer runs leave it out to keep memory flat (the file is valid
+/// without it; `rerun rrd optimize` adds one).
+pub const FOOTER_FRAMES: usize = 2000;
 
 /// The viewer `--connect` without a URL streams to.
 pub const DEFAULT_VIEWER: &str = "rerun+http://127.0.0.1:9876/proxy";

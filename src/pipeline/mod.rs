@@ -308,7 +308,7 @@ impl<'a> Windows<'a> {
 
 /// Windows a variant may run ahead of the slowest one (and so of the
 /// consumer): bounds the results and windows held.
-const LEAD_WINDOWS: usize = 3;
+const LEAD_WINDOWS: usize = 2;
 
 /// What the variants' threads and the consumer share: frames consumed,
 /// solve permits free (the `--jobs` threads), and whether to stop.
