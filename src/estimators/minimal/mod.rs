@@ -138,25 +138,24 @@ pub fn quartic_roots(c: [f64; 5]) -> Vec<f64> {
     }
     let f = |x: f64| (((c[0] * x + c[1]) * x + c[2]) * x + c[3]) * x + c[4];
     let df = |x: f64| ((4.0 * c[0] * x + 3.0 * c[1]) * x + 2.0 * c[2]) * x + c[3];
-    let mut out = Vec::with_capacity(4);
-    for y in ys {
-        let mut x = y - a / 4.0;
-        for _ in 0..8 {
-            let dv = df(x);
-            if dv == 0.0 {
-                break;
-            }
-            let step = f(x) / dv;
-            x -= step;
-            if step.abs() <= 1e-15 * (1.0 + x.abs()) {
-                break;
-            }
+    ys.into_iter().filter_map(|y| polish(y - a / 4.0, f, df, 8)).collect()
+}
+
+/// Newton's method from `x` on `f` (derivative `df`), at most `steps`
+/// steps, until a step is below 1e-15 of `x`; `None` if it leaves the reals.
+fn polish(mut x: f64, f: impl Fn(f64) -> f64, df: impl Fn(f64) -> f64, steps: usize) -> Option<f64> {
+    for _ in 0..steps {
+        let dv = df(x);
+        if dv == 0.0 {
+            break;
         }
-        if x.is_finite() {
-            out.push(x);
+        let step = f(x) / dv;
+        x -= step;
+        if step.abs() <= 1e-15 * (1.0 + x.abs()) {
+            break;
         }
     }
-    out
+    x.is_finite().then_some(x)
 }
 
 /// The largest real root of `a m^3 + b m^2 + c m + d` (a != 0), by the
@@ -236,28 +235,11 @@ pub fn real_roots(c: &[f64]) -> Vec<f64> {
     }
     let f = |x: f64| c[..d].iter().rev().fold(0.0, |acc, v| acc * x + v);
     let df = |x: f64| c[1..d].iter().enumerate().rev().fold(0.0, |acc, (i, v)| acc * x + (i + 1) as f64 * v);
-    let mut out = Vec::new();
-    for z in m.complex_eigenvalues().iter() {
-        if z.im.abs() > 1e-6 * (1.0 + z.re.abs()) {
-            continue;
-        }
-        let mut x = z.re;
-        for _ in 0..10 {
-            let dv = df(x);
-            if dv == 0.0 {
-                break;
-            }
-            let step = f(x) / dv;
-            x -= step;
-            if step.abs() <= 1e-15 * (1.0 + x.abs()) {
-                break;
-            }
-        }
-        if x.is_finite() {
-            out.push(x);
-        }
-    }
-    out
+    m.complex_eigenvalues()
+        .iter()
+        .filter(|z| z.im.abs() <= 1e-6 * (1.0 + z.re.abs()))
+        .filter_map(|z| polish(z.re, f, df, 10))
+        .collect()
 }
 
 /// Horn's absolute orientation: the rotation and translation with

@@ -39,7 +39,7 @@ pub fn p1p2l(f: Vec3, x: Vec3, lines: [SeenLine; 2]) -> Vec<Pose> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::p3l::tests::{best, random_line, random_point, random_pose, same_set};
+    use super::super::p3l::tests::{best, check_accuracy, random_line, random_point, random_pose, same_set};
     use super::*;
     use rand::SeedableRng;
 
@@ -62,18 +62,7 @@ mod tests {
             errs.push(best(&poses, &truth));
             same += same_set(&poses, &p1p2l(p.0, p.1, [l[1], l[0]]), 1e-6) as usize;
         }
-        errs.sort_by(f64::total_cmp);
-        let (median, p99) = (errs[250], errs[494]);
-        eprintln!(
-            "p1p2l: truth found to {median:e} (median), {p99:e} (99th), {:e} (worst); same set {same}/500",
-            errs[499]
-        );
-        assert!(
-            median < 1e-12 && p99 < 1e-10 && errs[499] < 1e-8,
-            "median {median:e}, 99th {p99:e}, worst {:e}",
-            errs[499]
-        );
-        assert!(same >= 495, "{same} of 500 the same set both ways");
+        check_accuracy("p1p2l", &mut errs, same);
     }
 
     /// Degenerate: two copies of one line (a direction constraint twice)

@@ -50,7 +50,7 @@ pub fn p2p1l(f: [Vec3; 2], x: [Vec3; 2], line: SeenLine) -> Vec<Pose> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::p3l::tests::{best, random_line, random_point, random_pose, same_set};
+    use super::super::p3l::tests::{best, check_accuracy, random_line, random_point, random_pose, same_set};
     use super::*;
     use rand::SeedableRng;
 
@@ -75,18 +75,7 @@ mod tests {
             let moved = SeenLine { x: l.x + 0.7 * l.v, ..l };
             same += same_set(&poses, &p2p1l([pa.0, pb.0], [pa.1, pb.1], moved), 1e-6) as usize;
         }
-        errs.sort_by(f64::total_cmp);
-        let (median, p99) = (errs[250], errs[494]);
-        eprintln!(
-            "p2p1l: truth found to {median:e} (median), {p99:e} (99th), {:e} (worst); same set {same}/500",
-            errs[499]
-        );
-        assert!(
-            median < 1e-12 && p99 < 1e-10 && errs[499] < 1e-8,
-            "median {median:e}, 99th {p99:e}, worst {:e}",
-            errs[499]
-        );
-        assert!(same >= 495, "{same} of 500 the same set both ways");
+        check_accuracy("p2p1l", &mut errs, same);
     }
 
     /// Degenerate: the two points the same, or the line's plane through

@@ -73,6 +73,17 @@ pub(super) mod tests {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// The accuracy test's bounds over 500 problems' best errors (sorted
+    /// here) and how many gave the same set both ways: 1e-12 at the median,
+    /// 1e-10 at the 99th percentile, 1e-8 at worst, 99 % the same set.
+    pub fn check_accuracy(name: &str, errs: &mut [f64], same: usize) {
+        errs.sort_by(f64::total_cmp);
+        let (median, p99, worst) = (errs[250], errs[494], errs[499]);
+        eprintln!("{name}: truth found to {median:e} (median), {p99:e} (99th), {worst:e} (worst); same set {same}/500");
+        assert!(median < 1e-12 && p99 < 1e-10 && worst < 1e-8, "median {median:e}, 99th {p99:e}, worst {worst:e}");
+        assert!(same >= 495, "{same} of 500 the same set both ways");
+    }
+
     /// Solutions found one way are found another way (the same set):
     /// every pose of `a` is in `b` and back, to `tol`.
     pub fn same_set(a: &[Pose], b: &[Pose], tol: f64) -> bool {
@@ -101,18 +112,7 @@ pub(super) mod tests {
             errs.push(best(&poses, &truth));
             same += same_set(&poses, &p3l([l[1], l[2], l[0]]), 1e-6) as usize;
         }
-        errs.sort_by(f64::total_cmp);
-        let (median, p99) = (errs[250], errs[494]);
-        eprintln!(
-            "p3l: truth found to {median:e} (median), {p99:e} (99th), {:e} (worst); same set {same}/500",
-            errs[499]
-        );
-        assert!(
-            median < 1e-12 && p99 < 1e-10 && errs[499] < 1e-8,
-            "median {median:e}, 99th {p99:e}, worst {:e}",
-            errs[499]
-        );
-        assert!(same >= 495, "{same} of 500 the same set both ways");
+        check_accuracy("p3l", &mut errs, same);
     }
 
     /// Degenerate: three parallel lines leave the translation along them
