@@ -296,6 +296,15 @@ fn run_sequence(
     if let Some(r) = recording {
         r.finish()?;
     }
+    if let (Some(f), true) = (&target.file, seq.n_frames > waymark::recorder::FOOTER_FRAMES) {
+        eprintln!(
+            "{}: {} frames, written without Rerun's footer (its chunk index, kept in memory while writing); \
+             `rerun rrd optimize {} > indexed.rrd` adds one",
+            f.display(),
+            seq.n_frames,
+            f.display()
+        );
+    }
     let write_ms = t_write.elapsed().as_secs_f64() * 1e3;
     out!("{} frames of {} ({})", seq.n_frames, seq.name, seq_dir.display());
     print!("{}", report.summary_text());
