@@ -107,6 +107,16 @@ fn bench(c: &mut Criterion) {
     c.bench_function("msac 200 points (40 % mismatched)", |b| {
         b.iter(|| estimate(black_box(&pts), Variant::Msac, &s, None, &opts, &robust).unwrap())
     });
+    // issue 17: pose from nothing, MSAC over the minimal solvers (scripts/
+    // peer_timing.py --no-initial compares PoseLib on problems drawn alike)
+    let sampling = SamplingOptions { refine: Variant::Msac, ..SamplingOptions::default() };
+    for frac in [0.4, 0.7] {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(70);
+        let (p, _) = waymark::experiments::mismatched_problem(&mut rng, 200, frac);
+        c.bench_function(&format!("msac, no initial estimate, 200 points ({:.0} % mismatched)", frac * 100.0), |b| {
+            b.iter(|| estimate_pose_without_initial(black_box(&p), &sampling, &opts).unwrap())
+        });
+    }
 }
 
 criterion_group!(benches, bench);
