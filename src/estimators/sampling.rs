@@ -325,16 +325,21 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
 }
 
 /// A consensus score, truncated at `cut2`, of the sum of squared
-/// normalized errors ([`Objective::normalized_errors`] squared): the
-/// points with isotropic noise and exact model points (most of them) in a
-/// tight loop over their coordinates laid out column by column (which the
-/// compiler vectorizes), the rest (lines, points with covariances) by their
-/// error models' rows.
+/// normalized errors ([`Objective::normalized_errors`] squared, E_p1 and
+/// E_3): the points with isotropic noise and exact model points (most of
+/// them) in a tight loop over their coordinates laid out column by column
+/// (which the compiler vectorizes), exact model lines by E_3's distances
+/// alone, the rest (model covariances, a point's full image covariance) by
+/// their error models' rows.
 struct QuickScore {
     k: crate::geometry::Intrinsics,
+    kinv: crate::geometry::Mat3,
     x: [Vec<f64>; 3],
     uv: [Vec<f64>; 2],
     w: Vec<f64>,
+    /// Lines of exact model segments: E_3's two distances, each over its
+    /// end point's sigma, without the rows' Jacobian machinery.
+    lines: Vec<usize>,
     rest: Vec<usize>,
 }
 
@@ -342,9 +347,11 @@ impl QuickScore {
     fn new(problem: &PoseProblem) -> Self {
         let mut q = QuickScore {
             k: problem.camera,
+            kinv: problem.camera.k_inv(),
             x: Default::default(),
             uv: Default::default(),
             w: Vec::new(),
+            lines: Vec::new(),
             rest: Vec::new(),
         };
         for (i, p) in problem.points.iter().enumerate() {
@@ -359,7 +366,13 @@ impl QuickScore {
                 q.rest.push(i);
             }
         }
-        q.rest.extend(problem.points.len()..problem.n_obs());
+        for (i, l) in problem.lines.iter().enumerate() {
+            if l.model_cov.is_none() {
+                q.lines.push(i);
+            } else {
+                q.rest.push(problem.points.len() + i);
+            }
+        }
         q
     }
 
@@ -409,6 +422,21 @@ impl QuickScore {
                 return s;
             }
             j0 = j1;
+        }
+        for &i in &self.lines {
+            let l = &scorer.problem.lines[i];
+            let e2 = match super::residuals::E3::projected_line(&self.kinv, &r, &c, l) {
+                Some(pl) => {
+                    let d = pl.distances(l);
+                    let (s0, s1) = (l.end_sigma(0), l.end_sigma(1));
+                    (d[0] * d[0] / (s0 * s0) + d[1] * d[1] / (s1 * s1)) / 2.0
+                }
+                None => f64::INFINITY,
+            };
+            s += if e2 < cut2 { e2 } else { cut2 };
+            if s >= bound {
+                return s;
+            }
         }
         for &i in &self.rest {
             let e = scorer.normalized_error(i, &r, &c, rows);
