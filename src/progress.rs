@@ -57,7 +57,6 @@ impl Observer for Progress {
         let what = match stage {
             Stage::FrontEnd => "frames (front end)",
             Stage::Pose => "frames",
-            Stage::Extension => "extension snapshots",
         };
         self.0 = indicatif::ProgressBar::new(steps as u64);
         self.0.set_style(

@@ -192,8 +192,6 @@ pub struct Tracked {
     pub pose: crate::geometry::Pose,
     /// The estimate's covariance (world rotation, center).
     pub cov: crate::geometry::Mat6,
-    /// How long the solve took (for scheduling the variants' work).
-    pub time_ms: f64,
 }
 
 /// A frame's prediction: where its camera is expected, how uncertain that

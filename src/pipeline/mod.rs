@@ -186,7 +186,7 @@ pub fn solve_frame_all(
     let solve = |(vi, h): (usize, &mut Vec<Tracked>)| {
         let r = solve_frame(seq, frame, opts.variants[vi], h, opts);
         if let Ok(e) = &r.result {
-            remember(h, Tracked { frame, pose: e.pose, cov: e.covariance, time_ms: r.time_ms });
+            remember(h, Tracked { frame, pose: e.pose, cov: e.covariance });
         }
         r
     };
@@ -231,6 +231,7 @@ pub fn run_frames(
     let windows = Windows::whole(seq);
     let first = frames.start;
     let frames = first..frames.end.min(seq.n_frames);
+    // (a whole sequence has no window to read: nothing can fail here)
     let _ = run_windows(&windows, frames, histories, opts, pool, &mut |_, f, rs| {
         on_frame(f, rs);
         true
@@ -450,10 +451,7 @@ pub fn run_windows<'a>(
                         let r = pool.install(|| solve_frame(seq, f, variant, history, opts));
                         gate.update(|st| st.1 += 1);
                         if let Ok(e) = &r.result {
-                            remember(
-                                history,
-                                Tracked { frame: f, pose: e.pose, cov: e.covariance, time_ms: r.time_ms },
-                            );
+                            remember(history, Tracked { frame: f, pose: e.pose, cov: e.covariance });
                         }
                         if tx.send((vi, Ok(r))).is_err() {
                             return;

@@ -115,9 +115,11 @@ impl PipelineOptions {
 /// A stage of the run, for progress reports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
+    /// `waymark features`: the front end alone.
     FrontEnd,
+    /// The frames (with the front end when it runs, and the extension,
+    /// which takes each frame as it comes).
     Pose,
-    Extension,
 }
 
 /// Watches a run. Every method has a default that does nothing; an error
