@@ -76,6 +76,90 @@ unsafe fn track_point_avx2(
 
 /// `out[i] = u0 r0[i] + u1 r0[i + 1] + u2 r1[i] + u3 r1[i + 1]`: one
 /// window row sampled at a fixed sub-pixel offset (8 lanes with AVX2 when `avx`).
+/// The whole window's `sum (T - J) (Ix, Iy)` with AVX2: each row in
+/// chunks of 8 (the last masked: no scalar tail), the lanes summed once at
+/// the end rather than per row. `(x0, y0)` is the window's top-left pixel
+/// in `img`, which holds the window and one more row and column.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn window_error_avx2(
+    img: &super::image::Gray,
+    x0: isize,
+    y0: isize,
+    wl: usize,
+    t: &[f32],
+    gx: &[f32],
+    gy: &[f32],
+    u: [f32; 4],
+) -> (f32, f32) {
+    use std::arch::x86_64::*;
+    debug_assert!(x0 >= 0 && y0 >= 0 && x0 as usize + wl < img.w && y0 as usize + wl < img.h);
+    debug_assert!(t.len() >= wl * wl && gx.len() >= wl * wl && gy.len() >= wl * wl);
+    let (w00, w10, w01, w11) = (_mm256_set1_ps(u[0]), _mm256_set1_ps(u[1]), _mm256_set1_ps(u[2]), _mm256_set1_ps(u[3]));
+    let (mut s0, mut s1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+    // lanes below `rem` of the last chunk of a row
+    let rem = (wl % 8) as i32;
+    let tail = _mm256_setr_epi32(
+        -((rem > 0) as i32),
+        -((rem > 1) as i32),
+        -((rem > 2) as i32),
+        -((rem > 3) as i32),
+        -((rem > 4) as i32),
+        -((rem > 5) as i32),
+        -((rem > 6) as i32),
+        -((rem > 7) as i32),
+    );
+    let full = wl / 8 * 8;
+    for row in 0..wl {
+        let o0 = (y0 as usize + row) * img.w + x0 as usize;
+        let (r0, r1) = (img.data.as_ptr().add(o0), img.data.as_ptr().add(o0 + img.w));
+        let k = row * wl;
+        let (tp, xp, yp) = (t.as_ptr().add(k), gx.as_ptr().add(k), gy.as_ptr().add(k));
+        let mut i = 0;
+        while i < full {
+            let jv = _mm256_fmadd_ps(
+                w11,
+                _mm256_loadu_ps(r1.add(i + 1)),
+                _mm256_fmadd_ps(
+                    w01,
+                    _mm256_loadu_ps(r1.add(i)),
+                    _mm256_fmadd_ps(
+                        w10,
+                        _mm256_loadu_ps(r0.add(i + 1)),
+                        _mm256_mul_ps(w00, _mm256_loadu_ps(r0.add(i))),
+                    ),
+                ),
+            );
+            let diff = _mm256_sub_ps(_mm256_loadu_ps(tp.add(i)), jv);
+            s0 = _mm256_fmadd_ps(diff, _mm256_loadu_ps(xp.add(i)), s0);
+            s1 = _mm256_fmadd_ps(diff, _mm256_loadu_ps(yp.add(i)), s1);
+            i += 8;
+        }
+        if rem > 0 {
+            // masked lanes read nothing and count zero
+            let ld = |p: *const f32| _mm256_maskload_ps(p.add(full), tail);
+            let jv = _mm256_fmadd_ps(
+                w11,
+                _mm256_maskload_ps(r1.add(full + 1), tail),
+                _mm256_fmadd_ps(
+                    w01,
+                    ld(r1),
+                    _mm256_fmadd_ps(w10, _mm256_maskload_ps(r0.add(full + 1), tail), _mm256_mul_ps(w00, ld(r0))),
+                ),
+            );
+            let diff = _mm256_sub_ps(ld(tp), jv);
+            s0 = _mm256_fmadd_ps(diff, ld(xp), s0);
+            s1 = _mm256_fmadd_ps(diff, ld(yp), s1);
+        }
+    }
+    let mut b0 = [0.0f32; 8];
+    let mut b1 = [0.0f32; 8];
+    _mm256_storeu_ps(b0.as_mut_ptr(), s0);
+    _mm256_storeu_ps(b1.as_mut_ptr(), s1);
+    (b0.iter().sum(), b1.iter().sum())
+}
+
 #[inline(always)]
 fn bilinear_row(r0: &[f32], r1: &[f32], u: [f32; 4], out: &mut [f32], avx: bool) {
     let wl = out.len();
@@ -273,7 +357,17 @@ fn track_point_body(
             let (mut e0, mut e1) = (0.0f32, 0.0f32);
             let mut k = 0;
             let inside = jx - r >= 0 && jy - r >= 0 && jx + r + 1 < jimg.w as isize && jy + r + 1 < jimg.h as isize;
-            for dy in -r..=r {
+            #[cfg(target_arch = "x86_64")]
+            if inside && avx {
+                // SAFETY: `avx` only on the AVX2+FMA path (the CPU was
+                // checked); the window lies inside the image (`inside`)
+                (e0, e1) = unsafe {
+                    window_error_avx2(jimg, jx - r, jy - r, (2 * r + 1) as usize, tmpl, tix, tiy, [u00, u10, u01, u11])
+                };
+                k = n;
+            }
+            let rows = if k == n { 0..=-1 } else { -r..=r };
+            for dy in rows {
                 let (y0, y1) = (jy + dy, jy + dy + 1);
                 if inside {
                     // exact-length slices and 8 lanes of partial sums, so the
