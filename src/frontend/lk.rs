@@ -366,8 +366,9 @@ fn track_point_body(
                 };
                 k = n;
             }
-            let rows = if k == n { 0..=-1 } else { -r..=r };
-            for dy in rows {
+            // (none left when the AVX2 pass took the whole window)
+            let rows = if k == n { 0 } else { (2 * r + 1) as usize };
+            for dy in (-r..=r).take(rows) {
                 let (y0, y1) = (jy + dy, jy + dy + 1);
                 if inside {
                     // exact-length slices and 8 lanes of partial sums, so the
