@@ -229,9 +229,10 @@ pub fn predicted_depth_error_pct(dx: f64, dy: f64, f: f64, r: &Vec3) -> f64 {
 
 fn point_views(seq: &Sequence, r: &FrameResult) -> Vec<(String, View)> {
     let Ok(e) = &r.result else { return Vec::new() };
+    let pose_cov = std::sync::Arc::new(e.covariance);
     seq.frame_observations(r.frame)
         .iter()
-        .filter_map(|o| crate::extension::extend::point_view(seq, o, e, None).map(|v| (o.id.clone(), v)))
+        .filter_map(|o| crate::extension::extend::point_view(seq, o, e, &pose_cov, None).map(|v| (o.id.clone(), v)))
         .collect()
 }
 

@@ -221,6 +221,7 @@ impl ExtensionBuilder {
                 })
                 .collect();
             let terms = (!terms.is_empty()).then(|| std::sync::Arc::new(terms));
+            let pose_cov = std::sync::Arc::new(e.covariance);
             for o in seq.frame_observations(r.frame) {
                 let exact = match seq.model.find(&o.id) {
                     Some(Landmark::Point(p)) => p.cov.is_none() && matches!(o.measurement, Measurement::Point(_)),
@@ -248,7 +249,7 @@ impl ExtensionBuilder {
                 if matches!(seq.model.find(&o.id), Some(Landmark::Line(_))) {
                     continue;
                 }
-                if let Some(v) = point_view(seq, o, e, terms.clone()) {
+                if let Some(v) = point_view(seq, o, e, &pose_cov, terms.clone()) {
                     views.entry(o.id.clone()).or_default().push((r.frame, v));
                 }
             }
@@ -416,17 +417,20 @@ impl ExtensionBuilder {
 /// A point observation as a view of its frame's estimated pose: undistorted
 /// as the pose problem's (spec: "Camera models"); `None` for a segment or
 /// where the lens cannot be inverted.
+/// `pose_cov` is the estimate's covariance, one allocation a frame shared
+/// by its views (a long run keeps many).
 pub fn point_view(
     seq: &Sequence,
     o: &crate::sequence::Observation,
     e: &crate::estimators::PoseEstimate,
+    pose_cov: &std::sync::Arc<crate::geometry::Mat6>,
     model_terms: Option<super::ModelTerms>,
 ) -> Option<View> {
     match seq.pinhole(o)? {
         crate::sequence::Pinhole::Point { uv, sigma, cov } => Some(View {
             camera: seq.camera_for(o.frame),
             pose: e.pose,
-            pose_cov: Some(e.covariance),
+            pose_cov: Some(pose_cov.clone()),
             uv,
             sigma,
             cov,

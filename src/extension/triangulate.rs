@@ -16,8 +16,9 @@ pub struct View {
     pub camera: Intrinsics,
     pub pose: Pose,
     /// The pose covariance over (world rotation, center), as the estimators
-    /// give it; `None` for an exact pose.
-    pub pose_cov: Option<Mat6>,
+    /// give it, shared by the frame's views (one 6x6 a frame, not a view);
+    /// `None` for an exact pose.
+    pub pose_cov: Option<std::sync::Arc<Mat6>>,
     pub uv: Vec2,
     /// Image noise, pixels.
     pub sigma: f64,
@@ -134,7 +135,7 @@ fn linearize_with_pose(v: &View, x: &Vec3) -> Option<Linearized> {
     let (uv, jx, jpose) = (proj.uv, proj.d_world, proj.d_pose);
     let mut cov = v.cov.unwrap_or_else(|| Matrix2::identity() * (v.sigma * v.sigma));
     if let Some(pc) = &v.pose_cov {
-        cov += jpose * pc * jpose.transpose();
+        cov += jpose * **pc * jpose.transpose();
     }
     let li = cov.cholesky()?.l().try_inverse()?;
     Some((uv - v.uv, jx, li, jpose))
@@ -489,7 +490,7 @@ mod tests {
                     View {
                         camera: k,
                         pose: est,
-                        pose_cov: Some(pose_cov),
+                        pose_cov: Some(std::sync::Arc::new(pose_cov)),
                         uv,
                         sigma: 1.0,
                         cov: None,
