@@ -34,7 +34,8 @@ pub struct SamplingOptions {
     /// points (a start beyond the thesis'). Default true.
     pub linear_start: bool,
     /// A robust variant's start from the thesis' subsets (solved by rotation
-    /// sampling) rather than MSAC over P3P hypotheses. Default false.
+    /// sampling) rather than MSAC over the minimal solvers' hypotheses
+    /// ([`minimal_consensus`]). Default false.
     pub thesis_robust_start: bool,
     /// Also start from this many P3P poses (beyond the thesis: the best by
     /// a truncated reprojection error over all the points, of the poses of
