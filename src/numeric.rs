@@ -1,5 +1,6 @@
 //! Special functions the tests of significance need (LSD's NFA, the
-//! verdicts' chi-square quantiles).
+//! verdicts' chi-square quantiles), and the closed-form eigenvalues of a
+//! symmetric 3x3 matrix the verdict's degeneracy test takes.
 
 use std::f64::consts::PI;
 
@@ -27,4 +28,89 @@ pub fn ln_gamma(x: f64) -> f64 {
         a += c / (x + i as f64);
     }
     0.5 * (2.0 * PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+}
+
+/// The eigenvalues of a symmetric 3x3 matrix, ascending, in closed form
+/// (Smith 1961, the trigonometric solution of the characteristic cubic; as
+/// Eigen's `SelfAdjointEigenSolver::computeDirect`), about ten times
+/// cheaper than an iterative solve. The smallest is accurate to a few ulps
+/// of the largest; the other two to about 1e-8 of it when they nearly
+/// coincide (the cubic's double root: its error is the square root of the
+/// rounding). The verdict asks for the ratio of the smallest two against
+/// 1e-4, which neither error touches.
+pub fn symmetric3_eigenvalues(m: &nalgebra::Matrix3<f64>) -> [f64; 3] {
+    // scaled to unit magnitude, so that the squares below neither over- nor underflow
+    let scale = m.amax();
+    if !(scale > 0.0 && scale.is_finite()) {
+        let d = m.diagonal();
+        let mut e = [d[0], d[1], d[2]];
+        e.sort_by(f64::total_cmp);
+        return e;
+    }
+    let a = m / scale;
+    let p1 = a[(0, 1)].powi(2) + a[(0, 2)].powi(2) + a[(1, 2)].powi(2);
+    let q = a.trace() / 3.0;
+    let p2 = (a[(0, 0)] - q).powi(2) + (a[(1, 1)] - q).powi(2) + (a[(2, 2)] - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    let mut e = if p == 0.0 {
+        [a[(0, 0)], a[(1, 1)], a[(2, 2)]]
+    } else {
+        let b = (a - nalgebra::Matrix3::identity() * q) / p;
+        let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+        let phi = r.acos() / 3.0;
+        let hi = q + 2.0 * p * phi.cos();
+        let lo = q + 2.0 * p * (phi + 2.0 * PI / 3.0).cos();
+        [lo, 3.0 * q - hi - lo, hi]
+    };
+    e.sort_by(f64::total_cmp);
+    e.map(|v| v * scale)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn closed_form_eigenvalues_are_the_iterative_ones() {
+        // random scatters of unit rays, nearly planar ones (the case the
+        // verdict looks for: smallest eigenvalue 1e-6 to 1e-12 of the
+        // largest) and diagonal ones, against nalgebra's QR iteration: the
+        // smallest to 1e-13 of the largest, the others to 1e-7 (their
+        // error near a double root is the square root of the rounding)
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut worst = [0.0f64; 3];
+        for trial in 0..3000 {
+            let flat = [1.0, 1e-3, 1e-6, 1e-9][trial % 4];
+            let mut m = nalgebra::Matrix3::zeros();
+            let n = rng.gen_range(3..40);
+            let axes = nalgebra::Rotation3::from_scaled_axis(nalgebra::Vector3::new(
+                rng.gen_range(-3.0..3.0),
+                rng.gen_range(-3.0..3.0),
+                rng.gen_range(-3.0..3.0),
+            ));
+            for _ in 0..n {
+                let v: nalgebra::Vector3<f64> = nalgebra::Vector3::new(
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    flat * rng.gen_range(-1.0..1.0),
+                );
+                let b = axes * v;
+                let b = b / b.norm();
+                m += b * b.transpose();
+            }
+            if trial % 50 == 0 {
+                m = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(2.0, 2.0, rng.gen_range(0.0..2.0)));
+            }
+            let e = symmetric3_eigenvalues(&m);
+            let mut r: Vec<f64> = m.symmetric_eigenvalues().iter().copied().collect();
+            r.sort_by(f64::total_cmp);
+            for k in 0..3 {
+                worst[k] = worst[k].max((e[k] - r[k]).abs() / r[2]);
+            }
+        }
+        assert!(worst[0] < 1e-13, "smallest off by {:e}", worst[0]);
+        assert!(worst[1] < 1e-7 && worst[2] < 1e-7, "others off by {:e} and {:e}", worst[1], worst[2]);
+        assert_eq!(symmetric3_eigenvalues(&nalgebra::Matrix3::zeros()), [0.0; 3]);
+    }
 }

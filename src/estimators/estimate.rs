@@ -2,7 +2,7 @@
 //! report (residual, weight, inlier flag, leverage), the fit statistics and
 //! the verdict; and [`finish`], which every estimator ends with.
 
-use super::residuals::{Objective, PointModel};
+use super::residuals::{Objective, PointModel, Row};
 use super::solver::{self, Prior};
 use super::variant::Variant;
 use super::{PoseError, PoseProblem};
@@ -98,8 +98,9 @@ impl PoseEstimate {
 /// Checks the final pose and attaches the covariance, the image errors and
 /// the per-observation report. `weights` are the final observation weights
 /// (0 for an outlier); the covariance is that of the weighted fit.
-/// `fit_rows`: the fit's rows at `pose` when the solver has them (the same
-/// objective, weights and pose), so that they are not evaluated again.
+/// `fit`: the solver's information and cost at `pose` (prior included) when
+/// it has them for the same objective and weights and has checked their
+/// condition, so that they are not evaluated again.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn finish(
     problem: &PoseProblem,
@@ -110,7 +111,7 @@ pub(crate) fn finish(
     iterations: usize,
     converged: bool,
     weights: &[f64],
-    fit_rows: Option<Vec<super::residuals::Row>>,
+    fit: Option<(Mat6, f64)>,
 ) -> Result<PoseEstimate, PoseError> {
     let (pm, lm) = variant.models();
     // A 3D objective (E_1) is as happy with the mirror image behind the
@@ -140,26 +141,23 @@ pub(crate) fn finish(
     // (its E_1 weights taken from the start, as the solve had them).
     let weights_from = if variant == Variant::RThenT { pose } else { *start };
     // (the fit's own weights: an outlier adds no information)
-    let rows = match fit_rows {
-        Some(rows) => rows,
+    let mut rows = Vec::new();
+    let (information, cost) = match fit {
+        Some(fit) => fit,
         None => {
             let mut obj = Objective::new(problem, pm, lm, &weights_from);
             obj.obs_weights = weights.to_vec();
-            let mut rows = Vec::new();
-            obj.linearize(&pose, &mut rows).map_err(|_| solver::behind_error(&obj, &pose))?;
-            rows
+            let (mut information, _, mut cost) =
+                obj.normal_equations(&pose, &mut rows).map_err(|_| solver::behind_error(&obj, &pose))?;
+            if let Some(p) = prior {
+                let d = pose.difference(&p.mean);
+                information += p.information;
+                cost += d.dot(&(p.information * d));
+            }
+            solver::check_condition(&information, 0..6)?;
+            (information, cost)
         }
     };
-    let (mut information, _, mut cost) = solver::accumulate(&rows);
-    if let Some(p) = prior {
-        let d = pose.difference(&p.mean);
-        information += p.information;
-        cost += d.dot(&(p.information * d));
-    }
-    let rc = solver::rcond(&information, 0..6);
-    if rc.is_nan() || rc <= 1e-12 {
-        return Err(PoseError::SingularInformation { rcond: rc });
-    }
     let covariance = solver::covariance(&information)?;
     let errs = Objective::image_errors(problem, &pose);
     // An outlier (weight 0) may lie behind the camera: its error is infinite
@@ -176,26 +174,34 @@ pub(crate) fn finish(
     let (mut hat, mut one) = (vec![0.0f64; problem.n_obs()], Vec::new());
     let (mut chi2, mut n_rows_of) = (vec![f64::INFINITY; problem.n_obs()], vec![0usize; problem.n_obs()]);
     let (r, c) = (pose.matrix(), pose.center());
-    // an observation the fit weighted 1 has its nominal rows among the
-    // fit's, in order: taken from there rather than evaluated again
-    let mut fit_rows: Vec<std::ops::Range<usize>> = vec![0..0; problem.n_obs()];
-    let mut k = 0;
-    while k < rows.len() {
-        let (o, start_k) = (rows[k].obs, k);
-        while k < rows.len() && rows[k].obs == o {
-            k += 1;
-        }
-        if o < fit_rows.len() {
-            fit_rows[o] = start_k..k;
-        }
-    }
+    let mut n_fit_rows = 0;
+    // E_p1 points without a model covariance: their rows written out here
+    let fused_points = pm == PointModel::Ep1 && problem.points.iter().all(|p| p.model_cov.is_none());
     for (i, h) in hat.iter_mut().enumerate() {
         one.clear();
-        let reuse = weights[i] == 1.0 && !fit_rows[i].is_empty();
-        if reuse {
-            one.extend_from_slice(&rows[fit_rows[i].clone()]);
-        }
-        if reuse || nominal.rows_of(i, &r, &c, &mut one).is_ok() {
+        let ok = match (fused_points && i < np).then(|| super::fused::whitener(&problem.points[i])) {
+            // a fused point's two whitened rows, written out (the rows
+            // `residuals::Ep1` builds, with weight 1)
+            Some([a0, b0, a1, b1]) => {
+                let p = &problem.points[i];
+                let u = p.xyz - c;
+                match problem.camera.project_with_jacobian(&(r * u)) {
+                    Some((uv, jp)) => {
+                        let d = uv - p.uv;
+                        let gx = crate::geometry::Vec3::new(jp[(0, 0)], jp[(0, 1)], jp[(0, 2)]);
+                        let gy = crate::geometry::Vec3::new(jp[(1, 0)], jp[(1, 1)], jp[(1, 2)]);
+                        let (jx, jy) = (super::residuals::chain(&r, &u, &gx), super::residuals::chain(&r, &u, &gy));
+                        for (a, b) in [(a0, b0), (a1, b1)] {
+                            one.push(Row { r: a * d.x + b * d.y, j: jx * a + jy * b, w: 1.0, obs: i });
+                        }
+                        true
+                    }
+                    None => false,
+                }
+            }
+            None => nominal.rows_of(i, &r, &c, &mut one).is_ok(),
+        };
+        if ok {
             for row in &one {
                 let h0 = row.w * (row.j * covariance * row.j.transpose())[(0, 0)];
                 // an observation the fit left out (weight 0) adds nothing to
@@ -205,9 +211,12 @@ pub(crate) fn finish(
             }
             chi2[i] = one.iter().map(|row| row.w * row.r * row.r).sum();
             n_rows_of[i] = one.len();
+            if weights[i] > 0.0 {
+                n_fit_rows += one.len();
+            }
         }
     }
-    let n_rows = rows.len().max(1) as f64;
+    let n_rows = n_fit_rows.max(1) as f64;
     let observations = (0..problem.n_obs())
         .map(|i| {
             let inlier = weights[i] > 0.0;

@@ -29,10 +29,11 @@ pub(super) fn solve(
         _ => {
             let obj = Objective::new(problem, pm, lm, start);
             let sol = minimize(&obj, start, prior, Params::All, opts)?;
-            // the checked solver's rows are those of its final pose, with
-            // the objective finish would build (weights from the start, all 1)
-            let rows = (!opts.unchecked_steps).then_some(sol.rows);
-            finish(problem, variant, sol.pose, start, prior, sol.iterations, sol.converged, &vec![1.0; n], rows)
+            // the checked solver's normal equations are those of its final
+            // pose, with the objective finish would build (weights from the
+            // start, all 1), and its condition is checked
+            let fit = (!opts.unchecked_steps && opts.condition_check).then_some((sol.information, sol.cost));
+            finish(problem, variant, sol.pose, start, prior, sol.iterations, sol.converged, &vec![1.0; n], fit)
         }
     }
 }

@@ -6,6 +6,7 @@
 pub mod dispatch;
 pub mod error;
 pub mod estimate;
+pub mod fused;
 pub mod least_squares;
 pub mod minimal;
 pub mod problem;

@@ -63,6 +63,10 @@ pub struct Objective<'a> {
     e1_point_weights: Vec<f64>,
     /// K^-1, once.
     kinv: Mat3,
+    /// The points as arrays for E_p1's fused normal equations
+    /// ([`super::fused`]), built at the first [`Objective::normal_equations`];
+    /// `None` for E_1 or when a point has a model covariance.
+    point_block: std::sync::OnceLock<Option<super::fused::PointBlock>>,
 }
 
 /// The point is behind the camera (or on its plane): the model cannot be evaluated.
@@ -91,11 +95,20 @@ impl<'a> Objective<'a> {
         };
         // the model end points' rows take the noise of the measured end
         // points (their order along the line is the same)
-        let e1_weights =
-            problem.lines.iter().map(|l| [w_of(&l.a, l.end_sigma(0)), w_of(&l.b, l.end_sigma(1))]).collect();
+        // (only the E_1 models read them)
+        let e1_weights = match lines {
+            LineModel::E1 => {
+                problem.lines.iter().map(|l| [w_of(&l.a, l.end_sigma(0)), w_of(&l.b, l.end_sigma(1))]).collect()
+            }
+            _ => Vec::new(),
+        };
         // a point with a full image covariance is whitened by it (below): unit sigma here
-        let e1_point_weights =
-            problem.points.iter().map(|p| w_of(&p.xyz, if p.cov.is_some() { 1.0 } else { p.sigma })).collect();
+        let e1_point_weights = match points {
+            PointModel::E1 => {
+                problem.points.iter().map(|p| w_of(&p.xyz, if p.cov.is_some() { 1.0 } else { p.sigma })).collect()
+            }
+            PointModel::Ep1 => Vec::new(),
+        };
         Objective {
             problem,
             points,
@@ -105,7 +118,45 @@ impl<'a> Objective<'a> {
             e1_weights,
             e1_point_weights,
             kinv: k.k_inv(),
+            point_block: std::sync::OnceLock::new(),
         }
+    }
+
+    /// The normal equations `(A, g, E)` of all weighted rows at `pose`, as
+    /// [`super::solver::accumulate`] of [`Objective::linearize`]'s rows gives
+    /// them: the points' E_p1 rows fused ([`super::fused`]), the other rows
+    /// built into `rows` (cleared first) and summed.
+    pub fn normal_equations(
+        &self,
+        pose: &Pose,
+        rows: &mut Vec<Row>,
+    ) -> Result<(crate::geometry::Mat6, crate::geometry::Vec6, f64), Behind> {
+        let block = self.point_block.get_or_init(|| {
+            (self.points == PointModel::Ep1 && !self.problem.points.is_empty())
+                .then(|| super::fused::PointBlock::new(&self.problem.points))
+                .flatten()
+        });
+        let Some(block) = block else {
+            self.linearize(pose, rows)?;
+            return Ok(super::solver::accumulate(rows));
+        };
+        let np = block.len();
+        let (mut a, mut g, mut e) = block.normal_equations(&self.problem.camera, pose, &self.obs_weights[..np])?;
+        rows.clear();
+        if self.problem.n_obs() > np {
+            let (r, c) = (pose.matrix(), pose.center());
+            for i in np..self.problem.n_obs() {
+                let ow = self.obs_weights[i];
+                if ow != 0.0 {
+                    self.obs_rows(i, ow, &r, &c, true, rows)?;
+                }
+            }
+            let (a2, g2, e2) = super::solver::accumulate(rows);
+            a += a2;
+            g += g2;
+            e += e2;
+        }
+        Ok((a, g, e))
     }
 
     /// All residual rows at `pose`, into `rows` (cleared first); observations
@@ -214,7 +265,7 @@ impl<'a> Objective<'a> {
         let (r, c) = (pose.matrix(), pose.center());
         let mut out = Vec::with_capacity(problem.n_obs());
         for p in &problem.points {
-            out.push(PointProjection::new(k, &r, &c, &p.xyz).map(|proj| (proj.uv - p.uv).norm()));
+            out.push(k.project(&(r * (p.xyz - c))).map(|uv| (uv - p.uv).norm()));
         }
         let kinv = k.k_inv();
         for l in &problem.lines {

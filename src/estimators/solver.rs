@@ -117,8 +117,6 @@ pub struct Solution {
     pub cost: f64,
     pub iterations: usize,
     pub converged: bool,
-    /// The residual rows at the final pose.
-    pub rows: Vec<Row>,
 }
 
 /// Normal equations of the rows: `A = sum w J^T J`, `g = sum w J^T r`, `E = sum w r^2`
@@ -153,8 +151,7 @@ struct State {
 }
 
 fn evaluate(obj: &Objective, prior: Option<&Prior>, pose: Pose, rows: &mut Vec<Row>) -> Option<State> {
-    obj.linearize(&pose, rows).ok()?;
-    let (mut a, mut g, mut cost) = accumulate(rows);
+    let (mut a, mut g, mut cost) = obj.normal_equations(&pose, rows).ok()?;
     if let Some(p) = prior {
         // eq. 2.44: (A + L^-1) dx = f - L^-1 (theta - Q), f = -g
         let d = pose.difference(&p.mean);
@@ -209,7 +206,7 @@ pub fn minimize(
         if !pose.is_finite() {
             return Err(PoseError::NonFinite("pose estimate".into()));
         }
-        return Ok(Solution { pose, information: st.a, cost: st.cost, iterations, converged: false, rows });
+        return Ok(Solution { pose, information: st.a, cost: st.cost, iterations, converged: false });
     }
     let mut trial_rows = Vec::with_capacity(rows.capacity());
     // the landmarks' distance, for the relative center tolerance: once per solve
@@ -255,12 +252,9 @@ pub fn minimize(
         return Err(PoseError::NonFinite("pose estimate".into()));
     }
     if opts.condition_check {
-        let rc = rcond(&st.a, n);
-        if rc.is_nan() || rc <= 1e-12 {
-            return Err(PoseError::SingularInformation { rcond: rc });
-        }
+        check_condition(&st.a, n)?;
     }
-    Ok(Solution { pose: st.pose, information: st.a, cost: st.cost, iterations, converged, rows })
+    Ok(Solution { pose: st.pose, information: st.a, cost: st.cost, iterations, converged })
 }
 
 /// The damped Gauss-Newton step on the parameters in `n` (the rest stay 0).
@@ -282,6 +276,48 @@ fn solve_step(a: &Mat6, g: &Vec6, n: std::ops::Range<usize>, damping: f64) -> Op
         step.fixed_rows_mut::<3>(o).copy_from(&s);
     }
     step.iter().all(|v| v.is_finite()).then_some(step)
+}
+
+/// The least reciprocal condition ([`rcond`]) an information matrix may have.
+pub const MIN_RCOND: f64 = 1e-12;
+
+/// Refuses an information matrix whose [`rcond`] is at most [`MIN_RCOND`]
+/// (or NaN). A cheap lower bound decides first: for the Jacobi-scaled `S`,
+/// `lambda_max <= |S|_inf` and `1 / lambda_min <= |S^-1|_inf` (any induced
+/// norm bounds the spectral radius), so `rcond >= 1 / (|S|_inf |S^-1|_inf)`,
+/// LAPACK's condition estimate in exact form. The eigenvalues are computed
+/// only when that bound does not clear the limit, so the decision is the one
+/// the eigenvalues give.
+pub fn check_condition(a: &Mat6, n: std::ops::Range<usize>) -> Result<(), PoseError> {
+    if rcond_lower_bound(a, n.clone()).is_some_and(|b| b > MIN_RCOND) {
+        return Ok(());
+    }
+    let rc = rcond(a, n);
+    if rc.is_nan() || rc <= MIN_RCOND {
+        return Err(PoseError::SingularInformation { rcond: rc });
+    }
+    Ok(())
+}
+
+/// `1 / (|S|_inf |S^-1|_inf)` for the Jacobi-scaled block `n` of `a` (the
+/// rest of the 6x6 identity, which changes neither norm: a unit diagonal
+/// makes both at least 1); `None` when it is not positive definite.
+fn rcond_lower_bound(a: &Mat6, n: std::ops::Range<usize>) -> Option<f64> {
+    let mut s = Mat6::identity();
+    for i in n.clone() {
+        if !(a[(i, i)].is_finite() && a[(i, i)] > 0.0) {
+            return None;
+        }
+    }
+    for i in n.clone() {
+        for j in n.clone() {
+            s[(i, j)] = a[(i, j)] / (a[(i, i)] * a[(j, j)]).sqrt();
+        }
+    }
+    let inv = s.cholesky()?.inverse();
+    let norm = |m: &Mat6| (0..6).map(|i| m.row(i).iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
+    let b = 1.0 / (norm(&s) * norm(&inv));
+    b.is_finite().then_some(b)
 }
 
 /// Reciprocal condition of the Jacobi-scaled information matrix (its
@@ -334,7 +370,7 @@ pub fn covariance(information: &Mat6) -> Result<Mat6, PoseError> {
     let cov = information
         .cholesky()
         .map(|c| c.inverse())
-        .ok_or(PoseError::SingularInformation { rcond: rcond(information, 0..6) })?;
+        .ok_or_else(|| PoseError::SingularInformation { rcond: rcond(information, 0..6) })?;
     if cov.iter().all(|v| v.is_finite()) {
         Ok(cov)
     } else {

@@ -433,8 +433,7 @@ fn planar_support(e: &Evidence) -> Option<f64> {
     if n < 3 {
         return None;
     }
-    let mut ev: Vec<f64> = m.symmetric_eigenvalues().iter().copied().collect();
-    ev.sort_by(f64::total_cmp);
+    let ev = crate::numeric::symmetric3_eigenvalues(&m);
     let ratio = ev[0].max(0.0) / ev[1].max(1e-300);
     (ratio < 1e-4).then_some(ratio)
 }
