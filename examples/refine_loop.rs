@@ -35,12 +35,17 @@ fn main() {
         return;
     }
     let opts = SolveOptions::default();
-    let t = std::time::Instant::now();
+    // the least of five rounds (this VM's timings move by 20 %)
+    let mut best = f64::INFINITY;
     let mut it = 0;
-    for _ in 0..n {
-        it += estimate_pose(std::hint::black_box(&p), Variant::RAndT, &s, None, &opts).unwrap().iterations;
+    for _ in 0..5 {
+        let t = std::time::Instant::now();
+        for _ in 0..n / 5 {
+            it = estimate_pose(std::hint::black_box(&p), Variant::RAndT, &s, None, &opts).unwrap().iterations;
+        }
+        best = best.min(t.elapsed().as_secs_f64() * 1e6 / (n / 5) as f64);
     }
-    println!("{:.2} us a solve ({} iterations)", t.elapsed().as_secs_f64() * 1e6 / n as f64, it / n);
+    println!("{best:.2} us a solve ({it} iterations; least of 5 rounds)");
 }
 
 fn kernel_only(p: &PoseProblem, s: &Pose, n: usize) {

@@ -2,7 +2,7 @@
 //! report (residual, weight, inlier flag, leverage), the fit statistics and
 //! the verdict; and [`finish`], which every estimator ends with.
 
-use super::residuals::{Objective, PointModel, Row};
+use super::residuals::{Objective, PointModel};
 use super::solver::{self, Prior};
 use super::variant::Variant;
 use super::{PoseError, PoseProblem};
@@ -98,9 +98,9 @@ impl PoseEstimate {
 /// Checks the final pose and attaches the covariance, the image errors and
 /// the per-observation report. `weights` are the final observation weights
 /// (0 for an outlier); the covariance is that of the weighted fit.
-/// `fit`: the solver's information and cost at `pose` (prior included) when
-/// it has them for the same objective and weights and has checked their
-/// condition, so that they are not evaluated again.
+/// `fit`: the solver's information, cost (prior included) and checked
+/// covariance at `pose` when it has them for the same objective and
+/// weights, so that they are not evaluated again.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn finish(
     problem: &PoseProblem,
@@ -111,26 +111,26 @@ pub(crate) fn finish(
     iterations: usize,
     converged: bool,
     weights: &[f64],
-    fit: Option<(Mat6, f64)>,
+    fit: Option<(Mat6, f64, Mat6)>,
 ) -> Result<PoseEstimate, PoseError> {
     let (pm, lm) = variant.models();
     // A 3D objective (E_1) is as happy with the mirror image behind the
     // camera as with the scene in front: reject that here.
     let np = problem.points.len();
+    let (r, c) = (pose.matrix(), pose.center());
+    let depth = |x: &crate::geometry::Vec3| r.row(2).dot(&(x - c).transpose());
     let behind: Vec<String> = problem
         .points
         .iter()
         .enumerate()
-        .filter(|(i, p)| weights[*i] > 0.0 && pose.transform(&p.xyz).z <= 0.0)
+        .filter(|(i, p)| weights[*i] > 0.0 && depth(&p.xyz) <= 0.0)
         .map(|(_, p)| p.id.clone())
         .chain(
             problem
                 .lines
                 .iter()
                 .enumerate()
-                .filter(|(i, l)| {
-                    weights[np + i] > 0.0 && pose.transform(&l.a).z <= 0.0 && pose.transform(&l.b).z <= 0.0
-                })
+                .filter(|(i, l)| weights[np + i] > 0.0 && depth(&l.a) <= 0.0 && depth(&l.b) <= 0.0)
                 .map(|(_, l)| l.id.clone()),
         )
         .collect();
@@ -142,7 +142,7 @@ pub(crate) fn finish(
     let weights_from = if variant == Variant::RThenT { pose } else { *start };
     // (the fit's own weights: an outlier adds no information)
     let mut rows = Vec::new();
-    let (information, cost) = match fit {
+    let (information, cost, covariance) = match fit {
         Some(fit) => fit,
         None => {
             let mut obj = Objective::new(problem, pm, lm, &weights_from);
@@ -154,68 +154,75 @@ pub(crate) fn finish(
                 information += p.information;
                 cost += d.dot(&(p.information * d));
             }
-            solver::check_condition(&information, 0..6)?;
-            (information, cost)
+            let covariance = solver::checked_covariance(&information)?;
+            (information, cost, covariance)
         }
     };
-    let covariance = solver::covariance(&information)?;
-    let errs = Objective::image_errors(problem, &pose);
-    // An outlier (weight 0) may lie behind the camera: its error is infinite
-    // here and `null` in the results; an observation the fit uses may not.
-    let image_errors: Vec<f64> = errs.iter().map(|e| e.unwrap_or(f64::INFINITY)).collect();
+    // Per observation: its image error (infinite behind the camera: `null`
+    // in the results), the leverage (Appendix C: h = w j A^-1 j^T per row,
+    // at the nominal weight 1/sigma^2, so that an outlier shows the leverage
+    // it would have had), its chi-square at nominal weight and its rows.
+    let n = problem.n_obs();
+    let mut image_errors = vec![f64::INFINITY; n];
+    let (mut hat, mut chi2, mut n_rows_of) = (vec![0.0f64; n], vec![f64::INFINITY; n], vec![0usize; n]);
+    let mut n_fit_rows = 0;
+    // E_p1 points without a model covariance: their rows' leverage and
+    // chi-square in camera axes (`fused::PointEvidence`), no rows built;
+    // the other observations' rows from the variant's objective
+    let fused = (pm == PointModel::Ep1 && problem.points.iter().all(|p| p.model_cov.is_none()))
+        .then(|| super::fused::PointEvidence::new(&problem.camera, &pose, &covariance))
+        .flatten();
+    let nominal =
+        (fused.is_none() || !problem.lines.is_empty()).then(|| Objective::new(problem, pm, lm, &weights_from));
+    let kinv = problem.camera.k_inv();
+    let mut one = Vec::new();
+    for i in 0..n {
+        let (h_rows, chi, n_rows): ([f64; 2], f64, usize) = match (&fused, &nominal) {
+            (Some(ev), _) if i < np => match ev.point(&problem.points[i]) {
+                Some((h_rows, chi, e)) => {
+                    image_errors[i] = e;
+                    (h_rows, chi, 2)
+                }
+                None => continue,
+            },
+            (_, Some(nominal)) => {
+                image_errors[i] = Objective::image_error(problem, &r, &c, &kinv, i).unwrap_or(f64::INFINITY);
+                one.clear();
+                if nominal.rows_of(i, &r, &c, &mut one).is_err() {
+                    continue;
+                }
+                let mut h_max = 0.0f64;
+                for row in &one {
+                    h_max = h_max.max(row.w * (row.j * covariance * row.j.transpose())[(0, 0)]);
+                }
+                ([h_max, 0.0], one.iter().map(|row| row.w * row.r * row.r).sum(), one.len())
+            }
+            (_, None) => unreachable!("the objective is built whenever an observation is not fused"),
+        };
+        for h0 in h_rows {
+            // an observation the fit left out (weight 0) adds nothing to
+            // the covariance: the leverage it would have had is that of
+            // the row added to the fit, h0 / (1 + h0) (a rank-one update)
+            hat[i] = hat[i].max(if weights[i] > 0.0 { h0 } else { h0 / (1.0 + h0) });
+        }
+        chi2[i] = chi;
+        n_rows_of[i] = n_rows;
+        if weights[i] > 0.0 {
+            n_fit_rows += n_rows;
+        }
+    }
+    // an outlier (weight 0) may lie behind the camera; an observation the fit uses may not
     if image_errors.iter().zip(weights).any(|(e, w)| *w > 0.0 && !e.is_finite()) {
         return Err(PoseError::NonFinite("image errors at the final pose".into()));
     }
-    let inl: Vec<f64> = image_errors.iter().zip(weights).filter(|(_, w)| **w > 0.0).map(|(e, _)| *e).collect();
-    let rms_px = (inl.iter().map(|e| e * e).sum::<f64>() / inl.len().max(1) as f64).sqrt();
-    // Leverage (Appendix C): h = w j A^-1 j^T per row, at the nominal weight
-    // 1/sigma^2, so that an outlier shows the leverage it would have had.
-    let nominal = Objective::new(problem, pm, lm, &weights_from);
-    let (mut hat, mut one) = (vec![0.0f64; problem.n_obs()], Vec::new());
-    let (mut chi2, mut n_rows_of) = (vec![f64::INFINITY; problem.n_obs()], vec![0usize; problem.n_obs()]);
-    let (r, c) = (pose.matrix(), pose.center());
-    let mut n_fit_rows = 0;
-    // E_p1 points without a model covariance: their rows written out here
-    let fused_points = pm == PointModel::Ep1 && problem.points.iter().all(|p| p.model_cov.is_none());
-    for (i, h) in hat.iter_mut().enumerate() {
-        one.clear();
-        let ok = match (fused_points && i < np).then(|| super::fused::whitener(&problem.points[i])) {
-            // a fused point's two whitened rows, written out (the rows
-            // `residuals::Ep1` builds, with weight 1)
-            Some([a0, b0, a1, b1]) => {
-                let p = &problem.points[i];
-                let u = p.xyz - c;
-                match problem.camera.project_with_jacobian(&(r * u)) {
-                    Some((uv, jp)) => {
-                        let d = uv - p.uv;
-                        let gx = crate::geometry::Vec3::new(jp[(0, 0)], jp[(0, 1)], jp[(0, 2)]);
-                        let gy = crate::geometry::Vec3::new(jp[(1, 0)], jp[(1, 1)], jp[(1, 2)]);
-                        let (jx, jy) = (super::residuals::chain(&r, &u, &gx), super::residuals::chain(&r, &u, &gy));
-                        for (a, b) in [(a0, b0), (a1, b1)] {
-                            one.push(Row { r: a * d.x + b * d.y, j: jx * a + jy * b, w: 1.0, obs: i });
-                        }
-                        true
-                    }
-                    None => false,
-                }
-            }
-            None => nominal.rows_of(i, &r, &c, &mut one).is_ok(),
-        };
-        if ok {
-            for row in &one {
-                let h0 = row.w * (row.j * covariance * row.j.transpose())[(0, 0)];
-                // an observation the fit left out (weight 0) adds nothing to
-                // the covariance: the leverage it would have had is that of
-                // the row added to the fit, h0 / (1 + h0) (a rank-one update)
-                *h = h.max(if weights[i] > 0.0 { h0 } else { h0 / (1.0 + h0) });
-            }
-            chi2[i] = one.iter().map(|row| row.w * row.r * row.r).sum();
-            n_rows_of[i] = one.len();
-            if weights[i] > 0.0 {
-                n_fit_rows += one.len();
-            }
+    let (mut sq, mut n_in) = (0.0, 0usize);
+    for (e, w) in image_errors.iter().zip(weights) {
+        if *w > 0.0 {
+            sq += e * e;
+            n_in += 1;
         }
     }
+    let rms_px = (sq / n_in.max(1) as f64).sqrt();
     let n_rows = n_fit_rows.max(1) as f64;
     let observations = (0..problem.n_obs())
         .map(|i| {

@@ -20,18 +20,26 @@ use crate::geometry::{Intrinsics, Mat6, Pose, Vec6};
 /// are `a_k du + b_k dv` (k = 0, 1) for the reprojection error `(du, dv)`,
 /// `(a_k, b_k)` the rows of `L^-1` for the image covariance `L L^T` (`1/sigma`
 /// on the diagonal for isotropic noise).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct PointBlock {
-    x: Vec<f64>,
-    y: Vec<f64>,
-    z: Vec<f64>,
-    u: Vec<f64>,
-    v: Vec<f64>,
-    a0: Vec<f64>,
-    b0: Vec<f64>,
-    a1: Vec<f64>,
-    b1: Vec<f64>,
+    /// The nine arrays end to end (one allocation): x, y, z, u, v, a0, b0, a1, b1.
+    data: Vec<f64>,
+    n: usize,
 }
+
+macro_rules! columns {
+    ($($name:ident = $k:expr),*) => {
+        impl PointBlock {
+            $(
+                #[inline(always)]
+                fn $name(&self) -> &[f64] {
+                    &self.data[$k * self.n..($k + 1) * self.n]
+                }
+            )*
+        }
+    };
+}
+columns!(x = 0, y = 1, z = 2, u = 3, v = 4, a0 = 5, b0 = 6, a1 = 7, b1 = 8);
 
 /// A point's whitener `[a0, b0, a1, b1]` (the rows of `L^-1`, as the row
 /// builder's `residuals::whitener` without a model covariance): from its
@@ -60,29 +68,22 @@ impl PointBlock {
             return None;
         }
         let n = points.len();
-        let v = || Vec::with_capacity(n);
-        let mut b = PointBlock { x: v(), y: v(), z: v(), u: v(), v: v(), a0: v(), b0: v(), a1: v(), b1: v() };
-        for p in points {
-            b.x.push(p.xyz.x);
-            b.y.push(p.xyz.y);
-            b.z.push(p.xyz.z);
-            b.u.push(p.uv.x);
-            b.v.push(p.uv.y);
+        let mut data = vec![0.0; 9 * n];
+        for (i, p) in points.iter().enumerate() {
             let [a0, b0, a1, b1] = whitener(p);
-            b.a0.push(a0);
-            b.b0.push(b0);
-            b.a1.push(a1);
-            b.b1.push(b1);
+            for (k, v) in [p.xyz.x, p.xyz.y, p.xyz.z, p.uv.x, p.uv.y, a0, b0, a1, b1].into_iter().enumerate() {
+                data[k * n + i] = v;
+            }
         }
-        Some(b)
+        Some(PointBlock { data, n })
     }
 
     pub fn len(&self) -> usize {
-        self.x.len()
+        self.n
     }
 
     pub fn is_empty(&self) -> bool {
-        self.x.is_empty()
+        self.n == 0
     }
 
     /// `(A, g, E)` of the points' E_p1 rows at `pose` (world-axis
@@ -113,7 +114,7 @@ impl PointBlock {
         };
         if bad {
             let first = (0..n).find(|&i| {
-                let z = r[(2, 0)] * self.x[i] + r[(2, 1)] * self.y[i] + r[(2, 2)] * self.z[i] + t.z;
+                let z = r[(2, 0)] * self.x()[i] + r[(2, 1)] * self.y()[i] + r[(2, 2)] * self.z()[i] + t.z;
                 ow[i] != 0.0 && (z <= MIN_DEPTH || z.is_nan())
             });
             return Err(Behind { obs: first.unwrap_or(0) });
@@ -130,12 +131,16 @@ impl PointBlock {
             }
         }
         let g_cam = Vec6::from_fn(|i, _| s[21 + i]);
-        let mut b = Mat6::zeros();
-        b.fixed_view_mut::<3, 3>(0, 0).copy_from(&r.transpose());
-        b.fixed_view_mut::<3, 3>(3, 3).copy_from(&r.transpose());
-        let a = b * a_cam * b.transpose();
-        let a = (a + a.transpose()) * 0.5;
-        Ok((a, b * g_cam, s[27]))
+        let rt = r.transpose();
+        let a = congruence(&a_cam, &rt);
+        let g = Vec6::from_fn(|i, _| {
+            if i < 3 {
+                (rt * g_cam.fixed_rows::<3>(0))[i]
+            } else {
+                (rt * g_cam.fixed_rows::<3>(3))[i - 3]
+            }
+        });
+        Ok((a, g, s[27]))
     }
 
     /// Accumulates the points `idx` (one per lane) into `acc`; true when one
@@ -144,11 +149,89 @@ impl PointBlock {
     #[inline(always)]
     fn lanes<const L: usize>(&self, c: &Cam, idx: [usize; L], ow: &[f64], acc: &mut [[f64; L]; N_ACC]) -> bool {
         let get = |v: &[f64]| -> [f64; L] { std::array::from_fn(|l| v[idx[l]]) };
-        let (x, y, z, u, v) = (get(&self.x), get(&self.y), get(&self.z), get(&self.u), get(&self.v));
-        let (a0, b0, a1, b1) = (get(&self.a0), get(&self.b0), get(&self.a1), get(&self.b1));
+        let (x, y, z, u, v) = (get(self.x()), get(self.y()), get(self.z()), get(self.u()), get(self.v()));
+        let (a0, b0, a1, b1) = (get(self.a0()), get(self.b0()), get(self.a1()), get(self.b1()));
         let ow: [f64; L] = std::array::from_fn(|l| ow[l]);
         body::<Plain, L>(c, [x, y, z, u, v, a0, b0, a1, b1], ow, acc)
     }
+}
+
+/// The leverage and chi-square of points' E_p1 rows at a final pose, in
+/// camera axes: the row `j'` of the world-axis row `j = B j'` has leverage
+/// `j Cov j^T = |L'^T j'|^2` for the Cholesky factor `L'` of the camera-axis
+/// covariance `B^T Cov B` (`B = diag(R^T, R^T)`), a triangular product where
+/// the world-axis form costs a 6x6 one.
+pub struct PointEvidence {
+    cam: Cam,
+    /// `L'`, lower triangular.
+    l: Mat6,
+}
+
+impl PointEvidence {
+    /// `None` when the covariance is not positive definite.
+    pub fn new(k: &Intrinsics, pose: &Pose, covariance: &Mat6) -> Option<Self> {
+        let r = pose.matrix();
+        let t = pose.translation;
+        let rt = [r[(0, 0)], r[(0, 1)], r[(0, 2)], r[(1, 0)], r[(1, 1)], r[(1, 2)], r[(2, 0)], r[(2, 1)], r[(2, 2)]];
+        let l = congruence(covariance, &r).cholesky()?.unpack();
+        let cam = Cam { rt, t: [t.x, t.y, t.z], fx: k.fx, fy: k.fy, s: k.skew, cx: k.cx, cy: k.cy };
+        Some(PointEvidence { cam, l })
+    }
+
+    /// The point's two whitened rows' leverages at weight 1, the sum of
+    /// their squared residuals and its reprojection distance in pixels;
+    /// `None` behind the camera.
+    pub fn point(&self, p: &PointCorrespondence) -> Option<([f64; 2], f64, f64)> {
+        let (c, r) = (&self.cam, &self.cam.rt);
+        let (x, y, z) = (p.xyz.x, p.xyz.y, p.xyz.z);
+        let px = r[0] * x + r[1] * y + r[2] * z + c.t[0];
+        let py = r[3] * x + r[4] * y + r[5] * z + c.t[1];
+        let pz = r[6] * x + r[7] * y + r[8] * z + c.t[2];
+        if pz <= MIN_DEPTH || pz.is_nan() {
+            return None;
+        }
+        let iz = 1.0 / pz;
+        let (xn, yn) = (px * iz, py * iz);
+        let ex = c.fx * xn + c.s * yn;
+        let (du, dv) = (ex + c.cx - p.uv.x, c.fy * yn + c.cy - p.uv.y);
+        let gx = [c.fx * iz, c.s * iz, -ex * iz];
+        let gy = [0.0, c.fy * iz, -c.fy * yn * iz];
+        let [a0, b0, a1, b1] = whitener(p);
+        let mut h = [0.0; 2];
+        let mut chi2 = 0.0;
+        for (k, (a, b)) in [(a0, b0), (a1, b1)].into_iter().enumerate() {
+            let g = [a * gx[0] + b * gy[0], a * gx[1] + b * gy[1], a * gx[2] + b * gy[2]];
+            let j = [g[1] * pz - g[2] * py, g[2] * px - g[0] * pz, g[0] * py - g[1] * px, -g[0], -g[1], -g[2]];
+            // (L'^T j')_col = sum over row >= col of L'[row, col] j'[row]
+            let mut q = 0.0;
+            for col in 0..6 {
+                let mut y = 0.0;
+                for (row, jr) in j.iter().enumerate().skip(col) {
+                    y += self.l[(row, col)] * jr;
+                }
+                q += y * y;
+            }
+            h[k] = q;
+            let res = a * du + b * dv;
+            chi2 += res * res;
+        }
+        // (the norm as nalgebra takes it, not the slower hypot)
+        Some((h, chi2, (du * du + dv * dv).sqrt()))
+    }
+}
+
+/// `B a B^T` for `B = diag(m, m)`, block by block (3x3 products where the
+/// 6x6 ones would multiply zeros), symmetrized.
+fn congruence(a: &Mat6, m: &crate::geometry::Mat3) -> Mat6 {
+    let mut out = Mat6::zeros();
+    for (bi, bj) in [(0, 0), (0, 3), (3, 3)] {
+        let blk = m * a.fixed_view::<3, 3>(bi, bj) * m.transpose();
+        out.fixed_view_mut::<3, 3>(bi, bj).copy_from(&blk);
+        if bi != bj {
+            out.fixed_view_mut::<3, 3>(bj, bi).copy_from(&blk.transpose());
+        }
+    }
+    (out + out.transpose()) * 0.5
 }
 
 /// The pose and intrinsics, as scalars.
@@ -190,15 +273,15 @@ fn accumulate_all_generic<F: Madd>(b: &PointBlock, c: &Cam, ow: &[f64], out: &mu
     let chunk = |v: &[f64], s: usize| -> [f64; LANES] { v[s..s + LANES].try_into().expect("a chunk of LANES") };
     for s in (0..full).step_by(LANES) {
         let d = [
-            chunk(&b.x, s),
-            chunk(&b.y, s),
-            chunk(&b.z, s),
-            chunk(&b.u, s),
-            chunk(&b.v, s),
-            chunk(&b.a0, s),
-            chunk(&b.b0, s),
-            chunk(&b.a1, s),
-            chunk(&b.b1, s),
+            chunk(b.x(), s),
+            chunk(b.y(), s),
+            chunk(b.z(), s),
+            chunk(b.u(), s),
+            chunk(b.v(), s),
+            chunk(b.a0(), s),
+            chunk(b.b0(), s),
+            chunk(b.a1(), s),
+            chunk(b.b1(), s),
         ];
         bad |= body::<F, LANES>(c, d, chunk(ow, s), acc);
     }
@@ -208,15 +291,15 @@ fn accumulate_all_generic<F: Madd>(b: &PointBlock, c: &Cam, ow: &[f64], out: &mu
             std::array::from_fn(|l| if full + l < n { v[full + l] } else { pad })
         };
         let d = [
-            tail(&b.x, 0.0),
-            tail(&b.y, 0.0),
-            tail(&b.z, 0.0),
-            tail(&b.u, 0.0),
-            tail(&b.v, 0.0),
-            tail(&b.a0, 0.0),
-            tail(&b.b0, 0.0),
-            tail(&b.a1, 0.0),
-            tail(&b.b1, 0.0),
+            tail(b.x(), 0.0),
+            tail(b.y(), 0.0),
+            tail(b.z(), 0.0),
+            tail(b.u(), 0.0),
+            tail(b.v(), 0.0),
+            tail(b.a0(), 0.0),
+            tail(b.b0(), 0.0),
+            tail(b.a1(), 0.0),
+            tail(b.b1(), 0.0),
         ];
         bad |= body::<F, LANES>(c, d, tail(ow, 0.0), acc);
     }
@@ -392,6 +475,33 @@ mod tests {
             let (a, _, e) = blk.normal_equations(&p.camera, &pose, &sub).unwrap();
             assert!((a - a0).abs().max() < 1e-12 * a0.abs().max());
             assert!((e - e0).abs() < 1e-12 * e0);
+        }
+    }
+
+    #[test]
+    fn the_fused_evidence_is_the_rows_leverage_and_chi_square() {
+        // leverage j Cov j^T and chi-square of each point's two rows at
+        // weight 1, against the row builder's rows in world axes
+        let (p, pose, _) = problem(2);
+        let obj = Objective::new(&p, PointModel::Ep1, LineModel::E3, &pose);
+        let mut rows = Vec::new();
+        obj.linearize(&pose, &mut rows).unwrap();
+        let (a, _, _) = accumulate(&rows);
+        let cov = a.cholesky().unwrap().inverse();
+        let ev = PointEvidence::new(&p.camera, &pose, &cov).unwrap();
+        let (r, c) = (pose.matrix(), pose.center());
+        for (i, pt) in p.points.iter().enumerate() {
+            let (h, chi2, e) = ev.point(pt).unwrap();
+            let mut one = Vec::new();
+            obj.rows_of(i, &r, &c, &mut one).unwrap();
+            for (k, row) in one.iter().enumerate() {
+                let h0 = row.w * (row.j * cov * row.j.transpose())[(0, 0)];
+                assert!((h[k] - h0).abs() < 1e-12 * h0.max(1e-3), "point {i} row {k}: {} against {h0}", h[k]);
+            }
+            let chi0: f64 = one.iter().map(|row| row.w * row.r * row.r).sum();
+            assert!((chi2 - chi0).abs() < 1e-12 * chi0.max(1.0));
+            let e0 = (p.camera.project(&pose.transform(&pt.xyz)).unwrap() - pt.uv).norm();
+            assert!((e - e0).abs() < 1e-9);
         }
     }
 

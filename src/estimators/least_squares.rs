@@ -32,7 +32,7 @@ pub(super) fn solve(
             // the checked solver's normal equations are those of its final
             // pose, with the objective finish would build (weights from the
             // start, all 1), and its condition is checked
-            let fit = (!opts.unchecked_steps && opts.condition_check).then_some((sol.information, sol.cost));
+            let fit = sol.covariance.filter(|_| !opts.unchecked_steps).map(|cov| (sol.information, sol.cost, cov));
             finish(problem, variant, sol.pose, start, prior, sol.iterations, sol.converged, &vec![1.0; n], fit)
         }
     }

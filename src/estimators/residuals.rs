@@ -256,25 +256,22 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// Per observation, its image-space error in pixels at `pose`: a point's
-    /// reprojection distance; a line's RMS distance of its image end points
-    /// from the projected model line (the "fitting error" of Table 2.2).
-    /// `None` where the landmark is behind the camera.
-    pub fn image_errors(problem: &PoseProblem, pose: &Pose) -> Vec<Option<f64>> {
-        let k = &problem.camera;
-        let (r, c) = (pose.matrix(), pose.center());
-        let mut out = Vec::with_capacity(problem.n_obs());
-        for p in &problem.points {
-            out.push(k.project(&(r * (p.xyz - c))).map(|uv| (uv - p.uv).norm()));
+    /// Observation `i`'s image-space error in pixels at the pose `(r, c)`
+    /// (rotation, center): a point's reprojection distance; a line's RMS
+    /// distance of its image end points from the projected model line (the
+    /// "fitting error" of Table 2.2). `None` where the landmark is behind
+    /// the camera. `kinv`: the camera's K^-1.
+    pub fn image_error(problem: &PoseProblem, r: &Mat3, c: &Vec3, kinv: &Mat3, i: usize) -> Option<f64> {
+        let np = problem.points.len();
+        if i < np {
+            let p = &problem.points[i];
+            return problem.camera.project(&(r * (p.xyz - c))).map(|uv| (uv - p.uv).norm());
         }
-        let kinv = k.k_inv();
-        for l in &problem.lines {
-            out.push(E3::projected_line(&kinv, &r, &c, l).map(|pl| {
-                let [da, db] = pl.distances(l);
-                ((da * da + db * db) / 2.0).sqrt()
-            }));
-        }
-        out
+        let l = &problem.lines[i - np];
+        E3::projected_line(kinv, r, c, l).map(|pl| {
+            let [da, db] = pl.distances(l);
+            ((da * da + db * db) / 2.0).sqrt()
+        })
     }
 }
 

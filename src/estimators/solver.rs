@@ -117,6 +117,9 @@ pub struct Solution {
     pub cost: f64,
     pub iterations: usize,
     pub converged: bool,
+    /// `information^-1`, when the solve checked the condition of all six
+    /// parameters ([`checked_covariance`]).
+    pub covariance: Option<Mat6>,
 }
 
 /// Normal equations of the rows: `A = sum w J^T J`, `g = sum w J^T r`, `E = sum w r^2`
@@ -206,7 +209,7 @@ pub fn minimize(
         if !pose.is_finite() {
             return Err(PoseError::NonFinite("pose estimate".into()));
         }
-        return Ok(Solution { pose, information: st.a, cost: st.cost, iterations, converged: false });
+        return Ok(Solution { pose, information: st.a, cost: st.cost, iterations, converged: false, covariance: None });
     }
     let mut trial_rows = Vec::with_capacity(rows.capacity());
     // the landmarks' distance, for the relative center tolerance: once per solve
@@ -251,10 +254,15 @@ pub fn minimize(
     if !st.pose.is_finite() {
         return Err(PoseError::NonFinite("pose estimate".into()));
     }
+    let mut covariance = None;
     if opts.condition_check {
-        check_condition(&st.a, n)?;
+        if n == Params::All.range() {
+            covariance = Some(checked_covariance(&st.a)?);
+        } else {
+            check_condition(&st.a, n)?;
+        }
     }
-    Ok(Solution { pose: st.pose, information: st.a, cost: st.cost, iterations, converged })
+    Ok(Solution { pose: st.pose, information: st.a, cost: st.cost, iterations, converged, covariance })
 }
 
 /// The damped Gauss-Newton step on the parameters in `n` (the rest stay 0).
@@ -289,7 +297,33 @@ pub const MIN_RCOND: f64 = 1e-12;
 /// only when that bound does not clear the limit, so the decision is the one
 /// the eigenvalues give.
 pub fn check_condition(a: &Mat6, n: std::ops::Range<usize>) -> Result<(), PoseError> {
-    if rcond_lower_bound(a, n.clone()).is_some_and(|b| b > MIN_RCOND) {
+    let mut s = Mat6::identity();
+    for i in n.clone() {
+        for j in n.clone() {
+            s[(i, j)] = a[(i, j)];
+        }
+    }
+    let inv = s.cholesky().map(|c| c.inverse());
+    condition_from_inverse(&s, inv.as_ref(), a, n)
+}
+
+/// The covariance `a^-1` of a checked information matrix: refused as
+/// [`check_condition`] refuses it, with the bound taken from the inverse
+/// itself (`S^-1 = D^1/2 a^-1 D^1/2`), so that one factorization serves both.
+pub fn checked_covariance(a: &Mat6) -> Result<Mat6, PoseError> {
+    let cov = a.cholesky().map(|c| c.inverse());
+    condition_from_inverse(a, cov.as_ref(), a, 0..6)?;
+    match cov {
+        Some(cov) if cov.iter().all(|v| v.is_finite()) => Ok(cov),
+        Some(_) => Err(PoseError::NonFinite("pose covariance".into())),
+        None => Err(PoseError::SingularInformation { rcond: rcond(a, 0..6) }),
+    }
+}
+
+/// [`check_condition`]'s decision for `m` (block `n` of `a`, the identity
+/// elsewhere) given `m^-1` (`None`: not positive definite).
+fn condition_from_inverse(m: &Mat6, inv: Option<&Mat6>, a: &Mat6, n: std::ops::Range<usize>) -> Result<(), PoseError> {
+    if inv.and_then(|inv| rcond_lower_bound(m, inv)).is_some_and(|b| b > MIN_RCOND) {
         return Ok(());
     }
     let rc = rcond(a, n);
@@ -299,24 +333,27 @@ pub fn check_condition(a: &Mat6, n: std::ops::Range<usize>) -> Result<(), PoseEr
     Ok(())
 }
 
-/// `1 / (|S|_inf |S^-1|_inf)` for the Jacobi-scaled block `n` of `a` (the
-/// rest of the 6x6 identity, which changes neither norm: a unit diagonal
-/// makes both at least 1); `None` when it is not positive definite.
-fn rcond_lower_bound(a: &Mat6, n: std::ops::Range<usize>) -> Option<f64> {
-    let mut s = Mat6::identity();
-    for i in n.clone() {
-        if !(a[(i, i)].is_finite() && a[(i, i)] > 0.0) {
-            return None;
-        }
+/// `1 / (|S|_inf |S^-1|_inf)` for the Jacobi scaling `S = D^-1/2 m D^-1/2`
+/// (`D` the diagonal of `m`) from `m` and its inverse; `None` for a
+/// diagonal that is not positive. (The identity outside a block changes
+/// neither norm: a unit diagonal makes both at least 1.)
+fn rcond_lower_bound(m: &Mat6, inv: &Mat6) -> Option<f64> {
+    let d: [f64; 6] = std::array::from_fn(|i| m[(i, i)]);
+    if d.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+        return None;
     }
-    for i in n.clone() {
-        for j in n.clone() {
-            s[(i, j)] = a[(i, j)] / (a[(i, i)] * a[(j, j)]).sqrt();
+    let sd = d.map(f64::sqrt);
+    let (mut ns, mut ni) = (0.0f64, 0.0f64);
+    for i in 0..6 {
+        let (mut rs, mut ri) = (0.0, 0.0);
+        for j in 0..6 {
+            rs += (m[(i, j)] / (sd[i] * sd[j])).abs();
+            ri += (inv[(i, j)] * sd[i] * sd[j]).abs();
         }
+        ns = ns.max(rs);
+        ni = ni.max(ri);
     }
-    let inv = s.cholesky()?.inverse();
-    let norm = |m: &Mat6| (0..6).map(|i| m.row(i).iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
-    let b = 1.0 / (norm(&s) * norm(&inv));
+    let b = 1.0 / (ns * ni);
     b.is_finite().then_some(b)
 }
 
@@ -363,17 +400,4 @@ pub fn behind_error(obj: &Objective, pose: &Pose) -> PoseError {
         return PoseError::NonFinite("objective at the start pose".into());
     }
     PoseError::BehindCamera { ids }
-}
-
-/// Covariance `(A + Lambda_Q^-1)^-1` over (world rotation, center).
-pub fn covariance(information: &Mat6) -> Result<Mat6, PoseError> {
-    let cov = information
-        .cholesky()
-        .map(|c| c.inverse())
-        .ok_or_else(|| PoseError::SingularInformation { rcond: rcond(information, 0..6) })?;
-    if cov.iter().all(|v| v.is_finite()) {
-        Ok(cov)
-    } else {
-        Err(PoseError::NonFinite("pose covariance".into()))
-    }
 }
