@@ -12,8 +12,11 @@ adds Python's call overhead (a microsecond or two).
 
 With --check, exits 1 when a claim no longer holds: waymark's estimates are
 PoseLib's (the same least-squares minimum: median and largest error equal
-to 1e-6 degree), and its median time is at most 2x PoseLib's and below
-OpenCV's (measured 47 / 36 / 119 us on this 2-core VM). With --no-initial
+to 1e-6 degree), and its median time is at most --refine-ratio (default
+0.6) times PoseLib's and below OpenCV's. Measured on this 2-core VM:
+waymark 16-20 us, PoseLib 36-47 us, OpenCV 118-167 us (0.42-0.45x; the
+issue's claim is 0.5x, and CI allows 0.6 for this VM's noise). waymark's
+time is one solve of each problem, the peers' the least of five calls. With --no-initial
 (and --pnpl), at every outlier rate: waymark's successes at least PoseLib's
 and its median time at most --time-ratio (default 0.5, the README's claim)
 times PoseLib's.
@@ -33,6 +36,8 @@ ap.add_argument("--problems", type=int, default=200)
 ap.add_argument("--points", type=int, default=100)
 ap.add_argument("--seed", type=int, default=7)
 ap.add_argument("--check", action="store_true", help="exit 1 when a claim no longer holds")
+ap.add_argument("--refine-ratio", type=float, default=0.6,
+                help="with --check: the largest waymark / PoseLib median refine time allowed")
 ap.add_argument("--time-ratio", type=float, default=0.5,
                 help="with --no-initial --check: the largest waymark / PoseLib median time allowed")
 ap.add_argument("--pnpl", action="store_true",
@@ -204,14 +209,17 @@ for k, s in stats.items():
     print(f"{k:<18} {np.median(s['ms']):>10.4f} {np.percentile(s['ms'], 90):>8.4f} {np.median(s['deg']):>15.5f} "
           f"{np.max(s['deg']):>12.5f} {it:>13}")
 
+print(f"waymark / PoseLib median time: {np.median(stats['waymark r_and_t']['ms']) / np.median(stats['PoseLib refine']['ms']):.2f}x")
+
 if a.check:
     w, pl, cv = stats["waymark r_and_t"], stats["PoseLib refine"], stats["OpenCV solvePnP"]
     failures = []
     for f, name in [(np.median, "median"), (np.max, "largest")]:
         if abs(f(w["deg"]) - f(pl["deg"])) > 1e-6:
             failures.append(f"{name} error {f(w['deg']):.7f} deg against PoseLib's {f(pl['deg']):.7f}")
-    if np.median(w["ms"]) > 2.0 * np.median(pl["ms"]):
-        failures.append(f"median time {np.median(w['ms']) * 1e3:.1f} us, over 2x PoseLib's {np.median(pl['ms']) * 1e3:.1f}")
+    if np.median(w["ms"]) > a.refine_ratio * np.median(pl["ms"]):
+        failures.append(f"median time {np.median(w['ms']) * 1e3:.1f} us, over {a.refine_ratio}x PoseLib's "
+                        f"{np.median(pl['ms']) * 1e3:.1f}")
     if np.median(w["ms"]) >= np.median(cv["ms"]):
         failures.append(f"median time {np.median(w['ms']) * 1e3:.1f} us, not below OpenCV's {np.median(cv['ms']) * 1e3:.1f}")
     for f in failures:
