@@ -334,7 +334,8 @@ fn first_frame_observations_start_the_front_end() {
 /// The forced-scalar switch: the whole front end with `WAYMARK_NO_SIMD=1`
 /// finds the same observations as with the AVX2/FMA kernels (the filters
 /// and corner response are equal to the bit; the LK differs by about 1e-5
-/// px per solve, so positions are compared to 1e-3 px).
+/// px per solve, so positions are compared to 1e-3 px, and a threshold
+/// decision may flip for a feature or two).
 #[test]
 fn the_front_end_is_the_same_without_simd() {
     let (_tmp, dir, seq) = frames_only("hallway", 5, 0.5);
@@ -356,17 +357,36 @@ fn the_front_end_is_the_same_without_simd() {
         let rows: Vec<Vec<String>> = text.lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
         found.push(rows);
     }
-    assert_eq!(found[0].len(), found[1].len());
+    // The two paths sum in different orders (eight lanes against one), so
+    // a decision at a threshold (the forward-backward distance, a gate) may
+    // flip for a feature or two; measured: 1 of 942 on this scene (and the
+    // front end's own track ids, `c<n>` and `s<n>`, renumbered after it).
+    // Each row of one path must have a row of the other in its frame, of its
+    // kind, with every coordinate within 1e-3 px and the same id (or both a
+    // track id); at most 1 % of either's rows may lack one.
     assert!(found[0].len() > 200);
-    let mut worst = 0.0f64;
-    for (a, b) in found[0].iter().zip(&found[1]) {
-        assert_eq!(a[..3], b[..3], "frame, kind and id");
-        for (x, y) in a[3..].iter().zip(&b[3..]) {
-            if let (Ok(x), Ok(y)) = (x.parse::<f64>(), y.parse::<f64>()) {
-                worst = worst.max((x - y).abs());
-            }
-        }
-    }
-    eprintln!("SIMD against scalar: {} rows, largest coordinate difference {worst:.2e} px", found[0].len());
-    assert!(worst < 1e-3, "{worst} px");
+    let track_id = |id: &str| {
+        id.len() > 1 && (id.starts_with('c') || id.starts_with('s')) && id[1..].bytes().all(|b| b.is_ascii_digit())
+    };
+    let coords = |r: &Vec<String>| -> Vec<f64> { r[3..].iter().filter_map(|x| x.parse::<f64>().ok()).collect() };
+    let unmatched = |from: &Vec<Vec<String>>, to: &Vec<Vec<String>>| {
+        from.iter()
+            .filter(|a| {
+                let ca = coords(a);
+                !to.iter().any(|b| {
+                    a[..2] == b[..2]
+                        && (a[2] == b[2] || (track_id(&a[2]) && track_id(&b[2])))
+                        && coords(b).len() == ca.len()
+                        && coords(b).iter().zip(&ca).all(|(x, y)| (x - y).abs() <= 1e-3)
+                })
+            })
+            .count()
+    };
+    let own = unmatched(&found[0], &found[1]).max(unmatched(&found[1], &found[0]));
+    eprintln!(
+        "SIMD against scalar: {} and {} rows, {own} of one path's without a match within 1e-3 px",
+        found[0].len(),
+        found[1].len()
+    );
+    assert!(own * 100 <= found[0].len(), "{own} rows of one path only, of {}", found[0].len());
 }

@@ -195,6 +195,35 @@ pub struct Pyramid {
     pub levels: Vec<Gray>,
     pub gx: Vec<Gray>,
     pub gy: Vec<Gray>,
+    /// The levels with a replicated border ([`Pyramid::padded`]), built at
+    /// the first request.
+    padded: std::sync::OnceLock<Vec<PaddedLevel>>,
+}
+
+/// A pyramid level's image and gradients with `pad` pixels of replicated
+/// border on every side (as OpenCV's LK pyramid has its window's width of
+/// border), so that a window near the edge reads the values
+/// [`Gray::clamped`] gives straight from the rows.
+#[derive(Clone, Debug)]
+pub struct PaddedLevel {
+    pub pad: usize,
+    pub img: Gray,
+    pub gx: Gray,
+    pub gy: Gray,
+}
+
+/// `g` with `pad` pixels of its edge replicated on every side.
+pub fn pad_replicate(g: &Gray, pad: usize) -> Gray {
+    let (w, h) = (g.w + 2 * pad, g.h + 2 * pad);
+    let mut out = Gray::new(w, h);
+    for y in 0..h {
+        let src = &g.data[(y.saturating_sub(pad)).min(g.h - 1) * g.w..][..g.w];
+        let row = &mut out.data[y * w..(y + 1) * w];
+        row[..pad].fill(src[0]);
+        row[pad..pad + g.w].copy_from_slice(src);
+        row[pad + g.w..].fill(src[g.w - 1]);
+    }
+    out
 }
 
 impl Pyramid {
@@ -209,7 +238,23 @@ impl Pyramid {
             ls.push(pyr_down(last));
         }
         let (gx, gy): (Vec<Gray>, Vec<Gray>) = ls.iter().map(scharr).unzip();
-        Pyramid { levels: ls, gx, gy }
+        Pyramid { levels: ls, gx, gy, padded: std::sync::OnceLock::new() }
+    }
+
+    /// Every level padded by `pad` ([`PaddedLevel`]); built once, at the
+    /// first call (`None` when a later call asks for more border).
+    pub fn padded(&self, pad: usize) -> Option<&[PaddedLevel]> {
+        let levels = self.padded.get_or_init(|| {
+            (0..self.levels.len())
+                .map(|l| PaddedLevel {
+                    pad,
+                    img: pad_replicate(&self.levels[l], pad),
+                    gx: pad_replicate(&self.gx[l], pad),
+                    gy: pad_replicate(&self.gy[l], pad),
+                })
+                .collect()
+        });
+        levels.first().is_none_or(|l| l.pad >= pad).then_some(levels.as_slice())
     }
 }
 

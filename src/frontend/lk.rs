@@ -243,6 +243,62 @@ fn row_error(r0: &[f32], r1: &[f32], t: &[f32], gx: &[f32], gy: &[f32], u: [f32;
     (e0, e1)
 }
 
+/// The border a pyramid level needs for every window LK reads to lie
+/// inside it: a point is followed to `r` beyond the edge, its window
+/// reaches `r` further and bilinear sampling one pixel more.
+pub fn lk_pad(o: &LkOptions) -> usize {
+    2 * o.radius + 2
+}
+
+/// Where window `(bx - r ..= bx + r + 1, by - r ..= by + r + 1)` of level `l`
+/// is read from as whole rows: the padded level with its border (its
+/// offset), or the level itself when the window lies inside it; `None`:
+/// pixel by pixel, clamped.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn window_source<'a>(
+    padded: &Option<&'a [super::image::PaddedLevel]>,
+    l: usize,
+    img: &'a super::image::Gray,
+    gx: &'a super::image::Gray,
+    gy: &'a super::image::Gray,
+    bx: isize,
+    by: isize,
+    r: isize,
+) -> Option<(&'a super::image::Gray, &'a super::image::Gray, &'a super::image::Gray, isize)> {
+    if let Some(pl) = padded.and_then(|p| p.get(l)) {
+        let pd = pl.pad as isize;
+        let (w, h) = (pl.img.w as isize, pl.img.h as isize);
+        if bx - r + pd >= 0 && by - r + pd >= 0 && bx + r + 1 + pd < w && by + r + 1 + pd < h {
+            return Some((&pl.img, &pl.gx, &pl.gy, pd));
+        }
+    }
+    (bx - r >= 0 && by - r >= 0 && bx + r + 1 < img.w as isize && by + r + 1 < img.h as isize)
+        .then_some((img, gx, gy, 0))
+}
+
+/// `(sum ix^2, sum ix iy, sum iy^2)` in eight lanes of partial sums (the
+/// form the compiler vectorizes), added up at the end.
+#[inline(always)]
+fn gram(ix: &[f32], iy: &[f32]) -> (f32, f32, f32) {
+    let (mut a, mut b, mut c) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
+    let (cx, cy) = (ix.chunks_exact(8), iy.chunks_exact(8));
+    let (rx, ry) = (cx.remainder(), cy.remainder());
+    for (x, y) in cx.zip(cy) {
+        for l in 0..8 {
+            a[l] += x[l] * x[l];
+            b[l] += x[l] * y[l];
+            c[l] += y[l] * y[l];
+        }
+    }
+    for (l, (x, y)) in rx.iter().zip(ry).enumerate() {
+        a[l] += x * x;
+        b[l] += x * y;
+        c[l] += y * y;
+    }
+    (a.iter().sum(), b.iter().sum(), c.iter().sum())
+}
+
 #[inline(always)]
 fn track_point_body(
     prev: &Pyramid,
@@ -261,6 +317,7 @@ fn track_point_body(
         .take_while(|&l| l == 0 || (fits(prev, l) && fits(next, l)))
         .count();
     let n = ((2 * r + 1) * (2 * r + 1)) as usize;
+    let (prev_padded, next_padded) = (prev.padded(lk_pad(o)), next.padded(lk_pad(o)));
     scratch.resize(3 * n, 0.0);
     let (tmpl, rest) = scratch.split_at_mut(n);
     let (tix, tiy) = rest.split_at_mut(n);
@@ -281,26 +338,22 @@ fn track_point_body(
         let (ax, ay) = (px - fx, py - fy);
         let (w00, w10, w01, w11) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay), (1.0 - ax) * ay, ax * ay);
         let (bx, by) = (fx as isize, fy as isize);
-        let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
         let mut k = 0;
-        let inside_t = bx - r >= 0 && by - r >= 0 && bx + r + 1 < img.w as isize && by + r + 1 < img.h as isize;
+        // the rows to read the window from: the padded level (its border
+        // replicates the edge, as `clamped` does), or the level itself when
+        // the window lies inside it; else pixel by pixel, clamped
+        let src = window_source(&prev_padded, l, img, gx, gy, bx, by, r);
         for dy in -r..=r {
             let y = by + dy;
-            if inside_t {
+            if let Some((si, sgx, sgy, pd)) = src {
                 // rows straight from the buffers, 8 lanes at a time with AVX2
                 let wl = (2 * r + 1) as usize;
-                let xs = (bx - r) as usize;
-                let (o0, o1) = (y as usize * img.w + xs, (y as usize + 1) * img.w + xs);
+                let xs = (bx - r + pd) as usize;
+                let (o0, o1) = ((y + pd) as usize * si.w + xs, (y + pd + 1) as usize * si.w + xs);
                 let u = [w00, w10, w01, w11];
-                bilinear_row(&img.data[o0..o0 + wl + 1], &img.data[o1..o1 + wl + 1], u, &mut tmpl[k..k + wl], avx);
-                bilinear_row(&gx.data[o0..o0 + wl + 1], &gx.data[o1..o1 + wl + 1], u, &mut tix[k..k + wl], avx);
-                bilinear_row(&gy.data[o0..o0 + wl + 1], &gy.data[o1..o1 + wl + 1], u, &mut tiy[k..k + wl], avx);
-                for i in k..k + wl {
-                    let (ix, iy) = (tix[i], tiy[i]);
-                    a += ix * ix;
-                    b += ix * iy;
-                    c += iy * iy;
-                }
+                bilinear_row(&si.data[o0..o0 + wl + 1], &si.data[o1..o1 + wl + 1], u, &mut tmpl[k..k + wl], avx);
+                bilinear_row(&sgx.data[o0..o0 + wl + 1], &sgx.data[o1..o1 + wl + 1], u, &mut tix[k..k + wl], avx);
+                bilinear_row(&sgy.data[o0..o0 + wl + 1], &sgy.data[o1..o1 + wl + 1], u, &mut tiy[k..k + wl], avx);
                 k += wl;
                 continue;
             }
@@ -316,12 +369,12 @@ fn track_point_body(
                 let (ix, iy) = (bil(gx), bil(gy));
                 tix[k] = ix;
                 tiy[k] = iy;
-                a += ix * ix;
-                b += ix * iy;
-                c += iy * iy;
                 k += 1;
             }
         }
+        // G over the whole window at once: eight partial sums a lane (a
+        // single running sum is one long chain of dependent additions)
+        let (a, b, c) = gram(tix, tiy);
         let det = a * c - b * b;
         let min_eig = ((a + c) - ((a - c) * (a - c) + 4.0 * b * b).sqrt()) / (2.0 * n as f32);
         if min_eig < o.min_eig || det.abs() < 1e-9 {
@@ -356,13 +409,22 @@ fn track_point_body(
             let (jx, jy) = (gxf as isize, gyf as isize);
             let (mut e0, mut e1) = (0.0f32, 0.0f32);
             let mut k = 0;
-            let inside = jx - r >= 0 && jy - r >= 0 && jx + r + 1 < jimg.w as isize && jy + r + 1 < jimg.h as isize;
+            let jsrc = window_source(&next_padded, l, jimg, jimg, jimg, jx, jy, r).map(|(si, _, _, pd)| (si, pd));
             #[cfg(target_arch = "x86_64")]
-            if inside && avx {
+            if let (Some((si, pd)), true) = (jsrc, avx) {
                 // SAFETY: `avx` only on the AVX2+FMA path (the CPU was
-                // checked); the window lies inside the image (`inside`)
+                // checked); the window lies inside the (padded) image
                 (e0, e1) = unsafe {
-                    window_error_avx2(jimg, jx - r, jy - r, (2 * r + 1) as usize, tmpl, tix, tiy, [u00, u10, u01, u11])
+                    window_error_avx2(
+                        si,
+                        jx - r + pd,
+                        jy - r + pd,
+                        (2 * r + 1) as usize,
+                        tmpl,
+                        tix,
+                        tiy,
+                        [u00, u10, u01, u11],
+                    )
                 };
                 k = n;
             }
@@ -370,14 +432,14 @@ fn track_point_body(
             let rows = if k == n { 0 } else { (2 * r + 1) as usize };
             for dy in (-r..=r).take(rows) {
                 let (y0, y1) = (jy + dy, jy + dy + 1);
-                if inside {
+                if let Some((si, pd)) = jsrc {
                     // exact-length slices and 8 lanes of partial sums, so the
                     // compiler drops the bounds checks and vectorizes
                     let wl = (2 * r + 1) as usize;
-                    let xs = (jx - r) as usize;
-                    let o0 = y0 as usize * jimg.w + xs;
-                    let o1 = y1 as usize * jimg.w + xs;
-                    let (r0, r1) = (&jimg.data[o0..o0 + wl + 1], &jimg.data[o1..o1 + wl + 1]);
+                    let xs = (jx - r + pd) as usize;
+                    let o0 = (y0 + pd) as usize * si.w + xs;
+                    let o1 = (y1 + pd) as usize * si.w + xs;
+                    let (r0, r1) = (&si.data[o0..o0 + wl + 1], &si.data[o1..o1 + wl + 1]);
                     let (t, gxs, gys) = (&tmpl[k..k + wl], &tix[k..k + wl], &tiy[k..k + wl]);
                     let (a0, a1) = row_error(r0, r1, t, gxs, gys, [u00, u10, u01, u11], avx);
                     e0 += a0;
@@ -445,6 +507,8 @@ pub fn track(prev: &Pyramid, next: &Pyramid, pts: &[Vec2], o: &LkOptions) -> Vec
         }
         Some(q)
     };
+    // the padded levels, built here once rather than by the first worker
+    let _ = (prev.padded(lk_pad(o)), next.padded(lk_pad(o)));
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(8);
     let run = |c: &[Vec2]| {
         let mut buf = Vec::new();
@@ -456,7 +520,8 @@ pub fn track(prev: &Pyramid, next: &Pyramid, pts: &[Vec2], o: &LkOptions) -> Vec
     let chunk = pts.len().div_ceil(threads);
     std::thread::scope(|s| {
         let handles: Vec<_> = pts.chunks(chunk).map(|c| s.spawn(move || run(c))).collect();
-        handles.into_iter().flat_map(|h| h.join().unwrap_or_default()).collect()
+        // (a worker's panic is passed on: dropping its points would misalign the rest)
+        handles.into_iter().flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
     })
 }
 
