@@ -91,15 +91,36 @@ fn angle_diff(a: f64, b: f64) -> f64 {
 struct Field {
     w: usize,
     h: usize,
-    angle: Vec<f32>,
+    /// Each pixel's level-line direction `(cos, sin)` of its angle (the
+    /// gradient turned a quarter), `NOT_DEF` in the first where the
+    /// gradient is below the threshold. Kept as the unit vector rather than
+    /// the angle: an alignment test is then a dot product against
+    /// `cos(tolerance)` (`cos(a - t) >= cos(p)` exactly when `a` is within
+    /// `p` of `t`), with no atan2, sine or cosine per pixel.
+    dir: Vec<[f32; 2]>,
     mag: Vec<f32>,
 }
 
-/// The level-line angle and gradient magnitude of every pixel, from LSD's
-/// 2x2 mask; the value of (x, y) sits at (x + 0.5, y + 0.5).
+impl Field {
+    #[inline(always)]
+    fn defined(&self, i: usize) -> bool {
+        self.dir[i][0] != NOT_DEF
+    }
+
+    /// Whether pixel `i` is defined and its direction within the tolerance
+    /// whose cosine is `cos_prec` of the unit direction `(c, s)`.
+    #[inline(always)]
+    fn aligned(&self, i: usize, c: f64, s: f64, cos_prec: f64) -> bool {
+        let [dc, ds] = self.dir[i];
+        dc != NOT_DEF && dc as f64 * c + ds as f64 * s >= cos_prec
+    }
+}
+
+/// The level-line direction and gradient magnitude of every pixel, from
+/// LSD's 2x2 mask; the value of (x, y) sits at (x + 0.5, y + 0.5).
 fn field(img: &Gray, rho: f32) -> Field {
     let (w, h) = (img.w, img.h);
-    let mut angle = vec![NOT_DEF; w * h];
+    let mut dir = vec![[NOT_DEF, 0.0]; w * h];
     let mut mag = vec![0.0f32; w * h];
     for y in 0..h.saturating_sub(1) {
         for x in 0..w.saturating_sub(1) {
@@ -109,12 +130,13 @@ fn field(img: &Gray, rho: f32) -> Field {
             let m = (gx * gx + gy * gy).sqrt();
             mag[y * w + x] = m;
             if m > rho {
-                // the level line runs perpendicular to the gradient
-                angle[y * w + x] = gx.atan2(-gy);
+                // the level line runs perpendicular to the gradient: angle
+                // atan2(gx, -gy), whose cosine and sine these are
+                dir[y * w + x] = [-gy / m, gx / m];
             }
         }
     }
-    Field { w, h, angle, mag }
+    Field { w, h, dir, mag }
 }
 
 struct Rect {
@@ -124,7 +146,6 @@ struct Rect {
     lmax: f64,
     wmin: f64,
     wmax: f64,
-    theta: f64,
 }
 
 fn region_rect(f: &Field, reg: &[usize], reg_angle: f64) -> Rect {
@@ -161,7 +182,7 @@ fn region_rect(f: &Field, reg: &[usize], reg_angle: f64) -> Rect {
         wmin = wmin.min(w);
         wmax = wmax.max(w);
     }
-    Rect { c: Vec2::new(cx, cy), dir, lmin, lmax, wmin, wmax, theta }
+    Rect { c: Vec2::new(cx, cy), dir, lmin, lmax, wmin, wmax }
 }
 
 impl Rect {
@@ -173,6 +194,7 @@ impl Rect {
     }
     /// (pixels inside, aligned ones) for the angle tolerance `prec`.
     fn count(&self, f: &Field, prec: f64) -> (usize, usize) {
+        let cos_prec = prec.cos();
         let half_w = self.width() / 2.0;
         let wmid = (self.wmin + self.wmax) / 2.0;
         let ends = [self.lmin - 0.5, self.lmax + 0.5];
@@ -198,8 +220,7 @@ impl Rect {
                     continue;
                 }
                 n += 1;
-                let a = f.angle[y * f.w + x];
-                if a != NOT_DEF && angle_diff(a as f64, self.theta) <= prec {
+                if f.aligned(y * f.w + x, self.dir.x, self.dir.y, cos_prec) {
                     k += 1;
                 }
             }
@@ -208,14 +229,17 @@ impl Rect {
     }
 }
 
-/// Grows a region from `seed` over unused pixels aligned within `prec`.
+/// Grows a region from `seed` over unused pixels aligned within `prec` of
+/// the region's mean direction (the running sum of its pixels' unit
+/// directions); returns that direction's angle.
 fn grow(f: &Field, used: &mut [u8], seed: usize, prec: f64, reg: &mut Vec<usize>) -> f64 {
     reg.clear();
     reg.push(seed);
     used[seed] = 1;
-    let a0 = f.angle[seed] as f64;
-    let (mut sx, mut sy) = (a0.cos(), a0.sin());
-    let mut theta = a0;
+    let cos_prec = prec.cos();
+    let [c0, s0] = f.dir[seed];
+    let (mut sx, mut sy) = (c0 as f64, s0 as f64);
+    let (mut tc, mut ts) = (sx, sy);
     let mut i = 0;
     while i < reg.len() {
         let p = reg[i];
@@ -227,20 +251,23 @@ fn grow(f: &Field, used: &mut [u8], seed: usize, prec: f64, reg: &mut Vec<usize>
                     continue;
                 }
                 let q = yy as usize * f.w + xx as usize;
-                let a = f.angle[q];
-                if used[q] != 0 || a == NOT_DEF || angle_diff(a as f64, theta) > prec {
+                if used[q] != 0 || !f.aligned(q, tc, ts, cos_prec) {
                     continue;
                 }
                 used[q] = 1;
                 reg.push(q);
-                sx += (a as f64).cos();
-                sy += (a as f64).sin();
-                theta = sy.atan2(sx);
+                let [c, s] = f.dir[q];
+                sx += c as f64;
+                sy += s as f64;
+                let norm = (sx * sx + sy * sy).sqrt();
+                if norm > 0.0 {
+                    (tc, ts) = (sx / norm, sy / norm);
+                }
             }
         }
         i += 1;
     }
-    theta
+    sy.atan2(sx)
 }
 
 pub fn detect(img: &Gray, o: &LsdOptions) -> Vec<Detected> {
@@ -259,7 +286,7 @@ pub fn detect(img: &Gray, o: &LsdOptions) -> Vec<Detected> {
     let max_m = f.mag.iter().copied().fold(0.0f32, f32::max).max(1e-6);
     let mut bins: Vec<Vec<u32>> = vec![Vec::new(); 1024];
     for (i, &m) in f.mag.iter().enumerate() {
-        if f.angle[i] != NOT_DEF {
+        if f.defined(i) {
             let b = ((m / max_m) * 1023.0) as usize;
             bins[1023 - b.min(1023)].push(i as u32);
         }

@@ -6,7 +6,7 @@ use super::corners::{detect as detect_corners, CornerOptions};
 use super::image::{Gray, Pyramid};
 use super::lk::{track, LkOptions};
 use super::lsd::{detect as detect_segments, LsdOptions};
-use crate::geometry::{Segment, Vec2};
+use crate::geometry::{ImageLine, Segment, Vec2};
 
 /// One live point track.
 #[derive(Clone, Debug, PartialEq)]
@@ -200,18 +200,24 @@ impl Tracker {
             .collect();
         let mut taken = vec![false; self.segments.len()];
         let mut next = Vec::with_capacity(found.len());
+        // each prediction's line and direction once; the angle test as
+        // |cos| against cos(tolerance) (the same test as the angle's, with
+        // no acos per pair)
+        let pred: Vec<(usize, Segment, Option<ImageLine>, Vec2)> =
+            predicted.iter().map(|(i, p)| (*i, *p, p.line(), unit(p))).collect();
+        let cos_tol = self.opts.segment_angle_deg.to_radians().cos();
         for s in found {
-            let best = predicted
+            let ds = unit(&s);
+            let best = pred
                 .iter()
-                .filter(|(i, _)| !taken[*i])
-                .filter_map(|(i, p)| {
-                    let ang = segment_angle_deg(&s, p);
-                    let line = p.line()?;
+                .filter(|(i, ..)| !taken[*i])
+                .filter_map(|(i, p, line, dp)| {
+                    if ds.dot(dp).abs() < cos_tol {
+                        return None;
+                    }
+                    let line = line.as_ref()?;
                     let dist = line.distance(&s.a).abs().max(line.distance(&s.b).abs());
-                    (ang <= self.opts.segment_angle_deg
-                        && dist <= self.opts.segment_distance_px
-                        && overlap(&s, p) > 0.3)
-                        .then_some((*i, dist))
+                    (dist <= self.opts.segment_distance_px && overlap(&s, p) > 0.3).then_some((*i, dist))
                 })
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             match best {
@@ -236,6 +242,17 @@ impl Tracker {
         ff.segment_ms = t2.elapsed().as_secs_f64() * 1e3;
         self.prev = Some(pyr);
         ff
+    }
+}
+
+/// A segment's unit direction (zero for a point).
+fn unit(s: &Segment) -> Vec2 {
+    let d = s.b - s.a;
+    let n = d.norm();
+    if n > 0.0 {
+        d / n
+    } else {
+        Vec2::zeros()
     }
 }
 
@@ -264,6 +281,8 @@ pub fn overlap(s: &Segment, p: &Segment) -> f64 {
 /// its midline over the overlap, so the line is measured at its center.
 pub fn merge_thin_lines(segs: Vec<Segment>) -> Vec<Segment> {
     let mut used = vec![false; segs.len()];
+    let dirs: Vec<Vec2> = segs.iter().map(unit).collect();
+    let cos_3deg = 3f64.to_radians().cos();
     let mut out = Vec::with_capacity(segs.len());
     for i in 0..segs.len() {
         if used[i] {
@@ -277,7 +296,9 @@ pub fn merge_thin_lines(segs: Vec<Segment>) -> Vec<Segment> {
         let da = (a.b - a.a).normalize();
         let mut best: Option<(usize, f64)> = None;
         for (j, b) in segs.iter().enumerate().skip(i + 1) {
-            if used[j] || (b.b - b.a).dot(&da) >= 0.0 || segment_angle_deg(&a, b) > 3.0 {
+            // antiparallel within 3 degrees: cos below -cos(3 deg) (the angle
+            // test without an acos per pair)
+            if used[j] || dirs[j].dot(&da) > -cos_3deg {
                 continue;
             }
             let d = la.distance(&b.a).abs().max(la.distance(&b.b).abs());
