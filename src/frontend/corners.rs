@@ -65,27 +65,59 @@ unsafe fn response_avx2(gx: &Gray, gy: &Gray, kind: Response) -> Gray {
     response_body(gx, gy, kind)
 }
 
+/// The response from the gradients in one pass over the rows: each row's
+/// products and their horizontal 3-sums go to a ring of three row buffers,
+/// the vertical 3-sum of those gives the row's response. (Three full-size
+/// product images and their box filters, as this was, cost 10 ms a Model
+/// House frame, most of it the page faults of six fresh 1.8 MB buffers.)
+/// The sums are taken in the order the separable box filter took them, so
+/// the values are the same to the bit.
 #[inline(always)]
 fn response_body(gx: &Gray, gy: &Gray, kind: Response) -> Gray {
     let (w, h) = (gx.w, gx.h);
-    // products, then 3x3 box sums
-    let mut xx = Gray::new(w, h);
-    let mut xy = Gray::new(w, h);
-    let mut yy = Gray::new(w, h);
-    for i in 0..w * h {
-        let (a, b) = (gx.data[i], gy.data[i]);
-        xx.data[i] = a * a;
-        xy.data[i] = a * b;
-        yy.data[i] = b * b;
-    }
-    let box3 = |g: &Gray| super::image::separable(g, &[1.0, 1.0, 1.0]);
-    let (sxx, sxy, syy) = (box3(&xx), box3(&xy), box3(&yy));
     let mut out = Gray::new(w, h);
-    for y in 2..h.saturating_sub(2) {
-        for x in 2..w.saturating_sub(2) {
-            let i = y * w + x;
-            let (a, b, c) = (sxx.data[i], sxy.data[i], syy.data[i]);
-            out.data[i] = match kind {
+    if w < 5 || h < 5 {
+        return out;
+    }
+    // ring[(y % 3)]: the horizontal sums of row y (xx, xy, yy), at x in 1..w-1
+    let mut ring = vec![[vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]]; 3];
+    let mut prod = [vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]];
+    let mut hsum = |y: usize, dst: &mut [Vec<f32>; 3]| {
+        let (a, b) = (&gx.data[y * w..(y + 1) * w], &gy.data[y * w..(y + 1) * w]);
+        for x in 0..w {
+            prod[0][x] = a[x] * a[x];
+            prod[1][x] = a[x] * b[x];
+            prod[2][x] = b[x] * b[x];
+        }
+        for (d, p) in dst.iter_mut().zip(&prod) {
+            let len = w - 2;
+            let o = &mut d[1..1 + len];
+            o.fill(0.0);
+            for i in 0..3 {
+                for (v, s) in o.iter_mut().zip(&p[i..i + len]) {
+                    *v += s;
+                }
+            }
+        }
+    };
+    for y in 1..3 {
+        hsum(y, &mut ring[y % 3]);
+    }
+    let mut col = [vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]];
+    for y in 2..h - 2 {
+        hsum(y + 1, &mut ring[(y + 1) % 3]);
+        for (ch, c) in col.iter_mut().enumerate() {
+            c.fill(0.0);
+            for r in [y - 1, y, y + 1] {
+                for (v, s) in c.iter_mut().zip(&ring[r % 3][ch]) {
+                    *v += s;
+                }
+            }
+        }
+        let row = &mut out.data[y * w..(y + 1) * w];
+        for x in 2..w - 2 {
+            let (a, b, c) = (col[0][x], col[1][x], col[2][x]);
+            row[x] = match kind {
                 Response::MinEigen => {
                     let half = (a + c) / 2.0;
                     half - (((a - c) / 2.0).powi(2) + b * b).sqrt()
@@ -197,8 +229,9 @@ pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> 
         }
     }
     if opts.subpix_radius > 0 {
+        let sp = SubPix::new(opts.subpix_radius);
         for p in &mut out {
-            *p = refine(&gx, &gy, *p, opts.subpix_radius);
+            *p = sp.refine(&gx, &gy, *p);
         }
     }
     out
@@ -209,61 +242,92 @@ pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> 
 /// weighted, iterated (at most 8 times: it settles in 2-4); the start is
 /// kept when q would move beyond the window.
 pub fn refine(gx: &Gray, gy: &Gray, start: Vec2, radius: usize) -> Vec2 {
-    let r = radius as isize;
-    let n = 2 * radius + 1;
-    let s2 = (radius as f32 / 2.0).max(0.5).powi(2) * 2.0;
-    // the Gaussian window, once
-    let wts: Vec<f64> =
-        (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (-((dx * dx + dy * dy) as f32) / s2).exp() as f64)).collect();
-    let mut q = start;
-    for _ in 0..8 {
-        let (mut a, mut b, mut c, mut bx, mut by) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        // every sample shares q's sub-pixel offset: one set of bilinear weights
-        let (fx, fy) = (q.x.floor(), q.y.floor());
-        let (ax, ay) = ((q.x - fx) as f32, (q.y - fy) as f32);
-        let (w00, w10, w01, w11) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay), (1.0 - ax) * ay, ax * ay);
-        let (ix0, iy0) = (fx as isize, fy as isize);
-        let inside = ix0 - r >= 0 && iy0 - r >= 0 && ix0 + r + 1 < gx.w as isize && iy0 + r + 1 < gx.h as isize;
-        for (j, dy) in (-r..=r).enumerate() {
-            for (i, dx) in (-r..=r).enumerate() {
-                let (x, y) = (ix0 + dx, iy0 + dy);
-                let bil = |g: &Gray| {
-                    if inside {
-                        let (o0, o1) = (y as usize * g.w + x as usize, (y as usize + 1) * g.w + x as usize);
-                        w00 * g.data[o0] + w10 * g.data[o0 + 1] + w01 * g.data[o1] + w11 * g.data[o1 + 1]
-                    } else {
-                        w00 * g.clamped(x, y)
-                            + w10 * g.clamped(x + 1, y)
-                            + w01 * g.clamped(x, y + 1)
-                            + w11 * g.clamped(x + 1, y + 1)
-                    }
-                };
-                let (px, py) = (q.x + dx as f64, q.y + dy as f64);
+    SubPix::new(radius).refine(gx, gy, start)
+}
+
+/// [`refine`] with its Gaussian window computed once, for many points.
+pub struct SubPix {
+    radius: usize,
+    wts: Vec<f64>,
+}
+
+impl SubPix {
+    pub fn new(radius: usize) -> Self {
+        let r = radius as isize;
+        let s2 = (radius as f32 / 2.0).max(0.5).powi(2) * 2.0;
+        let wts =
+            (-r..=r).flat_map(|dy| (-r..=r).map(move |dx| (-((dx * dx + dy * dy) as f32) / s2).exp() as f64)).collect();
+        SubPix { radius, wts }
+    }
+
+    pub fn refine(&self, gx: &Gray, gy: &Gray, start: Vec2) -> Vec2 {
+        let radius = self.radius;
+        let r = radius as isize;
+        let n = 2 * radius + 1;
+        let wts = &self.wts;
+        let mut q = start;
+        for _ in 0..8 {
+            let (mut a, mut b, mut c, mut bx, mut by) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+            // every sample shares q's sub-pixel offset: one set of bilinear weights
+            let (fx, fy) = (q.x.floor(), q.y.floor());
+            let (ax, ay) = ((q.x - fx) as f32, (q.y - fy) as f32);
+            let (w00, w10, w01, w11) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay), (1.0 - ax) * ay, ax * ay);
+            let (ix0, iy0) = (fx as isize, fy as isize);
+            let inside = ix0 - r >= 0 && iy0 - r >= 0 && ix0 + r + 1 < gx.w as isize && iy0 + r + 1 < gx.h as isize;
+            let mut add = |j: usize, i: usize, ix: f32, iy: f32| {
+                let (px, py) = (q.x + i as f64 - r as f64, q.y + j as f64 - r as f64);
                 let wgt = wts[j * n + i];
-                let (ix, iy) = (bil(gx) as f64, bil(gy) as f64);
+                let (ix, iy) = (ix as f64, iy as f64);
                 let (xx, xy, yy) = (ix * ix * wgt, ix * iy * wgt, iy * iy * wgt);
                 a += xx;
                 b += xy;
                 c += yy;
                 bx += xx * px + xy * py;
                 by += xy * px + yy * py;
+            };
+            if inside {
+                // the window's rows as slices (no clamping, no bounds checks per sample)
+                let (x0, y0) = ((ix0 - r) as usize, (iy0 - r) as usize);
+                for j in 0..n {
+                    let (o0, o1) = ((y0 + j) * gx.w + x0, (y0 + j + 1) * gx.w + x0);
+                    let (g0, g1) = (&gx.data[o0..o0 + n + 1], &gx.data[o1..o1 + n + 1]);
+                    let (h0, h1) = (&gy.data[o0..o0 + n + 1], &gy.data[o1..o1 + n + 1]);
+                    for i in 0..n {
+                        let ix = w00 * g0[i] + w10 * g0[i + 1] + w01 * g1[i] + w11 * g1[i + 1];
+                        let iy = w00 * h0[i] + w10 * h0[i + 1] + w01 * h1[i] + w11 * h1[i + 1];
+                        add(j, i, ix, iy);
+                    }
+                }
+            } else {
+                for j in 0..n {
+                    for i in 0..n {
+                        let (x, y) = (ix0 + i as isize - r, iy0 + j as isize - r);
+                        let bil = |g: &Gray| {
+                            w00 * g.clamped(x, y)
+                                + w10 * g.clamped(x + 1, y)
+                                + w01 * g.clamped(x, y + 1)
+                                + w11 * g.clamped(x + 1, y + 1)
+                        };
+                        add(j, i, bil(gx), bil(gy));
+                    }
+                }
+            }
+            let det = a * c - b * b;
+            if det.abs() <= 1e-12 * (a * c).abs().max(1e-30) {
+                return q;
+            }
+            let next = Vec2::new((c * bx - b * by) / det, (a * by - b * bx) / det);
+            let step = (next - q).norm();
+            q = next;
+            if step < 0.01 {
+                break;
             }
         }
-        let det = a * c - b * b;
-        if det.abs() <= 1e-12 * (a * c).abs().max(1e-30) {
-            return q;
+        if (q - start).norm() > radius as f64 || !q.x.is_finite() || !q.y.is_finite() {
+            start
+        } else {
+            q
         }
-        let next = Vec2::new((c * bx - b * by) / det, (a * by - b * bx) / det);
-        let step = (next - q).norm();
-        q = next;
-        if step < 0.01 {
-            break;
-        }
-    }
-    if (q - start).norm() > radius as f64 || !q.x.is_finite() || !q.y.is_finite() {
-        start
-    } else {
-        q
     }
 }
 
@@ -289,6 +353,41 @@ mod tests {
                 // SAFETY: the CPU was checked for both features above
                 let simd = unsafe { response_avx2(&gx, &gy, kind) };
                 assert_eq!(scalar.data, simd.data, "{kind:?}");
+            }
+        }
+    }
+
+    /// The one-pass response against its definition: the products' 3x3
+    /// box sums by the separable filter, then the response, equal to the bit.
+    #[test]
+    fn the_one_pass_response_is_the_box_filtered_one() {
+        let g = super::super::image::tests::test_image(83, 45);
+        let (gx, gy) = sobel(&g);
+        let (w, h) = (gx.w, gx.h);
+        let prod = |f: &dyn Fn(f32, f32) -> f32| {
+            let mut o = Gray::new(w, h);
+            for i in 0..w * h {
+                o.data[i] = f(gx.data[i], gy.data[i]);
+            }
+            super::super::image::separable(&o, &[1.0, 1.0, 1.0])
+        };
+        let (sxx, sxy, syy) = (prod(&|a, _| a * a), prod(&|a, b| a * b), prod(&|_, b| b * b));
+        for kind in [Response::MinEigen, Response::Harris] {
+            let r = response_from(&gx, &gy, kind);
+            for y in 0..h {
+                for x in 0..w {
+                    let i = y * w + x;
+                    let (a, b, c) = (sxx.data[i], sxy.data[i], syy.data[i]);
+                    let want = if x < 2 || y < 2 || x + 2 >= w || y + 2 >= h {
+                        0.0
+                    } else {
+                        match kind {
+                            Response::MinEigen => (a + c) / 2.0 - (((a - c) / 2.0).powi(2) + b * b).sqrt(),
+                            Response::Harris => a * c - b * b - 0.04 * (a + c) * (a + c),
+                        }
+                    };
+                    assert_eq!(r.data[i].to_bits(), want.to_bits(), "{kind:?} at ({x}, {y})");
+                }
             }
         }
     }

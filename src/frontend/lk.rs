@@ -510,19 +510,35 @@ pub fn track(prev: &Pyramid, next: &Pyramid, pts: &[Vec2], o: &LkOptions) -> Vec
     // the padded levels, built here once rather than by the first worker
     let _ = (prev.padded(lk_pad(o)), next.padded(lk_pad(o)));
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(8);
-    let run = |c: &[Vec2]| {
+    // The points in image order (bands of 32 rows, left to right), so that
+    // neighbouring windows share the cache lines of the rows they read: the
+    // tracks come in the order the detector ranked them, scattered over the
+    // image, and their windows' rows were read from memory each time.
+    // Each point is tracked alone, so the order changes no result.
+    let mut order: Vec<usize> = (0..pts.len()).collect();
+    let band = |p: &Vec2| if p.y.is_finite() { (p.y / 32.0).max(0.0) as usize } else { usize::MAX };
+    order.sort_by(|&a, &b| {
+        (band(&pts[a]), pts[a].x).partial_cmp(&(band(&pts[b]), pts[b].x)).unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let run = |c: &[usize]| {
         let mut buf = Vec::new();
-        c.iter().map(|p| one(p, &mut buf)).collect::<Vec<_>>()
+        c.iter().map(|&i| one(&pts[i], &mut buf)).collect::<Vec<_>>()
     };
-    if threads <= 1 || pts.len() < 64 {
-        return run(pts);
+    let sorted: Vec<Option<Vec2>> = if threads <= 1 || pts.len() < 64 {
+        run(&order)
+    } else {
+        let chunk = pts.len().div_ceil(threads);
+        std::thread::scope(|s| {
+            let handles: Vec<_> = order.chunks(chunk).map(|c| s.spawn(move || run(c))).collect();
+            // (a worker's panic is passed on: dropping its points would misalign the rest)
+            handles.into_iter().flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
+        })
+    };
+    let mut out = vec![None; pts.len()];
+    for (&i, r) in order.iter().zip(sorted) {
+        out[i] = r;
     }
-    let chunk = pts.len().div_ceil(threads);
-    std::thread::scope(|s| {
-        let handles: Vec<_> = pts.chunks(chunk).map(|c| s.spawn(move || run(c))).collect();
-        // (a worker's panic is passed on: dropping its points would misalign the rest)
-        handles.into_iter().flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
-    })
+    out
 }
 
 #[cfg(test)]

@@ -117,8 +117,9 @@ impl Tracker {
             if self.opts.corners.subpix_radius > 0 {
                 // (the pyramid's own full-resolution gradients)
                 let (gx, gy) = (&pyr.gx[0], &pyr.gy[0]);
+                let sp = super::corners::SubPix::new(self.opts.corners.subpix_radius);
                 for q in moved.iter_mut().flatten() {
-                    let r = super::corners::refine(gx, gy, *q, self.opts.corners.subpix_radius);
+                    let r = sp.refine(gx, gy, *q);
                     if (r - *q).norm() <= 1.5 {
                         *q = r;
                     }
