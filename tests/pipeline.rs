@@ -283,6 +283,58 @@ fn robust_variants_solve_sequences_with_mismatches() {
     }
 }
 
+/// Issue 17's check: a hallway with half its observations mismatched and
+/// no priors. The robust variants solve frame 0 with no initial estimate
+/// (MSAC over the minimal solvers' hypotheses) and every later frame from
+/// the motion prediction, with the minimal solvers' consensus as a second
+/// opinion when the prediction's keeps fewer than half. MSAC solves every
+/// frame within 1 % of the landmarks' depth (measured at most 0.15 units,
+/// 0.9 %: the forward motion leaves the depth least fixed); every variant's
+/// `ok` frame is that close, since a wrong frame must not be `ok` (seed 7's
+/// frame 7 was, 1.4 units off with 10 of 43 inliers, before the second
+/// opinion). Seeds 7 and 8: not the mismatched test's 5.
+#[test]
+fn half_mismatched_without_priors_is_solved_from_the_minimal_solvers() {
+    let variants = [Variant::MsacMod, Variant::Msac, Variant::MedRAndTMod, Variant::TukeyMod];
+    for seed in [7, 8] {
+        let opts = SynthOptions { outliers: 0.5, seed, ..SynthOptions::default() };
+        let (_tmp, dir) = synth_dir("hallway", &opts);
+        let seq = waymark::sequence::read_sequence(&dir).unwrap();
+        assert!(seq.priors.is_empty());
+        let depth = mean_depth(&seq);
+        let all = run(&seq, &RunOptions { variants: variants.to_vec(), ..RunOptions::default() }, &mut |_, _| {});
+        for (v, results) in variants.iter().zip(&all) {
+            assert_eq!(results[0].start_kind, waymark::tracking::StartKind::Sampling, "seed {seed} {v}");
+            for r in results {
+                let err = r.result.as_ref().map(|e| (e.pose.center() - seq.ground_truth[&r.frame].center()).norm());
+                let ok = r.result.as_ref().is_ok_and(|e| e.verdict.is_ok());
+                if matches!(v, Variant::MsacMod | Variant::Msac) {
+                    assert!(
+                        ok,
+                        "seed {seed} {v} frame {}: {:?}",
+                        r.frame,
+                        r.result.as_ref().map(|e| e.verdict.status())
+                    );
+                }
+                if ok {
+                    let err = err.unwrap();
+                    assert!(err < 0.01 * depth, "seed {seed} {v} frame {}: ok at {err} (depth {depth})", r.frame);
+                }
+            }
+        }
+        // the thesis' start (`--start sampling`) solves frame 0 too, slower
+        let thesis = RunOptions {
+            variants: vec![Variant::MsacMod],
+            start: waymark::pipeline::Start::Sampling,
+            ..RunOptions::default()
+        };
+        let r = &run(&seq, &thesis, &mut |_, _| {})[0][0];
+        let e = r.result.as_ref().expect("frame 0 solved from the thesis' start");
+        let err = (e.pose.center() - seq.ground_truth[&0].center()).norm();
+        assert!(e.verdict.is_ok() && err < 0.01 * depth, "seed {seed}, --start sampling: {err}");
+    }
+}
+
 /// Issue 5's Model House check: with 30 % of the points as the model and
 /// `--extend batch --extend-with r_and_t`, at least 80 % of the held-out
 /// points come back as new points seen in 3 or more frames, with median

@@ -93,6 +93,18 @@ impl Loss for TruncatedQuadratic {
     }
 }
 
+/// MSAC's score of `pose` on `problem`: the truncated quadratic at `cut` of
+/// every observation's normalized error (the variant's error models),
+/// summed; lower is better. It ranks two consensus poses of one problem.
+pub fn consensus_score(problem: &PoseProblem, variant: Variant, pose: &Pose, cut: f64) -> f64 {
+    let (pm, lm) = variant.models();
+    let scorer = Objective::new(problem, pm, lm, pose);
+    let (mut rows, mut u) = (Vec::new(), Vec::new());
+    scorer.normalized_errors(pose, &mut rows, &mut u);
+    let loss = TruncatedQuadratic { a: cut };
+    u.iter().map(|e| loss.rho(*e)).sum()
+}
+
 /// Settings of the robust estimators, with the defaults every caller gets
 /// (written once, in `Default`; the command line takes them as
 /// `--tukey-a` ... `--threshold`).

@@ -3,7 +3,9 @@
 //! A frame's start and prior come from `priors.csv` when it has a row there;
 //! else from the variant's last good poses through the motion model (with
 //! the prior covariance the options set, or none); else, for a first frame
-//! with nothing given, from rotation sampling (section 2.4.4). A frame that
+//! with nothing given, with no initial estimate: the minimal solvers'
+//! consensus and rotation sampling (section 2.4.4; `--start sampling`: the
+//! thesis' way alone). A frame that
 //! cannot be solved is recorded as failed with its reason, and the next one
 //! starts from the last good pose.
 
@@ -54,6 +56,13 @@ pub struct RunOptions {
     /// Starting rotations for a first frame with no prior. Default: tetrahedral.
     #[arg(skip = RotationGroup::Tetrahedral)]
     pub sampling_group: RotationGroup,
+    /// How a frame with nothing to start from is solved: `minimal` (MSAC
+    /// over the minimal solvers' hypotheses for a robust variant, their P3P
+    /// poses among the least squares' starts) or `sampling` (the thesis:
+    /// rotation samples, and for a robust variant the thesis' subsets
+    /// solved by them). Default minimal.
+    #[arg(long, default_value_t = RunOptions::default().start)]
+    pub start: Start,
     /// Threads (0: all cores): a frame's variants are solved in parallel,
     /// and an LMedS variant's subsets. The results are the same whatever
     /// the number. Default 0.
@@ -72,12 +81,53 @@ impl Default for RunOptions {
             solve: SolveOptions::default(),
             robust: RobustOptions::default(),
             sampling_group: RotationGroup::Tetrahedral,
+            start: Start::Minimal,
             jobs: 0,
         }
     }
 }
 
+/// How a frame with no prior and no prediction is started ([`RunOptions::start`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    Minimal,
+    Sampling,
+}
+
+impl std::fmt::Display for Start {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Start::Minimal => "minimal",
+            Start::Sampling => "sampling",
+        })
+    }
+}
+
+impl std::str::FromStr for Start {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "minimal" => Ok(Start::Minimal),
+            "sampling" => Ok(Start::Sampling),
+            _ => Err(format!("'{s}' is not minimal or sampling")),
+        }
+    }
+}
+
 impl RunOptions {
+    /// The pose-from-nothing settings for `variant` ([`RunOptions::start`]).
+    pub fn sampling_options(&self, variant: Variant) -> SamplingOptions {
+        let thesis = self.start == Start::Sampling;
+        SamplingOptions {
+            group: self.sampling_group,
+            refine: variant,
+            robust: self.robust.clone(),
+            thesis_robust_start: thesis,
+            minimal_starts: if thesis { 0 } else { SamplingOptions::default().minimal_starts },
+            ..SamplingOptions::default()
+        }
+    }
+
     /// The predictor's settings (the motion model's gate noise at its defaults).
     pub fn predict_options(&self) -> PredictOptions {
         PredictOptions {
@@ -135,10 +185,42 @@ pub fn solve_frame(
                     Err(_) => true,
                 };
                 if implausible {
-                    let sampling =
-                        SamplingOptions { group: opts.sampling_group, refine: variant, ..SamplingOptions::default() };
+                    let sampling = opts.sampling_options(variant);
                     if let Ok(s) = estimate_pose_without_initial(&problem, &sampling, &opts.solve) {
                         if result.as_ref().map_or(true, |e| s.best.cost < e.cost) {
+                            result = Ok(s.best);
+                        }
+                    }
+                }
+            }
+            // A robust variant's consensus from the prediction can settle on
+            // a wrong structure when most observations are mismatched and the
+            // prediction is off: on a hallway at 50 % mismatches, frame 7
+            // kept 10 of 43 observations 1.4 units (12 sd) from the truth
+            // and passed every test. When fewer than half are inliers, or
+            // the verdict or the solve failed, the minimal solvers'
+            // consensus from nothing (as PoseLib always starts) is a second
+            // opinion, and the better MSAC score at the variant's cut wins.
+            // Frames with a majority of inliers are solved as before.
+            if variant.method() != Method::LeastSquares && p.prior.is_none() {
+                let weak = match &result {
+                    Ok(e) => 2 * e.n_inliers() < problem.n_obs() || !e.verdict.is_ok(),
+                    Err(_) => true,
+                };
+                if weak {
+                    let sampling = opts.sampling_options(variant);
+                    if let Ok(s) = estimate_pose_without_initial(&problem, &sampling, &opts.solve) {
+                        let better = match &result {
+                            Ok(e) => {
+                                let cut = e.inlier_cut.or(s.best.inlier_cut).unwrap_or(opts.robust.threshold);
+                                let score = |p: &crate::geometry::Pose| {
+                                    crate::estimators::robust::consensus_score(&problem, variant, p, cut)
+                                };
+                                score(&s.best.pose) < score(&e.pose)
+                            }
+                            Err(_) => true,
+                        };
+                        if better {
                             result = Ok(s.best);
                         }
                     }
@@ -147,12 +229,7 @@ pub fn solve_frame(
             (StartKind::Motion, result)
         }
         None => {
-            let sampling = SamplingOptions {
-                group: opts.sampling_group,
-                refine: variant,
-                robust: opts.robust.clone(),
-                ..SamplingOptions::default()
-            };
+            let sampling = opts.sampling_options(variant);
             (StartKind::Sampling, estimate_pose_without_initial(&problem, &sampling, &opts.solve).map(|r| r.best))
         }
     };
