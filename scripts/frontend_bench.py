@@ -23,8 +23,9 @@ Imports ../shared/datasets/vgg-model-house (read in place), runs
 With --check, exits 1 when one of the README's claims no longer holds:
 corner recall within 3 px and track reproduction each at least OpenCV's
 less one point (measured 0.635 / 0.616 and 0.685 / 0.676), and the Model
-House image work at most --time-ratio (2.0) times OpenCV's (measured
-1.5-1.8x on this 2-core VM, whose timings vary by 10 % and more).
+House image work at most --time-ratio (1.0) times OpenCV's (measured
+0.71-0.82x on this 2-core VM, whose timings vary by 10 % and more; CI
+passes 1.3).
 """
 import argparse
 import csv
@@ -44,8 +45,8 @@ ap.add_argument("--corners", type=int, default=2000)
 ap.add_argument("--synthetic", default="hallway", help="a synth scene whose rendered frames are timed too")
 ap.add_argument("--data", default=os.path.join(os.path.dirname(__file__), "..", "..", "shared", "datasets", "vgg-model-house"))
 ap.add_argument("--check", action="store_true", help="exit 1 when a README claim no longer holds")
-ap.add_argument("--time-ratio", type=float, default=2.0,
-                help="with --check: the largest Model House time ratio to OpenCV allowed (CI, on a shared VM, passes 3)")
+ap.add_argument("--time-ratio", type=float, default=1.0,
+                help="with --check: the largest Model House time ratio to OpenCV allowed (CI, on a shared VM, passes 1.3)")
 a = ap.parse_args()
 failures = []
 
