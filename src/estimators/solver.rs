@@ -401,3 +401,43 @@ pub fn behind_error(obj: &Objective, pose: &Pose) -> PoseError {
     }
     PoseError::BehindCamera { ids }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The norm bound never changes a decision: on random information
+    /// matrices with conditions from 1 to 1e18 (scaled rows and columns, so
+    /// that the Jacobi scaling matters), over all six parameters and the
+    /// rotation or center block, `check_condition` accepts exactly when
+    /// the eigenvalues' `rcond` exceeds `MIN_RCOND`, and `checked_covariance`
+    /// agrees and inverts.
+    #[test]
+    fn the_condition_bound_decides_as_the_eigenvalues_do() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(17);
+        let (mut accepted, mut refused) = (0, 0);
+        for trial in 0..4000 {
+            let q = nalgebra::Matrix6::<f64>::from_fn(|_, _| rng.gen_range(-1.0..1.0)).qr().q();
+            let top = rng.gen_range(0.0..18.0);
+            let ev = Vec6::from_fn(|i, _| 10f64.powf(-top * i as f64 / 5.0));
+            let d = Mat6::from_diagonal(&Vec6::from_fn(|_, _| 10f64.powf(rng.gen_range(-3.0..3.0))));
+            let a = d * q * Mat6::from_diagonal(&ev) * q.transpose() * d;
+            let a = (a + a.transpose()) * 0.5;
+            let n = [0..6, 0..3, 3..6][trial % 3].clone();
+            let exact = rcond(&a, n.clone());
+            let want = !exact.is_nan() && exact > MIN_RCOND;
+            assert_eq!(check_condition(&a, n.clone()).is_ok(), want, "trial {trial}: rcond {exact:e}");
+            if n == (0..6) {
+                assert_eq!(checked_covariance(&a).is_ok(), want, "trial {trial}: rcond {exact:e}");
+            }
+            if want {
+                accepted += 1;
+            } else {
+                refused += 1;
+            }
+        }
+        // both sides of the limit were tried
+        assert!(accepted > 300 && refused > 300, "{accepted} accepted, {refused} refused");
+    }
+}
