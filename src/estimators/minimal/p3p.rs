@@ -41,8 +41,12 @@ pub fn p3p(f: [Vec3; 3], x: [Vec3; 3]) -> Vec<Pose> {
         if u <= 0.0 || s1sq.is_nan() || s1sq <= 0.0 {
             continue;
         }
-        let s1 = s1sq.sqrt();
-        let q = [f[0] * s1, f[1] * (u * s1), f[2] * (v * s1)];
+        // the depths, polished by Newton's method on the three laws of
+        // cosines themselves (the quartic's root loses digits near a double
+        // root; these equations are the problem's, and two steps take the
+        // depths to working precision wherever the root was close)
+        let d = polish_depths([s1sq.sqrt(), u * s1sq.sqrt(), v * s1sq.sqrt()], [ca, cb, cg], [a2, b2, c2]);
+        let q = [f[0] * d[0], f[1] * d[1], f[2] * d[2]];
         if let Some(pose) = triad_pose(&x, &q) {
             // the three distances must hold (a spurious root does not)
             let fit = (0..3).map(|i| (pose.transform(&x[i]) - q[i]).norm()).fold(0.0, f64::max);
@@ -59,6 +63,50 @@ pub fn p3p(f: [Vec3; 3], x: [Vec3; 3]) -> Vec<Pose> {
     out
 }
 
+/// Newton steps on `d2^2 + d3^2 - 2 d2 d3 cos_a = a^2` and its two
+/// companions (the sides opposite each point), from `d`, while they lower
+/// the largest residual and it is above rounding; at most three.
+fn polish_depths(mut d: [f64; 3], cos: [f64; 3], side2: [f64; 3]) -> [f64; 3] {
+    let [ca, cb, cg] = cos;
+    let f = |d: &[f64; 3]| {
+        [
+            d[1] * d[1] + d[2] * d[2] - 2.0 * d[1] * d[2] * ca - side2[0],
+            d[0] * d[0] + d[2] * d[2] - 2.0 * d[0] * d[2] * cb - side2[1],
+            d[0] * d[0] + d[1] * d[1] - 2.0 * d[0] * d[1] * cg - side2[2],
+        ]
+    };
+    let worst = |r: &[f64; 3]| r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let mut r = f(&d);
+    // (a simple root is already exact to rounding: nothing to do)
+    let tol = 1e-13 * side2.iter().fold(0.0f64, |m, v| m.max(*v));
+    for _ in 0..3 {
+        if worst(&r) <= tol {
+            break;
+        }
+        let j = crate::geometry::Mat3::new(
+            0.0,
+            2.0 * (d[1] - d[2] * ca),
+            2.0 * (d[2] - d[1] * ca),
+            2.0 * (d[0] - d[2] * cb),
+            0.0,
+            2.0 * (d[2] - d[0] * cb),
+            2.0 * (d[0] - d[1] * cg),
+            2.0 * (d[1] - d[0] * cg),
+            0.0,
+        );
+        let Some(step) = j.lu().solve(&Vec3::new(r[0], r[1], r[2])) else { break };
+        let next = [d[0] - step[0], d[1] - step[1], d[2] - step[2]];
+        let rn = f(&next);
+        // (a NaN residual or depth stops it too)
+        let (wn, w) = (worst(&rn), worst(&r));
+        if wn.is_nan() || wn >= w || next.iter().any(|v| v.is_nan() || *v <= 0.0) {
+            break;
+        }
+        (d, r) = (next, rn);
+    }
+    d
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -66,10 +114,11 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     /// On exact data one of P3P's poses is the truth (rotation, and center
-    /// over the scene size) for 500 random configurations: to 1e-10 at the
-    /// median and 1e-6 at worst (near-double roots of the quartic lose
-    /// digits; the estimators refine every start); every pose it returns
-    /// sees the three points along their bearings.
+    /// over the scene size) for 500 random configurations: measured 2.5e-14
+    /// at the median and 6.5e-12 at worst with the depths polished (4.8e-7
+    /// without: a near-double root of the quartic loses half the digits),
+    /// asserted at 1e-13 and 1e-9; every pose it returns sees the three
+    /// points along their bearings.
     #[test]
     fn p3p_recovers_the_pose() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(17);
@@ -100,6 +149,50 @@ mod tests {
         }
         errs.sort_by(f64::total_cmp);
         let (median, worst) = (errs[250], errs[499]);
-        assert!(median < 1e-10 && worst < 1e-6, "median {median}, worst {worst}");
+        assert!(median < 1e-13 && worst < 1e-9, "median {median}, worst {worst}");
+    }
+
+    /// Every real solution: the same three points taken in another order
+    /// give the same set of poses (each of one within 1e-9 of one of the
+    /// other), for 500 random configurations; measured 500 of 500.
+    #[test]
+    fn p3p_finds_the_same_solutions_in_any_order() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(23);
+        let mut same = 0;
+        for _ in 0..500 {
+            let truth = Pose::from_center(
+                exp_so3(&Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0))),
+                &Vec3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0)),
+            );
+            let x: [Vec3; 3] = std::array::from_fn(|_| {
+                let c = Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(4.0..8.0));
+                truth.rotation.inverse() * (c - truth.translation)
+            });
+            let f = x.map(|p| truth.transform(&p).normalize());
+            let a = p3p(f, x);
+            let b = p3p([f[2], f[0], f[1]], [x[2], x[0], x[1]]);
+            let near = |p: &Pose, q: &Pose| p.angle_to(q) < 1e-9 && (p.center() - q.center()).norm() < 1e-8;
+            if a.len() == b.len() && a.iter().all(|p| b.iter().any(|q| near(p, q))) {
+                same += 1;
+            }
+        }
+        assert!(same >= 495, "the same solution set in {same} of 500");
+    }
+
+    /// Degenerate configurations give no pose or finite ones, never NaN:
+    /// collinear world points, two coincident, bearings that coincide.
+    #[test]
+    fn p3p_degenerate_gives_no_nan() {
+        let x = [Vec3::new(0.0, 0.0, 5.0), Vec3::new(1.0, 0.0, 5.0), Vec3::new(2.0, 0.0, 5.0)];
+        let f = x.map(|p| p.normalize());
+        let y = [Vec3::new(0.0, 0.0, 5.0), Vec3::new(0.0, 0.0, 5.0), Vec3::new(1.0, 1.0, 6.0)];
+        let g = y.map(|p| p.normalize());
+        let z = [Vec3::new(0.0, 0.0, 5.0), Vec3::new(1.0, 0.0, 5.0), Vec3::new(0.0, 1.0, 6.0)];
+        let h = [z[0].normalize(), z[0].normalize(), z[2].normalize()];
+        for (f, x) in [(f, x), (g, y), (h, z)] {
+            for p in p3p(f, x) {
+                assert!(p.is_finite(), "{p:?}");
+            }
+        }
     }
 }
