@@ -172,21 +172,22 @@ pub(crate) fn finish(
     let fused = (pm == PointModel::Ep1 && problem.points.iter().all(|p| p.model_cov.is_none()))
         .then(|| super::fused::PointEvidence::new(&problem.camera, &pose, &covariance))
         .flatten();
-    let nominal =
-        (fused.is_none() || !problem.lines.is_empty()).then(|| Objective::new(problem, pm, lm, &weights_from));
+    // (built at the first observation that needs it)
+    let mut nominal: Option<Objective> = None;
     let kinv = problem.camera.k_inv();
     let mut one = Vec::new();
     for i in 0..n {
-        let (h_rows, chi, n_rows): ([f64; 2], f64, usize) = match (&fused, &nominal) {
-            (Some(ev), _) if i < np => match ev.point(&problem.points[i]) {
+        let (h_rows, chi, n_rows): ([f64; 2], f64, usize) = match &fused {
+            Some(ev) if i < np => match ev.point(&problem.points[i]) {
                 Some((h_rows, chi, e)) => {
                     image_errors[i] = e;
                     (h_rows, chi, 2)
                 }
                 None => continue,
             },
-            (_, Some(nominal)) => {
+            _ => {
                 image_errors[i] = Objective::image_error(problem, &r, &c, &kinv, i).unwrap_or(f64::INFINITY);
+                let nominal = nominal.get_or_insert_with(|| Objective::new(problem, pm, lm, &weights_from));
                 one.clear();
                 if nominal.rows_of(i, &r, &c, &mut one).is_err() {
                     continue;
@@ -197,7 +198,6 @@ pub(crate) fn finish(
                 }
                 ([h_max, 0.0], one.iter().map(|row| row.w * row.r * row.r).sum(), one.len())
             }
-            (_, None) => unreachable!("the objective is built whenever an observation is not fused"),
         };
         for h0 in h_rows {
             // an observation the fit left out (weight 0) adds nothing to

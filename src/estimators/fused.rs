@@ -133,13 +133,8 @@ impl PointBlock {
         let g_cam = Vec6::from_fn(|i, _| s[21 + i]);
         let rt = r.transpose();
         let a = congruence(&a_cam, &rt);
-        let g = Vec6::from_fn(|i, _| {
-            if i < 3 {
-                (rt * g_cam.fixed_rows::<3>(0))[i]
-            } else {
-                (rt * g_cam.fixed_rows::<3>(3))[i - 3]
-            }
-        });
+        let (g0, g1) = (rt * g_cam.fixed_rows::<3>(0), rt * g_cam.fixed_rows::<3>(3));
+        let g = Vec6::new(g0.x, g0.y, g0.z, g1.x, g1.y, g1.z);
         Ok((a, g, s[27]))
     }
 
