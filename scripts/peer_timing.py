@@ -14,9 +14,11 @@ With --check, exits 1 when a claim no longer holds: waymark's estimates are
 PoseLib's (the same least-squares minimum: median and largest error equal
 to 1e-6 degree), and its median time is at most --refine-ratio (default
 0.6) times PoseLib's and below OpenCV's. Measured on this 2-core VM:
-waymark 16-20 us, PoseLib 36-47 us, OpenCV 118-167 us (0.42-0.45x; the
-issue's claim is 0.5x, and CI allows 0.6 for this VM's noise). waymark's
-time is one solve of each problem, the peers' the least of five calls. With --no-initial
+waymark 12-17 us, PoseLib 36 us, OpenCV 119-120 us (0.34-0.46x; the
+issue's claim is 0.5x, and CI allows 0.6 for this VM's noise). Each
+method's time is the least of five solves of each problem (waymark's
+`pose --repeat 5`, inside the binary; the peers' from Python, which adds
+the conversion of the arrays). With --no-initial
 (and --pnpl), at every outlier rate: waymark's successes at least PoseLib's
 and its median time at most --time-ratio (default 0.5, the README's claim)
 times PoseLib's.
@@ -179,7 +181,8 @@ def best_of(f, reps=5):
 # PoseLib refines with a Cauchy loss by default; plain least squares is ours.
 LSQ = {"loss_type": "TRIVIAL"}
 stats = {k: {"ms": [], "deg": [], "iters": []} for k in ["waymark r_and_t", "OpenCV solvePnP", "PoseLib refine"]}
-res = waymark(["pose", "--variant", "r_and_t"], pose_payload(probs, starts))["results"]
+# waymark timed as the peers are: the least of five solves of each problem
+res = waymark(["pose", "--variant", "r_and_t", "--repeat", "5"], pose_payload(probs, starts))["results"]
 for p, (r0, t0), r in zip(probs, starts, res):
     s = stats["waymark r_and_t"]
     s["ms"].append(r["time_ms"])

@@ -42,6 +42,11 @@ enum Command {
         /// Starting rotations when a problem has no `initial`: 12, 24 or 60.
         #[arg(long, default_value_t = 12)]
         samples: usize,
+        /// Solve each problem this many times and report the least time
+        /// (the results are the same each time; for timing beside peers
+        /// timed the same way). Default 1.
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
     },
     /// Project 3D points with a camera and pose from a JSON file.
     Project { file: PathBuf },
@@ -207,8 +212,8 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             }
         }
         Command::Experiment { name, trials, seed, csv } => experiment(&name, trials, seed, csv.as_deref())?,
-        Command::Pose { file, variant, samples } => {
-            let results = problem_io::solve_file(&file, variant, samples)?;
+        Command::Pose { file, variant, samples, repeat } => {
+            let results = problem_io::solve_file(&file, variant, samples, repeat)?;
             out!("{}", serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?);
         }
         Command::Project { file } => out!("{}", problem_io::project(&file)?),

@@ -295,25 +295,34 @@ pub fn read_views(path: &Path) -> Result<Vec<crate::extension::View>, String> {
 
 /// `waymark pose`: every problem of a JSON file solved with `variant` (from
 /// its `initial` pose, or with none by sampling `samples` rotations), as
-/// `{"results": [...]}`.
+/// `{"results": [...]}`; each solved `repeat` times (at least once), its
+/// `time_ms` the least of them.
 pub fn solve_file(
     file: &Path,
     variant: crate::estimators::Variant,
     samples: usize,
+    repeat: usize,
 ) -> Result<serde_json::Value, String> {
     use crate::estimators::{estimate_pose, estimate_pose_without_initial, SamplingOptions, SolveOptions};
     let group = crate::geometry::RotationGroup::from_size(samples)
         .ok_or_else(|| format!("--samples must be 12, 24 or 60, not {samples}"))?;
     let opts = SolveOptions::default();
     let sampling = SamplingOptions { group, refine: variant, ..SamplingOptions::default() };
+    let solve = |loaded: &Loaded| match &loaded.initial {
+        Some(start) => estimate_pose(&loaded.problem, variant, start, None, &opts),
+        None => estimate_pose_without_initial(&loaded.problem, &sampling, &opts).map(|r| r.best),
+    };
     let mut out = Vec::new();
     for loaded in read_problems(file)? {
         let t0 = std::time::Instant::now();
-        let result = match &loaded.initial {
-            Some(start) => estimate_pose(&loaded.problem, variant, start, None, &opts),
-            None => estimate_pose_without_initial(&loaded.problem, &sampling, &opts).map(|r| r.best),
-        };
-        out.push(ResultJson::from_result(&result, t0.elapsed().as_secs_f64() * 1e3));
+        let result = solve(&loaded);
+        let mut best = t0.elapsed().as_secs_f64() * 1e3;
+        for _ in 1..repeat {
+            let t0 = std::time::Instant::now();
+            let _ = solve(&loaded);
+            best = best.min(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        out.push(ResultJson::from_result(&result, best));
     }
     Ok(serde_json::json!({ "results": out }))
 }
