@@ -81,6 +81,21 @@ fn known(poses: &[Pose], pose: &Pose, size: f64) -> bool {
     poses.iter().any(|p| p.angle_to(pose) <= 1e-9 && (p.translation - pose.translation).norm() <= 1e-9 * size)
 }
 
+/// The point solvers' last step: the pose with rotation `r` that puts the
+/// world point `x` at depth `s` along the unit bearing `f` (`t = s f - R x`),
+/// added to `out` when `s` is a positive depth, the pose `fits` (every
+/// constraint of the problem holds) and `out` does not hold it already.
+fn add_anchored(out: &mut Vec<Pose>, r: &Mat3, f: &Vec3, x: &Vec3, s: f64, size: f64, fits: impl Fn(&Pose) -> bool) {
+    if s.is_nan() || s <= 0.0 {
+        return;
+    }
+    if let Some(pose) = p3l::pose_of(r, &(f * s - r * x)) {
+        if point_residual(&pose, f, x) < 1e-6 && fits(&pose) && !known(out, &pose, size) {
+            out.push(pose);
+        }
+    }
+}
+
 /// The real roots of `c[0] x^4 + c[1] x^3 + c[2] x^2 + c[3] x + c[4]`, in
 /// closed form (Ferrari: the depressed quartic split into two quadratics
 /// by a root of its resolvent cubic; a small negative discriminant, a

@@ -4,7 +4,7 @@
 //! . R e1 = 0`, linear in the rotation's entries; with the two lines'
 //! directions, [`super::line_rotation`] (degree 8).
 
-use super::{known, line_rotation::rotations, p3l::pose_of, point_residual, SeenLine};
+use super::{add_anchored, line_rotation::rotations, SeenLine};
 use crate::geometry::{Mat3, Pose, Vec3};
 
 /// Every pose that sees the point (bearing `f`, world point `x`) and the
@@ -24,15 +24,9 @@ pub fn p1p2l(f: Vec3, x: Vec3, lines: [SeenLine; 2]) -> Vec<Pose> {
     for r in rotations(&l1.n, &l1.v, [&c_dir, &c_pts]) {
         // the depth from the line whose plane the bearing crosses more steeply
         let s = if nf1.abs() >= nf2.abs() { -l1.n.dot(&(r * e1)) / nf1 } else { -l2.n.dot(&(r * e2)) / nf2 };
-        if s.is_nan() || s <= 0.0 {
-            continue;
-        }
-        let Some(pose) = pose_of(&r, &(f * s - r * x)) else { continue };
-        let fits = point_residual(&pose, &f, &x) < 1e-6
-            && lines.iter().all(|l| l.residual(&pose) < 1e-6 && pose.transform(&l.x).z > 0.0);
-        if fits && !known(&out, &pose, size) {
-            out.push(pose);
-        }
+        add_anchored(&mut out, &r, &f, &x, s, size, |pose| {
+            lines.iter().all(|l| l.residual(pose) < 1e-6 && pose.transform(&l.x).z > 0.0)
+        });
     }
     out
 }

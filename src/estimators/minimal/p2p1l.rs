@@ -6,7 +6,7 @@
 //! (The point with the larger `|n . f|` anchors: the other may lie on the
 //! line's plane.)
 
-use super::{known, line_rotation::rotations, p3l::pose_of, point_residual, SeenLine};
+use super::{add_anchored, line_rotation::rotations, point_residual, SeenLine};
 use crate::geometry::{Mat3, Pose, Vec3};
 
 /// Two unit vectors orthogonal to `f` and to each other.
@@ -33,17 +33,9 @@ pub fn p2p1l(f: [Vec3; 2], x: [Vec3; 2], line: SeenLine) -> Vec<Pose> {
     let mut out = Vec::new();
     for r in rotations(&line.n, &line.v, [&c[0], &c[1]]) {
         let s = -line.n.dot(&(r * e)) / nf;
-        if s.is_nan() || s <= 0.0 {
-            continue;
-        }
-        let Some(pose) = pose_of(&r, &(f1 * s - r * x1)) else { continue };
-        let fits = point_residual(&pose, &f1, &x1) < 1e-6
-            && point_residual(&pose, &f2, &x2) < 1e-6
-            && line.residual(&pose) < 1e-6
-            && pose.transform(&line.x).z > 0.0;
-        if fits && !known(&out, &pose, size) {
-            out.push(pose);
-        }
+        add_anchored(&mut out, &r, &f1, &x1, s, size, |pose| {
+            point_residual(pose, &f2, &x2) < 1e-6 && line.residual(pose) < 1e-6 && pose.transform(&line.x).z > 0.0
+        });
     }
     out
 }

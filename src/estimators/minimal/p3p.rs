@@ -109,13 +109,20 @@ fn polish_depths(mut d: [f64; 3], cos: [f64; 3], side2: [f64; 3]) -> [f64; 3] {
 
 #[cfg(test)]
 mod tests {
+    use super::super::p3l::tests::{best, random_point, random_pose, same_set};
     use super::*;
-    use crate::geometry::exp_so3;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
+
+    /// A random pose and three points it sees: (bearings, world points).
+    fn random_problem(rng: &mut impl rand::Rng) -> (Pose, [Vec3; 3], [Vec3; 3]) {
+        let truth = random_pose(rng);
+        let pts: [(Vec3, Vec3); 3] = std::array::from_fn(|_| random_point(rng, &truth));
+        (truth, pts.map(|p| p.0), pts.map(|p| p.1))
+    }
 
     /// On exact data one of P3P's poses is the truth (rotation, and center
-    /// over the scene size) for 500 random configurations: measured 2.5e-14
-    /// at the median and 6.5e-12 at worst with the depths polished (4.8e-7
+    /// over the scene size) for 500 random configurations: measured 1.9e-14
+    /// at the median and 3.4e-10 at worst with the depths polished (4.0e-7
     /// without: a near-double root of the quartic loses half the digits),
     /// asserted at 1e-13 and 1e-9; every pose it returns sees the three
     /// points along their bearings.
@@ -124,15 +131,7 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(17);
         let mut errs = Vec::new();
         for _ in 0..500 {
-            let truth = Pose::from_center(
-                exp_so3(&Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0))),
-                &Vec3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0)),
-            );
-            let x: [Vec3; 3] = std::array::from_fn(|_| {
-                let c = Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(4.0..8.0));
-                truth.rotation.inverse() * (c - truth.translation)
-            });
-            let f = x.map(|p| truth.transform(&p).normalize());
+            let (truth, f, x) = random_problem(&mut rng);
             let poses = p3p(f, x);
             assert!(!poses.is_empty() && poses.len() <= 4, "{} poses", poses.len());
             for p in &poses {
@@ -141,11 +140,7 @@ mod tests {
                     assert!(b.z > 0.0 && b.normalize().dot(&f[i]) > 1.0 - 1e-9);
                 }
             }
-            let best = poses
-                .iter()
-                .map(|p| p.angle_to(&truth) + (p.center() - truth.center()).norm() / 8.0)
-                .fold(f64::INFINITY, f64::min);
-            errs.push(best);
+            errs.push(best(&poses, &truth));
         }
         errs.sort_by(f64::total_cmp);
         let (median, worst) = (errs[250], errs[499]);
@@ -154,27 +149,15 @@ mod tests {
 
     /// Every real solution: the same three points taken in another order
     /// give the same set of poses (each of one within 1e-9 of one of the
-    /// other), for 500 random configurations; measured 500 of 500.
+    /// other), for 500 random configurations; measured 499 of 500.
     #[test]
     fn p3p_finds_the_same_solutions_in_any_order() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(23);
         let mut same = 0;
         for _ in 0..500 {
-            let truth = Pose::from_center(
-                exp_so3(&Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0))),
-                &Vec3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0)),
-            );
-            let x: [Vec3; 3] = std::array::from_fn(|_| {
-                let c = Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(4.0..8.0));
-                truth.rotation.inverse() * (c - truth.translation)
-            });
-            let f = x.map(|p| truth.transform(&p).normalize());
-            let a = p3p(f, x);
-            let b = p3p([f[2], f[0], f[1]], [x[2], x[0], x[1]]);
-            let near = |p: &Pose, q: &Pose| p.angle_to(q) < 1e-9 && (p.center() - q.center()).norm() < 1e-8;
-            if a.len() == b.len() && a.iter().all(|p| b.iter().any(|q| near(p, q))) {
-                same += 1;
-            }
+            let (_, f, x) = random_problem(&mut rng);
+            let (a, b) = (p3p(f, x), p3p([f[2], f[0], f[1]], [x[2], x[0], x[1]]));
+            same += (a.len() == b.len() && same_set(&a, &b, 1e-9)) as usize;
         }
         assert!(same >= 495, "the same solution set in {same} of 500");
     }
