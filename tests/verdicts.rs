@@ -3,6 +3,8 @@
 //! contradict it. Each test runs the case the verdict must call and, where
 //! the call could pass by accident, the case it must not.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 use waymark::estimators::{estimate, Prior, RobustOptions, SolveOptions, Suspicion, Variant};
@@ -155,13 +157,13 @@ fn mismatches_make_least_squares_suspect_and_leave_consensus_ok() {
     }
 }
 
-fn model_house() -> (tempfile::TempDir, Sequence) {
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+fn model_house() -> Option<(tempfile::TempDir, Sequence)> {
+    let data = common::dataset("vgg-model-house")?;
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
     waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
     let seq = read_sequence(&dir).unwrap();
-    (tmp, seq)
+    Some((tmp, seq))
 }
 
 /// The Model House as imported: every frame of every variant but the
@@ -174,7 +176,7 @@ fn model_house() -> (tempfile::TempDir, Sequence) {
 /// the model refuting that plane.
 #[test]
 fn the_model_house_is_ok_and_its_mirror_image_is_not() {
-    let (_tmp, mut seq) = model_house();
+    let Some((_tmp, mut seq)) = model_house() else { return };
     let variants: Vec<Variant> = Variant::ALL.iter().copied().filter(|v| *v != Variant::RThenT).collect();
     for results in solve(&seq, &variants) {
         let why: Vec<String> = results.iter().filter(|r| r.class() != VerdictClass::Ok).map(|r| r.status()).collect();
@@ -272,4 +274,124 @@ fn strict_gates_on_the_verdicts() {
     assert_eq!(out.status.code(), Some(0));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("suspect frames"), "{stdout}");
+}
+
+/// E_1 carries the model's covariance into its weights (eq. 4.9 with the
+/// model term): on a hallway whose model is 0.1 ft noisy and says so, `r_and_t`
+/// fits at the stated noise on every frame of two seeds (measured: sigma0
+/// median 1.00-1.05, 20 of 20 `ok`). Without the model term its weights
+/// are the image noise alone and sigma0 is about 3 (measured 2.9-3.1):
+/// the control strips the model covariance from the same sequence and must
+/// see it, or this test could not tell the two apart.
+#[test]
+fn e1_weights_carry_the_model_covariance() {
+    for seed in [2, 3] {
+        let mut seq = synthetic("hallway", &SynthOptions { model_noise: 0.1, seed, ..SynthOptions::default() });
+        let results = &solve(&seq, &[Variant::RAndT])[0];
+        let s0 = median(results.iter().filter_map(|r| r.result.as_ref().ok()?.sigma0).collect());
+        let ok = results.len() - not_ok(results);
+        eprintln!(
+            "seed {seed}: r_and_t with the model covariance: median sigma0 {s0:.3}, {ok} of {} ok",
+            results.len()
+        );
+        // sigma0 of ~80 dof spreads by about 0.08 at 1; 1.25 is 3 spreads away
+        assert!((0.8..=1.25).contains(&s0), "seed {seed}: median sigma0 {s0}");
+        assert!(ok + 1 >= results.len(), "seed {seed}: {ok} of {} ok", results.len());
+        for p in &mut seq.model.points {
+            p.cov = None;
+        }
+        for l in &mut seq.model.lines {
+            l.cov = None;
+            l.cov6 = None;
+        }
+        let results = &solve(&seq, &[Variant::RAndT])[0];
+        let s0 = median(results.iter().filter_map(|r| r.result.as_ref().ok()?.sigma0).collect());
+        eprintln!("seed {seed}: without it: median sigma0 {s0:.3}");
+        assert!(s0 > 2.0, "seed {seed}: the model noise is invisible without its covariance (sigma0 {s0})");
+    }
+}
+
+/// Points on a plane through the camera center project onto one image
+/// line; the pose turns freely about that plane however well the points
+/// fit. 20 noisy points on such a plane are `suspect: degenerate support`;
+/// the same points lifted off the plane (a 3-D scatter) are `ok`.
+#[test]
+fn points_on_a_plane_through_the_camera_are_degenerate_support() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    use waymark::estimators::{PointCorrespondence, PoseProblem};
+    use waymark::geometry::{Intrinsics, Pose, Vec2, Vec3};
+    let k = Intrinsics::new(640.0, 480.0, 800.0, 800.0, 320.0, 240.0);
+    let truth = Pose::identity();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(21);
+    let noise = Normal::new(0.0, 1.0).unwrap();
+    let problem = |lift: f64, rng: &mut rand::rngs::StdRng| {
+        let mut p = PoseProblem::new(k);
+        for i in 0..20 {
+            // the plane y = 0.2 z holds the camera center (the origin)
+            let z = 5.0 + (i % 7) as f64;
+            let x = -2.0 + 0.2 * i as f64;
+            let y = 0.2 * z + lift * (((i * 7) % 5) as f64 - 2.0);
+            let xyz = Vec3::new(x, y, z);
+            let uv = k.project(&truth.transform(&xyz)).unwrap() + Vec2::new(noise.sample(rng), noise.sample(rng));
+            p.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv, sigma: 1.0, model_cov: None, cov: None });
+        }
+        p
+    };
+    let (solve, robust) = (SolveOptions::default(), RobustOptions::default());
+    for variant in [Variant::RAndT, Variant::MsacMod] {
+        let flat = problem(0.0, &mut rng);
+        let e = estimate(&flat, variant, &truth, None, &solve, &robust);
+        let degenerate = e.as_ref().is_ok_and(|e| {
+            e.verdict.suspicions.iter().any(|s| matches!(s, Suspicion::DegenerateSupport { inliers: 20, .. }))
+        });
+        let why = e.as_ref().map(|e| e.verdict.status()).unwrap_or_else(|e| e.to_string());
+        assert!(degenerate, "{variant}: {why}");
+        let lifted = problem(0.5, &mut rng);
+        let e = estimate(&lifted, variant, &truth, None, &solve, &robust).unwrap();
+        assert!(e.verdict.is_ok(), "{variant} off the plane: {}", e.verdict.status());
+    }
+}
+
+/// A prior much stronger than the data, 0.1 degree off the truth at 0.002
+/// degree (the data alone pin a frame's rotation to about 0.01 degree):
+/// the estimate stays near the prior, so its own departure is small
+/// (`d'Ld` about 4) but the data's pull against it is not (the
+/// innovation's `(Ld)'A^-1(Ld)` term: about 0.1^2 / (0.01^2 + 0.002^2),
+/// near 100, over the 22.5 of 6 dof at 99.9 %). Every frame of the shipped
+/// hallway is `suspect: disagrees with the prior`; with the same prior at
+/// the truth none is (at most one frame of ten may fail at 99.9 %). (At
+/// 0.05 degree the whole statistic is about 24, on the bound itself.)
+#[test]
+fn a_tight_prior_against_the_data_is_suspect() {
+    let seq = read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
+    let (solve, robust) = (SolveOptions::default(), RobustOptions::default());
+    for variant in [Variant::RAndTMod, Variant::MsacMod] {
+        let (mut contradicted, mut clean) = (0, 0);
+        for frame in 0..seq.n_frames {
+            let (problem, _) = waymark::pipeline::frame_problem(&seq, frame, waymark::pipeline::Features::Both);
+            let truth = seq.ground_truth[&frame];
+            let turned = waymark::geometry::Pose::from_center(
+                waymark::geometry::exp_so3(&waymark::geometry::Vec3::new(0.1f64.to_radians(), 0.0, 0.0))
+                    * truth.rotation,
+                &truth.center(),
+            );
+            let off = Prior::from_sigmas(turned, [0.002; 3], [0.001; 3]);
+            let e = estimate(&problem, variant, &turned, Some(&off), &solve, &robust).unwrap();
+            if e.verdict.suspicions.iter().any(|s| matches!(s, Suspicion::PriorDisagreement { .. })) {
+                contradicted += 1;
+            }
+            let at_truth = Prior::from_sigmas(truth, [0.002; 3], [0.001; 3]);
+            let e = estimate(&problem, variant, &truth, Some(&at_truth), &solve, &robust).unwrap();
+            if e.verdict.is_ok() {
+                clean += 1;
+            }
+        }
+        eprintln!(
+            "{variant}: {contradicted} of {} frames contradict a prior 0.1 deg off; {clean} ok at the truth",
+            seq.n_frames
+        );
+        assert_eq!(contradicted, seq.n_frames, "{variant}");
+        assert!(clean + 1 >= seq.n_frames, "{variant}: {clean} of {} ok with the prior at the truth", seq.n_frames);
+    }
 }

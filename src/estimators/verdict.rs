@@ -137,8 +137,8 @@ pub enum Suspicion {
     ChanceSupport { inliers: usize, chance: f64, bound: usize },
     /// More observations just past a robust variant's threshold than its
     /// inliers' tail and chance can explain: the threshold (the stated
-    /// noise) is too tight for the data.
-    NearMisses { near: usize, expected: f64, bound: usize },
+    /// noise) is too tight for the data. `sigma0` is the inliers' own fit.
+    NearMisses { near: usize, expected: f64, bound: usize, sigma0: f64 },
     /// The kept observations' rays lie in one plane through the camera center.
     DegenerateSupport { inliers: usize, ratio: f64 },
     /// A robust consensus on one plane that every observation off it refutes.
@@ -168,10 +168,17 @@ impl fmt::Display for Suspicion {
                 f,
                 "{inliers} inliers, no more than chance gives at the threshold ({chance:.1} expected, up to {bound})"
             ),
-            Suspicion::NearMisses { near, expected, bound } => write!(
+            Suspicion::NearMisses { near, expected, bound, sigma0 } if *sigma0 > 1.0 => write!(
                 f,
-                "{near} observations just past the inlier threshold ({expected:.1} expected, up to {bound}): \
-                 the residuals are larger than the stated noise: is pixel_sigma right?"
+                "{near} observations just past the inlier threshold ({expected:.1} expected, up to {bound}) and \
+                 the inliers fit at sigma0 {sigma0:.2}: the residuals are larger than the stated noise: is \
+                 pixel_sigma right?"
+            ),
+            Suspicion::NearMisses { near, expected, bound, sigma0 } => write!(
+                f,
+                "{near} observations just past the inlier threshold ({expected:.1} expected, up to {bound}), more \
+                 than the inliers' heavy tail explains, though the inliers fit (sigma0 {sigma0:.2}): the threshold \
+                 cuts into the data: is pixel_sigma right?"
             ),
             Suspicion::DegenerateSupport { inliers, ratio } => write!(
                 f,
@@ -261,7 +268,8 @@ pub fn assess(e: &Evidence) -> Verdict {
     }
     let inliers = e.kept.iter().filter(|k| **k).count();
     if let Some(cut) = e.inlier_cut {
-        support(e, cut, inliers, &mut s);
+        let sigma0 = if dof > 0 { (chi2 / dof as f64).sqrt() } else { f64::INFINITY };
+        support(e, cut, inliers, sigma0, &mut s);
         if let Some((thickness, off)) = planar_consensus(e) {
             s.push(Suspicion::PlanarConsensus { inliers, thickness, off_plane_outliers: off });
         }
@@ -284,7 +292,7 @@ pub fn assess(e: &Evidence) -> Verdict {
 /// components), for a segment the band of that half-width about the
 /// projected line, taken over the image's diagonal (one end point's
 /// chance: an upper bound on both ends').
-fn support(e: &Evidence, cut: f64, inliers: usize, s: &mut Vec<Suspicion>) {
+fn support(e: &Evidence, cut: f64, inliers: usize, sigma0: f64, s: &mut Vec<Suspicion>) {
     let needed = 2 * MINIMAL_SET;
     if inliers < needed {
         s.push(Suspicion::TooFewInliers { inliers, needed });
@@ -301,8 +309,16 @@ fn support(e: &Evidence, cut: f64, inliers: usize, s: &mut Vec<Suspicion>) {
     if inliers <= bound {
         s.push(Suspicion::ChanceSupport { inliers, chance, bound });
     }
-    near_misses(e, cut, s);
+    near_misses(e, cut, inliers, sigma0, s);
 }
+
+/// The share of true inliers that real feature errors put past a robust
+/// threshold of about 2.5 sigma, beyond the Gaussian's `exp(-cut^2)`:
+/// corner and segment errors have heavier tails than a Gaussian (a
+/// Student t of 3-5 dof is the usual fit; COLMAP and PoseLib cut at a
+/// fixed pixel threshold for that reason). A near-miss excess within this
+/// share is taken as that tail when the inliers themselves fit.
+pub const HEAVY_TAIL: f64 = 0.05;
 
 /// Rejections just past the threshold: `u` in (cut, NEAR cut]. A correct
 /// fit at the stated noise puts an inlier there with probability
@@ -311,7 +327,14 @@ fn support(e: &Evidence, cut: f64, inliers: usize, s: &mut Vec<Suspicion>) {
 /// With the stated noise 20 times too small, the true inliers all land
 /// there; with honest mismatches few do. The annulus reaches 20 cuts, so
 /// that a noise understated that much still falls in it.
-fn near_misses(e: &Evidence, cut: f64, s: &mut Vec<Suspicion>) {
+///
+/// When the inliers fit at or under the stated noise (`sigma0 <= 1`), an
+/// understated noise is not what the residuals say, and a modest excess is
+/// the heavy tail of real feature errors: then the count must also pass
+/// the bound with [`HEAVY_TAIL`] of the inliers added to the expectation.
+/// An understated noise still fails it: the near misses then outnumber a
+/// consensus that kept only the lucky few.
+fn near_misses(e: &Evidence, cut: f64, inliers: usize, sigma0: f64, s: &mut Vec<Suspicion>) {
     const NEAR: f64 = 20.0;
     let k = &e.problem.camera;
     let area = (k.width * k.height).max(1.0);
@@ -336,9 +359,12 @@ fn near_misses(e: &Evidence, cut: f64, s: &mut Vec<Suspicion>) {
             (2.0 * (r1 - r0) * diag / area).min(1.0)
         };
     }
+    if sigma0 <= 1.0 {
+        expected += HEAVY_TAIL * inliers as f64;
+    }
     let bound = poisson_999(expected);
     if near > bound {
-        s.push(Suspicion::NearMisses { near, expected, bound });
+        s.push(Suspicion::NearMisses { near, expected, bound, sigma0 });
     }
 }
 
@@ -569,5 +595,233 @@ mod tests {
             assert!(k == 0 || tail(mu, k - 1) >= 1e-3, "mu {mu}: k {k} is not the smallest");
         }
         assert_eq!(poisson_999(0.0), 0);
+    }
+
+    use crate::estimators::PointCorrespondence;
+    use crate::geometry::{Intrinsics, Pose, Vec2, Vec3, Vec6};
+
+    fn problem_of(xyz: &[Vec3]) -> PoseProblem {
+        let mut problem = PoseProblem::new(Intrinsics::new(640.0, 480.0, 800.0, 800.0, 320.0, 240.0));
+        for (i, x) in xyz.iter().enumerate() {
+            problem.points.push(PointCorrespondence {
+                id: format!("p{i}"),
+                xyz: *x,
+                uv: Vec2::zeros(),
+                sigma: 1.0,
+                model_cov: None,
+                cov: None,
+            });
+        }
+        problem
+    }
+
+    /// A 3-D scatter in front of the identity camera: 20 points 8-12 units away.
+    fn scatter() -> Vec<Vec3> {
+        (0..20).map(|i| Vec3::new((i % 5) as f64 - 2.0, (i / 5) as f64 - 1.5, 8.0 + (i % 3) as f64 * 2.0)).collect()
+    }
+
+    fn judge(problem: &PoseProblem, kept: &[bool], chi2: &[f64], cut: Option<f64>) -> Verdict {
+        let rows = vec![2; kept.len()];
+        let (pose, info) = (Pose::identity(), Mat6::identity());
+        let e = Evidence {
+            problem,
+            pose: &pose,
+            information: &info,
+            kept,
+            chi2,
+            rows: &rows,
+            inlier_cut: cut,
+            prior: None,
+        };
+        assess(&e)
+    }
+
+    fn has(v: &Verdict, kind: fn(&Suspicion) -> bool) -> bool {
+        v.suspicions.iter().any(kind)
+    }
+
+    /// The goodness-of-fit test: 20 points of 2 rows (34 dof, 99.9 % point
+    /// 65.2) at u = 1 (chi-square 40) pass; at u = 1.5 (chi-square 90,
+    /// sigma0 sqrt(90 / 34) = 1.627) they fail with that sigma0. Just under
+    /// and just over the 99.9 % point decide as it does.
+    #[test]
+    fn the_fit_is_tested_at_its_999_point() {
+        let problem = problem_of(&scatter());
+        let all = [true; 20];
+        assert!(judge(&problem, &all, &[2.0; 20], None).is_ok());
+        let v = judge(&problem, &all, &[4.5; 20], None);
+        let s0 = v.suspicions.iter().find_map(|s| match s {
+            Suspicion::Residuals { sigma0, dof: 34 } => Some(*sigma0),
+            _ => None,
+        });
+        assert!(s0.is_some_and(|s| (s - (90.0f64 / 34.0).sqrt()).abs() < 1e-12), "{}", v.status());
+        assert!(v.status().contains("sigma0 1.63, dof 34"), "{}", v.status());
+        let point = chi_square_999(34);
+        assert!(judge(&problem, &all, &[0.999 * point / 20.0; 20], None).is_ok());
+        assert!(judge(&problem, &all, &[1.001 * point / 20.0; 20], None).residuals_fail());
+        // rejected observations do not count: 10 kept at u = 1, 10 rejected far off
+        let half: Vec<bool> = (0..20).map(|i| i < 10).collect();
+        let chi2: Vec<f64> = (0..20).map(|i| if i < 10 { 2.0 } else { 1e6 }).collect();
+        assert!(!judge(&problem, &half, &chi2, None).residuals_fail());
+        assert_eq!(
+            fit_statistics(&Evidence {
+                problem: &problem,
+                pose: &Pose::identity(),
+                information: &Mat6::identity(),
+                kept: &half,
+                chi2: &chi2,
+                rows: &[2; 20],
+                inlier_cut: None,
+                prior: None,
+            }),
+            (20.0, 20, 14)
+        );
+    }
+
+    /// Three points of two rows are six rows for six parameters: nothing
+    /// checks the fit, however large the residuals; four are not.
+    #[test]
+    fn no_redundancy_is_named() {
+        let problem = problem_of(&scatter());
+        let three: Vec<bool> = (0..20).map(|i| [0, 7, 13].contains(&i)).collect();
+        let v = judge(&problem, &three, &[50.0; 20], None);
+        assert_eq!(v.suspicions, vec![Suspicion::NoRedundancy { rows: 6 }], "{}", v.status());
+        let four: Vec<bool> = (0..20).map(|i| [0, 7, 13, 19].contains(&i)).collect();
+        let v = judge(&problem, &four, &[2.0; 20], None);
+        assert!(v.is_ok(), "{}", v.status());
+    }
+
+    /// Kept points on a plane through the camera center (here y = 0.3 z)
+    /// are degenerate support whatever their fit; the same points lifted
+    /// off it by a unit are not; two points are too few to judge.
+    #[test]
+    fn support_on_a_plane_through_the_center_is_degenerate() {
+        let flat: Vec<Vec3> = scatter().iter().map(|p| Vec3::new(p.x, 0.3 * p.z, p.z)).collect();
+        let v = judge(&problem_of(&flat), &[true; 20], &[2.0; 20], None);
+        assert!(has(&v, |s| matches!(s, Suspicion::DegenerateSupport { inliers: 20, ratio } if *ratio < 1e-10)));
+        assert_eq!(v.suspicions.len(), 1, "{}", v.status());
+        let lifted: Vec<Vec3> = flat.iter().enumerate().map(|(i, p)| p + Vec3::y() * ((i % 3) as f64 - 1.0)).collect();
+        let v = judge(&problem_of(&lifted), &[true; 20], &[2.0; 20], None);
+        assert!(v.is_ok(), "{}", v.status());
+        // the plane is the kept points': rejected ones off it do not lift it
+        let mixed: Vec<Vec3> = (0..20).map(|i| if i < 14 { flat[i] } else { lifted[i] }).collect();
+        let kept: Vec<bool> = (0..20).map(|i| i < 14).collect();
+        let chi2: Vec<f64> = (0..20).map(|i| if i < 14 { 2.0 } else { 1e8 }).collect();
+        let v = judge(&problem_of(&mixed), &kept, &chi2, None);
+        assert!(has(&v, |s| matches!(s, Suspicion::DegenerateSupport { inliers: 14, .. })), "{}", v.status());
+    }
+
+    /// A robust consensus on one plane (z = 10) with every observation off
+    /// it rejected is a planar consensus; the controls: the off-plane
+    /// observations kept as well, or the rejected ones on the plane too.
+    #[test]
+    fn a_planar_consensus_refuted_off_its_plane_is_named() {
+        let mut xyz: Vec<Vec3> = (0..12).map(|i| Vec3::new((i % 4) as f64 - 1.5, (i / 4) as f64 - 1.0, 10.0)).collect();
+        xyz.extend((0..8).map(|i| Vec3::new((i % 4) as f64 - 1.5, (i / 4) as f64 - 0.5, 13.0 + i as f64 * 0.5)));
+        let kept: Vec<bool> = (0..20).map(|i| i < 12).collect();
+        let chi2: Vec<f64> = (0..20).map(|i| if i < 12 { 2.0 } else { 2.0 * 500.0f64.powi(2) }).collect();
+        let v = judge(&problem_of(&xyz), &kept, &chi2, Some(2.47));
+        assert!(
+            has(&v, |s| matches!(s, Suspicion::PlanarConsensus { inliers: 12, off_plane_outliers: 8, thickness }
+                if *thickness < 1e-9)),
+            "{}",
+            v.status()
+        );
+        assert_eq!(v.suspicions.len(), 1, "{}", v.status());
+        assert!(judge(&problem_of(&xyz), &[true; 20], &[2.0; 20], Some(2.47)).is_ok());
+        let on_plane: Vec<Vec3> = xyz.iter().map(|p| Vec3::new(p.x + 5.0, p.y, 10.0)).collect();
+        let v = judge(&problem_of(&on_plane), &kept, &chi2, Some(2.47));
+        assert!(v.is_ok(), "{}", v.status());
+        // least squares has no consensus to judge
+        assert!(judge(&problem_of(&xyz), &kept, &chi2, None).is_ok());
+    }
+
+    /// The prior test's statistic is the whole innovation, `d'Ld +
+    /// (Ld)'A^-1(Ld)`, computed here by a plain inverse: equal to 1e-9. A
+    /// departure under the 99.9 % point of 6 dof passes; the same data with
+    /// a prior 3e4 times tighter fail, though `d'Ld` alone is under half the statistic.
+    #[test]
+    fn the_prior_test_takes_the_whole_innovation() {
+        let problem = problem_of(&scatter());
+        let mean = Pose::identity();
+        let a = {
+            // the data's information: a symmetric positive definite matrix with some coupling
+            let m =
+                nalgebra::Matrix6::from_fn(|i, j| ((i * 7 + j * 3) % 5) as f64 * 0.1 + if i == j { 2.0 } else { 0.0 });
+            (m * m.transpose()) * 1e4
+        };
+        let pose = mean.perturbed(&Vec6::new(0.004, -0.002, 0.003, 0.01, 0.02, -0.01));
+        let d = pose.difference(&mean);
+        let nis_of = |l: &Mat6| {
+            let ld = l * d;
+            d.dot(&ld) + ld.dot(&(a.try_inverse().unwrap() * ld))
+        };
+        let run = |l: Mat6| {
+            let prior = Prior { mean, information: l };
+            let info = a + l;
+            let (kept, chi2, rows) = ([true; 20], [2.0; 20], [2; 20]);
+            assess(&Evidence {
+                problem: &problem,
+                pose: &pose,
+                information: &info,
+                kept: &kept,
+                chi2: &chi2,
+                rows: &rows,
+                inlier_cut: None,
+                prior: Some(&prior),
+            })
+        };
+        let weak = Mat6::identity() * 10.0;
+        assert!(nis_of(&weak) < chi_square_999(6), "the weak prior's innovation {}", nis_of(&weak));
+        assert!(run(weak).is_ok(), "{}", run(weak).status());
+        let strong = Mat6::identity() * 3e5;
+        let want = nis_of(&strong);
+        let v = run(strong);
+        let got = v.suspicions.iter().find_map(|s| match s {
+            Suspicion::PriorDisagreement { nis, bound, .. } if (*bound - chi_square_999(6)).abs() < 1e-12 => Some(*nis),
+            _ => None,
+        });
+        assert!(got.is_some_and(|g| (g - want).abs() <= 1e-9 * want), "{got:?} against {want}: {}", v.status());
+        // the data's pull dominates: d'Ld alone would pass
+        assert!(d.dot(&(strong * d)) < want / 2.0, "d'Ld {} of {want}", d.dot(&(strong * d)));
+    }
+
+    /// Real corners: 840 inliers that fit under the stated noise (u = 0.7,
+    /// sigma0 0.70) and 12 rejections just past the cut (Gaussian noise
+    /// and chance expect about 2.5, bound 8) are the detector's heavy tail,
+    /// not an understated noise: `ok`. The same counts with the inliers at
+    /// u = 1.2 (sigma0 1.20, the residuals over the noise) are suspect and
+    /// say so; and a consensus of 8 that fits (u = 0.5) beside 40 near misses
+    /// (the noise stated 20 times too small keeps only the lucky few) is
+    /// suspect even though it fits, naming that.
+    #[test]
+    fn near_misses_allow_a_heavy_tail_when_the_inliers_fit() {
+        let xyz: Vec<Vec3> = (0..852)
+            .map(|i| Vec3::new((i % 29) as f64 * 0.2 - 2.8, (i / 29) as f64 * 0.2 - 2.9, 8.0 + (i % 7) as f64))
+            .collect();
+        let problem = problem_of(&xyz);
+        let kept: Vec<bool> = (0..852).map(|i| i < 840).collect();
+        let near_u = 4.0; // past the cut of 2.47, within 20 cuts
+        let chi2_at = |u: f64| -> Vec<f64> {
+            (0..852).map(|i| if i < 840 { 2.0 * u * u } else { 2.0 * near_u * near_u }).collect()
+        };
+        let near =
+            |v: &Verdict| v.suspicions.iter().find(|s| matches!(s, Suspicion::NearMisses { near: 12, .. })).cloned();
+        let good = judge(&problem, &kept, &chi2_at(0.7), Some(2.47));
+        assert!(good.is_ok(), "{}", good.status());
+        let over = judge(&problem, &kept, &chi2_at(1.2), Some(2.47));
+        let n = near(&over).unwrap_or_else(|| panic!("{}", over.status()));
+        assert!(matches!(n, Suspicion::NearMisses { sigma0, .. } if (sigma0 - 1.2).abs() < 0.01));
+        assert!(over.status().contains("larger than the stated noise"), "{}", over.status());
+        // the heavy-tail allowance is what passes the good fit: without it (u = 0.7 but
+        // 12 near misses against 840 * 0.0022 + chance) the Gaussian bound is exceeded
+        let gaussian: f64 = 840.0 * (-2.47f64 * 2.47).exp();
+        assert!(poisson_999(gaussian + 0.5) < 12, "the case does not exceed the Gaussian bound");
+        let small = problem_of(&xyz[..48]);
+        let few: Vec<bool> = (0..48).map(|i| i < 8).collect();
+        let chi2: Vec<f64> = (0..48).map(|i| if i < 8 { 0.5 } else { 2.0 * near_u * near_u }).collect();
+        let v = judge(&small, &few, &chi2, Some(2.47));
+        assert!(v.suspicions.iter().any(|s| matches!(s, Suspicion::NearMisses { near: 40, .. })), "{}", v.status());
+        assert!(v.status().contains("though the inliers fit"), "{}", v.status());
     }
 }
