@@ -66,6 +66,27 @@ pub fn symmetric3_eigenvalues(m: &nalgebra::Matrix3<f64>) -> [f64; 3] {
     e.map(|v| v * scale)
 }
 
+/// Whether the AVX2/FMA builds of the kernels (the image filters, corner
+/// response and LK; the fused least-squares sums) are used: the CPU has both features and the environment
+/// variable `WAYMARK_NO_SIMD` is not set. `WAYMARK_NO_SIMD=1` forces the
+/// scalar paths, so that tests (and a user with a suspicion) can compare
+/// the two on the same input. Read once per process.
+pub fn simd_enabled() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *ON.get_or_init(|| {
+            std::env::var_os("WAYMARK_NO_SIMD").is_none()
+                && std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+        })
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -244,8 +244,8 @@ struct Cam {
 fn accumulate_all(b: &PointBlock, c: &Cam, ow: &[f64], acc: &mut [[f64; LANES]; N_ACC]) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has the features the function is compiled for.
+        if crate::numeric::simd_enabled() {
+            // SAFETY: simd_enabled checked the CPU for the features the function is compiled for.
             return unsafe { accumulate_all_avx2(b, c, ow, acc) };
         }
     }
@@ -470,6 +470,45 @@ mod tests {
             let (a, _, e) = blk.normal_equations(&p.camera, &pose, &sub).unwrap();
             assert!((a - a0).abs().max() < 1e-12 * a0.abs().max());
             assert!((e - e0).abs() < 1e-12 * e0);
+        }
+    }
+
+    /// The plain build (what a CPU without AVX2/FMA, or `WAYMARK_NO_SIMD=1`,
+    /// runs) and the AVX2/FMA build give the same sums: each to the row
+    /// builder's within the ulps of a reordered (fused) sum, and to each
+    /// other. Both are called directly, whatever the switch says.
+    #[test]
+    fn the_plain_and_simd_sums_agree() {
+        for seed in 0..5 {
+            let (p, pose, ow) = problem(seed);
+            let blk = PointBlock::new(&p.points).unwrap();
+            let r = pose.matrix();
+            let t = pose.translation;
+            let rt =
+                [r[(0, 0)], r[(0, 1)], r[(0, 2)], r[(1, 0)], r[(1, 1)], r[(1, 2)], r[(2, 0)], r[(2, 1)], r[(2, 2)]];
+            let k = &p.camera;
+            let cam = Cam { rt, t: [t.x, t.y, t.z], fx: k.fx, fy: k.fy, s: k.skew, cx: k.cx, cy: k.cy };
+            let mut plain = [[0.0f64; LANES]; N_ACC];
+            assert!(!accumulate_all_generic::<Plain>(&blk, &cam, &ow, &mut plain));
+            let sums = |acc: &[[f64; LANES]; N_ACC]| -> Vec<f64> { acc.iter().map(|l| l.iter().sum()).collect() };
+            let (sp, scale) = (sums(&plain), sums(&plain).iter().fold(0.0f64, |m, x| m.max(x.abs())));
+            // against the rows: A's upper triangle, g and E, in the camera axes
+            let mut obj = Objective::new(&p, PointModel::Ep1, LineModel::E3, &pose);
+            obj.obs_weights = ow.clone();
+            let mut rows = Vec::new();
+            obj.linearize(&pose, &mut rows).unwrap();
+            let e0 = accumulate(&rows).2;
+            assert!((sp[27] - e0).abs() < 1e-12 * e0, "plain E {} against the rows' {e0}", sp[27]);
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                let mut simd = [[0.0f64; LANES]; N_ACC];
+                // SAFETY: the CPU has both features
+                assert!(!unsafe { accumulate_all_avx2(&blk, &cam, &ow, &mut simd) });
+                let ss = sums(&simd);
+                let worst = sp.iter().zip(&ss).map(|(a, b)| (a - b).abs()).fold(0.0f64, f64::max);
+                assert!(worst < 1e-12 * scale, "seed {seed}: the plain and fused builds differ by {:e}", worst / scale);
+                assert!(worst > 0.0 || seed > 0, "the two builds are one: FMA changes the rounding");
+            }
         }
     }
 
