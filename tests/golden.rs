@@ -2,10 +2,21 @@
 //! hallway (least squares with batch extension; robust variants), the
 //! image front end on the hallway's rendered frames, and every
 //! experiment's CSV at 10 trials and seed 3, compared with the files in
-//! `tests/data/golden` (written by this test with `WAYMARK_BLESS=1`, from
-//! the code before the change they guard). Numbers must agree to 1e-9
-//! (relative, or absolute below 1): a refactor may reorder a sum, not
-//! change a result. `time_ms` is a measurement, not an output, and is skipped.
+//! `tests/data/golden`. Numbers must agree to 1e-9 (relative, or absolute
+//! below 1): a refactor may reorder a sum, not change a result. `time_ms`
+//! is a measurement, not an output, and is skipped.
+//!
+//! Re-blessing (`WAYMARK_BLESS=1 cargo test --release --test golden`, and
+//! only with the value 1) rewrites the files from the current code and
+//! then compares them as any run does. It is for a change that is meant
+//! to change a result, and only these:
+//! - rounding: a reordered or fused sum that moves numbers by more than
+//!   1e-9 but no more than 1e-6 relative (say the largest move);
+//! - a deliberate change of behaviour that an issue asks for (an
+//!   estimator, a verdict, a format), named in its commit with what moved
+//!   (which frames, which fields, by how much) and why that is right.
+//! A refactor is never re-blessed: if it moves a golden number, it changed
+//! behaviour. Every re-bless is listed in the session's closing note.
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -15,8 +26,11 @@ fn golden() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/golden")
 }
 
+/// Blessing is asked for with `WAYMARK_BLESS=1` alone: any other value
+/// (`0`, empty) is an ordinary comparison, so a stray variable cannot turn
+/// the check off.
 fn bless() -> bool {
-    std::env::var_os("WAYMARK_BLESS").is_some()
+    std::env::var("WAYMARK_BLESS").as_deref() == Ok("1")
 }
 
 fn waymark(args: &[&str]) {
@@ -78,24 +92,41 @@ fn same_text(a: &str, b: &str, name: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// Compares (or, blessing, copies) every file of `dir` with `golden/name`.
+/// Compares every file of `dir` with `golden/name`, both ways: a golden
+/// file the run did not write and a file the run wrote that has no golden
+/// are differences too. Blessing first copies the run's files over the
+/// golden ones, then compares all the same (a blessed run still proves
+/// that what it wrote parses and reads back equal).
 fn check_dir(dir: &Path, name: &str) {
     let want = golden().join(name);
+    let listing = |d: &Path| -> Vec<String> {
+        let mut v: Vec<String> =
+            std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).collect();
+        v.sort();
+        v
+    };
     if bless() {
         std::fs::create_dir_all(&want).unwrap();
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            std::fs::copy(&p, want.join(p.file_name().unwrap())).unwrap();
+        for file in listing(&want) {
+            std::fs::remove_file(want.join(file)).unwrap();
         }
-        return;
+        for file in listing(dir) {
+            std::fs::copy(dir.join(&file), want.join(&file)).unwrap();
+        }
+        eprintln!("blessed {}: {} files", want.display(), listing(&want).len());
     }
     let mut problems = Vec::new();
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&want).unwrap().map(|e| e.unwrap().path()).collect();
-    files.sort();
-    for w in files {
-        let file = w.file_name().unwrap().to_string_lossy().to_string();
-        let (a, b) =
-            (std::fs::read_to_string(dir.join(&file)).unwrap_or_default(), std::fs::read_to_string(&w).unwrap());
+    let (wrote, golden_files) = (listing(dir), listing(&want));
+    for file in wrote.iter().filter(|f| !golden_files.contains(f)) {
+        problems.push(format!("{file}: written, but there is no golden file"));
+    }
+    for file in golden_files {
+        let w = want.join(&file);
+        let Ok(a) = std::fs::read_to_string(dir.join(&file)) else {
+            problems.push(format!("{file}: not written"));
+            continue;
+        };
+        let b = std::fs::read_to_string(&w).unwrap();
         let r = if file.ends_with(".json") {
             match (serde_json::from_str::<Value>(&a), serde_json::from_str::<Value>(&b)) {
                 (Ok(x), Ok(y)) => same_json(&x, &y, &file),
@@ -109,6 +140,34 @@ fn check_dir(dir: &Path, name: &str) {
         }
     }
     assert!(problems.is_empty(), "{name} differs from the golden outputs:\n{}", problems.join("\n"));
+}
+
+/// The comparison itself: equal within 1e-9, a number moved past it, a
+/// field renamed, a line lost; so that a comparison that always passed
+/// (a bless left on, a filter too wide) fails here.
+#[test]
+fn the_comparison_sees_a_difference() {
+    let a: Value = serde_json::json!({"frame": 3, "q": [1.0, 0.0], "status": "ok", "time_ms": 1.0});
+    assert!(same_json(
+        &a,
+        &serde_json::json!({"frame": 3, "q": [1.0 + 1e-12, 0.0], "status": "ok", "time_ms": 9.0}),
+        "p"
+    )
+    .is_ok());
+    assert!(same_json(
+        &a,
+        &serde_json::json!({"frame": 3, "q": [1.0 + 1e-8, 0.0], "status": "ok", "time_ms": 1.0}),
+        "p"
+    )
+    .is_err());
+    assert!(same_json(&a, &serde_json::json!({"frame": 3, "q": [1.0, 0.0], "status": "suspect", "time_ms": 1.0}), "p")
+        .is_err());
+    assert!(same_json(&a, &serde_json::json!({"frame": 3, "quat": [1.0, 0.0], "status": "ok", "time_ms": 1.0}), "p")
+        .is_err());
+    assert!(same_json(&a, &serde_json::json!({"frame": 3, "q": [1.0], "status": "ok", "time_ms": 1.0}), "p").is_err());
+    assert!(same_text("a,1.0\nb,2", "a,1.0000000000001\nb,2", "t").is_ok());
+    assert!(same_text("a,1.0\nb,2", "a,1.0001\nb,2", "t").is_err());
+    assert!(same_text("a,1.0\nb,2", "a,1.0", "t").is_err());
 }
 
 #[test]
