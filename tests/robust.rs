@@ -161,13 +161,21 @@ fn hat_diagonal_matches_an_independent_design_matrix() {
     assert!(rel < 1e-5, "covariance differs from (J^T J)^-1 by {rel:.2e}");
 }
 
-/// The success criterion is strictly better than the start: an estimator
-/// that returned its start (2 degrees and exactly 1 % of the depth off)
-/// fails it; the truth passes.
+/// The success criterion is strictly better than the start on each of its
+/// two counts: an estimator that returned its start (2 degrees and exactly
+/// 1 % of the depth off) fails it, and so does one that put the rotation
+/// right but kept the start's center; one that moved the center 0.1 % of
+/// the depth closer passes (the rotation right), and the truth passes.
 #[test]
 fn returning_the_start_is_not_a_success() {
     for scene in [outliers::hallway(), outliers::outdoor()] {
-        assert!(!outliers::success(&scene, &outliers::start(&scene)), "{}", scene.name);
+        let start = outliers::start(&scene);
+        assert!(!outliers::success(&scene, &start), "{}", scene.name);
+        let center_only = waymark::geometry::Pose::from_center(scene.truth.rotation, &start.center());
+        assert!(!outliers::success(&scene, &center_only), "{}: the start's center passes", scene.name);
+        let c = scene.truth.center() + (start.center() - scene.truth.center()) * 0.999;
+        let closer = waymark::geometry::Pose::from_center(scene.truth.rotation, &c);
+        assert!(outliers::success(&scene, &closer), "{}", scene.name);
         assert!(outliers::success(&scene, &scene.truth), "{}", scene.name);
     }
 }

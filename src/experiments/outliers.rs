@@ -148,21 +148,26 @@ fn prior(kind: &str, mean: Pose) -> Prior {
 }
 
 /// Success (section 3.5's "center within 1 % of the depth", and the
-/// orientation within 0.5 degree): the start is 2 degrees and exactly 1 %
-/// off, so an estimator that returned its start would fail on the
-/// rotation rather than sit on the pass line. Measured medians of the
-/// robust variants: 0.04-0.2 degree, 0.1-0.45 % of the depth.
+/// orientation within 0.5 degree), each strictly better than the start:
+/// the start is 2 degrees and exactly 1 % of the depth off, so an
+/// estimator that returned it, or only its center, must fail on the center
+/// alone. "Strictly" is past rounding: the center must be within 1 % less
+/// one part in a million, as the start's offset, computed through a pose,
+/// can come out a few ulps under 1 %.
 pub fn success(scene: &LineScene, pose: &Pose) -> bool {
     let ce = (pose.center() - scene.truth.center()).norm();
-    ce < 0.01 * scene.depth() && pose.angle_to(&scene.truth).to_degrees() < 0.5
+    ce < START_CENTER * scene.depth() * (1.0 - 1e-6) && pose.angle_to(&scene.truth).to_degrees() < 0.5
 }
+
+/// The start's center offset, a fraction of the depth.
+pub const START_CENTER: f64 = 0.01;
 
 /// The start (and prior mean): the truth turned 2 degrees and moved 1 % of
 /// the depth sideways, the accuracy of a dead-reckoning prediction; the
 /// height is kept (the low prior pins it).
 pub fn start(scene: &LineScene) -> Pose {
     let d = 2f64.to_radians() / 3f64.sqrt();
-    let c = 0.01 * scene.depth() / 2f64.sqrt();
+    let c = START_CENTER * scene.depth() / 2f64.sqrt();
     scene.truth.perturbed(&Vec6::new(d, -d, d, c, -c, 0.0))
 }
 
