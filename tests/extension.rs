@@ -1,6 +1,8 @@
 //! Model extension past the thesis (issue 15): sequential mode as good as
 //! batch at a constant cost per frame.
 
+mod common;
+
 use waymark::estimators::Variant;
 use waymark::extension::{extend_model, mean_error, ExtendMode, ExtendOptions, ExtensionBuilder};
 use waymark::model::Status;
@@ -119,11 +121,14 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// The Model House imported with 30 % of its points and 30 % of its lines
 /// in the model: at least 80 % of the held-out lines seen in 3 or more
 /// frames become new lines (measured 20 of 21), the median angle to the
-/// true line under 0.5 degree (measured 0.065) and the median end-point
-/// offset from it under 0.5 % of the depth (measured 0.058 %).
+/// true line under 0.15 degree (measured 0.065) and the median end-point
+/// offset from it under 0.15 % of the depth (measured 0.058 %). The data
+/// are fixed, so the measured figures move only with the code; the bounds
+/// are a little over twice them, where a line fit in the wrong frame or a
+/// dropped covariance lands several times farther.
 #[test]
 fn model_house_held_out_lines_are_recovered() {
-    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+    let Some(data) = common::dataset("vgg-model-house") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("house");
     let st = std::process::Command::new(env!("CARGO_BIN_EXE_waymark"))
@@ -143,7 +148,7 @@ fn model_house_held_out_lines_are_recovered() {
         100.0 * mo
     );
     assert!(recovered as f64 >= 0.8 * seen3 as f64, "{recovered} of {seen3}");
-    assert!(ma < 0.5 && mo < 0.005, "{ma} deg, {mo}");
+    assert!(ma < 0.15 && mo < 0.0015, "{ma} deg, {mo}");
 }
 
 /// The synthetic hallway with half its lines held out, 40 seeds. The robot

@@ -1,6 +1,8 @@
 //! The image front end on rendered frames: the synthetic truth says where
 //! every landmark is, so matches and poses can be checked.
 
+mod common;
+
 use std::path::PathBuf;
 use waymark::estimators::Variant;
 use waymark::frontend::{FrameReport, FrontendOptions, Undistort};
@@ -101,8 +103,8 @@ fn solve(seq: &Sequence, reps: &[FrameReport]) -> Vec<Option<f64>> {
 
 /// The hallway's 10 rendered frames with no observations, frame 0's pose
 /// given to 1 degree and 0.5 ft: every frame is matched and solved by
-/// med_r_and_t_mod with the center within 1 % of the depth (measured: at
-/// most 0.33 %), at least 97 % of the matches are right (measured: 500 of
+/// med_r_and_t_mod with the center within 0.5 % of the depth (measured: at
+/// most 0.33 %; rendered frames, so only the code moves it), at least 97 % of the matches are right (measured: 500 of
 /// 505, 99 %), and the unmodeled tracks become observations of their own.
 #[test]
 fn hallway_frames_alone_are_matched_and_solved() {
@@ -114,7 +116,7 @@ fn hallway_frames_alone_are_matched_and_solved() {
     assert!(good as f64 >= 0.97 * (good + bad) as f64 && good > 400, "{good} right, {bad} wrong");
     let errs = solve(&seq, &reps);
     eprintln!("hallway center errors over depth: {errs:.4?}");
-    assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.01)), "{errs:?}");
+    assert!(errs.iter().all(|e| e.is_some_and(|e| e < 0.005)), "{errs:?}");
     let tracks = reps.iter().flat_map(|r| &r.observations).filter(|o| o.id.starts_with('c')).count();
     assert!(tracks > 100, "{tracks} unmodeled track observations");
 }
@@ -243,7 +245,7 @@ const ROT_LIMIT_DEG: f64 = 1.25;
 
 #[test]
 fn model_house_frames_alone_are_solved_and_extended() {
-    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+    let Some(data) = common::dataset("vgg-model-house") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
     waymark::import_vgg::import_with(&data, &dir, 0.3, 1.0, 1).unwrap();

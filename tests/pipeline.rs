@@ -1,5 +1,7 @@
 //! `waymark run` on synthetic and real sequences.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use waymark::estimators::Variant;
@@ -207,8 +209,7 @@ fn worst_absolute(seq: &waymark::sequence::Sequence, poses: &[(usize, waymark::g
 /// 0.46 degree and 0.85 %; the bounds are 2-6 times those.
 #[test]
 fn model_house_is_solved_from_points_and_from_lines() {
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
-    assert!(data.is_dir(), "the Model House is expected at {} (../shared beside the repository)", data.display());
+    let Some(data) = common::dataset("vgg-model-house") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
     waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
@@ -338,10 +339,11 @@ fn half_mismatched_without_priors_is_solved_from_the_minimal_solvers() {
 /// Issue 5's Model House check: with 30 % of the points as the model and
 /// `--extend batch --extend-with r_and_t`, at least 80 % of the held-out
 /// points come back as new points seen in 3 or more frames, with median
-/// error under 0.1 % of their distance from the cameras (measured 0.023 %).
+/// error under 0.05 % of their distance from the cameras (measured 0.023 %;
+/// the data are fixed, so about twice that leaves room for rounding only).
 #[test]
 fn model_house_held_out_points_are_located() {
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+    let Some(data) = common::dataset("vgg-model-house") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
     waymark::import_vgg::import(&data, &dir, 0.3, 1).unwrap();
@@ -366,8 +368,8 @@ fn model_house_held_out_points_are_located() {
     rel.sort_by(f64::total_cmp);
     let median = rel[rel.len() / 2];
     assert!(frac >= 0.8, "{} of {} held-out points located from 3+ frames", rel.len(), seq.ground_truth_points.len());
-    // measured: a median of 0.023 % of the distance; four times that
-    assert!(median < 0.001, "median error {median} of the distance");
+    // measured: a median of 0.023 % of the distance
+    assert!(median < 0.0005, "median error {median} of the distance");
 }
 
 /// `--extend` writes new points with status, cov, n_views and angle into model.json.
@@ -420,7 +422,7 @@ fn extension_reaches_model_json() {
 #[test]
 fn model_house_sensitivity_is_past_the_small_field_limit() {
     use waymark::sensitivity::{run as sensitivity, Setting};
-    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house");
+    let Some(data) = common::dataset("vgg-model-house") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
     waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
@@ -540,12 +542,12 @@ fn poses_without_times(dir: &Path) -> Vec<serde_json::Value> {
     v
 }
 
-/// A streamed run (observations read 64 frames at a time, no frame kept)
+/// A streamed run (observations read 32 frames at a time, no frame kept)
 /// gives what the in-memory run gives: the same poses.json (to the bit,
 /// timings aside), trajectories, model and summaries, with sequential
 /// extension; and it holds no more than a window of observations. The
 /// same with observations.csv shuffled (rows out of frame order), which
-/// the index reads back in order. 300 frames: five windows.
+/// the index reads back in order. 300 frames: ten windows.
 #[test]
 fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
     use waymark::pipeline::{run_sequence, stream_sequence, NoObserver, PipelineOptions};
@@ -582,8 +584,15 @@ fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
         let mut held = Held(0, 0);
         let streamed = stream_sequence(&mut open, &popts, &mut held, Some(&out)).unwrap();
         assert_eq!(held.1, 300);
-        // a window is 64 of the 300 frames: about a fifth of the rows
-        assert!(held.0 > 0 && held.0 * 3 < total, "held {} of {total} observations at once", held.0);
+        // a window is 32 of the 300 frames: the observer sees exactly the
+        // largest window's rows at once (not two windows, not the sequence)
+        let mut per_window = vec![0usize; 300usize.div_ceil(32)];
+        for o in &seq.observations {
+            per_window[o.frame / 32] += 1;
+        }
+        let largest = *per_window.iter().max().unwrap();
+        assert_eq!(held.0, largest, "held {} of {total} observations at once", held.0);
+        assert!(largest * 8 < total, "a window of {largest} rows is not a window of {total}");
         assert!(streamed.results.iter().all(|v| v.is_empty()), "a streamed run keeps no frame");
         assert!(poses_without_times(&out) == poses_without_times(&mem_dir), "poses.json from {}", src.display());
         for f in ["model.json", "trajectory_r_and_t_mod.tum", "trajectory_msac_mod.tum", "trajectory_ground_truth.tum"]
