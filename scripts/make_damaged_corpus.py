@@ -91,10 +91,10 @@ def frames(d, shapes):
 CASES = {
     "missing_toml": (lambda d: os.remove(os.path.join(d, "sequence.toml")), ["sequence.toml", "cannot read"]),
     "toml_syntax": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("width = 64", "width = = 64")), ["sequence.toml:6", "invalid string"]),
-    "toml_wrong_format": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("sequence/1", "sequence/2")), ["sequence.toml:1", "field 'format'"]),
+    "toml_wrong_format": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("sequence/1", "sequence/2")), ["sequence.toml:1", "field 'format'", "'waymark-sequence/2' is not 'waymark-sequence/1'"]),
     "toml_negative_focal": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("fx = 60.0", "fx = -60.0")), ["sequence.toml", "camera.fx", "positive"]),
-    "toml_nan_sigma": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("pixel_sigma = 0.5", "pixel_sigma = nan")), ["sequence.toml:14", "noise.pixel_sigma"]),
-    "toml_unknown_key": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("fy = 60.0", "fy = 60.0\nfocal = 3")), ["sequence.toml:10", "focal"]),
+    "toml_nan_sigma": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("pixel_sigma = 0.5", "pixel_sigma = nan")), ["sequence.toml:14", "noise.pixel_sigma", "must be positive and finite"]),
+    "toml_unknown_key": (lambda d: edit(d, "sequence.toml", lambda t: t.replace("fy = 60.0", "fy = 60.0\nfocal = 3")), ["sequence.toml:10", "unknown field `focal`"]),
     "path_leaves_folder": (lambda d: edit(d, "sequence.toml", lambda t: t.replace('units = "m"', 'units = "m"\nobservations = "../elsewhere.csv"')), ["sequence.toml", "field 'observations'", "leaves the sequence folder"]),
     "missing_model": (lambda d: os.remove(os.path.join(d, "model.json")), ["model.json", "cannot read"]),
     "model_syntax": (lambda d: edit(d, "model.json", lambda t: replace_line(t, 4, '    {"id": "p1", "xyz": [1.0, -1.0 6.0]},')), ["model.json:4", "expected `,` or `]`"]),
@@ -132,7 +132,12 @@ CASES = {
     "cameras_duplicate_frame": (lambda d: open(os.path.join(d, "cameras.csv"), "w").write(
         "frame,fx,fy,cx,cy\n0,60,60,32,24\n0,61,61,32,24\n"), ["cameras.csv:3", "field 'frame'", "twice"]),
     "ground_truth_missing_column": (lambda d: open(os.path.join(d, "ground_truth.csv"), "w").write(
-        "frame,qw,qx,qy,qz,tx,ty\n0,1,0,0,0,0,0\n"), ["ground_truth.csv:1", "field 'tz'"]),
+        "frame,qw,qx,qy,qz,tx,ty\n0,1,0,0,0,0,0\n"), ["ground_truth.csv:1", "field 'tz'", "missing column"]),
+    # saved by a spreadsheet: a byte-order mark (the header still names the bad column, not the mark),
+    # a quoted field with a comma in it (one field, not two), and a byte that is not UTF-8
+    "obs_bom_unknown_column": (lambda d: edit(d, "observations.csv", lambda t: "\ufeff" + t.replace("u2,v2", "u2,v2x", 1)), ["observations.csv:1", "field 'v2x'", "unknown column"]),
+    "obs_quoted_comma": (lambda d: edit(d, "observations.csv", lambda t: replace_line(t, 3, '0,point,"p1","1,5",10.0,,')), ["observations.csv:3", "field 'u'", "'1,5' is not a number"]),
+    "obs_not_utf8": (lambda d: open(os.path.join(d, "observations.csv"), "ab").write(b"1,point,p\xe9,1.0,2.0,,\n"), ["observations.csv:12", "not UTF-8"]),
     "named_file_missing": (lambda d: edit(d, "sequence.toml", lambda t: t.replace('units = "m"', 'units = "m"\npriors = "odometry.csv"')), ["sequence.toml", "field 'priors'", "'odometry.csv' does not exist"]),
 }
 

@@ -109,3 +109,74 @@ fn files_named_in_sequence_toml_are_used() {
     let seq = waymark::sequence::read_sequence(d).unwrap();
     assert_eq!((seq.observations.len(), seq.model.points.len(), seq.priors.len()), (10, 4, 1));
 }
+
+/// The shipped hallway's CSV files as a spreadsheet saves them: with
+/// Excel's UTF-8 byte-order mark, with every field quoted, and with CRLF
+/// line ends (each alone, then all three at once): `waymark run` gives
+/// the same poses.json as from the originals (timings aside), and a quoted
+/// id stays that landmark's (before, `"door_c0"` was read as another,
+/// unmodeled track).
+#[test]
+fn spreadsheet_saved_csv_files_read_as_the_originals() {
+    let hallway = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway");
+    let tmp = tempfile::tempdir().unwrap();
+    let poses = |seq: &Path, name: &str| -> Vec<serde_json::Value> {
+        let res = tmp.path().join(format!("res-{name}"));
+        let out = waymark(&[
+            "run",
+            seq.to_str().unwrap(),
+            "--variants",
+            "r_and_t_mod,msac_mod",
+            "--results",
+            res.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        let mut v: Vec<serde_json::Value> =
+            serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
+        for r in &mut v {
+            r.as_object_mut().unwrap().remove("time_ms");
+        }
+        v
+    };
+    let want = poses(&hallway, "original");
+    let bom = |t: &str| format!("\u{feff}{t}");
+    let quoted = |t: &str| {
+        t.lines()
+            .map(|l| l.split(',').map(|f| format!("\"{f}\"")).collect::<Vec<_>>().join(",") + "\n")
+            .collect::<String>()
+    };
+    let crlf = |t: &str| t.replace('\n', "\r\n");
+    let all = |t: &str| bom(&crlf(&quoted(t)));
+    let saves: [(&str, &dyn Fn(&str) -> String); 4] =
+        [("bom", &bom), ("quoted", &quoted), ("crlf", &crlf), ("all", &all)];
+    for (name, save) in saves {
+        let dir = tmp.path().join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut csvs = 0;
+        for e in std::fs::read_dir(&hallway).unwrap() {
+            let p = e.unwrap().path();
+            let to = dir.join(p.file_name().unwrap());
+            if p.is_dir() {
+                std::fs::create_dir_all(&to).unwrap();
+                for f in std::fs::read_dir(&p).unwrap() {
+                    let f = f.unwrap().path();
+                    std::fs::copy(&f, to.join(f.file_name().unwrap())).unwrap();
+                }
+                continue;
+            }
+            if p.extension().is_some_and(|x| x == "csv") {
+                std::fs::write(&to, save(&std::fs::read_to_string(&p).unwrap())).unwrap();
+                csvs += 1;
+            } else {
+                std::fs::copy(&p, &to).unwrap();
+            }
+        }
+        assert!(csvs >= 3, "{csvs} CSV files in the hallway");
+        let text = std::fs::read_to_string(dir.join("observations.csv")).unwrap();
+        assert!(
+            text != std::fs::read_to_string(hallway.join("observations.csv")).unwrap(),
+            "{name}: not saved another way"
+        );
+        assert!(poses(&dir, name) == want, "{name}: poses.json differs from the original's");
+    }
+}

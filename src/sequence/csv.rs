@@ -1,7 +1,10 @@
-//! A small CSV reader for the sequence format: a header, comma-separated
-//! fields, no quoting. Every error names the file, the line and the field.
+//! The sequence format's CSV files, read through the `csv` crate: a header,
+//! comma-separated fields, quoting, CRLF line ends and a UTF-8 byte-order
+//! mark as spreadsheets write them; blank lines and `#` lines are skipped.
+//! Every error names the file, the line and the field.
 
 use super::SeqError;
+use std::io::{Read, Seek};
 use std::path::{Path, PathBuf};
 
 /// A file's path and checked header: what a row needs to name its errors.
@@ -42,28 +45,43 @@ pub struct RawRow {
     pub fields: Vec<String>,
 }
 
-/// A CSV file read a line at a time (long files are never held whole):
-/// the header checked on open, then the data rows, skipping blank and
-/// `#` lines, each checked for its number of fields.
+/// A CSV file read a record at a time (long files are never held whole):
+/// the header checked on open, then the data rows, each checked for its
+/// number of fields.
 pub struct CsvLines {
     pub head: Head,
-    reader: std::io::BufReader<std::fs::File>,
-    /// The line number and byte offset of the next line.
-    line: usize,
-    offset: u64,
-    buf: String,
+    reader: csv::Reader<std::fs::File>,
+    /// The byte offset and line number where `reader` started (past a
+    /// byte-order mark; a resumed reader counts from its offset).
+    base_offset: u64,
+    base_line: usize,
+    record: csv::StringRecord,
+}
+
+/// UTF-8's byte-order mark, which Excel's "CSV UTF-8" writes first.
+const BOM: &[u8] = b"\xEF\xBB\xBF";
+
+fn reader(file: std::fs::File) -> csv::Reader<std::fs::File> {
+    // fields are counted against the header here (to name the line), and
+    // comments are recognised after leading blanks too
+    csv::ReaderBuilder::new().has_headers(false).flexible(true).trim(csv::Trim::All).from_reader(file)
 }
 
 impl CsvLines {
     pub fn open(path: &Path, required: &[&str], optional: &[&str]) -> Result<CsvLines, SeqError> {
-        let file = std::fs::File::open(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
+        let cannot = |e: std::io::Error| SeqError::file(path, format!("cannot read: {e}"));
+        let mut file = std::fs::File::open(path).map_err(cannot)?;
+        let mut first = [0u8; 3];
+        let n = read_up_to(&mut file, &mut first).map_err(cannot)?;
+        let skip = if first[..n] == *BOM { 3 } else { 0 };
+        file.seek(std::io::SeekFrom::Start(skip)).map_err(cannot)?;
         let head = Head { path: path.to_path_buf(), header: Vec::new() };
-        let mut r = CsvLines { head, reader: std::io::BufReader::new(file), line: 1, offset: 0, buf: String::new() };
-        let (hl, header) = match r.next_line()? {
-            Some((_, line, text)) => (line, text),
+        let mut r =
+            CsvLines { head, reader: reader(file), base_offset: skip, base_line: 1, record: csv::StringRecord::new() };
+        let (hl, header) = match r.next_record()? {
+            Some((_, line, fields)) => (line, fields),
             None => return Err(SeqError::file(path, "empty file: a header line is required")),
         };
-        let header: Vec<String> = header.split(',').map(|s| s.trim().to_string()).collect();
         for (i, h) in header.iter().enumerate() {
             if !required.contains(&h.as_str()) && !optional.contains(&h.as_str()) {
                 return Err(SeqError::at(path, hl, h, "unknown column"));
@@ -83,39 +101,45 @@ impl CsvLines {
 
     /// The rows of an opened file from `offset` (the start of line `line`) on.
     pub fn resume(head: &Head, offset: u64, line: usize) -> Result<CsvLines, SeqError> {
-        use std::io::Seek;
         let path = &head.path;
         let mut file = std::fs::File::open(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
         file.seek(std::io::SeekFrom::Start(offset)).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
-        Ok(CsvLines { head: head.clone(), reader: std::io::BufReader::new(file), line, offset, buf: String::new() })
+        Ok(CsvLines {
+            head: head.clone(),
+            reader: reader(file),
+            base_offset: offset,
+            base_line: line,
+            record: csv::StringRecord::new(),
+        })
     }
 
-    /// The next line that is not blank or a comment: (offset, number, text).
-    fn next_line(&mut self) -> Result<Option<(u64, usize, String)>, SeqError> {
-        use std::io::BufRead;
+    /// The next record that is not blank or a comment: (offset, line, fields).
+    fn next_record(&mut self) -> Result<Option<(u64, usize, Vec<String>)>, SeqError> {
         loop {
-            self.buf.clear();
-            let n = self
-                .reader
-                .read_line(&mut self.buf)
-                .map_err(|e| SeqError::line(&self.head.path, self.line, format!("cannot read: {e}")))?;
-            if n == 0 {
+            let more = self.reader.read_record(&mut self.record).map_err(|e| {
+                let line = e.position().map_or(self.base_line, |p| self.base_line + p.line() as usize - 1);
+                let why = match e.kind() {
+                    csv::ErrorKind::Utf8 { .. } => "not UTF-8 text".to_string(),
+                    _ => format!("cannot read: {e}"),
+                };
+                SeqError::line(&self.head.path, line, why)
+            })?;
+            if !more {
                 return Ok(None);
             }
-            let (offset, line) = (self.offset, self.line);
-            self.offset += n as u64;
-            self.line += 1;
-            let l = self.buf.trim_end_matches(['\n', '\r']);
-            if !l.trim().is_empty() && !l.trim_start().starts_with('#') {
-                return Ok(Some((offset, line, l.to_string())));
+            let pos = self.record.position().expect("a record read from a file has a position");
+            let (offset, line) = (self.base_offset + pos.byte(), self.base_line + pos.line() as usize - 1);
+            let blank = self.record.iter().all(str::is_empty);
+            let comment = self.record.get(0).is_some_and(|f| f.starts_with('#'));
+            if !blank && !comment {
+                return Ok(Some((offset, line, self.record.iter().map(String::from).collect())));
             }
         }
     }
 
     /// The next data row, checked for its number of fields.
     pub fn next_row(&mut self) -> Result<Option<RawRow>, SeqError> {
-        let Some((offset, line, text)) = self.next_line()? else { return Ok(None) };
-        let fields: Vec<String> = text.split(',').map(|s| s.trim().to_string()).collect();
+        let Some((offset, line, fields)) = self.next_record()? else { return Ok(None) };
         if fields.len() != self.head.header.len() {
             return Err(SeqError::line(
                 &self.head.path,
@@ -125,6 +149,18 @@ impl CsvLines {
         }
         Ok(Some(RawRow { offset, line, fields }))
     }
+}
+
+/// Reads up to `buf.len()` bytes (fewer at the end of the file).
+fn read_up_to(file: &mut std::fs::File, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match file.read(&mut buf[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(n)
 }
 
 impl Csv {
