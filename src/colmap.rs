@@ -404,15 +404,17 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
     }
     let mut observations = Vec::new();
     let (mut cameras, mut lenses, mut ground_truth) = (BTreeMap::new(), BTreeMap::new(), BTreeMap::new());
+    let mut dropped = 0usize;
     for (f, im) in rec.images.iter().enumerate() {
-        cameras.insert(f, rec.cameras[&im.camera].intrinsics);
-        lenses.insert(f, rec.cameras[&im.camera].lens);
+        let cam = &rec.cameras[&im.camera];
+        cameras.insert(f, cam.intrinsics);
+        lenses.insert(f, cam.lens);
         ground_truth.insert(f, im.pose);
-        for (uv, pid) in &im.points {
-            if let Some(pid) = pid {
-                let measurement = Measurement::Point(*uv);
-                observations.push(Observation { frame: f, id: format!("p{pid}"), measurement, sigma: None });
-            }
+        let (kept, n_dropped) = best_observation_per_point(im, &rec.points, cam);
+        dropped += n_dropped;
+        for (pid, uv) in kept {
+            let measurement = Measurement::Point(uv);
+            observations.push(Observation { frame: f, id: format!("p{pid}"), measurement, sigma: None });
         }
     }
     let mut errors: Vec<f64> = rec.points.values().map(|p| p.error).collect();
@@ -455,8 +457,16 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
             std::fs::copy(&from, &to).map_err(|e| format!("{} -> {}: {e}", from.display(), to.display()))?;
         }
     }
+    let repeated = if dropped > 0 {
+        format!(
+            "; {dropped} observations dropped where a track holds an image twice (the one nearer the point's \
+             projection kept)"
+        )
+    } else {
+        String::new()
+    };
     Ok(format!(
-        "wrote {}: {} frames, {} observations, {} cameras, model of {} points ({} held out), pixel_sigma {:.3}",
+        "wrote {}: {} frames, {} observations, {} cameras, model of {} points ({} held out), pixel_sigma {:.3}{repeated}",
         out.display(),
         seq.n_frames,
         seq.observations.len(),
@@ -465,6 +475,38 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
         seq.ground_truth_points.len(),
         pixel_sigma
     ))
+}
+
+/// An image's observations of 3D points, one per point. COLMAP lets a track
+/// hold the same image twice (two keypoints merged into one point); the
+/// sequence format does not, so the observation nearest the point's
+/// projection through the image's pose and lens is kept and the others are
+/// dropped (their count is the second value). Points behind the camera or
+/// outside the lens' range keep their first observation.
+fn best_observation_per_point(im: &Image, points: &BTreeMap<u64, Point>, cam: &Camera) -> (Vec<(u64, Vec2)>, usize) {
+    let mut best: BTreeMap<u64, (usize, f64)> = BTreeMap::new();
+    let mut dropped = 0;
+    for (i, (uv, pid)) in im.points.iter().enumerate() {
+        let Some(pid) = pid else { continue };
+        let err = points
+            .get(pid)
+            .and_then(|p| cam.intrinsics.project_through(&cam.lens, &im.pose.transform(&p.xyz)))
+            .map_or(f64::INFINITY, |x| (x - uv).norm());
+        match best.get_mut(pid) {
+            None => {
+                best.insert(*pid, (i, err));
+            }
+            Some(b) => {
+                dropped += 1;
+                if err < b.1 {
+                    *b = (i, err);
+                }
+            }
+        }
+    }
+    let mut kept: Vec<(usize, u64)> = best.iter().map(|(pid, (i, _))| (*i, *pid)).collect();
+    kept.sort();
+    (kept.into_iter().map(|(i, pid)| (pid, im.points[i].0)).collect(), dropped)
 }
 
 /// `waymark export FORMAT SEQ RESULTS`: `colmap` is the one format.

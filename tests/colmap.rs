@@ -174,3 +174,63 @@ fn damaged_models_are_named() {
         }
     }
 }
+
+/// COLMAP lets a track hold one image twice (two keypoints of an image
+/// merged into one 3D point); the sequence format allows one observation
+/// of a landmark a frame. The import keeps the one nearer the point's
+/// projection and says how many it dropped: here one image gains a second
+/// keypoint 8 px from a point's first, appended after it (the first is
+/// kept) or put in its place with the first moved to the end (the moved
+/// one is kept): either way the imported observation is the original's,
+/// the count is 1, and the sequence runs.
+#[test]
+fn a_track_holding_an_image_twice_keeps_the_nearer_observation() {
+    let (tmp, exp, _) = exported();
+    let images = std::fs::read_to_string(exp.join("images.txt")).unwrap();
+    let points = std::fs::read_to_string(exp.join("points3D.txt")).unwrap();
+    let lines: Vec<&str> = images.lines().collect();
+    // the first image's two lines: its pose line, then its keypoints
+    let at = lines.iter().position(|l| !l.starts_with('#')).unwrap();
+    let image_id: u64 = lines[at].split(' ').next().unwrap().parse().unwrap();
+    let kps: Vec<&str> = lines[at + 1].split(' ').collect();
+    let (x, y, pid) = (kps[0].parse::<f64>().unwrap(), kps[1].parse::<f64>().unwrap(), kps[2]);
+    let n_kps = kps.len() / 3;
+    let far = format!("{} {} {pid}", x + 8.0, y);
+    let original = format!("{} {} {pid}", kps[0], kps[1]);
+    for (name, keypoints) in [
+        ("appended", format!("{} {far}", lines[at + 1])),
+        ("moved", format!("{far} {} {original}", kps[3..].join(" "))),
+    ] {
+        let d = tmp.path().join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::copy(exp.join("cameras.txt"), d.join("cameras.txt")).unwrap();
+        let mut l2 = lines.clone();
+        l2[at + 1] = &keypoints;
+        std::fs::write(d.join("images.txt"), l2.join("\n") + "\n").unwrap();
+        let p2: Vec<String> = points
+            .lines()
+            .map(|l| if l.split(' ').next() == Some(pid) { format!("{l} {image_id} {n_kps}") } else { l.to_string() })
+            .collect();
+        std::fs::write(d.join("points3D.txt"), p2.join("\n") + "\n").unwrap();
+        let seq_dir = tmp.path().join(format!("{name}-seq"));
+        let out = waymark(&["import", "colmap", d.to_str().unwrap(), "--out", seq_dir.to_str().unwrap()]);
+        // (the import's report goes to stderr)
+        let said = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{name}: {said}");
+        assert!(said.contains("1 observations dropped"), "{name}: {said}");
+        let seq = waymark::sequence::read_sequence(&seq_dir).unwrap();
+        let id = format!("p{pid}");
+        let mine: Vec<_> = seq.frame_observations(0).iter().filter(|o| o.id == id).cloned().collect();
+        assert_eq!(mine.len(), 1, "{name}");
+        let waymark::sequence::Measurement::Point(uv) = mine[0].measurement else { panic!() };
+        // COLMAP's pixel centers are at +0.5: the import moves them by half a pixel
+        assert!(
+            (uv - waymark::geometry::Vec2::new(x - 0.5, y - 0.5)).norm() < 1e-9,
+            "{name}: kept {uv}, not ({x}, {y})"
+        );
+        let res = tmp.path().join(format!("{name}-res"));
+        let out =
+            waymark(&["run", seq_dir.to_str().unwrap(), "--variants", "r_and_t", "--results", res.to_str().unwrap()]);
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+}
