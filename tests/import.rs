@@ -3,12 +3,19 @@
 //! the repository): the same sequence from each, the world's handedness
 //! read from the data, and each inconsistency named with its file and line.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use waymark::estimators::Variant;
 use waymark::pipeline::{run, Features, RunOptions};
 
 fn house() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/vgg-model-house")
+    common::data_root().join("vgg-model-house")
+}
+
+/// Whether the Model House is there (else the test is skipped, and says so).
+fn have_house() -> bool {
+    common::dataset("vgg-model-house").is_some()
 }
 
 /// The sequence's text files (the frames aside), for comparing imports.
@@ -74,6 +81,9 @@ fn flat_layout(root: &Path) -> PathBuf {
 
 #[test]
 fn every_layout_gives_the_same_sequence() {
+    if !have_house() {
+        return;
+    }
     let tmp = tempfile::tempdir().unwrap();
     let own = tmp.path().join("own");
     let report = import(&house(), &own).unwrap();
@@ -96,6 +106,9 @@ fn every_layout_gives_the_same_sequence() {
 /// degree of its reference pose, absolutely (measured 0.0003 at worst).
 #[test]
 fn a_right_handed_world_is_imported_as_published() {
+    if !have_house() {
+        return;
+    }
     let tmp = tempfile::tempdir().unwrap();
     let dir = flat_layout(tmp.path());
     let negate_rows = |path: &Path, cols: &[usize]| {
@@ -148,6 +161,9 @@ type Damage = Box<dyn Fn(&Path)>;
 /// the line where there is one) and what is wrong; nothing panics.
 #[test]
 fn inconsistent_datasets_are_named() {
+    if !have_house() {
+        return;
+    }
     let tmp = tempfile::tempdir().unwrap();
     let cases: Vec<(&str, Damage, Vec<&str>)> = vec![
         (
