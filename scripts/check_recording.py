@@ -20,6 +20,10 @@ from rerun.experimental import RrdReader
 
 rrd, results = sys.argv[1], sys.argv[2]
 poses = json.load(open(os.path.join(results, "poses.json")))
+# an interrupted run ends with a record of its own (no variant): the checks are of the frames done
+interrupted = [p for p in poses if p["variant"] is None]
+assert all(p["status"].startswith("interrupted: ") for p in interrupted), interrupted
+poses = [p for p in poses if p["variant"] is not None]
 frames = sorted({p["frame"] for p in poses})
 variants = sorted({p["variant"] for p in poses})
 ok = {(p["frame"], p["variant"]) for p in poses if p["status"] == "ok"}

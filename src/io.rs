@@ -28,6 +28,7 @@ impl AtomicFile {
         let name = path.file_name().ok_or_else(|| crate::Error::io(path, "not a file name"))?;
         let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
         let f = std::fs::File::create(&tmp).map_err(|e| crate::Error::io(&tmp, e))?;
+        live(|l| l.push(tmp.clone()));
         Ok(AtomicFile { path: path.to_path_buf(), tmp, out: Some(std::io::BufWriter::new(f)) })
     }
 
@@ -43,6 +44,7 @@ impl AtomicFile {
         let mut out = self.out.take().expect("AtomicFile: committed once");
         out.flush().map_err(|e| crate::Error::io(&self.tmp, e))?;
         drop(out);
+        live(|l| l.retain(|t| *t != self.tmp));
         std::fs::rename(&self.tmp, &self.path).map_err(|e| {
             let _ = std::fs::remove_file(&self.tmp);
             crate::Error::io(&self.path, e)
@@ -53,7 +55,25 @@ impl AtomicFile {
 impl Drop for AtomicFile {
     fn drop(&mut self) {
         if self.out.take().is_some() {
+            live(|l| l.retain(|t| *t != self.tmp));
             let _ = std::fs::remove_file(&self.tmp);
         }
     }
+}
+
+/// The temporary files of the [`AtomicFile`]s not yet committed or dropped.
+fn live<R>(f: impl FnOnce(&mut Vec<std::path::PathBuf>) -> R) -> R {
+    static LIVE: std::sync::Mutex<Vec<std::path::PathBuf>> = std::sync::Mutex::new(Vec::new());
+    f(&mut LIVE.lock().unwrap_or_else(|e| e.into_inner()))
+}
+
+/// Removes every temporary file still being written (their final files
+/// keep what they had), for a process about to end at once, as on a second
+/// interrupt, where no destructor will run. Returns how many it removed.
+pub fn remove_temporaries() -> usize {
+    live(|l| {
+        let n = l.iter().filter(|t| std::fs::remove_file(t).is_ok()).count();
+        l.clear();
+        n
+    })
 }

@@ -203,9 +203,13 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<ExitCode, String> {
     match cli.command {
-        Command::Run { seq, pipeline, out, connect, images, results, strict } => {
+        Command::Run { seq, mut pipeline, out, connect, images, results, strict } => {
             let target = waymark::recorder::Target { file: out, connect };
-            let all_ok = run_sequence(&seq, &pipeline, &target, images, results.as_deref())?;
+            pipeline.stop = stop_on_signal();
+            let (all_ok, interrupted) = run_sequence(&seq, &pipeline, &target, images, results.as_deref())?;
+            if interrupted {
+                return Ok(ExitCode::from(INTERRUPTED));
+            }
             if strict && !all_ok {
                 eprintln!("waymark: --strict: not every frame is ok");
                 return Ok(ExitCode::from(NOT_ALL_OK));
@@ -276,15 +280,37 @@ fn watchers<'a>(
     Observers(w)
 }
 
+/// The exit code of a run stopped by SIGINT or SIGTERM (128 + SIGINT, as a shell reports one).
+const INTERRUPTED: u8 = 130;
+
+/// The first SIGINT or SIGTERM sets the flag returned: the run finishes the
+/// frame in hand and writes complete results for the frames done. A second
+/// ends the process at once, its temporary files removed first.
+fn stop_on_signal() -> Option<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use std::sync::atomic::Ordering;
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let seen = flag.clone();
+    ctrlc::set_handler(move || {
+        if seen.swap(true, Ordering::SeqCst) {
+            waymark::io::remove_temporaries();
+            std::process::exit(i32::from(INTERRUPTED));
+        }
+        eprintln!("waymark: interrupted: finishing the frame in hand and writing the results (again to stop at once)");
+    })
+    .ok()?;
+    Some(flag)
+}
+
 /// `waymark run`: read, run the pipeline with the recording and the
-/// progress bar watching, write, print. Returns whether every frame is `ok`.
+/// progress bar watching, write, print. Returns whether every frame is
+/// `ok`, and whether a signal stopped the run early.
 fn run_sequence(
     seq_dir: &Path,
     opts: &PipelineOptions,
     target: &waymark::recorder::Target,
     images: waymark::recorder::Images,
     results: Option<&Path>,
-) -> Result<bool, String> {
+) -> Result<(bool, bool), String> {
     let t_read = Instant::now();
     // (checked whole, observations read a window of frames at a time: memory
     // does not grow with the frames)
@@ -320,7 +346,7 @@ fn run_sequence(
         "time: reading {read_ms:.1} ms, {fe}solving {:.1} ms, logging {log_ms:.1} ms, writing {write_ms:.1} ms",
         t.solve_ms
     );
-    Ok(report.all_ok())
+    Ok((report.all_ok(), report.interrupted.is_some()))
 }
 
 /// `waymark batch`: every sequence of the shard in turn (a sequence that

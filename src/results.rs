@@ -45,6 +45,16 @@ pub fn pose_record(r: &FrameResult) -> Value {
     }
 }
 
+/// The record that ends the `poses.json` of an interrupted run.
+pub fn interrupted_record(done: usize, total: usize) -> Value {
+    json!({
+        "frame": done, "variant": null, "status": format!("interrupted: {done} of {total} frames done"),
+        "q": null, "t": null, "center": null, "cov": null, "rms_px": null, "sigma0": null, "dof": null,
+        "n_obs": null, "n_inliers": null, "outliers": Vec::<String>::new(), "leverage": {}, "iterations": null,
+        "time_ms": null,
+    })
+}
+
 /// TUM trajectory lines `frame tx ty tz qx qy qz qw`, camera to world.
 pub fn tum(results: &[FrameResult]) -> String {
     tum_poses(results.iter().filter_map(|r| r.result.as_ref().ok().map(|e| (r.frame, e.pose))))
@@ -91,7 +101,7 @@ pub fn write_results(
         this.extend(per_variant.iter().filter_map(|v| v.get(f)));
         w.frame_refs(&this)?;
     }
-    w.finish(model)
+    w.finish(model, None)
 }
 
 /// The results folder written as the frames come (a long run keeps none
@@ -159,7 +169,22 @@ impl ResultsWriter {
     }
 
     /// Closes `poses.json` and the trajectories and writes `model.json`.
-    pub fn finish(mut self, model: &crate::model::Model) -> Result<(), crate::Error> {
+    /// `interrupted`: `(frames done, frames)` of a run stopped early, which
+    /// `poses.json` ends with a record of its own saying so (`variant` and
+    /// every pose field null, `frame` the first frame not done).
+    pub fn finish(
+        mut self,
+        model: &crate::model::Model,
+        interrupted: Option<(usize, usize)>,
+    ) -> Result<(), crate::Error> {
+        if let Some((done, total)) = interrupted {
+            let text = serde_json::to_string_pretty(&interrupted_record(done, total))
+                .map_err(|e| crate::Error::io(&self.dir, e))?;
+            let mut piece = String::from(if self.records == 0 { "[\n" } else { ",\n" });
+            piece.push_str(&text.lines().map(|l| format!("  {l}")).collect::<Vec<_>>().join("\n"));
+            self.poses.write(piece.as_bytes())?;
+            self.records += 1;
+        }
         self.poses.write(if self.records == 0 { b"[]" } else { b"\n]" })?;
         self.poses.commit()?;
         let text =

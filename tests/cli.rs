@@ -257,3 +257,81 @@ fn connect_streams_to_a_running_viewer() {
     assert!(status.success(), "rerun: {status}\n{text}");
     assert!(text.contains("Received first message"), "{text}");
 }
+
+/// Files whose name marks a temporary (`.NAME.tmpPID`) under `dir`.
+fn temporaries(dir: &std::path::Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .map(|d| d.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect::<Vec<_>>())
+        .unwrap_or_default()
+        .into_iter()
+        .filter(|n| n.contains(".tmp"))
+        .collect()
+}
+
+/// SIGINT 0.6 s into a 3000-frame run: the frame in hand is finished and
+/// the run ends with exit code 130, its results whole for the frames done
+/// (`poses.json` parses, every variant has each of those frames and the
+/// last record says `interrupted: N of 3000 frames done`, the TUM files
+/// and `model.json` are there), the recording closed, and no temporary
+/// file left. Two signals in a row end it at once, still without litter.
+#[test]
+fn an_interrupted_run_keeps_what_it_did() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("long");
+    let out = waymark(&["synth", "hallway", "--frames", "3000", "--no-frames", "--out", seq.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bin = env!("CARGO_BIN_EXE_waymark");
+    let signal = |pid: u32| {
+        let st = Command::new("kill").args(["-INT", &pid.to_string()]).status().expect("kill runs");
+        assert!(st.success());
+    };
+    let (res, rrd) = (tmp.path().join("res"), tmp.path().join("long.rrd"));
+    let child = Command::new(bin)
+        .args(["run", seq.to_str().unwrap(), "--variants", "r_and_t_mod,msac_mod", "--extend", "sequential:10"])
+        .args(["--results", res.to_str().unwrap(), "--out", rrd.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(600));
+    signal(child.id());
+    let out = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(130), "{stdout}\n{stderr}");
+    assert!(stderr.contains("interrupted: finishing the frame in hand"), "{stderr}");
+    let poses: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).expect("poses.json parses");
+    let last = poses.last().unwrap();
+    let done = last["frame"].as_u64().unwrap() as usize;
+    assert!(done > 0 && done < 3000, "{done} frames done");
+    assert_eq!(last["status"].as_str().unwrap(), format!("interrupted: {done} of 3000 frames done"));
+    assert!(last["variant"].is_null() && last["q"].is_null());
+    assert_eq!(poses.len(), 2 * done + 1, "every variant's record of each frame done");
+    for (i, p) in poses[..2 * done].iter().enumerate() {
+        assert_eq!(p["frame"].as_u64(), Some((i / 2) as u64));
+    }
+    assert!(stdout.contains(&format!("interrupted: {done} of 3000 frames done")), "{stdout}");
+    for f in ["trajectory_r_and_t_mod.tum", "trajectory_msac_mod.tum", "model.json"] {
+        assert!(res.join(f).is_file(), "{f} not written");
+    }
+    let tum = std::fs::read_to_string(res.join("trajectory_msac_mod.tum")).unwrap();
+    assert!(tum.lines().filter(|l| !l.starts_with('#')).count() <= done);
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
+    assert_eq!(temporaries(&res), Vec::<String>::new());
+    assert_eq!(temporaries(tmp.path()), Vec::<String>::new());
+    // twice: at once, and still no temporary left
+    let res2 = tmp.path().join("res2");
+    let child = Command::new(bin)
+        .args(["run", seq.to_str().unwrap(), "--variants", "r_and_t_mod,msac_mod"])
+        .args(["--results", res2.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(600));
+    signal(child.id());
+    signal(child.id());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(130));
+    assert_eq!(temporaries(&res2), Vec::<String>::new());
+}

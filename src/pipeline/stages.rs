@@ -52,6 +52,11 @@ pub struct PipelineOptions {
     /// undistortion `--undistort`).
     #[arg(skip)]
     pub frontend_options: FrontendOptions,
+    /// Set (by a signal handler, say) to stop the run: the frame in hand is
+    /// finished, the results are written for the frames done, and the
+    /// report's `interrupted` says how many.
+    #[arg(skip)]
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl Default for PipelineOptions {
@@ -64,6 +69,7 @@ impl Default for PipelineOptions {
             frontend: FrontendMode::Auto,
             undistort: crate::frontend::Undistort::default(),
             frontend_options: FrontendOptions::default(),
+            stop: None,
         }
     }
 }
@@ -224,6 +230,9 @@ pub struct RunReport {
     pub times: StageTimes,
     /// Made by [`stream_sequence`]: its results went to their folder as the frames came.
     pub streamed: bool,
+    /// `Some(n)`: stopped by [`PipelineOptions::stop`] after its first `n`
+    /// frames (everything here, results and extension, is of those frames).
+    pub interrupted: Option<usize>,
 }
 
 /// The front end's counts summed over a run's frames (the summary's line).
@@ -442,6 +451,8 @@ fn drive(
     observer.stage(Stage::Pose, seq.n_frames);
     let mut histories: Vec<Vec<crate::tracking::Tracked>> = vec![Vec::new(); plan.variants.len()];
     let pool = super::job_pool(run_opts.jobs);
+    let stopped = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst));
+    let mut interrupted = None;
     let solved = if plan.frontend {
         // one tracking stage: per frame, the predictor's prediction (from
         // the first variant's poses), the front end's matches from it, then
@@ -470,6 +481,10 @@ fn drive(
             let rs = super::in_pool(pool.as_ref(), || super::solve_frame_all(&solved, f, &mut histories, &run_opts));
             tally.frame(&solved, f, rs, observer)?;
             tally.frontend_frame(rep);
+            if stopped() && f + 1 < seq.n_frames {
+                interrupted = Some(f + 1);
+                break;
+            }
         }
         if !keep {
             solved.observations.clear();
@@ -480,6 +495,10 @@ fn drive(
         let windows = super::Windows::new(seq, window);
         super::run_windows(&windows, 0..seq.n_frames, &mut histories, &run_opts, pool.as_ref(), &mut |s, f, rs| {
             failure = tally.frame(s, f, rs, observer).err();
+            if failure.is_none() && stopped() && f + 1 < s.n_frames {
+                interrupted = Some(f + 1);
+                return false;
+            }
             failure.is_none()
         })?;
         if let Some(e) = failure {
@@ -498,13 +517,27 @@ fn drive(
         pose_stage_ms: t.elapsed().as_secs_f64() * 1e3 - tally.extension_ms,
         extension_ms: tally.extension_ms,
     };
+    if interrupted.is_some() {
+        // the extension of the frames done, as its last frame would have made it
+        if let Some(x) = tally.extension.as_mut().filter(|x| x.report.is_none()) {
+            let e = x.builder.extension();
+            let mean_error = crate::extension::mean_error(seq, &e.model);
+            x.report = Some(ExtensionReport {
+                mode: x.mode,
+                variant: x.variant,
+                extension: e,
+                mean_error,
+                line_errors: Vec::new(),
+            });
+        }
+    }
     let mut extension = tally.extension.and_then(|x| x.report);
     if let Some(x) = &mut extension {
         x.line_errors = crate::extension::line_errors(seq, &x.extension.model);
     }
     let model = extension.as_ref().map(|e| e.extension.model.clone()).unwrap_or_else(|| seq.model.clone());
     if let Some(w) = tally.writer {
-        w.finish(&model)?;
+        w.finish(&model, interrupted.map(|n| (n, seq.n_frames)))?;
     }
     Ok(RunReport {
         sequence: solved,
@@ -517,6 +550,7 @@ fn drive(
         model,
         times,
         streamed: !keep,
+        interrupted,
     })
 }
 
@@ -534,6 +568,9 @@ impl RunReport {
             }};
         }
         let summaries = &self.summaries;
+        if let Some(done) = self.interrupted {
+            o!("interrupted: {done} of {} frames done; what follows is of those frames", self.sequence.n_frames);
+        }
 
         o!(
             "{:<16} {:>7} {:>7} {:>6} {:>7} {:>11} {:>11} {:>10} {:>10} {:>7} {:>8} {:>9}",
