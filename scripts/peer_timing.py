@@ -7,18 +7,23 @@ same problems: 100 points, 1 px noise, a start 10 deg and 10 % off.
     target/venv/bin/python scripts/peer_timing.py --no-initial   # pose from nothing, 20-80 % outliers
 
 waymark's time is measured inside the binary around the solve alone (no
-process start or JSON); the peers' with perf_counter around the call, which
-adds Python's call overhead (a microsecond or two).
+process start or JSON); PoseLib's with perf_counter around the call, less
+that call's own overhead (converting the arrays and crossing into C++),
+measured per problem by the same call with zero iterations (the least of
+five) and taken off, so the two are timed alike. A zero-iteration call
+still evaluates the cost once, so the net time slightly favours PoseLib.
+OpenCV's is the raw call (its claim is only "below OpenCV's"). A failed
+solve is a failure: it counts against the successes, and its time (as
+measured) stays in the medians; it is never taken as 0 ms.
 
 With --check, exits 1 when a claim no longer holds: waymark's estimates are
 PoseLib's (the same least-squares minimum: median and largest error equal
 to 1e-6 degree), and its median time is at most --refine-ratio (default
-0.6) times PoseLib's and below OpenCV's. Measured on this 2-core VM:
-waymark 12-17 us, PoseLib 36 us, OpenCV 119-120 us (0.34-0.46x; the
-issue's claim is 0.5x, and CI allows 0.6 for this VM's noise). Each
+0.5, the README's claim) times PoseLib's and below OpenCV's. The claims are
+0.5x PoseLib for both; CI checks them at 0.6 (a noise margin of 20 %). Each
 method's time is the least of five solves of each problem (waymark's
-`pose --repeat 5`, inside the binary; the peers' from Python, which adds
-the conversion of the arrays). With --no-initial
+`pose --repeat 5`, inside the binary; the peers' from Python, PoseLib's
+call overhead taken off as above). With --no-initial
 (and --pnpl), at every outlier rate: waymark's successes at least PoseLib's
 and its median time at most --time-ratio (default 0.5, the README's claim)
 times PoseLib's.
@@ -38,7 +43,7 @@ ap.add_argument("--problems", type=int, default=200)
 ap.add_argument("--points", type=int, default=100)
 ap.add_argument("--seed", type=int, default=7)
 ap.add_argument("--check", action="store_true", help="exit 1 when a claim no longer holds")
-ap.add_argument("--refine-ratio", type=float, default=0.6,
+ap.add_argument("--refine-ratio", type=float, default=0.5,
                 help="with --check: the largest waymark / PoseLib median refine time allowed")
 ap.add_argument("--time-ratio", type=float, default=0.5,
                 help="with --no-initial --check: the largest waymark / PoseLib median time allowed")
@@ -74,6 +79,16 @@ def mismatch(rng, p, frac):
         p["l2d_1"][bad], p["l2d_2"][bad] = uniform(bad.sum()), uniform(bad.sum())
 
 
+def best_of(f, reps=5):
+    """The least of `reps` timings of `f()`, in ms, and its last result."""
+    t = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        out = f()
+        t.append(time.perf_counter() - t0)
+    return min(t) * 1e3, out
+
+
 def no_initial():
     """Success (rotation within 1 degree, center within 2 % of the points'
     distance), median time and median rotation error of each method with
@@ -94,7 +109,7 @@ def no_initial():
                 add_lines(rng, p, 100)
             mismatch(rng, p, frac)
             probs.append(p)
-        rows = {k: {"ok": 0, "ms": [], "deg": []} for k in ["waymark msac"] + peers}
+        rows = {k: {"ok": 0, "ms": [], "deg": [], "overhead": []} for k in ["waymark msac"] + peers}
 
         def score(name, p, r, c, ms):
             s = rows[name]
@@ -113,24 +128,33 @@ def no_initial():
         res = waymark(["pose", "--variant", "msac"], payload)["results"]
         for p, r in zip(probs, res):
             if r.get("q") is None:
-                rows["waymark msac"]["ms"].append(r.get("time_ms", 0.0))
+                # a failure: no success, and the time it took (never 0 ms)
+                rows["waymark msac"]["ms"].append(r["time_ms"])
                 continue
             score("waymark msac", p, quat_to_mat(np.array(r["q"])), np.array(r["center"]), r["time_ms"])
         for p in probs:
             cam = {"model": "PINHOLE", "width": p["width"], "height": p["height"],
                    "params": [p["K"][0, 0], p["K"][1, 1], p["K"][0, 2], p["K"][1, 2]]}
             if a.pnpl:
-                t0 = time.perf_counter()
-                pose, _ = poselib.estimate_absolute_pose_pnpl(
-                    p["uv"], p["xyz"], p["l2d_1"], p["l2d_2"], p["l3d_1"], p["l3d_2"], cam,
-                    {"max_reproj_error": 3.0, "max_epipolar_error": 3.0}, {})
-                ms = (time.perf_counter() - t0) * 1e3
-                score("PoseLib estimate_absolute_pose_pnpl", p, pose.R, -pose.R.T @ pose.t, ms)
-                continue
+                def call(ransac, p=p, cam=cam):
+                    return poselib.estimate_absolute_pose_pnpl(
+                        p["uv"], p["xyz"], p["l2d_1"], p["l2d_2"], p["l3d_1"], p["l3d_2"], cam, ransac, {})
+                opts = {"max_reproj_error": 3.0, "max_epipolar_error": 3.0}
+                name = "PoseLib estimate_absolute_pose_pnpl"
+            else:
+                def call(ransac, p=p, cam=cam):
+                    return poselib.estimate_absolute_pose(p["uv"], p["xyz"], cam, ransac, {})
+                opts = {"max_reproj_error": 3.0}
+                name = "PoseLib estimate_absolute_pose"
             t0 = time.perf_counter()
-            pose, _ = poselib.estimate_absolute_pose(p["uv"], p["xyz"], cam, {"max_reproj_error": 3.0}, {})
+            pose, _ = call(opts)
             ms = (time.perf_counter() - t0) * 1e3
-            score("PoseLib estimate_absolute_pose", p, pose.R, -pose.R.T @ pose.t, ms)
+            # the call's overhead: the same call with no RANSAC iteration
+            overhead, _ = best_of(lambda: call({**opts, "min_iterations": 0, "max_iterations": 0}))
+            rows[name]["overhead"].append(overhead)
+            score(name, p, pose.R, -pose.R.T @ pose.t, max(ms - overhead, 0.0))
+            if a.pnpl:
+                continue
             t0 = time.perf_counter()
             ok, rvec, tvec, _ = cv2.solvePnPRansac(p["xyz"], p["uv"], p["K"], None, reprojectionError=3.0,
                                                    iterationsCount=10000, confidence=0.999)
@@ -142,7 +166,8 @@ def no_initial():
                 rows["OpenCV solvePnPRansac"]["ms"].append(ms)
         for k, s in rows.items():
             deg = f"{np.median(s['deg']):.4f}" if s["deg"] else "-"
-            print(f"{k:<32} {frac * 100:>7.0f}% {s['ok']:>5}/40 {np.median(s['ms']):>10.3f} {deg:>15}")
+            net = f"  (call overhead {np.median(s['overhead']) * 1e3:.1f} us taken off)" if s["overhead"] else ""
+            print(f"{k:<32} {frac * 100:>7.0f}% {s['ok']:>5}/40 {np.median(s['ms']):>10.3f} {deg:>15}{net}")
         table.append((frac, rows))
     return table
 
@@ -169,18 +194,10 @@ probs = [random_problem(rng, a.points, 1.0) for _ in range(a.problems)]
 starts = [offset_start(p, 10.0, 0.10, rng) for p in probs]
 
 
-def best_of(f, reps=5):
-    t = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        out = f()
-        t.append(time.perf_counter() - t0)
-    return min(t) * 1e3, out
-
-
 # PoseLib refines with a Cauchy loss by default; plain least squares is ours.
 LSQ = {"loss_type": "TRIVIAL"}
 stats = {k: {"ms": [], "deg": [], "iters": []} for k in ["waymark r_and_t", "OpenCV solvePnP", "PoseLib refine"]}
+overheads = []
 # waymark timed as the peers are: the least of five solves of each problem
 res = waymark(["pose", "--variant", "r_and_t", "--repeat", "5"], pose_payload(probs, starts))["results"]
 for p, (r0, t0), r in zip(probs, starts, res):
@@ -201,7 +218,12 @@ for p, (r0, t0), r in zip(probs, starts, res):
     init.R = r0
     init.t = t0
     ms, (pose, info) = best_of(lambda: poselib.refine_absolute_pose(p["uv"], p["xyz"], init, cam, LSQ))
-    stats["PoseLib refine"]["ms"].append(ms)
+    # the call's own cost (arrays converted, one cost evaluation): zero iterations
+    zero, (_, zinfo) = best_of(lambda: poselib.refine_absolute_pose(p["uv"], p["xyz"], init, cam,
+                                                                      {**LSQ, "max_iterations": 0}))
+    assert zinfo.get("iterations", 0) == 0, zinfo
+    overheads.append(zero)
+    stats["PoseLib refine"]["ms"].append(max(ms - zero, 0.0))
     stats["PoseLib refine"]["deg"].append(angle_deg(pose.R, p["R"]))
     stats["PoseLib refine"]["iters"].append(info.get("iterations", 0))
 
@@ -212,6 +234,7 @@ for k, s in stats.items():
     print(f"{k:<18} {np.median(s['ms']):>10.4f} {np.percentile(s['ms'], 90):>8.4f} {np.median(s['deg']):>15.5f} "
           f"{np.max(s['deg']):>12.5f} {it:>13}")
 
+print(f"PoseLib's call overhead (zero iterations, taken off above): median {np.median(overheads) * 1e3:.1f} us")
 print(f"waymark / PoseLib median time: {np.median(stats['waymark r_and_t']['ms']) / np.median(stats['PoseLib refine']['ms']):.2f}x")
 
 if a.check:
