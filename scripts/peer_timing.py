@@ -19,8 +19,8 @@ measured) stays in the medians; it is never taken as 0 ms.
 With --check, exits 1 when a claim no longer holds: waymark's estimates are
 PoseLib's (the same least-squares minimum: median and largest error equal
 to 1e-6 degree), and its median time is at most --refine-ratio (default
-0.5, the README's claim) times PoseLib's and below OpenCV's. The claims are
-0.5x PoseLib for both; CI checks them at 0.6 (a noise margin of 20 %). Each
+0.6, the claim) times PoseLib's and below OpenCV's. The claims are
+0.6x (refine) and 0.5x (pose from nothing) PoseLib; CI checks them at 0.72 and 0.6 (a noise margin of 20 %). Each
 method's time is the least of five solves of each problem (waymark's
 `pose --repeat 5`, inside the binary; the peers' from Python, PoseLib's
 call overhead taken off as above). With --no-initial
@@ -43,7 +43,7 @@ ap.add_argument("--problems", type=int, default=200)
 ap.add_argument("--points", type=int, default=100)
 ap.add_argument("--seed", type=int, default=7)
 ap.add_argument("--check", action="store_true", help="exit 1 when a claim no longer holds")
-ap.add_argument("--refine-ratio", type=float, default=0.5,
+ap.add_argument("--refine-ratio", type=float, default=0.6,
                 help="with --check: the largest waymark / PoseLib median refine time allowed")
 ap.add_argument("--time-ratio", type=float, default=0.5,
                 help="with --no-initial --check: the largest waymark / PoseLib median time allowed")

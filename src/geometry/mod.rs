@@ -1,5 +1,5 @@
 //! Camera geometry: intrinsics, rotations, poses and image lines, in the
-//! conventions of `spec/sequence-format.md` (world to camera `p_c = R p + t`,
+//! conventions of `docs/sequence-format.md` (world to camera `p_c = R p + t`,
 //! camera frame x right / y down / z forward, pixels from the top-left corner).
 
 pub mod camera;

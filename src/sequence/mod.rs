@@ -1,4 +1,4 @@
-//! The sequence folder of `spec/sequence-format.md` (format 1): reading it
+//! The sequence folder of `docs/sequence-format.md` (format 1): reading it
 //! with errors that name the file, the line and the field, and writing it.
 
 pub mod csv;
