@@ -8,7 +8,12 @@ compared, and the same with a recording, and with sequential extension.
 
 With --check it exits 1 when the results-only run's peak memory at the
 largest frame count is above 1.3x that at the smallest (the README's
-claim). The recording's and the extension's ratios are printed, not
+claim). With --images, the same runs on rendered frames with each frame's
+image in the recording (and without it, `--images none`), printed, not
+checked: the Rerun SDK (0.36) keeps about 45 KB for each image logged to a
+file (not the allocator, the footer or a backlog: measured with glibc's
+thresholds changed, the footer left out and slower solves), an open
+upstream issue. The recording's and the extension's ratios are printed, not
 checked: below 2000 frames the recording carries Rerun's footer (an index
 of every chunk, built in memory), and extension keeps every view of its
 tracks (see the README's "Long runs"). Each figure is the least of two
@@ -27,6 +32,8 @@ ap = argparse.ArgumentParser()
 ap.add_argument("--frames", default="300,3000")
 ap.add_argument("--variants", default="r_and_t,r_and_t_mod")
 ap.add_argument("--check", action="store_true")
+ap.add_argument("--images", action="store_true",
+                help="also a recording of rendered frames with their images (slow: renders every frame)")
 a = ap.parse_args()
 counts = [int(x) for x in a.frames.split(",")]
 
@@ -60,6 +67,15 @@ with tempfile.TemporaryDirectory() as tmp:
             "results + extension sequential:10": peak_mb(base + ["--extend", "sequential:10"]),
         }
         rows[n]["recording MB"] = os.path.getsize(rrd) / 1e6
+        if a.images:
+            # the same hallway rendered: each frame's image goes into the recording
+            seq_i = os.path.join(tmp, f"i{n}")
+            subprocess.run([BIN, "synth", "hallway", "--out", seq_i, "--frames", str(n)], check=True,
+                           capture_output=True)
+            rrd_i = os.path.join(tmp, f"i{n}.rrd")
+            run_i = [BIN, "run", seq_i, "--variants", a.variants, "--results", os.path.join(tmp, f"ri{n}")]
+            rows[n]["results + recording with images"] = peak_mb(run_i + ["--out", rrd_i])
+            rows[n]["results + recording, images left out"] = peak_mb(run_i + ["--out", rrd_i, "--images", "none"])
     keys = list(rows[counts[0]].keys())
     print("| run | " + " | ".join(f"{n} frames" for n in counts) + f" | {counts[-1]} / {counts[0]} |")
     print("| --- |" + " --- |" * (len(counts) + 1))
