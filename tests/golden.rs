@@ -15,6 +15,7 @@
 //! - a deliberate change of behaviour that an issue asks for (an
 //!   estimator, a verdict, a format), named in its commit with what moved
 //!   (which frames, which fields, by how much) and why that is right.
+//!
 //! A refactor is never re-blessed: if it moves a golden number, it changed
 //! behaviour. Every re-bless is listed in the session's closing note.
 

@@ -147,8 +147,8 @@ fn spreadsheet_saved_csv_files_read_as_the_originals() {
     };
     let crlf = |t: &str| t.replace('\n', "\r\n");
     let all = |t: &str| bom(&crlf(&quoted(t)));
-    let saves: [(&str, &dyn Fn(&str) -> String); 4] =
-        [("bom", &bom), ("quoted", &quoted), ("crlf", &crlf), ("all", &all)];
+    type Save<'a> = &'a dyn Fn(&str) -> String;
+    let saves: [(&str, Save); 4] = [("bom", &bom), ("quoted", &quoted), ("crlf", &crlf), ("all", &all)];
     for (name, save) in saves {
         let dir = tmp.path().join(name);
         std::fs::create_dir_all(&dir).unwrap();
