@@ -103,6 +103,33 @@ with tempfile.TemporaryDirectory() as tmp:
     for name in ["model.json", "observations.csv", "cameras.csv", "ground_truth.csv"]:
         same = open(os.path.join(seq_t, name)).read() == open(os.path.join(seq_b, name)).read()
         check(same, f"{name} differs between the text and the binary import")
+    # 2b. a track that holds one image twice, as COLMAP allows: a second
+    # keypoint 8 px from a point's first in the first image, added to its
+    # track, read by pycolmap and written as text and binary; waymark keeps
+    # the nearer observation (the original) and says it dropped one
+    dup_t, dup_b = os.path.join(tmp, "dup-text"), os.path.join(tmp, "dup-bin")
+    os.makedirs(dup_t)
+    os.makedirs(dup_b)
+    for name in ["cameras.txt", "images.txt", "points3D.txt"]:
+        open(os.path.join(dup_t, name), "w").write(open(os.path.join(text, name)).read())
+    lines = open(os.path.join(dup_t, "images.txt")).read().split("\n")
+    at = next(k for k, l in enumerate(lines) if l and not l.startswith("#"))
+    image_id, kps = lines[at].split()[0], lines[at + 1].split()
+    j = next(k for k in range(0, len(kps), 3) if kps[k + 2] != "-1")
+    lines[at + 1] += f" {float(kps[j]) + 8.0} {kps[j + 1]} {kps[j + 2]}"
+    open(os.path.join(dup_t, "images.txt"), "w").write("\n".join(lines))
+    pts = open(os.path.join(dup_t, "points3D.txt")).read().split("\n")
+    pts = [l + f" {image_id} {len(kps) // 3}" if l.split(" ")[0] == kps[j + 2] else l for l in pts]
+    open(os.path.join(dup_t, "points3D.txt"), "w").write("\n".join(pts))
+    dup = pycolmap.Reconstruction(dup_t)
+    dup.write_text(dup_t)
+    dup.write_binary(dup_b)
+    for d in (dup_t, dup_b):
+        out = os.path.join(tmp, os.path.basename(d) + "-seq")
+        said = wm("import", "colmap", d, "--out", out).stderr
+        check("1 observations dropped" in said, f"{d}: the dropped observation is not reported: {said}")
+        same = open(os.path.join(out, "observations.csv")).read() == open(os.path.join(seq_t, "observations.csv")).read()
+        check(same, f"{d}: the observations differ from the model's without the repeated image")
     # 3. run, export, read back
     res, exp = os.path.join(tmp, "res"), os.path.join(tmp, "export")
     wm("run", seq_t, "--variants", "r_and_t", "--features", "points", "--results", res)
