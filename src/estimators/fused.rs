@@ -1,5 +1,5 @@
 //! E_p1's normal equations for the point correspondences in one pass, with
-//! no residual rows built (issue 17's refine loop). [`super::residuals::Ep1`]
+//! no residual rows built. [`super::residuals::Ep1`]
 //! stays the definition; this is the same arithmetic arranged for speed, and
 //! the tests hold the two to each other.
 //!

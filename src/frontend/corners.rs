@@ -67,10 +67,8 @@ unsafe fn response_avx2(gx: &Gray, gy: &Gray, kind: Response) -> Gray {
 
 /// The response from the gradients in one pass over the rows: each row's
 /// products and their horizontal 3-sums go to a ring of three row buffers,
-/// the vertical 3-sum of those gives the row's response. (Three full-size
-/// product images and their box filters, as this was, cost 10 ms a Model
-/// House frame, most of it the page faults of six fresh 1.8 MB buffers.)
-/// The sums are taken in the order the separable box filter took them, so
+/// the vertical 3-sum of those gives the row's response, so no full-size
+/// product image is allocated (their page faults dominated). The sums are taken in the order the separable box filter took them, so
 /// the values are the same to the bit.
 #[inline(always)]
 fn response_body(gx: &Gray, gy: &Gray, kind: Response) -> Gray {

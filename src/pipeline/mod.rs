@@ -194,10 +194,9 @@ pub fn solve_frame(
                 }
             }
             // A robust variant's consensus from the prediction can settle on
-            // a wrong structure when most observations are mismatched and the
-            // prediction is off: on a hallway at 50 % mismatches, frame 7
-            // kept 10 of 43 observations 1.4 units (12 sd) from the truth
-            // and passed every test. When fewer than half are inliers, or
+            // a wrong structure that passes every test when most
+            // observations are mismatched and the prediction is off. When
+            // fewer than half are inliers, or
             // the verdict or the solve failed, the minimal solvers'
             // consensus from nothing (as PoseLib always starts) is a second
             // opinion, and the better MSAC score at the variant's cut wins.
