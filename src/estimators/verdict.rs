@@ -510,6 +510,21 @@ mod tests {
         }
     }
 
+    /// Large dof (a frame of 850 point observations has 1694): the quantile
+    /// against the Wilson-Hilferty approximation, which is within 1e-4
+    /// relative at 1000 dof and better beyond (z = 3.0902 at 99.9 %): the
+    /// bisection's bracket must hold the quantile however many rows.
+    #[test]
+    fn chi_square_points_hold_at_many_dof() {
+        for dof in [1000usize, 1694, 10_000, 100_000] {
+            let k = dof as f64;
+            let c = 2.0 / (9.0 * k);
+            let wh = k * (1.0 - c + 3.0902 * c.sqrt()).powi(3);
+            let got = chi_square_999(dof);
+            assert!((got / wh - 1.0).abs() < 2e-4, "dof {dof}: {got} against {wh}");
+        }
+    }
+
     /// A consensus of fewer than twice the minimal set is suspect however
     /// well it fits; with every observation kept it is not (the control);
     /// and a consensus no larger than chance at a wide threshold is suspect.
