@@ -334,6 +334,14 @@ struct ExtensionTally {
     report: Option<ExtensionReport>,
 }
 
+impl ExtensionTally {
+    /// The report of the extension as it stands (line errors, which need
+    /// every frame's ground truth, come after the run).
+    fn report_of(&self, extension: Extension, mean_error: Option<(f64, usize)>) -> ExtensionReport {
+        ExtensionReport { mode: self.mode, variant: self.variant, extension, mean_error, line_errors: Vec::new() }
+    }
+}
+
 impl Tally {
     fn new(
         seq: &Sequence,
@@ -397,14 +405,7 @@ impl Tally {
                     let rays = crate::extension::frame_rays(seq, &mine[0], &e.model);
                     observer.extension(f, &e, &rays, mean_error.map(|m| m.0))?;
                 }
-                // (line_errors, which need every frame's ground truth, come after the run)
-                x.report = Some(ExtensionReport {
-                    mode: x.mode,
-                    variant: x.variant,
-                    extension: e,
-                    mean_error,
-                    line_errors: Vec::new(),
-                });
+                x.report = Some(x.report_of(e, mean_error));
             }
             self.extension_ms += t.elapsed().as_secs_f64() * 1e3;
         }
@@ -522,13 +523,7 @@ fn drive(
         if let Some(x) = tally.extension.as_mut().filter(|x| x.report.is_none()) {
             let e = x.builder.extension();
             let mean_error = crate::extension::mean_error(seq, &e.model);
-            x.report = Some(ExtensionReport {
-                mode: x.mode,
-                variant: x.variant,
-                extension: e,
-                mean_error,
-                line_errors: Vec::new(),
-            });
+            x.report = Some(x.report_of(e, mean_error));
         }
     }
     let mut extension = tally.extension.and_then(|x| x.report);
