@@ -510,6 +510,37 @@ mod tests {
         }
     }
 
+    /// The incomplete gamma function in both of its branches (the series
+    /// below a + 1, the continued fraction above) against the closed form
+    /// for integer a, `P(k, x) = 1 - exp(-x) sum_{j<k} x^j / j!`, to 1e-12;
+    /// and quantiles away from 99.9 % (the bisection below the series'
+    /// branch) against closed forms: 2 dof at p is `-2 ln(1 - p)`, 1 dof at
+    /// 95 % is 3.841459 (tables).
+    #[test]
+    fn the_incomplete_gamma_matches_closed_forms() {
+        for k in [1usize, 2, 3, 5, 10] {
+            for x in [0.05, 0.5, 1.0, 1.9, 2.5, 4.0, 8.0, 15.0, 30.0] {
+                let (mut term, mut sum) = (1.0f64, 0.0f64);
+                for j in 0..k {
+                    if j > 0 {
+                        term *= x / j as f64;
+                    }
+                    sum += term;
+                }
+                let want = 1.0 - (-x as f64).exp() * sum;
+                let got = gamma_p(k as f64, x);
+                assert!((got - want).abs() < 1e-12, "P({k}, {x}) = {got}, not {want}");
+            }
+        }
+        assert_eq!(gamma_p(2.0, 0.0), 0.0);
+        for p in [0.01, 0.5, 0.9, 0.999] {
+            let want = -2.0 * (1.0f64 - p).ln();
+            let got = chi_square_quantile(2, p);
+            assert!((got / want - 1.0).abs() < 1e-8, "2 dof at {p}: {got} against {want}");
+        }
+        assert!((chi_square_quantile(1, 0.95) - 3.841459).abs() < 1e-5);
+    }
+
     /// Large dof (a frame of 850 point observations has 1694): the quantile
     /// against the Wilson-Hilferty approximation, which is within 1e-4
     /// relative at 1000 dof and better beyond (z = 3.0902 at 99.9 %): the
