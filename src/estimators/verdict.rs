@@ -541,6 +541,28 @@ mod tests {
         assert!((chi_square_quantile(1, 0.95) - 3.841459).abs() < 1e-5);
     }
 
+    /// Past mu of about 745 `exp(-mu)` underflows and the bound is the
+    /// normal approximation `ceil(mu + 3.09 sqrt(mu) + 1)`: equal to the
+    /// exact quantile (summed in log space) at 800, 2000 and 10000; and an
+    /// expectation that is not a finite positive number bounds nothing.
+    #[test]
+    fn poisson_bound_holds_past_the_underflow() {
+        for mu in [800.0f64, 2000.0, 10_000.0] {
+            let (mut cdf, mut k) = (0.0f64, 0usize);
+            loop {
+                cdf += (-mu + k as f64 * mu.ln() - crate::numeric::ln_gamma(k as f64 + 1.0)).exp();
+                if 1.0 - cdf < 1e-3 {
+                    break;
+                }
+                k += 1;
+            }
+            assert_eq!(poisson_999(mu), k, "mu {mu}");
+        }
+        for mu in [f64::INFINITY, f64::NAN, -3.0, 0.0] {
+            assert_eq!(poisson_999(mu), 0, "mu {mu}");
+        }
+    }
+
     /// Large dof (a frame of 850 point observations has 1694): the quantile
     /// against the Wilson-Hilferty approximation, which is within 1e-4
     /// relative at 1000 dof and better beyond (z = 3.0902 at 99.9 %): the
