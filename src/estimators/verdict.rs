@@ -527,7 +527,7 @@ mod tests {
                     }
                     sum += term;
                 }
-                let want = 1.0 - (-x as f64).exp() * sum;
+                let want = 1.0 - (-x).exp() * sum;
                 let got = gamma_p(k as f64, x);
                 assert!((got - want).abs() < 1e-12, "P({k}, {x}) = {got}, not {want}");
             }
