@@ -563,6 +563,31 @@ mod tests {
         }
     }
 
+    /// The support test's edges: exactly twice the minimal set (6) is
+    /// enough; and the chance expectation is the acceptance disks' share of
+    /// the image at the points' own sigma (2.5 px here, so the disk's radius
+    /// is sqrt(2) cut sigma, not cut alone): 20 points at a cut of 30 expect
+    /// 20 pi (sqrt(2) 30 2.5)^2 / (640 480) = 2.30, to 1e-12.
+    #[test]
+    fn support_counts_at_its_edges() {
+        let problem = problem_of(&scatter());
+        let six: Vec<bool> = (0..20).map(|i| [0, 3, 7, 11, 13, 19].contains(&i)).collect();
+        let v = judge(&problem, &six, &[2.0; 20], Some(2.47));
+        assert!(!has(&v, |s| matches!(s, Suspicion::TooFewInliers { .. })), "{}", v.status());
+        let mut wide = problem_of(&scatter());
+        for p in &mut wide.points {
+            p.sigma = 2.5;
+        }
+        let seven: Vec<bool> = (0..20).map(|i| i < 7).collect();
+        let v = judge(&wide, &seven, &[2.0; 20], Some(30.0));
+        let want = 20.0 * std::f64::consts::PI * (std::f64::consts::SQRT_2 * 30.0 * 2.5f64).powi(2) / (640.0 * 480.0);
+        let chance = v.suspicions.iter().find_map(|s| match s {
+            Suspicion::ChanceSupport { chance, .. } => Some(*chance),
+            _ => None,
+        });
+        assert!(chance.is_some_and(|c| (c - want).abs() < 1e-12 * want), "{chance:?} against {want}: {}", v.status());
+    }
+
     /// Large dof (a frame of 850 point observations has 1694): the quantile
     /// against the Wilson-Hilferty approximation, which is within 1e-4
     /// relative at 1000 dof and better beyond (z = 3.0902 at 99.9 %): the
