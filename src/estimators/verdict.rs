@@ -586,6 +586,28 @@ mod tests {
             _ => None,
         });
         assert!(chance.is_some_and(|c| (c - want).abs() < 1e-12 * want), "{chance:?} against {want}: {}", v.status());
+        // and two lines add their bands, 2 r diag / area each (r as for a point)
+        for i in 0..2 {
+            let (a, b) = (Vec3::new(-2.0, 1.0 + i as f64, 9.0), Vec3::new(2.0, 1.5 + i as f64, 11.0));
+            wide.lines.push(crate::estimators::LineCorrespondence {
+                id: format!("l{i}"),
+                a,
+                b,
+                segment: crate::geometry::Segment::new(Vec2::new(10.0, 10.0), Vec2::new(200.0, 40.0)),
+                sigma: 2.5,
+                end_sigma: None,
+                model_cov: None,
+            });
+        }
+        let seven: Vec<bool> = (0..22).map(|i| i < 7).collect();
+        let v = judge(&wide, &seven, &[2.0; 22], Some(30.0));
+        let r = std::f64::consts::SQRT_2 * 30.0 * 2.5;
+        let want = want + 2.0 * 2.0 * r * 640.0f64.hypot(480.0) / (640.0 * 480.0);
+        let chance = v.suspicions.iter().find_map(|s| match s {
+            Suspicion::ChanceSupport { chance, .. } => Some(*chance),
+            _ => None,
+        });
+        assert!(chance.is_some_and(|c| (c - want).abs() < 1e-12 * want), "{chance:?} against {want}: {}", v.status());
     }
 
     /// Large dof (a frame of 850 point observations has 1694): the quantile
