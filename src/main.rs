@@ -55,7 +55,7 @@ enum Command {
     /// Solve every frame of a sequence folder with every variant; write a
     /// Rerun recording and a results folder.
     Run {
-        /// The sequence folder (format 1, see the README).
+        /// The sequence folder (format 1, see docs/sequence-format.md).
         seq: PathBuf,
         #[command(flatten)]
         pipeline: PipelineOptions,

@@ -49,7 +49,7 @@ pub struct FrontendOptions {
     /// matching needs. Default [`Undistort::Features`]: on the distorted
     /// hallway both ways solve every frame, features with 23 % less time
     /// and centers at most 0.13 % of the depth off against 0.23 %
-    /// (`tests/frontend.rs`; the README's Lenses section).
+    /// (`tests/frontend.rs`; docs/sequence-format.md, Lenses).
     pub undistort: Undistort,
 }
 

@@ -618,7 +618,7 @@ impl RunReport {
                 o!(
                 "  {}: median sigma0 {s0:.3}: the residuals are {:.0}x smaller than the stated noise (pixel_sigma or the \
                  observations' sigma) says; the \
-                 covariances are that much too wide (scale them by sigma0^2, see the README)",
+                 covariances are that much too wide (scale them by sigma0^2, see docs/methods.md, Verdicts)",
                 s.variant.name(),
                 1.0 / s0
             );
