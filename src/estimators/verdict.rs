@@ -901,6 +901,35 @@ mod tests {
         assert!(d.dot(&(strong * d)) < want / 2.0, "d'Ld {} of {want}", d.dot(&(strong * d)));
     }
 
+    /// A direction the data leave free (its information 1e-9 against 1e4 in
+    /// the others, under the pseudo-inverse's cut of 1e-12 of the largest) is
+    /// not held against the prior: a departure of 0.05 along it with a weak
+    /// prior passes, where a plain inverse would add (Ld)^2 / 1e-9 =
+    /// (5e-4)^2 / 1e-9 = 250 to its chi-square (ten times the bound).
+    #[test]
+    fn a_direction_the_data_leave_free_is_not_held_against_the_prior() {
+        let problem = problem_of(&scatter());
+        let mean = Pose::identity();
+        let mut a = Mat6::identity() * 1e4;
+        a[(5, 5)] = 1e-9;
+        let l = Mat6::identity() * 1e-2;
+        let pose = mean.perturbed(&Vec6::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.05));
+        let prior = Prior { mean, information: l };
+        let info = a + l;
+        let (kept, chi2, rows) = ([true; 20], [2.0; 20], [2; 20]);
+        let v = assess(&Evidence {
+            problem: &problem,
+            pose: &pose,
+            information: &info,
+            kept: &kept,
+            chi2: &chi2,
+            rows: &rows,
+            inlier_cut: None,
+            prior: Some(&prior),
+        });
+        assert!(v.is_ok(), "{}", v.status());
+    }
+
     /// Real corners: 840 inliers that fit under the stated noise (u = 0.7,
     /// sigma0 0.70) and 12 rejections just past the cut (Gaussian noise
     /// and chance expect about 2.5, bound 8) are the detector's heavy tail,
