@@ -858,7 +858,7 @@ mod tests {
     #[test]
     fn the_prior_test_takes_the_whole_innovation() {
         let problem = problem_of(&scatter());
-        let mean = Pose::identity();
+        let mean = Pose::identity().perturbed(&Vec6::new(0.1, -0.2, 0.05, 1.0, -2.0, 3.0));
         let a = {
             // the data's information: a symmetric positive definite matrix with some coupling
             let m =
@@ -897,6 +897,13 @@ mod tests {
             _ => None,
         });
         assert!(got.is_some_and(|g| (g - want).abs() <= 1e-9 * want), "{got:?} against {want}: {}", v.status());
+        // and the message's departures are the pose's from the prior mean
+        let said = v.suspicions.iter().find_map(|s| match s {
+            Suspicion::PriorDisagreement { rot_deg, center, .. } => Some((*rot_deg, *center)),
+            _ => None,
+        });
+        let (rot, ctr) = (pose.angle_to(&mean).to_degrees(), (pose.center() - mean.center()).norm());
+        assert!(said.is_some_and(|(r, c)| (r - rot).abs() < 1e-12 && (c - ctr).abs() < 1e-12), "{said:?}");
         // the data's pull dominates: d'Ld alone would pass
         assert!(d.dot(&(strong * d)) < want / 2.0, "d'Ld {} of {want}", d.dot(&(strong * d)));
     }
