@@ -751,6 +751,23 @@ mod tests {
         assess(&e)
     }
 
+    /// The verdict of 20 well-fitting points at `pose` whose data carry the
+    /// information `a`, with `prior`.
+    fn judge_prior(problem: &PoseProblem, pose: &Pose, a: &Mat6, prior: Prior) -> Verdict {
+        let info = a + prior.information;
+        let (kept, chi2, rows) = ([true; 20], [2.0; 20], [2; 20]);
+        assess(&Evidence {
+            problem,
+            pose,
+            information: &info,
+            kept: &kept,
+            chi2: &chi2,
+            rows: &rows,
+            inlier_cut: None,
+            prior: Some(&prior),
+        })
+    }
+
     fn has(v: &Verdict, kind: fn(&Suspicion) -> bool) -> bool {
         v.suspicions.iter().any(kind)
     }
@@ -871,21 +888,7 @@ mod tests {
             let ld = l * d;
             d.dot(&ld) + ld.dot(&(a.try_inverse().unwrap() * ld))
         };
-        let run = |l: Mat6| {
-            let prior = Prior { mean, information: l };
-            let info = a + l;
-            let (kept, chi2, rows) = ([true; 20], [2.0; 20], [2; 20]);
-            assess(&Evidence {
-                problem: &problem,
-                pose: &pose,
-                information: &info,
-                kept: &kept,
-                chi2: &chi2,
-                rows: &rows,
-                inlier_cut: None,
-                prior: Some(&prior),
-            })
-        };
+        let run = |l: Mat6| judge_prior(&problem, &pose, &a, Prior { mean, information: l });
         let weak = Mat6::identity() * 10.0;
         assert!(nis_of(&weak) < chi_square_999(6), "the weak prior's innovation {}", nis_of(&weak));
         assert!(run(weak).is_ok(), "{}", run(weak).status());
@@ -921,19 +924,7 @@ mod tests {
         a[(5, 5)] = 1e-9;
         let l = Mat6::identity() * 1e-2;
         let pose = mean.perturbed(&Vec6::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.05));
-        let prior = Prior { mean, information: l };
-        let info = a + l;
-        let (kept, chi2, rows) = ([true; 20], [2.0; 20], [2; 20]);
-        let v = assess(&Evidence {
-            problem: &problem,
-            pose: &pose,
-            information: &info,
-            kept: &kept,
-            chi2: &chi2,
-            rows: &rows,
-            inlier_cut: None,
-            prior: Some(&prior),
-        });
+        let v = judge_prior(&problem, &pose, &a, Prior { mean, information: l });
         assert!(v.is_ok(), "{}", v.status());
     }
 
