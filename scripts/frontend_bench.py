@@ -24,8 +24,8 @@ With --check, exits 1 when one of the README's claims no longer holds:
 corner recall within 3 px and track reproduction each at least OpenCV's
 less one point (measured 0.635 / 0.616 and 0.685 / 0.676), and the Model
 House image work at most --time-ratio (1.0) times OpenCV's (measured
-0.71-0.82x on this 2-core VM, whose timings vary by 10 % and more; CI
-passes 1.3).
+0.59-0.78x on this 2-core VM, whose timings vary by 10 % and more; CI
+passes 1.2).
 """
 import argparse
 import csv
@@ -46,7 +46,7 @@ ap.add_argument("--synthetic", default="hallway", help="a synth scene whose rend
 ap.add_argument("--data", default=os.path.join(os.path.dirname(__file__), "..", "..", "shared", "datasets", "vgg-model-house"))
 ap.add_argument("--check", action="store_true", help="exit 1 when a README claim no longer holds")
 ap.add_argument("--time-ratio", type=float, default=1.0,
-                help="with --check: the largest Model House time ratio to OpenCV allowed (CI, on a shared VM, passes 1.3)")
+                help="with --check: the largest Model House time ratio to OpenCV allowed (CI, on a shared VM, passes 1.2)")
 a = ap.parse_args()
 failures = []
 

@@ -76,10 +76,15 @@ unsafe fn track_point_avx2(
 
 /// `out[i] = u0 r0[i] + u1 r0[i + 1] + u2 r1[i] + u3 r1[i + 1]`: one
 /// window row sampled at a fixed sub-pixel offset (8 lanes with AVX2 when `avx`).
-/// The whole window's `sum (T - J) (Ix, Iy)` with AVX2: each row in
-/// chunks of 8 (the last masked: no scalar tail), the lanes summed once at
-/// the end rather than per row. `(x0, y0)` is the window's top-left pixel
-/// in `img`, which holds the window and one more row and column.
+/// The whole window's `sum (T - J) (Ix, Iy)` with AVX2. The template's rows
+/// are `stride` floats apart, `stride` a multiple of 8 whose lanes beyond the
+/// window hold zero gradients: every row is whole chunks of plain loads (no
+/// masked tail: `vmaskmovps` costs several times a load on AMD's cores),
+/// and the lanes past the window add `(T - J) * 0`. Two pairs of
+/// accumulators (even and odd chunks) halve the chain of dependent FMAs.
+/// `(x0, y0)` is the window's top-left pixel in `img`, which holds `stride +
+/// 1` floats from there on each of the window's rows and the one below (the
+/// caller checks it).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
@@ -88,36 +93,25 @@ unsafe fn window_error_avx2(
     x0: isize,
     y0: isize,
     wl: usize,
+    stride: usize,
     t: &[f32],
     gx: &[f32],
     gy: &[f32],
     u: [f32; 4],
 ) -> (f32, f32) {
     use std::arch::x86_64::*;
-    debug_assert!(x0 >= 0 && y0 >= 0 && x0 as usize + wl < img.w && y0 as usize + wl < img.h);
-    debug_assert!(t.len() >= wl * wl && gx.len() >= wl * wl && gy.len() >= wl * wl);
+    debug_assert!(stride % 8 == 0 && stride >= wl && x0 >= 0 && y0 >= 0);
+    debug_assert!((y0 as usize + wl) * img.w + x0 as usize + stride + 1 <= img.data.len());
+    debug_assert!(t.len() >= wl * stride && gx.len() >= wl * stride && gy.len() >= wl * stride);
     let (w00, w10, w01, w11) = (_mm256_set1_ps(u[0]), _mm256_set1_ps(u[1]), _mm256_set1_ps(u[2]), _mm256_set1_ps(u[3]));
-    let (mut s0, mut s1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
-    // lanes below `rem` of the last chunk of a row
-    let rem = (wl % 8) as i32;
-    let tail = _mm256_setr_epi32(
-        -((rem > 0) as i32),
-        -((rem > 1) as i32),
-        -((rem > 2) as i32),
-        -((rem > 3) as i32),
-        -((rem > 4) as i32),
-        -((rem > 5) as i32),
-        -((rem > 6) as i32),
-        -((rem > 7) as i32),
-    );
-    let full = wl / 8 * 8;
+    let (mut s0, mut s1, mut s2, mut s3) = (_mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps());
     for row in 0..wl {
         let o0 = (y0 as usize + row) * img.w + x0 as usize;
         let (r0, r1) = (img.data.as_ptr().add(o0), img.data.as_ptr().add(o0 + img.w));
-        let k = row * wl;
+        let k = row * stride;
         let (tp, xp, yp) = (t.as_ptr().add(k), gx.as_ptr().add(k), gy.as_ptr().add(k));
-        let mut i = 0;
-        while i < full {
+        // T - J over the 8 lanes from `i`
+        let diff = |i: usize| {
             let jv = _mm256_fmadd_ps(
                 w11,
                 _mm256_loadu_ps(r1.add(i + 1)),
@@ -131,32 +125,27 @@ unsafe fn window_error_avx2(
                     ),
                 ),
             );
-            let diff = _mm256_sub_ps(_mm256_loadu_ps(tp.add(i)), jv);
-            s0 = _mm256_fmadd_ps(diff, _mm256_loadu_ps(xp.add(i)), s0);
-            s1 = _mm256_fmadd_ps(diff, _mm256_loadu_ps(yp.add(i)), s1);
-            i += 8;
+            _mm256_sub_ps(_mm256_loadu_ps(tp.add(i)), jv)
+        };
+        let mut i = 0;
+        while i + 16 <= stride {
+            let (d0, d1) = (diff(i), diff(i + 8));
+            s0 = _mm256_fmadd_ps(d0, _mm256_loadu_ps(xp.add(i)), s0);
+            s1 = _mm256_fmadd_ps(d0, _mm256_loadu_ps(yp.add(i)), s1);
+            s2 = _mm256_fmadd_ps(d1, _mm256_loadu_ps(xp.add(i + 8)), s2);
+            s3 = _mm256_fmadd_ps(d1, _mm256_loadu_ps(yp.add(i + 8)), s3);
+            i += 16;
         }
-        if rem > 0 {
-            // masked lanes read nothing and count zero
-            let ld = |p: *const f32| _mm256_maskload_ps(p.add(full), tail);
-            let jv = _mm256_fmadd_ps(
-                w11,
-                _mm256_maskload_ps(r1.add(full + 1), tail),
-                _mm256_fmadd_ps(
-                    w01,
-                    ld(r1),
-                    _mm256_fmadd_ps(w10, _mm256_maskload_ps(r0.add(full + 1), tail), _mm256_mul_ps(w00, ld(r0))),
-                ),
-            );
-            let diff = _mm256_sub_ps(ld(tp), jv);
-            s0 = _mm256_fmadd_ps(diff, ld(xp), s0);
-            s1 = _mm256_fmadd_ps(diff, ld(yp), s1);
+        if i < stride {
+            let d0 = diff(i);
+            s0 = _mm256_fmadd_ps(d0, _mm256_loadu_ps(xp.add(i)), s0);
+            s1 = _mm256_fmadd_ps(d0, _mm256_loadu_ps(yp.add(i)), s1);
         }
     }
     let mut b0 = [0.0f32; 8];
     let mut b1 = [0.0f32; 8];
-    _mm256_storeu_ps(b0.as_mut_ptr(), s0);
-    _mm256_storeu_ps(b1.as_mut_ptr(), s1);
+    _mm256_storeu_ps(b0.as_mut_ptr(), _mm256_add_ps(s0, s2));
+    _mm256_storeu_ps(b1.as_mut_ptr(), _mm256_add_ps(s1, s3));
     (b0.iter().sum(), b1.iter().sum())
 }
 
@@ -316,11 +305,16 @@ fn track_point_body(
     let nl = (0..prev.levels.len().min(next.levels.len()).min(o.levels + 1))
         .take_while(|&l| l == 0 || (fits(prev, l) && fits(next, l)))
         .count();
-    let n = ((2 * r + 1) * (2 * r + 1)) as usize;
+    let wl = (2 * r + 1) as usize;
+    let n = wl * wl;
+    // the template's rows `stride` floats apart, the lanes past the window
+    // zero (whole 8-lane chunks a row for the AVX2 pass)
+    let stride = wl.div_ceil(8) * 8;
     let (prev_padded, next_padded) = (prev.padded(lk_pad(o)), next.padded(lk_pad(o)));
-    scratch.resize(3 * n, 0.0);
-    let (tmpl, rest) = scratch.split_at_mut(n);
-    let (tix, tiy) = rest.split_at_mut(n);
+    scratch.clear();
+    scratch.resize(3 * wl * stride, 0.0);
+    let (tmpl, rest) = scratch.split_at_mut(wl * stride);
+    let (tix, tiy) = rest.split_at_mut(wl * stride);
     let p = [p.x as f32, p.y as f32];
     let g0 = guess.map(|g| [g.x as f32, g.y as f32]).unwrap_or(p);
     // the displacement guess at the top level
@@ -347,14 +341,13 @@ fn track_point_body(
             let y = by + dy;
             if let Some((si, sgx, sgy, pd)) = src {
                 // rows straight from the buffers, 8 lanes at a time with AVX2
-                let wl = (2 * r + 1) as usize;
                 let xs = (bx - r + pd) as usize;
                 let (o0, o1) = ((y + pd) as usize * si.w + xs, (y + pd + 1) as usize * si.w + xs);
                 let u = [w00, w10, w01, w11];
                 bilinear_row(&si.data[o0..o0 + wl + 1], &si.data[o1..o1 + wl + 1], u, &mut tmpl[k..k + wl], avx);
                 bilinear_row(&sgx.data[o0..o0 + wl + 1], &sgx.data[o1..o1 + wl + 1], u, &mut tix[k..k + wl], avx);
                 bilinear_row(&sgy.data[o0..o0 + wl + 1], &sgy.data[o1..o1 + wl + 1], u, &mut tiy[k..k + wl], avx);
-                k += wl;
+                k += stride;
                 continue;
             }
             for dx in -r..=r {
@@ -371,6 +364,7 @@ fn track_point_body(
                 tiy[k] = iy;
                 k += 1;
             }
+            k += stride - wl;
         }
         // G over the whole window at once: eight partial sums a lane (a
         // single running sum is one long chain of dependent additions)
@@ -410,32 +404,28 @@ fn track_point_body(
             let (mut e0, mut e1) = (0.0f32, 0.0f32);
             let mut k = 0;
             let jsrc = window_source(&next_padded, l, jimg, jimg, jimg, jx, jy, r).map(|(si, _, _, pd)| (si, pd));
+            let mut done = false;
             #[cfg(target_arch = "x86_64")]
             if let (Some((si, pd)), true) = (jsrc, avx) {
-                // SAFETY: `avx` only on the AVX2+FMA path (the CPU was
-                // checked); the window lies inside the (padded) image
-                (e0, e1) = unsafe {
-                    window_error_avx2(
-                        si,
-                        jx - r + pd,
-                        jy - r + pd,
-                        (2 * r + 1) as usize,
-                        tmpl,
-                        tix,
-                        tiy,
-                        [u00, u10, u01, u11],
-                    )
-                };
-                k = n;
+                let (x0, y0) = ((jx - r + pd) as usize, (jy - r + pd) as usize);
+                // the whole chunks read `stride + 1` floats of each row and
+                // the one below: past the window's end, inside the buffer
+                if (y0 + wl) * si.w + x0 + stride < si.data.len() {
+                    // SAFETY: `avx` only on the AVX2+FMA path (the CPU was
+                    // checked); the window lies inside the (padded) image and
+                    // every read inside its buffer (checked just above)
+                    (e0, e1) = unsafe {
+                        window_error_avx2(si, x0 as isize, y0 as isize, wl, stride, tmpl, tix, tiy, [u00, u10, u01, u11])
+                    };
+                    done = true;
+                }
             }
             // (none left when the AVX2 pass took the whole window)
-            let rows = if k == n { 0 } else { (2 * r + 1) as usize };
-            for dy in (-r..=r).take(rows) {
+            for dy in (-r..=r).take(if done { 0 } else { wl }) {
                 let (y0, y1) = (jy + dy, jy + dy + 1);
                 if let Some((si, pd)) = jsrc {
                     // exact-length slices and 8 lanes of partial sums, so the
                     // compiler drops the bounds checks and vectorizes
-                    let wl = (2 * r + 1) as usize;
                     let xs = (jx - r + pd) as usize;
                     let o0 = (y0 + pd) as usize * si.w + xs;
                     let o1 = (y1 + pd) as usize * si.w + xs;
@@ -444,20 +434,19 @@ fn track_point_body(
                     let (a0, a1) = row_error(r0, r1, t, gxs, gys, [u00, u10, u01, u11], avx);
                     e0 += a0;
                     e1 += a1;
-                    k += wl;
                 } else {
-                    for dx in -r..=r {
-                        let x0 = jx + dx;
+                    for dx in 0..wl {
+                        let x0 = jx - r + dx as isize;
                         let jv = u00 * jimg.clamped(x0, y0)
                             + u10 * jimg.clamped(x0 + 1, y0)
                             + u01 * jimg.clamped(x0, y1)
                             + u11 * jimg.clamped(x0 + 1, y1);
-                        let diff = tmpl[k] - jv;
-                        e0 += diff * tix[k];
-                        e1 += diff * tiy[k];
-                        k += 1;
+                        let diff = tmpl[k + dx] - jv;
+                        e0 += diff * tix[k + dx];
+                        e1 += diff * tiy[k + dx];
                     }
                 }
+                k += stride;
             }
             let step = [(c * e0 - b * e1) / det, (a * e1 - b * e0) / det];
             // an oscillation between two points: settle halfway (as OpenCV)
