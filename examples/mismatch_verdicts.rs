@@ -24,6 +24,8 @@ fn main() {
     println!("seeds {first}-{last}; variants {}", robust.iter().map(|v| v.name()).collect::<Vec<_>>().join(","));
     println!("{:<8} {:>5} {:>7} {:>7} {:>9} {:>14}", "scene", "rate", "frames", "ok", "not ok", "wrong but ok");
     let mut worst: Vec<String> = Vec::new();
+    // the frames not ok without mismatches, and why
+    let mut clean: Vec<String> = Vec::new();
     for name in ["hallway", "outdoor", "box"] {
         for rate in [0.0, 0.3, 0.5, 0.6] {
             let (mut frames, mut ok, mut wrong) = (0, 0, 0);
@@ -36,6 +38,13 @@ fn main() {
                     for r in &results {
                         frames += 1;
                         if r.class() != VerdictClass::Ok {
+                            if rate == 0.0 {
+                                let why = match &r.result {
+                                    Ok(e) => e.verdict.status(),
+                                    Err(e) => format!("failed: {e}"),
+                                };
+                                clean.push(format!("{name} seed {seed} frame {} {}: {why}", r.frame, r.variant));
+                            }
                             continue;
                         }
                         ok += 1;
@@ -68,5 +77,8 @@ fn main() {
     }
     for w in &worst {
         println!("wrong but ok: {w}");
+    }
+    for c in &clean {
+        println!("not ok without mismatches: {c}");
     }
 }

@@ -41,6 +41,9 @@ pub struct PoseEstimate {
     pub sigma0: Option<f64>,
     /// A robust variant's inlier threshold on the normalized error.
     pub inlier_cut: Option<f64>,
+    /// A consensus variant's best-scoring pose outside the estimate's
+    /// 99.9 % region, when it found one ([`super::robust::Rival`]).
+    pub rival: Option<super::robust::Rival>,
     /// What the estimate's own evidence says of it ([`super::verdict`]).
     pub verdict: super::verdict::Verdict,
 }
@@ -86,6 +89,8 @@ impl PoseEstimate {
             rows: &rows,
             inlier_cut: self.inlier_cut,
             prior,
+            rival: self.rival,
+            sampled: matches!(self.variant.method(), super::variant::Method::LeastMedian | super::variant::Method::Msac),
         };
         let (c, _, dof) = super::verdict::fit_statistics(&ev);
         self.verdict = super::verdict::assess(&ev);
@@ -253,6 +258,7 @@ pub(crate) fn finish(
         dof: 0,
         sigma0: None,
         inlier_cut: None,
+        rival: None,
         verdict: Default::default(),
     })
 }

@@ -316,7 +316,31 @@ fn irls(
         o.high_leverage &= o.inlier;
     }
     est.inlier_cut = Some(cut);
+    est.rival = inliers_alone(&mut fit, &est, prior, solve);
     Ok(est)
+}
+
+/// An M-estimator's pose refitted on its inliers alone (least squares from
+/// the estimate): Huber's loss leaves every outlier a weight `a / |u|`, and
+/// many of them, mismatched the same way, pull the pose off the truth by
+/// more than its covariance allows while every test of the inliers passes.
+/// The verdict reads the refit's distance ([`RivalKind::InliersAlone`]).
+fn inliers_alone(fit: &mut Objective, est: &PoseEstimate, prior: Option<&Prior>, solve: &SolveOptions) -> Option<Rival> {
+    for (w, o) in fit.obs_weights.iter_mut().zip(&est.observations) {
+        *w = if o.inlier { 1.0 } else { 0.0 };
+    }
+    if est.observations.iter().filter(|o| o.inlier).count() < 4 {
+        return None;
+    }
+    let sol = minimize(fit, &est.pose, prior, Params::All, solve).ok()?;
+    let d = est.pose.difference(&sol.pose);
+    Some(Rival {
+        kind: RivalKind::InliersAlone,
+        score_gap: 0.0,
+        distance2: d.dot(&(est.information * d)),
+        rot_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
+        center: Vec3::new(d[3], d[4], d[5]).norm(),
+    })
 }
 
 /// The degeneracies a subset is rejected for before it is solved: lines
@@ -565,9 +589,131 @@ fn consensus(
         .unwrap_or(pose);
     scorer.normalized_errors(&pose, &mut rows, &mut u);
     let weights: Vec<f64> = u.iter().map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 }).collect();
-    let mut est = finish(problem, variant, pose, start, prior, iters.max(1), true, &weights, None)?;
+    let est = finish(problem, variant, pose, start, prior, iters.max(1), true, &weights, None)?;
+    challenge(problem, variant, est, start, prior, solve, cut, opts.max_irls)
+}
+
+/// How many of the most influential inliers [`challenge`] leaves out, one at a time.
+const CHALLENGERS: usize = 3;
+
+/// The observations a rival must take in that the estimate rejects: one
+/// is what a true inlier just past the cut gives when a lone observation
+/// that pins a direction (an outdoor frame's sidewalk, leverage 0.98) is
+/// left out and the pose slides along it; two make a second consensus.
+const MIN_JOINERS: usize = 2;
+
+/// The consensus challenged: each of its [`CHALLENGERS`] inliers of
+/// highest leverage left out in turn, the rest refitted from the pose
+/// (least squares, then the consensus' refit and soft refinement over all
+/// the data, so that observations may join or leave). A mismatch that lands
+/// near a feature of its own (a line parallel to its true one) can carry a
+/// pose that its own residuals, leverage and support all pass, a basin
+/// away from the truth; without it the others fall back into the true
+/// basin. The best-scoring pose of all wins (a better consensus found this
+/// way replaces the estimate), and the best-scoring one of those outside
+/// the winner's 99.9 % region (6 dof) is kept as its [`Rival`]: the
+/// verdict calls the pose ambiguous when the rival's score is close.
+/// RANSAC as PoseLib and COLMAP run it keeps the best score alone; this is
+/// the regression diagnostics of deleting an influential observation
+/// (Belsley, Kuh and Welsch), in the consensus' own score.
+#[allow(clippy::too_many_arguments)]
+fn challenge(
+    problem: &PoseProblem,
+    variant: Variant,
+    est: PoseEstimate,
+    start: &Pose,
+    prior: Option<&Prior>,
+    solve: &SolveOptions,
+    cut: f64,
+    max_irls: usize,
+) -> Result<PoseEstimate, PoseError> {
+    let (pm, lm) = variant.models();
+    let scorer = Objective::new(problem, pm, lm, start);
+    let mut fit = Objective::new(problem, pm, lm, start);
+    let soft = Tukey { a: 2.0 * cut };
+    let (mut rows, mut u) = (Vec::new(), Vec::new());
+    let score = |p: &Pose, rows: &mut Vec<Row>, u: &mut Vec<f64>| {
+        scorer.normalized_errors(p, rows, u);
+        u.iter().map(|e| TruncatedQuadratic { a: cut }.rho(*e)).sum::<f64>()
+    };
+    let mut candidates = vec![(score(&est.pose, &mut rows, &mut u), est.pose)];
+    let mut influential: Vec<usize> = (0..est.observations.len()).filter(|&i| est.observations[i].inlier).collect();
+    influential.sort_by(|&a, &b| est.observations[b].hat.total_cmp(&est.observations[a].hat));
+    for &left_out in influential.iter().take(CHALLENGERS) {
+        for (i, w) in fit.obs_weights.iter_mut().enumerate() {
+            *w = if i != left_out && est.observations[i].inlier { 1.0 } else { 0.0 };
+        }
+        if fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 4 {
+            continue;
+        }
+        let Ok(sol) = minimize(&mut fit, &est.pose, prior, Params::All, solve) else { continue };
+        let (pose, _, _) = refit(&mut fit, &scorer, sol.pose, prior, solve, cut, 4, &mut rows, &mut u);
+        let pose = reweight(&mut fit, &scorer, pose, prior, solve, &soft, &|_: &[f64]| 1.0, max_irls)
+            .map(|r| r.0)
+            .unwrap_or(pose);
+        let s = score(&pose, &mut rows, &mut u);
+        if s.is_finite() {
+            candidates.push((s, pose));
+        }
+    }
+    let best = (0..candidates.len()).min_by(|&a, &b| candidates[a].0.total_cmp(&candidates[b].0)).unwrap_or(0);
+    let mut est = est;
+    // a strictly better consensus replaces the estimate (and the estimate
+    // becomes a rival like any other)
+    if best != 0 && candidates[best].0 < candidates[0].0 * (1.0 - 1e-9) {
+        let pose = candidates[best].1;
+        score(&pose, &mut rows, &mut u);
+        let weights: Vec<f64> = u.iter().map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 }).collect();
+        if let Ok(better) = finish(problem, variant, pose, start, prior, est.iterations + 1, true, &weights, None) {
+            est = better;
+        }
+    }
+    let winner = candidates[best].0;
     est.inlier_cut = Some(cut);
+    let members = |u: &[f64]| -> Vec<bool> { u.iter().map(|e| *e <= cut).collect() };
+    score(&est.pose, &mut rows, &mut u);
+    let ours = members(&u);
+    est.rival = candidates
+        .iter()
+        .filter_map(|(s, p)| {
+            let d = est.pose.difference(p);
+            let distance2 = d.dot(&(est.information * d));
+            // another consensus: support of its own that the estimate
+            // rejects, not merely the estimate's with one observation fewer
+            // (which is the same consensus, pinned by that observation)
+            score(p, &mut rows, &mut u);
+            let joins = members(&u).iter().zip(&ours).filter(|(t, o)| **t && !**o).count();
+            (distance2 > super::verdict::chi_square_999(6) && joins >= MIN_JOINERS).then(|| Rival {
+                kind: RivalKind::Consensus,
+                score_gap: (s - winner).max(0.0),
+                distance2,
+                rot_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
+                center: Vec3::new(d[3], d[4], d[5]).norm(),
+            })
+        })
+        .min_by(|a, b| a.score_gap.total_cmp(&b.score_gap));
     Ok(est)
+}
+
+/// Where a [`Rival`] comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RivalKind {
+    /// A second consensus outside the estimate's 99.9 % region ([`challenge`]).
+    Consensus,
+    /// An M-estimator's inliers refitted alone ([`inliers_alone`]; score gap 0).
+    InliersAlone,
+}
+
+/// A second pose the estimate's own data support, and how far it lies.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rival {
+    pub kind: RivalKind,
+    /// Its consensus score (truncated quadratic at the cut) less the estimate's, at least 0.
+    pub score_gap: f64,
+    /// Its squared Mahalanobis distance from the estimate in the estimate's covariance (6 dof).
+    pub distance2: f64,
+    pub rot_deg: f64,
+    pub center: f64,
 }
 
 #[cfg(test)]

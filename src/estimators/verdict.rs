@@ -106,19 +106,28 @@ fn gamma_p(a: f64, x: f64) -> f64 {
 /// The smallest `k` with `P(X > k) < 0.1 %` for `X ~ Poisson(mu)`: more
 /// inliers than this are not chance.
 pub fn poisson_999(mu: f64) -> usize {
+    poisson_bound(mu, 1.0 - CONFIDENCE)
+}
+
+/// The smallest `k` with `P(X > k) < alpha` for `X ~ Poisson(mu)` (the
+/// upper tail summed term by term, so that an `alpha` far below the
+/// rounding of `1 - cdf` still resolves).
+pub fn poisson_bound(mu: f64, alpha: f64) -> usize {
     if !(mu.is_finite() && mu > 0.0) {
         return 0;
     }
-    let (mut k, mut pmf) = (0usize, (-mu).exp());
-    let mut cdf = pmf;
-    // for large mu the normal approximation is within one count
-    if pmf == 0.0 {
-        return (mu + 3.09 * mu.sqrt() + 1.0).ceil() as usize;
-    }
-    while 1.0 - cdf >= 1.0 - CONFIDENCE {
+    // the tail P(X > k) summed from its terms in log space (no underflow
+    // of exp(-mu)); past the mode they fall at least geometrically, and
+    // 20 standard deviations and 400 terms more bound it to rounding
+    let ln_mu = mu.ln();
+    let span = (20.0 * mu.sqrt()) as usize + 400;
+    let tail = |k: usize| -> f64 {
+        (k + 1..=k + span).map(|j| (-mu + j as f64 * ln_mu - crate::numeric::ln_gamma(j as f64 + 1.0)).exp()).sum()
+    };
+    // the bound is not below the mean (the tail there is about a half)
+    let mut k = if alpha < 0.5 { mu.floor() as usize } else { 0 };
+    while tail(k) >= alpha {
         k += 1;
-        pmf *= mu / k as f64;
-        cdf += pmf;
     }
     k
 }
@@ -132,8 +141,9 @@ pub enum Suspicion {
     NoRedundancy { rows: usize },
     /// A robust consensus of fewer than `needed` inliers.
     TooFewInliers { inliers: usize, needed: usize },
-    /// No more inliers than observations would give by chance at the
-    /// method's threshold (99.9 % Poisson bound on `chance` expected).
+    /// No more inliers than the minimal sample and chance give at the
+    /// method's threshold over the search's hypotheses (the Poisson bound
+    /// at 0.1 % over their number, on `chance` expected per pose).
     ChanceSupport { inliers: usize, chance: f64, bound: usize },
     /// More observations just past a robust variant's threshold than its
     /// inliers' tail and chance can explain: the threshold (the stated
@@ -145,6 +155,14 @@ pub enum Suspicion {
     PlanarConsensus { inliers: usize, thickness: f64, off_plane_outliers: usize },
     /// The estimate's departure from its prior, as a chi-square with 6 dof.
     PriorDisagreement { nis: f64, bound: f64, rot_deg: f64, center: f64 },
+    /// A second consensus outside the estimate's 99.9 % region scores
+    /// nearly as well: the likelihood-ratio statistic between the two
+    /// (`lr`, four times the score gap) is below `bound`, the 99 % point of a
+    /// chi-square with 6 dof.
+    Ambiguous { lr: f64, bound: f64, rot_deg: f64, center: f64, sigmas: f64 },
+    /// An M-estimator's inliers alone put the pose outside its 99 % region
+    /// (6 dof): the outliers it keeps a weight for pull it.
+    OutlierPull { rot_deg: f64, center: f64, sigmas: f64 },
 }
 
 impl fmt::Display for Suspicion {
@@ -166,7 +184,8 @@ impl fmt::Display for Suspicion {
             }
             Suspicion::ChanceSupport { inliers, chance, bound } => write!(
                 f,
-                "{inliers} inliers, no more than chance gives at the threshold ({chance:.1} expected, up to {bound})"
+                "{inliers} inliers, no more than a minimal sample and chance give at the threshold ({chance:.2} \
+                 expected by chance, up to {bound} over the search's hypotheses)"
             ),
             Suspicion::NearMisses { near, expected, bound, sigma0 } if *sigma0 > 1.0 => write!(
                 f,
@@ -196,6 +215,17 @@ impl fmt::Display for Suspicion {
                 f,
                 "disagrees with the prior by {rot_deg:.2} deg and {center:.3} units (chi-square {nis:.1}, 6 dof, \
                  99.9 % point {bound:.1})"
+            ),
+            Suspicion::Ambiguous { lr, bound, rot_deg, center, sigmas } => write!(
+                f,
+                "ambiguous: another consensus {rot_deg:.2} deg and {center:.3} units away ({sigmas:.0} sigma) fits \
+                 nearly as well (likelihood ratio {lr:.1}, under the 99 % point {bound:.1} of 6 dof): the data do \
+                 not pin the pose down"
+            ),
+            Suspicion::OutlierPull { rot_deg, center, sigmas } => write!(
+                f,
+                "the outliers pull the pose: the inliers alone put it {rot_deg:.2} deg and {center:.3} units away \
+                 ({sigmas:.0} sigma)"
             ),
         }
     }
@@ -243,6 +273,11 @@ pub struct Evidence<'a> {
     /// (the RMS of an observation's rows over their sigmas); `None` for least squares.
     pub inlier_cut: Option<f64>,
     pub prior: Option<&'a Prior>,
+    /// A consensus variant's best pose outside the estimate's 99.9 % region.
+    pub rival: Option<super::robust::Rival>,
+    /// The inliers are the best of a search over minimal samples (LMedS,
+    /// MSAC), not of one descent from a start (the M-estimators).
+    pub sampled: bool,
 }
 
 /// The kept observations' chi-square, residual rows and `dof = rows - 6`.
@@ -282,7 +317,39 @@ pub fn assess(e: &Evidence) -> Verdict {
             s.push(d);
         }
     }
+    if let Some(a) = e.rival.and_then(ambiguity) {
+        s.push(a);
+    }
     Verdict { suspicions: s }
+}
+
+/// A rival consensus ([`super::robust::Rival`]) the data cannot tell from
+/// the estimate: its truncated-quadratic score is a quarter of the
+/// chi-square of the two-row observations that make it, so four times the
+/// gap is the likelihood-ratio statistic (-2 log) of the rival against the
+/// estimate; below the 99 % point of 6 dof, the estimate is not preferred
+/// at 1 %.
+fn ambiguity(r: super::robust::Rival) -> Option<Suspicion> {
+    use super::robust::RivalKind;
+    // The distance is in the M-estimate's covariance, wider than that of
+    // the difference of the two fits of one set of data (Hausman's test
+    // takes the difference of their covariances): conservative, so the
+    // 99 % point keeps false alarms well under 1 %.
+    if r.kind == RivalKind::InliersAlone {
+        return (r.distance2 > chi_square_quantile(6, 0.99)).then(|| Suspicion::OutlierPull {
+            rot_deg: r.rot_deg,
+            center: r.center,
+            sigmas: r.distance2.sqrt(),
+        });
+    }
+    let (lr, bound) = (4.0 * r.score_gap, chi_square_quantile(6, 0.99));
+    (lr < bound).then(|| Suspicion::Ambiguous {
+        lr,
+        bound,
+        rot_deg: r.rot_deg,
+        center: r.center,
+        sigmas: r.distance2.sqrt(),
+    })
 }
 
 /// Consensus support: twice the minimal set, and more than chance. An
@@ -305,7 +372,23 @@ fn support(e: &Evidence, cut: f64, inliers: usize, sigma0: f64, s: &mut Vec<Susp
     let chance: f64 =
         e.problem.points.iter().map(|p| (std::f64::consts::PI * r(p.sigma_max()).powi(2) / area).min(1.0)).sum::<f64>()
             + e.problem.lines.iter().map(|l| (2.0 * r(l.rms_sigma()) * diag / area).min(1.0)).sum::<f64>();
-    let bound = poisson_999(chance);
+    // A contrario (Moisan and Stival's ORSA, AC-RANSAC in OpenMVG): the
+    // search fitted its minimal sample exactly, so MINIMAL_SET inliers are
+    // free; the rest must beat chance among the other observations, at the
+    // level divided by the hypotheses it could have tried (up to four
+    // poses from each of the C(n, 3) triples), since the best of that many
+    // is what it kept. A single pose's bound passed a consensus of 6 of 22
+    // mismatched observations 200 units from the truth.
+    // An M-estimator's inliers come from one descent: one pose's bound.
+    let n = e.kept.len();
+    let bound = if e.sampled {
+        let rest = chance * n.saturating_sub(MINIMAL_SET) as f64 / n.max(1) as f64;
+        let triples = (n as f64) * (n as f64 - 1.0) * (n as f64 - 2.0) / 6.0;
+        let hypotheses = (4.0 * triples).max(1.0);
+        MINIMAL_SET + poisson_bound(rest, (1.0 - CONFIDENCE) / hypotheses)
+    } else {
+        poisson_999(chance)
+    };
     if inliers <= bound {
         s.push(Suspicion::ChanceSupport { inliers, chance, bound });
     }
@@ -541,9 +624,9 @@ mod tests {
         assert!((chi_square_quantile(1, 0.95) - 3.841459).abs() < 1e-5);
     }
 
-    /// Past mu of about 745 `exp(-mu)` underflows and the bound is the
-    /// normal approximation `ceil(mu + 3.09 sqrt(mu) + 1)`: equal to the
-    /// exact quantile (summed in log space) at 800, 2000 and 10000; and an
+    /// Past mu of about 745 `exp(-mu)` underflows: the bound, summed in
+    /// log space, equals the exact quantile (its cdf summed from 0) at 800,
+    /// 2000 and 10000; and an
     /// expectation that is not a finite positive number bounds nothing.
     #[test]
     fn poisson_bound_holds_past_the_underflow() {
@@ -656,6 +739,8 @@ mod tests {
                 rows: &rows,
                 inlier_cut: Some(cut),
                 prior: None,
+                rival: None,
+                sampled: true,
             })
         };
         let five: Vec<bool> = (0..20).map(|i| i < 5).collect();
@@ -672,6 +757,17 @@ mod tests {
             v.status()
         );
         assert!(judge(&seven, 2.47).is_ok(), "{}", judge(&seven, 2.47).status());
+        // a contrario: at a cut of 20 sigma one pose gets 0.20 inliers by
+        // chance (its own 99.9 % bound: 3), but the search's 4 C(20, 3)
+        // hypotheses and its minimal sample's 3 free inliers put the bound
+        // at 8: eight inliers are suspect, nine are not
+        let chance_of = |k: usize| {
+            let kept: Vec<bool> = (0..20).map(|i| i < k).collect();
+            judge(&kept, 20.0).suspicions.iter().any(|s| matches!(s, Suspicion::ChanceSupport { bound: 8, .. }))
+        };
+        assert_eq!(poisson_999(20.0 * 2.0 * std::f64::consts::PI * 400.0 / (512.0 * 484.0)), 3);
+        assert!(chance_of(8), "eight inliers at a 20 sigma cut pass the search's bound");
+        assert!(!chance_of(9), "nine inliers at a 20 sigma cut fail it");
         // ten inliers and ten rejections: just past the cut (u = 3, a noise
         // understated) is suspect; far past it (u = 200, mismatches) is not
         let ten: Vec<bool> = (0..20).map(|i| i < 10).collect();
@@ -686,6 +782,8 @@ mod tests {
                 rows: &rows,
                 inlier_cut: Some(2.47),
                 prior: None,
+                rival: None,
+                sampled: true,
             });
             let near = v.suspicions.iter().any(|s| matches!(s, Suspicion::NearMisses { near: 10, .. }));
             assert_eq!(near, suspect, "u = {u}: {}", v.status());
@@ -747,6 +845,8 @@ mod tests {
             rows: &rows,
             inlier_cut: cut,
             prior: None,
+            rival: None,
+            sampled: true,
         };
         assess(&e)
     }
@@ -765,6 +865,8 @@ mod tests {
             rows: &rows,
             inlier_cut: None,
             prior: Some(&prior),
+            rival: None,
+            sampled: true,
         })
     }
 
@@ -805,6 +907,8 @@ mod tests {
                 rows: &[2; 20],
                 inlier_cut: None,
                 prior: None,
+                rival: None,
+                sampled: true,
             }),
             (20.0, 20, 14)
         );
@@ -966,4 +1070,22 @@ mod tests {
         assert!(v.suspicions.iter().any(|s| matches!(s, Suspicion::NearMisses { near: 40, .. })), "{}", v.status());
         assert!(v.status().contains("though the inliers fit"), "{}", v.status());
     }
+
+    /// A rival consensus within the likelihood-ratio bound (four times the
+    /// score gap under 16.8, the 99 % point of 6 dof) is ambiguous, beyond
+    /// it not; an M-estimator's inliers alone beyond the 99 % point pull
+    /// the pose, within it not.
+    #[test]
+    fn rivals_are_judged_by_their_bounds() {
+        use crate::estimators::robust::{Rival, RivalKind};
+        let rival = |kind, score_gap, distance2| Rival { kind, score_gap, distance2, rot_deg: 1.0, center: 0.5 };
+        let a = ambiguity(rival(RivalKind::Consensus, 4.0, 100.0));
+        assert!(matches!(a, Some(Suspicion::Ambiguous { lr, .. }) if (lr - 16.0).abs() < 1e-12), "{a:?}");
+        assert!(ambiguity(rival(RivalKind::Consensus, 4.3, 100.0)).is_none(), "LR 17.2 is past 16.8");
+        let p = ambiguity(rival(RivalKind::InliersAlone, 0.0, 17.0));
+        assert!(matches!(p, Some(Suspicion::OutlierPull { sigmas, .. }) if (sigmas - 17f64.sqrt()).abs() < 1e-12));
+        assert!(ambiguity(rival(RivalKind::InliersAlone, 0.0, 16.5)).is_none(), "16.5 is inside 16.8");
+        assert!(ambiguity(rival(RivalKind::Consensus, 0.0, 100.0)).unwrap().to_string().starts_with("ambiguous"));
+    }
+
 }
