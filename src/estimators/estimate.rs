@@ -90,7 +90,10 @@ impl PoseEstimate {
             inlier_cut: self.inlier_cut,
             prior,
             rival: self.rival,
-            sampled: matches!(self.variant.method(), super::variant::Method::LeastMedian | super::variant::Method::Msac),
+            sampled: matches!(
+                self.variant.method(),
+                super::variant::Method::LeastMedian | super::variant::Method::Msac
+            ),
         };
         let (c, _, dof) = super::verdict::fit_statistics(&ev);
         self.verdict = super::verdict::assess(&ev);

@@ -325,7 +325,12 @@ fn irls(
 /// many of them, mismatched the same way, pull the pose off the truth by
 /// more than its covariance allows while every test of the inliers passes.
 /// The verdict reads the refit's distance ([`RivalKind::InliersAlone`]).
-fn inliers_alone(fit: &mut Objective, est: &PoseEstimate, prior: Option<&Prior>, solve: &SolveOptions) -> Option<Rival> {
+fn inliers_alone(
+    fit: &mut Objective,
+    est: &PoseEstimate,
+    prior: Option<&Prior>,
+    solve: &SolveOptions,
+) -> Option<Rival> {
     for (w, o) in fit.obs_weights.iter_mut().zip(&est.observations) {
         *w = if o.inlier { 1.0 } else { 0.0 };
     }
@@ -646,7 +651,7 @@ fn challenge(
         if fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 4 {
             continue;
         }
-        let Ok(sol) = minimize(&mut fit, &est.pose, prior, Params::All, solve) else { continue };
+        let Ok(sol) = minimize(&fit, &est.pose, prior, Params::All, solve) else { continue };
         let (pose, _, _) = refit(&mut fit, &scorer, sol.pose, prior, solve, cut, 4, &mut rows, &mut u);
         let pose = reweight(&mut fit, &scorer, pose, prior, solve, &soft, &|_: &[f64]| 1.0, max_irls)
             .map(|r| r.0)

@@ -1087,5 +1087,4 @@ mod tests {
         assert!(ambiguity(rival(RivalKind::InliersAlone, 0.0, 16.5)).is_none(), "16.5 is inside 16.8");
         assert!(ambiguity(rival(RivalKind::Consensus, 0.0, 100.0)).unwrap().to_string().starts_with("ambiguous"));
     }
-
 }

@@ -101,10 +101,11 @@ unsafe fn window_error_avx2(
 ) -> (f32, f32) {
     use std::arch::x86_64::*;
     debug_assert!(stride % 8 == 0 && stride >= wl && x0 >= 0 && y0 >= 0);
-    debug_assert!((y0 as usize + wl) * img.w + x0 as usize + stride + 1 <= img.data.len());
+    debug_assert!((y0 as usize + wl) * img.w + x0 as usize + stride < img.data.len());
     debug_assert!(t.len() >= wl * stride && gx.len() >= wl * stride && gy.len() >= wl * stride);
     let (w00, w10, w01, w11) = (_mm256_set1_ps(u[0]), _mm256_set1_ps(u[1]), _mm256_set1_ps(u[2]), _mm256_set1_ps(u[3]));
-    let (mut s0, mut s1, mut s2, mut s3) = (_mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps());
+    let (mut s0, mut s1, mut s2, mut s3) =
+        (_mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps());
     for row in 0..wl {
         let o0 = (y0 as usize + row) * img.w + x0 as usize;
         let (r0, r1) = (img.data.as_ptr().add(o0), img.data.as_ptr().add(o0 + img.w));
@@ -415,7 +416,17 @@ fn track_point_body(
                     // checked); the window lies inside the (padded) image and
                     // every read inside its buffer (checked just above)
                     (e0, e1) = unsafe {
-                        window_error_avx2(si, x0 as isize, y0 as isize, wl, stride, tmpl, tix, tiy, [u00, u10, u01, u11])
+                        window_error_avx2(
+                            si,
+                            x0 as isize,
+                            y0 as isize,
+                            wl,
+                            stride,
+                            tmpl,
+                            tix,
+                            tiy,
+                            [u00, u10, u01, u11],
+                        )
                     };
                     done = true;
                 }
