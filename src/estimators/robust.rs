@@ -652,6 +652,13 @@ fn challenge(
             continue;
         }
         let Ok(sol) = minimize(&fit, &est.pose, prior, Params::All, solve) else { continue };
+        // still inside the estimate's region without it: the same consensus
+        // (the refit would return there), neither a rival nor a better one;
+        // most frames stop here, at one least-squares solve per challenger
+        let d = est.pose.difference(&sol.pose);
+        if d.dot(&(est.information * d)) <= super::verdict::chi_square_999(6) {
+            continue;
+        }
         let (pose, _, _) = refit(&mut fit, &scorer, sol.pose, prior, solve, cut, 4, &mut rows, &mut u);
         let pose = reweight(&mut fit, &scorer, pose, prior, solve, &soft, &|_: &[f64]| 1.0, max_irls)
             .map(|r| r.0)

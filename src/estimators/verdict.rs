@@ -116,20 +116,25 @@ pub fn poisson_bound(mu: f64, alpha: f64) -> usize {
     if !(mu.is_finite() && mu > 0.0) {
         return 0;
     }
-    // the tail P(X > k) summed from its terms in log space (no underflow
-    // of exp(-mu)); past the mode they fall at least geometrically, and
-    // 20 standard deviations and 400 terms more bound it to rounding
-    let ln_mu = mu.ln();
+    // the terms past k0 by their recurrence from one computed in log space
+    // (no underflow of exp(-mu)); past the mode they fall at least
+    // geometrically, and 20 standard deviations and 400 terms more bound
+    // the tail to rounding. The bound is not below the mean for alpha
+    // under a half (the tail there is about a half).
+    let k0 = if alpha < 0.5 { mu.floor() as usize } else { 0 };
     let span = (20.0 * mu.sqrt()) as usize + 400;
-    let tail = |k: usize| -> f64 {
-        (k + 1..=k + span).map(|j| (-mu + j as f64 * ln_mu - crate::numeric::ln_gamma(j as f64 + 1.0)).exp()).sum()
-    };
-    // the bound is not below the mean (the tail there is about a half)
-    let mut k = if alpha < 0.5 { mu.floor() as usize } else { 0 };
-    while tail(k) >= alpha {
-        k += 1;
+    let mut pmf = (-mu + (k0 + 1) as f64 * mu.ln() - crate::numeric::ln_gamma((k0 + 2) as f64)).exp();
+    let mut terms = Vec::with_capacity(span);
+    for j in k0 + 1..=k0 + span {
+        terms.push(pmf);
+        pmf *= mu / (j + 1) as f64;
     }
-    k
+    // P(X > k0 + i) is the sum of terms[i..], summed from the small end
+    let mut tails = vec![0.0; span + 1];
+    for i in (0..span).rev() {
+        tails[i] = tails[i + 1] + terms[i];
+    }
+    k0 + tails.iter().position(|t| *t < alpha).unwrap_or(span)
 }
 
 /// Why an estimate is suspect. Each names the number that failed its test.
@@ -1086,5 +1091,64 @@ mod tests {
         assert!(matches!(p, Some(Suspicion::OutlierPull { sigmas, .. }) if (sigmas - 17f64.sqrt()).abs() < 1e-12));
         assert!(ambiguity(rival(RivalKind::InliersAlone, 0.0, 16.5)).is_none(), "16.5 is inside 16.8");
         assert!(ambiguity(rival(RivalKind::Consensus, 0.0, 100.0)).unwrap().to_string().starts_with("ambiguous"));
+    }
+    /// The near-miss expectation term by term: each inlier's Gaussian tail
+    /// `exp(-cut^2)`, each rejected point's annulus from `sqrt 2 cut sigma`
+    /// to 20 times that over the image, each rejected line's band of that
+    /// width along the diagonal, and 5 % of the inliers when they fit at or
+    /// under the noise. Counted: past the cut (not at it) and up to 20 cuts
+    /// (30 cuts is not near). The message at sigma0 exactly 1 is the
+    /// heavy-tail one.
+    #[test]
+    fn near_misses_expect_what_their_regions_hold() {
+        let mut problem = problem_of(&scatter());
+        // the points' regions scale with their sigma (1.5 px), the lines' with theirs (1)
+        for p in &mut problem.points {
+            p.sigma = 1.5;
+        }
+        for i in 0..2 {
+            let (a, b) = (Vec3::new(-2.0, 1.0 + i as f64, 9.0), Vec3::new(2.0, 1.5 + i as f64, 11.0));
+            problem.lines.push(crate::estimators::LineCorrespondence {
+                id: format!("l{i}"),
+                a,
+                b,
+                segment: crate::geometry::Segment::new(Vec2::new(10.0, 10.0), Vec2::new(200.0, 40.0)),
+                sigma: 1.0,
+                end_sigma: None,
+                model_cov: None,
+            });
+        }
+        assert_eq!(problem.lines[0].rms_sigma(), 1.0);
+        let cut = 2.0;
+        let kept: Vec<bool> = (0..22).map(|i| i < 8).collect();
+        // point 8 exactly at the cut, 9-18 at u = 30 (20 cuts is 40: near),
+        // 19 at 41 (beyond), the two lines at 3
+        let u: Vec<f64> = (0..22)
+            .map(|i| match i {
+                8 => 2.0,
+                9..=18 => 30.0,
+                19 => 41.0,
+                20 | 21 => 3.0,
+                _ => 1.0,
+            })
+            .collect();
+        let (r0, r1) = (std::f64::consts::SQRT_2 * cut, std::f64::consts::SQRT_2 * 20.0 * cut);
+        let (area, diag) = (640.0 * 480.0, 640.0f64.hypot(480.0));
+        let base = 8.0 * (-cut * cut).exp()
+            + 12.0 * std::f64::consts::PI * 1.5f64.powi(2) * (r1 * r1 - r0 * r0) / area
+            + 2.0 * 2.0 * (r1 - r0) * diag / area;
+        for (inlier_u, want) in [(1.0, base), (0.5, base + 0.05 * 8.0)] {
+            let chi2: Vec<f64> = (0..22).map(|i| 2.0 * if i < 8 { inlier_u } else { u[i] }.powi(2)).collect();
+            let v = judge(&problem, &kept, &chi2, Some(cut));
+            let got = v.suspicions.iter().find_map(|s| match s {
+                Suspicion::NearMisses { near, expected, .. } => Some((*near, *expected)),
+                _ => None,
+            });
+            let (near, expected) = got.unwrap_or_else(|| panic!("no near misses: {}", v.status()));
+            assert_eq!(near, 12, "the point at the cut and the one past 20 cuts are not near");
+            assert!((expected - want).abs() < 1e-12, "expected {expected} against {want} (inliers at u {inlier_u})");
+        }
+        let at_one = Suspicion::NearMisses { near: 9, expected: 1.0, bound: 5, sigma0: 1.0 }.to_string();
+        assert!(at_one.contains("though the inliers fit"), "{at_one}");
     }
 }
