@@ -395,3 +395,65 @@ fn a_tight_prior_against_the_data_is_suspect() {
         assert!(clean + 1 >= seq.n_frames, "{variant}: {clean} of {} ok with the prior at the truth", seq.n_frames);
     }
 }
+
+/// Mismatches of one kind pull Huber's estimate: its loss keeps every
+/// outlier a weight `a / |u|`, and the box's mismatched corners (a cyclic
+/// shift among its visible ones) pull together. Refitted on its inliers
+/// alone the pose moves past the 99 % point of 6 dof in its own
+/// covariance: `suspect: the outliers pull the pose`. Box, 30 %
+/// mismatches, seeds 31-33 (30 frames): at least 80 % of `huber_mod`'s
+/// frames say so (measured 92 % over seeds 31-40), at most 10 % of
+/// `tukey_mod`'s (its outliers weigh nothing; measured 2 %); without
+/// mismatches no frame of either (measured 0 of 200 over seeds 31-40).
+#[test]
+fn huber_pulled_by_mismatches_is_suspect() {
+    let pulled = |rate: f64, v: Variant| -> (usize, usize) {
+        let (mut n, mut pull) = (0, 0);
+        for seed in 31..=33 {
+            let seq =
+                synthetic("box", &SynthOptions { outliers: rate, seed, render: false, ..SynthOptions::default() });
+            for r in solve(&seq, &[v]).into_iter().flatten() {
+                n += 1;
+                let Ok(e) = &r.result else { continue };
+                pull += e.verdict.suspicions.iter().any(|s| matches!(s, Suspicion::OutlierPull { .. })) as usize;
+            }
+        }
+        (pull, n)
+    };
+    let (p, n) = pulled(0.3, Variant::HuberMod);
+    assert!(p as f64 >= 0.8 * n as f64, "huber_mod at 30 %: {p} of {n} frames pulled");
+    let (p, n) = pulled(0.3, Variant::TukeyMod);
+    assert!(p as f64 <= 0.1 * n as f64, "tukey_mod at 30 %: {p} of {n} frames pulled");
+    for v in [Variant::HuberMod, Variant::TukeyMod] {
+        let (p, n) = pulled(0.0, v);
+        assert_eq!(p, 0, "{v} without mismatches: {p} of {n} frames pulled");
+    }
+}
+
+/// A consensus that leaving out one influential inlier turns into another
+/// of nearly the same score is ambiguous. Outdoor, 50 % mismatches, seed
+/// 43, frame 9, `msac`: of its 3 inliers of highest leverage each left out
+/// in turn, one refit settles 3.8 units away (239 sigma) with two or more
+/// observations the estimate rejects, and four times the score gap is
+/// 5.9, under the 99 % point of 1 dof (6.63). The flag is earned: the
+/// estimate is far outside its own covariance (center NEES 75916, over
+/// 21.1). The same frame without mismatches is `ok`.
+#[test]
+fn a_consensus_with_a_close_rival_is_ambiguous() {
+    let frame = |rate: f64| -> (waymark::estimators::PoseEstimate, f64) {
+        let seq =
+            synthetic("outdoor", &SynthOptions { outliers: rate, seed: 43, render: false, ..SynthOptions::default() });
+        let r = solve(&seq, &[Variant::Msac]).into_iter().flatten().find(|r| r.frame == 9).unwrap();
+        let e = r.result.unwrap();
+        let dc = e.pose.center() - seq.ground_truth[&9].center();
+        let cc = e.covariance.fixed_view::<3, 3>(3, 3).into_owned();
+        let nees = dc.dot(&(cc.try_inverse().unwrap() * dc));
+        (e, nees)
+    };
+    let (e, nees) = frame(0.5);
+    let amb = e.verdict.suspicions.iter().find(|s| matches!(s, Suspicion::Ambiguous { .. }));
+    assert!(amb.is_some(), "not ambiguous: {} (NEES {nees:.0})", e.verdict.status());
+    assert!(nees > 21.1, "the flag is not earned: NEES {nees:.1}, {}", e.verdict.status());
+    let (clean, nees0) = frame(0.0);
+    assert!(clean.verdict.is_ok(), "without mismatches: {} (NEES {nees0:.1})", clean.verdict.status());
+}

@@ -163,7 +163,7 @@ pub enum Suspicion {
     /// A second consensus outside the estimate's 99.9 % region scores
     /// nearly as well: the likelihood-ratio statistic between the two
     /// (`lr`, four times the score gap) is below `bound`, the 99 % point of a
-    /// chi-square with 6 dof.
+    /// chi-square with 1 dof (the choice between two poses).
     Ambiguous { lr: f64, bound: f64, rot_deg: f64, center: f64, sigmas: f64 },
     /// An M-estimator's inliers alone put the pose outside its 99 % region
     /// (6 dof): the outliers it keeps a weight for pull it.
@@ -224,7 +224,7 @@ impl fmt::Display for Suspicion {
             Suspicion::Ambiguous { lr, bound, rot_deg, center, sigmas } => write!(
                 f,
                 "ambiguous: another consensus {rot_deg:.2} deg and {center:.3} units away ({sigmas:.0} sigma) fits \
-                 nearly as well (likelihood ratio {lr:.1}, under the 99 % point {bound:.1} of 6 dof): the data do \
+                 nearly as well (likelihood ratio {lr:.1}, under the 99 % point {bound:.1} of 1 dof): the data do \
                  not pin the pose down"
             ),
             Suspicion::OutlierPull { rot_deg, center, sigmas } => write!(
@@ -332,8 +332,10 @@ pub fn assess(e: &Evidence) -> Verdict {
 /// the estimate: its truncated-quadratic score is a quarter of the
 /// chi-square of the two-row observations that make it, so four times the
 /// gap is the likelihood-ratio statistic (-2 log) of the rival against the
-/// estimate; below the 99 % point of 6 dof, the estimate is not preferred
-/// at 1 %.
+/// estimate; below the 99 % point of 1 dof (6.63: the data prefer the
+/// estimate by less than 28 to 1), the estimate is not preferred at 1 %.
+/// (The 99 % point of 6 dof, 16.8, flagged correct poses whose rival was
+/// the wrong one at a ratio of 8.4, 67 to 1.)
 fn ambiguity(r: super::robust::Rival) -> Option<Suspicion> {
     use super::robust::RivalKind;
     // The distance is in the M-estimate's covariance, wider than that of
@@ -347,7 +349,7 @@ fn ambiguity(r: super::robust::Rival) -> Option<Suspicion> {
             sigmas: r.distance2.sqrt(),
         });
     }
-    let (lr, bound) = (4.0 * r.score_gap, chi_square_quantile(6, 0.99));
+    let (lr, bound) = (4.0 * r.score_gap, chi_square_quantile(1, 0.99));
     (lr < bound).then(|| Suspicion::Ambiguous {
         lr,
         bound,
@@ -631,11 +633,11 @@ mod tests {
 
     /// Past mu of about 745 `exp(-mu)` underflows: the bound, summed in
     /// log space, equals the exact quantile (its cdf summed from 0) at 800,
-    /// 2000 and 10000; and an
+    /// 2000, 10000 and a million (its span of terms must reach 3.09 sigma past the mean); and an
     /// expectation that is not a finite positive number bounds nothing.
     #[test]
     fn poisson_bound_holds_past_the_underflow() {
-        for mu in [800.0f64, 2000.0, 10_000.0] {
+        for mu in [800.0f64, 2000.0, 10_000.0, 1e6] {
             let (mut cdf, mut k) = (0.0f64, 0usize);
             loop {
                 cdf += (-mu + k as f64 * mu.ln() - crate::numeric::ln_gamma(k as f64 + 1.0)).exp();
@@ -1077,16 +1079,16 @@ mod tests {
     }
 
     /// A rival consensus within the likelihood-ratio bound (four times the
-    /// score gap under 16.8, the 99 % point of 6 dof) is ambiguous, beyond
+    /// score gap under 6.63, the 99 % point of 1 dof) is ambiguous, beyond
     /// it not; an M-estimator's inliers alone beyond the 99 % point pull
     /// the pose, within it not.
     #[test]
     fn rivals_are_judged_by_their_bounds() {
         use crate::estimators::robust::{Rival, RivalKind};
         let rival = |kind, score_gap, distance2| Rival { kind, score_gap, distance2, rot_deg: 1.0, center: 0.5 };
-        let a = ambiguity(rival(RivalKind::Consensus, 4.0, 100.0));
-        assert!(matches!(a, Some(Suspicion::Ambiguous { lr, .. }) if (lr - 16.0).abs() < 1e-12), "{a:?}");
-        assert!(ambiguity(rival(RivalKind::Consensus, 4.3, 100.0)).is_none(), "LR 17.2 is past 16.8");
+        let a = ambiguity(rival(RivalKind::Consensus, 1.6, 100.0));
+        assert!(matches!(a, Some(Suspicion::Ambiguous { lr, .. }) if (lr - 6.4).abs() < 1e-12), "{a:?}");
+        assert!(ambiguity(rival(RivalKind::Consensus, 1.7, 100.0)).is_none(), "LR 6.8 is past 6.63");
         let p = ambiguity(rival(RivalKind::InliersAlone, 0.0, 17.0));
         assert!(matches!(p, Some(Suspicion::OutlierPull { sigmas, .. }) if (sigmas - 17f64.sqrt()).abs() < 1e-12));
         assert!(ambiguity(rival(RivalKind::InliersAlone, 0.0, 16.5)).is_none(), "16.5 is inside 16.8");

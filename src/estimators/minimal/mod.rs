@@ -239,7 +239,37 @@ pub fn real_roots(c: &[f64]) -> Vec<f64> {
     if d < 2 {
         return Vec::new();
     }
-    let deg = d - 1;
+    let f = |x: f64| c[..d].iter().rev().fold(0.0, |acc, v| acc * x + v);
+    let df = |x: f64| c[1..d].iter().enumerate().rev().fold(0.0, |acc, (i, v)| acc * x + (i + 1) as f64 * v);
+    // nalgebra's `complex_eigenvalues` iterates its Schur decomposition
+    // without a bound, and a companion matrix with nearly double roots can
+    // keep its shifts from converging for ever (an outdoor frame's P1P2L
+    // octic with roots 1.0350065 and -0.9661775, each twice to 1e-7, hung a run). Bounded, as
+    // LAPACK's hseqr bounds it (30 sweeps an eigenvalue); when that fails,
+    // the reversed polynomial (roots 1/x), then the companion matrix
+    // perturbed by 1e-12 of its scale (Newton then polishes the roots
+    // back onto the polynomial's own).
+    let reversed: Vec<f64> = c[..d].iter().rev().copied().collect();
+    let candidates = companion_roots(&c[..d], 0.0)
+        .or_else(|| {
+            (c[0].abs() > 1e-13 * scale)
+                .then(|| companion_roots(&reversed, 0.0))
+                .flatten()
+                .map(|r| r.into_iter().filter(|x| *x != 0.0).map(|x| 1.0 / x).collect())
+        })
+        .or_else(|| companion_roots(&c[..d], 1e-12))
+        .unwrap_or_default();
+    // (Newton halves the error of a double root a step: 40 steps at most)
+    candidates.into_iter().filter_map(|x| polish(x, f, df, 40)).collect()
+}
+
+/// The real eigenvalues (imaginary part under 1e-6 of their size) of the
+/// companion matrix of `c` (ascending powers, `c[last]` not zero), each
+/// off-diagonal entry perturbed by `jitter` of the matrix' scale; `None`
+/// when the Schur decomposition does not converge in 30 sweeps an
+/// eigenvalue.
+fn companion_roots(c: &[f64], jitter: f64) -> Option<Vec<f64>> {
+    let deg = c.len() - 1;
     let lead = c[deg];
     let mut m = nalgebra::DMatrix::<f64>::zeros(deg, deg);
     for j in 0..deg {
@@ -248,13 +278,17 @@ pub fn real_roots(c: &[f64]) -> Vec<f64> {
     for i in 1..deg {
         m[(i, i - 1)] = 1.0;
     }
-    let f = |x: f64| c[..d].iter().rev().fold(0.0, |acc, v| acc * x + v);
-    let df = |x: f64| c[1..d].iter().enumerate().rev().fold(0.0, |acc, (i, v)| acc * x + (i + 1) as f64 * v);
-    m.complex_eigenvalues()
-        .iter()
-        .filter(|z| z.im.abs() <= 1e-6 * (1.0 + z.re.abs()))
-        .filter_map(|z| polish(z.re, f, df, 10))
-        .collect()
+    if jitter > 0.0 {
+        let size = m.amax().max(1.0);
+        for i in 1..deg {
+            m[(i - 1, i)] += jitter * size * i as f64;
+        }
+    }
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let schur = nalgebra::linalg::Schur::try_new(m, f64::EPSILON, 30 * deg)?;
+    Some(schur.complex_eigenvalues().iter().filter(|z| z.im.abs() <= 1e-6 * (1.0 + z.re.abs())).map(|z| z.re).collect())
 }
 
 /// Horn's absolute orientation: the rotation and translation with
@@ -322,5 +356,30 @@ mod tests {
         for (a, b) in got.iter().zip(&want) {
             assert!((a - b).abs() < 1e-10, "{got:?}");
         }
+    }
+
+    /// An octic from an outdoor frame's P1P2L whose companion matrix kept
+    /// nalgebra's unbounded Schur iteration going for ever (nearly double
+    /// roots at 1.0350065 and -0.9661775, numpy's `roots`): the roots come
+    /// back, each a root of the polynomial, and the call returns.
+    #[test]
+    fn real_roots_of_nearly_double_roots_return() {
+        let c = [
+            3.5777477184324864e-8,
+            -3.3198415368616145e-7,
+            9.731953379967602e-6,
+            2.360097318266765e-6,
+            -1.948846047517518e-5,
+            -2.3600973182667657e-6,
+            9.731953379967607e-6,
+            3.319841536861617e-7,
+            3.577747718432493e-8,
+        ];
+        let roots = real_roots(&c);
+        for want in [1.0350065, -0.9661775] {
+            assert!(roots.iter().any(|r| (r - want).abs() < 1e-6), "{want} not in {roots:?}");
+        }
+        let f = |x: f64| c.iter().rev().fold(0.0, |acc, v| acc * x + v);
+        assert!(roots.iter().all(|r| f(*r).abs() < 1e-16), "{roots:?}");
     }
 }
