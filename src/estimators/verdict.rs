@@ -1093,6 +1093,10 @@ mod tests {
         assert!(matches!(p, Some(Suspicion::OutlierPull { sigmas, .. }) if (sigmas - 17f64.sqrt()).abs() < 1e-12));
         assert!(ambiguity(rival(RivalKind::InliersAlone, 0.0, 16.5)).is_none(), "16.5 is inside 16.8");
         assert!(ambiguity(rival(RivalKind::Consensus, 0.0, 100.0)).unwrap().to_string().starts_with("ambiguous"));
+        // at the bounds themselves: not past them (scaling by 4 is exact)
+        let (lr_bound, pull_bound) = (chi_square_quantile(1, 0.99), chi_square_quantile(6, 0.99));
+        assert!(ambiguity(rival(RivalKind::Consensus, lr_bound / 4.0, 100.0)).is_none(), "at the LR bound");
+        assert!(ambiguity(rival(RivalKind::InliersAlone, 0.0, pull_bound)).is_none(), "at the pull bound");
     }
     /// The near-miss expectation term by term: each inlier's Gaussian tail
     /// `exp(-cut^2)`, each rejected point's annulus from `sqrt 2 cut sigma`
