@@ -338,14 +338,7 @@ fn inliers_alone(
         return None;
     }
     let sol = minimize(fit, &est.pose, prior, Params::All, solve).ok()?;
-    let d = est.pose.difference(&sol.pose);
-    Some(Rival {
-        kind: RivalKind::InliersAlone,
-        score_gap: 0.0,
-        distance2: d.dot(&(est.information * d)),
-        rot_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
-        center: Vec3::new(d[3], d[4], d[5]).norm(),
-    })
+    Some(Rival::of(RivalKind::InliersAlone, 0.0, est, &sol.pose))
 }
 
 /// The degeneracies a subset is rejected for before it is solved: lines
@@ -593,9 +586,14 @@ fn consensus(
         .map(|r| r.0)
         .unwrap_or(pose);
     scorer.normalized_errors(&pose, &mut rows, &mut u);
-    let weights: Vec<f64> = u.iter().map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 }).collect();
+    let weights = soft_weights(&soft, &u, cut);
     let est = finish(problem, variant, pose, start, prior, iters.max(1), true, &weights, None)?;
     challenge(problem, variant, est, start, prior, solve, cut, opts.max_irls)
+}
+
+/// A consensus' final weights: the soft refinement's within the cut, 0 beyond.
+fn soft_weights(soft: &Tukey, u: &[f64], cut: f64) -> Vec<f64> {
+    u.iter().map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 }).collect()
 }
 
 /// How many of the most influential inliers [`challenge`] leaves out, one at a time.
@@ -675,7 +673,7 @@ fn challenge(
     if best != 0 && candidates[best].0 < candidates[0].0 * (1.0 - 1e-9) {
         let pose = candidates[best].1;
         score(&pose, &mut rows, &mut u);
-        let weights: Vec<f64> = u.iter().map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 }).collect();
+        let weights = soft_weights(&soft, &u, cut);
         if let Ok(better) = finish(problem, variant, pose, start, prior, est.iterations + 1, true, &weights, None) {
             est = better;
         }
@@ -688,23 +686,30 @@ fn challenge(
     est.rival = candidates
         .iter()
         .filter_map(|(s, p)| {
-            let d = est.pose.difference(p);
-            let distance2 = d.dot(&(est.information * d));
+            let rival = Rival::of(RivalKind::Consensus, (s - winner).max(0.0), &est, p);
             // another consensus: support of its own that the estimate
             // rejects, not merely the estimate's with one observation fewer
             // (which is the same consensus, pinned by that observation)
             score(p, &mut rows, &mut u);
             let joins = members(&u).iter().zip(&ours).filter(|(t, o)| **t && !**o).count();
-            (distance2 > super::verdict::chi_square_999(6) && joins >= MIN_JOINERS).then(|| Rival {
-                kind: RivalKind::Consensus,
-                score_gap: (s - winner).max(0.0),
-                distance2,
-                rot_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
-                center: Vec3::new(d[3], d[4], d[5]).norm(),
-            })
+            (rival.distance2 > super::verdict::chi_square_999(6) && joins >= MIN_JOINERS).then_some(rival)
         })
         .min_by(|a, b| a.score_gap.total_cmp(&b.score_gap));
     Ok(est)
+}
+
+impl Rival {
+    /// `pose` as a rival of `est`: its distance in `est`'s information.
+    fn of(kind: RivalKind, score_gap: f64, est: &PoseEstimate, pose: &Pose) -> Rival {
+        let d = est.pose.difference(pose);
+        Rival {
+            kind,
+            score_gap,
+            distance2: d.dot(&(est.information * d)),
+            rot_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
+            center: Vec3::new(d[3], d[4], d[5]).norm(),
+        }
+    }
 }
 
 /// Where a [`Rival`] comes from.
