@@ -601,8 +601,8 @@ const CHALLENGERS: usize = 3;
 
 /// The observations a rival must take in that the estimate rejects: one
 /// is what a true inlier just past the cut gives when a lone observation
-/// that pins a direction (an outdoor frame's sidewalk, leverage 0.98) is
-/// left out and the pose slides along it; two make a second consensus.
+/// that pins a direction is left out and the pose slides along it; two
+/// make a second consensus.
 const MIN_JOINERS: usize = 2;
 
 /// The consensus challenged: each of its [`CHALLENGERS`] inliers of

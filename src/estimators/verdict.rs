@@ -334,8 +334,6 @@ pub fn assess(e: &Evidence) -> Verdict {
 /// gap is the likelihood-ratio statistic (-2 log) of the rival against the
 /// estimate; below the 99 % point of 1 dof (6.63: the data prefer the
 /// estimate by less than 28 to 1), the estimate is not preferred at 1 %.
-/// (The 99 % point of 6 dof, 16.8, flagged correct poses whose rival was
-/// the wrong one at a ratio of 8.4, 67 to 1.)
 fn ambiguity(r: super::robust::Rival) -> Option<Suspicion> {
     use super::robust::RivalKind;
     // The distance is in the M-estimate's covariance, wider than that of
@@ -384,8 +382,7 @@ fn support(e: &Evidence, cut: f64, inliers: usize, sigma0: f64, s: &mut Vec<Susp
     // free; the rest must beat chance among the other observations, at the
     // level divided by the hypotheses it could have tried (up to four
     // poses from each of the C(n, 3) triples), since the best of that many
-    // is what it kept. A single pose's bound passed a consensus of 6 of 22
-    // mismatched observations 200 units from the truth.
+    // is what it kept.
     // An M-estimator's inliers come from one descent: one pose's bound.
     let n = e.kept.len();
     let bound = if e.sampled {
@@ -677,18 +674,7 @@ mod tests {
         });
         assert!(chance.is_some_and(|c| (c - want).abs() < 1e-12 * want), "{chance:?} against {want}: {}", v.status());
         // and two lines add their bands, 2 r diag / area each (r as for a point)
-        for i in 0..2 {
-            let (a, b) = (Vec3::new(-2.0, 1.0 + i as f64, 9.0), Vec3::new(2.0, 1.5 + i as f64, 11.0));
-            wide.lines.push(crate::estimators::LineCorrespondence {
-                id: format!("l{i}"),
-                a,
-                b,
-                segment: crate::geometry::Segment::new(Vec2::new(10.0, 10.0), Vec2::new(200.0, 40.0)),
-                sigma: 2.5,
-                end_sigma: None,
-                model_cov: None,
-            });
-        }
+        push_two_lines(&mut wide, 2.5);
         let seven: Vec<bool> = (0..22).map(|i| i < 7).collect();
         let v = judge(&wide, &seven, &[2.0; 22], Some(30.0));
         let r = std::f64::consts::SQRT_2 * 30.0 * 2.5;
@@ -875,6 +861,22 @@ mod tests {
             rival: None,
             sampled: true,
         })
+    }
+
+    /// Two model lines with one image segment each, at `sigma`.
+    fn push_two_lines(problem: &mut PoseProblem, sigma: f64) {
+        for i in 0..2 {
+            let (a, b) = (Vec3::new(-2.0, 1.0 + i as f64, 9.0), Vec3::new(2.0, 1.5 + i as f64, 11.0));
+            problem.lines.push(crate::estimators::LineCorrespondence {
+                id: format!("l{i}"),
+                a,
+                b,
+                segment: crate::geometry::Segment::new(Vec2::new(10.0, 10.0), Vec2::new(200.0, 40.0)),
+                sigma,
+                end_sigma: None,
+                model_cov: None,
+            });
+        }
     }
 
     fn has(v: &Verdict, kind: fn(&Suspicion) -> bool) -> bool {
@@ -1112,18 +1114,7 @@ mod tests {
         for p in &mut problem.points {
             p.sigma = 1.5;
         }
-        for i in 0..2 {
-            let (a, b) = (Vec3::new(-2.0, 1.0 + i as f64, 9.0), Vec3::new(2.0, 1.5 + i as f64, 11.0));
-            problem.lines.push(crate::estimators::LineCorrespondence {
-                id: format!("l{i}"),
-                a,
-                b,
-                segment: crate::geometry::Segment::new(Vec2::new(10.0, 10.0), Vec2::new(200.0, 40.0)),
-                sigma: 1.0,
-                end_sigma: None,
-                model_cov: None,
-            });
-        }
+        push_two_lines(&mut problem, 1.0);
         assert_eq!(problem.lines[0].rms_sigma(), 1.0);
         let cut = 2.0;
         let kept: Vec<bool> = (0..22).map(|i| i < 8).collect();

@@ -243,8 +243,7 @@ pub fn real_roots(c: &[f64]) -> Vec<f64> {
     let df = |x: f64| c[1..d].iter().enumerate().rev().fold(0.0, |acc, (i, v)| acc * x + (i + 1) as f64 * v);
     // nalgebra's `complex_eigenvalues` iterates its Schur decomposition
     // without a bound, and a companion matrix with nearly double roots can
-    // keep its shifts from converging for ever (an outdoor frame's P1P2L
-    // octic with roots 1.0350065 and -0.9661775, each twice to 1e-7, hung a run). Bounded, as
+    // keep its shifts from converging for ever. Bounded, as
     // LAPACK's hseqr bounds it (30 sweeps an eigenvalue); when that fails,
     // the reversed polynomial (roots 1/x), then the companion matrix
     // perturbed by 1e-12 of its scale (Newton then polishes the roots
