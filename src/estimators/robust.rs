@@ -678,10 +678,11 @@ fn challenge(
             est = better;
         }
     }
-    let winner = candidates[best].0;
     est.inlier_cut = Some(cut);
     let members = |u: &[f64]| -> Vec<bool> { u.iter().map(|e| *e <= cut).collect() };
-    score(&est.pose, &mut rows, &mut u);
+    // the score of the pose kept (should the better one's finish have
+    // failed, the estimate's own)
+    let winner = score(&est.pose, &mut rows, &mut u);
     let ours = members(&u);
     est.rival = candidates
         .iter()
