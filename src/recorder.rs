@@ -134,7 +134,19 @@ pub struct Recorder {
     images: Images,
     /// The frame whose image was logged last (it is logged once).
     image_frame: Option<usize>,
+    /// Image bytes logged since the last flush.
+    unflushed: usize,
 }
+
+/// Image bytes logged between two flushes of the recording. Rerun 0.36's
+/// batcher and sink hold what was logged until the sink has written it, and
+/// a run logs images faster than the sink drains them, whatever the
+/// backpressure below says: a bare loop logging 3000 130 KB images to a
+/// file peaks at 217 MB, flushed every 32 images at 46 MB, flat from 1500 on.
+/// A blocking flush every 2 MiB (16 hallway frames) bounds that backlog and
+/// costs no time (3000 frames: 5.0 s either way, 151 MB peak without it,
+/// 39 MB with it).
+const IMAGE_FLUSH_BYTES: usize = 2 << 20;
 
 /// A trajectory logged as it grows, in blocks of [`Trail::BLOCK`] points:
 /// each frame logs its block again (the viewer shows each entity's latest
@@ -332,6 +344,7 @@ impl Recorder {
             truth_trajectory: Trail::default(),
             images: Images::All,
             image_frame: None,
+            unflushed: 0,
         };
         r.rec.set_time_sequence("frame", 0);
         r.log_model(&seq.model)?;
@@ -807,6 +820,11 @@ impl Recorder {
         }
         self.rec.log(entity::FRAME_IMAGE, &rerun::EncodedImage::from_file_contents(bytes.to_vec())).map_err(err)?;
         self.image_frame = Some(frame);
+        self.unflushed += bytes.len();
+        if self.unflushed >= IMAGE_FLUSH_BYTES {
+            self.unflushed = 0;
+            self.rec.flush_blocking().map_err(err)?;
+        }
         Ok(())
     }
 
