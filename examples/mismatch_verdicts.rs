@@ -5,7 +5,7 @@
 //! depth from the truth and outside its own covariance (center NEES over
 //! 21.1, the 99.99 % point of a chi-square with 3 dof).
 //!
-//!     cargo run --release --example mismatch_verdicts [-- --seeds 101-110]
+//!     cargo run --release --example mismatch_verdicts [-- --seeds 101-110] [--rates 0,0.3,0.5,0.6]
 
 use waymark::estimators::{Method, Variant};
 use waymark::pipeline::{run, RunOptions, VerdictClass};
@@ -20,6 +20,13 @@ fn main() {
         .and_then(|r| r.split_once('-'))
         .and_then(|(a, b)| Some((a.parse::<u64>().ok()?, b.parse::<u64>().ok()?)))
         .unwrap_or((101, 110));
+    // `--rates 0,0.3` limits the mismatch rates (default 0, 30, 50, 60 %)
+    let rates: Vec<f64> = args
+        .iter()
+        .position(|a| a == "--rates")
+        .and_then(|i| args.get(i + 1))
+        .map(|r| r.split(',').filter_map(|x| x.parse().ok()).collect())
+        .unwrap_or_else(|| vec![0.0, 0.3, 0.5, 0.6]);
     let robust: Vec<Variant> = Variant::ALL.iter().copied().filter(|v| v.method() != Method::LeastSquares).collect();
     println!("seeds {first}-{last}; variants {}", robust.iter().map(|v| v.name()).collect::<Vec<_>>().join(","));
     println!("{:<8} {:>5} {:>7} {:>7} {:>9} {:>14}", "scene", "rate", "frames", "ok", "not ok", "wrong but ok");
@@ -27,7 +34,7 @@ fn main() {
     // the frames not ok without mismatches, and why
     let mut clean: Vec<String> = Vec::new();
     for name in ["hallway", "outdoor", "box"] {
-        for rate in [0.0, 0.3, 0.5, 0.6] {
+        for &rate in &rates {
             let (mut frames, mut ok, mut wrong) = (0, 0, 0);
             for seed in first..=last {
                 let opts = SynthOptions { outliers: rate, seed, render: false, ..SynthOptions::default() };
