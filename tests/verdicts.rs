@@ -26,72 +26,44 @@ fn not_ok(results: &[FrameResult]) -> usize {
     results.iter().filter(|r| r.class() != VerdictClass::Ok).count()
 }
 
-fn rot_err(seq: &Sequence, r: &FrameResult) -> Option<f64> {
-    let e = r.result.as_ref().ok()?;
-    Some(e.pose.angle_to(seq.ground_truth.get(&r.frame)?).to_degrees())
-}
-
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
 
-/// The variants whose error model is the measurement's: points by E_p1,
-/// lines by E_3 (image end points to the projected model line), alone or
-/// inside the robust methods.
-const CONSISTENT: [Variant; 9] = [
-    Variant::RAndTMod,
-    Variant::TukeyMod,
-    Variant::HuberMod,
-    Variant::MedRAndT,
-    Variant::MedRAndTImg,
-    Variant::MedRAndTMod,
-    Variant::Msac,
-    Variant::MsacImg,
-    Variant::MsacMod,
-];
+/// The variants judged by the joint error they minimize: all but
+/// `r_then_t`, whose two-stage estimate does not minimize the joint E_1 it
+/// is judged by (suspect on 25-50 % of frames).
+fn joint() -> Vec<Variant> {
+    Variant::ALL.iter().copied().filter(|v| *v != Variant::RThenT).collect()
+}
 
 /// No false alarms: 3 scenes x 8 seeds x 10 frames (240 frames) at their
-/// stated 1 px. The tests are at 99.9 %, so about 0.1 % of correct frames
-/// are expected to fail one; at most 0.5 % may (measured: none of 2160).
-/// E_1 and E_2 (`r_and_t`, `r_and_t_img`) weight a model line's end points
-/// as if they were measured in the image; on the hallway, whose baseboards
-/// run past the camera, that is wrong and they are flagged on 20-25 % of
-/// frames. Those flags are not false: the flagged frames' rotation error is
-/// several times the unflagged ones' (measured 4-5x), which is checked too.
+/// stated 1 px, 13 variants. The tests are at 99.9 %, so about 0.1 % of
+/// correct frames are expected to fail one; at most 0.5 % may (measured:
+/// none of 3120). E_1 and E_2 (`r_and_t`, `r_and_t_img` and the robust
+/// variants built on them) carry the measured line's noise to the model end
+/// points; with the end points' sigma at every point, as the thesis has it,
+/// they were flagged on 20-25 % of hallway frames, whose baseboards run out
+/// of the image (their model end points far from the measured part).
 #[test]
 fn no_false_alarms_at_the_stated_noise() {
     let (mut bad, mut total) = (0, 0);
-    let (mut flagged, mut clean) = (Vec::new(), Vec::new());
+    let variants = joint();
     for name in ["hallway", "outdoor", "box"] {
         for seed in 1..=8 {
             let seq = synthetic(name, &SynthOptions { seed, ..SynthOptions::default() });
-            for results in solve(&seq, &CONSISTENT) {
+            for results in solve(&seq, &variants) {
                 total += results.len();
                 bad += not_ok(&results);
                 for r in results.iter().filter(|r| r.class() != VerdictClass::Ok) {
                     eprintln!("{name} seed {seed} frame {} {}: {}", r.frame, r.variant, r.status());
                 }
             }
-            if name == "hallway" {
-                for results in solve(&seq, &[Variant::RAndT, Variant::RAndTImg]) {
-                    for r in &results {
-                        let e = rot_err(&seq, r).unwrap();
-                        if r.class() == VerdictClass::Ok {
-                            clean.push(e)
-                        } else {
-                            flagged.push(e)
-                        }
-                    }
-                }
-            }
         }
     }
-    assert_eq!(total, 240 * CONSISTENT.len());
+    assert_eq!(total, 240 * variants.len());
     assert!(bad as f64 <= 0.005 * total as f64, "{bad} of {total} frames not ok");
-    let (f, c) = (median(flagged.clone()), median(clean));
-    eprintln!("E_1/E_2 on the hallway: {} flagged, median rotation error {f:.3} deg against {c:.3}", flagged.len());
-    assert!(f > 2.0 * c, "flagged frames {f} deg, unflagged {c} deg: the flags do not single out worse poses");
 }
 
 /// sigma0 on the shipped hallway is about 1 (its noise is the stated 1 px):
@@ -229,15 +201,16 @@ fn a_contradicted_prior_is_suspect() {
 }
 
 /// Model extension takes views from `ok` frames only: on the shipped
-/// hallway `r_and_t` is suspect on frame 7 (E_1's weighting of the
-/// baseboards), and that frame's views stay out.
+/// hallway `r_then_t` is suspect on frames 4, 6 and 7 (its two-stage
+/// estimate does not minimize the E_1 it is judged by), and their views
+/// stay out.
 #[test]
 fn extension_leaves_out_frames_that_are_not_ok() {
     let seq = read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
-    let all = solve(&seq, &[Variant::RAndT, Variant::RAndTMod]);
+    let all = solve(&seq, &[Variant::RThenT, Variant::RAndTMod]);
     let eo = waymark::extension::ExtendOptions::default();
     let suspect = not_ok(&all[0]);
-    assert!(suspect >= 1, "r_and_t: every frame ok");
+    assert!(suspect >= 1, "r_then_t: every frame ok");
     let e = waymark::extension::extend_model(&seq, &all[0], &eo);
     assert_eq!(e.skipped_frames, suspect);
     assert!(e.skipped_views > 0);
@@ -259,7 +232,7 @@ fn strict_gates_on_the_verdicts() {
     let res = tmp.path().join("res");
     let out = waymark(&["run", seq, "--variants", "r_and_t_mod", "--strict"]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
-    let out = waymark(&["run", seq, "--variants", "r_and_t", "--strict", "--results", res.to_str().unwrap()]);
+    let out = waymark(&["run", seq, "--variants", "r_then_t", "--strict", "--results", res.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
     let poses: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
@@ -270,7 +243,7 @@ fn strict_gates_on_the_verdicts() {
     for p in &suspect {
         assert!(p["q"].is_array() && p["sigma0"].as_f64().unwrap() > 1.0 && p["dof"].as_u64().unwrap() > 0, "{p}");
     }
-    let out = waymark(&["run", seq, "--variants", "r_and_t"]);
+    let out = waymark(&["run", seq, "--variants", "r_then_t"]);
     assert_eq!(out.status.code(), Some(0));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("suspect frames"), "{stdout}");
@@ -432,20 +405,23 @@ fn huber_pulled_by_mismatches_is_suspect() {
 
 /// A consensus that leaving out one influential inlier turns into another
 /// of nearly the same score is ambiguous. Outdoor, 50 % mismatches, seed
-/// 43, frame 9, `msac`: of its 3 inliers of highest leverage each left out
-/// in turn, one refit settles 3.8 units away (239 sigma) with two or more
-/// observations the estimate rejects, and four times the score gap is
-/// 5.9, under the 99 % point of 1 dof (6.63). The flag is earned: the
-/// estimate is far outside its own covariance (center NEES 75916, over
-/// 21.1). The same frame without mismatches is `ok`.
+/// 9, frame 3, `msac`: of its 3 inliers of highest leverage each left out
+/// in turn, one refit settles outside the estimate's 99.9 % region with two
+/// or more observations the estimate rejects, and four times the score gap
+/// is under the 99 % point of 1 dof (6.63). The flag is earned: the
+/// estimate is outside its own covariance (center NEES 277, over 21.1).
+/// The same frame without mismatches is `ok`. (The only such frame of
+/// seeds 1-100 at 30, 50 and 60 % for the consensus variants; seed 43's
+/// frame 9, this test's case before E_1 and E_2 were given the measured
+/// line's noise at the model end points, now settles on another consensus.)
 #[test]
 fn a_consensus_with_a_close_rival_is_ambiguous() {
     let frame = |rate: f64| -> (waymark::estimators::PoseEstimate, f64) {
         let seq =
-            synthetic("outdoor", &SynthOptions { outliers: rate, seed: 43, render: false, ..SynthOptions::default() });
-        let r = solve(&seq, &[Variant::Msac]).into_iter().flatten().find(|r| r.frame == 9).unwrap();
+            synthetic("outdoor", &SynthOptions { outliers: rate, seed: 9, render: false, ..SynthOptions::default() });
+        let r = solve(&seq, &[Variant::Msac]).into_iter().flatten().find(|r| r.frame == 3).unwrap();
         let e = r.result.unwrap();
-        let dc = e.pose.center() - seq.ground_truth[&9].center();
+        let dc = e.pose.center() - seq.ground_truth[&3].center();
         let cc = e.covariance.fixed_view::<3, 3>(3, 3).into_owned();
         let nees = dc.dot(&(cc.try_inverse().unwrap() * dc));
         (e, nees)

@@ -57,9 +57,15 @@ pub struct Objective<'a> {
     pub obs_weights: Vec<f64>,
     /// Observed image line of each line correspondence and its plane normal (camera axes).
     image_lines: Vec<(crate::geometry::ImageLine, Vec3)>,
-    /// E_1 weights, per line end point (or point plane pair): the image noise
-    /// carried back onto the projection plane at the start pose (section 2.4.1).
-    e1_weights: Vec<[f64; 2]>,
+    /// E_1 scales, per line end point: what carries an image distance onto
+    /// the projection plane at the start pose (section 2.4.1; see `new`).
+    e1_scales: Vec<[f64; 2]>,
+    /// Per line (E_1, E_2), the model end points projected at the start
+    /// pose, where the measured line's noise is taken
+    /// ([`line_distance_cov`]); `None` when the start puts either end behind
+    /// the camera or farther than [`START_TRUST`] allows from the measured
+    /// line: then the pose at hand gives them.
+    start_ends: Vec<Option<[Vec2; 2]>>,
     e1_point_weights: Vec<f64>,
     /// K^-1, once.
     kinv: Mat3,
@@ -81,7 +87,7 @@ impl<'a> Objective<'a> {
         let k = &problem.camera;
         let f = k.focal();
         let c0 = start.center();
-        let image_lines = problem
+        let image_lines: Vec<_> = problem
             .lines
             .iter()
             .map(|l| {
@@ -93,13 +99,41 @@ impl<'a> Objective<'a> {
             let s3 = sigma * (p - c0).norm().max(1e-12) / f;
             1.0 / (s3 * s3)
         };
-        // the model end points' rows take the noise of the measured end
-        // points (their order along the line is the same)
-        // (only the E_1 models read them)
-        let e1_weights = match lines {
-            LineModel::E1 => {
-                problem.lines.iter().map(|l| [w_of(&l.a, l.end_sigma(0)), w_of(&l.b, l.end_sigma(1))]).collect()
-            }
+        // (only the E_1 models read them) a row n . p_c, with n = K^T l / |K^T l|
+        // and l the measured line scaled to unit (l_0, l_1), is z d / |K^T l|
+        // for an end point at depth z whose projection is d pixels from
+        // the line: the image noise reaches the row times z / |K^T l|, z at
+        // the start pose (the thesis' distance over the focal length is
+        // this on the optical axis)
+        let r0 = start.matrix();
+        let e1_scales = match lines {
+            LineModel::E1 => problem
+                .lines
+                .iter()
+                .zip(&image_lines)
+                .map(|(l, (line, _)): (_, &(crate::geometry::ImageLine, Vec3))| {
+                    let kl = (k.k().transpose() * line.l).norm();
+                    let scale = |p: &Vec3| {
+                        let z = (r0 * (p - c0)).z;
+                        (if z > 0.0 { z } else { (p - c0).norm() }).max(1e-12) / kl
+                    };
+                    [scale(&l.a), scale(&l.b)]
+                })
+                .collect(),
+            _ => Vec::new(),
+        };
+        let start_ends = match lines {
+            LineModel::E1 | LineModel::E2 => problem
+                .lines
+                .iter()
+                .zip(&image_lines)
+                .map(|(l, (line, _))| {
+                    let x = [l.a, l.b].map(|p| k.project(&(r0 * (p - c0))));
+                    let trust = (START_TRUST * k.width.hypot(k.height)).max(10.0 * l.rms_sigma());
+                    let near = |x: &Option<Vec2>| x.is_some_and(|x| line.distance(&x).abs() <= trust);
+                    (near(&x[0]) && near(&x[1])).then(|| x.map(|x| x.expect("checked")))
+                })
+                .collect(),
             _ => Vec::new(),
         };
         // a point with a full image covariance is whitened by it (below): unit sigma here
@@ -115,7 +149,8 @@ impl<'a> Objective<'a> {
             lines,
             obs_weights: vec![1.0; problem.n_obs()],
             image_lines,
-            e1_weights,
+            e1_scales,
+            start_ends,
             e1_point_weights,
             kinv: k.k_inv(),
             point_block: std::sync::OnceLock::new(),
@@ -432,26 +467,95 @@ impl ErrorModel for ER {
 }
 
 /// Eq. 2.31 (E_1): the model end points' 3D distances from the projection
-/// plane, one row each, weighted by the image noise carried back to the
-/// plane (section 2.4.1) plus the end point's model noise.
+/// plane, one row each: the measured line's noise at the end points'
+/// projections ([`line_distance_cov`]) carried back to the plane (section
+/// 2.4.1, the scales fixed at the start pose) plus the end points' model
+/// noise, the two rows whitened together.
 pub struct E1;
 
 impl ErrorModel for E1 {
     fn rows(&self, at: &At, rows: &mut Vec<Row>) -> Result<(), Behind> {
         let (l, li) = (at.line(), at.line_index());
         let (_, n) = &at.o.image_lines[li];
+        let k = at.o.e1_scales[li];
+        let camera = &at.o.problem.camera;
+        let mut two = [(0.0, RowVector6::zeros(), None, 0.0); 2];
         for (e, p) in [&l.a, &l.b].into_iter().enumerate() {
             let u = p - at.c;
-            // the end point's model noise adds n^T R Lambda R^T n to the row's variance
-            let w = at.ow / (1.0 / at.o.e1_weights[li][e] + model_variance(l, at.r, n));
-            rows.push(Row { r: n.dot(&(at.r * u)), j: at.chain(&u, n), w, obs: at.i });
+            let pc = at.r * u;
+            two[e] = (n.dot(&pc), at.chain(&u, n), camera.project(&pc), model_variance(l, at.r, n));
         }
-        Ok(())
+        // an end point behind the camera keeps the noise of the measured end
+        // point in its place (the order along the line is the same)
+        let x = at.o.start_ends[li]
+            .unwrap_or_else(|| [0, 1].map(|e| two[e].2.unwrap_or(if e == 0 { l.segment.a } else { l.segment.b })));
+        let mut v = line_distance_cov(l, x);
+        for (e, t) in two.iter().enumerate() {
+            for f in 0..2 {
+                v[(e, f)] *= k[e] * k[f];
+            }
+            v[(e, e)] += t.3;
+        }
+        push_whitened(at, [(two[0].0, two[0].1), (two[1].0, two[1].1)], &v, rows)
     }
 }
 
+/// How far the start pose may put a model end point from the measured line
+/// (a fraction of the image diagonal, at least 10 sigmas) for a fit to take
+/// the line's noise at the start's projections. A fit holds that noise
+/// fixed, as the thesis holds E_1's weights: taken at the pose at hand, it
+/// grows as a step carries the end points farther along the line, and
+/// Gauss-Newton, which leaves that derivative out, wanders (hallway frames
+/// took up to 30-50 iterations, 5-12 with it fixed). A start farther off (a
+/// garbage start, a mismatch) gives no place along the line to trust.
+const START_TRUST: f64 = 0.1;
+
+/// The covariance of the measured image line's signed distances at two
+/// image points `x`: the line runs through the measured end points, each
+/// with its noise across the line (`end_sigma`), so at the point a fraction
+/// `s` of the way from the first to the second its distance has variance
+/// `(1 - s)^2 s_a^2 + s^2 s_b^2`, and two points share the noise of both
+/// ends. The thesis takes the end points' sigma for every point; a model end
+/// point whose projection lies beyond the measured segment (a line cut by
+/// the image border or by an occluder: the hallway's baseboards) is then
+/// given far too much weight, its distance growing with how far the line is
+/// carried past its measured part.
+pub fn line_distance_cov(l: &super::LineCorrespondence, x: [Vec2; 2]) -> nalgebra::Matrix2<f64> {
+    let (qa, qb) = (l.segment.a, l.segment.b);
+    let d = qb - qa;
+    let dd = d.norm_squared().max(1e-300);
+    let smax: f64 = std::env::var("WM_SMAX").ok().and_then(|v| v.parse().ok()).unwrap_or(1e9);
+    let s = x.map(|x| ((x - qa).dot(&d) / dd).clamp(-smax, 1.0 + smax));
+    let (va, vb) = (l.end_sigma(0).powi(2), l.end_sigma(1).powi(2));
+    let c = |i: usize, j: usize| (1.0 - s[i]) * (1.0 - s[j]) * va + s[i] * s[j] * vb;
+    nalgebra::Matrix2::new(c(0, 0), c(0, 1), c(1, 0), c(1, 1))
+}
+
+/// Two rows of one observation whitened by their 2x2 covariance `v`:
+/// `L^-1 r` with `L L^T = v` (its diagonal raised by a part in 1e9 of its
+/// trace, so that two rows at the same place along the measured line,
+/// whose difference carries none of its noise, stay finite).
+fn push_whitened(at: &At, two: [(f64, RowVector6<f64>); 2], v: &nalgebra::Matrix2<f64>, rows: &mut Vec<Row>) -> Result<(), Behind> {
+    let obs = at.i;
+    let eps = 1e-9 * (v[(0, 0)] + v[(1, 1)]);
+    let l11 = (v[(0, 0)] + eps).sqrt();
+    let l21 = v[(1, 0)] / l11;
+    let l22 = (v[(1, 1)] + eps - l21 * l21).sqrt();
+    if !(l11 > 0.0 && l22 > 0.0 && l11.is_finite() && l22.is_finite()) {
+        return Err(Behind { obs });
+    }
+    let (r0, j0) = two[0];
+    let (r1, j1) = two[1];
+    rows.push(Row { r: r0 / l11, j: j0 / l11, w: at.ow, obs });
+    let a = -l21 / (l11 * l22);
+    rows.push(Row { r: a * r0 + r1 / l22, j: j0 * a + j1 / l22, w: at.ow, obs });
+    Ok(())
+}
+
 /// Eq. 2.32 (E_2): the projected model end points' image distances from
-/// the infinite measured image line, one row each.
+/// the infinite measured image line, one row each, whitened together by
+/// the measured line's noise at those points ([`line_distance_cov`]) plus
+/// the end points' model noise.
 pub struct E2;
 
 impl ErrorModel for E2 {
@@ -459,7 +563,8 @@ impl ErrorModel for E2 {
         let l = at.line();
         let (line, _) = &at.o.image_lines[at.line_index()];
         let obs = at.i;
-        for p in [&l.a, &l.b] {
+        let mut two = [(0.0, RowVector6::zeros(), Vec2::zeros(), 0.0); 2];
+        for (e, p) in [&l.a, &l.b].into_iter().enumerate() {
             let u = p - at.c;
             let (uv, jp) = at.o.problem.camera.project_with_jacobian(&(at.r * u)).ok_or(Behind { obs })?;
             let g = Vec3::new(
@@ -467,10 +572,13 @@ impl ErrorModel for E2 {
                 line.l.x * jp[(0, 1)] + line.l.y * jp[(1, 1)],
                 line.l.x * jp[(0, 2)] + line.l.y * jp[(1, 2)],
             );
-            let w = at.ow / (l.rms_sigma() * l.rms_sigma() + model_variance(l, at.r, &g));
-            rows.push(Row { r: line.distance(&uv), j: at.chain(&u, &g), w, obs });
+            two[e] = (line.distance(&uv), at.chain(&u, &g), uv, model_variance(l, at.r, &g));
         }
-        Ok(())
+        let x = at.o.start_ends[at.line_index()].unwrap_or([two[0].2, two[1].2]);
+        let mut v = line_distance_cov(l, x);
+        v[(0, 0)] += two[0].3;
+        v[(1, 1)] += two[1].3;
+        push_whitened(at, [(two[0].0, two[0].1), (two[1].0, two[1].1)], &v, rows)
     }
 }
 
@@ -648,6 +756,50 @@ mod tests {
         (prob, pose)
     }
 
+    /// A line whose measured segment covers only part of its projection (cut
+    /// by the image border): E_1's and E_2's rows at the true pose are
+    /// whitened by the noise the measured line has at the model end points,
+    /// so their chi-square has 2 dof whatever part is measured. With the
+    /// end points' sigma at every point (the thesis' weights), the model end
+    /// point carried to s = -1.5 from a segment 0.4 of the projection long
+    /// has variance 2.5^2 + 1.5^2 = 8.5 times the sigma^2 it was weighted by:
+    /// a mean of about 9.5 instead of 2.
+    #[test]
+    fn a_cut_line_keeps_its_chi_square() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let (mut prob, pose) = problem();
+        prob.points.clear();
+        let k = prob.camera;
+        let (a, b) = (prob.lines[0].a, prob.lines[0].b);
+        let at = |t: f64| k.project(&pose.transform(&(a + (b - a) * t))).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let noise = Normal::new(0.0, 1.0).unwrap();
+        for (model, name) in [(LineModel::E1, "E_1"), (LineModel::E2, "E_2")] {
+            for (t0, t1, sigmas) in [(0.6, 1.0, None), (0.0, 1.0, None), (0.3, 0.5, Some([0.5, 2.0]))] {
+                let (p0, p1) = (at(t0), at(t1));
+                let d = (p1 - p0).normalize();
+                let n = Vec2::new(-d.y, d.x);
+                let draws = 4000;
+                let mut sum = 0.0;
+                for _ in 0..draws {
+                    let [sa, sb]: [f64; 2] = sigmas.unwrap_or([1.0, 1.0]);
+                    prob.lines[0].end_sigma = sigmas;
+                    prob.lines[0].segment =
+                        Segment::new(p0 + n * (sa * noise.sample(&mut rng)), p1 + n * (sb * noise.sample(&mut rng)));
+                    let o = Objective::new(&prob, PointModel::Ep1, model, &pose);
+                    let e = o.normalized_error(0, &pose.matrix(), &pose.center(), &mut Vec::new());
+                    sum += 2.0 * e * e;
+                }
+                let mean = sum / draws as f64;
+                // chi-square of 2 dof: mean 2, sd of the mean 2 / sqrt(4000) = 0.032;
+                // 0.15 is over 4 of them, and E_1's plane carries the noise to
+                // first order only (a few % at these slopes)
+                assert!((mean - 2.0).abs() < 0.15, "{name}, segment {t0}-{t1}: mean chi-square {mean:.3}, want 2");
+            }
+        }
+    }
+
     /// The residual-only scoring gives the RMS of each observation's rows.
     #[test]
     fn normalized_errors_match_the_rows() {
@@ -683,6 +835,7 @@ mod tests {
             (PointModel::Ep1, LineModel::E2),
             (PointModel::Ep1, LineModel::ER),
         ];
+        // (E_1's and E_2's whitening is the start pose's: fixed, as a fit has it)
         for (pm, lm) in models {
             let obj = Objective::new(&prob, pm, lm, &pose);
             let mut rows = Vec::new();
