@@ -524,8 +524,7 @@ pub fn line_distance_cov(l: &super::LineCorrespondence, x: [Vec2; 2]) -> nalgebr
     let (qa, qb) = (l.segment.a, l.segment.b);
     let d = qb - qa;
     let dd = d.norm_squared().max(1e-300);
-    let smax: f64 = std::env::var("WM_SMAX").ok().and_then(|v| v.parse().ok()).unwrap_or(1e9);
-    let s = x.map(|x| ((x - qa).dot(&d) / dd).clamp(-smax, 1.0 + smax));
+    let s = x.map(|x| (x - qa).dot(&d) / dd);
     let (va, vb) = (l.end_sigma(0).powi(2), l.end_sigma(1).powi(2));
     let c = |i: usize, j: usize| (1.0 - s[i]) * (1.0 - s[j]) * va + s[i] * s[j] * vb;
     nalgebra::Matrix2::new(c(0, 0), c(0, 1), c(1, 0), c(1, 1))
