@@ -27,8 +27,16 @@ impl AtomicFile {
         let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let name = path.file_name().ok_or_else(|| crate::Error::io(path, "not a file name"))?;
         let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
-        let f = std::fs::File::create(&tmp).map_err(|e| crate::Error::io(&tmp, e))?;
-        live(|l| l.push(tmp.clone()));
+        // created and listed under the list's lock, so a signal's
+        // `remove_temporaries` sees every temporary that exists
+        let f = live(|l| {
+            if l.closed {
+                return Err(crate::Error::io(path, "the process is ending (interrupted)"));
+            }
+            let f = std::fs::File::create(&tmp).map_err(|e| crate::Error::io(&tmp, e))?;
+            l.files.push(tmp.clone());
+            Ok(f)
+        })?;
         Ok(AtomicFile { path: path.to_path_buf(), tmp, out: Some(std::io::BufWriter::new(f)) })
     }
 
@@ -44,10 +52,14 @@ impl AtomicFile {
         let mut out = self.out.take().expect("AtomicFile: committed once");
         out.flush().map_err(|e| crate::Error::io(&self.tmp, e))?;
         drop(out);
-        live(|l| l.retain(|t| *t != self.tmp));
-        std::fs::rename(&self.tmp, &self.path).map_err(|e| {
-            let _ = std::fs::remove_file(&self.tmp);
-            crate::Error::io(&self.path, e)
+        // renamed and unlisted under the lock: a signal arriving between the
+        // two would otherwise leave the temporary behind
+        live(|l| {
+            l.files.retain(|t| *t != self.tmp);
+            std::fs::rename(&self.tmp, &self.path).map_err(|e| {
+                let _ = std::fs::remove_file(&self.tmp);
+                crate::Error::io(&self.path, e)
+            })
         })
     }
 }
@@ -55,25 +67,36 @@ impl AtomicFile {
 impl Drop for AtomicFile {
     fn drop(&mut self) {
         if self.out.take().is_some() {
-            live(|l| l.retain(|t| *t != self.tmp));
-            let _ = std::fs::remove_file(&self.tmp);
+            live(|l| {
+                l.files.retain(|t| *t != self.tmp);
+                let _ = std::fs::remove_file(&self.tmp);
+            });
         }
     }
 }
 
-/// The temporary files of the [`AtomicFile`]s not yet committed or dropped.
-fn live<R>(f: impl FnOnce(&mut Vec<std::path::PathBuf>) -> R) -> R {
-    static LIVE: std::sync::Mutex<Vec<std::path::PathBuf>> = std::sync::Mutex::new(Vec::new());
+/// The temporary files of the [`AtomicFile`]s not yet committed or dropped,
+/// and whether the process is ending (no new temporary may be made).
+struct Live {
+    files: Vec<std::path::PathBuf>,
+    closed: bool,
+}
+
+fn live<R>(f: impl FnOnce(&mut Live) -> R) -> R {
+    static LIVE: std::sync::Mutex<Live> = std::sync::Mutex::new(Live { files: Vec::new(), closed: false });
     f(&mut LIVE.lock().unwrap_or_else(|e| e.into_inner()))
 }
 
 /// Removes every temporary file still being written (their final files
 /// keep what they had), for a process about to end at once, as on a second
-/// interrupt, where no destructor will run. Returns how many it removed.
+/// interrupt, where no destructor will run; from then on no temporary is
+/// made ([`AtomicFile::create`] fails), so none appears before the process
+/// ends. Returns how many it removed.
 pub fn remove_temporaries() -> usize {
     live(|l| {
-        let n = l.iter().filter(|t| std::fs::remove_file(t).is_ok()).count();
-        l.clear();
+        let n = l.files.iter().filter(|t| std::fs::remove_file(t).is_ok()).count();
+        l.files.clear();
+        l.closed = true;
         n
     })
 }
