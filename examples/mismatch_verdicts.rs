@@ -5,7 +5,10 @@
 //! depth from the truth and outside its own covariance (center NEES over
 //! 21.1, the 99.99 % point of a chi-square with 3 dof).
 //!
-//!     cargo run --release --example mismatch_verdicts [-- --seeds 101-110] [--rates 0,0.3,0.5,0.6]
+//! `--approximate-ends` reads the scenes' line ends as approximate (as a
+//! reconstructed model's), without the extent check of `beyond_ends`.
+//!
+//!     cargo run --release --example mismatch_verdicts [-- --seeds 101-110] [--rates 0,0.3,0.5,0.6] [--approximate-ends]
 
 use waymark::estimators::{Method, Variant};
 use waymark::pipeline::{run, RunOptions, VerdictClass};
@@ -27,6 +30,7 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .map(|r| r.split(',').filter_map(|x| x.parse().ok()).collect())
         .unwrap_or_else(|| vec![0.0, 0.3, 0.5, 0.6]);
+    let approximate = args.iter().any(|a| a == "--approximate-ends");
     let robust: Vec<Variant> = Variant::ALL.iter().copied().filter(|v| v.method() != Method::LeastSquares).collect();
     println!("seeds {first}-{last}; variants {}", robust.iter().map(|v| v.name()).collect::<Vec<_>>().join(","));
     println!("{:<8} {:>5} {:>7} {:>7} {:>9} {:>14}", "scene", "rate", "frames", "ok", "not ok", "wrong but ok");
@@ -39,7 +43,8 @@ fn main() {
             for seed in first..=last {
                 let opts = SynthOptions { outliers: rate, seed, render: false, ..SynthOptions::default() };
                 let s = scene(name, opts.frames, seed).expect("scene");
-                let seq = synthesize(&s, &opts).sequence;
+                let mut seq = synthesize(&s, &opts).sequence;
+                seq.model.exact_line_ends &= !approximate;
                 let ro = RunOptions { variants: robust.clone(), ..RunOptions::default() };
                 for results in run(&seq, &ro, &mut |_, _| {}) {
                     for r in &results {

@@ -42,6 +42,12 @@ pub struct ModelLine {
 pub struct Model {
     pub points: Vec<ModelPoint>,
     pub lines: Vec<ModelLine>,
+    /// The lines' end points are the edges' own ends (a CAD or surveyed
+    /// model, a synthetic scene): a line is measured within them
+    /// (`model.json`'s `"line_ends": "exact"`). A reconstructed model's lines
+    /// end where its views happened to see them, and a measurement may run
+    /// past them.
+    pub exact_line_ends: bool,
 }
 
 /// A landmark by id.
@@ -94,7 +100,15 @@ impl Model {
                                    "status": l.status, "cov": cov6, "n_views": l.n_views})
             })
             .collect();
-        serde_json::json!({ "points": points, "lines": lines })
+        self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }))
+    }
+
+    /// `line_ends` added when they are exact.
+    fn with_line_ends(&self, mut v: serde_json::Value) -> serde_json::Value {
+        if self.exact_line_ends {
+            v["line_ends"] = serde_json::json!("exact");
+        }
+        v
     }
 
     /// The input-format JSON (as `waymark synth` and `import` write it).
@@ -122,6 +136,6 @@ impl Model {
                 v
             })
             .collect();
-        serde_json::json!({ "points": points, "lines": lines })
+        self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }))
     }
 }

@@ -471,7 +471,8 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
             0.0
         }
     };
-    let mut model = Model::default();
+    // the scene's lines are its edges, end to end
+    let mut model = Model { exact_line_ends: true, ..Model::default() };
     let mut truth_points = BTreeMap::new();
     let mn = opts.model_noise;
     let cov = (mn > 0.0).then(|| crate::geometry::Mat3::identity() * (mn * mn));

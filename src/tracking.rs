@@ -138,6 +138,7 @@ impl FrameResult {
 /// The frame's correspondences with the model, as a pose problem.
 pub fn frame_problem(seq: &Sequence, frame: usize, features: Features) -> (PoseProblem, Vec<usize>) {
     let mut p = PoseProblem::new(seq.camera_for(frame));
+    p.exact_line_ends = seq.model.exact_line_ends;
     let (mut pi, mut li) = (Vec::new(), Vec::new());
     for (k, o) in seq.frame_observations(frame).iter().enumerate() {
         let want = match (seq.model.find(&o.id), &o.measurement) {

@@ -7,7 +7,7 @@ mod common;
 
 use std::path::Path;
 use std::process::Command;
-use waymark::estimators::{estimate, Prior, RobustOptions, SolveOptions, Suspicion, Variant};
+use waymark::estimators::{estimate, Method, Prior, RobustOptions, SolveOptions, Suspicion, Variant};
 use waymark::pipeline::{run, FrameResult, RunOptions, VerdictClass};
 use waymark::sequence::{read_sequence, Sequence};
 use waymark::synth::{scene, synthesize, SynthOptions};
@@ -410,15 +410,20 @@ fn huber_pulled_by_mismatches_is_suspect() {
 /// or more observations the estimate rejects, and four times the score gap
 /// is under the 99 % point of 1 dof (6.63). The flag is earned: the
 /// estimate is outside its own covariance (center NEES 277, over 21.1).
-/// The same frame without mismatches is `ok`. (The only such frame of
-/// seeds 1-100 at 30, 50 and 60 % for the consensus variants; seed 43's
-/// frame 9, this test's case before E_1 and E_2 were given the measured
-/// line's noise at the model end points, now settles on another consensus.)
+/// The same frame without mismatches is `ok`. The model's line ends are
+/// read as approximate (as a reconstructed model's): with the scene's exact
+/// ends, the mismatched line measured beside its model line's ends is an
+/// outlier to the consensus and the frame is solved right (NEES 9), and
+/// no frame of seeds 1-100 at 30, 50 and 60 % is ambiguous for the
+/// consensus variants. (Seed 43's frame 9, this test's case before E_1
+/// and E_2 were given the measured line's noise at the model end points,
+/// settles on another consensus since.)
 #[test]
 fn a_consensus_with_a_close_rival_is_ambiguous() {
     let frame = |rate: f64| -> (waymark::estimators::PoseEstimate, f64) {
-        let seq =
+        let mut seq =
             synthetic("outdoor", &SynthOptions { outliers: rate, seed: 9, render: false, ..SynthOptions::default() });
+        seq.model.exact_line_ends = false;
         let r = solve(&seq, &[Variant::Msac]).into_iter().flatten().find(|r| r.frame == 3).unwrap();
         let e = r.result.unwrap();
         let dc = e.pose.center() - seq.ground_truth[&3].center();
@@ -432,4 +437,48 @@ fn a_consensus_with_a_close_rival_is_ambiguous() {
     assert!(nees > 21.1, "the flag is not earned: NEES {nees:.1}, {}", e.verdict.status());
     let (clean, nees0) = frame(0.0);
     assert!(clean.verdict.is_ok(), "without mismatches: {} (NEES {nees0:.1})", clean.verdict.status());
+}
+
+/// The center of `e` more than 1 % of the depth from the truth and outside
+/// its own covariance (NEES over 21.1, the 99.99 % point of 3 dof): the
+/// held-out scan's wrong answer (`examples/mismatch_verdicts`).
+fn wrong(seq: &Sequence, frame: usize, e: &waymark::estimators::PoseEstimate) -> bool {
+    let c = seq.ground_truth[&frame].center();
+    let mut d: Vec<f64> = seq.model.points.iter().map(|p| (p.xyz - c).norm()).collect();
+    d.extend(seq.model.lines.iter().map(|l| (0.5 * (l.a + l.b) - c).norm()));
+    d.sort_by(f64::total_cmp);
+    let dc = e.pose.center() - c;
+    let cc = e.covariance.fixed_view::<3, 3>(3, 3).into_owned();
+    let nees = cc.try_inverse().map_or(f64::INFINITY, |i| dc.dot(&(i * dc)));
+    dc.norm() > 0.01 * d[d.len() / 2] && nees > 21.1
+}
+
+/// A face seen edge-on projects its edges onto one image line, and edges
+/// mismatched among themselves fit across the line: the box at 30 %
+/// mismatches, seed 28, frame 2 (edge1's model measured where edge6 is,
+/// each beside the other's ends). With the scene's exact line ends such a
+/// measurement is an outlier to every robust variant, and none of the ten
+/// is `ok` and wrong; with the ends read as approximate (the control), at
+/// least 8 of the 10 are (all 10 when this was written). Over seeds 1-100
+/// at 30, 50 and 60 %, the check takes the wrong-but-ok frames of all three
+/// scenes from 227 to 78, the box's from 163 to 27.
+#[test]
+fn edges_measured_beside_their_exact_ends_are_outliers() {
+    let robust: Vec<Variant> = Variant::ALL.iter().copied().filter(|v| v.method() != Method::LeastSquares).collect();
+    let count = |exact: bool| -> usize {
+        let mut seq = synthetic("box", &SynthOptions { outliers: 0.3, seed: 28, render: false, ..SynthOptions::default() });
+        assert!(seq.model.exact_line_ends, "synth writes exact line ends");
+        seq.model.exact_line_ends = exact;
+        let all = solve(&seq, &robust);
+        let mut n = 0;
+        for r in all.iter().flatten().filter(|r| r.frame == 2) {
+            if let (Ok(e), VerdictClass::Ok) = (&r.result, r.class()) {
+                n += usize::from(wrong(&seq, 2, e));
+            }
+        }
+        n
+    };
+    let (with, without) = (count(true), count(false));
+    assert_eq!(with, 0, "{with} of 10 variants ok and wrong with exact line ends");
+    assert!(without >= 8, "the control: {without} of 10 ok and wrong with approximate ends");
 }

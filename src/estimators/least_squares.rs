@@ -68,7 +68,7 @@ fn r_then_t(
 /// The problem's lines, and virtual lines between pairs of its points (each
 /// point with its next two, in order: O(n) lines rather than all O(n^2) pairs).
 fn with_virtual_lines(problem: &PoseProblem) -> PoseProblem {
-    let mut out = PoseProblem { camera: problem.camera, points: Vec::new(), lines: problem.lines.clone() };
+    let mut out = PoseProblem { points: Vec::new(), ..problem.clone() };
     let pts = &problem.points;
     for i in 0..pts.len() {
         for j in [i + 1, i + 2] {

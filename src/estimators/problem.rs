@@ -72,11 +72,15 @@ pub struct PoseProblem {
     pub camera: Intrinsics,
     pub points: Vec<PointCorrespondence>,
     pub lines: Vec<LineCorrespondence>,
+    /// The model lines end where their edges do ([`crate::model::Model::exact_line_ends`]):
+    /// a line measured mostly past its model's ends is an outlier to the
+    /// robust methods ([`super::residuals::Objective::normalized_error`]).
+    pub exact_line_ends: bool,
 }
 
 impl PoseProblem {
     pub fn new(camera: Intrinsics) -> Self {
-        PoseProblem { camera, points: Vec::new(), lines: Vec::new() }
+        PoseProblem { camera, points: Vec::new(), lines: Vec::new(), exact_line_ends: false }
     }
 
     /// Observations are indexed points first, then lines.

@@ -241,15 +241,24 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// Observation `i`'s entry of [`Objective::normalized_errors`].
+    /// Observation `i`'s entry of [`Objective::normalized_errors`]; for a
+    /// line of a model whose line ends are exact, at least its measured
+    /// segment's run past them ([`beyond_ends`]) in sigmas.
     pub fn normalized_error(&self, i: usize, r: &Mat3, c: &Vec3, rows: &mut Vec<Row>) -> f64 {
         rows.clear();
-        let e = match self.obs_rows(i, 1.0, r, c, false, rows) {
+        let mut e = match self.obs_rows(i, 1.0, r, c, false, rows) {
             Ok(()) if !rows.is_empty() => {
                 (rows.iter().map(|row| row.w * row.r * row.r).sum::<f64>() / rows.len() as f64).sqrt()
             }
             _ => f64::INFINITY,
         };
+        let np = self.problem.points.len();
+        if self.problem.exact_line_ends && i >= np && e.is_finite() {
+            let l = &self.problem.lines[i - np];
+            if let Some(beyond) = beyond_ends(&self.problem.camera, r, c, l) {
+                e = e.max(beyond / l.rms_sigma());
+            }
+        }
         if e.is_finite() {
             e
         } else {
@@ -498,6 +507,34 @@ impl ErrorModel for E1 {
         }
         push_whitened(at, [(two[0].0, two[0].1), (two[1].0, two[1].1)], &v, rows)
     }
+}
+
+/// How far a line's measured segment runs past the ends of its projected
+/// model segment at the pose `(r, c)`, in pixels, when the two share less
+/// than half the shorter of them (each end given 3 sigmas of slack); `None`
+/// when they overlap more, or the model segment reaches behind the camera
+/// (no finite extent in the image). A line may be measured in part (cut by
+/// the border, occluded, fragmented) or merged with collinear edges into a
+/// longer segment (a detector's), and either overlaps its model segment; when
+/// the model's ends are the edge's own ([`super::PoseProblem::exact_line_ends`])
+/// a measurement that lies mostly beside them is of another stretch of the
+/// image line, which the distances across the line cannot see: the edges of
+/// a face seen edge-on, projected onto one image line and matched among
+/// themselves.
+pub fn beyond_ends(k: &crate::geometry::Intrinsics, r: &Mat3, c: &Vec3, l: &super::LineCorrespondence) -> Option<f64> {
+    let (p0, p1) = (k.project(&(r * (l.a - c)))?, k.project(&(r * (l.b - c)))?);
+    let len = (p1 - p0).norm();
+    if !(len > 0.0) {
+        return None;
+    }
+    let u = (p1 - p0) / len;
+    let (ta, tb) = ((l.segment.a - p0).dot(&u), (l.segment.b - p0).dot(&u));
+    let (m0, m1) = (ta.min(tb), ta.max(tb));
+    let slack = 3.0 * l.rms_sigma();
+    let (lo, hi) = (-slack, len + slack);
+    let overlap = (m1.min(hi) - m0.max(lo)).max(0.0);
+    let beyond = (m1.min(lo) - m0).max(0.0) + (m1 - m0.max(hi)).max(0.0);
+    (overlap < 0.5 * (m1 - m0).min(len) && beyond > 0.0).then_some(beyond)
 }
 
 /// How far the start pose may put a model end point from the measured line
@@ -796,6 +833,52 @@ mod tests {
                 // first order only (a few % at these slopes)
                 assert!((mean - 2.0).abs() < 0.15, "{name}, segment {t0}-{t1}: mean chi-square {mean:.3}, want 2");
             }
+        }
+    }
+
+    /// A segment measured on its model line's image line but beside the
+    /// projected ends is an outlier when the ends are exact, and only then:
+    /// pieces within the ends, a longer segment holding them, and overlaps of
+    /// half the shorter are not; the error is the run past the ends in sigmas.
+    #[test]
+    fn a_segment_beside_exact_ends_is_an_outlier() {
+        let (mut prob, pose) = problem();
+        prob.points.clear();
+        let k = prob.camera;
+        let (a, b) = (prob.lines[0].a, prob.lines[0].b);
+        // a fraction t along the projected model segment, in the image
+        let (p0, p1) = (k.project(&pose.transform(&a)).unwrap(), k.project(&pose.transform(&b)).unwrap());
+        let at = |t: f64| p0 + (p1 - p0) * t;
+        let len = (p1 - p0).norm();
+        let (r, c) = (pose.matrix(), pose.center());
+        let sigma = prob.lines[0].rms_sigma();
+        let slack = 3.0 * sigma / len;
+        // (segment from t0 to t1 along the model line, expected run past the ends in px)
+        for (t0, t1, beyond) in [
+            (0.2, 0.7, None),                     // a piece
+            (-0.5, 1.5, None),                    // a longer segment holding it
+            (0.4, 1.8, None),                     // shares 0.6 (and the slack): over half the shorter (1)
+            (0.6, 1.8, Some((0.8 - slack) * len)), // shares 0.4: under half
+            (1.2, 2.0, Some(0.8 * len)),          // wholly past the end
+            (-1.0, -0.3, Some(0.7 * len)),        // wholly before the start
+        ] {
+            prob.lines[0].segment = Segment::new(at(t0), at(t1));
+            let got = beyond_ends(&k, &r, &c, &prob.lines[0]);
+            match (got, beyond) {
+                (None, None) => {}
+                (Some(g), Some(w)) => assert!((g - w).abs() < 1e-6 * len, "{t0}-{t1}: {g} px past, want {w}"),
+                (g, w) => panic!("{t0}-{t1}: {g:?} against {w:?}"),
+            }
+        }
+        // the error: raised to the run past the ends only with exact ends
+        prob.lines[0].segment = Segment::new(at(1.2), at(2.0));
+        let mut rows = Vec::new();
+        for exact in [false, true] {
+            prob.exact_line_ends = exact;
+            let o = Objective::new(&prob, PointModel::Ep1, LineModel::E3, &pose);
+            let e = o.normalized_error(0, &r, &c, &mut rows);
+            let want = if exact { 0.8 * len / sigma } else { 0.0 };
+            assert!((e - want).abs() < 1e-6 * (1.0 + want), "exact ends {exact}: error {e}, want {want}");
         }
     }
 

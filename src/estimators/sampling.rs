@@ -229,7 +229,7 @@ pub fn p3p_starts(problem: &PoseProblem, keep: usize) -> Vec<Pose> {
     }
     // the points' errors in sigmas of E_p1 (image noise and model
     // covariance, eqs. 4.9-4.10), lines left out
-    let only_points = PoseProblem { camera: problem.camera, points: pts.clone(), lines: Vec::new() };
+    let only_points = PoseProblem { points: pts.clone(), lines: Vec::new(), ..PoseProblem::new(problem.camera) };
     let (mut rows, mut u) = (Vec::new(), Vec::new());
     let mut score = |pose: &Pose| -> f64 {
         let o = Objective::new(&only_points, super::residuals::PointModel::Ep1, super::residuals::LineModel::E3, pose);

@@ -129,6 +129,7 @@ impl FrameReport {
 fn problem_from(seq: &Sequence, frame: usize, m: &Matches, features: Features, sigma: f64) -> PoseProblem {
     let (k, lens) = (seq.camera_for(frame), seq.lens_for(frame));
     let mut p = PoseProblem::new(k);
+    p.exact_line_ends = seq.model.exact_line_ends;
     let raw = |uv: &Vec2| k.distort_pixel(&lens, uv);
     if features != Features::Lines {
         for pm in &m.points {

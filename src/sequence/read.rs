@@ -81,6 +81,9 @@ struct ModelJson {
     points: Vec<PointJson>,
     #[serde(default)]
     lines: Vec<LineJson>,
+    /// `"exact"` or `"approximate"` (the default).
+    #[serde(default)]
+    line_ends: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -208,6 +211,14 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
         Ok(())
     };
     let mut model = Model::default();
+    model.exact_line_ends = match m.line_ends.as_deref() {
+        None | Some("approximate") => false,
+        Some("exact") => true,
+        Some(other) => {
+            let line = line_of(&text, "\"line_ends\"", 0).unwrap_or(1);
+            return Err(SeqError::at(path, line, "line_ends", format!("'{other}': expected \"exact\" or \"approximate\"")));
+        }
+    };
     for p in m.points {
         check_id(&p.id)?;
         let cov = cov_of(path, &text, &p.id, p.sigma, p.cov)?;
