@@ -466,7 +466,8 @@ fn wrong(seq: &Sequence, frame: usize, e: &waymark::estimators::PoseEstimate) ->
 fn edges_measured_beside_their_exact_ends_are_outliers() {
     let robust: Vec<Variant> = Variant::ALL.iter().copied().filter(|v| v.method() != Method::LeastSquares).collect();
     let count = |exact: bool| -> usize {
-        let mut seq = synthetic("box", &SynthOptions { outliers: 0.3, seed: 28, render: false, ..SynthOptions::default() });
+        let mut seq =
+            synthetic("box", &SynthOptions { outliers: 0.3, seed: 28, render: false, ..SynthOptions::default() });
         assert!(seq.model.exact_line_ends, "synth writes exact line ends");
         seq.model.exact_line_ends = exact;
         let all = solve(&seq, &robust);

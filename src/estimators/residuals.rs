@@ -571,7 +571,12 @@ pub fn line_distance_cov(l: &super::LineCorrespondence, x: [Vec2; 2]) -> nalgebr
 /// `L^-1 r` with `L L^T = v` (its diagonal raised by a part in 1e9 of its
 /// trace, so that two rows at the same place along the measured line,
 /// whose difference carries none of its noise, stay finite).
-fn push_whitened(at: &At, two: [(f64, RowVector6<f64>); 2], v: &nalgebra::Matrix2<f64>, rows: &mut Vec<Row>) -> Result<(), Behind> {
+fn push_whitened(
+    at: &At,
+    two: [(f64, RowVector6<f64>); 2],
+    v: &nalgebra::Matrix2<f64>,
+    rows: &mut Vec<Row>,
+) -> Result<(), Behind> {
     let obs = at.i;
     let eps = 1e-9 * (v[(0, 0)] + v[(1, 1)]);
     let l11 = (v[(0, 0)] + eps).sqrt();
@@ -855,12 +860,12 @@ mod tests {
         let slack = 3.0 * sigma / len;
         // (segment from t0 to t1 along the model line, expected run past the ends in px)
         for (t0, t1, beyond) in [
-            (0.2, 0.7, None),                     // a piece
-            (-0.5, 1.5, None),                    // a longer segment holding it
-            (0.4, 1.8, None),                     // shares 0.6 (and the slack): over half the shorter (1)
+            (0.2, 0.7, None),                      // a piece
+            (-0.5, 1.5, None),                     // a longer segment holding it
+            (0.4, 1.8, None),                      // shares 0.6 (and the slack): over half the shorter (1)
             (0.6, 1.8, Some((0.8 - slack) * len)), // shares 0.4: under half
-            (1.2, 2.0, Some(0.8 * len)),          // wholly past the end
-            (-1.0, -0.3, Some(0.7 * len)),        // wholly before the start
+            (1.2, 2.0, Some(0.8 * len)),           // wholly past the end
+            (-1.0, -0.3, Some(0.7 * len)),         // wholly before the start
         ] {
             prob.lines[0].segment = Segment::new(at(t0), at(t1));
             let got = beyond_ends(&k, &r, &c, &prob.lines[0]);

@@ -373,7 +373,11 @@ mod tests {
             n_views: 0,
             angle_deg: None,
         };
-        let model = Model { points: vec![mk("a", 0.0, 0.0), mk("b", 2.0, 0.0), mk("c", -2.0, 1.0)], lines: vec![], ..Model::default() };
+        let model = Model {
+            points: vec![mk("a", 0.0, 0.0), mk("b", 2.0, 0.0), mk("c", -2.0, 1.0)],
+            lines: vec![],
+            ..Model::default()
+        };
         let proj = |id: usize| k.project(&pose.transform(&model.points[id].xyz)).unwrap();
         let (pa, pb) = (proj(0), proj(1));
         // a: one corner 2 px off; b: two corners 2 and 2.2 px off; c: none near

@@ -216,7 +216,12 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
         Some("exact") => true,
         Some(other) => {
             let line = line_of(&text, "\"line_ends\"", 0).unwrap_or(1);
-            return Err(SeqError::at(path, line, "line_ends", format!("'{other}': expected \"exact\" or \"approximate\"")));
+            return Err(SeqError::at(
+                path,
+                line,
+                "line_ends",
+                format!("'{other}': expected \"exact\" or \"approximate\""),
+            ));
         }
     };
     for p in m.points {
