@@ -524,7 +524,7 @@ impl ErrorModel for E1 {
 pub fn beyond_ends(k: &crate::geometry::Intrinsics, r: &Mat3, c: &Vec3, l: &super::LineCorrespondence) -> Option<f64> {
     let (p0, p1) = (k.project(&(r * (l.a - c)))?, k.project(&(r * (l.b - c)))?);
     let len = (p1 - p0).norm();
-    if !(len > 0.0) {
+    if len.is_nan() || len <= 0.0 {
         return None;
     }
     let u = (p1 - p0) / len;

@@ -210,8 +210,7 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
         }
         Ok(())
     };
-    let mut model = Model::default();
-    model.exact_line_ends = match m.line_ends.as_deref() {
+    let exact_line_ends = match m.line_ends.as_deref() {
         None | Some("approximate") => false,
         Some("exact") => true,
         Some(other) => {
@@ -224,6 +223,7 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
             ));
         }
     };
+    let mut model = Model { exact_line_ends, ..Model::default() };
     for p in m.points {
         check_id(&p.id)?;
         let cov = cov_of(path, &text, &p.id, p.sigma, p.cov)?;
