@@ -420,24 +420,17 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
     let mut errors: Vec<f64> = rec.points.values().map(|p| p.error).collect();
     errors.sort_by(f64::total_cmp);
     let pixel_sigma = errors.get(errors.len() / 2).copied().unwrap_or(1.0).max(0.5);
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or("colmap".into());
+    let camera0 = cameras[&0];
     let seq = Sequence {
         root: out.to_path_buf(),
-        name: dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or("colmap".into()),
-        units: "colmap".into(),
-        camera: cameras[&0],
-        pixel_sigma,
-        model,
         observations,
-        observation_file: None,
-        frames: Vec::new(),
-        n_frames: rec.images.len(),
-        cameras,
         lens: lenses[&0],
+        cameras,
         lenses,
-        priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: gt_points,
-        ground_truth_lines: BTreeMap::new(),
+        ..Sequence::new(&name, "colmap", camera0, pixel_sigma, model, rec.images.len())
     };
     // every image is there before anything is written
     if let Some(src) = images {

@@ -424,24 +424,16 @@ pub fn import_with(
             }
         }
     }
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or("vgg".into());
+    let camera0 = cameras[&0];
     let seq = Sequence {
         root: out.to_path_buf(),
-        name: dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or("vgg".into()),
-        units: "reference".into(),
-        camera: cameras[&0],
-        pixel_sigma: 0.7,
-        model,
         observations,
-        observation_file: None,
-        frames: Vec::new(),
-        n_frames: views,
         cameras,
-        lens: crate::geometry::Lens::default(),
-        lenses: std::collections::BTreeMap::new(),
-        priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: gt_points,
         ground_truth_lines: gt_lines,
+        ..Sequence::new(&name, "reference", camera0, 0.7, model, views)
     };
     crate::sequence::write_sequence(&seq, out, true)?;
     let fdir = out.join("frames");

@@ -644,23 +644,12 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         }
     }
     let sequence = Sequence {
-        root: std::path::PathBuf::new(),
-        name: scene.name.to_string(),
-        units: scene.units.to_string(),
-        camera: k,
-        pixel_sigma: opts.pixel_sigma.max(0.1),
-        model,
         observations,
-        observation_file: None,
-        frames: Vec::new(),
-        n_frames: scene.poses.len(),
-        cameras: BTreeMap::new(),
         lens,
-        lenses: BTreeMap::new(),
-        priors: BTreeMap::new(),
         ground_truth,
         ground_truth_points: truth_points,
         ground_truth_lines: truth_lines,
+        ..Sequence::new(scene.name, scene.units, k, opts.pixel_sigma.max(0.1), model, scene.poses.len())
     };
     Synthetic { sequence, images, outliers }
 }

@@ -25,7 +25,6 @@ use crate::sequence::{Measurement, Observation, Sequence};
 use rand::rngs::StdRng;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
-use std::collections::BTreeMap;
 
 /// Table 4.2's uniform model noise, +/- mm on each coordinate.
 pub const NOISE_MM: [f64; 8] = [0.0, 1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 20.0];
@@ -111,22 +110,10 @@ pub fn sequence(noise: f64, sigma_px: f64, rng: &mut StdRng) -> (Sequence, Vec<P
     }
     let seq = Sequence {
         root: "box".into(),
-        name: "box".into(),
-        units: "mm".into(),
-        camera,
-        pixel_sigma: sigma_px,
-        model,
         observations,
-        observation_file: None,
-        frames: Vec::new(),
-        n_frames: FRAMES,
-        cameras: BTreeMap::new(),
-        lens: crate::geometry::Lens::default(),
-        lenses: BTreeMap::new(),
-        priors: BTreeMap::new(),
         ground_truth: poses.iter().copied().enumerate().collect(),
         ground_truth_points: marks.iter().map(|(id, p, _)| (id.clone(), *p)).collect(),
-        ground_truth_lines: BTreeMap::new(),
+        ..Sequence::new("box", "mm", camera, sigma_px, model, FRAMES)
     };
     (seq, poses)
 }

@@ -102,6 +102,40 @@ pub struct Sequence {
 }
 
 impl Sequence {
+    /// A sequence of `n_frames` frames of one pinhole camera and a model, with
+    /// nothing else yet (no observations, images, per-frame cameras, priors
+    /// or ground truth; no folder): the one way importers, `synth` and the
+    /// experiments make one, setting the rest with struct update syntax
+    /// (`Sequence { observations, ..Sequence::new(..) }`).
+    pub fn new(
+        name: &str,
+        units: &str,
+        camera: Intrinsics,
+        pixel_sigma: f64,
+        model: Model,
+        n_frames: usize,
+    ) -> Sequence {
+        Sequence {
+            root: PathBuf::new(),
+            name: name.to_string(),
+            units: units.to_string(),
+            camera,
+            lens: Lens::default(),
+            pixel_sigma,
+            model,
+            observations: Vec::new(),
+            observation_file: None,
+            frames: Vec::new(),
+            n_frames,
+            cameras: BTreeMap::new(),
+            lenses: BTreeMap::new(),
+            priors: BTreeMap::new(),
+            ground_truth: BTreeMap::new(),
+            ground_truth_points: BTreeMap::new(),
+            ground_truth_lines: BTreeMap::new(),
+        }
+    }
+
     pub fn camera_for(&self, frame: usize) -> Intrinsics {
         self.cameras.get(&frame).copied().unwrap_or(self.camera)
     }
