@@ -856,6 +856,9 @@ mod tests {
         let at = |t: f64| p0 + (p1 - p0) * t;
         let len = (p1 - p0).norm();
         let (r, c) = (pose.matrix(), pose.center());
+        // (not 1: the slack is 3 sigmas, not 3 / sigma)
+        prob.lines[0].sigma = 2.0;
+        prob.lines[0].end_sigma = None;
         let sigma = prob.lines[0].rms_sigma();
         let slack = 3.0 * sigma / len;
         // (segment from t0 to t1 along the model line, expected run past the ends in px)
