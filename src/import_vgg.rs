@@ -236,12 +236,13 @@ pub struct ImportOptions {
 }
 
 impl ImportOptions {
-    /// `waymark import FORMAT`: `vgg` or `colmap`.
+    /// `waymark import FORMAT`: `vgg`, `colmap` or `cad`.
     pub fn import_as(&self, format: &str, dir: &Path, out: &Path) -> Result<String, String> {
         match format {
             "vgg" => self.import(dir, out),
             "colmap" => crate::colmap::import(dir, out, self.images.as_deref(), self.model_fraction, self.seed),
-            _ => Err(format!("unknown import format '{format}' (expected: vgg or colmap)")),
+            "cad" => crate::cad::import(dir, out).map_err(|e| e.to_string()),
+            _ => Err(format!("unknown import format '{format}' (expected: vgg, colmap or cad)")),
         }
     }
 

@@ -58,6 +58,7 @@
 //! ```
 
 pub mod batch;
+pub mod cad;
 pub mod colmap;
 pub mod error;
 pub mod estimators;

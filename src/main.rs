@@ -155,9 +155,10 @@ enum Command {
     },
     /// Convert another dataset layout into a sequence folder.
     Import {
-        /// vgg (the Oxford multi-view sets) or colmap (a sparse model, text or binary).
+        /// vgg (the Oxford multi-view sets), colmap (a sparse model, text or
+        /// binary) or cad (a CAD model file, ViSP's .cao, written as model.json).
         format: String,
-        /// The dataset or model folder.
+        /// The dataset or model folder (cad: the CAD file).
         dir: PathBuf,
         #[arg(long)]
         out: PathBuf,

@@ -38,10 +38,64 @@ pub struct ModelLine {
     pub n_views: usize,
 }
 
+/// A planar polygon of the model's surface (a CAD model's face), its
+/// vertices in order counter-clockwise seen from outside: the right-hand
+/// normal of that order points out of the object.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelFace {
+    pub id: String,
+    pub vertices: Vec<Vec3>,
+}
+
+impl ModelFace {
+    /// The outward unit normal (Newell's method: exact for a planar
+    /// polygon, the best plane's for a slightly warped one); `None` for a
+    /// polygon of no area.
+    pub fn normal(&self) -> Option<Vec3> {
+        let n = self.vertices.len();
+        let mut s = Vec3::zeros();
+        for i in 0..n {
+            let (a, b) = (self.vertices[i], self.vertices[(i + 1) % n]);
+            s += Vec3::new((a.y - b.y) * (a.z + b.z), (a.z - b.z) * (a.x + b.x), (a.x - b.x) * (a.y + b.y));
+        }
+        let extent = self.extent();
+        (s.norm() > 1e-12 * extent * extent).then(|| s.normalize())
+    }
+
+    /// The largest distance of a vertex from the first (the face's size).
+    pub fn extent(&self) -> f64 {
+        self.vertices.iter().map(|v| (v - self.vertices[0]).norm()).fold(0.0, f64::max)
+    }
+
+    /// A face has at least 3 finite vertices, an area, and lies in its
+    /// plane to 1e-6 of its size (a CAD export's rounding).
+    pub fn check(&self) -> Result<(), String> {
+        if self.vertices.len() < 3 {
+            return Err(format!("{} vertices: a face needs at least 3", self.vertices.len()));
+        }
+        if let Some(k) = self.vertices.iter().position(|v| !v.iter().all(|x| x.is_finite())) {
+            return Err(format!("vertex {k} is not finite"));
+        }
+        let n = self.normal().ok_or("the face has no area (its vertices are collinear or repeated)")?;
+        let c = self.vertices.iter().sum::<Vec3>() / self.vertices.len() as f64;
+        let tol = 1e-6 * self.extent();
+        for (k, v) in self.vertices.iter().enumerate() {
+            let d = (v - c).dot(&n);
+            if d.abs() > tol {
+                return Err(format!("not planar: vertex {k} is {:.3e} off the face's plane", d.abs()));
+            }
+        }
+        Ok(())
+    }
+}
+
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Model {
     pub points: Vec<ModelPoint>,
     pub lines: Vec<ModelLine>,
+    /// The surface, when the model has one (a CAD model's faces): what
+    /// hides what from a camera.
+    pub faces: Vec<ModelFace>,
     /// The lines' end points are the edges' own ends (a CAD or surveyed
     /// model, a synthetic scene): a line is measured within them
     /// (`model.json`'s `"line_ends": "exact"`). A reconstructed model's lines
@@ -103,10 +157,21 @@ impl Model {
         self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }))
     }
 
-    /// `line_ends` added when they are exact.
+    /// `line_ends` added when they are exact, and the faces when there are any.
     fn with_line_ends(&self, mut v: serde_json::Value) -> serde_json::Value {
         if self.exact_line_ends {
             v["line_ends"] = serde_json::json!("exact");
+        }
+        if !self.faces.is_empty() {
+            let faces: Vec<_> = self
+                .faces
+                .iter()
+                .map(|f| {
+                    let vs: Vec<[f64; 3]> = f.vertices.iter().map(|p| [p.x, p.y, p.z]).collect();
+                    serde_json::json!({"id": f.id, "vertices": vs})
+                })
+                .collect();
+            v["faces"] = serde_json::json!(faces);
         }
         v
     }

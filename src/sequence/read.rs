@@ -84,6 +84,15 @@ struct ModelJson {
     /// `"exact"` or `"approximate"` (the default).
     #[serde(default)]
     line_ends: Option<String>,
+    #[serde(default)]
+    faces: Vec<FaceJson>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FaceJson {
+    id: String,
+    vertices: Vec<[f64; 3]>,
 }
 
 #[derive(Deserialize)]
@@ -190,6 +199,9 @@ fn cov_of(
 }
 
 fn read_model(path: &Path) -> Result<Model, SeqError> {
+    if crate::cad::is_cad(path) {
+        return crate::cad::read(path);
+    }
     let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
     let m: ModelJson = serde_json::from_str(&text).map_err(|e| SeqError::line(path, e.line(), e.to_string()))?;
     let mut seen: HashMap<String, usize> = HashMap::new();
@@ -252,6 +264,15 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
             status: Status::Model,
             n_views: 0,
         });
+    }
+    for f in m.faces {
+        check_id(&f.id)?;
+        let face = crate::model::ModelFace { vertices: f.vertices.iter().map(|v| Vec3::from(*v)).collect(), id: f.id };
+        if let Err(e) = face.check() {
+            let line = line_of(&text, &format!("\"{}\"", face.id), 0).unwrap_or(1);
+            return Err(SeqError::at(path, line, "vertices", format!("face {}: {e}", face.id)));
+        }
+        model.faces.push(face);
     }
     Ok(model)
 }

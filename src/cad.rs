@@ -1,0 +1,498 @@
+//! CAD models in: ViSP's `.cao` (the model file of its model-based
+//! trackers) read into a [`Model`] of corners, edges and faces, with the
+//! edges' ends exact (`"line_ends": "exact"`). `sequence.toml` may name a
+//! `.cao` file as its model, read at run time, and `waymark import cad FILE
+//! --out MODEL.json` writes it in the sequence format.
+//!
+//! The `.cao` format (version `V1`), as ViSP's `vpMbTracker::loadCAOModel`
+//! reads it, `#` starting a comment to the end of its line:
+//!
+//! ```text
+//! V1
+//! load("part.cao", t=[0.1, 0, 0], tu=[0, 0, 90deg])   # includes, any number, nested
+//! 8                   # points, then one "x y z" a line
+//! ...
+//! 0                   # lines, then "i j" (point indices) a line
+//! 0                   # faces from lines: "n l_1 .. l_n" (line indices)
+//! 6                   # faces from points: "n p_1 .. p_n" (point indices)
+//! 4 0 1 2 3
+//! ...
+//! 0                   # cylinders (refused by name until supported)
+//! 0                   # circles (likewise)
+//! ```
+//!
+//! Indices are the file's own (an included part's count from its own 0).
+//! An include's `t` (translation) and `tu` (rotation vector, radians, or
+//! degrees with `deg`) place the part: a point `x` of it is `R(tu) x + t`
+//! in the including file's frame. A line or face may end in `name=...`
+//! (its id) and ViSP's level-of-detail settings (`useLod=`,
+//! `minLineLengthThreshold=`, `minPolygonAreaThreshold=`), which are read
+//! and not used. A face's points run counter-clockwise seen from outside.
+//!
+//! The model: every point (`p0`, `p1`, ... in reading order, includes
+//! first), every line and every face side once (`l0`, ... or its name), and
+//! the faces (`f0`, ... or their names).
+
+use crate::error::SeqError;
+use crate::geometry::{Mat3, Vec3};
+use crate::model::{Model, ModelFace, ModelLine, ModelPoint, Status};
+use std::path::{Path, PathBuf};
+
+/// Whether `path` names a CAD file this module reads (by its extension).
+pub fn is_cad(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("cao"))
+}
+
+/// Reads a CAD file into a model.
+pub fn read(path: &Path) -> Result<Model, SeqError> {
+    let part = read_cao(path, &mut Vec::new())?;
+    Ok(part.into_model())
+}
+
+/// `waymark import cad FILE --out MODEL.json`: the model written in the
+/// sequence format (whole); returns the one-line report.
+pub fn import(file: &Path, out: &Path) -> Result<String, crate::Error> {
+    let model = read(file)?;
+    let json = serde_json::to_string_pretty(&model.to_input_json()).map_err(|e| crate::Error::io(out, e))?;
+    crate::io::write_atomic(out, json.as_bytes())?;
+    Ok(format!(
+        "wrote {}: {} points, {} lines, {} faces from {}",
+        out.display(),
+        model.points.len(),
+        model.lines.len(),
+        model.faces.len(),
+        file.display()
+    ))
+}
+
+/// Includes nested deeper than this are refused (a cycle is caught first).
+const MAX_DEPTH: usize = 16;
+
+/// A file's geometry, its includes merged in, indices its own.
+#[derive(Default)]
+struct Part {
+    points: Vec<Vec3>,
+    /// Point index pairs and the line's name.
+    lines: Vec<([usize; 2], Option<String>)>,
+    /// Point index loops and the face's name.
+    faces: Vec<(Vec<usize>, Option<String>)>,
+}
+
+impl Part {
+    /// Appends `other` placed by `(r, t)`.
+    fn merge(&mut self, other: Part, r: &Mat3, t: &Vec3) {
+        let off = self.points.len();
+        self.points.extend(other.points.iter().map(|p| r * p + t));
+        self.lines.extend(other.lines.into_iter().map(|([a, b], n)| ([a + off, b + off], n)));
+        self.faces.extend(other.faces.into_iter().map(|(f, n)| (f.into_iter().map(|i| i + off).collect(), n)));
+    }
+
+    fn into_model(self) -> Model {
+        let mut model = Model { exact_line_ends: true, ..Model::default() };
+        for (i, p) in self.points.iter().enumerate() {
+            model.points.push(ModelPoint {
+                id: format!("p{i}"),
+                xyz: *p,
+                cov: None,
+                status: Status::Model,
+                n_views: 0,
+                angle_deg: None,
+            });
+        }
+        // every edge once, undirected: the lines', then the faces' sides
+        let mut edges: Vec<([usize; 2], Option<String>)> = Vec::new();
+        let mut add = |e: [usize; 2], name: Option<String>| {
+            let key = [e[0].min(e[1]), e[0].max(e[1])];
+            if !edges.iter().any(|(k, _)| *k == key) {
+                edges.push((key, name));
+            }
+        };
+        for (e, n) in &self.lines {
+            add(*e, n.clone());
+        }
+        for (f, _) in &self.faces {
+            for k in 0..f.len() {
+                add([f[k], f[(k + 1) % f.len()]], None);
+            }
+        }
+        for (k, ([a, b], name)) in edges.into_iter().enumerate() {
+            model.lines.push(ModelLine {
+                id: name.unwrap_or_else(|| format!("l{k}")),
+                a: self.points[a],
+                b: self.points[b],
+                cov: None,
+                cov6: None,
+                status: Status::Model,
+                n_views: 0,
+            });
+        }
+        for (k, (f, name)) in self.faces.into_iter().enumerate() {
+            model.faces.push(ModelFace {
+                id: name.unwrap_or_else(|| format!("f{k}")),
+                vertices: f.iter().map(|&i| self.points[i]).collect(),
+            });
+        }
+        model
+    }
+}
+
+/// The lines of a file that hold something: (line number, text without its comment).
+struct Lines<'a> {
+    path: &'a Path,
+    rows: Vec<(usize, String)>,
+    at: usize,
+}
+
+impl Lines<'_> {
+    fn next(&mut self, what: &str) -> Result<(usize, String), SeqError> {
+        let r = self.rows.get(self.at).cloned().ok_or_else(|| {
+            let last = self.rows.last().map_or(1, |r| r.0);
+            SeqError::at(self.path, last, what, format!("the file ends before its {what}"))
+        })?;
+        self.at += 1;
+        Ok(r)
+    }
+
+    fn peek(&self) -> Option<&(usize, String)> {
+        self.rows.get(self.at)
+    }
+
+    /// A section's count: one whole number alone on its line.
+    fn count(&mut self, what: &str) -> Result<usize, SeqError> {
+        let (n, text) = self.next(what)?;
+        let t: Vec<&str> = text.split_whitespace().collect();
+        match t.as_slice() {
+            [c] => c.parse().map_err(|_| SeqError::at(self.path, n, what, format!("'{c}' is not a count"))),
+            _ => Err(SeqError::at(self.path, n, what, format!("'{text}': expected the number of {what}"))),
+        }
+    }
+}
+
+fn read_cao(path: &Path, stack: &mut Vec<PathBuf>) -> Result<Part, SeqError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
+    let canonical = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+    if stack.contains(&canonical) {
+        return Err(SeqError::file(path, "includes itself (a load() cycle)"));
+    }
+    if stack.len() >= MAX_DEPTH {
+        return Err(SeqError::file(path, format!("load() nested deeper than {MAX_DEPTH}")));
+    }
+    stack.push(canonical);
+    let rows = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.split('#').next().unwrap_or("").trim().to_string()))
+        .filter(|(_, l)| !l.is_empty())
+        .collect();
+    let mut lines = Lines { path, rows, at: 0 };
+    let mut part = Part::default();
+    if lines.peek().is_some_and(|(_, l)| l.eq_ignore_ascii_case("v1")) {
+        lines.at += 1;
+    }
+    while let Some((n, l)) = lines.peek().cloned() {
+        if !l.starts_with("load") {
+            break;
+        }
+        lines.at += 1;
+        let (file, r, t) = parse_load(path, n, &l)?;
+        let inc = path.parent().unwrap_or(Path::new(".")).join(&file);
+        let sub = read_cao(&inc, stack).map_err(|e| match e.line {
+            // an include that cannot be opened is named where it is included
+            None if !inc.is_file() => SeqError::at(path, n, "load", format!("{}: not found", inc.display())),
+            _ => e,
+        })?;
+        part.merge(sub, &r, &t);
+    }
+    let own = read_body(&mut lines)?;
+    part.merge(own, &Mat3::identity(), &Vec3::zeros());
+    if let Some((n, l)) = lines.peek() {
+        return Err(SeqError::line(path, *n, format!("'{l}' after the circles: the file should end there")));
+    }
+    stack.pop();
+    Ok(part)
+}
+
+/// Points, lines, faces (from lines, from points), cylinders and circles.
+fn read_body(lines: &mut Lines) -> Result<Part, SeqError> {
+    let path = lines.path;
+    let mut part = Part::default();
+    let np = lines.count("points")?;
+    for k in 0..np {
+        let (n, l) = lines.next("points")?;
+        let t: Vec<&str> = l.split_whitespace().collect();
+        let xyz: Vec<f64> = t.iter().filter_map(|s| s.parse().ok()).collect();
+        if t.len() != 3 || xyz.len() != 3 || !xyz.iter().all(|x| x.is_finite()) {
+            return Err(SeqError::at(path, n, "points", format!("point {k}: '{l}' is not three finite numbers")));
+        }
+        part.points.push(Vec3::new(xyz[0], xyz[1], xyz[2]));
+    }
+    let point = |n: usize, s: &str, what: &str| -> Result<usize, SeqError> {
+        let i: usize = s.parse().map_err(|_| SeqError::at(path, n, what, format!("'{s}' is not an index")))?;
+        if i >= np {
+            return Err(SeqError::at(path, n, what, format!("point {i} of {np} (indices count from 0)")));
+        }
+        Ok(i)
+    };
+    let nl = lines.count("lines")?;
+    for _ in 0..nl {
+        let (n, l) = lines.next("lines")?;
+        let (idx, name) = split_params(path, n, &l, "lines")?;
+        if idx.len() != 2 {
+            return Err(SeqError::at(path, n, "lines", format!("'{l}': a line is two point indices")));
+        }
+        let e = [point(n, idx[0], "lines")?, point(n, idx[1], "lines")?];
+        if e[0] == e[1] || part.points[e[0]] == part.points[e[1]] {
+            return Err(SeqError::at(path, n, "lines", format!("'{l}': the line's end points coincide")));
+        }
+        part.lines.push((e, name));
+    }
+    let nfl = lines.count("faces from lines")?;
+    for _ in 0..nfl {
+        let (n, l) = lines.next("faces from lines")?;
+        let (idx, name) = split_params(path, n, &l, "faces from lines")?;
+        let sides = counted(path, n, &idx, "faces from lines")?;
+        let mut ls = Vec::new();
+        for s in sides {
+            let i: usize =
+                s.parse().map_err(|_| SeqError::at(path, n, "faces from lines", format!("'{s}' is not an index")))?;
+            let e = part.lines.get(i).map(|l| l.0).ok_or_else(|| {
+                SeqError::at(path, n, "faces from lines", format!("line {i} of {nl} (indices count from 0)"))
+            })?;
+            ls.push(e);
+        }
+        let face = chain(&ls).ok_or_else(|| {
+            SeqError::at(path, n, "faces from lines", format!("'{l}': its lines do not close one loop"))
+        })?;
+        part.faces.push((face, name));
+    }
+    let nfp = lines.count("faces from points")?;
+    for _ in 0..nfp {
+        let (n, l) = lines.next("faces from points")?;
+        let (idx, name) = split_params(path, n, &l, "faces from points")?;
+        let vs = counted(path, n, &idx, "faces from points")?;
+        let face: Vec<usize> = vs.iter().map(|s| point(n, s, "faces from points")).collect::<Result<_, _>>()?;
+        part.faces.push((face, name));
+    }
+    for (k, (f, _)) in part.faces.iter().enumerate() {
+        let face = ModelFace { id: String::new(), vertices: f.iter().map(|&i| part.points[i]).collect() };
+        if let Err(e) = face.check() {
+            return Err(SeqError::field(path, "faces", format!("face {k}: {e}")));
+        }
+    }
+    // the sections ViSP added later may be missing from an older file
+    for what in ["cylinders", "circles"] {
+        if lines.peek().is_none() {
+            break;
+        }
+        let (n, _) = lines.peek().cloned().unwrap_or_default();
+        let c = lines.count(what)?;
+        if c > 0 {
+            return Err(SeqError::at(
+                path,
+                n,
+                what,
+                format!("{c} {what}: not supported yet (points, lines and faces are)"),
+            ));
+        }
+    }
+    Ok(part)
+}
+
+/// `n i_1 .. i_n`: the n indices, checked against the count.
+fn counted<'s>(path: &Path, n: usize, idx: &[&'s str], what: &str) -> Result<Vec<&'s str>, SeqError> {
+    let c: usize = idx
+        .first()
+        .and_then(|c| c.parse().ok())
+        .ok_or_else(|| SeqError::at(path, n, what, "expected the number of indices first"))?;
+    if idx.len() != c + 1 {
+        return Err(SeqError::at(path, n, what, format!("{c} indices announced, {} given", idx.len() - 1)));
+    }
+    if c < 3 {
+        return Err(SeqError::at(path, n, what, format!("{c} sides: a face needs at least 3")));
+    }
+    Ok(idx[1..].to_vec())
+}
+
+/// A line's tokens and its `name=` (ViSP's level-of-detail settings read and dropped).
+fn split_params<'s>(path: &Path, n: usize, l: &'s str, what: &str) -> Result<(Vec<&'s str>, Option<String>), SeqError> {
+    let (mut idx, mut name) = (Vec::new(), None);
+    for t in l.split_whitespace() {
+        match t.split_once('=') {
+            None => idx.push(t),
+            Some(("name", v)) => name = Some(v.trim_matches('"').to_string()),
+            Some(("useLod" | "minLineLengthThreshold" | "minPolygonAreaThreshold", _)) => {}
+            Some((k, _)) => return Err(SeqError::at(path, n, what, format!("unknown parameter '{k}'"))),
+        }
+    }
+    Ok((idx, name))
+}
+
+/// The loop of point indices that the undirected `lines` close, in order.
+fn chain(lines: &[[usize; 2]]) -> Option<Vec<usize>> {
+    let mut left: Vec<[usize; 2]> = lines.to_vec();
+    let first = left.remove(0);
+    let mut face = vec![first[0], first[1]];
+    while !left.is_empty() {
+        let end = *face.last()?;
+        let k = left.iter().position(|e| e[0] == end || e[1] == end)?;
+        let e = left.remove(k);
+        let next = if e[0] == end { e[1] } else { e[0] };
+        if left.is_empty() {
+            return (next == face[0]).then_some(face);
+        }
+        face.push(next);
+    }
+    None
+}
+
+/// `load("file", t=[x, y, z], tu=[a, b, c])`: the file and its placement
+/// (`t` and `tu` optional, each three numbers apart by commas, semicolons or
+/// spaces; `tu` in radians, or degrees with `deg`).
+fn parse_load(path: &Path, n: usize, l: &str) -> Result<(String, Mat3, Vec3), SeqError> {
+    let err = |m: String| SeqError::at(path, n, "load", m);
+    let inner = l
+        .strip_prefix("load")
+        .map(str::trim)
+        .and_then(|s| s.strip_prefix('('))
+        .and_then(|s| s.trim_end().strip_suffix(')'))
+        .ok_or_else(|| err(format!("'{l}': expected load(\"file.cao\", t=[..], tu=[..])")))?;
+    let mut q = inner.splitn(3, '"');
+    let (before, file, rest) = (q.next().unwrap_or(""), q.next(), q.next());
+    let (Some(file), Some(rest), true) = (file, rest, before.trim().is_empty()) else {
+        return Err(err(format!("'{l}': the file name is not quoted")));
+    };
+    let mut t = Vec3::zeros();
+    let mut r = Mat3::identity();
+    let mut rest = rest.trim().trim_start_matches(',').trim();
+    while !rest.is_empty() {
+        let (key, after) = rest.split_once('=').ok_or_else(|| err(format!("'{rest}': expected t=[..] or tu=[..]")))?;
+        let after = after.trim_start();
+        let body = after.strip_prefix('[').and_then(|a| a.split_once(']'));
+        let Some((nums, tail)) = body else {
+            return Err(err(format!("{}: expected [three numbers]", key.trim())));
+        };
+        let key = key.trim();
+        let angles = key == "tu";
+        let v = numbers(nums, angles).ok_or_else(|| err(format!("{key}=[{nums}]: expected three finite numbers")))?;
+        match key {
+            "t" => t = v,
+            "tu" => r = *nalgebra::Rotation3::new(v).matrix(),
+            _ => return Err(err(format!("unknown parameter '{key}' (t and tu are known)"))),
+        }
+        rest = tail.trim().trim_start_matches(',').trim();
+    }
+    Ok((file.to_string(), r, t))
+}
+
+/// Three numbers apart by commas, semicolons or spaces; with `angles`, each
+/// may end in `deg` (degrees) or `rad`.
+fn numbers(s: &str, angles: bool) -> Option<Vec3> {
+    let v: Vec<f64> = s
+        .split(|c: char| c == ',' || c == ';' || c.is_whitespace())
+        .filter(|t| !t.is_empty())
+        .map(|t| match (angles, t.strip_suffix("deg"), t.strip_suffix("rad")) {
+            (true, Some(d), _) => d.trim().parse::<f64>().ok().map(f64::to_radians),
+            (true, _, Some(r)) => r.trim().parse().ok(),
+            _ => t.parse().ok(),
+        })
+        .collect::<Option<_>>()?;
+    (v.len() == 3 && v.iter().all(|x| x.is_finite())).then(|| Vec3::new(v[0], v[1], v[2]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    const CUBE: &str = "V1\n8\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n0 0 1\n1 0 1\n1 1 1\n0 1 1\n0\n0\n\
+        6\n4 0 3 2 1\n4 4 5 6 7\n4 0 1 5 4\n4 1 2 6 5\n4 2 3 7 6\n4 3 0 4 7\n0\n0\n";
+
+    /// A unit cube by its faces: 8 corners, 12 edges (each side of two faces
+    /// once), 6 faces whose normals point away from its center.
+    #[test]
+    fn a_cube_of_faces_has_its_corners_edges_and_outward_normals() {
+        let dir = tempfile::tempdir().unwrap();
+        let m = read(&write(dir.path(), "cube.cao", CUBE)).unwrap();
+        assert_eq!((m.points.len(), m.lines.len(), m.faces.len()), (8, 12, 6));
+        assert!(m.exact_line_ends);
+        let center = Vec3::new(0.5, 0.5, 0.5);
+        for f in &m.faces {
+            let c = f.vertices.iter().sum::<Vec3>() / 4.0;
+            let n = f.normal().unwrap();
+            assert!((n.dot(&(c - center).normalize()) - 1.0).abs() < 1e-12, "{}: normal {n:?}", f.id);
+        }
+        for l in &m.lines {
+            assert!(((l.a - l.b).norm() - 1.0).abs() < 1e-12, "{} is not an edge", l.id);
+        }
+    }
+
+    /// Two cubes included with their transforms, one nested in an include
+    /// and rotated in degrees, one in radians: the corners are where the
+    /// transforms put them, composed.
+    #[test]
+    fn nested_loads_place_their_parts() {
+        let dir = tempfile::tempdir().unwrap();
+        write(dir.path(), "cube.cao", CUBE);
+        // inner: the cube turned 90 degrees about z, then moved 10 along x
+        write(dir.path(), "inner.cao", "V1\nload(\"cube.cao\", t=[10, 0, 0], tu=[0, 0, 90deg])\n0\n0\n0\n0\n");
+        let top = write(
+            dir.path(),
+            "top.cao",
+            "V1\n# two parts\nload(\"inner.cao\", t=[0; 0; 5], tu=[0 0 0])\nload(\"cube.cao\", tu=[3.141592653589793, 0, 0])\n\
+             1\n7 7 7\n0\n0\n0\n",
+        );
+        let m = read(&top).unwrap();
+        assert_eq!((m.points.len(), m.lines.len(), m.faces.len()), (17, 24, 12));
+        // the cube's corner (1, 0, 0) turned 90 degrees about z is (0, 1, 0),
+        // then (10, 1, 0) in inner, then (10, 1, 5) in top
+        assert!((m.points[1].xyz - Vec3::new(10.0, 1.0, 5.0)).norm() < 1e-12, "{:?}", m.points[1].xyz);
+        // the second part: (0, 1, 1) turned 180 degrees about x is (0, -1, -1)
+        assert!((m.points[8 + 7].xyz - Vec3::new(0.0, -1.0, -1.0)).norm() < 1e-12, "{:?}", m.points[15].xyz);
+        assert_eq!(m.points[16].xyz, Vec3::new(7.0, 7.0, 7.0));
+        for f in &m.faces {
+            f.check().unwrap();
+        }
+    }
+
+    /// Faces given by their lines close into the same loops as by points.
+    #[test]
+    fn faces_from_lines_are_chained() {
+        let dir = tempfile::tempdir().unwrap();
+        let text = "V1\n4\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4\n0 1\n2 1\n2 3 name=top\n3 0\n1\n4 0 2 1 3\n0\n0\n0\n";
+        let m = read(&write(dir.path(), "sq.cao", text)).unwrap();
+        assert_eq!((m.lines.len(), m.faces.len()), (4, 1));
+        assert_eq!(m.lines[2].id, "top");
+        assert_eq!(m.faces[0].normal().unwrap(), Vec3::new(0.0, 0.0, 1.0));
+    }
+
+    /// Damaged files name the file, the line and what is wrong.
+    #[test]
+    fn damaged_cao_files_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let cases: &[(&str, &str, &[&str])] = &[
+            ("V1\n2\n0 0 0\n1 x 0\n", "bad_point.cao", &[":4", "field 'points'", "point 1"]),
+            ("V1\n2\n0 0 0\n1 0 0\n1\n0 2\n", "bad_index.cao", &[":6", "field 'lines'", "point 2 of 2"]),
+            ("V1\n3\n0 0 0\n1 0 0\n2 0 0\n0\n0\n1\n3 0 1 2\n0\n0\n", "flat.cao", &["field 'faces'", "no area"]),
+            ("V1\n4\n0 0 0\n1 0 0\n1 1 0\n0 1 1\n0\n0\n1\n4 0 1 2 3\n0\n0\n", "warped.cao", &["not planar"]),
+            ("V1\n1\n0 0 0\n0\n0\n0\n1\n0 0 0 1\n", "cyl.cao", &[":7", "field 'cylinders'", "not supported"]),
+            ("V1\n1\n0 0 0\n0\n0\n0\n0\n2\n", "circ.cao", &[":8", "field 'circles'", "2 circles"]),
+            ("V1\nload(\"nowhere.cao\")\n0\n0\n0\n0\n", "missing.cao", &[":2", "field 'load'", "not found"]),
+            ("V1\nload(\"loop.cao\")\n0\n0\n0\n0\n", "loop.cao", &["loop.cao", "includes itself"]),
+            ("V1\nload(\"x.cao\", s=[1,2,3])\n0\n0\n0\n0\n", "param.cao", &[":2", "unknown parameter 's'"]),
+            ("V1\n2\n0 0 0\n", "short.cao", &[":3", "ends before its points"]),
+            ("V1\n1\n0 0 0\n0\n0\n1\n4 0 0 0\n", "count.cao", &[":7", "4 indices announced, 3 given"]),
+        ];
+        for (text, name, expect) in cases {
+            let msg = read(&write(dir.path(), name, text)).unwrap_err().to_string();
+            assert!(msg.contains(name), "{name}: {msg}");
+            for e in *expect {
+                assert!(msg.contains(e), "{name}: '{msg}' lacks '{e}'");
+            }
+        }
+    }
+}
