@@ -1,8 +1,10 @@
 //! CAD models in: ViSP's `.cao` (the model file of its model-based
-//! trackers) read into a [`Model`] of corners, edges and faces, with the
-//! edges' ends exact (`"line_ends": "exact"`). `sequence.toml` may name a
-//! `.cao` file as its model, read at run time, and `waymark import cad FILE
-//! --out MODEL.json` writes it in the sequence format.
+//! trackers), Wavefront `.obj` and `.ply` (ASCII or binary) meshes read into
+//! a [`Model`] of corners, edges and faces, with the edges' ends exact
+//! (`"line_ends": "exact"`). `sequence.toml` may name such a file as its
+//! model, read at run time, and `waymark import cad FILE --out MODEL.json`
+//! writes it in the sequence format. A mesh's edges are its feature edges
+//! (see [`from_mesh`]), as CAD viewers draw them; a `.cao` names its own.
 //!
 //! The `.cao` format (version `V1`), as ViSP's `vpMbTracker::loadCAOModel`
 //! reads it, `#` starting a comment to the end of its line:
@@ -40,13 +42,222 @@ use std::path::{Path, PathBuf};
 
 /// Whether `path` names a CAD file this module reads (by its extension).
 pub fn is_cad(path: &Path) -> bool {
-    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("cao"))
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
+    matches!(ext.as_deref(), Some("cao" | "obj" | "ply"))
 }
 
-/// Reads a CAD file into a model.
+/// Reads a CAD file into a model: `.cao` as written, `.obj` and `.ply`
+/// meshes through their feature edges ([`from_mesh`]).
 pub fn read(path: &Path) -> Result<Model, SeqError> {
-    let part = read_cao(path, &mut Vec::new())?;
-    Ok(part.into_model())
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    match ext.as_str() {
+        "obj" => Ok(from_mesh(read_obj(path)?, path)?.into_model()),
+        "ply" => Ok(from_mesh(read_ply(path)?, path)?.into_model()),
+        _ => Ok(read_cao(path, &mut Vec::new())?.into_model()),
+    }
+}
+
+/// A polygon mesh: vertices and faces of vertex indices.
+#[derive(Default)]
+struct Mesh {
+    vertices: Vec<Vec3>,
+    faces: Vec<Vec<usize>>,
+}
+
+/// A Wavefront `.obj` (every object and group, polygons as given), through `tobj`.
+fn read_obj(path: &Path) -> Result<Mesh, SeqError> {
+    let opts = tobj::LoadOptions { single_index: false, triangulate: false, ignore_points: true, ignore_lines: true };
+    let text = std::fs::read(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
+    let (models, _) = tobj::load_obj_buf(&mut std::io::BufReader::new(text.as_slice()), &opts, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| SeqError::file(path, format!("not a readable .obj: {e}")))?;
+    let mut mesh = Mesh::default();
+    for m in models {
+        let off = mesh.vertices.len();
+        let p = &m.mesh.positions;
+        mesh.vertices.extend((0..p.len() / 3).map(|i| Vec3::new(p[3 * i], p[3 * i + 1], p[3 * i + 2])));
+        let arities: Vec<usize> = if m.mesh.face_arities.is_empty() {
+            vec![3; m.mesh.indices.len() / 3]
+        } else {
+            m.mesh.face_arities.iter().map(|&a| a as usize).collect()
+        };
+        let mut at = 0;
+        for a in arities {
+            mesh.faces.push(m.mesh.indices[at..at + a].iter().map(|&i| i as usize + off).collect());
+            at += a;
+        }
+    }
+    Ok(mesh)
+}
+
+/// A `.ply` mesh, ASCII or binary (its `vertex` x, y, z and `face`
+/// `vertex_indices` or `vertex_index`), through `ply-rs-bw`.
+fn read_ply(path: &Path) -> Result<Mesh, SeqError> {
+    use ply_rs_bw::ply::Property;
+    let f = std::fs::File::open(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
+    let parser = ply_rs_bw::parser::Parser::<ply_rs_bw::ply::DefaultElement>::new();
+    let ply = parser
+        .read_ply(&mut std::io::BufReader::new(f))
+        .map_err(|e| SeqError::file(path, format!("not a readable .ply: {e}")))?;
+    let num = |p: Option<&Property>| -> Option<f64> {
+        Some(match p? {
+            Property::Float(x) => f64::from(*x),
+            Property::Double(x) => *x,
+            Property::Int(x) => f64::from(*x),
+            Property::UInt(x) => f64::from(*x),
+            Property::Short(x) => f64::from(*x),
+            Property::UShort(x) => f64::from(*x),
+            Property::Char(x) => f64::from(*x),
+            Property::UChar(x) => f64::from(*x),
+            _ => return None,
+        })
+    };
+    let mut mesh = Mesh::default();
+    for (k, v) in ply.payload.get("vertex").map(Vec::as_slice).unwrap_or_default().iter().enumerate() {
+        let (x, y, z) = (num(v.get("x")), num(v.get("y")), num(v.get("z")));
+        let (Some(x), Some(y), Some(z)) = (x, y, z) else {
+            return Err(SeqError::field(path, "vertex", format!("vertex {k} has no numeric x, y and z")));
+        };
+        mesh.vertices.push(Vec3::new(x, y, z));
+    }
+    for (k, f) in ply.payload.get("face").map(Vec::as_slice).unwrap_or_default().iter().enumerate() {
+        let list = f.get("vertex_indices").or_else(|| f.get("vertex_index"));
+        let idx: Option<Vec<i64>> = match list {
+            Some(Property::ListInt(v)) => Some(v.iter().map(|&i| i64::from(i)).collect()),
+            Some(Property::ListUInt(v)) => Some(v.iter().map(|&i| i64::from(i)).collect()),
+            Some(Property::ListShort(v)) => Some(v.iter().map(|&i| i64::from(i)).collect()),
+            Some(Property::ListUShort(v)) => Some(v.iter().map(|&i| i64::from(i)).collect()),
+            Some(Property::ListChar(v)) => Some(v.iter().map(|&i| i64::from(i)).collect()),
+            Some(Property::ListUChar(v)) => Some(v.iter().map(|&i| i64::from(i)).collect()),
+            _ => None,
+        };
+        let idx = idx.ok_or_else(|| SeqError::field(path, "face", format!("face {k} has no vertex_indices list")))?;
+        mesh.faces.push(idx.into_iter().map(|i| i.max(-1) as usize).collect());
+    }
+    if mesh.faces.is_empty() {
+        return Err(SeqError::field(path, "face", "no faces (a point cloud has no edges)"));
+    }
+    Ok(mesh)
+}
+
+/// The dihedral angle over which a mesh edge is a feature edge (an edge of
+/// the object, not of its triangulation), as CAD viewers draw them.
+pub const FEATURE_ANGLE_DEG: f64 = 30.0;
+
+/// A mesh's model: its faces as they are (welded: vertices closer than 1e-9
+/// of the mesh's size are one), its lines the feature edges (a dihedral
+/// angle over [`FEATURE_ANGLE_DEG`], or a boundary or non-manifold edge)
+/// with collinear pieces merged, its points the corners where three or more
+/// feature edges meet.
+fn from_mesh(mesh: Mesh, path: &Path) -> Result<Part, SeqError> {
+    let n = mesh.vertices.len();
+    if let Some(k) = mesh.vertices.iter().position(|v| !v.iter().all(|x| x.is_finite())) {
+        return Err(SeqError::field(path, "vertex", format!("vertex {k} is not finite")));
+    }
+    // weld
+    let lo = mesh.vertices.iter().fold(Vec3::repeat(f64::INFINITY), |a, v| a.inf(v));
+    let hi = mesh.vertices.iter().fold(Vec3::repeat(f64::NEG_INFINITY), |a, v| a.sup(v));
+    let q = 1e-9 * (hi - lo).norm().max(f64::MIN_POSITIVE);
+    let mut welded: std::collections::HashMap<[i64; 3], usize> = std::collections::HashMap::new();
+    let mut points: Vec<Vec3> = Vec::new();
+    let mut map = vec![0; n];
+    for (i, v) in mesh.vertices.iter().enumerate() {
+        let key = [(v.x / q).round() as i64, (v.y / q).round() as i64, (v.z / q).round() as i64];
+        map[i] = *welded.entry(key).or_insert_with(|| {
+            points.push(*v);
+            points.len() - 1
+        });
+    }
+    let mut faces: Vec<Vec<usize>> = Vec::new();
+    for (k, f) in mesh.faces.iter().enumerate() {
+        if let Some(&bad) = f.iter().find(|&&i| i >= n) {
+            return Err(SeqError::field(path, "face", format!("face {k}: vertex {bad} of {n}")));
+        }
+        let mut g: Vec<usize> = f.iter().map(|&i| map[i]).collect();
+        g.dedup();
+        while g.len() > 1 && g.first() == g.last() {
+            g.pop();
+        }
+        let face = ModelFace { id: String::new(), vertices: g.iter().map(|&i| points[i]).collect() };
+        if g.len() >= 3 && face.normal().is_some() {
+            faces.push(g);
+        }
+    }
+    let normal =
+        |f: &[usize]| ModelFace { id: String::new(), vertices: f.iter().map(|&i| points[i]).collect() }.normal();
+    let normals: Vec<Vec3> = faces.iter().map(|f| normal(f).unwrap_or_else(Vec3::zeros)).collect();
+    // each undirected edge's faces
+    let mut edge_faces: std::collections::BTreeMap<[usize; 2], Vec<usize>> = std::collections::BTreeMap::new();
+    for (k, f) in faces.iter().enumerate() {
+        for i in 0..f.len() {
+            let (a, b) = (f[i], f[(i + 1) % f.len()]);
+            edge_faces.entry([a.min(b), a.max(b)]).or_default().push(k);
+        }
+    }
+    let cos_feature = FEATURE_ANGLE_DEG.to_radians().cos();
+    let feature: Vec<[usize; 2]> = edge_faces
+        .iter()
+        .filter(|(_, fs)| fs.len() != 2 || normals[fs[0]].dot(&normals[fs[1]]) < cos_feature)
+        .map(|(e, _)| *e)
+        .collect();
+    // merge collinear pieces through vertices of exactly two feature edges
+    let mut at: Vec<Vec<usize>> = vec![Vec::new(); points.len()];
+    for (k, e) in feature.iter().enumerate() {
+        at[e[0]].push(k);
+        at[e[1]].push(k);
+    }
+    let straight = |v: usize| -> Option<[usize; 2]> {
+        let [e1, e2] = at[v].as_slice() else { return None };
+        let other = |e: usize| if feature[e][0] == v { feature[e][1] } else { feature[e][0] };
+        let (d1, d2) = ((points[other(*e1)] - points[v]).normalize(), (points[other(*e2)] - points[v]).normalize());
+        (d1.dot(&d2) < -1.0 + 1e-9).then_some([*e1, *e2])
+    };
+    let mut used = vec![false; feature.len()];
+    let mut lines: Vec<([usize; 2], Option<String>)> = Vec::new();
+    for k in 0..feature.len() {
+        if used[k] {
+            continue;
+        }
+        used[k] = true;
+        let mut ends = feature[k];
+        for end in ends.iter_mut() {
+            let mut e = k;
+            loop {
+                let v = *end;
+                let Some(pair) = straight(v) else { break };
+                let next = if pair[0] == e { pair[1] } else { pair[0] };
+                if used[next] {
+                    break;
+                }
+                used[next] = true;
+                *end = if feature[next][0] == v { feature[next][1] } else { feature[next][0] };
+                e = next;
+            }
+        }
+        lines.push((ends, None));
+    }
+    let corners: Vec<usize> = (0..points.len()).filter(|&v| at[v].len() >= 3).collect();
+    // the model's points are the corners; lines and faces keep their coordinates
+    let mut part = Part { points: corners.iter().map(|&v| points[v]).collect(), ..Part::default() };
+    let mut index: std::collections::HashMap<usize, usize> = corners.iter().enumerate().map(|(k, &v)| (v, k)).collect();
+    let mut place = |v: usize, part: &mut Part| -> usize {
+        *index.entry(v).or_insert_with(|| {
+            part.points.push(points[v]);
+            part.points.len() - 1
+        })
+    };
+    let n_corners = part.points.len();
+    for (e, name) in lines {
+        let (a, b) = (place(e[0], &mut part), place(e[1], &mut part));
+        part.lines.push(([a, b], name));
+    }
+    for f in faces {
+        let g: Vec<usize> = f.iter().map(|&v| place(v, &mut part)).collect();
+        part.faces.push((g, None));
+    }
+    part.corners = Some(n_corners);
+    Ok(part)
 }
 
 /// `waymark import cad FILE --out MODEL.json`: the model written in the
@@ -72,6 +283,9 @@ const MAX_DEPTH: usize = 16;
 #[derive(Default)]
 struct Part {
     points: Vec<Vec3>,
+    /// For a mesh: its first `n` points are the model's (the corners); the
+    /// rest are vertices of its lines and faces only.
+    corners: Option<usize>,
     /// Point index pairs and the line's name.
     lines: Vec<([usize; 2], Option<String>)>,
     /// Point index loops and the face's name.
@@ -89,7 +303,7 @@ impl Part {
 
     fn into_model(self) -> Model {
         let mut model = Model { exact_line_ends: true, ..Model::default() };
-        for (i, p) in self.points.iter().enumerate() {
+        for (i, p) in self.points.iter().take(self.corners.unwrap_or(usize::MAX)).enumerate() {
             model.points.push(ModelPoint {
                 id: format!("p{i}"),
                 xyz: *p,
@@ -110,7 +324,8 @@ impl Part {
         for (e, n) in &self.lines {
             add(*e, n.clone());
         }
-        for (f, _) in &self.faces {
+        // (a mesh's lines are its feature edges, not its triangles' sides)
+        for (f, _) in self.faces.iter().filter(|_| self.corners.is_none()) {
             for k in 0..f.len() {
                 add([f[k], f[(k + 1) % f.len()]], None);
             }
@@ -470,6 +685,130 @@ mod tests {
         assert_eq!(m.faces[0].normal().unwrap(), Vec3::new(0.0, 0.0, 1.0));
     }
 
+    /// The unit cube's corners and its 12 triangles (two per face, split
+    /// along a diagonal), counter-clockwise from outside.
+    fn cube_triangles() -> (Vec<[f64; 3]>, Vec<[usize; 3]>) {
+        let v = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 1.0],
+            [1.0, 1.0, 1.0],
+            [0.0, 1.0, 1.0],
+        ];
+        let quads = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]];
+        let t = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+        (v, t)
+    }
+
+    /// The cube as a model: 8 corners and 12 edges, each edge a unit side.
+    fn assert_cube(m: &Model, what: &str) {
+        assert_eq!((m.points.len(), m.lines.len()), (8, 12), "{what}");
+        for l in &m.lines {
+            assert!(((l.a - l.b).norm() - 1.0).abs() < 1e-9, "{what}: {} is not a side", l.id);
+        }
+        let mut corners: Vec<[i64; 3]> =
+            m.points.iter().map(|p| [p.xyz.x as i64, p.xyz.y as i64, p.xyz.z as i64]).collect();
+        corners.sort();
+        corners.dedup();
+        assert_eq!(corners.len(), 8, "{what}: the corners are not the cube's");
+    }
+
+    /// A triangulated cube as .obj (one vertex list, and the same with every
+    /// triangle's vertices apart, welded on reading), as ASCII .ply and as
+    /// binary .ply: its 12 edges (the diagonals lie between coplanar
+    /// triangles) and 8 corners, the faces its 12 triangles.
+    #[test]
+    fn a_triangulated_cube_gives_its_edges_and_corners() {
+        let dir = tempfile::tempdir().unwrap();
+        let (v, t) = cube_triangles();
+        let mut obj = String::new();
+        for p in &v {
+            obj += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+        }
+        for f in &t {
+            obj += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+        }
+        let m = read(&write(dir.path(), "cube.obj", &obj)).unwrap();
+        assert_cube(&m, "obj");
+        assert_eq!(m.faces.len(), 12);
+        // the same triangles, each with its own three vertices
+        let mut soup = String::new();
+        for (k, f) in t.iter().enumerate() {
+            for &i in f {
+                soup += &format!("v {} {} {}\n", v[i][0], v[i][1], v[i][2]);
+            }
+            soup += &format!("f {} {} {}\n", 3 * k + 1, 3 * k + 2, 3 * k + 3);
+        }
+        assert_cube(&read(&write(dir.path(), "soup.obj", &soup)).unwrap(), "obj, unwelded");
+        let header = |format: &str| {
+            format!(
+                "ply\nformat {format} 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\n\
+                 element face 12\nproperty list uchar int vertex_indices\nend_header\n"
+            )
+        };
+        let mut ascii = header("ascii");
+        for p in &v {
+            ascii += &format!("{} {} {}\n", p[0], p[1], p[2]);
+        }
+        for f in &t {
+            ascii += &format!("3 {} {} {}\n", f[0], f[1], f[2]);
+        }
+        assert_cube(&read(&write(dir.path(), "cube.ply", &ascii)).unwrap(), "ascii ply");
+        let mut bin = header("binary_little_endian").into_bytes();
+        for p in &v {
+            for x in p {
+                bin.extend((*x as f32).to_le_bytes());
+            }
+        }
+        for f in &t {
+            bin.push(3);
+            for &i in f {
+                bin.extend((i as i32).to_le_bytes());
+            }
+        }
+        let path = dir.path().join("binary.ply");
+        std::fs::write(&path, bin).unwrap();
+        let b = read(&path).unwrap();
+        assert_cube(&b, "binary ply");
+        // the same edges (the readers number vertices in their own orders)
+        let edges = |m: &Model| {
+            let mut e: Vec<[[i64; 3]; 2]> = m
+                .lines
+                .iter()
+                .map(|l| {
+                    let (a, b) = ([l.a.x, l.a.y, l.a.z].map(|x| x as i64), [l.b.x, l.b.y, l.b.z].map(|x| x as i64));
+                    [a.min(b), a.max(b)]
+                })
+                .collect();
+            e.sort();
+            e
+        };
+        assert_eq!(edges(&b), edges(&m), "binary ply and obj give other edges");
+    }
+
+    /// Edges cut into pieces (a face split in two quads, its sides through
+    /// the cut's end points) are merged back: still 12 edges and 8 corners.
+    #[test]
+    fn collinear_pieces_are_one_edge() {
+        let dir = tempfile::tempdir().unwrap();
+        // the cube with its top (z = 1) split at x = 0.5: two extra vertices,
+        // which also cut the front and back faces' top sides
+        let v = ["0 0 0", "1 0 0", "1 1 0", "0 1 0", "0 0 1", "1 0 1", "1 1 1", "0 1 1", "0.5 0 1", "0.5 1 1"];
+        let faces = ["1 4 3 2", "5 9 10 8", "9 6 7 10", "1 2 6 9 5", "2 3 7 6", "3 4 8 10 7", "4 1 5 8"];
+        let mut obj = String::new();
+        for p in v {
+            obj += &format!("v {p}\n");
+        }
+        for f in faces {
+            obj += &format!("f {f}\n");
+        }
+        let m = read(&write(dir.path(), "split.obj", &obj)).unwrap();
+        assert_cube(&m, "split top");
+    }
+
     /// Damaged files name the file, the line and what is wrong.
     #[test]
     fn damaged_cao_files_are_named() {
@@ -486,6 +825,10 @@ mod tests {
             ("V1\nload(\"x.cao\", s=[1,2,3])\n0\n0\n0\n0\n", "param.cao", &[":2", "unknown parameter 's'"]),
             ("V1\n2\n0 0 0\n", "short.cao", &[":3", "ends before its points"]),
             ("V1\n1\n0 0 0\n0\n0\n1\n4 0 0 0\n", "count.cao", &[":7", "4 indices announced, 3 given"]),
+            ("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n", "novertex.ply", &["field 'vertex'", "no numeric x, y and z"]),
+            ("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n", "cloud.ply", &["field 'face'", "no faces"]),
+            ("v 0 0 0\nv 1 0 0\nf 1 2 3\n", "bad.obj", &["not a readable .obj"]),
+            ("not a ply at all\n", "garbage.ply", &["not a readable .ply"]),
         ];
         for (text, name, expect) in cases {
             let msg = read(&write(dir.path(), name, text)).unwrap_err().to_string();

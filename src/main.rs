@@ -156,7 +156,7 @@ enum Command {
     /// Convert another dataset layout into a sequence folder.
     Import {
         /// vgg (the Oxford multi-view sets), colmap (a sparse model, text or
-        /// binary) or cad (a CAD model file, ViSP's .cao, written as model.json).
+        /// binary) or cad (a CAD model file: .cao, .obj or .ply, written as model.json).
         format: String,
         /// The dataset or model folder (cad: the CAD file).
         dir: PathBuf,
