@@ -80,5 +80,6 @@ pub mod sensitivity;
 pub mod sequence;
 pub mod synth;
 pub mod tracking;
+pub mod visibility;
 
 pub use error::{Error, Result};

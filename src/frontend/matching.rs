@@ -158,9 +158,20 @@ pub fn match_model(
     o: &MatchOptions,
 ) -> Matches {
     let mut m = Matches::default();
+    // a model with faces: only what the pose sees is projected and matched
+    // (ViSP's appear angle, no hysteresis from frame to frame yet)
+    let seen = (!model.faces.is_empty()).then(|| {
+        let holders = crate::visibility::Holders::of(model);
+        crate::visibility::visible(model, &holders, k, pose, crate::visibility::FaceAngles::default(), None)
+    });
+    let hidden =
+        |v: fn(&crate::visibility::Visibility) -> &Vec<bool>, i: usize| seen.as_ref().is_some_and(|s| !v(s)[i]);
     // --- points
     let mut claims: Vec<Option<(usize, f64)>> = vec![None; tracks.len()]; // track -> (landmark index in m.points, d2)
-    for p in &model.points {
+    for (pi, p) in model.points.iter().enumerate() {
+        if hidden(|s| &s.points, pi) {
+            continue;
+        }
         let Some((uv, cov)) = project_with_cov(k, pose, pose_cov, &p.xyz, p.cov.as_ref(), sigma) else { continue };
         if !in_view(k, &uv, 0.0) {
             continue;
@@ -249,6 +260,9 @@ pub fn match_model(
     let mut seg_best: Vec<Option<(usize, f64)>> = vec![None; segments.len()];
     let mut line_ids = Vec::new();
     for (li, l) in model.lines.iter().enumerate() {
+        if hidden(|s| &s.lines, li) {
+            continue;
+        }
         let (Some((a, ca)), Some((b, cb))) = (
             project_with_cov(k, pose, pose_cov, &l.a, l.cov.as_ref(), sigma),
             project_with_cov(k, pose, pose_cov, &l.b, l.cov.as_ref(), sigma),
