@@ -890,6 +890,41 @@ mod tests {
         }
     }
 
+    /// A line's 2x2 noise that cannot whiten (zero, not finite, not
+    /// positive definite) is refused, not turned into rows; a proper one
+    /// gives rows whose squares sum to `r' V^-1 r`.
+    #[test]
+    fn push_whitened_refuses_a_covariance_that_cannot_whiten() {
+        let (prob, pose) = problem();
+        let o = Objective::new(&prob, PointModel::Ep1, LineModel::E2, &pose);
+        let (r, c) = (pose.matrix(), pose.center());
+        let at = At { o: &o, i: prob.points.len(), ow: 1.0, r: &r, c: &c, jacobian: false };
+        let two = [(1.0, RowVector6::zeros()), (2.0, RowVector6::zeros())];
+        let m = nalgebra::Matrix2::new;
+        for (v, why) in [
+            (m(0.0, 0.0, 0.0, 0.0), "zero"),
+            (m(f64::NAN, 0.0, 0.0, 1.0), "NaN first"),
+            (m(1.0, 0.0, 0.0, f64::NAN), "NaN second"),
+            (m(f64::INFINITY, 0.0, 0.0, 1.0), "infinite first"),
+            (m(1.0, 0.0, 0.0, f64::INFINITY), "infinite second"),
+            (m(1.0, 2.0, 2.0, 1.0), "not positive definite"),
+            (m(1.0, 1.0, 1.0, 1.0), "singular (its 1e-9 raise aside)"),
+        ] {
+            let mut rows = Vec::new();
+            let got = push_whitened(&at, two, &v, &mut rows);
+            let refused = got.is_err() && rows.is_empty();
+            // a singular V is raised by 1e-9 of its trace and whitens (to a large row)
+            assert_eq!(refused, why != "singular (its 1e-9 raise aside)", "{why}: {got:?}, {} rows", rows.len());
+        }
+        let v = m(4.0, 1.0, 1.0, 2.0);
+        let mut rows = Vec::new();
+        push_whitened(&at, two, &v, &mut rows).unwrap();
+        let rv = nalgebra::Vector2::new(1.0, 2.0);
+        let want = (rv.transpose() * v.try_inverse().unwrap() * rv)[(0, 0)];
+        let sum: f64 = rows.iter().map(|r| r.r * r.r).sum();
+        assert!((sum - want).abs() < 1e-8 * want, "{sum} against {want}");
+    }
+
     /// The residual-only scoring gives the RMS of each observation's rows.
     #[test]
     fn normalized_errors_match_the_rows() {
