@@ -62,6 +62,49 @@ impl ModelFace {
         (s.norm() > 1e-12 * extent * extent).then(|| s.normalize())
     }
 
+    /// The face as triangles of its vertex indices, counter-clockwise from
+    /// outside like the face: ear clipping in the face's plane, so a
+    /// concave face (an L-shaped wall) is covered exactly, not fanned over
+    /// its notch. Empty for a face of no area.
+    pub fn triangles(&self) -> Vec<[usize; 3]> {
+        let Some(n) = self.normal() else { return Vec::new() };
+        // 2D coordinates in the plane, counter-clockwise seen along -n
+        let u = if n.x.abs() < 0.9 { Vec3::x().cross(&n).normalize() } else { Vec3::y().cross(&n).normalize() };
+        let v = n.cross(&u);
+        let p: Vec<(f64, f64)> = self.vertices.iter().map(|x| (x.dot(&u), x.dot(&v))).collect();
+        let cross = |a: usize, b: usize, c: usize| {
+            (p[b].0 - p[a].0) * (p[c].1 - p[a].1) - (p[b].1 - p[a].1) * (p[c].0 - p[a].0)
+        };
+        // (corners within rounding of straight are not convex: no ear of no area)
+        let eps = 1e-12 * self.extent().powi(2);
+        let mut left: Vec<usize> = (0..p.len()).collect();
+        let mut out = Vec::new();
+        while left.len() > 3 {
+            let m = left.len();
+            let ear = (0..m).find(|&i| {
+                let (a, b, c) = (left[(i + m - 1) % m], left[i], left[(i + 1) % m]);
+                cross(a, b, c) > eps
+                    && left.iter().all(|&q| {
+                        q == a
+                            || q == b
+                            || q == c
+                            || cross(a, b, q) < -eps
+                            || cross(b, c, q) < -eps
+                            || cross(c, a, q) < -eps
+                    })
+            });
+            // (a warped or self-touching polygon may have no clean ear: the
+            // sharpest corner is cut so that the loop ends)
+            let i = ear.unwrap_or(0);
+            out.push([left[(i + m - 1) % m], left[i], left[(i + 1) % m]]);
+            left.remove(i);
+        }
+        if left.len() == 3 {
+            out.push([left[0], left[1], left[2]]);
+        }
+        out
+    }
+
     /// The largest distance of a vertex from the first (the face's size).
     pub fn extent(&self) -> f64 {
         self.vertices.iter().map(|v| (v - self.vertices[0]).norm()).fold(0.0, f64::max)
@@ -111,7 +154,33 @@ pub enum Landmark<'a> {
     Line(&'a ModelLine),
 }
 
+/// Length units by name and their size in meters (`sequence.toml`'s
+/// `units` and `model_units`).
+pub const UNITS: [(&str, f64); 7] =
+    [("mm", 1e-3), ("cm", 1e-2), ("m", 1.0), ("km", 1e3), ("in", 0.0254), ("ft", 0.3048), ("yd", 0.9144)];
+
+/// The size of a length unit in meters, by its name in [`UNITS`].
+pub fn meters_per(unit: &str) -> Option<f64> {
+    UNITS.iter().find(|(n, _)| *n == unit.trim()).map(|(_, m)| *m)
+}
+
 impl Model {
+    /// Every coordinate times `s` (a change of units), covariances by `s^2`.
+    pub fn scale(&mut self, s: f64) {
+        for p in &mut self.points {
+            p.xyz *= s;
+            p.cov = p.cov.map(|c| c * (s * s));
+        }
+        for l in &mut self.lines {
+            (l.a, l.b) = (l.a * s, l.b * s);
+            l.cov = l.cov.map(|c| c * (s * s));
+            l.cov6 = l.cov6.map(|c| c * (s * s));
+        }
+        for f in &mut self.faces {
+            f.vertices.iter_mut().for_each(|v| *v *= s);
+        }
+    }
+
     pub fn find(&self, id: &str) -> Option<Landmark<'_>> {
         if let Some(p) = self.points.iter().find(|p| p.id == id) {
             return Some(Landmark::Point(p));
@@ -202,5 +271,42 @@ impl Model {
             })
             .collect();
         self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn area(f: &ModelFace, tris: &[[usize; 3]]) -> f64 {
+        let n = f.normal().unwrap();
+        let v = &f.vertices;
+        tris.iter().map(|t| (v[t[1]] - v[t[0]]).cross(&(v[t[2]] - v[t[0]])).dot(&n) / 2.0).sum()
+    }
+
+    /// An L-shaped face (area 3 of unit squares) in a tilted plane: ear
+    /// clipping covers it with 4 triangles, each wound as the face
+    /// (positive area along its normal), their areas summing to 3; a fan
+    /// from vertex 0 would cover the notch with a triangle wound backwards.
+    #[test]
+    fn an_l_shaped_face_is_covered_by_ears_wound_as_the_face() {
+        let flat = [(0., 0.), (2., 0.), (2., 1.), (1., 1.), (1., 2.), (0., 2.)];
+        let r = crate::geometry::exp_so3(&Vec3::new(0.3, -0.5, 0.2));
+        let f = ModelFace {
+            id: "l".into(),
+            vertices: flat.iter().map(|(x, y)| r * Vec3::new(*x, *y, 0.0) + Vec3::new(1.0, 2.0, 3.0)).collect(),
+        };
+        let tris = f.triangles();
+        assert_eq!(tris.len(), 4);
+        let n = f.normal().unwrap();
+        for t in &tris {
+            let v = &f.vertices;
+            let a = (v[t[1]] - v[t[0]]).cross(&(v[t[2]] - v[t[0]])).dot(&n);
+            assert!(a > 1e-9, "triangle {t:?} wound against the face ({a})");
+        }
+        assert!((area(&f, &tris) - 3.0).abs() < 1e-12, "area {}", area(&f, &tris));
+        // a degenerate face has none
+        let line = ModelFace { id: "d".into(), vertices: vec![Vec3::zeros(), Vec3::x(), Vec3::x() * 2.0] };
+        assert!(line.triangles().is_empty());
     }
 }

@@ -2,6 +2,7 @@
 //!
 //! Entity tree (timeline `frame`):
 //! - `world/model/points`, `world/model/lines`: the model, colored by status;
+//!   `world/model/faces`: its faces (a CAD model's) as a translucent mesh;
 //! - `frame/image`: the frame's image, once whatever the number of variants
 //!   (`--images` thins it); `frame/<variant>/...` that variant's overlays in
 //!   its pixels: `observed`, `projected` (the model through that variant's
@@ -35,6 +36,7 @@ pub mod entity {
     pub const MODEL_POINTS: &str = "world/model/points";
     pub const MODEL_LINES: &str = "world/model/lines";
     pub const MODEL_ELLIPSOIDS: &str = "world/model/ellipsoids";
+    pub const MODEL_FACES: &str = "world/model/faces";
     pub const RAYS: &str = "world/rays";
     pub const TRUTH_CAMERA: &str = "world/ground_truth/camera";
     pub const TRUTH_TRAJECTORY: &str = "world/ground_truth/trajectory";
@@ -136,6 +138,9 @@ pub struct Recorder {
     image_frame: Option<usize>,
     /// Image bytes logged since the last flush.
     unflushed: usize,
+    /// What a pose sees of a model with faces (its holders found once):
+    /// only that is drawn through the pose.
+    sight: std::sync::Mutex<crate::visibility::Sight>,
 }
 
 /// Image bytes logged between two flushes of the recording. Rerun 0.36's
@@ -345,6 +350,7 @@ impl Recorder {
             images: Images::All,
             image_frame: None,
             unflushed: 0,
+            sight: std::sync::Mutex::new(crate::visibility::Sight::default()),
         };
         r.rec.set_time_sequence("frame", 0);
         r.log_model(&seq.model)?;
@@ -376,6 +382,25 @@ impl Recorder {
                 &rerun::LineStrips3D::new(strips).with_class_ids(ids).with_labels(labels).with_show_labels(false),
             )
             .map_err(err)?;
+        if !model.faces.is_empty() {
+            // every face's own vertices (faces share no normals across edges)
+            let (mut pos, mut tris, mut normals) = (Vec::new(), Vec::new(), Vec::new());
+            for f in &model.faces {
+                let (Some(n), base) = (f.normal(), pos.len() as u32) else { continue };
+                pos.extend(f.vertices.iter().map(v3));
+                normals.extend(std::iter::repeat_n(v3(&n), f.vertices.len()));
+                tris.extend(f.triangles().iter().map(|t| t.map(|i| base + i as u32)));
+            }
+            self.rec
+                .log(
+                    entity::MODEL_FACES,
+                    &rerun::Mesh3D::new(pos)
+                        .with_vertex_normals(normals)
+                        .with_triangle_indices(tris)
+                        .with_albedo_factor(Rgba32::from_unmultiplied_rgba(200, 200, 210, 90)),
+                )
+                .map_err(err)?;
+        }
         Ok(())
     }
 
@@ -581,11 +606,17 @@ impl Recorder {
         // (clipped to the image: the 2D view, which shows every variant over
         // the one shared image, frames what its entities span)
         let inside = |uv: &Vec2| uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= k.width && uv.y <= k.height;
+        // a model with faces: what this pose sees of it (no hysteresis: the
+        // pose's own view), hidden edges and corners left out
+        let seen = self.sight.lock().ok().and_then(|mut s| s.at(&seq.model, &k, pose));
+        let shown = |v: Option<&Vec<bool>>, i: usize| v.is_none_or(|v| v.get(i).copied().unwrap_or(true));
         let pts: Vec<[f32; 2]> = seq
             .model
             .points
             .iter()
-            .filter_map(|p| k.project_through(&lens, &pose.transform(&p.xyz)))
+            .enumerate()
+            .filter(|(i, _)| shown(seen.as_ref().map(|s| &s.points), *i))
+            .filter_map(|(_, p)| k.project_through(&lens, &pose.transform(&p.xyz)))
             .filter(inside)
             .map(|uv| v2(&uv))
             .collect();
@@ -600,7 +631,9 @@ impl Recorder {
             .model
             .lines
             .iter()
-            .filter_map(|l| {
+            .enumerate()
+            .filter(|(i, _)| shown(seen.as_ref().map(|s| &s.lines), *i))
+            .filter_map(|(_, l)| {
                 if lens.is_pinhole() {
                     let s = k.visible_segment(pose, &l.a, &l.b, 0.0)?;
                     Some(vec![v2(&s.a), v2(&s.b)])

@@ -14,7 +14,7 @@
 //! `ground_truth_outliers.csv` (`frame,kind,id,true_id`).
 
 use crate::geometry::{exp_so3, Intrinsics, Lens, Pose, Segment, Vec2, Vec3};
-use crate::model::{Model, ModelLine, ModelPoint, Status};
+use crate::model::{Model, ModelFace, ModelLine, ModelPoint, Status};
 use crate::scenes;
 use crate::sequence::{Measurement, Observation, Sequence};
 use image::GrayImage;
@@ -147,6 +147,15 @@ pub struct Scene {
     /// Textured surfaces: the texture is fixed to the scene, so that it
     /// moves with it from frame to frame as real texture does.
     pub surfaces: Vec<Surface>,
+    /// The model's faces (its mesh: the hallway's walls and door, the
+    /// box's sides), counter-clockwise seen from the side a camera sees.
+    pub faces: Vec<ModelFace>,
+}
+
+/// A face from its corners, counter-clockwise seen from the side its
+/// normal points to.
+fn face(id: &str, corners: &[[f64; 3]]) -> ModelFace {
+    ModelFace { id: id.into(), vertices: corners.iter().map(|c| Vec3::from(*c)).collect() }
 }
 
 /// A textured rectangle of the scene: `origin + a u + b v` for a in
@@ -248,6 +257,16 @@ fn hallway(frames: usize, seed: u64) -> Scene {
             Surface::new([4.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-5.0, 40.0, 0.0, 10.0], 1.5),
             Surface::new([0.0, 40.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [-4.0, 4.0, 0.0, 10.0], 1.5),
         ],
+        // the walls seen from inside (the window, poster, sign and cabinet
+        // are outlines, not surfaces, in the frames too)
+        faces: vec![
+            face("floor", &[[-4.0, -5.0, 0.0], [4.0, -5.0, 0.0], [4.0, 40.0, 0.0], [-4.0, 40.0, 0.0]]),
+            face("ceiling", &[[-4.0, -5.0, 10.0], [-4.0, 40.0, 10.0], [4.0, 40.0, 10.0], [4.0, -5.0, 10.0]]),
+            face("wall_left", &[[-4.0, -5.0, 0.0], [-4.0, 40.0, 0.0], [-4.0, 40.0, 10.0], [-4.0, -5.0, 10.0]]),
+            face("wall_right", &[[4.0, -5.0, 0.0], [4.0, -5.0, 10.0], [4.0, 40.0, 10.0], [4.0, 40.0, 0.0]]),
+            face("wall_far", &[[-4.0, 40.0, 0.0], [4.0, 40.0, 0.0], [4.0, 40.0, 10.0], [-4.0, 40.0, 10.0]]),
+            face("door", &[[-1.5, 40.0, 0.0], [1.5, 40.0, 0.0], [1.5, 40.0, 7.0], [-1.5, 40.0, 7.0]]),
+        ],
     }
 }
 
@@ -300,6 +319,7 @@ fn outdoor(frames: usize, seed: u64) -> Scene {
             Surface::new([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-300.0, 300.0, -20.0, 500.0], 8.0),
             Surface::new([0.0, 500.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [-600.0, 600.0, 0.0, 300.0], 8.0),
         ],
+        faces: Vec::new(),
     }
 }
 
@@ -391,7 +411,14 @@ fn box_scene(frames: usize, seed: u64) -> Scene {
         Surface::new([hx, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-hy, hy, 0.0, h], 25.0),
         Surface::new([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-400.0, 400.0, -400.0, 400.0], 25.0),
     ];
-    Scene { name: "box", units: "mm", camera, points, lines, tracks, poses, normals, surfaces }
+    // its six sides, counter-clockwise from outside
+    let c = |i: usize| [corners[i].x, corners[i].y, corners[i].z];
+    let faces = [("bottom", [0, 3, 2, 1]), ("top", [4, 5, 6, 7]), ("front", [0, 1, 5, 4])]
+        .into_iter()
+        .chain([("right", [1, 2, 6, 5]), ("back", [2, 3, 7, 6]), ("left", [3, 0, 4, 7])])
+        .map(|(id, q)| face(id, &q.map(c)))
+        .collect();
+    Scene { name: "box", units: "mm", camera, points, lines, tracks, poses, normals, surfaces, faces }
 }
 
 /// Section 4.4.1's camera: 256 x 242 pixels, a field of view of 23 degrees.
@@ -472,7 +499,10 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         }
     };
     // the scene's lines are its edges, end to end
-    let mut model = Model { exact_line_ends: true, ..Model::default() };
+    // (a noisy model's points and lines leave its mesh: the mesh is written
+    // with the exact model only, where it holds them)
+    let faces = if opts.model_noise > 0.0 { Vec::new() } else { scene.faces.clone() };
+    let mut model = Model { exact_line_ends: true, faces, ..Model::default() };
     let mut truth_points = BTreeMap::new();
     let mn = opts.model_noise;
     let cov = (mn > 0.0).then(|| crate::geometry::Mat3::identity() * (mn * mn));

@@ -20,12 +20,21 @@ use crate::model::{Model, ModelFace};
 pub struct FaceAngles {
     pub appear_deg: f64,
     pub disappear_deg: f64,
+    /// A face turned past those angles, but not away (under 90 degrees),
+    /// is still seen while its footprint in the image is at least this
+    /// wide, pixels (twice its clipped area over its perimeter: a strip's
+    /// width): a corridor's walls, long and seen along, fill much of the
+    /// image though their centers are at 75-85 degrees, while a box's side
+    /// seen edge-on is a sliver whose edges crowd together, which is what
+    /// the angles are for. ViSP has no such rule (infinite: the angles
+    /// alone). Default 40 px.
+    pub min_width_px: f64,
 }
 
 impl Default for FaceAngles {
-    /// ViSP's defaults (`teabox.xml`).
+    /// ViSP's angles (`teabox.xml`), and walls seen along kept.
     fn default() -> Self {
-        FaceAngles { appear_deg: 70.0, disappear_deg: 80.0 }
+        FaceAngles { appear_deg: 70.0, disappear_deg: 80.0, min_width_px: 40.0 }
     }
 }
 
@@ -49,13 +58,15 @@ pub struct Holders {
 }
 
 impl Holders {
-    /// A line is held by the faces on whose boundary both its end points
-    /// lie, a point by those on whose boundary it lies (to 1e-9 of the face's size).
+    /// A line is held by the faces both its end points lie on, a point by
+    /// those it lies on: on a side, or in the face's plane and inside it
+    /// (a mark on a box's side, a door in a wall), to 1e-9 of the face's size.
     pub fn of(model: &Model) -> Holders {
         let on = |f: &ModelFace, p: &Vec3| {
             let tol = 1e-9 * f.extent().max(f64::MIN_POSITIVE);
             let n = f.vertices.len();
-            (0..n).any(|i| segment_distance(p, &f.vertices[i], &f.vertices[(i + 1) % n]) <= tol)
+            let on_side = (0..n).any(|i| segment_distance(p, &f.vertices[i], &f.vertices[(i + 1) % n]) <= tol);
+            on_side || f.normal().is_some_and(|nf| (p - f.vertices[0]).dot(&nf).abs() <= tol && inside(f, &nf, p))
         };
         let holders = |a: &[Vec3]| -> Vec<usize> {
             (0..model.faces.len()).filter(|&k| a.iter().all(|p| on(&model.faces[k], p))).collect()
@@ -67,23 +78,87 @@ impl Holders {
     }
 }
 
+/// Visibility carried from frame to frame, as ViSP's tracker carries it:
+/// the model's face holders (found once per model) and the last solved
+/// frame's visibility, whose seen faces stay seen to the disappear angle.
+#[derive(Clone, Debug, Default)]
+pub struct Sight {
+    pub angles: FaceAngles,
+    /// How far outside the image a line or point may be and still be seen,
+    /// pixels: 0 clips to the image; the front end leaves clipping to its
+    /// matching's gates (infinite), since a predicted pose is uncertain.
+    pub margin_px: f64,
+    holders: Option<(u64, Holders)>,
+    last: Option<Visibility>,
+}
+
+impl Sight {
+    pub fn new(angles: FaceAngles, margin_px: f64) -> Self {
+        Sight { angles, margin_px, holders: None, last: None }
+    }
+
+    /// What the camera at `pose` sees, with the last settled frame's
+    /// hysteresis; `None` for a model without faces (all of it is a
+    /// candidate, as before faces).
+    pub fn at(&mut self, model: &Model, k: &Intrinsics, pose: &Pose) -> Option<Visibility> {
+        if model.faces.is_empty() {
+            return None;
+        }
+        let key = fingerprint(model);
+        if self.holders.as_ref().is_none_or(|(k0, _)| *k0 != key) {
+            // a changed model (extension adds lines and points): the last
+            // frame's visibility no longer indexes it
+            self.holders = Some((key, Holders::of(model)));
+            self.last = None;
+        }
+        let holders = &self.holders.as_ref()?.1;
+        Some(visible(model, holders, k, pose, (self.angles, self.margin_px), self.last.as_ref()))
+    }
+
+    /// The frame's solved pose saw `v`: the next frame's hysteresis.
+    pub fn settle(&mut self, v: Option<Visibility>) {
+        self.last = v;
+    }
+
+    /// Forget the last frame (the track was lost): faces appear afresh.
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+}
+
+/// Tells one model from another cheaply: its sizes and its coordinates' bits.
+fn fingerprint(model: &Model) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (model.points.len(), model.lines.len(), model.faces.len()).hash(&mut h);
+    let coords = model.points.iter().map(|p| p.xyz).chain(model.lines.iter().flat_map(|l| [l.a, l.b]));
+    for x in coords.chain(model.faces.iter().flat_map(|f| f.vertices.iter().copied())) {
+        for c in x.iter() {
+            c.to_bits().hash(&mut h);
+        }
+    }
+    h.finish()
+}
+
 fn segment_distance(p: &Vec3, a: &Vec3, b: &Vec3) -> f64 {
     let d = b - a;
     let t = ((p - a).dot(&d) / d.norm_squared().max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
     (p - (a + d * t)).norm()
 }
 
-/// What the camera at `pose` sees; `previous` (the last frame's) gives the
-/// faces' hysteresis. A model without faces is seen whole where it is in
-/// front of the camera and in the image.
+/// What the camera at `pose` sees, `look` its faces' angles and how far
+/// outside the image (pixels) a feature still counts; `previous` (the last
+/// frame's) gives the faces' hysteresis. A model without faces is seen
+/// whole where it is in front of the camera and in the image.
 pub fn visible(
     model: &Model,
     holders: &Holders,
     k: &Intrinsics,
     pose: &Pose,
-    angles: FaceAngles,
+    look: (FaceAngles, f64),
     previous: Option<&Visibility>,
 ) -> Visibility {
+    let (angles, margin) = look;
     let c = pose.center();
     let faces: Vec<bool> = model
         .faces
@@ -96,7 +171,12 @@ pub fn visible(
             let cos = n.dot(&to_camera) / to_camera.norm().max(f64::MIN_POSITIVE);
             let was = previous.and_then(|p| p.faces.get(i)).copied().unwrap_or(false);
             let limit = if was { angles.disappear_deg } else { angles.appear_deg };
-            cos > limit.to_radians().cos() && f.vertices.iter().any(|v| pose.transform(v).z > 0.0)
+            let in_front = f.vertices.iter().any(|v| pose.transform(v).z > 0.0);
+            in_front
+                && (cos > limit.to_radians().cos()
+                    || (cos > 0.0
+                        && angles.min_width_px.is_finite()
+                        && footprint_width(f, k, pose) >= angles.min_width_px))
         })
         .collect();
     let held_seen = |hs: &[usize]| hs.is_empty() || hs.iter().any(|&f| faces[f]);
@@ -108,7 +188,7 @@ pub fn visible(
             held_seen(hs)
                 && (0..LINE_SAMPLES).any(|s| {
                     let t = (s as f64 + 0.5) / LINE_SAMPLES as f64;
-                    unoccluded(model, hs, k, pose, &(l.a + (l.b - l.a) * t))
+                    unoccluded(model, hs, k, pose, margin, &(l.a + (l.b - l.a) * t))
                 })
         })
         .collect();
@@ -116,16 +196,65 @@ pub fn visible(
         .points
         .iter()
         .zip(&holders.points)
-        .map(|(p, hs)| held_seen(hs) && unoccluded(model, hs, k, pose, &p.xyz))
+        .map(|(p, hs)| held_seen(hs) && unoccluded(model, hs, k, pose, margin, &p.xyz))
         .collect();
     Visibility { faces, lines, points }
 }
 
-/// `x` is in front of the camera, in the image, and no face but its own
-/// (`own`) meets the ray from the camera to it nearer than it.
-fn unoccluded(model: &Model, own: &[usize], k: &Intrinsics, pose: &Pose, x: &Vec3) -> bool {
+/// A face's footprint in the image: the polygon clipped to the front of
+/// the camera, projected and clipped to the image; twice its area over its
+/// perimeter, pixels (0 when nothing is left).
+pub fn footprint_width(f: &ModelFace, k: &Intrinsics, pose: &Pose) -> f64 {
+    let near = 1e-6 * f.extent();
+    let cam: Vec<Vec3> = f.vertices.iter().map(|v| pose.transform(v)).collect();
+    let front = clip(&cam, |p| p.z - near, |a, b, t| a + (b - a) * t);
+    let mut poly: Vec<crate::geometry::Vec2> = front.iter().filter_map(|p| k.project(p)).collect();
+    type Side = fn(&crate::geometry::Vec2, f64, f64) -> f64;
+    let sides: [Side; 4] = [|p, _, _| p.x, |p, w, _| w - p.x, |p, _, _| p.y, |p, _, h| h - p.y];
+    for side in sides {
+        poly = clip(&poly, |p| side(p, k.width, k.height), |a, b, t| a + (b - a) * t);
+    }
+    let n = poly.len();
+    if n < 3 {
+        return 0.0;
+    }
+    let (mut area2, mut perimeter) = (0.0, 0.0);
+    for i in 0..n {
+        let (a, b) = (poly[i], poly[(i + 1) % n]);
+        area2 += a.x * b.y - b.x * a.y;
+        perimeter += (b - a).norm();
+    }
+    if perimeter > 0.0 {
+        area2.abs() / perimeter
+    } else {
+        0.0
+    }
+}
+
+/// Sutherland-Hodgman: the part of a convex or concave polygon where
+/// `d >= 0`, `lerp` placing the crossings.
+fn clip<T: Copy>(poly: &[T], d: impl Fn(&T) -> f64, lerp: impl Fn(&T, &T, f64) -> T) -> Vec<T> {
+    let n = poly.len();
+    let mut out = Vec::with_capacity(n + 2);
+    for i in 0..n {
+        let (a, b) = (&poly[i], &poly[(i + 1) % n]);
+        let (da, db) = (d(a), d(b));
+        if da >= 0.0 {
+            out.push(*a);
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            out.push(lerp(a, b, da / (da - db)));
+        }
+    }
+    out
+}
+
+/// `x` is in front of the camera, in the image grown by `margin` pixels,
+/// and no face but its own (`own`) meets the ray from the camera to it
+/// nearer than it.
+fn unoccluded(model: &Model, own: &[usize], k: &Intrinsics, pose: &Pose, margin: f64, x: &Vec3) -> bool {
     let Some(uv) = k.project(&pose.transform(x)) else { return false };
-    if !(0.0..=k.width).contains(&uv.x) || !(0.0..=k.height).contains(&uv.y) {
+    if !(-margin..=k.width + margin).contains(&uv.x) || !(-margin..=k.height + margin).contains(&uv.y) {
         return false;
     }
     let c = pose.center();
@@ -224,7 +353,7 @@ mod tests {
         assert!(h.lines.iter().all(|hs| hs.len() == 2), "every edge has two faces");
         let mut rng = rand::rngs::StdRng::seed_from_u64(5);
         let center = Vec3::new(0.75, 0.5, 0.5);
-        let flat = FaceAngles { appear_deg: 90.0, disappear_deg: 90.0 };
+        let flat = FaceAngles { appear_deg: 90.0, disappear_deg: 90.0, min_width_px: f64::INFINITY };
         let k = Intrinsics::new(4000.0, 4000.0, 300.0, 300.0, 2000.0, 2000.0);
         for _ in 0..1000 {
             let dir = Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
@@ -234,7 +363,7 @@ mod tests {
             let c = center + dir.normalize() * rng.gen_range(3.0..8.0);
             let up = if dir.normalize().z.abs() > 0.9 { Vec3::x() } else { Vec3::z() };
             let pose = Pose::look_at(&c, &center, &up);
-            let v = visible(&m, &h, &k, &pose, flat, None);
+            let v = visible(&m, &h, &k, &pose, (flat, 0.0), None);
             for (i, f) in m.faces.iter().enumerate() {
                 let fc = f.vertices.iter().sum::<Vec3>() / 4.0;
                 assert_eq!(v.faces[i], f.normal().unwrap().dot(&(c - fc)) > 0.0, "face {i} from {c:?}");
@@ -255,7 +384,7 @@ mod tests {
         // from x = -6 on the boxes' axis: the far box (x 3-4) is wholly behind
         // the near one (x 0-1) and smaller in the image
         let pose = Pose::look_at(&Vec3::new(-6.0, 0.5, 0.5), &Vec3::new(3.5, 0.5, 0.5), &Vec3::z());
-        let v = visible(&m, &h, &camera(), &pose, FaceAngles::default(), None);
+        let v = visible(&m, &h, &camera(), &pose, (FaceAngles::default(), 0.0), None);
         // the near box: its face x = 0 (f5... its -x face) is seen, and its 4 edges
         let seen_near = (0..12).filter(|&i| v.lines[i]).count();
         let seen_far = (12..24).filter(|&i| v.lines[i]).count();
@@ -264,7 +393,7 @@ mod tests {
         assert_eq!((8..16).filter(|&i| v.points[i]).count(), 0, "the far box's corners are hidden");
         // from the side (y = -6), both boxes show their -y faces' edges
         let side = Pose::look_at(&Vec3::new(2.0, -6.0, 0.5), &Vec3::new(2.0, 0.5, 0.5), &Vec3::z());
-        let v = visible(&m, &h, &camera(), &side, FaceAngles::default(), None);
+        let v = visible(&m, &h, &camera(), &side, (FaceAngles::default(), 0.0), None);
         assert_eq!((0..12).filter(|&i| v.lines[i]).count(), 4);
         assert_eq!((12..24).filter(|&i| v.lines[i]).count(), 4);
     }
@@ -283,11 +412,268 @@ mod tests {
             Pose::look_at(&c, &Vec3::new(0.5, 0.0, 0.5), &Vec3::z())
         };
         let k = camera();
-        let fresh = |deg| visible(&m, &h, &k, &at(deg), FaceAngles::default(), None).faces[f];
+        let fresh = |deg| visible(&m, &h, &k, &at(deg), (FaceAngles::default(), 0.0), None).faces[f];
         assert!(fresh(60.0) && !fresh(75.0));
-        let seen = visible(&m, &h, &k, &at(60.0), FaceAngles::default(), None);
-        let kept = visible(&m, &h, &k, &at(75.0), FaceAngles::default(), Some(&seen));
+        let seen = visible(&m, &h, &k, &at(60.0), (FaceAngles::default(), 0.0), None);
+        let kept = visible(&m, &h, &k, &at(75.0), (FaceAngles::default(), 0.0), Some(&seen));
         assert!(kept.faces[f], "seen at 60 degrees, kept at 75");
-        assert!(!visible(&m, &h, &k, &at(85.0), FaceAngles::default(), Some(&kept)).faces[f], "gone at 85");
+        assert!(!visible(&m, &h, &k, &at(85.0), (FaceAngles::default(), 0.0), Some(&kept)).faces[f], "gone at 85");
+    }
+
+    /// Brute force, written apart from the code under test: the faces that
+    /// hold `x` (in its plane within 1e-9 of the face's size and inside one
+    /// of its ear-clipped triangles, barycentric), and whether a face hides
+    /// `x` from `c` (the ray meets a triangle of a face that does not hold
+    /// it before `x`); `None` when that is within 1e-6 of the scene's size
+    /// of a face's boundary (grazing: rounding decides).
+    fn brute_holders(m: &Model, x: &Vec3) -> Vec<usize> {
+        (0..m.faces.len())
+            .filter(|&k| {
+                let f = &m.faces[k];
+                let n = f.normal().unwrap();
+                let tol = 1e-9 * f.extent();
+                (x - f.vertices[0]).dot(&n).abs() <= tol
+                    && f.triangles().iter().any(|t| bary(&f.vertices, t, &n, x).iter().all(|b| *b >= -1e-9))
+            })
+            .collect()
+    }
+
+    fn bary(v: &[Vec3], t: &[usize; 3], n: &Vec3, p: &Vec3) -> [f64; 3] {
+        let (a, b, c) = (v[t[0]], v[t[1]], v[t[2]]);
+        let area = (b - a).cross(&(c - a)).dot(n);
+        [
+            (b - p).cross(&(c - p)).dot(n) / area,
+            (c - p).cross(&(a - p)).dot(n) / area,
+            (a - p).cross(&(b - p)).dot(n) / area,
+        ]
+    }
+
+    fn brute_hidden(m: &Model, own: &[usize], c: &Vec3, x: &Vec3, size: f64) -> Option<bool> {
+        let d = x - c;
+        let mut hidden = false;
+        for (k, f) in m.faces.iter().enumerate() {
+            if own.contains(&k) {
+                continue;
+            }
+            let n = f.normal().unwrap();
+            let denom = n.dot(&d);
+            if denom.abs() < 1e-15 {
+                continue;
+            }
+            let s = n.dot(&(f.vertices[0] - c)) / denom;
+            if s <= 0.0 || s >= 1.0 {
+                continue;
+            }
+            let p = c + d * s;
+            let k_n = f.vertices.len();
+            let edge = (0..k_n)
+                .map(|i| segment_distance(&p, &f.vertices[i], &f.vertices[(i + 1) % k_n]))
+                .fold(f64::INFINITY, f64::min);
+            if edge < 1e-6 * size || (1.0 - s) * d.norm() < 1e-6 * size {
+                return None;
+            }
+            hidden |= f.triangles().iter().any(|t| bary(&f.vertices, t, &n, &p).iter().all(|b| *b >= 0.0));
+        }
+        Some(hidden)
+    }
+
+    /// Visibility against brute force on the synthetic scenes' meshes (the
+    /// hallway's walls and door, from inside and outside it; the box's
+    /// sides), at 1000 random poses each: no disagreement away from grazing.
+    /// Grazing is a face within 0.5 degree of its appear angle, a ray within
+    /// 1e-6 of the scene's size of a face's boundary, a point within 0.5 px
+    /// of the image's border, or a line seen along less than 1/8 of its
+    /// length (brute force samples it 512 times; the code, 16): there
+    /// rounding or sampling decides, as in any depth test. The cases must
+    /// include occlusion: a line whose faces are seen hidden by another face.
+    #[test]
+    fn visibility_agrees_with_brute_force_on_the_synthetic_scenes() {
+        for (name, inside_lo, inside_hi, around) in [
+            ("hallway", Vec3::new(-3.8, -4.5, 0.2), Vec3::new(3.8, 39.5, 9.8), 40.0),
+            ("box", Vec3::new(-100.0, -75.0, 0.0), Vec3::new(100.0, 75.0, 120.0), 900.0),
+        ] {
+            let scene = crate::synth::scene(name, 1, 1).unwrap();
+            use crate::model::{ModelLine, ModelPoint, Status};
+            let mut m = Model { faces: scene.faces.clone(), ..Model::default() };
+            m.points = (scene.points.iter())
+                .map(|(id, x)| ModelPoint {
+                    id: id.clone(),
+                    xyz: *x,
+                    cov: None,
+                    status: Status::Model,
+                    n_views: 0,
+                    angle_deg: None,
+                })
+                .collect();
+            m.lines = (scene.lines.iter())
+                .map(|(id, a, b)| ModelLine {
+                    id: id.clone(),
+                    a: *a,
+                    b: *b,
+                    cov: None,
+                    cov6: None,
+                    status: Status::Model,
+                    n_views: 0,
+                })
+                .collect();
+            let k = scene.camera;
+            let h = Holders::of(&m);
+            let size = (inside_hi - inside_lo).norm();
+            let mut rng = rand::rngs::StdRng::seed_from_u64(27);
+            let (mut checked, mut grazing, mut occluded, mut seen_lines) = (0, 0, 0, 0);
+            for i in 0..1000 {
+                let u = |rng: &mut rand::rngs::StdRng, lo: f64, hi: f64| rng.gen_range(lo..hi);
+                let mid = (inside_lo + inside_hi) / 2.0;
+                // half the cameras inside the hallway (or near the box), half around it
+                let c = if i % 2 == 0 && name == "hallway" {
+                    Vec3::new(
+                        u(&mut rng, inside_lo.x, inside_hi.x),
+                        u(&mut rng, inside_lo.y, inside_hi.y),
+                        u(&mut rng, inside_lo.z, inside_hi.z),
+                    )
+                } else {
+                    let dir = Vec3::new(u(&mut rng, -1.0, 1.0), u(&mut rng, -1.0, 1.0), u(&mut rng, -1.0, 1.0));
+                    mid + dir.normalize() * u(&mut rng, 0.4, 1.0) * around
+                };
+                let target = Vec3::new(
+                    u(&mut rng, inside_lo.x, inside_hi.x),
+                    u(&mut rng, inside_lo.y, inside_hi.y),
+                    u(&mut rng, inside_lo.z, inside_hi.z),
+                );
+                if (target - c).norm() < 1e-3 * size {
+                    continue;
+                }
+                let up = if (target - c).normalize().z.abs() > 0.9 { Vec3::x() } else { Vec3::z() };
+                let pose = Pose::look_at(&c, &target, &up);
+                let visp = FaceAngles { min_width_px: f64::INFINITY, ..FaceAngles::default() };
+                let v = visible(&m, &h, &k, &pose, (visp, 0.0), None);
+                // faces: the appear angle and a vertex in front
+                let mut face_grazing = vec![false; m.faces.len()];
+                let face_seen: Vec<bool> = m
+                    .faces
+                    .iter()
+                    .enumerate()
+                    .map(|(j, f)| {
+                        let fc = f.vertices.iter().sum::<Vec3>() / f.vertices.len() as f64;
+                        let ang = f.normal().unwrap().angle(&(c - fc)).to_degrees();
+                        face_grazing[j] = (ang - 70.0).abs() < 0.5;
+                        ang < 70.0 && f.vertices.iter().any(|x| pose.transform(x).z > 0.0)
+                    })
+                    .collect();
+                for j in 0..m.faces.len() {
+                    if !face_grazing[j] {
+                        assert_eq!(v.faces[j], face_seen[j], "{name} pose {i}: face {}", m.faces[j].id);
+                    }
+                }
+                let in_image = |x: &Vec3| -> Option<bool> {
+                    let uv = k.project(&pose.transform(x))?;
+                    let d = [uv.x, k.width - uv.x, uv.y, k.height - uv.y].into_iter().fold(f64::INFINITY, f64::min);
+                    if d.abs() < 0.5 {
+                        return None;
+                    }
+                    Some(d > 0.0)
+                };
+                let judge = |x: &Vec3, own: &[usize]| -> Option<bool> {
+                    let front = pose.transform(x).z > 0.0;
+                    if !front {
+                        return Some(false);
+                    }
+                    Some(in_image(x)? && !brute_hidden(&m, own, &c, x, size)?)
+                };
+                let held = |own: &[usize]| -> Option<bool> {
+                    if own.iter().any(|&j| face_grazing[j]) {
+                        return None;
+                    }
+                    Some(own.is_empty() || own.iter().any(|&j| face_seen[j]))
+                };
+                for (j, p) in m.points.iter().enumerate() {
+                    let own = brute_holders(&m, &p.xyz);
+                    let (Some(hs), Some(un)) = (held(&own), judge(&p.xyz, &own)) else {
+                        grazing += 1;
+                        continue;
+                    };
+                    checked += 1;
+                    assert_eq!(v.points[j], hs && un, "{name} pose {i} ({c:?} to {target:?}): point {}", p.id);
+                }
+                for (j, l) in m.lines.iter().enumerate() {
+                    let own: Vec<usize> =
+                        brute_holders(&m, &l.a).into_iter().filter(|f| brute_holders(&m, &l.b).contains(f)).collect();
+                    let Some(hs) = held(&own) else {
+                        grazing += 1;
+                        continue;
+                    };
+                    let samples: Vec<Option<bool>> =
+                        (0..512).map(|s| judge(&(l.a + (l.b - l.a) * ((s as f64 + 0.5) / 512.0)), &own)).collect();
+                    let seen = samples.iter().filter(|s| **s == Some(true)).count();
+                    let unsure = samples.iter().filter(|s| s.is_none()).count();
+                    if hs && ((1..64).contains(&seen) || (seen == 0 && unsure > 0)) {
+                        grazing += 1;
+                        continue;
+                    }
+                    checked += 1;
+                    let brute = hs && seen > 0;
+                    assert_eq!(
+                        v.lines[j], brute,
+                        "{name} pose {i} ({c:?} to {target:?}): line {} ({seen} of 512 seen)",
+                        l.id
+                    );
+                    if hs
+                        && seen == 0
+                        && samples.iter().zip(0..).any(|(s, t)| {
+                            *s == Some(false)
+                                && judge(
+                                    &(l.a + (l.b - l.a) * ((t as f64 + 0.5) / 512.0)),
+                                    &(0..m.faces.len()).collect::<Vec<_>>(),
+                                ) == Some(true)
+                        })
+                    {
+                        occluded += 1;
+                    }
+                    seen_lines += usize::from(brute);
+                }
+            }
+            eprintln!(
+                "{name}: {checked} checked, {grazing} grazing, {seen_lines} lines seen, {occluded} hidden by a face"
+            );
+            assert!(grazing * 20 < checked, "{name}: {grazing} grazing of {checked}");
+            assert!(seen_lines > 1000, "{name}: {seen_lines} lines seen");
+            if name == "hallway" {
+                assert!(occluded > 100, "{name}: {occluded} lines hidden by a nearer face");
+            }
+        }
+    }
+
+    /// The hallway's first camera looks down the corridor: its side walls,
+    /// floor and ceiling are at 74-76 degrees to it (past ViSP's 70), yet
+    /// each fills a strip of the image over 40 px wide, so they and the
+    /// baseboards and ceiling lines on them are seen; with the angles
+    /// alone (ViSP's rule) those four lines are not. A box side at 85
+    /// degrees stays hidden (its footprint is a 5 px sliver).
+    #[test]
+    fn walls_seen_along_a_corridor_are_seen() {
+        let scene = crate::synth::scene("hallway", 10, 1).unwrap();
+        let syn = crate::synth::synthesize(
+            &scene,
+            &crate::synth::SynthOptions { frames: 10, render: false, ..Default::default() },
+        );
+        let m = &syn.sequence.model;
+        let h = Holders::of(m);
+        let pose = scene.poses[0];
+        let walls = ["floor", "ceiling", "wall_left", "wall_right"];
+        let side_lines = ["baseboard_left", "baseboard_right", "ceiling_left", "ceiling_right"];
+        let idx = |ids: &[&str], names: Vec<&String>| -> Vec<usize> {
+            ids.iter().map(|id| names.iter().position(|n| n == id).unwrap()).collect()
+        };
+        let wi = idx(&walls, m.faces.iter().map(|f| &f.id).collect());
+        let li = idx(&side_lines, m.lines.iter().map(|l| &l.id).collect());
+        for &w in &wi {
+            let width = footprint_width(&m.faces[w], &scene.camera, &pose);
+            assert!(width > 40.0, "{}: {width:.1} px", m.faces[w].id);
+        }
+        let v = visible(m, &h, &scene.camera, &pose, (FaceAngles::default(), 0.0), None);
+        assert!(wi.iter().all(|&w| v.faces[w]) && li.iter().all(|&l| v.lines[l]));
+        let visp = FaceAngles { min_width_px: f64::INFINITY, ..FaceAngles::default() };
+        let v = visible(m, &h, &scene.camera, &pose, (visp, 0.0), None);
+        assert!(wi.iter().all(|&w| !v.faces[w]) && li.iter().all(|&l| !v.lines[l]));
     }
 }

@@ -134,3 +134,151 @@ fn a_sequence_runs_on_a_cao_model() {
     }
     assert_eq!(poses[0], poses[1], "the .cao and its model.json give other poses");
 }
+
+/// ViSP's teabox as a frames-only sequence: the model `model` (copied from
+/// the dataset, `model_units` if given), the camera of `teabox.xml` (no
+/// distortion), and frame 0's prior from `initial_pose.txt` (2 degrees, 1
+/// cm: the pose was found by eye, 1-2 px).
+fn teabox_sequence(root: &Path, data: &Path, model: &str, model_units: Option<&str>) -> std::path::PathBuf {
+    let seq = root.join(format!("teabox_{}", model.replace('.', "_")));
+    std::fs::create_dir_all(&seq).unwrap();
+    // (copied: a sequence's files stay inside its folder, links included)
+    std::fs::create_dir_all(seq.join("frames")).unwrap();
+    for e in std::fs::read_dir(data.join("frames")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), seq.join("frames").join(e.file_name())).unwrap();
+    }
+    let units = model_units.map(|u| format!("model_units = \"{u}\"\n")).unwrap_or_default();
+    let toml = format!(
+        "format = \"waymark-sequence/1\"\nname = \"teabox\"\nunits = \"m\"\nmodel = \"{model}\"\n{units}frames = \"frames\"\n\n\
+         [camera]\nwidth = 640\nheight = 480\nfx = 839.21470\nfy = 839.44555\ncx = 325.66776\ncy = 243.69727\n\n\
+         [noise]\npixel_sigma = 1.0\n"
+    );
+    std::fs::write(seq.join("sequence.toml"), toml).unwrap();
+    let text = std::fs::read_to_string(data.join("initial_pose.txt")).unwrap();
+    let nums = |key: &str| -> Vec<f64> {
+        let l = text.lines().find(|l| l.starts_with(key)).unwrap();
+        l.split('=').nth(1).unwrap().split_whitespace().map(|x| x.parse().unwrap()).collect()
+    };
+    let (q, t) = (nums("qw qx qy qz"), nums("tx ty tz"));
+    let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+    let c = -(r.inverse() * Vec3::new(t[0], t[1], t[2]));
+    std::fs::write(
+        seq.join("priors.csv"),
+        format!(
+            "frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n0,{},{},{},{},{},{},{},2,0.01,0.01,0.01\n",
+            q[0], q[1], q[2], q[3], c.x, c.y, c.z
+        ),
+    )
+    .unwrap();
+    seq
+}
+
+/// The teabox video, frames only, its model read from `teabox.cao` and the
+/// prior of `initial_pose.txt`: every frame `ok`, and no edge or corner the
+/// solved pose cannot see matched in any frame. Hidden is judged
+/// independently of the visibility code's 70 / 80 degree angles: on a
+/// convex box an edge is hidden exactly when both its faces turn away from
+/// the camera (past 90 degrees), a corner when all three do. At least 6
+/// edges and 4 corners are matched a frame on average (9.6 and 5.2 seen in
+/// the session that wrote this; the box shows 2-3 faces, 7-9 edges).
+#[test]
+fn the_teabox_matches_only_what_it_sees() {
+    use waymark::estimators::Variant;
+    use waymark::pipeline::{run, run_frontend, NoObserver, RunOptions};
+    let Some(data) = common::dataset("visp-teabox") else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = teabox_sequence(tmp.path(), &data, "teabox.cao", None);
+    std::fs::copy(data.join("teabox.cao"), dir.join("teabox.cao")).unwrap();
+    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    assert_eq!(seq.n_frames, 39);
+    let reps = run_frontend(&seq, &waymark::frontend::FrontendOptions::default(), &mut NoObserver).unwrap();
+    let mut s = seq.clone();
+    s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
+    let all = run(&s, &RunOptions { variants: vec![Variant::MedRAndTMod], ..RunOptions::default() }, &mut |_, _| {});
+    let faces_of = |x: &[Vec3]| -> Vec<usize> {
+        (0..seq.model.faces.len())
+            .filter(|&k| x.iter().all(|p| seq.model.faces[k].vertices.iter().any(|v| (v - p).norm() < 1e-12)))
+            .collect()
+    };
+    let (mut lines, mut points) = (0, 0);
+    for (r, rep) in all[0].iter().zip(&reps) {
+        let e = r.result.as_ref().unwrap_or_else(|e| panic!("frame {}: {e}", r.frame));
+        assert!(e.verdict.is_ok(), "frame {}: {}", r.frame, e.verdict.status());
+        let c = e.pose.center();
+        let turned_away = |fs: &[usize]| {
+            fs.iter().all(|&k| {
+                let f = &seq.model.faces[k];
+                let m = f.vertices.iter().sum::<Vec3>() / f.vertices.len() as f64;
+                f.normal().unwrap().dot(&(c - m)) < 0.0
+            })
+        };
+        for (id, _) in &rep.matched_lines {
+            let l = seq.model.lines.iter().find(|l| &l.id == id).unwrap();
+            assert!(!turned_away(&faces_of(&[l.a, l.b])), "frame {}: hidden edge {id} matched", r.frame);
+            lines += 1;
+        }
+        for (id, _, _) in &rep.matched {
+            let p = seq.model.points.iter().find(|p| &p.id == id).unwrap();
+            assert!(!turned_away(&faces_of(&[p.xyz])), "frame {}: hidden corner {id} matched", r.frame);
+            points += 1;
+        }
+    }
+    let n = all[0].len() as f64;
+    eprintln!("teabox: {:.1} edges and {:.1} corners matched a frame", lines as f64 / n, points as f64 / n);
+    assert!(lines as f64 >= 6.0 * n && points as f64 >= 4.0 * n, "{lines} edges, {points} corners in {n} frames");
+}
+
+/// The teabox's VRML file (`teabox.wrl`, as ViSP ships it) is the box its
+/// `.cao` is: the same 8 corners, 12 edges and 6 faces with the same
+/// outward normals; and the `.cao` scaled to millimetres, read with
+/// `model_units = "mm"` into a sequence in metres, is the `.cao` again.
+#[test]
+fn the_teabox_vrml_and_a_model_in_mm_are_its_cao() {
+    let Some(data) = common::dataset("visp-teabox") else { return };
+    let cao = waymark::cad::read(&data.join("teabox.cao")).unwrap();
+    let wrl = waymark::cad::read(&data.join("teabox.wrl")).unwrap();
+    assert_eq!((wrl.points.len(), wrl.lines.len(), wrl.faces.len()), (8, 12, 6));
+    let near = |a: &Vec3, b: &Vec3| (a - b).norm() < 1e-12;
+    for p in &cao.points {
+        assert!(wrl.points.iter().any(|q| near(&p.xyz, &q.xyz)), "corner {:?} not in the .wrl", p.xyz);
+    }
+    for l in &cao.lines {
+        let same = |m: &waymark::model::ModelLine| {
+            (near(&l.a, &m.a) && near(&l.b, &m.b)) || (near(&l.a, &m.b) && near(&l.b, &m.a))
+        };
+        assert!(wrl.lines.iter().any(same), "edge {} not in the .wrl", l.id);
+    }
+    let center = |f: &waymark::model::ModelFace| f.vertices.iter().sum::<Vec3>() / f.vertices.len() as f64;
+    for f in &cao.faces {
+        let g = wrl.faces.iter().find(|g| near(&center(f), &center(g))).unwrap_or_else(|| panic!("face {}", f.id));
+        assert!(near(&f.normal().unwrap(), &g.normal().unwrap()), "face {}: normals differ", f.id);
+    }
+    // the .cao in mm
+    let text = std::fs::read_to_string(data.join("teabox.cao")).unwrap();
+    let mm: String = text
+        .lines()
+        .map(|l| {
+            let w: Vec<&str> = l.split('#').next().unwrap_or_default().split_whitespace().collect();
+            match w.iter().map(|x| x.parse::<f64>()).collect::<Result<Vec<_>, _>>() {
+                Ok(v) if v.len() == 3 && l.contains('.') => format!("{} {} {}\n", v[0] * 1e3, v[1] * 1e3, v[2] * 1e3),
+                _ => format!("{l}\n"),
+            }
+        })
+        .collect();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = teabox_sequence(tmp.path(), &data, "teabox_mm.cao", Some("mm"));
+    std::fs::write(dir.join("teabox_mm.cao"), &mm).unwrap();
+    let read = waymark::sequence::read_sequence(&dir).unwrap();
+    assert!((read.model.points[1].xyz - cao.points[1].xyz).norm() < 1e-12, "{:?}", read.model.points[1]);
+    let extent = |m: &waymark::model::Model| m.faces.iter().map(|f| f.extent()).fold(0.0, f64::max);
+    assert!((extent(&read.model) - extent(&cao)).abs() < 1e-12);
+    // an unknown unit is named
+    std::fs::write(
+        dir.join("sequence.toml"),
+        std::fs::read_to_string(dir.join("sequence.toml")).unwrap().replace("\"mm\"", "\"furlong\""),
+    )
+    .unwrap();
+    let e = waymark::sequence::read_sequence(&dir).unwrap_err().to_string();
+    assert!(e.contains("sequence.toml") && e.contains("model_units") && e.contains("furlong"), "{e}");
+}

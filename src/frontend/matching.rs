@@ -10,6 +10,7 @@
 use super::tracks::{overlap, segment_angle_deg, SegmentTrack, Track};
 use crate::geometry::{Intrinsics, Mat3, Mat6, Pose, Segment, Vec2, Vec3};
 use crate::model::Model;
+use crate::visibility::Visibility;
 use nalgebra::Matrix2;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -145,27 +146,31 @@ fn in_view(k: &Intrinsics, uv: &Vec2, margin: f64) -> bool {
     uv.x >= -margin && uv.y >= -margin && uv.x <= k.width - 1.0 + margin && uv.y <= k.height - 1.0 + margin
 }
 
-/// Matches the model to the frame's tracks and segments from a pose and its covariance.
-#[allow(clippy::too_many_arguments)]
+/// Where the model is matched from: the camera, a pose and its covariance,
+/// the image noise, and (a model with faces) what the pose sees.
+#[derive(Clone, Copy, Debug)]
+pub struct View<'a> {
+    pub k: &'a Intrinsics,
+    pub pose: &'a Pose,
+    pub pose_cov: &'a Mat6,
+    pub sigma: f64,
+    /// What the pose sees (`visibility::Sight::at`); `None`: all of the model.
+    pub seen: Option<&'a Visibility>,
+}
+
+/// Matches the model to the frame's tracks and segments from a view: only
+/// what it sees is projected and matched.
 pub fn match_model(
     model: &Model,
-    k: &Intrinsics,
-    pose: &Pose,
-    pose_cov: &Mat6,
-    sigma: f64,
+    view: &View,
     tracks: &[Track],
     segments: &[SegmentTrack],
     o: &MatchOptions,
 ) -> Matches {
+    let (k, pose, pose_cov, sigma) = (view.k, view.pose, view.pose_cov, view.sigma);
     let mut m = Matches::default();
-    // a model with faces: only what the pose sees is projected and matched
-    // (ViSP's appear angle, no hysteresis from frame to frame yet)
-    let seen = (!model.faces.is_empty()).then(|| {
-        let holders = crate::visibility::Holders::of(model);
-        crate::visibility::visible(model, &holders, k, pose, crate::visibility::FaceAngles::default(), None)
-    });
     let hidden =
-        |v: fn(&crate::visibility::Visibility) -> &Vec<bool>, i: usize| seen.as_ref().is_some_and(|s| !v(s)[i]);
+        |v: fn(&Visibility) -> &Vec<bool>, i: usize| view.seen.is_some_and(|s| !v(s).get(i).copied().unwrap_or(true));
     // --- points
     let mut claims: Vec<Option<(usize, f64)>> = vec![None; tracks.len()]; // track -> (landmark index in m.points, d2)
     for (pi, p) in model.points.iter().enumerate() {
@@ -373,6 +378,10 @@ mod tests {
         Track { id: id.into(), pos: Vec2::new(x, y), path: vec![], age: 1, landmark: None }
     }
 
+    fn view<'a>(k: &'a Intrinsics, pose: &'a Pose, pose_cov: &'a Mat6, sigma: f64) -> View<'a> {
+        View { k, pose, pose_cov, sigma, seen: None }
+    }
+
     /// The nearest corner in the gate is taken; a second one nearly as close
     /// makes the match ambiguous; nothing in the gate leaves it unmatched.
     #[test]
@@ -401,7 +410,7 @@ mod tests {
             track("t2", pb.x - 2.2, pb.y),
             track("t3", 10.0, 10.0),
         ];
-        let m = match_model(&model, &k, &pose, &Mat6::zeros(), 1.5, &tracks, &[], &MatchOptions::default());
+        let m = match_model(&model, &view(&k, &pose, &Mat6::zeros(), 1.5), &tracks, &[], &MatchOptions::default());
         assert_eq!(m.points.len(), 1);
         assert_eq!((m.points[0].landmark.as_str(), m.points[0].track), ("a", 0));
         assert_eq!(m.ambiguous, vec!["b".to_string()]);
@@ -409,13 +418,13 @@ mod tests {
         assert_eq!(m.unmatched[0].id, "c");
         // the pose's uncertainty widens the gate: 0.5 degree of rotation sigma
         // puts t0 well inside, as 2 px would be outside a 1.5 px / no-pose gate at 3 sigma * 0.5
-        let tight = match_model(&model, &k, &pose, &Mat6::zeros(), 0.5, &tracks, &[], &MatchOptions::default());
+        let tight = match_model(&model, &view(&k, &pose, &Mat6::zeros(), 0.5), &tracks, &[], &MatchOptions::default());
         assert!(tight.points.is_empty());
         let mut cov = Mat6::zeros();
         for i in 0..3 {
             cov[(i, i)] = 0.5f64.to_radians().powi(2);
         }
-        let wide = match_model(&model, &k, &pose, &cov, 0.5, &tracks, &[], &MatchOptions::default());
+        let wide = match_model(&model, &view(&k, &pose, &cov, 0.5), &tracks, &[], &MatchOptions::default());
         assert!(wide.points.iter().any(|p| p.landmark == "a"));
     }
 }

@@ -13,9 +13,10 @@ use crate::estimators::{
     estimate, LineCorrespondence, PointCorrespondence, PoseEstimate, PoseProblem, Prior, RobustOptions, SolveOptions,
     Variant,
 };
-use crate::geometry::{Mat6, Pose, Segment, Vec2};
+use crate::geometry::{Pose, Segment, Vec2};
 use crate::sequence::{Measurement, Observation, Sequence};
 use crate::tracking::{Features, Prediction};
+use crate::visibility::{FaceAngles, Sight, Visibility};
 use matching::{match_model, MatchOptions, Matches};
 use std::time::Instant;
 use tracks::{SegmentTrack, Tracker, TrackerOptions};
@@ -51,6 +52,9 @@ pub struct FrontendOptions {
     /// and centers at most 0.13 % of the depth off against 0.23 %
     /// (`tests/frontend.rs`; docs/sequence-format.md, Lenses).
     pub undistort: Undistort,
+    /// A model with faces: the angles at which a face appears and
+    /// disappears (ViSP's hysteresis). Default 70 and 80 degrees.
+    pub faces: FaceAngles,
 }
 
 /// How the front end works through a lens. Either way its report and the
@@ -83,6 +87,7 @@ impl Default for FrontendOptions {
             blank_std: 2.0,
             feature_sigma_px: 2.0,
             undistort: Undistort::default(),
+            faces: FaceAngles::default(),
         }
     }
 }
@@ -241,11 +246,18 @@ pub struct Matcher {
     o: FrontendOptions,
     tracker: Tracker,
     map: Option<UndistortMap>,
+    /// What the model's faces let the camera see, carried frame to frame.
+    sight: Sight,
 }
 
 impl Matcher {
     pub fn new(o: &FrontendOptions) -> Self {
-        Matcher { o: o.clone(), tracker: Tracker::new(o.tracker.clone()), map: None }
+        Matcher {
+            o: o.clone(),
+            tracker: Tracker::new(o.tracker.clone()),
+            map: None,
+            sight: Sight::new(o.faces, f64::INFINITY),
+        }
     }
 
     /// Frame `f` from its prediction (or why there is none).
@@ -267,11 +279,13 @@ impl Matcher {
         };
         let Some(gray) = img else {
             tracker.reset();
+            self.sight.reset();
             rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
             return rep;
         };
         if gray.std_dev() < o.blank_std {
             tracker.reset();
+            self.sight.reset();
             fail(&mut rep, format!("blank frame (pixel std {:.2})", gray.std_dev()));
             rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
             return rep;
@@ -325,7 +339,12 @@ impl Matcher {
         let given: Vec<&Observation> = seq.frame_observations(f).iter().collect();
         match pred {
             Err(e) => fail(&mut rep, e),
-            Ok(p) => match solve_frame(seq, f, &k, &p.pose, &p.cov, p.prior.as_ref(), &tracks, &segments, o) {
+            Ok(p) => match solve_frame(
+                &FrameInput { seq, f, k, tracks: &tracks, segments: &segments },
+                &p,
+                o,
+                &mut self.sight,
+            ) {
                 Ok((est, m)) => {
                     // the verified associations carry on with the tracks
                     for t in &mut tracker.tracks {
@@ -424,23 +443,24 @@ impl Matcher {
 
 type Solved = Result<(PoseEstimate, Matches), Box<(String, Option<Matches>)>>;
 
-/// Hypothesize and verify: match from the prediction, solve robustly, match
-/// again from the refined pose and its covariance, solve again.
-#[allow(clippy::too_many_arguments)]
-fn solve_frame(
-    seq: &Sequence,
+/// One frame's features to match, in the pinhole image.
+struct FrameInput<'a> {
+    seq: &'a Sequence,
     f: usize,
-    k: &crate::geometry::Intrinsics,
-    pose: &Pose,
-    cov: &Mat6,
-    prior: Option<&Prior>,
-    tracks: &[tracks::Track],
-    segments: &[SegmentTrack],
-    o: &FrontendOptions,
-) -> Solved {
+    k: crate::geometry::Intrinsics,
+    tracks: &'a [tracks::Track],
+    segments: &'a [SegmentTrack],
+}
+
+/// Hypothesize and verify: match from the prediction, solve robustly, match
+/// again from the refined pose and its covariance, solve again; then the
+/// solved pose re-checks what it sees (a model with faces), and a match to
+/// a line or point it does not see is dropped and the frame solved again.
+fn solve_frame(input: &FrameInput, pred: &Prediction, o: &FrontendOptions, sight: &mut Sight) -> Solved {
+    let (seq, k) = (input.seq, &input.k);
     let sigma = seq.pixel_sigma.max(o.feature_sigma_px);
-    let mut pose = *pose;
-    let mut cov = *cov;
+    let mut pose = pred.pose;
+    let mut cov = pred.cov;
     let mut last = None;
     for pass in 0..2 {
         // pass 1: wide gates, a few candidates per landmark, MSAC chooses;
@@ -450,78 +470,152 @@ fn solve_frame(
         } else {
             o.matching.clone()
         };
-        let mut m = match_model(&seq.model, k, &pose, &cov, sigma, tracks, segments, &mo);
-        if pass == 0 {
-            // with enough tracks carrying their landmark from the last frame,
-            // the consensus runs on those alone (the others are mostly wrong
-            // candidates); the second pass brings the rest in
-            let verified: Vec<_> = m
-                .points
-                .iter()
-                .filter(|p| tracks[p.track].landmark.as_deref() == Some(p.landmark.as_str()))
-                .cloned()
-                .collect();
-            if verified.len() >= o.matching.min_verified_tracks {
-                m.points = verified;
-            }
-        }
-        // Lines are the weaker hypotheses under wide gates (parallel edges
-        // pair with the wrong model line consistently): the first consensus
-        // uses the points alone when enough landmarks have candidates.
-        let distinct = m.points.iter().map(|p| p.landmark.as_str()).collect::<std::collections::BTreeSet<_>>().len();
-        let features = if pass == 0 && distinct >= o.matching.min_point_landmarks && o.features == Features::Both {
-            Features::Points
-        } else {
-            o.features
-        };
-        let problem = problem_from(seq, f, &m, features, sigma);
-        if problem.n_obs() < o.min_inliers {
-            return Err(Box::new((format!("{} matches (pass {}): too few", problem.n_obs(), pass + 1), Some(m))));
-        }
-        let (variant, robust) = if pass == 0 {
-            let m = &o.matching;
-            let robust = RobustOptions {
-                subset_size: m.first_pass_subset_size,
-                subsets: m.first_pass_subsets,
-                ..o.robust.clone()
-            };
-            (m.first_pass_variant, robust)
-        } else {
-            (o.variant, o.robust.clone())
-        };
-        let est = match estimate(&problem, variant, &pose, prior, &o.solve, &robust) {
-            Ok(e) => e,
-            Err(e) => return Err(Box::new((format!("pass {}: {e}", pass + 1), Some(m)))),
-        };
-        let inl = est.n_inliers();
-        // (pass 1 offers several candidates per landmark: most are wrong by design)
-        let frac_ok = pass == 0 || (inl as f64) >= o.min_inlier_fraction * problem.n_obs() as f64;
-        // the second pass's hypothesis is verified as every estimate is: a
-        // consensus its support, degeneracy or prior contradict does not
-        // match the model (the first pass is a hypothesis among wrong
-        // candidates by design, judged by the second). Residuals above the
-        // stated noise alone say the features are noisier than stated, not
-        // that the gated matches are wrong: the frame's matches go on, and
-        // the pipeline's own solve reports it `suspect`.
-        let contradicted =
-            est.verdict.suspicions.iter().any(|s| !matches!(s, crate::estimators::Suspicion::Residuals { .. }));
-        if pass == 1 && contradicted {
-            let why = format!("pass {}: the frame does not match the model: {}", pass + 1, est.verdict.status());
-            return Err(Box::new((why, Some(m))));
-        }
-        if inl < o.min_inliers || !frac_ok {
-            let why = format!(
-                "{inl} inliers of {} matches (pass {}): the frame does not match the model",
-                problem.n_obs(),
-                pass + 1
-            );
-            return Err(Box::new((why, Some(m))));
+        let seen = sight.at(&seq.model, k, &pose);
+        let view = matching::View { k, pose: &pose, pose_cov: &cov, sigma, seen: seen.as_ref() };
+        let mut m = match_model(&seq.model, &view, input.tracks, input.segments, &mo);
+        let features = if pass == 0 { first_pass_features(&mut m, input.tracks, o) } else { o.features };
+        let problem = problem_from(seq, input.f, &m, features, sigma);
+        let est = solve_pass(&problem, pass, &pose, pred.prior.as_ref(), o)
+            .map_err(|why| Box::new((why, Some(m.clone()))))?;
+        // a first hypothesis whose own pose does not see most of its
+        // support is wrong (a camera put behind a wall): the second pass
+        // matches from the prediction instead
+        if pass == 0 && !sees_its_support(&seq.model, sight.at(&seq.model, k, &est.pose).as_ref(), &problem, &est) {
+            continue;
         }
         pose = est.pose;
         cov = est.covariance;
         last = Some((est, m));
     }
-    last.ok_or_else(|| Box::new(("no pass ran".to_string(), None)))
+    let (est, m) = last.ok_or_else(|| Box::new(("no pass ran".to_string(), None)))?;
+    recheck(input, est, m, pred.prior.as_ref(), o, sight, sigma)
+}
+
+/// Whether the pose of `est` sees at least half of its inliers (always, for
+/// a model without faces).
+fn sees_its_support(
+    model: &crate::model::Model,
+    seen: Option<&Visibility>,
+    problem: &PoseProblem,
+    est: &PoseEstimate,
+) -> bool {
+    let Some(seen) = seen else { return true };
+    let ids = problem.points.iter().map(|p| p.id.as_str()).chain(problem.lines.iter().map(|l| l.id.as_str()));
+    let (mut support, mut hidden) = (0, 0);
+    for (id, o) in ids.zip(&est.observations) {
+        if !o.inlier {
+            continue;
+        }
+        support += 1;
+        let shown = match model.find(id) {
+            Some(crate::model::Landmark::Point(_)) => {
+                model.points.iter().position(|p| p.id == id).map(|i| seen.points[i])
+            }
+            Some(crate::model::Landmark::Line(_)) => model.lines.iter().position(|l| l.id == id).map(|i| seen.lines[i]),
+            None => None,
+        };
+        hidden += usize::from(shown == Some(false));
+    }
+    2 * hidden <= support
+}
+
+/// The first pass's features: with enough tracks carrying their landmark
+/// from the last frame, the consensus runs on those alone (the others are
+/// mostly wrong candidates; the second pass brings the rest in). Lines are
+/// the weaker hypotheses under wide gates (parallel edges pair with the
+/// wrong model line consistently): the first consensus uses the points
+/// alone when enough landmarks have candidates.
+fn first_pass_features(m: &mut Matches, tracks: &[tracks::Track], o: &FrontendOptions) -> Features {
+    let verified: Vec<_> =
+        m.points.iter().filter(|p| tracks[p.track].landmark.as_deref() == Some(p.landmark.as_str())).cloned().collect();
+    if verified.len() >= o.matching.min_verified_tracks {
+        m.points = verified;
+    }
+    let distinct = m.points.iter().map(|p| p.landmark.as_str()).collect::<std::collections::BTreeSet<_>>().len();
+    if distinct >= o.matching.min_point_landmarks && o.features == Features::Both {
+        Features::Points
+    } else {
+        o.features
+    }
+}
+
+/// One pass's robust solve of its matches from `pose`, verified: the
+/// second pass's hypothesis is verified as every estimate is (a consensus
+/// its support, degeneracy or prior contradict does not match the model;
+/// the first pass is a hypothesis among wrong candidates by design, judged
+/// by the second). Residuals above the stated noise alone say the features
+/// are noisier than stated, not that the gated matches are wrong: the
+/// frame's matches go on, and the pipeline's own solve reports it `suspect`.
+fn solve_pass(
+    problem: &PoseProblem,
+    pass: usize,
+    pose: &Pose,
+    prior: Option<&Prior>,
+    o: &FrontendOptions,
+) -> Result<PoseEstimate, String> {
+    if problem.n_obs() < o.min_inliers {
+        return Err(format!("{} matches (pass {}): too few", problem.n_obs(), pass + 1));
+    }
+    let (variant, robust) = if pass == 0 {
+        let m = &o.matching;
+        let robust =
+            RobustOptions { subset_size: m.first_pass_subset_size, subsets: m.first_pass_subsets, ..o.robust.clone() };
+        (m.first_pass_variant, robust)
+    } else {
+        (o.variant, o.robust.clone())
+    };
+    let est =
+        estimate(problem, variant, pose, prior, &o.solve, &robust).map_err(|e| format!("pass {}: {e}", pass + 1))?;
+    let inl = est.n_inliers();
+    // (pass 1 offers several candidates per landmark: most are wrong by design)
+    let frac_ok = pass == 0 || (inl as f64) >= o.min_inlier_fraction * problem.n_obs() as f64;
+    let contradicted =
+        est.verdict.suspicions.iter().any(|s| !matches!(s, crate::estimators::Suspicion::Residuals { .. }));
+    if pass == 1 && contradicted {
+        return Err(format!("pass {}: the frame does not match the model: {}", pass + 1, est.verdict.status()));
+    }
+    if inl < o.min_inliers || !frac_ok {
+        return Err(format!(
+            "{inl} inliers of {} matches (pass {}): the frame does not match the model",
+            problem.n_obs(),
+            pass + 1
+        ));
+    }
+    Ok(est)
+}
+
+/// The solved pose re-checks visibility (a model with faces): matches to
+/// what it does not see are dropped, and the frame is solved again from
+/// its pose when any were; what the final pose sees is the next frame's
+/// hysteresis.
+fn recheck(
+    input: &FrameInput,
+    est: PoseEstimate,
+    mut m: Matches,
+    prior: Option<&Prior>,
+    o: &FrontendOptions,
+    sight: &mut Sight,
+    sigma: f64,
+) -> Solved {
+    let model = &input.seq.model;
+    let Some(seen) = sight.at(model, &input.k, &est.pose) else { return Ok((est, m)) };
+    let point_seen: std::collections::BTreeMap<&str, bool> =
+        model.points.iter().zip(&seen.points).map(|(p, s)| (p.id.as_str(), *s)).collect();
+    let line_seen: std::collections::BTreeMap<&str, bool> =
+        model.lines.iter().zip(&seen.lines).map(|(l, s)| (l.id.as_str(), *s)).collect();
+    let before = (m.points.len(), m.lines.len());
+    m.points.retain(|p| point_seen.get(p.landmark.as_str()).copied().unwrap_or(true));
+    m.lines.retain(|l| line_seen.get(l.landmark.as_str()).copied().unwrap_or(true));
+    if (m.points.len(), m.lines.len()) == before {
+        sight.settle(Some(seen));
+        return Ok((est, m));
+    }
+    let problem = problem_from(input.seq, input.f, &m, o.features, sigma);
+    let again = solve_pass(&problem, 1, &est.pose, prior, o)
+        .map_err(|why| Box::new((format!("after dropping what its pose does not see: {why}"), Some(m.clone()))))?;
+    let seen = sight.at(model, &input.k, &again.pose);
+    sight.settle(seen);
+    Ok((again, m))
 }
 
 /// The per-frame table `waymark features` prints: detections, tracks,

@@ -24,6 +24,8 @@ struct SequenceToml {
     #[serde(default)]
     model: Option<String>,
     #[serde(default)]
+    model_units: Option<String>,
+    #[serde(default)]
     observations: Option<String>,
     #[serde(default)]
     cameras: Option<String>,
@@ -427,7 +429,17 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
     let n_images = (!frames.is_empty() || frames_dir.is_some()).then_some(frames.len());
 
     let model_path = inside(root, &toml_path, "model", cfg.model.as_deref().unwrap_or("model.json"))?;
-    let model = read_model(&model_path)?;
+    let mut model = read_model(&model_path)?;
+    if let Some(mu) = cfg.model_units.as_deref() {
+        let bad = |what: &str, u: &str| {
+            let known = crate::model::UNITS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ");
+            SeqError::field(&toml_path, what, format!("'{u}' is not a length unit this reads ({known})"))
+        };
+        let units = cfg.units.as_deref().unwrap_or_default();
+        let from = crate::model::meters_per(mu).ok_or_else(|| bad("model_units", mu))?;
+        let to = crate::model::meters_per(units).ok_or_else(|| bad("units", units))?;
+        model.scale(from / to);
+    }
 
     // observations.csv
     let obs_path = inside(root, &toml_path, "observations", cfg.observations.as_deref().unwrap_or("observations.csv"))?;

@@ -1,5 +1,6 @@
 //! CAD models in: ViSP's `.cao` (the model file of its model-based
-//! trackers), Wavefront `.obj` and `.ply` (ASCII or binary) meshes read into
+//! trackers), Wavefront `.obj`, `.ply` (ASCII or binary) and VRML 2.0
+//! `.wrl` (`IndexedFaceSet`s, as ViSP writes them) meshes read into
 //! a [`Model`] of corners, edges and faces, with the edges' ends exact
 //! (`"line_ends": "exact"`). `sequence.toml` may name such a file as its
 //! model, read at run time, and `waymark import cad FILE --out MODEL.json`
@@ -40,19 +41,22 @@ use crate::geometry::{Mat3, Vec3};
 use crate::model::{Model, ModelFace, ModelLine, ModelPoint, Status};
 use std::path::{Path, PathBuf};
 
+mod vrml;
+
 /// Whether `path` names a CAD file this module reads (by its extension).
 pub fn is_cad(path: &Path) -> bool {
     let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
-    matches!(ext.as_deref(), Some("cao" | "obj" | "ply"))
+    matches!(ext.as_deref(), Some("cao" | "obj" | "ply" | "wrl"))
 }
 
-/// Reads a CAD file into a model: `.cao` as written, `.obj` and `.ply`
-/// meshes through their feature edges ([`from_mesh`]).
+/// Reads a CAD file into a model: `.cao` as written, `.obj`, `.ply` and
+/// VRML `.wrl` meshes through their feature edges ([`from_mesh`]).
 pub fn read(path: &Path) -> Result<Model, SeqError> {
     let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
     match ext.as_str() {
         "obj" => Ok(from_mesh(read_obj(path)?, path)?.into_model()),
         "ply" => Ok(from_mesh(read_ply(path)?, path)?.into_model()),
+        "wrl" => Ok(from_mesh(vrml::read(path)?, path)?.into_model()),
         _ => Ok(read_cao(path, &mut Vec::new())?.into_model()),
     }
 }
@@ -807,6 +811,84 @@ mod tests {
         }
         let m = read(&write(dir.path(), "split.obj", &obj)).unwrap();
         assert_cube(&m, "split top");
+    }
+
+    /// The unit cube as a VRML 2.0 file: quads in one IndexedFaceSet, under
+    /// `transform` (a Transform's fields, or none), `ccw` as given.
+    fn cube_wrl(transform: &str, ccw: &str) -> String {
+        let quads = "0,3,2,1,-1, 4,5,6,7,-1, 0,1,5,4,-1, 1,2,6,5,-1, 2,3,7,6,-1, 3,0,4,7,-1";
+        let points = "0 0 0, 1 0 0, 1 1 0, 0 1 0, 0 0 1, 1 0 1, 1 1 1, 0 1 1";
+        let shape = format!(
+            "Shape {{ appearance Appearance {{ material Material {{ diffuseColor 0.8 0.8 0.8 }} }}\n\
+             geometry DEF cube IndexedFaceSet {{ solid TRUE {ccw}\n coord DEF c Coordinate {{ point [ {points} ] }}\n\
+             coordIndex [ {quads} ] }} }}"
+        );
+        format!("#VRML V2.0 utf8\n# a cube\nDEF g Group {{ children [\n Transform {{ {transform} children [ {shape} ] }}\n] }}\n")
+    }
+
+    /// VRML as ViSP writes it: the cube's 12 edges and 8 corners, normals
+    /// out; a Transform's scale, rotation and translation place it (T R S,
+    /// VRML's order: a corner where the composed transform puts it); `ccw
+    /// FALSE` faces are turned round so that normals still point out.
+    #[test]
+    fn a_vrml_cube_and_its_transforms() {
+        let dir = tempfile::tempdir().unwrap();
+        let outward = |m: &Model, center: Vec3| {
+            m.faces.iter().all(|f| {
+                let c = f.vertices.iter().sum::<Vec3>() / f.vertices.len() as f64;
+                f.normal().unwrap().dot(&(c - center).normalize()) > 0.999
+            })
+        };
+        let m = read(&write(dir.path(), "cube.wrl", &cube_wrl("", ""))).unwrap();
+        assert_cube(&m, "wrl");
+        assert_eq!(m.faces.len(), 6);
+        assert!(outward(&m, Vec3::repeat(0.5)));
+        // given clockwise and said so: the same outward normals
+        let mut cw = cube_wrl("", "ccw FALSE");
+        cw = cw.replace(
+            "0,3,2,1,-1, 4,5,6,7,-1, 0,1,5,4,-1, 1,2,6,5,-1, 2,3,7,6,-1, 3,0,4,7,-1",
+            "1,2,3,0,-1, 7,6,5,4,-1, 4,5,1,0,-1, 5,6,2,1,-1, 6,7,3,2,-1, 7,4,0,3,-1",
+        );
+        let m = read(&write(dir.path(), "cw.wrl", &cw)).unwrap();
+        assert!(outward(&m, Vec3::repeat(0.5)), "ccw FALSE");
+        // scale 2, a quarter turn about z, then 10 along x: corner (1, 0, 0)
+        // goes to (10, 2, 0), the center to (9, 1, 1)
+        let t = "translation 10 0 0 rotation 0 0 1 1.5707963267948966 scale 2 2 2";
+        let m = read(&write(dir.path(), "placed.wrl", &cube_wrl(t, ""))).unwrap();
+        assert!(m.points.iter().any(|p| (p.xyz - Vec3::new(10.0, 2.0, 0.0)).norm() < 1e-12), "{:?}", m.points);
+        assert!(outward(&m, Vec3::new(9.0, 1.0, 1.0)));
+        assert!(m.lines.iter().all(|l| ((l.a - l.b).norm() - 2.0).abs() < 1e-12), "sides of 2");
+        // damaged: named with the file, line and field
+        let cases: &[(String, &str, &[&str])] = &[
+            ("#VRML V1.0 ascii\n".into(), "v1.wrl", &[":1", "not a VRML 2.0 file"]),
+            (
+                cube_wrl("", "").replace("1,2,6,5", "1,2,9,5"),
+                "range.wrl",
+                &[":7", "field 'coordIndex'", "9 is not a point of the 8"],
+            ),
+            (cube_wrl("", "").replace("0 1 1 ]", "0 1 ]"), "triples.wrl", &["field 'point'", "23 numbers"]),
+            (cube_wrl("center 1 0 0", ""), "center.wrl", &[":4", "field 'center'", "not supported"]),
+            (cube_wrl("", "").replace("coord DEF c Coordinate", "coord USE c #"), "use.wrl", &["field 'coord'", "USE"]),
+            (
+                cube_wrl("", "").replace("0 0 0, 1 0 0", "0 0 0, 1 x 0"),
+                "nan.wrl",
+                &[":6", "field 'point'", "'x' is not a finite number"],
+            ),
+            ("#VRML V2.0 utf8\nGroup { children [ ] }\n".into(), "empty.wrl", &["no IndexedFaceSet"]),
+            (
+                "#VRML V2.0 utf8\nGroup { children [ Shape { geometry IndexedFaceSet { coordIndex [ 0 1 2 -1 ]\n"
+                    .into(),
+                "cut.wrl",
+                &[":2", "the file ends here"],
+            ),
+        ];
+        for (text, name, expect) in cases {
+            let msg = read(&write(dir.path(), name, text)).unwrap_err().to_string();
+            assert!(msg.contains(name), "{name}: {msg}");
+            for e in *expect {
+                assert!(msg.contains(e), "{name}: '{msg}' lacks '{e}'");
+            }
+        }
     }
 
     /// Damaged files name the file, the line and what is wrong.
