@@ -3,6 +3,7 @@
 //! the model from the predicted pose.
 
 pub mod corners;
+pub mod edges;
 pub mod image;
 pub mod lk;
 pub mod lsd;
