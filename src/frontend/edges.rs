@@ -12,7 +12,11 @@
 //! pixel by a parabola through it and its two neighbours along the normal.
 //! As in ViSP, a site's contrast must continue its line's contrast of the
 //! last frame (the likelihood test with `mu1`, `mu2`: between `1 - mu1` and
-//! `1 + mu2` times it, same sign) and exceed `threshold` grey levels.
+//! `1 + mu2` times it, same sign) and exceed `threshold` grey levels; of
+//! the candidates left, ViSP keeps the strongest, and here the strongest
+//! weighted by a Gaussian of its offset (sigma half the range), so that a
+//! stronger edge a few pixels off (a texture edge, a neighbouring line)
+//! does not take the site from the one the prediction is on.
 
 use super::image::Gray;
 use crate::geometry::{Intrinsics, Pose, Segment, Vec2};
@@ -168,7 +172,13 @@ pub fn track(
                     })
             };
             // the strongest accepted response in range (index 0 and the last are its neighbours only)
-            let best = (1..r.len() - 1).filter(|&i| accept(r[i])).max_by(|&a, &b| r[a].abs().total_cmp(&r[b].abs()));
+            // (scored with a Gaussian of the offset, sigma half the range: of
+            // two edges in range the one nearer the prediction wins unless
+            // the farther is much the stronger)
+            let score = |i: usize| {
+                r[i].abs() * (-0.5 * ((i as f64 - f64::from(range) - 1.0) / (0.5 * f64::from(range))).powi(2)).exp()
+            };
+            let best = (1..r.len() - 1).filter(|&i| accept(r[i])).max_by(|&a, &b| score(a).total_cmp(&score(b)));
             let Some(bi) = best else {
                 ls.missed += 1;
                 continue;
@@ -187,13 +197,15 @@ pub fn track(
     out
 }
 
-/// A line's sites as measured segments for the pose problem: site `i`
-/// paired with site `i + n/2` along the line, so that every site is one end
-/// point of one segment (one E_3 row, and E_1's and E_2's directions from
-/// half the line's length, not from neighbours 4 px apart).
+/// A line's sites as measured segments for the pose problem: neighbouring
+/// sites paired, so that every site is one end point of one segment (one
+/// E_3 row) and a site caught by another edge spoils only its pair's
+/// weight (pairing across half the line spread such sites over the line's
+/// segments: on the rendered box, centers 3.1 mm off at the median against
+/// 2.1 mm paired with neighbours). E_1's and E_2's noise of a short
+/// segment's direction is carried by their whitening.
 pub fn segments(ls: &LineSites) -> Vec<Segment> {
-    let n = ls.sites.len();
-    (0..n / 2).map(|i| Segment::new(ls.sites[i].uv, ls.sites[i + n / 2].uv)).collect()
+    ls.sites.chunks_exact(2).map(|p| Segment::new(p[0].uv, p[1].uv)).collect()
 }
 
 #[cfg(test)]
@@ -269,21 +281,22 @@ mod tests {
                 assert!((site.uv.x - 59.5).abs() < 0.1, "stroke site at {:?} (from {off} px off)", site.uv);
             }
         }
-        // segments pair the sites across half the line: each site once
+        // segments pair neighbouring sites: each site once, a step apart
         let segs = segments(s);
         assert_eq!(segs.len(), s.sites.len() / 2);
-        assert!(segs.iter().all(|g| g.length() > 50.0));
+        assert!(segs.iter().all(|g| (g.length() - o.step).abs() < 0.5), "{segs:?}");
     }
 
     /// The rendered box (synth's frames, 1 px noise, textured sides) from
     /// its true poses, the lines its mesh lets each pose see: at least 90 %
     /// of the samples find a site, the sites' median distance from the true
-    /// projected lines is under 0.3 px, and 80 % lie within 1.5 px (the
+    /// projected lines is under 0.25 px, and 95 % lie within 1.5 px (the
     /// rest caught by a texture edge or a neighbouring line within the
     /// range: the robust estimators' share). Measured when written: every
-    /// sample found a site, median 0.20 px, 88.8 % within 1.5 px (seed 5,
-    /// not tuned on: 0.19 px, 85.1 %). Frames 0, 7 and 14 (the box turned
-    /// 0, 25 and 50 degrees).
+    /// sample found a site, median 0.16 px, 99.0 % within 1.5 px (seed 5,
+    /// not tuned on: 0.15 px, 97.4 %; with the strongest site in range
+    /// instead of the offset's Gaussian, 0.20 px and 88.8 %). Frames 0, 7
+    /// and 14 (the box turned 0, 25 and 50 degrees).
     #[test]
     fn sites_on_the_rendered_box_lie_on_its_edges() {
         let scene = crate::synth::scene("box", 15, 3).unwrap();
@@ -307,7 +320,7 @@ mod tests {
         d.sort_by(f64::total_cmp);
         let within = d.iter().filter(|x| **x < 1.5).count() as f64 / d.len() as f64;
         assert!(d.len() as f64 >= 0.9 * samples as f64, "{} sites of {samples} samples", d.len());
-        assert!(d[d.len() / 2] < 0.3, "median {:.3} px", d[d.len() / 2]);
-        assert!(within >= 0.8, "{:.1} % within 1.5 px", 100.0 * within);
+        assert!(d[d.len() / 2] < 0.25, "median {:.3} px", d[d.len() / 2]);
+        assert!(within >= 0.95, "{:.1} % within 1.5 px", 100.0 * within);
     }
 }
