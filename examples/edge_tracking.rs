@@ -8,8 +8,12 @@
 //!
 //! ```sh
 //! cargo build --release --examples
-//! target/release/examples/edge_tracking SEQ
+//! target/release/examples/edge_tracking SEQ [POSES.csv]
 //! ```
+//!
+//! With a second argument, each solved frame's pose goes to that file as
+//! `frame,qw,qx,qy,qz,tx,ty,tz` (world to camera, as `poses.json`'s `q`
+//! and `t`), written whole at the end.
 //!
 //! It holds where the motion between frames stays within the search range
 //! (8 px): the teabox video, synth sequences rendered with 40 frames or
@@ -32,8 +36,10 @@ use waymark::frontend::image::Gray;
 use waymark::visibility::{FaceAngles, Sight};
 
 fn main() {
+    let poses_out = std::env::args().nth(2);
+    let mut poses = String::from("frame,qw,qx,qy,qz,tx,ty,tz\n");
     let Some(dir) = std::env::args().nth(1) else {
-        eprintln!("usage: edge_tracking SEQUENCE_DIR");
+        eprintln!("usage: edge_tracking SEQUENCE_DIR [POSES.csv]");
         std::process::exit(2);
     };
     let seq = match waymark::sequence::read_sequence(std::path::Path::new(&dir)) {
@@ -102,6 +108,8 @@ fn main() {
                 let err = seq.ground_truth.get(&f).map(|g| (e.pose.center() - g.center()).norm());
                 ok += usize::from(e.verdict.is_ok());
                 errors.extend(err);
+                let (q, t) = (e.pose.rotation.quaternion(), e.pose.translation);
+                poses += &format!("{f},{},{},{},{},{},{},{}\n", q.w, q.i, q.j, q.k, t.x, t.y, t.z);
                 let n: usize = last.iter().map(|l| l.sites.len()).sum();
                 let err = err.map_or(String::new(), |x| format!(", center {x:.4} off"));
                 out!("{f}: {} ({n} sites{err}) {ms:.1} ms", e.verdict.status());
@@ -111,6 +119,12 @@ fn main() {
                 sight.reset();
                 out!("{f}: failed: {why} {ms:.1} ms");
             }
+        }
+    }
+    if let Some(p) = poses_out {
+        if let Err(e) = waymark::io::write_atomic(std::path::Path::new(&p), poses.as_bytes()) {
+            eprintln!("{p}: {e}");
+            std::process::exit(1);
         }
     }
     errors.sort_by(f64::total_cmp);
