@@ -282,3 +282,58 @@ fn the_teabox_vrml_and_a_model_in_mm_are_its_cao() {
     let e = waymark::sequence::read_sequence(&dir).unwrap_err().to_string();
     assert!(e.contains("sequence.toml") && e.contains("model_units") && e.contains("furlong"), "{e}");
 }
+
+/// Units that disagree show at the first known pose: a cube of 1 (its
+/// file in mm, 0..1000) around a camera at (2, 0.5, 0.5) in m puts the
+/// camera inside it, every face turned away, named with `units`; with
+/// `model_units = "mm"` it is a 1 m cube 1 m in front of the camera and
+/// reads. The same cube in m, read into a sequence in mm with the camera
+/// 2000 mm away, would image 0.3 px across: named too.
+#[test]
+fn units_that_disagree_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cube = |s: f64| {
+        let mut cao = String::from("V1\n8\n");
+        for (x, y, z) in [
+            (0., 0., 0.),
+            (1., 0., 0.),
+            (1., 1., 0.),
+            (0., 1., 0.),
+            (0., 0., 1.),
+            (1., 0., 1.),
+            (1., 1., 1.),
+            (0., 1., 1.),
+        ] {
+            cao += &format!("{} {} {}\n", x * s, y * s, z * s);
+        }
+        cao + "0\n0\n6\n4 0 3 2 1\n4 4 5 6 7\n4 0 1 5 4\n4 1 2 6 5\n4 2 3 7 6\n4 3 0 4 7\n0\n0\n"
+    };
+    // the camera at `c` looking along -x at the cube's center
+    let prior = |c: [f64; 3]| {
+        let pose = waymark::geometry::Pose::look_at(&Vec3::from(c), &Vec3::new(-10.0, c[1], c[2]), &Vec3::z());
+        let q = pose.rotation.quaternion();
+        format!(
+            "frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n0,{},{},{},{},{},{},{},1,0.01,0.01,0.01\n",
+            q.w, q.i, q.j, q.k, c[0], c[1], c[2]
+        )
+    };
+    let seq = tiny_sequence(tmp.path(), "cube.cao");
+    std::fs::write(seq.join("cube.cao"), cube(1000.0)).unwrap();
+    std::fs::write(seq.join("priors.csv"), prior([2.0, 0.5, 0.5])).unwrap();
+    let e = waymark::sequence::read_sequence(&seq).unwrap_err().to_string();
+    assert!(e.contains("sequence.toml") && e.contains("'units'") && e.contains("inside the model"), "{e}");
+    let toml = std::fs::read_to_string(seq.join("sequence.toml")).unwrap();
+    std::fs::write(
+        seq.join("sequence.toml"),
+        toml.replace("model = \"cube.cao\"", "model = \"cube.cao\"\nmodel_units = \"mm\""),
+    )
+    .unwrap();
+    let read = waymark::sequence::read_sequence(&seq).unwrap();
+    assert!((read.model.points[6].xyz - Vec3::new(1.0, 1.0, 1.0)).norm() < 1e-12);
+    // the cube in m, the sequence in mm
+    std::fs::write(seq.join("sequence.toml"), toml.replace("units = \"m\"", "units = \"mm\"")).unwrap();
+    std::fs::write(seq.join("cube.cao"), cube(1.0)).unwrap();
+    std::fs::write(seq.join("priors.csv"), prior([2000.0, 0.5, 0.5])).unwrap();
+    let e = waymark::sequence::read_sequence(&seq).unwrap_err().to_string();
+    assert!(e.contains("'units'") && e.contains("px across"), "{e}");
+}

@@ -590,6 +590,11 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
         }
     }
     let n_frames = n_images.unwrap_or(last_frame);
+    if let Some((f, pose)) =
+        priors.iter().next().map(|(f, p)| (*f, p.pose)).or(ground_truth.iter().next().map(|(f, g)| (*f, *g)))
+    {
+        check_scale(&toml_path, &model, &camera, f, &pose, cfg.model_units.is_some())?;
+    }
     Ok(Sequence {
         root: root.to_path_buf(),
         name: cfg
@@ -611,6 +616,65 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
         ground_truth_points,
         ground_truth_lines,
     })
+}
+
+/// Units that disagree by a large factor show at the first known pose
+/// (prior or ground truth): a model in m read into a sequence in mm images
+/// as a speck, under 2 px across; a closed object far too large puts the
+/// camera inside it, every face turned away. Either is named, with the
+/// field that sets the units. A model far too large with the camera
+/// outside it cannot be told from a building seen close up, nor one
+/// around the camera from a room seen from inside: those pass.
+fn check_scale(
+    toml_path: &Path,
+    model: &Model,
+    camera: &Intrinsics,
+    frame: usize,
+    pose: &crate::geometry::Pose,
+    converted: bool,
+) -> Result<(), SeqError> {
+    let xs: Vec<Vec3> = model
+        .points
+        .iter()
+        .map(|p| p.xyz)
+        .chain(model.lines.iter().flat_map(|l| [l.a, l.b]))
+        .chain(model.faces.iter().flat_map(|f| f.vertices.iter().copied()))
+        .collect();
+    if xs.is_empty() {
+        return Ok(());
+    }
+    let lo = xs.iter().fold(Vec3::repeat(f64::INFINITY), |a, x| a.inf(x));
+    let hi = xs.iter().fold(Vec3::repeat(f64::NEG_INFINITY), |a, x| a.sup(x));
+    let (extent, depth) = ((hi - lo).norm(), pose.transform(&((lo + hi) / 2.0)).z);
+    let px = camera.fx.max(camera.fy) * extent / depth;
+    // inside a closed object (the box around the camera, every face turned
+    // away from it): an object in mm around a camera placed in m
+    let c = pose.center();
+    let inside = (0..3).all(|i| lo[i] < c[i] && c[i] < hi[i])
+        && !model.faces.is_empty()
+        && model.faces.iter().all(|f| {
+            let m = f.vertices.iter().sum::<Vec3>() / f.vertices.len() as f64;
+            f.normal().is_none_or(|n| n.dot(&(c - m)) <= 0.0)
+        });
+    if inside {
+        let hint = if converted { "is model_units right?" } else { "is the model in other units (set model_units)?" };
+        return Err(SeqError::field(
+            toml_path,
+            if converted { "model_units" } else { "units" },
+            format!("frame {frame}'s known pose puts the camera inside the model ({extent:.3e} across, every face turned away): {hint}"),
+        ));
+    }
+    if depth > 0.0 && extent > 0.0 && px < 2.0 {
+        let hint = if converted { "is model_units right?" } else { "is the model in other units (set model_units)?" };
+        return Err(SeqError::field(
+            toml_path,
+            if converted { "model_units" } else { "units" },
+            format!(
+                "the model is {extent:.3e} across and frame {frame}'s known pose puts it {depth:.3e} away: it would image {px:.2} px across; {hint}"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 const OBSERVATION_COLUMNS: [&str; 7] = ["frame", "kind", "id", "u", "v", "u2", "v2"];
