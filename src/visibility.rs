@@ -50,11 +50,54 @@ pub struct Visibility {
     pub points: Vec<bool>,
 }
 
-/// Which faces hold each line and each point (computed once per model).
+/// Which faces hold each line and each point, and each face's plane and
+/// bounding box for the ray tests (computed once per model).
 #[derive(Clone, Debug, Default)]
 pub struct Holders {
     pub lines: Vec<Vec<usize>>,
     pub points: Vec<Vec<usize>>,
+    planes: Vec<Option<Plane>>,
+}
+
+/// A face's unit normal, its plane's offset `n . x`, and its bounding box.
+#[derive(Clone, Copy, Debug)]
+struct Plane {
+    n: Vec3,
+    offset: f64,
+    lo: Vec3,
+    hi: Vec3,
+}
+
+impl Plane {
+    fn of(f: &ModelFace) -> Option<Plane> {
+        let n = f.normal()?;
+        let lo = f.vertices.iter().fold(Vec3::repeat(f64::INFINITY), |a, v| a.inf(v));
+        let hi = f.vertices.iter().fold(Vec3::repeat(f64::NEG_INFINITY), |a, v| a.sup(v));
+        Some(Plane { n, offset: n.dot(&f.vertices[0]), lo, hi })
+    }
+
+    /// The segment from `c` to `c + d` misses the box (slabs, with a margin
+    /// of 1e-9 of the box's size so that a face in an axis plane is kept).
+    fn missed(&self, c: &Vec3, d: &Vec3) -> bool {
+        let pad = 1e-9 * (self.hi - self.lo).norm().max(f64::MIN_POSITIVE);
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        for i in 0..3 {
+            let (lo, hi) = (self.lo[i] - pad, self.hi[i] + pad);
+            if d[i].abs() < 1e-300 {
+                if c[i] < lo || c[i] > hi {
+                    return true;
+                }
+                continue;
+            }
+            let (a, b) = ((lo - c[i]) / d[i], (hi - c[i]) / d[i]);
+            t0 = t0.max(a.min(b));
+            t1 = t1.min(a.max(b));
+            if t0 > t1 {
+                return true;
+            }
+        }
+        false
+    }
 }
 
 impl Holders {
@@ -74,6 +117,7 @@ impl Holders {
         Holders {
             lines: model.lines.iter().map(|l| holders(&[l.a, l.b])).collect(),
             points: model.points.iter().map(|p| holders(&[p.xyz])).collect(),
+            planes: model.faces.iter().map(Plane::of).collect(),
         }
     }
 }
@@ -188,7 +232,7 @@ pub fn visible(
             held_seen(hs)
                 && (0..LINE_SAMPLES).any(|s| {
                     let t = (s as f64 + 0.5) / LINE_SAMPLES as f64;
-                    unoccluded(model, hs, k, pose, margin, &(l.a + (l.b - l.a) * t))
+                    unoccluded(model, holders, hs, (k, pose, margin), &(l.a + (l.b - l.a) * t))
                 })
         })
         .collect();
@@ -196,7 +240,7 @@ pub fn visible(
         .points
         .iter()
         .zip(&holders.points)
-        .map(|(p, hs)| held_seen(hs) && unoccluded(model, hs, k, pose, margin, &p.xyz))
+        .map(|(p, hs)| held_seen(hs) && unoccluded(model, holders, hs, (k, pose, margin), &p.xyz))
         .collect();
     Visibility { faces, lines, points }
 }
@@ -252,29 +296,34 @@ fn clip<T: Copy>(poly: &[T], d: impl Fn(&T) -> f64, lerp: impl Fn(&T, &T, f64) -
 /// `x` is in front of the camera, in the image grown by `margin` pixels,
 /// and no face but its own (`own`) meets the ray from the camera to it
 /// nearer than it.
-fn unoccluded(model: &Model, own: &[usize], k: &Intrinsics, pose: &Pose, margin: f64, x: &Vec3) -> bool {
+fn unoccluded(model: &Model, h: &Holders, own: &[usize], view: (&Intrinsics, &Pose, f64), x: &Vec3) -> bool {
+    let (k, pose, margin) = view;
     let Some(uv) = k.project(&pose.transform(x)) else { return false };
     if !(-margin..=k.width + margin).contains(&uv.x) || !(-margin..=k.height + margin).contains(&uv.y) {
         return false;
     }
     let c = pose.center();
     let d = x - c;
-    model.faces.iter().enumerate().all(|(i, f)| own.contains(&i) || !hits(f, &c, &d))
+    model
+        .faces
+        .iter()
+        .zip(&h.planes)
+        .enumerate()
+        .all(|(i, (f, p))| own.contains(&i) || p.as_ref().is_none_or(|p| p.missed(&c, &d) || !hits(f, p, &c, &d)))
 }
 
 /// The ray `c + s d` meets the face at some 0 < s < 1 - 1e-9 (before the
 /// point `c + d`).
-fn hits(f: &ModelFace, c: &Vec3, d: &Vec3) -> bool {
-    let Some(n) = f.normal() else { return false };
-    let denom = n.dot(d);
+fn hits(f: &ModelFace, p: &Plane, c: &Vec3, d: &Vec3) -> bool {
+    let denom = p.n.dot(d);
     if denom.abs() < 1e-15 {
         return false;
     }
-    let s = n.dot(&(f.vertices[0] - c)) / denom;
+    let s = (p.offset - p.n.dot(c)) / denom;
     if !(s > 1e-9 && s < 1.0 - 1e-9) {
         return false;
     }
-    inside(f, &n, &(c + d * s))
+    inside(f, &p.n, &(c + d * s))
 }
 
 /// `p` (on the face's plane) is inside the polygon: crossings of a ray in
