@@ -33,6 +33,8 @@ import time
 import cv2
 import numpy as np
 
+from common import quat_to_mat
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 ap = argparse.ArgumentParser()
@@ -67,12 +69,6 @@ wm = os.path.join(ROOT, "target", "release", "waymark")
 model_json = os.path.join(a.out, "teabox.json")
 subprocess.run([wm, "import", "cad", os.path.join(a.data, "teabox.cao"), "--out", model_json], check=True, capture_output=True)
 faces = [np.array(f["vertices"]) for f in json.load(open(model_json))["faces"]]
-
-
-def quat_to_mat(w, x, y, z):
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def edge_share(poses):
@@ -129,7 +125,7 @@ shutil.copy(os.path.join(a.data, "teabox.cao"), seq)
 open(os.path.join(seq, "sequence.toml"), "w").write(
     'format = "waymark-sequence/1"\nname = "teabox"\nunits = "m"\nmodel = "teabox.cao"\nframes = "frames"\n\n'
     f"[camera]\nwidth = 640\nheight = 480\nfx = {K[0, 0]}\nfy = {K[1, 1]}\ncx = {K[0, 2]}\ncy = {K[1, 2]}\n\n[noise]\npixel_sigma = 1.5\n")
-R0 = quat_to_mat(*q0)
+R0 = quat_to_mat(np.array(q0))
 c0 = -R0.T @ np.array(t0)
 open(os.path.join(seq, "priors.csv"), "w").write(
     "frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n"
@@ -145,7 +141,7 @@ if os.path.exists(ex):
     if r.returncode == 0:
         for line in open(out).read().splitlines()[1:]:
             f, w, x, y, z, tx, ty, tz = map(float, line.split(","))
-            poses[int(f)] = (quat_to_mat(w, x, y, z), np.array([tx, ty, tz]))
+            poses[int(f)] = (quat_to_mat(np.array([w, x, y, z])), np.array([tx, ty, tz]))
     ok = r.stdout.strip().splitlines()[-1].split(";")[0] if r.stdout.strip() else r.stderr.strip()[:60]
     rows.append(("waymark edges (example)", len(poses), edge_share(poses), wall / n, float("nan"), ok))
 else:
@@ -159,7 +155,7 @@ poses = {}
 if r.returncode == 0:
     for p in json.load(open(os.path.join(res, "poses.json"))):
         if p.get("q"):
-            poses[p["frame"]] = (quat_to_mat(*p["q"]), np.array(p["t"]))
+            poses[p["frame"]] = (quat_to_mat(np.array(p["q"])), np.array(p["t"]))
 oks = sum(1 for p in json.load(open(os.path.join(res, "poses.json"))) if p["status"] == "ok") if r.returncode == 0 else 0
 rows.append(("waymark features (run)", len(poses), edge_share(poses), wall / n, float("nan"), f"{oks}/{n} ok"))
 

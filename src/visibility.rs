@@ -50,6 +50,14 @@ pub struct Visibility {
     pub points: Vec<bool>,
 }
 
+impl Visibility {
+    /// Seen or not by landmark id (points' and lines' ids share one namespace).
+    pub fn by_id<'m>(&self, model: &'m Model) -> std::collections::HashMap<&'m str, bool> {
+        let points = model.points.iter().map(|p| p.id.as_str()).zip(self.points.iter().copied());
+        points.chain(model.lines.iter().map(|l| l.id.as_str()).zip(self.lines.iter().copied())).collect()
+    }
+}
+
 /// Which faces hold each line and each point, and each face's plane and
 /// bounding box for the ray tests (computed once per model).
 #[derive(Clone, Debug, Default)]

@@ -501,21 +501,14 @@ fn sees_its_support(
     est: &PoseEstimate,
 ) -> bool {
     let Some(seen) = seen else { return true };
+    let shown = seen.by_id(model);
     let ids = problem.points.iter().map(|p| p.id.as_str()).chain(problem.lines.iter().map(|l| l.id.as_str()));
     let (mut support, mut hidden) = (0, 0);
     for (id, o) in ids.zip(&est.observations) {
-        if !o.inlier {
-            continue;
+        if o.inlier {
+            support += 1;
+            hidden += usize::from(shown.get(id) == Some(&false));
         }
-        support += 1;
-        let shown = match model.find(id) {
-            Some(crate::model::Landmark::Point(_)) => {
-                model.points.iter().position(|p| p.id == id).map(|i| seen.points[i])
-            }
-            Some(crate::model::Landmark::Line(_)) => model.lines.iter().position(|l| l.id == id).map(|i| seen.lines[i]),
-            None => None,
-        };
-        hidden += usize::from(shown == Some(false));
     }
     2 * hidden <= support
 }
@@ -600,13 +593,10 @@ fn recheck(
 ) -> Solved {
     let model = &input.seq.model;
     let Some(seen) = sight.at(model, &input.k, &est.pose) else { return Ok((est, m)) };
-    let point_seen: std::collections::BTreeMap<&str, bool> =
-        model.points.iter().zip(&seen.points).map(|(p, s)| (p.id.as_str(), *s)).collect();
-    let line_seen: std::collections::BTreeMap<&str, bool> =
-        model.lines.iter().zip(&seen.lines).map(|(l, s)| (l.id.as_str(), *s)).collect();
+    let shown = seen.by_id(model);
     let before = (m.points.len(), m.lines.len());
-    m.points.retain(|p| point_seen.get(p.landmark.as_str()).copied().unwrap_or(true));
-    m.lines.retain(|l| line_seen.get(l.landmark.as_str()).copied().unwrap_or(true));
+    m.points.retain(|p| shown.get(p.landmark.as_str()).copied().unwrap_or(true));
+    m.lines.retain(|l| shown.get(l.landmark.as_str()).copied().unwrap_or(true));
     if (m.points.len(), m.lines.len()) == before {
         sight.settle(Some(seen));
         return Ok((est, m));
