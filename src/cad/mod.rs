@@ -858,6 +858,13 @@ mod tests {
         assert!(m.points.iter().any(|p| (p.xyz - Vec3::new(10.0, 2.0, 0.0)).norm() < 1e-12), "{:?}", m.points);
         assert!(outward(&m, Vec3::new(9.0, 1.0, 1.0)));
         assert!(m.lines.iter().all(|l| ((l.a - l.b).norm() - 2.0).abs() < 1e-12), "sides of 2");
+        // mirrored in x: the cube at x in [-1, 0], its faces still facing out
+        let m = read(&write(dir.path(), "mirror.wrl", &cube_wrl("scale -1 1 1", ""))).unwrap();
+        assert!(outward(&m, Vec3::new(-0.5, 0.5, 0.5)), "a mirroring scale");
+        // nested past 64 nodes: named, no stack overflow
+        let deep = format!("#VRML V2.0 utf8\n{}{}\n", "Group { children [ ".repeat(200), "] } ".repeat(200));
+        let e = read(&write(dir.path(), "deep.wrl", &deep)).unwrap_err().to_string();
+        assert!(e.contains("deep.wrl") && e.contains("nested deeper than 64"), "{e}");
         // damaged: named with the file, line and field
         let cases: &[(String, &str, &[&str])] = &[
             ("#VRML V1.0 ascii\n".into(), "v1.wrl", &[":1", "not a VRML 2.0 file"]),

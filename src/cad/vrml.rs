@@ -2,7 +2,8 @@
 //! `IndexedFaceSet`'s `coord Coordinate { point [...] }` and `coordIndex
 //! [...]` (faces ended by -1), under any `Group` or `Transform` (its
 //! `translation`, `rotation` and `scale` applied; `center` and
-//! `scaleOrientation` refused by name), `ccw FALSE` faces turned round.
+//! `scaleOrientation` refused by name; a mirroring scale turns the faces
+//! round so that they still face out), `ccw FALSE` faces turned round.
 //! Other nodes and fields are read past; `USE` of a node is refused by
 //! name. A hand parser, as no kept crate reads VRML 2.0: it is a token
 //! stream of words, strings and brackets, `#` to the end of a line a
@@ -183,7 +184,7 @@ pub(super) fn read(path: &Path) -> Result<Mesh, SeqError> {
     let mut t = Tokens { path, toks: tokenize(&text), at: 0 };
     let mut mesh = Mesh::default();
     while t.peek().is_some() {
-        node(&mut t, &(Mat3::identity(), Vec3::zeros()), &mut mesh)?;
+        node(&mut t, &(Mat3::identity(), Vec3::zeros()), 0, &mut mesh)?;
     }
     if mesh.faces.is_empty() {
         return Err(SeqError::file(path, "no IndexedFaceSet with faces"));
@@ -194,8 +195,14 @@ pub(super) fn read(path: &Path) -> Result<Mesh, SeqError> {
 /// A placement: `x -> m x + t`.
 type Place = (Mat3, Vec3);
 
-/// One node (`[DEF name] Type { fields }`) under `place`.
-fn node(t: &mut Tokens, place: &Place, mesh: &mut Mesh) -> Result<(), SeqError> {
+/// Nodes nested deeper than this are refused (a file is not a stack).
+const MAX_NESTING: usize = 64;
+
+/// One node (`[DEF name] Type { fields }`) under `place`, `depth` nodes down.
+fn node(t: &mut Tokens, place: &Place, depth: usize, mesh: &mut Mesh) -> Result<(), SeqError> {
+    if depth > MAX_NESTING {
+        return Err(t.err("node", format!("nodes nested deeper than {MAX_NESTING}")));
+    }
     let mut kind = match t.next("node")? {
         Tok::Word(w) => w,
         other => return Err(t.err("node", format!("expected a node, found {other:?}"))),
@@ -260,10 +267,10 @@ fn node(t: &mut Tokens, place: &Place, mesh: &mut Mesh) -> Result<(), SeqError> 
         if t.peek() == Some(&Tok::Open('[')) {
             t.at += 1;
             while t.peek() != Some(&Tok::Close(']')) {
-                node(t, &here, mesh)?;
+                node(t, &here, depth + 1, mesh)?;
             }
         } else {
-            node(t, &here, mesh)?;
+            node(t, &here, depth + 1, mesh)?;
         }
     }
     t.at = end;
@@ -316,11 +323,13 @@ fn faces(
     let n = coords.len() / 3;
     mesh.vertices
         .extend((0..n).map(|i| place.0 * Vec3::new(coords[3 * i], coords[3 * i + 1], coords[3 * i + 2]) + place.1));
+    // a mirroring transform (a negative scale) turns the faces round too
+    let turned = !ccw ^ (place.0.determinant() < 0.0);
     let mut face = Vec::new();
     for (k, &i) in index.iter().chain([-1.0].iter()).enumerate() {
         if i == -1.0 {
             if !face.is_empty() {
-                if !ccw {
+                if turned {
                     face.reverse();
                 }
                 mesh.faces.push(std::mem::take(&mut face));
