@@ -200,10 +200,9 @@ pub fn track(
 /// A line's sites as measured segments for the pose problem: neighbouring
 /// sites paired, so that every site is one end point of one segment (one
 /// E_3 row) and a site caught by another edge spoils only its pair's
-/// weight (pairing across half the line spread such sites over the line's
-/// segments: on the rendered box, centers 3.1 mm off at the median against
-/// 2.1 mm paired with neighbours). E_1's and E_2's noise of a short
-/// segment's direction is carried by their whitening.
+/// weight (pairing across the line would spread such sites over all of
+/// its segments). E_1's and E_2's noise of a short segment's direction is
+/// carried by their whitening.
 pub fn segments(ls: &LineSites) -> Vec<Segment> {
     ls.sites.chunks_exact(2).map(|p| Segment::new(p[0].uv, p[1].uv)).collect()
 }
@@ -294,9 +293,8 @@ mod tests {
     /// rest caught by a texture edge or a neighbouring line within the
     /// range: the robust estimators' share). Measured when written: every
     /// sample found a site, median 0.16 px, 99.0 % within 1.5 px (seed 5,
-    /// not tuned on: 0.15 px, 97.4 %; with the strongest site in range
-    /// instead of the offset's Gaussian, 0.20 px and 88.8 %). Frames 0, 7
-    /// and 14 (the box turned 0, 25 and 50 degrees).
+    /// not tuned on: 0.15 px, 97.4 %). Frames 0, 7 and 14 (the box turned
+    /// 0, 25 and 50 degrees).
     #[test]
     fn sites_on_the_rendered_box_lie_on_its_edges() {
         let scene = crate::synth::scene("box", 15, 3).unwrap();
