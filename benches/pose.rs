@@ -112,7 +112,7 @@ fn bench(c: &mut Criterion) {
     let sampling = SamplingOptions { refine: Variant::Msac, ..SamplingOptions::default() };
     for frac in [0.4, 0.7] {
         let mut rng = rand::rngs::StdRng::seed_from_u64(70);
-        let (p, _) = waymark::experiments::mismatched_problem(&mut rng, 200, frac);
+        let (p, _) = waymark::research::experiments::mismatched_problem(&mut rng, 200, frac);
         c.bench_function(&format!("msac, no initial estimate, 200 points ({:.0} % mismatched)", frac * 100.0), |b| {
             b.iter(|| estimate_pose_without_initial(black_box(&p), &sampling, &opts).unwrap())
         });

@@ -33,7 +33,7 @@ macro_rules! out {
 use waymark::estimators::{estimate, LineCorrespondence, PoseProblem, Prior, RobustOptions, SolveOptions, Variant};
 use waymark::frontend::edges::{self, EdgeOptions, LineSites};
 use waymark::frontend::image::Gray;
-use waymark::visibility::{FaceAngles, Sight};
+use waymark::model::visibility::{FaceAngles, Sight};
 
 fn main() {
     let poses_out = std::env::args().nth(2);
@@ -42,7 +42,7 @@ fn main() {
         eprintln!("usage: edge_tracking SEQUENCE_DIR [POSES.csv]");
         std::process::exit(2);
     };
-    let seq = match waymark::sequence::read_sequence(std::path::Path::new(&dir)) {
+    let seq = match waymark::io::sequence::read_sequence(std::path::Path::new(&dir)) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("{e}");

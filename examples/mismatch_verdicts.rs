@@ -12,7 +12,7 @@
 
 use waymark::estimators::{Method, Variant};
 use waymark::pipeline::{run, RunOptions, VerdictClass};
-use waymark::synth::{scene, synthesize, SynthOptions};
+use waymark::research::synth::{scene, synthesize, SynthOptions};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();

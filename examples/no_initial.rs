@@ -11,7 +11,7 @@ fn main() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
         let (mut ok, mut times) = (0, Vec::new());
         for _ in 0..40 {
-            let (p, truth) = waymark::experiments::mismatched_problem(&mut rng, 200, frac);
+            let (p, truth) = waymark::research::experiments::mismatched_problem(&mut rng, 200, frac);
             let t = std::time::Instant::now();
             let so = SamplingOptions { refine: variant, ..SamplingOptions::default() };
             let r = estimate_pose_without_initial(&p, &so, &Default::default());

@@ -4,8 +4,8 @@
 //!     cargo build --release --examples
 //!     target/release/examples/observer sequences/hallway
 
+use waymark::io::sequence::{read_sequence, Sequence};
 use waymark::pipeline::{run_sequence, FrameResult, Observer, PipelineOptions};
-use waymark::sequence::{read_sequence, Sequence};
 
 /// Prints every solved frame as it comes.
 struct PrintFrames;
@@ -28,9 +28,10 @@ impl Observer for PrintFrames {
     }
 }
 
-fn main() -> Result<(), String> {
-    let dir = std::env::args().nth(1).ok_or("usage: observer SEQUENCE_FOLDER")?;
-    let seq = read_sequence(std::path::Path::new(&dir)).map_err(|e| e.to_string())?;
+fn main() -> waymark::Result<()> {
+    let usage = || waymark::Error::Options("usage: observer SEQUENCE_FOLDER".into());
+    let dir = std::env::args().nth(1).ok_or_else(usage)?;
+    let seq = read_sequence(std::path::Path::new(&dir))?;
     let report = run_sequence(&seq, &PipelineOptions::default(), &mut PrintFrames)?;
     let ok: usize = report.summaries.iter().map(|s| s.ok).sum();
     let all: usize = report.summaries.iter().map(|s| s.frames).sum();

@@ -10,7 +10,7 @@ use waymark::geometry::*;
 fn main() {
     let n: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(200_000);
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
-    let (p, truth) = waymark::experiments::mismatched_problem(&mut rng, 100, 0.0);
+    let (p, truth) = waymark::research::experiments::mismatched_problem(&mut rng, 100, 0.0);
     let a = Vec3::new(1.0, -2.0, 0.5).normalize() * 10f64.to_radians();
     let c = Vec3::new(0.3, 1.0, -0.6).normalize() * 0.6;
     let s = truth.perturbed(&Vec6::new(a.x, a.y, a.z, c.x, c.y, c.z));

@@ -2,9 +2,9 @@
 //! and field of a bad input; the frame and variant of a failed solve; the
 //! path of a file that could not be written). A frame that cannot be solved
 //! is not an error of the run: it is a `FrameResult` holding its
-//! [`PoseError`](crate::estimators::PoseError).
+//! [`PoseError`](crate::estimators::PoseError). This module imports nothing
+//! of the crate, so every other module may use it.
 
-use crate::estimators::{PoseError, Variant};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use thiserror::Error as ThisError;
@@ -23,9 +23,10 @@ pub enum Error {
     /// Options that do not make sense together, or out of range.
     #[error("{0}")]
     Options(String),
-    /// One frame's solve, where a caller needs it as an error.
-    #[error("frame {frame}, {variant}: {error}")]
-    Pose { frame: usize, variant: Variant, error: PoseError },
+    /// A value that is not valid where no file is involved (an option, a
+    /// structure built in code).
+    #[error(transparent)]
+    Invalid(#[from] Invalid),
 }
 
 impl Error {
@@ -34,9 +35,42 @@ impl Error {
     }
 }
 
-impl From<Error> for String {
-    fn from(e: Error) -> String {
-        e.to_string()
+/// What is wrong with a value, before it is known where the value came
+/// from: the helpers that check intrinsics, a lens, a face or an option
+/// return it, and the reader that knows the file, line and field attaches
+/// them ([`Invalid::at`], [`Invalid::in_file`]); a caller with no file makes it
+/// an [`Error::Invalid`].
+#[derive(Clone, Debug, PartialEq, ThisError)]
+#[error("{0}")]
+pub struct Invalid(pub String);
+
+impl From<Invalid> for String {
+    /// The message alone, for a constructor that attaches the location
+    /// ([`SeqError::at`] and its kin).
+    fn from(e: Invalid) -> String {
+        e.0
+    }
+}
+
+impl Invalid {
+    pub fn new(msg: impl Into<String>) -> Self {
+        Invalid(msg.into())
+    }
+    /// Located at a file's line and field.
+    pub fn at(self, file: &Path, line: usize, field: &str) -> SeqError {
+        SeqError::at(file, line, field, self.0)
+    }
+    /// Located at a file's line.
+    pub fn at_line(self, file: &Path, line: usize) -> SeqError {
+        SeqError::line(file, line, self.0)
+    }
+    /// Located in a file.
+    pub fn in_file(self, file: &Path) -> SeqError {
+        SeqError::file(file, self.0)
+    }
+    /// The message with a prefix naming what it is about (`camera 3: ...`).
+    pub fn context(self, what: impl fmt::Display) -> Invalid {
+        Invalid(format!("{what}: {}", self.0))
     }
 }
 

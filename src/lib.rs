@@ -34,7 +34,7 @@
 //!
 //! ```
 //! use waymark::pipeline::{run_sequence, FrameResult, Observer, PipelineOptions};
-//! use waymark::sequence::Sequence;
+//! use waymark::io::sequence::Sequence;
 //!
 //! struct PrintFrames(usize);
 //! impl Observer for PrintFrames {
@@ -49,7 +49,7 @@
 //! }
 //!
 //! let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway");
-//! let seq = waymark::sequence::read_sequence(&dir).unwrap();
+//! let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
 //! let mut printer = PrintFrames(0);
 //! let report = run_sequence(&seq, &PipelineOptions::default(), &mut printer).unwrap();
 //! // 10 frames, two variants (r_and_t, r_and_t_mod), each seen by the observer
@@ -57,29 +57,23 @@
 //! assert_eq!(report.summaries[1].ok, 10, "r_and_t_mod is ok on every frame of the shipped hallway");
 //! ```
 
-pub mod batch;
-pub mod cad;
-pub mod colmap;
+// By role: the estimators of chapters 2-3 and the geometry under them; the
+// model and what a pose sees of it; a frame's vocabulary (its problem, its
+// prediction, its result); the image front end; model extension (chapter
+// 4); the pipeline that runs them over a sequence; reading and writing
+// files (`io`); what watches a run (`output`: the recording, progress,
+// batches); and the research code behind the thesis' tables.
 pub mod error;
 pub mod estimators;
-pub mod experiments;
 pub mod extension;
+pub mod frame;
 pub mod frontend;
 pub mod geometry;
-pub mod import_vgg;
 pub mod io;
 pub mod model;
 pub mod numeric;
+pub mod output;
 pub mod pipeline;
-pub mod problem_io;
-pub mod progress;
-pub mod recorder;
-pub mod results;
-pub mod scenes;
-pub mod sensitivity;
-pub mod sequence;
-pub mod synth;
-pub mod tracking;
-pub mod visibility;
+pub mod research;
 
 pub use error::{Error, Result};

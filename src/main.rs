@@ -6,8 +6,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 use waymark::estimators::Variant;
+use waymark::io::problems;
+use waymark::io::write_atomic;
 use waymark::pipeline::{Observer, Observers, PipelineOptions};
-use waymark::problem_io::{self, write_atomic};
+use waymark::{Error, Result};
 
 #[derive(Parser)]
 #[command(name = "waymark", version, about = "Model-based camera pose and model extension from image sequences")]
@@ -65,12 +67,12 @@ enum Command {
         /// Stream the recording to a running viewer (Rerun's gRPC proxy; the
         /// URL defaults to rerun+http://127.0.0.1:9876/proxy, where `rerun`
         /// listens), besides or instead of --out.
-        #[arg(long, num_args = 0..=1, default_missing_value = waymark::recorder::DEFAULT_VIEWER)]
+        #[arg(long, num_args = 0..=1, default_missing_value = waymark::output::recorder::DEFAULT_VIEWER)]
         connect: Option<String>,
         /// The frames' images the recording keeps: all, none, or every:N
         /// (each kept image is stored once, whatever the number of variants).
         #[arg(long, default_value = "all")]
-        images: waymark::recorder::Images,
+        images: waymark::output::recorder::Images,
         /// The results folder (poses.json, model.json, trajectory_<variant>.tum).
         #[arg(long)]
         results: Option<PathBuf>,
@@ -113,7 +115,7 @@ enum Command {
         pipeline: PipelineOptions,
         /// The frames' images the recordings keep: all, none, or every:N.
         #[arg(long, default_value = "all")]
-        images: waymark::recorder::Images,
+        images: waymark::output::recorder::Images,
         /// Results folders and summary only, no recordings.
         #[arg(long)]
         no_recording: bool,
@@ -136,7 +138,7 @@ enum Command {
     Sensitivity {
         seq: PathBuf,
         #[command(flatten)]
-        options: waymark::sensitivity::SensitivityOptions,
+        options: waymark::research::sensitivity::SensitivityOptions,
         /// Write frame,setting,center_shift,center_shift_rel,rot_change_deg here.
         #[arg(long)]
         csv: Option<PathBuf>,
@@ -151,7 +153,7 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         #[command(flatten)]
-        options: waymark::synth::SynthOptions,
+        options: waymark::research::synth::SynthOptions,
     },
     /// Convert another dataset layout into a sequence folder.
     Import {
@@ -163,7 +165,7 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         #[command(flatten)]
-        options: waymark::import_vgg::ImportOptions,
+        options: waymark::io::oxford::ImportOptions,
     },
     /// Write a run's poses and model in another tool's format.
     Export {
@@ -202,10 +204,10 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> Result<ExitCode, String> {
+fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Run { seq, mut pipeline, out, connect, images, results, strict } => {
-            let target = waymark::recorder::Target { file: out, connect };
+            let target = waymark::output::recorder::Target { file: out, connect };
             pipeline.stop = stop_on_signal();
             let (all_ok, interrupted) = run_sequence(&seq, &pipeline, &target, images, results.as_deref())?;
             if interrupted {
@@ -218,11 +220,11 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
         }
         Command::Experiment { name, trials, seed, csv } => experiment(&name, trials, seed, csv.as_deref())?,
         Command::Pose { file, variant, samples, repeat } => {
-            let results = problem_io::solve_file(&file, variant, samples, repeat)?;
-            out!("{}", serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?);
+            let results = waymark::pipeline::single::solve_file(&file, variant, samples, repeat)?;
+            out!("{}", serde_json::to_string_pretty(&results).map_err(|e| Error::io("standard output", e))?);
         }
-        Command::Project { file } => out!("{}", problem_io::project(&file)?),
-        Command::Triangulate { file } => out!("{}", problem_io::triangulate_file(&file)?),
+        Command::Project { file } => out!("{}", problems::project(&file)?),
+        Command::Triangulate { file } => out!("{}", waymark::pipeline::single::triangulate_file(&file)?),
         Command::Features { seq, out, rrd, corners, undistort } => {
             features(&seq, &out, rrd.as_deref(), corners, undistort)?
         }
@@ -233,26 +235,28 @@ fn run(cli: Cli) -> Result<ExitCode, String> {
             }
         }
         Command::Compare { dirs, csv, out } => {
-            let rows = waymark::batch::read_summaries(&dirs)?;
-            print!("{}", waymark::batch::compare_table(&rows, csv));
+            let rows = waymark::output::batch::read_summaries(&dirs)?;
+            print!("{}", waymark::output::batch::compare_table(&rows, csv));
             if let Some(path) = out {
-                let traces = waymark::batch::read_traces(&dirs)?;
-                waymark::recorder::record_comparison(&path, &traces)?;
+                let traces = waymark::output::batch::read_traces(&dirs)?;
+                waymark::output::recorder::record_comparison(&path, &traces)?;
                 eprintln!("wrote {} ({} runs)", path.display(), traces.len());
             }
         }
         Command::Sensitivity { seq, options, csv, out } => sensitivity(&seq, &options, csv.as_deref(), out.as_deref())?,
-        Command::Synth { scene, out, options } => eprintln!("{}", waymark::synth::make(&scene, &out, &options)?),
+        Command::Synth { scene, out, options } => {
+            eprintln!("{}", waymark::research::synth::make(&scene, &out, &options)?)
+        }
         Command::Import { format, dir, out, options } => eprintln!("{}", options.import_as(&format, &dir, &out)?),
         Command::Export { format, seq, results, variant, out } => {
-            eprintln!("{}", waymark::colmap::export_as(&format, &seq, &results, variant.name(), &out)?)
+            eprintln!("{}", waymark::io::colmap::export_as(&format, &seq, &results, variant.name(), &out)?)
         }
     }
     Ok(ExitCode::SUCCESS)
 }
 
-fn experiment(name: &str, trials: Option<usize>, seed: u64, csv: Option<&Path>) -> Result<(), String> {
-    let report = waymark::experiments::run(name, trials, seed)?;
+fn experiment(name: &str, trials: Option<usize>, seed: u64, csv: Option<&Path>) -> Result<()> {
+    let report = waymark::research::experiments::run(name, trials, seed)?;
     {
         use std::io::Write as _;
         let _ = write!(std::io::stdout(), "{}", report.table);
@@ -261,7 +265,7 @@ fn experiment(name: &str, trials: Option<usize>, seed: u64, csv: Option<&Path>) 
         write_atomic(path, report.csv.as_bytes())?;
         eprintln!("wrote {}", path.display());
         for (suffix, csv) in &report.extra {
-            let p = waymark::experiments::suffixed(path, suffix);
+            let p = waymark::research::experiments::suffixed(path, suffix);
             write_atomic(&p, csv.as_bytes())?;
             eprintln!("wrote {}", p.display());
         }
@@ -271,8 +275,8 @@ fn experiment(name: &str, trials: Option<usize>, seed: u64, csv: Option<&Path>) 
 
 /// The progress bar and, when there is one, the recording.
 fn watchers<'a>(
-    progress: &'a mut waymark::progress::Progress,
-    recording: Option<&'a mut waymark::recorder::RecordingObserver>,
+    progress: &'a mut waymark::output::progress::Progress,
+    recording: Option<&'a mut waymark::output::recorder::RecordingObserver>,
 ) -> Observers<'a> {
     let mut w: Vec<&mut dyn Observer> = vec![progress];
     if let Some(r) = recording {
@@ -308,18 +312,19 @@ fn stop_on_signal() -> Option<std::sync::Arc<std::sync::atomic::AtomicBool>> {
 fn run_sequence(
     seq_dir: &Path,
     opts: &PipelineOptions,
-    target: &waymark::recorder::Target,
-    images: waymark::recorder::Images,
+    target: &waymark::output::recorder::Target,
+    images: waymark::output::recorder::Images,
     results: Option<&Path>,
-) -> Result<(bool, bool), String> {
+) -> Result<(bool, bool)> {
     let t_read = Instant::now();
     // (checked whole, observations read a window of frames at a time: memory
     // does not grow with the frames)
-    let mut seq = waymark::sequence::open_sequence(seq_dir).map_err(|e| e.to_string())?;
+    let mut seq = waymark::io::sequence::open_sequence(seq_dir)?;
     let read_ms = t_read.elapsed().as_secs_f64() * 1e3;
-    let mut progress = waymark::progress::Progress::new();
+    let mut progress = waymark::output::progress::Progress::new();
     let recorded = target.file.is_some() || target.connect.is_some();
-    let mut recording = recorded.then(|| waymark::recorder::RecordingObserver::to(target.clone()).with_images(images));
+    let mut recording =
+        recorded.then(|| waymark::output::recorder::RecordingObserver::to(target.clone()).with_images(images));
     let report =
         waymark::pipeline::stream_sequence(&mut seq, opts, &mut watchers(&mut progress, recording.as_mut()), results)?;
     progress.finish();
@@ -328,7 +333,7 @@ fn run_sequence(
     if let Some(r) = recording {
         r.finish()?;
     }
-    if let (Some(f), true) = (&target.file, seq.n_frames > waymark::recorder::FOOTER_FRAMES) {
+    if let (Some(f), true) = (&target.file, seq.n_frames > waymark::output::recorder::FOOTER_FRAMES) {
         eprintln!(
             "{}: {} frames, written without Rerun's footer (its chunk index, kept in memory while writing); \
              `rerun rrd optimize {} > indexed.rrd` adds one",
@@ -359,27 +364,27 @@ fn batch(
     shard: Option<&str>,
     out_dir: &Path,
     opts: &PipelineOptions,
-    images: waymark::recorder::Images,
+    images: waymark::output::recorder::Images,
     no_recording: bool,
-) -> Result<bool, String> {
+) -> Result<bool> {
     if let Some(m) = manifest {
-        seqs.extend(waymark::batch::read_manifest(m)?);
+        seqs.extend(waymark::output::batch::read_manifest(m)?);
     }
     if seqs.is_empty() {
-        return Err("batch: no sequences (give folders or --manifest)".into());
+        return Err(Error::Options("batch: no sequences (give folders or --manifest)".into()));
     }
-    let sh = shard.map(waymark::batch::parse_shard).transpose()?;
-    let mine = waymark::batch::shard(seqs, sh.unwrap_or((1, 1)));
-    let names = waymark::batch::names(&mine);
-    std::fs::create_dir_all(out_dir).map_err(|e| format!("{}: {e}", out_dir.display()))?;
+    let sh = shard.map(waymark::output::batch::parse_shard).transpose()?;
+    let mine = waymark::output::batch::shard(seqs, sh.unwrap_or((1, 1)));
+    let names = waymark::output::batch::names(&mine);
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let (mut rows, mut all_ran) = (Vec::new(), true);
     for (seq_dir, name) in mine.iter().zip(&names) {
-        let one = || -> Result<Vec<waymark::batch::Row>, String> {
-            let mut seq = waymark::sequence::open_sequence(seq_dir).map_err(|e| e.to_string())?;
-            let mut progress = waymark::progress::Progress::named(name);
+        let one = || -> Result<Vec<waymark::output::batch::Row>> {
+            let mut seq = waymark::io::sequence::open_sequence(seq_dir)?;
+            let mut progress = waymark::output::progress::Progress::named(name);
             let rrd = out_dir.join(format!("{name}.rrd"));
             let mut recording =
-                (!no_recording).then(|| waymark::recorder::RecordingObserver::new(&rrd).with_images(images));
+                (!no_recording).then(|| waymark::output::recorder::RecordingObserver::new(&rrd).with_images(images));
             let report = waymark::pipeline::stream_sequence(
                 &mut seq,
                 opts,
@@ -390,7 +395,7 @@ fn batch(
             if let Some(r) = recording {
                 r.finish()?;
             }
-            Ok(waymark::batch::rows(name, &report.summaries))
+            Ok(waymark::output::batch::rows(name, &report.summaries))
         };
         match one() {
             Ok(r) => {
@@ -404,13 +409,13 @@ fn batch(
             }
         }
     }
-    let path = out_dir.join(waymark::batch::summary_name(sh));
-    write_atomic(&path, waymark::batch::to_csv(&rows).as_bytes())?;
+    let path = out_dir.join(waymark::output::batch::summary_name(sh));
+    write_atomic(&path, waymark::output::batch::to_csv(&rows).as_bytes())?;
     eprintln!("wrote {} ({} sequences, {} rows)", path.display(), mine.len(), rows.len());
     Ok(all_ran)
 }
 
-fn report_ok(rows: &[waymark::batch::Row]) -> usize {
+fn report_ok(rows: &[waymark::output::batch::Row]) -> usize {
     rows.iter().filter_map(|r| r.values.get(1).and_then(|v| v.parse::<usize>().ok())).sum()
 }
 
@@ -421,21 +426,21 @@ fn features(
     rrd: Option<&Path>,
     corners: usize,
     undistort: waymark::frontend::Undistort,
-) -> Result<(), String> {
-    let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
+) -> Result<()> {
+    let seq = waymark::io::sequence::read_sequence(seq_dir)?;
     if seq.frames.is_empty() {
-        return Err(format!("{}: the sequence has no frames for the front end", seq.root.display()));
+        return Err(waymark::error::SeqError::file(&seq.root, "the sequence has no frames for the front end").into());
     }
     let mut fo = waymark::frontend::FrontendOptions::default();
     fo.tracker.target_tracks = corners;
     fo.undistort = undistort;
-    let mut progress = waymark::progress::Progress::new();
-    let mut recording = rrd.map(waymark::recorder::RecordingObserver::new);
+    let mut progress = waymark::output::progress::Progress::new();
+    let mut recording = rrd.map(waymark::output::recorder::RecordingObserver::new);
     let reps = waymark::pipeline::run_frontend(&seq, &fo, &mut watchers(&mut progress, recording.as_mut()));
     progress.finish();
     let reps = reps?;
     let obs: Vec<_> = reps.iter().flat_map(|r| r.observations.clone()).collect();
-    write_atomic(out, waymark::sequence::write::observations_csv(&obs).as_bytes())?;
+    write_atomic(out, waymark::io::sequence::write::observations_csv(&obs).as_bytes())?;
     if let Some(r) = recording {
         r.finish()?;
     }
@@ -448,30 +453,30 @@ fn features(
 /// Tables 5.1/5.4 per setting and, with a pair, Table 5.2.
 fn sensitivity(
     seq_dir: &Path,
-    o: &waymark::sensitivity::SensitivityOptions,
+    o: &waymark::research::sensitivity::SensitivityOptions,
     csv: Option<&Path>,
     out: Option<&Path>,
-) -> Result<(), String> {
-    let seq = waymark::sequence::read_sequence(seq_dir).map_err(|e| e.to_string())?;
+) -> Result<()> {
+    let seq = waymark::io::sequence::read_sequence(seq_dir)?;
     let settings = o.settings()?;
     for s in &settings {
-        waymark::sensitivity::check_setting(&seq, s)?;
+        waymark::research::sensitivity::check_setting(&seq, s)?;
     }
     let pair = o.pair(seq.n_frames)?;
     let opts = waymark::pipeline::RunOptions { variants: vec![o.variant], features: o.features, ..Default::default() };
     let bar = indicatif::ProgressBar::new(settings.len() as u64 + 1);
-    let run = waymark::sensitivity::run(&seq, &opts, &settings, &mut || bar.inc(1));
+    let run = waymark::research::sensitivity::run(&seq, &opts, &settings, &mut || bar.inc(1));
     bar.finish_and_clear();
     for line in run.failures() {
         eprintln!("{line}");
     }
-    print!("{}", waymark::sensitivity::report_table(&seq, &run, o.variant, o.features, pair));
+    print!("{}", waymark::research::sensitivity::report_table(&seq, &run, o.variant, o.features, pair));
     if let Some(path) = csv {
-        write_atomic(path, waymark::sensitivity::report_csv(&run).as_bytes())?;
+        write_atomic(path, waymark::research::sensitivity::report_csv(&run).as_bytes())?;
         eprintln!("wrote {}", path.display());
     }
     if let Some(path) = out {
-        waymark::recorder::record_sensitivity(path, &seq, &run, o.variant.name())?;
+        waymark::output::recorder::record_sensitivity(path, &seq, &run, o.variant.name())?;
         eprintln!("wrote {}", path.display());
     }
     Ok(())

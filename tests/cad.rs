@@ -15,7 +15,7 @@ use waymark::geometry::Vec3;
 fn teabox_imports_as_its_corners_edges_and_faces() {
     let Some(dir) = common::dataset("visp-teabox") else { return };
     let cao = dir.join("teabox.cao");
-    let m = waymark::cad::read(&cao).unwrap();
+    let m = waymark::io::cad::read(&cao).unwrap();
     assert_eq!((m.points.len(), m.lines.len(), m.faces.len()), (8, 12, 6));
     let center = m.points.iter().map(|p| p.xyz).sum::<Vec3>() / 8.0;
     for f in &m.faces {
@@ -40,7 +40,7 @@ fn teabox_imports_as_its_corners_edges_and_faces() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("teabox.json");
-    let report = waymark::cad::import(&cao, &out).unwrap();
+    let report = waymark::io::cad::import(&cao, &out).unwrap();
     assert!(report.contains("8 points, 12 lines, 6 faces"), "{report}");
     // a sequence naming either file reads the same model
     for model in ["teabox.cao", "teabox.json"] {
@@ -50,7 +50,7 @@ fn teabox_imports_as_its_corners_edges_and_faces() {
         } else {
             std::fs::copy(&out, seq.join("teabox.json")).unwrap();
         }
-        let read = waymark::sequence::read_sequence(&seq).unwrap();
+        let read = waymark::io::sequence::read_sequence(&seq).unwrap();
         assert_eq!(read.model, m, "{model}");
     }
 }
@@ -105,7 +105,7 @@ fn a_sequence_runs_on_a_cao_model() {
     }
     std::fs::write(seq.join("observations.csv"), &obs).unwrap();
     let json_seq = tiny_sequence(root, "box.json");
-    waymark::cad::import(&seq.join("box.cao"), &json_seq.join("box.json")).unwrap();
+    waymark::io::cad::import(&seq.join("box.cao"), &json_seq.join("box.json")).unwrap();
     std::fs::write(json_seq.join("observations.csv"), &obs).unwrap();
     let bin = env!("CARGO_BIN_EXE_waymark");
     let mut poses = Vec::new();
@@ -190,7 +190,7 @@ fn the_teabox_matches_only_what_it_sees() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = teabox_sequence(tmp.path(), &data, "teabox.cao", None);
     std::fs::copy(data.join("teabox.cao"), dir.join("teabox.cao")).unwrap();
-    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     assert_eq!(seq.n_frames, 39);
     let reps = run_frontend(&seq, &waymark::frontend::FrontendOptions::default(), &mut NoObserver).unwrap();
     let mut s = seq.clone();
@@ -236,8 +236,8 @@ fn the_teabox_matches_only_what_it_sees() {
 #[test]
 fn the_teabox_vrml_and_a_model_in_mm_are_its_cao() {
     let Some(data) = common::dataset("visp-teabox") else { return };
-    let cao = waymark::cad::read(&data.join("teabox.cao")).unwrap();
-    let wrl = waymark::cad::read(&data.join("teabox.wrl")).unwrap();
+    let cao = waymark::io::cad::read(&data.join("teabox.cao")).unwrap();
+    let wrl = waymark::io::cad::read(&data.join("teabox.wrl")).unwrap();
     assert_eq!((wrl.points.len(), wrl.lines.len(), wrl.faces.len()), (8, 12, 6));
     let near = |a: &Vec3, b: &Vec3| (a - b).norm() < 1e-12;
     for p in &cao.points {
@@ -269,7 +269,7 @@ fn the_teabox_vrml_and_a_model_in_mm_are_its_cao() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = teabox_sequence(tmp.path(), &data, "teabox_mm.cao", Some("mm"));
     std::fs::write(dir.join("teabox_mm.cao"), &mm).unwrap();
-    let read = waymark::sequence::read_sequence(&dir).unwrap();
+    let read = waymark::io::sequence::read_sequence(&dir).unwrap();
     assert!((read.model.points[1].xyz - cao.points[1].xyz).norm() < 1e-12, "{:?}", read.model.points[1]);
     let extent = |m: &waymark::model::Model| m.faces.iter().map(|f| f.extent()).fold(0.0, f64::max);
     assert!((extent(&read.model) - extent(&cao)).abs() < 1e-12);
@@ -279,7 +279,7 @@ fn the_teabox_vrml_and_a_model_in_mm_are_its_cao() {
         std::fs::read_to_string(dir.join("sequence.toml")).unwrap().replace("\"mm\"", "\"furlong\""),
     )
     .unwrap();
-    let e = waymark::sequence::read_sequence(&dir).unwrap_err().to_string();
+    let e = waymark::io::sequence::read_sequence(&dir).unwrap_err().to_string();
     assert!(e.contains("sequence.toml") && e.contains("model_units") && e.contains("furlong"), "{e}");
 }
 
@@ -320,7 +320,7 @@ fn units_that_disagree_are_named() {
     let seq = tiny_sequence(tmp.path(), "cube.cao");
     std::fs::write(seq.join("cube.cao"), cube(1000.0)).unwrap();
     std::fs::write(seq.join("priors.csv"), prior([2.0, 0.5, 0.5])).unwrap();
-    let e = waymark::sequence::read_sequence(&seq).unwrap_err().to_string();
+    let e = waymark::io::sequence::read_sequence(&seq).unwrap_err().to_string();
     assert!(e.contains("sequence.toml") && e.contains("'units'") && e.contains("inside the model"), "{e}");
     let toml = std::fs::read_to_string(seq.join("sequence.toml")).unwrap();
     std::fs::write(
@@ -328,12 +328,12 @@ fn units_that_disagree_are_named() {
         toml.replace("model = \"cube.cao\"", "model = \"cube.cao\"\nmodel_units = \"mm\""),
     )
     .unwrap();
-    let read = waymark::sequence::read_sequence(&seq).unwrap();
+    let read = waymark::io::sequence::read_sequence(&seq).unwrap();
     assert!((read.model.points[6].xyz - Vec3::new(1.0, 1.0, 1.0)).norm() < 1e-12);
     // the cube in m, the sequence in mm
     std::fs::write(seq.join("sequence.toml"), toml.replace("units = \"m\"", "units = \"mm\"")).unwrap();
     std::fs::write(seq.join("cube.cao"), cube(1.0)).unwrap();
     std::fs::write(seq.join("priors.csv"), prior([2000.0, 0.5, 0.5])).unwrap();
-    let e = waymark::sequence::read_sequence(&seq).unwrap_err().to_string();
+    let e = waymark::io::sequence::read_sequence(&seq).unwrap_err().to_string();
     assert!(e.contains("'units'") && e.contains("px across"), "{e}");
 }

@@ -71,7 +71,7 @@ fn sensitivity_on_the_hallway_follows_chapter_5() {
     assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
     let text = std::fs::read_to_string(&csv).unwrap();
     assert_eq!(text.lines().next(), Some("frame,setting,center_shift,center_shift_rel,rot_change_deg"));
-    let seqr = waymark::sequence::read_sequence(std::path::Path::new(seq)).unwrap();
+    let seqr = waymark::io::sequence::read_sequence(std::path::Path::new(seq)).unwrap();
     let first_order = (20f64.hypot(20.0) / seqr.camera.focal()).atan().to_degrees();
     let (mut center, mut focal) = (0, 0);
     for line in text.lines().skip(1) {
@@ -172,9 +172,9 @@ fn robust_options_reach_the_cli_and_are_checked() {
 fn robust_options_change_the_result() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("mm");
-    let s = waymark::synth::scene("hallway", 6, 5).unwrap();
-    let opts = waymark::synth::SynthOptions { frames: 6, seed: 5, outliers: 0.3, ..Default::default() };
-    waymark::synth::write(&waymark::synth::synthesize(&s, &opts), &dir).unwrap();
+    let s = waymark::research::synth::scene("hallway", 6, 5).unwrap();
+    let opts = waymark::research::synth::SynthOptions { frames: 6, seed: 5, outliers: 0.3, ..Default::default() };
+    waymark::research::synth::write(&waymark::research::synth::synthesize(&s, &opts), &dir).unwrap();
     let run = |variant: &str, extra: &[&str], tag: &str| -> Vec<serde_json::Value> {
         let res = tmp.path().join(tag);
         let mut args = vec!["run", dir.to_str().unwrap(), "--variants", variant, "--results", res.to_str().unwrap()];

@@ -42,7 +42,7 @@ fn an_exported_run_imports_back() {
     let (tmp, exp, res) = exported();
     let seq_dir = tmp.path().join("back");
     ok(&["import", "colmap", exp.to_str().unwrap(), "--out", seq_dir.to_str().unwrap()]);
-    let back = waymark::sequence::read_sequence(&seq_dir).unwrap();
+    let back = waymark::io::sequence::read_sequence(&seq_dir).unwrap();
     let poses: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
     let mut n = 0;
@@ -59,7 +59,7 @@ fn an_exported_run_imports_back() {
     }
     assert_eq!(n, back.n_frames);
     let hallway =
-        waymark::sequence::read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
+        waymark::io::sequence::read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
     // every model point seen in an ok frame comes back where it was
     for p in &back.model.points {
         let id: usize = p.id[1..].parse().unwrap();
@@ -71,19 +71,19 @@ fn an_exported_run_imports_back() {
         .frame_observations(0)
         .iter()
         .filter(|o| {
-            matches!(o.measurement, waymark::sequence::Measurement::Point(_)) && hallway.model.find(&o.id).is_some()
+            matches!(o.measurement, waymark::io::sequence::Measurement::Point(_)) && hallway.model.find(&o.id).is_some()
         })
         .collect();
     assert_eq!(first.len(), orig.len());
     for (a, b) in first.iter().zip(&orig) {
-        let (waymark::sequence::Measurement::Point(x), waymark::sequence::Measurement::Point(y)) =
+        let (waymark::io::sequence::Measurement::Point(x), waymark::io::sequence::Measurement::Point(y)) =
             (&a.measurement, &b.measurement)
         else {
             panic!()
         };
         assert!((x - y).norm() < 1e-9, "{} {x} against {} {y}", a.id, b.id);
     }
-    let rec = waymark::colmap::read(&exp).unwrap();
+    let rec = waymark::io::colmap::read(&exp).unwrap();
     assert_eq!(rec.images.len(), back.n_frames);
     assert_eq!(rec.points.len(), back.model.points.len());
 }
@@ -132,7 +132,7 @@ fn damaged_models_are_named() {
     cases.push((d, vec!["points3D.txt"]));
     let d = copy("odd-track");
     edit(&d, "points3D.txt", &|t| t.trim_end().to_string() + " 7\n");
-    cases.push((d, vec!["points3D.txt:", "TRACK must come in pairs"]));
+    cases.push((d, vec!["points3D.txt:", "field 'TRACK': must come in pairs"]));
     // binary garbage and a truncated binary file
     let d = tmp.path().join("garbage");
     std::fs::create_dir_all(&d).unwrap();
@@ -218,11 +218,11 @@ fn a_track_holding_an_image_twice_keeps_the_nearer_observation() {
         let said = String::from_utf8_lossy(&out.stderr);
         assert!(out.status.success(), "{name}: {said}");
         assert!(said.contains("1 observations dropped"), "{name}: {said}");
-        let seq = waymark::sequence::read_sequence(&seq_dir).unwrap();
+        let seq = waymark::io::sequence::read_sequence(&seq_dir).unwrap();
         let id = format!("p{pid}");
         let mine: Vec<_> = seq.frame_observations(0).iter().filter(|o| o.id == id).cloned().collect();
         assert_eq!(mine.len(), 1, "{name}");
-        let waymark::sequence::Measurement::Point(uv) = mine[0].measurement else { panic!() };
+        let waymark::io::sequence::Measurement::Point(uv) = mine[0].measurement else { panic!() };
         // COLMAP's pixel centers are at +0.5: the import moves them by half a pixel
         assert!(
             (uv - waymark::geometry::Vec2::new(x - 0.5, y - 0.5)).norm() < 1e-9,

@@ -2,7 +2,9 @@
 //! against what chapter 2 and section 4.2.1 report about them.
 
 use waymark::estimators::Variant;
-use waymark::experiments::{box_extension, camera_errors, consistency, covariance, fragmentation, ls_lines, sampling};
+use waymark::research::experiments::{
+    box_extension, camera_errors, consistency, covariance, fragmentation, ls_lines, sampling,
+};
 
 fn sum(v: &[f64]) -> f64 {
     v.iter().sum()

@@ -5,10 +5,10 @@ mod common;
 
 use waymark::estimators::Variant;
 use waymark::extension::{extend_model, mean_error, ExtendMode, ExtendOptions, ExtensionBuilder};
+use waymark::io::sequence::Sequence;
 use waymark::model::Status;
 use waymark::pipeline::{run, FrameResult, RunOptions};
-use waymark::sequence::Sequence;
-use waymark::synth::{scene, synthesize, SynthOptions};
+use waymark::research::synth::{scene, synthesize, SynthOptions};
 
 /// A synthetic hallway of `frames` frames (not rendered) and its poses by r_and_t_mod.
 fn solved_hallway(frames: usize, seed: u64) -> (Sequence, Vec<FrameResult>) {
@@ -91,7 +91,7 @@ fn sequential_extension_over_1000_frames_costs_the_same_per_frame() {
 #[test]
 fn sequential_points_are_consistent() {
     let opts = ExtendOptions { mode: ExtendMode::Sequential(2), ..ExtendOptions::default() };
-    let rows = waymark::experiments::consistency::run_with(300, 2, 0.0, &opts);
+    let rows = waymark::research::experiments::consistency::run_with(300, 2, 0.0, &opts);
     let point = rows.iter().find(|r| r.quantity == "point").unwrap();
     eprintln!("sequential:2 point NEES {:.3} over {}", point.mean_nees, point.samples);
     assert!((point.mean_nees - 3.0).abs() < 0.15 * 3.0, "{point:?}");
@@ -137,7 +137,7 @@ fn model_house_held_out_lines_are_recovered() {
         .output()
         .unwrap();
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    let seq = waymark::sequence::read_sequence(&out).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&out).unwrap();
     assert!(seq.ground_truth_lines.len() > 10);
     let results =
         run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {}).remove(0);

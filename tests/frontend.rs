@@ -6,10 +6,10 @@ mod common;
 use std::path::PathBuf;
 use waymark::estimators::Variant;
 use waymark::frontend::{FrameReport, FrontendOptions, Undistort};
+use waymark::io::sequence::{read_sequence, PriorRecord, Sequence};
 use waymark::model::Landmark;
 use waymark::pipeline::{run, RunOptions};
-use waymark::sequence::{read_sequence, PriorRecord, Sequence};
-use waymark::synth::{scene, synthesize, write, SynthOptions};
+use waymark::research::synth::{scene, synthesize, write, SynthOptions};
 
 /// The front end with the tracking it needs (the pipeline's predictor and
 /// its own variant), as `waymark features` runs it.
@@ -204,7 +204,7 @@ fn blank_and_foreign_frames_fail_and_tracking_recovers() {
 #[test]
 fn features_command_and_run_auto_mode() {
     let (_tmp, dir, seq) = frames_only("hallway", 4, 0.5);
-    waymark::sequence::write_sequence(&seq, &dir, true).unwrap();
+    waymark::io::sequence::write_sequence(&seq, &dir, true).unwrap();
     assert!(!dir.join("observations.csv").exists());
     let csv = dir.join("found.csv");
     let bin = env!("CARGO_BIN_EXE_waymark");
@@ -248,7 +248,7 @@ fn model_house_frames_alone_are_solved_and_extended() {
     let Some(data) = common::dataset("vgg-model-house") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
-    waymark::import_vgg::import_with(&data, &dir, 0.3, 1.0, 1).unwrap();
+    waymark::io::oxford::import_with(&data, &dir, 0.3, 1.0, 1).unwrap();
     std::fs::remove_file(dir.join("observations.csv")).unwrap();
     let mut seq = read_sequence(&dir).unwrap();
     assert_eq!(seq.model.lines.len(), 30);
@@ -341,7 +341,7 @@ fn first_frame_observations_start_the_front_end() {
 #[test]
 fn the_front_end_is_the_same_without_simd() {
     let (_tmp, dir, seq) = frames_only("hallway", 5, 0.5);
-    waymark::sequence::write_sequence(&seq, &dir, true).unwrap();
+    waymark::io::sequence::write_sequence(&seq, &dir, true).unwrap();
     let bin = env!("CARGO_BIN_EXE_waymark");
     let mut found = Vec::new();
     for scalar in [false, true] {

@@ -186,15 +186,16 @@ fn shipped_hallway_outputs_are_unchanged() {
 
 #[test]
 fn front_end_outputs_are_unchanged() {
-    use waymark::synth::{scene, synthesize, write, SynthOptions};
+    use waymark::research::synth::{scene, synthesize, write, SynthOptions};
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("frames-only");
     write(&synthesize(&scene("hallway", 10, 1).unwrap(), &SynthOptions::default()), &dir).unwrap();
     std::fs::remove_file(dir.join("observations.csv")).unwrap();
-    let mut seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let mut seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     let gt = seq.ground_truth[&0];
-    seq.priors.insert(0, waymark::sequence::PriorRecord { pose: gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.5; 3] });
-    waymark::sequence::write_sequence(&seq, &dir, true).unwrap();
+    seq.priors
+        .insert(0, waymark::io::sequence::PriorRecord { pose: gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.5; 3] });
+    waymark::io::sequence::write_sequence(&seq, &dir, true).unwrap();
     let res = tmp.path().join("res");
     waymark(&["run", dir.to_str().unwrap(), "--extend", "batch", "--results", res.to_str().unwrap()]);
     check_dir(&res, "frames-only");

@@ -22,7 +22,7 @@ fn have_house() -> bool {
 const TEXT_FILES: [&str; 5] = ["sequence.toml", "model.json", "observations.csv", "cameras.csv", "ground_truth.csv"];
 
 fn import(dir: &Path, out: &Path) -> Result<String, String> {
-    waymark::import_vgg::import(dir, out, 1.0, 1)
+    waymark::io::oxford::import(dir, out, 1.0, 1).map_err(|e| e.to_string())
 }
 
 fn same_sequence(a: &Path, b: &Path) {
@@ -137,7 +137,7 @@ fn a_right_handed_world_is_imported_as_published() {
     import(&house(), &own).unwrap();
     let report = import(&dir, &out).unwrap();
     assert!(report.contains("world as published"), "{report}");
-    let seq = waymark::sequence::read_sequence(&out).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&out).unwrap();
     let opts = RunOptions { variants: vec![Variant::RAndT], features: Features::Points, ..RunOptions::default() };
     let all = run(&seq, &opts, &mut |_, _| {});
     let worst = all[0]
@@ -146,7 +146,7 @@ fn a_right_handed_world_is_imported_as_published() {
         .fold(0.0, f64::max);
     assert!(worst < 0.001, "worst rotation error {worst} deg");
     // the same scene: the model and the poses agree with the reflected import's
-    let own_seq = waymark::sequence::read_sequence(&own).unwrap();
+    let own_seq = waymark::io::sequence::read_sequence(&own).unwrap();
     for (f, p) in &own_seq.ground_truth {
         assert!(p.angle_to(&seq.ground_truth[f]) < 1e-9 && (p.center() - seq.ground_truth[f].center()).norm() < 1e-9);
     }

@@ -7,9 +7,9 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use waymark::estimators::{estimate, PointCorrespondence, PoseProblem, RobustOptions, SolveOptions, Variant};
 use waymark::geometry::{exp_so3, Intrinsics, Lens, LensModel, Pose, Vec2, Vec3};
+use waymark::io::sequence::Sequence;
 use waymark::pipeline::{run, FrameResult, RunOptions, VerdictClass};
-use waymark::sequence::Sequence;
-use waymark::synth::{scene, synthesize, SynthOptions};
+use waymark::research::synth::{scene, synthesize, SynthOptions};
 
 const ISSUE_LENS: &str = "k1=-0.25,k2=0.08,p1=0.001,p2=-0.0005";
 
@@ -146,18 +146,21 @@ fn covariances_go_through_the_undistortion_jacobian() {
 /// measured 1.99) and as far as 1.5 (0.8-1.25; measured 0.98).
 #[test]
 fn sensitivity_to_a_mis_scaled_lens_is_first_order() {
-    use waymark::sensitivity::{check_setting, parse_distortion_scales, run as sensitivity};
+    use waymark::research::sensitivity::{check_setting, parse_distortion_scales, run as sensitivity};
     let seq = hallway(1, Some(ISSUE_LENS));
     let settings = parse_distortion_scales("0,0.5,1.5").unwrap();
     for s in &settings {
         check_setting(&seq, s).unwrap();
     }
-    assert!(check_setting(&seq, &parse_distortion_scales("40").unwrap()[0]).unwrap_err().contains("not invertible"));
-    assert!(check_setting(&hallway(1, None), &settings[0]).unwrap_err().contains("no lens"));
+    assert!(check_setting(&seq, &parse_distortion_scales("40").unwrap()[0])
+        .unwrap_err()
+        .to_string()
+        .contains("not invertible"));
+    assert!(check_setting(&hallway(1, None), &settings[0]).unwrap_err().to_string().contains("no lens"));
     let opts = RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() };
     let r = sensitivity(&seq, &opts, &settings, &mut || {});
     let changes = r.changes();
-    let med = |s: &waymark::sensitivity::Setting| {
+    let med = |s: &waymark::research::sensitivity::Setting| {
         median(changes.iter().filter(|c| c.setting == *s).map(|c| c.center_shift_rel).collect())
     };
     let (m0, m05, m15) = (med(&settings[0]), med(&settings[1]), med(&settings[2]));

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use waymark::estimators::Variant;
 use waymark::pipeline::{run, summarize, Features, RunOptions};
-use waymark::synth::{scene, synthesize, write, SynthOptions};
+use waymark::research::synth::{scene, synthesize, write, SynthOptions};
 
 fn waymark(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_waymark")).args(args).output().expect("runs")
@@ -21,7 +21,7 @@ fn synth_dir(name: &str, opts: &SynthOptions) -> (tempfile::TempDir, PathBuf) {
 }
 
 /// Mean distance from each ground-truth camera to the model landmarks it sees.
-fn mean_depth(seq: &waymark::sequence::Sequence) -> f64 {
+fn mean_depth(seq: &waymark::io::sequence::Sequence) -> f64 {
     let (mut sum, mut n) = (0.0, 0);
     for (f, gt) in &seq.ground_truth {
         for o in seq.frame_observations(*f) {
@@ -40,7 +40,7 @@ fn mean_depth(seq: &waymark::sequence::Sequence) -> f64 {
 fn synthetic_scenes_are_solved_every_frame() {
     for name in ["hallway", "outdoor", "box"] {
         let (_tmp, dir) = synth_dir(name, &SynthOptions::default());
-        let seq = waymark::sequence::read_sequence(&dir).unwrap();
+        let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
         let opts = RunOptions { variants: vec![Variant::RAndTMod, Variant::RAndT], ..RunOptions::default() };
         let all = run(&seq, &opts, &mut |_, _| {});
         let depth = mean_depth(&seq);
@@ -73,7 +73,7 @@ fn summary_agrees_with_poses_json_and_results_are_whole() {
         serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
     let poses = poses.as_array().unwrap();
     assert_eq!(poses.len(), 20, "10 frames x 2 variants");
-    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     for v in ["r_and_t", "r_and_t_mod"] {
         let mine: Vec<&serde_json::Value> = poses.iter().filter(|p| p["variant"] == v).collect();
         let ok = mine.iter().filter(|p| p["status"] == "ok").count();
@@ -154,7 +154,7 @@ fn a_failed_frame_is_reported_and_the_run_goes_on() {
     assert!(err.contains("frame 4, r_and_t_mod: failed: too few correspondences"), "{err}");
     assert!(String::from_utf8_lossy(&out.stdout).contains(" 9/10 "));
     // the library keeps the estimator's error value: matched by kind
-    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     let all = run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {});
     assert_eq!(all[0][4].result.as_ref().err(), Some(&waymark::estimators::PoseError::TooFewCorrespondences { n: 2 }));
     assert!(all[0][5].ok_estimate().is_some(), "frame 5 starts from frame 3's pose and is solved");
@@ -179,7 +179,7 @@ fn shipped_hallway_is_rebuilt_by_its_command() {
 fn synthetic_outliers_are_listed() {
     let opts = SynthOptions { outliers: 0.2, ..SynthOptions::default() };
     let (_tmp, dir) = synth_dir("hallway", &opts);
-    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     let listed = std::fs::read_to_string(dir.join("ground_truth_outliers.csv")).unwrap().lines().count() - 1;
     let model_obs = seq.observations.iter().filter(|o| seq.model.find(&o.id).is_some()).count();
     let frac = listed as f64 / model_obs as f64;
@@ -190,7 +190,7 @@ fn synthetic_outliers_are_listed() {
 /// distance to the scene's centroid against the reference poses. (The
 /// frame-to-frame rotation used before would cancel an error common to
 /// every frame, such as a mirrored or rotated world.)
-fn worst_absolute(seq: &waymark::sequence::Sequence, poses: &[(usize, waymark::geometry::Pose)]) -> (f64, f64) {
+fn worst_absolute(seq: &waymark::io::sequence::Sequence, poses: &[(usize, waymark::geometry::Pose)]) -> (f64, f64) {
     let n = seq.model.points.len() as f64;
     let centroid = seq.model.points.iter().map(|p| p.xyz).sum::<waymark::geometry::Vec3>() / n;
     let (mut rot, mut ctr) = (0.0f64, 0.0f64);
@@ -212,8 +212,8 @@ fn model_house_is_solved_from_points_and_from_lines() {
     let Some(data) = common::dataset("vgg-model-house") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
-    waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
-    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    waymark::io::oxford::import(&data, &dir, 1.0, 1).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     assert_eq!(seq.n_frames, 10);
     for (variant, features, rot_limit, ctr_limit) in
         [(Variant::RAndT, Features::Points, 0.001, 3e-5), (Variant::RAndTMod, Features::Lines, 1.5, 0.02)]
@@ -259,7 +259,7 @@ fn robust_variants_solve_sequences_with_mismatches() {
                     (f[0].parse().unwrap(), f[2].to_string())
                 })
                 .collect();
-        let seq = waymark::sequence::read_sequence(&dir).unwrap();
+        let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
         let depth = mean_depth(&seq);
         for v in ["med_r_and_t_mod", "msac_mod"] {
             let (mut tp, mut fp, mut fn_) = (0, 0, 0);
@@ -300,12 +300,12 @@ fn half_mismatched_without_priors_is_solved_from_the_minimal_solvers() {
     for seed in [7, 8] {
         let opts = SynthOptions { outliers: 0.5, seed, ..SynthOptions::default() };
         let (_tmp, dir) = synth_dir("hallway", &opts);
-        let seq = waymark::sequence::read_sequence(&dir).unwrap();
+        let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
         assert!(seq.priors.is_empty());
         let depth = mean_depth(&seq);
         let all = run(&seq, &RunOptions { variants: variants.to_vec(), ..RunOptions::default() }, &mut |_, _| {});
         for (v, results) in variants.iter().zip(&all) {
-            assert_eq!(results[0].start_kind, waymark::tracking::StartKind::Sampling, "seed {seed} {v}");
+            assert_eq!(results[0].start_kind, waymark::frame::StartKind::Sampling, "seed {seed} {v}");
             for r in results {
                 let err = r.result.as_ref().map(|e| (e.pose.center() - seq.ground_truth[&r.frame].center()).norm());
                 let ok = r.result.as_ref().is_ok_and(|e| e.verdict.is_ok());
@@ -346,8 +346,8 @@ fn model_house_held_out_points_are_located() {
     let Some(data) = common::dataset("vgg-model-house") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
-    waymark::import_vgg::import(&data, &dir, 0.3, 1).unwrap();
-    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    waymark::io::oxford::import(&data, &dir, 0.3, 1).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     let opts = RunOptions { variants: vec![Variant::RAndT], features: Features::Points, ..RunOptions::default() };
     let all = run(&seq, &opts, &mut |_, _| {});
     let ext = waymark::extension::extend_model(&seq, &all[0], &waymark::extension::ExtendOptions::default());
@@ -421,12 +421,12 @@ fn extension_reaches_model_json() {
 /// %), and turns it by 10-30 % less than the first-order atan(28.3 px / f).
 #[test]
 fn model_house_sensitivity_is_past_the_small_field_limit() {
-    use waymark::sensitivity::{run as sensitivity, Setting};
+    use waymark::research::sensitivity::{run as sensitivity, Setting};
     let Some(data) = common::dataset("vgg-model-house") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
-    waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
-    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    waymark::io::oxford::import(&data, &dir, 1.0, 1).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     let opts = RunOptions { variants: vec![Variant::RAndT], features: Features::Points, ..RunOptions::default() };
     let run = sensitivity(&seq, &opts, &[Setting::Center { dx: 20.0, dy: 20.0 }], &mut || {});
     let ch = run.changes();
@@ -447,7 +447,7 @@ fn model_house_sensitivity_is_past_the_small_field_limit() {
 #[test]
 fn the_incremental_extension_equals_the_batch_one_at_every_step() {
     let seq =
-        waymark::sequence::read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
+        waymark::io::sequence::read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
     let all = run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {});
     for mode in [waymark::extension::ExtendMode::Batch, waymark::extension::ExtendMode::Sequential(3)] {
         let eo = waymark::extension::ExtendOptions { mode, ..Default::default() };
@@ -475,14 +475,15 @@ fn the_incremental_extension_equals_the_batch_one_at_every_step() {
 #[test]
 fn results_are_the_same_whatever_the_jobs() {
     let (_tmp, dir) = synth_dir("hallway", &SynthOptions { outliers: 0.3, seed: 5, ..SynthOptions::default() });
-    let seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     // and with a prior for every frame (the truth, 1 degree and 0.3 ft),
     // where a variant's frames are solved in parallel too, one variant or four
     let mut with_priors = seq.clone();
     for (f, gt) in &seq.ground_truth {
-        with_priors
-            .priors
-            .insert(*f, waymark::sequence::PriorRecord { pose: *gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.3; 3] });
+        with_priors.priors.insert(
+            *f,
+            waymark::io::sequence::PriorRecord { pose: *gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.3; 3] },
+        );
     }
     let four = vec![Variant::RAndTMod, Variant::MedRAndTMod, Variant::MsacMod, Variant::TukeyMod];
     for (seq, variants) in [(&seq, four.clone()), (&with_priors, four), (&with_priors, vec![Variant::MsacMod])] {
@@ -490,7 +491,7 @@ fn results_are_the_same_whatever_the_jobs() {
     }
 }
 
-fn same_whatever_the_jobs(seq: &waymark::sequence::Sequence, variants: &[Variant]) {
+fn same_whatever_the_jobs(seq: &waymark::io::sequence::Sequence, variants: &[Variant]) {
     let solve = |jobs: usize| {
         run(seq, &RunOptions { variants: variants.to_vec(), jobs, ..RunOptions::default() }, &mut |_, _| {})
     };
@@ -522,7 +523,7 @@ struct Held(usize, usize);
 impl waymark::pipeline::Observer for Held {
     fn frame(
         &mut self,
-        seq: &waymark::sequence::Sequence,
+        seq: &waymark::io::sequence::Sequence,
         _f: usize,
         _r: &[waymark::pipeline::FrameResult],
     ) -> waymark::Result<()> {
@@ -572,12 +573,12 @@ fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
 
     for src in [&dir, &shuffled] {
         // (the in-memory run of the same folder: within a frame, rows keep the file's order)
-        let seq = waymark::sequence::read_sequence(src).unwrap();
+        let seq = waymark::io::sequence::read_sequence(src).unwrap();
         let whole = run_sequence(&seq, &popts, &mut NoObserver).unwrap();
         let mem_dir = tmp.path().join(format!("in_memory_{}", src.file_name().unwrap().to_string_lossy()));
         whole.write_results(&mem_dir).unwrap();
         let total = seq.observations.len();
-        let mut open = waymark::sequence::open_sequence(src).unwrap();
+        let mut open = waymark::io::sequence::open_sequence(src).unwrap();
         assert!(open.observations.is_empty(), "opened, nothing is loaded yet");
         assert_eq!(open.n_frames, 300);
         let out = tmp.path().join(format!("streamed_{}", src.file_name().unwrap().to_string_lossy()));
@@ -613,7 +614,7 @@ fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
         // one thread: the variants frame by frame, the same numbers
         let one = PipelineOptions { run: RunOptions { jobs: 1, ..popts.run.clone() }, ..popts.clone() };
         let out1 = out.with_extension("jobs1");
-        let mut open = waymark::sequence::open_sequence(src).unwrap();
+        let mut open = waymark::io::sequence::open_sequence(src).unwrap();
         stream_sequence(&mut open, &one, &mut NoObserver, Some(&out1)).unwrap();
         assert!(poses_without_times(&out1) == poses_without_times(&mem_dir), "--jobs 1, {}", src.display());
     }

@@ -270,7 +270,7 @@ fn random_problems_never_give_nan() {
 /// covariance the computed std is far too small.
 #[test]
 fn line_model_noise_is_carried_into_the_covariance() {
-    use waymark::experiments::scenes;
+    use waymark::research::experiments::scenes;
     let k = Intrinsics::from_fov(512.0, 512.0, 24.0, 24.0);
     let truth = scenes::hallway_pose();
     let lines = scenes::hallway_lines();

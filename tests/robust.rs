@@ -5,8 +5,8 @@
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use waymark::estimators::*;
-use waymark::experiments::outliers::{self, Row};
 use waymark::geometry::*;
+use waymark::research::experiments::outliers::{self, Row};
 
 fn find<'a>(rows: &'a [Row], scene: &str, case: &str, alg: Variant, prior: &str, pct: f64) -> &'a Row {
     rows.iter()
@@ -195,7 +195,7 @@ fn no_initial_estimate_survives_70_percent_outliers() {
     use waymark::estimators::sampling::{estimate_pose_without_initial, SamplingOptions};
     let mut rng = rand::rngs::StdRng::seed_from_u64(70);
     for trial in 0..20 {
-        let (p, truth) = waymark::experiments::mismatched_problem(&mut rng, 200, 0.7);
+        let (p, truth) = waymark::research::experiments::mismatched_problem(&mut rng, 200, 0.7);
         let so = SamplingOptions { refine: Variant::Msac, ..SamplingOptions::default() };
         let r = estimate_pose_without_initial(&p, &so, &Default::default()).unwrap();
         let (rot, ctr) = (r.best.pose.angle_to(&truth).to_degrees(), (r.best.pose.center() - truth.center()).norm());
@@ -216,7 +216,8 @@ fn no_initial_estimate_from_lines_and_points() {
     let mut rng = rand::rngs::StdRng::seed_from_u64(72);
     for (n_points, outliers) in [(0usize, 0.5), (20, 0.6)] {
         for trial in 0..10 {
-            let (mut p, truth) = waymark::experiments::mismatched_problem(&mut rng, n_points.max(1), outliers);
+            let (mut p, truth) =
+                waymark::research::experiments::mismatched_problem(&mut rng, n_points.max(1), outliers);
             p.points.truncate(n_points);
             let k = p.camera;
             let noise = Normal::new(0.0, 1.0).unwrap();

@@ -38,7 +38,7 @@ fn every_damaged_sequence_fails_naming_the_damage() {
 fn a_valid_sequence_reads_and_round_trips() {
     use waymark::geometry::{exp_so3, Pose, Vec3};
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/valid_tiny");
-    let mut seq = waymark::sequence::read_sequence(&dir).unwrap();
+    let mut seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     assert_eq!((seq.n_frames, seq.observations.len(), seq.model.points.len(), seq.model.lines.len()), (2, 10, 4, 1));
     assert_eq!(seq.pixel_sigma, 0.5);
     assert!(seq.model.points[2].cov.is_some() && seq.model.points[0].cov.is_none());
@@ -48,7 +48,7 @@ fn a_valid_sequence_reads_and_round_trips() {
     seq.ground_truth.insert(1, pose(2.0));
     seq.priors.insert(
         1,
-        waymark::sequence::PriorRecord {
+        waymark::io::sequence::PriorRecord {
             pose: pose(2.5),
             sigma_rot_deg: [2.0, 3.0, 4.0],
             sigma_center: [0.1, 0.2, 0.3],
@@ -66,8 +66,8 @@ fn a_valid_sequence_reads_and_round_trips() {
     seq.lenses.insert(1, Lens::new(LensModel::SimpleRadial, &[("k1", 0.02 / 3.0)]).unwrap());
     seq.ground_truth_points.insert("t7".into(), Vec3::new(0.25, -1.5, 4.125));
     let tmp = tempfile::tempdir().unwrap();
-    waymark::sequence::write_sequence(&seq, tmp.path(), false).unwrap();
-    let back = waymark::sequence::read_sequence(tmp.path()).unwrap();
+    waymark::io::sequence::write_sequence(&seq, tmp.path(), false).unwrap();
+    let back = waymark::io::sequence::read_sequence(tmp.path()).unwrap();
     assert_eq!((&back.name, &back.units, back.pixel_sigma, back.n_frames), (&seq.name, &seq.units, seq.pixel_sigma, 2));
     assert_eq!(back.camera, seq.camera);
     assert_eq!(back.cameras, seq.cameras);
@@ -106,7 +106,7 @@ fn files_named_in_sequence_toml_are_used() {
         "units = \"m\"\nmodel = \"landmarks.json\"\nobservations = \"tracks.csv\"\npriors = \"odometry.csv\"",
     );
     std::fs::write(d.join("sequence.toml"), toml).unwrap();
-    let seq = waymark::sequence::read_sequence(d).unwrap();
+    let seq = waymark::io::sequence::read_sequence(d).unwrap();
     assert_eq!((seq.observations.len(), seq.model.points.len(), seq.priors.len()), (10, 4, 1));
 }
 

@@ -8,9 +8,9 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 use waymark::estimators::{estimate, Method, Prior, RobustOptions, SolveOptions, Suspicion, Variant};
+use waymark::io::sequence::{read_sequence, Sequence};
 use waymark::pipeline::{run, FrameResult, RunOptions, VerdictClass};
-use waymark::sequence::{read_sequence, Sequence};
-use waymark::synth::{scene, synthesize, SynthOptions};
+use waymark::research::synth::{scene, synthesize, SynthOptions};
 
 fn synthetic(name: &str, opts: &SynthOptions) -> Sequence {
     let s = scene(name, opts.frames, opts.seed).unwrap();
@@ -133,7 +133,7 @@ fn model_house() -> Option<(tempfile::TempDir, Sequence)> {
     let data = common::dataset("vgg-model-house")?;
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("house");
-    waymark::import_vgg::import(&data, &dir, 1.0, 1).unwrap();
+    waymark::io::oxford::import(&data, &dir, 1.0, 1).unwrap();
     let seq = read_sequence(&dir).unwrap();
     Some((tmp, seq))
 }

@@ -30,9 +30,9 @@ pub fn estimate(
     robust: &RobustOptions,
 ) -> Result<PoseEstimate, PoseError> {
     problem.check()?;
-    opts.check().map_err(PoseError::InvalidInput)?;
+    opts.check().map_err(|e| PoseError::InvalidInput(e.0))?;
     if variant.method() != Method::LeastSquares {
-        robust.check().map_err(PoseError::InvalidInput)?;
+        robust.check().map_err(|e| PoseError::InvalidInput(e.0))?;
         let mut est = super::robust::estimate_robust(problem, variant, start, prior, opts, robust)?;
         est.judge(problem, prior);
         return Ok(est);

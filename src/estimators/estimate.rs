@@ -3,7 +3,7 @@
 //! the verdict; and [`finish`], which every estimator ends with.
 
 use super::residuals::{Objective, PointModel};
-use super::solver::{self, Prior};
+use super::solver::{self, Prior, SolveOptions};
 use super::variant::Variant;
 use super::{PoseError, PoseProblem};
 use crate::geometry::{Mat6, Pose};
@@ -42,8 +42,8 @@ pub struct PoseEstimate {
     /// A robust variant's inlier threshold on the normalized error.
     pub inlier_cut: Option<f64>,
     /// A consensus variant's best-scoring pose outside the estimate's
-    /// 99.9 % region, when it found one ([`super::robust::Rival`]).
-    pub rival: Option<super::robust::Rival>,
+    /// 99.9 % region, when it found one ([`super::verdict::Rival`]).
+    pub rival: Option<super::verdict::Rival>,
     /// What the estimate's own evidence says of it ([`super::verdict`]).
     pub verdict: super::verdict::Verdict,
 }
@@ -103,82 +103,90 @@ impl PoseEstimate {
     }
 }
 
-/// Checks the final pose and attaches the covariance, the image errors and
-/// the per-observation report. `weights` are the final observation weights
-/// (0 for an outlier); the covariance is that of the weighted fit.
-/// `fit`: the solver's information, cost (prior included) and checked
-/// covariance at `pose` when it has them for the same objective and
-/// weights, so that they are not evaluated again.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn finish(
-    problem: &PoseProblem,
-    variant: Variant,
-    pose: Pose,
-    start: &Pose,
-    prior: Option<&Prior>,
-    iterations: usize,
-    converged: bool,
-    weights: &[f64],
-    fit: Option<(Mat6, f64, Mat6)>,
-) -> Result<PoseEstimate, PoseError> {
-    let (pm, lm) = variant.models();
-    // A 3D objective (E_1) is as happy with the mirror image behind the
-    // camera as with the scene in front: reject that here.
+/// What a solve of one problem is given: the problem, the variant, its
+/// start, its prior and the solver's settings. Every step of a robust solve
+/// shares it, and [`finish`] judges what they found against it.
+#[derive(Clone, Copy)]
+pub(crate) struct Task<'a> {
+    pub problem: &'a PoseProblem,
+    pub variant: Variant,
+    pub start: &'a Pose,
+    pub prior: Option<&'a Prior>,
+    pub solve: &'a SolveOptions,
+}
+
+/// The observations the fit uses (weight above 0) that lie behind the
+/// camera at `pose`: a 3D objective (E_1) is as happy with the mirror image
+/// behind the camera as with the scene in front.
+fn behind_camera(problem: &PoseProblem, pose: &Pose, weights: &[f64]) -> Vec<String> {
     let np = problem.points.len();
     let (r, c) = (pose.matrix(), pose.center());
     let depth = |x: &crate::geometry::Vec3| r.row(2).dot(&(x - c).transpose());
-    let behind: Vec<String> = problem
+    let points = problem
         .points
         .iter()
         .enumerate()
         .filter(|(i, p)| weights[*i] > 0.0 && depth(&p.xyz) <= 0.0)
-        .map(|(_, p)| p.id.clone())
-        .chain(
-            problem
-                .lines
-                .iter()
-                .enumerate()
-                .filter(|(i, l)| weights[np + i] > 0.0 && depth(&l.a) <= 0.0 && depth(&l.b) <= 0.0)
-                .map(|(_, l)| l.id.clone()),
-        )
-        .collect();
-    if !behind.is_empty() {
-        return Err(PoseError::BehindCamera { ids: behind });
+        .map(|(_, p)| p.id.clone());
+    let lines = problem
+        .lines
+        .iter()
+        .enumerate()
+        .filter(|(i, l)| weights[np + i] > 0.0 && depth(&l.a) <= 0.0 && depth(&l.b) <= 0.0)
+        .map(|(_, l)| l.id.clone());
+    points.chain(lines).collect()
+}
+
+/// The information, cost (prior included) and covariance of the variant's
+/// own objective at the final pose, with the fit's weights (an outlier adds
+/// no information) and its E_1 weights from `weights_from`.
+fn final_information(
+    task: &Task,
+    pose: &Pose,
+    weights_from: &Pose,
+    weights: &[f64],
+) -> Result<(Mat6, f64, Mat6), PoseError> {
+    let (pm, lm) = task.variant.models();
+    let mut obj = Objective::new(task.problem, pm, lm, weights_from);
+    obj.obs_weights = weights.to_vec();
+    let (mut information, _, mut cost) =
+        obj.normal_equations(pose, &mut Vec::new()).map_err(|_| solver::behind_error(&obj, pose))?;
+    if let Some(p) = task.prior {
+        let d = pose.difference(&p.mean);
+        information += p.information;
+        cost += d.dot(&(p.information * d));
     }
-    // The information of the variant's own objective at the final pose
-    // (its E_1 weights taken from the start, as the solve had them).
-    let weights_from = if variant == Variant::RThenT { pose } else { *start };
-    // (the fit's own weights: an outlier adds no information)
-    let mut rows = Vec::new();
-    let (information, cost, covariance) = match fit {
-        Some(fit) => fit,
-        None => {
-            let mut obj = Objective::new(problem, pm, lm, &weights_from);
-            obj.obs_weights = weights.to_vec();
-            let (mut information, _, mut cost) =
-                obj.normal_equations(&pose, &mut rows).map_err(|_| solver::behind_error(&obj, &pose))?;
-            if let Some(p) = prior {
-                let d = pose.difference(&p.mean);
-                information += p.information;
-                cost += d.dot(&(p.information * d));
-            }
-            let covariance = solver::checked_covariance(&information)?;
-            (information, cost, covariance)
-        }
+    let covariance = solver::checked_covariance(&information)?;
+    Ok((information, cost, covariance))
+}
+
+/// Per observation at the final pose: its image error (infinite behind the
+/// camera: `null` in the results), its leverage (Appendix C: h = w j A^-1
+/// j^T per row, at the nominal weight 1/sigma^2, so that an outlier shows
+/// the leverage it would have had), its chi-square at nominal weight and
+/// its number of rows.
+struct PerObservation {
+    image_errors: Vec<f64>,
+    hat: Vec<f64>,
+    chi2: Vec<f64>,
+    rows: Vec<usize>,
+}
+
+fn per_observation(task: &Task, pose: &Pose, weights_from: &Pose, covariance: &Mat6) -> PerObservation {
+    let (problem, (pm, lm)) = (task.problem, task.variant.models());
+    let (np, n) = (problem.points.len(), problem.n_obs());
+    let (r, c) = (pose.matrix(), pose.center());
+    let mut out = PerObservation {
+        image_errors: vec![f64::INFINITY; n],
+        hat: vec![0.0; n],
+        chi2: vec![f64::INFINITY; n],
+        rows: vec![0; n],
     };
-    // Per observation: its image error (infinite behind the camera: `null`
-    // in the results), the leverage (Appendix C: h = w j A^-1 j^T per row,
-    // at the nominal weight 1/sigma^2, so that an outlier shows the leverage
-    // it would have had), its chi-square at nominal weight and its rows.
-    let n = problem.n_obs();
-    let mut image_errors = vec![f64::INFINITY; n];
-    let (mut hat, mut chi2, mut n_rows_of) = (vec![0.0f64; n], vec![f64::INFINITY; n], vec![0usize; n]);
-    let mut n_fit_rows = 0;
     // E_p1 points without a model covariance: their rows' leverage and
     // chi-square in camera axes (`fused::PointEvidence`), no rows built;
     // the other observations' rows from the variant's objective
     let fused = (pm == PointModel::Ep1 && problem.points.iter().all(|p| p.model_cov.is_none()))
-        .then(|| super::fused::PointEvidence::new(&problem.camera, &pose, &covariance))
+        .then(|| super::fused::PointEvidence::new(&problem.camera, pose, covariance))
         .flatten();
     // (built at the first observation that needs it)
     let mut nominal: Option<Objective> = None;
@@ -188,14 +196,14 @@ pub(crate) fn finish(
         let (h_rows, chi, n_rows): ([f64; 2], f64, usize) = match &fused {
             Some(ev) if i < np => match ev.point(&problem.points[i]) {
                 Some((h_rows, chi, e)) => {
-                    image_errors[i] = e;
+                    out.image_errors[i] = e;
                     (h_rows, chi, 2)
                 }
                 None => continue,
             },
             _ => {
-                image_errors[i] = Objective::image_error(problem, &r, &c, &kinv, i).unwrap_or(f64::INFINITY);
-                let nominal = nominal.get_or_insert_with(|| Objective::new(problem, pm, lm, &weights_from));
+                out.image_errors[i] = Objective::image_error(problem, &r, &c, &kinv, i).unwrap_or(f64::INFINITY);
+                let nominal = nominal.get_or_insert_with(|| Objective::new(problem, pm, lm, weights_from));
                 one.clear();
                 if nominal.rows_of(i, &r, &c, &mut one).is_err() {
                     continue;
@@ -207,27 +215,58 @@ pub(crate) fn finish(
                 ([h_max, 0.0], one.iter().map(|row| row.w * row.r * row.r).sum(), one.len())
             }
         };
-        for h0 in h_rows {
-            // an observation the fit left out (weight 0) adds nothing to
-            // the covariance: the leverage it would have had is that of
-            // the row added to the fit, h0 / (1 + h0) (a rank-one update)
-            hat[i] = hat[i].max(if weights[i] > 0.0 { h0 } else { h0 / (1.0 + h0) });
-        }
-        chi2[i] = chi;
-        n_rows_of[i] = n_rows;
-        if weights[i] > 0.0 {
-            n_fit_rows += n_rows;
+        out.hat[i] = h_rows.iter().fold(0.0, |h: f64, h0| h.max(*h0));
+        out.chi2[i] = chi;
+        out.rows[i] = n_rows;
+    }
+    out
+}
+
+/// Checks the final pose and attaches the covariance, the image errors and
+/// the per-observation report. `weights` are the final observation weights
+/// (0 for an outlier); the covariance is that of the weighted fit.
+/// `fit`: the solver's information, cost (prior included) and checked
+/// covariance at `pose` when it has them for the same objective and
+/// weights, so that they are not evaluated again.
+pub(crate) fn finish(
+    task: &Task,
+    pose: Pose,
+    iterations: usize,
+    converged: bool,
+    weights: &[f64],
+    fit: Option<(Mat6, f64, Mat6)>,
+) -> Result<PoseEstimate, PoseError> {
+    let (problem, variant) = (task.problem, task.variant);
+    let behind = behind_camera(problem, &pose, weights);
+    if !behind.is_empty() {
+        return Err(PoseError::BehindCamera { ids: behind });
+    }
+    // The information of the variant's own objective at the final pose
+    // (its E_1 weights taken from the start, as the solve had them).
+    let weights_from = if variant == Variant::RThenT { pose } else { *task.start };
+    let (information, cost, covariance) = match fit {
+        Some(fit) => fit,
+        None => final_information(task, &pose, &weights_from, weights)?,
+    };
+    let PerObservation { image_errors, mut hat, chi2, rows } = per_observation(task, &pose, &weights_from, &covariance);
+    // an observation the fit left out (weight 0) adds nothing to the
+    // covariance: the leverage it would have had is that of the row added
+    // to the fit, h0 / (1 + h0) (a rank-one update)
+    for (h, w) in hat.iter_mut().zip(weights) {
+        if *w <= 0.0 {
+            *h /= 1.0 + *h;
         }
     }
     // an outlier (weight 0) may lie behind the camera; an observation the fit uses may not
     if image_errors.iter().zip(weights).any(|(e, w)| *w > 0.0 && !e.is_finite()) {
         return Err(PoseError::NonFinite("image errors at the final pose".into()));
     }
-    let (mut sq, mut n_in) = (0.0, 0usize);
-    for (e, w) in image_errors.iter().zip(weights) {
+    let (mut sq, mut n_in, mut n_fit_rows) = (0.0, 0usize, 0usize);
+    for ((e, w), r) in image_errors.iter().zip(weights).zip(&rows) {
         if *w > 0.0 {
             sq += e * e;
             n_in += 1;
+            n_fit_rows += r;
         }
     }
     let rms_px = (sq / n_in.max(1) as f64).sqrt();
@@ -242,7 +281,7 @@ pub(crate) fn finish(
                 hat: hat[i],
                 high_leverage: inlier && hat[i] > 2.0 * 6.0 / n_rows,
                 chi2: chi2[i],
-                rows: n_rows_of[i],
+                rows: rows[i],
             }
         })
         .collect();

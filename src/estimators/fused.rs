@@ -11,7 +11,7 @@
 //! are held as arrays (x, y, z, ...) and taken four at a time, so that the
 //! compiler keeps one point per SIMD lane (AVX2 when the CPU has it).
 
-use super::residuals::Behind;
+use super::rows::Behind;
 use super::PointCorrespondence;
 use crate::geometry::camera::MIN_DEPTH;
 use crate::geometry::{Intrinsics, Mat6, Pose, Vec6};
@@ -87,7 +87,7 @@ impl PointBlock {
     }
 
     /// `(A, g, E)` of the points' E_p1 rows at `pose` (world-axis
-    /// parameters, as [`super::solver::accumulate`] gives them), each point
+    /// parameters, as [`super::rows::accumulate`] gives them), each point
     /// `i` weighted by `ow[i]` and left out where that is 0; `Behind` for
     /// the first weighted point at or behind the camera.
     pub fn normal_equations(&self, k: &Intrinsics, pose: &Pose, ow: &[f64]) -> Result<(Mat6, Vec6, f64), Behind> {
@@ -413,7 +413,7 @@ fn body<F: Madd, const L: usize>(c: &Cam, d: [[f64; L]; 9], ow: [f64; L], acc: &
 mod tests {
     use super::*;
     use crate::estimators::residuals::{LineModel, Objective, PointModel};
-    use crate::estimators::solver::accumulate;
+    use crate::estimators::rows::accumulate;
     use crate::estimators::PoseProblem;
     use crate::geometry::{exp_so3, Vec2, Vec3};
     use rand::{Rng, SeedableRng};

@@ -1,7 +1,7 @@
 //! The least-squares pose estimators of chapter 2, as named variants over the
 //! one solver.
 
-use super::estimate::{finish, PoseEstimate};
+use super::estimate::{finish, PoseEstimate, Task};
 use super::residuals::{LineModel, Objective, PointModel};
 use super::solver::{minimize, Params, Prior, SolveOptions};
 use super::variant::Variant;
@@ -21,10 +21,11 @@ pub(super) fn solve(
 ) -> Result<PoseEstimate, PoseError> {
     let (pm, lm) = variant.models();
     let n = problem.n_obs();
+    let task = Task { problem, variant, start, prior, solve: opts };
     match variant {
         Variant::RThenT => {
             let (pose, iterations, converged) = r_then_t(problem, start, prior, opts)?;
-            finish(problem, variant, pose, start, prior, iterations, converged, &vec![1.0; n], None)
+            finish(&task, pose, iterations, converged, &vec![1.0; n], None)
         }
         _ => {
             let obj = Objective::new(problem, pm, lm, start);
@@ -33,7 +34,7 @@ pub(super) fn solve(
             // pose, with the objective finish would build (weights from the
             // start, all 1), and its condition is checked
             let fit = sol.covariance.filter(|_| !opts.unchecked_steps).map(|cov| (sol.information, sol.cost, cov));
-            finish(problem, variant, sol.pose, start, prior, sol.iterations, sol.converged, &vec![1.0; n], fit)
+            finish(&task, sol.pose, sol.iterations, sol.converged, &vec![1.0; n], fit)
         }
     }
 }

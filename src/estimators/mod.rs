@@ -12,6 +12,7 @@ pub mod minimal;
 pub mod problem;
 pub mod residuals;
 pub mod robust;
+pub mod rows;
 pub mod sampling;
 pub mod solver;
 pub mod variant;

@@ -105,7 +105,7 @@ impl PoseProblem {
     /// zero-length lines, too few correspondences, and the degenerate line
     /// configurations of section 2.4.3 (all parallel, all through one point).
     pub fn check(&self) -> Result<(), PoseError> {
-        self.camera.check().map_err(PoseError::InvalidInput)?;
+        self.camera.check().map_err(|e| PoseError::InvalidInput(e.0))?;
         for p in &self.points {
             let finite = p.xyz.iter().chain(p.uv.iter()).all(|v| v.is_finite());
             if !finite {

@@ -12,18 +12,10 @@
 //! exact Jacobian of the rational function, which converges to the true
 //! minimum of the image-space error rather than to a fixed point near it.
 
+pub use super::rows::{Behind, Row};
 use super::PoseProblem;
 use crate::geometry::{Mat3, Pose, Vec2, Vec3};
 use nalgebra::RowVector6;
-
-/// One linearized scalar residual with its weight and the observation it belongs to.
-#[derive(Clone, Copy, Debug)]
-pub struct Row {
-    pub r: f64,
-    pub j: RowVector6<f64>,
-    pub w: f64,
-    pub obs: usize,
-}
 
 /// Which error model the point correspondences contribute.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -73,12 +65,6 @@ pub struct Objective<'a> {
     /// ([`super::fused`]), built at the first [`Objective::normal_equations`];
     /// `None` for E_1 or when a point has a model covariance.
     point_block: std::sync::OnceLock<Option<super::fused::PointBlock>>,
-}
-
-/// The point is behind the camera (or on its plane): the model cannot be evaluated.
-#[derive(Clone, Copy, Debug)]
-pub struct Behind {
-    pub obs: usize,
 }
 
 impl<'a> Objective<'a> {
@@ -158,7 +144,7 @@ impl<'a> Objective<'a> {
     }
 
     /// The normal equations `(A, g, E)` of all weighted rows at `pose`, as
-    /// [`super::solver::accumulate`] of [`Objective::linearize`]'s rows gives
+    /// [`super::rows::accumulate`] of [`Objective::linearize`]'s rows gives
     /// them: the points' E_p1 rows fused ([`super::fused`]), the other rows
     /// built into `rows` (cleared first) and summed.
     pub fn normal_equations(
@@ -173,7 +159,7 @@ impl<'a> Objective<'a> {
         });
         let Some(block) = block else {
             self.linearize(pose, rows)?;
-            return Ok(super::solver::accumulate(rows));
+            return Ok(super::rows::accumulate(rows));
         };
         let np = block.len();
         let (mut a, mut g, mut e) = block.normal_equations(&self.problem.camera, pose, &self.obs_weights[..np])?;
@@ -186,7 +172,7 @@ impl<'a> Objective<'a> {
                     self.obs_rows(i, ow, &r, &c, true, rows)?;
                 }
             }
-            let (a2, g2, e2) = super::solver::accumulate(rows);
+            let (a2, g2, e2) = super::rows::accumulate(rows);
             a += a2;
             g += g2;
             e += e2;

@@ -8,12 +8,15 @@
 //! over their sigmas ([`Objective::normalized_errors`]): about 1 for an
 //! inlier whatever the mix of points and lines.
 
-use super::estimate::{finish, PoseEstimate};
-use super::residuals::{Objective, Row};
+use super::estimate::{finish, PoseEstimate, Task};
+use super::residuals::Objective;
+use super::rows::Row;
 use super::solver::{minimize, Params, Prior, SolveOptions};
 pub use super::variant::LossKind;
 use super::variant::{Method, Variant};
+pub use super::verdict::{Rival, RivalKind};
 use super::{PoseError, PoseProblem};
+use crate::error::Invalid;
 use crate::geometry::{Mat3, Pose, Vec3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -168,19 +171,19 @@ impl Default for RobustOptions {
 }
 
 impl RobustOptions {
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), Invalid> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
         if !pos(self.tukey_a) || !pos(self.huber_a) || !pos(self.threshold) || self.scale.is_some_and(|s| !pos(s)) {
-            return Err("robust: tukey_a, huber_a, threshold and scale must be positive".into());
+            return Err(Invalid::new("robust: tukey_a, huber_a, threshold and scale must be positive"));
         }
         if self.subset_size < 3 || self.subsets == 0 {
-            return Err("robust: subsets of at least 3 correspondences, at least one subset".into());
+            return Err(Invalid::new("robust: subsets of at least 3 correspondences, at least one subset"));
         }
         if !(self.confidence > 0.0 && self.confidence < 1.0 && self.quantile > 0.0 && self.quantile < 1.0) {
-            return Err("robust: confidence and quantile lie strictly between 0 and 1".into());
+            return Err(Invalid::new("robust: confidence and quantile lie strictly between 0 and 1"));
         }
         if self.outlier_fraction.is_some_and(|e| !(0.0..1.0).contains(&e)) {
-            return Err("robust: the outlier fraction lies in [0, 1)".into());
+            return Err(Invalid::new("robust: the outlier fraction lies in [0, 1)"));
         }
         Ok(())
     }
@@ -230,11 +233,12 @@ pub fn estimate_robust(
     solve: &SolveOptions,
     opts: &RobustOptions,
 ) -> Result<PoseEstimate, PoseError> {
+    let task = Task { problem, variant, start, prior, solve };
     let (pm, lm) = variant.models();
     let scorer = Objective::new(problem, pm, lm, start);
     match variant.method() {
-        Method::MEstimator(kind) => irls(problem, variant, kind, &scorer, start, prior, solve, opts),
-        Method::LeastMedian | Method::Msac => consensus(problem, variant, &scorer, start, prior, solve, opts),
+        Method::MEstimator(kind) => irls(&task, kind, &scorer, opts),
+        Method::LeastMedian | Method::Msac => consensus(&task, &scorer, opts),
         Method::LeastSquares => unreachable!("least squares is not robust"),
     }
 }
@@ -244,79 +248,149 @@ fn weights_of(loss: &dyn Loss, u: &[f64], scale: f64) -> Vec<f64> {
     u.iter().map(|e| if e.is_finite() { loss.weight(e / scale) } else { 0.0 }).collect()
 }
 
-/// Iteratively reweighted least squares (eqs. 3.8-3.9, the modified-weights
-/// method): weights from the loss at the current errors and `scale_of`
-/// them, one Gauss-Newton step, until the pose settles. Returns the pose,
-/// the steps taken, whether it settled and the last scale.
-#[allow(clippy::too_many_arguments)]
-fn reweight(
-    fit: &mut Objective,
-    scorer: &Objective,
-    mut pose: Pose,
-    prior: Option<&Prior>,
-    solve: &SolveOptions,
-    loss: &dyn Loss,
-    scale_of: &dyn Fn(&[f64]) -> f64,
-    max_iterations: usize,
-) -> Result<(Pose, usize, bool, f64), PoseError> {
-    let step = SolveOptions { max_iterations: 1, condition_check: false, ..solve.clone() };
-    let (mut rows, mut u) = (Vec::new(), Vec::new());
-    let scale_3d = fit.problem.landmark_points().map(|p| (p - pose.center()).norm()).fold(1e-12, f64::max);
-    let mut scale = 1.0;
-    for it in 0..max_iterations {
-        scorer.normalized_errors(&pose, &mut rows, &mut u);
-        scale = scale_of(&u);
-        fit.obs_weights = weights_of(loss, &u, scale);
-        if fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 3 {
-            return Err(PoseError::Degenerate("fewer than 3 observations keep a weight".into()));
-        }
-        let sol = minimize(fit, &pose, prior, Params::All, &step)?;
-        let d = sol.pose.difference(&pose);
-        pose = sol.pose;
-        if Vec3::new(d[0], d[1], d[2]).norm() < 1e-9 && Vec3::new(d[3], d[4], d[5]).norm() < 1e-9 * scale_3d {
-            return Ok((pose, it + 1, true, scale));
+/// The fits of one robust solve: the objective each fit sets the
+/// observation weights of, the scorer that judges a pose (the variant's
+/// objective at unit weights), the prior, and scratch for their rows and
+/// normalized errors (`u`, the scorer's errors at the last pose scored).
+struct Fitting<'a, 'p> {
+    fit: Objective<'p>,
+    scorer: &'a Objective<'p>,
+    prior: Option<&'a Prior>,
+    rows: Vec<Row>,
+    u: Vec<f64>,
+}
+
+impl<'a, 'p> Fitting<'a, 'p> {
+    fn new(task: &Task<'p>, scorer: &'a Objective<'p>) -> Self
+    where
+        'p: 'a,
+    {
+        let (pm, lm) = task.variant.models();
+        Fitting {
+            fit: Objective::new(task.problem, pm, lm, task.start),
+            scorer,
+            prior: task.prior,
+            rows: Vec::new(),
+            u: Vec::new(),
         }
     }
-    Ok((pose, max_iterations, false, scale))
+
+    /// The scorer's normalized errors at `pose`, into `self.u`.
+    fn score_errors(&mut self, pose: &Pose) {
+        self.scorer.normalized_errors(pose, &mut self.rows, &mut self.u);
+    }
+
+    /// Iteratively reweighted least squares (eqs. 3.8-3.9, the modified-
+    /// weights method): weights from the loss at the current errors and
+    /// `scale_of` them, one Gauss-Newton step, until the pose settles.
+    /// Returns the pose, the steps taken, whether it settled and the last scale.
+    fn reweight(
+        &mut self,
+        mut pose: Pose,
+        solve: &SolveOptions,
+        loss: &dyn Loss,
+        scale_of: &dyn Fn(&[f64]) -> f64,
+        max_iterations: usize,
+    ) -> Result<(Pose, usize, bool, f64), PoseError> {
+        let step = SolveOptions { max_iterations: 1, condition_check: false, ..solve.clone() };
+        let scale_3d = self.fit.problem.landmark_points().map(|p| (p - pose.center()).norm()).fold(1e-12, f64::max);
+        let mut scale = 1.0;
+        for it in 0..max_iterations {
+            self.score_errors(&pose);
+            scale = scale_of(&self.u);
+            self.fit.obs_weights = weights_of(loss, &self.u, scale);
+            if self.fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 3 {
+                return Err(PoseError::Degenerate("fewer than 3 observations keep a weight".into()));
+            }
+            let sol = minimize(&self.fit, &pose, self.prior, Params::All, &step)?;
+            let d = sol.pose.difference(&pose);
+            pose = sol.pose;
+            if Vec3::new(d[0], d[1], d[2]).norm() < 1e-9 && Vec3::new(d[3], d[4], d[5]).norm() < 1e-9 * scale_3d {
+                return Ok((pose, it + 1, true, scale));
+            }
+        }
+        Ok((pose, max_iterations, false, scale))
+    }
+
+    /// One subset's least-squares pose from the start (and the prior).
+    fn subset(&mut self, subset: &[usize], start: &Pose, opts: &SolveOptions) -> Option<Pose> {
+        self.fit.obs_weights.iter_mut().for_each(|w| *w = 0.0);
+        for &i in subset {
+            self.fit.obs_weights[i] = 1.0;
+        }
+        minimize(&self.fit, start, self.prior, Params::All, opts).ok().map(|s| s.pose)
+    }
+
+    /// Least-squares fit on the inliers (errors within `cut`) from `pose`,
+    /// then the inliers again with the new pose, until they settle (at most
+    /// `rounds`); `self.u` holds the errors at the pose returned.
+    fn refit(&mut self, pose: Pose, opts: &SolveOptions, cut: f64, rounds: usize) -> (Pose, Vec<bool>, usize) {
+        let mut pose = pose;
+        self.score_errors(&pose);
+        let mut inl: Vec<bool> = self.u.iter().map(|e| *e <= cut).collect();
+        let mut iters = 0;
+        for _ in 0..rounds {
+            if inl.iter().filter(|b| **b).count() < 3 {
+                break;
+            }
+            for (w, b) in self.fit.obs_weights.iter_mut().zip(&inl) {
+                *w = if *b { 1.0 } else { 0.0 };
+            }
+            let Ok(sol) = minimize(&self.fit, &pose, self.prior, Params::All, opts) else {
+                break;
+            };
+            iters += sol.iterations;
+            pose = sol.pose;
+            self.score_errors(&pose);
+            let next: Vec<bool> = self.u.iter().map(|e| *e <= cut).collect();
+            if next == inl {
+                break;
+            }
+            inl = next;
+        }
+        (pose, inl, iters)
+    }
+
+    /// The refit on the inliers, then (as PoseLib ends its RANSAC) a robust
+    /// refinement over all the data, Tukey's biweight with a = 2 cut, so
+    /// that an inlier just past the cut, which in an impoverished set may
+    /// carry the depth, still pulls; should the refinement fail, the
+    /// refit's pose stands. `self.u` holds the errors at the pose returned.
+    fn refit_soft(&mut self, pose: Pose, solve: &SolveOptions, cut: f64, max_irls: usize) -> (Pose, usize) {
+        let (pose, _, iters) = self.refit(pose, solve, cut, 4);
+        let soft = Tukey { a: 2.0 * cut };
+        let pose = self.reweight(pose, solve, &soft, &|_: &[f64]| 1.0, max_irls).map(|r| r.0).unwrap_or(pose);
+        self.score_errors(&pose);
+        (pose, iters)
+    }
 }
 
 /// Section 3.3.1, the modified-weights method: weights from the loss at the
 /// current residuals (eq. 3.8), the scale re-estimated each iteration
 /// (eq. 3.5), one Gauss-Newton step, until the pose settles.
-#[allow(clippy::too_many_arguments)]
-fn irls(
-    problem: &PoseProblem,
-    variant: Variant,
-    kind: LossKind,
-    scorer: &Objective,
-    start: &Pose,
-    prior: Option<&Prior>,
-    solve: &SolveOptions,
-    opts: &RobustOptions,
-) -> Result<PoseEstimate, PoseError> {
+fn irls(task: &Task, kind: LossKind, scorer: &Objective, opts: &RobustOptions) -> Result<PoseEstimate, PoseError> {
     let loss: Box<dyn Loss> = match kind {
         LossKind::Tukey => Box::new(Tukey { a: opts.tukey_a }),
         LossKind::Huber => Box::new(Huber { a: opts.huber_a }),
     };
-    let (pm, lm) = variant.models();
-    let mut fit = Objective::new(problem, pm, lm, start);
+    let mut fits = Fitting::new(task, scorer);
     let scale_of = |u: &[f64]| opts.scale.unwrap_or_else(|| median_scale(u).max(INLIER_SCALE));
-    let (pose, iterations, converged, scale) =
-        reweight(&mut fit, scorer, *start, prior, solve, loss.as_ref(), &scale_of, opts.max_irls)
-            .map_err(|e| PoseError::Degenerate(format!("{variant}: {e}")))?;
-    let (mut rows, mut u): (Vec<Row>, Vec<f64>) = (Vec::new(), Vec::new());
-    scorer.normalized_errors(&pose, &mut rows, &mut u);
+    let variant = task.variant;
+    let (pose, iterations, converged, scale) = fits
+        .reweight(*task.start, task.solve, loss.as_ref(), &scale_of, opts.max_irls)
+        .map_err(|e| PoseError::Degenerate(format!("{variant}: {e}")))?;
+    fits.score_errors(&pose);
     // An observation beyond Tukey's a (in scale units) is an outlier; Tukey
     // gives it weight 0, Huber a small weight, and both flag it.
     let cut = opts.tukey_a * scale;
-    let weights = weights_of(loss.as_ref(), &u, scale);
-    let mut est = finish(problem, variant, pose, start, prior, iterations, converged, &weights, None)?;
-    for (o, e) in est.observations.iter_mut().zip(&u) {
+    let weights = weights_of(loss.as_ref(), &fits.u, scale);
+    let mut est = finish(task, pose, iterations, converged, &weights, None)?;
+    for (o, e) in est.observations.iter_mut().zip(&fits.u) {
         o.inlier = e.is_finite() && *e <= cut;
         o.high_leverage &= o.inlier;
     }
     est.inlier_cut = Some(cut);
-    est.rival = inliers_alone(&mut fit, &est, prior, solve);
+    est.rival = inliers_alone(&mut fits.fit, &est, task.prior, task.solve);
     Ok(est)
 }
 
@@ -338,7 +412,7 @@ fn inliers_alone(
         return None;
     }
     let sol = minimize(fit, &est.pose, prior, Params::All, solve).ok()?;
-    Some(Rival::of(RivalKind::InliersAlone, 0.0, est, &sol.pose))
+    Some(rival(RivalKind::InliersAlone, 0.0, est, &sol.pose))
 }
 
 /// The degeneracies a subset is rejected for before it is solved: lines
@@ -380,59 +454,61 @@ pub(super) fn degenerate_subset(problem: &PoseProblem, subset: &[usize]) -> bool
     false
 }
 
-/// One subset's least-squares pose from the start (and the prior).
-fn fit_subset(
-    fit: &mut Objective,
-    subset: &[usize],
-    start: &Pose,
-    prior: Option<&Prior>,
-    opts: &SolveOptions,
-) -> Option<Pose> {
-    fit.obs_weights.iter_mut().for_each(|w| *w = 0.0);
-    for &i in subset {
-        fit.obs_weights[i] = 1.0;
-    }
-    minimize(fit, start, prior, Params::All, opts).ok().map(|s| s.pose)
+/// How a consensus scores its hypotheses: LMedS by the `quantile` of the
+/// squared errors, MSAC by the truncated quadratic at the fixed cut.
+struct Scoring {
+    msac: bool,
+    quantile: f64,
+    trunc: TruncatedQuadratic,
 }
 
-/// Least-squares fit on `inliers` from `pose`, then the inliers again with
-/// the new pose, until they settle (at most `rounds`).
-#[allow(clippy::too_many_arguments)]
-fn refit(
-    fit: &mut Objective,
-    scorer: &Objective,
-    pose: Pose,
-    prior: Option<&Prior>,
-    opts: &SolveOptions,
-    cut: f64,
-    rounds: usize,
-    rows: &mut Vec<Row>,
-    u: &mut Vec<f64>,
-) -> (Pose, Vec<bool>, usize) {
-    let mut pose = pose;
-    scorer.normalized_errors(&pose, rows, u);
-    let mut inl: Vec<bool> = u.iter().map(|e| *e <= cut).collect();
-    let mut iters = 0;
-    for _ in 0..rounds {
-        if inl.iter().filter(|b| **b).count() < 3 {
-            break;
+impl Scoring {
+    fn score(&self, u: &[f64], buf: &mut Vec<f64>) -> f64 {
+        if self.msac {
+            u.iter().map(|e| self.trunc.rho(*e)).sum::<f64>()
+        } else {
+            quantile(u, self.quantile, buf)
         }
-        for (w, b) in fit.obs_weights.iter_mut().zip(&inl) {
-            *w = if *b { 1.0 } else { 0.0 };
-        }
-        let Ok(sol) = minimize(fit, &pose, prior, Params::All, opts) else {
-            break;
-        };
-        iters += sol.iterations;
-        pose = sol.pose;
-        scorer.normalized_errors(&pose, rows, u);
-        let next: Vec<bool> = u.iter().map(|e| *e <= cut).collect();
-        if next == inl {
-            break;
-        }
-        inl = next;
     }
-    (pose, inl, iters)
+}
+
+/// LMedS's fixed number of subsets, each judged alone: the same subsets
+/// (drawn in order from the one generator), solved in parallel, and the
+/// first least score kept, as the sequential loop would keep it; the same
+/// answer with one thread or many.
+fn lmeds_in_parallel(
+    task: &Task,
+    scorer: &Objective,
+    subsets: &[Vec<usize>],
+    sub_opts: &SolveOptions,
+    quantile_q: f64,
+    best: &mut Option<(f64, Pose)>,
+) {
+    use rayon::prelude::*;
+    // a few chunks a thread: each subset is microseconds of work
+    let chunk = subsets.len().div_ceil(4 * rayon::current_num_threads()).max(1);
+    let scored: Vec<Vec<Option<(f64, Pose)>>> = subsets
+        .par_chunks(chunk)
+        .map(|part| {
+            let mut fits = Fitting::new(task, scorer);
+            let mut buf = Vec::new();
+            part.iter()
+                .map(|subset| {
+                    if degenerate_subset(task.problem, subset) {
+                        return None;
+                    }
+                    let pose = fits.subset(subset, task.start, sub_opts)?;
+                    fits.score_errors(&pose);
+                    Some((quantile(&fits.u, quantile_q, &mut buf), pose))
+                })
+                .collect()
+        })
+        .collect();
+    for s in scored.into_iter().flatten().flatten() {
+        if best.as_ref().is_none_or(|(b, _)| s.0 < *b) {
+            *best = Some(s);
+        }
+    }
 }
 
 /// Least median of squares (section 3.4, steps 1-5) or MSAC with local
@@ -441,23 +517,15 @@ fn refit(
 /// `quantile` of squared errors (LMedS) or the least truncated-quadratic cost
 /// (MSAC) wins; outliers lie beyond `threshold` times the scale; the final
 /// least-squares fit runs on the rest.
-fn consensus(
-    problem: &PoseProblem,
-    variant: Variant,
-    scorer: &Objective,
-    start: &Pose,
-    prior: Option<&Prior>,
-    solve: &SolveOptions,
-    opts: &RobustOptions,
-) -> Result<PoseEstimate, PoseError> {
+fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<PoseEstimate, PoseError> {
+    let (problem, variant, start) = (task.problem, task.variant, task.start);
     let n = problem.n_obs();
     let m = opts.subset_size.min(n.saturating_sub(1)).max(3);
     if n < 4 {
         return Err(PoseError::TooFewCorrespondences { n });
     }
     let msac = variant.method() == Method::Msac;
-    let (pm, lm) = variant.models();
-    let mut fit = Objective::new(problem, pm, lm, start);
+    let mut fits = Fitting::new(task, scorer);
     // a subset's pose only has to rank: three plain Gauss-Newton steps from
     // the start (quadratic convergence takes 10 degrees to about 1e-4), the
     // score judges them; the refit on the inliers polishes the winner
@@ -466,13 +534,13 @@ fn consensus(
         step_tolerance: 1e-6,
         condition_check: false,
         unchecked_steps: true,
-        ..solve.clone()
+        ..task.solve.clone()
     };
     let mut rng = StdRng::seed_from_u64(opts.seed);
-    let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+    let mut buf = Vec::new();
     let mut idx: Vec<usize> = (0..n).collect();
     let fixed_cut = opts.threshold * opts.scale.unwrap_or(INLIER_SCALE);
-    let trunc = TruncatedQuadratic { a: fixed_cut };
+    let scoring = Scoring { msac, quantile: opts.quantile, trunc: TruncatedQuadratic { a: fixed_cut } };
     let mut k = match (msac, opts.outlier_fraction) {
         (false, Some(eps)) => opts.subsets_needed(eps, m).min(opts.subsets.max(1) * 10),
         _ => opts.subsets,
@@ -480,85 +548,53 @@ fn consensus(
     // the start is a hypothesis too (a prediction, or a minimal solver's
     // consensus when there was no estimate): a subset must beat it
     let mut best: Option<(f64, Pose)> = {
-        scorer.normalized_errors(start, &mut rows, &mut u);
-        let score =
-            if msac { u.iter().map(|e| trunc.rho(*e)).sum::<f64>() } else { quantile(&u, opts.quantile, &mut buf) };
+        fits.score_errors(start);
+        let score = scoring.score(&fits.u, &mut buf);
         score.is_finite().then_some((score, *start))
     };
-    if msac {
-        if let Some((_, p)) = &best {
-            scorer.normalized_errors(p, &mut rows, &mut u);
-            let inliers = u.iter().filter(|e| **e <= fixed_cut).count();
-            k = k.min(opts.subsets_needed(1.0 - inliers as f64 / n as f64, m).max(1));
-        }
+    if msac && best.is_some() {
+        let inliers = fits.u.iter().filter(|e| **e <= fixed_cut).count();
+        k = k.min(opts.subsets_needed(1.0 - inliers as f64 / n as f64, m).max(1));
     }
     let mut drawn = 0;
-    if !msac && k >= 16 && rayon::current_num_threads() > 1 {
-        // LMedS draws a fixed number of subsets, each judged alone: the same
-        // subsets (drawn in order from the one generator), solved in
-        // parallel, and the first least score kept, as the loop below would
-        // keep it; the same answer with one thread or many
-        use rayon::prelude::*;
-        let mut subsets = Vec::with_capacity(k);
-        for _ in 0..k {
-            for i in 0..m {
-                let j = rng.gen_range(i..n);
-                idx.swap(i, j);
-            }
-            subsets.push(idx[..m].to_vec());
-        }
-        drawn = k;
-        // a few chunks a thread: each subset is microseconds of work
-        let chunk = k.div_ceil(4 * rayon::current_num_threads()).max(1);
-        let scored: Vec<Vec<Option<(f64, Pose)>>> = subsets
-            .par_chunks(chunk)
-            .map(|part| {
-                let mut fit = Objective::new(problem, pm, lm, start);
-                let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
-                part.iter()
-                    .map(|subset| {
-                        if degenerate_subset(problem, subset) {
-                            return None;
-                        }
-                        let pose = fit_subset(&mut fit, subset, start, prior, &sub_opts)?;
-                        scorer.normalized_errors(&pose, &mut rows, &mut u);
-                        Some((quantile(&u, opts.quantile, &mut buf), pose))
-                    })
-                    .collect()
-            })
-            .collect();
-        for s in scored.into_iter().flatten().flatten() {
-            if best.as_ref().is_none_or(|(b, _)| s.0 < *b) {
-                best = Some(s);
-            }
-        }
-    }
-    while drawn < k {
-        drawn += 1;
+    let draw = |rng: &mut StdRng, idx: &mut Vec<usize>| {
         for i in 0..m {
             let j = rng.gen_range(i..n);
             idx.swap(i, j);
         }
+    };
+    if !msac && k >= 16 && rayon::current_num_threads() > 1 {
+        let subsets: Vec<Vec<usize>> = (0..k)
+            .map(|_| {
+                draw(&mut rng, &mut idx);
+                idx[..m].to_vec()
+            })
+            .collect();
+        drawn = k;
+        lmeds_in_parallel(task, scorer, &subsets, &sub_opts, opts.quantile, &mut best);
+    }
+    while drawn < k {
+        drawn += 1;
+        draw(&mut rng, &mut idx);
         let subset = &idx[..m];
         if degenerate_subset(problem, subset) {
             continue;
         }
-        let Some(pose) = fit_subset(&mut fit, subset, start, prior, &sub_opts) else {
+        let Some(pose) = fits.subset(subset, start, &sub_opts) else {
             continue;
         };
-        scorer.normalized_errors(&pose, &mut rows, &mut u);
-        let score =
-            if msac { u.iter().map(|e| trunc.rho(*e)).sum::<f64>() } else { quantile(&u, opts.quantile, &mut buf) };
+        fits.score_errors(&pose);
+        let score = scoring.score(&fits.u, &mut buf);
         if best.as_ref().is_none_or(|(b, _)| score < *b) {
             let mut cand = (score, pose);
             if msac {
                 // local optimization: least squares on the inliers, kept if it scores better
-                let (p2, _, _) = refit(&mut fit, scorer, pose, prior, &sub_opts, fixed_cut, 2, &mut rows, &mut u);
-                let s2 = u.iter().map(|e| trunc.rho(*e)).sum::<f64>();
+                let (p2, _, _) = fits.refit(pose, &sub_opts, fixed_cut, 2);
+                let s2 = fits.u.iter().map(|e| scoring.trunc.rho(*e)).sum::<f64>();
                 if s2 < score {
                     cand = (s2, p2);
                 }
-                let inliers = u.iter().filter(|e| **e <= fixed_cut).count();
+                let inliers = fits.u.iter().filter(|e| **e <= fixed_cut).count();
                 k = k.min(opts.subsets_needed(1.0 - inliers as f64 / n as f64, m).max(drawn));
             }
             best = Some(cand);
@@ -574,21 +610,12 @@ fn consensus(
         let s = opts.scale.unwrap_or_else(|| (best_score.sqrt() / 0.6745).max(INLIER_SCALE));
         opts.threshold * s
     };
-    let (pose, _, iters) = refit(&mut fit, scorer, best_pose, prior, solve, cut, 4, &mut rows, &mut u);
-    // Step 5, as PoseLib ends its RANSAC: a robust refinement over all the
-    // data (Tukey's biweight with a = 2 cut) rather than plain least squares
-    // on a hard inlier set, so that an inlier just past the cut, which in
-    // an impoverished set may carry the depth, still pulls; then the
+    // Step 5: the refit and the soft refinement over all the data; then the
     // outliers are those beyond the cut at the final pose.
-    let soft = Tukey { a: 2.0 * cut };
-    // (should the refinement fail, the refit's pose stands)
-    let pose = reweight(&mut fit, scorer, pose, prior, solve, &soft, &|_: &[f64]| 1.0, opts.max_irls)
-        .map(|r| r.0)
-        .unwrap_or(pose);
-    scorer.normalized_errors(&pose, &mut rows, &mut u);
-    let weights = soft_weights(&soft, &u, cut);
-    let est = finish(problem, variant, pose, start, prior, iters.max(1), true, &weights, None)?;
-    challenge(problem, variant, est, start, prior, solve, cut, opts.max_irls)
+    let (pose, iters) = fits.refit_soft(best_pose, task.solve, cut, opts.max_irls);
+    let weights = soft_weights(&Tukey { a: 2.0 * cut }, &fits.u, cut);
+    let est = finish(task, pose, iters.max(1), true, &weights, None)?;
+    challenge(task, scorer, est, cut, opts.max_irls)
 }
 
 /// A consensus' final weights: the soft refinement's within the cut, 0 beyond.
@@ -619,20 +646,14 @@ const MIN_JOINERS: usize = 2;
 /// RANSAC as PoseLib and COLMAP run it keeps the best score alone; this is
 /// the regression diagnostics of deleting an influential observation
 /// (Belsley, Kuh and Welsch), in the consensus' own score.
-#[allow(clippy::too_many_arguments)]
 fn challenge(
-    problem: &PoseProblem,
-    variant: Variant,
+    task: &Task,
+    scorer: &Objective,
     est: PoseEstimate,
-    start: &Pose,
-    prior: Option<&Prior>,
-    solve: &SolveOptions,
     cut: f64,
     max_irls: usize,
 ) -> Result<PoseEstimate, PoseError> {
-    let (pm, lm) = variant.models();
-    let scorer = Objective::new(problem, pm, lm, start);
-    let mut fit = Objective::new(problem, pm, lm, start);
+    let mut fits = Fitting::new(task, scorer);
     let soft = Tukey { a: 2.0 * cut };
     let (mut rows, mut u) = (Vec::new(), Vec::new());
     let score = |p: &Pose, rows: &mut Vec<Row>, u: &mut Vec<f64>| {
@@ -643,13 +664,13 @@ fn challenge(
     let mut influential: Vec<usize> = (0..est.observations.len()).filter(|&i| est.observations[i].inlier).collect();
     influential.sort_by(|&a, &b| est.observations[b].hat.total_cmp(&est.observations[a].hat));
     for &left_out in influential.iter().take(CHALLENGERS) {
-        for (i, w) in fit.obs_weights.iter_mut().enumerate() {
+        for (i, w) in fits.fit.obs_weights.iter_mut().enumerate() {
             *w = if i != left_out && est.observations[i].inlier { 1.0 } else { 0.0 };
         }
-        if fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 4 {
+        if fits.fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 4 {
             continue;
         }
-        let Ok(sol) = minimize(&fit, &est.pose, prior, Params::All, solve) else { continue };
+        let Ok(sol) = minimize(&fits.fit, &est.pose, task.prior, Params::All, task.solve) else { continue };
         // still inside the estimate's region without it: the same consensus
         // (the refit would return there), neither a rival nor a better one;
         // most frames stop here, at one least-squares solve per challenger
@@ -657,10 +678,7 @@ fn challenge(
         if d.dot(&(est.information * d)) <= super::verdict::chi_square_999(6) {
             continue;
         }
-        let (pose, _, _) = refit(&mut fit, &scorer, sol.pose, prior, solve, cut, 4, &mut rows, &mut u);
-        let pose = reweight(&mut fit, &scorer, pose, prior, solve, &soft, &|_: &[f64]| 1.0, max_irls)
-            .map(|r| r.0)
-            .unwrap_or(pose);
+        let (pose, _) = fits.refit_soft(sol.pose, task.solve, cut, max_irls);
         let s = score(&pose, &mut rows, &mut u);
         if s.is_finite() {
             candidates.push((s, pose));
@@ -674,7 +692,7 @@ fn challenge(
         let pose = candidates[best].1;
         score(&pose, &mut rows, &mut u);
         let weights = soft_weights(&soft, &u, cut);
-        if let Ok(better) = finish(problem, variant, pose, start, prior, est.iterations + 1, true, &weights, None) {
+        if let Ok(better) = finish(task, pose, est.iterations + 1, true, &weights, None) {
             est = better;
         }
     }
@@ -687,7 +705,7 @@ fn challenge(
     est.rival = candidates
         .iter()
         .filter_map(|(s, p)| {
-            let rival = Rival::of(RivalKind::Consensus, (s - winner).max(0.0), &est, p);
+            let rival = rival(RivalKind::Consensus, (s - winner).max(0.0), &est, p);
             // another consensus: support of its own that the estimate
             // rejects, not merely the estimate's with one observation fewer
             // (which is the same consensus, pinned by that observation)
@@ -699,39 +717,16 @@ fn challenge(
     Ok(est)
 }
 
-impl Rival {
-    /// `pose` as a rival of `est`: its distance in `est`'s information.
-    fn of(kind: RivalKind, score_gap: f64, est: &PoseEstimate, pose: &Pose) -> Rival {
-        let d = est.pose.difference(pose);
-        Rival {
-            kind,
-            score_gap,
-            distance2: d.dot(&(est.information * d)),
-            rot_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
-            center: Vec3::new(d[3], d[4], d[5]).norm(),
-        }
+/// `pose` as a rival of `est`: its distance in `est`'s information.
+fn rival(kind: RivalKind, score_gap: f64, est: &PoseEstimate, pose: &Pose) -> Rival {
+    let d = est.pose.difference(pose);
+    Rival {
+        kind,
+        score_gap,
+        distance2: d.dot(&(est.information * d)),
+        rot_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
+        center: Vec3::new(d[3], d[4], d[5]).norm(),
     }
-}
-
-/// Where a [`Rival`] comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RivalKind {
-    /// A second consensus outside the estimate's 99.9 % region ([`challenge`]).
-    Consensus,
-    /// An M-estimator's inliers refitted alone ([`inliers_alone`]; score gap 0).
-    InliersAlone,
-}
-
-/// A second pose the estimate's own data support, and how far it lies.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Rival {
-    pub kind: RivalKind,
-    /// Its consensus score (truncated quadratic at the cut) less the estimate's, at least 0.
-    pub score_gap: f64,
-    /// Its squared Mahalanobis distance from the estimate in the estimate's covariance (6 dof).
-    pub distance2: f64,
-    pub rot_deg: f64,
-    pub center: f64,
 }
 
 #[cfg(test)]

@@ -380,14 +380,7 @@ impl QuickScore {
     /// The score, or (once it passes `bound`, the best so far) a partial
     /// sum at least `bound`: the sum only grows, and only a score under the
     /// best matters.
-    fn score(
-        &self,
-        scorer: &Objective,
-        pose: &Pose,
-        cut2: f64,
-        bound: f64,
-        rows: &mut Vec<super::residuals::Row>,
-    ) -> f64 {
+    fn score(&self, scorer: &Objective, pose: &Pose, cut2: f64, bound: f64, rows: &mut Vec<super::rows::Row>) -> f64 {
         let (r, c) = (pose.matrix(), pose.center());
         let k = &self.k;
         let mut s = 0.0;

@@ -2,8 +2,11 @@
 //! with the Levenberg-Marquardt fallback of section 2.4.3 and the prior of
 //! section 2.4.5 (eq. 2.44). Every estimator in the crate calls this.
 
-use super::residuals::{Objective, Row};
+use super::residuals::Objective;
+pub use super::rows::accumulate;
+use super::rows::Row;
 use super::PoseError;
+use crate::error::Invalid;
 use crate::geometry::{Mat3, Mat6, Pose, Vec3, Vec6};
 
 /// Solver settings. Defaults are the ones every estimator uses unless told otherwise.
@@ -44,16 +47,16 @@ impl Default for SolveOptions {
 
 impl SolveOptions {
     /// Rejects settings the solver cannot run with (COLMAP's `Check()`).
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), Invalid> {
         if self.max_iterations == 0 {
-            return Err("max_iterations must be at least 1".into());
+            return Err(Invalid::new("max_iterations must be at least 1"));
         }
         if self.step_tolerance.is_nan()
             || self.step_tolerance <= 0.0
             || self.lm_factor.is_nan()
             || self.lm_factor <= 1.0
         {
-            return Err("step_tolerance must be positive and lm_factor above 1".into());
+            return Err(Invalid::new("step_tolerance must be positive and lm_factor above 1"));
         }
         Ok(())
     }
@@ -120,30 +123,6 @@ pub struct Solution {
     /// `information^-1`, when the solve checked the condition of all six
     /// parameters ([`checked_covariance`]).
     pub covariance: Option<Mat6>,
-}
-
-/// Normal equations of the rows: `A = sum w J^T J`, `g = sum w J^T r`, `E = sum w r^2`
-/// (the upper triangle accumulated, then mirrored).
-pub fn accumulate(rows: &[Row]) -> (Mat6, Vec6, f64) {
-    let mut a = Mat6::zeros();
-    let mut g = Vec6::zeros();
-    let mut e = 0.0;
-    for row in rows {
-        let wj = row.j * row.w;
-        for c in 0..6 {
-            for r in 0..=c {
-                a[(r, c)] += wj[r] * row.j[c];
-            }
-            g[c] += wj[c] * row.r;
-        }
-        e += row.w * row.r * row.r;
-    }
-    for c in 0..6 {
-        for r in (c + 1)..6 {
-            a[(r, c)] = a[(c, r)];
-        }
-    }
-    (a, g, e)
 }
 
 struct State {

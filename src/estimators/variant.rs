@@ -2,6 +2,7 @@
 //! baseline `msac*`): which error models each uses and how it treats outliers.
 
 use super::residuals::{LineModel, PointModel};
+use crate::error::Invalid;
 use std::fmt;
 use std::str::FromStr;
 
@@ -133,11 +134,11 @@ impl fmt::Display for Variant {
 }
 
 impl FromStr for Variant {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = Invalid;
+    fn from_str(s: &str) -> Result<Self, Invalid> {
         Variant::ALL.into_iter().find(|v| v.name() == s).ok_or_else(|| {
             let names: Vec<_> = Variant::ALL.iter().map(|v| v.name()).collect();
-            format!("unknown variant '{s}' (expected one of: {})", names.join(", "))
+            Invalid(format!("unknown variant '{s}' (expected one of: {})", names.join(", ")))
         })
     }
 }

@@ -279,7 +279,7 @@ pub struct Evidence<'a> {
     pub inlier_cut: Option<f64>,
     pub prior: Option<&'a Prior>,
     /// A consensus variant's best pose outside the estimate's 99.9 % region.
-    pub rival: Option<super::robust::Rival>,
+    pub rival: Option<Rival>,
     /// The inliers are the best of a search over minimal samples (LMedS,
     /// MSAC), not of one descent from a start (the M-estimators).
     pub sampled: bool,
@@ -328,14 +328,13 @@ pub fn assess(e: &Evidence) -> Verdict {
     Verdict { suspicions: s }
 }
 
-/// A rival consensus ([`super::robust::Rival`]) the data cannot tell from
+/// A rival consensus ([`Rival`]) the data cannot tell from
 /// the estimate: its truncated-quadratic score is a quarter of the
 /// chi-square of the two-row observations that make it, so four times the
 /// gap is the likelihood-ratio statistic (-2 log) of the rival against the
 /// estimate; below the 99 % point of 1 dof (6.63: the data prefer the
 /// estimate by less than 28 to 1), the estimate is not preferred at 1 %.
-fn ambiguity(r: super::robust::Rival) -> Option<Suspicion> {
-    use super::robust::RivalKind;
+fn ambiguity(r: Rival) -> Option<Suspicion> {
     // The distance is in the M-estimate's covariance, wider than that of
     // the difference of the two fits of one set of data (Hausman's test
     // takes the difference of their covariances): conservative, so the
@@ -579,6 +578,27 @@ fn prior_disagreement(e: &Evidence, p: &Prior) -> Option<Suspicion> {
         rot_deg: e.pose.angle_to(&p.mean).to_degrees(),
         center: (e.pose.center() - p.mean.center()).norm(),
     })
+}
+
+/// Where a [`Rival`] comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RivalKind {
+    /// A second consensus outside the estimate's 99.9 % region ([`super::robust::challenge`]).
+    Consensus,
+    /// An M-estimator's inliers refitted alone ([`super::robust::inliers_alone`]; score gap 0).
+    InliersAlone,
+}
+
+/// A second pose the estimate's own data support, and how far it lies.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rival {
+    pub kind: RivalKind,
+    /// Its consensus score (truncated quadratic at the cut) less the estimate's, at least 0.
+    pub score_gap: f64,
+    /// Its squared Mahalanobis distance from the estimate in the estimate's covariance (6 dof).
+    pub distance2: f64,
+    pub rot_deg: f64,
+    pub center: f64,
 }
 
 #[cfg(test)]

@@ -16,9 +16,10 @@
 
 use super::lines::{chart_error, triangulate_line, LineView, TriangulatedLine};
 use super::{fuse, fuse_correlated, triangulate, TriangulationOptions, View};
+use crate::error::Invalid;
+use crate::frame::FrameResult;
+use crate::io::sequence::{Measurement, Sequence};
 use crate::model::{Landmark, Model, ModelLine, ModelPoint, Status};
-use crate::sequence::{Measurement, Sequence};
-use crate::tracking::FrameResult;
 use std::collections::BTreeMap;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -29,14 +30,14 @@ pub enum ExtendMode {
 }
 
 impl std::str::FromStr for ExtendMode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = Invalid;
+    fn from_str(s: &str) -> Result<Self, Invalid> {
         match s {
             "batch" => Ok(ExtendMode::Batch),
             "sequential" => Ok(ExtendMode::Sequential(2)),
             _ => match s.strip_prefix("sequential:").map(str::parse::<usize>) {
                 Some(Ok(n)) if n >= 2 => Ok(ExtendMode::Sequential(n)),
-                _ => Err(format!("'{s}' is not batch, sequential or sequential:N with N >= 2")),
+                _ => Err(Invalid(format!("'{s}' is not batch, sequential or sequential:N with N >= 2"))),
             },
         }
     }
@@ -234,7 +235,7 @@ impl ExtensionBuilder {
                     }
                     continue;
                 }
-                if let Some(crate::sequence::Pinhole::Line { segment, sigma, end_sigma }) = seq.pinhole(o) {
+                if let Some(crate::io::sequence::Pinhole::Line { segment, sigma, end_sigma }) = seq.pinhole(o) {
                     if !matches!(seq.model.find(&o.id), Some(Landmark::Point(_))) {
                         line_views.entry(o.id.clone()).or_default().push(LineView {
                             camera: seq.camera_for(r.frame),
@@ -421,13 +422,13 @@ impl ExtensionBuilder {
 /// by its views (a long run keeps many).
 pub fn point_view(
     seq: &Sequence,
-    o: &crate::sequence::Observation,
+    o: &crate::io::sequence::Observation,
     e: &crate::estimators::PoseEstimate,
     pose_cov: &std::sync::Arc<crate::geometry::Mat6>,
     model_terms: Option<super::ModelTerms>,
 ) -> Option<View> {
     match seq.pinhole(o)? {
-        crate::sequence::Pinhole::Point { uv, sigma, cov } => Some(View {
+        crate::io::sequence::Pinhole::Point { uv, sigma, cov } => Some(View {
             camera: seq.camera_for(o.frame),
             pose: e.pose,
             pose_cov: Some(pose_cov.clone()),
@@ -436,7 +437,7 @@ pub fn point_view(
             cov,
             model_terms,
         }),
-        crate::sequence::Pinhole::Line { .. } => None,
+        crate::io::sequence::Pinhole::Line { .. } => None,
     }
 }
 

@@ -20,8 +20,8 @@
 
 use super::image::Gray;
 use crate::geometry::{Intrinsics, Pose, Segment, Vec2};
+use crate::model::visibility::Visibility;
 use crate::model::Model;
-use crate::visibility::Visibility;
 
 /// The moving-edge settings; defaults are `teabox.xml`'s `<ecm>`.
 #[derive(Clone, Debug, PartialEq)]
@@ -297,16 +297,18 @@ mod tests {
     /// 0, 25 and 50 degrees).
     #[test]
     fn sites_on_the_rendered_box_lie_on_its_edges() {
-        let scene = crate::synth::scene("box", 15, 3).unwrap();
-        let syn =
-            crate::synth::synthesize(&scene, &crate::synth::SynthOptions { frames: 15, seed: 3, ..Default::default() });
+        let scene = crate::research::synth::scene("box", 15, 3).unwrap();
+        let syn = crate::research::synth::synthesize(
+            &scene,
+            &crate::research::synth::SynthOptions { frames: 15, seed: 3, ..Default::default() },
+        );
         let m = &syn.sequence.model;
-        let h = crate::visibility::Holders::of(m);
+        let h = crate::model::visibility::Holders::of(m);
         let (mut d, mut samples) = (Vec::new(), 0);
         for f in [0, 7, 14] {
             let img = Gray::from_image(&image::DynamicImage::ImageLuma8(syn.images[f].clone()));
             let pose = scene.poses[f];
-            let v = crate::visibility::visible(m, &h, &scene.camera, &pose, (Default::default(), 0.0), None);
+            let v = crate::model::visibility::visible(m, &h, &scene.camera, &pose, (Default::default(), 0.0), None);
             for ls in track(&img, m, &scene.camera, &pose, Some(&v), &[], &EdgeOptions::default()) {
                 let l = &m.lines[ls.line];
                 let pl = scene.camera.k_inv().transpose() * pose.transform(&l.a).cross(&pose.transform(&l.b));

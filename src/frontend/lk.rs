@@ -87,19 +87,9 @@ unsafe fn track_point_avx2(
 /// caller checks it).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn window_error_avx2(
-    img: &super::image::Gray,
-    x0: isize,
-    y0: isize,
-    wl: usize,
-    stride: usize,
-    t: &[f32],
-    gx: &[f32],
-    gy: &[f32],
-    u: [f32; 4],
-) -> (f32, f32) {
+unsafe fn window_error_avx2(img: &super::image::Gray, x0: isize, y0: isize, win: &Window, u: [f32; 4]) -> (f32, f32) {
     use std::arch::x86_64::*;
+    let Window { t, gx, gy, wl, stride } = *win;
     debug_assert!(stride % 8 == 0 && stride >= wl && x0 >= 0 && y0 >= 0);
     debug_assert!((y0 as usize + wl) * img.w + x0 as usize + stride < img.data.len());
     debug_assert!(t.len() >= wl * stride && gx.len() >= wl * stride && gy.len() >= wl * stride);
@@ -244,27 +234,217 @@ pub fn lk_pad(o: &LkOptions) -> usize {
 /// is read from as whole rows: the padded level with its border (its
 /// offset), or the level itself when the window lies inside it; `None`:
 /// pixel by pixel, clamped.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn window_source<'a>(
     padded: &Option<&'a [super::image::PaddedLevel]>,
     l: usize,
-    img: &'a super::image::Gray,
-    gx: &'a super::image::Gray,
-    gy: &'a super::image::Gray,
+    level: Level<'a>,
     bx: isize,
     by: isize,
     r: isize,
-) -> Option<(&'a super::image::Gray, &'a super::image::Gray, &'a super::image::Gray, isize)> {
+) -> Option<(Level<'a>, isize)> {
     if let Some(pl) = padded.and_then(|p| p.get(l)) {
         let pd = pl.pad as isize;
         let (w, h) = (pl.img.w as isize, pl.img.h as isize);
         if bx - r + pd >= 0 && by - r + pd >= 0 && bx + r + 1 + pd < w && by + r + 1 + pd < h {
-            return Some((&pl.img, &pl.gx, &pl.gy, pd));
+            return Some((Level { img: &pl.img, gx: &pl.gx, gy: &pl.gy }, pd));
         }
     }
-    (bx - r >= 0 && by - r >= 0 && bx + r + 1 < img.w as isize && by + r + 1 < img.h as isize)
-        .then_some((img, gx, gy, 0))
+    let img = level.img;
+    (bx - r >= 0 && by - r >= 0 && bx + r + 1 < img.w as isize && by + r + 1 < img.h as isize).then_some((level, 0))
+}
+
+/// A pyramid level's image and its gradients.
+#[derive(Clone, Copy)]
+struct Level<'a> {
+    img: &'a super::image::Gray,
+    gx: &'a super::image::Gray,
+    gy: &'a super::image::Gray,
+}
+
+/// The template window and its gradients: `wl` rows, `stride` floats apart
+/// (a multiple of 8; the lanes past the window zero).
+#[derive(Clone, Copy)]
+struct Window<'s> {
+    t: &'s [f32],
+    gx: &'s [f32],
+    gy: &'s [f32],
+    wl: usize,
+    stride: usize,
+}
+
+/// The bilinear weights of a point's fractional offset `(ax, ay)`.
+#[inline(always)]
+fn bilinear_weights(ax: f32, ay: f32) -> [f32; 4] {
+    [(1.0 - ax) * (1.0 - ay), ax * (1.0 - ay), (1.0 - ax) * ay, ax * ay]
+}
+
+/// The template and its gradients at `(px, py)` of `level` (rows from the
+/// padded level `src` when the window lies in it, else pixel by pixel,
+/// clamped) into `t`, `tix`, `tiy`: the window's fractional offset is the
+/// same for every pixel, so the bilinear weights are computed once.
+#[inline(always)]
+fn fill_template(
+    src: Option<(Level, isize)>,
+    level: Level,
+    (px, py): (f32, f32),
+    r: isize,
+    stride: usize,
+    (tmpl, tix, tiy): (&mut [f32], &mut [f32], &mut [f32]),
+    avx: bool,
+) {
+    let wl = (2 * r + 1) as usize;
+    let (fx, fy) = (px.floor(), py.floor());
+    let u = bilinear_weights(px - fx, py - fy);
+    let [w00, w10, w01, w11] = u;
+    let (bx, by) = (fx as isize, fy as isize);
+    let mut k = 0;
+    for dy in -r..=r {
+        let y = by + dy;
+        if let Some((sl, pd)) = src {
+            // rows straight from the buffers, 8 lanes at a time with AVX2
+            let xs = (bx - r + pd) as usize;
+            let (o0, o1) = ((y + pd) as usize * sl.img.w + xs, (y + pd + 1) as usize * sl.img.w + xs);
+            let n = wl + 1;
+            let (i0, i1) = (&sl.img.data[o0..o0 + n], &sl.img.data[o1..o1 + n]);
+            let (x0, x1) = (&sl.gx.data[o0..o0 + n], &sl.gx.data[o1..o1 + n]);
+            let (y0, y1) = (&sl.gy.data[o0..o0 + n], &sl.gy.data[o1..o1 + n]);
+            bilinear_row(i0, i1, u, &mut tmpl[k..k + wl], avx);
+            bilinear_row(x0, x1, u, &mut tix[k..k + wl], avx);
+            bilinear_row(y0, y1, u, &mut tiy[k..k + wl], avx);
+            k += stride;
+            continue;
+        }
+        for dx in -r..=r {
+            let x = bx + dx;
+            let bil = |g: &super::image::Gray| {
+                w00 * g.clamped(x, y)
+                    + w10 * g.clamped(x + 1, y)
+                    + w01 * g.clamped(x, y + 1)
+                    + w11 * g.clamped(x + 1, y + 1)
+            };
+            tmpl[k] = bil(level.img);
+            let (ix, iy) = (bil(level.gx), bil(level.gy));
+            tix[k] = ix;
+            tiy[k] = iy;
+            k += 1;
+        }
+        k += stride - wl;
+    }
+}
+
+/// One level's Lucas-Kanade solve: the next frame's level, its padded
+/// copy, the point and the template there, and the template's gradient
+/// matrix `G = [a b; b c]` with its determinant.
+struct LevelSolve<'a> {
+    jimg: &'a super::image::Gray,
+    jpad: &'a Option<&'a [super::image::PaddedLevel]>,
+    l: usize,
+    p: (f32, f32),
+    win: Window<'a>,
+    g: [f32; 4],
+}
+
+impl LevelSolve<'_> {
+    /// `sum (T - J) (Ix, Iy)` over the window with `J` read at `(qx, qy)`.
+    #[inline(always)]
+    fn error_at(&self, qx: f32, qy: f32, r: isize, avx: bool) -> (f32, f32) {
+        let (jimg, Window { t: tmpl, gx: tix, gy: tiy, wl, stride }) = (self.jimg, self.win);
+        let (gxf, gyf) = (qx.floor(), qy.floor());
+        let u = bilinear_weights(qx - gxf, qy - gyf);
+        let [u00, u10, u01, u11] = u;
+        let (jx, jy) = (gxf as isize, gyf as isize);
+        let flat = Level { img: jimg, gx: jimg, gy: jimg };
+        let jsrc = window_source(self.jpad, self.l, flat, jx, jy, r).map(|(sl, pd)| (sl.img, pd));
+        #[cfg(target_arch = "x86_64")]
+        if let (Some((si, pd)), true) = (jsrc, avx) {
+            let (x0, y0) = ((jx - r + pd) as usize, (jy - r + pd) as usize);
+            // the whole chunks read `stride + 1` floats of each row and
+            // the one below: past the window's end, inside the buffer
+            if (y0 + wl) * si.w + x0 + stride < si.data.len() {
+                // SAFETY: `avx` only on the AVX2+FMA path (the CPU was
+                // checked); the window lies inside the (padded) image and
+                // every read inside its buffer (checked just above)
+                return unsafe { window_error_avx2(si, x0 as isize, y0 as isize, &self.win, u) };
+            }
+        }
+        let (mut e0, mut e1) = (0.0f32, 0.0f32);
+        let mut k = 0;
+        for dy in -r..=r {
+            let (y0, y1) = (jy + dy, jy + dy + 1);
+            if let Some((si, pd)) = jsrc {
+                // exact-length slices and 8 lanes of partial sums, so the
+                // compiler drops the bounds checks and vectorizes
+                let xs = (jx - r + pd) as usize;
+                let o0 = (y0 + pd) as usize * si.w + xs;
+                let o1 = (y1 + pd) as usize * si.w + xs;
+                let (r0, r1) = (&si.data[o0..o0 + wl + 1], &si.data[o1..o1 + wl + 1]);
+                let (t, gxs, gys) = (&tmpl[k..k + wl], &tix[k..k + wl], &tiy[k..k + wl]);
+                let (a0, a1) = row_error(r0, r1, t, gxs, gys, u, avx);
+                e0 += a0;
+                e1 += a1;
+            } else {
+                for dx in 0..wl {
+                    let x0 = jx - r + dx as isize;
+                    let jv = u00 * jimg.clamped(x0, y0)
+                        + u10 * jimg.clamped(x0 + 1, y0)
+                        + u01 * jimg.clamped(x0, y1)
+                        + u11 * jimg.clamped(x0 + 1, y1);
+                    let diff = tmpl[k + dx] - jv;
+                    e0 += diff * tix[k + dx];
+                    e1 += diff * tiy[k + dx];
+                }
+            }
+            k += stride;
+        }
+        (e0, e1)
+    }
+
+    /// The level's Newton iterations from the displacement `d`: the step
+    /// `v` found (zero when a coarse level leaves the image), or `None`
+    /// when the point leaves the image at full resolution.
+    #[inline(always)]
+    fn iterate(&self, d: [f32; 2], o: &LkOptions, avx: bool) -> Option<[f32; 2]> {
+        let (r, l, jimg) = (o.radius as isize, self.l, self.jimg);
+        let [a, b, c, det] = self.g;
+        let (px, py) = self.p;
+        let mut v = [0.0f32; 2];
+        let mut prev = [0.0f32; 2];
+        for it in 0..o.iterations {
+            let (qx, qy) = (px + d[0] + v[0], py + d[1] + v[1]);
+            if qx < -(r as f32)
+                || qy < -(r as f32)
+                || qx >= (jimg.w as isize + r) as f32
+                || qy >= (jimg.h as isize + r) as f32
+            {
+                // left the image: fatal at full resolution; at a coarse
+                // level the level's steps are dropped and the guess goes on
+                return (l > 0).then_some([0.0, 0.0]);
+            }
+            let (e0, e1) = self.error_at(qx, qy, r, avx);
+            let step = [(c * e0 - b * e1) / det, (a * e1 - b * e0) / det];
+            // an oscillation between two points: settle halfway (as OpenCV)
+            if it > 0 && (step[0] + prev[0]).abs() < o.eps && (step[1] + prev[1]).abs() < o.eps {
+                v[0] += step[0] * 0.5;
+                v[1] += step[1] * 0.5;
+                break;
+            }
+            v[0] += step[0];
+            v[1] += step[1];
+            prev = step;
+            // ran beyond the window: no convergence to wait for
+            if v[0].abs().max(v[1].abs()) > r as f32 {
+                break;
+            }
+            // a coarse level only has to hand the next one a start: its
+            // tolerance grows with its scale (full resolution keeps `eps`)
+            let eps = o.eps * (1u32 << l) as f32;
+            if step[0] * step[0] + step[1] * step[1] < eps * eps {
+                break;
+            }
+        }
+        Some(v)
+    }
 }
 
 /// `(sum ix^2, sum ix iy, sum iy^2)` in eight lanes of partial sums (the
@@ -324,49 +504,14 @@ fn track_point_body(
     let mut d = [(g0[0] - p[0]) * scale_top, (g0[1] - p[1]) * scale_top];
     for l in (0..nl).rev() {
         let s = 0.5f32.powi(l as i32);
-        let (img, gx, gy) = (&prev.levels[l], &prev.gx[l], &prev.gy[l]);
-        let jimg = &next.levels[l];
+        let level = Level { img: &prev.levels[l], gx: &prev.gx[l], gy: &prev.gy[l] };
         let (px, py) = (p[0] * s, p[1] * s);
-        // the template and its gradients: the window's fractional offset is
-        // the same for every pixel, so the bilinear weights are computed once
-        let (fx, fy) = (px.floor(), py.floor());
-        let (ax, ay) = (px - fx, py - fy);
-        let (w00, w10, w01, w11) = ((1.0 - ax) * (1.0 - ay), ax * (1.0 - ay), (1.0 - ax) * ay, ax * ay);
-        let (bx, by) = (fx as isize, fy as isize);
-        let mut k = 0;
+        let (bx, by) = (px.floor() as isize, py.floor() as isize);
         // the rows to read the window from: the padded level (its border
         // replicates the edge, as `clamped` does), or the level itself when
         // the window lies inside it; else pixel by pixel, clamped
-        let src = window_source(&prev_padded, l, img, gx, gy, bx, by, r);
-        for dy in -r..=r {
-            let y = by + dy;
-            if let Some((si, sgx, sgy, pd)) = src {
-                // rows straight from the buffers, 8 lanes at a time with AVX2
-                let xs = (bx - r + pd) as usize;
-                let (o0, o1) = ((y + pd) as usize * si.w + xs, (y + pd + 1) as usize * si.w + xs);
-                let u = [w00, w10, w01, w11];
-                bilinear_row(&si.data[o0..o0 + wl + 1], &si.data[o1..o1 + wl + 1], u, &mut tmpl[k..k + wl], avx);
-                bilinear_row(&sgx.data[o0..o0 + wl + 1], &sgx.data[o1..o1 + wl + 1], u, &mut tix[k..k + wl], avx);
-                bilinear_row(&sgy.data[o0..o0 + wl + 1], &sgy.data[o1..o1 + wl + 1], u, &mut tiy[k..k + wl], avx);
-                k += stride;
-                continue;
-            }
-            for dx in -r..=r {
-                let x = bx + dx;
-                let bil = |g: &super::image::Gray| {
-                    w00 * g.clamped(x, y)
-                        + w10 * g.clamped(x + 1, y)
-                        + w01 * g.clamped(x, y + 1)
-                        + w11 * g.clamped(x + 1, y + 1)
-                };
-                tmpl[k] = bil(img);
-                let (ix, iy) = (bil(gx), bil(gy));
-                tix[k] = ix;
-                tiy[k] = iy;
-                k += 1;
-            }
-            k += stride - wl;
-        }
+        let src = window_source(&prev_padded, l, level, bx, by, r);
+        fill_template(src, level, (px, py), r, stride, (&mut *tmpl, &mut *tix, &mut *tiy), avx);
         // G over the whole window at once: eight partial sums a lane (a
         // single running sum is one long chain of dependent additions)
         let (a, b, c) = gram(tix, tiy);
@@ -381,105 +526,9 @@ fn track_point_body(
             d = [2.0 * d[0], 2.0 * d[1]];
             continue;
         }
-        let mut v = [0.0f32; 2];
-        let mut prev = [0.0f32; 2];
-        for it in 0..o.iterations {
-            let (qx, qy) = (px + d[0] + v[0], py + d[1] + v[1]);
-            if qx < -(r as f32)
-                || qy < -(r as f32)
-                || qx >= (jimg.w as isize + r) as f32
-                || qy >= (jimg.h as isize + r) as f32
-            {
-                // left the image: fatal at full resolution; at a coarse
-                // level the level's steps are dropped and the guess goes on
-                if l == 0 {
-                    return None;
-                }
-                v = [0.0, 0.0];
-                break;
-            }
-            let (gxf, gyf) = (qx.floor(), qy.floor());
-            let (ex, ey) = (qx - gxf, qy - gyf);
-            let (u00, u10, u01, u11) = ((1.0 - ex) * (1.0 - ey), ex * (1.0 - ey), (1.0 - ex) * ey, ex * ey);
-            let (jx, jy) = (gxf as isize, gyf as isize);
-            let (mut e0, mut e1) = (0.0f32, 0.0f32);
-            let mut k = 0;
-            let jsrc = window_source(&next_padded, l, jimg, jimg, jimg, jx, jy, r).map(|(si, _, _, pd)| (si, pd));
-            let mut done = false;
-            #[cfg(target_arch = "x86_64")]
-            if let (Some((si, pd)), true) = (jsrc, avx) {
-                let (x0, y0) = ((jx - r + pd) as usize, (jy - r + pd) as usize);
-                // the whole chunks read `stride + 1` floats of each row and
-                // the one below: past the window's end, inside the buffer
-                if (y0 + wl) * si.w + x0 + stride < si.data.len() {
-                    // SAFETY: `avx` only on the AVX2+FMA path (the CPU was
-                    // checked); the window lies inside the (padded) image and
-                    // every read inside its buffer (checked just above)
-                    (e0, e1) = unsafe {
-                        window_error_avx2(
-                            si,
-                            x0 as isize,
-                            y0 as isize,
-                            wl,
-                            stride,
-                            tmpl,
-                            tix,
-                            tiy,
-                            [u00, u10, u01, u11],
-                        )
-                    };
-                    done = true;
-                }
-            }
-            // (none left when the AVX2 pass took the whole window)
-            for dy in (-r..=r).take(if done { 0 } else { wl }) {
-                let (y0, y1) = (jy + dy, jy + dy + 1);
-                if let Some((si, pd)) = jsrc {
-                    // exact-length slices and 8 lanes of partial sums, so the
-                    // compiler drops the bounds checks and vectorizes
-                    let xs = (jx - r + pd) as usize;
-                    let o0 = (y0 + pd) as usize * si.w + xs;
-                    let o1 = (y1 + pd) as usize * si.w + xs;
-                    let (r0, r1) = (&si.data[o0..o0 + wl + 1], &si.data[o1..o1 + wl + 1]);
-                    let (t, gxs, gys) = (&tmpl[k..k + wl], &tix[k..k + wl], &tiy[k..k + wl]);
-                    let (a0, a1) = row_error(r0, r1, t, gxs, gys, [u00, u10, u01, u11], avx);
-                    e0 += a0;
-                    e1 += a1;
-                } else {
-                    for dx in 0..wl {
-                        let x0 = jx - r + dx as isize;
-                        let jv = u00 * jimg.clamped(x0, y0)
-                            + u10 * jimg.clamped(x0 + 1, y0)
-                            + u01 * jimg.clamped(x0, y1)
-                            + u11 * jimg.clamped(x0 + 1, y1);
-                        let diff = tmpl[k + dx] - jv;
-                        e0 += diff * tix[k + dx];
-                        e1 += diff * tiy[k + dx];
-                    }
-                }
-                k += stride;
-            }
-            let step = [(c * e0 - b * e1) / det, (a * e1 - b * e0) / det];
-            // an oscillation between two points: settle halfway (as OpenCV)
-            if it > 0 && (step[0] + prev[0]).abs() < o.eps && (step[1] + prev[1]).abs() < o.eps {
-                v[0] += step[0] * 0.5;
-                v[1] += step[1] * 0.5;
-                break;
-            }
-            v[0] += step[0];
-            v[1] += step[1];
-            prev = step;
-            // ran beyond the window: no convergence to wait for
-            if v[0].abs().max(v[1].abs()) > r as f32 {
-                break;
-            }
-            // a coarse level only has to hand the next one a start: its
-            // tolerance grows with its scale (full resolution keeps `eps`)
-            let eps = o.eps * (1u32 << l) as f32;
-            if step[0] * step[0] + step[1] * step[1] < eps * eps {
-                break;
-            }
-        }
+        let win = Window { t: tmpl, gx: tix, gy: tiy, wl, stride };
+        let solve = LevelSolve { jimg: &next.levels[l], jpad: &next_padded, l, p: (px, py), win, g: [a, b, c, det] };
+        let mut v = solve.iterate(d, o, avx)?;
         // a coarse level's move beyond its window is a false match: dropped
         if l > 0 && v[0].abs().max(v[1].abs()) > r as f32 {
             v = [0.0, 0.0];

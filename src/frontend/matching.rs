@@ -9,8 +9,8 @@
 
 use super::tracks::{overlap, segment_angle_deg, SegmentTrack, Track};
 use crate::geometry::{Intrinsics, Mat3, Mat6, Pose, Segment, Vec2, Vec3};
+use crate::model::visibility::Visibility;
 use crate::model::Model;
-use crate::visibility::Visibility;
 use nalgebra::Matrix2;
 
 #[derive(Clone, Debug, PartialEq)]

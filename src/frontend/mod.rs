@@ -14,10 +14,10 @@ use crate::estimators::{
     estimate, LineCorrespondence, PointCorrespondence, PoseEstimate, PoseProblem, Prior, RobustOptions, SolveOptions,
     Variant,
 };
+use crate::frame::{Features, Prediction};
 use crate::geometry::{Pose, Segment, Vec2};
-use crate::sequence::{Measurement, Observation, Sequence};
-use crate::tracking::{Features, Prediction};
-use crate::visibility::{FaceAngles, Sight, Visibility};
+use crate::io::sequence::{Measurement, Observation, Sequence};
+use crate::model::visibility::{FaceAngles, Sight, Visibility};
 use matching::{match_model, MatchOptions, Matches};
 use std::time::Instant;
 use tracks::{SegmentTrack, Tracker, TrackerOptions};
@@ -238,7 +238,7 @@ impl LensPixels {
 }
 
 /// The front end as a matcher: it keeps the tracks between frames and, given
-/// a frame's prediction (from the one predictor, [`crate::tracking::prediction`]),
+/// a frame's prediction (from the one predictor, [`crate::frame::prediction`]),
 /// finds, tracks and matches the frame's features and returns them as
 /// observations. It verifies its matches by a robust consensus of its own
 /// (hypothesize and verify), whose pose it reports for the recording only;
@@ -262,7 +262,12 @@ impl Matcher {
     }
 
     /// Frame `f` from its prediction (or why there is none).
-    pub fn frame(&mut self, seq: &Sequence, f: usize, pred: Result<Prediction, String>) -> FrameReport {
+    pub fn frame(
+        &mut self,
+        seq: &Sequence,
+        f: usize,
+        pred: Result<Prediction, crate::frame::NoPrediction>,
+    ) -> FrameReport {
         let (o, tracker) = (&self.o, &mut self.tracker);
         let t0 = Instant::now();
         let mut rep = FrameReport { frame: f, ..FrameReport::default() };
@@ -339,7 +344,7 @@ impl Matcher {
         };
         let given: Vec<&Observation> = seq.frame_observations(f).iter().collect();
         match pred {
-            Err(e) => fail(&mut rep, e),
+            Err(e) => fail(&mut rep, e.to_string()),
             Ok(p) => match solve_frame(
                 &FrameInput { seq, f, k, tracks: &tracks, segments: &segments },
                 &p,
@@ -383,7 +388,7 @@ impl Matcher {
                     for s in &mut tracker.segments {
                         s.landmark = None;
                     }
-                    fail(&mut rep, why);
+                    fail(&mut rep, why.to_string());
                 }
             },
         }
@@ -442,7 +447,27 @@ impl Matcher {
     }
 }
 
-type Solved = Result<(PoseEstimate, Matches), Box<(String, Option<Matches>)>>;
+type Solved = Result<(PoseEstimate, Matches), Box<(Failure, Option<Matches>)>>;
+
+/// Why the front end gave a frame no pose (its report's `failure` is this, as text).
+#[derive(Clone, Debug, thiserror::Error)]
+pub enum Failure {
+    /// No prediction to match from.
+    #[error(transparent)]
+    Prediction(#[from] crate::frame::NoPrediction),
+    #[error("{matches} matches (pass {pass}): too few")]
+    TooFewMatches { matches: usize, pass: usize },
+    #[error("pass {pass}: {error}")]
+    Solve { pass: usize, error: crate::estimators::PoseError },
+    #[error("pass {pass}: the frame does not match the model: {status}")]
+    Contradicted { pass: usize, status: String },
+    #[error("{inliers} inliers of {matches} matches (pass {pass}): the frame does not match the model")]
+    TooFewInliers { inliers: usize, matches: usize, pass: usize },
+    #[error("no pass ran")]
+    NoPass,
+    #[error("after dropping what its pose does not see: {0}")]
+    AfterRecheck(Box<Failure>),
+}
 
 /// One frame's features to match, in the pinhole image.
 struct FrameInput<'a> {
@@ -488,7 +513,7 @@ fn solve_frame(input: &FrameInput, pred: &Prediction, o: &FrontendOptions, sight
         cov = est.covariance;
         last = Some((est, m));
     }
-    let (est, m) = last.ok_or_else(|| Box::new(("no pass ran".to_string(), None)))?;
+    let (est, m) = last.ok_or_else(|| Box::new((Failure::NoPass, None)))?;
     recheck(input, est, m, pred.prior.as_ref(), o, sight, sigma)
 }
 
@@ -546,9 +571,9 @@ fn solve_pass(
     pose: &Pose,
     prior: Option<&Prior>,
     o: &FrontendOptions,
-) -> Result<PoseEstimate, String> {
+) -> Result<PoseEstimate, Failure> {
     if problem.n_obs() < o.min_inliers {
-        return Err(format!("{} matches (pass {}): too few", problem.n_obs(), pass + 1));
+        return Err(Failure::TooFewMatches { matches: problem.n_obs(), pass: pass + 1 });
     }
     let (variant, robust) = if pass == 0 {
         let m = &o.matching;
@@ -558,22 +583,18 @@ fn solve_pass(
     } else {
         (o.variant, o.robust.clone())
     };
-    let est =
-        estimate(problem, variant, pose, prior, &o.solve, &robust).map_err(|e| format!("pass {}: {e}", pass + 1))?;
+    let est = estimate(problem, variant, pose, prior, &o.solve, &robust)
+        .map_err(|error| Failure::Solve { pass: pass + 1, error })?;
     let inl = est.n_inliers();
     // (pass 1 offers several candidates per landmark: most are wrong by design)
     let frac_ok = pass == 0 || (inl as f64) >= o.min_inlier_fraction * problem.n_obs() as f64;
     let contradicted =
         est.verdict.suspicions.iter().any(|s| !matches!(s, crate::estimators::Suspicion::Residuals { .. }));
     if pass == 1 && contradicted {
-        return Err(format!("pass {}: the frame does not match the model: {}", pass + 1, est.verdict.status()));
+        return Err(Failure::Contradicted { pass: pass + 1, status: est.verdict.status() });
     }
     if inl < o.min_inliers || !frac_ok {
-        return Err(format!(
-            "{inl} inliers of {} matches (pass {}): the frame does not match the model",
-            problem.n_obs(),
-            pass + 1
-        ));
+        return Err(Failure::TooFewInliers { inliers: inl, matches: problem.n_obs(), pass: pass + 1 });
     }
     Ok(est)
 }
@@ -603,7 +624,7 @@ fn recheck(
     }
     let problem = problem_from(input.seq, input.f, &m, o.features, sigma);
     let again = solve_pass(&problem, 1, &est.pose, prior, o)
-        .map_err(|why| Box::new((format!("after dropping what its pose does not see: {why}"), Some(m.clone()))))?;
+        .map_err(|why| Box::new((Failure::AfterRecheck(Box::new(why)), Some(m.clone()))))?;
     let seen = sight.at(model, &input.k, &again.pose);
     sight.settle(seen);
     Ok((again, m))

@@ -91,16 +91,17 @@ impl Intrinsics {
     }
 
     /// Intrinsics that are finite and positive where they must be.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), crate::error::Invalid> {
+        use crate::error::Invalid;
         let all = [self.width, self.height, self.fx, self.fy, self.cx, self.cy, self.skew];
         if all.iter().any(|v| !v.is_finite()) {
-            return Err("intrinsics must be finite".into());
+            return Err(Invalid::new("intrinsics must be finite"));
         }
         if self.width <= 0.0 || self.height <= 0.0 {
-            return Err("image width and height must be positive".into());
+            return Err(Invalid::new("image width and height must be positive"));
         }
         if self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err("focal lengths fx and fy must be positive".into());
+            return Err(Invalid::new("focal lengths fx and fy must be positive"));
         }
         Ok(())
     }

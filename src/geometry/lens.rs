@@ -5,6 +5,7 @@
 //! convergence check. Coefficient names and meaning are OpenCV's.
 
 use super::{Intrinsics, Pose, Segment, Vec2, Vec3};
+use crate::error::Invalid;
 use nalgebra::Matrix2;
 use serde::{Deserialize, Serialize};
 
@@ -61,11 +62,11 @@ impl LensModel {
 }
 
 impl std::str::FromStr for LensModel {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = Invalid;
+    fn from_str(s: &str) -> Result<Self, Invalid> {
         LensModel::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
             let names: Vec<&str> = LensModel::ALL.iter().map(|m| m.name()).collect();
-            format!("unknown lens model '{s}' (expected one of: {})", names.join(", "))
+            Invalid(format!("unknown lens model '{s}' (expected one of: {})", names.join(", ")))
         })
     }
 }
@@ -81,18 +82,18 @@ pub struct Lens {
 impl Lens {
     /// A lens from named coefficients; a name the model does not have, or a
     /// value that is not finite, is an error naming it.
-    pub fn new(model: LensModel, named: &[(&str, f64)]) -> Result<Lens, String> {
+    pub fn new(model: LensModel, named: &[(&str, f64)]) -> Result<Lens, Invalid> {
         let mut c = [0.0; 8];
         for (name, v) in named {
             let Some(i) = model.coefficients().iter().position(|n| n == name) else {
-                return Err(format!(
+                return Err(Invalid(format!(
                     "lens model {} has no coefficient {name} (it has: {})",
                     model.name(),
                     model.coefficients().join(", ")
-                ));
+                )));
             };
             if !v.is_finite() {
-                return Err(format!("coefficient {name} = {v} is not finite"));
+                return Err(Invalid(format!("coefficient {name} = {v} is not finite")));
             }
             c[i] = *v;
         }
@@ -268,7 +269,7 @@ impl Intrinsics {
     /// image (borders included) every pixel undistorts, the distortion's
     /// Jacobian keeps a positive determinant there, and distorting back
     /// lands within 1e-6 px.
-    pub fn check_lens(&self, lens: &Lens) -> Result<(), String> {
+    pub fn check_lens(&self, lens: &Lens) -> Result<(), Invalid> {
         if lens.is_pinhole() {
             return Ok(());
         }
@@ -276,12 +277,12 @@ impl Intrinsics {
             for j in 0..=20 {
                 let uv = Vec2::new(self.width * i as f64 / 20.0 - 0.5, self.height * j as f64 / 20.0 - 0.5);
                 let bad = || {
-                    format!(
+                    Invalid(format!(
                         "the {} distortion is not invertible at pixel ({:.1}, {:.1})",
                         lens.model.name(),
                         uv.x,
                         uv.y
-                    )
+                    ))
                 };
                 let (u, _) = self.undistort_pixel(lens, &uv).ok_or_else(bad)?;
                 let (_, jd) = lens.distort_with_jacobian(&self.normalize(&u));
@@ -472,12 +473,15 @@ mod tests {
     /// example lens on a 60-degree image is accepted.
     #[test]
     fn lenses_are_checked() {
-        assert!(Lens::new(LensModel::Radial, &[("p1", 0.1)]).unwrap_err().contains("has no coefficient p1"));
-        assert!(Lens::new(LensModel::Opencv, &[("k1", f64::NAN)]).unwrap_err().contains("not finite"));
-        assert!("kannala".parse::<LensModel>().unwrap_err().contains("opencv_fisheye"));
+        assert!(Lens::new(LensModel::Radial, &[("p1", 0.1)])
+            .unwrap_err()
+            .to_string()
+            .contains("has no coefficient p1"));
+        assert!(Lens::new(LensModel::Opencv, &[("k1", f64::NAN)]).unwrap_err().to_string().contains("not finite"));
+        assert!("kannala".parse::<LensModel>().unwrap_err().to_string().contains("opencv_fisheye"));
         let wide = Intrinsics::new(640.0, 480.0, 320.0, 320.0, 319.5, 239.5);
         let folded = Lens::new(LensModel::SimpleRadial, &[("k1", -0.9)]).unwrap();
-        assert!(wide.check_lens(&folded).unwrap_err().contains("not invertible"));
+        assert!(wide.check_lens(&folded).unwrap_err().to_string().contains("not invertible"));
         let sixty = Intrinsics::new(640.0, 480.0, 554.0, 554.0, 319.5, 239.5);
         sixty.check_lens(&lenses()[2]).unwrap();
     }

@@ -9,16 +9,19 @@
 //! cannot be solved is recorded as failed with its reason, and the next one
 //! starts from the last good pose.
 
+use crate::error::Invalid;
 use crate::estimators::least_squares::Method;
 use crate::estimators::{
     estimate, estimate_pose_without_initial, RobustOptions, SamplingOptions, SolveOptions, Variant,
 };
 use crate::geometry::RotationGroup;
-use crate::sequence::Sequence;
+use crate::io::sequence::Sequence;
 use std::time::Instant;
 
+pub mod results;
+pub mod single;
 mod stages;
-pub use crate::tracking::{
+pub use crate::frame::{
     frame_problem, predict, prediction, Features, FrameResult, Motion, PredictOptions, Prediction, StartKind, Tracked,
     VerdictClass,
 };
@@ -104,12 +107,12 @@ impl std::fmt::Display for Start {
 }
 
 impl std::str::FromStr for Start {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = Invalid;
+    fn from_str(s: &str) -> Result<Self, Invalid> {
         match s {
             "minimal" => Ok(Start::Minimal),
             "sampling" => Ok(Start::Sampling),
-            _ => Err(format!("'{s}' is not minimal or sampling")),
+            _ => Err(Invalid(format!("'{s}' is not minimal or sampling"))),
         }
     }
 }
@@ -138,16 +141,16 @@ impl RunOptions {
         }
     }
 
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), Invalid> {
         if self.variants.is_empty() {
-            return Err("at least one variant is needed".into());
+            return Err(Invalid::new("at least one variant is needed"));
         }
         for (name, v) in
             [("--prior-sigma-deg", self.prior_sigma_deg), ("--prior-sigma-center", self.prior_sigma_center)]
         {
             if let Some(v) = v {
                 if !(v.is_finite() && v > 0.0) {
-                    return Err(format!("{name} must be positive, not {v}"));
+                    return Err(Invalid(format!("{name} must be positive, not {v}")));
                 }
             }
         }
@@ -316,7 +319,7 @@ pub fn run_frames(
 
 /// Where the variants read the frames' observations: the sequence itself
 /// when it holds them all, or, for a sequence opened with
-/// [`crate::sequence::open_sequence`], windows of `size` frames
+/// [`crate::io::sequence::open_sequence`], windows of `size` frames
 /// ([`Sequence::window`]: their observations and per-frame rows) read on
 /// first use and dropped once every variant and the consumer are past them.
 pub struct Windows<'a> {
@@ -361,7 +364,7 @@ impl<'a> Windows<'a> {
     }
 
     /// The window that holds `frame`'s observations (read on first use).
-    pub fn get(&self, frame: usize) -> std::result::Result<Window<'a>, crate::sequence::SeqError> {
+    pub fn get(&self, frame: usize) -> std::result::Result<Window<'a>, crate::io::sequence::SeqError> {
         if self.seq.observation_file.is_none() {
             return Ok(Window::Whole(self.seq));
         }
@@ -437,7 +440,7 @@ pub fn run_windows<'a>(
     opts: &RunOptions,
     pool: Option<&rayon::ThreadPool>,
     on_frame: &mut dyn FnMut(&Sequence, usize, Vec<FrameResult>) -> bool,
-) -> std::result::Result<(), crate::sequence::SeqError> {
+) -> std::result::Result<(), crate::io::sequence::SeqError> {
     let nv = opts.variants.len();
     let threads = pool.map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
     let sequential = |histories: &mut [Vec<Tracked>],
@@ -475,7 +478,7 @@ pub fn run_windows<'a>(
     };
     let (size, first) = (windows.size(), frames.start);
     let gate = Gate { state: std::sync::Mutex::new((first, threads, false)), cv: std::sync::Condvar::new() };
-    type Sent = (usize, std::result::Result<FrameResult, crate::sequence::SeqError>);
+    type Sent = (usize, std::result::Result<FrameResult, crate::io::sequence::SeqError>);
     let (tx, rx) = std::sync::mpsc::channel::<Sent>();
     std::thread::scope(|s| {
         for (vi, history) in histories.iter_mut().enumerate() {

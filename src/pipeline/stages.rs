@@ -8,8 +8,8 @@ use crate::estimators::Variant;
 use crate::extension::{ExtendMode, ExtendOptions, Extension};
 use crate::frontend::{FrameReport, FrontendOptions};
 use crate::geometry::Vec3;
+use crate::io::sequence::Sequence;
 use crate::model::Model;
-use crate::sequence::Sequence;
 use crate::{Error, Result};
 use std::time::Instant;
 
@@ -102,7 +102,7 @@ impl PipelineOptions {
             None if frontend => vec![Variant::MedRAndTMod, Variant::MsacMod],
             None => vec![Variant::RAndT, Variant::RAndTMod],
         };
-        RunOptions { variants: variants.clone(), ..self.run.clone() }.check().map_err(Error::Options)?;
+        RunOptions { variants: variants.clone(), ..self.run.clone() }.check()?;
         let extend = match (self.extend, self.extend_with) {
             (None, Some(_)) => return Err(Error::Options("--extend-with needs --extend".into())),
             (None, None) => None,
@@ -277,7 +277,7 @@ impl RunReport {
                 "a streamed run keeps no frames: give stream_sequence the results folder".into(),
             ));
         }
-        crate::results::write_results(dir, &self.model, &self.results, &self.sequence.ground_truth)
+        crate::pipeline::results::write_results(dir, &self.model, &self.results, &self.sequence.ground_truth)
     }
 }
 
@@ -291,7 +291,7 @@ pub fn run_sequence(seq: &Sequence, opts: &PipelineOptions, observer: &mut dyn O
 
 /// Runs a sequence as [`run_sequence`] does, but window by window of
 /// frames and keeping none of them: a sequence opened with
-/// [`crate::sequence::open_sequence`] is read a window at a time, and each
+/// [`crate::io::sequence::open_sequence`] is read a window at a time, and each
 /// frame's results go to the observer, the summaries, the extension and
 /// (with `results`) the results folder, then are dropped. Memory stays flat
 /// however many frames there are (beyond the extension's tracks); the
@@ -315,7 +315,7 @@ struct Tally {
     keep: bool,
     results: Vec<Vec<FrameResult>>,
     summaries: Vec<crate::pipeline::SummaryBuilder>,
-    writer: Option<crate::results::ResultsWriter>,
+    writer: Option<crate::pipeline::results::ResultsWriter>,
     extension: Option<ExtensionTally>,
     reports: Vec<FrameReport>,
     frontend: FrontendTotals,
@@ -348,7 +348,7 @@ impl Tally {
         plan: &Plan,
         observer: &dyn Observer,
         keep: bool,
-        writer: Option<crate::results::ResultsWriter>,
+        writer: Option<crate::pipeline::results::ResultsWriter>,
     ) -> Tally {
         let extension = plan.extend.map(|(mode, variant)| {
             let eo = ExtendOptions { mode, ..Default::default() };
@@ -442,7 +442,7 @@ fn drive(
     observer.start(seq, &plan)?;
     let run_opts = RunOptions { variants: plan.variants.clone(), ..opts.run.clone() };
     let writer = match results_dir {
-        Some(dir) => Some(crate::results::ResultsWriter::create(dir, &plan.variants, &seq.ground_truth)?),
+        Some(dir) => Some(crate::pipeline::results::ResultsWriter::create(dir, &plan.variants, &seq.ground_truth)?),
         None => None,
     };
     let mut tally = Tally::new(seq, &plan, observer, keep, writer);
@@ -450,7 +450,7 @@ fn drive(
     let window = if streamed { WINDOW } else { seq.n_frames.max(1) };
     let t = Instant::now();
     observer.stage(Stage::Pose, seq.n_frames);
-    let mut histories: Vec<Vec<crate::tracking::Tracked>> = vec![Vec::new(); plan.variants.len()];
+    let mut histories: Vec<Vec<crate::frame::Tracked>> = vec![Vec::new(); plan.variants.len()];
     let pool = super::job_pool(run_opts.jobs);
     let stopped = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst));
     let mut interrupted = None;
@@ -696,12 +696,12 @@ impl RunReport {
 fn track_frame(
     seq: &Sequence,
     f: usize,
-    histories: &[Vec<crate::tracking::Tracked>],
+    histories: &[Vec<crate::frame::Tracked>],
     opts: &RunOptions,
     fo: &FrontendOptions,
     matcher: &mut crate::frontend::Matcher,
 ) -> FrameReport {
-    let pred = crate::tracking::prediction(seq, f, &histories[0], &opts.predict_options())
+    let pred = crate::frame::prediction(seq, f, &histories[0], &opts.predict_options())
         .map(Ok)
         .unwrap_or_else(|| given_prediction(seq, f, fo));
     matcher.frame(seq, f, pred)
@@ -713,20 +713,20 @@ fn given_prediction(
     seq: &Sequence,
     f: usize,
     fo: &FrontendOptions,
-) -> std::result::Result<crate::tracking::Prediction, String> {
+) -> std::result::Result<crate::frame::Prediction, crate::frame::NoPrediction> {
     if seq.frame_observations(f).is_empty() {
-        return Err("no prediction: give the first frame a prior (priors.csv) or observations".into());
+        return Err(crate::frame::NoPrediction::NothingGiven);
     }
-    let (problem, _) = crate::tracking::frame_problem(seq, f, fo.features);
+    let (problem, _) = crate::frame::frame_problem(seq, f, fo.features);
     let sampling =
         crate::estimators::SamplingOptions { refine: fo.variant, robust: fo.robust.clone(), ..Default::default() };
     let r = crate::estimators::estimate_pose_without_initial(&problem, &sampling, &fo.solve)
-        .map_err(|e| format!("the frame's given observations: {e}"))?;
-    Ok(crate::tracking::Prediction {
+        .map_err(crate::frame::NoPrediction::GivenFailed)?;
+    Ok(crate::frame::Prediction {
         pose: r.best.pose,
         cov: r.best.covariance,
         prior: None,
-        kind: crate::tracking::StartKind::Sampling,
+        kind: crate::frame::StartKind::Sampling,
     })
 }
 

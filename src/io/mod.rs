@@ -1,7 +1,17 @@
-//! Writing files whole: every file waymark writes (results, sequences,
-//! CSVs, the formats of `sequence`, `results` and `problem_io`) goes
-//! through [`write_atomic`] (or [`AtomicFile`], for one written in
-//! pieces), so a reader never sees half a file.
+//! Files in and out: the sequence folder ([`sequence`]), the importers
+//! (the Oxford multi-view sets, [`oxford`]; COLMAP models, [`colmap`]; CAD
+//! models, [`cad`]) and single pose problems as JSON ([`problems`]). The
+//! results folder a run writes is the pipeline's ([`crate::pipeline::results`]).
+//!
+//! Every file waymark writes goes through [`write_atomic`] (or
+//! [`AtomicFile`], for one written in pieces), so a reader never sees half
+//! a file.
+
+pub mod cad;
+pub mod colmap;
+pub mod oxford;
+pub mod problems;
+pub mod sequence;
 
 use std::path::Path;
 

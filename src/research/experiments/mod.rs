@@ -11,9 +11,10 @@ pub mod ls_lines;
 pub mod outliers;
 pub mod sampling;
 // (the scenes sit below both the experiments and `synth`)
-pub use crate::scenes;
+pub use crate::research::scenes;
 pub mod thesis_tables;
 
+use crate::error::Invalid;
 use crate::estimators::{LineCorrespondence, PointCorrespondence, PoseProblem};
 use crate::geometry::{Intrinsics, Pose, Segment, Vec3, Vec6};
 use rand::rngs::StdRng;
@@ -64,14 +65,14 @@ pub const EXPERIMENTS: &[(&str, usize, &str)] = &[
 ];
 
 /// Runs one experiment by name.
-pub fn run(name: &str, trials: Option<usize>, seed: u64) -> Result<Report, String> {
+pub fn run(name: &str, trials: Option<usize>, seed: u64) -> Result<Report, Invalid> {
     let default = EXPERIMENTS.iter().find(|e| e.0 == name).map(|e| e.1).ok_or_else(|| {
         let names: Vec<_> = EXPERIMENTS.iter().map(|e| e.0).collect();
-        format!("unknown experiment '{name}' (expected one of: {})", names.join(", "))
+        Invalid(format!("unknown experiment '{name}' (expected one of: {})", names.join(", ")))
     })?;
     let trials = trials.unwrap_or(default);
     if trials == 0 {
-        return Err("--trials must be at least 1".into());
+        return Err(Invalid::new("--trials must be at least 1"));
     }
     Ok(match name {
         "ls-lines" => ls_lines::report(&ls_lines::run(trials, seed)),
@@ -193,16 +194,4 @@ pub fn column_stats<const N: usize>(rows: &[[f64; N]]) -> ([f64; N], [f64; N]) {
     (mean, sd)
 }
 
-/// Formats numbers for a table cell.
-pub fn cells(v: &[f64], width: usize, prec: usize) -> String {
-    v.iter().map(|x| format!("{:>width$.prec$}", x)).collect::<Vec<_>>().join("")
-}
-
-/// A CSV number: finite values only (the results never hold NaN).
-pub fn num(v: f64) -> String {
-    if v.is_finite() {
-        format!("{v:.6}")
-    } else {
-        String::new()
-    }
-}
+pub use super::{cells, num};

@@ -19,9 +19,9 @@ use super::{num, trial_rng, Report};
 use crate::estimators::Variant;
 use crate::extension::{extend_model, ExtendMode, ExtendOptions};
 use crate::geometry::{Mat3, Pose, Vec2, Vec3};
+use crate::io::sequence::{Measurement, Observation, Sequence};
 use crate::model::{Model, ModelPoint, Status};
 use crate::pipeline::{self, Features, FrameResult, RunOptions};
-use crate::sequence::{Measurement, Observation, Sequence};
 use rand::rngs::StdRng;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -76,8 +76,8 @@ pub fn marks() -> Vec<(String, Vec3, bool)> {
 /// One trial's sequence: the marks' noisy pixels in every frame, and the
 /// model points moved by uniform noise of +/- `noise` with its covariance.
 pub fn sequence(noise: f64, sigma_px: f64, rng: &mut StdRng) -> (Sequence, Vec<Pose>) {
-    let camera = crate::synth::box_camera();
-    let poses = crate::synth::box_path(FRAMES, STEP_DEG);
+    let camera = crate::research::synth::box_camera();
+    let poses = crate::research::synth::box_path(FRAMES, STEP_DEG);
     let marks = marks();
     let mut model = Model::default();
     for (id, p, is_model) in &marks {
@@ -322,8 +322,8 @@ mod tests {
     /// camera and projects inside the image in every frame.
     #[test]
     fn every_mark_is_seen_in_every_frame() {
-        let k = crate::synth::box_camera();
-        let poses = crate::synth::box_path(FRAMES, STEP_DEG);
+        let k = crate::research::synth::box_camera();
+        let poses = crate::research::synth::box_path(FRAMES, STEP_DEG);
         let marks = marks();
         assert_eq!(marks.len(), 30);
         assert_eq!(marks.iter().filter(|m| m.2).count(), 15);

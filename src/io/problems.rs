@@ -1,4 +1,5 @@
-//! JSON pose problems for `waymark pose` and `waymark project`: a way to
+//! JSON pose problems for `waymark pose`, `waymark triangulate` and
+//! `waymark project` (solved by [`crate::pipeline::single`]): a way to
 //! hand single frames to waymark from other tools (the cross-check scripts
 //! use it) without writing a sequence folder.
 //!
@@ -11,6 +12,7 @@
 //! `initial` is optional (without it the rotation groups are sampled); a file
 //! may also hold `{"problems": [ ... ]}`.
 
+use crate::error::{Invalid, SeqError};
 use crate::estimators::{LineCorrespondence, PointCorrespondence, PoseEstimate, PoseProblem};
 use crate::geometry::{Intrinsics, Pose, Segment, Vec2, Vec3};
 use nalgebra::{Quaternion, UnitQuaternion};
@@ -48,11 +50,11 @@ pub struct PoseJson {
 }
 
 impl PoseJson {
-    pub fn to_pose(&self) -> Result<Pose, String> {
+    pub fn to_pose(&self) -> Result<Pose, Invalid> {
         let q = Quaternion::new(self.q[0], self.q[1], self.q[2], self.q[3]);
         let n = q.norm();
         if !(n.is_finite() && n > 1e-9 && self.t.iter().all(|v| v.is_finite())) {
-            return Err("pose: q must be a finite non-zero quaternion and t finite".into());
+            return Err(Invalid::new("pose: q must be a finite non-zero quaternion and t finite"));
         }
         Ok(Pose::new(UnitQuaternion::new_normalize(q), Vec3::from(self.t)))
     }
@@ -90,9 +92,9 @@ pub struct Loaded {
 }
 
 /// Reads a problem file; errors name the file, and serde's line and column.
-pub fn read_problems(path: &Path) -> Result<Vec<Loaded>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let err = |e: serde_json::Error| format!("{}: {e}", path.display());
+pub fn read_problems(path: &Path) -> Result<Vec<Loaded>, SeqError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, e.to_string()))?;
+    let err = |e: serde_json::Error| SeqError::file(path, e.to_string());
     // Look at the top level first, then parse the concrete type from the
     // text, so that errors keep serde's line and column.
     let top: serde_json::Value = serde_json::from_str(&text).map_err(err)?;
@@ -103,11 +105,11 @@ pub fn read_problems(path: &Path) -> Result<Vec<Loaded>, String> {
     };
     list.into_iter()
         .enumerate()
-        .map(|(i, p)| convert(p).map_err(|e| format!("{}: problem {i}: {e}", path.display())))
+        .map(|(i, p)| convert(p).map_err(|e| e.context(format!("problem {i}")).in_file(path)))
         .collect()
 }
 
-fn convert(p: ProblemJson) -> Result<Loaded, String> {
+fn convert(p: ProblemJson) -> Result<Loaded, Invalid> {
     p.camera.check()?;
     let default_sigma = p.pixel_sigma.unwrap_or(1.0);
     let mut problem = PoseProblem::new(p.camera);
@@ -213,12 +215,15 @@ pub struct ProjectJson {
 /// The lens of a JSON object `{"model": ..., "k1": ...}`.
 pub fn lens_from_json(
     m: &std::collections::BTreeMap<String, serde_json::Value>,
-) -> Result<crate::geometry::Lens, String> {
-    let model: crate::geometry::LensModel =
-        m.get("model").and_then(|v| v.as_str()).ok_or("lens: field 'model' is missing")?.parse()?;
+) -> Result<crate::geometry::Lens, Invalid> {
+    let model: crate::geometry::LensModel = m
+        .get("model")
+        .and_then(|v| v.as_str())
+        .ok_or_else(|| Invalid::new("lens: field 'model' is missing"))?
+        .parse()?;
     let mut named = Vec::new();
     for (k, v) in m.iter().filter(|(k, _)| *k != "model") {
-        named.push((k.as_str(), v.as_f64().ok_or_else(|| format!("lens: field '{k}' is not a number"))?));
+        named.push((k.as_str(), v.as_f64().ok_or_else(|| Invalid(format!("lens: field '{k}' is not a number")))?));
     }
     crate::geometry::Lens::new(model, &named)
 }
@@ -226,12 +231,11 @@ pub fn lens_from_json(
 /// `waymark project`: the points' pixels (`null` behind the camera), through
 /// the lens when there is one; and, for `undistort`, the undistorted pixels
 /// (`null` where the undistortion does not converge).
-pub fn project(path: &Path) -> Result<serde_json::Value, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let p: ProjectJson = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    p.camera.check().map_err(|e| format!("{}: camera: {e}", path.display()))?;
-    let pose = p.pose.to_pose().map_err(|e| format!("{}: {e}", path.display()))?;
-    let lens = p.lens.as_ref().map(lens_from_json).transpose().map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn project(path: &Path) -> Result<serde_json::Value, SeqError> {
+    let p: ProjectJson = read_json(path)?;
+    p.camera.check().map_err(|e| e.context("camera").in_file(path))?;
+    let pose = p.pose.to_pose().map_err(|e| e.in_file(path))?;
+    let lens = p.lens.as_ref().map(lens_from_json).transpose().map_err(|e| e.in_file(path))?;
     let lens = lens.unwrap_or_default();
     let uv: Vec<Option<[f64; 2]>> = p
         .points
@@ -249,6 +253,12 @@ pub fn project(path: &Path) -> Result<serde_json::Value, String> {
 
 pub use crate::io::write_atomic;
 
+/// A JSON file parsed; serde's message keeps its line and column.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, SeqError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| SeqError::file(path, e.to_string()))
+}
+
 /// `waymark triangulate`: views of one point, each a camera, a pose and a pixel.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -264,78 +274,4 @@ pub struct ViewJson {
     pub uv: [f64; 2],
     #[serde(default)]
     pub sigma: Option<f64>,
-}
-
-/// Reads the views of a `waymark triangulate` file.
-pub fn read_views(path: &Path) -> Result<Vec<crate::extension::View>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let t: TriangulateJson = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    t.views
-        .into_iter()
-        .enumerate()
-        .map(|(i, v)| {
-            v.camera.check().map_err(|e| format!("{}: view {i}: camera: {e}", path.display()))?;
-            let pose = v.pose.to_pose().map_err(|e| format!("{}: view {i}: {e}", path.display()))?;
-            let sigma = v.sigma.unwrap_or(1.0);
-            if !(sigma.is_finite() && sigma > 0.0 && v.uv.iter().all(|x| x.is_finite())) {
-                return Err(format!("{}: view {i}: uv must be finite and sigma positive", path.display()));
-            }
-            Ok(crate::extension::View {
-                camera: v.camera,
-                pose,
-                pose_cov: None,
-                uv: Vec2::from(v.uv),
-                sigma,
-                cov: None,
-                model_terms: None,
-            })
-        })
-        .collect()
-}
-
-/// `waymark pose`: every problem of a JSON file solved with `variant` (from
-/// its `initial` pose, or with none by sampling `samples` rotations), as
-/// `{"results": [...]}`; each solved `repeat` times (at least once), its
-/// `time_ms` the least of them.
-pub fn solve_file(
-    file: &Path,
-    variant: crate::estimators::Variant,
-    samples: usize,
-    repeat: usize,
-) -> Result<serde_json::Value, String> {
-    use crate::estimators::{estimate_pose, estimate_pose_without_initial, SamplingOptions, SolveOptions};
-    let group = crate::geometry::RotationGroup::from_size(samples)
-        .ok_or_else(|| format!("--samples must be 12, 24 or 60, not {samples}"))?;
-    let opts = SolveOptions::default();
-    let sampling = SamplingOptions { group, refine: variant, ..SamplingOptions::default() };
-    let solve = |loaded: &Loaded| match &loaded.initial {
-        Some(start) => estimate_pose(&loaded.problem, variant, start, None, &opts),
-        None => estimate_pose_without_initial(&loaded.problem, &sampling, &opts).map(|r| r.best),
-    };
-    let mut out = Vec::new();
-    for loaded in read_problems(file)? {
-        let t0 = std::time::Instant::now();
-        let result = solve(&loaded);
-        let mut best = t0.elapsed().as_secs_f64() * 1e3;
-        for _ in 1..repeat {
-            let t0 = std::time::Instant::now();
-            let _ = solve(&loaded);
-            best = best.min(t0.elapsed().as_secs_f64() * 1e3);
-        }
-        out.push(ResultJson::from_result(&result, best));
-    }
-    Ok(serde_json::json!({ "results": out }))
-}
-
-/// `waymark triangulate`: the point of a JSON file's views, however loosely
-/// they fix it (its `cov` says how loosely: model extension's uncertainty
-/// gate is off), as `{"xyz", "cov", "angle_deg", "n_views"}`.
-pub fn triangulate_file(file: &Path) -> Result<serde_json::Value, String> {
-    let views = read_views(file)?;
-    let opts = crate::extension::TriangulationOptions { max_relative_sigma: f64::INFINITY, ..Default::default() };
-    let t = crate::extension::triangulate(&views, &opts).map_err(|e| format!("{}: {e}", file.display()))?;
-    let cov: Vec<f64> = t.cov.transpose().iter().copied().collect();
-    Ok(
-        serde_json::json!({"xyz": [t.xyz.x, t.xyz.y, t.xyz.z], "cov": cov, "angle_deg": t.angle_deg, "n_views": t.n_views}),
-    )
 }

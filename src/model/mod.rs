@@ -1,6 +1,9 @@
 //! The 3D model: landmark points and lines with optional covariances
 //! (`model.json` of the sequence format).
 
+pub mod visibility;
+
+use crate::error::Invalid;
 use crate::geometry::{Mat3, Vec3};
 use serde::{Deserialize, Serialize};
 
@@ -36,6 +39,20 @@ pub struct ModelLine {
     pub cov6: Option<crate::geometry::Mat6>,
     pub status: Status,
     pub n_views: usize,
+}
+
+impl ModelPoint {
+    /// A model point given without a covariance (exact), not yet seen.
+    pub fn exact(id: impl Into<String>, xyz: Vec3) -> Self {
+        ModelPoint { id: id.into(), xyz, cov: None, status: Status::Model, n_views: 0, angle_deg: None }
+    }
+}
+
+impl ModelLine {
+    /// A model line given without a covariance (exact), not yet seen.
+    pub fn exact(id: impl Into<String>, a: Vec3, b: Vec3) -> Self {
+        ModelLine { id: id.into(), a, b, cov: None, cov6: None, status: Status::Model, n_views: 0 }
+    }
 }
 
 /// A planar polygon of the model's surface (a CAD model's face), its
@@ -112,20 +129,22 @@ impl ModelFace {
 
     /// A face has at least 3 finite vertices, an area, and lies in its
     /// plane to 1e-6 of its size (a CAD export's rounding).
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), Invalid> {
         if self.vertices.len() < 3 {
-            return Err(format!("{} vertices: a face needs at least 3", self.vertices.len()));
+            return Err(Invalid(format!("{} vertices: a face needs at least 3", self.vertices.len())));
         }
         if let Some(k) = self.vertices.iter().position(|v| !v.iter().all(|x| x.is_finite())) {
-            return Err(format!("vertex {k} is not finite"));
+            return Err(Invalid(format!("vertex {k} is not finite")));
         }
-        let n = self.normal().ok_or("the face has no area (its vertices are collinear or repeated)")?;
+        let n = self
+            .normal()
+            .ok_or_else(|| Invalid::new("the face has no area (its vertices are collinear or repeated)"))?;
         let c = self.vertices.iter().sum::<Vec3>() / self.vertices.len() as f64;
         let tol = 1e-6 * self.extent();
         for (k, v) in self.vertices.iter().enumerate() {
             let d = (v - c).dot(&n);
             if d.abs() > tol {
-                return Err(format!("not planar: vertex {k} is {:.3e} off the face's plane", d.abs()));
+                return Err(Invalid(format!("not planar: vertex {k} is {:.3e} off the face's plane", d.abs())));
             }
         }
         Ok(())

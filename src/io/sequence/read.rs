@@ -201,8 +201,8 @@ fn cov_of(
 }
 
 fn read_model(path: &Path) -> Result<Model, SeqError> {
-    if crate::cad::is_cad(path) {
-        return crate::cad::read(path);
+    if crate::io::cad::is_cad(path) {
+        return crate::io::cad::read(path);
     }
     let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, format!("cannot read: {e}")))?;
     let m: ModelJson = serde_json::from_str(&text).map_err(|e| SeqError::line(path, e.line(), e.to_string()))?;
@@ -374,10 +374,10 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
         }
         _ => return Err(field_err("fx", "give fx and fy, or fov_x_deg and fov_y_deg".into())),
     };
-    camera.check().map_err(|m| field_err("fx", m))?;
+    camera.check().map_err(|m| field_err("fx", m.0))?;
     let lens = {
         let model = match &c.model {
-            Some(m) => m.parse::<LensModel>().map_err(|e| field_err("model", e))?,
+            Some(m) => m.parse::<LensModel>().map_err(|e| field_err("model", e.0))?,
             None => LensModel::Pinhole,
         };
         let given = [c.k1, c.k2, c.p1, c.p2, c.k3, c.k4, c.k5, c.k6];
@@ -385,9 +385,9 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
             LENS_COEFFICIENTS.iter().zip(given).filter_map(|(n, v)| v.map(|v| (*n, v))).collect();
         let lens = Lens::new(model, &named).map_err(|e| {
             let bad = named.iter().find(|(n, v)| !model.coefficients().contains(n) || !v.is_finite());
-            field_err(bad.map_or("model", |(n, _)| *n), e)
+            field_err(bad.map_or("model", |(n, _)| *n), e.0)
         })?;
-        camera.check_lens(&lens).map_err(|e| field_err(if c.model.is_some() { "model" } else { "k1" }, e))?;
+        camera.check_lens(&lens).map_err(|e| field_err(if c.model.is_some() { "model" } else { "k1" }, e.0))?;
         lens
     };
     let pixel_sigma = cfg.noise.as_ref().map(|n| n.pixel_sigma).unwrap_or(1.0);

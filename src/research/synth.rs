@@ -13,10 +13,11 @@
 //! mismatches: an observation given another landmark's id, listed in
 //! `ground_truth_outliers.csv` (`frame,kind,id,true_id`).
 
+use crate::error::Invalid;
 use crate::geometry::{exp_so3, Intrinsics, Lens, Pose, Segment, Vec2, Vec3};
+use crate::io::sequence::{Measurement, Observation, Sequence};
 use crate::model::{Model, ModelFace, ModelLine, ModelPoint, Status};
-use crate::scenes;
-use crate::sequence::{Measurement, Observation, Sequence};
+use crate::research::scenes;
 use image::GrayImage;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -82,46 +83,50 @@ impl Default for SynthOptions {
 
 /// `"k1=-0.25,k2=0.08"` as a lens of `model`: every name the model's, every
 /// value a finite number.
-pub fn parse_lens(model: &str, coefficients: &str) -> Result<crate::geometry::Lens, String> {
-    let model: crate::geometry::LensModel = model.parse().map_err(|e| format!("--camera-model: {e}"))?;
+pub fn parse_lens(model: &str, coefficients: &str) -> Result<crate::geometry::Lens, Invalid> {
+    let model: crate::geometry::LensModel = model.parse().map_err(|e: Invalid| e.context("--camera-model"))?;
     let mut named = Vec::new();
     for part in coefficients.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-        let (n, v) = part.split_once('=').ok_or_else(|| format!("--distortion: '{part}' is not name=value"))?;
+        let (n, v) =
+            part.split_once('=').ok_or_else(|| Invalid(format!("--distortion: '{part}' is not name=value")))?;
         let name = model.coefficients().iter().find(|c| **c == n.trim()).ok_or_else(|| {
-            format!(
+            Invalid(format!(
                 "--distortion: lens model {} has no coefficient {} (it has: {})",
                 model.name(),
                 n.trim(),
                 model.coefficients().join(", ")
-            )
+            ))
         })?;
-        let v: f64 = v.trim().parse().map_err(|_| format!("--distortion: {name} = '{}' is not a number", v.trim()))?;
+        let v: f64 =
+            v.trim().parse().map_err(|_| Invalid(format!("--distortion: {name} = '{}' is not a number", v.trim())))?;
         named.push((*name, v));
     }
-    crate::geometry::Lens::new(model, &named).map_err(|e| format!("--distortion: {e}"))
+    crate::geometry::Lens::new(model, &named).map_err(|e| e.context("--distortion"))
 }
 
 impl SynthOptions {
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), Invalid> {
         if self.frames == 0 {
-            return Err("--frames must be at least 1".into());
+            return Err(Invalid::new("--frames must be at least 1"));
         }
         let ok = |v: f64| v.is_finite() && v >= 0.0;
         if !ok(self.pixel_sigma) || !ok(self.along_line_pct) || !ok(self.model_noise) {
-            return Err("--pixel-sigma, --along-line-pct and --model-noise must be finite and not negative".into());
+            return Err(Invalid::new(
+                "--pixel-sigma, --along-line-pct and --model-noise must be finite and not negative",
+            ));
         }
         if !(0.0..=1.0).contains(&self.outliers) {
-            return Err("--outliers is a fraction between 0 and 1".into());
+            return Err(Invalid::new("--outliers is a fraction between 0 and 1"));
         }
         if !(0.0..=1.0).contains(&self.hold_out_lines) {
-            return Err("--hold-out-lines is a fraction between 0 and 1".into());
+            return Err(Invalid::new("--hold-out-lines is a fraction between 0 and 1"));
         }
         self.lens()?;
         Ok(())
     }
 
     /// The lens of `--distortion` (pinhole without it).
-    pub fn lens(&self) -> Result<crate::geometry::Lens, String> {
+    pub fn lens(&self) -> Result<crate::geometry::Lens, Invalid> {
         match &self.distortion {
             Some(d) => parse_lens(&self.camera_model, d),
             None => Ok(crate::geometry::Lens::default()),
@@ -178,12 +183,12 @@ impl Surface {
 
 pub const SCENES: [&str; 3] = ["hallway", "outdoor", "box"];
 
-pub fn scene(name: &str, frames: usize, seed: u64) -> Result<Scene, String> {
+pub fn scene(name: &str, frames: usize, seed: u64) -> Result<Scene, Invalid> {
     match name {
         "hallway" => Ok(hallway(frames, seed)),
         "outdoor" => Ok(outdoor(frames, seed)),
         "box" => Ok(box_scene(frames, seed)),
-        _ => Err(format!("unknown scene '{name}' (expected one of: {})", SCENES.join(", "))),
+        _ => Err(Invalid(format!("unknown scene '{name}' (expected one of: {})", SCENES.join(", ")))),
     }
 }
 
@@ -458,10 +463,10 @@ pub struct Synthetic {
 }
 
 /// `waymark synth SCENE --out DIR`: the scene made, rendered and written; the one-line report.
-pub fn make(scene_name: &str, out: &std::path::Path, opts: &SynthOptions) -> Result<String, String> {
+pub fn make(scene_name: &str, out: &std::path::Path, opts: &SynthOptions) -> crate::Result<String> {
     opts.check()?;
     let s = scene(scene_name, opts.frames, opts.seed)?;
-    s.camera.check_lens(&opts.lens()?).map_err(|e| format!("--distortion on the {scene_name} camera: {e}"))?;
+    s.camera.check_lens(&opts.lens()?).map_err(|e| e.context(format!("--distortion on the {scene_name} camera")))?;
     let made = synthesize(&s, opts);
     write(&made, out)?;
     Ok(format!("wrote {}: {}", out.display(), made.describe(s.tracks.len())))
@@ -832,26 +837,26 @@ pub fn render(
 
 /// Writes a synthetic sequence folder: the sequence files, `frames/` and
 /// `ground_truth_outliers.csv`.
-pub fn write(s: &Synthetic, dir: &std::path::Path) -> Result<(), String> {
-    crate::sequence::write_sequence(&s.sequence, dir, !s.images.is_empty())?;
+pub fn write(s: &Synthetic, dir: &std::path::Path) -> crate::Result<()> {
+    crate::io::sequence::write_sequence(&s.sequence, dir, !s.images.is_empty())?;
     if s.images.is_empty() {
         return write_outliers(s, dir);
     }
     let frames = dir.join("frames");
-    std::fs::create_dir_all(&frames).map_err(|e| format!("{}: {e}", frames.display()))?;
+    std::fs::create_dir_all(&frames).map_err(|e| crate::Error::io(&frames, e))?;
     for (i, img) in s.images.iter().enumerate() {
         let path = frames.join(format!("{i:04}.png"));
         let mut bytes = std::io::Cursor::new(Vec::new());
-        img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| format!("{}: {e}", path.display()))?;
+        img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| crate::Error::io(&path, e))?;
         crate::io::write_atomic(&path, &bytes.into_inner())?;
     }
     write_outliers(s, dir)
 }
 
-fn write_outliers(s: &Synthetic, dir: &std::path::Path) -> Result<(), String> {
+fn write_outliers(s: &Synthetic, dir: &std::path::Path) -> crate::Result<()> {
     let mut csv = String::from("frame,kind,id,true_id\n");
     for (f, kind, id, true_id) in &s.outliers {
         csv += &format!("{f},{kind},{id},{true_id}\n");
     }
-    crate::io::write_atomic(&dir.join("ground_truth_outliers.csv"), csv.as_bytes()).map_err(String::from)
+    crate::io::write_atomic(&dir.join("ground_truth_outliers.csv"), csv.as_bytes())
 }

@@ -6,6 +6,7 @@
 //! variant; `waymark compare` merges the summaries of several directories
 //! (or shards) into one table, variants side by side.
 
+use crate::error::{Invalid, SeqError};
 use crate::pipeline::Summary;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -38,8 +39,8 @@ pub struct Row {
 }
 
 /// `I/N` (1-based): shard I of N.
-pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
-    let bad = || format!("--shard '{s}': expected I/N with 1 <= I <= N");
+pub fn parse_shard(s: &str) -> Result<(usize, usize), Invalid> {
+    let bad = || Invalid(format!("--shard '{s}': expected I/N with 1 <= I <= N"));
     let (i, n) = s.split_once('/').ok_or_else(bad)?;
     let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
     if i == 0 || n == 0 || i > n {
@@ -50,8 +51,8 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 
 /// The sequences of a manifest: one folder a line (relative to the
 /// manifest's own folder), blank lines and `#` comments skipped.
-pub fn read_manifest(path: &Path) -> Result<Vec<PathBuf>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn read_manifest(path: &Path) -> Result<Vec<PathBuf>, SeqError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, e.to_string()))?;
     let base = path.parent().unwrap_or(Path::new("."));
     Ok(text
         .lines()
@@ -143,7 +144,7 @@ pub fn to_csv(rows: &[Row]) -> String {
 /// twice, e.g. one shard run twice) is an error naming both files. With
 /// several directories (two days' runs of one dataset, say) each variant
 /// is named `<directory>/<variant>`, so that the runs stand side by side.
-pub fn read_summaries(dirs: &[PathBuf]) -> Result<Vec<Row>, String> {
+pub fn read_summaries(dirs: &[PathBuf]) -> Result<Vec<Row>, SeqError> {
     let mut rows: BTreeMap<(String, String), (Row, PathBuf)> = BTreeMap::new();
     for d in dirs {
         let prefix = if dirs.len() > 1 {
@@ -152,7 +153,7 @@ pub fn read_summaries(dirs: &[PathBuf]) -> Result<Vec<Row>, String> {
             String::new()
         };
         let mut files: Vec<PathBuf> = std::fs::read_dir(d)
-            .map_err(|e| format!("{}: {e}", d.display()))?
+            .map_err(|e| SeqError::file(d, e.to_string()))?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| {
                 let n = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -161,28 +162,26 @@ pub fn read_summaries(dirs: &[PathBuf]) -> Result<Vec<Row>, String> {
             .collect();
         files.sort();
         if files.is_empty() {
-            return Err(format!("{}: no summary.csv (is it a `waymark batch` output directory?)", d.display()));
+            return Err(SeqError::file(d, "no summary.csv (is it a `waymark batch` output directory?)"));
         }
         for f in files {
-            let text = std::fs::read_to_string(&f).map_err(|e| format!("{}: {e}", f.display()))?;
+            let text = std::fs::read_to_string(&f).map_err(|e| SeqError::file(&f, e.to_string()))?;
             let mut lines = text.lines();
             let header = lines.next().unwrap_or("");
             if header != COLUMNS.join(",") {
-                return Err(format!(
-                    "{}:1: not a waymark summary (expected the header {})",
-                    f.display(),
-                    COLUMNS.join(",")
+                return Err(SeqError::line(
+                    &f,
+                    1,
+                    format!("not a waymark summary (expected the header {})", COLUMNS.join(",")),
                 ));
             }
             for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
                 let cells: Vec<&str> = line.split(',').collect();
                 if cells.len() != COLUMNS.len() {
-                    return Err(format!(
-                        "{}:{}: {} fields, expected {}",
-                        f.display(),
+                    return Err(SeqError::line(
+                        &f,
                         k + 2,
-                        cells.len(),
-                        COLUMNS.len()
+                        format!("{} fields, expected {}", cells.len(), COLUMNS.len()),
                     ));
                 }
                 let row = Row {
@@ -192,14 +191,8 @@ pub fn read_summaries(dirs: &[PathBuf]) -> Result<Vec<Row>, String> {
                 };
                 let key = (row.sequence.clone(), row.variant.clone());
                 if let Some((_, other)) = rows.get(&key) {
-                    return Err(format!(
-                        "{}:{}: {} / {} is also in {}",
-                        f.display(),
-                        k + 2,
-                        key.0,
-                        key.1,
-                        other.display()
-                    ));
+                    let msg = format!("{} / {} is also in {}", key.0, key.1, other.display());
+                    return Err(SeqError::line(&f, k + 2, msg));
                 }
                 rows.insert(key, (row, f.clone()));
             }
@@ -281,7 +274,7 @@ pub type TraceFrame = (usize, [f64; 3], Option<f64>, Option<f64>);
 
 /// Every run of every results folder under the batch directories (the
 /// folders `summary*.csv` names), for one recording that compares them.
-pub fn read_traces(dirs: &[PathBuf]) -> Result<Vec<RunTrace>, String> {
+pub fn read_traces(dirs: &[PathBuf]) -> Result<Vec<RunTrace>, SeqError> {
     let rows = read_summaries(dirs)?;
     let mut out = Vec::new();
     for d in dirs {
@@ -292,7 +285,7 @@ pub fn read_traces(dirs: &[PathBuf]) -> Result<Vec<RunTrace>, String> {
             let poses = folder.join("poses.json");
             let Ok(text) = std::fs::read_to_string(&poses) else { continue };
             let records: Vec<serde_json::Value> =
-                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", poses.display()))?;
+                serde_json::from_str(&text).map_err(|e| SeqError::file(&poses, e.to_string()))?;
             let truth = read_tum_centers(&folder.join("trajectory_ground_truth.tum"));
             let mut by_variant: BTreeMap<String, RunTrace> = BTreeMap::new();
             for r in &records {

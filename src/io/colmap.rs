@@ -7,9 +7,10 @@
 //! waymark (as OpenCV) at (0, 0). Coordinates and principal points are
 //! shifted by 0.5 px each way. Poses are world to camera in both.
 
+use crate::error::{Error, Invalid, Result, SeqError};
 use crate::geometry::{Intrinsics, Lens, LensModel, Pose, Vec2, Vec3};
+use crate::io::sequence::{Measurement, Observation, Sequence};
 use crate::model::{Model, ModelPoint, Status};
-use crate::sequence::{Measurement, Observation, Sequence};
 use nalgebra::{Quaternion, UnitQuaternion};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -55,15 +56,15 @@ pub struct Reconstruction {
 /// COLMAP's camera models as intrinsics and a lens (spec: "Camera
 /// models"; COLMAP's distortion parameters are OpenCV's, in OpenCV's
 /// order). COLMAP's pixel centers are at +0.5.
-fn intrinsics(model: &str, width: f64, height: f64, p: &[f64]) -> Result<(Intrinsics, Lens), String> {
+fn intrinsics(model: &str, width: f64, height: f64, p: &[f64]) -> Result<(Intrinsics, Lens), Invalid> {
     let Some((lens_model, n)) = colmap_lens(model) else {
-        return Err(format!(
+        return Err(Invalid(format!(
             "camera model {model} has no waymark lens (it takes SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, \
              OPENCV, FULL_OPENCV and OPENCV_FISHEYE)"
-        ));
+        )));
     };
     if p.len() != n {
-        return Err(format!("{model} with {} parameters (it has {n})", p.len()));
+        return Err(Invalid(format!("{model} with {} parameters (it has {n})", p.len())));
     }
     // one focal length (f, cx, cy, ...) or two (fx, fy, cx, cy, ...)
     let simple = matches!(model, "SIMPLE_PINHOLE" | "SIMPLE_RADIAL" | "RADIAL");
@@ -115,29 +116,29 @@ pub fn camera_params(k: &Intrinsics, lens: &Lens) -> (&'static str, Vec<f64>) {
     }
 }
 
-fn pose(q: [f64; 4], t: [f64; 3]) -> Result<Pose, String> {
+fn pose(q: [f64; 4], t: [f64; 3]) -> Result<Pose, Invalid> {
     let quat = Quaternion::new(q[0], q[1], q[2], q[3]);
     let n = quat.norm();
     if !(n.is_finite() && (n - 1.0).abs() < 1e-3) || t.iter().any(|v| !v.is_finite()) {
-        return Err(format!("pose ({q:?}, {t:?}) is not a unit quaternion and a finite translation"));
+        return Err(Invalid(format!("pose ({q:?}, {t:?}) is not a unit quaternion and a finite translation")));
     }
     Ok(Pose::new(UnitQuaternion::from_quaternion(quat), Vec3::new(t[0], t[1], t[2])))
 }
 
 /// Reads a model folder: the text files when `cameras.txt` is there, else the binary ones.
-pub fn read(dir: &Path) -> Result<Reconstruction, String> {
+pub fn read(dir: &Path) -> Result<Reconstruction, SeqError> {
     if dir.join("cameras.txt").exists() {
         read_text(dir)
     } else if dir.join("cameras.bin").exists() {
         read_binary(dir)
     } else {
-        Err(format!("{}: no COLMAP model (cameras.txt, images.txt, points3D.txt or their .bin)", dir.display()))
+        Err(SeqError::file(dir, "no COLMAP model (cameras.txt, images.txt, points3D.txt or their .bin)"))
     }
 }
 
 /// The data lines of a text file, with their line numbers.
-fn text_lines(path: &Path) -> Result<Vec<(usize, Vec<String>)>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+fn text_lines(path: &Path) -> Result<Vec<(usize, Vec<String>)>, SeqError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, e.to_string()))?;
     Ok(text
         .lines()
         .enumerate()
@@ -146,21 +147,21 @@ fn text_lines(path: &Path) -> Result<Vec<(usize, Vec<String>)>, String> {
         .collect())
 }
 
-fn parse<T: std::str::FromStr>(path: &Path, line: usize, field: &str, t: Option<&String>) -> Result<T, String> {
-    let t = t.ok_or_else(|| format!("{}:{line}: field '{field}' is missing", path.display()))?;
-    t.parse().map_err(|_| format!("{}:{line}: field '{field}': '{t}' is not a number", path.display()))
+fn parse<T: std::str::FromStr>(path: &Path, line: usize, field: &str, t: Option<&String>) -> Result<T, SeqError> {
+    let t = t.ok_or_else(|| SeqError::at(path, line, field, "missing"))?;
+    t.parse().map_err(|_| SeqError::at(path, line, field, format!("'{t}' is not a number")))
 }
 
-fn read_text(dir: &Path) -> Result<Reconstruction, String> {
+fn read_text(dir: &Path) -> Result<Reconstruction, SeqError> {
     let mut rec = Reconstruction::default();
     let path = dir.join("cameras.txt");
     for (n, f) in text_lines(&path)?.into_iter().filter(|(_, f)| !f.is_empty()) {
         let id: u64 = parse(&path, n, "CAMERA_ID", f.first())?;
-        let model = f.get(1).ok_or_else(|| format!("{}:{n}: field 'MODEL' is missing", path.display()))?;
+        let model = f.get(1).ok_or_else(|| SeqError::at(&path, n, "MODEL", "missing"))?;
         let w: f64 = parse(&path, n, "WIDTH", f.get(2))?;
         let h: f64 = parse(&path, n, "HEIGHT", f.get(3))?;
-        let p: Vec<f64> = (4..f.len()).map(|i| parse(&path, n, "PARAMS", f.get(i))).collect::<Result<_, String>>()?;
-        let (k, lens) = intrinsics(model, w, h, &p).map_err(|e| format!("{}:{n}: camera {id}: {e}", path.display()))?;
+        let p: Vec<f64> = (4..f.len()).map(|i| parse(&path, n, "PARAMS", f.get(i))).collect::<Result<_, SeqError>>()?;
+        let (k, lens) = intrinsics(model, w, h, &p).map_err(|e| e.context(format!("camera {id}")).at_line(&path, n))?;
         rec.cameras.insert(id, Camera { id, intrinsics: k, lens });
     }
     let path = dir.join("images.txt");
@@ -170,20 +171,20 @@ fn read_text(dir: &Path) -> Result<Reconstruction, String> {
         if f.is_empty() {
             continue;
         }
-        let num = |i: usize, name: &str| -> Result<f64, String> { parse(&path, n, name, f.get(i)) };
+        let num = |i: usize, name: &str| -> Result<f64, SeqError> { parse(&path, n, name, f.get(i)) };
         let id: u64 = parse(&path, n, "IMAGE_ID", f.first())?;
         let q = [num(1, "QW")?, num(2, "QX")?, num(3, "QY")?, num(4, "QZ")?];
         let t = [num(5, "TX")?, num(6, "TY")?, num(7, "TZ")?];
         let camera: u64 = parse(&path, n, "CAMERA_ID", f.get(8))?;
-        let name = f.get(9).cloned().ok_or_else(|| format!("{}:{n}: field 'NAME' is missing", path.display()))?;
-        let pose = pose(q, t).map_err(|e| format!("{}:{n}: {e}", path.display()))?;
+        let name = f.get(9).cloned().ok_or_else(|| SeqError::at(&path, n, "NAME", "missing"))?;
+        let pose = pose(q, t).map_err(|e| e.at_line(&path, n))?;
         if !rec.cameras.contains_key(&camera) {
-            return Err(format!("{}:{n}: field 'CAMERA_ID': camera {camera} is not in cameras.txt", path.display()));
+            return Err(SeqError::at(&path, n, "CAMERA_ID", format!("camera {camera} is not in cameras.txt")));
         }
         // the points line (may be empty)
         let (m, pts) = it.next().unwrap_or((n + 1, Vec::new()));
         if pts.len() % 3 != 0 {
-            return Err(format!("{}:{m}: POINTS2D must come in threes (X Y POINT3D_ID)", path.display()));
+            return Err(SeqError::at(&path, m, "POINTS2D", "must come in threes (X Y POINT3D_ID)"));
         }
         let mut points = Vec::with_capacity(pts.len() / 3);
         for c in pts.chunks(3) {
@@ -204,15 +205,15 @@ fn read_text(dir: &Path) -> Result<Reconstruction, String> {
         );
         let error: f64 = parse(&path, n, "ERROR", f.get(7))?;
         if f.len() < 8 || (f.len() - 8) % 2 != 0 {
-            return Err(format!("{}:{n}: TRACK must come in pairs (IMAGE_ID POINT2D_IDX)", path.display()));
+            return Err(SeqError::at(&path, n, "TRACK", "must come in pairs (IMAGE_ID POINT2D_IDX)"));
         }
         let track = (8..f.len())
             .step_by(2)
             .map(|i| Ok((parse(&path, n, "IMAGE_ID", f.get(i))?, parse(&path, n, "POINT2D_IDX", f.get(i + 1))?)))
-            .collect::<Result<_, String>>()?;
+            .collect::<Result<_, SeqError>>()?;
         rec.points.insert(id, Point { id, xyz, error, track });
     }
-    finish(rec)
+    finish(rec).map_err(|e| e.in_file(dir))
 }
 
 /// A little-endian reader of COLMAP's binary files that names the file and
@@ -224,53 +225,53 @@ struct Bin {
 }
 
 impl Bin {
-    fn open(path: PathBuf) -> Result<Self, String> {
-        let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    fn open(path: PathBuf) -> Result<Self, SeqError> {
+        let bytes = std::fs::read(&path).map_err(|e| SeqError::file(&path, e.to_string()))?;
         Ok(Bin { path, bytes, at: 0 })
     }
-    fn take<const N: usize>(&mut self, what: &str) -> Result<[u8; N], String> {
+    fn take<const N: usize>(&mut self, what: &str) -> Result<[u8; N], SeqError> {
         let end = self.at.checked_add(N).filter(|e| *e <= self.bytes.len()).ok_or_else(|| {
-            format!(
-                "{}: byte {}: the file ends inside {what} (truncated or not a COLMAP file)",
-                self.path.display(),
-                self.at
-            )
+            self.err(self.at, format!("the file ends inside {what} (truncated or not a COLMAP file)"))
         })?;
         let mut b = [0u8; N];
         b.copy_from_slice(&self.bytes[self.at..end]);
         self.at = end;
         Ok(b)
     }
-    fn u64(&mut self, what: &str) -> Result<u64, String> {
+    fn u64(&mut self, what: &str) -> Result<u64, SeqError> {
         self.take::<8>(what).map(u64::from_le_bytes)
     }
-    fn i64(&mut self, what: &str) -> Result<i64, String> {
+    fn i64(&mut self, what: &str) -> Result<i64, SeqError> {
         self.take::<8>(what).map(i64::from_le_bytes)
     }
-    fn i32(&mut self, what: &str) -> Result<i32, String> {
+    fn i32(&mut self, what: &str) -> Result<i32, SeqError> {
         self.take::<4>(what).map(i32::from_le_bytes)
     }
-    fn f64(&mut self, what: &str) -> Result<f64, String> {
+    fn f64(&mut self, what: &str) -> Result<f64, SeqError> {
         self.take::<8>(what).map(f64::from_le_bytes)
     }
     /// A count, checked against what the rest of the file can hold.
-    fn count(&mut self, what: &str, min_bytes_each: usize) -> Result<usize, String> {
+    fn count(&mut self, what: &str, min_bytes_each: usize) -> Result<usize, SeqError> {
         let n = self.u64(what)?;
         let left = (self.bytes.len() - self.at) as u64;
         if n.saturating_mul(min_bytes_each as u64) > left {
-            return Err(format!("{}: byte {}: {what} {n} does not fit in the file", self.path.display(), self.at - 8));
+            return Err(self.err(self.at - 8, format!("{what} {n} does not fit in the file")));
         }
         Ok(n as usize)
     }
-    fn string(&mut self) -> Result<String, String> {
+    /// An error at a byte offset of the file.
+    fn err(&self, byte: usize, msg: String) -> SeqError {
+        SeqError::file(&self.path, format!("byte {byte}: {msg}"))
+    }
+    fn string(&mut self) -> Result<String, SeqError> {
         let start = self.at;
         let end = self.bytes[start..]
             .iter()
             .position(|b| *b == 0)
-            .ok_or_else(|| format!("{}: byte {start}: an image name without its end", self.path.display()))?;
+            .ok_or_else(|| self.err(start, "an image name without its end".into()))?;
         self.at = start + end + 1;
         String::from_utf8(self.bytes[start..start + end].to_vec())
-            .map_err(|_| format!("{}: byte {start}: the image name is not UTF-8", self.path.display()))
+            .map_err(|_| self.err(start, "the image name is not UTF-8".into()))
     }
 }
 
@@ -288,18 +289,18 @@ fn model_name(id: i32) -> Option<(&'static str, usize)> {
     })
 }
 
-fn read_binary(dir: &Path) -> Result<Reconstruction, String> {
+fn read_binary(dir: &Path) -> Result<Reconstruction, SeqError> {
     let mut rec = Reconstruction::default();
     let mut b = Bin::open(dir.join("cameras.bin"))?;
     for _ in 0..b.count("the number of cameras", 24)? {
         let id = b.i32("a camera id")? as u64;
         let at = b.at;
         let model = b.i32("a camera model")?;
-        let (name, np) = model_name(model)
-            .ok_or_else(|| format!("{}: byte {at}: camera model id {model} is not COLMAP's", b.path.display()))?;
+        let (name, np) =
+            model_name(model).ok_or_else(|| b.err(at, format!("camera model id {model} is not COLMAP's")))?;
         let (w, h) = (b.u64("a width")? as f64, b.u64("a height")? as f64);
         let p: Vec<f64> = (0..np).map(|_| b.f64("a camera parameter")).collect::<Result<_, _>>()?;
-        let (k, lens) = intrinsics(name, w, h, &p).map_err(|e| format!("{}: camera {id}: {e}", b.path.display()))?;
+        let (k, lens) = intrinsics(name, w, h, &p).map_err(|e| e.context(format!("camera {id}")).in_file(&b.path))?;
         rec.cameras.insert(id, Camera { id, intrinsics: k, lens });
     }
     let mut b = Bin::open(dir.join("images.bin"))?;
@@ -309,7 +310,7 @@ fn read_binary(dir: &Path) -> Result<Reconstruction, String> {
         let t = [b.f64("tx")?, b.f64("ty")?, b.f64("tz")?];
         let camera = b.i32("a camera id")? as u64;
         let name = b.string()?;
-        let pose = pose(q, t).map_err(|e| format!("{}: image {id}: {e}", b.path.display()))?;
+        let pose = pose(q, t).map_err(|e| e.context(format!("image {id}")).in_file(&b.path))?;
         let mut points = Vec::new();
         for _ in 0..b.count("the number of 2D points", 24)? {
             let (x, y) = (b.f64("x")?, b.f64("y")?);
@@ -326,31 +327,34 @@ fn read_binary(dir: &Path) -> Result<Reconstruction, String> {
         let error = b.f64("an error")?;
         let track = (0..b.count("a track length", 8)?)
             .map(|_| Ok((b.i32("an image id")? as u64, b.i32("a 2D point index")? as usize)))
-            .collect::<Result<_, String>>()?;
+            .collect::<Result<_, SeqError>>()?;
         rec.points.insert(id, Point { id, xyz, error, track });
     }
-    finish(rec)
+    finish(rec).map_err(|e| e.in_file(dir))
 }
 
 /// Checks what the files refer to each other by and puts the images in name order.
-fn finish(mut rec: Reconstruction) -> Result<Reconstruction, String> {
+fn finish(mut rec: Reconstruction) -> Result<Reconstruction, Invalid> {
     for im in &rec.images {
         if !rec.cameras.contains_key(&im.camera) {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "image {} ({}) refers to camera {}, which is not in the model",
                 im.id, im.name, im.camera
-            ));
+            )));
         }
         if let Some(p) = im.points.iter().filter_map(|(_, p)| *p).find(|p| !rec.points.contains_key(p)) {
-            return Err(format!("image {} ({}) refers to 3D point {p}, which is not in the model", im.id, im.name));
+            return Err(Invalid(format!(
+                "image {} ({}) refers to 3D point {p}, which is not in the model",
+                im.id, im.name
+            )));
         }
     }
     if rec.points.values().any(|p| !p.xyz.iter().all(|v| v.is_finite()) || !p.error.is_finite()) {
-        return Err("a 3D point or its error is not finite".into());
+        return Err(Invalid::new("a 3D point or its error is not finite"));
     }
     rec.images.sort_by(|a, b| a.name.cmp(&b.name));
     if rec.images.is_empty() {
-        return Err("the model has no images".into());
+        return Err(Invalid::new("the model has no images"));
     }
     Ok(rec)
 }
@@ -364,19 +368,13 @@ fn finish(mut rec: Reconstruction) -> Result<Reconstruction, String> {
 /// 0.5 px); a model point's `sigma` is its error carried to its distance
 /// from the cameras that saw it, `error * depth / f / sqrt(track length)`
 /// (a triangulation's spread from its views), so that section 4.2 weighs it.
-pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64, seed: u64) -> Result<String, String> {
+pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64, seed: u64) -> Result<String> {
     use rand::seq::SliceRandom;
     use rand::SeedableRng;
     if !(0.0..=1.0).contains(&model_fraction) {
-        return Err("--model-fraction is between 0 and 1".into());
+        return Err(Error::Options("--model-fraction is between 0 and 1".into()));
     }
-    let rec = read(dir).map_err(|e| {
-        if e.starts_with(&dir.display().to_string()) {
-            e
-        } else {
-            format!("{}: {e}", dir.display())
-        }
-    })?;
+    let rec = read(dir)?;
     let frame_of: BTreeMap<u64, usize> = rec.images.iter().enumerate().map(|(f, im)| (im.id, f)).collect();
     let mut ids: Vec<u64> = rec.points.keys().copied().collect();
     ids.shuffle(&mut rand::rngs::StdRng::seed_from_u64(seed));
@@ -435,19 +433,19 @@ pub fn import(dir: &Path, out: &Path, images: Option<&Path>, model_fraction: f64
     // every image is there before anything is written
     if let Some(src) = images {
         if let Some(im) = rec.images.iter().find(|im| !src.join(&im.name).is_file()) {
-            return Err(format!("{}: image {} ({}) is not there", src.display(), im.id, im.name));
+            return Err(SeqError::file(src, format!("image {} ({}) is not there", im.id, im.name)).into());
         }
     }
     let with_frames = images.is_some();
-    crate::sequence::write_sequence(&seq, out, with_frames)?;
+    crate::io::sequence::write_sequence(&seq, out, with_frames)?;
     if let Some(src) = images {
         let fdir = out.join("frames");
-        std::fs::create_dir_all(&fdir).map_err(|e| format!("{}: {e}", fdir.display()))?;
+        std::fs::create_dir_all(&fdir).map_err(|e| Error::io(&fdir, e))?;
         for (f, im) in rec.images.iter().enumerate() {
             let from = src.join(&im.name);
             let ext = from.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or("png".into());
             let to = fdir.join(format!("{f:04}.{ext}"));
-            std::fs::copy(&from, &to).map_err(|e| format!("{} -> {}: {e}", from.display(), to.display()))?;
+            std::fs::copy(&from, &to).map_err(|e| Error::io(&to, format!("copied from {}: {e}", from.display())))?;
         }
     }
     let repeated = if dropped > 0 {
@@ -503,23 +501,24 @@ fn best_observation_per_point(im: &Image, points: &BTreeMap<u64, Point>, cam: &C
 }
 
 /// `waymark export FORMAT SEQ RESULTS`: `colmap` is the one format.
-pub fn export_as(format: &str, seq: &Path, results: &Path, variant: &str, out: &Path) -> Result<String, String> {
+pub fn export_as(format: &str, seq: &Path, results: &Path, variant: &str, out: &Path) -> Result<String> {
     if format != "colmap" {
-        return Err(format!("unknown export format '{format}' (expected: colmap)"));
+        return Err(Error::Options(format!("unknown export format '{format}' (expected: colmap)")));
     }
-    let seq = crate::sequence::read_sequence(seq).map_err(|e| e.to_string())?;
+    let seq = crate::io::sequence::read_sequence(seq)?;
     export(&seq, results, variant, out)
 }
 
-/// `waymark export colmap`: one variant's `ok` frames and the results'
-/// model (model, refined and new points) as a COLMAP text model, with each
-/// point's track (its observations in those frames) and mean reprojection
-/// error at the variant's poses.
-pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Result<String, String> {
+/// A results folder's JSON file, parsed.
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| SeqError::file(path, e.to_string()).into())
+}
+
+/// One variant's `ok` poses from a results folder's `poses.json`, by frame.
+fn read_ok_poses(results: &Path, variant: &str) -> Result<BTreeMap<usize, Pose>> {
     let poses_path = results.join("poses.json");
-    let text = std::fs::read_to_string(&poses_path).map_err(|e| format!("{}: {e}", poses_path.display()))?;
-    let records: Vec<serde_json::Value> =
-        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", poses_path.display()))?;
+    let records: Vec<serde_json::Value> = read_json(&poses_path)?;
     let mut poses = BTreeMap::new();
     for r in records.iter().filter(|r| r["variant"] == variant && r["status"] == "ok") {
         let num = |v: &serde_json::Value, i: usize| v.get(i).and_then(|x| x.as_f64());
@@ -527,24 +526,25 @@ pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Resu
         let (Some(f), Some(qw), Some(qx), Some(qy), Some(qz), Some(tx), Some(ty), Some(tz)) =
             (r["frame"].as_u64(), num(q, 0), num(q, 1), num(q, 2), num(q, 3), num(t, 0), num(t, 1), num(t, 2))
         else {
-            return Err(format!("{}: a record of {variant} lacks its frame, q or t", poses_path.display()));
+            return Err(SeqError::file(&poses_path, format!("a record of {variant} lacks its frame, q or t")).into());
         };
-        poses.insert(
-            f as usize,
-            pose([qw, qx, qy, qz], [tx, ty, tz]).map_err(|e| format!("{}: {e}", poses_path.display()))?,
-        );
+        poses.insert(f as usize, pose([qw, qx, qy, qz], [tx, ty, tz]).map_err(|e| e.in_file(&poses_path))?);
     }
     if poses.is_empty() {
-        return Err(format!("{}: no ok frame of variant {variant}", poses_path.display()));
+        return Err(SeqError::file(&poses_path, format!("no ok frame of variant {variant}")).into());
     }
+    Ok(poses)
+}
+
+/// A results folder's `model.json`: its points' ids and positions.
+fn read_result_points(results: &Path) -> Result<Model> {
     let model_path = results.join("model.json");
-    let text = std::fs::read_to_string(&model_path).map_err(|e| format!("{}: {e}", model_path.display()))?;
-    let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", model_path.display()))?;
+    let json: serde_json::Value = read_json(&model_path)?;
     let mut model = Model::default();
     for (i, p) in json["points"].as_array().into_iter().flatten().enumerate() {
         let xyz: Vec<f64> = p["xyz"].as_array().into_iter().flatten().filter_map(|v| v.as_f64()).collect();
         let (Some(id), [x, y, z]) = (p["id"].as_str(), xyz.as_slice()) else {
-            return Err(format!("{}: point {i} lacks its id or xyz", model_path.display()));
+            return Err(SeqError::file(&model_path, format!("point {i} lacks its id or xyz")).into());
         };
         model.points.push(ModelPoint {
             id: id.to_string(),
@@ -555,6 +555,16 @@ pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Resu
             angle_deg: None,
         });
     }
+    Ok(model)
+}
+
+/// `waymark export colmap`: one variant's `ok` frames and the results'
+/// model (model, refined and new points) as a COLMAP text model, with each
+/// point's track (its observations in those frames) and mean reprojection
+/// error at the variant's poses.
+pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Result<String> {
+    let poses = read_ok_poses(results, variant)?;
+    let model = read_result_points(results)?;
     // cameras: one per distinct intrinsics and lens
     let mut cams: Vec<(Intrinsics, Lens)> = Vec::new();
     let mut cam_of = BTreeMap::new();
@@ -603,7 +613,7 @@ pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Resu
     );
     for (i, (k, lens)) in cams.iter().enumerate() {
         if k.skew != 0.0 {
-            return Err(format!("camera {}: skew {} has no COLMAP model", i + 1, k.skew));
+            return Err(Invalid(format!("camera {}: skew {} has no COLMAP model", i + 1, k.skew)).into());
         }
         let (name, params) = camera_params(k, lens);
         let params: Vec<String> = params.iter().map(|v| v.to_string()).collect();
@@ -619,7 +629,7 @@ pub fn export(seq: &Sequence, results: &Path, variant: &str, out: &Path) -> Resu
         let _ = writeln!(points, "{pid} {} {} {} 128 128 128 {err} {}", x.x, x.y, x.z, t.join(" "));
         written += 1;
     }
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     for (name, text) in [("cameras.txt", cameras), ("images.txt", images), ("points3D.txt", points)] {
         crate::io::write_atomic(&out.join(name), text.as_bytes())?;
     }

@@ -5,11 +5,12 @@
 //! [`pair_depths`] triangulates the points two frames share under both
 //! (Table 5.2, with the prediction of eq. 5.29).
 
+use crate::error::Invalid;
 use crate::estimators::Variant;
 use crate::extension::{triangulate, TriangulationOptions, View};
 use crate::geometry::{Intrinsics, Pose, Vec3};
+use crate::io::sequence::Sequence;
 use crate::pipeline::{Features, FrameResult};
-use crate::sequence::Sequence;
 use std::fmt;
 
 /// One change of the camera parameters.
@@ -83,7 +84,7 @@ impl fmt::Display for Setting {
 }
 
 /// `"10,0;10,10;20,20"` as center offsets.
-pub fn parse_offsets(s: &str) -> Result<Vec<Setting>, String> {
+pub fn parse_offsets(s: &str) -> Result<Vec<Setting>, Invalid> {
     s.split(';')
         .filter(|p| !p.trim().is_empty())
         .map(|p| {
@@ -92,32 +93,32 @@ pub fn parse_offsets(s: &str) -> Result<Vec<Setting>, String> {
             match v.as_slice() {
                 [a, b] => match (num(a), num(b)) {
                     (Some(dx), Some(dy)) => Ok(Setting::Center { dx, dy }),
-                    _ => Err(format!("center offset '{p}': expected two numbers 'dx,dy'")),
+                    _ => Err(Invalid(format!("center offset '{p}': expected two numbers 'dx,dy'"))),
                 },
-                _ => Err(format!("center offset '{p}': expected 'dx,dy'")),
+                _ => Err(Invalid(format!("center offset '{p}': expected 'dx,dy'"))),
             }
         })
         .collect()
 }
 
 /// `"0.928,1.045"` as focal scales.
-pub fn parse_scales(s: &str) -> Result<Vec<Setting>, String> {
+pub fn parse_scales(s: &str) -> Result<Vec<Setting>, Invalid> {
     s.split(',')
         .filter(|p| !p.trim().is_empty())
         .map(|p| match p.trim().parse::<f64>() {
             Ok(v) if v.is_finite() && v > 0.0 => Ok(Setting::Focal(v)),
-            _ => Err(format!("focal scale '{p}': expected a positive number")),
+            _ => Err(Invalid(format!("focal scale '{p}': expected a positive number"))),
         })
         .collect()
 }
 
 /// `"0,0.5,1.5"` as lens coefficient scales.
-pub fn parse_distortion_scales(s: &str) -> Result<Vec<Setting>, String> {
+pub fn parse_distortion_scales(s: &str) -> Result<Vec<Setting>, Invalid> {
     s.split(',')
         .filter(|p| !p.trim().is_empty())
         .map(|p| match p.trim().parse::<f64>() {
             Ok(v) if v.is_finite() && v >= 0.0 => Ok(Setting::Distortion(v)),
-            _ => Err(format!("distortion scale '{p}': expected a number, 0 or more")),
+            _ => Err(Invalid(format!("distortion scale '{p}': expected a number, 0 or more"))),
         })
         .collect()
 }
@@ -139,16 +140,16 @@ pub fn perturbed(seq: &Sequence, setting: &Setting) -> Sequence {
 /// A distortion setting's lenses must stay invertible over the image
 /// (`lens*2` of a strong lens may fold it over): the first frame's camera
 /// that does not, named.
-pub fn check_setting(seq: &Sequence, setting: &Setting) -> Result<(), String> {
+pub fn check_setting(seq: &Sequence, setting: &Setting) -> Result<(), Invalid> {
     if !matches!(setting, Setting::Distortion(_)) {
         return Ok(());
     }
     if !seq.has_distortion() {
-        return Err(format!("{setting}: the sequence has no lens to scale (its camera model is pinhole)"));
+        return Err(Invalid(format!("{setting}: the sequence has no lens to scale (its camera model is pinhole)")));
     }
     let s = perturbed(seq, setting);
     for f in std::iter::once(0).chain(s.lenses.keys().copied()) {
-        s.camera_for(f).check_lens(&s.lens_for(f)).map_err(|e| format!("{setting}: frame {f}: {e}"))?;
+        s.camera_for(f).check_lens(&s.lens_for(f)).map_err(|e| e.context(format!("{setting}: frame {f}")))?;
     }
     Ok(())
 }
@@ -492,9 +493,9 @@ pub fn report_csv(run: &SensitivityRun) -> String {
             "{},\"{}\",{},{},{}\n",
             c.frame,
             c.setting,
-            crate::experiments::num(c.center_shift.norm()),
-            crate::experiments::num(c.center_shift_rel),
-            crate::experiments::num(c.rot_change_deg)
+            super::num(c.center_shift.norm()),
+            super::num(c.center_shift_rel),
+            super::num(c.rot_change_deg)
         );
     }
     text
@@ -526,7 +527,7 @@ pub struct SensitivityOptions {
 
 impl SensitivityOptions {
     /// The settings asked for, or the defaults.
-    pub fn settings(&self) -> Result<Vec<Setting>, String> {
+    pub fn settings(&self) -> Result<Vec<Setting>, Invalid> {
         let mut settings = Vec::new();
         if self.center_offsets.is_none() && self.focal_scales.is_none() && self.distortion_scales.is_none() {
             settings.extend(parse_offsets("10,0;10,10;20,20")?);
@@ -542,23 +543,28 @@ impl SensitivityOptions {
             settings.extend(parse_distortion_scales(s)?);
         }
         if settings.is_empty() {
-            return Err("no settings: --center-offsets, --focal-scales and --distortion-scales are empty".into());
+            return Err(Invalid::new(
+                "no settings: --center-offsets, --focal-scales and --distortion-scales are empty",
+            ));
         }
         Ok(settings)
     }
 
     /// `--pair I,J`, checked against the sequence's frames.
-    pub fn pair(&self, n_frames: usize) -> Result<Option<(usize, usize)>, String> {
+    pub fn pair(&self, n_frames: usize) -> Result<Option<(usize, usize)>, Invalid> {
         let Some(s) = &self.pair else { return Ok(None) };
         let v: Vec<Option<usize>> = s.split(',').map(|x| x.trim().parse().ok()).collect();
         match v.as_slice() {
             [Some(i), Some(j)] if i != j => {
                 if (*i).max(*j) >= n_frames {
-                    return Err(format!("--pair {i},{j}: the sequence has frames 0 to {}", n_frames.saturating_sub(1)));
+                    return Err(Invalid(format!(
+                        "--pair {i},{j}: the sequence has frames 0 to {}",
+                        n_frames.saturating_sub(1)
+                    )));
                 }
                 Ok(Some((*i, *j)))
             }
-            _ => Err(format!("--pair '{s}': expected two different frame numbers 'I,J'")),
+            _ => Err(Invalid(format!("--pair '{s}': expected two different frame numbers 'I,J'"))),
         }
     }
 }

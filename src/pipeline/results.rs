@@ -1,8 +1,8 @@
 //! The results folder (`waymark run --results DIR`): `poses.json`,
 //! `model.json` and `trajectory_<variant>.tum`, each written whole.
 
+use crate::frame::FrameResult;
 use crate::io::write_atomic;
-use crate::tracking::FrameResult;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::Path;

@@ -16,9 +16,10 @@
 //! `model_fraction` of the points and lines forms `model.json` and the rest
 //! are observed as tracks, with their positions in `ground_truth_points.csv`.
 
+use crate::error::{Error, Invalid, Result, SeqError};
 use crate::geometry::{Intrinsics, Mat3, Pose, Segment, Vec2, Vec3};
-use crate::model::{Model, ModelLine, ModelPoint, Status};
-use crate::sequence::{Measurement, Observation, Sequence};
+use crate::io::sequence::{Measurement, Observation, Sequence};
+use crate::model::{Model, ModelLine, ModelPoint};
 use nalgebra::{Matrix3x4, UnitQuaternion};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -61,7 +62,7 @@ fn files(dir: &Path, sub: &str, suffixes: &[&str]) -> Vec<PathBuf> {
 
 /// Finds the dataset's files in one of the published layouts; the error
 /// lists what was looked for.
-pub fn locate(dir: &Path) -> Result<Layout, String> {
+pub fn locate(dir: &Path) -> Result<Layout, SeqError> {
     // (layout, cameras' folder, 2D folder, 3D folder, images' folder)
     let layouts: [(&'static str, &str, &str, &str, &str); 3] = [
         ("NAME.NNN", "3D", "correspondences", "3D", "images"),
@@ -76,7 +77,7 @@ pub fn locate(dir: &Path) -> Result<Layout, String> {
         let one = |sub: &str, suffix: &str| files(dir, sub, &[suffix]).into_iter().next();
         let need = |sub: &str, suffix: &str| {
             one(sub, suffix).ok_or_else(|| {
-                format!("{}: layout {name}: no *{suffix} file in {}", dir.display(), dir.join(sub).display())
+                SeqError::file(dir, format!("layout {name}: no *{suffix} file in {}", dir.join(sub).display()))
             })
         };
         let mut images = files(dir, imgs, &IMAGE_EXTENSIONS);
@@ -95,10 +96,10 @@ pub fn locate(dir: &Path) -> Result<Layout, String> {
             cameras,
         });
     }
-    Err(format!(
-        "{}: no Oxford multi-view layout found: looked for camera matrices (*.P) in 3D/ (NAME.NNN.P, as the \
+    Err(SeqError::file(
+        dir,
+        "no Oxford multi-view layout found: looked for camera matrices (*.P) in 3D/ (NAME.NNN.P, as the \
          Model House), in 2D/ (NNN.P, as Merton College) and in the folder itself (flat)",
-        dir.display()
     ))
 }
 
@@ -106,22 +107,22 @@ pub fn locate(dir: &Path) -> Result<Layout, String> {
 type Rows = Vec<Vec<f64>>;
 
 /// Rows of whitespace-separated numbers, each with at least `min` of them.
-fn numbers_at_least(path: &Path, min: usize) -> Result<Vec<Vec<f64>>, String> {
+fn numbers_at_least(path: &Path, min: usize) -> Result<Vec<Vec<f64>>, SeqError> {
     let rows = numbers(path)?;
     if let Some((i, _)) = rows.iter().enumerate().find(|(_, r)| r.len() < min) {
-        return Err(format!("{}: row {}: at least {min} numbers are expected", path.display(), i + 1));
+        return Err(SeqError::file(path, format!("row {}: at least {min} numbers are expected", i + 1)));
     }
     Ok(rows)
 }
 
-fn numbers(path: &Path) -> Result<Vec<Vec<f64>>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+fn numbers(path: &Path) -> Result<Vec<Vec<f64>>, SeqError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, e.to_string()))?;
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             l.split_whitespace()
-                .map(|t| t.parse::<f64>().map_err(|_| format!("{}:{}: '{t}' is not a number", path.display(), i + 1)))
+                .map(|t| t.parse::<f64>().map_err(|_| SeqError::line(path, i + 1, format!("'{t}' is not a number"))))
                 .collect()
         })
         .collect()
@@ -129,8 +130,8 @@ fn numbers(path: &Path) -> Result<Vec<Vec<f64>>, String> {
 
 /// Match table rows: per view, an index or `None` for `*`; every row has
 /// one column per view.
-fn matches(path: &Path, views: usize) -> Result<Vec<Vec<Option<usize>>>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+fn matches(path: &Path, views: usize) -> Result<Vec<Vec<Option<usize>>>, SeqError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SeqError::file(path, e.to_string()))?;
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
@@ -143,12 +144,12 @@ fn matches(path: &Path, views: usize) -> Result<Vec<Vec<Option<usize>>>, String>
                     } else {
                         t.parse::<usize>()
                             .map(Some)
-                            .map_err(|_| format!("{}:{}: '{t}' is not an index or *", path.display(), i + 1))
+                            .map_err(|_| SeqError::line(path, i + 1, format!("'{t}' is not an index or *")))
                     }
                 })
                 .collect::<Result<_, _>>()?;
             if row.len() != views {
-                return Err(format!("{}:{}: {} columns for {views} views", path.display(), i + 1, row.len()));
+                return Err(SeqError::line(path, i + 1, format!("{} columns for {views} views", row.len())));
             }
             Ok(row)
         })
@@ -158,7 +159,7 @@ fn matches(path: &Path, views: usize) -> Result<Vec<Vec<Option<usize>>>, String>
 /// Whether the world is point-reflected with respect to the cameras: each
 /// `P` signed so that the points lie in front of it (the median of `(P
 /// X)_3` positive), then the sign of `det M`. The cameras must agree.
-fn mirrored(matrices: &[Matrix3x4<f64>], points: &[Vec3], paths: &[PathBuf]) -> Result<bool, String> {
+fn mirrored(matrices: &[Matrix3x4<f64>], points: &[Vec3], paths: &[PathBuf]) -> Result<bool, SeqError> {
     let mut votes = Vec::with_capacity(matrices.len());
     for (p, path) in matrices.iter().zip(paths) {
         let mut w: Vec<f64> = points.iter().map(|x| (p * nalgebra::Vector4::new(x.x, x.y, x.z, 1.0))[2]).collect();
@@ -167,16 +168,16 @@ fn mirrored(matrices: &[Matrix3x4<f64>], points: &[Vec3], paths: &[PathBuf]) -> 
         let m: Mat3 = p.fixed_view::<3, 3>(0, 0).into();
         let det = s * s * s * m.determinant();
         if !det.is_finite() || det == 0.0 {
-            return Err(format!("{}: the camera matrix is singular", path.display()));
+            return Err(SeqError::file(path, "the camera matrix is singular"));
         }
         votes.push(det < 0.0);
     }
     match (votes.iter().all(|v| *v), votes.iter().all(|v| !*v)) {
         (true, _) => Ok(true),
         (_, true) => Ok(false),
-        _ => Err(format!(
-            "{}: the cameras disagree on the world's handedness (det M < 0 for some, > 0 for others)",
-            paths.first().map(|p| p.display().to_string()).unwrap_or_default()
+        _ => Err(SeqError::file(
+            paths.first().map(PathBuf::as_path).unwrap_or(Path::new("")),
+            "the cameras disagree on the world's handedness (det M < 0 for some, > 0 for others)",
         )),
     }
 }
@@ -198,7 +199,7 @@ pub fn rq(m: &Mat3) -> (Mat3, Mat3) {
 }
 
 /// A camera matrix (of the mirrored world) as intrinsics and a pose.
-pub fn decompose(p: &Matrix3x4<f64>, width: f64, height: f64) -> Result<(Intrinsics, Pose), String> {
+pub fn decompose(p: &Matrix3x4<f64>, width: f64, height: f64) -> Result<(Intrinsics, Pose), Invalid> {
     let mut p = *p;
     let m: Mat3 = p.fixed_view::<3, 3>(0, 0).into();
     if m.determinant() < 0.0 {
@@ -207,9 +208,9 @@ pub fn decompose(p: &Matrix3x4<f64>, width: f64, height: f64) -> Result<(Intrins
     let m: Mat3 = p.fixed_view::<3, 3>(0, 0).into();
     let (k, r) = rq(&m);
     if (r.determinant() - 1.0).abs() > 1e-6 {
-        return Err("camera matrix does not decompose into a proper rotation".into());
+        return Err(Invalid::new("camera matrix does not decompose into a proper rotation"));
     }
-    let t = k.try_inverse().ok_or("singular camera matrix")? * p.column(3);
+    let t = k.try_inverse().ok_or_else(|| Invalid::new("singular camera matrix"))? * p.column(3);
     let kn = k / k[(2, 2)];
     let intr =
         Intrinsics { width, height, fx: kn[(0, 0)], fy: kn[(1, 1)], cx: kn[(0, 2)], cy: kn[(1, 2)], skew: kn[(0, 1)] };
@@ -237,65 +238,50 @@ pub struct ImportOptions {
 
 impl ImportOptions {
     /// `waymark import FORMAT`: `vgg`, `colmap` or `cad`.
-    pub fn import_as(&self, format: &str, dir: &Path, out: &Path) -> Result<String, String> {
+    pub fn import_as(&self, format: &str, dir: &Path, out: &Path) -> Result<String> {
         match format {
             "vgg" => self.import(dir, out),
-            "colmap" => crate::colmap::import(dir, out, self.images.as_deref(), self.model_fraction, self.seed),
-            "cad" => crate::cad::import(dir, out).map_err(|e| e.to_string()),
-            _ => Err(format!("unknown import format '{format}' (expected: vgg, colmap or cad)")),
+            "colmap" => crate::io::colmap::import(dir, out, self.images.as_deref(), self.model_fraction, self.seed),
+            "cad" => crate::io::cad::import(dir, out),
+            _ => Err(Error::Options(format!("unknown import format '{format}' (expected: vgg, colmap or cad)"))),
         }
     }
 
     /// Imports with these settings; returns the one-line report.
-    pub fn import(&self, dir: &Path, out: &Path) -> Result<String, String> {
+    pub fn import(&self, dir: &Path, out: &Path) -> Result<String> {
         let lf = self.line_fraction.unwrap_or(self.model_fraction);
         import_with(dir, out, self.model_fraction, lf, self.seed)
     }
 }
 
 /// Converts the dataset at `dir` into a sequence at `out`; returns a one-line report.
-pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<String, String> {
+pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<String> {
     import_with(dir, out, model_fraction, model_fraction, seed)
 }
 
-/// As [`import`], with the points' and the lines' model fractions apart.
-pub fn import_with(
-    dir: &Path,
-    out: &Path,
-    model_fraction: f64,
-    line_fraction: f64,
-    seed: u64,
-) -> Result<String, String> {
-    if !(0.0..=1.0).contains(&model_fraction) || !(0.0..=1.0).contains(&line_fraction) {
-        return Err("--model-fraction and --line-fraction are between 0 and 1".into());
-    }
-    let layout = locate(dir)?;
-    let (p_files, images) = (&layout.cameras, &layout.images);
-    let views = p_files.len();
-    if images.len() != views {
-        return Err(format!(
-            "{}: {views} camera matrices (*.P) but {} images (*.pgm, *.png, *.jpg) in layout {}",
-            dir.display(),
-            images.len(),
-            layout.name
-        ));
-    }
-    let (w, h) = image::image_dimensions(&images[0]).map_err(|e| format!("{}: {e}", images[0].display()))?;
-    let mut matrices = Vec::with_capacity(views);
-    for path in p_files {
+/// Each frame's intrinsics and reference pose, and whether the world was
+/// point-reflected to put the points in front of the cameras.
+struct Cameras {
+    intrinsics: BTreeMap<usize, Intrinsics>,
+    poses: BTreeMap<usize, Pose>,
+    mirror: bool,
+}
+
+/// The cameras of a layout: each `P` decomposed into intrinsics and a pose,
+/// in a world point-reflected when the published one is.
+fn cameras(layout: &Layout, width: f64, height: f64, raw_points: &[Vec3]) -> Result<Cameras, SeqError> {
+    let mut matrices = Vec::with_capacity(layout.cameras.len());
+    for path in &layout.cameras {
         let rows = numbers(path)?;
         if rows.len() != 3 || rows.iter().any(|r| r.len() != 4) {
-            return Err(format!("{}: a 3x4 matrix is expected", path.display()));
+            return Err(SeqError::file(path, "a 3x4 matrix is expected"));
         }
         matrices.push(Matrix3x4::from_fn(|i, j| rows[i][j]));
     }
-    let raw_points: Vec<Vec3> =
-        numbers_at_least(&layout.points3d, 3)?.iter().map(|r| Vec3::new(r[0], r[1], r[2])).collect();
-    let mirror = mirrored(&matrices, &raw_points, p_files)?;
-    let sign = if mirror { -1.0 } else { 1.0 };
+    let mirror = mirrored(&matrices, raw_points, &layout.cameras)?;
     let mut cameras = BTreeMap::new();
     let mut ground_truth = BTreeMap::new();
-    for (f, (p, path)) in matrices.iter().zip(p_files).enumerate() {
+    for (f, (p, path)) in matrices.iter().zip(&layout.cameras).enumerate() {
         let mut p = *p;
         if mirror {
             // P' = P diag(-1, -1, -1, 1)
@@ -303,31 +289,66 @@ pub fn import_with(
                 p.column_mut(j).neg_mut();
             }
         }
-        let (k, pose) = decompose(&p, w as f64, h as f64).map_err(|e| format!("{}: {e}", path.display()))?;
+        let (k, pose) = decompose(&p, width, height).map_err(|e| e.in_file(path))?;
         cameras.insert(f, k);
         ground_truth.insert(f, pose);
     }
-    let pts3: Vec<Vec3> = raw_points.iter().map(|x| x * sign).collect();
-    let lines3: Vec<(Vec3, Vec3)> = match &layout.lines3d {
-        Some(path) => numbers_at_least(path, 6)?
-            .iter()
-            .map(|r| (Vec3::new(r[0], r[1], r[2]) * sign, Vec3::new(r[3], r[4], r[5]) * sign))
-            .collect(),
-        None => Vec::new(),
-    };
-    let per_view = |kind: &str, found: &[PathBuf]| -> Result<(), String> {
+    Ok(Cameras { intrinsics: cameras, poses: ground_truth, mirror })
+}
+
+/// A random `fraction` of `n` items, as a mask.
+fn pick(n: usize, fraction: f64, rng: &mut rand::rngs::StdRng) -> Vec<bool> {
+    let mut idx: Vec<usize> = (0..n).collect();
+    idx.shuffle(rng);
+    let keep = (fraction * n as f64).round() as usize;
+    let mut v = vec![false; n];
+    for &i in &idx[..keep] {
+        v[i] = true;
+    }
+    v
+}
+
+/// The model (the picked points and lines, exact) and the held-out truth of the rest.
+struct Split {
+    model: Model,
+    gt_points: BTreeMap<String, Vec3>,
+    gt_lines: BTreeMap<String, (Vec3, Vec3)>,
+}
+
+fn split(pts3: &[Vec3], lines3: &[(Vec3, Vec3)], model_fraction: f64, line_fraction: f64, seed: u64) -> Split {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let in_model_p = pick(pts3.len(), model_fraction, &mut rng);
+    let in_model_l = pick(lines3.len(), line_fraction, &mut rng);
+    let mut out = Split { model: Model::default(), gt_points: BTreeMap::new(), gt_lines: BTreeMap::new() };
+    for (i, p) in pts3.iter().enumerate() {
+        let id = format!("p{i}");
+        if in_model_p[i] {
+            out.model.points.push(ModelPoint::exact(id, *p));
+        } else {
+            out.gt_points.insert(id, *p);
+        }
+    }
+    for (i, (a, b)) in lines3.iter().enumerate() {
+        if in_model_l[i] {
+            out.model.lines.push(ModelLine::exact(format!("l{i}"), *a, *b));
+        } else {
+            out.gt_lines.insert(format!("l{i}"), (*a, *b));
+        }
+    }
+    out
+}
+
+/// Every view's corners and segments named by the n-view match tables, as observations.
+fn observations(dir: &Path, layout: &Layout, views: usize) -> Result<Vec<Observation>, SeqError> {
+    let per_view = |kind: &str, found: &[PathBuf]| -> Result<(), SeqError> {
         if found.len() != views {
-            return Err(format!(
-                "{}: {} *.{kind} files for {views} views (*.P) in layout {}",
-                dir.display(),
-                found.len(),
-                layout.name
-            ));
+            let msg = format!("{} *.{kind} files for {views} views (*.P) in layout {}", found.len(), layout.name);
+            return Err(SeqError::file(dir, msg));
         }
         Ok(())
     };
     per_view("corners", &layout.corners)?;
-    let corners: Vec<Vec<Vec<f64>>> = layout.corners.iter().map(|p| numbers(p)).collect::<Result<_, _>>()?;
+    let corners: Vec<Rows> = layout.corners.iter().map(|p| numbers(p)).collect::<Result<_, _>>()?;
     let nv_c = matches(&layout.nview_corners, views)?;
     let (segs, nv_l): (Vec<Rows>, Vec<Vec<Option<usize>>>) = match &layout.nview_lines {
         Some(nv) if !layout.lines.is_empty() => {
@@ -336,95 +357,69 @@ pub fn import_with(
         }
         _ => (vec![Vec::new(); views], Vec::new()),
     };
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let pick = |n: usize, fraction: f64, rng: &mut rand::rngs::StdRng| -> Vec<bool> {
-        let mut idx: Vec<usize> = (0..n).collect();
-        idx.shuffle(rng);
-        let keep = (fraction * n as f64).round() as usize;
-        let mut v = vec![false; n];
-        for &i in &idx[..keep] {
-            v[i] = true;
-        }
-        v
-    };
-    let in_model_p = pick(pts3.len(), model_fraction, &mut rng);
-    let in_model_l = pick(lines3.len(), line_fraction, &mut rng);
-    let mut model = Model::default();
-    let mut gt_points = BTreeMap::new();
-    for (i, p) in pts3.iter().enumerate() {
-        let id = format!("p{i}");
-        if in_model_p[i] {
-            model.points.push(ModelPoint {
-                id,
-                xyz: *p,
-                cov: None,
-                status: Status::Model,
-                n_views: 0,
-                angle_deg: None,
-            });
-        } else {
-            gt_points.insert(id, *p);
-        }
-    }
-    let mut gt_lines = BTreeMap::new();
-    for (i, (a, b)) in lines3.iter().enumerate() {
-        if !in_model_l[i] {
-            gt_lines.insert(format!("l{i}"), (*a, *b));
-        }
-        if in_model_l[i] {
-            model.lines.push(ModelLine {
-                id: format!("l{i}"),
-                a: *a,
-                b: *b,
-                cov: None,
-                cov6: None,
-                status: Status::Model,
-                n_views: 0,
-            });
-        }
-    }
+    let nv_lines = layout.nview_lines.as_deref().unwrap_or(Path::new("nview-lines"));
     let mut observations = Vec::new();
     for f in 0..views {
         for (i, row) in nv_c.iter().enumerate() {
             if let Some(Some(c)) = row.get(f) {
                 let xy = corners[f].get(*c).filter(|r| r.len() >= 2).ok_or_else(|| {
-                    format!(
-                        "{}:{}: corner {c} of view {f} is not in {} ({} corners)",
-                        layout.nview_corners.display(),
+                    let (file, n) = (layout.corners[f].display(), corners[f].len());
+                    SeqError::line(
+                        &layout.nview_corners,
                         i + 1,
-                        layout.corners[f].display(),
-                        corners[f].len()
+                        format!("corner {c} of view {f} is not in {file} ({n} corners)"),
                     )
                 })?;
-                observations.push(Observation {
-                    frame: f,
-                    id: format!("p{i}"),
-                    measurement: Measurement::Point(Vec2::new(xy[0], xy[1])),
-                    sigma: None,
-                });
+                let measurement = Measurement::Point(Vec2::new(xy[0], xy[1]));
+                observations.push(Observation { frame: f, id: format!("p{i}"), measurement, sigma: None });
             }
         }
         for (i, row) in nv_l.iter().enumerate() {
             if let Some(Some(s)) = row.get(f) {
                 let v = segs[f].get(*s).filter(|r| r.len() >= 4).ok_or_else(|| {
-                    format!(
-                        "{}:{}: segment {s} of view {f} is not in {} ({} segments)",
-                        layout.nview_lines.as_deref().unwrap_or(Path::new("nview-lines")).display(),
-                        i + 1,
-                        layout.lines[f].display(),
-                        segs[f].len()
-                    )
+                    let (file, n) = (layout.lines[f].display(), segs[f].len());
+                    SeqError::line(nv_lines, i + 1, format!("segment {s} of view {f} is not in {file} ({n} segments)"))
                 })?;
-                let seg = Segment::new(Vec2::new(v[0], v[1]), Vec2::new(v[2], v[3]));
-                observations.push(Observation {
-                    frame: f,
-                    id: format!("l{i}"),
-                    measurement: Measurement::Line(seg),
-                    sigma: None,
-                });
+                let measurement = Measurement::Line(Segment::new(Vec2::new(v[0], v[1]), Vec2::new(v[2], v[3])));
+                observations.push(Observation { frame: f, id: format!("l{i}"), measurement, sigma: None });
             }
         }
     }
+    Ok(observations)
+}
+
+/// As [`import`], with the points' and the lines' model fractions apart.
+pub fn import_with(dir: &Path, out: &Path, model_fraction: f64, line_fraction: f64, seed: u64) -> Result<String> {
+    if !(0.0..=1.0).contains(&model_fraction) || !(0.0..=1.0).contains(&line_fraction) {
+        return Err(Error::Options("--model-fraction and --line-fraction are between 0 and 1".into()));
+    }
+    let layout = locate(dir)?;
+    let images = &layout.images;
+    let views = layout.cameras.len();
+    if images.len() != views {
+        let msg = format!(
+            "{views} camera matrices (*.P) but {} images (*.pgm, *.png, *.jpg) in layout {}",
+            images.len(),
+            layout.name
+        );
+        return Err(SeqError::file(dir, msg).into());
+    }
+    let (w, h) = image::image_dimensions(&images[0]).map_err(|e| Error::io(&images[0], e))?;
+    let raw_points: Vec<Vec3> =
+        numbers_at_least(&layout.points3d, 3)?.iter().map(|r| Vec3::new(r[0], r[1], r[2])).collect();
+    let Cameras { intrinsics: cameras, poses: ground_truth, mirror } =
+        cameras(&layout, w as f64, h as f64, &raw_points)?;
+    let sign = if mirror { -1.0 } else { 1.0 };
+    let pts3: Vec<Vec3> = raw_points.iter().map(|x| x * sign).collect();
+    let lines3: Vec<(Vec3, Vec3)> = match &layout.lines3d {
+        Some(path) => numbers_at_least(path, 6)?
+            .iter()
+            .map(|r| (Vec3::new(r[0], r[1], r[2]) * sign, Vec3::new(r[3], r[4], r[5]) * sign))
+            .collect(),
+        None => Vec::new(),
+    };
+    let observations = observations(dir, &layout, views)?;
+    let Split { model, gt_points, gt_lines } = split(&pts3, &lines3, model_fraction, line_fraction, seed);
     let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or("vgg".into());
     let camera0 = cameras[&0];
     let seq = Sequence {
@@ -436,13 +431,13 @@ pub fn import_with(
         ground_truth_lines: gt_lines,
         ..Sequence::new(&name, "reference", camera0, 0.7, model, views)
     };
-    crate::sequence::write_sequence(&seq, out, true)?;
+    crate::io::sequence::write_sequence(&seq, out, true)?;
     let fdir = out.join("frames");
-    std::fs::create_dir_all(&fdir).map_err(|e| format!("{}: {e}", fdir.display()))?;
+    std::fs::create_dir_all(&fdir).map_err(|e| Error::io(&fdir, e))?;
     for (i, img) in images.iter().enumerate() {
         let ext = img.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or("pgm".into());
         let dest = fdir.join(format!("{i:04}.{ext}"));
-        std::fs::copy(img, &dest).map_err(|e| format!("{} -> {}: {e}", img.display(), dest.display()))?;
+        std::fs::copy(img, &dest).map_err(|e| Error::io(&dest, format!("copied from {}: {e}", img.display())))?;
     }
     Ok(format!(
         "wrote {} (layout {}; {}): {} frames, {} observations, model of {} points and {} lines, {} held-out points",

@@ -20,7 +20,7 @@ use super::{num, offset_start, trial_rng, Report};
 use crate::estimators::{estimate_pose, PointCorrespondence, PoseProblem, SolveOptions, Variant};
 use crate::extension::{triangulate, TriangulationOptions, View};
 use crate::geometry::{Intrinsics, Pose, Vec2, Vec3};
-use crate::sensitivity::{predicted_depth_error_pct, Setting};
+use crate::research::sensitivity::{predicted_depth_error_pct, Setting};
 use rand::Rng;
 
 /// Table 5.2's offsets (pixels).

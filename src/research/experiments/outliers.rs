@@ -8,7 +8,9 @@
 //! away and one near line, 3 mismatched), each with the high and low prior.
 
 use super::{num, scenes, trial_rng, Report};
-use crate::estimators::{estimate, LineCorrespondence, PoseProblem, Prior, RobustOptions, SolveOptions, Variant};
+use crate::estimators::{
+    estimate, LineCorrespondence, PoseEstimate, PoseProblem, Prior, RobustOptions, SolveOptions, Variant,
+};
 use crate::geometry::{Pose, Segment, Vec2, Vec3, Vec6};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -60,7 +62,7 @@ impl LineScene {
 
 /// The hallway of the synthetic sequence (26 lines), 40 ft from the door.
 pub fn hallway() -> LineScene {
-    let s = crate::synth::scene("hallway", 1, 1).expect("scene");
+    let s = crate::research::synth::scene("hallway", 1, 1).expect("scene");
     LineScene { name: "hallway", camera: s.camera, truth: scenes::hallway_pose(), lines: s.lines, decoys: vec![] }
 }
 
@@ -223,20 +225,80 @@ struct Tally {
     lost: std::collections::BTreeMap<String, usize>,
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_case(
-    scene: &LineScene,
+/// One row of the table: a scene, an estimator and a prior, over `trials`
+/// draws of the outliers (`pct` percent at random, or the `fixed` ones).
+struct Case<'a> {
+    scene: &'a LineScene,
     case: &'static str,
     alg: Variant,
-    pk: &'static str,
+    prior: &'static str,
     pct: f64,
-    fixed: Option<&[usize]>,
-    trials: usize,
-    seed: u64,
-    row: u64,
-) -> Row {
-    let st = start(scene);
-    let pr = prior(pk, st);
+    fixed: Option<&'a [usize]>,
+}
+
+impl Tally {
+    /// One trial's estimate against its planted outliers `outl`.
+    fn add(&mut self, scene: &LineScene, prob: &PoseProblem, outl: &[usize], e: &PoseEstimate) {
+        let ce = (e.pose.center() - scene.truth.center()).norm();
+        self.rot.push(e.pose.angle_to(&scene.truth).to_degrees());
+        self.ctr.push(ce);
+        if success(scene, &e.pose) {
+            self.ok += 1;
+        }
+        let flagged: Vec<usize> =
+            e.observations.iter().enumerate().filter(|(_, o)| !o.inlier).map(|(i, _)| i).collect();
+        self.found += flagged.len();
+        self.tp += flagged.iter().filter(|i| outl.contains(i)).count();
+        self.fp += flagged.iter().filter(|i| !outl.contains(i)).count();
+        self.fn_ += outl.iter().filter(|i| !flagged.contains(i)).count();
+        if let Some((i, _)) = e.observations.iter().enumerate().max_by(|a, b| a.1.hat.total_cmp(&b.1.hat)) {
+            *self.top.entry(prob.lines[i].id.clone()).or_default() += 1;
+        }
+        for &i in flagged.iter().filter(|i| !outl.contains(i)) {
+            *self.lost.entry(prob.lines[i].id.clone()).or_default() += 1;
+        }
+    }
+
+    fn row(mut self, c: &Case) -> Row {
+        let med = |v: &mut Vec<f64>| {
+            if v.is_empty() {
+                return f64::INFINITY;
+            }
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let n = c.scene.lines.len();
+        let done = self.rot.len().max(1);
+        let (tp, fp, fn_) = (self.tp, self.fp, self.fn_);
+        Row {
+            scene: c.scene.name,
+            case: c.case,
+            algorithm: c.alg,
+            prior: c.prior,
+            outlier_pct: match c.fixed {
+                Some(f) => (100.0 * f.len() as f64 / n as f64).round(),
+                None => c.pct,
+            },
+            trials: self.trials,
+            success_rate: self.ok as f64 / self.trials.max(1) as f64,
+            median_rot_deg: med(&mut self.rot),
+            median_center_err: med(&mut self.ctr),
+            mean_outliers_found: self.found as f64 / done as f64,
+            precision: (tp + fp > 0).then(|| tp as f64 / (tp + fp) as f64),
+            recall: (tp + fn_ > 0).then(|| tp as f64 / (tp + fn_) as f64),
+            top_leverage: self.top.iter().max_by_key(|(_, n)| **n).map(|(k, n)| (k.clone(), *n)),
+            lost_inliers: {
+                let mut v: Vec<(String, usize)> = self.lost.into_iter().collect();
+                v.sort_by_key(|b| std::cmp::Reverse(b.1));
+                v
+            },
+        }
+    }
+}
+
+fn run_case(c: &Case, trials: usize, seed: u64, row: u64) -> Row {
+    let st = start(c.scene);
+    let pr = prior(c.prior, st);
     let mut t = Tally {
         ok: 0,
         rot: vec![],
@@ -249,10 +311,10 @@ fn run_case(
         top: Default::default(),
         lost: Default::default(),
     };
-    let n = scene.lines.len();
+    let n = c.scene.lines.len();
     for trial in 0..trials {
         let mut rng = trial_rng(seed, row, trial as u64);
-        let outl: Vec<usize> = match fixed {
+        let outl: Vec<usize> = match c.fixed {
             Some(f) => f.to_vec(),
             None => {
                 let mut idx: Vec<usize> = (0..n).collect();
@@ -260,72 +322,20 @@ fn run_case(
                     let j = rng.gen_range(i..n);
                     idx.swap(i, j);
                 }
-                idx.truncate((pct / 100.0 * n as f64).round() as usize);
+                idx.truncate((c.pct / 100.0 * n as f64).round() as usize);
                 idx
             }
         };
-        let Some(prob) = observe(scene, &outl, &mut rng) else {
+        let Some(prob) = observe(c.scene, &outl, &mut rng) else {
             continue;
         };
         let robust = RobustOptions { seed: trial as u64, ..RobustOptions::default() };
-        match estimate(&prob, alg, &st, Some(&pr), &SolveOptions::default(), &robust) {
-            Ok(e) => {
-                let ce = (e.pose.center() - scene.truth.center()).norm();
-                t.rot.push(e.pose.angle_to(&scene.truth).to_degrees());
-                t.ctr.push(ce);
-                if success(scene, &e.pose) {
-                    t.ok += 1;
-                }
-                let flagged: Vec<usize> =
-                    e.observations.iter().enumerate().filter(|(_, o)| !o.inlier).map(|(i, _)| i).collect();
-                t.found += flagged.len();
-                t.tp += flagged.iter().filter(|i| outl.contains(i)).count();
-                t.fp += flagged.iter().filter(|i| !outl.contains(i)).count();
-                t.fn_ += outl.iter().filter(|i| !flagged.contains(i)).count();
-                if let Some((i, _)) = e.observations.iter().enumerate().max_by(|a, b| a.1.hat.total_cmp(&b.1.hat)) {
-                    *t.top.entry(prob.lines[i].id.clone()).or_default() += 1;
-                }
-                for &i in flagged.iter().filter(|i| !outl.contains(i)) {
-                    *t.lost.entry(prob.lines[i].id.clone()).or_default() += 1;
-                }
-            }
-            Err(_) => {
-                t.fn_ += outl.len();
-            }
+        match estimate(&prob, c.alg, &st, Some(&pr), &SolveOptions::default(), &robust) {
+            Ok(e) => t.add(c.scene, &prob, &outl, &e),
+            Err(_) => t.fn_ += outl.len(),
         }
     }
-    let med = |v: &mut Vec<f64>| {
-        if v.is_empty() {
-            return f64::INFINITY;
-        }
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    let done = t.rot.len().max(1);
-    Row {
-        scene: scene.name,
-        case,
-        algorithm: alg,
-        prior: pk,
-        outlier_pct: if fixed.is_some() {
-            (100.0 * fixed.map(|f| f.len()).unwrap_or(0) as f64 / n as f64).round()
-        } else {
-            pct
-        },
-        trials: t.trials,
-        success_rate: t.ok as f64 / t.trials.max(1) as f64,
-        median_rot_deg: med(&mut t.rot),
-        median_center_err: med(&mut t.ctr),
-        mean_outliers_found: t.found as f64 / done as f64,
-        precision: (t.tp + t.fp > 0).then(|| t.tp as f64 / (t.tp + t.fp) as f64),
-        recall: (t.tp + t.fn_ > 0).then(|| t.tp as f64 / (t.tp + t.fn_) as f64),
-        top_leverage: t.top.iter().max_by_key(|(_, n)| **n).map(|(k, n)| (k.clone(), *n)),
-        lost_inliers: {
-            let mut v: Vec<(String, usize)> = t.lost.into_iter().collect();
-            v.sort_by_key(|b| std::cmp::Reverse(b.1));
-            v
-        },
-    }
+    t.row(c)
 }
 
 pub fn run(trials: usize, seed: u64) -> Vec<Row> {
@@ -335,7 +345,8 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
         for (pi, &pct) in OUTLIER_PCT.iter().enumerate() {
             for alg in ALGORITHMS {
                 // the same draws for every algorithm of a row (common random numbers)
-                out.push(run_case(&scene, "random", alg, "high", pct, None, trials, seed, 1000 * row + pi as u64));
+                let c = Case { scene: &scene, case: "random", alg, prior: "high", pct, fixed: None };
+                out.push(run_case(&c, trials, seed, 1000 * row + pi as u64));
             }
         }
         row += 1;
@@ -343,7 +354,8 @@ pub fn run(trials: usize, seed: u64) -> Vec<Row> {
     for (case, (scene, outl)) in [("indoor-frame-8", indoor_frame_8()), ("outdoor-frame-3", outdoor_frame_3())] {
         for pk in ["high", "low"] {
             for alg in ALGORITHMS {
-                out.push(run_case(&scene, case, alg, pk, 0.0, Some(&outl), trials, seed, 7000 + row));
+                let c = Case { scene: &scene, case, alg, prior: pk, pct: 0.0, fixed: Some(&outl) };
+                out.push(run_case(&c, trials, seed, 7000 + row));
             }
         }
         row += 1;

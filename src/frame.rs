@@ -4,10 +4,11 @@
 //! came to ([`FrameResult`] with its verdict). It sits below the front end,
 //! the extension and the pipeline, which all speak it.
 
+use crate::error::Invalid;
 use crate::estimators::{LineCorrespondence, PointCorrespondence, PoseError, PoseEstimate, PoseProblem, Variant};
 use crate::geometry::{exp_so3, log_so3, Pose};
+use crate::io::sequence::{Measurement, Pinhole, Sequence};
 use crate::model::Landmark;
-use crate::sequence::{Measurement, Pinhole, Sequence};
 
 /// Which correspondences the estimators use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -28,13 +29,13 @@ impl std::fmt::Display for Features {
 }
 
 impl std::str::FromStr for Features {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = Invalid;
+    fn from_str(s: &str) -> Result<Self, Invalid> {
         match s {
             "points" => Ok(Features::Points),
             "lines" => Ok(Features::Lines),
             "both" => Ok(Features::Both),
-            _ => Err(format!("'{s}' is not points, lines or both")),
+            _ => Err(Invalid(format!("'{s}' is not points, lines or both"))),
         }
     }
 }
@@ -58,12 +59,12 @@ impl std::fmt::Display for Motion {
 }
 
 impl std::str::FromStr for Motion {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = Invalid;
+    fn from_str(s: &str) -> Result<Self, Invalid> {
         match s {
             "static" => Ok(Motion::Static),
             "constant-velocity" => Ok(Motion::ConstantVelocity),
-            _ => Err(format!("'{s}' is not static or constant-velocity")),
+            _ => Err(Invalid(format!("'{s}' is not static or constant-velocity"))),
         }
     }
 }
@@ -237,6 +238,15 @@ impl Default for PredictOptions {
 /// poses solved so far (the last covariance grown by the motion noise per
 /// frame; a prior only with `prior_sigma_*`); else none (the solve samples
 /// rotations, the front end needs the frame's given observations).
+/// Why a frame has no prediction to start from.
+#[derive(Clone, Debug, thiserror::Error)]
+pub enum NoPrediction {
+    #[error("no prediction: give the first frame a prior (priors.csv) or observations")]
+    NothingGiven,
+    #[error("the frame's given observations: {0}")]
+    GivenFailed(PoseError),
+}
+
 pub fn prediction(seq: &Sequence, frame: usize, history: &[Tracked], o: &PredictOptions) -> Option<Prediction> {
     use crate::estimators::Prior;
     use crate::geometry::Mat6;

@@ -3,8 +3,8 @@
 //! terminal) and, above it, the frames that are not `ok` (the first
 //! [`SHOWN`] of them; then a count: `poses.json` has every status).
 
+use crate::io::sequence::Sequence;
 use crate::pipeline::{FrameResult, Observer, Stage, VerdictClass};
-use crate::sequence::Sequence;
 
 /// Lines shown for frames that are not `ok` before they are only counted
 /// (a long run of a poor variant would otherwise print thousands).

@@ -367,7 +367,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("m.cao");
         std::fs::write(&p, cao).unwrap();
-        crate::cad::read(&p).unwrap()
+        crate::io::cad::read(&p).unwrap()
     }
 
     /// A box `[x0, x0 + w] x [0, 1] x [0, 1]` as `.cao` points and faces.
@@ -549,7 +549,7 @@ mod tests {
             ("hallway", Vec3::new(-3.8, -4.5, 0.2), Vec3::new(3.8, 39.5, 9.8), 40.0),
             ("box", Vec3::new(-100.0, -75.0, 0.0), Vec3::new(100.0, 75.0, 120.0), 900.0),
         ] {
-            let scene = crate::synth::scene(name, 1, 1).unwrap();
+            let scene = crate::research::synth::scene(name, 1, 1).unwrap();
             use crate::model::{ModelLine, ModelPoint, Status};
             let mut m = Model { faces: scene.faces.clone(), ..Model::default() };
             m.points = (scene.points.iter())
@@ -708,10 +708,10 @@ mod tests {
     /// degrees stays hidden (its footprint is a 5 px sliver).
     #[test]
     fn walls_seen_along_a_corridor_are_seen() {
-        let scene = crate::synth::scene("hallway", 10, 1).unwrap();
-        let syn = crate::synth::synthesize(
+        let scene = crate::research::synth::scene("hallway", 10, 1).unwrap();
+        let syn = crate::research::synth::synthesize(
             &scene,
-            &crate::synth::SynthOptions { frames: 10, render: false, ..Default::default() },
+            &crate::research::synth::SynthOptions { frames: 10, render: false, ..Default::default() },
         );
         let m = &syn.sequence.model;
         let h = Holders::of(m);

@@ -19,10 +19,11 @@
 //! - `metrics/<variant>/...`, `metrics/frontend/...`: per-frame scalars;
 //!   `log`: warnings.
 
+use crate::error::Invalid;
 use crate::geometry::{Intrinsics, Mat3, Pose, Vec2, Vec3};
+use crate::io::sequence::{Measurement, Sequence};
 use crate::model::{Model, Status};
 use crate::pipeline::FrameResult;
-use crate::sequence::{Measurement, Sequence};
 use crate::Error;
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical,
@@ -140,7 +141,7 @@ pub struct Recorder {
     unflushed: usize,
     /// What a pose sees of a model with faces (its holders found once):
     /// only that is drawn through the pose.
-    sight: std::sync::Mutex<crate::visibility::Sight>,
+    sight: std::sync::Mutex<crate::model::visibility::Sight>,
 }
 
 /// Image bytes logged between two flushes of the recording. Rerun 0.36's
@@ -350,7 +351,7 @@ impl Recorder {
             images: Images::All,
             image_frame: None,
             unflushed: 0,
-            sight: std::sync::Mutex::new(crate::visibility::Sight::default()),
+            sight: std::sync::Mutex::new(crate::model::visibility::Sight::default()),
         };
         r.rec.set_time_sequence("frame", 0);
         r.log_model(&seq.model)?;
@@ -905,14 +906,14 @@ impl Images {
 }
 
 impl std::str::FromStr for Images {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = Invalid;
+    fn from_str(s: &str) -> Result<Self, Invalid> {
         match s {
             "all" => Ok(Images::All),
             "none" => Ok(Images::None),
             _ => match s.strip_prefix("every:").map(str::parse::<usize>) {
                 Some(Ok(n)) if n >= 1 => Ok(Images::Every(n)),
-                _ => Err(format!("'{s}' is not all, none or every:N with N >= 1")),
+                _ => Err(Invalid(format!("'{s}' is not all, none or every:N with N >= 1"))),
             },
         }
     }
@@ -1001,7 +1002,7 @@ impl crate::pipeline::Observer for RecordingObserver {
 /// each run's trajectory under `runs/<directory>/<sequence>/<variant>/<block>`,
 /// and its `sigma0` and (with ground truth) `center_err` per frame under
 /// `metrics/<directory>/<sequence>/<variant>/`.
-pub fn record_comparison(path: &Path, traces: &[crate::batch::RunTrace]) -> Result<(), Error> {
+pub fn record_comparison(path: &Path, traces: &[crate::output::batch::RunTrace]) -> Result<(), Error> {
     let rec = rerun::RecordingStreamBuilder::new("waymark-compare").save(path).map_err(err)?;
     let clean = |s: &str| s.replace(|c: char| !(c.is_ascii_alphanumeric() || "-_./".contains(c)), "_");
     for t in traces {
@@ -1028,7 +1029,7 @@ pub fn record_comparison(path: &Path, traces: &[crate::batch::RunTrace]) -> Resu
 pub fn record_sensitivity(
     path: &Path,
     seq: &Sequence,
-    run: &crate::sensitivity::SensitivityRun,
+    run: &crate::research::sensitivity::SensitivityRun,
     base_name: &str,
 ) -> Result<(), Error> {
     let names: Vec<String> =
