@@ -167,52 +167,79 @@ pub fn match_model(
     segments: &[SegmentTrack],
     o: &MatchOptions,
 ) -> Matches {
-    let (k, pose, pose_cov, sigma) = (view.k, view.pose, view.pose_cov, view.sigma);
     let mut m = Matches::default();
-    let hidden =
-        |v: fn(&Visibility) -> &Vec<bool>, i: usize| view.seen.is_some_and(|s| !v(s).get(i).copied().unwrap_or(true));
-    // --- points
+    match_points(model, view, tracks, o, &mut m);
+    match_lines(model, view, segments, o, &mut m);
+    m
+}
+
+/// Whether the view hides item `i` of a landmark list of its visibility.
+fn hidden(view: &View, v: fn(&Visibility) -> &Vec<bool>, i: usize) -> bool {
+    view.seen.is_some_and(|s| !v(s).get(i).copied().unwrap_or(true))
+}
+
+/// The tracks inside one projected point's gate: the nearest, the second
+/// nearest's distance, the one carrying the landmark from the last frame,
+/// and all of them, by squared Mahalanobis distance.
+#[derive(Default)]
+struct Gated {
+    best: Option<(usize, f64)>,
+    second: f64,
+    verified: Option<(usize, f64)>,
+    all: Vec<(usize, f64)>,
+}
+
+fn gate_tracks(tracks: &[Track], id: &str, uv: &Vec2, cov: &nalgebra::Matrix2<f64>, gate_chi2: f64) -> Option<Gated> {
+    let inv = cov.try_inverse()?;
+    // the gate's bounding radius, to skip far tracks cheaply
+    let reach2 = gate_chi2 * cov.symmetric_eigenvalues().max();
+    let mut g = Gated { second: f64::INFINITY, ..Gated::default() };
+    for (ti, t) in tracks.iter().enumerate() {
+        let d = t.pos - uv;
+        if d.norm_squared() > reach2 {
+            continue;
+        }
+        let d2 = (d.transpose() * inv * d)[(0, 0)];
+        if d2 > gate_chi2 {
+            continue;
+        }
+        if t.landmark.as_deref() == Some(id) {
+            g.verified = Some((ti, d2));
+        }
+        g.all.push((ti, d2));
+        match g.best {
+            Some((_, b)) if d2 >= b => g.second = g.second.min(d2),
+            _ => {
+                if let Some((_, b)) = g.best {
+                    g.second = g.second.min(b);
+                }
+                g.best = Some((ti, d2));
+            }
+        }
+    }
+    Some(g)
+}
+
+/// Each seen model point to the tracks in its gate: with several
+/// candidates (a first pass), up to `o.candidates` of them; else the
+/// nearest unless a second is nearly as close, one landmark per track.
+fn match_points(model: &Model, view: &View, tracks: &[Track], o: &MatchOptions, m: &mut Matches) {
+    let (k, pose, pose_cov, sigma) = (view.k, view.pose, view.pose_cov, view.sigma);
     let mut claims: Vec<Option<(usize, f64)>> = vec![None; tracks.len()]; // track -> (landmark index in m.points, d2)
     for (pi, p) in model.points.iter().enumerate() {
-        if hidden(|s| &s.points, pi) {
+        if hidden(view, |s| &s.points, pi) {
             continue;
         }
         let Some((uv, cov)) = project_with_cov(k, pose, pose_cov, &p.xyz, p.cov.as_ref(), sigma) else { continue };
         if !in_view(k, &uv, 0.0) {
             continue;
         }
-        let Some(inv) = cov.try_inverse() else { continue };
+        let Some(Gated { best, second, verified, mut all }) = gate_tracks(tracks, &p.id, &uv, &cov, o.gate_chi2) else {
+            continue;
+        };
         let proj = Projected { id: p.id.clone(), uv, cov };
         m.projected.push(proj.clone());
-        // the gate's bounding radius, to skip far tracks cheaply
-        let reach2 = o.gate_chi2 * cov.symmetric_eigenvalues().max();
-        let mut best: Option<(usize, f64)> = None;
-        let mut second = f64::INFINITY;
-        let mut verified = None;
-        let mut all: Vec<(usize, f64)> = Vec::new();
-        for (ti, t) in tracks.iter().enumerate() {
-            let d = t.pos - uv;
-            if d.norm_squared() > reach2 {
-                continue;
-            }
-            let d2 = (d.transpose() * inv * d)[(0, 0)];
-            if d2 > o.gate_chi2 {
-                continue;
-            }
-            if t.landmark.as_deref() == Some(p.id.as_str()) {
-                verified = Some((ti, d2));
-            }
-            all.push((ti, d2));
-            match best {
-                Some((_, b)) if d2 >= b => second = second.min(d2),
-                _ => {
-                    if let Some((_, b)) = best {
-                        second = second.min(b);
-                    }
-                    best = Some((ti, d2));
-                }
-            }
-        }
+        let point_match = |ti: usize, d2: f64| PointMatch { landmark: p.id.clone(), track: ti, uv: tracks[ti].pos, d2 };
         if o.candidates > 1 {
             // a track that carries this landmark from the last frame, in the
             // gate, is the one candidate
@@ -224,48 +251,47 @@ pub fn match_model(
                 m.unmatched.push(proj);
             }
             for &(ti, d2) in all.iter().take(o.candidates) {
-                m.points.push(PointMatch { landmark: p.id.clone(), track: ti, uv: tracks[ti].pos, d2 });
+                m.points.push(point_match(ti, d2));
             }
             continue;
         }
         // the nearest, unless a second candidate is nearly as close (also
         // for a track carrying this landmark: crowded features swap)
-        let pick = match best {
-            Some((ti, d2)) => {
-                if d2.sqrt() > o.ambiguity * second.sqrt() {
-                    m.ambiguous.push(p.id.clone());
-                    None
-                } else {
-                    Some((ti, d2))
-                }
+        let Some((ti, d2)) = best else {
+            m.unmatched.push(proj);
+            continue;
+        };
+        if d2.sqrt() > o.ambiguity * second.sqrt() {
+            m.ambiguous.push(p.id.clone());
+            continue;
+        }
+        // one landmark per track: the closer claim wins
+        match claims[ti] {
+            Some((_, od2)) if od2 <= d2 => m.ambiguous.push(p.id.clone()),
+            Some((other, _)) => {
+                let loser = m.points[other].landmark.clone();
+                m.ambiguous.push(loser);
+                m.points[other] = point_match(ti, d2);
+                claims[ti] = Some((other, d2));
             }
             None => {
-                m.unmatched.push(proj);
-                None
-            }
-        };
-        if let Some((ti, d2)) = pick {
-            // one landmark per track: the closer claim wins
-            match claims[ti] {
-                Some((_, od2)) if od2 <= d2 => m.ambiguous.push(p.id.clone()),
-                Some((other, _)) => {
-                    let loser = m.points[other].landmark.clone();
-                    m.ambiguous.push(loser);
-                    m.points[other] = PointMatch { landmark: p.id.clone(), track: ti, uv: tracks[ti].pos, d2 };
-                    claims[ti] = Some((other, d2));
-                }
-                None => {
-                    claims[ti] = Some((m.points.len(), d2));
-                    m.points.push(PointMatch { landmark: p.id.clone(), track: ti, uv: tracks[ti].pos, d2 });
-                }
+                claims[ti] = Some((m.points.len(), d2));
+                m.points.push(point_match(ti, d2));
             }
         }
     }
-    // --- lines: each segment to the best-fitting model line, fragments allowed
+}
+
+/// Each segment to the seen model line that fits it best (by its ends'
+/// distances in the projected line's noise, within the angle and overlap
+/// gates; a segment continuing one matched to the line last frame wins),
+/// then each line's accepted segments ([`accept_segments`]).
+fn match_lines(model: &Model, view: &View, segments: &[SegmentTrack], o: &MatchOptions, m: &mut Matches) {
+    let (k, pose, pose_cov, sigma) = (view.k, view.pose, view.pose_cov, view.sigma);
     let mut seg_best: Vec<Option<(usize, f64)>> = vec![None; segments.len()];
     let mut line_ids = Vec::new();
     for (li, l) in model.lines.iter().enumerate() {
-        if hidden(|s| &s.lines, li) {
+        if hidden(view, |s| &s.lines, li) {
             continue;
         }
         let (Some((a, ca)), Some((b, cb))) = (
@@ -316,9 +342,25 @@ pub fn match_model(
             }
         }
     }
-    // per model line: the best segment, and fragments collinear with it
-    // that do not overlap it, or the other edge of a thin line (opposite
-    // direction, within 3 px); wide-gated, every gated segment
+    accept_segments(model, segments, &seg_best, o, m);
+    for li in line_ids {
+        let id = &model.lines[li].id;
+        if !m.lines.iter().any(|x| &x.landmark == id) {
+            m.unmatched_lines.push(id.clone());
+        }
+    }
+}
+
+/// Per model line: the best segment, and fragments collinear with it that
+/// do not overlap it, or the other edge of a thin line (opposite direction,
+/// within 3 px); wide-gated, every gated segment.
+fn accept_segments(
+    model: &Model,
+    segments: &[SegmentTrack],
+    seg_best: &[Option<(usize, f64)>],
+    o: &MatchOptions,
+    m: &mut Matches,
+) {
     let mut by_line: Vec<Vec<(usize, f64)>> = vec![Vec::new(); model.lines.len()];
     for (si, b) in seg_best.iter().enumerate() {
         if let Some((li, score)) = b {
@@ -352,13 +394,6 @@ pub fn match_model(
             }
         }
     }
-    for li in line_ids {
-        let id = &model.lines[li].id;
-        if !m.lines.iter().any(|x| &x.landmark == id) {
-            m.unmatched_lines.push(id.clone());
-        }
-    }
-    m
 }
 
 /// Whether a segment crosses the image (both ends may lie outside).

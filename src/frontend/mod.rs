@@ -268,53 +268,25 @@ impl Matcher {
         f: usize,
         pred: Result<Prediction, crate::frame::NoPrediction>,
     ) -> FrameReport {
-        let (o, tracker) = (&self.o, &mut self.tracker);
         let t0 = Instant::now();
         let mut rep = FrameReport { frame: f, ..FrameReport::default() };
-        let fail = |rep: &mut FrameReport, why: String| rep.failure = Some(why);
-        let img = match seq.frames.get(f).map(|p| ::image::open(p).map_err(|e| format!("{}: {e}", p.display()))) {
-            Some(Ok(i)) => Some(image::Gray::from_image(&i)),
-            Some(Err(e)) => {
-                fail(&mut rep, format!("cannot read the frame: {e}"));
-                None
-            }
-            None => {
-                fail(&mut rep, "no image for this frame".into());
-                None
+        let gray = match read_frame(seq, f, self.o.blank_std) {
+            Ok(g) => g,
+            Err(why) => {
+                self.tracker.reset();
+                self.sight.reset();
+                rep.failure = Some(why);
+                rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+                return rep;
             }
         };
-        let Some(gray) = img else {
-            tracker.reset();
-            self.sight.reset();
-            rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
-            return rep;
-        };
-        if gray.std_dev() < o.blank_std {
-            tracker.reset();
-            self.sight.reset();
-            fail(&mut rep, format!("blank frame (pixel std {:.2})", gray.std_dev()));
-            rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
-            return rep;
-        }
         let k = seq.camera_for(f);
         let px = LensPixels { k, lens: seq.lens_for(f) };
         // where the tracker works: the frame as taken, or (Image) resampled
         // into the pinhole image; `in_pinhole` says which its coordinates are
-        let in_pinhole = !px.lens.is_pinhole() && o.undistort == Undistort::Image;
-        let gray = if in_pinhole {
-            let fresh =
-                self.map.as_ref().is_some_and(|m| m.k == k && m.lens == px.lens && m.map.len() == gray.data.len());
-            if !fresh {
-                self.map = Some(UndistortMap::new(k, px.lens, gray.w, gray.h));
-            }
-            match self.map.as_ref() {
-                Some(m) => m.apply(&gray),
-                None => gray,
-            }
-        } else {
-            gray
-        };
-        let ff = tracker.step(&gray);
+        let in_pinhole = !px.lens.is_pinhole() && self.o.undistort == Undistort::Image;
+        let gray = if in_pinhole { self.pinhole_image(gray, px) } else { gray };
+        let ff = self.tracker.step(&gray);
         // the report is in the frame's own pixels
         let to_raw = |uv: &Vec2| if in_pinhole { px.raw(uv) } else { *uv };
         rep.corners = ff.detected.iter().map(to_raw).collect();
@@ -325,126 +297,149 @@ impl Matcher {
                 s.segment = px.raw_segment(&s.segment);
             }
         }
-        // the features in the pinhole image, for matching
-        let (tracks, segments) = if px.lens.is_pinhole() || in_pinhole {
-            (tracker.tracks.clone(), tracker.segments.clone())
-        } else {
-            let mut tracks = tracker.tracks.clone();
-            for t in &mut tracks {
-                // (a feature where the lens cannot be inverted matches nothing)
-                t.pos = px.pinhole(&t.pos).unwrap_or(Vec2::new(f64::NAN, f64::NAN));
-            }
-            let mut segments = tracker.segments.clone();
-            for s in &mut segments {
-                let ends = px.pinhole(&s.segment.a).zip(px.pinhole(&s.segment.b));
-                let nan = Vec2::new(f64::NAN, f64::NAN);
-                s.segment = ends.map_or(Segment::new(nan, nan), |(a, b)| Segment::new(a, b));
-            }
-            (tracks, segments)
-        };
-        let given: Vec<&Observation> = seq.frame_observations(f).iter().collect();
+        let (tracks, segments) = pinhole_features(&self.tracker, px, in_pinhole);
         match pred {
-            Err(e) => fail(&mut rep, e.to_string()),
-            Ok(p) => match solve_frame(
-                &FrameInput { seq, f, k, tracks: &tracks, segments: &segments },
-                &p,
-                o,
-                &mut self.sight,
-            ) {
-                Ok((est, m)) => {
-                    // the verified associations carry on with the tracks
-                    for t in &mut tracker.tracks {
-                        t.landmark = None;
-                    }
-                    for pm in &m.points {
-                        tracker.tracks[pm.track].landmark = Some(pm.landmark.clone());
-                    }
-                    for s in &mut tracker.segments {
-                        s.landmark = None;
-                    }
-                    for lm in &m.lines {
-                        tracker.segments[lm.segment].landmark = Some(lm.landmark.clone());
-                    }
-                    rep.rejected = m.rejected();
-                    rep.matched = m
-                        .points
-                        .iter()
-                        .map(|p| (p.landmark.clone(), tracker.tracks[p.track].id.clone(), px.raw(&p.uv)))
-                        .collect();
-                    rep.matched_lines =
-                        m.lines.iter().map(|l| (l.landmark.clone(), px.raw_segment(&l.fragment))).collect();
-                    rep.unmatched = m.unmatched.iter().map(|p| (p.id.clone(), px.raw(&p.uv))).collect();
-                    rep.pose = Some(est);
-                }
-                Err(b) => {
-                    let (why, m) = *b;
-                    if let Some(m) = m {
-                        rep.rejected = m.rejected();
-                        rep.unmatched = m.unmatched.iter().map(|p| (p.id.clone(), px.raw(&p.uv))).collect();
-                    }
-                    for t in &mut tracker.tracks {
-                        t.landmark = None;
-                    }
-                    for s in &mut tracker.segments {
-                        s.landmark = None;
-                    }
-                    fail(&mut rep, why.to_string());
-                }
-            },
-        }
-        // the observations: given rows first, then matches, then unmodeled tracks
-        let fsig = (o.feature_sigma_px > seq.pixel_sigma).then_some(o.feature_sigma_px);
-        let mut seen = std::collections::BTreeSet::new();
-        for g in &given {
-            seen.insert(g.id.clone());
-            rep.observations.push((*g).clone());
-        }
-        for (lm, _, uv) in &rep.matched {
-            if seen.insert(lm.clone()) {
-                rep.observations.push(Observation {
-                    frame: f,
-                    id: lm.clone(),
-                    measurement: Measurement::Point(*uv),
-                    sigma: fsig,
-                });
+            Err(e) => rep.failure = Some(e.to_string()),
+            Ok(p) => {
+                let input = FrameInput { seq, f, k, tracks: &tracks, segments: &segments };
+                let solved = solve_frame(&input, &p, &self.o, &mut self.sight);
+                carry_associations(&mut rep, &mut self.tracker, solved, px);
             }
         }
-        for (lm, s) in &rep.matched_lines {
-            rep.observations.push(Observation {
-                frame: f,
-                id: lm.clone(),
-                measurement: Measurement::Line(*s),
-                sigma: fsig,
-            });
-        }
-        for t in &tracker.tracks {
-            if t.landmark.is_none() && seen.insert(t.id.clone()) {
-                rep.observations.push(Observation {
-                    frame: f,
-                    id: t.id.clone(),
-                    measurement: Measurement::Point(to_raw(&t.pos)),
-                    sigma: fsig,
-                });
-            }
-        }
-        // unmatched segments under their tracks' ids (`s<n>`): the segment
-        // tracks that line extension makes new lines of
-        for st in &tracker.segments {
-            if st.landmark.is_none() && seen.insert(st.id.clone()) {
-                let seg = if in_pinhole { px.raw_segment(&st.segment) } else { st.segment };
-                rep.observations.push(Observation {
-                    frame: f,
-                    id: st.id.clone(),
-                    measurement: Measurement::Line(seg),
-                    sigma: fsig,
-                });
-            }
-        }
+        let fsig = (self.o.feature_sigma_px > seq.pixel_sigma).then_some(self.o.feature_sigma_px);
+        rep.observations = frame_observations(seq, f, &rep, &self.tracker, fsig, px, in_pinhole);
+        let tracker = &self.tracker;
         rep.paths = tracker.tracks.iter().map(|t| (t.id.clone(), t.path.iter().map(to_raw).collect())).collect();
         rep.live_tracks = tracker.tracks.len();
         rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
         rep
     }
+
+    /// The frame resampled into the pinhole image (the map made once per camera and lens).
+    fn pinhole_image(&mut self, gray: image::Gray, px: LensPixels) -> image::Gray {
+        let fresh =
+            self.map.as_ref().is_some_and(|m| m.k == px.k && m.lens == px.lens && m.map.len() == gray.data.len());
+        if !fresh {
+            self.map = Some(UndistortMap::new(px.k, px.lens, gray.w, gray.h));
+        }
+        match self.map.as_ref() {
+            Some(m) => m.apply(&gray),
+            None => gray,
+        }
+    }
+}
+
+/// Frame `f`'s image in gray, or why there is none to track: unreadable,
+/// missing, or blank (pixel standard deviation under `blank_std`).
+fn read_frame(seq: &Sequence, f: usize, blank_std: f32) -> Result<image::Gray, String> {
+    let Some(path) = seq.frames.get(f) else { return Err("no image for this frame".into()) };
+    let img = ::image::open(path).map_err(|e| format!("cannot read the frame: {}: {e}", path.display()))?;
+    let gray = image::Gray::from_image(&img);
+    if gray.std_dev() < blank_std {
+        return Err(format!("blank frame (pixel std {:.2})", gray.std_dev()));
+    }
+    Ok(gray)
+}
+
+/// The tracker's tracks and segments in the pinhole image, for matching (a
+/// feature where the lens cannot be inverted matches nothing).
+fn pinhole_features(tracker: &Tracker, px: LensPixels, in_pinhole: bool) -> (Vec<tracks::Track>, Vec<SegmentTrack>) {
+    if px.lens.is_pinhole() || in_pinhole {
+        return (tracker.tracks.clone(), tracker.segments.clone());
+    }
+    let nan = Vec2::new(f64::NAN, f64::NAN);
+    let mut tracks = tracker.tracks.clone();
+    for t in &mut tracks {
+        t.pos = px.pinhole(&t.pos).unwrap_or(nan);
+    }
+    let mut segments = tracker.segments.clone();
+    for s in &mut segments {
+        let ends = px.pinhole(&s.segment.a).zip(px.pinhole(&s.segment.b));
+        s.segment = ends.map_or(Segment::new(nan, nan), |(a, b)| Segment::new(a, b));
+    }
+    (tracks, segments)
+}
+
+/// A frame's solve into its report, and its verified associations onto the
+/// tracks and segments (they carry on with them); a failed solve clears them.
+fn carry_associations(rep: &mut FrameReport, tracker: &mut Tracker, solved: Solved, px: LensPixels) {
+    for t in &mut tracker.tracks {
+        t.landmark = None;
+    }
+    for s in &mut tracker.segments {
+        s.landmark = None;
+    }
+    let unmatched = |m: &Matches| m.unmatched.iter().map(|p| (p.id.clone(), px.raw(&p.uv))).collect();
+    match solved {
+        Ok((est, m)) => {
+            for pm in &m.points {
+                tracker.tracks[pm.track].landmark = Some(pm.landmark.clone());
+            }
+            for lm in &m.lines {
+                tracker.segments[lm.segment].landmark = Some(lm.landmark.clone());
+            }
+            rep.rejected = m.rejected();
+            rep.matched = m
+                .points
+                .iter()
+                .map(|p| (p.landmark.clone(), tracker.tracks[p.track].id.clone(), px.raw(&p.uv)))
+                .collect();
+            rep.matched_lines = m.lines.iter().map(|l| (l.landmark.clone(), px.raw_segment(&l.fragment))).collect();
+            rep.unmatched = unmatched(&m);
+            rep.pose = Some(est);
+        }
+        Err(b) => {
+            let (why, m) = *b;
+            if let Some(m) = m {
+                rep.rejected = m.rejected();
+                rep.unmatched = unmatched(&m);
+            }
+            rep.failure = Some(why.to_string());
+        }
+    }
+}
+
+/// A frame's observations: the given rows first, then the matches, then
+/// the unmodeled tracks, then the unmatched segments under their tracks'
+/// ids (`s<n>`: the segment tracks that line extension makes new lines of).
+fn frame_observations(
+    seq: &Sequence,
+    f: usize,
+    rep: &FrameReport,
+    tracker: &Tracker,
+    fsig: Option<f64>,
+    px: LensPixels,
+    in_pinhole: bool,
+) -> Vec<Observation> {
+    let obs =
+        |id: &str, measurement: Measurement| Observation { frame: f, id: id.to_string(), measurement, sigma: fsig };
+    let mut out = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for g in seq.frame_observations(f) {
+        seen.insert(g.id.clone());
+        out.push(g.clone());
+    }
+    for (lm, _, uv) in &rep.matched {
+        if seen.insert(lm.clone()) {
+            out.push(obs(lm, Measurement::Point(*uv)));
+        }
+    }
+    for (lm, s) in &rep.matched_lines {
+        out.push(obs(lm, Measurement::Line(*s)));
+    }
+    let to_raw = |uv: &Vec2| if in_pinhole { px.raw(uv) } else { *uv };
+    for t in &tracker.tracks {
+        if t.landmark.is_none() && seen.insert(t.id.clone()) {
+            out.push(obs(&t.id, Measurement::Point(to_raw(&t.pos))));
+        }
+    }
+    for st in &tracker.segments {
+        if st.landmark.is_none() && seen.insert(st.id.clone()) {
+            let seg = if in_pinhole { px.raw_segment(&st.segment) } else { st.segment };
+            out.push(obs(&st.id, Measurement::Line(seg)));
+        }
+    }
+    out
 }
 
 type Solved = Result<(PoseEstimate, Matches), Box<(Failure, Option<Matches>)>>;

@@ -16,7 +16,7 @@
 use crate::error::Invalid;
 use crate::geometry::{exp_so3, Intrinsics, Lens, Pose, Segment, Vec2, Vec3};
 use crate::io::sequence::{Measurement, Observation, Sequence};
-use crate::model::{Model, ModelFace, ModelLine, ModelPoint, Status};
+use crate::model::{Model, ModelFace, ModelLine, ModelPoint};
 use crate::research::scenes;
 use image::GrayImage;
 use rand::rngs::StdRng;
@@ -491,18 +491,38 @@ impl Synthetic {
 /// The scene measured and rendered (through `opts.lens()`, which
 /// [`SynthOptions::check`] and [`make`] check first; an unreadable lens is
 /// taken as none).
-pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
-    let mut rng = StdRng::seed_from_u64(opts.seed);
-    let k = scene.camera;
-    let lens = opts.lens().unwrap_or_default();
-    let px = Normal::new(0.0, opts.pixel_sigma.max(1e-300)).expect("sigma");
-    let gauss = |rng: &mut StdRng, s: f64| {
+/// Gaussian noise of any sigma, drawn as the pixel noise scaled (one
+/// generator for every draw, so that a seed gives one sequence).
+struct Noise {
+    px: Normal<f64>,
+    pixel_sigma: f64,
+}
+
+impl Noise {
+    fn new(pixel_sigma: f64) -> Self {
+        Noise { px: Normal::new(0.0, pixel_sigma.max(1e-300)).expect("sigma"), pixel_sigma }
+    }
+    fn draw(&self, rng: &mut StdRng, s: f64) -> f64 {
         if s > 0.0 {
-            px.sample(rng) * s / opts.pixel_sigma.max(1e-300)
+            self.px.sample(rng) * s / self.pixel_sigma.max(1e-300)
         } else {
             0.0
         }
-    };
+    }
+    fn vec3(&self, rng: &mut StdRng, s: f64) -> Vec3 {
+        Vec3::new(self.draw(rng, s), self.draw(rng, s), self.draw(rng, s))
+    }
+}
+
+/// The model as given (with `--model-noise`, each point and line end
+/// moved by it, with that covariance), the truth of what is held out or
+/// moved, and the lines `--hold-out-lines` takes out of the model.
+fn model_of(
+    scene: &Scene,
+    opts: &SynthOptions,
+    rng: &mut StdRng,
+    noise: &Noise,
+) -> (Model, NamedPointMap, NamedLineMap) {
     // the scene's lines are its edges, end to end
     // (a noisy model's points and lines leave its mesh: the mesh is written
     // with the exact model only, where it holds them)
@@ -512,31 +532,16 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
     let mn = opts.model_noise;
     let cov = (mn > 0.0).then(|| crate::geometry::Mat3::identity() * (mn * mn));
     for (id, p) in &scene.points {
-        let noisy = p + Vec3::new(gauss(&mut rng, mn), gauss(&mut rng, mn), gauss(&mut rng, mn));
-        model.points.push(ModelPoint {
-            id: id.clone(),
-            xyz: noisy,
-            cov,
-            status: Status::Model,
-            n_views: 0,
-            angle_deg: None,
-        });
+        let noisy = p + noise.vec3(rng, mn);
+        model.points.push(ModelPoint { cov, ..ModelPoint::exact(id.clone(), noisy) });
         if mn > 0.0 {
             truth_points.insert(id.clone(), *p);
         }
     }
     for (id, a, b) in &scene.lines {
-        let na = a + Vec3::new(gauss(&mut rng, mn), gauss(&mut rng, mn), gauss(&mut rng, mn));
-        let nb = b + Vec3::new(gauss(&mut rng, mn), gauss(&mut rng, mn), gauss(&mut rng, mn));
-        model.lines.push(ModelLine {
-            id: id.clone(),
-            a: na,
-            b: nb,
-            cov,
-            cov6: None,
-            status: Status::Model,
-            n_views: 0,
-        });
+        let na = a + noise.vec3(rng, mn);
+        let nb = b + noise.vec3(rng, mn);
+        model.lines.push(ModelLine { cov, ..ModelLine::exact(id.clone(), na, nb) });
     }
     for (id, p) in &scene.tracks {
         truth_points.insert(id.clone(), *p);
@@ -567,115 +572,153 @@ pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
         let mut k = keep.iter();
         model.lines.retain(|_| *k.next().unwrap_or(&true));
     }
+    (model, truth_points, truth_lines)
+}
+
+/// Truth by id.
+type NamedPointMap = BTreeMap<String, Vec3>;
+type NamedLineMap = BTreeMap<String, (Vec3, Vec3)>;
+
+/// One frame's observations (each with whether it is of a model landmark)
+/// and what its image draws: the points and the projected line curves.
+struct FrameDraw {
+    obs: Vec<(Observation, bool)>,
+    points: Vec<Vec2>,
+    curves: Vec<Vec<Vec2>>,
+}
+
+/// What frame `f` at `pose` sees of the scene, measured with noise.
+fn observe_frame(
+    scene: &Scene,
+    f: usize,
+    pose: &Pose,
+    lens: &Lens,
+    opts: &SynthOptions,
+    rng: &mut StdRng,
+    noise: &Noise,
+) -> FrameDraw {
+    let (k, margin, ps) = (scene.camera, 2.0, opts.pixel_sigma);
+    let mut d = FrameDraw { obs: Vec::new(), points: Vec::new(), curves: Vec::new() };
+    for (is_model, (id, p)) in scene.points.iter().map(|x| (true, x)).chain(scene.tracks.iter().map(|x| (false, x))) {
+        if !faces_camera(&scene.normals, id, p, pose) {
+            continue;
+        }
+        let Some(uv) = k.project_through(lens, &pose.transform(p)) else {
+            continue;
+        };
+        if uv.x < margin || uv.y < margin || uv.x > k.width - margin || uv.y > k.height - margin {
+            continue;
+        }
+        d.points.push(uv);
+        let obs = uv + Vec2::new(noise.draw(rng, ps), noise.draw(rng, ps));
+        let measurement = Measurement::Point(obs);
+        d.obs.push((Observation { frame: f, id: id.clone(), measurement, sigma: None }, is_model));
+    }
+    for (id, a, b) in &scene.lines {
+        let mid = (a + b) / 2.0;
+        if !faces_camera(&scene.normals, id, &mid, pose) {
+            continue;
+        }
+        let Some(curve) = k.visible_curve(lens, pose, a, b, 15.0) else {
+            continue;
+        };
+        let seg = Segment::new(curve[0], curve[curve.len() - 1]);
+        // the noise across and along the curve at each end (for a
+        // pinhole, the segment's own direction at both)
+        let tangent = |p: Vec2, q: Vec2| (q - p) / (q - p).norm().max(1e-12);
+        let (da, db) = (tangent(curve[0], curve[1]), tangent(curve[curve.len() - 2], curve[curve.len() - 1]));
+        d.curves.push(curve);
+        let along = opts.along_line_pct / 100.0 * seg.length();
+        let end = |q: Vec2, dir: Vec2, rng: &mut StdRng| {
+            let n = Vec2::new(-dir.y, dir.x);
+            q + n * noise.draw(rng, ps) + dir * noise.draw(rng, along)
+        };
+        let ea = end(seg.a, da, rng);
+        let eb = end(seg.b, db, rng);
+        if (eb - ea).norm() < 2.0 {
+            continue;
+        }
+        let measurement = Measurement::Line(Segment::new(ea, eb));
+        d.obs.push((Observation { frame: f, id: id.clone(), measurement, sigma: None }, true));
+    }
+    d
+}
+
+/// Mismatches: a fraction of frame `f`'s model observations of each kind
+/// take another id of their kind, recorded in `outliers` as (frame, kind,
+/// id given, true id).
+fn mismatch(
+    scene: &Scene,
+    f: usize,
+    frame_obs: &mut [(Observation, bool)],
+    opts: &SynthOptions,
+    rng: &mut StdRng,
+    outliers: &mut Vec<(usize, &'static str, String, String)>,
+) {
+    for kind in ["point", "line"] {
+        let idx: Vec<usize> = (0..frame_obs.len())
+            .filter(|&i| {
+                frame_obs[i].1
+                    && matches!(
+                        (&frame_obs[i].0.measurement, kind),
+                        (Measurement::Point(_), "point") | (Measurement::Line(_), "line")
+                    )
+            })
+            .collect();
+        let n_out = (opts.outliers * idx.len() as f64).round() as usize;
+        let mut chosen = idx.clone();
+        for i in 0..chosen.len() {
+            let j = rng.gen_range(i..chosen.len());
+            chosen.swap(i, j);
+        }
+        let pool: Vec<String> = if kind == "point" {
+            scene.points.iter().map(|p| p.0.clone()).collect()
+        } else {
+            scene.lines.iter().map(|l| l.0.clone()).collect()
+        };
+        let seen: std::collections::HashSet<String> = idx.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
+        let chosen: Vec<usize> = chosen.into_iter().take(n_out).collect();
+        let true_ids: Vec<String> = chosen.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
+        if chosen.len() >= 2 {
+            // a cyclic shift of the chosen ids: every one is wrong and
+            // no id is used twice in the frame (a point is seen once)
+            for (j, &i) in chosen.iter().enumerate() {
+                let wrong = true_ids[(j + 1) % chosen.len()].clone();
+                outliers.push((f, kind, wrong.clone(), true_ids[j].clone()));
+                frame_obs[i].0.id = wrong;
+            }
+        } else if let Some(&i) = chosen.first() {
+            let candidates: Vec<&String> =
+                pool.iter().filter(|c| **c != true_ids[0] && (kind == "line" || !seen.contains(*c))).collect();
+            if !candidates.is_empty() {
+                let wrong = candidates[rng.gen_range(0..candidates.len())].clone();
+                outliers.push((f, kind, wrong.clone(), true_ids[0].clone()));
+                frame_obs[i].0.id = wrong;
+            }
+        }
+    }
+}
+
+pub fn synthesize(scene: &Scene, opts: &SynthOptions) -> Synthetic {
+    let mut rng = StdRng::seed_from_u64(opts.seed);
+    let k = scene.camera;
+    let lens = opts.lens().unwrap_or_default();
+    let noise = Noise::new(opts.pixel_sigma);
+    let (model, truth_points, truth_lines) = model_of(scene, opts, &mut rng, &noise);
     let mut observations = Vec::new();
     let mut outliers = Vec::new();
     let mut images = Vec::new();
     let mut ground_truth = BTreeMap::new();
-    let margin = 2.0;
     for (f, pose) in scene.poses.iter().enumerate() {
         ground_truth.insert(f, *pose);
-        let mut frame_obs: Vec<(Observation, bool)> = Vec::new(); // (obs, is model landmark)
-        let mut drawn_pts = Vec::new();
-        let mut drawn_segs = Vec::new();
-        for (is_model, (id, p)) in scene.points.iter().map(|x| (true, x)).chain(scene.tracks.iter().map(|x| (false, x)))
-        {
-            if !faces_camera(&scene.normals, id, p, pose) {
-                continue;
-            }
-            let Some(uv) = k.project_through(&lens, &pose.transform(p)) else {
-                continue;
-            };
-            if uv.x < margin || uv.y < margin || uv.x > k.width - margin || uv.y > k.height - margin {
-                continue;
-            }
-            drawn_pts.push(uv);
-            let obs = uv + Vec2::new(gauss(&mut rng, opts.pixel_sigma), gauss(&mut rng, opts.pixel_sigma));
-            frame_obs.push((
-                Observation { frame: f, id: id.clone(), measurement: Measurement::Point(obs), sigma: None },
-                is_model,
-            ));
-        }
-        for (id, a, b) in &scene.lines {
-            let mid = (a + b) / 2.0;
-            if !faces_camera(&scene.normals, id, &mid, pose) {
-                continue;
-            }
-            let Some(curve) = k.visible_curve(&lens, pose, a, b, 15.0) else {
-                continue;
-            };
-            let seg = Segment::new(curve[0], curve[curve.len() - 1]);
-            // the noise across and along the curve at each end (for a
-            // pinhole, the segment's own direction at both)
-            let tangent = |p: Vec2, q: Vec2| (q - p) / (q - p).norm().max(1e-12);
-            let (da, db) = (tangent(curve[0], curve[1]), tangent(curve[curve.len() - 2], curve[curve.len() - 1]));
-            drawn_segs.push(curve);
-            let along = opts.along_line_pct / 100.0 * seg.length();
-            let end = |q: Vec2, d: Vec2, rng: &mut StdRng| {
-                let n = Vec2::new(-d.y, d.x);
-                q + n * gauss(rng, opts.pixel_sigma) + d * gauss(rng, along)
-            };
-            let ea = end(seg.a, da, &mut rng);
-            let eb = end(seg.b, db, &mut rng);
-            if (eb - ea).norm() < 2.0 {
-                continue;
-            }
-            let obs = Observation {
-                frame: f,
-                id: id.clone(),
-                measurement: Measurement::Line(Segment::new(ea, eb)),
-                sigma: None,
-            };
-            frame_obs.push((obs, true));
-        }
-        // mismatches: a fraction of the model observations take another id of their kind
+        let mut d = observe_frame(scene, f, pose, &lens, opts, &mut rng, &noise);
         if opts.outliers > 0.0 {
-            for kind in ["point", "line"] {
-                let idx: Vec<usize> = (0..frame_obs.len())
-                    .filter(|&i| {
-                        frame_obs[i].1
-                            && matches!(
-                                (&frame_obs[i].0.measurement, kind),
-                                (Measurement::Point(_), "point") | (Measurement::Line(_), "line")
-                            )
-                    })
-                    .collect();
-                let n_out = (opts.outliers * idx.len() as f64).round() as usize;
-                let mut chosen = idx.clone();
-                for i in 0..chosen.len() {
-                    let j = rng.gen_range(i..chosen.len());
-                    chosen.swap(i, j);
-                }
-                let pool: Vec<String> = if kind == "point" {
-                    scene.points.iter().map(|p| p.0.clone()).collect()
-                } else {
-                    scene.lines.iter().map(|l| l.0.clone()).collect()
-                };
-                let seen: std::collections::HashSet<String> = idx.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
-                let chosen: Vec<usize> = chosen.into_iter().take(n_out).collect();
-                let true_ids: Vec<String> = chosen.iter().map(|&i| frame_obs[i].0.id.clone()).collect();
-                if chosen.len() >= 2 {
-                    // a cyclic shift of the chosen ids: every one is wrong and
-                    // no id is used twice in the frame (a point is seen once)
-                    for (j, &i) in chosen.iter().enumerate() {
-                        let wrong = true_ids[(j + 1) % chosen.len()].clone();
-                        outliers.push((f, kind, wrong.clone(), true_ids[j].clone()));
-                        frame_obs[i].0.id = wrong;
-                    }
-                } else if let Some(&i) = chosen.first() {
-                    let candidates: Vec<&String> =
-                        pool.iter().filter(|c| **c != true_ids[0] && (kind == "line" || !seen.contains(*c))).collect();
-                    if !candidates.is_empty() {
-                        let wrong = candidates[rng.gen_range(0..candidates.len())].clone();
-                        outliers.push((f, kind, wrong.clone(), true_ids[0].clone()));
-                        frame_obs[i].0.id = wrong;
-                    }
-                }
-            }
+            mismatch(scene, f, &mut d.obs, opts, &mut rng, &mut outliers);
         }
-        observations.extend(frame_obs.into_iter().map(|(o, _)| o));
+        observations.extend(d.obs.into_iter().map(|(o, _)| o));
         let texture = Texture { surfaces: &scene.surfaces, pose, seed: opts.seed };
         if opts.render {
-            images.push(render(&k, &lens, &drawn_segs, &drawn_pts, &texture, opts.seed.wrapping_add(f as u64)));
+            images.push(render(&k, &lens, &d.curves, &d.points, &texture, opts.seed.wrapping_add(f as u64)));
         }
     }
     let sequence = Sequence {

@@ -312,70 +312,104 @@ pub fn open_sequence(root: &Path) -> Result<Sequence, SeqError> {
     read(root, false)
 }
 
-fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
-    let toml_path = root.join("sequence.toml");
-    if !root.is_dir() {
-        return Err(SeqError::file(root, "not a sequence folder (no such directory)"));
+/// A sequence folder being read: its root, its `sequence.toml` (path,
+/// text, parsed), and what the files read so far say of the frames.
+struct Folder<'a> {
+    root: &'a Path,
+    toml_path: PathBuf,
+    text: String,
+    cfg: SequenceToml,
+    /// The number of images in `frames/`, when the sequence has the folder.
+    n_images: Option<usize>,
+}
+
+/// Per-frame intrinsics and lenses (`cameras.csv`).
+type FrameCameras = (BTreeMap<usize, Intrinsics>, BTreeMap<usize, Lens>);
+
+/// The frame keys of a per-frame file, for the count of frames.
+fn frames_past<T>(rows: &BTreeMap<usize, T>) -> usize {
+    rows.keys().next_back().map_or(0, |f| f + 1)
+}
+
+impl Folder<'_> {
+    fn open(root: &Path) -> Result<Folder<'_>, SeqError> {
+        let toml_path = root.join("sequence.toml");
+        if !root.is_dir() {
+            return Err(SeqError::file(root, "not a sequence folder (no such directory)"));
+        }
+        let text =
+            std::fs::read_to_string(&toml_path).map_err(|e| SeqError::file(&toml_path, format!("cannot read: {e}")))?;
+        let cfg: SequenceToml = toml::from_str(&text).map_err(|e| {
+            let line = e.span().map(|s| text[..s.start].matches('\n').count() + 1);
+            SeqError { file: toml_path.clone(), line, field: None, message: e.message().to_string() }
+        })?;
+        let folder = Folder { root, toml_path, text, cfg, n_images: None };
+        if folder.cfg.format != FORMAT {
+            let msg = format!("'{}' is not '{FORMAT}'", folder.cfg.format);
+            return Err(SeqError::at(&folder.toml_path, folder.tline("format"), "format", msg));
+        }
+        Ok(folder)
     }
-    let text =
-        std::fs::read_to_string(&toml_path).map_err(|e| SeqError::file(&toml_path, format!("cannot read: {e}")))?;
-    let cfg: SequenceToml = toml::from_str(&text).map_err(|e| {
-        let line = e.span().map(|s| text[..s.start].matches('\n').count() + 1);
-        SeqError { file: toml_path.clone(), line, field: None, message: e.message().to_string() }
-    })?;
-    let tline = |key: &str| line_of(&text, key, 0).unwrap_or(1);
-    if cfg.format != FORMAT {
-        return Err(SeqError::at(&toml_path, tline("format"), "format", format!("'{}' is not '{FORMAT}'", cfg.format)));
+
+    /// The line of a key of `sequence.toml` (1 when not found).
+    fn tline(&self, key: &str) -> usize {
+        line_of(&self.text, key, 0).unwrap_or(1)
     }
-    let c = &cfg.camera;
-    let field_err = |f: &str, m: String| {
-        let line = toml_key_line(&text, "camera", f).unwrap_or_else(|| tline("[camera]"));
-        SeqError::at(&toml_path, line, &format!("camera.{f}"), m)
-    };
-    for (name, v) in [
-        ("width", Some(c.width)),
-        ("height", Some(c.height)),
-        ("fx", c.fx),
-        ("fy", c.fy),
-        ("fov_x_deg", c.fov_x_deg),
-        ("fov_y_deg", c.fov_y_deg),
-        ("cx", c.cx),
-        ("cy", c.cy),
-        ("skew", Some(c.skew)),
-    ] {
-        if let Some(v) = v {
-            if !v.is_finite() {
-                return Err(field_err(name, format!("{v} is not finite")));
+
+    /// An error at a field of the `[camera]` section.
+    fn camera_err(&self, f: &str, m: String) -> SeqError {
+        let line = toml_key_line(&self.text, "camera", f).unwrap_or_else(|| self.tline("[camera]"));
+        SeqError::at(&self.toml_path, line, &format!("camera.{f}"), m)
+    }
+
+    /// The `[camera]` section: intrinsics (focal lengths or fields of view)
+    /// and the lens, each checked.
+    fn camera(&self) -> Result<(Intrinsics, Lens), SeqError> {
+        let c = &self.cfg.camera;
+        let field_err = |f: &str, m: String| self.camera_err(f, m);
+        for (name, v) in [
+            ("width", Some(c.width)),
+            ("height", Some(c.height)),
+            ("fx", c.fx),
+            ("fy", c.fy),
+            ("fov_x_deg", c.fov_x_deg),
+            ("fov_y_deg", c.fov_y_deg),
+            ("cx", c.cx),
+            ("cy", c.cy),
+            ("skew", Some(c.skew)),
+        ] {
+            if let Some(v) = v {
+                if !v.is_finite() {
+                    return Err(field_err(name, format!("{v} is not finite")));
+                }
             }
         }
-    }
-    if c.width <= 0.0 || c.height <= 0.0 {
-        return Err(field_err("width", "width and height must be positive".into()));
-    }
-    let camera = match (c.fx, c.fy, c.fov_x_deg, c.fov_y_deg) {
-        (Some(fx), Some(fy), None, None) => Intrinsics {
-            width: c.width,
-            height: c.height,
-            fx,
-            fy,
-            cx: c.cx.unwrap_or(c.width / 2.0),
-            cy: c.cy.unwrap_or(c.height / 2.0),
-            skew: c.skew,
-        },
-        (None, None, Some(ax), Some(ay)) => {
-            if !(ax > 0.0 && ax < 180.0 && ay > 0.0 && ay < 180.0) {
-                return Err(field_err("fov_x_deg", "fields of view must be between 0 and 180 degrees".into()));
-            }
-            let mut k = Intrinsics::from_fov(c.width, c.height, ax, ay);
-            k.cx = c.cx.unwrap_or(k.cx);
-            k.cy = c.cy.unwrap_or(k.cy);
-            k.skew = c.skew;
-            k
+        if c.width <= 0.0 || c.height <= 0.0 {
+            return Err(field_err("width", "width and height must be positive".into()));
         }
-        _ => return Err(field_err("fx", "give fx and fy, or fov_x_deg and fov_y_deg".into())),
-    };
-    camera.check().map_err(|m| field_err("fx", m.0))?;
-    let lens = {
+        let camera = match (c.fx, c.fy, c.fov_x_deg, c.fov_y_deg) {
+            (Some(fx), Some(fy), None, None) => Intrinsics {
+                width: c.width,
+                height: c.height,
+                fx,
+                fy,
+                cx: c.cx.unwrap_or(c.width / 2.0),
+                cy: c.cy.unwrap_or(c.height / 2.0),
+                skew: c.skew,
+            },
+            (None, None, Some(ax), Some(ay)) => {
+                if !(ax > 0.0 && ax < 180.0 && ay > 0.0 && ay < 180.0) {
+                    return Err(field_err("fov_x_deg", "fields of view must be between 0 and 180 degrees".into()));
+                }
+                let mut k = Intrinsics::from_fov(c.width, c.height, ax, ay);
+                k.cx = c.cx.unwrap_or(k.cx);
+                k.cy = c.cy.unwrap_or(k.cy);
+                k.skew = c.skew;
+                k
+            }
+            _ => return Err(field_err("fx", "give fx and fy, or fov_x_deg and fov_y_deg".into())),
+        };
+        camera.check().map_err(|m| field_err("fx", m.0))?;
         let model = match &c.model {
             Some(m) => m.parse::<LensModel>().map_err(|e| field_err("model", e.0))?,
             None => LensModel::Pinhole,
@@ -388,95 +422,89 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
             field_err(bad.map_or("model", |(n, _)| *n), e.0)
         })?;
         camera.check_lens(&lens).map_err(|e| field_err(if c.model.is_some() { "model" } else { "k1" }, e.0))?;
-        lens
-    };
-    let pixel_sigma = cfg.noise.as_ref().map(|n| n.pixel_sigma).unwrap_or(1.0);
-    if !(pixel_sigma.is_finite() && pixel_sigma > 0.0) {
-        return Err(SeqError::at(&toml_path, tline("pixel_sigma"), "noise.pixel_sigma", "must be positive and finite"));
+        Ok((camera, lens))
     }
 
-    // frames/
-    let mut frames = Vec::new();
-    let frames_dir = match &cfg.frames {
-        Some(rel) => Some(inside(root, &toml_path, "frames", rel)?),
-        None => Some(root.join("frames")).filter(|p| p.is_dir()),
-    };
-    if let Some(dir) = &frames_dir {
-        let entries =
-            std::fs::read_dir(dir).map_err(|e| SeqError::file(dir, format!("cannot list the frames folder: {e}")))?;
-        for e in entries {
-            let p = e.map_err(|e| SeqError::file(dir, e.to_string()))?.path();
-            let ext = p.extension().and_then(|x| x.to_str()).map(|x| x.to_ascii_lowercase());
-            if matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg" | "pgm")) {
-                frames.push(p);
-            }
-        }
-        frames.sort();
-        for p in &frames {
-            let dims = image::ImageReader::open(p)
-                .and_then(|r| r.with_guessed_format())
-                .map_err(|e| SeqError::file(p, format!("unreadable image: {e}")))?
-                .into_dimensions()
-                .map_err(|e| SeqError::file(p, format!("unreadable image: {e}")))?;
-            if dims.0 as f64 != camera.width || dims.1 as f64 != camera.height {
-                return Err(SeqError::file(
-                    p,
-                    format!("image is {}x{}, the camera says {}x{}", dims.0, dims.1, camera.width, camera.height),
-                ));
-            }
-        }
-    }
-    let n_images = (!frames.is_empty() || frames_dir.is_some()).then_some(frames.len());
-
-    let model_path = inside(root, &toml_path, "model", cfg.model.as_deref().unwrap_or("model.json"))?;
-    let mut model = read_model(&model_path)?;
-    if let Some(mu) = cfg.model_units.as_deref() {
-        let bad = |what: &str, u: &str| {
-            let known = crate::model::UNITS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ");
-            SeqError::field(&toml_path, what, format!("'{u}' is not a length unit this reads ({known})"))
+    /// The images of `frames/` (or the folder `frames` names), sorted, each
+    /// of the camera's size; sets `n_images` when there is a folder.
+    fn frames(&mut self, camera: &Intrinsics) -> Result<Vec<PathBuf>, SeqError> {
+        let mut frames = Vec::new();
+        let frames_dir = match &self.cfg.frames {
+            Some(rel) => Some(inside(self.root, &self.toml_path, "frames", rel)?),
+            None => Some(self.root.join("frames")).filter(|p| p.is_dir()),
         };
-        let units = cfg.units.as_deref().unwrap_or_default();
-        let from = crate::model::meters_per(mu).ok_or_else(|| bad("model_units", mu))?;
-        let to = crate::model::meters_per(units).ok_or_else(|| bad("units", units))?;
-        model.scale(from / to);
+        if let Some(dir) = &frames_dir {
+            let entries = std::fs::read_dir(dir)
+                .map_err(|e| SeqError::file(dir, format!("cannot list the frames folder: {e}")))?;
+            for e in entries {
+                let p = e.map_err(|e| SeqError::file(dir, e.to_string()))?.path();
+                let ext = p.extension().and_then(|x| x.to_str()).map(|x| x.to_ascii_lowercase());
+                if matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg" | "pgm")) {
+                    frames.push(p);
+                }
+            }
+            frames.sort();
+            for p in &frames {
+                let dims = image::ImageReader::open(p)
+                    .and_then(|r| r.with_guessed_format())
+                    .map_err(|e| SeqError::file(p, format!("unreadable image: {e}")))?
+                    .into_dimensions()
+                    .map_err(|e| SeqError::file(p, format!("unreadable image: {e}")))?;
+                if dims.0 as f64 != camera.width || dims.1 as f64 != camera.height {
+                    return Err(SeqError::file(
+                        p,
+                        format!("image is {}x{}, the camera says {}x{}", dims.0, dims.1, camera.width, camera.height),
+                    ));
+                }
+            }
+        }
+        self.n_images = (!frames.is_empty() || frames_dir.is_some()).then_some(frames.len());
+        Ok(frames)
     }
 
-    // observations.csv
-    let obs_path = inside(root, &toml_path, "observations", cfg.observations.as_deref().unwrap_or("observations.csv"))?;
-    let (mut observations, mut observation_file) = (Vec::new(), None);
-    if obs_path.exists() || cfg.observations.is_some() {
-        let scan = scan_observations(&obs_path, &model, n_images, keep)?;
-        observations = scan.observations;
-        observation_file = Some(scan.file);
-    } else if frames.is_empty() {
-        return Err(SeqError::file(&obs_path, "missing: a sequence without frames needs observations.csv"));
+    /// The model file, in the sequence's units (`model_units` scaled).
+    fn model(&self) -> Result<Model, SeqError> {
+        let model_path =
+            inside(self.root, &self.toml_path, "model", self.cfg.model.as_deref().unwrap_or("model.json"))?;
+        let mut model = read_model(&model_path)?;
+        if let Some(mu) = self.cfg.model_units.as_deref() {
+            let bad = |what: &str, u: &str| {
+                let known = crate::model::UNITS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ");
+                SeqError::field(&self.toml_path, what, format!("'{u}' is not a length unit this reads ({known})"))
+            };
+            let units = self.cfg.units.as_deref().unwrap_or_default();
+            let from = crate::model::meters_per(mu).ok_or_else(|| bad("model_units", mu))?;
+            let to = crate::model::meters_per(units).ok_or_else(|| bad("units", units))?;
+            model.scale(from / to);
+        }
+        Ok(model)
     }
 
-    let mut last_frame = observation_file.as_ref().and_then(|f| f.runs.last()).map(|r| r.frame + 1).unwrap_or(0);
-    // an optional file: named in sequence.toml (then it must exist) or by its default name
-    let named = |field: &str, given: &Option<String>, default: &str| -> Result<Option<PathBuf>, SeqError> {
+    /// An optional file: named in sequence.toml (then it must exist) or by its default name.
+    fn named(&self, field: &str, given: &Option<String>, default: &str) -> Result<Option<PathBuf>, SeqError> {
         match given {
             Some(rel) => {
-                let p = inside(root, &toml_path, field, rel)?;
+                let p = inside(self.root, &self.toml_path, field, rel)?;
                 if !p.exists() {
-                    return Err(SeqError::field(&toml_path, field, format!("'{rel}' does not exist")));
+                    return Err(SeqError::field(&self.toml_path, field, format!("'{rel}' does not exist")));
                 }
                 Ok(Some(p))
             }
-            None => Ok(Some(root.join(default)).filter(|p| p.exists())),
+            None => Ok(Some(self.root.join(default)).filter(|p| p.exists())),
         }
-    };
+    }
 
-    let mut cameras = BTreeMap::new();
-    let mut lenses = BTreeMap::new();
-    if let Some(p) = named("cameras", &cfg.cameras, "cameras.csv")? {
+    /// `cameras.csv`: per-frame intrinsics, and lenses when it has lens columns.
+    fn cameras(&self, camera: &Intrinsics, lens: &Lens) -> Result<FrameCameras, SeqError> {
+        let (mut cameras, mut lenses) = (BTreeMap::new(), BTreeMap::new());
+        let Some(p) = self.named("cameras", &self.cfg.cameras, "cameras.csv")? else { return Ok((cameras, lenses)) };
         let mut optional = vec!["skew", "model"];
         optional.extend(LENS_COEFFICIENTS);
         let csv = Csv::read(&p, &["frame", "fx", "fy", "cx", "cy"], &optional)?;
         let lens_columns = csv.has("model") || LENS_COEFFICIENTS.iter().any(|c| csv.has(c));
         for row in csv.iter() {
             let frame = row.index("frame")?;
-            check_frame(&row, frame, n_images)?;
+            check_frame(&row, frame, self.n_images)?;
             let k = Intrinsics {
                 width: camera.width,
                 height: camera.height,
@@ -488,48 +516,29 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
             };
             k.check().map_err(|m| row.err("fx", m))?;
             if lens_columns {
-                // a row without a model keeps the [camera] section's; an
-                // empty coefficient is 0, a non-zero one the model lacks is an error
-                let model = match row.str("model").trim() {
-                    "" => lens.model,
-                    m => m.parse::<LensModel>().map_err(|e| row.err("model", e))?,
-                };
-                let mut named = Vec::new();
-                for c in LENS_COEFFICIENTS {
-                    let Some(v) = row.opt_f64(c)? else { continue };
-                    if model.coefficients().contains(&c) {
-                        named.push((c, v));
-                    } else if v != 0.0 {
-                        return Err(row.err(
-                            c,
-                            format!(
-                                "lens model {} has no coefficient {c} (it has: {})",
-                                model.name(),
-                                model.coefficients().join(", ")
-                            ),
-                        ));
-                    }
-                }
-                let l = Lens::new(model, &named).map_err(|e| row.err("model", e))?;
+                let l = row_lens(&row, lens)?;
                 k.check_lens(&l).map_err(|e| row.err("model", e))?;
                 lenses.insert(frame, l);
             } else {
-                k.check_lens(&lens).map_err(|e| row.err("fx", format!("with the [camera] lens: {e}")))?;
+                k.check_lens(lens).map_err(|e| row.err("fx", format!("with the [camera] lens: {e}")))?;
             }
             if cameras.insert(frame, k).is_some() {
                 return Err(row.err("frame", format!("frame {frame} is listed twice")));
             }
-            last_frame = last_frame.max(frame + 1);
         }
+        Ok((cameras, lenses))
     }
-    let mut priors = BTreeMap::new();
-    if let Some(p) = named("priors", &cfg.priors, "priors.csv")? {
+
+    /// `priors.csv`: per-frame prior poses and their sigmas.
+    fn priors(&self) -> Result<BTreeMap<usize, PriorRecord>, SeqError> {
+        let mut priors = BTreeMap::new();
+        let Some(p) = self.named("priors", &self.cfg.priors, "priors.csv")? else { return Ok(priors) };
         let cols =
             ["frame", "qw", "qx", "qy", "qz", "cx", "cy", "cz", "sigma_rot_deg", "sigma_cx", "sigma_cy", "sigma_cz"];
         let csv = Csv::read(&p, &cols, &[])?;
         for row in csv.iter() {
             let frame = row.index("frame")?;
-            check_frame(&row, frame, n_images)?;
+            check_frame(&row, frame, self.n_images)?;
             let q = unit_quaternion(&row, ["qw", "qx", "qy", "qz"])?;
             let c = Vec3::new(row.f64("cx")?, row.f64("cy")?, row.f64("cz")?);
             let s = row.positive("sigma_rot_deg")?;
@@ -541,11 +550,16 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
             if priors.insert(frame, rec).is_some() {
                 return Err(row.err("frame", format!("frame {frame} is listed twice")));
             }
-            last_frame = last_frame.max(frame + 1);
         }
+        Ok(priors)
     }
-    let mut ground_truth = BTreeMap::new();
-    if let Some(p) = named("ground_truth", &cfg.ground_truth, "ground_truth.csv")? {
+
+    /// `ground_truth.csv`: per-frame poses, by translation or by center.
+    fn ground_truth(&self) -> Result<BTreeMap<usize, Pose>, SeqError> {
+        let mut ground_truth = BTreeMap::new();
+        let Some(p) = self.named("ground_truth", &self.cfg.ground_truth, "ground_truth.csv")? else {
+            return Ok(ground_truth);
+        };
         let head = std::fs::read_to_string(&p).unwrap_or_default();
         let centers = head.lines().next().is_some_and(|h| h.split(',').any(|c| c.trim() == "cx"));
         let tcols = if centers { ["cx", "cy", "cz"] } else { ["tx", "ty", "tz"] };
@@ -553,29 +567,38 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
         let csv = Csv::read(&p, &req, &[])?;
         for row in csv.iter() {
             let frame = row.index("frame")?;
-            check_frame(&row, frame, n_images)?;
+            check_frame(&row, frame, self.n_images)?;
             let q = unit_quaternion(&row, ["qw", "qx", "qy", "qz"])?;
             let v = Vec3::new(row.f64(tcols[0])?, row.f64(tcols[1])?, row.f64(tcols[2])?);
             let pose = if centers { Pose::from_center(q, &v) } else { Pose::new(q, v) };
             if ground_truth.insert(frame, pose).is_some() {
                 return Err(row.err("frame", format!("frame {frame} is listed twice")));
             }
-            last_frame = last_frame.max(frame + 1);
         }
+        Ok(ground_truth)
     }
-    let mut ground_truth_points = BTreeMap::new();
-    if let Some(p) = named("ground_truth_points", &cfg.ground_truth_points, "ground_truth_points.csv")? {
+
+    /// `ground_truth_points.csv`: the held-out truth of tracked points.
+    fn ground_truth_points(&self) -> Result<BTreeMap<String, Vec3>, SeqError> {
+        let mut points = BTreeMap::new();
+        let given = &self.cfg.ground_truth_points;
+        let Some(p) = self.named("ground_truth_points", given, "ground_truth_points.csv")? else { return Ok(points) };
         let csv = Csv::read(&p, &["id", "x", "y", "z"], &[])?;
         for row in csv.iter() {
             let id = row.text("id")?.to_string();
             let xyz = Vec3::new(row.f64("x")?, row.f64("y")?, row.f64("z")?);
-            if ground_truth_points.insert(id.clone(), xyz).is_some() {
+            if points.insert(id.clone(), xyz).is_some() {
                 return Err(row.err("id", format!("'{id}' is listed twice")));
             }
         }
+        Ok(points)
     }
-    let mut ground_truth_lines = BTreeMap::new();
-    if let Some(p) = named("ground_truth_lines", &cfg.ground_truth_lines, "ground_truth_lines.csv")? {
+
+    /// `ground_truth_lines.csv`: the held-out truth of tracked lines.
+    fn ground_truth_lines(&self) -> Result<BTreeMap<String, (Vec3, Vec3)>, SeqError> {
+        let mut lines = BTreeMap::new();
+        let given = &self.cfg.ground_truth_lines;
+        let Some(p) = self.named("ground_truth_lines", given, "ground_truth_lines.csv")? else { return Ok(lines) };
         let csv = Csv::read(&p, &["id", "ax", "ay", "az", "bx", "by", "bz"], &[])?;
         for row in csv.iter() {
             let id = row.text("id")?.to_string();
@@ -584,17 +607,76 @@ fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
             if (b - a).norm() <= 1e-12 * (1.0 + a.norm()) {
                 return Err(row.err("bx", format!("'{id}': the two points coincide")));
             }
-            if ground_truth_lines.insert(id.clone(), (a, b)).is_some() {
+            if lines.insert(id.clone(), (a, b)).is_some() {
                 return Err(row.err("id", format!("'{id}' is listed twice")));
             }
         }
+        Ok(lines)
     }
+}
+
+/// A `cameras.csv` row's lens: a row without a model keeps the [camera]
+/// section's; an empty coefficient is 0, a non-zero one the model lacks is
+/// an error.
+fn row_lens(row: &super::csv::Row, camera_lens: &Lens) -> Result<Lens, SeqError> {
+    let model = match row.str("model").trim() {
+        "" => camera_lens.model,
+        m => m.parse::<LensModel>().map_err(|e| row.err("model", e))?,
+    };
+    let mut named = Vec::new();
+    for c in LENS_COEFFICIENTS {
+        let Some(v) = row.opt_f64(c)? else { continue };
+        if model.coefficients().contains(&c) {
+            named.push((c, v));
+        } else if v != 0.0 {
+            let msg = format!(
+                "lens model {} has no coefficient {c} (it has: {})",
+                model.name(),
+                model.coefficients().join(", ")
+            );
+            return Err(row.err(c, msg));
+        }
+    }
+    Lens::new(model, &named).map_err(|e| row.err("model", e))
+}
+
+fn read(root: &Path, keep: bool) -> Result<Sequence, SeqError> {
+    let mut folder = Folder::open(root)?;
+    let (camera, lens) = folder.camera()?;
+    let pixel_sigma = folder.cfg.noise.as_ref().map(|n| n.pixel_sigma).unwrap_or(1.0);
+    if !(pixel_sigma.is_finite() && pixel_sigma > 0.0) {
+        let line = folder.tline("pixel_sigma");
+        return Err(SeqError::at(&folder.toml_path, line, "noise.pixel_sigma", "must be positive and finite"));
+    }
+    let frames = folder.frames(&camera)?;
+    let n_images = folder.n_images;
+    let model = folder.model()?;
+    let toml_path = folder.toml_path.clone();
+    // observations.csv
+    let given = folder.cfg.observations.as_deref();
+    let obs_path = inside(root, &toml_path, "observations", given.unwrap_or("observations.csv"))?;
+    let (mut observations, mut observation_file) = (Vec::new(), None);
+    if obs_path.exists() || given.is_some() {
+        let scan = scan_observations(&obs_path, &model, n_images, keep)?;
+        observations = scan.observations;
+        observation_file = Some(scan.file);
+    } else if frames.is_empty() {
+        return Err(SeqError::file(&obs_path, "missing: a sequence without frames needs observations.csv"));
+    }
+    let (cameras, lenses) = folder.cameras(&camera, &lens)?;
+    let priors = folder.priors()?;
+    let ground_truth = folder.ground_truth()?;
+    let ground_truth_points = folder.ground_truth_points()?;
+    let ground_truth_lines = folder.ground_truth_lines()?;
+    let observed = observation_file.as_ref().and_then(|f| f.runs.last()).map(|r| r.frame + 1).unwrap_or(0);
+    let last_frame = observed.max(frames_past(&cameras)).max(frames_past(&priors)).max(frames_past(&ground_truth));
     let n_frames = n_images.unwrap_or(last_frame);
     if let Some((f, pose)) =
         priors.iter().next().map(|(f, p)| (*f, p.pose)).or(ground_truth.iter().next().map(|(f, g)| (*f, *g)))
     {
-        check_scale(&toml_path, &model, &camera, f, &pose, cfg.model_units.is_some())?;
+        check_scale(&toml_path, &model, &camera, f, &pose, folder.cfg.model_units.is_some())?;
     }
+    let cfg = folder.cfg;
     Ok(Sequence {
         root: root.to_path_buf(),
         name: cfg
