@@ -139,12 +139,24 @@ pub fn estimate_pose_without_initial(
         let result = estimate_pose(problem, opts.refine, &start, None, solve);
         starts.push(StartOutcome { start: start.rotation, result, minimum: None });
     }
-    // Cluster the successful results into distinct minima.
+    cluster(starts, &centroid, scale, opts)
+}
+
+/// The starts' successful results clustered into distinct minima (the same
+/// rotation and center within the options' tolerances), ranked by their
+/// image error; the best is the least alignment error of the refined fits
+/// (section 2.4.4, footnote 7). Every start failed: the first one's reason.
+fn cluster(
+    mut starts: Vec<StartOutcome>,
+    centroid: &Vec3,
+    scale: f64,
+    opts: &SamplingOptions,
+) -> Result<SamplingResult, PoseError> {
     let mut reps: Vec<(PoseEstimate, usize)> = Vec::new();
     let mut assignment = vec![None; starts.len()];
     for (i, s) in starts.iter().enumerate() {
         let Ok(est) = &s.result else { continue };
-        let dist = (est.pose.center() - centroid).norm().max(scale);
+        let dist = (est.pose.center() - *centroid).norm().max(scale);
         let found = reps.iter().position(|(r, _)| {
             r.pose.angle_to(&est.pose).to_degrees() < opts.same_rotation_deg
                 && (r.pose.center() - est.pose.center()).norm() < opts.same_center_rel * dist

@@ -198,6 +198,26 @@ fn refine(views: &[LineView], (mut p, mut d): (Vec3, Vec3), opts: &Triangulation
     Some((cost, p, d))
 }
 
+/// Where each measured end point's ray meets the line `p + t d` (its
+/// closest point): the `t` of every end point of every view.
+fn ray_parameters(views: &[LineView], p: &Vec3, d: &Vec3) -> Vec<f64> {
+    let mut ts = Vec::new();
+    for v in views {
+        let c = v.pose.center();
+        for q in [&v.segment.a, &v.segment.b] {
+            let r = (v.pose.rotation.inverse() * v.camera.ray(q)).normalize();
+            // closest points of p + t d and c + s r
+            let w = p - c;
+            let (b_, dd, e) = (d.dot(&r), d.dot(&w), r.dot(&w));
+            let den = 1.0 - b_ * b_;
+            if den > 1e-12 {
+                ts.push((b_ * e - dd) / den);
+            }
+        }
+    }
+    ts
+}
+
 /// Steps 1-3 above, with the points' gates: the planes' widest angle, the
 /// normalized RMS residual, and the end points' largest standard deviation
 /// over their distance from the nearest camera.
@@ -272,20 +292,7 @@ pub fn triangulate_line(
         return Err(TriangulationError::Residual { rms: normalized_rms });
     }
     // 3. the extent: each measured end point's ray met with the line
-    let mut ts = Vec::new();
-    for v in views {
-        let c = v.pose.center();
-        for q in [&v.segment.a, &v.segment.b] {
-            let r = (v.pose.rotation.inverse() * v.camera.ray(q)).normalize();
-            // closest points of p + t d and c + s r
-            let w = p - c;
-            let (b_, dd, e) = (d.dot(&r), d.dot(&w), r.dot(&w));
-            let den = 1.0 - b_ * b_;
-            if den > 1e-12 {
-                ts.push((b_ * e - dd) / den);
-            }
-        }
-    }
+    let ts = ray_parameters(views, &p, &d);
     if ts.is_empty() {
         return Err(TriangulationError::Singular);
     }

@@ -127,17 +127,10 @@ fn response_body(gx: &Gray, gy: &Gray, kind: Response) -> Gray {
     out
 }
 
-/// Detects corners, strongest first, keeping `min_distance` from `occupied`
-/// (e.g. live tracks) and from each other.
-pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> {
-    let (gx, gy) = sobel(img);
-    let r = response_from(&gx, &gy, opts.response);
-    let (w, h) = (img.w, img.h);
-    let max = r.data.iter().copied().fold(0.0f32, f32::max);
-    if max <= 0.0 || opts.max_corners == 0 {
-        return Vec::new();
-    }
-    let thr = max * opts.quality;
+/// The response's 3x3 local maxima above `thr` (two pixels in from the
+/// border), as (response, x, y).
+fn local_maxima(r: &Gray, thr: f32) -> Vec<(f32, usize, usize)> {
+    let (w, h) = (r.w, r.h);
     let mut cand: Vec<(f32, usize, usize)> = Vec::new();
     for y in 2..h.saturating_sub(2) {
         for x in 2..w.saturating_sub(2) {
@@ -159,6 +152,20 @@ pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> 
             }
         }
     }
+    cand
+}
+
+/// Detects corners, strongest first, keeping `min_distance` from `occupied`
+/// (e.g. live tracks) and from each other.
+pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> {
+    let (gx, gy) = sobel(img);
+    let r = response_from(&gx, &gy, opts.response);
+    let (w, h) = (img.w, img.h);
+    let max = r.data.iter().copied().fold(0.0f32, f32::max);
+    if max <= 0.0 || opts.max_corners == 0 {
+        return Vec::new();
+    }
+    let mut cand = local_maxima(&r, max * opts.quality);
     cand.sort_by(|a, b| b.0.total_cmp(&a.0));
     // greedy minimum distance with a grid of min_distance cells
     let md = opts.min_distance.max(1.0);

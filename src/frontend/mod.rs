@@ -275,7 +275,7 @@ impl Matcher {
             Err(why) => {
                 self.tracker.reset();
                 self.sight.reset();
-                rep.failure = Some(why);
+                rep.failure = Some(why.to_string());
                 rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
                 return rep;
             }
@@ -331,12 +331,12 @@ impl Matcher {
 
 /// Frame `f`'s image in gray, or why there is none to track: unreadable,
 /// missing, or blank (pixel standard deviation under `blank_std`).
-fn read_frame(seq: &Sequence, f: usize, blank_std: f32) -> Result<image::Gray, String> {
-    let Some(path) = seq.frames.get(f) else { return Err("no image for this frame".into()) };
-    let img = ::image::open(path).map_err(|e| format!("cannot read the frame: {}: {e}", path.display()))?;
+fn read_frame(seq: &Sequence, f: usize, blank_std: f32) -> Result<image::Gray, Failure> {
+    let Some(path) = seq.frames.get(f) else { return Err(Failure::NoImage) };
+    let img = ::image::open(path).map_err(|e| Failure::Unreadable(format!("{}: {e}", path.display())))?;
     let gray = image::Gray::from_image(&img);
     if gray.std_dev() < blank_std {
-        return Err(format!("blank frame (pixel std {:.2})", gray.std_dev()));
+        return Err(Failure::Blank(gray.std_dev()));
     }
     Ok(gray)
 }
@@ -447,6 +447,13 @@ type Solved = Result<(PoseEstimate, Matches), Box<(Failure, Option<Matches>)>>;
 /// Why the front end gave a frame no pose (its report's `failure` is this, as text).
 #[derive(Clone, Debug, thiserror::Error)]
 pub enum Failure {
+    #[error("no image for this frame")]
+    NoImage,
+    #[error("cannot read the frame: {0}")]
+    Unreadable(String),
+    /// The frame's pixel standard deviation, under the options' `blank_std`.
+    #[error("blank frame (pixel std {0:.2})")]
+    Blank(f32),
     /// No prediction to match from.
     #[error(transparent)]
     Prediction(#[from] crate::frame::NoPrediction),

@@ -107,88 +107,105 @@ impl Tracker {
         let mut ff = FrameFeatures::default();
         let t0 = std::time::Instant::now();
         let pyr = Pyramid::new(img, self.opts.lk.levels);
-        // point tracks
-        let mut seg_flow = Vec::new();
-        if let Some(prev) = &self.prev {
-            let pts: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
-            let mut moved = track(prev, &pyr, &pts, &self.opts.lk);
-            // re-localize the tracked corners on the new frame's corner (as
-            // at detection), so that tracks do not drift with appearance
-            if self.opts.corners.subpix_radius > 0 {
-                // (the pyramid's own full-resolution gradients)
-                let (gx, gy) = (&pyr.gx[0], &pyr.gy[0]);
-                let sp = super::corners::SubPix::new(self.opts.corners.subpix_radius);
-                for q in moved.iter_mut().flatten() {
-                    let r = sp.refine(gx, gy, *q);
-                    if (r - *q).norm() <= 1.5 {
-                        *q = r;
-                    }
-                }
-            }
-            let mut kept = Vec::with_capacity(self.tracks.len());
-            for (mut t, m) in std::mem::take(&mut self.tracks).into_iter().zip(&moved) {
-                match m {
-                    Some(q) => {
-                        t.pos = *q;
-                        t.path.push(*q);
-                        if t.path.len() > self.opts.history {
-                            t.path.remove(0);
-                        }
-                        t.age += 1;
-                        kept.push(t);
-                    }
-                    None => ff.lost += 1,
-                }
-            }
-            ff.continued = kept.len();
-            // the previous segments move as the point tracks near their
-            // middle did (the mean flow within 40 px; none: in place), which
-            // predicts where to look for them without tracking edges, whose
-            // flow along the edge is unobservable anyway
-            let flows: Vec<(Vec2, Vec2)> = pts.iter().zip(&moved).filter_map(|(p, m)| m.map(|q| (*p, q - p))).collect();
-            seg_flow = self
-                .segments
-                .iter()
-                .flat_map(|sg| {
-                    let mid = (sg.segment.a + sg.segment.b) / 2.0;
-                    let (mut sum, mut n) = (Vec2::zeros(), 0);
-                    for (p, d) in &flows {
-                        if (p - mid).norm_squared() < 1600.0 {
-                            sum += d;
-                            n += 1;
-                        }
-                    }
-                    let d = if n > 0 { sum / n as f64 } else { Vec2::zeros() };
-                    [Some(sg.segment.a + d), Some(sg.segment.b + d)]
-                })
-                .collect();
-            self.tracks = kept;
-        } else {
+        let seg_flow = self.track_points(&pyr, &mut ff);
+        ff.track_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let t1 = std::time::Instant::now();
+        self.top_up(img, &mut ff);
+        ff.corner_ms = t1.elapsed().as_secs_f64() * 1e3;
+        let t2 = std::time::Instant::now();
+        self.link_segments(img, &seg_flow);
+        ff.segments = self.segments.clone();
+        ff.segment_ms = t2.elapsed().as_secs_f64() * 1e3;
+        self.prev = Some(pyr);
+        ff
+    }
+
+    /// The point tracks carried into `pyr` (each re-localized on the new
+    /// frame's corner, so that tracks do not drift with appearance); returns
+    /// where the previous segments' ends are predicted to have moved: as the
+    /// point tracks near their middle did (the mean flow within 40 px; none:
+    /// in place), which predicts where to look for them without tracking
+    /// edges, whose flow along the edge is unobservable anyway.
+    fn track_points(&mut self, pyr: &Pyramid, ff: &mut FrameFeatures) -> Vec<Option<Vec2>> {
+        let Some(prev) = &self.prev else {
             ff.lost = self.tracks.len();
             self.tracks.clear();
-        }
-        ff.track_ms = t0.elapsed().as_secs_f64() * 1e3;
-        // top up
-        let t1 = std::time::Instant::now();
-        let want = self.opts.target_tracks.saturating_sub(self.tracks.len());
-        if want > 0 {
-            let occupied: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
-            let co = CornerOptions { max_corners: want, ..self.opts.corners.clone() };
-            ff.detected = detect_corners(img, &co, &occupied);
-            for p in &ff.detected {
-                self.tracks.push(Track {
-                    id: format!("c{}", self.next_id),
-                    pos: *p,
-                    path: vec![*p],
-                    age: 1,
-                    landmark: None,
-                });
-                self.next_id += 1;
+            return Vec::new();
+        };
+        let pts: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
+        let mut moved = track(prev, pyr, &pts, &self.opts.lk);
+        if self.opts.corners.subpix_radius > 0 {
+            // (the pyramid's own full-resolution gradients)
+            let (gx, gy) = (&pyr.gx[0], &pyr.gy[0]);
+            let sp = super::corners::SubPix::new(self.opts.corners.subpix_radius);
+            for q in moved.iter_mut().flatten() {
+                let r = sp.refine(gx, gy, *q);
+                if (r - *q).norm() <= 1.5 {
+                    *q = r;
+                }
             }
         }
-        ff.corner_ms = t1.elapsed().as_secs_f64() * 1e3;
-        // segments, continued from the previous frame's where they line up
-        let t2 = std::time::Instant::now();
+        let mut kept = Vec::with_capacity(self.tracks.len());
+        for (mut t, m) in std::mem::take(&mut self.tracks).into_iter().zip(&moved) {
+            match m {
+                Some(q) => {
+                    t.pos = *q;
+                    t.path.push(*q);
+                    if t.path.len() > self.opts.history {
+                        t.path.remove(0);
+                    }
+                    t.age += 1;
+                    kept.push(t);
+                }
+                None => ff.lost += 1,
+            }
+        }
+        ff.continued = kept.len();
+        let flows: Vec<(Vec2, Vec2)> = pts.iter().zip(&moved).filter_map(|(p, m)| m.map(|q| (*p, q - p))).collect();
+        let seg_flow = self
+            .segments
+            .iter()
+            .flat_map(|sg| {
+                let mid = (sg.segment.a + sg.segment.b) / 2.0;
+                let (mut sum, mut n) = (Vec2::zeros(), 0);
+                for (p, d) in &flows {
+                    if (p - mid).norm_squared() < 1600.0 {
+                        sum += d;
+                        n += 1;
+                    }
+                }
+                let d = if n > 0 { sum / n as f64 } else { Vec2::zeros() };
+                [Some(sg.segment.a + d), Some(sg.segment.b + d)]
+            })
+            .collect();
+        self.tracks = kept;
+        seg_flow
+    }
+
+    /// New corners where the tracks fall short of the target.
+    fn top_up(&mut self, img: &Gray, ff: &mut FrameFeatures) {
+        let want = self.opts.target_tracks.saturating_sub(self.tracks.len());
+        if want == 0 {
+            return;
+        }
+        let occupied: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
+        let co = CornerOptions { max_corners: want, ..self.opts.corners.clone() };
+        ff.detected = detect_corners(img, &co, &occupied);
+        for p in &ff.detected {
+            self.tracks.push(Track {
+                id: format!("c{}", self.next_id),
+                pos: *p,
+                path: vec![*p],
+                age: 1,
+                landmark: None,
+            });
+            self.next_id += 1;
+        }
+    }
+
+    /// The frame's segments, each continuing the previous frame's segment
+    /// it lines up with at its predicted place (`seg_flow`), or a new track.
+    fn link_segments(&mut self, img: &Gray, seg_flow: &[Option<Vec2>]) {
         let found = merge_thin_lines(detect_segments(img, &self.opts.lsd).into_iter().map(|d| d.segment).collect());
         let predicted: Vec<(usize, Segment)> = self
             .segments
@@ -239,10 +256,6 @@ impl Tracker {
             }
         }
         self.segments = next;
-        ff.segments = self.segments.clone();
-        ff.segment_ms = t2.elapsed().as_secs_f64() * 1e3;
-        self.prev = Some(pyr);
-        ff
     }
 }
 

@@ -241,6 +241,69 @@ pub fn encoded_image(path: &Path) -> Result<Vec<u8>, Error> {
     Ok(bytes)
 }
 
+/// The classes the recording draws, with their names and colors.
+fn annotation_context() -> rerun::AnnotationContext {
+    rerun::AnnotationContext::new([
+        (class::INLIER, "inlier", Rgba32::from_rgb(60, 220, 90)),
+        (class::OUTLIER, "outlier", Rgba32::from_rgb(240, 50, 50)),
+        (class::PROJECTED, "projected model", Rgba32::from_rgb(80, 200, 255)),
+        (class::RESIDUAL, "residual", Rgba32::from_rgb(255, 170, 0)),
+        (class::UNMODELED, "unmodeled track", Rgba32::from_rgb(150, 150, 150)),
+        (class::HIGH_LEVERAGE, "high leverage", Rgba32::from_rgb(200, 90, 255)),
+        (class::MODEL, "model", Rgba32::from_rgb(220, 220, 220)),
+        (class::REFINED, "refined", Rgba32::from_rgb(90, 140, 255)),
+        (class::NEW, "new", Rgba32::from_rgb(60, 220, 90)),
+        (class::GROUND_TRUTH, "ground truth", Rgba32::from_rgb(255, 220, 0)),
+        (class::ELLIPSOID, "center 3 sigma", Rgba32::from_rgb(255, 120, 200)),
+        (class::CORNER, "corner", Rgba32::from_rgb(255, 230, 80)),
+        (class::SEGMENT, "segment", Rgba32::from_rgb(80, 160, 255)),
+        (class::TRACK, "track", Rgba32::from_rgb(200, 200, 120)),
+        (class::MATCHED, "matched", Rgba32::from_rgb(60, 230, 90)),
+        (class::UNMATCHED, "unmatched", Rgba32::from_rgb(255, 60, 60)),
+        (class::VERDICT_OK, "verdict ok", rgb(OK_COLOR)),
+        (class::VERDICT_SUSPECT, "verdict suspect", rgb(SUSPECT_COLOR)),
+        (class::VERDICT_FAILED, "verdict failed", rgb(FAILED_COLOR)),
+    ])
+}
+
+/// The viewer's layout: one 2D view per variant (the shared image with
+/// that variant's overlays; the front end's first when it runs), the 3D
+/// world, and one plot per quantity with the variants side by side.
+fn blueprint(variants: &[&str], frontend: bool) -> Blueprint {
+    // one 2D view per variant: the shared image with that variant's overlays
+    let view = |name: &str, owner: &str| -> rerun::blueprint::ContainerLike {
+        Spatial2DView::new(name)
+            .with_origin(entity::FRAME)
+            .with_contents([format!("+ /{}", entity::FRAME_IMAGE), format!("+ /{}/**", entity::overlays(owner))])
+            .into()
+    };
+    let mut cams: Vec<rerun::blueprint::ContainerLike> = variants.iter().map(|v| view(v, v)).collect();
+    if frontend {
+        cams.insert(0, view("front end", "frontend"));
+    }
+    // one plot per quantity, the variants side by side in it
+    let plots: Vec<rerun::blueprint::ContainerLike> = METRICS
+        .iter()
+        .map(|m| {
+            let contents: Vec<String> = variants.iter().map(|v| format!("+ /metrics/{v}/{m}")).collect();
+            TimeSeriesView::new(*m).with_origin("metrics").with_contents(contents).into()
+        })
+        .collect();
+    let mut plots = plots;
+    if frontend {
+        let contents: Vec<String> = FRONTEND_METRICS.iter().map(|m| format!("+ /metrics/frontend/{m}")).collect();
+        plots.push(TimeSeriesView::new("front end").with_origin("metrics").with_contents(contents).into());
+    }
+    Blueprint::new(Horizontal::new([
+        Vertical::new(cams).into(),
+        Vertical::new([
+            Spatial3DView::new("world").with_origin("world").into(),
+            rerun::blueprint::Tabs::new(plots).into(),
+        ])
+        .into(),
+    ]))
+}
+
 impl Recorder {
     /// Opens the recording file and logs what does not change: the annotation
     /// context, the layout (blueprint) and the input model.
@@ -287,63 +350,10 @@ impl Recorder {
             }
             (None, None) => return Err(Error::Recording("a recording needs a file or a viewer to go to".into())),
         };
-        let ctx = rerun::AnnotationContext::new([
-            (class::INLIER, "inlier", Rgba32::from_rgb(60, 220, 90)),
-            (class::OUTLIER, "outlier", Rgba32::from_rgb(240, 50, 50)),
-            (class::PROJECTED, "projected model", Rgba32::from_rgb(80, 200, 255)),
-            (class::RESIDUAL, "residual", Rgba32::from_rgb(255, 170, 0)),
-            (class::UNMODELED, "unmodeled track", Rgba32::from_rgb(150, 150, 150)),
-            (class::HIGH_LEVERAGE, "high leverage", Rgba32::from_rgb(200, 90, 255)),
-            (class::MODEL, "model", Rgba32::from_rgb(220, 220, 220)),
-            (class::REFINED, "refined", Rgba32::from_rgb(90, 140, 255)),
-            (class::NEW, "new", Rgba32::from_rgb(60, 220, 90)),
-            (class::GROUND_TRUTH, "ground truth", Rgba32::from_rgb(255, 220, 0)),
-            (class::ELLIPSOID, "center 3 sigma", Rgba32::from_rgb(255, 120, 200)),
-            (class::CORNER, "corner", Rgba32::from_rgb(255, 230, 80)),
-            (class::SEGMENT, "segment", Rgba32::from_rgb(80, 160, 255)),
-            (class::TRACK, "track", Rgba32::from_rgb(200, 200, 120)),
-            (class::MATCHED, "matched", Rgba32::from_rgb(60, 230, 90)),
-            (class::UNMATCHED, "unmatched", Rgba32::from_rgb(255, 60, 60)),
-            (class::VERDICT_OK, "verdict ok", rgb(OK_COLOR)),
-            (class::VERDICT_SUSPECT, "verdict suspect", rgb(SUSPECT_COLOR)),
-            (class::VERDICT_FAILED, "verdict failed", rgb(FAILED_COLOR)),
-        ]);
-        rec.log_static("/", &ctx).map_err(err)?;
+        rec.log_static("/", &annotation_context()).map_err(err)?;
         // World z up for the scenes that have it: the viewer's default up is
         // fine for the rest, so the view coordinates are left to the viewer.
-        // one 2D view per variant: the shared image with that variant's overlays
-        let view = |name: &str, owner: &str| -> rerun::blueprint::ContainerLike {
-            Spatial2DView::new(name)
-                .with_origin(entity::FRAME)
-                .with_contents([format!("+ /{}", entity::FRAME_IMAGE), format!("+ /{}/**", entity::overlays(owner))])
-                .into()
-        };
-        let mut cams: Vec<rerun::blueprint::ContainerLike> = variants.iter().map(|v| view(v, v)).collect();
-        if frontend {
-            cams.insert(0, view("front end", "frontend"));
-        }
-        // one plot per quantity, the variants side by side in it
-        let plots: Vec<rerun::blueprint::ContainerLike> = METRICS
-            .iter()
-            .map(|m| {
-                let contents: Vec<String> = variants.iter().map(|v| format!("+ /metrics/{v}/{m}")).collect();
-                TimeSeriesView::new(*m).with_origin("metrics").with_contents(contents).into()
-            })
-            .collect();
-        let mut plots = plots;
-        if frontend {
-            let contents: Vec<String> = FRONTEND_METRICS.iter().map(|m| format!("+ /metrics/frontend/{m}")).collect();
-            plots.push(TimeSeriesView::new("front end").with_origin("metrics").with_contents(contents).into());
-        }
-        let blueprint = Blueprint::new(Horizontal::new([
-            Vertical::new(cams).into(),
-            Vertical::new([
-                Spatial3DView::new("world").with_origin("world").into(),
-                rerun::blueprint::Tabs::new(plots).into(),
-            ])
-            .into(),
-        ]));
-        blueprint.send(&rec, BlueprintActivation::default()).map_err(err)?;
+        blueprint(variants, frontend).send(&rec, BlueprintActivation::default()).map_err(err)?;
         let mut r = Recorder {
             rec,
             trajectories: vec![Trail::default(); variants.len()],
@@ -452,76 +462,89 @@ impl Recorder {
                 crate::pipeline::VerdictClass::Suspect => (class::VERDICT_SUSPECT, SUSPECT_COLOR, 1.0),
                 crate::pipeline::VerdictClass::Failed => (class::VERDICT_FAILED, FAILED_COLOR, 2.0),
             };
-            rec.log(cam.as_str(), &pinhole(&k).with_color(rgb(color))).map_err(err)?;
+            self.rec.log(cam.as_str(), &pinhole(&k).with_color(rgb(color))).map_err(err)?;
             let ov = entity::overlays(v);
             self.log_observed(seq, r, &ov)?;
-            rec.log(entity::metric(v, "time_ms"), &rerun::Scalars::single(r.time_ms)).map_err(err)?;
-            rec.log(entity::metric(v, "verdict"), &rerun::Scalars::single(code)).map_err(err)?;
+            self.rec.log(entity::metric(v, "time_ms"), &rerun::Scalars::single(r.time_ms)).map_err(err)?;
+            self.rec.log(entity::metric(v, "verdict"), &rerun::Scalars::single(code)).map_err(err)?;
             match &r.result {
                 Ok(e) => {
-                    rec.log(cam.as_str(), &camera_transform(&e.pose)).map_err(err)?;
+                    self.rec.log(cam.as_str(), &camera_transform(&e.pose)).map_err(err)?;
                     if !e.verdict.is_ok() {
-                        rec.log(
-                            entity::LOG,
-                            &rerun::TextLog::new(format!("frame {frame}, {v}: {}", e.verdict.status()))
-                                .with_level(rerun::TextLogLevel::WARN),
-                        )
-                        .map_err(err)?;
+                        self.rec
+                            .log(
+                                entity::LOG,
+                                &rerun::TextLog::new(format!("frame {frame}, {v}: {}", e.verdict.status()))
+                                    .with_level(rerun::TextLogLevel::WARN),
+                            )
+                            .map_err(err)?;
                     }
                     let projected = if e.verdict.is_ok() { class::PROJECTED } else { verdict_class };
                     self.log_projection(seq, r, &e.pose, &ov, projected)?;
-                    let cc: Mat3 = e.covariance.fixed_view::<3, 3>(3, 3).into();
-                    let (half, q) = ellipsoid(&cc);
-                    rec.log(
-                        entity::center_ellipsoid(v),
-                        &rerun::Ellipsoids3D::from_centers_and_half_sizes([v3(&e.pose.center())], [half])
-                            .with_quaternions([q])
-                            .with_class_ids([if e.verdict.is_ok() { class::ELLIPSOID } else { verdict_class }])
-                            .with_show_labels(false),
-                    )
-                    .map_err(err)?;
-                    let (k, strip) = self.trajectories[vi].push(v3(&e.pose.center()));
-                    rec.log(entity::trajectory_block(&entity::trajectory(v), k), &rerun::LineStrips3D::new([strip]))
-                        .map_err(err)?;
-                    if let Some(s0) = e.sigma0 {
-                        rec.log(entity::metric(v, "sigma0"), &rerun::Scalars::single(s0)).map_err(err)?;
-                    }
-                    let scal = [
-                        ("rms_px", e.rms_px),
-                        ("inliers", e.n_inliers() as f64),
-                        ("outliers", (r.n_obs() - e.n_inliers()) as f64),
-                        ("iterations", e.iterations as f64),
-                        ("center_sigma", cc.trace().sqrt()),
-                    ];
-                    for (name, val) in scal {
-                        rec.log(entity::metric(v, name), &rerun::Scalars::single(val)).map_err(err)?;
-                    }
-                    if let Some(gt) = truth {
-                        rec.log(
-                            entity::metric(v, "rot_err_deg"),
-                            &rerun::Scalars::single(e.pose.angle_to(gt).to_degrees()),
-                        )
-                        .map_err(err)?;
-                        rec.log(
-                            entity::metric(v, "center_err"),
-                            &rerun::Scalars::single((e.pose.center() - gt.center()).norm()),
-                        )
-                        .map_err(err)?;
-                    }
+                    self.log_solved(vi, v, r, e, truth, verdict_class)?;
                 }
                 Err(why) => {
-                    rec.log(
-                        entity::LOG,
-                        &rerun::TextLog::new(format!("frame {frame}, {v}: failed: {why}"))
-                            .with_level(rerun::TextLogLevel::WARN),
-                    )
-                    .map_err(err)?;
+                    self.rec
+                        .log(
+                            entity::LOG,
+                            &rerun::TextLog::new(format!("frame {frame}, {v}: failed: {why}"))
+                                .with_level(rerun::TextLogLevel::WARN),
+                        )
+                        .map_err(err)?;
                     // clear the previous frame's overlays so they do not linger
                     for sub in ["projected/points", "projected/lines", "residuals"] {
-                        rec.log(entity::below(&ov, sub), &rerun::Clear::flat()).map_err(err)?;
+                        self.rec.log(entity::below(&ov, sub), &rerun::Clear::flat()).map_err(err)?;
                     }
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// A solved frame of variant `v` (index `vi`): its center's 3-sigma
+    /// ellipsoid, its trajectory, and its scalars (errors against the truth
+    /// when the frame has it).
+    fn log_solved(
+        &mut self,
+        vi: usize,
+        v: &str,
+        r: &FrameResult,
+        e: &crate::estimators::PoseEstimate,
+        truth: Option<&crate::geometry::Pose>,
+        verdict_class: u16,
+    ) -> Result<(), Error> {
+        let rec = &self.rec;
+        let cc: Mat3 = e.covariance.fixed_view::<3, 3>(3, 3).into();
+        let (half, q) = ellipsoid(&cc);
+        rec.log(
+            entity::center_ellipsoid(v),
+            &rerun::Ellipsoids3D::from_centers_and_half_sizes([v3(&e.pose.center())], [half])
+                .with_quaternions([q])
+                .with_class_ids([if e.verdict.is_ok() { class::ELLIPSOID } else { verdict_class }])
+                .with_show_labels(false),
+        )
+        .map_err(err)?;
+        let (k, strip) = self.trajectories[vi].push(v3(&e.pose.center()));
+        rec.log(entity::trajectory_block(&entity::trajectory(v), k), &rerun::LineStrips3D::new([strip]))
+            .map_err(err)?;
+        if let Some(s0) = e.sigma0 {
+            rec.log(entity::metric(v, "sigma0"), &rerun::Scalars::single(s0)).map_err(err)?;
+        }
+        let scal = [
+            ("rms_px", e.rms_px),
+            ("inliers", e.n_inliers() as f64),
+            ("outliers", (r.n_obs() - e.n_inliers()) as f64),
+            ("iterations", e.iterations as f64),
+            ("center_sigma", cc.trace().sqrt()),
+        ];
+        for (name, val) in scal {
+            rec.log(entity::metric(v, name), &rerun::Scalars::single(val)).map_err(err)?;
+        }
+        if let Some(gt) = truth {
+            rec.log(entity::metric(v, "rot_err_deg"), &rerun::Scalars::single(e.pose.angle_to(gt).to_degrees()))
+                .map_err(err)?;
+            rec.log(entity::metric(v, "center_err"), &rerun::Scalars::single((e.pose.center() - gt.center()).norm()))
+                .map_err(err)?;
         }
         Ok(())
     }

@@ -478,101 +478,123 @@ pub fn run_windows<'a>(
     };
     let (size, first) = (windows.size(), frames.start);
     let gate = Gate { state: std::sync::Mutex::new((first, threads, false)), cv: std::sync::Condvar::new() };
-    type Sent = (usize, std::result::Result<FrameResult, crate::io::sequence::SeqError>);
     let (tx, rx) = std::sync::mpsc::channel::<Sent>();
+    let producers = Producers { windows, frames: frames.clone(), opts, pool, gate: &gate, size, independent };
     std::thread::scope(|s| {
         for (vi, history) in histories.iter_mut().enumerate() {
-            let (tx, frames, gate) = (tx.clone(), frames.clone(), &gate);
-            s.spawn(move || {
-                let mut frame = frames.start;
-                while frame < frames.end {
-                    // no more than LEAD_WINDOWS windows ahead of the consumer
-                    if !gate.wait(|st| frame < st.0 + LEAD_WINDOWS * size) {
-                        return;
-                    }
-                    let win = match windows.get(frame) {
-                        Ok(w) => w,
-                        Err(e) => {
-                            let _ = tx.send((vi, Err(e)));
-                            return;
-                        }
-                    };
-                    let seq: &Sequence = &win;
-                    let end = ((frame / size + 1) * size).min(frames.end);
-                    let variant = opts.variants[vi];
-                    if independent {
-                        // every frame has its prior: no frame depends on the
-                        // one before, so the window's frames are solved in
-                        // parallel (the history is never read)
-                        use rayon::prelude::*;
-                        let rs: Vec<FrameResult> = pool.install(|| {
-                            (frame..end).into_par_iter().map(|f| solve_frame(seq, f, variant, &[], opts)).collect()
-                        });
-                        for r in rs {
-                            if tx.send((vi, Ok(r))).is_err() {
-                                return;
-                            }
-                        }
-                        frame = end;
-                        continue;
-                    }
-                    for f in frame..end {
-                        let permit = gate.wait(|st| {
-                            let free = st.1 > 0;
-                            if free {
-                                st.1 -= 1;
-                            }
-                            free
-                        });
-                        if !permit {
-                            return;
-                        }
-                        let r = pool.install(|| solve_frame(seq, f, variant, history, opts));
-                        gate.update(|st| st.1 += 1);
-                        if let Ok(e) = &r.result {
-                            remember(history, Tracked { frame: f, pose: e.pose, cov: e.covariance });
-                        }
-                        if tx.send((vi, Ok(r))).is_err() {
-                            return;
-                        }
-                    }
-                    frame = end;
-                }
-            });
+            let (tx, producers) = (tx.clone(), &producers);
+            s.spawn(move || producers.produce(vi, history, &tx));
         }
         drop(tx);
-        let mut pending: Vec<std::collections::VecDeque<FrameResult>> = vec![Default::default(); nv];
-        let mut frame = first;
-        let mut outcome = Ok(());
-        while let Ok((vi, r)) = rx.recv() {
-            match r {
-                Ok(r) => pending[vi].push_back(r),
-                Err(e) => {
-                    outcome = Err(e);
-                    break;
-                }
-            }
-            while pending.iter().all(|q| !q.is_empty()) {
-                let this: Vec<FrameResult> = pending.iter_mut().filter_map(|q| q.pop_front()).collect();
-                let go = match windows.get(frame) {
-                    Ok(win) => on_frame(&win, frame, this),
-                    Err(e) => {
-                        outcome = Err(e);
-                        false
-                    }
-                };
-                if !go {
-                    gate.update(|st| st.2 = true);
-                    return outcome;
-                }
-                frame += 1;
-                windows.release_before(frame.saturating_sub(1));
-                gate.update(|st| st.0 = frame);
-            }
-        }
+        let outcome = consume(windows, &rx, first, nv, &gate, on_frame);
         gate.update(|st| st.2 = true);
         outcome
     })
+}
+
+/// A variant's frame result (or the window that could not be read), sent
+/// from its producer thread to the consumer.
+type Sent = (usize, std::result::Result<FrameResult, crate::io::sequence::SeqError>);
+
+/// What every variant's producer thread of [`run_windows`] shares.
+struct Producers<'w, 'a> {
+    windows: &'w Windows<'a>,
+    frames: std::ops::Range<usize>,
+    opts: &'w RunOptions,
+    pool: &'w rayon::ThreadPool,
+    gate: &'w Gate,
+    size: usize,
+    /// Every frame has its prior: no frame depends on the one before.
+    independent: bool,
+}
+
+impl Producers<'_, '_> {
+    /// Variant `vi`'s frames solved in order from its history, each sent to
+    /// the consumer; no more than [`LEAD_WINDOWS`] windows ahead of it, and
+    /// no more solves at once than the pool has threads.
+    fn produce(&self, vi: usize, history: &mut Vec<Tracked>, tx: &std::sync::mpsc::Sender<Sent>) {
+        let (frames, gate, size, opts) = (&self.frames, self.gate, self.size, self.opts);
+        let mut frame = frames.start;
+        while frame < frames.end {
+            if !gate.wait(|st| frame < st.0 + LEAD_WINDOWS * size) {
+                return;
+            }
+            let win = match self.windows.get(frame) {
+                Ok(w) => w,
+                Err(e) => {
+                    let _ = tx.send((vi, Err(e)));
+                    return;
+                }
+            };
+            let seq: &Sequence = &win;
+            let end = ((frame / size + 1) * size).min(frames.end);
+            let variant = opts.variants[vi];
+            if self.independent {
+                // the window's frames are solved in parallel (the history is never read)
+                use rayon::prelude::*;
+                let rs: Vec<FrameResult> = self.pool.install(|| {
+                    (frame..end).into_par_iter().map(|f| solve_frame(seq, f, variant, &[], opts)).collect()
+                });
+                for r in rs {
+                    if tx.send((vi, Ok(r))).is_err() {
+                        return;
+                    }
+                }
+                frame = end;
+                continue;
+            }
+            for f in frame..end {
+                let permit = gate.wait(|st| {
+                    let free = st.1 > 0;
+                    if free {
+                        st.1 -= 1;
+                    }
+                    free
+                });
+                if !permit {
+                    return;
+                }
+                let r = self.pool.install(|| solve_frame(seq, f, variant, history, opts));
+                gate.update(|st| st.1 += 1);
+                if let Ok(e) = &r.result {
+                    remember(history, Tracked { frame: f, pose: e.pose, cov: e.covariance });
+                }
+                if tx.send((vi, Ok(r))).is_err() {
+                    return;
+                }
+            }
+            frame = end;
+        }
+    }
+}
+
+/// The consumer of [`run_windows`]: each frame's results of every variant,
+/// in frame order, handed to `on_frame` (until it says stop), the windows
+/// behind released and the producers let on.
+fn consume(
+    windows: &Windows,
+    rx: &std::sync::mpsc::Receiver<Sent>,
+    first: usize,
+    nv: usize,
+    gate: &Gate,
+    on_frame: &mut dyn FnMut(&Sequence, usize, Vec<FrameResult>) -> bool,
+) -> std::result::Result<(), crate::io::sequence::SeqError> {
+    let mut pending: Vec<std::collections::VecDeque<FrameResult>> = vec![Default::default(); nv];
+    let mut frame = first;
+    while let Ok((vi, r)) = rx.recv() {
+        pending[vi].push_back(r?);
+        while pending.iter().all(|q| !q.is_empty()) {
+            let this: Vec<FrameResult> = pending.iter_mut().filter_map(|q| q.pop_front()).collect();
+            let win = windows.get(frame)?;
+            if !on_frame(&win, frame, this) {
+                return Ok(());
+            }
+            frame += 1;
+            windows.release_before(frame.saturating_sub(1));
+            gate.update(|st| st.0 = frame);
+        }
+    }
+    Ok(())
 }
 
 /// A pool of `jobs` threads; `None` for rayon's global pool (0: all cores).

@@ -425,6 +425,103 @@ impl Tally {
     }
 }
 
+/// One run's settings as its two drivers see them.
+struct Run<'a> {
+    opts: &'a PipelineOptions,
+    run_opts: &'a RunOptions,
+    pool: Option<&'a rayon::ThreadPool>,
+    keep: bool,
+    window: usize,
+    streamed: bool,
+}
+
+type Histories = Vec<Vec<crate::frame::Tracked>>;
+
+impl Run<'_> {
+    /// A signal asked the run to stop.
+    fn stopped(&self) -> bool {
+        self.opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst))
+    }
+
+    /// The image front end's run, one tracking stage: per frame, the
+    /// predictor's prediction (from the first variant's poses), the front
+    /// end's matches from it, then every variant's solve of the frame's
+    /// observations (the run's robust settings reach the front end's
+    /// consensus too). Returns the sequence with the matched observations
+    /// (kept frames) and the frame a signal stopped it at.
+    fn tracking(
+        &self,
+        seq: &mut Sequence,
+        tally: &mut Tally,
+        observer: &mut dyn Observer,
+        histories: &mut Histories,
+    ) -> Result<(Sequence, Option<usize>)> {
+        let mut interrupted = None;
+        let fo = FrontendOptions {
+            features: self.run_opts.features,
+            robust: self.run_opts.robust.clone(),
+            undistort: self.opts.undistort,
+            ..self.opts.frontend_options.clone()
+        };
+        let mut matcher = crate::frontend::Matcher::new(&fo);
+        let mut solved = seq.clone();
+        solved.observations.clear();
+        solved.observation_file = None;
+        for f in 0..seq.n_frames {
+            if self.streamed && f % self.window == 0 {
+                seq.load_frames(f..(f + self.window).min(seq.n_frames))?;
+            }
+            let rep = track_frame(seq, f, histories, self.run_opts, &fo, &mut matcher);
+            observer.frontend_frame(seq, &rep)?;
+            if !self.keep {
+                solved.observations.clear();
+            }
+            solved.observations.extend(rep.observations.iter().cloned());
+            let rs = super::in_pool(self.pool, || super::solve_frame_all(&solved, f, histories, self.run_opts));
+            tally.frame(&solved, f, rs, observer)?;
+            tally.frontend_frame(rep);
+            if self.stopped() && f + 1 < seq.n_frames {
+                interrupted = Some(f + 1);
+                break;
+            }
+        }
+        if !self.keep {
+            solved.observations.clear();
+        }
+        Ok((solved, interrupted))
+    }
+
+    /// The given observations' run: window by window of frames (one window
+    /// of all of them when the sequence is in memory).
+    fn given(
+        &self,
+        seq: &mut Sequence,
+        tally: &mut Tally,
+        observer: &mut dyn Observer,
+        histories: &mut Histories,
+    ) -> Result<(Sequence, Option<usize>)> {
+        let mut interrupted = None;
+        let mut failure = None;
+        let windows = super::Windows::new(seq, self.window);
+        super::run_windows(&windows, 0..seq.n_frames, histories, self.run_opts, self.pool, &mut |s, f, rs| {
+            failure = tally.frame(s, f, rs, observer).err();
+            if failure.is_none() && self.stopped() && f + 1 < s.n_frames {
+                interrupted = Some(f + 1);
+                return false;
+            }
+            failure.is_none()
+        })?;
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        let mut s = seq.clone();
+        if self.streamed {
+            s.observations.clear();
+        }
+        Ok((s, interrupted))
+    }
+}
+
 /// The run itself: window by window of frames (one window of all of them
 /// when the sequence is in memory), each frame's results gathered by a
 /// [`Tally`] as it comes.
@@ -452,64 +549,11 @@ fn drive(
     observer.stage(Stage::Pose, seq.n_frames);
     let mut histories: Vec<Vec<crate::frame::Tracked>> = vec![Vec::new(); plan.variants.len()];
     let pool = super::job_pool(run_opts.jobs);
-    let stopped = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst));
-    let mut interrupted = None;
-    let solved = if plan.frontend {
-        // one tracking stage: per frame, the predictor's prediction (from
-        // the first variant's poses), the front end's matches from it, then
-        // every variant's solve of the frame's observations
-        // (the run's robust settings reach the front end's consensus too)
-        let fo = FrontendOptions {
-            features: run_opts.features,
-            robust: run_opts.robust.clone(),
-            undistort: opts.undistort,
-            ..opts.frontend_options.clone()
-        };
-        let mut matcher = crate::frontend::Matcher::new(&fo);
-        let mut solved = seq.clone();
-        solved.observations.clear();
-        solved.observation_file = None;
-        for f in 0..seq.n_frames {
-            if streamed && f % window == 0 {
-                seq.load_frames(f..(f + window).min(seq.n_frames))?;
-            }
-            let rep = track_frame(seq, f, &histories, &run_opts, &fo, &mut matcher);
-            observer.frontend_frame(seq, &rep)?;
-            if !keep {
-                solved.observations.clear();
-            }
-            solved.observations.extend(rep.observations.iter().cloned());
-            let rs = super::in_pool(pool.as_ref(), || super::solve_frame_all(&solved, f, &mut histories, &run_opts));
-            tally.frame(&solved, f, rs, observer)?;
-            tally.frontend_frame(rep);
-            if stopped() && f + 1 < seq.n_frames {
-                interrupted = Some(f + 1);
-                break;
-            }
-        }
-        if !keep {
-            solved.observations.clear();
-        }
-        solved
+    let run = Run { opts, run_opts: &run_opts, pool: pool.as_ref(), keep, window, streamed };
+    let (solved, interrupted) = if plan.frontend {
+        run.tracking(seq, &mut tally, observer, &mut histories)?
     } else {
-        let mut failure = None;
-        let windows = super::Windows::new(seq, window);
-        super::run_windows(&windows, 0..seq.n_frames, &mut histories, &run_opts, pool.as_ref(), &mut |s, f, rs| {
-            failure = tally.frame(s, f, rs, observer).err();
-            if failure.is_none() && stopped() && f + 1 < s.n_frames {
-                interrupted = Some(f + 1);
-                return false;
-            }
-            failure.is_none()
-        })?;
-        if let Some(e) = failure {
-            return Err(e);
-        }
-        let mut s = seq.clone();
-        if streamed {
-            s.observations.clear();
-        }
-        s
+        run.given(seq, &mut tally, observer, &mut histories)?
     };
     // (the extension runs along with the frames; the pose stage's time is shown without it)
     let times = StageTimes {
@@ -626,47 +670,7 @@ impl RunReport {
         }
 
         if let Some(x) = &self.extension {
-            let e = &x.extension;
-            let skipped = if e.skipped_frames > 0 {
-                format!("; {} views of {} frame(s) not ok left out", e.skipped_views, e.skipped_frames)
-            } else {
-                String::new()
-            };
-            o!(
-                "model extension ({}, {:?}): {} new points, {} refined, {} tracks left out{skipped}{}",
-                x.variant,
-                x.mode,
-                e.count(crate::model::Status::New),
-                e.count(crate::model::Status::Refined),
-                e.rejected.len(),
-                x.mean_error
-                    .map(|(m, n)| format!("; mean error against ground_truth_points {m:.4} over {n}"))
-                    .unwrap_or_default()
-            );
-            let (nl, rl) = (e.count_lines(crate::model::Status::New), e.count_lines(crate::model::Status::Refined));
-            if nl + rl + e.rejected_lines.len() > 0 {
-                let errs = &x.line_errors;
-                let med = |mut v: Vec<f64>| {
-                    v.sort_by(f64::total_cmp);
-                    v[v.len() / 2]
-                };
-                let truth = if errs.is_empty() {
-                    String::new()
-                } else {
-                    format!(
-                        "; against ground_truth_lines: median angle {:.3} deg, median end-point offset {:.3} % of depth, over {}",
-                        med(errs.iter().map(|e| e.1).collect()),
-                        100.0 * med(errs.iter().map(|e| e.2).collect()),
-                        errs.len()
-                    )
-                };
-                // (a segment track seen once is no line yet: counted apart, the
-                // front end makes many)
-                let n_once = e.rejected_lines.iter().filter(|(_, why)| why == "seen in 1 frame(s)").count();
-                let once = if n_once > 0 { format!(" (and {n_once} seen in one frame)") } else { String::new() };
-                let left = e.rejected_lines.len() - n_once;
-                o!("  lines: {nl} new, {rl} refined, {left} segment tracks left out{once}{truth}");
-            }
+            text += &extension_text(x);
         }
         if let Some(t) = &self.frontend_totals {
             let n = t.frames.max(1) as f64;
@@ -686,6 +690,60 @@ impl RunReport {
         }
         text
     }
+}
+
+/// The summary's lines on model extension: its points and, when it has
+/// any, its lines, against the truth where the sequence has it.
+fn extension_text(x: &ExtensionReport) -> String {
+    use std::fmt::Write as _;
+    let mut text = String::new();
+    macro_rules! o {
+        ($($t:tt)*) => {{
+            let _ = writeln!(text, $($t)*);
+        }};
+    }
+    let e = &x.extension;
+    let skipped = if e.skipped_frames > 0 {
+        format!("; {} views of {} frame(s) not ok left out", e.skipped_views, e.skipped_frames)
+    } else {
+        String::new()
+    };
+    o!(
+        "model extension ({}, {:?}): {} new points, {} refined, {} tracks left out{skipped}{}",
+        x.variant,
+        x.mode,
+        e.count(crate::model::Status::New),
+        e.count(crate::model::Status::Refined),
+        e.rejected.len(),
+        x.mean_error
+            .map(|(m, n)| format!("; mean error against ground_truth_points {m:.4} over {n}"))
+            .unwrap_or_default()
+    );
+    let (nl, rl) = (e.count_lines(crate::model::Status::New), e.count_lines(crate::model::Status::Refined));
+    if nl + rl + e.rejected_lines.len() > 0 {
+        let errs = &x.line_errors;
+        let med = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let truth = if errs.is_empty() {
+            String::new()
+        } else {
+            format!(
+                    "; against ground_truth_lines: median angle {:.3} deg, median end-point offset {:.3} % of depth, over {}",
+                    med(errs.iter().map(|e| e.1).collect()),
+                    100.0 * med(errs.iter().map(|e| e.2).collect()),
+                    errs.len()
+                )
+        };
+        // (a segment track seen once is no line yet: counted apart, the
+        // front end makes many)
+        let n_once = e.rejected_lines.iter().filter(|(_, why)| why == "seen in 1 frame(s)").count();
+        let once = if n_once > 0 { format!(" (and {n_once} seen in one frame)") } else { String::new() };
+        let left = e.rejected_lines.len() - n_once;
+        o!("  lines: {nl} new, {rl} refined, {left} segment tracks left out{once}{truth}");
+    }
+    text
 }
 
 /// The front end on one frame: the one predictor's prediction (the first

@@ -449,37 +449,43 @@ pub fn report_table(
                 rel.len()
             );
         }
-        if let Some((i, j)) = pair {
-            let sr = run.runs.iter().find(|x| x.0 == *s).expect("setting run");
-            let d = pair_depths(seq, &run.base, &sr.1, &sr.2, (i, j), *s);
-            o!("  pair {i},{j}: {} points seen in both", d.len());
-            if !d.is_empty() {
-                o!("  {:>14} {:>12} {:>12} {:>12} {:>14}", "id", "depth", "depth_set", "computed_%", "predicted_%");
-                const SHOWN: usize = 15;
-                for p in d.iter().take(SHOWN) {
-                    let pred = p.predicted_pct.map(|v| format!("{v:.4}")).unwrap_or("-".into());
-                    o!(
-                        "  {:>14} {:>12.4} {:>12.4} {:>12.4} {:>14}",
-                        p.id,
-                        p.depth,
-                        p.depth_setting,
-                        p.computed_pct,
-                        pred
-                    );
-                }
-                if d.len() > SHOWN {
-                    o!("  ... and {} more", d.len() - SHOWN);
-                }
-                let n = d.len() as f64;
-                let mc = d.iter().map(|p| p.computed_pct.abs()).sum::<f64>() / n;
-                let mp: Option<f64> =
-                    d.iter().map(|p| p.predicted_pct.map(f64::abs)).sum::<Option<f64>>().map(|v| v / n);
-                o!(
-                    "  mean |depth error| computed {mc:.4} %, predicted (eq. 5.29) {}",
-                    mp.map(|v| format!("{v:.4} %")).unwrap_or("-".into())
-                );
-            }
+        if let Some(pair) = pair {
+            text += &pair_table(seq, run, s, pair);
         }
+    }
+    text
+}
+
+/// Table 5.2 for one setting: the depths of the points frames `i` and `j`
+/// share, computed against predicted (eq. 5.29).
+fn pair_table(seq: &Sequence, run: &SensitivityRun, s: &Setting, (i, j): (usize, usize)) -> String {
+    use std::fmt::Write as _;
+    let mut text = String::new();
+    macro_rules! o {
+        ($($t:tt)*) => {{
+            let _ = writeln!(text, $($t)*);
+        }};
+    }
+    let sr = run.runs.iter().find(|x| x.0 == *s).expect("setting run");
+    let d = pair_depths(seq, &run.base, &sr.1, &sr.2, (i, j), *s);
+    o!("  pair {i},{j}: {} points seen in both", d.len());
+    if !d.is_empty() {
+        o!("  {:>14} {:>12} {:>12} {:>12} {:>14}", "id", "depth", "depth_set", "computed_%", "predicted_%");
+        const SHOWN: usize = 15;
+        for p in d.iter().take(SHOWN) {
+            let pred = p.predicted_pct.map(|v| format!("{v:.4}")).unwrap_or("-".into());
+            o!("  {:>14} {:>12.4} {:>12.4} {:>12.4} {:>14}", p.id, p.depth, p.depth_setting, p.computed_pct, pred);
+        }
+        if d.len() > SHOWN {
+            o!("  ... and {} more", d.len() - SHOWN);
+        }
+        let n = d.len() as f64;
+        let mc = d.iter().map(|p| p.computed_pct.abs()).sum::<f64>() / n;
+        let mp: Option<f64> = d.iter().map(|p| p.predicted_pct.map(f64::abs)).sum::<Option<f64>>().map(|v| v / n);
+        o!(
+            "  mean |depth error| computed {mc:.4} %, predicted (eq. 5.29) {}",
+            mp.map(|v| format!("{v:.4} %")).unwrap_or("-".into())
+        );
     }
     text
 }

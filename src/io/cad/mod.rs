@@ -188,6 +188,38 @@ fn from_mesh(mesh: Mesh, path: &Path) -> Result<Part, SeqError> {
             faces.push(g);
         }
     }
+    let (lines, at) = feature_lines(&points, &faces);
+    let corners: Vec<usize> = (0..points.len()).filter(|&v| at[v].len() >= 3).collect();
+    // the model's points are the corners; lines and faces keep their coordinates
+    let mut part = Part { points: corners.iter().map(|&v| points[v]).collect(), ..Part::default() };
+    let mut index: std::collections::HashMap<usize, usize> = corners.iter().enumerate().map(|(k, &v)| (v, k)).collect();
+    let mut place = |v: usize, part: &mut Part| -> usize {
+        *index.entry(v).or_insert_with(|| {
+            part.points.push(points[v]);
+            part.points.len() - 1
+        })
+    };
+    let n_corners = part.points.len();
+    for (e, name) in lines {
+        let (a, b) = (place(e[0], &mut part), place(e[1], &mut part));
+        part.lines.push(([a, b], name));
+    }
+    for f in faces {
+        let g: Vec<usize> = f.iter().map(|&v| place(v, &mut part)).collect();
+        part.faces.push((g, None));
+    }
+    part.corners = Some(n_corners);
+    Ok(part)
+}
+
+/// An edge between two vertices, with its name when the file gives one.
+type NamedEdge = ([usize; 2], Option<String>);
+
+/// The mesh's feature edges (dihedral angle over [`FEATURE_ANGLE_DEG`], or
+/// a boundary or non-manifold edge) as lines, collinear pieces merged
+/// through vertices of exactly two feature edges; and each vertex's
+/// feature edges (a corner has three or more).
+fn feature_lines(points: &[Vec3], faces: &[Vec<usize>]) -> (Vec<NamedEdge>, Vec<Vec<usize>>) {
     let normal =
         |f: &[usize]| ModelFace { id: String::new(), vertices: f.iter().map(|&i| points[i]).collect() }.normal();
     let normals: Vec<Vec3> = faces.iter().map(|f| normal(f).unwrap_or_else(Vec3::zeros)).collect();
@@ -218,7 +250,7 @@ fn from_mesh(mesh: Mesh, path: &Path) -> Result<Part, SeqError> {
         (d1.dot(&d2) < -1.0 + 1e-9).then_some([*e1, *e2])
     };
     let mut used = vec![false; feature.len()];
-    let mut lines: Vec<([usize; 2], Option<String>)> = Vec::new();
+    let mut lines: Vec<NamedEdge> = Vec::new();
     for k in 0..feature.len() {
         if used[k] {
             continue;
@@ -241,27 +273,7 @@ fn from_mesh(mesh: Mesh, path: &Path) -> Result<Part, SeqError> {
         }
         lines.push((ends, None));
     }
-    let corners: Vec<usize> = (0..points.len()).filter(|&v| at[v].len() >= 3).collect();
-    // the model's points are the corners; lines and faces keep their coordinates
-    let mut part = Part { points: corners.iter().map(|&v| points[v]).collect(), ..Part::default() };
-    let mut index: std::collections::HashMap<usize, usize> = corners.iter().enumerate().map(|(k, &v)| (v, k)).collect();
-    let mut place = |v: usize, part: &mut Part| -> usize {
-        *index.entry(v).or_insert_with(|| {
-            part.points.push(points[v]);
-            part.points.len() - 1
-        })
-    };
-    let n_corners = part.points.len();
-    for (e, name) in lines {
-        let (a, b) = (place(e[0], &mut part), place(e[1], &mut part));
-        part.lines.push(([a, b], name));
-    }
-    for f in faces {
-        let g: Vec<usize> = f.iter().map(|&v| place(v, &mut part)).collect();
-        part.faces.push((g, None));
-    }
-    part.corners = Some(n_corners);
-    Ok(part)
+    (lines, at)
 }
 
 /// `waymark import cad FILE --out MODEL.json`: the model written in the
