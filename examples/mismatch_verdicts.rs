@@ -11,7 +11,7 @@
 //!     cargo run --release --example mismatch_verdicts [-- --seeds 101-110] [--rates 0,0.3,0.5,0.6] [--approximate-ends]
 
 use waymark::estimators::{Method, Variant};
-use waymark::pipeline::{run, RunOptions, VerdictClass};
+use waymark::pipeline::{solve_sequence, RunOptions, VerdictClass};
 use waymark::research::synth::{scene, synthesize, SynthOptions};
 
 fn main() {
@@ -46,7 +46,7 @@ fn main() {
                 let mut seq = synthesize(&s, &opts).sequence;
                 seq.model.exact_line_ends &= !approximate;
                 let ro = RunOptions { variants: robust.clone(), ..RunOptions::default() };
-                for results in run(&seq, &ro, &mut |_, _| {}) {
+                for results in solve_sequence(&seq, &ro, &mut |_, _| {}) {
                     for r in &results {
                         frames += 1;
                         if r.class() != VerdictClass::Ok {

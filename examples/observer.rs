@@ -31,8 +31,8 @@ impl Observer for PrintFrames {
 fn main() -> waymark::Result<()> {
     let usage = || waymark::Error::Options("usage: observer SEQUENCE_FOLDER".into());
     let dir = std::env::args().nth(1).ok_or_else(usage)?;
-    let seq = read_sequence(std::path::Path::new(&dir))?;
-    let report = run_sequence(&seq, &PipelineOptions::default(), &mut PrintFrames)?;
+    let mut seq = read_sequence(std::path::Path::new(&dir))?;
+    let report = run_sequence(&mut seq, &PipelineOptions::default(), &mut PrintFrames)?;
     let ok: usize = report.summaries.iter().map(|s| s.ok).sum();
     let all: usize = report.summaries.iter().map(|s| s.frames).sum();
     eprintln!("{ok} of {all} frame results ok");

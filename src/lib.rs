@@ -49,9 +49,9 @@
 //! }
 //!
 //! let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway");
-//! let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
+//! let mut seq = waymark::io::sequence::read_sequence(&dir).unwrap();
 //! let mut printer = PrintFrames(0);
-//! let report = run_sequence(&seq, &PipelineOptions::default(), &mut printer).unwrap();
+//! let report = run_sequence(&mut seq, &PipelineOptions::default(), &mut printer).unwrap();
 //! // 10 frames, two variants (r_and_t, r_and_t_mod), each seen by the observer
 //! assert_eq!(printer.0, 20);
 //! assert_eq!(report.summaries[1].ok, 10, "r_and_t_mod is ok on every frame of the shipped hallway");

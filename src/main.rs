@@ -325,8 +325,9 @@ fn run_sequence(
     let recorded = target.file.is_some() || target.connect.is_some();
     let mut recording =
         recorded.then(|| waymark::output::recorder::RecordingObserver::to(target.clone()).with_images(images));
-    let report =
-        waymark::pipeline::stream_sequence(&mut seq, opts, &mut watchers(&mut progress, recording.as_mut()), results)?;
+    let keep = waymark::pipeline::Keep::Stream { results: results.map(Path::to_path_buf) };
+    let opts = PipelineOptions { keep, ..opts.clone() };
+    let report = waymark::pipeline::run_sequence(&mut seq, &opts, &mut watchers(&mut progress, recording.as_mut()))?;
     progress.finish();
     let t_write = Instant::now();
     let log_ms = recording.as_ref().map_or(0.0, |r| r.log_ms);
@@ -385,12 +386,10 @@ fn batch(
             let rrd = out_dir.join(format!("{name}.rrd"));
             let mut recording =
                 (!no_recording).then(|| waymark::output::recorder::RecordingObserver::new(&rrd).with_images(images));
-            let report = waymark::pipeline::stream_sequence(
-                &mut seq,
-                opts,
-                &mut watchers(&mut progress, recording.as_mut()),
-                Some(&out_dir.join(name)),
-            )?;
+            let keep = waymark::pipeline::Keep::Stream { results: Some(out_dir.join(name)) };
+            let opts = PipelineOptions { keep, ..opts.clone() };
+            let report =
+                waymark::pipeline::run_sequence(&mut seq, &opts, &mut watchers(&mut progress, recording.as_mut()))?;
             progress.finish();
             if let Some(r) = recording {
                 r.finish()?;

@@ -185,7 +185,7 @@ fn teabox_sequence(root: &Path, data: &Path, model: &str, model_units: Option<&s
 #[test]
 fn the_teabox_matches_only_what_it_sees() {
     use waymark::estimators::Variant;
-    use waymark::pipeline::{run, run_frontend, NoObserver, RunOptions};
+    use waymark::pipeline::{run_frontend, solve_sequence, NoObserver, RunOptions};
     let Some(data) = common::dataset("visp-teabox") else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = teabox_sequence(tmp.path(), &data, "teabox.cao", None);
@@ -195,7 +195,11 @@ fn the_teabox_matches_only_what_it_sees() {
     let reps = run_frontend(&seq, &waymark::frontend::FrontendOptions::default(), &mut NoObserver).unwrap();
     let mut s = seq.clone();
     s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
-    let all = run(&s, &RunOptions { variants: vec![Variant::MedRAndTMod], ..RunOptions::default() }, &mut |_, _| {});
+    let all = solve_sequence(
+        &s,
+        &RunOptions { variants: vec![Variant::MedRAndTMod], ..RunOptions::default() },
+        &mut |_, _| {},
+    );
     let faces_of = |x: &[Vec3]| -> Vec<usize> {
         (0..seq.model.faces.len())
             .filter(|&k| x.iter().all(|p| seq.model.faces[k].vertices.iter().any(|v| (v - p).norm() < 1e-12)))

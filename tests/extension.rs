@@ -7,15 +7,19 @@ use waymark::estimators::Variant;
 use waymark::extension::{extend_model, mean_error, ExtendMode, ExtendOptions, ExtensionBuilder};
 use waymark::io::sequence::Sequence;
 use waymark::model::Status;
-use waymark::pipeline::{run, FrameResult, RunOptions};
+use waymark::pipeline::{solve_sequence, FrameResult, RunOptions};
 use waymark::research::synth::{scene, synthesize, SynthOptions};
 
 /// A synthetic hallway of `frames` frames (not rendered) and its poses by r_and_t_mod.
 fn solved_hallway(frames: usize, seed: u64) -> (Sequence, Vec<FrameResult>) {
     let opts = SynthOptions { frames, seed, render: false, ..SynthOptions::default() };
     let seq = synthesize(&scene("hallway", frames, seed).unwrap(), &opts).sequence;
-    let results =
-        run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {}).remove(0);
+    let results = solve_sequence(
+        &seq,
+        &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() },
+        &mut |_, _| {},
+    )
+    .remove(0);
     (seq, results)
 }
 
@@ -139,8 +143,12 @@ fn model_house_held_out_lines_are_recovered() {
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let seq = waymark::io::sequence::read_sequence(&out).unwrap();
     assert!(seq.ground_truth_lines.len() > 10);
-    let results =
-        run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {}).remove(0);
+    let results = solve_sequence(
+        &seq,
+        &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() },
+        &mut |_, _| {},
+    )
+    .remove(0);
     let (seen3, recovered, angles, offsets) = held_out_lines(&seq, &results);
     let (ma, mo) = (median(angles), median(offsets));
     eprintln!(
@@ -169,9 +177,12 @@ fn hallway_held_out_lines_are_recovered_with_consistent_covariances() {
     for seed in 1..=40u64 {
         let opts = SynthOptions { seed, hold_out_lines: 0.5, render: false, ..SynthOptions::default() };
         let seq = synthesize(&scene("hallway", 10, seed).unwrap(), &opts).sequence;
-        let results =
-            run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {})
-                .remove(0);
+        let results = solve_sequence(
+            &seq,
+            &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() },
+            &mut |_, _| {},
+        )
+        .remove(0);
         let ext = extend_model(&seq, &results, &ExtendOptions::default());
         let travel = (seq.ground_truth[&9].center() - seq.ground_truth[&0].center()).normalize();
         for (id, (a, b)) in &seq.ground_truth_lines {
@@ -224,9 +235,12 @@ fn noisy_model_lines_are_refined() {
         for seed in 1..=10u64 {
             let opts = SynthOptions { seed, model_noise: mn, frames: 30, render: false, ..SynthOptions::default() };
             let seq = synthesize(&scene("hallway", 30, seed).unwrap(), &opts).sequence;
-            let results =
-                run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {})
-                    .remove(0);
+            let results = solve_sequence(
+                &seq,
+                &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() },
+                &mut |_, _| {},
+            )
+            .remove(0);
             let ext = extend_model(&seq, &results, &ExtendOptions::default());
             let mut input = seq.model.clone();
             for l in &mut input.lines {

@@ -8,7 +8,7 @@ use waymark::estimators::Variant;
 use waymark::frontend::{FrameReport, FrontendOptions, Undistort};
 use waymark::io::sequence::{read_sequence, PriorRecord, Sequence};
 use waymark::model::Landmark;
-use waymark::pipeline::{run, RunOptions};
+use waymark::pipeline::{solve_sequence, RunOptions};
 use waymark::research::synth::{scene, synthesize, write, SynthOptions};
 
 /// The front end with the tracking it needs (the pipeline's predictor and
@@ -88,7 +88,7 @@ fn solve(seq: &Sequence, reps: &[FrameReport]) -> Vec<Option<f64>> {
     let mut s = seq.clone();
     s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
     let opts = RunOptions { variants: vec![Variant::MedRAndTMod], ..RunOptions::default() };
-    let all = run(&s, &opts, &mut |_, _| {});
+    let all = solve_sequence(&s, &opts, &mut |_, _| {});
     all[0]
         .iter()
         .map(|r| {
@@ -259,7 +259,7 @@ fn model_house_frames_alone_are_solved_and_extended() {
     let mut s = seq.clone();
     s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
     let opts = RunOptions { variants: vec![Variant::MedRAndTMod], ..RunOptions::default() };
-    let all = run(&s, &opts, &mut |_, _| {});
+    let all = solve_sequence(&s, &opts, &mut |_, _| {});
     let poses: Vec<_> = all[0].iter().map(|r| r.result.as_ref().expect("solved").pose).collect();
     // against the reference poses absolutely (a frame-to-frame metric would
     // cancel an error common to every frame)

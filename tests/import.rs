@@ -7,7 +7,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use waymark::estimators::Variant;
-use waymark::pipeline::{run, Features, RunOptions};
+use waymark::pipeline::{solve_sequence, Features, RunOptions};
 
 fn house() -> PathBuf {
     common::data_root().join("vgg-model-house")
@@ -139,7 +139,7 @@ fn a_right_handed_world_is_imported_as_published() {
     assert!(report.contains("world as published"), "{report}");
     let seq = waymark::io::sequence::read_sequence(&out).unwrap();
     let opts = RunOptions { variants: vec![Variant::RAndT], features: Features::Points, ..RunOptions::default() };
-    let all = run(&seq, &opts, &mut |_, _| {});
+    let all = solve_sequence(&seq, &opts, &mut |_, _| {});
     let worst = all[0]
         .iter()
         .map(|r| r.ok_estimate().expect("ok").pose.angle_to(&seq.ground_truth[&r.frame]).to_degrees())

@@ -8,7 +8,7 @@ use rand_distr::{Distribution, Normal};
 use waymark::estimators::{estimate, PointCorrespondence, PoseProblem, RobustOptions, SolveOptions, Variant};
 use waymark::geometry::{exp_so3, Intrinsics, Lens, LensModel, Pose, Vec2, Vec3};
 use waymark::io::sequence::Sequence;
-use waymark::pipeline::{run, FrameResult, RunOptions, VerdictClass};
+use waymark::pipeline::{solve_sequence, FrameResult, RunOptions, VerdictClass};
 use waymark::research::synth::{scene, synthesize, SynthOptions};
 
 const ISSUE_LENS: &str = "k1=-0.25,k2=0.08,p1=0.001,p2=-0.0005";
@@ -20,7 +20,7 @@ fn hallway(seed: u64, distortion: Option<&str>) -> Sequence {
 
 fn solve(seq: &Sequence) -> Vec<FrameResult> {
     let opts = RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() };
-    run(seq, &opts, &mut |_, _| {}).remove(0)
+    solve_sequence(seq, &opts, &mut |_, _| {}).remove(0)
 }
 
 fn center_errors(seq: &Sequence, results: &[FrameResult]) -> Vec<f64> {

@@ -5,7 +5,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use waymark::estimators::Variant;
-use waymark::pipeline::{run, summarize, Features, RunOptions};
+use waymark::pipeline::{solve_sequence, summarize, Features, RunOptions};
 use waymark::research::synth::{scene, synthesize, write, SynthOptions};
 
 fn waymark(args: &[&str]) -> std::process::Output {
@@ -42,7 +42,7 @@ fn synthetic_scenes_are_solved_every_frame() {
         let (_tmp, dir) = synth_dir(name, &SynthOptions::default());
         let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
         let opts = RunOptions { variants: vec![Variant::RAndTMod, Variant::RAndT], ..RunOptions::default() };
-        let all = run(&seq, &opts, &mut |_, _| {});
+        let all = solve_sequence(&seq, &opts, &mut |_, _| {});
         let depth = mean_depth(&seq);
         for results in &all {
             let s = summarize(&seq, results);
@@ -155,7 +155,11 @@ fn a_failed_frame_is_reported_and_the_run_goes_on() {
     assert!(String::from_utf8_lossy(&out.stdout).contains(" 9/10 "));
     // the library keeps the estimator's error value: matched by kind
     let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
-    let all = run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {});
+    let all = solve_sequence(
+        &seq,
+        &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() },
+        &mut |_, _| {},
+    );
     assert_eq!(all[0][4].result.as_ref().err(), Some(&waymark::estimators::PoseError::TooFewCorrespondences { n: 2 }));
     assert!(all[0][5].ok_estimate().is_some(), "frame 5 starts from frame 3's pose and is solved");
 }
@@ -219,7 +223,7 @@ fn model_house_is_solved_from_points_and_from_lines() {
         [(Variant::RAndT, Features::Points, 0.001, 3e-5), (Variant::RAndTMod, Features::Lines, 1.5, 0.02)]
     {
         let opts = RunOptions { variants: vec![variant], features, ..RunOptions::default() };
-        let all = run(&seq, &opts, &mut |_, _| {});
+        let all = solve_sequence(&seq, &opts, &mut |_, _| {});
         let poses: Vec<(usize, waymark::geometry::Pose)> =
             all[0].iter().filter_map(|r| r.ok_estimate().map(|e| (r.frame, e.pose))).collect();
         assert_eq!(poses.len(), 10, "{variant}: {:?}", all[0].iter().map(|r| r.status()).collect::<Vec<_>>());
@@ -303,7 +307,8 @@ fn half_mismatched_without_priors_is_solved_from_the_minimal_solvers() {
         let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
         assert!(seq.priors.is_empty());
         let depth = mean_depth(&seq);
-        let all = run(&seq, &RunOptions { variants: variants.to_vec(), ..RunOptions::default() }, &mut |_, _| {});
+        let all =
+            solve_sequence(&seq, &RunOptions { variants: variants.to_vec(), ..RunOptions::default() }, &mut |_, _| {});
         for (v, results) in variants.iter().zip(&all) {
             assert_eq!(results[0].start_kind, waymark::frame::StartKind::Sampling, "seed {seed} {v}");
             for r in results {
@@ -329,7 +334,7 @@ fn half_mismatched_without_priors_is_solved_from_the_minimal_solvers() {
             start: waymark::pipeline::Start::Sampling,
             ..RunOptions::default()
         };
-        let r = &run(&seq, &thesis, &mut |_, _| {})[0][0];
+        let r = &solve_sequence(&seq, &thesis, &mut |_, _| {})[0][0];
         let e = r.result.as_ref().expect("frame 0 solved from the thesis' start");
         let err = (e.pose.center() - seq.ground_truth[&0].center()).norm();
         assert!(e.verdict.is_ok() && err < 0.01 * depth, "seed {seed}, --start sampling: {err}");
@@ -349,7 +354,7 @@ fn model_house_held_out_points_are_located() {
     waymark::io::oxford::import(&data, &dir, 0.3, 1).unwrap();
     let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     let opts = RunOptions { variants: vec![Variant::RAndT], features: Features::Points, ..RunOptions::default() };
-    let all = run(&seq, &opts, &mut |_, _| {});
+    let all = solve_sequence(&seq, &opts, &mut |_, _| {});
     let ext = waymark::extension::extend_model(&seq, &all[0], &waymark::extension::ExtendOptions::default());
     let centers: Vec<_> = seq.ground_truth.values().map(|p| p.center()).collect();
     let mut rel = Vec::new();
@@ -448,7 +453,11 @@ fn model_house_sensitivity_is_past_the_small_field_limit() {
 fn the_incremental_extension_equals_the_batch_one_at_every_step() {
     let seq =
         waymark::io::sequence::read_sequence(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway")).unwrap();
-    let all = run(&seq, &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() }, &mut |_, _| {});
+    let all = solve_sequence(
+        &seq,
+        &RunOptions { variants: vec![Variant::RAndTMod], ..RunOptions::default() },
+        &mut |_, _| {},
+    );
     for mode in [waymark::extension::ExtendMode::Batch, waymark::extension::ExtendMode::Sequential(3)] {
         let eo = waymark::extension::ExtendOptions { mode, ..Default::default() };
         let mut b = waymark::extension::ExtensionBuilder::new(&seq, &eo);
@@ -493,7 +502,7 @@ fn results_are_the_same_whatever_the_jobs() {
 
 fn same_whatever_the_jobs(seq: &waymark::io::sequence::Sequence, variants: &[Variant]) {
     let solve = |jobs: usize| {
-        run(seq, &RunOptions { variants: variants.to_vec(), jobs, ..RunOptions::default() }, &mut |_, _| {})
+        solve_sequence(seq, &RunOptions { variants: variants.to_vec(), jobs, ..RunOptions::default() }, &mut |_, _| {})
     };
     let one = solve(1);
     for jobs in [2, 0] {
@@ -551,11 +560,11 @@ fn poses_without_times(dir: &Path) -> Vec<serde_json::Value> {
 /// the index reads back in order. 300 frames: ten windows.
 #[test]
 fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
-    use waymark::pipeline::{run_sequence, stream_sequence, NoObserver, PipelineOptions};
+    use waymark::pipeline::{run_sequence, Keep, NoObserver, PipelineOptions};
     let opts = SynthOptions { frames: 300, seed: 4, render: false, ..SynthOptions::default() };
     let (tmp, dir) = synth_dir("hallway", &opts);
     let popts = PipelineOptions {
-        variants: Some(vec![Variant::RAndTMod, Variant::MsacMod]),
+        run: RunOptions { variants: vec![Variant::RAndTMod, Variant::MsacMod], ..PipelineOptions::default().run },
         extend: Some(waymark::extension::ExtendMode::Sequential(10)),
         ..PipelineOptions::default()
     };
@@ -573,8 +582,8 @@ fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
 
     for src in [&dir, &shuffled] {
         // (the in-memory run of the same folder: within a frame, rows keep the file's order)
-        let seq = waymark::io::sequence::read_sequence(src).unwrap();
-        let whole = run_sequence(&seq, &popts, &mut NoObserver).unwrap();
+        let mut seq = waymark::io::sequence::read_sequence(src).unwrap();
+        let whole = run_sequence(&mut seq, &popts, &mut NoObserver).unwrap();
         let mem_dir = tmp.path().join(format!("in_memory_{}", src.file_name().unwrap().to_string_lossy()));
         whole.write_results(&mem_dir).unwrap();
         let total = seq.observations.len();
@@ -583,7 +592,8 @@ fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
         assert_eq!(open.n_frames, 300);
         let out = tmp.path().join(format!("streamed_{}", src.file_name().unwrap().to_string_lossy()));
         let mut held = Held(0, 0);
-        let streamed = stream_sequence(&mut open, &popts, &mut held, Some(&out)).unwrap();
+        let stream = PipelineOptions { keep: Keep::Stream { results: Some(out.clone()) }, ..popts.clone() };
+        let streamed = run_sequence(&mut open, &stream, &mut held).unwrap();
         assert_eq!(held.1, 300);
         // a window is 32 of the 300 frames: the observer sees exactly the
         // largest window's rows at once (not two windows, not the sequence)
@@ -612,10 +622,14 @@ fn a_streamed_run_equals_the_in_memory_one_and_holds_a_window() {
         assert_eq!(xa.mean_error, xb.mean_error);
         assert!(streamed.write_results(&out).is_err(), "a streamed report has nothing to write");
         // one thread: the variants frame by frame, the same numbers
-        let one = PipelineOptions { run: RunOptions { jobs: 1, ..popts.run.clone() }, ..popts.clone() };
         let out1 = out.with_extension("jobs1");
+        let one = PipelineOptions {
+            run: RunOptions { jobs: 1, ..popts.run.clone() },
+            keep: Keep::Stream { results: Some(out1.clone()) },
+            ..popts.clone()
+        };
         let mut open = waymark::io::sequence::open_sequence(src).unwrap();
-        stream_sequence(&mut open, &one, &mut NoObserver, Some(&out1)).unwrap();
+        run_sequence(&mut open, &one, &mut NoObserver).unwrap();
         assert!(poses_without_times(&out1) == poses_without_times(&mem_dir), "--jobs 1, {}", src.display());
     }
 }

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 use waymark::estimators::{estimate, Method, Prior, RobustOptions, SolveOptions, Suspicion, Variant};
 use waymark::io::sequence::{read_sequence, Sequence};
-use waymark::pipeline::{run, FrameResult, RunOptions, VerdictClass};
+use waymark::pipeline::{solve_sequence, FrameResult, RunOptions, VerdictClass};
 use waymark::research::synth::{scene, synthesize, SynthOptions};
 
 fn synthetic(name: &str, opts: &SynthOptions) -> Sequence {
@@ -19,7 +19,7 @@ fn synthetic(name: &str, opts: &SynthOptions) -> Sequence {
 
 fn solve(seq: &Sequence, variants: &[Variant]) -> Vec<Vec<FrameResult>> {
     let opts = RunOptions { variants: variants.to_vec(), ..RunOptions::default() };
-    run(seq, &opts, &mut |_, _| {})
+    solve_sequence(seq, &opts, &mut |_, _| {})
 }
 
 fn not_ok(results: &[FrameResult]) -> usize {
@@ -163,7 +163,7 @@ fn the_model_house_is_ok_and_its_mirror_image_is_not() {
     }
     for features in [waymark::pipeline::Features::Both, waymark::pipeline::Features::Points] {
         let opts = RunOptions { variants: Variant::ALL.to_vec(), features, ..RunOptions::default() };
-        for results in run(&seq, &opts, &mut |_, _| {}) {
+        for results in solve_sequence(&seq, &opts, &mut |_, _| {}) {
             let ok: Vec<usize> = results.iter().filter(|r| r.class() == VerdictClass::Ok).map(|r| r.frame).collect();
             assert!(ok.is_empty(), "{features:?} {}: frames {ok:?} ok in a mirrored world", results[0].variant);
         }

@@ -302,7 +302,7 @@ impl Matcher {
             Err(e) => rep.failure = Some(e.to_string()),
             Ok(p) => {
                 let input = FrameInput { seq, f, k, tracks: &tracks, segments: &segments };
-                let solved = solve_frame(&input, &p, &self.o, &mut self.sight);
+                let solved = match_and_solve(&input, &p, &self.o, &mut self.sight);
                 carry_associations(&mut rep, &mut self.tracker, solved, px);
             }
         }
@@ -484,7 +484,7 @@ struct FrameInput<'a> {
 /// again from the refined pose and its covariance, solve again; then the
 /// solved pose re-checks what it sees (a model with faces), and a match to
 /// a line or point it does not see is dropped and the frame solved again.
-fn solve_frame(input: &FrameInput, pred: &Prediction, o: &FrontendOptions, sight: &mut Sight) -> Solved {
+fn match_and_solve(input: &FrameInput, pred: &Prediction, o: &FrontendOptions, sight: &mut Sight) -> Solved {
     let (seq, k) = (input.seq, &input.k);
     let sigma = seq.pixel_sigma.max(o.feature_sigma_px);
     let mut pose = pred.pose;

@@ -26,17 +26,18 @@ pub use crate::frame::{
     VerdictClass,
 };
 pub use stages::{
-    run_frontend, run_sequence, stream_sequence, ExtensionReport, FrontendMode, FrontendTotals, NoObserver, Observer,
-    Observers, PipelineOptions, Plan, RunReport, Stage, StageTimes,
+    run_frontend, run_sequence, ExtensionReport, FrontendMode, FrontendTotals, Keep, NoObserver, Observer, Observers,
+    PipelineOptions, Plan, RunReport, Stage, StageTimes,
 };
 
 /// Options of a run, with the defaults `waymark run` uses (written once,
 /// in `Default`; the command line shows them).
 #[derive(Clone, Debug, clap::Args)]
 pub struct RunOptions {
-    /// Default: `r_and_t` and `r_and_t_mod` (the command line's
-    /// `--variants` is [`PipelineOptions::variants`]).
-    #[arg(skip = RunOptions::default().variants)]
+    /// Comma-separated estimators. [`RunOptions::default`]: `r_and_t,r_and_t_mod`;
+    /// for a whole run ([`PipelineOptions`]) empty is the plan's default: those
+    /// two, or with the image front end `med_r_and_t_mod,msac_mod`.
+    #[arg(long, value_delimiter = ',')]
     pub variants: Vec<Variant>,
     /// Which correspondences the estimators use: points, lines or both.
     #[arg(long, default_value_t = RunOptions::default().features)]
@@ -252,7 +253,7 @@ pub fn remember(history: &mut Vec<Tracked>, t: Tracked) {
 
 /// Solves one frame with every variant, each from its own history, and
 /// appends the solved poses to the histories.
-pub fn solve_frame_all(
+pub(crate) fn solve_frame_all(
     seq: &Sequence,
     frame: usize,
     histories: &mut [Vec<Tracked>],
@@ -276,9 +277,11 @@ pub fn solve_frame_all(
     }
 }
 
-/// Solves every frame with every variant; `on_frame` sees each frame's
-/// results (all variants) as soon as they exist.
-pub fn run(
+/// Solves every frame with every variant from its given observations (no
+/// front end, no extension, no observer: the estimators' part of
+/// [`run_sequence`]); `on_frame` sees each frame's results (all variants) as
+/// soon as they exist.
+pub fn solve_sequence(
     seq: &Sequence,
     opts: &RunOptions,
     on_frame: &mut dyn FnMut(usize, &[FrameResult]),
@@ -299,7 +302,7 @@ pub fn run(
 /// Solves `frames` with every variant, each from its history (which it
 /// extends), on `pool` (or rayon's global one); `on_frame` takes each
 /// frame's results (all variants), in frame order, as soon as they exist.
-pub fn run_frames(
+pub(crate) fn run_frames(
     seq: &Sequence,
     frames: std::ops::Range<usize>,
     histories: &mut [Vec<Tracked>],
@@ -322,7 +325,7 @@ pub fn run_frames(
 /// [`crate::io::sequence::open_sequence`], windows of `size` frames
 /// ([`Sequence::window`]: their observations and per-frame rows) read on
 /// first use and dropped once every variant and the consumer are past them.
-pub struct Windows<'a> {
+pub(crate) struct Windows<'a> {
     seq: &'a Sequence,
     size: usize,
     cache: std::sync::Mutex<std::collections::BTreeMap<usize, std::sync::Arc<Sequence>>>,
@@ -330,7 +333,7 @@ pub struct Windows<'a> {
 
 /// One window of a [`Windows`]: the sequence with those frames' observations.
 #[derive(Clone)]
-pub enum Window<'a> {
+pub(crate) enum Window<'a> {
     Whole(&'a Sequence),
     Part(std::sync::Arc<Sequence>),
 }
@@ -433,7 +436,7 @@ impl Gate {
 /// permits; no frame waits for the others' slowest variant, and an LMedS
 /// variant's subsets spread over the pool. The results are the same
 /// whatever the threads.
-pub fn run_windows<'a>(
+pub(crate) fn run_windows<'a>(
     windows: &Windows<'a>,
     frames: std::ops::Range<usize>,
     histories: &mut [Vec<Tracked>],
@@ -598,12 +601,12 @@ fn consume(
 }
 
 /// A pool of `jobs` threads; `None` for rayon's global pool (0: all cores).
-pub fn job_pool(jobs: usize) -> Option<rayon::ThreadPool> {
+pub(crate) fn job_pool(jobs: usize) -> Option<rayon::ThreadPool> {
     (jobs > 0).then(|| rayon::ThreadPoolBuilder::new().num_threads(jobs).build().ok()).flatten()
 }
 
 /// `f` on `pool`, or where it is called without one.
-pub fn in_pool<R: Send>(pool: Option<&rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
+pub(crate) fn in_pool<R: Send>(pool: Option<&rayon::ThreadPool>, f: impl FnOnce() -> R + Send) -> R {
     match pool {
         Some(p) => p.install(f),
         None => f(),

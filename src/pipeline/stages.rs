@@ -24,13 +24,28 @@ pub enum FrontendMode {
     Off,
 }
 
+/// What a run keeps of its frames: an option of [`run_sequence`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum Keep {
+    /// Every frame's results (and the front end's reports) stay in the
+    /// report, which [`RunReport::write_results`] writes.
+    #[default]
+    Frames,
+    /// None: each frame's results go to the observer, the summaries, the
+    /// extension and (with `results`) the results folder, then are dropped;
+    /// a sequence opened with [`crate::io::sequence::open_sequence`] is read a
+    /// window of frames at a time. Memory stays flat however many frames
+    /// there are (beyond the extension's tracks); the numbers and files are
+    /// those of [`Keep::Frames`].
+    Stream { results: Option<std::path::PathBuf> },
+}
+
 /// Everything `waymark run` is told, as the command line takes it.
 #[derive(Clone, Debug, clap::Args)]
 pub struct PipelineOptions {
-    /// Comma-separated estimators (default r_and_t,r_and_t_mod; with the
-    /// image front end med_r_and_t_mod,msac_mod).
-    #[arg(long, value_delimiter = ',')]
-    pub variants: Option<Vec<Variant>>,
+    /// The solves' settings; its `variants` empty (the default here): the
+    /// plan's (r_and_t,r_and_t_mod; with the image front end
+    /// med_r_and_t_mod,msac_mod).
     #[command(flatten)]
     pub run: RunOptions,
     /// Extend and refine the model by induced stereo (section 4.3): batch, or sequential:N.
@@ -57,19 +72,22 @@ pub struct PipelineOptions {
     /// report's `interrupted` says how many.
     #[arg(skip)]
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// What the run keeps of its frames (default: all of them).
+    #[arg(skip)]
+    pub keep: Keep,
 }
 
 impl Default for PipelineOptions {
     fn default() -> Self {
         PipelineOptions {
-            variants: None,
-            run: RunOptions::default(),
+            run: RunOptions { variants: Vec::new(), ..RunOptions::default() },
             extend: None,
             extend_with: None,
             frontend: FrontendMode::Auto,
             undistort: crate::frontend::Undistort::default(),
             frontend_options: FrontendOptions::default(),
             stop: None,
+            keep: Keep::Frames,
         }
     }
 }
@@ -97,10 +115,10 @@ impl PipelineOptions {
                 seq.root.display()
             )));
         }
-        let variants = match &self.variants {
-            Some(v) => v.clone(),
-            None if frontend => vec![Variant::MedRAndTMod, Variant::MsacMod],
-            None => vec![Variant::RAndT, Variant::RAndTMod],
+        let variants = match self.run.variants.as_slice() {
+            [] if frontend => vec![Variant::MedRAndTMod, Variant::MsacMod],
+            [] => vec![Variant::RAndT, Variant::RAndTMod],
+            given => given.to_vec(),
         };
         RunOptions { variants: variants.clone(), ..self.run.clone() }.check()?;
         let extend = match (self.extend, self.extend_with) {
@@ -217,10 +235,10 @@ pub struct RunReport {
     pub sequence: Sequence,
     pub plan: Plan,
     /// Per variant (in `plan.variants` order), per frame; empty per
-    /// variant after [`stream_sequence`], which keeps no frame.
+    /// variant when the run kept no frame ([`Keep::Stream`]).
     pub results: Vec<Vec<FrameResult>>,
     pub summaries: Vec<Summary>,
-    /// The front end's reports per frame ([`run_sequence`] only).
+    /// The front end's reports per frame ([`Keep::Frames`] only).
     pub frontend: Option<Vec<FrameReport>>,
     /// The front end's totals over the frames (either way).
     pub frontend_totals: Option<FrontendTotals>,
@@ -228,7 +246,8 @@ pub struct RunReport {
     /// The model after extension (the input model without it).
     pub model: Model,
     pub times: StageTimes,
-    /// Made by [`stream_sequence`]: its results went to their folder as the frames came.
+    /// The run kept no frame ([`Keep::Stream`]): its results went to their
+    /// folder as the frames came, and `results` is empty.
     pub streamed: bool,
     /// `Some(n)`: stopped by [`PipelineOptions::stop`] after its first `n`
     /// frames (everything here, results and extension, is of those frames).
@@ -273,36 +292,25 @@ impl RunReport {
     /// (A streamed run wrote them as it went: there is nothing here to write.)
     pub fn write_results(&self, dir: &std::path::Path) -> Result<()> {
         if self.streamed {
-            return Err(Error::Options(
-                "a streamed run keeps no frames: give stream_sequence the results folder".into(),
-            ));
+            return Err(Error::Options("a streamed run keeps no frames: give Keep::Stream the results folder".into()));
         }
         crate::pipeline::results::write_results(dir, &self.model, &self.results, &self.sequence.ground_truth)
     }
 }
 
-/// Runs a sequence: the front end when the plan says so, every frame with
-/// every variant, the extension when asked for; the observer sees each
-/// step. The report keeps every frame's results (see [`stream_sequence`]
-/// for runs too long for that).
-pub fn run_sequence(seq: &Sequence, opts: &PipelineOptions, observer: &mut dyn Observer) -> Result<RunReport> {
-    drive(&mut seq.clone(), opts, observer, None, true)
-}
-
-/// Runs a sequence as [`run_sequence`] does, but window by window of
-/// frames and keeping none of them: a sequence opened with
-/// [`crate::io::sequence::open_sequence`] is read a window at a time, and each
-/// frame's results go to the observer, the summaries, the extension and
-/// (with `results`) the results folder, then are dropped. Memory stays flat
-/// however many frames there are (beyond the extension's tracks); the
-/// numbers and files are [`run_sequence`]'s.
-pub fn stream_sequence(
-    seq: &mut Sequence,
-    opts: &PipelineOptions,
-    observer: &mut dyn Observer,
-    results: Option<&std::path::Path>,
-) -> Result<RunReport> {
-    drive(seq, opts, observer, results, false)
+/// Runs a sequence, the one way to: the front end when the plan says so,
+/// every frame with every variant, the extension when asked for; the
+/// observer sees each step. `opts.keep` says what the report holds: every
+/// frame's results ([`Keep::Frames`], the default), or none, each written
+/// and dropped as it comes ([`Keep::Stream`], for runs too long to hold).
+/// The sequence is `&mut` so that one opened with
+/// [`crate::io::sequence::open_sequence`] can read its frames a window at a
+/// time; a sequence read whole is left as it was.
+pub fn run_sequence(seq: &mut Sequence, opts: &PipelineOptions, observer: &mut dyn Observer) -> Result<RunReport> {
+    match &opts.keep {
+        Keep::Frames => drive(seq, opts, observer, None, true),
+        Keep::Stream { results } => drive(seq, opts, observer, results.as_deref(), false),
+    }
 }
 
 /// Frames read (for a streamed sequence) and solved at a time: the

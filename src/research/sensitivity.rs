@@ -330,7 +330,7 @@ pub fn run(
     progress: &mut dyn FnMut(),
 ) -> SensitivityRun {
     let one = crate::pipeline::RunOptions { variants: opts.variants.iter().take(1).copied().collect(), ..opts.clone() };
-    let solve = |s: &Sequence| crate::pipeline::run(s, &one, &mut |_, _| {}).pop().unwrap_or_default();
+    let solve = |s: &Sequence| crate::pipeline::solve_sequence(s, &one, &mut |_, _| {}).pop().unwrap_or_default();
     let base = solve(seq);
     progress();
     let runs = settings

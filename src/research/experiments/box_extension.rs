@@ -121,7 +121,7 @@ pub fn sequence(noise: f64, sigma_px: f64, rng: &mut StdRng) -> (Sequence, Vec<P
 /// The poses of one trial, as `waymark run --variants r_and_t --features points` gives them.
 pub fn solve(seq: &Sequence) -> Vec<FrameResult> {
     let opts = RunOptions { variants: vec![Variant::RAndT], features: Features::Points, ..RunOptions::default() };
-    pipeline::run(seq, &opts, &mut |_, _| {}).pop().unwrap_or_default()
+    pipeline::solve_sequence(seq, &opts, &mut |_, _| {}).pop().unwrap_or_default()
 }
 
 /// Sums of squared errors, by kind, pooled over trials.
