@@ -134,7 +134,7 @@ pub fn estimate_pose_without_initial(
     }
     // P3P hypotheses: a small field of view makes the rotation samples'
     // basins narrow, and with a noisy model every start may settle in a
-    // wrong minimum (the box at +/- 20 mm: 16 of 50 first frames did)
+    // wrong minimum (`waymark experiment box-sequence` shows it)
     for start in p3p_starts(problem, opts.minimal_starts) {
         let result = estimate_pose(problem, opts.refine, &start, None, solve);
         starts.push(StartOutcome { start: start.rotation, result, minimum: None });

@@ -27,11 +27,11 @@ pub const MINIMAL_SET: usize = 3;
 
 /// The 99.9 % point of the chi-square distribution with `dof` degrees of
 /// freedom, solved from the regularized incomplete gamma function (to a
-/// relative 1e-10; the Wilson-Hilferty formula used before was 1.7 % high
-/// at 3 dof and 2.2 % at 2).
+/// relative 1e-10; the Wilson-Hilferty approximation is percents high at
+/// the few degrees of freedom used here).
 pub fn chi_square_999(dof: usize) -> f64 {
     // solved once per dof and thread (a bisection over the incomplete
-    // gamma function costs about 10 us, a least-squares solve 40)
+    // gamma function costs a fair part of a least-squares solve)
     thread_local! {
         static CACHE: std::cell::RefCell<std::collections::HashMap<usize, f64>> = Default::default();
     }
