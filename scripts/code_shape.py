@@ -162,6 +162,39 @@ def imports(path):
     return found
 
 
+def reexports(files):
+    """Names a folder module (mod.rs, lib.rs) re-exports with `pub use`, as
+    {module: {name: the module path the name comes from}}, so that
+    `super::PoseProblem` counts as a use of the file that defines it."""
+    out = {}
+    for p in files:
+        if p.name not in ("mod.rs", "lib.rs"):
+            continue
+        me = tuple(module_of(p)) if p.name == "mod.rs" else ()
+        code = strip_code(p.read_text())
+        names = {}
+        for m in re.finditer(r"\bpub\s+use\s+([A-Za-z_][\w:]*?)::(?:\{([^}]*)\}|([A-Za-z_]\w*))\s*;", code, re.S):
+            base = [x for x in m.group(1).split("::") if x]
+            if base and base[0] == "crate":
+                base = base[1:]
+            elif base and base[0] == "super":
+                base = list(me[:-1]) + base[1:]
+            elif base and base[0] == "self":
+                base = list(me) + base[1:]
+            else:
+                base = list(me) + base
+            items = m.group(2).split(",") if m.group(2) else [m.group(3)]
+            for item in items:
+                item = item.strip()
+                if not item:
+                    continue
+                parts = [x.strip() for x in item.split("::")]
+                name = parts[-1].split(" as ")[-1].strip()
+                names[name] = tuple(base + [x.split(" as ")[0].strip() for x in parts[:-1]])
+        out[me] = names
+    return out
+
+
 def cycles(graph):
     """Strongly connected components with more than one node (Tarjan)."""
     index, low, stack, on, comps = {}, {}, [], set(), []
@@ -231,6 +264,7 @@ def main():
     # the import graph between files: each named path resolved to the
     # longest prefix that is a module file
     graph = defaultdict(set)
+    exported = reexports(files)
     for p in files:
         me = tuple(module_of(p))
         for target in imports(p):
@@ -240,6 +274,13 @@ def main():
                     break
             else:
                 continue
+            # a name a folder module re-exports: the file that defines it
+            if cut < len(target) and target[cut] in exported.get(dep, {}):
+                src = exported[dep][target[cut]]
+                for c2 in range(len(src), 0, -1):
+                    if src[:c2] in modules:
+                        dep = src[:c2]
+                        break
             if dep != me and dep[: len(me)] != me and me[: len(dep)] != dep:
                 graph[me].add(dep)
     # between files of one folder
