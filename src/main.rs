@@ -165,7 +165,7 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         #[command(flatten)]
-        options: waymark::io::oxford::ImportOptions,
+        options: waymark::io::ImportOptions,
     },
     /// Write a run's poses and model in another tool's format.
     Export {

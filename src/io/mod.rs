@@ -13,7 +13,41 @@ pub mod oxford;
 pub mod problems;
 pub mod sequence;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Settings of `waymark import` (each format takes the ones it has).
+#[derive(Clone, Debug, clap::Args)]
+pub struct ImportOptions {
+    /// Fraction of the 3D points (and, unless --line-fraction, lines) that
+    /// form the model; the rest are tracks with their truth held out.
+    #[arg(long, default_value_t = 1.0)]
+    pub model_fraction: f64,
+    /// Fraction of the lines that form the model (default: --model-fraction).
+    #[arg(long)]
+    pub line_fraction: Option<f64>,
+    /// Seed of the split.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// colmap: the folder of the model's images (copied into frames/ by name).
+    #[arg(long)]
+    pub images: Option<PathBuf>,
+}
+
+impl ImportOptions {
+    /// `waymark import FORMAT`: `vgg` (an Oxford multi-view set),
+    /// `colmap` or `cad`; returns the one-line report.
+    pub fn import_as(&self, format: &str, dir: &Path, out: &Path) -> crate::Result<String> {
+        match format {
+            "vgg" => {
+                let lf = self.line_fraction.unwrap_or(self.model_fraction);
+                oxford::import_with(dir, out, self.model_fraction, lf, self.seed)
+            }
+            "colmap" => colmap::import(dir, out, self.images.as_deref(), self.model_fraction, self.seed),
+            "cad" => cad::import(dir, out),
+            _ => Err(crate::Error::Options(format!("unknown import format '{format}' (expected: vgg, colmap or cad)"))),
+        }
+    }
+}
 
 /// Writes a file whole: to a temporary file beside it, then renamed over it.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), crate::Error> {

@@ -218,42 +218,6 @@ pub fn decompose(p: &Matrix3x4<f64>, width: f64, height: f64) -> Result<(Intrins
     Ok((intr, Pose::new(q, t)))
 }
 
-/// Settings of `waymark import vgg`.
-#[derive(Clone, Debug, clap::Args)]
-pub struct ImportOptions {
-    /// Fraction of the 3D points (and, unless --line-fraction, lines) that
-    /// form the model; the rest are tracks with their truth held out.
-    #[arg(long, default_value_t = 1.0)]
-    pub model_fraction: f64,
-    /// Fraction of the lines that form the model (default: --model-fraction).
-    #[arg(long)]
-    pub line_fraction: Option<f64>,
-    /// Seed of the split.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// colmap: the folder of the model's images (copied into frames/ by name).
-    #[arg(long)]
-    pub images: Option<PathBuf>,
-}
-
-impl ImportOptions {
-    /// `waymark import FORMAT`: `vgg`, `colmap` or `cad`.
-    pub fn import_as(&self, format: &str, dir: &Path, out: &Path) -> Result<String> {
-        match format {
-            "vgg" => self.import(dir, out),
-            "colmap" => crate::io::colmap::import(dir, out, self.images.as_deref(), self.model_fraction, self.seed),
-            "cad" => crate::io::cad::import(dir, out),
-            _ => Err(Error::Options(format!("unknown import format '{format}' (expected: vgg, colmap or cad)"))),
-        }
-    }
-
-    /// Imports with these settings; returns the one-line report.
-    pub fn import(&self, dir: &Path, out: &Path) -> Result<String> {
-        let lf = self.line_fraction.unwrap_or(self.model_fraction);
-        import_with(dir, out, self.model_fraction, lf, self.seed)
-    }
-}
-
 /// Converts the dataset at `dir` into a sequence at `out`; returns a one-line report.
 pub fn import(dir: &Path, out: &Path, model_fraction: f64, seed: u64) -> Result<String> {
     import_with(dir, out, model_fraction, model_fraction, seed)
