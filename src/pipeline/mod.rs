@@ -34,9 +34,10 @@ pub use stages::{
 /// in `Default`; the command line shows them).
 #[derive(Clone, Debug, clap::Args)]
 pub struct RunOptions {
-    /// Comma-separated estimators. [`RunOptions::default`]: `r_and_t,r_and_t_mod`;
-    /// for a whole run ([`PipelineOptions`]) empty is the plan's default: those
-    /// two, or with the image front end `med_r_and_t_mod,msac_mod`.
+    /// Comma-separated estimators (default r_and_t,r_and_t_mod; with the
+    /// image front end med_r_and_t_mod,msac_mod).
+    // (RunOptions::default() holds r_and_t,r_and_t_mod; in a PipelineOptions
+    // an empty list is the plan's default, as the command line leaves it)
     #[arg(long, value_delimiter = ',')]
     pub variants: Vec<Variant>,
     /// Which correspondences the estimators use: points, lines or both.
