@@ -1001,6 +1001,176 @@ mod tests {
         assert!(judge(&problem_of(&xyz), &kept, &chi2, None).is_ok());
     }
 
+    /// A planar consensus with lines: the plane is the kept points' (12 on
+    /// z = 10); the kept lines are tested against it, not fitted (kept lines
+    /// off it, whose ends span a solid, so that a plane fitted to them is no
+    /// plane), and the eight rejected lines off it refute it, while they are
+    /// at least four times the kept ones off it: two kept off it are a
+    /// planar consensus, three are not. (Each line's kept flag is its own,
+    /// after the points'.)
+    #[test]
+    fn a_planar_consensus_is_the_kept_points_plane_with_lines_tested_against_it() {
+        let pts: Vec<Vec3> = (0..12).map(|i| Vec3::new((i % 4) as f64 - 1.5, (i / 4) as f64 - 1.0, 10.0)).collect();
+        let seg = crate::geometry::Segment::new(Vec2::zeros(), Vec2::new(10.0, 0.0));
+        let line = |a: Vec3, b: Vec3, i: usize| crate::estimators::LineCorrespondence {
+            id: format!("l{i}"),
+            a,
+            b,
+            segment: seg,
+            sigma: 1.0,
+            model_cov: None,
+            end_sigma: None,
+        };
+        let off_kept = [
+            (Vec3::new(0.0, 0.0, 11.0), Vec3::new(1.0, 0.0, 12.0)),
+            (Vec3::new(0.0, 1.0, 12.5), Vec3::new(-1.0, 0.0, 11.5)),
+            (Vec3::new(1.0, 1.0, 11.0), Vec3::new(0.0, -1.0, 12.0)),
+        ];
+        let planar = |n_kept_lines: usize| {
+            let mut problem = problem_of(&pts);
+            for (i, (a, b)) in off_kept.iter().take(n_kept_lines).enumerate() {
+                problem.lines.push(line(*a, *b, i));
+            }
+            for i in 0..8 {
+                let (x, z) = ((i % 4) as f64 - 1.5, 13.0 + i as f64 * 0.5);
+                problem.lines.push(line(Vec3::new(x, -0.5, z), Vec3::new(x, 0.5, z + 0.3), n_kept_lines + i));
+            }
+            let (n, k) = (12 + n_kept_lines + 8, 12 + n_kept_lines);
+            let kept: Vec<bool> = (0..n).map(|i| i < k).collect();
+            let chi2: Vec<f64> = (0..n).map(|i| if i < k { 2.0 } else { 2.0 * 500.0f64.powi(2) }).collect();
+            let v = judge(&problem, &kept, &chi2, Some(2.47));
+            let found = v.suspicions.iter().find_map(|s| match s {
+                Suspicion::PlanarConsensus { off_plane_outliers, thickness, .. } => {
+                    Some((*off_plane_outliers, *thickness))
+                }
+                _ => None,
+            });
+            (found, v.status())
+        };
+        let (two, status) = planar(2);
+        assert!(two.is_some_and(|(off, t)| off == 8 && t < 1e-9), "{status}");
+        let (three, status) = planar(3);
+        assert!(three.is_none(), "{status}");
+    }
+
+    /// The plane's thickness, reported over its extent: 12 points on a 4 x 3
+    /// grid at z = 10 +- d (signs uncorrelated with x and y), so that the
+    /// thickness is d exactly and the extent sqrt(15 / 12) = 1.118; a plane
+    /// is thinner than 6 % of its extent (d = 0.06 is one, d = 0.07 is not);
+    /// three kept points are a plane (any three are), two are none.
+    #[test]
+    fn a_planar_consensus_reports_its_thickness_and_needs_three_points() {
+        let sign = |i: usize| if i % 4 == 0 || i % 4 == 3 { 1.0 } else { -1.0 };
+        let thickness = |d: f64, k: usize| {
+            let mut xyz: Vec<Vec3> =
+                (0..12).map(|i| Vec3::new((i % 4) as f64 - 1.5, (i / 4) as f64 - 1.0, 10.0 + d * sign(i))).collect();
+            xyz.extend((0..8).map(|i| Vec3::new((i % 4) as f64 - 1.5, (i / 4) as f64 - 0.5, 13.0 + i as f64 * 0.5)));
+            let chi2: Vec<f64> = (0..20).map(|i| if i < k { 2.0 } else { 2.0 * 500.0f64.powi(2) }).collect();
+            let kept: Vec<bool> = (0..20).map(|i| i < k).collect();
+            let v = judge(&problem_of(&xyz), &kept, &chi2, Some(2.47));
+            v.suspicions.iter().find_map(|s| match s {
+                Suspicion::PlanarConsensus { thickness, .. } => Some(*thickness),
+                _ => None,
+            })
+        };
+        let extent = (15.0f64 / 12.0).sqrt();
+        for d in [0.01, 0.06] {
+            let t = thickness(d, 12);
+            assert!(t.is_some_and(|t| (t - d / extent).abs() < 1e-12), "d = {d}: {t:?} against {}", d / extent);
+        }
+        assert!(thickness(0.07, 12).is_none(), "0.07 is over 6 % of the extent");
+        assert!(thickness(0.01, 3).is_some(), "three kept points");
+        assert!(thickness(0.01, 2).is_none(), "two kept points");
+        // five off-plane outliers are too few (six needed), though they are
+        // over 10 % of the observations and none of the kept is off the plane
+        let mut xyz: Vec<Vec3> =
+            (0..12).map(|i| Vec3::new((i % 4) as f64 - 1.5, (i / 4) as f64 - 1.0, 10.0 + 0.01 * sign(i))).collect();
+        xyz.extend(
+            (0..8).map(|i| Vec3::new((i % 4) as f64 - 1.5, (i / 4) as f64 - 0.5, if i < 3 { 10.0 } else { 14.0 })),
+        );
+        let kept: Vec<bool> = (0..20).map(|i| i < 12).collect();
+        let chi2: Vec<f64> = (0..20).map(|i| if i < 12 { 2.0 } else { 2.0 * 500.0f64.powi(2) }).collect();
+        let v = judge(&problem_of(&xyz), &kept, &chi2, Some(2.47));
+        assert!(!has(&v, |s| matches!(s, Suspicion::PlanarConsensus { .. })), "{}", v.status());
+    }
+
+    /// Degenerate support is judged from the pose's own center, each ray
+    /// once whatever its length: points on a plane through a camera center
+    /// at (1, 2, -3) are degenerate; a point at the center itself (no ray)
+    /// is left out rather than spoiling the scatter; a kept line on the
+    /// plane keeps it degenerate, a rejected one off it does not count; a
+    /// single near point off the plane lifts it (its ray counts as much as
+    /// the far ones'); three rays can be judged, two cannot. The ratio
+    /// reported is the scatter's smallest eigenvalue over its middle one.
+    #[test]
+    fn degenerate_support_is_judged_from_the_pose_center() {
+        let c = Vec3::new(1.0, 2.0, -3.0);
+        let pose = Pose::from_center(nalgebra::UnitQuaternion::identity(), &c);
+        let on_plane = |p: &Vec3| c + Vec3::new(p.x, 0.3 * p.z, p.z);
+        let flat: Vec<Vec3> = scatter().iter().map(on_plane).chain(std::iter::once(c)).collect();
+        let seg = crate::geometry::Segment::new(Vec2::zeros(), Vec2::new(10.0, 0.0));
+        let line = |a: Vec3, b: Vec3, i: usize| crate::estimators::LineCorrespondence {
+            id: format!("l{i}"),
+            a,
+            b,
+            segment: seg,
+            sigma: 1.0,
+            model_cov: None,
+            end_sigma: None,
+        };
+        // kept: the first `k` points and line 0 (on the plane); line 1 (off it) rejected
+        let judge_at = |xyz: &[Vec3], k: usize| {
+            let mut problem = problem_of(xyz);
+            problem.lines.push(line(on_plane(&Vec3::new(-1.0, 0.0, 9.0)), on_plane(&Vec3::new(1.0, 0.0, 11.0)), 0));
+            problem.lines.push(line(c + Vec3::new(0.0, 5.0, 9.0), c + Vec3::new(1.0, -4.0, 10.0), 1));
+            let n = xyz.len() + 2;
+            let kept: Vec<bool> = (0..n).map(|i| i < k || i == xyz.len()).collect();
+            let (chi2, rows, info) = (vec![2.0; n], vec![2; n], Mat6::identity());
+            assess(&Evidence {
+                problem: &problem,
+                pose: &pose,
+                information: &info,
+                kept: &kept,
+                chi2: &chi2,
+                rows: &rows,
+                inlier_cut: None,
+                prior: None,
+                rival: None,
+                sampled: false,
+            })
+        };
+        let ratio = |v: &Verdict| {
+            v.suspicions.iter().find_map(|s| match s {
+                Suspicion::DegenerateSupport { ratio, .. } => Some(*ratio),
+                _ => None,
+            })
+        };
+        let v = judge_at(&flat, flat.len());
+        assert!(ratio(&v).is_some_and(|r| r < 1e-10), "{}", v.status());
+        let lifted: Vec<Vec3> = flat.iter().enumerate().map(|(i, p)| p + Vec3::y() * ((i % 3) as f64 - 1.0)).collect();
+        assert!(ratio(&judge_at(&lifted, lifted.len())).is_none());
+        let mut near = flat.clone();
+        near.push(c + Vec3::new(0.0, 0.35, 0.35));
+        assert!(ratio(&judge_at(&near, near.len())).is_none(), "one near ray off the plane");
+        // line 0 is one of the rays: with two points it makes four rays, three with one
+        assert!(ratio(&judge_at(&flat, 1)).is_some(), "three rays");
+        let none_kept = judge_at(&flat, 0);
+        assert!(ratio(&none_kept).is_none(), "two rays: {}", none_kept.status());
+        // slightly off the plane, the ratio is the eigenvalues' (computed here apart)
+        let tilted: Vec<Vec3> = flat.iter().enumerate().map(|(i, p)| p + Vec3::y() * 1e-3 * ((i % 2) as f64)).collect();
+        let mut m = Mat3::zeros();
+        let ends = [on_plane(&Vec3::new(-1.0, 0.0, 9.0)), on_plane(&Vec3::new(1.0, 0.0, 11.0))];
+        for x in tilted.iter().chain(&ends).filter(|x| (*x - c).norm() > 0.0) {
+            let b = (x - c).normalize();
+            m += b * b.transpose();
+        }
+        let mut ev: Vec<f64> = m.symmetric_eigenvalues().iter().copied().collect();
+        ev.sort_by(f64::total_cmp);
+        let want = ev[0] / ev[1];
+        let got = ratio(&judge_at(&tilted, tilted.len()));
+        assert!(want < 1e-4 && got.is_some_and(|r| (r - want).abs() < 1e-6 * want), "{got:?} against {want}");
+    }
+
     /// The prior test's statistic is the whole innovation, `d'Ld +
     /// (Ld)'A^-1(Ld)`, computed here by a plain inverse: equal to 1e-9. A
     /// departure under the 99.9 % point of 6 dof passes; the same data with
