@@ -1171,6 +1171,27 @@ mod tests {
         assert!(want < 1e-4 && got.is_some_and(|r| (r - want).abs() < 1e-6 * want), "{got:?} against {want}");
     }
 
+    /// At the bounds of a planar consensus's outliers: exactly six
+    /// off-plane outliers (twice the minimal set), exactly 10 % of the
+    /// observations (54 kept on z = 10, 6 rejected off it), are enough.
+    #[test]
+    fn a_planar_consensus_at_its_bounds_is_named() {
+        let mut xyz: Vec<Vec3> = (0..54).map(|i| Vec3::new((i % 9) as f64 - 4.0, (i / 9) as f64 - 2.5, 10.0)).collect();
+        xyz.extend((0..6).map(|i| Vec3::new((i % 3) as f64 - 1.0, (i / 3) as f64 - 0.5, 14.0 + i as f64)));
+        let kept: Vec<bool> = (0..60).map(|i| i < 54).collect();
+        let chi2: Vec<f64> = (0..60).map(|i| if i < 54 { 2.0 } else { 2.0 * 500.0f64.powi(2) }).collect();
+        let v = judge(&problem_of(&xyz), &kept, &chi2, Some(2.47));
+        assert!(has(&v, |s| matches!(s, Suspicion::PlanarConsensus { off_plane_outliers: 6, .. })), "{}", v.status());
+        // "off the plane" is farther than 5 % of its extent (here 0.129): of
+        // two more outliers, one 0.1 from the plane is on it, one 1.0 off
+        xyz.push(Vec3::new(0.5, 0.5, 10.1));
+        xyz.push(Vec3::new(-0.5, 0.5, 11.0));
+        let kept: Vec<bool> = (0..62).map(|i| i < 54).collect();
+        let chi2: Vec<f64> = (0..62).map(|i| if i < 54 { 2.0 } else { 2.0 * 500.0f64.powi(2) }).collect();
+        let v = judge(&problem_of(&xyz), &kept, &chi2, Some(2.47));
+        assert!(has(&v, |s| matches!(s, Suspicion::PlanarConsensus { off_plane_outliers: 7, .. })), "{}", v.status());
+    }
+
     /// The prior test's statistic is the whole innovation, `d'Ld +
     /// (Ld)'A^-1(Ld)`, computed here by a plain inverse: equal to 1e-9. A
     /// departure under the 99.9 % point of 6 dof passes; the same data with
