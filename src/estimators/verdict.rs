@@ -1001,6 +1001,20 @@ mod tests {
         assert!(judge(&problem_of(&xyz), &kept, &chi2, None).is_ok());
     }
 
+    /// Line `i` from `a` to `b` (its measured segment is not looked at here).
+    fn line(a: Vec3, b: Vec3, i: usize) -> crate::estimators::LineCorrespondence {
+        let segment = crate::geometry::Segment::new(Vec2::zeros(), Vec2::new(10.0, 0.0));
+        crate::estimators::LineCorrespondence {
+            id: format!("l{i}"),
+            a,
+            b,
+            segment,
+            sigma: 1.0,
+            model_cov: None,
+            end_sigma: None,
+        }
+    }
+
     /// A planar consensus with lines: the plane is the kept points' (12 on
     /// z = 10); the kept lines are tested against it, not fitted (kept lines
     /// off it, whose ends span a solid, so that a plane fitted to them is no
@@ -1011,16 +1025,6 @@ mod tests {
     #[test]
     fn a_planar_consensus_is_the_kept_points_plane_with_lines_tested_against_it() {
         let pts: Vec<Vec3> = (0..12).map(|i| Vec3::new((i % 4) as f64 - 1.5, (i / 4) as f64 - 1.0, 10.0)).collect();
-        let seg = crate::geometry::Segment::new(Vec2::zeros(), Vec2::new(10.0, 0.0));
-        let line = |a: Vec3, b: Vec3, i: usize| crate::estimators::LineCorrespondence {
-            id: format!("l{i}"),
-            a,
-            b,
-            segment: seg,
-            sigma: 1.0,
-            model_cov: None,
-            end_sigma: None,
-        };
         let off_kept = [
             (Vec3::new(0.0, 0.0, 11.0), Vec3::new(1.0, 0.0, 12.0)),
             (Vec3::new(0.0, 1.0, 12.5), Vec3::new(-1.0, 0.0, 11.5)),
@@ -1108,16 +1112,6 @@ mod tests {
         let pose = Pose::from_center(nalgebra::UnitQuaternion::identity(), &c);
         let on_plane = |p: &Vec3| c + Vec3::new(p.x, 0.3 * p.z, p.z);
         let flat: Vec<Vec3> = scatter().iter().map(on_plane).chain(std::iter::once(c)).collect();
-        let seg = crate::geometry::Segment::new(Vec2::zeros(), Vec2::new(10.0, 0.0));
-        let line = |a: Vec3, b: Vec3, i: usize| crate::estimators::LineCorrespondence {
-            id: format!("l{i}"),
-            a,
-            b,
-            segment: seg,
-            sigma: 1.0,
-            model_cov: None,
-            end_sigma: None,
-        };
         // kept: the first `k` points and line 0 (on the plane); line 1 (off it) rejected
         let judge_at = |xyz: &[Vec3], k: usize| {
             let mut problem = problem_of(xyz);
