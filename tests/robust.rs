@@ -63,10 +63,16 @@ fn outliers_experiment_meets_the_robustness_goals() {
 }
 
 fn points_problem(n: usize, out_frac: f64, seed: u64) -> (PoseProblem, Pose, Vec<usize>) {
+    noisy_points_problem(n, out_frac, 1.0, seed)
+}
+
+/// `n` points stated at 1 px, measured with `px` px of noise, the first
+/// `out_frac` of them mismatched among themselves.
+fn noisy_points_problem(n: usize, out_frac: f64, px: f64, seed: u64) -> (PoseProblem, Pose, Vec<usize>) {
     let k = Intrinsics::new(640.0, 480.0, 600.0, 600.0, 320.0, 240.0);
     let truth = Pose::from_center(exp_so3(&Vec3::new(0.1, 0.2, -0.1)), &Vec3::new(0.5, -0.2, 0.1));
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let noise = Normal::new(0.0, 1.0).unwrap();
+    let noise = Normal::new(0.0, px).unwrap();
     let mut p = PoseProblem::new(k);
     for i in 0..n {
         let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
@@ -107,6 +113,33 @@ fn robust_point_variants_find_the_pose_and_the_outliers() {
         assert!(tp as f64 >= 0.9 * outl.len() as f64, "{alg}: found {tp} of {}", outl.len());
         assert!(flagged.len() - tp <= 2, "{alg}: {} inliers flagged", flagged.len() - tp);
         assert!(e.covariance.iter().all(|v| v.is_finite()));
+    }
+}
+
+/// Eq. 3.5's scale follows the data when the stated noise is too small. The
+/// normalized error `u` of a point is the RMS of its two components, so at
+/// `px` times the stated noise its median is `px sqrt(ln 2)` and the scale
+/// `median / 0.6745` is `px` x [`robust::INLIER_SCALE`]; the inlier cut is
+/// the variant's `a` times that. The median of 400 such errors has a relative
+/// standard error of 0.72 / sqrt(400) = 3.6 %, so 12 % is over 3 of them.
+/// At 1 px (the control) the scale is held at its floor, `INLIER_SCALE`;
+/// at 3 px a scale that did not follow (a wrong constant, the floor alone)
+/// would cut at a third of it.
+#[test]
+fn the_robust_scale_follows_noise_larger_than_stated() {
+    let opts = SolveOptions::default();
+    let ro = RobustOptions::default();
+    for (alg, a) in [(Variant::TukWts, ro.tukey_a), (Variant::HuberImg, ro.tukey_a), (Variant::MedRAndT, ro.threshold)] {
+        for px in [1.0, 3.0] {
+            let (p, truth, _) = noisy_points_problem(400, 0.0, px, 17);
+            let start = truth.perturbed(&Vec6::new(0.01, -0.01, 0.01, 0.05, 0.05, -0.05));
+            let e = estimate(&p, alg, &start, None, &opts, &ro).unwrap();
+            let scale = e.inlier_cut.unwrap() / a;
+            let expected = px * robust::INLIER_SCALE;
+            assert!((scale / expected - 1.0).abs() < 0.12, "{alg} at {px} px: scale {scale:.3}, expected {expected:.3}");
+            let kept = e.observations.iter().filter(|o| o.inlier).count();
+            assert!(kept >= 392, "{alg} at {px} px: {kept} of 400 inliers kept");
+        }
     }
 }
 
