@@ -129,14 +129,18 @@ fn robust_point_variants_find_the_pose_and_the_outliers() {
 fn the_robust_scale_follows_noise_larger_than_stated() {
     let opts = SolveOptions::default();
     let ro = RobustOptions::default();
-    for (alg, a) in [(Variant::TukWts, ro.tukey_a), (Variant::HuberImg, ro.tukey_a), (Variant::MedRAndT, ro.threshold)] {
+    for (alg, a) in [(Variant::TukWts, ro.tukey_a), (Variant::HuberImg, ro.tukey_a), (Variant::MedRAndT, ro.threshold)]
+    {
         for px in [1.0, 3.0] {
             let (p, truth, _) = noisy_points_problem(400, 0.0, px, 17);
             let start = truth.perturbed(&Vec6::new(0.01, -0.01, 0.01, 0.05, 0.05, -0.05));
             let e = estimate(&p, alg, &start, None, &opts, &ro).unwrap();
             let scale = e.inlier_cut.unwrap() / a;
             let expected = px * robust::INLIER_SCALE;
-            assert!((scale / expected - 1.0).abs() < 0.12, "{alg} at {px} px: scale {scale:.3}, expected {expected:.3}");
+            assert!(
+                (scale / expected - 1.0).abs() < 0.12,
+                "{alg} at {px} px: scale {scale:.3}, expected {expected:.3}"
+            );
             let kept = e.observations.iter().filter(|o| o.inlier).count();
             assert!(kept >= 392, "{alg} at {px} px: {kept} of 400 inliers kept");
         }
