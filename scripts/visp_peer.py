@@ -6,9 +6,9 @@
 Builds scripts/visp/track.cpp against ViSP (`apt-get install libvisp-dev`;
 without it, or without the dataset, prints `skipped` and exits 0), runs it
 from initial_pose.txt in each of its three modes (edges, klt, hybrid), and
-runs waymark on the same frames from the same pose: the moving-edge
-prototype (examples/edge_tracking) and the features front end
-(`waymark run`, med_r_and_t_mod). For each it reports:
+runs waymark on the same frames from the same pose: `waymark run` with
+moving edges (`--measure edges`, tuk_wts) and with the features front end
+(med_r_and_t_mod). For each it reports:
 
 - edges within 1.5 px: every model edge on a face turned toward the camera
   (the teabox is convex: nothing else hides an edge), sampled at 1 px along
@@ -131,33 +131,26 @@ open(os.path.join(seq, "priors.csv"), "w").write(
     "frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n"
     f"0,{q0[0]},{q0[1]},{q0[2]},{q0[3]},{c0[0]},{c0[1]},{c0[2]},2,0.01,0.01,0.01\n")
 
-ex = os.path.join(ROOT, "target", "release", "examples", "edge_tracking")
-if os.path.exists(ex):
-    out = os.path.join(a.out, "waymark_edges.csv")
-    t = time.perf_counter()
-    r = subprocess.run([ex, seq, out], capture_output=True, text=True)
-    wall = (time.perf_counter() - t) * 1e3
-    poses = {}
-    if r.returncode == 0:
-        for line in open(out).read().splitlines()[1:]:
-            f, w, x, y, z, tx, ty, tz = map(float, line.split(","))
-            poses[int(f)] = (quat_to_mat(np.array([w, x, y, z])), np.array([tx, ty, tz]))
-    ok = r.stdout.strip().splitlines()[-1].split(";")[0] if r.stdout.strip() else r.stderr.strip()[:60]
-    rows.append(("waymark edges (example)", len(poses), edge_share(poses), wall / n, float("nan"), ok))
-else:
-    print("visp_peer: target/release/examples/edge_tracking not built (cargo build --release --examples): left out")
 
-res = os.path.join(a.out, "waymark_features")
-t = time.perf_counter()
-r = subprocess.run([wm, "run", seq, "--variants", "med_r_and_t_mod", "--results", res], capture_output=True, text=True)
-wall = (time.perf_counter() - t) * 1e3
-poses = {}
-if r.returncode == 0:
-    for p in json.load(open(os.path.join(res, "poses.json"))):
-        if p.get("q"):
-            poses[p["frame"]] = (quat_to_mat(np.array(p["q"])), np.array(p["t"]))
-oks = sum(1 for p in json.load(open(os.path.join(res, "poses.json"))) if p["status"] == "ok") if r.returncode == 0 else 0
-rows.append(("waymark features (run)", len(poses), edge_share(poses), wall / n, float("nan"), f"{oks}/{n} ok"))
+
+def waymark_run(name, *flags):
+    """`waymark run` on the teabox sequence: its poses, share, time a frame, ok count."""
+    res = os.path.join(a.out, name)
+    t = time.perf_counter()
+    r = subprocess.run([wm, "run", seq, "--results", res, *flags], capture_output=True, text=True)
+    wall = (time.perf_counter() - t) * 1e3
+    poses, oks = {}, 0
+    if r.returncode == 0:
+        for p in json.load(open(os.path.join(res, "poses.json"))):
+            if p.get("q"):
+                poses[p["frame"]] = (quat_to_mat(np.array(p["q"])), np.array(p["t"]))
+            oks += p["status"] == "ok"
+    note = f"{oks}/{n} ok" if r.returncode == 0 else r.stderr.strip()[:60]
+    return (f"waymark {name}", len(poses), edge_share(poses), wall / n, float("nan"), note)
+
+
+rows.append(waymark_run("edges", "--measure", "edges", "--variants", "tuk_wts"))
+rows.append(waymark_run("features", "--variants", "med_r_and_t_mod"))
 
 print(f"teabox, {n} frames, from initial_pose.txt")
 print(f"{'tracker':26} {'frames':>6} {'edges<=1.5px':>12} {'ms/frame':>9} {'track ms':>9}  note")

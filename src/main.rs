@@ -96,6 +96,10 @@ enum Command {
         /// Through a real lens: undistort the features' coordinates, or resample each frame.
         #[arg(long, value_enum, default_value_t)]
         undistort: waymark::frontend::Undistort,
+        /// What the front end measures: features (corners and segments) or
+        /// edges (moving edges along the model's lines).
+        #[arg(long, value_enum, default_value_t)]
+        measure: waymark::frontend::Measure,
     },
     /// Run many sequences, each with its results folder and recording under
     /// --out-dir, and write one summary row per sequence and variant
@@ -225,8 +229,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Project { file } => out!("{}", problems::project(&file)?),
         Command::Triangulate { file } => out!("{}", waymark::pipeline::single::triangulate_file(&file)?),
-        Command::Features { seq, out, rrd, corners, undistort } => {
-            features(&seq, &out, rrd.as_deref(), corners, undistort)?
+        Command::Features { seq, out, rrd, corners, undistort, measure } => {
+            let mut fo = waymark::frontend::FrontendOptions { undistort, measure, ..Default::default() };
+            fo.tracker.target_tracks = corners;
+            features(&seq, &out, rrd.as_deref(), &fo)?
         }
         Command::Batch { seqs, manifest, shard, out_dir, pipeline, images, no_recording } => {
             let ok = batch(seqs, manifest.as_deref(), shard.as_deref(), &out_dir, &pipeline, images, no_recording)?;
@@ -419,23 +425,14 @@ fn report_ok(rows: &[waymark::output::batch::Row]) -> usize {
 }
 
 /// `waymark features`: the front end alone, its observations written as observations.csv.
-fn features(
-    seq_dir: &Path,
-    out: &Path,
-    rrd: Option<&Path>,
-    corners: usize,
-    undistort: waymark::frontend::Undistort,
-) -> Result<()> {
+fn features(seq_dir: &Path, out: &Path, rrd: Option<&Path>, fo: &waymark::frontend::FrontendOptions) -> Result<()> {
     let seq = waymark::io::sequence::read_sequence(seq_dir)?;
     if seq.frames.is_empty() {
         return Err(waymark::error::SeqError::file(&seq.root, "the sequence has no frames for the front end").into());
     }
-    let mut fo = waymark::frontend::FrontendOptions::default();
-    fo.tracker.target_tracks = corners;
-    fo.undistort = undistort;
     let mut progress = waymark::output::progress::Progress::new();
     let mut recording = rrd.map(waymark::output::recorder::RecordingObserver::new);
-    let reps = waymark::pipeline::run_frontend(&seq, &fo, &mut watchers(&mut progress, recording.as_mut()));
+    let reps = waymark::pipeline::run_frontend(&seq, fo, &mut watchers(&mut progress, recording.as_mut()));
     progress.finish();
     let reps = reps?;
     let obs: Vec<_> = reps.iter().flat_map(|r| r.observations.clone()).collect();

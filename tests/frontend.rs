@@ -5,7 +5,7 @@ mod common;
 
 use std::path::PathBuf;
 use waymark::estimators::Variant;
-use waymark::frontend::{FrameReport, FrontendOptions, Undistort};
+use waymark::frontend::{FrameReport, FrontendOptions, Measure, Undistort};
 use waymark::io::sequence::{read_sequence, PriorRecord, Sequence};
 use waymark::model::Landmark;
 use waymark::pipeline::{solve_sequence, RunOptions};
@@ -391,4 +391,91 @@ fn the_front_end_is_the_same_without_simd() {
         found[1].len()
     );
     assert!(own * 100 <= found[0].len(), "{own} rows of one path only, of {}", found[0].len());
+}
+
+/// The front end's observations solved by `med_r_and_t_mod`, per frame:
+/// whether it is `ok`, and its center error in model units (`None` where
+/// it failed).
+fn solve_judged(seq: &Sequence, reps: &[FrameReport]) -> Vec<Option<(bool, f64)>> {
+    let mut s = seq.clone();
+    s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
+    let opts = RunOptions { variants: vec![Variant::MedRAndTMod], ..RunOptions::default() };
+    let all = solve_sequence(&s, &opts, &mut |_, _| {});
+    all[0]
+        .iter()
+        .map(|r| {
+            let e = r.result.as_ref().ok()?;
+            Some((e.verdict.is_ok(), (e.pose.center() - seq.ground_truth[&r.frame].center()).norm()))
+        })
+        .collect()
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Moving edges alone (`--measure edges`) on rendered frames, from frame
+/// 0's prior: the hallway's 40 frames (0.55 ft a frame) and the box's 20.
+/// Every frame is `ok`, and the centers are at most 1.2 times the features
+/// front end's off (model units), median and worst (the bound), on
+/// the same frames. Measured: hallway worst 0.074 ft against 0.089, median
+/// 0.012 against 0.020; box worst 5.8 mm against 16.1, median 1.9 against
+/// 5.8. (Over the depth, the hallway's worst frame is edges' 0.33 % against
+/// the features' 0.24 %: frames 31-36, where a door's top and a sign's foot
+/// run 3-6 px apart, lie 0.2-0.3 % off.)
+#[test]
+fn edges_alone_track_the_rendered_hallway_and_box() {
+    for (name, frames, center_sigma) in [("hallway", 40, 0.5), ("box", 20, 10.0)] {
+        let (_tmp, _dir, seq) = frames_only(name, frames, center_sigma);
+        let features = solve_judged(&seq, &frontend(&seq, &FrontendOptions::default(), &mut |_| {}));
+        let eo = FrontendOptions { measure: Measure::Edges, ..FrontendOptions::default() };
+        let reps = frontend(&seq, &eo, &mut |_| {});
+        let failed: Vec<_> = reps.iter().filter_map(|r| r.failure.as_ref().map(|w| (r.frame, w))).collect();
+        assert!(failed.is_empty(), "{name}: {failed:?}");
+        assert!(reps.iter().all(|r| r.sites.len() > 50), "{name}: sites {:?}", reps.iter().map(|r| r.sites.len()));
+        let edges = solve_judged(&seq, &reps);
+        assert!(edges.iter().all(|e| e.is_some_and(|(ok, _)| ok)), "{name}: {edges:?}");
+        let errs =
+            |v: &[Option<(bool, f64)>]| v.iter().map(|e| e.map_or(f64::INFINITY, |(_, x)| x)).collect::<Vec<_>>();
+        let (fe, ee) = (errs(&features), errs(&edges));
+        let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+        eprintln!(
+            "{name}: edges median {:.5} worst {:.5}, features median {:.5} worst {:.5}",
+            median(&ee),
+            worst(&ee),
+            median(&fe),
+            worst(&fe)
+        );
+        assert!(worst(&ee) <= 1.2 * worst(&fe), "{name}: worst {} against {}", worst(&ee), worst(&fe));
+        assert!(median(&ee) <= 1.2 * median(&fe), "{name}: median {} against {}", median(&ee), median(&fe));
+    }
+}
+
+/// The hallway at 10 frames moves 2.2 ft a frame: its lines jump beyond
+/// the edges' 8 px search range, and the sites lock onto other edges. No
+/// frame may then be `ok` and wrong (more than 1 % of the depth off): the
+/// frames whose samples mostly found nothing the fit kept fail (measured:
+/// 19-46 % kept on frames 1-9, against 99 % on frame 0). The control, with
+/// no coverage needed, lets a wrong pose through (measured: frame 5, `ok`
+/// at 12 ft off: sites found near any pose's own lines fit it).
+#[test]
+fn edges_beyond_their_range_fail_rather_than_lie() {
+    let (_tmp, _dir, seq) = frames_only("hallway", 10, 0.5);
+    let wrong_oks = |min_coverage: f64| {
+        let edges = waymark::frontend::edges::EdgeOptions { min_coverage, ..Default::default() };
+        let eo = FrontendOptions { measure: Measure::Edges, edges, ..FrontendOptions::default() };
+        let reps = frontend(&seq, &eo, &mut |_| {});
+        let judged = solve_judged(&seq, &reps);
+        let off = |f: usize, e: f64| e / mean_depth(&seq, f);
+        assert!(judged[0].is_some_and(|(ok, e)| ok && off(0, e) < 0.005), "frame 0: {:?}", judged[0]);
+        let wrong = judged.iter().enumerate().filter(|(f, j)| j.is_some_and(|(ok, e)| ok && off(*f, e) > 0.01));
+        (reps, wrong.count())
+    };
+    let (reps, wrong) = wrong_oks(waymark::frontend::edges::EdgeOptions::default().min_coverage);
+    assert_eq!(wrong, 0, "{:?}", reps.iter().map(|r| &r.failure).collect::<Vec<_>>());
+    assert!(reps[1..].iter().any(|r| r.failure.as_deref().is_some_and(|w| w.contains("edge samples found and kept"))));
+    let (_, control) = wrong_oks(0.0);
+    assert!(control >= 1, "the control has no wrong ok frame");
 }

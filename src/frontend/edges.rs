@@ -19,8 +19,11 @@
 //! does not take the site from the one the prediction is on.
 
 use super::image::Gray;
+use crate::estimators::{
+    estimate, LineCorrespondence, PoseError, PoseEstimate, PoseProblem, Prior, RobustOptions, SolveOptions, Variant,
+};
 use crate::geometry::{Intrinsics, Pose, Segment, Vec2};
-use crate::model::visibility::Visibility;
+use crate::model::visibility::{Sight, Visibility};
 use crate::model::Model;
 
 /// The moving-edge settings; defaults are `teabox.xml`'s `<ecm>`.
@@ -38,11 +41,59 @@ pub struct EdgeOptions {
     pub mu2: f64,
     /// Distance between samples along a projected line, pixels. Default 4.
     pub step: f64,
+    /// A kept site's accuracy across its line, pixels: the noise its
+    /// observations carry (the larger of it and the sequence's
+    /// `pixel_sigma`). Default 2, as the features front end's: on the
+    /// teabox video the kept sites fit their pose with sigma0 0.8-1.0 at 2 px
+    /// (a real box's edges are rounded, doubled by the lid and bowed; a
+    /// rendered one's sites lie 0.16 px from its lines).
+    pub sigma_px: f64,
+    /// A clean site's accuracy, pixels: the searches' robust fits take it
+    /// as their noise, so that Tukey's weight drops a site beyond 4 robust
+    /// scales of the fit and never nearer than 4 x 1.234 = 4.9 px
+    /// ([`crate::estimators::robust::INLIER_SCALE`]). Sites on another edge
+    /// (a texture edge, the lid's second edge) are dropped there, before
+    /// the frame's observations are made. Default 1.
+    pub fit_sigma_px: f64,
+    /// Searches a frame, each from the last one's pose. Default 2.
+    pub passes: usize,
+    /// The search range of the searches after the first, pixels each way
+    /// (their preference for the nearer edge narrows with it: a Gaussian of
+    /// half the range): they start from a fitted pose, near the lines, where
+    /// a second edge 2-3 px off (a sign's outline, a lid's second edge)
+    /// would otherwise take sites from their own. Default 5: on rendered
+    /// hallway, box and outdoor frames and the teabox video, 3, 4, 5 and 8
+    /// (no narrowing) each won some sequences; 5 was never the worst.
+    pub refine_range: usize,
+    /// A frame needs this share of its samples (along the visible model
+    /// lines, at the last search) to have found a site its fit kept, or it
+    /// does not match the model. At a wrong pose most samples find nothing,
+    /// or find an edge the fit rejects: on the rendered hallway at 2.2 ft a
+    /// frame (beyond the search range) 23-46 % were kept; at right poses
+    /// 98 % on rendered frames and 60-77 % on the teabox video (weak edges,
+    /// texture). Default 0.5.
+    pub min_coverage: f64,
+    /// The robust solve of the sites. Default `tuk_wts`, ViSP's Tukey
+    /// weights (`vpMbEdgeTracker`'s IRLS).
+    pub variant: Variant,
 }
 
 impl Default for EdgeOptions {
     fn default() -> Self {
-        EdgeOptions { mask_size: 5, range: 8, threshold: 20.0, mu1: 0.5, mu2: 0.5, step: 4.0 }
+        EdgeOptions {
+            mask_size: 5,
+            range: 8,
+            threshold: 20.0,
+            mu1: 0.5,
+            mu2: 0.5,
+            step: 4.0,
+            sigma_px: 2.0,
+            fit_sigma_px: 1.0,
+            passes: 2,
+            refine_range: 5,
+            min_coverage: 0.5,
+            variant: Variant::TukWts,
+        }
     }
 }
 
@@ -126,28 +177,41 @@ fn ridge(r: &[f64], i: usize, reach: usize) -> Option<(f64, f64)> {
 
 /// The sites along every model line `pose` sees (`seen`, or all without
 /// faces), each line's contrast continued from `last` (the previous
-/// frame's sites, by line index) when given.
+/// frame's sites, by line index) when given. `exclusive` (for a pose near
+/// the truth: the searches after the first) gives an edge to the nearest
+/// of the roughly parallel lines, not to every line whose range it is in.
 pub fn track(
-    img: &Gray,
-    model: &Model,
-    k: &Intrinsics,
+    input: &EdgeInput,
     pose: &Pose,
     seen: Option<&Visibility>,
     last: &[LineSites],
     o: &EdgeOptions,
+    exclusive: bool,
 ) -> Vec<LineSites> {
+    let (img, model, k) = (input.img, input.model, &input.k);
     let half = (o.mask_size / 2).max(1) as i32;
     let border = f64::from(half) + 1.0;
     let (w, h) = (img.w as f64, img.h as f64);
     let mut out = Vec::new();
-    for (li, l) in model.lines.iter().enumerate() {
-        if seen.is_some_and(|s| !s.lines.get(li).copied().unwrap_or(true)) {
-            continue;
-        }
-        let Some(projected) = k.visible_segment(pose, &l.a, &l.b, 2.0 * o.step) else { continue };
+    let visible: Vec<(usize, Segment)> = model
+        .lines
+        .iter()
+        .enumerate()
+        .filter(|(li, _)| seen.is_none_or(|s| s.lines.get(*li).copied().unwrap_or(true)))
+        .filter_map(|(li, l)| Some((li, k.visible_segment(pose, &l.a, &l.b, 2.0 * o.step)?)))
+        .collect();
+    for &(li, projected) in &visible {
         let len = projected.length();
         let t = (projected.b - projected.a) / len;
         let n = Vec2::new(-t.y, t.x);
+        // with `exclusive`, the other visible lines within 20 degrees of this one
+        let neighbours: Vec<Segment> = visible
+            .iter()
+            .filter(|(lj, s)| {
+                exclusive && *lj != li && ((s.b - s.a).dot(&t) / s.length().max(1e-12)).abs() > 20f64.to_radians().cos()
+            })
+            .map(|(_, s)| *s)
+            .collect();
         let prev = last.iter().find(|s| s.line == li).map(LineSites::contrast).filter(|c| *c != 0.0);
         let mut ls = LineSites { line: li, projected, sites: Vec::new(), missed: 0 };
         let samples = (len / o.step).floor() as usize;
@@ -178,7 +242,16 @@ pub fn track(
             let score = |i: usize| {
                 r[i].abs() * (-0.5 * ((i as f64 - f64::from(range) - 1.0) / (0.5 * f64::from(range))).powi(2)).exp()
             };
-            let best = (1..r.len() - 1).filter(|&i| accept(r[i])).max_by(|&a, &b| score(a).total_cmp(&score(b)));
+            // with `exclusive`, an edge nearer another visible model line
+            // roughly parallel to this one is that line's (a door's top and
+            // the sign above it, a few pixels apart)
+            let own = |i: usize| {
+                let j = i as f64 - f64::from(range) - 1.0;
+                let q = from + n * j;
+                neighbours.iter().all(|s| segment_distance(s, &q) >= j.abs())
+            };
+            let best =
+                (1..r.len() - 1).filter(|&i| accept(r[i]) && own(i)).max_by(|&a, &b| score(a).total_cmp(&score(b)));
             let Some(bi) = best else {
                 ls.missed += 1;
                 continue;
@@ -197,6 +270,13 @@ pub fn track(
     out
 }
 
+/// The distance from `q` to the segment `s` (to its nearer end beyond its ends).
+fn segment_distance(s: &Segment, q: &Vec2) -> f64 {
+    let d = s.b - s.a;
+    let t = ((q - s.a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+    (s.a + d * t - q).norm()
+}
+
 /// A line's sites as measured segments for the pose problem: neighbouring
 /// sites paired, so that every site is one end point of one segment (one
 /// E_3 row) and a site caught by another edge spoils only its pair's
@@ -205,6 +285,135 @@ pub fn track(
 /// carried by their whitening.
 pub fn segments(ls: &LineSites) -> Vec<Segment> {
     ls.sites.chunks_exact(2).map(|p| Segment::new(p[0].uv, p[1].uv)).collect()
+}
+
+/// What a frame's edges are searched with: its image (in the pinhole
+/// image's pixels), the model, the camera, and the solve's settings.
+pub struct EdgeInput<'a> {
+    pub img: &'a Gray,
+    pub model: &'a Model,
+    pub k: Intrinsics,
+    /// The kept sites' noise, pixels (the searches' fits take [`EdgeOptions::fit_sigma_px`]).
+    pub sigma: f64,
+    pub solve: &'a SolveOptions,
+    pub robust: &'a RobustOptions,
+}
+
+/// One frame's moving edges solved: the last search's sites, each pair's
+/// weight in that search's robust fit (a segment of two neighbouring sites
+/// each, in [`segments`]' order), the pose problem of the pairs it kept
+/// (weight above 0) at the kept sites' noise, and that problem's solve.
+#[derive(Clone, Debug)]
+pub struct EdgeSolve {
+    pub sites: Vec<LineSites>,
+    pub fit_weights: Vec<f64>,
+    pub problem: PoseProblem,
+    pub estimate: Result<PoseEstimate, PoseError>,
+    /// The searches made.
+    pub passes: usize,
+}
+
+impl EdgeSolve {
+    /// The sites in the pairs the fit kept, and the samples searched (at the last search).
+    pub fn kept_sites(&self) -> (usize, usize) {
+        let samples = self.sites.iter().map(|l| l.sites.len() + l.missed).sum();
+        (2 * self.problem.lines.len(), samples)
+    }
+
+    /// Each site with its pair's weight in the last search's fit (0 for a
+    /// site left unpaired, and for all of them when the fit failed) and its
+    /// line's unit normal (the search's direction): (line index, site,
+    /// weight, normal).
+    pub fn weighted_sites(&self) -> Vec<(usize, Site, f64, Vec2)> {
+        let mut out = Vec::new();
+        let mut seg = 0;
+        for ls in &self.sites {
+            let t = (ls.projected.b - ls.projected.a) / ls.projected.length();
+            let n = Vec2::new(-t.y, t.x);
+            for (i, s) in ls.sites.iter().enumerate() {
+                let paired = i < ls.sites.len() / 2 * 2;
+                let w = if paired { self.fit_weights.get(seg + i / 2).copied().unwrap_or(0.0) } else { 0.0 };
+                out.push((ls.line, *s, w, n));
+            }
+            seg += ls.sites.len() / 2;
+        }
+        out
+    }
+}
+
+/// The sites as a pose problem: each of [`segments`] of a line a
+/// measurement of that model line (the thesis' E_3 rows, two a segment).
+pub fn edge_problem(model: &Model, k: &Intrinsics, sites: &[LineSites], sigma: f64) -> PoseProblem {
+    let mut problem = PoseProblem::new(*k);
+    problem.exact_line_ends = model.exact_line_ends;
+    for ls in sites {
+        let ml = &model.lines[ls.line];
+        for segment in segments(ls) {
+            problem.lines.push(LineCorrespondence {
+                id: ml.id.clone(),
+                a: ml.a,
+                b: ml.b,
+                segment,
+                sigma,
+                model_cov: ml.cov,
+                end_sigma: None,
+            });
+        }
+    }
+    problem
+}
+
+/// A frame's moving edges: searched from `start`, fitted robustly with
+/// `prior` (the motion model's prediction and its covariance, so that a
+/// jump beyond the search range, whose sites lock onto other edges, is
+/// contradicted rather than fitted), searched again from the fitted pose
+/// and fitted again, `passes` times in all, each fit at the clean sites'
+/// noise ([`EdgeOptions::fit_sigma_px`]). The pairs the last fit kept are
+/// then solved at their own noise (`input.sigma`) from its pose: that is
+/// the frame's estimate, and its verdict. `last` carries each line's
+/// contrast from the previous frame; `sight` what the faces let it see. A
+/// failed fit ends the searches and is the frame's estimate.
+pub fn search_and_solve(
+    input: &EdgeInput,
+    start: &Pose,
+    prior: Option<&Prior>,
+    sight: &mut Sight,
+    last: &[LineSites],
+    o: &EdgeOptions,
+) -> EdgeSolve {
+    let mut pose = *start;
+    let mut sites = Vec::new();
+    let mut fit = Err(PoseError::TooFewCorrespondences { n: 0 });
+    let mut problem = PoseProblem::new(input.k);
+    let mut passes = 0;
+    let refine = EdgeOptions { range: o.refine_range.min(o.range), ..o.clone() };
+    for pass in 0..o.passes.max(1) {
+        let seen = sight.at(input.model, &input.k, &pose);
+        let search = if pass == 0 { o } else { &refine };
+        sites = track(input, &pose, seen.as_ref(), last, search, pass > 0);
+        problem = edge_problem(input.model, &input.k, &sites, o.fit_sigma_px);
+        fit = estimate(&problem, o.variant, &pose, prior, input.solve, input.robust);
+        passes += 1;
+        match &fit {
+            Ok(e) => pose = e.pose,
+            Err(_) => break,
+        }
+    }
+    let fit = match fit {
+        Ok(e) => e,
+        Err(error) => return EdgeSolve { sites, fit_weights: Vec::new(), problem, estimate: Err(error), passes },
+    };
+    let fit_weights: Vec<f64> = fit.observations.iter().map(|ob| ob.weight).collect();
+    let kept = problem
+        .lines
+        .into_iter()
+        .zip(&fit_weights)
+        .filter(|(_, w)| **w > 0.0)
+        .map(|(l, _)| LineCorrespondence { sigma: input.sigma, ..l })
+        .collect();
+    let problem = PoseProblem { lines: kept, ..problem };
+    let estimate = estimate(&problem, o.variant, &fit.pose, prior, input.solve, input.robust);
+    EdgeSolve { sites, fit_weights, problem, estimate, passes }
 }
 
 #[cfg(test)]
@@ -248,17 +457,22 @@ mod tests {
             }
         };
         let o = EdgeOptions::default();
-        let found = track(&img, &line(3.0), &k, &pose, None, &[], &o);
+        let (so, ro) = (SolveOptions::default(), RobustOptions::default());
+        let search = |img: &Gray, m: &Model, last: &[LineSites]| {
+            let input = EdgeInput { img, model: m, k, sigma: 1.0, solve: &so, robust: &ro };
+            track(&input, &pose, None, last, &o, false)
+        };
+        let found = search(&img, &line(3.0), &[]);
         let s = &found[0];
         assert!(s.sites.len() >= 25 && s.missed == 0, "{} sites, {} missed", s.sites.len(), s.missed);
         for site in &s.sites {
             assert!((site.uv.x - 100.3).abs() < 0.1, "site at {:?}", site.uv);
             assert!(site.contrast.abs() > 50.0, "contrast {}", site.contrast);
         }
-        assert!(track(&img, &line(10.0), &k, &pose, None, &[], &o)[0].sites.is_empty());
+        assert!(search(&img, &line(10.0), &[])[0].sites.is_empty());
         let mut flipped = found.clone();
         flipped[0].sites.iter_mut().for_each(|s| s.contrast = -s.contrast);
-        assert!(track(&img, &line(3.0), &k, &pose, None, &flipped, &o)[0].sites.is_empty());
+        assert!(search(&img, &line(3.0), &flipped)[0].sites.is_empty());
         // a dark stroke 2 px wide centred at x = 60.5: sites at its center
         let mut stroke = Gray::new(w, h);
         for y in 0..h {
@@ -274,7 +488,7 @@ mod tests {
             m
         };
         for off in [-3.0, 0.4, 2.5] {
-            let s = &track(&stroke, &at(59.5 + off), &k, &pose, None, &[], &o)[0];
+            let s = &search(&stroke, &at(59.5 + off), &[])[0];
             assert!(s.sites.len() >= 25, "{} sites", s.sites.len());
             for site in &s.sites {
                 assert!((site.uv.x - 59.5).abs() < 0.1, "stroke site at {:?} (from {off} px off)", site.uv);
@@ -309,7 +523,9 @@ mod tests {
             let img = Gray::from_image(&image::DynamicImage::ImageLuma8(syn.images[f].clone()));
             let pose = scene.poses[f];
             let v = crate::model::visibility::visible(m, &h, &scene.camera, &pose, (Default::default(), 0.0), None);
-            for ls in track(&img, m, &scene.camera, &pose, Some(&v), &[], &EdgeOptions::default()) {
+            let (so, ro) = (SolveOptions::default(), RobustOptions::default());
+            let input = EdgeInput { img: &img, model: m, k: scene.camera, sigma: 1.0, solve: &so, robust: &ro };
+            for ls in track(&input, &pose, Some(&v), &[], &EdgeOptions::default(), false) {
                 let l = &m.lines[ls.line];
                 let pl = scene.camera.k_inv().transpose() * pose.transform(&l.a).cross(&pose.transform(&l.b));
                 let line = crate::geometry::ImageLine::from_homogeneous(pl).unwrap();

@@ -56,6 +56,32 @@ pub struct FrontendOptions {
     /// A model with faces: the angles at which a face appears and
     /// disappears (ViSP's hysteresis). Default 70 and 80 degrees.
     pub faces: FaceAngles,
+    /// What the frames are measured by. Default [`Measure::Features`].
+    pub measure: Measure,
+    /// The moving edges' settings ([`Measure::Edges`]).
+    pub edges: edges::EdgeOptions,
+}
+
+/// What the front end measures in a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Measure {
+    /// Corners and line segments detected over the frame, tracked between
+    /// frames and matched to the model from the prediction.
+    #[default]
+    Features,
+    /// Moving edges ([`edges`]): each visible model line searched along its
+    /// normal from the prediction, no detection; the sites are the frame's
+    /// line observations.
+    Edges,
+}
+
+impl std::fmt::Display for Measure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Measure::Features => "features",
+            Measure::Edges => "edges",
+        })
+    }
 }
 
 /// How the front end works through a lens. Either way its report and the
@@ -89,6 +115,8 @@ impl Default for FrontendOptions {
             feature_sigma_px: 2.0,
             undistort: Undistort::default(),
             faces: FaceAngles::default(),
+            measure: Measure::default(),
+            edges: edges::EdgeOptions::default(),
         }
     }
 }
@@ -108,6 +136,9 @@ pub struct FrameReport {
     pub segments: Vec<SegmentTrack>,
     /// Each live track's recent path.
     pub paths: Vec<(String, Vec<Vec2>)>,
+    /// Moving edges: each site's line, where it was found, the sample it
+    /// searched from and its robust weight (its pair's).
+    pub sites: Vec<EdgeSite>,
     /// (landmark, feature id, pixel) of the matched points.
     pub matched: Vec<(String, String, Vec2)>,
     /// (landmark, fragment) of the matched lines.
@@ -121,6 +152,16 @@ pub struct FrameReport {
     pub corner_ms: f64,
     pub track_ms: f64,
     pub segment_ms: f64,
+}
+
+/// One moving-edge site in a frame's report (the frame's own pixels).
+#[derive(Clone, Debug, PartialEq)]
+pub struct EdgeSite {
+    pub landmark: String,
+    pub uv: Vec2,
+    /// The search line: the sample's normal over the search range, both ways.
+    pub search: Segment,
+    pub weight: f64,
 }
 
 impl FrameReport {
@@ -249,6 +290,8 @@ pub struct Matcher {
     map: Option<UndistortMap>,
     /// What the model's faces let the camera see, carried frame to frame.
     sight: Sight,
+    /// Moving edges: the last frame's sites (their contrasts carry on).
+    edge_sites: Vec<edges::LineSites>,
 }
 
 impl Matcher {
@@ -258,6 +301,7 @@ impl Matcher {
             tracker: Tracker::new(o.tracker.clone()),
             map: None,
             sight: Sight::new(o.faces, f64::INFINITY),
+            edge_sites: Vec::new(),
         }
     }
 
@@ -275,6 +319,7 @@ impl Matcher {
             Err(why) => {
                 self.tracker.reset();
                 self.sight.reset();
+                self.edge_sites.clear();
                 rep.failure = Some(why.to_string());
                 rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
                 return rep;
@@ -284,8 +329,15 @@ impl Matcher {
         let px = LensPixels { k, lens: seq.lens_for(f) };
         // where the tracker works: the frame as taken, or (Image) resampled
         // into the pinhole image; `in_pinhole` says which its coordinates are
-        let in_pinhole = !px.lens.is_pinhole() && self.o.undistort == Undistort::Image;
+        let edges = self.o.measure == Measure::Edges;
+        // moving edges search along straight projected lines: the pinhole image
+        let in_pinhole = !px.lens.is_pinhole() && (self.o.undistort == Undistort::Image || edges);
         let gray = if in_pinhole { self.pinhole_image(gray, px) } else { gray };
+        if edges {
+            self.edge_frame(seq, &gray, pred, px, &mut rep);
+            rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+            return rep;
+        }
         let ff = self.tracker.step(&gray);
         // the report is in the frame's own pixels
         let to_raw = |uv: &Vec2| if in_pinhole { px.raw(uv) } else { *uv };
@@ -313,6 +365,92 @@ impl Matcher {
         rep.live_tracks = tracker.tracks.len();
         rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
         rep
+    }
+
+    /// Moving edges on frame `rep.frame` (`gray` in the pinhole image): the
+    /// search and solve from the prediction, with the prediction's
+    /// covariance as the solve's prior ([`edges::search_and_solve`]). Only
+    /// an `ok` solve gives the frame its observations (the sites' segments);
+    /// any other is the frame's failure, and the next frame starts afresh.
+    fn edge_frame(
+        &mut self,
+        seq: &Sequence,
+        gray: &image::Gray,
+        pred: Result<Prediction, crate::frame::NoPrediction>,
+        px: LensPixels,
+        rep: &mut FrameReport,
+    ) {
+        let f = rep.frame;
+        let pred = match pred {
+            Ok(p) => p,
+            Err(e) => {
+                rep.failure = Some(e.to_string());
+                self.edge_sites.clear();
+                return;
+            }
+        };
+        // priors.csv's prior when the frame has one, else the motion model's
+        // prediction with its covariance
+        let prior = pred.prior.clone().or_else(|| crate::estimators::Prior::from_covariance(pred.pose, &pred.cov));
+        let sigma = seq.pixel_sigma.max(self.o.edges.sigma_px);
+        let input = edges::EdgeInput {
+            img: gray,
+            model: &seq.model,
+            k: px.k,
+            sigma,
+            solve: &self.o.solve,
+            robust: &self.o.robust,
+        };
+        let solved = edges::search_and_solve(
+            &input,
+            &pred.pose,
+            prior.as_ref(),
+            &mut self.sight,
+            &self.edge_sites,
+            &self.o.edges,
+        );
+        let line_id = |i: usize| seq.model.lines[i].id.clone();
+        let reach = self.o.edges.range as f64;
+        rep.sites = solved
+            .weighted_sites()
+            .into_iter()
+            .map(|(l, s, weight, n)| EdgeSite {
+                landmark: line_id(l),
+                uv: px.raw(&s.uv),
+                search: px.raw_segment(&Segment::new(s.from - n * reach, s.from + n * reach)),
+                weight,
+            })
+            .collect();
+        let pass = solved.passes;
+        let (kept, samples) = solved.kept_sites();
+        let coverage = kept as f64 / samples.max(1) as f64;
+        match solved.estimate {
+            Ok(_) if coverage < self.o.edges.min_coverage => {
+                rep.failure = Some(Failure::EdgesLost { kept, samples, min: self.o.edges.min_coverage }.to_string());
+                self.edge_sites.clear();
+                self.sight.reset();
+            }
+            Ok(e) if e.verdict.is_ok() => {
+                let seen = self.sight.at(&seq.model, &px.k, &e.pose);
+                self.sight.settle(seen);
+                rep.matched_lines =
+                    solved.problem.lines.iter().map(|l| (l.id.clone(), px.raw_segment(&l.segment))).collect();
+                rep.pose = Some(e);
+                self.edge_sites = solved.sites;
+            }
+            Ok(e) => {
+                rep.failure = Some(Failure::Contradicted { pass, status: e.verdict.status() }.to_string());
+                self.edge_sites.clear();
+                self.sight.reset();
+            }
+            Err(error) => {
+                rep.failure = Some(Failure::Solve { pass, error }.to_string());
+                self.edge_sites.clear();
+                self.sight.reset();
+            }
+        }
+        let fsig = (sigma > seq.pixel_sigma).then_some(sigma);
+        rep.observations = frame_observations(seq, f, rep, &self.tracker, fsig, px, false);
     }
 
     /// The frame resampled into the pinhole image (the map made once per camera and lens).
@@ -467,6 +605,10 @@ pub enum Failure {
     TooFewInliers { inliers: usize, matches: usize, pass: usize },
     #[error("no pass ran")]
     NoPass,
+    /// Moving edges: too few of the samples along the visible model lines
+    /// found an edge the fit kept.
+    #[error("{kept} of {samples} edge samples found and kept, under {:.0} %: the frame does not match the model", 100.0 * min)]
+    EdgesLost { kept: usize, samples: usize, min: f64 },
     #[error("after dropping what its pose does not see: {0}")]
     AfterRecheck(Box<Failure>),
 }

@@ -769,6 +769,8 @@ impl Recorder {
                 .with_show_labels(false),
         )
         .map_err(err)?;
+        self.log_edge_sites(cam, rep)?;
+        let rec = &self.rec;
         let (up, ul): (Vec<[f32; 2]>, Vec<String>) = rep.unmatched.iter().map(|(id, uv)| (v2(uv), id.clone())).unzip();
         rec.log(
             entity::below(cam, "unmatched"),
@@ -799,6 +801,40 @@ impl Recorder {
             .map_err(err)?;
         }
         Ok(())
+    }
+
+    /// Moving edges ([`crate::frontend::Measure::Edges`]): each site colored
+    /// by its robust weight (red 0 to green 1), its search line, and their count.
+    fn log_edge_sites(&self, cam: &str, rep: &crate::frontend::FrameReport) -> Result<(), Error> {
+        if rep.sites.is_empty() {
+            return Ok(());
+        }
+        let rec = &self.rec;
+        let color = |w: f64| {
+            let w = w.clamp(0.0, 1.0);
+            rerun::Color::from_rgb((255.0 * (1.0 - w)) as u8, (200.0 * w) as u8, 40)
+        };
+        let points: Vec<[f32; 2]> = rep.sites.iter().map(|s| v2(&s.uv)).collect();
+        let labels: Vec<String> = rep.sites.iter().map(|s| format!("{} w {:.2}", s.landmark, s.weight)).collect();
+        let colors: Vec<rerun::Color> = rep.sites.iter().map(|s| color(s.weight)).collect();
+        rec.log(
+            entity::below(cam, "edge_sites"),
+            &rerun::Points2D::new(points)
+                .with_colors(colors)
+                .with_labels(labels)
+                .with_show_labels(false)
+                .with_radii([rerun::Radius::new_ui_points(2.5)]),
+        )
+        .map_err(err)?;
+        let searches: Vec<Vec<[f32; 2]>> = rep.sites.iter().map(|s| vec![v2(&s.search.a), v2(&s.search.b)]).collect();
+        rec.log(
+            entity::below(cam, "edge_searches"),
+            &rerun::LineStrips2D::new(searches)
+                .with_colors([rerun::Color::from_unmultiplied_rgba(120, 160, 255, 110)])
+                .with_radii([rerun::Radius::new_ui_points(0.5)]),
+        )
+        .map_err(err)?;
+        rec.log(entity::metric("frontend", "edge_sites"), &rerun::Scalars::single(rep.sites.len() as f64)).map_err(err)
     }
 
     /// The extended model at `frame`: points colored by status, and the

@@ -63,8 +63,13 @@ pub struct PipelineOptions {
     /// features (undistort the features' coordinates) or image (resample each frame).
     #[arg(long, value_enum, default_value_t)]
     pub undistort: crate::frontend::Undistort,
+    /// What the front end measures: features (corners and segments detected,
+    /// tracked and matched) or edges (moving edges searched along each
+    /// visible model line from the prediction; no detection).
+    #[arg(long, value_enum, default_value_t)]
+    pub measure: crate::frontend::Measure,
     /// The front end's settings (its features follow `--features`, its
-    /// undistortion `--undistort`).
+    /// undistortion `--undistort`, its measurements `--measure`).
     #[arg(skip)]
     pub frontend_options: FrontendOptions,
     /// Set (by a signal handler, say) to stop the run: the frame in hand is
@@ -85,6 +90,7 @@ impl Default for PipelineOptions {
             extend_with: None,
             frontend: FrontendMode::Auto,
             undistort: crate::frontend::Undistort::default(),
+            measure: crate::frontend::Measure::default(),
             frontend_options: FrontendOptions::default(),
             stop: None,
             keep: Keep::Frames,
@@ -469,6 +475,7 @@ impl Run<'_> {
             features: self.run_opts.features,
             robust: self.run_opts.robust.clone(),
             undistort: self.opts.undistort,
+            measure: self.opts.measure,
             ..self.opts.frontend_options.clone()
         };
         let mut matcher = crate::frontend::Matcher::new(&fo);
