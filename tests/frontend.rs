@@ -479,3 +479,35 @@ fn edges_beyond_their_range_fail_rather_than_lie() {
     let (_, control) = wrong_oks(0.0);
     assert!(control >= 1, "the control has no wrong ok frame");
 }
+
+/// Frames that break edge tracking, in the rendered hallway's 40: frame 10
+/// blank, frame 20 shifted 50 px to the right, frame 30 blurred (a 9 px box
+/// filter, twice). None of them is `ok` and wrong (over 1 % of the depth
+/// off); the blank one fails; the run goes on and the second frame after
+/// each is `ok` and right again (within 0.5 % of the depth). Measured: all
+/// three fail (blank; 25 % of the samples kept; no site over the blur),
+/// and the frame after each is already `ok`, 0.01-0.03 % off.
+#[test]
+fn frames_that_break_edge_tracking_fail_and_tracking_recovers() {
+    let (_tmp, dir, seq) = frames_only("hallway", 40, 0.5);
+    let frames = dir.join("frames");
+    let path = |f: usize| frames.join(format!("{f:04}.png"));
+    let img = image::open(path(10)).unwrap().to_luma8();
+    image::GrayImage::from_pixel(img.width(), img.height(), image::Luma([128u8])).save(path(10)).unwrap();
+    let img = image::open(path(20)).unwrap().to_luma8();
+    let shifted = image::GrayImage::from_fn(img.width(), img.height(), |x, y| *img.get_pixel(x.saturating_sub(50), y));
+    shifted.save(path(20)).unwrap();
+    let img = image::open(path(30)).unwrap().to_luma8();
+    image::imageops::blur(&image::imageops::blur(&img, 4.0), 4.0).save(path(30)).unwrap();
+    let eo = FrontendOptions { measure: Measure::Edges, ..FrontendOptions::default() };
+    let reps = frontend(&seq, &eo, &mut |_| {});
+    let judged = solve_judged(&seq, &reps);
+    let off = |f: usize| judged[f].map(|(ok, e)| (ok, e / mean_depth(&seq, f)));
+    assert!(reps[10].failure.as_deref().is_some_and(|w| w.contains("blank")), "{:?}", reps[10].failure);
+    for f in 0..40 {
+        assert!(!off(f).is_some_and(|(ok, e)| ok && e > 0.01), "frame {f}: ok and {:?} off", off(f));
+    }
+    for f in [12, 22, 32] {
+        assert!(off(f).is_some_and(|(ok, e)| ok && e < 0.005), "frame {f}: {:?}, {:?}", off(f), reps[f].failure);
+    }
+}
