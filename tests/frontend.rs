@@ -393,13 +393,15 @@ fn the_front_end_is_the_same_without_simd() {
     assert!(own * 100 <= found[0].len(), "{own} rows of one path only, of {}", found[0].len());
 }
 
-/// The front end's observations solved by `med_r_and_t_mod`, per frame:
+/// The front end's observations solved by its measure's default variant
+/// (`med_r_and_t_mod` for features, `tuk_wts` for edges), per frame:
 /// whether it is `ok`, and its center error in model units (`None` where
 /// it failed).
-fn solve_judged(seq: &Sequence, reps: &[FrameReport]) -> Vec<Option<(bool, f64)>> {
+fn solve_judged(seq: &Sequence, reps: &[FrameReport], measure: Measure) -> Vec<Option<(bool, f64)>> {
     let mut s = seq.clone();
     s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
-    let opts = RunOptions { variants: vec![Variant::MedRAndTMod], ..RunOptions::default() };
+    let variant = if measure == Measure::Edges { Variant::TukWts } else { Variant::MedRAndTMod };
+    let opts = RunOptions { variants: vec![variant], ..RunOptions::default() };
     let all = solve_sequence(&s, &opts, &mut |_, _| {});
     all[0]
         .iter()
@@ -420,22 +422,20 @@ fn median(v: &[f64]) -> f64 {
 /// 0's prior: the hallway's 40 frames (0.55 ft a frame) and the box's 20.
 /// Every frame is `ok`, and the centers are at most 1.2 times the features
 /// front end's off (model units), median and worst (the bound), on
-/// the same frames. Measured: hallway worst 0.074 ft against 0.089, median
-/// 0.012 against 0.020; box worst 5.8 mm against 16.1, median 1.9 against
-/// 5.8. (Over the depth, the hallway's worst frame is edges' 0.33 % against
-/// the features' 0.24 %: frames 31-36, where a door's top and a sign's foot
-/// run 3-6 px apart, lie 0.2-0.3 % off.)
+/// the same frames. Measured: hallway worst 0.072 ft against 0.089, median
+/// 0.016 against 0.020; box worst 5.9 mm against 16.1, median 2.4 against
+/// 5.9.
 #[test]
 fn edges_alone_track_the_rendered_hallway_and_box() {
     for (name, frames, center_sigma) in [("hallway", 40, 0.5), ("box", 20, 10.0)] {
         let (_tmp, _dir, seq) = frames_only(name, frames, center_sigma);
-        let features = solve_judged(&seq, &frontend(&seq, &FrontendOptions::default(), &mut |_| {}));
+        let features = solve_judged(&seq, &frontend(&seq, &FrontendOptions::default(), &mut |_| {}), Measure::Features);
         let eo = FrontendOptions { measure: Measure::Edges, ..FrontendOptions::default() };
         let reps = frontend(&seq, &eo, &mut |_| {});
         let failed: Vec<_> = reps.iter().filter_map(|r| r.failure.as_ref().map(|w| (r.frame, w))).collect();
         assert!(failed.is_empty(), "{name}: {failed:?}");
         assert!(reps.iter().all(|r| r.sites.len() > 50), "{name}: sites {:?}", reps.iter().map(|r| r.sites.len()));
-        let edges = solve_judged(&seq, &reps);
+        let edges = solve_judged(&seq, &reps, Measure::Edges);
         assert!(edges.iter().all(|e| e.is_some_and(|(ok, _)| ok)), "{name}: {edges:?}");
         let errs =
             |v: &[Option<(bool, f64)>]| v.iter().map(|e| e.map_or(f64::INFINITY, |(_, x)| x)).collect::<Vec<_>>();
@@ -467,7 +467,7 @@ fn edges_beyond_their_range_fail_rather_than_lie() {
         let edges = waymark::frontend::edges::EdgeOptions { min_coverage, ..Default::default() };
         let eo = FrontendOptions { measure: Measure::Edges, edges, ..FrontendOptions::default() };
         let reps = frontend(&seq, &eo, &mut |_| {});
-        let judged = solve_judged(&seq, &reps);
+        let judged = solve_judged(&seq, &reps, Measure::Edges);
         let off = |f: usize, e: f64| e / mean_depth(&seq, f);
         assert!(judged[0].is_some_and(|(ok, e)| ok && off(0, e) < 0.005), "frame 0: {:?}", judged[0]);
         let wrong = judged.iter().enumerate().filter(|(f, j)| j.is_some_and(|(ok, e)| ok && off(*f, e) > 0.01));
@@ -501,7 +501,7 @@ fn frames_that_break_edge_tracking_fail_and_tracking_recovers() {
     image::imageops::blur(&image::imageops::blur(&img, 4.0), 4.0).save(path(30)).unwrap();
     let eo = FrontendOptions { measure: Measure::Edges, ..FrontendOptions::default() };
     let reps = frontend(&seq, &eo, &mut |_| {});
-    let judged = solve_judged(&seq, &reps);
+    let judged = solve_judged(&seq, &reps, Measure::Edges);
     let off = |f: usize| judged[f].map(|(ok, e)| (ok, e / mean_depth(&seq, f)));
     assert!(reps[10].failure.as_deref().is_some_and(|w| w.contains("blank")), "{:?}", reps[10].failure);
     for f in 0..40 {

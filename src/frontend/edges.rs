@@ -301,8 +301,9 @@ pub struct EdgeInput<'a> {
 
 /// One frame's moving edges solved: the last search's sites, each pair's
 /// weight in that search's robust fit (a segment of two neighbouring sites
-/// each, in [`segments`]' order), the pose problem of the pairs it kept
-/// (weight above 0) at the kept sites' noise, and that problem's solve.
+/// each, in [`segments`]' order), the pose problem of the lines the fit
+/// kept (one segment each through its kept sites, [`line_fits`]), and that
+/// problem's solve.
 #[derive(Clone, Debug)]
 pub struct EdgeSolve {
     pub sites: Vec<LineSites>,
@@ -317,7 +318,7 @@ impl EdgeSolve {
     /// The sites in the pairs the fit kept, and the samples searched (at the last search).
     pub fn kept_sites(&self) -> (usize, usize) {
         let samples = self.sites.iter().map(|l| l.sites.len() + l.missed).sum();
-        (2 * self.problem.lines.len(), samples)
+        (2 * self.fit_weights.iter().filter(|w| **w > 0.0).count(), samples)
     }
 
     /// Each site with its pair's weight in the last search's fit (0 for a
@@ -368,9 +369,9 @@ pub fn edge_problem(model: &Model, k: &Intrinsics, sites: &[LineSites], sigma: f
 /// jump beyond the search range, whose sites lock onto other edges, is
 /// contradicted rather than fitted), searched again from the fitted pose
 /// and fitted again, `passes` times in all, each fit at the clean sites'
-/// noise ([`EdgeOptions::fit_sigma_px`]). The pairs the last fit kept are
-/// then solved at their own noise (`input.sigma`) from its pose: that is
-/// the frame's estimate, and its verdict. `last` carries each line's
+/// noise ([`EdgeOptions::fit_sigma_px`]). The lines the last fit kept are
+/// then solved, a segment each at a site's noise (`input.sigma`), from its
+/// pose: that is the frame's estimate, and its verdict. `last` carries each line's
 /// contrast from the previous frame; `sight` what the faces let it see. A
 /// failed fit ends the searches and is the frame's estimate.
 pub fn search_and_solve(
@@ -404,16 +405,60 @@ pub fn search_and_solve(
         Err(error) => return EdgeSolve { sites, fit_weights: Vec::new(), problem, estimate: Err(error), passes },
     };
     let fit_weights: Vec<f64> = fit.observations.iter().map(|ob| ob.weight).collect();
-    let kept = problem
-        .lines
-        .into_iter()
-        .zip(&fit_weights)
-        .filter(|(_, w)| **w > 0.0)
-        .map(|(l, _)| LineCorrespondence { sigma: input.sigma, ..l })
-        .collect();
-    let problem = PoseProblem { lines: kept, ..problem };
+    let kept = line_fits(input, &sites, &fit_weights);
+    let mut problem = PoseProblem { lines: kept, ..PoseProblem::new(input.k) };
+    problem.exact_line_ends = input.model.exact_line_ends;
     let estimate = estimate(&problem, o.variant, &fit.pose, prior, input.solve, input.robust);
     EdgeSolve { sites, fit_weights, problem, estimate, passes }
+}
+
+/// Each line's kept sites (those of the pairs whose fit weight is above 0)
+/// as one segment: the total least squares line through them, between
+/// its extreme sites' feet; a line needs two kept pairs. Its noise is one
+/// site's (`input.sigma`), not that over the square root of their number:
+/// a line's sites share its errors (a rounded or doubled edge, a bowed
+/// one, a model that is off), so its sites are one measurement. Solved
+/// as pairs, the hundreds of sites gave covariances too small by far (a
+/// rendered outdoor frame 1 % of the depth off at center NEES 252; 2 with
+/// one segment a line) while the poses moved little.
+fn line_fits(input: &EdgeInput, sites: &[LineSites], fit_weights: &[f64]) -> Vec<LineCorrespondence> {
+    let mut out = Vec::new();
+    let mut seg = 0;
+    for ls in sites {
+        let pairs = ls.sites.len() / 2;
+        let pts: Vec<Vec2> = (0..pairs)
+            .filter(|k| fit_weights.get(seg + k).is_some_and(|w| *w > 0.0))
+            .flat_map(|k| [ls.sites[2 * k].uv, ls.sites[2 * k + 1].uv])
+            .collect();
+        seg += pairs;
+        if pts.len() < 4 {
+            continue;
+        }
+        let c = pts.iter().sum::<Vec2>() / pts.len() as f64;
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for p in &pts {
+            let d = p - c;
+            (sxx, sxy, syy) = (sxx + d.x * d.x, sxy + d.x * d.y, syy + d.y * d.y);
+        }
+        // the principal direction of the scatter
+        let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        let t = Vec2::new(theta.cos(), theta.sin());
+        let (lo, hi) = pts
+            .iter()
+            .map(|p| (p - c).dot(&t))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        let ml = &input.model.lines[ls.line];
+        out.push(LineCorrespondence {
+            id: ml.id.clone(),
+            a: ml.a,
+            b: ml.b,
+            segment: Segment::new(c + t * lo, c + t * hi),
+            sigma: input.sigma,
+            model_cov: ml.cov,
+            end_sigma: None,
+        });
+    }
+    out
 }
 
 #[cfg(test)]
