@@ -149,7 +149,7 @@ def waymark_run(name, *flags):
     return (f"waymark {name}", len(poses), edge_share(poses), wall / n, float("nan"), note)
 
 
-rows.append(waymark_run("edges", "--measure", "edges", "--variants", "tuk_wts"))
+rows.append(waymark_run("edges", "--measure", "edges"))
 rows.append(waymark_run("features", "--variants", "med_r_and_t_mod"))
 
 print(f"teabox, {n} frames, from initial_pose.txt")
