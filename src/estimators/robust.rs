@@ -749,6 +749,13 @@ mod tests {
         assert_eq!(hu.weight(1.0), 1.0);
         assert!((hu.weight(4.0) - 0.5).abs() < 1e-15);
         assert!((hu.rho(4.0) - (8.0 - 2.0)).abs() < 1e-12, "eq. 3.3");
+        // Huber too: psi = d rho / du = u w(u) on both sides of a (quadratic
+        // within, linear beyond), so rho's two branches meet at a
+        for x in [0.5, 1.5, 3.0, -2.5] {
+            let psi = (hu.rho(x + h) - hu.rho(x - h)) / (2.0 * h);
+            assert!((psi - x * hu.weight(x)).abs() < 1e-6, "Huber psi at {x}: {psi}");
+        }
+        assert!((hu.rho(1.0) - 0.5).abs() < 1e-15 && (hu.rho(2.0) - 2.0).abs() < 1e-15, "eq. 3.3 within a");
         assert_eq!(TruncatedQuadratic { a: 2.0 }.rho(5.0), 2.0);
     }
 
