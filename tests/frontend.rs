@@ -464,7 +464,8 @@ fn edges_alone_track_the_rendered_hallway_and_box() {
 fn edges_beyond_their_range_fail_rather_than_lie() {
     let (_tmp, _dir, seq) = frames_only("hallway", 10, 0.5);
     let wrong_oks = |min_coverage: f64| {
-        let edges = waymark::frontend::edges::EdgeOptions { min_coverage, ..Default::default() };
+        let coverage_drop = if min_coverage > 0.0 { 2.0 / 3.0 } else { 0.0 };
+        let edges = waymark::frontend::edges::EdgeOptions { min_coverage, coverage_drop, ..Default::default() };
         let eo = FrontendOptions { measure: Measure::Edges, edges, ..FrontendOptions::default() };
         let reps = frontend(&seq, &eo, &mut |_| {});
         let judged = solve_judged(&seq, &reps, Measure::Edges);
@@ -510,4 +511,35 @@ fn frames_that_break_edge_tracking_fail_and_tracking_recovers() {
     for f in [12, 22, 32] {
         assert!(off(f).is_some_and(|(ok, e)| ok && e < 0.005), "frame {f}: {:?}, {:?}", off(f), reps[f].failure);
     }
+}
+
+/// The Model House with its frames only (30 % of its points, all its
+/// lines, frame 0's reference pose as a prior): the camera moves 2-6 m a
+/// frame, far beyond the edges' search range, and in a photograph's
+/// texture a wrong pose near the last one still keeps over half its
+/// samples. No frame may be `ok` and more than 1 % of the depth off: the
+/// frames whose coverage falls under 2/3 of their track's fail (measured:
+/// frame 0 keeps 96 %, frames 1-9 18-54 %). The control, with no coverage
+/// needed, is `ok` and wrong (measured: frames 1, 3 and 5, 15-71 % off).
+#[test]
+fn model_house_edges_beyond_their_range_fail_rather_than_lie() {
+    let Some(data) = common::dataset("vgg-model-house") else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("house");
+    waymark::io::oxford::import_with(&data, &dir, 0.3, 1.0, 1).unwrap();
+    std::fs::remove_file(dir.join("observations.csv")).unwrap();
+    let mut seq = read_sequence(&dir).unwrap();
+    let gt = seq.ground_truth[&0];
+    seq.priors.insert(0, PriorRecord { pose: gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.1; 3] });
+    let wrong_oks = |min_coverage: f64, coverage_drop: f64| {
+        let edges = waymark::frontend::edges::EdgeOptions { min_coverage, coverage_drop, ..Default::default() };
+        let eo = FrontendOptions { measure: Measure::Edges, edges, ..FrontendOptions::default() };
+        let judged = solve_judged(&seq, &frontend(&seq, &eo, &mut |_| {}), Measure::Edges);
+        assert!(judged[0].is_some_and(|(ok, e)| ok && e / mean_depth(&seq, 0) < 0.01), "frame 0: {:?}", judged[0]);
+        let off = |f: usize, e: f64| e / mean_depth(&seq, f);
+        judged.iter().enumerate().filter(|(f, j)| j.is_some_and(|(ok, e)| ok && off(*f, e) > 0.01)).count()
+    };
+    let defaults = waymark::frontend::edges::EdgeOptions::default();
+    assert_eq!(wrong_oks(defaults.min_coverage, defaults.coverage_drop), 0);
+    assert!(wrong_oks(0.0, 0.0) >= 1, "the control has no wrong ok frame");
 }

@@ -73,6 +73,16 @@ pub struct EdgeOptions {
     /// 98 % on rendered frames and 60-77 % on the teabox video (weak edges,
     /// texture). Default 0.5.
     pub min_coverage: f64,
+    /// ... and at least this share of the coverage its track had (the
+    /// median over the last five `ok` frames): a drop means the searches
+    /// found other edges. In a real photograph's texture a wrong pose
+    /// near the last one keeps more than half its samples (the Model House,
+    /// 2-6 m a frame: 54-62 %, after 96 % at frame 0's right pose), while
+    /// right poses stay within 0.8 of their track (the teabox: 58-73 %;
+    /// rendered frames: 74-99 %). Default 2/3. The reference is kept
+    /// through failed frames, so a track once lost stays lost until a
+    /// frame's prior (`priors.csv`) starts it again.
+    pub coverage_drop: f64,
     /// The robust solve of the sites. Default `tuk_wts`, ViSP's Tukey
     /// weights (`vpMbEdgeTracker`'s IRLS).
     pub variant: Variant,
@@ -92,6 +102,7 @@ impl Default for EdgeOptions {
             passes: 2,
             refine_range: 5,
             min_coverage: 0.5,
+            coverage_drop: 2.0 / 3.0,
             variant: Variant::TukWts,
         }
     }

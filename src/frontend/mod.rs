@@ -292,6 +292,8 @@ pub struct Matcher {
     sight: Sight,
     /// Moving edges: the last frame's sites (their contrasts carry on).
     edge_sites: Vec<edges::LineSites>,
+    /// Moving edges: the kept coverage of the last `ok` frames (the track's reference).
+    edge_coverage: Vec<f64>,
 }
 
 impl Matcher {
@@ -302,6 +304,7 @@ impl Matcher {
             map: None,
             sight: Sight::new(o.faces, f64::INFINITY),
             edge_sites: Vec::new(),
+            edge_coverage: Vec::new(),
         }
     }
 
@@ -424,9 +427,18 @@ impl Matcher {
         let pass = solved.passes;
         let (kept, samples) = solved.kept_sites();
         let coverage = kept as f64 / samples.max(1) as f64;
+        if pred.kind == crate::frame::StartKind::PriorFile {
+            self.edge_coverage.clear();
+        }
+        let reference = (!self.edge_coverage.is_empty()).then(|| {
+            let mut c = self.edge_coverage.clone();
+            c.sort_by(f64::total_cmp);
+            c[c.len() / 2]
+        });
+        let needed = reference.map_or(0.0, |r| r * self.o.edges.coverage_drop).max(self.o.edges.min_coverage);
         match solved.estimate {
-            Ok(_) if coverage < self.o.edges.min_coverage => {
-                rep.failure = Some(Failure::EdgesLost { kept, samples, min: self.o.edges.min_coverage }.to_string());
+            Ok(_) if coverage < needed => {
+                rep.failure = Some(Failure::EdgesLost { kept, samples, needed, reference }.to_string());
                 self.edge_sites.clear();
                 self.sight.reset();
             }
@@ -437,6 +449,10 @@ impl Matcher {
                     solved.problem.lines.iter().map(|l| (l.id.clone(), px.raw_segment(&l.segment))).collect();
                 rep.pose = Some(e);
                 self.edge_sites = solved.sites;
+                self.edge_coverage.push(coverage);
+                if self.edge_coverage.len() > 5 {
+                    self.edge_coverage.remove(0);
+                }
             }
             Ok(e) => {
                 rep.failure = Some(Failure::Contradicted { pass, status: e.verdict.status() }.to_string());
@@ -607,8 +623,12 @@ pub enum Failure {
     NoPass,
     /// Moving edges: too few of the samples along the visible model lines
     /// found an edge the fit kept.
-    #[error("{kept} of {samples} edge samples found and kept, under {:.0} %: the frame does not match the model", 100.0 * min)]
-    EdgesLost { kept: usize, samples: usize, min: f64 },
+    #[error(
+        "{kept} of {samples} edge samples found and kept, under {:.0} %{}: the frame does not match the model",
+        100.0 * needed,
+        reference.map_or(String::new(), |r| format!(" (the track kept {:.0} %)", 100.0 * r))
+    )]
+    EdgesLost { kept: usize, samples: usize, needed: f64, reference: Option<f64> },
     #[error("after dropping what its pose does not see: {0}")]
     AfterRecheck(Box<Failure>),
 }
