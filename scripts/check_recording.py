@@ -128,6 +128,13 @@ if any(k[0].startswith("/world/frontend/") for k in seen):
         need(entity, arch, every, "front-end " + entity.rsplit("/", 1)[1])
     for m in ["detections", "live_tracks", "segments", "matches", "rejected", "time_ms"]:
         need(f"/metrics/frontend/{m}", "Scalars", every, f"front-end scalar {m}")
+# moving edges (`--measure edges`), when they ran: each frame's sites,
+# their search lines and their count
+if any(k[0] == "/frame/frontend/edge_sites" for k in seen):
+    fe = "/frame/frontend"
+    for entity, arch in [(fe + "/edge_sites", "Points2D"), (fe + "/edge_searches", "LineStrips2D"),
+                         ("/metrics/frontend/edge_sites", "Scalars")]:
+        need(entity, arch, every, "moving-edge " + entity.rsplit("/", 1)[1])
 checks += 1
 if not any(k[0] == "/world/model/points" for k in seen):
     problems.append("the model points are missing")
