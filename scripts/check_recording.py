@@ -135,6 +135,11 @@ if any(k[0] == "/frame/frontend/edge_sites" for k in seen):
     for entity, arch in [(fe + "/edge_sites", "Points2D"), (fe + "/edge_searches", "LineStrips2D"),
                          ("/metrics/frontend/edge_sites", "Scalars")]:
         need(entity, arch, every, "moving-edge " + entity.rsplit("/", 1)[1])
+# hybrid (`--measure hybrid`): the KLT points on faces, from the second frame on
+if any(k[0] == "/frame/frontend/klt_points" for k in seen):
+    checks += 1
+    if len(seen[("/frame/frontend/klt_points", "Points2D")]) < len(frames) - 1:
+        problems.append("the KLT points are not logged on every frame after the first")
 checks += 1
 if not any(k[0] == "/world/model/points" for k in seen):
     problems.append("the model points are missing")

@@ -7,7 +7,8 @@ Builds scripts/visp/track.cpp against ViSP (`apt-get install libvisp-dev`;
 without it, or without the dataset, prints `skipped` and exits 0), runs it
 from initial_pose.txt in each of its three modes (edges, klt, hybrid), and
 runs waymark on the same frames from the same pose: `waymark run` with
-moving edges (`--measure edges`, tuk_wts) and with the features front end
+moving edges (`--measure edges`, tuk_wts), with moving edges and KLT points
+on faces (`--measure hybrid`) and with the features front end
 (med_r_and_t_mod). For each it reports:
 
 - edges within 1.5 px: every model edge on a face turned toward the camera
@@ -150,6 +151,7 @@ def waymark_run(name, *flags):
 
 
 rows.append(waymark_run("edges", "--measure", "edges"))
+rows.append(waymark_run("hybrid", "--measure", "hybrid"))
 rows.append(waymark_run("features", "--variants", "med_r_and_t_mod"))
 
 print(f"teabox, {n} frames, from initial_pose.txt")

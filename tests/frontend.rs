@@ -394,13 +394,13 @@ fn the_front_end_is_the_same_without_simd() {
 }
 
 /// The front end's observations solved by its measure's default variant
-/// (`med_r_and_t_mod` for features, `tuk_wts` for edges), per frame:
+/// (`med_r_and_t_mod` for features, `tuk_wts` for edges and hybrid), per frame:
 /// whether it is `ok`, and its center error in model units (`None` where
 /// it failed).
 fn solve_judged(seq: &Sequence, reps: &[FrameReport], measure: Measure) -> Vec<Option<(bool, f64)>> {
     let mut s = seq.clone();
     s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
-    let variant = if measure == Measure::Edges { Variant::TukWts } else { Variant::MedRAndTMod };
+    let variant = if measure == Measure::Features { Variant::MedRAndTMod } else { Variant::TukWts };
     let opts = RunOptions { variants: vec![variant], ..RunOptions::default() };
     let all = solve_sequence(&s, &opts, &mut |_, _| {});
     all[0]
@@ -453,6 +453,46 @@ fn edges_alone_track_the_rendered_hallway_and_box() {
     }
 }
 
+/// Hybrid (`--measure hybrid`: moving edges with KLT points on the
+/// model's faces, ViSP's hybrid) on the frames the features front end's own
+/// tests use: the hallway's 10 (2.2 ft a frame, beyond the edges' range:
+/// edges alone fail frames 1-9) and the box's 8. Every frame is `ok`, and
+/// the centers are at most 1.2 times the features front end's off, median
+/// and worst. Measured: hallway median 0.020 ft against 0.030, worst 0.049
+/// against 0.067; box median 3.6 mm against 4.8, worst 8.2 against 7.2
+/// (1.13x: the bound's nearest).
+#[test]
+fn hybrid_tracks_the_rendered_hallway_and_box_beyond_the_edges_range() {
+    for (name, frames, center_sigma) in [("hallway", 10, 0.5), ("box", 8, 10.0)] {
+        let (_tmp, _dir, seq) = frames_only(name, frames, center_sigma);
+        let features = solve_judged(&seq, &frontend(&seq, &FrontendOptions::default(), &mut |_| {}), Measure::Features);
+        let ho = FrontendOptions { measure: Measure::Hybrid, ..FrontendOptions::default() };
+        let reps = frontend(&seq, &ho, &mut |_| {});
+        let failed: Vec<_> = reps.iter().filter_map(|r| r.failure.as_ref().map(|w| (r.frame, w))).collect();
+        assert!(failed.is_empty(), "{name}: {failed:?}");
+        assert!(
+            reps[1..].iter().all(|r| r.klt.len() >= 10),
+            "{name}: KLT points {:?}",
+            reps.iter().map(|r| r.klt.len())
+        );
+        let hybrid = solve_judged(&seq, &reps, Measure::Hybrid);
+        assert!(hybrid.iter().all(|e| e.is_some_and(|(ok, _)| ok)), "{name}: {hybrid:?}");
+        let errs =
+            |v: &[Option<(bool, f64)>]| v.iter().map(|e| e.map_or(f64::INFINITY, |(_, x)| x)).collect::<Vec<_>>();
+        let (fe, he) = (errs(&features), errs(&hybrid));
+        let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+        eprintln!(
+            "{name}: hybrid median {:.5} worst {:.5}, features median {:.5} worst {:.5}",
+            median(&he),
+            worst(&he),
+            median(&fe),
+            worst(&fe)
+        );
+        assert!(worst(&he) <= 1.2 * worst(&fe), "{name}: worst {} against {}", worst(&he), worst(&fe));
+        assert!(median(&he) <= 1.2 * median(&fe), "{name}: median {} against {}", median(&he), median(&fe));
+    }
+}
+
 /// The hallway at 10 frames moves 2.2 ft a frame: its lines jump beyond
 /// the edges' 8 px search range, and the sites lock onto other edges. No
 /// frame may then be `ok` and wrong (more than 1 % of the depth off): the
@@ -483,8 +523,8 @@ fn edges_beyond_their_range_fail_rather_than_lie() {
 
 /// Frames that break edge tracking, in the rendered hallway's 40: frame 10
 /// blank, frame 20 shifted 50 px to the right, frame 30 blurred (a 9 px box
-/// filter, twice). None of them is `ok` and wrong (over 1 % of the depth
-/// off); the blank one fails; the run goes on and the second frame after
+/// filter, twice), with edges alone and hybrid. None of them is `ok` and
+/// wrong (over 1 % of the depth off); the blank one fails; the run goes on and the second frame after
 /// each is `ok` and right again (within 0.5 % of the depth). Measured: all
 /// three fail (blank; 25 % of the samples kept; no site over the blur),
 /// and the frame after each is already `ok`, 0.01-0.03 % off.
@@ -500,16 +540,23 @@ fn frames_that_break_edge_tracking_fail_and_tracking_recovers() {
     shifted.save(path(20)).unwrap();
     let img = image::open(path(30)).unwrap().to_luma8();
     image::imageops::blur(&image::imageops::blur(&img, 4.0), 4.0).save(path(30)).unwrap();
-    let eo = FrontendOptions { measure: Measure::Edges, ..FrontendOptions::default() };
-    let reps = frontend(&seq, &eo, &mut |_| {});
-    let judged = solve_judged(&seq, &reps, Measure::Edges);
-    let off = |f: usize| judged[f].map(|(ok, e)| (ok, e / mean_depth(&seq, f)));
-    assert!(reps[10].failure.as_deref().is_some_and(|w| w.contains("blank")), "{:?}", reps[10].failure);
-    for f in 0..40 {
-        assert!(!off(f).is_some_and(|(ok, e)| ok && e > 0.01), "frame {f}: ok and {:?} off", off(f));
-    }
-    for f in [12, 22, 32] {
-        assert!(off(f).is_some_and(|(ok, e)| ok && e < 0.005), "frame {f}: {:?}, {:?}", off(f), reps[f].failure);
+    for measure in [Measure::Edges, Measure::Hybrid] {
+        let eo = FrontendOptions { measure, ..FrontendOptions::default() };
+        let reps = frontend(&seq, &eo, &mut |_| {});
+        let judged = solve_judged(&seq, &reps, measure);
+        let off = |f: usize| judged[f].map(|(ok, e)| (ok, e / mean_depth(&seq, f)));
+        assert!(reps[10].failure.as_deref().is_some_and(|w| w.contains("blank")), "{:?}", reps[10].failure);
+        for f in 0..40 {
+            assert!(!off(f).is_some_and(|(ok, e)| ok && e > 0.01), "{measure}: frame {f}: ok and {:?} off", off(f));
+        }
+        for f in [12, 22, 32] {
+            assert!(
+                off(f).is_some_and(|(ok, e)| ok && e < 0.005),
+                "{measure}: frame {f}: {:?}, {:?}",
+                off(f),
+                reps[f].failure
+            );
+        }
     }
 }
 

@@ -20,7 +20,8 @@
 
 use super::image::Gray;
 use crate::estimators::{
-    estimate, LineCorrespondence, PoseError, PoseEstimate, PoseProblem, Prior, RobustOptions, SolveOptions, Variant,
+    estimate, LineCorrespondence, PointCorrespondence, PoseError, PoseEstimate, PoseProblem, Prior, RobustOptions,
+    SolveOptions, Variant,
 };
 use crate::geometry::{Intrinsics, Pose, Segment, Vec2};
 use crate::model::visibility::{Sight, Visibility};
@@ -306,6 +307,10 @@ pub struct EdgeInput<'a> {
     pub k: Intrinsics,
     /// The kept sites' noise, pixels (the searches' fits take [`EdgeOptions::fit_sigma_px`]).
     pub sigma: f64,
+    /// Points that join the searches' fits (KLT points on faces, the
+    /// hybrid mode's): they pull a fit to the frame's pose where edges lock
+    /// onto others. The frame's estimate is of its lines alone.
+    pub points: &'a [PointCorrespondence],
     pub solve: &'a SolveOptions,
     pub robust: &'a RobustOptions,
 }
@@ -319,6 +324,8 @@ pub struct EdgeInput<'a> {
 pub struct EdgeSolve {
     pub sites: Vec<LineSites>,
     pub fit_weights: Vec<f64>,
+    /// The input points' weights in the last fit.
+    pub point_weights: Vec<f64>,
     pub problem: PoseProblem,
     pub estimate: Result<PoseEstimate, PoseError>,
     /// The searches made.
@@ -394,6 +401,16 @@ pub fn search_and_solve(
     o: &EdgeOptions,
 ) -> EdgeSolve {
     let mut pose = *start;
+    // the points alone first, when there are enough to fit: they follow
+    // motions beyond the search range, where the first search's sites lock
+    // onto other edges
+    if input.points.len() >= 6 {
+        let mut alone = PoseProblem::new(input.k);
+        alone.points = input.points.to_vec();
+        if let Ok(e) = estimate(&alone, o.variant, &pose, prior, input.solve, input.robust) {
+            pose = e.pose;
+        }
+    }
     let mut sites = Vec::new();
     let mut fit = Err(PoseError::TooFewCorrespondences { n: 0 });
     let mut problem = PoseProblem::new(input.k);
@@ -404,6 +421,7 @@ pub fn search_and_solve(
         let search = if pass == 0 { o } else { &refine };
         sites = track(input, &pose, seen.as_ref(), last, search, pass > 0);
         problem = edge_problem(input.model, &input.k, &sites, o.fit_sigma_px);
+        problem.points = input.points.to_vec();
         fit = estimate(&problem, o.variant, &pose, prior, input.solve, input.robust);
         passes += 1;
         match &fit {
@@ -413,14 +431,19 @@ pub fn search_and_solve(
     }
     let fit = match fit {
         Ok(e) => e,
-        Err(error) => return EdgeSolve { sites, fit_weights: Vec::new(), problem, estimate: Err(error), passes },
+        Err(error) => {
+            let (fit_weights, point_weights) = (Vec::new(), Vec::new());
+            return EdgeSolve { sites, fit_weights, point_weights, problem, estimate: Err(error), passes };
+        }
     };
-    let fit_weights: Vec<f64> = fit.observations.iter().map(|ob| ob.weight).collect();
+    let weights: Vec<f64> = fit.observations.iter().map(|ob| ob.weight).collect();
+    let (point_weights, fit_weights) = weights.split_at(input.points.len().min(weights.len()));
+    let (point_weights, fit_weights) = (point_weights.to_vec(), fit_weights.to_vec());
     let kept = line_fits(input, &sites, &fit_weights);
     let mut problem = PoseProblem { lines: kept, ..PoseProblem::new(input.k) };
     problem.exact_line_ends = input.model.exact_line_ends;
     let estimate = estimate(&problem, o.variant, &fit.pose, prior, input.solve, input.robust);
-    EdgeSolve { sites, fit_weights, problem, estimate, passes }
+    EdgeSolve { sites, fit_weights, point_weights, problem, estimate, passes }
 }
 
 /// Each line's kept sites (those of the pairs whose fit weight is above 0)
@@ -515,7 +538,7 @@ mod tests {
         let o = EdgeOptions::default();
         let (so, ro) = (SolveOptions::default(), RobustOptions::default());
         let search = |img: &Gray, m: &Model, last: &[LineSites]| {
-            let input = EdgeInput { img, model: m, k, sigma: 1.0, solve: &so, robust: &ro };
+            let input = EdgeInput { img, model: m, k, sigma: 1.0, points: &[], solve: &so, robust: &ro };
             track(&input, &pose, None, last, &o, false)
         };
         let found = search(&img, &line(3.0), &[]);
@@ -580,7 +603,8 @@ mod tests {
             let pose = scene.poses[f];
             let v = crate::model::visibility::visible(m, &h, &scene.camera, &pose, (Default::default(), 0.0), None);
             let (so, ro) = (SolveOptions::default(), RobustOptions::default());
-            let input = EdgeInput { img: &img, model: m, k: scene.camera, sigma: 1.0, solve: &so, robust: &ro };
+            let input =
+                EdgeInput { img: &img, model: m, k: scene.camera, sigma: 1.0, points: &[], solve: &so, robust: &ro };
             for ls in track(&input, &pose, Some(&v), &[], &EdgeOptions::default(), false) {
                 let l = &m.lines[ls.line];
                 let pl = scene.camera.k_inv().transpose() * pose.transform(&l.a).cross(&pose.transform(&l.b));

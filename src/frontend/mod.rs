@@ -5,6 +5,7 @@
 pub mod corners;
 pub mod edges;
 pub mod image;
+pub mod klt;
 pub mod lk;
 pub mod lsd;
 pub mod matching;
@@ -58,8 +59,10 @@ pub struct FrontendOptions {
     pub faces: FaceAngles,
     /// What the frames are measured by. Default [`Measure::Features`].
     pub measure: Measure,
-    /// The moving edges' settings ([`Measure::Edges`]).
+    /// The moving edges' settings ([`Measure::Edges`], [`Measure::Hybrid`]).
     pub edges: edges::EdgeOptions,
+    /// The KLT points' settings ([`Measure::Hybrid`]).
+    pub klt: klt::KltOptions,
 }
 
 /// What the front end measures in a frame.
@@ -73,6 +76,9 @@ pub enum Measure {
     /// normal from the prediction, no detection; the sites are the frame's
     /// line observations.
     Edges,
+    /// Moving edges with KLT points on the model's visible faces
+    /// ([`klt`], ViSP's hybrid): the points join the edges' fits.
+    Hybrid,
 }
 
 impl std::fmt::Display for Measure {
@@ -80,6 +86,7 @@ impl std::fmt::Display for Measure {
         f.write_str(match self {
             Measure::Features => "features",
             Measure::Edges => "edges",
+            Measure::Hybrid => "hybrid",
         })
     }
 }
@@ -117,6 +124,7 @@ impl Default for FrontendOptions {
             faces: FaceAngles::default(),
             measure: Measure::default(),
             edges: edges::EdgeOptions::default(),
+            klt: klt::KltOptions::default(),
         }
     }
 }
@@ -139,6 +147,9 @@ pub struct FrameReport {
     /// Moving edges: each site's line, where it was found, the sample it
     /// searched from and its robust weight (its pair's).
     pub sites: Vec<EdgeSite>,
+    /// Hybrid: the KLT points on faces tracked into the frame (its own
+    /// pixels) and their weights in the edges' last fit.
+    pub klt: Vec<(Vec2, f64)>,
     /// (landmark, feature id, pixel) of the matched points.
     pub matched: Vec<(String, String, Vec2)>,
     /// (landmark, fragment) of the matched lines.
@@ -294,6 +305,8 @@ pub struct Matcher {
     edge_sites: Vec<edges::LineSites>,
     /// Moving edges: the kept coverage of the last `ok` frames (the track's reference).
     edge_coverage: Vec<f64>,
+    /// Hybrid: the KLT points on the faces.
+    klt: klt::FacePoints,
 }
 
 impl Matcher {
@@ -305,6 +318,7 @@ impl Matcher {
             sight: Sight::new(o.faces, f64::INFINITY),
             edge_sites: Vec::new(),
             edge_coverage: Vec::new(),
+            klt: klt::FacePoints::new(o.klt.clone()),
         }
     }
 
@@ -323,6 +337,7 @@ impl Matcher {
                 self.tracker.reset();
                 self.sight.reset();
                 self.edge_sites.clear();
+                self.klt.reset();
                 rep.failure = Some(why.to_string());
                 rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
                 return rep;
@@ -332,7 +347,7 @@ impl Matcher {
         let px = LensPixels { k, lens: seq.lens_for(f) };
         // where the tracker works: the frame as taken, or (Image) resampled
         // into the pinhole image; `in_pinhole` says which its coordinates are
-        let edges = self.o.measure == Measure::Edges;
+        let edges = self.o.measure != Measure::Features;
         // moving edges search along straight projected lines: the pinhole image
         let in_pinhole = !px.lens.is_pinhole() && (self.o.undistort == Undistort::Image || edges);
         let gray = if in_pinhole { self.pinhole_image(gray, px) } else { gray };
@@ -372,9 +387,10 @@ impl Matcher {
 
     /// Moving edges on frame `rep.frame` (`gray` in the pinhole image): the
     /// search and solve from the prediction, with the prediction's
-    /// covariance as the solve's prior ([`edges::search_and_solve`]). Only
-    /// an `ok` solve gives the frame its observations (the sites' segments);
-    /// any other is the frame's failure, and the next frame starts afresh.
+    /// covariance as the solve's prior ([`edges::search_and_solve`]), and
+    /// the KLT points on faces with [`Measure::Hybrid`]. Only an `ok` solve
+    /// with the coverage its track needs gives the frame its observations
+    /// (a segment a line); any other is the frame's failure.
     fn edge_frame(
         &mut self,
         seq: &Sequence,
@@ -396,11 +412,17 @@ impl Matcher {
         // prediction with its covariance
         let prior = pred.prior.clone().or_else(|| crate::estimators::Prior::from_covariance(pred.pose, &pred.cov));
         let sigma = seq.pixel_sigma.max(self.o.edges.sigma_px);
+        let hybrid = self.o.measure == Measure::Hybrid;
+        if hybrid {
+            self.klt.track(gray);
+        }
+        let points = if hybrid { self.klt.correspondences() } else { Vec::new() };
         let input = edges::EdgeInput {
             img: gray,
             model: &seq.model,
             k: px.k,
             sigma,
+            points: &points,
             solve: &self.o.solve,
             robust: &self.o.robust,
         };
@@ -412,30 +434,11 @@ impl Matcher {
             &self.edge_sites,
             &self.o.edges,
         );
-        let line_id = |i: usize| seq.model.lines[i].id.clone();
-        let reach = self.o.edges.range as f64;
-        rep.sites = solved
-            .weighted_sites()
-            .into_iter()
-            .map(|(l, s, weight, n)| EdgeSite {
-                landmark: line_id(l),
-                uv: px.raw(&s.uv),
-                search: px.raw_segment(&Segment::new(s.from - n * reach, s.from + n * reach)),
-                weight,
-            })
-            .collect();
+        self.report_sites(seq, &solved, &points, px, rep);
         let pass = solved.passes;
         let (kept, samples) = solved.kept_sites();
         let coverage = kept as f64 / samples.max(1) as f64;
-        if pred.kind == crate::frame::StartKind::PriorFile {
-            self.edge_coverage.clear();
-        }
-        let reference = (!self.edge_coverage.is_empty()).then(|| {
-            let mut c = self.edge_coverage.clone();
-            c.sort_by(f64::total_cmp);
-            c[c.len() / 2]
-        });
-        let needed = reference.map_or(0.0, |r| r * self.o.edges.coverage_drop).max(self.o.edges.min_coverage);
+        let (needed, reference) = self.coverage_needed(pred.kind);
         match solved.estimate {
             Ok(_) if coverage < needed => {
                 rep.failure = Some(Failure::EdgesLost { kept, samples, needed, reference }.to_string());
@@ -444,6 +447,17 @@ impl Matcher {
             }
             Ok(e) if e.verdict.is_ok() => {
                 let seen = self.sight.at(&seq.model, &px.k, &e.pose);
+                if hybrid {
+                    let keep: Vec<bool> = solved.point_weights.iter().map(|w| *w > 0.0).collect();
+                    let view = klt::SolvedView {
+                        model: &seq.model,
+                        k: px.k,
+                        pose: e.pose,
+                        pose_cov: e.covariance,
+                        seen: seen.as_ref(),
+                    };
+                    self.klt.renew(gray, &view, &keep);
+                }
                 self.sight.settle(seen);
                 rep.matched_lines =
                     solved.problem.lines.iter().map(|l| (l.id.clone(), px.raw_segment(&l.segment))).collect();
@@ -467,6 +481,46 @@ impl Matcher {
         }
         let fsig = (sigma > seq.pixel_sigma).then_some(sigma);
         rep.observations = frame_observations(seq, f, rep, &self.tracker, fsig, px, false);
+    }
+
+    /// A frame's sites (with their search lines) and KLT points, with their
+    /// weights in the last fit, into its report, in the frame's own pixels.
+    fn report_sites(
+        &self,
+        seq: &Sequence,
+        solved: &edges::EdgeSolve,
+        points: &[crate::estimators::PointCorrespondence],
+        px: LensPixels,
+        rep: &mut FrameReport,
+    ) {
+        rep.klt = points.iter().zip(&solved.point_weights).map(|(p, w)| (px.raw(&p.uv), *w)).collect();
+        let reach = self.o.edges.range as f64;
+        rep.sites = solved
+            .weighted_sites()
+            .into_iter()
+            .map(|(l, s, weight, n)| EdgeSite {
+                landmark: seq.model.lines[l].id.clone(),
+                uv: px.raw(&s.uv),
+                search: px.raw_segment(&Segment::new(s.from - n * reach, s.from + n * reach)),
+                weight,
+            })
+            .collect();
+    }
+
+    /// The coverage a frame needs ([`edges::EdgeOptions::coverage_drop`]),
+    /// and its track's reference (none after a frame's prior, which starts
+    /// the track again).
+    fn coverage_needed(&mut self, start: crate::frame::StartKind) -> (f64, Option<f64>) {
+        if start == crate::frame::StartKind::PriorFile {
+            self.edge_coverage.clear();
+        }
+        let reference = (!self.edge_coverage.is_empty()).then(|| {
+            let mut c = self.edge_coverage.clone();
+            c.sort_by(f64::total_cmp);
+            c[c.len() / 2]
+        });
+        let needed = reference.map_or(0.0, |r| r * self.o.edges.coverage_drop).max(self.o.edges.min_coverage);
+        (needed, reference)
     }
 
     /// The frame resampled into the pinhole image (the map made once per camera and lens).

@@ -336,6 +336,11 @@ fn hits(f: &ModelFace, p: &Plane, c: &Vec3, d: &Vec3) -> bool {
 
 /// `p` (on the face's plane) is inside the polygon: crossings of a ray in
 /// the plane, on the two axes the normal leaves most of.
+/// Whether `p`, on the plane of face `f` (unit normal `n`), lies inside its outline.
+pub fn inside_face(f: &ModelFace, n: &Vec3, p: &Vec3) -> bool {
+    inside(f, n, p)
+}
+
 fn inside(f: &ModelFace, n: &Vec3, p: &Vec3) -> bool {
     let drop = n.iamax();
     let (u, v) = match drop {

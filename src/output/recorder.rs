@@ -804,7 +804,8 @@ impl Recorder {
     }
 
     /// Moving edges ([`crate::frontend::Measure::Edges`]): each site colored
-    /// by its robust weight (red 0 to green 1), its search line, and their count.
+    /// by its robust weight (red 0 to green 1), its search line, and their
+    /// count; with [`crate::frontend::Measure::Hybrid`] the KLT points too.
     fn log_edge_sites(&self, cam: &str, rep: &crate::frontend::FrameReport) -> Result<(), Error> {
         if rep.sites.is_empty() {
             return Ok(());
@@ -834,7 +835,19 @@ impl Recorder {
                 .with_radii([rerun::Radius::new_ui_points(0.5)]),
         )
         .map_err(err)?;
-        rec.log(entity::metric("frontend", "edge_sites"), &rerun::Scalars::single(rep.sites.len() as f64)).map_err(err)
+        rec.log(entity::metric("frontend", "edge_sites"), &rerun::Scalars::single(rep.sites.len() as f64))
+            .map_err(err)?;
+        if rep.klt.is_empty() {
+            return Ok(());
+        }
+        let points: Vec<[f32; 2]> = rep.klt.iter().map(|(uv, _)| v2(uv)).collect();
+        let colors: Vec<rerun::Color> = rep.klt.iter().map(|(_, w)| color(*w)).collect();
+        rec.log(
+            entity::below(cam, "klt_points"),
+            &rerun::Points2D::new(points).with_colors(colors).with_radii([rerun::Radius::new_ui_points(3.5)]),
+        )
+        .map_err(err)?;
+        rec.log(entity::metric("frontend", "klt_points"), &rerun::Scalars::single(rep.klt.len() as f64)).map_err(err)
     }
 
     /// The extended model at `frame`: points colored by status, and the

@@ -125,7 +125,7 @@ impl PipelineOptions {
             // moving edges give a line one observation each: a box's 7-9
             // lines are too few for a consensus' support test, not for
             // Tukey's weights (ViSP's)
-            [] if frontend && self.measure == crate::frontend::Measure::Edges => vec![Variant::TukWts],
+            [] if frontend && self.measure != crate::frontend::Measure::Features => vec![Variant::TukWts],
             [] if frontend => vec![Variant::MedRAndTMod, Variant::MsacMod],
             [] => vec![Variant::RAndT, Variant::RAndTMod],
             given => given.to_vec(),
@@ -814,7 +814,7 @@ fn given_prediction(
 pub fn run_frontend(seq: &Sequence, fo: &FrontendOptions, observer: &mut dyn Observer) -> Result<Vec<FrameReport>> {
     observer.start(seq, &Plan { variants: Vec::new(), frontend: true, extend: None })?;
     observer.stage(Stage::FrontEnd, seq.n_frames);
-    let variant = if fo.measure == crate::frontend::Measure::Edges { fo.edges.variant } else { fo.variant };
+    let variant = if fo.measure == crate::frontend::Measure::Features { fo.variant } else { fo.edges.variant };
     let opts = RunOptions { variants: vec![variant], features: fo.features, ..RunOptions::default() };
     let mut matcher = crate::frontend::Matcher::new(fo);
     let mut solved = seq.clone();
