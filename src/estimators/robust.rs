@@ -757,6 +757,13 @@ mod tests {
         }
         assert!((hu.rho(1.0) - 0.5).abs() < 1e-15 && (hu.rho(2.0) - 2.0).abs() < 1e-15, "eq. 3.3 within a");
         assert_eq!(TruncatedQuadratic { a: 2.0 }.rho(5.0), 2.0);
+        // MSAC's loss: psi = u w(u) too, 1 within a and 0 beyond (its rho flat there)
+        let tq = TruncatedQuadratic { a: 2.0 };
+        for x in [0.5, 1.5, -1.9, 2.5, -3.0] {
+            let psi = (tq.rho(x + h) - tq.rho(x - h)) / (2.0 * h);
+            assert!((psi - x * tq.weight(x)).abs() < 1e-6, "truncated quadratic psi at {x}: {psi}");
+        }
+        assert_eq!((tq.weight(2.0), tq.weight(2.0 + 1e-9)), (1.0, 0.0), "the cut belongs to the inliers");
     }
 
     #[test]
