@@ -96,8 +96,9 @@ enum Command {
         /// Through a real lens: undistort the features' coordinates, or resample each frame.
         #[arg(long, value_enum, default_value_t)]
         undistort: waymark::frontend::Undistort,
-        /// What the front end measures: features (corners and segments) or
-        /// edges (moving edges along the model's lines).
+        /// What the front end measures: features (corners and segments),
+        /// edges (moving edges along the model's lines) or hybrid (edges and
+        /// KLT points on the model's faces).
         #[arg(long, value_enum, default_value_t)]
         measure: waymark::frontend::Measure,
     },

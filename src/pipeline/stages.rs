@@ -64,8 +64,9 @@ pub struct PipelineOptions {
     #[arg(long, value_enum, default_value_t)]
     pub undistort: crate::frontend::Undistort,
     /// What the front end measures: features (corners and segments detected,
-    /// tracked and matched) or edges (moving edges searched along each
-    /// visible model line from the prediction; no detection).
+    /// tracked and matched), edges (moving edges searched along each visible
+    /// model line from the prediction; no detection) or hybrid (edges and
+    /// KLT points on the model's faces).
     #[arg(long, value_enum, default_value_t)]
     pub measure: crate::frontend::Measure,
     /// The front end's settings (its features follow `--features`, its
