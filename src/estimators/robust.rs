@@ -766,6 +766,39 @@ mod tests {
         assert_eq!((tq.weight(2.0), tq.weight(2.0 + 1e-9)), (1.0, 0.0), "the cut belongs to the inliers");
     }
 
+    /// The options' check refuses each bad value alone and passes the
+    /// defaults and values at the edges of their ranges.
+    #[test]
+    fn robust_options_are_checked_one_by_one() {
+        let d = RobustOptions::default();
+        assert!(d.check().is_ok());
+        let edges = [
+            RobustOptions { scale: Some(1e-9), outlier_fraction: Some(0.0), subset_size: 3, subsets: 1, ..d.clone() },
+            RobustOptions { confidence: 1e-9, quantile: 1.0 - 1e-9, outlier_fraction: Some(0.999), ..d.clone() },
+        ];
+        for o in &edges {
+            assert!(o.check().is_ok(), "{o:?}");
+        }
+        let bad = [
+            RobustOptions { tukey_a: 0.0, ..d.clone() },
+            RobustOptions { tukey_a: f64::INFINITY, ..d.clone() },
+            RobustOptions { huber_a: -1.0, ..d.clone() },
+            RobustOptions { threshold: f64::NAN, ..d.clone() },
+            RobustOptions { scale: Some(0.0), ..d.clone() },
+            RobustOptions { subset_size: 2, ..d.clone() },
+            RobustOptions { subsets: 0, ..d.clone() },
+            RobustOptions { confidence: 1.0, ..d.clone() },
+            RobustOptions { confidence: 0.0, ..d.clone() },
+            RobustOptions { quantile: 0.0, ..d.clone() },
+            RobustOptions { quantile: 1.0, ..d.clone() },
+            RobustOptions { outlier_fraction: Some(1.0), ..d.clone() },
+            RobustOptions { outlier_fraction: Some(-0.1), ..d.clone() },
+        ];
+        for o in &bad {
+            assert!(o.check().is_err(), "{o:?} passed");
+        }
+    }
+
     #[test]
     fn subsets_needed_follows_eq_3_15() {
         let o = RobustOptions::default();
