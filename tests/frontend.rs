@@ -458,9 +458,9 @@ fn edges_alone_track_the_rendered_hallway_and_box() {
 /// tests use: the hallway's 10 (2.2 ft a frame, beyond the edges' range:
 /// edges alone fail frames 1-9) and the box's 8. Every frame is `ok`, and
 /// the centers are at most 1.2 times the features front end's off, median
-/// and worst. Measured: hallway median 0.024 ft against 0.030, worst 0.065
-/// against 0.067 (0.97x: the bound's nearest); box median 1.8 mm against
-/// 4.8, worst 4.4 against 7.2.
+/// and worst. Measured: hallway median 0.020 ft against 0.030, worst 0.049
+/// against 0.067; box median 3.6 mm against 4.8, worst 8.2 against 7.2
+/// (1.13x: the bound's nearest).
 #[test]
 fn hybrid_tracks_the_rendered_hallway_and_box_beyond_the_edges_range() {
     for (name, frames, center_sigma) in [("hallway", 10, 0.5), ("box", 8, 10.0)] {

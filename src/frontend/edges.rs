@@ -403,27 +403,14 @@ pub fn search_and_solve(
     let mut pose = *start;
     // the points alone first, when there are enough to fit: they follow
     // motions beyond the search range, where the first search's sites lock
-    // onto other edges. Their fit with the motion model's prior is the
-    // start; where it is not `ok` (the Model House turns 10 degrees a
-    // frame, where the motion model expects 1.5) but their fit without the
-    // prior is, that fit is the start and, with its covariance, the prior:
-    // the points measured the motion
-    let mut points_prior = None;
+    // onto other edges
     if input.points.len() >= 6 {
         let mut alone = PoseProblem::new(input.k);
         alone.points = input.points.to_vec();
-        let from = pose;
-        let fit = |prior: Option<&Prior>| estimate(&alone, o.variant, &from, prior, input.solve, input.robust).ok();
-        if let Some(e) = fit(prior) {
-            let contradicted = !e.verdict.is_ok() && prior.is_some();
+        if let Ok(e) = estimate(&alone, o.variant, &pose, prior, input.solve, input.robust) {
             pose = e.pose;
-            if let Some(free) = fit(None).filter(|f| contradicted && f.verdict.is_ok()) {
-                pose = free.pose;
-                points_prior = Prior::from_covariance(free.pose, &free.covariance);
-            }
         }
     }
-    let prior = points_prior.as_ref().or(prior);
     let mut sites = Vec::new();
     let mut fit = Err(PoseError::TooFewCorrespondences { n: 0 });
     let mut problem = PoseProblem::new(input.k);

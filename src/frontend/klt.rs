@@ -28,9 +28,6 @@ pub struct KltOptions {
     /// Corners this close to a face's outline, pixels, are left (they may
     /// lie on the background). Default 5 (ViSP's `mask_border`).
     pub border_px: f64,
-    /// A corner on no face this near a visible model point's projection,
-    /// pixels, follows that point. Default 3.
-    pub attach_px: f64,
 }
 
 impl Default for KltOptions {
@@ -41,21 +38,18 @@ impl Default for KltOptions {
             sigma_px: 2.0,
             min_points: 100,
             border_px: 5.0,
-            attach_px: 3.0,
         }
     }
 }
 
-/// One point on a face or of the model: where it was last seen (pinhole
-/// pixels), its 3D position and that position's covariance, and the model
-/// point it follows, if any.
+/// One point on a face: where it was last seen (pinhole pixels), its 3D
+/// position and that position's covariance.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FacePoint {
     pub id: usize,
     pub uv: Vec2,
     pub xyz: Vec3,
     pub cov: Mat3,
-    pub landmark: Option<String>,
 }
 
 /// A solved frame as the points are cast at it: the model, the camera, the
@@ -95,15 +89,9 @@ impl FacePoints {
         if let Some(prev) = &self.prev {
             let from: Vec<Vec2> = self.points.iter().map(|p| p.uv).collect();
             let to = lk::track(prev, &next, &from, &self.o.lk);
-            // each tracked point settled back on its corner (LK's positions
-            // drift from frame to frame; a corner's sub-pixel position does not)
-            let (gx, gy) = super::image::sobel(img);
-            let sub = corners::SubPix::new(self.o.corners.subpix_radius.max(1));
             let mut kept = Vec::with_capacity(self.points.len());
             for (p, q) in self.points.drain(..).zip(to) {
                 if let Some(uv) = q {
-                    let r = sub.refine(&gx, &gy, uv);
-                    let uv = if (r - uv).norm() <= 1.5 { r } else { uv };
                     kept.push(FacePoint { uv, ..p });
                 }
             }
@@ -119,7 +107,7 @@ impl FacePoints {
         self.points
             .iter()
             .map(|p| PointCorrespondence {
-                id: p.landmark.clone().unwrap_or_else(|| format!("k{}", p.id)),
+                id: format!("k{}", p.id),
                 xyz: p.xyz,
                 uv: p.uv,
                 sigma: self.o.sigma_px,
@@ -130,51 +118,24 @@ impl FacePoints {
     }
 
     /// After a solved frame (`view`): keeps the points `keep` says, and
-    /// when fewer than `min_points` are left, finds
-    /// corners in `img` away from them and casts each onto the nearest
-    /// visible face it lies inside (by more than `border_px`), or else
-    /// attaches it to the visible model point it lies within `attach_px` of.
+    /// when fewer than `min_points` are left, finds corners in `img` away
+    /// from them and casts each onto the nearest visible face it lies
+    /// inside (by more than `border_px`).
     pub fn renew(&mut self, img: &Gray, view: &SolvedView, keep: &[bool]) {
         let mut i = 0;
         self.points.retain(|_| {
             i += 1;
             keep.get(i - 1).copied().unwrap_or(true)
         });
-        if self.points.len() >= self.o.min_points {
+        if self.points.len() >= self.o.min_points || view.model.faces.is_empty() {
             return;
         }
         let occupied: Vec<Vec2> = self.points.iter().map(|p| p.uv).collect();
-        let followed: std::collections::HashSet<String> =
-            self.points.iter().filter_map(|p| p.landmark.clone()).collect();
-        // the visible model points not yet followed, at their projections
-        let free: Vec<(usize, Vec2)> = view
-            .model
-            .points
-            .iter()
-            .enumerate()
-            .filter(|(i, p)| {
-                !followed.contains(&p.id) && view.seen.is_none_or(|s| s.points.get(*i).copied().unwrap_or(true))
-            })
-            .filter_map(|(i, p)| Some((i, view.k.project(&view.pose.transform(&p.xyz))?)))
-            .collect();
-        let mut taken = std::collections::HashSet::new();
         for uv in corners::detect(img, &self.o.corners, &occupied) {
-            let cast = cast(view, &uv, self.o.sigma_px, self.o.border_px);
-            let (xyz, cov, landmark) = match cast {
-                Some((xyz, cov)) => (xyz, cov, None),
-                None => {
-                    let near = free
-                        .iter()
-                        .filter(|(i, q)| !taken.contains(i) && (q - uv).norm() <= self.o.attach_px)
-                        .min_by(|a, b| (a.1 - uv).norm().total_cmp(&(b.1 - uv).norm()));
-                    let Some(&(i, _)) = near else { continue };
-                    taken.insert(i);
-                    let p = &view.model.points[i];
-                    (p.xyz, p.cov.unwrap_or_else(Mat3::zeros), Some(p.id.clone()))
-                }
-            };
-            self.points.push(FacePoint { id: self.next_id, uv, xyz, cov, landmark });
-            self.next_id += 1;
+            if let Some((xyz, cov)) = cast(view, &uv, self.o.sigma_px, self.o.border_px) {
+                self.points.push(FacePoint { id: self.next_id, uv, xyz, cov });
+                self.next_id += 1;
+            }
         }
     }
 }

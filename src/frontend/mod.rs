@@ -461,14 +461,6 @@ impl Matcher {
                 self.sight.settle(seen);
                 rep.matched_lines =
                     solved.problem.lines.iter().map(|l| (l.id.clone(), px.raw_segment(&l.segment))).collect();
-                // the KLT points that follow model points, where the fit kept them
-                let is_point = |id: &str| matches!(seq.model.find(id), Some(crate::model::Landmark::Point(_)));
-                rep.matched = points
-                    .iter()
-                    .zip(&solved.point_weights)
-                    .filter(|(p, w)| **w > 0.0 && is_point(&p.id))
-                    .map(|(p, _)| (p.id.clone(), format!("klt:{}", p.id), px.raw(&p.uv)))
-                    .collect();
                 rep.pose = Some(e);
                 self.edge_sites = solved.sites;
                 self.edge_coverage.push(coverage);
