@@ -243,17 +243,24 @@ fn features_command_and_run_auto_mode() {
 /// Harris corners), 2.0 on the last, which is `suspect` (sigma0 1.30).
 const ROT_LIMIT_DEG: f64 = 1.25;
 
+/// The Model House imported with 30 % of its points and all its lines, its
+/// observations removed, frame 0's reference pose as a prior (1 degree, 0.1).
+fn house_frames_only(data: &std::path::Path) -> (tempfile::TempDir, Sequence) {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("house");
+    waymark::io::oxford::import_with(data, &dir, 0.3, 1.0, 1).unwrap();
+    std::fs::remove_file(dir.join("observations.csv")).unwrap();
+    let mut seq = read_sequence(&dir).unwrap();
+    let gt = seq.ground_truth[&0];
+    seq.priors.insert(0, PriorRecord { pose: gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.1; 3] });
+    (tmp, seq)
+}
+
 #[test]
 fn model_house_frames_alone_are_solved_and_extended() {
     let Some(data) = common::dataset("vgg-model-house") else { return };
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("house");
-    waymark::io::oxford::import_with(&data, &dir, 0.3, 1.0, 1).unwrap();
-    std::fs::remove_file(dir.join("observations.csv")).unwrap();
-    let mut seq = read_sequence(&dir).unwrap();
+    let (_tmp, seq) = house_frames_only(&data);
     assert_eq!(seq.model.lines.len(), 30);
-    let gt = seq.ground_truth[&0];
-    seq.priors.insert(0, PriorRecord { pose: gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.1; 3] });
     let reps = frontend(&seq, &FrontendOptions::default(), &mut |_| {});
     assert!(reps.iter().all(|r| r.failure.is_none()), "{:?}", reps.iter().map(|r| &r.failure).collect::<Vec<_>>());
     let mut s = seq.clone();
@@ -273,7 +280,7 @@ fn model_house_frames_alone_are_solved_and_extended() {
     let ext = waymark::extension::extend_model(&s, &all[0], &waymark::extension::ExtendOptions::default());
     let new: Vec<_> = ext.model.points.iter().filter(|p| p.status == waymark::model::Status::New).collect();
     // a track is one of the held-out points when it lands within 1 % of the distance of one
-    let c0 = gt.center();
+    let c0 = seq.ground_truth[&0].center();
     let near = new
         .iter()
         .filter(|p| {
@@ -428,29 +435,35 @@ fn median(v: &[f64]) -> f64 {
 #[test]
 fn edges_alone_track_the_rendered_hallway_and_box() {
     for (name, frames, center_sigma) in [("hallway", 40, 0.5), ("box", 20, 10.0)] {
-        let (_tmp, _dir, seq) = frames_only(name, frames, center_sigma);
-        let features = solve_judged(&seq, &frontend(&seq, &FrontendOptions::default(), &mut |_| {}), Measure::Features);
-        let eo = FrontendOptions { measure: Measure::Edges, ..FrontendOptions::default() };
-        let reps = frontend(&seq, &eo, &mut |_| {});
-        let failed: Vec<_> = reps.iter().filter_map(|r| r.failure.as_ref().map(|w| (r.frame, w))).collect();
-        assert!(failed.is_empty(), "{name}: {failed:?}");
+        let reps = within_the_features_bound(name, frames, center_sigma, Measure::Edges);
         assert!(reps.iter().all(|r| r.sites.len() > 50), "{name}: sites {:?}", reps.iter().map(|r| r.sites.len()));
-        let edges = solve_judged(&seq, &reps, Measure::Edges);
-        assert!(edges.iter().all(|e| e.is_some_and(|(ok, _)| ok)), "{name}: {edges:?}");
-        let errs =
-            |v: &[Option<(bool, f64)>]| v.iter().map(|e| e.map_or(f64::INFINITY, |(_, x)| x)).collect::<Vec<_>>();
-        let (fe, ee) = (errs(&features), errs(&edges));
-        let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-        eprintln!(
-            "{name}: edges median {:.5} worst {:.5}, features median {:.5} worst {:.5}",
-            median(&ee),
-            worst(&ee),
-            median(&fe),
-            worst(&fe)
-        );
-        assert!(worst(&ee) <= 1.2 * worst(&fe), "{name}: worst {} against {}", worst(&ee), worst(&fe));
-        assert!(median(&ee) <= 1.2 * median(&fe), "{name}: median {} against {}", median(&ee), median(&fe));
     }
+}
+
+/// The rendered `name` with its frames alone, measured by `measure`: no
+/// frame fails, every frame's solve is `ok`, and its centers are at most
+/// 1.2 times the features front end's off (model units), median and worst.
+fn within_the_features_bound(name: &str, frames: usize, center_sigma: f64, measure: Measure) -> Vec<FrameReport> {
+    let (_tmp, _dir, seq) = frames_only(name, frames, center_sigma);
+    let features = solve_judged(&seq, &frontend(&seq, &FrontendOptions::default(), &mut |_| {}), Measure::Features);
+    let reps = frontend(&seq, &FrontendOptions { measure, ..FrontendOptions::default() }, &mut |_| {});
+    let failed: Vec<_> = reps.iter().filter_map(|r| r.failure.as_ref().map(|w| (r.frame, w))).collect();
+    assert!(failed.is_empty(), "{name}, {measure}: {failed:?}");
+    let judged = solve_judged(&seq, &reps, measure);
+    assert!(judged.iter().all(|e| e.is_some_and(|(ok, _)| ok)), "{name}, {measure}: {judged:?}");
+    let errs = |v: &[Option<(bool, f64)>]| v.iter().map(|e| e.map_or(f64::INFINITY, |(_, x)| x)).collect::<Vec<_>>();
+    let (fe, me) = (errs(&features), errs(&judged));
+    let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    eprintln!(
+        "{name}: {measure} median {:.5} worst {:.5}, features median {:.5} worst {:.5}",
+        median(&me),
+        worst(&me),
+        median(&fe),
+        worst(&fe)
+    );
+    assert!(worst(&me) <= 1.2 * worst(&fe), "{name}, {measure}: worst {} against {}", worst(&me), worst(&fe));
+    assert!(median(&me) <= 1.2 * median(&fe), "{name}, {measure}: median {} against {}", median(&me), median(&fe));
+    reps
 }
 
 /// Hybrid (`--measure hybrid`: moving edges with KLT points on the
@@ -464,32 +477,9 @@ fn edges_alone_track_the_rendered_hallway_and_box() {
 #[test]
 fn hybrid_tracks_the_rendered_hallway_and_box_beyond_the_edges_range() {
     for (name, frames, center_sigma) in [("hallway", 10, 0.5), ("box", 8, 10.0)] {
-        let (_tmp, _dir, seq) = frames_only(name, frames, center_sigma);
-        let features = solve_judged(&seq, &frontend(&seq, &FrontendOptions::default(), &mut |_| {}), Measure::Features);
-        let ho = FrontendOptions { measure: Measure::Hybrid, ..FrontendOptions::default() };
-        let reps = frontend(&seq, &ho, &mut |_| {});
-        let failed: Vec<_> = reps.iter().filter_map(|r| r.failure.as_ref().map(|w| (r.frame, w))).collect();
-        assert!(failed.is_empty(), "{name}: {failed:?}");
-        assert!(
-            reps[1..].iter().all(|r| r.klt.len() >= 10),
-            "{name}: KLT points {:?}",
-            reps.iter().map(|r| r.klt.len())
-        );
-        let hybrid = solve_judged(&seq, &reps, Measure::Hybrid);
-        assert!(hybrid.iter().all(|e| e.is_some_and(|(ok, _)| ok)), "{name}: {hybrid:?}");
-        let errs =
-            |v: &[Option<(bool, f64)>]| v.iter().map(|e| e.map_or(f64::INFINITY, |(_, x)| x)).collect::<Vec<_>>();
-        let (fe, he) = (errs(&features), errs(&hybrid));
-        let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-        eprintln!(
-            "{name}: hybrid median {:.5} worst {:.5}, features median {:.5} worst {:.5}",
-            median(&he),
-            worst(&he),
-            median(&fe),
-            worst(&fe)
-        );
-        assert!(worst(&he) <= 1.2 * worst(&fe), "{name}: worst {} against {}", worst(&he), worst(&fe));
-        assert!(median(&he) <= 1.2 * median(&fe), "{name}: median {} against {}", median(&he), median(&fe));
+        let reps = within_the_features_bound(name, frames, center_sigma, Measure::Hybrid);
+        let points: Vec<usize> = reps.iter().map(|r| r.klt.len()).collect();
+        assert!(points[1..].iter().all(|n| *n >= 10), "{name}: KLT points {points:?}");
     }
 }
 
@@ -571,13 +561,7 @@ fn frames_that_break_edge_tracking_fail_and_tracking_recovers() {
 #[test]
 fn model_house_edges_beyond_their_range_fail_rather_than_lie() {
     let Some(data) = common::dataset("vgg-model-house") else { return };
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("house");
-    waymark::io::oxford::import_with(&data, &dir, 0.3, 1.0, 1).unwrap();
-    std::fs::remove_file(dir.join("observations.csv")).unwrap();
-    let mut seq = read_sequence(&dir).unwrap();
-    let gt = seq.ground_truth[&0];
-    seq.priors.insert(0, PriorRecord { pose: gt, sigma_rot_deg: [1.0; 3], sigma_center: [0.1; 3] });
+    let (_tmp, seq) = house_frames_only(&data);
     let wrong_oks = |min_coverage: f64, coverage_drop: f64| {
         let edges = waymark::frontend::edges::EdgeOptions { min_coverage, coverage_drop, ..Default::default() };
         let eo = FrontendOptions { measure: Measure::Edges, edges, ..FrontendOptions::default() };
