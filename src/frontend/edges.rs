@@ -70,15 +70,15 @@ pub struct EdgeOptions {
     /// lines, at the last search) to have found a site its fit kept, or it
     /// does not match the model. At a wrong pose most samples find nothing,
     /// or find an edge the fit rejects: on the rendered hallway at 2.2 ft a
-    /// frame (beyond the search range) 23-46 % were kept; at right poses
+    /// frame (beyond the search range) 18-46 % were kept; at right poses
     /// 98 % on rendered frames and 60-77 % on the teabox video (weak edges,
     /// texture). Default 0.5.
     pub min_coverage: f64,
     /// ... and at least this share of the coverage its track had (the
     /// median over the last five `ok` frames): a drop means the searches
     /// found other edges. In a real photograph's texture a wrong pose
-    /// near the last one keeps more than half its samples (the Model House,
-    /// 2-6 m a frame: 54-62 %, after 96 % at frame 0's right pose), while
+    /// near the last one can keep half its samples (the Model House, 2-6 m a
+    /// frame: 47-62 %, after 96 % at frame 0's right pose), while
     /// right poses stay within 0.8 of their track (the teabox: 58-73 %;
     /// rendered frames: 74-99 %). Default 2/3. The reference is kept
     /// through failed frames, so a track once lost stays lost until a

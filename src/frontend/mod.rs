@@ -73,8 +73,8 @@ pub enum Measure {
     #[default]
     Features,
     /// Moving edges ([`edges`]): each visible model line searched along its
-    /// normal from the prediction, no detection; the sites are the frame's
-    /// line observations.
+    /// normal from the prediction, no detection; each line's kept sites
+    /// are one line observation of the frame.
     Edges,
     /// Moving edges with KLT points on the model's visible faces
     /// ([`klt`], ViSP's hybrid): the points join the edges' fits.
