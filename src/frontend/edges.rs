@@ -44,10 +44,9 @@ pub struct EdgeOptions {
     pub step: f64,
     /// A kept site's accuracy across its line, pixels: the noise its
     /// observations carry (the larger of it and the sequence's
-    /// `pixel_sigma`). Default 2, as the features front end's: on the
-    /// teabox video the kept sites fit their pose with sigma0 0.8-1.0 at 2 px
-    /// (a real box's edges are rounded, doubled by the lid and bowed; a
-    /// rendered one's sites lie 0.16 px from its lines).
+    /// `pixel_sigma`). Default 2, as the features front end's: a real
+    /// object's edges are rounded, doubled and bowed, a rendered one's sites
+    /// lie well under a pixel from its lines (docs/methods.md).
     pub sigma_px: f64,
     /// A clean site's accuracy, pixels: the searches' robust fits take it
     /// as their noise, so that Tukey's weight drops a site beyond 4 robust
@@ -62,25 +61,20 @@ pub struct EdgeOptions {
     /// (their preference for the nearer edge narrows with it: a Gaussian of
     /// half the range): they start from a fitted pose, near the lines, where
     /// a second edge 2-3 px off (a sign's outline, a lid's second edge)
-    /// would otherwise take sites from their own. Default 5: on rendered
-    /// hallway, box and outdoor frames and the teabox video, 3, 4, 5 and 8
-    /// (no narrowing) each won some sequences; 5 was never the worst.
+    /// would otherwise take sites from their own. Default 5 (of 3, 4, 5
+    /// and 8 on the rendered scenes and the teabox, never the worst).
     pub refine_range: usize,
     /// A frame needs this share of its samples (along the visible model
     /// lines, at the last search) to have found a site its fit kept, or it
     /// does not match the model. At a wrong pose most samples find nothing,
-    /// or find an edge the fit rejects: on the rendered hallway at 2.2 ft a
-    /// frame (beyond the search range) 18-46 % were kept; at right poses
-    /// 98 % on rendered frames and 60-77 % on the teabox video (weak edges,
-    /// texture). Default 0.5.
+    /// or find an edge the fit rejects; at right poses most find their own
+    /// (docs/methods.md has the measured shares). Default 0.5.
     pub min_coverage: f64,
     /// ... and at least this share of the coverage its track had (the
     /// median over the last five `ok` frames): a drop means the searches
-    /// found other edges. In a real photograph's texture a wrong pose
-    /// near the last one can keep half its samples (the Model House, 2-6 m a
-    /// frame: 47-62 %, after 96 % at frame 0's right pose), while
-    /// right poses stay within 0.8 of their track (the teabox: 58-73 %;
-    /// rendered frames: 74-99 %). Default 2/3. The reference is kept
+    /// found other edges. In a real photograph's texture a wrong pose near
+    /// the last one can still keep half its samples, while right poses stay
+    /// near their track's share (docs/methods.md). Default 2/3. The reference is kept
     /// through failed frames, so a track once lost stays lost until a
     /// frame's prior (`priors.csv`) starts it again.
     pub coverage_drop: f64,
@@ -283,7 +277,7 @@ pub fn track(
 }
 
 /// The distance from `q` to the segment `s` (to its nearer end beyond its ends).
-fn segment_distance(s: &Segment, q: &Vec2) -> f64 {
+pub(crate) fn segment_distance(s: &Segment, q: &Vec2) -> f64 {
     let d = s.b - s.a;
     let t = ((q - s.a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
     (s.a + d * t - q).norm()
@@ -451,10 +445,8 @@ pub fn search_and_solve(
 /// its extreme sites' feet; a line needs two kept pairs. Its noise is one
 /// site's (`input.sigma`), not that over the square root of their number:
 /// a line's sites share its errors (a rounded or doubled edge, a bowed
-/// one, a model that is off), so its sites are one measurement. Solved
-/// as pairs, the hundreds of sites gave covariances too small by far (a
-/// rendered outdoor frame 1 % of the depth off at center NEES 252; 2 with
-/// one segment a line) while the poses moved little.
+/// one, a model that is off), so its sites are one measurement; solved as
+/// pairs they gave covariances far too small (docs/methods.md).
 fn line_fits(input: &EdgeInput, sites: &[LineSites], fit_weights: &[f64]) -> Vec<LineCorrespondence> {
     let mut out = Vec::new();
     let mut seg = 0;

@@ -179,10 +179,8 @@ fn cast(view: &SolvedView, uv: &Vec2, sigma_px: f64, border_px: f64) -> Option<(
         return None;
     }
     let near_edge = (0..m).any(|i| {
-        let (a, b) = (projected[i], projected[(i + 1) % m]);
-        let d = b - a;
-        let t = ((uv - a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
-        (a + d * t - uv).norm() < border_px
+        let side = crate::geometry::Segment::new(projected[i], projected[(i + 1) % m]);
+        super::edges::segment_distance(&side, uv) < border_px
     });
     if near_edge {
         return None;
