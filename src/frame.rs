@@ -75,6 +75,9 @@ pub enum StartKind {
     PriorFile,
     Motion,
     Sampling,
+    /// Pose from nothing: the frame's keypoints matched to the model's
+    /// learned appearance ([`crate::frontend::relocalize`]).
+    Relocalized,
 }
 
 /// One frame solved by one variant.
@@ -219,6 +222,8 @@ pub struct PredictOptions {
     /// distance to the landmarks). Defaults 1.5 and 0.03.
     pub motion_sigma_deg: f64,
     pub motion_sigma_rel: f64,
+    /// Predict from the poses so far. Default true; false: only `priors.csv`.
+    pub tracking: bool,
 }
 
 impl Default for PredictOptions {
@@ -229,6 +234,7 @@ impl Default for PredictOptions {
             prior_sigma_center: None,
             motion_sigma_deg: 1.5,
             motion_sigma_rel: 0.03,
+            tracking: true,
         }
     }
 }
@@ -245,6 +251,9 @@ pub enum NoPrediction {
     NothingGiven,
     #[error("the frame's given observations: {0}")]
     GivenFailed(PoseError),
+    /// No prior, no observations, and pose from nothing found no pose.
+    #[error("no prediction, and no pose from nothing: {0}")]
+    NotFound(String),
 }
 
 pub fn prediction(seq: &Sequence, frame: usize, history: &[Tracked], o: &PredictOptions) -> Option<Prediction> {
@@ -258,6 +267,9 @@ pub fn prediction(seq: &Sequence, frame: usize, history: &[Tracked], o: &Predict
         }
         let prior = Prior::from_sigmas(rec.pose, rec.sigma_rot_deg, rec.sigma_center);
         return Some(Prediction { pose: rec.pose, cov, prior: Some(prior), kind: StartKind::PriorFile });
+    }
+    if !o.tracking {
+        return None;
     }
     let poses: Vec<(usize, Pose)> = history.iter().map(|t| (t.frame, t.pose)).collect();
     let pose = predict(&poses, frame, o.motion)?;

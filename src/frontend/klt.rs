@@ -144,7 +144,7 @@ impl FacePoints {
 /// visible face (at least `border_px` inside its outline), and that point's
 /// covariance from the pose's and the pixel's (`sigma_px`), by central
 /// differences.
-fn cast(view: &SolvedView, uv: &Vec2, sigma_px: f64, border_px: f64) -> Option<(Vec3, Mat3)> {
+pub(crate) fn cast(view: &SolvedView, uv: &Vec2, sigma_px: f64, border_px: f64) -> Option<(Vec3, Mat3)> {
     let (model, k, pose, seen) = (view.model, &view.k, &view.pose, view.seen);
     let hit = |pose: &Pose, uv: &Vec2| -> Option<(usize, Vec3)> {
         let c = pose.center();

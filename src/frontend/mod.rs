@@ -9,6 +9,8 @@ pub mod klt;
 pub mod lk;
 pub mod lsd;
 pub mod matching;
+pub mod orb;
+pub mod relocalize;
 pub mod tracks;
 
 use crate::estimators::{
@@ -63,6 +65,13 @@ pub struct FrontendOptions {
     pub edges: edges::EdgeOptions,
     /// The KLT points' settings ([`Measure::Hybrid`]).
     pub klt: klt::KltOptions,
+    /// Keypoints and their matching to the model's learned appearance
+    /// (pose from nothing, relocalization: [`relocalize`]).
+    pub appearance: relocalize::AppearanceOptions,
+    /// Frame-to-frame tracking. Default on; off, every frame starts afresh
+    /// (no tracks, sites or points carried over) and, with no prior and no
+    /// observations, from nothing (`waymark run --tracking off`).
+    pub tracking: bool,
 }
 
 /// What the front end measures in a frame.
@@ -125,6 +134,8 @@ impl Default for FrontendOptions {
             measure: Measure::default(),
             edges: edges::EdgeOptions::default(),
             klt: klt::KltOptions::default(),
+            appearance: relocalize::AppearanceOptions::default(),
+            tracking: true,
         }
     }
 }
@@ -158,6 +169,14 @@ pub struct FrameReport {
     pub unmatched: Vec<(String, Vec2)>,
     pub live_tracks: usize,
     pub rejected: usize,
+    /// The frame's prediction came from nothing: its keypoints matched to
+    /// the model's learned appearance ([`relocalize::pose_from_nothing`]).
+    pub relocalized: bool,
+    /// That prediction (the variants start from it too).
+    pub relocalization: Option<Prediction>,
+    /// Those keypoint matches (landmark, the frame's own pixels), the
+    /// consensus' inliers first flagged `true`.
+    pub keypoint_matches: Vec<(String, Vec2, bool)>,
     /// The whole frame, and its parts: corner detection, tracking, segments.
     pub time_ms: f64,
     pub corner_ms: f64,
@@ -307,6 +326,10 @@ pub struct Matcher {
     edge_coverage: Vec<f64>,
     /// Hybrid: the KLT points on the faces.
     klt: klt::FacePoints,
+    /// The model's learned descriptors by point index (made at the first frame).
+    learned: Option<Vec<(usize, crate::model::appearance::Descriptor)>>,
+    /// The last frame failed: the next tries pose from nothing first.
+    lost: bool,
 }
 
 impl Matcher {
@@ -319,11 +342,34 @@ impl Matcher {
             edge_sites: Vec::new(),
             edge_coverage: Vec::new(),
             klt: klt::FacePoints::new(o.klt.clone()),
+            learned: None,
+            lost: false,
         }
     }
 
-    /// Frame `f` from its prediction (or why there is none).
+    /// Frame `f` from its prediction (or why there is none). A frame with
+    /// nothing to start from, or after a failed one, tries pose from
+    /// nothing first when the model has learned appearance.
     pub fn frame(
+        &mut self,
+        seq: &Sequence,
+        f: usize,
+        pred: Result<Prediction, crate::frame::NoPrediction>,
+    ) -> FrameReport {
+        let rep = self.frame_from(seq, f, pred);
+        self.lost = rep.failure.is_some();
+        rep
+    }
+
+    /// Forgets what tracking carries from frame to frame.
+    fn forget(&mut self) {
+        self.tracker.reset();
+        self.sight.reset();
+        self.edge_sites.clear();
+        self.klt.reset();
+    }
+
+    fn frame_from(
         &mut self,
         seq: &Sequence,
         f: usize,
@@ -331,13 +377,13 @@ impl Matcher {
     ) -> FrameReport {
         let t0 = Instant::now();
         let mut rep = FrameReport { frame: f, ..FrameReport::default() };
+        if !self.o.tracking {
+            self.forget();
+        }
         let gray = match read_frame(seq, f, self.o.blank_std) {
             Ok(g) => g,
             Err(why) => {
-                self.tracker.reset();
-                self.sight.reset();
-                self.edge_sites.clear();
-                self.klt.reset();
+                self.forget();
                 rep.failure = Some(why.to_string());
                 rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
                 return rep;
@@ -351,6 +397,7 @@ impl Matcher {
         // moving edges search along straight projected lines: the pinhole image
         let in_pinhole = !px.lens.is_pinhole() && (self.o.undistort == Undistort::Image || edges);
         let gray = if in_pinhole { self.pinhole_image(gray, px) } else { gray };
+        let pred = self.relocalize(seq, &gray, pred, px, in_pinhole, &mut rep);
         if edges {
             self.edge_frame(seq, &gray, pred, px, &mut rep);
             rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -507,11 +554,73 @@ impl Matcher {
             .collect();
     }
 
+    /// Pose from nothing ([`relocalize::pose_from_nothing`]) as the frame's
+    /// prediction, when the model has learned appearance and the frame has
+    /// nothing else to start from, or comes after a failed frame (the
+    /// motion model's prediction is then kept only where pose from nothing
+    /// finds no pose). `gray` is in the pinhole image when `in_pinhole`.
+    fn relocalize(
+        &mut self,
+        seq: &Sequence,
+        gray: &image::Gray,
+        pred: Result<Prediction, crate::frame::NoPrediction>,
+        px: LensPixels,
+        in_pinhole: bool,
+        rep: &mut FrameReport,
+    ) -> Result<Prediction, crate::frame::NoPrediction> {
+        use crate::frame::{NoPrediction, StartKind};
+        let wanted = match &pred {
+            Err(NoPrediction::NothingGiven) => true,
+            Ok(p) => p.kind == StartKind::Motion && self.lost,
+            Err(_) => false,
+        };
+        let learned = self.learned.get_or_insert_with(|| relocalize::learned_descriptors(&seq.model));
+        if !wanted || learned.is_empty() {
+            return pred;
+        }
+        let pinhole = |uv: &Vec2| if in_pinhole { Some(*uv) } else { px.pinhole(uv) };
+        let settings = (&self.o.robust, &self.o.solve);
+        match relocalize::pose_from_nothing(gray, &seq.model, learned, px.k, &pinhole, settings, &self.o.appearance) {
+            Ok(found) => {
+                let e = &found.estimate;
+                rep.relocalized = true;
+                rep.keypoint_matches = found
+                    .matches
+                    .iter()
+                    .zip(&e.observations)
+                    .map(|(m, o)| (m.id.clone(), px.raw(&m.uv), o.inlier))
+                    .collect();
+                // what tracking carried belongs to another pose
+                self.forget();
+                // The learned points share their learning frame's pose
+                // error, which their own covariances (taken as independent)
+                // average away: the prediction is as uncertain as one frame
+                // of the motion model's (its gates, and the edges' prior),
+                // and the frame's own measurements decide.
+                let mut cov = e.covariance;
+                let motion = crate::frame::PredictOptions::default();
+                let d = crate::frame::scene_distance(seq, &e.pose);
+                for i in 0..3 {
+                    cov[(i, i)] += motion.motion_sigma_deg.to_radians().powi(2);
+                    cov[(i + 3, i + 3)] += (motion.motion_sigma_rel * d).powi(2);
+                }
+                let p = Prediction { pose: e.pose, cov, prior: None, kind: StartKind::Relocalized };
+                rep.relocalization = Some(p.clone());
+                Ok(p)
+            }
+            Err(why) => match pred {
+                Err(NoPrediction::NothingGiven) => Err(NoPrediction::NotFound(why.to_string())),
+                other => other,
+            },
+        }
+    }
+
     /// The coverage a frame needs ([`edges::EdgeOptions::coverage_drop`]),
-    /// and its track's reference (none after a frame's prior, which starts
-    /// the track again).
+    /// and its track's reference (none after a frame's prior or a pose from
+    /// nothing, which start the track again).
     fn coverage_needed(&mut self, start: crate::frame::StartKind) -> (f64, Option<f64>) {
-        if start == crate::frame::StartKind::PriorFile {
+        use crate::frame::StartKind;
+        if matches!(start, StartKind::PriorFile | StartKind::Relocalized) {
             self.edge_coverage.clear();
         }
         let reference = (!self.edge_coverage.is_empty()).then(|| {
@@ -539,7 +648,7 @@ impl Matcher {
 
 /// Frame `f`'s image in gray, or why there is none to track: unreadable,
 /// missing, or blank (pixel standard deviation under `blank_std`).
-fn read_frame(seq: &Sequence, f: usize, blank_std: f32) -> Result<image::Gray, Failure> {
+pub(crate) fn read_frame(seq: &Sequence, f: usize, blank_std: f32) -> Result<image::Gray, Failure> {
     let Some(path) = seq.frames.get(f) else { return Err(Failure::NoImage) };
     let img = ::image::open(path).map_err(|e| Failure::Unreadable(format!("{}: {e}", path.display())))?;
     let gray = image::Gray::from_image(&img);

@@ -1,6 +1,7 @@
 //! The 3D model: landmark points and lines with optional covariances
 //! (`model.json` of the sequence format).
 
+pub mod appearance;
 pub mod visibility;
 
 use crate::error::Invalid;
@@ -164,6 +165,8 @@ pub struct Model {
     /// end where its views happened to see them, and a measurement may run
     /// past them.
     pub exact_line_ends: bool,
+    /// The points' learned descriptors ([`appearance`]), by point id.
+    pub appearance: appearance::Appearance,
 }
 
 /// A landmark by id.
@@ -217,8 +220,9 @@ impl Model {
             .points
             .iter()
             .map(|p| {
-                serde_json::json!({"id": p.id, "xyz": [p.xyz.x, p.xyz.y, p.xyz.z], "status": p.status,
-                                   "cov": cov(&p.cov), "n_views": p.n_views, "angle_deg": p.angle_deg})
+                let v = serde_json::json!({"id": p.id, "xyz": [p.xyz.x, p.xyz.y, p.xyz.z], "status": p.status,
+                                   "cov": cov(&p.cov), "n_views": p.n_views, "angle_deg": p.angle_deg});
+                self.with_descriptors(&p.id, v)
             })
             .collect();
         let lines: Vec<_> = self
@@ -243,6 +247,14 @@ impl Model {
             })
             .collect();
         self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }))
+    }
+
+    /// A point's JSON with its learned descriptors, when it has any.
+    fn with_descriptors(&self, id: &str, mut v: serde_json::Value) -> serde_json::Value {
+        if let Some(ds) = self.appearance.get(id).filter(|d| !d.is_empty()) {
+            v["descriptors"] = serde_json::json!(ds.iter().map(|d| d.to_hex()).collect::<Vec<_>>());
+        }
+        v
     }
 
     /// `line_ends` added when they are exact, and the faces when there are any.
@@ -275,7 +287,7 @@ impl Model {
                 if let Some(s) = sig(&p.cov) {
                     v["sigma"] = serde_json::json!(s);
                 }
-                v
+                self.with_descriptors(&p.id, v)
             })
             .collect();
         let lines: Vec<_> = self

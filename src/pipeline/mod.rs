@@ -27,7 +27,7 @@ pub use crate::frame::{
 };
 pub use stages::{
     run_frontend, run_sequence, ExtensionReport, FrontendMode, FrontendTotals, Keep, NoObserver, Observer, Observers,
-    PipelineOptions, Plan, RunReport, Stage, StageTimes,
+    LearnedReport, PipelineOptions, Plan, RunReport, Stage, StageTimes,
 };
 
 /// Options of a run, with the defaults `waymark run` uses (written once,
@@ -73,6 +73,20 @@ pub struct RunOptions {
     /// the number. Default 0.
     #[arg(long, default_value_t = 0)]
     pub jobs: usize,
+    /// Frame-to-frame tracking: on (each frame predicted from the poses
+    /// before it) or off (every frame solved from nothing: its prior, its
+    /// observations, or with the image front end its keypoints matched to
+    /// the model's learned appearance; for unordered images).
+    #[arg(long, value_enum, default_value_t)]
+    pub tracking: Tracking,
+}
+
+/// Whether frames are predicted from the ones before ([`RunOptions::tracking`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Tracking {
+    #[default]
+    On,
+    Off,
 }
 
 impl Default for RunOptions {
@@ -88,6 +102,7 @@ impl Default for RunOptions {
             sampling_group: RotationGroup::Tetrahedral,
             start: Start::Minimal,
             jobs: 0,
+            tracking: Tracking::On,
         }
     }
 }
@@ -139,6 +154,7 @@ impl RunOptions {
             motion: self.motion,
             prior_sigma_deg: self.prior_sigma_deg,
             prior_sigma_center: self.prior_sigma_center,
+            tracking: self.tracking == Tracking::On,
             ..PredictOptions::default()
         }
     }
@@ -171,9 +187,24 @@ pub fn solve_frame(
     history: &[Tracked],
     opts: &RunOptions,
 ) -> FrameResult {
+    solve_frame_from(seq, frame, variant, history, opts, None)
+}
+
+/// [`solve_frame`], started from `start` when given (the front end's pose
+/// from nothing, which its observations came from) instead of the
+/// variant's own prediction.
+fn solve_frame_from(
+    seq: &Sequence,
+    frame: usize,
+    variant: Variant,
+    history: &[Tracked],
+    opts: &RunOptions,
+    start: Option<&crate::frame::Prediction>,
+) -> FrameResult {
     let t0 = Instant::now();
     let (problem, obs_index) = frame_problem(seq, frame, opts.features);
-    let (start_kind, result) = match prediction(seq, frame, history, &opts.predict_options()) {
+    let predicted = start.cloned().or_else(|| prediction(seq, frame, history, &opts.predict_options()));
+    let (start_kind, result) = match predicted {
         Some(p) if p.kind == StartKind::PriorFile => {
             (StartKind::PriorFile, estimate(&problem, variant, &p.pose, p.prior.as_ref(), &opts.solve, &opts.robust))
         }
@@ -230,7 +261,7 @@ pub fn solve_frame(
                     }
                 }
             }
-            (StartKind::Motion, result)
+            (p.kind, result)
         }
         None => {
             let sampling = opts.sampling_options(variant);
@@ -259,13 +290,14 @@ pub(crate) fn solve_frame_all(
     frame: usize,
     histories: &mut [Vec<Tracked>],
     opts: &RunOptions,
+    start: Option<&crate::frame::Prediction>,
 ) -> Vec<FrameResult> {
     // each variant from its own history: independent, so they run in
     // parallel (on the pool of `run`, or rayon's global one) with the same
     // results as one after the other
     use rayon::prelude::*;
     let solve = |(vi, h): (usize, &mut Vec<Tracked>)| {
-        let r = solve_frame(seq, frame, opts.variants[vi], h, opts);
+        let r = solve_frame_from(seq, frame, opts.variants[vi], h, opts, start);
         if let Ok(e) = &r.result {
             remember(h, Tracked { frame, pose: e.pose, cov: e.covariance });
         }
@@ -451,7 +483,7 @@ pub(crate) fn run_windows<'a>(
                       on_frame: &mut dyn FnMut(&Sequence, usize, Vec<FrameResult>) -> bool| {
         for frame in frames.clone() {
             let win = windows.get(frame)?;
-            let this = in_pool(pool, || solve_frame_all(&win, frame, histories, opts));
+            let this = in_pool(pool, || solve_frame_all(&win, frame, histories, opts, None));
             if !on_frame(&win, frame, this) {
                 break;
             }

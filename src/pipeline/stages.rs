@@ -69,6 +69,12 @@ pub struct PipelineOptions {
     /// KLT points on the model's faces).
     #[arg(long, value_enum, default_value_t)]
     pub measure: crate::frontend::Measure,
+    /// Learn the model's appearance: keypoint descriptors attached to the
+    /// model points at the first variant's `ok` poses (and, with faces, new
+    /// points where keypoints' rays meet them), written to the results'
+    /// `model.json` for pose from nothing later.
+    #[arg(long)]
+    pub learn: bool,
     /// The front end's settings (its features follow `--features`, its
     /// undistortion `--undistort`, its measurements `--measure`).
     #[arg(skip)]
@@ -92,6 +98,7 @@ impl Default for PipelineOptions {
             frontend: FrontendMode::Auto,
             undistort: crate::frontend::Undistort::default(),
             measure: crate::frontend::Measure::default(),
+            learn: false,
             frontend_options: FrontendOptions::default(),
             stop: None,
             keep: Keep::Frames,
@@ -263,6 +270,19 @@ pub struct RunReport {
     /// `Some(n)`: stopped by [`PipelineOptions::stop`] after its first `n`
     /// frames (everything here, results and extension, is of those frames).
     pub interrupted: Option<usize>,
+    /// `--learn`: what was learned, and the frames that could not be read.
+    pub learned: Option<LearnedReport>,
+}
+
+/// What `--learn` learned.
+#[derive(Clone, Debug, Default)]
+pub struct LearnedReport {
+    pub frames: usize,
+    /// Existing model points that took descriptors, and new points on faces.
+    pub points: usize,
+    pub new_points: usize,
+    pub descriptors: usize,
+    pub skipped: Vec<(usize, String)>,
 }
 
 /// The front end's counts summed over a run's frames (the summary's line).
@@ -276,6 +296,8 @@ pub struct FrontendTotals {
     pub point_matches: usize,
     pub line_matches: usize,
     pub rejected: usize,
+    /// Frames started from nothing (keypoints matched to the learned appearance).
+    pub relocalized: usize,
     pub time_ms: f64,
 }
 
@@ -289,6 +311,7 @@ impl FrontendTotals {
         self.point_matches += r.matched.len();
         self.line_matches += r.matched_lines.len();
         self.rejected += r.rejected;
+        self.relocalized += r.relocalized as usize;
         self.time_ms += r.time_ms;
     }
 }
@@ -340,6 +363,10 @@ struct Tally {
     frontend: FrontendTotals,
     solve_ms: f64,
     extension_ms: f64,
+    /// `--learn`: the model's appearance from the first variant's `ok` frames.
+    learner: Option<crate::frontend::relocalize::Learner>,
+    /// Frames learning could not read, and why.
+    learn_skipped: Vec<(usize, String)>,
 }
 
 /// The extension fed a frame at a time, and, for an observer that asks,
@@ -392,6 +419,8 @@ impl Tally {
             frontend: FrontendTotals::default(),
             solve_ms: 0.0,
             extension_ms: 0.0,
+            learner: None,
+            learn_skipped: Vec::new(),
         }
     }
 
@@ -404,6 +433,11 @@ impl Tally {
         }
         if let Some(w) = &mut self.writer {
             w.frame(&rs)?;
+        }
+        if let (Some(l), Some(e)) = (&mut self.learner, rs.first().and_then(|r| r.ok_estimate())) {
+            if let Err(why) = l.add(seq, f, e) {
+                self.learn_skipped.push((f, why));
+            }
         }
         if let Some(x) = &mut self.extension {
             let t = Instant::now();
@@ -481,6 +515,7 @@ impl Run<'_> {
             robust: self.run_opts.robust.clone(),
             undistort: self.opts.undistort,
             measure: self.opts.measure,
+            tracking: self.run_opts.tracking == super::Tracking::On,
             ..self.opts.frontend_options.clone()
         };
         let mut matcher = crate::frontend::Matcher::new(&fo);
@@ -497,7 +532,9 @@ impl Run<'_> {
                 solved.observations.clear();
             }
             solved.observations.extend(rep.observations.iter().cloned());
-            let rs = super::in_pool(self.pool, || super::solve_frame_all(&solved, f, histories, self.run_opts));
+            let rs = super::in_pool(self.pool, || {
+                super::solve_frame_all(&solved, f, histories, self.run_opts, rep.relocalization.as_ref())
+            });
             tally.frame(&solved, f, rs, observer)?;
             tally.frontend_frame(rep);
             if self.stopped() && f + 1 < seq.n_frames {
@@ -562,7 +599,14 @@ fn drive(
         Some(dir) => Some(crate::pipeline::results::ResultsWriter::create(dir, &plan.variants, &seq.ground_truth)?),
         None => None,
     };
+    if opts.learn && seq.frames.is_empty() {
+        return Err(Error::Options("--learn needs the sequence's frames (its images)".into()));
+    }
     let mut tally = Tally::new(seq, &plan, observer, keep, writer);
+    if opts.learn {
+        let fo = &opts.frontend_options;
+        tally.learner = Some(crate::frontend::relocalize::Learner::new(fo.appearance.clone(), fo.faces));
+    }
     let streamed = seq.observation_file.is_some();
     let window = if streamed { WINDOW } else { seq.n_frames.max(1) };
     let t = Instant::now();
@@ -594,7 +638,18 @@ fn drive(
     if let Some(x) = &mut extension {
         x.line_errors = crate::extension::line_errors(seq, &x.extension.model);
     }
-    let model = extension.as_ref().map(|e| e.extension.model.clone()).unwrap_or_else(|| seq.model.clone());
+    let mut model = extension.as_ref().map(|e| e.extension.model.clone()).unwrap_or_else(|| seq.model.clone());
+    let learned = tally.learner.take().map(|l| {
+        let report = LearnedReport {
+            frames: l.frames,
+            points: l.appearance.len() - l.new_points.len(),
+            new_points: l.new_points.len(),
+            descriptors: l.n_descriptors(),
+            skipped: std::mem::take(&mut tally.learn_skipped),
+        };
+        l.apply(&mut model);
+        report
+    });
     if let Some(w) = tally.writer {
         w.finish(&model, interrupted.map(|n| (n, seq.n_frames)))?;
     }
@@ -610,6 +665,7 @@ fn drive(
         times,
         streamed: !keep,
         interrupted,
+        learned,
     })
 }
 
@@ -692,6 +748,18 @@ impl RunReport {
         if let Some(x) = &self.extension {
             text += &extension_text(x);
         }
+        if let Some(l) = &self.learned {
+            o!(
+                "learned: {} descriptors on {} model points and {} new points on faces, from {} frames",
+                l.descriptors,
+                l.points,
+                l.new_points,
+                l.frames
+            );
+            for (f, why) in &l.skipped {
+                o!("  learning skipped frame {f}: {why}");
+            }
+        }
         if let Some(t) = &self.frontend_totals {
             let n = t.frames.max(1) as f64;
             o!(
@@ -707,6 +775,9 @@ impl RunReport {
                 t.rejected as f64 / n,
                 t.time_ms / n
             );
+            if t.relocalized > 0 {
+                o!("  {} frames relocalized (pose from nothing by the learned appearance)", t.relocalized);
+            }
         }
         text
     }
@@ -827,7 +898,7 @@ pub fn run_frontend(seq: &Sequence, fo: &FrontendOptions, observer: &mut dyn Obs
         observer.frontend_frame(seq, &rep)?;
         solved.observations.clear();
         solved.observations.extend(rep.observations.iter().cloned());
-        super::solve_frame_all(&solved, f, &mut histories, &opts);
+        super::solve_frame_all(&solved, f, &mut histories, &opts, rep.relocalization.as_ref());
         reps.push(rep);
     }
     Ok(reps)

@@ -3,6 +3,7 @@
 use super::csv::{Csv, CsvLines, Head, Row};
 use super::{Measurement, Observation, ObservationFile, ObservationRun, PriorRecord, SeqError, Sequence};
 use crate::geometry::{Intrinsics, Lens, LensModel, Mat3, Pose, Segment, Vec2, Vec3};
+use crate::model::appearance::Descriptor;
 use crate::model::{Model, ModelLine, ModelPoint, Status};
 use nalgebra::{Quaternion, UnitQuaternion};
 use serde::Deserialize;
@@ -106,6 +107,20 @@ struct PointJson {
     sigma: Option<f64>,
     #[serde(default)]
     cov: Option<Vec<f64>>,
+    /// Learned appearance: 256-bit descriptors, 64 hex digits each.
+    #[serde(default)]
+    descriptors: Vec<String>,
+    /// What a results `model.json` adds (read so that it can be a model
+    /// again, as a learned one is; not used).
+    #[serde(default)]
+    #[allow(dead_code)]
+    status: Option<Status>,
+    #[serde(default)]
+    #[allow(dead_code)]
+    n_views: Option<usize>,
+    #[serde(default)]
+    #[allow(dead_code)]
+    angle_deg: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -118,6 +133,25 @@ struct LineJson {
     sigma: Option<f64>,
     #[serde(default)]
     cov: Option<Vec<f64>>,
+    /// As a point's: what a results `model.json` adds.
+    #[serde(default)]
+    #[allow(dead_code)]
+    status: Option<Status>,
+    #[serde(default)]
+    #[allow(dead_code)]
+    n_views: Option<usize>,
+}
+
+/// A results `model.json`'s line covariance (36 numbers over both end
+/// points) as an input line's (one 3x3 for each end): the mean of the two
+/// end points' blocks. Any other length is left for [`cov_of`] to refuse.
+fn end_point_cov(cov: Option<Vec<f64>>) -> Option<Vec<f64>> {
+    match cov {
+        Some(c) if c.len() == 36 => {
+            Some((0..9).map(|i| (c[(i / 3) * 6 + i % 3] + c[(i / 3 + 3) * 6 + i % 3 + 3]) / 2.0).collect())
+        }
+        c => c,
+    }
 }
 
 /// A path named inside the sequence, refused if it leaves the folder.
@@ -241,6 +275,14 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
     for p in m.points {
         check_id(&p.id)?;
         let cov = cov_of(path, &text, &p.id, p.sigma, p.cov)?;
+        if !p.descriptors.is_empty() {
+            let ds = p.descriptors.iter().map(|d| Descriptor::from_hex(d)).collect::<Result<Vec<_>, _>>();
+            let ds = ds.map_err(|e| {
+                let line = line_of(&text, &format!("\"{}\"", p.id), 0).unwrap_or(1);
+                SeqError::at(path, line, "descriptors", format!("point {}: {e}", p.id))
+            })?;
+            model.appearance.insert(p.id.clone(), ds);
+        }
         model.points.push(ModelPoint {
             id: p.id,
             xyz: Vec3::from(p.xyz),
@@ -252,7 +294,7 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
     }
     for l in m.lines {
         check_id(&l.id)?;
-        let cov = cov_of(path, &text, &l.id, l.sigma, l.cov)?;
+        let cov = cov_of(path, &text, &l.id, l.sigma, end_point_cov(l.cov))?;
         if (Vec3::from(l.a) - Vec3::from(l.b)).norm() == 0.0 {
             let line = line_of(&text, &format!("\"{}\"", l.id), 0).unwrap_or(1);
             return Err(SeqError::at(path, line, "b", format!("line {}: end points coincide", l.id)));

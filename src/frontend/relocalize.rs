@@ -1,0 +1,407 @@
+//! Pose from nothing by the model's learned appearance (issue: frames that
+//! need no prior), as ViSP's `vpKeyPoint`, COLMAP's image registration and
+//! ORB-SLAM's relocalization do it: the frame's keypoints ([`super::orb`])
+//! matched to the descriptors the model points learned (nearest, ratio and
+//! mutual tests), then the minimal solvers' consensus (MSAC over P3P, as
+//! PoseLib), refined and judged by the same verdicts as any solve.
+//!
+//! Learning ([`learn`]) attaches a frame's keypoints to the model at a
+//! known pose: to a model point the frame observes when the point projects
+//! onto the keypoint, and, on a model with faces, to the 3D point where the
+//! keypoint's ray meets a visible face (a new point, with the covariance
+//! of that cast).
+
+use super::image::Gray;
+use super::orb::{self, Keypoint, MatchRule, OrbOptions};
+use crate::estimators::{
+    estimate_pose_without_initial, PointCorrespondence, PoseEstimate, PoseProblem, RobustOptions, SamplingOptions,
+    SolveOptions, Variant,
+};
+use crate::geometry::{Intrinsics, Mat6, Pose, Vec2};
+use crate::model::appearance::Descriptor;
+use crate::model::visibility::Visibility;
+use crate::model::{Model, ModelPoint, Status};
+use std::collections::BTreeSet;
+
+/// Learning's and pose from nothing's settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AppearanceOptions {
+    pub orb: OrbOptions,
+    pub rule: MatchRule,
+    /// A keypoint is a model point's when the point projects within this
+    /// many pixels of it, times its level's scale. Default 2.5: the
+    /// features front end's 2 px corner accuracy with some slack.
+    pub attach_px: f64,
+    /// A matched keypoint's accuracy at level 0, pixels (times its level's
+    /// scale above). Default 2.
+    pub sigma_px: f64,
+    /// Matches a frame needs to try a pose. Default 12.
+    pub min_matches: usize,
+    /// ... and inliers its consensus needs. Default 12. The verdicts'
+    /// support tests take a match's noise at its level's scale (2 px up to
+    /// 7 px), which lets a few chance matches agree: on the Model House
+    /// (frame 6 from frame 0's appearance) 7 inliers of 27 matches were
+    /// `ok` and 110 degrees off. ORB-SLAM asks 10 of its PnP consensus and
+    /// 50 after guided matching.
+    pub min_inliers: usize,
+    /// Keypoints cast onto a face this close to its outline are left, pixels. Default 5.
+    pub border_px: f64,
+    /// The consensus and its refinement. Default `msac_mod` (MSAC over the
+    /// model-space error, PoseLib's way of starting from nothing).
+    pub variant: Variant,
+    /// Learning also describes the frame as seen obliquely: ASIFT's
+    /// simulated tilts (Morel and Yu 2009), each at `longitudes`
+    /// directions. Default sqrt 2 and 2 at 4: on the Model House, learned on
+    /// frame 0, OpenCV's ORB matched frame 6 with 16 right matches, and
+    /// with these simulations 33.
+    pub tilts: Vec<f64>,
+    pub longitudes: usize,
+    /// A point keeps a descriptor only when it differs from each it has by
+    /// more than this many bits. Default 24.
+    pub distinct_bits: u32,
+}
+
+impl Default for AppearanceOptions {
+    fn default() -> Self {
+        AppearanceOptions {
+            orb: OrbOptions::default(),
+            rule: MatchRule::default(),
+            attach_px: 2.5,
+            sigma_px: 2.0,
+            min_matches: 12,
+            min_inliers: 12,
+            border_px: 5.0,
+            variant: Variant::MsacMod,
+            tilts: vec![std::f64::consts::SQRT_2, 2.0],
+            longitudes: 4,
+            distinct_bits: 24,
+        }
+    }
+}
+
+/// What one frame taught: descriptors of existing points, and new points
+/// on the faces with theirs.
+#[derive(Clone, Debug, Default)]
+pub struct Learned {
+    pub descriptors: Vec<(String, Descriptor)>,
+    pub new_points: Vec<(ModelPoint, Descriptor)>,
+}
+
+/// A frame at a known pose, for learning: its image (pinhole pixels), the
+/// model, camera, pose and pose covariance, the ids the frame observes,
+/// and what the pose sees of the faces (`None`: every face).
+pub struct KnownView<'a> {
+    pub img: &'a Gray,
+    /// A keypoint's pixel (the image's own) in the pinhole image, `None`
+    /// where the lens cannot say.
+    pub pinhole: &'a dyn Fn(&Vec2) -> Option<Vec2>,
+    pub model: &'a Model,
+    pub k: Intrinsics,
+    pub pose: Pose,
+    pub pose_cov: Mat6,
+    pub observed: &'a BTreeSet<String>,
+    pub seen: Option<&'a Visibility>,
+}
+
+/// Attaches the view's keypoints to the model. Each observed model point
+/// takes, per pyramid level, the keypoint nearest its projection (within
+/// `attach_px` times the level's scale); with faces, each keypoint left is
+/// cast onto the visible face its ray meets first (ids `a<first_id>`, ...).
+/// Then the same is done in the view's affine simulations
+/// ([`AppearanceOptions::tilts`]), whose keypoints attach to the observed
+/// points and the new ones alike.
+pub fn learn(view: &KnownView, first_id: usize, o: &AppearanceOptions) -> Learned {
+    let (kps, descs) = orb::detect_and_describe(view.img, &o.orb);
+    let at: Vec<Option<Vec2>> = kps.iter().map(|k| (view.pinhole)(&k.uv)).collect();
+    let mut targets: Vec<(String, Vec2)> = view
+        .model
+        .points
+        .iter()
+        .filter(|p| view.observed.contains(&p.id))
+        .filter_map(|p| Some((p.id.clone(), view.k.project(&view.pose.transform(&p.xyz))?)))
+        .collect();
+    let mut out = Learned::default();
+    let taken = attach(&targets, &kps, &at, &descs, o.attach_px, o, &mut out.descriptors);
+    if !view.model.faces.is_empty() {
+        let solved = super::klt::SolvedView {
+            model: view.model,
+            k: view.k,
+            pose: view.pose,
+            pose_cov: view.pose_cov,
+            seen: view.seen,
+        };
+        for (i, k) in kps.iter().enumerate().filter(|(i, _)| !taken[*i]) {
+            let sigma = o.sigma_px * o.orb.scale.powi(k.level as i32);
+            let Some(uv) = at[i] else { continue };
+            if let Some((xyz, cov)) = super::klt::cast(&solved, &uv, sigma, o.border_px) {
+                let id = format!("a{}", first_id + out.new_points.len());
+                targets.push((id.clone(), uv));
+                let point = ModelPoint { id, xyz, cov: Some(cov), status: Status::New, n_views: 1, angle_deg: None };
+                out.new_points.push((point, descs[i]));
+            }
+        }
+    }
+    for a in simulated_tilts(&o.tilts, o.longitudes) {
+        let (img, to_view) = affine_view(view.img, &a);
+        let (kps, descs) = orb::detect_and_describe(&img, &o.orb);
+        let at: Vec<Option<Vec2>> = kps.iter().map(|k| (view.pinhole)(&to_view(&k.uv))).collect();
+        let tilt = tilt_of(&a);
+        attach(&targets, &kps, &at, &descs, o.attach_px * tilt, o, &mut out.descriptors);
+    }
+    out
+}
+
+/// Each target (id, pinhole pixel) takes, per pyramid level, the keypoint
+/// (at `at`, pinhole pixels) nearest it within `reach` times the level's
+/// scale. Returns which keypoints were taken.
+fn attach(
+    targets: &[(String, Vec2)],
+    kps: &[Keypoint],
+    at: &[Option<Vec2>],
+    descs: &[Descriptor],
+    reach: f64,
+    o: &AppearanceOptions,
+    out: &mut Vec<(String, Descriptor)>,
+) -> Vec<bool> {
+    let mut taken = vec![false; kps.len()];
+    for (id, uv) in targets {
+        let mut nearest: Vec<Option<(f64, usize)>> = vec![None; o.orb.levels];
+        for (i, k) in kps.iter().enumerate() {
+            let Some(kuv) = at[i] else { continue };
+            let d = (kuv - uv).norm();
+            if d <= reach * o.orb.scale.powi(k.level as i32) && nearest[k.level].is_none_or(|(b, _)| d < b) {
+                nearest[k.level] = Some((d, i));
+            }
+        }
+        for (_, i) in nearest.into_iter().flatten() {
+            taken[i] = true;
+            out.push((id.clone(), descs[i]));
+        }
+    }
+    taken
+}
+
+/// ASIFT's simulated views (Morel and Yu 2009): for each tilt t and each of
+/// `longitudes` directions phi in [0, 180), the map that compresses the
+/// image by 1 / t along phi, `R(-phi) diag(1 / t, 1) R(phi)`.
+fn simulated_tilts(tilts: &[f64], longitudes: usize) -> Vec<nalgebra::Matrix2<f64>> {
+    let mut out = Vec::new();
+    for &t in tilts.iter().filter(|t| **t > 1.0) {
+        for j in 0..longitudes {
+            let phi = std::f64::consts::PI * j as f64 / longitudes as f64;
+            let r = nalgebra::Rotation2::new(phi).into_inner();
+            out.push(r.transpose() * nalgebra::Matrix2::new(1.0 / t, 0.0, 0.0, 1.0) * r);
+        }
+    }
+    out
+}
+
+/// The strongest compression of the linear map `a` (1 over its smaller
+/// singular value; 1 for none).
+fn tilt_of(a: &nalgebra::Matrix2<f64>) -> f64 {
+    let s = a.singular_values().min();
+    if s > 0.0 {
+        (1.0 / s).max(1.0)
+    } else {
+        1.0
+    }
+}
+
+/// `img` under the linear map `a` (anti-aliased by a blur of 0.8 sqrt(t^2 - 1)
+/// first, t the strongest compression, as ASIFT), on a canvas that holds it
+/// all, and the map from the canvas' pixels back to `img`'s.
+fn affine_view(img: &Gray, a: &nalgebra::Matrix2<f64>) -> (Gray, impl Fn(&Vec2) -> Vec2) {
+    let inv = a.try_inverse().unwrap_or_else(nalgebra::Matrix2::identity);
+    let t = tilt_of(a).min(8.0);
+    let src = super::image::blur(img, (0.8 * (t * t - 1.0).max(0.0).sqrt()) as f32);
+    let (w, h) = (img.w as f64, img.h as f64);
+    let corners = [Vec2::new(0.0, 0.0), Vec2::new(w, 0.0), Vec2::new(0.0, h), Vec2::new(w, h)].map(|c| a * c);
+    let lo = corners.iter().fold(Vec2::repeat(f64::INFINITY), |m, c| m.inf(c));
+    let hi = corners.iter().fold(Vec2::repeat(f64::NEG_INFINITY), |m, c| m.sup(c));
+    let (cw, ch) = ((hi.x - lo.x).ceil() as usize, (hi.y - lo.y).ceil() as usize);
+    let mut out = Gray::new(cw, ch);
+    let back = move |uv: &Vec2| inv * (uv + lo);
+    for y in 0..ch {
+        for x in 0..cw {
+            let p = back(&Vec2::new(x as f64, y as f64));
+            let inside = p.x >= 0.0 && p.y >= 0.0 && p.x <= w - 1.0 && p.y <= h - 1.0;
+            // outside the frame: the mean grey, which makes no corners
+            out.data[y * cw + x] = if inside { src.sample(p.x as f32, p.y as f32) } else { 128.0 };
+        }
+    }
+    (out, back)
+}
+
+/// A pose found from nothing: the estimate and the matches it came from
+/// (pinhole pixels; the consensus' inliers and outliers both).
+#[derive(Clone, Debug)]
+pub struct Found {
+    pub estimate: PoseEstimate,
+    pub matches: Vec<PointCorrespondence>,
+    pub keypoints: usize,
+}
+
+/// Why a frame found no pose from nothing.
+#[derive(Clone, Debug, thiserror::Error)]
+pub enum NotFound {
+    #[error("the model has no learned appearance (run a frame of known pose with --learn)")]
+    NoAppearance,
+    #[error("{matches} keypoint matches of {keypoints} keypoints (at least {needed} needed)")]
+    TooFewMatches { matches: usize, keypoints: usize, needed: usize },
+    #[error("the consensus of {matches} matches: {error}")]
+    Solve { matches: usize, error: crate::estimators::PoseError },
+    #[error("the consensus of {matches} matches is {status}")]
+    Contradicted { matches: usize, status: String },
+    #[error("{inliers} inliers of {matches} matches (at least {needed} needed)")]
+    TooFewInliers { inliers: usize, matches: usize, needed: usize },
+}
+
+/// The learned descriptors by point index ([`orb::match_descriptors`]' form).
+pub fn learned_descriptors(model: &Model) -> Vec<(usize, Descriptor)> {
+    let mut out = Vec::new();
+    for (i, p) in model.points.iter().enumerate() {
+        if let Some(ds) = model.appearance.get(&p.id) {
+            out.extend(ds.iter().map(|d| (i, *d)));
+        }
+    }
+    out
+}
+
+/// The frame's pose from its keypoints and the model's appearance alone.
+/// `pinhole` maps a keypoint (the frame's own pixels) to the pinhole
+/// image, `None` where the lens cannot.
+pub fn pose_from_nothing(
+    img: &Gray,
+    model: &Model,
+    learned: &[(usize, Descriptor)],
+    k: Intrinsics,
+    pinhole: &dyn Fn(&Vec2) -> Option<Vec2>,
+    settings: (&RobustOptions, &SolveOptions),
+    o: &AppearanceOptions,
+) -> Result<Found, NotFound> {
+    if learned.is_empty() {
+        return Err(NotFound::NoAppearance);
+    }
+    let (kps, descs) = orb::detect_and_describe(img, &o.orb);
+    let matched = orb::match_descriptors(&descs, learned, &o.rule);
+    let mut problem = PoseProblem::new(k);
+    for (fi, pi, _) in &matched {
+        let (kp, p) = (&kps[*fi], &model.points[*pi]);
+        let Some(uv) = pinhole(&kp.uv) else { continue };
+        problem.points.push(PointCorrespondence {
+            id: p.id.clone(),
+            xyz: p.xyz,
+            uv,
+            sigma: o.sigma_px * o.orb.scale.powi(kp.level as i32),
+            cov: None,
+            model_cov: p.cov,
+        });
+    }
+    let n = problem.points.len();
+    if n < o.min_matches {
+        return Err(NotFound::TooFewMatches { matches: n, keypoints: kps.len(), needed: o.min_matches });
+    }
+    let (robust, solve) = settings;
+    let sampling = SamplingOptions { refine: o.variant, robust: robust.clone(), ..SamplingOptions::default() };
+    let found = estimate_pose_without_initial(&problem, &sampling, solve)
+        .map_err(|error| NotFound::Solve { matches: n, error })?;
+    let estimate = found.best;
+    if !estimate.verdict.is_ok() {
+        return Err(NotFound::Contradicted { matches: n, status: estimate.verdict.status() });
+    }
+    if estimate.n_inliers() < o.min_inliers {
+        return Err(NotFound::TooFewInliers { inliers: estimate.n_inliers(), matches: n, needed: o.min_inliers });
+    }
+    Ok(Found { estimate, matches: problem.points, keypoints: kps.len() })
+}
+
+/// The first free number of a new point's id `a<n>` in `model` (a learned
+/// model learned again keeps its points' ids).
+fn next_new_id(model: &Model) -> usize {
+    let n = model.points.iter().filter_map(|p| p.id.strip_prefix('a')?.parse::<usize>().ok()).max();
+    n.map_or(0, |n| n + 1)
+}
+
+/// Learning over a run ([`learn`] on each frame whose pose is `ok`): the
+/// descriptors gathered per point (at most `max_per_point`, the first
+/// ones) and the new points on faces, for the results' `model.json`.
+pub struct Learner {
+    o: AppearanceOptions,
+    faces: crate::model::visibility::FaceAngles,
+    pub appearance: crate::model::appearance::Appearance,
+    pub new_points: Vec<ModelPoint>,
+    /// Frames learned from.
+    pub frames: usize,
+    max_per_point: usize,
+}
+
+impl Learner {
+    pub fn new(o: AppearanceOptions, faces: crate::model::visibility::FaceAngles) -> Self {
+        Learner { o, faces, appearance: Default::default(), new_points: Vec::new(), frames: 0, max_per_point: 8 }
+    }
+
+    /// Frame `f` of `seq`, solved `ok` at `est`'s pose: its observed ids
+    /// (given, or the front end's matches) and the points learned so far
+    /// take its keypoints. A frame whose image cannot be read teaches
+    /// nothing and says why.
+    pub fn add(&mut self, seq: &crate::io::sequence::Sequence, f: usize, est: &PoseEstimate) -> Result<(), String> {
+        let img = super::read_frame(seq, f, 0.0).map_err(|e| e.to_string())?;
+        let (k, lens) = (seq.camera_for(f), seq.lens_for(f));
+        let pinhole = |uv: &Vec2| {
+            if lens.is_pinhole() {
+                Some(*uv)
+            } else {
+                k.undistort_pixel(&lens, uv).map(|(u, _)| u)
+            }
+        };
+        let mut observed: BTreeSet<String> = seq.frame_observations(f).iter().map(|o| o.id.clone()).collect();
+        let with_new;
+        let model = if self.new_points.is_empty() {
+            &seq.model
+        } else {
+            let mut m = seq.model.clone();
+            m.points.extend(self.new_points.iter().cloned());
+            observed.extend(self.new_points.iter().map(|p| p.id.clone()));
+            with_new = m;
+            &with_new
+        };
+        let seen = crate::model::visibility::Sight::new(self.faces, f64::INFINITY).at(model, &k, &est.pose);
+        let view = KnownView {
+            img: &img,
+            pinhole: &pinhole,
+            model,
+            k,
+            pose: est.pose,
+            pose_cov: est.covariance,
+            observed: &observed,
+            seen: seen.as_ref(),
+        };
+        let learned = learn(&view, next_new_id(&seq.model) + self.new_points.len(), &self.o);
+        // a new point's own keypoint's descriptor first, then the rest
+        let own = learned.new_points.iter().map(|(p, d)| (p.id.clone(), *d));
+        for (id, d) in own.chain(learned.descriptors) {
+            let v = self.appearance.entry(id).or_default();
+            // a near copy of one it has adds time to every match, not information
+            if v.len() < self.max_per_point && v.iter().all(|e| e.distance(&d) > self.o.distinct_bits) {
+                v.push(d);
+            }
+        }
+        self.new_points.extend(learned.new_points.into_iter().map(|(p, _)| p));
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Descriptors learned in all (existing and new points).
+    pub fn n_descriptors(&self) -> usize {
+        self.appearance.values().map(Vec::len).sum()
+    }
+
+    /// The learned appearance and new points into `model` (the run's
+    /// model, after extension when it ran).
+    pub fn apply(self, model: &mut Model) {
+        model.points.extend(self.new_points);
+        for (id, ds) in self.appearance {
+            model.appearance.entry(id).or_default().extend(ds);
+        }
+    }
+}
