@@ -592,17 +592,17 @@ impl Matcher {
                     .collect();
                 // what tracking carried belongs to another pose
                 self.forget();
-                // The learned points share their learning frame's pose
+                // The learned keypoints share their learning frame's pose
                 // error, which their own covariances (taken as independent)
-                // average away: the prediction is as uncertain as one frame
-                // of the motion model's (its gates, and the edges' prior),
-                // and the frame's own measurements decide.
+                // average away: the prediction's (its gates, and the edges'
+                // prior) adds `shared_sigma_*`, and the frame's own
+                // measurements decide.
                 let mut cov = e.covariance;
-                let motion = crate::frame::PredictOptions::default();
+                let (deg, rel) = (self.o.appearance.shared_sigma_deg, self.o.appearance.shared_sigma_rel);
                 let d = crate::frame::scene_distance(seq, &e.pose);
                 for i in 0..3 {
-                    cov[(i, i)] += motion.motion_sigma_deg.to_radians().powi(2);
-                    cov[(i + 3, i + 3)] += (motion.motion_sigma_rel * d).powi(2);
+                    cov[(i, i)] += deg.to_radians().powi(2);
+                    cov[(i + 3, i + 3)] += (rel * d).powi(2);
                 }
                 let p = Prediction { pose: e.pose, cov, prior: None, kind: StartKind::Relocalized };
                 rep.relocalization = Some(p.clone());
@@ -828,8 +828,15 @@ fn match_and_solve(input: &FrameInput, pred: &Prediction, o: &FrontendOptions, s
         let mut m = match_model(&seq.model, &view, input.tracks, input.segments, &mo);
         let features = if pass == 0 { first_pass_features(&mut m, input.tracks, o) } else { o.features };
         let problem = problem_from(seq, input.f, &m, features, sigma);
-        let est = solve_pass(&problem, pass, &pose, pred.prior.as_ref(), o)
-            .map_err(|why| Box::new((why, Some(m.clone()))))?;
+        let est = match solve_pass(&problem, pass, &pose, pred.prior.as_ref(), o) {
+            Ok(e) => e,
+            // a first pass whose wide matches the solver cannot fit at all
+            // (too few of a structure among the candidates: seen on a
+            // frame found from nothing, its tracks new) leaves the second
+            // pass to match from the prediction
+            Err(Failure::Solve { .. }) if pass == 0 => continue,
+            Err(why) => return Err(Box::new((why, Some(m)))),
+        };
         // a first hypothesis whose own pose does not see most of its
         // support is wrong (a camera put behind a wall): the second pass
         // matches from the prediction instead

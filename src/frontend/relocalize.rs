@@ -8,8 +8,10 @@
 //! Learning ([`learn`]) attaches a frame's keypoints to the model at a
 //! known pose: to a model point the frame observes when the point projects
 //! onto the keypoint, and, on a model with faces, to the 3D point where the
-//! keypoint's ray meets a visible face (a new point, with the covariance
-//! of that cast).
+//! keypoint's ray meets a visible face (a new keypoint of the model, with
+//! the covariance of that cast: [`crate::model::Model::keypoints`], for pose
+//! from nothing only, as ViSP keeps `vpKeyPoint`'s learned points apart
+//! from its CAD model).
 
 use super::image::Gray;
 use super::orb::{self, Keypoint, MatchRule, OrbOptions};
@@ -56,6 +58,15 @@ pub struct AppearanceOptions {
     /// with these simulations 33.
     pub tilts: Vec<f64>,
     pub longitudes: usize,
+    /// What a pose from nothing's prediction adds to its estimate's
+    /// covariance for the error its keypoints share (their learning
+    /// frame's): rotation, degrees per axis, and center, a fraction of the
+    /// distance to the model. Defaults 1.5 and 0.03, one frame of the
+    /// motion model's noise ([`crate::frame::PredictOptions`]): on a
+    /// rendered hallway (seed 3, frame 14 after five blank ones) 0.5 and
+    /// 0.01 gave a center 0.73 % of the depth off, these 0.05 %.
+    pub shared_sigma_deg: f64,
+    pub shared_sigma_rel: f64,
     /// A point keeps a descriptor only when it differs from each it has by
     /// more than this many bits. Default 24.
     pub distinct_bits: u32,
@@ -75,12 +86,14 @@ impl Default for AppearanceOptions {
             tilts: vec![std::f64::consts::SQRT_2, 2.0],
             longitudes: 4,
             distinct_bits: 24,
+            shared_sigma_deg: 1.5,
+            shared_sigma_rel: 0.03,
         }
     }
 }
 
-/// What one frame taught: descriptors of existing points, and new points
-/// on the faces with theirs.
+/// What one frame taught: descriptors of existing points, and new
+/// keypoints on the faces with theirs.
 #[derive(Clone, Debug, Default)]
 pub struct Learned {
     pub descriptors: Vec<(String, Descriptor)>,
@@ -259,7 +272,7 @@ pub enum NotFound {
 /// The learned descriptors by point index ([`orb::match_descriptors`]' form).
 pub fn learned_descriptors(model: &Model) -> Vec<(usize, Descriptor)> {
     let mut out = Vec::new();
-    for (i, p) in model.points.iter().enumerate() {
+    for (i, p) in model.points.iter().chain(&model.keypoints).enumerate() {
         if let Some(ds) = model.appearance.get(&p.id) {
             out.extend(ds.iter().map(|d| (i, *d)));
         }
@@ -284,9 +297,10 @@ pub fn pose_from_nothing(
     }
     let (kps, descs) = orb::detect_and_describe(img, &o.orb);
     let matched = orb::match_descriptors(&descs, learned, &o.rule);
+    let points: Vec<&ModelPoint> = model.points.iter().chain(&model.keypoints).collect();
     let mut problem = PoseProblem::new(k);
     for (fi, pi, _) in &matched {
-        let (kp, p) = (&kps[*fi], &model.points[*pi]);
+        let (kp, p) = (&kps[*fi], points[*pi]);
         let Some(uv) = pinhole(&kp.uv) else { continue };
         problem.points.push(PointCorrespondence {
             id: p.id.clone(),
@@ -318,7 +332,8 @@ pub fn pose_from_nothing(
 /// The first free number of a new point's id `a<n>` in `model` (a learned
 /// model learned again keeps its points' ids).
 fn next_new_id(model: &Model) -> usize {
-    let n = model.points.iter().filter_map(|p| p.id.strip_prefix('a')?.parse::<usize>().ok()).max();
+    let ids = model.points.iter().chain(&model.keypoints);
+    let n = ids.filter_map(|p| p.id.strip_prefix('a')?.parse::<usize>().ok()).max();
     n.map_or(0, |n| n + 1)
 }
 
@@ -355,15 +370,17 @@ impl Learner {
             }
         };
         let mut observed: BTreeSet<String> = seq.frame_observations(f).iter().map(|o| o.id.clone()).collect();
-        let with_new;
-        let model = if self.new_points.is_empty() {
+        // the keypoints learned before (the model's and this run's) take
+        // descriptors as the observed points do
+        let with_keypoints;
+        let model = if self.new_points.is_empty() && seq.model.keypoints.is_empty() {
             &seq.model
         } else {
             let mut m = seq.model.clone();
-            m.points.extend(self.new_points.iter().cloned());
-            observed.extend(self.new_points.iter().map(|p| p.id.clone()));
-            with_new = m;
-            &with_new
+            m.points.extend(seq.model.keypoints.iter().chain(&self.new_points).cloned());
+            observed.extend(seq.model.keypoints.iter().chain(&self.new_points).map(|p| p.id.clone()));
+            with_keypoints = m;
+            &with_keypoints
         };
         let seen = crate::model::visibility::Sight::new(self.faces, f64::INFINITY).at(model, &k, &est.pose);
         let view = KnownView {
@@ -399,7 +416,7 @@ impl Learner {
     /// The learned appearance and new points into `model` (the run's
     /// model, after extension when it ran).
     pub fn apply(self, model: &mut Model) {
-        model.points.extend(self.new_points);
+        model.keypoints.extend(self.new_points);
         for (id, ds) in self.appearance {
             model.appearance.entry(id).or_default().extend(ds);
         }

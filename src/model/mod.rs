@@ -165,8 +165,15 @@ pub struct Model {
     /// end where its views happened to see them, and a measurement may run
     /// past them.
     pub exact_line_ends: bool,
-    /// The points' learned descriptors ([`appearance`]), by point id.
+    /// The points' learned descriptors ([`appearance`]), by point id
+    /// (of `points` and `keypoints`).
     pub appearance: appearance::Appearance,
+    /// Learned keypoints: 3D points on the faces where keypoints of a
+    /// frame of known pose were seen (`--learn`), with their covariance
+    /// and descriptors, for pose from nothing alone. They are no landmarks:
+    /// their errors are shared (their learning frame's pose) where a
+    /// landmark's are its own, and the front end and the estimators leave them.
+    pub keypoints: Vec<ModelPoint>,
 }
 
 /// A landmark by id.
@@ -189,7 +196,7 @@ pub fn meters_per(unit: &str) -> Option<f64> {
 impl Model {
     /// Every coordinate times `s` (a change of units), covariances by `s^2`.
     pub fn scale(&mut self, s: f64) {
-        for p in &mut self.points {
+        for p in self.points.iter_mut().chain(&mut self.keypoints) {
             p.xyz *= s;
             p.cov = p.cov.map(|c| c * (s * s));
         }
@@ -216,15 +223,13 @@ impl Model {
             Some(m) => serde_json::json!(m.transpose().iter().copied().collect::<Vec<f64>>()),
             None => serde_json::Value::Null,
         };
-        let points: Vec<_> = self
-            .points
-            .iter()
-            .map(|p| {
-                let v = serde_json::json!({"id": p.id, "xyz": [p.xyz.x, p.xyz.y, p.xyz.z], "status": p.status,
-                                   "cov": cov(&p.cov), "n_views": p.n_views, "angle_deg": p.angle_deg});
-                self.with_descriptors(&p.id, v)
-            })
-            .collect();
+        let point = |p: &ModelPoint| {
+            let v = serde_json::json!({"id": p.id, "xyz": [p.xyz.x, p.xyz.y, p.xyz.z], "status": p.status,
+                               "cov": cov(&p.cov), "n_views": p.n_views, "angle_deg": p.angle_deg});
+            self.with_descriptors(&p.id, v)
+        };
+        let points: Vec<_> = self.points.iter().map(point).collect();
+        let keypoints: Vec<_> = self.keypoints.iter().map(point).collect();
         let lines: Vec<_> = self
             .lines
             .iter()
@@ -246,7 +251,11 @@ impl Model {
                                    "status": l.status, "cov": cov6, "n_views": l.n_views})
             })
             .collect();
-        self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }))
+        let mut v = self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }));
+        if !keypoints.is_empty() {
+            v["keypoints"] = serde_json::json!(keypoints);
+        }
+        v
     }
 
     /// A point's JSON with its learned descriptors, when it has any.

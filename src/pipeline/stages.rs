@@ -278,7 +278,7 @@ pub struct RunReport {
 #[derive(Clone, Debug, Default)]
 pub struct LearnedReport {
     pub frames: usize,
-    /// Existing model points that took descriptors, and new points on faces.
+    /// Model points that took descriptors, and new keypoints on faces.
     pub points: usize,
     pub new_points: usize,
     pub descriptors: usize,
@@ -750,7 +750,7 @@ impl RunReport {
         }
         if let Some(l) = &self.learned {
             o!(
-                "learned: {} descriptors on {} model points and {} new points on faces, from {} frames",
+                "learned: {} descriptors on {} model points and {} new keypoints on faces, from {} frames",
                 l.descriptors,
                 l.points,
                 l.new_points,

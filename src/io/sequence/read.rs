@@ -89,6 +89,9 @@ struct ModelJson {
     line_ends: Option<String>,
     #[serde(default)]
     faces: Vec<FaceJson>,
+    /// Learned keypoints (points for pose from nothing alone).
+    #[serde(default)]
+    keypoints: Vec<PointJson>,
 }
 
 #[derive(Deserialize)]
@@ -272,7 +275,8 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
         }
     };
     let mut model = Model { exact_line_ends, ..Model::default() };
-    for p in m.points {
+    let n_points = m.points.len();
+    for (i, p) in m.points.into_iter().chain(m.keypoints).enumerate() {
         check_id(&p.id)?;
         let cov = cov_of(path, &text, &p.id, p.sigma, p.cov)?;
         if !p.descriptors.is_empty() {
@@ -283,14 +287,13 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
             })?;
             model.appearance.insert(p.id.clone(), ds);
         }
-        model.points.push(ModelPoint {
-            id: p.id,
-            xyz: Vec3::from(p.xyz),
-            cov,
-            status: Status::Model,
-            n_views: 0,
-            angle_deg: None,
-        });
+        let point =
+            ModelPoint { id: p.id, xyz: Vec3::from(p.xyz), cov, status: Status::Model, n_views: 0, angle_deg: None };
+        if i < n_points {
+            model.points.push(point);
+        } else {
+            model.keypoints.push(point);
+        }
     }
     for l in m.lines {
         check_id(&l.id)?;

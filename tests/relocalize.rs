@@ -1,0 +1,193 @@
+//! Pose from nothing: the model's appearance learned on one frame of known
+//! pose (`--learn`), then frames with no prior and no observations found by
+//! their keypoints alone, and lost tracks relocalized.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use waymark::frontend::FrameReport;
+use waymark::io::sequence::{read_sequence, Sequence};
+use waymark::pipeline::{run_sequence, NoObserver, PipelineOptions, RunReport, Tracking};
+use waymark::research::synth::{scene, synthesize, write, SynthOptions};
+
+/// Frames `first..=last` of the sequence folder `src` as a folder of their
+/// own under `dir` (renumbered from 0): its frames (those in `blank` made
+/// a uniform grey), cameras and ground truth, its observations only with
+/// `observations`, no priors, and `model` as its `model.json` when given.
+fn excerpt(src: &Path, dir: &Path, range: (usize, usize), observations: bool, blank: &[usize]) -> PathBuf {
+    let (first, last) = range;
+    std::fs::create_dir_all(dir.join("frames")).unwrap();
+    let mut frames: Vec<PathBuf> = std::fs::read_dir(src.join("frames")).unwrap().map(|e| e.unwrap().path()).collect();
+    frames.sort();
+    for (i, f) in frames[first..=last].iter().enumerate() {
+        let to = dir.join("frames").join(format!("{i:04}.{}", f.extension().unwrap().to_str().unwrap()));
+        if blank.contains(&i) {
+            let img = image::open(f).unwrap().to_luma8();
+            image::GrayImage::from_pixel(img.width(), img.height(), image::Luma([128])).save(&to).unwrap();
+        } else {
+            std::fs::copy(f, &to).unwrap();
+        }
+    }
+    let mut files = vec!["cameras.csv", "ground_truth.csv"];
+    if observations {
+        files.push("observations.csv");
+    }
+    for name in files {
+        let Ok(text) = std::fs::read_to_string(src.join(name)) else { continue };
+        let mut lines = text.lines();
+        let mut out = format!("{}\n", lines.next().unwrap());
+        for l in lines {
+            let (frame, rest) = l.split_once(',').unwrap();
+            let frame: usize = frame.parse().unwrap();
+            if (first..=last).contains(&frame) {
+                out += &format!("{},{rest}\n", frame - first);
+            }
+        }
+        std::fs::write(dir.join(name), out).unwrap();
+    }
+    for name in ["sequence.toml", "model.json"] {
+        std::fs::copy(src.join(name), dir.join(name)).unwrap();
+    }
+    dir.to_path_buf()
+}
+
+/// `waymark run` on a folder, with `learn` and `tracking` as given, the
+/// front end on (the folders have frames and, but for learning, no observations).
+fn run(dir: &Path, learn: bool, tracking: Tracking, variants: &str) -> RunReport {
+    let mut seq = read_sequence(dir).unwrap();
+    let mut o = PipelineOptions { learn, ..PipelineOptions::default() };
+    o.run.tracking = tracking;
+    o.run.variants = variants.split(',').map(|v| v.parse().unwrap()).collect();
+    run_sequence(&mut seq, &o, &mut NoObserver).unwrap()
+}
+
+/// The learned model of a run written as the results' `model.json` into
+/// `dir` (it is the model of the runs that follow, read back).
+fn use_learned_model(report: &RunReport, dir: &Path) {
+    let text = serde_json::to_string_pretty(&report.model.to_results_json()).unwrap();
+    std::fs::write(dir.join("model.json"), text).unwrap();
+}
+
+/// Per frame of the first variant: `Some(center error / mean depth, center
+/// NEES)` for an `ok` frame, `None` otherwise.
+fn ok_errors(seq: &Sequence, report: &RunReport) -> Vec<Option<(f64, f64)>> {
+    report.results[0]
+        .iter()
+        .map(|r| {
+            let e = r.ok_estimate()?;
+            let gt = seq.ground_truth[&r.frame];
+            let d: Vec<f64> = seq.model.points.iter().map(|p| gt.transform(&p.xyz).z).filter(|z| *z > 0.0).collect();
+            let dc = e.pose.center() - gt.center();
+            let cov = e.covariance.fixed_view::<3, 3>(3, 3).into_owned();
+            let nees = cov.try_inverse().map_or(f64::INFINITY, |i| (dc.transpose() * i * dc)[(0, 0)]);
+            Some((dc.norm() / (d.iter().sum::<f64>() / d.len() as f64), nees))
+        })
+        .collect()
+}
+
+fn relocalized(report: &RunReport) -> Vec<usize> {
+    let reps: &[FrameReport] = report.frontend.as_deref().unwrap_or(&[]);
+    reps.iter().filter(|r| r.relocalized).map(|r| r.frame).collect()
+}
+
+/// A rendered hallway (20 frames, seed 3), learned on its frame 0 alone
+/// (its observations and frames, `--learn`), then all 20 frames with no
+/// prior and no observations, tracking on: frame 0 is found from nothing
+/// and every frame is `ok` within 0.5 % of the depth (measured on 40 frames
+/// of seed 1: at most 0.22 %; here at most 0.40 %). With frames 8-12 blank,
+/// they fail, tracking is back from nothing within two frames, and no frame
+/// is `ok` and wrong (over 1 % of the depth
+/// with a center NEES over 21.1, the verdicts' 99.99 % point of 3 dof).
+/// Without the learned appearance (the control) frame 0 has nothing to start
+/// from and fails, and so does every frame after it.
+#[test]
+fn a_hallway_learned_on_one_frame_is_found_from_nothing_and_relocalized() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("hallway");
+    let opts = SynthOptions { frames: 20, seed: 3, ..SynthOptions::default() };
+    write(&synthesize(&scene("hallway", 20, 3).unwrap(), &opts), &src).unwrap();
+    let first = excerpt(&src, &tmp.path().join("first"), (0, 0), true, &[]);
+    let learned = run(&first, true, Tracking::On, "med_r_and_t_mod");
+    let l = learned.learned.as_ref().unwrap();
+    assert_eq!(l.frames, 1);
+    assert!(l.points >= 20 && l.new_points > 100, "{l:?}");
+
+    let all = excerpt(&src, &tmp.path().join("all"), (0, 19), false, &[]);
+    let control = run(&all, false, Tracking::On, "med_r_and_t_mod");
+    assert!(control.results[0].iter().all(|r| r.ok_estimate().is_none()), "the control solved a frame");
+
+    use_learned_model(&learned, &all);
+    let seq = read_sequence(&all).unwrap();
+    assert!(!seq.model.appearance.is_empty(), "the learned model read back without its descriptors");
+    let report = run(&all, false, Tracking::On, "med_r_and_t_mod");
+    assert_eq!(relocalized(&report).first(), Some(&0));
+    for (f, e) in ok_errors(&seq, &report).iter().enumerate() {
+        let (err, _) = e.unwrap_or_else(|| panic!("frame {f} not ok: {}", report.results[0][f].status()));
+        assert!(err < 0.005, "frame {f}: {:.3} % of the depth", 100.0 * err);
+    }
+
+    let blanked = excerpt(&src, &tmp.path().join("blank"), (0, 19), false, &[8, 9, 10, 11, 12]);
+    use_learned_model(&learned, &blanked);
+    let report = run(&blanked, false, Tracking::On, "med_r_and_t_mod");
+    let errs = ok_errors(&seq, &report);
+    for f in 8..=12 {
+        assert!(errs[f].is_none(), "blank frame {f} is ok");
+    }
+    // the first frame after them is found from nothing; the features front
+    // end may not match enough from it (measured: frame 13 kept 5
+    // matches of its sparse corners, and failed), the next one does
+    let back = (13..=14).find(|f| errs[*f].is_some()).expect("tracking back within two frames of the blanks");
+    assert!(relocalized(&report).contains(&back), "frame {back} ok, relocalized: {:?}", relocalized(&report));
+    let (err, _) = errs[back].unwrap();
+    assert!(err < 0.005, "frame {back}: {:.3} %", 100.0 * err);
+    for (f, e) in errs.iter().enumerate() {
+        if let Some((err, nees)) = e {
+            assert!(!(*err > 0.01 && *nees > 21.1), "frame {f} ok and wrong: {:.2} %, NEES {nees:.0}", 100.0 * err);
+        }
+    }
+}
+
+/// The Oxford Model House learned on frame 0 (its 328 observed points:
+/// keypoints at their projections, and in ASIFT's simulated tilts), then
+/// frames 1-9 with no prior and no observations, `--tracking off`: the
+/// frames whose view shares enough with frame 0 are `ok` within 0.5 degree
+/// of the reference (measured: frames 1-5, at most 0.47 degree; the
+/// issue asks all nine), and none is `ok` and more than 0.5 degree off.
+/// Frames 6-9 look at the house's other end (frame 9 sees the gable frame 0
+/// does not): OpenCV's ORB, learned the same way, matches 16, 3, 4 and 1
+/// keypoints right there, and they fail.
+#[test]
+fn model_house_frames_are_found_from_the_first_frames_appearance() {
+    let Some(data) = common::dataset("vgg-model-house") else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("house");
+    waymark::io::oxford::import(&data, &src, 1.0, 1).unwrap();
+    let first = excerpt(&src, &tmp.path().join("first"), (0, 0), true, &[]);
+    let learned = run(&first, true, Tracking::On, "msac_mod");
+    let rest = excerpt(&src, &tmp.path().join("rest"), (1, 9), false, &[]);
+    use_learned_model(&learned, &rest);
+    let seq = read_sequence(&rest).unwrap();
+    let report = run(&rest, false, Tracking::Off, "msac_mod");
+    let mut ok = Vec::new();
+    for r in &report.results[0] {
+        if let Some(e) = r.ok_estimate() {
+            let gt = seq.ground_truth[&r.frame];
+            let d = e.pose.rotation * gt.rotation.inverse();
+            let deg = d.angle().to_degrees();
+            assert!(deg < 0.5, "frame {} (house frame {}) ok at {deg:.3} degrees", r.frame, r.frame + 1);
+            ok.push(r.frame + 1);
+        }
+    }
+    assert!(ok.len() >= 5, "ok house frames: {ok:?}");
+    // a pose from nothing is itself a verdict (`ok` or none): each found
+    // lies within 5 degrees of the reference (measured: 0.19-1.52, before
+    // the front end's matches refine it). Without the 12 inliers it must
+    // have, house frame 6 was found with 7 inliers of 27 matches, 110
+    // degrees off.
+    for r in report.frontend.as_deref().unwrap_or(&[]) {
+        if let Some(p) = &r.relocalization {
+            let deg = (p.pose.rotation * seq.ground_truth[&r.frame].rotation.inverse()).angle().to_degrees();
+            assert!(deg < 5.0, "house frame {} found from nothing {deg:.1} degrees off", r.frame + 1);
+        }
+    }
+}
