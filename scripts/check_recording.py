@@ -140,6 +140,14 @@ if any(k[0] == "/frame/frontend/klt_points" for k in seen):
     checks += 1
     if len(seen[("/frame/frontend/klt_points", "Points2D")]) < len(frames) - 1:
         problems.append("the KLT points are not logged on every frame after the first")
+# pose from nothing (a model with learned appearance): each relocalized
+# frame (named in the log) has its keypoint matches and its scalar
+import re
+relocalized = sorted(int(m.group(1)) for t in log_texts for m in [re.search(r"frame (\d+): relocalized", t)] if m)
+if relocalized:
+    print(f"check_recording: frames relocalized: {relocalized}")
+    need("/frame/frontend/keypoint_matches", "Points2D", relocalized, "keypoint matches of a relocalized frame")
+    need("/metrics/frontend/relocalized", "Scalars", relocalized, "relocalized scalar")
 checks += 1
 if not any(k[0] == "/world/model/points" for k in seen):
     problems.append("the model points are missing")

@@ -158,3 +158,57 @@ print(f"teabox, {n} frames, from initial_pose.txt")
 print(f"{'tracker':26} {'frames':>6} {'edges<=1.5px':>12} {'ms/frame':>9} {'track ms':>9}  note")
 for name, k, share, ms, tms, note in rows:
     print(f"{name:26} {k:6d} {100 * share:11.1f}% {ms:9.2f} {tms:9.2f}  {note}")
+
+
+# pose from nothing (issue 29): the appearance learned on frame 0 at the
+# edges' solve from initial_pose.txt (`waymark run --learn` on a sequence
+# of that frame alone), then every other frame alone, with no prior
+# (`--tracking off`): each frame's keypoints matched to the learned ones,
+# and the moving edges from the pose they give. Compared at the box's 8
+# corners with the tracked edges run above (and with ViSP's edges).
+def frames_seq(name, idx, model, prior):
+    d = os.path.join(a.out, name)
+    shutil.rmtree(d, ignore_errors=True)
+    os.makedirs(os.path.join(d, "frames"))
+    for i, f in enumerate(idx):
+        shutil.copy(os.path.join(a.data, "frames", frames[f]), os.path.join(d, "frames", f"{i:04d}.png"))
+    toml = open(os.path.join(seq, "sequence.toml")).read().replace('model = "teabox.cao"\n', "")
+    open(os.path.join(d, "sequence.toml"), "w").write(toml)
+    shutil.copy(model, os.path.join(d, "model.json"))
+    if prior:
+        shutil.copy(os.path.join(seq, "priors.csv"), d)
+    return d
+
+
+first = frames_seq("learn_seq", [0], model_json, True)
+subprocess.run([wm, "run", first, "--measure", "edges", "--learn", "--results", os.path.join(a.out, "learned")],
+               check=True, capture_output=True)
+rest = frames_seq("alone_seq", list(range(1, n)), os.path.join(a.out, "learned", "model.json"), False)
+t = time.perf_counter()
+r = subprocess.run([wm, "run", rest, "--measure", "edges", "--tracking", "off", "--results", os.path.join(a.out, "alone")],
+                   capture_output=True, text=True, check=True)
+wall = (time.perf_counter() - t) * 1e3 / (n - 1)
+alone = {p["frame"] + 1: (quat_to_mat(np.array(p["q"])), np.array(p["t"]), p["status"])
+         for p in json.load(open(os.path.join(a.out, "alone", "poses.json"))) if p.get("q")}
+corners = np.array([p["xyz"] for p in json.load(open(model_json))["points"]])
+
+
+def corner_px(ra, ta, rb, tb):
+    pa, pb = (corners @ ra.T + ta) @ K.T, (corners @ rb.T + tb) @ K.T
+    return np.linalg.norm(pa[:, :2] / pa[:, 2:] - pb[:, :2] / pb[:, 2:], axis=1).max()
+
+
+tracked = {p["frame"]: (quat_to_mat(np.array(p["q"])), np.array(p["t"]))
+           for p in json.load(open(os.path.join(a.out, "edges", "poses.json"))) if p.get("q")}
+visp = {}
+for line in open(os.path.join(a.out, "visp_edges.txt")):
+    f, tx, ty, tz, ux, uy, uz, _ = map(float, line.split())
+    visp[int(f)] = (cv2.Rodrigues(np.array([ux, uy, uz]))[0], np.array([tx, ty, tz]))
+oks = sum(s == "ok" for _, _, s in alone.values())
+share = edge_share({f: (R, t) for f, (R, t, _) in alone.items()})
+print(f"pose from nothing: edges within 1.5 px {100 * share:.1f}% (the tracked runs' above)")
+for name, ref in [("waymark's tracked edges", tracked), ("ViSP's tracked edges", visp)]:
+    d = [corner_px(R, t, *ref[f]) for f, (R, t, s) in alone.items() if s == "ok" and f in ref]
+    within = sum(x <= 2.0 for x in d)
+    print(f"pose from nothing, frames 1-{n - 1} alone: {oks}/{n - 1} ok, {wall:.1f} ms a frame; against {name} "
+          f"at the box corners: median {np.median(d):.2f} px, worst {max(d):.2f} px, {within} within 2 px")

@@ -130,8 +130,8 @@ fn a_hallway_learned_on_one_frame_is_found_from_nothing_and_relocalized() {
     use_learned_model(&learned, &blanked);
     let report = run(&blanked, false, Tracking::On, "med_r_and_t_mod");
     let errs = ok_errors(&seq, &report);
-    for f in 8..=12 {
-        assert!(errs[f].is_none(), "blank frame {f} is ok");
+    for (f, e) in errs.iter().enumerate().take(13).skip(8) {
+        assert!(e.is_none(), "blank frame {f} is ok");
     }
     // the first frame after them is found from nothing; the features front
     // end may not match enough from it (measured: frame 13 kept 5

@@ -72,29 +72,34 @@ const CIRCLE: [(i32, i32); 16] = [
     (-1, -3),
 ];
 
-/// A level of the pyramid: the image, its smoothed copy (the descriptor's)
-/// and its scale to level 0.
+/// A level of the pyramid: the image and its scale to level 0.
 struct Level {
     img: Gray,
-    smooth: Gray,
     scale: f64,
 }
 
 /// Detects keypoints over the pyramid of `img` and describes each.
 pub fn detect_and_describe(img: &Gray, o: &OrbOptions) -> (Vec<Keypoint>, Vec<Descriptor>) {
+    use rayon::prelude::*;
     let levels = pyramid(img, o);
     let quota = level_quotas(o, levels.len());
-    let mut kps = Vec::new();
-    let mut descs = Vec::new();
-    for (l, lv) in levels.iter().enumerate() {
-        for (x, y, response) in fast_keypoints(&lv.img, o.fast_threshold, quota[l], o.cell) {
-            let angle = centroid_angle(&lv.img, x, y);
-            let uv = Vec2::new((x as f64 + 0.5) * lv.scale - 0.5, (y as f64 + 0.5) * lv.scale - 0.5);
-            kps.push(Keypoint { uv, level: l, angle, response });
-            descs.push(describe_at(&lv.smooth, x, y, angle));
-        }
-    }
-    (kps, descs)
+    // the levels are independent: in parallel (the same keypoints in the same order)
+    let per_level: Vec<Vec<(Keypoint, Descriptor)>> = levels
+        .par_iter()
+        .enumerate()
+        .map(|(l, lv)| {
+            let smooth = smoothed(&lv.img);
+            fast_keypoints(&lv.img, o.fast_threshold, quota[l], o.cell)
+                .into_iter()
+                .map(|(x, y, response)| {
+                    let angle = centroid_angle(&lv.img, x, y);
+                    let uv = Vec2::new((x as f64 + 0.5) * lv.scale - 0.5, (y as f64 + 0.5) * lv.scale - 0.5);
+                    (Keypoint { uv, level: l, angle, response }, describe_at(&smooth, x, y, angle))
+                })
+                .collect()
+        })
+        .collect();
+    per_level.into_iter().flatten().unzip()
 }
 
 /// Descriptors of given level-0 keypoints, each at its own angle (the
@@ -143,7 +148,7 @@ fn pyramid(img: &Gray, o: &OrbOptions) -> Vec<Level> {
             None => img.clone(),
             Some(prev) => resize(&prev.img, w, h),
         };
-        out.push(Level { smooth: smoothed(&level), img: level, scale });
+        out.push(Level { img: level, scale });
     }
     out
 }
@@ -171,9 +176,10 @@ fn fast_keypoints(img: &Gray, t: f32, quota: usize, cell: usize) -> Vec<(usize, 
     let (w, h) = (img.w, img.h);
     let mut score = vec![0.0f32; w * h];
     let lo = EDGE - 1;
+    let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dy as isize * w as isize + dx as isize);
     for y in lo..h - lo {
         for x in lo..w - lo {
-            score[y * w + x] = fast_score(img, x, y, t);
+            score[y * w + x] = fast_score(&img.data, y * w + x, &offsets, t);
         }
     }
     let mut found = Vec::new();
@@ -213,33 +219,28 @@ fn fast_keypoints(img: &Gray, t: f32, quota: usize, cell: usize) -> Vec<(usize, 
     kept
 }
 
-/// FAST-9's test at (x, y): 9 contiguous circle pixels all brighter than
-/// the center by `t`, or all darker; the score is the summed excess over
-/// `t` of the pixels of that kind (0: not a corner).
+/// FAST-9's test at pixel `i` (the circle at `offsets` from it): 9
+/// contiguous circle pixels all brighter than the center by `t`, or all
+/// darker; the score is the summed excess over `t` of the pixels of that
+/// kind (0: not a corner).
 #[inline]
-fn fast_score(img: &Gray, x: usize, y: usize, t: f32) -> f32 {
-    let w = img.w as i32;
-    let c = img.data[y * img.w + x];
-    let at = |i: usize| {
-        let (dx, dy) = CIRCLE[i];
-        img.data[((y as i32 + dy) * w + x as i32 + dx) as usize]
-    };
-    // 9 contiguous of 16 take in at least two of the four compass pixels
-    let compass = [at(0), at(4), at(8), at(12)];
-    let bright = compass.iter().filter(|&&v| v > c + t).count();
-    let dark = compass.iter().filter(|&&v| v < c - t).count();
-    if bright < 2 && dark < 2 {
+fn fast_score(data: &[f32], i: usize, offsets: &[isize; 16], t: f32) -> f32 {
+    let c = data[i];
+    let at = |k: usize| data[(i as isize + offsets[k]) as usize];
+    // an arc of 9 of the 16 holds pixel 0 or 8, and pixel 4 or 12
+    let differs = |v: f32| v > c + t || v < c - t;
+    if !(differs(at(0)) || differs(at(8))) || !(differs(at(4)) || differs(at(12))) {
         return 0.0;
     }
     let (mut bm, mut dm) = (0u32, 0u32);
     let (mut bs, mut ds) = (0.0f32, 0.0f32);
-    for i in 0..16 {
-        let v = at(i);
+    for k in 0..16 {
+        let v = at(k);
         if v > c + t {
-            bm |= 1 << i;
+            bm |= 1 << k;
             bs += v - c - t;
         } else if v < c - t {
-            dm |= 1 << i;
+            dm |= 1 << k;
             ds += c - t - v;
         }
     }
@@ -372,6 +373,28 @@ pub fn match_descriptors(
     learned: &[(usize, Descriptor)],
     rule: &MatchRule,
 ) -> Vec<(usize, usize, u32)> {
+    // the distances are popcounts: compiled a second time with the CPU's
+    // own instruction (x86-64's baseline has none), taken when it has it
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("popcnt") && std::env::var_os("WAYMARK_NO_SIMD").is_none() {
+        // SAFETY: the CPU was checked for popcnt
+        return unsafe { match_popcnt(frame, learned, rule) };
+    }
+    match_body(frame, learned, rule)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "popcnt")]
+unsafe fn match_popcnt(
+    frame: &[Descriptor],
+    learned: &[(usize, Descriptor)],
+    rule: &MatchRule,
+) -> Vec<(usize, usize, u32)> {
+    match_body(frame, learned, rule)
+}
+
+#[inline(always)]
+fn match_body(frame: &[Descriptor], learned: &[(usize, Descriptor)], rule: &MatchRule) -> Vec<(usize, usize, u32)> {
     let n_points = learned.iter().map(|(p, _)| p + 1).max().unwrap_or(0);
     let mut best_of_point = vec![(u32::MAX, usize::MAX); n_points];
     let mut candidates = Vec::new();

@@ -355,12 +355,18 @@ impl Learner {
         Learner { o, faces, appearance: Default::default(), new_points: Vec::new(), frames: 0, max_per_point: 8 }
     }
 
-    /// Frame `f` of `seq`, solved `ok` at `est`'s pose: its observed ids
+    /// Frame `f` of `seq`, solved `ok` at `pose` (covariance `cov`): its observed ids
     /// (given, or the front end's matches) and the points learned so far
     /// take its keypoints. A frame whose image cannot be read teaches
     /// nothing and says why.
-    pub fn add(&mut self, seq: &crate::io::sequence::Sequence, f: usize, est: &PoseEstimate) -> Result<(), String> {
-        let img = super::read_frame(seq, f, 0.0).map_err(|e| e.to_string())?;
+    pub fn add(
+        &mut self,
+        seq: &crate::io::sequence::Sequence,
+        f: usize,
+        pose: &Pose,
+        cov: &Mat6,
+    ) -> Result<(), super::Failure> {
+        let img = super::read_frame(seq, f, 0.0)?;
         let (k, lens) = (seq.camera_for(f), seq.lens_for(f));
         let pinhole = |uv: &Vec2| {
             if lens.is_pinhole() {
@@ -382,14 +388,14 @@ impl Learner {
             with_keypoints = m;
             &with_keypoints
         };
-        let seen = crate::model::visibility::Sight::new(self.faces, f64::INFINITY).at(model, &k, &est.pose);
+        let seen = crate::model::visibility::Sight::new(self.faces, f64::INFINITY).at(model, &k, pose);
         let view = KnownView {
             img: &img,
             pinhole: &pinhole,
             model,
             k,
-            pose: est.pose,
-            pose_cov: est.covariance,
+            pose: *pose,
+            pose_cov: *cov,
             observed: &observed,
             seen: seen.as_ref(),
         };

@@ -13,7 +13,7 @@ pub struct Descriptor(pub [u64; 4]);
 
 impl Descriptor {
     /// The Hamming distance (differing bits, 0-256).
-    #[inline]
+    #[inline(always)]
     pub fn distance(&self, o: &Descriptor) -> u32 {
         (self.0[0] ^ o.0[0]).count_ones()
             + (self.0[1] ^ o.0[1]).count_ones()

@@ -770,6 +770,7 @@ impl Recorder {
         )
         .map_err(err)?;
         self.log_edge_sites(cam, rep)?;
+        self.log_relocalization(cam, rep)?;
         let rec = &self.rec;
         let (up, ul): (Vec<[f32; 2]>, Vec<String>) = rep.unmatched.iter().map(|(id, uv)| (v2(uv), id.clone())).unzip();
         rec.log(
@@ -803,6 +804,38 @@ impl Recorder {
         Ok(())
     }
 
+    /// A frame found from nothing ([`crate::frontend::relocalize`]): its
+    /// keypoint matches to the learned appearance (green in the consensus,
+    /// red out), a `relocalized` scalar of 1 and a line in the log; other
+    /// frames clear the matches.
+    fn log_relocalization(&self, cam: &str, rep: &crate::frontend::FrameReport) -> Result<(), Error> {
+        let rec = &self.rec;
+        let points: Vec<[f32; 2]> = rep.keypoint_matches.iter().map(|(_, uv, _)| v2(uv)).collect();
+        let colors: Vec<rerun::Color> =
+            rep.keypoint_matches.iter().map(|(_, _, inlier)| weight_color(if *inlier { 1.0 } else { 0.0 })).collect();
+        let labels: Vec<String> = rep.keypoint_matches.iter().map(|(id, _, _)| id.clone()).collect();
+        rec.log(
+            entity::below(cam, "keypoint_matches"),
+            &rerun::Points2D::new(points)
+                .with_colors(colors)
+                .with_labels(labels)
+                .with_show_labels(false)
+                .with_radii([rerun::Radius::new_ui_points(3.0)]),
+        )
+        .map_err(err)?;
+        if !rep.relocalized {
+            return Ok(());
+        }
+        rec.log(entity::metric("frontend", "relocalized"), &rerun::Scalars::single(1.0)).map_err(err)?;
+        let inliers = rep.keypoint_matches.iter().filter(|m| m.2).count();
+        let text = format!(
+            "frame {}: relocalized (pose from nothing: {inliers} of {} keypoint matches in its consensus)",
+            rep.frame,
+            rep.keypoint_matches.len()
+        );
+        rec.log(entity::LOG, &rerun::TextLog::new(text).with_level(rerun::TextLogLevel::INFO)).map_err(err)
+    }
+
     /// Moving edges ([`crate::frontend::Measure::Edges`]): each site colored
     /// by its robust weight (red 0 to green 1), its search line, and their
     /// count; with [`crate::frontend::Measure::Hybrid`] the KLT points too.
@@ -811,13 +844,9 @@ impl Recorder {
             return Ok(());
         }
         let rec = &self.rec;
-        let color = |w: f64| {
-            let w = w.clamp(0.0, 1.0);
-            rerun::Color::from_rgb((255.0 * (1.0 - w)) as u8, (200.0 * w) as u8, 40)
-        };
         let points: Vec<[f32; 2]> = rep.sites.iter().map(|s| v2(&s.uv)).collect();
         let labels: Vec<String> = rep.sites.iter().map(|s| format!("{} w {:.2}", s.landmark, s.weight)).collect();
-        let colors: Vec<rerun::Color> = rep.sites.iter().map(|s| color(s.weight)).collect();
+        let colors: Vec<rerun::Color> = rep.sites.iter().map(|s| weight_color(s.weight)).collect();
         rec.log(
             entity::below(cam, "edge_sites"),
             &rerun::Points2D::new(points)
@@ -841,7 +870,7 @@ impl Recorder {
             return Ok(());
         }
         let points: Vec<[f32; 2]> = rep.klt.iter().map(|(uv, _)| v2(uv)).collect();
-        let colors: Vec<rerun::Color> = rep.klt.iter().map(|(_, w)| color(*w)).collect();
+        let colors: Vec<rerun::Color> = rep.klt.iter().map(|(_, w)| weight_color(*w)).collect();
         rec.log(
             entity::below(cam, "klt_points"),
             &rerun::Points2D::new(points).with_colors(colors).with_radii([rerun::Radius::new_ui_points(3.5)]),
@@ -1122,4 +1151,10 @@ pub fn record_sensitivity(
         rec.log_frame_as(f, &entries, image.as_deref())?;
     }
     rec.finish()
+}
+
+/// A robust weight as a colour: red at 0 to green at 1.
+fn weight_color(w: f64) -> rerun::Color {
+    let w = w.clamp(0.0, 1.0);
+    rerun::Color::from_rgb((255.0 * (1.0 - w)) as u8, (200.0 * w) as u8, 40)
 }

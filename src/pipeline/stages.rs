@@ -285,6 +285,20 @@ pub struct LearnedReport {
     pub skipped: Vec<(usize, String)>,
 }
 
+impl LearnedReport {
+    /// The summary's lines on it.
+    fn text(&self) -> String {
+        let mut t = format!(
+            "learned: {} descriptors on {} model points and {} new keypoints on faces, from {} frames\n",
+            self.descriptors, self.points, self.new_points, self.frames
+        );
+        for (f, why) in &self.skipped {
+            t += &format!("  learning skipped frame {f}: {why}\n");
+        }
+        t
+    }
+}
+
 /// The front end's counts summed over a run's frames (the summary's line).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct FrontendTotals {
@@ -435,8 +449,8 @@ impl Tally {
             w.frame(&rs)?;
         }
         if let (Some(l), Some(e)) = (&mut self.learner, rs.first().and_then(|r| r.ok_estimate())) {
-            if let Err(why) = l.add(seq, f, e) {
-                self.learn_skipped.push((f, why));
+            if let Err(why) = l.add(seq, f, &e.pose, &e.covariance) {
+                self.learn_skipped.push((f, why.to_string()));
             }
         }
         if let Some(x) = &mut self.extension {
@@ -749,16 +763,7 @@ impl RunReport {
             text += &extension_text(x);
         }
         if let Some(l) = &self.learned {
-            o!(
-                "learned: {} descriptors on {} model points and {} new keypoints on faces, from {} frames",
-                l.descriptors,
-                l.points,
-                l.new_points,
-                l.frames
-            );
-            for (f, why) in &l.skipped {
-                o!("  learning skipped frame {f}: {why}");
-            }
+            text += &l.text();
         }
         if let Some(t) = &self.frontend_totals {
             let n = t.frames.max(1) as f64;
