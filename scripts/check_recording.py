@@ -144,6 +144,10 @@ if any(k[0] == "/frame/frontend/klt_points" for k in seen):
 # frame (named in the log) has its keypoint matches and its scalar
 import re
 relocalized = sorted(int(m.group(1)) for t in log_texts for m in [re.search(r"frame (\d+): relocalized", t)] if m)
+if "--relocalized" in sys.argv:
+    checks += 1
+    if not relocalized:
+        problems.append("--relocalized: no frame was relocalized (pose from nothing)")
 if relocalized:
     print(f"check_recording: frames relocalized: {relocalized}")
     need("/frame/frontend/keypoint_matches", "Points2D", relocalized, "keypoint matches of a relocalized frame")

@@ -605,6 +605,16 @@ pub struct Rival {
 mod tests {
     use super::*;
 
+    /// The residuals' factor is shown to one decimal under 10 and whole
+    /// from 10 (the reason text, beside sigma0 to two decimals).
+    #[test]
+    fn the_residuals_factor_is_whole_from_ten() {
+        let text = |sigma0: f64| Suspicion::Residuals { sigma0, dof: 40 }.to_string();
+        assert!(text(3.04).starts_with("residuals 3.0x the stated noise (sigma0 3.04"), "{}", text(3.04));
+        assert!(text(10.0).starts_with("residuals 10x "), "{}", text(10.0));
+        assert!(text(12.3).starts_with("residuals 12x "), "{}", text(12.3));
+    }
+
     #[test]
     fn chi_square_points_match_tables() {
         // tabulated 99.9 % points (to the tables' 5 digits): 1 dof 10.828,
