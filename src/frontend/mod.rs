@@ -283,9 +283,9 @@ impl UndistortMap {
 
 /// Coordinates between the frame as taken (raw) and the pinhole image.
 #[derive(Clone, Copy)]
-struct LensPixels {
-    k: crate::geometry::Intrinsics,
-    lens: crate::geometry::Lens,
+pub(crate) struct LensPixels {
+    pub(crate) k: crate::geometry::Intrinsics,
+    pub(crate) lens: crate::geometry::Lens,
 }
 
 impl LensPixels {
@@ -300,7 +300,7 @@ impl LensPixels {
         Segment::new(self.raw(&s.a), self.raw(&s.b))
     }
     /// `None` where the lens cannot be inverted (outside the checked image).
-    fn pinhole(&self, uv: &Vec2) -> Option<Vec2> {
+    pub(crate) fn pinhole(&self, uv: &Vec2) -> Option<Vec2> {
         if self.lens.is_pinhole() {
             return Some(*uv);
         }

@@ -367,14 +367,8 @@ impl Learner {
         cov: &Mat6,
     ) -> Result<(), super::Failure> {
         let img = super::read_frame(seq, f, 0.0)?;
-        let (k, lens) = (seq.camera_for(f), seq.lens_for(f));
-        let pinhole = |uv: &Vec2| {
-            if lens.is_pinhole() {
-                Some(*uv)
-            } else {
-                k.undistort_pixel(&lens, uv).map(|(u, _)| u)
-            }
-        };
+        let px = super::LensPixels { k: seq.camera_for(f), lens: seq.lens_for(f) };
+        let (k, pinhole) = (px.k, |uv: &Vec2| px.pinhole(uv));
         let mut observed: BTreeSet<String> = seq.frame_observations(f).iter().map(|o| o.id.clone()).collect();
         // the keypoints learned before (the model's and this run's) take
         // descriptors as the observed points do
