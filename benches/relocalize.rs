@@ -2,8 +2,8 @@
 //! issue's goal: under 30 ms on this machine's 2 cores), and its parts:
 //! keypoints and descriptors, matching to the learned appearance, the
 //! consensus. ViSP's teabox (`WAYMARK_DATA`, default `../shared/datasets`;
-//! skipped without it): its appearance learned on frame 0 at the pose
-//! `scripts/visp_peer.py` finds, then frame 20 found from nothing.
+//! skipped without it): its appearance learned on frame 0 at
+//! `initial_pose.txt`'s pose, then frame 20 found from nothing.
 
 use criterion::{black_box, Criterion};
 use std::path::PathBuf;
@@ -35,12 +35,20 @@ fn main() {
         std::fs::copy(data.join(format!("frames/{f:04}.png")), dir.join(format!("frames/{i:04}.png"))).unwrap();
     }
     std::fs::copy(data.join("teabox.cao"), dir.join("teabox.cao")).unwrap();
-    // teabox.xml's camera, and initial_pose.txt's pose (solved again below)
-    let k = Intrinsics::new(640.0, 480.0, 605.146728, 604.350645, 325.5, 249.5);
+    // teabox.xml's camera, and initial_pose.txt's pose
+    let xml = std::fs::read_to_string(data.join("teabox.xml")).unwrap();
+    let tag = |t: &str| -> f64 {
+        let open = format!("<{t}>");
+        xml.split(&open).nth(1).unwrap().split("</").next().unwrap().trim().parse().unwrap()
+    };
+    let (fx, fy, cx, cy) = (tag("px"), tag("py"), tag("u0"), tag("v0"));
+    let k = Intrinsics::new(640.0, 480.0, fx, fy, cx, cy);
     std::fs::write(
         dir.join("sequence.toml"),
-        "format = \"waymark-sequence/1\"\nname = \"teabox\"\nunits = \"m\"\nmodel = \"teabox.cao\"\nframes = \"frames\"\n\n\
-         [camera]\nwidth = 640\nheight = 480\nfx = 605.146728\nfy = 604.350645\ncx = 325.5\ncy = 249.5\n\n[noise]\npixel_sigma = 1.5\n",
+        format!(
+            "format = \"waymark-sequence/1\"\nname = \"teabox\"\nunits = \"m\"\nmodel = \"teabox.cao\"\nframes = \"frames\"\n\n\
+             [camera]\nwidth = 640\nheight = 480\nfx = {fx}\nfy = {fy}\ncx = {cx}\ncy = {cy}\n\n[noise]\npixel_sigma = 1.5\n"
+        ),
     )
     .unwrap();
     let seq = waymark::io::sequence::read_sequence(dir).unwrap();
