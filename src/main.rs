@@ -254,7 +254,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Synth { scene, out, options } => {
             eprintln!("{}", waymark::research::synth::make(&scene, &out, &options)?)
         }
-        Command::Import { format, dir, out, options } => eprintln!("{}", options.import_as(&format, &dir, &out)?),
+        Command::Import { format, dir, out, options } => {
+            eprintln!("{}", options.import_as(&format, &dir, &out)?);
+            if options.learn {
+                eprintln!("{}", waymark::pipeline::learn_at_known_poses(&out)?.text().trim_end());
+            }
+        }
         Command::Export { format, seq, results, variant, out } => {
             eprintln!("{}", waymark::io::colmap::export_as(&format, &seq, &results, variant.name(), &out)?)
         }

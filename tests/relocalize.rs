@@ -13,13 +13,18 @@ use waymark::research::synth::{scene, synthesize, write, SynthOptions};
 /// Frames `first..=last` of the sequence folder `src` as a folder of their
 /// own under `dir` (renumbered from 0): its frames (those in `blank` made
 /// a uniform grey), cameras and ground truth, its observations only with
-/// `observations`, no priors, and `model` as its `model.json` when given.
+/// `observations`, no priors, and its `model.json`.
 fn excerpt(src: &Path, dir: &Path, range: (usize, usize), observations: bool, blank: &[usize]) -> PathBuf {
-    let (first, last) = range;
+    let frames: Vec<usize> = (range.0..=range.1).collect();
+    pick(src, dir, &frames, observations, blank)
+}
+
+/// [`excerpt`] of any frames (`picked`, in their order).
+fn pick(src: &Path, dir: &Path, picked: &[usize], observations: bool, blank: &[usize]) -> PathBuf {
     std::fs::create_dir_all(dir.join("frames")).unwrap();
     let mut frames: Vec<PathBuf> = std::fs::read_dir(src.join("frames")).unwrap().map(|e| e.unwrap().path()).collect();
     frames.sort();
-    for (i, f) in frames[first..=last].iter().enumerate() {
+    for (i, f) in picked.iter().map(|k| &frames[*k]).enumerate() {
         let to = dir.join("frames").join(format!("{i:04}.{}", f.extension().unwrap().to_str().unwrap()));
         if blank.contains(&i) {
             let img = image::open(f).unwrap().to_luma8();
@@ -39,8 +44,8 @@ fn excerpt(src: &Path, dir: &Path, range: (usize, usize), observations: bool, bl
         for l in lines {
             let (frame, rest) = l.split_once(',').unwrap();
             let frame: usize = frame.parse().unwrap();
-            if (first..=last).contains(&frame) {
-                out += &format!("{},{rest}\n", frame - first);
+            if let Some(i) = picked.iter().position(|k| *k == frame) {
+                out += &format!("{i},{rest}\n");
             }
         }
         std::fs::write(dir.join(name), out).unwrap();
@@ -189,5 +194,31 @@ fn model_house_frames_are_found_from_the_first_frames_appearance() {
             let deg = (p.pose.rotation * seq.ground_truth[&r.frame].rotation.inverse()).angle().to_degrees();
             assert!(deg < 5.0, "house frame {} found from nothing {deg:.1} degrees off", r.frame + 1);
         }
+    }
+}
+
+/// `waymark import vgg ... --learn`'s learning at known poses
+/// ([`waymark::pipeline::learn_at_known_poses`]): the Model House's even
+/// frames learned at their reference poses, then the odd ones, held out,
+/// each found from nothing: all five `ok` within 0.5 degree (measured: at
+/// most 0.46), every one relocalized.
+#[test]
+fn model_house_learned_at_its_reference_poses_finds_held_out_frames() {
+    let Some(data) = common::dataset("vgg-model-house") else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("house");
+    waymark::io::oxford::import(&data, &src, 1.0, 1).unwrap();
+    let even = pick(&src, &tmp.path().join("even"), &[0, 2, 4, 6, 8], true, &[]);
+    let learned = waymark::pipeline::learn_at_known_poses(&even).unwrap();
+    assert_eq!(learned.frames, 5);
+    let odd = pick(&src, &tmp.path().join("odd"), &[1, 3, 5, 7, 9], false, &[]);
+    std::fs::copy(even.join("model.json"), odd.join("model.json")).unwrap();
+    let seq = read_sequence(&odd).unwrap();
+    let report = run(&odd, false, Tracking::Off, "msac_mod");
+    assert_eq!(relocalized(&report), vec![0, 1, 2, 3, 4]);
+    for r in &report.results[0] {
+        let e = r.ok_estimate().unwrap_or_else(|| panic!("house frame {}: {}", 2 * r.frame + 1, r.status()));
+        let deg = (e.pose.rotation * seq.ground_truth[&r.frame].rotation.inverse()).angle().to_degrees();
+        assert!(deg < 0.5, "house frame {} at {deg:.3} degrees", 2 * r.frame + 1);
     }
 }

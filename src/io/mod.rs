@@ -31,6 +31,12 @@ pub struct ImportOptions {
     /// colmap: the folder of the model's images (copied into frames/ by name).
     #[arg(long)]
     pub images: Option<PathBuf>,
+    /// vgg, colmap (with --images): learn the model's appearance from
+    /// every frame at its known pose (the reconstruction's), as `waymark
+    /// run --learn` does at solved ones: descriptors on the points each
+    /// frame observes, written into the sequence's model.json.
+    #[arg(long)]
+    pub learn: bool,
 }
 
 impl ImportOptions {

@@ -310,7 +310,23 @@ impl Model {
                 v
             })
             .collect();
-        self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }))
+        let mut v = self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }));
+        if !self.keypoints.is_empty() {
+            // a keypoint's covariance in full (a face's cast is flat along its normal)
+            let keypoints: Vec<_> = self
+                .keypoints
+                .iter()
+                .map(|p| {
+                    let mut k = serde_json::json!({"id": p.id, "xyz": [p.xyz.x, p.xyz.y, p.xyz.z]});
+                    if let Some(c) = p.cov {
+                        k["cov"] = serde_json::json!(c.transpose().iter().copied().collect::<Vec<f64>>());
+                    }
+                    self.with_descriptors(&p.id, k)
+                })
+                .collect();
+            v["keypoints"] = serde_json::json!(keypoints);
+        }
+        v
     }
 }
 

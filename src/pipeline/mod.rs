@@ -26,8 +26,8 @@ pub use crate::frame::{
     VerdictClass,
 };
 pub use stages::{
-    run_frontend, run_sequence, ExtensionReport, FrontendMode, FrontendTotals, Keep, LearnedReport, NoObserver,
-    Observer, Observers, PipelineOptions, Plan, RunReport, Stage, StageTimes,
+    learn_at_known_poses, run_frontend, run_sequence, ExtensionReport, FrontendMode, FrontendTotals, Keep,
+    LearnedReport, NoObserver, Observer, Observers, PipelineOptions, Plan, RunReport, Stage, StageTimes,
 };
 
 /// Options of a run, with the defaults `waymark run` uses (written once,

@@ -287,7 +287,7 @@ pub struct LearnedReport {
 
 impl LearnedReport {
     /// The summary's lines on it.
-    fn text(&self) -> String {
+    pub fn text(&self) -> String {
         let mut t = format!(
             "learned: {} descriptors on {} model points and {} new keypoints on faces, from {} frames\n",
             self.descriptors, self.points, self.new_points, self.frames
@@ -907,4 +907,36 @@ pub fn run_frontend(seq: &Sequence, fo: &FrontendOptions, observer: &mut dyn Obs
         reps.push(rep);
     }
     Ok(reps)
+}
+
+/// `waymark import ... --learn`: the sequence folder `dir`'s model learns
+/// its appearance from every frame with a `ground_truth.csv` pose (an
+/// importer's known poses, taken as exact) and the frame's observations,
+/// and its `model.json` is written again with the descriptors.
+pub fn learn_at_known_poses(dir: &std::path::Path) -> Result<LearnedReport> {
+    let seq = crate::io::sequence::read_sequence(dir)?;
+    if seq.frames.is_empty() {
+        return Err(Error::Options(format!("--learn: {} has no frames (colmap: give --images)", dir.display())));
+    }
+    let fo = FrontendOptions::default();
+    let mut learner = crate::frontend::relocalize::Learner::new(fo.appearance.clone(), fo.faces);
+    let mut skipped = Vec::new();
+    for (f, pose) in &seq.ground_truth {
+        if let Err(why) = learner.add(&seq, *f, pose, &crate::geometry::Mat6::zeros()) {
+            skipped.push((*f, why.to_string()));
+        }
+    }
+    let report = LearnedReport {
+        frames: learner.frames,
+        points: learner.appearance.len() - learner.new_points.len(),
+        new_points: learner.new_points.len(),
+        descriptors: learner.n_descriptors(),
+        skipped,
+    };
+    let mut model = seq.model.clone();
+    learner.apply(&mut model);
+    let text =
+        serde_json::to_string_pretty(&model.to_input_json()).map_err(|e| Error::io(&dir.join("model.json"), e))?;
+    crate::io::write_atomic(&dir.join("model.json"), text.as_bytes())?;
+    Ok(report)
 }
