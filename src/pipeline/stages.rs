@@ -936,7 +936,7 @@ pub fn learn_at_known_poses(dir: &std::path::Path) -> Result<LearnedReport> {
     let mut model = seq.model.clone();
     learner.apply(&mut model);
     let text =
-        serde_json::to_string_pretty(&model.to_input_json()).map_err(|e| Error::io(&dir.join("model.json"), e))?;
+        serde_json::to_string_pretty(&model.to_input_json()).map_err(|e| Error::io(dir.join("model.json"), e))?;
     crate::io::write_atomic(&dir.join("model.json"), text.as_bytes())?;
     Ok(report)
 }
