@@ -422,3 +422,36 @@ impl Learner {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each simulated view maps its canvas back onto the frame: a bright
+    /// spot's brightest canvas pixel lands within 1.5 px of the spot (the
+    /// canvas is sampled at whole pixels, compressed up to 2x), for every
+    /// tilt and direction; and the tilts are ASIFT's (t = sqrt 2 and 2).
+    #[test]
+    fn simulated_views_map_back_onto_the_frame() {
+        let (w, h) = (200, 150);
+        let mut img = Gray::new(w, h);
+        let spot = Vec2::new(120.0, 60.0);
+        for y in 0..h {
+            for x in 0..w {
+                let d2 = (x as f64 - spot.x).powi(2) + (y as f64 - spot.y).powi(2);
+                img.data[y * w + x] = 20.0 + 200.0 * (-d2 / 8.0).exp() as f32;
+            }
+        }
+        let o = AppearanceOptions::default();
+        let views = simulated_tilts(&o.tilts, o.longitudes);
+        assert_eq!(views.len(), 8);
+        let tilts: Vec<f64> = views.iter().map(tilt_of).collect();
+        assert!(tilts.iter().all(|t| (t - 2f64.sqrt()).abs() < 1e-9 || (t - 2.0).abs() < 1e-9), "{tilts:?}");
+        for a in &views {
+            let (canvas, back) = affine_view(&img, a);
+            let i = (0..canvas.data.len()).max_by(|&i, &j| canvas.data[i].total_cmp(&canvas.data[j])).unwrap();
+            let at = back(&Vec2::new((i % canvas.w) as f64, (i / canvas.w) as f64));
+            assert!((at - spot).norm() < 1.5, "{a}: the spot maps back to {at}");
+        }
+    }
+}
