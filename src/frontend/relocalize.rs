@@ -39,12 +39,11 @@ pub struct AppearanceOptions {
     pub sigma_px: f64,
     /// Matches a frame needs to try a pose. Default 12.
     pub min_matches: usize,
-    /// ... and inliers its consensus needs. Default 12. The verdicts'
-    /// support tests take a match's noise at its level's scale (2 px up to
-    /// 7 px), which lets a few chance matches agree: on the Model House
-    /// (frame 6 from frame 0's appearance) 7 inliers of 27 matches were
-    /// `ok` and 110 degrees off. ORB-SLAM asks 10 of its PnP consensus and
-    /// 50 after guided matching.
+    /// ... and inliers its consensus needs. Default 12, beyond the
+    /// verdicts: their support tests take a match's noise at its level's
+    /// scale, up to 7 px, where a few chance matches can agree
+    /// (docs/methods.md, Pose from nothing; ORB-SLAM asks 10 of its PnP
+    /// consensus and 50 after guided matching).
     pub min_inliers: usize,
     /// Keypoints cast onto a face this close to its outline are left, pixels. Default 5.
     pub border_px: f64,
@@ -53,18 +52,16 @@ pub struct AppearanceOptions {
     pub variant: Variant,
     /// Learning also describes the frame as seen obliquely: ASIFT's
     /// simulated tilts (Morel and Yu 2009), each at `longitudes`
-    /// directions. Default sqrt 2 and 2 at 4: on the Model House, learned on
-    /// frame 0, OpenCV's ORB matched frame 6 with 16 right matches, and
-    /// with these simulations 33.
+    /// directions. Default sqrt 2 and 2 at 4 (docs/methods.md says what
+    /// they gain).
     pub tilts: Vec<f64>,
     pub longitudes: usize,
     /// What a pose from nothing's prediction adds to its estimate's
     /// covariance for the error its keypoints share (their learning
     /// frame's): rotation, degrees per axis, and center, a fraction of the
     /// distance to the model. Defaults 1.5 and 0.03, one frame of the
-    /// motion model's noise ([`crate::frame::PredictOptions`]): on a
-    /// rendered hallway (seed 3, frame 14 after five blank ones) 0.5 and
-    /// 0.01 gave a center 0.73 % of the depth off, these 0.05 %.
+    /// motion model's noise ([`crate::frame::PredictOptions`]; tighter,
+    /// the features front end matched worse from it).
     pub shared_sigma_deg: f64,
     pub shared_sigma_rel: f64,
     /// A point keeps a descriptor only when it differs from each it has by
