@@ -104,7 +104,8 @@ fn relocalized(report: &RunReport) -> Vec<usize> {
 /// is `ok` and wrong (over 1 % of the depth
 /// with a center NEES over 21.1, the verdicts' 99.99 % point of 3 dof).
 /// Without the learned appearance (the control) frame 0 has nothing to start
-/// from and fails, and so does every frame after it.
+/// from and fails, and so does every frame after it; another scene's frames
+/// with this appearance are not found.
 #[test]
 fn a_hallway_learned_on_one_frame_is_found_from_nothing_and_relocalized() {
     let tmp = tempfile::tempdir().unwrap();
@@ -150,6 +151,17 @@ fn a_hallway_learned_on_one_frame_is_found_from_nothing_and_relocalized() {
             assert!(!(*err > 0.01 && *nees > 21.1), "frame {f} ok and wrong: {:.2} %, NEES {nees:.0}", 100.0 * err);
         }
     }
+
+    // another scene's frames (the outdoor street) with the hallway's
+    // appearance: nothing is found from nothing, nothing is `ok`
+    let street = tmp.path().join("street");
+    let so = SynthOptions { frames: 10, seed: 4, ..SynthOptions::default() };
+    write(&synthesize(&scene("outdoor", 10, 4).unwrap(), &so), &street).unwrap();
+    let elsewhere = excerpt(&street, &tmp.path().join("elsewhere"), (0, 9), false, &[]);
+    use_learned_model(&learned, &elsewhere);
+    let report = run(&elsewhere, false, Tracking::Off, "med_r_and_t_mod");
+    assert!(relocalized(&report).is_empty(), "the street found from the hallway: {:?}", relocalized(&report));
+    assert!(report.results[0].iter().all(|r| r.ok_estimate().is_none()));
 }
 
 /// The Oxford Model House learned on frame 0 (its 328 observed points:
