@@ -410,12 +410,19 @@ impl Learner {
         self.appearance.values().map(Vec::len).sum()
     }
 
-    /// The learned appearance and new points into `model` (the run's
+    /// The learned appearance and new keypoints into `model` (the run's
     /// model, after extension when it ran).
     pub fn apply(self, model: &mut Model) {
         model.keypoints.extend(self.new_points);
+        // a model that had learned before keeps what it had, and takes the
+        // new descriptors that differ from those, up to twice a run's cap
         for (id, ds) in self.appearance {
-            model.appearance.entry(id).or_default().extend(ds);
+            let v = model.appearance.entry(id).or_default();
+            for d in ds {
+                if v.len() < 2 * self.max_per_point && v.iter().all(|e| e.distance(&d) > self.o.distinct_bits) {
+                    v.push(d);
+                }
+            }
         }
     }
 }
