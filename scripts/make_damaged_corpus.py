@@ -103,6 +103,7 @@ CASES = {
     "model_bad_cov": (lambda d: edit(d, "model.json", lambda t: t.replace('"sigma": 0.01', '"cov": [1, 0, 0, 0, 1, 0, 0, 0]')), ["model.json:5", "field 'cov'", "p2"]),
     "model_bad_line_ends": (lambda d: edit(d, "model.json", lambda t: t.replace('  "lines": [', '  "line_ends": "roughly",\n  "lines": [')), ["model.json:8", "field 'line_ends'", "roughly"]),
     "model_bad_face": (lambda d: edit(d, "model.json", lambda t: t.replace('  "lines": [', '  "faces": [{"id": "f0", "vertices": [[0, 0, 5], [1, 0, 5]]}],\n  "lines": [')), ["model.json:8", "field 'vertices'", "at least 3"]),
+    "model_bad_edges": (lambda d: edit(d, "model.json", lambda t: t.replace('  "lines": [', '  "edges": "painted",\n  "lines": [')), ["model.json:8", "field 'edges'", "painted"]),
     "model_bad_descriptor": (lambda d: edit(d, "model.json", lambda t: t.replace('"sigma": 0.01', '"sigma": 0.01, "descriptors": ["00ff"]')), ["model.json:5", "field 'descriptors'", "64 hex digits"]),
     "model_wrong_type": (lambda d: edit(d, "model.json", lambda t: t.replace('"xyz": [-1.0, 1.0, 6.5]', '"xyz": "here"')), ["model.json:6", "expected an array of length 3"]),
     "obs_missing_file": (lambda d: os.remove(os.path.join(d, "observations.csv")), ["observations.csv", "missing"]),

@@ -16,7 +16,10 @@
 //! the candidates left, ViSP keeps the strongest, and here the strongest
 //! weighted by a Gaussian of its offset (sigma half the range), so that a
 //! stronger edge a few pixels off (a texture edge, a neighbouring line)
-//! does not take the site from the one the prediction is on.
+//! does not take the site from the one the prediction is on. On a model
+//! whose lines are drawn ([`crate::model::Model::drawn_edges`]) a thin
+//! stroke's two flanks give one site at its center; an object's edges are
+//! steps, ViSP's only kind.
 
 use super::image::Gray;
 use crate::estimators::{
@@ -263,7 +266,11 @@ pub fn track(
                 continue;
             };
             let j = (bi as i32 - range - 1) as f64;
-            let (at, contrast) = match ridge(&r, bi, half as usize) {
+            // a drawn line (a rendered line drawing) is a stroke: its
+            // center; an object's edge is a step, and a stroke beside it (a
+            // border printed inside a box's face) is not its center
+            let stroke = if model.drawn_edges { ridge(&r, bi, half as usize) } else { None };
+            let (at, contrast) = match stroke {
                 // a thin line: the zero crossing between its two flanks,
                 // its contrast the first flank's along the normal
                 Some((first, x)) => (j + x, first),
@@ -544,7 +551,8 @@ mod tests {
         let mut flipped = found.clone();
         flipped[0].sites.iter_mut().for_each(|s| s.contrast = -s.contrast);
         assert!(search(&img, &line(3.0), &flipped)[0].sites.is_empty());
-        // a dark stroke 2 px wide centred at x = 60.5: sites at its center
+        // a dark stroke 2 px wide centred at x = 60.5, on a drawn line:
+        // sites at its center; on an object's edge (steps), at a flank
         let mut stroke = Gray::new(w, h);
         for y in 0..h {
             for x in 0..w {
@@ -552,19 +560,25 @@ mod tests {
                 stroke.data[y * w + x] = (200.0 - 120.0 * dark) as f32;
             }
         }
-        let at = |x: f64| {
+        let at = |x: f64, drawn: bool| {
             let mut m = line(0.0);
             m.lines[0].a.x = (x - 100.0) / 100.0;
             m.lines[0].b.x = (x - 100.0) / 100.0;
+            m.drawn_edges = drawn;
             m
         };
         for off in [-3.0, 0.4, 2.5] {
-            let s = &search(&stroke, &at(59.5 + off), &[])[0];
+            let s = &search(&stroke, &at(59.5 + off, true), &[])[0];
             assert!(s.sites.len() >= 25, "{} sites", s.sites.len());
             for site in &s.sites {
                 assert!((site.uv.x - 59.5).abs() < 0.1, "stroke site at {:?} (from {off} px off)", site.uv);
             }
+            let steps = &search(&stroke, &at(59.5 + off, false), &[])[0];
+            for site in &steps.sites {
+                assert!((site.uv.x - 59.5).abs() > 0.5, "a step site at the stroke's center {:?}", site.uv);
+            }
         }
+        let s = &search(&stroke, &at(59.5 + 2.5, true), &[])[0];
         // segments pair neighbouring sites: each site once, a step apart
         let segs = segments(s);
         assert_eq!(segs.len(), s.sites.len() / 2);

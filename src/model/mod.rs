@@ -165,6 +165,12 @@ pub struct Model {
     /// end where its views happened to see them, and a measurement may run
     /// past them.
     pub exact_line_ends: bool,
+    /// The lines are drawn in the images (a rendered line drawing, as
+    /// `waymark synth` renders its scenes: each a thin dark stroke), where
+    /// an object's edges are steps between surfaces (`model.json`'s
+    /// `"edges": "drawn"`; the default `"steps"`). Moving edges take a
+    /// stroke's center on a drawn line, and a step otherwise.
+    pub drawn_edges: bool,
     /// The points' learned descriptors ([`appearance`]), by point id
     /// (of `points` and `keypoints`).
     pub appearance: appearance::Appearance,
@@ -270,6 +276,9 @@ impl Model {
     fn with_line_ends(&self, mut v: serde_json::Value) -> serde_json::Value {
         if self.exact_line_ends {
             v["line_ends"] = serde_json::json!("exact");
+        }
+        if self.drawn_edges {
+            v["edges"] = serde_json::json!("drawn");
         }
         if !self.faces.is_empty() {
             let faces: Vec<_> = self

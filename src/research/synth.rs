@@ -527,7 +527,8 @@ fn model_of(
     // (a noisy model's points and lines leave its mesh: the mesh is written
     // with the exact model only, where it holds them)
     let faces = if opts.model_noise > 0.0 { Vec::new() } else { scene.faces.clone() };
-    let mut model = Model { exact_line_ends: true, faces, ..Model::default() };
+    // rendered as a line drawing: each visible line a dark stroke
+    let mut model = Model { exact_line_ends: true, drawn_edges: true, faces, ..Model::default() };
     let mut truth_points = BTreeMap::new();
     let mn = opts.model_noise;
     let cov = (mn > 0.0).then(|| crate::geometry::Mat3::identity() * (mn * mn));

@@ -87,6 +87,9 @@ struct ModelJson {
     /// `"exact"` or `"approximate"` (the default).
     #[serde(default)]
     line_ends: Option<String>,
+    /// `"drawn"` or `"steps"` (the default).
+    #[serde(default)]
+    edges: Option<String>,
     #[serde(default)]
     faces: Vec<FaceJson>,
     /// Learned keypoints (points for pose from nothing alone).
@@ -274,7 +277,15 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
             ));
         }
     };
-    let mut model = Model { exact_line_ends, ..Model::default() };
+    let drawn_edges = match m.edges.as_deref() {
+        None | Some("steps") => false,
+        Some("drawn") => true,
+        Some(other) => {
+            let line = line_of(&text, "\"edges\"", 0).unwrap_or(1);
+            return Err(SeqError::at(path, line, "edges", format!("'{other}': expected \"drawn\" or \"steps\"")));
+        }
+    };
+    let mut model = Model { exact_line_ends, drawn_edges, ..Model::default() };
     let n_points = m.points.len();
     for (i, p) in m.points.into_iter().chain(m.keypoints).enumerate() {
         check_id(&p.id)?;
