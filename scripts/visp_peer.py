@@ -41,6 +41,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ap = argparse.ArgumentParser()
 ap.add_argument("--data", default=os.path.join(os.environ.get("WAYMARK_DATA", os.path.join(ROOT, "..", "shared", "datasets")), "visp-teabox"))
 ap.add_argument("--out", default=os.path.join(ROOT, "target", "visp"))
+ap.add_argument("--check", action="store_true",
+                help="exit 1 unless waymark's edges keep every frame ok with a share at least ViSP's best mode's")
 a = ap.parse_args()
 
 if not os.path.isdir(a.data):
@@ -212,3 +214,11 @@ for name, ref in [("waymark's tracked edges", tracked), ("ViSP's tracked edges",
     within = sum(x <= 2.0 for x in d)
     print(f"pose from nothing, frames 1-{n - 1} alone: {oks}/{n - 1} ok, {wall:.1f} ms a frame; against {name} "
           f"at the box corners: median {np.median(d):.2f} px, worst {max(d):.2f} px, {within} within 2 px")
+
+if a.check:
+    visp_best = max(r[2] for r in rows if r[0].startswith("ViSP") and r[2] == r[2])
+    edges = next(r for r in rows if r[0] == "waymark edges")
+    if edges[5] != f"{n}/{n} ok" or edges[2] < visp_best:
+        print(f"FAIL: waymark edges {100 * edges[2]:.1f}% ({edges[5]}) against ViSP's best {100 * visp_best:.1f}%")
+        sys.exit(1)
+    print(f"check: waymark edges {100 * edges[2]:.1f}%, every frame ok, ViSP's best {100 * visp_best:.1f}%")
