@@ -71,8 +71,8 @@ pub struct PipelineOptions {
     pub measure: crate::frontend::Measure,
     /// Learn the model's appearance: keypoint descriptors attached to the
     /// model points at the first variant's `ok` poses (and, with faces, new
-    /// points where keypoints' rays meet them), written to the results'
-    /// `model.json` for pose from nothing later.
+    /// keypoints where the frames' keypoints lie on them), written to the
+    /// results' `model.json` for pose from nothing later.
     #[arg(long)]
     pub learn: bool,
     /// The front end's settings (its features follow `--features`, its
