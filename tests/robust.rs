@@ -113,6 +113,11 @@ fn robust_point_variants_find_the_pose_and_the_outliers() {
         assert!(tp as f64 >= 0.9 * outl.len() as f64, "{alg}: found {tp} of {}", outl.len());
         assert!(flagged.len() - tp <= 2, "{alg}: {} inliers flagged", flagged.len() - tp);
         assert!(e.covariance.iter().all(|v| v.is_finite()));
+        // leverage is an inlier's (an outlier has no say in the fit), and
+        // of 60 points in general position only a few stand out
+        assert!(e.observations.iter().all(|o| o.inlier || !o.high_leverage), "{alg}: an outlier of high leverage");
+        let high = e.observations.iter().filter(|o| o.high_leverage).count();
+        assert!(high <= 6, "{alg}: {high} of 60 of high leverage");
     }
 }
 

@@ -733,6 +733,55 @@ fn rival(kind: RivalKind, score_gap: f64, est: &PoseEstimate, pose: &Pose) -> Ri
 mod tests {
     use super::*;
 
+    /// The subsets rejected before a solve (section 3.4): points nearly
+    /// collinear, lines all nearly parallel, three line directions nearly
+    /// coplanar; a subset of points and lines, or points in general
+    /// position, is solved. Indices are points first, then lines.
+    #[test]
+    fn degenerate_subsets_are_the_ones_section_3_4_names() {
+        use super::super::{LineCorrespondence, PointCorrespondence};
+        use crate::geometry::{Intrinsics, Segment, Vec2};
+        let mut p = PoseProblem::new(Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0));
+        let point = |i: usize, xyz: Vec3| PointCorrespondence {
+            id: format!("p{i}"),
+            xyz,
+            uv: Vec2::zeros(),
+            sigma: 1.0,
+            cov: None,
+            model_cov: None,
+        };
+        // 0-2 on one line (1e-9 off it), 3 off it
+        for (i, x) in [Vec3::new(0.0, 0.0, 5.0), Vec3::new(1.0, 1.0, 5.0), Vec3::new(2.0, 2.0 + 1e-9, 5.0)]
+            .into_iter()
+            .enumerate()
+        {
+            p.points.push(point(i, x));
+        }
+        p.points.push(point(3, Vec3::new(2.0, 0.0, 6.0)));
+        let line = |i: usize, a: Vec3, d: Vec3| LineCorrespondence {
+            id: format!("l{i}"),
+            a,
+            b: a + d,
+            segment: Segment::new(Vec2::zeros(), Vec2::new(1.0, 0.0)),
+            sigma: 1.0,
+            model_cov: None,
+            end_sigma: None,
+        };
+        // lines 4-5 parallel, 6 across them in their plane (coplanar
+        // directions with 4-5), 7 out of it
+        p.lines.push(line(0, Vec3::new(0.0, 0.0, 5.0), Vec3::new(1.0, 0.0, 0.0)));
+        p.lines.push(line(1, Vec3::new(0.0, 1.0, 5.0), Vec3::new(1.0, 0.001, 0.0)));
+        p.lines.push(line(2, Vec3::new(0.0, 2.0, 5.0), Vec3::new(0.0, 1.0, 0.01)));
+        p.lines.push(line(3, Vec3::new(0.0, 3.0, 5.0), Vec3::new(0.0, 0.0, 1.0)));
+        assert!(degenerate_subset(&p, &[0, 1, 2]), "collinear points");
+        assert!(!degenerate_subset(&p, &[0, 1, 3]), "points in general position");
+        assert!(degenerate_subset(&p, &[4, 5]), "parallel lines");
+        assert!(degenerate_subset(&p, &[4, 5, 6]), "coplanar line directions");
+        assert!(!degenerate_subset(&p, &[4, 6, 7]), "three independent directions");
+        assert!(!degenerate_subset(&p, &[0, 4, 5]), "a point with lines");
+        assert!(!degenerate_subset(&p, &[0, 1, 2, 4]), "collinear points with a line");
+    }
+
     #[test]
     fn losses_follow_their_equations() {
         let t = Tukey { a: 4.0 };
