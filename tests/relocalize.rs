@@ -66,6 +66,16 @@ fn run(dir: &Path, learn: bool, tracking: Tracking, variants: &str) -> RunReport
     run_sequence(&mut seq, &o, &mut NoObserver).unwrap()
 }
 
+/// The Model House imported whole (every point in the model) into a
+/// temporary folder, or `None` (and `skipped: ...`) without the dataset.
+fn house() -> Option<(tempfile::TempDir, PathBuf)> {
+    let data = common::dataset("vgg-model-house")?;
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("house");
+    waymark::io::oxford::import(&data, &src, 1.0, 1).unwrap();
+    Some((tmp, src))
+}
+
 /// The learned model of a run written as the results' `model.json` into
 /// `dir` (it is the model of the runs that follow, read back).
 fn use_learned_model(report: &RunReport, dir: &Path) {
@@ -175,10 +185,7 @@ fn a_hallway_learned_on_one_frame_is_found_from_nothing_and_relocalized() {
 /// keypoints right there, and they fail.
 #[test]
 fn model_house_frames_are_found_from_the_first_frames_appearance() {
-    let Some(data) = common::dataset("vgg-model-house") else { return };
-    let tmp = tempfile::tempdir().unwrap();
-    let src = tmp.path().join("house");
-    waymark::io::oxford::import(&data, &src, 1.0, 1).unwrap();
+    let Some((tmp, src)) = house() else { return };
     let first = excerpt(&src, &tmp.path().join("first"), (0, 0), true, &[]);
     let learned = run(&first, true, Tracking::On, "msac_mod");
     let rest = excerpt(&src, &tmp.path().join("rest"), (1, 9), false, &[]);
@@ -216,10 +223,7 @@ fn model_house_frames_are_found_from_the_first_frames_appearance() {
 /// most 0.46), every one relocalized.
 #[test]
 fn model_house_learned_at_its_reference_poses_finds_held_out_frames() {
-    let Some(data) = common::dataset("vgg-model-house") else { return };
-    let tmp = tempfile::tempdir().unwrap();
-    let src = tmp.path().join("house");
-    waymark::io::oxford::import(&data, &src, 1.0, 1).unwrap();
+    let Some((tmp, src)) = house() else { return };
     let even = pick(&src, &tmp.path().join("even"), &[0, 2, 4, 6, 8], true, &[]);
     let learned = waymark::pipeline::learn_at_known_poses(&even).unwrap();
     assert_eq!(learned.frames, 5);

@@ -336,7 +336,7 @@ fn next_new_id(model: &Model) -> usize {
 
 /// Learning over a run ([`learn`] on each frame whose pose is `ok`): the
 /// descriptors gathered per point (at most `max_per_point`, the first
-/// ones) and the new points on faces, for the results' `model.json`.
+/// ones) and the new keypoints on faces, for the results' `model.json`.
 pub struct Learner {
     o: AppearanceOptions,
     faces: crate::model::visibility::FaceAngles,
