@@ -483,3 +483,40 @@ fn edges_measured_beside_their_exact_ends_are_outliers() {
     assert_eq!(with, 0, "{with} of 10 variants ok and wrong with exact line ends");
     assert!(without >= 8, "the control: {without} of 10 ok and wrong with approximate ends");
 }
+
+/// A mismatch that lands on a feature like its own (a lamp post's line
+/// labelled with another post's id) can carry a pose that every other
+/// test passes: outdoor, 50 % mismatches, seed 80, frame 6, `msac`. The
+/// observation named `lamp1` is lamp3's post; it has the consensus' highest
+/// leverage, leaving it out moves the pose about 10 of its sigmas, and the
+/// other inliers predict it 11-12 (chi-square, 2 rows) from where it was
+/// measured, over the 99 % point (9.2). The flag is earned: the estimate is
+/// 1.4 % of the depth from the truth, NEES over 100 (against 21.1). The
+/// same frame without mismatches is `ok` and pinned by nothing. Over seeds
+/// 1-100 at 30, 50 and 60 %, the six consensus variants: 76 frames are
+/// suspect by this test alone, 9 of them wrong; seeds 101-110
+/// (`examples/mismatch_verdicts`, held out) went from 10 wrong-but-ok
+/// frames to 7.
+#[test]
+fn a_mismatch_that_carries_the_pose_alone_is_pinned() {
+    let frame = |rate: f64| -> (waymark::estimators::PoseEstimate, bool) {
+        let seq =
+            synthetic("outdoor", &SynthOptions { outliers: rate, seed: 80, render: false, ..SynthOptions::default() });
+        let r = solve(&seq, &[Variant::Msac]).into_iter().flatten().find(|r| r.frame == 6).unwrap();
+        let e = r.result.unwrap();
+        let w = wrong(&seq, 6, &e);
+        (e, w)
+    };
+    let (e, w) = frame(0.5);
+    let pinned = e.verdict.suspicions.iter().find_map(|s| match s {
+        Suspicion::Pinned { id, stat, bound, .. } => Some((id.clone(), *stat, *bound)),
+        _ => None,
+    });
+    let Some((id, stat, bound)) = pinned else { panic!("not pinned: {}", e.verdict.status()) };
+    assert_eq!(id, "lamp1", "{}", e.verdict.status());
+    assert!(stat > bound && (bound - 9.21).abs() < 0.01, "{stat} against {bound}");
+    assert!(w, "the flag is not earned: {}", e.verdict.status());
+    let (clean, w0) = frame(0.0);
+    assert!(clean.verdict.is_ok() && !w0, "without mismatches: {}", clean.verdict.status());
+    assert!(clean.pinned.is_none_or(|p| p.stat < 9.21), "{:?}", clean.pinned);
+}

@@ -195,6 +195,13 @@ impl<'a> Objective<'a> {
         Ok(())
     }
 
+    /// Observation `i`'s residual rows at `pose` with their Jacobians, at
+    /// weight 1 whatever `obs_weights` says, into `rows` (cleared first).
+    pub fn observation_rows(&self, i: usize, pose: &Pose, rows: &mut Vec<Row>) -> Result<(), Behind> {
+        rows.clear();
+        self.obs_rows(i, 1.0, &pose.matrix(), &pose.center(), true, rows)
+    }
+
     /// Per observation, the RMS of its rows' residuals over their sigmas
     /// (about 1 for an inlier), at weight 1 whatever `obs_weights` says;
     /// infinity where the landmark is behind the camera. The robust

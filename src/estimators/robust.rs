@@ -11,7 +11,7 @@
 use super::estimate::{finish, PoseEstimate, Task};
 use super::residuals::Objective;
 use super::rows::Row;
-use super::solver::{minimize, Params, Prior, SolveOptions};
+use super::solver::{minimize, Params, Prior, Solution, SolveOptions};
 pub use super::variant::LossKind;
 use super::variant::{Method, Variant};
 pub use super::verdict::{Rival, RivalKind};
@@ -661,6 +661,7 @@ fn challenge(
         u.iter().map(|e| TruncatedQuadratic { a: cut }.rho(*e)).sum::<f64>()
     };
     let mut candidates = vec![(score(&est.pose, &mut rows, &mut u), est.pose)];
+    let mut pinned = None;
     let mut influential: Vec<usize> = (0..est.observations.len()).filter(|&i| est.observations[i].inlier).collect();
     influential.sort_by(|&a, &b| est.observations[b].hat.total_cmp(&est.observations[a].hat));
     for &left_out in influential.iter().take(CHALLENGERS) {
@@ -675,8 +676,17 @@ fn challenge(
         // (the refit would return there), neither a rival nor a better one;
         // most frames stop here, at one least-squares solve per challenger
         let d = est.pose.difference(&sol.pose);
-        if d.dot(&(est.information * d)) <= super::verdict::chi_square_999(6) {
+        let shift2 = d.dot(&(est.information * d));
+        if shift2 <= super::verdict::chi_square_999(6) {
             continue;
+        }
+        // it carries the pose: do the others refute it?
+        if let Some(p) = deleted_residual(scorer, left_out, &sol, est.observations[left_out].hat, shift2) {
+            // the most refuted of them (a p-value's order for their rows)
+            let refuted = |p: &super::verdict::Pinned| p.stat / p.rows as f64;
+            if pinned.as_ref().is_none_or(|q| refuted(&p) > refuted(q)) {
+                pinned = Some(p);
+            }
         }
         let (pose, _) = fits.refit_soft(sol.pose, task.solve, cut, max_irls);
         let s = score(&pose, &mut rows, &mut u);
@@ -697,6 +707,8 @@ fn challenge(
         }
     }
     est.inlier_cut = Some(cut);
+    // (a better consensus found is another estimate: its inliers were not the ones tested)
+    est.pinned = if best == 0 { pinned } else { None };
     let members = |u: &[f64]| -> Vec<bool> { u.iter().map(|e| *e <= cut).collect() };
     // the score of the pose kept (should the better one's finish have
     // failed, the estimate's own)
@@ -715,6 +727,31 @@ fn challenge(
         })
         .min_by(|a, b| a.score_gap.total_cmp(&b.score_gap));
     Ok(est)
+}
+
+/// Observation `i` tested against the others' least-squares pose `sol`
+/// (fitted without it): its rows' residual there, in its noise plus
+/// `sol`'s covariance carried into them ([`super::verdict::Pinned`]).
+/// `None` where it cannot be evaluated.
+fn deleted_residual(
+    scorer: &Objective,
+    i: usize,
+    sol: &Solution,
+    hat: f64,
+    shift2: f64,
+) -> Option<super::verdict::Pinned> {
+    let cov = sol.information.try_inverse()?;
+    let mut rows = Vec::new();
+    scorer.observation_rows(i, &sol.pose, &mut rows).ok()?;
+    let m = rows.len();
+    if m == 0 {
+        return None;
+    }
+    let r = nalgebra::DVector::from_iterator(m, rows.iter().map(|x| x.r * x.w.sqrt()));
+    let j = nalgebra::DMatrix::from_fn(m, 6, |a, b| rows[a].j[b] * rows[a].w.sqrt());
+    let s = nalgebra::DMatrix::identity(m, m) + &j * cov * j.transpose();
+    let stat = r.dot(&(s.try_inverse()? * &r));
+    stat.is_finite().then_some(super::verdict::Pinned { obs: i, hat, stat, rows: m, shift2 })
 }
 
 /// `pose` as a rival of `est`: its distance in `est`'s information.

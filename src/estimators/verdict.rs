@@ -168,6 +168,11 @@ pub enum Suspicion {
     /// An M-estimator's inliers alone put the pose outside its 99 % region
     /// (6 dof): the outliers it keeps a weight for pull it.
     OutlierPull { rot_deg: f64, center: f64, sigmas: f64 },
+    /// One inlier of high leverage carries the pose (without it the pose
+    /// moves `sigmas` of its own standard deviations), and the other
+    /// inliers refute it ([`Pinned`]): its residual as they predict it is
+    /// a chi-square `stat` over `bound`, the 99 % point of its rows.
+    Pinned { id: String, hat: f64, sigmas: f64, stat: f64, bound: f64 },
 }
 
 impl fmt::Display for Suspicion {
@@ -232,6 +237,12 @@ impl fmt::Display for Suspicion {
                 "the outliers pull the pose: the inliers alone put it {rot_deg:.2} deg and {center:.3} units away \
                  ({sigmas:.0} sigma)"
             ),
+            Suspicion::Pinned { id, hat, sigmas, stat, bound } => write!(
+                f,
+                "{id} (leverage {hat:.2}) carries the pose ({sigmas:.0} sigma away without it) and the other \
+                 inliers refute it: its residual predicted from them is chi-square {stat:.1}, over {bound:.1}: a \
+                 mismatch near a feature of its own?"
+            ),
         }
     }
 }
@@ -280,6 +291,8 @@ pub struct Evidence<'a> {
     pub prior: Option<&'a Prior>,
     /// A consensus variant's best pose outside the estimate's 99.9 % region.
     pub rival: Option<Rival>,
+    /// A consensus variant's inlier the others refute, where it carries the pose.
+    pub pinned: Option<Pinned>,
     /// The inliers are the best of a search over minimal samples (LMedS,
     /// MSAC), not of one descent from a start (the M-estimators).
     pub sampled: bool,
@@ -325,6 +338,11 @@ pub fn assess(e: &Evidence) -> Verdict {
     if let Some(a) = e.rival.and_then(ambiguity) {
         s.push(a);
     }
+    // the stated noise, unless the residuals test refutes it
+    let variance = if dof > 0 && chi2 > chi_square_999(dof) { chi2 / dof as f64 } else { 1.0 };
+    if let Some(p) = e.pinned.and_then(|p| pinned(e.problem, p, variance)) {
+        s.push(p);
+    }
     Verdict { suspicions: s }
 }
 
@@ -354,6 +372,31 @@ fn ambiguity(r: Rival) -> Option<Suspicion> {
         center: r.center,
         sigmas: r.distance2.sqrt(),
     })
+}
+
+/// An inlier that carries the pose, refuted by the others: its predicted
+/// residual's chi-square over the 99 % point of its rows, as the rival
+/// tests ([`ambiguity`]) judge the choice between two poses. At most
+/// [`super::robust`]'s three challengers are tested a frame, and only those
+/// that move the pose beyond its 99.9 % region, so right poses are
+/// flagged in well under 1 % of frames (5 of 4000 frame-variants on the
+/// rendered outdoor scene without mismatches, seeds 201-240). The
+/// chi-square is in the fit's own noise where the residuals test refutes
+/// the stated one (over `variance`, sigma0 squared then), as an externally
+/// studentized residual takes the estimated scale: residuals 6x the
+/// stated noise (a real frame's features) make every prediction miss by
+/// 6x, and the Residuals test already says so. Within that test's bound
+/// the stated noise stands: a consensus a mismatch carries fits a little
+/// worse than the truth would (sigma0 1.4), and that is no reason to
+/// excuse it.
+fn pinned(problem: &PoseProblem, p: Pinned, variance: f64) -> Option<Suspicion> {
+    let (bound, stat) = (chi_square_quantile(p.rows, 0.99), p.stat / variance);
+    if stat <= bound {
+        return None;
+    }
+    let ids = problem.points.iter().map(|p| &p.id).chain(problem.lines.iter().map(|l| &l.id));
+    let id = ids.clone().nth(p.obs).cloned().unwrap_or_else(|| format!("observation {}", p.obs));
+    Some(Suspicion::Pinned { id, hat: p.hat, sigmas: p.shift2.sqrt(), stat, bound })
 }
 
 /// Consensus support: twice the minimal set, and more than chance. An
@@ -601,9 +644,64 @@ pub struct Rival {
     pub center: f64,
 }
 
+/// An inlier of a consensus tested against the others, where leaving it
+/// out moves the pose beyond the estimate's 99.9 % region: its residual
+/// at the others' least-squares pose, as a chi-square in its rows' noise
+/// plus that pose's covariance carried into them (the predicted residual
+/// of deleting it; Belsley, Kuh and Welsch). An inlier of high leverage
+/// fits itself: its own residual is small whatever it is, and only the
+/// others can check it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pinned {
+    /// The observation (points first, then lines).
+    pub obs: usize,
+    /// Its leverage in the estimate.
+    pub hat: f64,
+    pub stat: f64,
+    /// Its residual rows (the chi-square's dof).
+    pub rows: usize,
+    /// How far leaving it out moves the pose: the squared Mahalanobis
+    /// distance in the estimate's information (6 dof).
+    pub shift2: f64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A pinned inlier is suspect only past the 99 % point of its rows'
+    /// chi-square (9.21 for 2 rows), in the fit's own variance when the
+    /// residuals test refutes the stated noise, named by its id, with the shift it carries in sigmas; at
+    /// or under the point it is not.
+    #[test]
+    fn a_pinned_inlier_is_judged_at_the_99_percent_point() {
+        use crate::estimators::LineCorrespondence;
+        use crate::geometry::{Intrinsics, Segment, Vec2, Vec3};
+        let mut problem = PoseProblem::new(Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0));
+        problem.lines.push(LineCorrespondence {
+            id: "pole".into(),
+            a: Vec3::zeros(),
+            b: Vec3::z(),
+            segment: Segment::new(Vec2::zeros(), Vec2::new(0.0, 10.0)),
+            sigma: 1.0,
+            end_sigma: None,
+            model_cov: None,
+        });
+        let at = |stat: f64, variance: f64| {
+            pinned(&problem, Pinned { obs: 0, hat: 0.9, stat, rows: 2, shift2: 100.0 }, variance)
+        };
+        assert!(at(9.2, 1.0).is_none());
+        // in the fit's own noise: residuals 2x the stated noise take 4x the chi-square
+        assert!(at(4.0 * 9.2, 4.0).is_none());
+        assert!(at(4.0 * 9.3, 4.0).is_some());
+        match at(9.3, 1.0) {
+            Some(Suspicion::Pinned { id, sigmas, bound, .. }) => {
+                assert_eq!(id, "pole");
+                assert!((sigmas - 10.0).abs() < 1e-12 && (bound - 9.2103).abs() < 1e-3, "{sigmas} {bound}");
+            }
+            other => panic!("{other:?}"),
+        }
+    }
 
     /// The residuals' factor is shown to one decimal under 10 and whole
     /// from 10 (the reason text, beside sigma0 to two decimals).
@@ -763,6 +861,7 @@ mod tests {
                 inlier_cut: Some(cut),
                 prior: None,
                 rival: None,
+                pinned: None,
                 sampled: true,
             })
         };
@@ -806,6 +905,7 @@ mod tests {
                 inlier_cut: Some(2.47),
                 prior: None,
                 rival: None,
+                pinned: None,
                 sampled: true,
             });
             let near = v.suspicions.iter().any(|s| matches!(s, Suspicion::NearMisses { near: 10, .. }));
@@ -869,6 +969,7 @@ mod tests {
             inlier_cut: cut,
             prior: None,
             rival: None,
+            pinned: None,
             sampled: true,
         };
         assess(&e)
@@ -889,6 +990,7 @@ mod tests {
             inlier_cut: None,
             prior: Some(&prior),
             rival: None,
+            pinned: None,
             sampled: true,
         })
     }
@@ -947,6 +1049,7 @@ mod tests {
                 inlier_cut: None,
                 prior: None,
                 rival: None,
+                pinned: None,
                 sampled: true,
             }),
             (20.0, 20, 14)
@@ -1140,6 +1243,7 @@ mod tests {
                 inlier_cut: None,
                 prior: None,
                 rival: None,
+                pinned: None,
                 sampled: false,
             })
         };
