@@ -302,3 +302,27 @@ fn no_initial_estimate_from_lines_and_points() {
         }
     }
 }
+
+/// A consensus needs a subset and one observation more to check it: with
+/// three correspondences (a valid problem: the least-squares variants solve
+/// it) LMedS and MSAC refuse, naming the count; with four they find the
+/// pose of noise-free points to 1e-6 degrees.
+#[test]
+fn a_consensus_needs_four_correspondences() {
+    let opts = SolveOptions::default();
+    for alg in [Variant::MedRAndT, Variant::Msac] {
+        for n in [3usize, 4] {
+            let (p, truth, _) = noisy_points_problem(n, 0.0, 1e-9, 11);
+            let start = truth.perturbed(&Vec6::new(0.01, -0.01, 0.01, 0.05, 0.02, -0.02));
+            let r = estimate(&p, alg, &start, None, &opts, &RobustOptions::default());
+            match (n, r) {
+                (3, Err(PoseError::TooFewCorrespondences { n: 3 })) => {}
+                (4, Ok(e)) => {
+                    let rot = e.pose.angle_to(&truth).to_degrees();
+                    assert!(rot < 1e-6, "{alg}, 4 points: {rot} deg");
+                }
+                (n, r) => panic!("{alg}, {n} points: {r:?}"),
+            }
+        }
+    }
+}
