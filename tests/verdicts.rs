@@ -518,5 +518,5 @@ fn a_mismatch_that_carries_the_pose_alone_is_pinned() {
     assert!(w, "the flag is not earned: {}", e.verdict.status());
     let (clean, w0) = frame(0.0);
     assert!(clean.verdict.is_ok() && !w0, "without mismatches: {}", clean.verdict.status());
-    assert!(clean.pinned.is_none_or(|p| p.stat < 9.21), "{:?}", clean.pinned);
+    assert!(clean.pinned.iter().all(|p| p.stat < 9.21), "{:?}", clean.pinned);
 }

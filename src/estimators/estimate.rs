@@ -44,9 +44,9 @@ pub struct PoseEstimate {
     /// A consensus variant's best-scoring pose outside the estimate's
     /// 99.9 % region, when it found one ([`super::verdict::Rival`]).
     pub rival: Option<super::verdict::Rival>,
-    /// A consensus variant's most refuted inlier of those that carry the
-    /// pose, when it tested one ([`super::verdict::Pinned`]).
-    pub pinned: Option<super::verdict::Pinned>,
+    /// A consensus variant's inliers that carry the pose, each tested
+    /// against the others ([`super::verdict::Pinned`]).
+    pub pinned: Vec<super::verdict::Pinned>,
     /// What the estimate's own evidence says of it ([`super::verdict`]).
     pub verdict: super::verdict::Verdict,
 }
@@ -93,7 +93,7 @@ impl PoseEstimate {
             inlier_cut: self.inlier_cut,
             prior,
             rival: self.rival,
-            pinned: self.pinned,
+            pinned: &self.pinned,
             sampled: matches!(
                 self.variant.method(),
                 super::variant::Method::LeastMedian | super::variant::Method::Msac
@@ -305,7 +305,7 @@ pub(crate) fn finish(
         sigma0: None,
         inlier_cut: None,
         rival: None,
-        pinned: None,
+        pinned: Vec::new(),
         verdict: Default::default(),
     })
 }

@@ -661,7 +661,7 @@ fn challenge(
         u.iter().map(|e| TruncatedQuadratic { a: cut }.rho(*e)).sum::<f64>()
     };
     let mut candidates = vec![(score(&est.pose, &mut rows, &mut u), est.pose)];
-    let mut pinned = None;
+    let mut pinned = Vec::new();
     let mut influential: Vec<usize> = (0..est.observations.len()).filter(|&i| est.observations[i].inlier).collect();
     influential.sort_by(|&a, &b| est.observations[b].hat.total_cmp(&est.observations[a].hat));
     for &left_out in influential.iter().take(CHALLENGERS) {
@@ -681,13 +681,7 @@ fn challenge(
             continue;
         }
         // it carries the pose: do the others refute it?
-        if let Some(p) = deleted_residual(scorer, left_out, &sol, est.observations[left_out].hat, shift2) {
-            // the most refuted of them (a p-value's order for their rows)
-            let refuted = |p: &super::verdict::Pinned| p.stat / p.rows as f64;
-            if pinned.as_ref().is_none_or(|q| refuted(&p) > refuted(q)) {
-                pinned = Some(p);
-            }
-        }
+        pinned.extend(deleted_residual(scorer, left_out, &sol, est.observations[left_out].hat, shift2));
         let (pose, _) = fits.refit_soft(sol.pose, task.solve, cut, max_irls);
         let s = score(&pose, &mut rows, &mut u);
         if s.is_finite() {
@@ -708,7 +702,7 @@ fn challenge(
     }
     est.inlier_cut = Some(cut);
     // (a better consensus found is another estimate: its inliers were not the ones tested)
-    est.pinned = if best == 0 { pinned } else { None };
+    est.pinned = if best == 0 { pinned } else { Vec::new() };
     let members = |u: &[f64]| -> Vec<bool> { u.iter().map(|e| *e <= cut).collect() };
     // the score of the pose kept (should the better one's finish have
     // failed, the estimate's own)

@@ -291,8 +291,8 @@ pub struct Evidence<'a> {
     pub prior: Option<&'a Prior>,
     /// A consensus variant's best pose outside the estimate's 99.9 % region.
     pub rival: Option<Rival>,
-    /// A consensus variant's inlier the others refute, where it carries the pose.
-    pub pinned: Option<Pinned>,
+    /// A consensus variant's inliers that carry the pose, each tested against the others.
+    pub pinned: &'a [Pinned],
     /// The inliers are the best of a search over minimal samples (LMedS,
     /// MSAC), not of one descent from a start (the M-estimators).
     pub sampled: bool,
@@ -340,7 +340,7 @@ pub fn assess(e: &Evidence) -> Verdict {
     }
     // the stated noise, unless the residuals test refutes it
     let variance = if dof > 0 && chi2 > chi_square_999(dof) { chi2 / dof as f64 } else { 1.0 };
-    if let Some(p) = e.pinned.and_then(|p| pinned(e.problem, p, variance)) {
+    if let Some(p) = pinned(e.problem, e.pinned, variance) {
         s.push(p);
     }
     Verdict { suspicions: s }
@@ -389,13 +389,16 @@ fn ambiguity(r: Rival) -> Option<Suspicion> {
 /// the stated noise stands: a consensus a mismatch carries fits a little
 /// worse than the truth would (sigma0 1.4), and that is no reason to
 /// excuse it.
-fn pinned(problem: &PoseProblem, p: Pinned, variance: f64) -> Option<Suspicion> {
-    let (bound, stat) = (chi_square_quantile(p.rows, 0.99), p.stat / variance);
-    if stat <= bound {
-        return None;
-    }
-    let ids = problem.points.iter().map(|p| &p.id).chain(problem.lines.iter().map(|l| &l.id));
-    let id = ids.clone().nth(p.obs).cloned().unwrap_or_else(|| format!("observation {}", p.obs));
+fn pinned(problem: &PoseProblem, tested: &[Pinned], variance: f64) -> Option<Suspicion> {
+    // each at the 99 % point of its own rows; the one reported, the most
+    // refuted (the largest multiple of its bound)
+    let (p, stat, bound) = tested
+        .iter()
+        .map(|p| (p, p.stat / variance, chi_square_quantile(p.rows, 0.99)))
+        .filter(|(_, stat, bound)| stat > bound)
+        .max_by(|a, b| (a.1 / a.2).total_cmp(&(b.1 / b.2)))?;
+    let mut ids = problem.points.iter().map(|p| &p.id).chain(problem.lines.iter().map(|l| &l.id));
+    let id = ids.nth(p.obs).cloned().unwrap_or_else(|| format!("observation {}", p.obs));
     Some(Suspicion::Pinned { id, hat: p.hat, sigmas: p.shift2.sqrt(), stat, bound })
 }
 
@@ -671,26 +674,31 @@ mod tests {
 
     /// A pinned inlier is suspect only past the 99 % point of its rows'
     /// chi-square (9.21 for 2 rows), in the fit's own variance when the
-    /// residuals test refutes the stated noise, named by its id, with the shift it carries in sigmas; at
-    /// or under the point it is not.
+    /// residuals test refutes the stated noise, named by its id, with the
+    /// shift it carries in sigmas; at or under the point it is not. Of
+    /// several, each is judged at its own rows' point and the one named is
+    /// the most refuted for its rows: a point's 18 (2 rows, 1.95x its 9.21)
+    /// over two lines' 24 (4 rows, 1.81x their 13.28).
     #[test]
     fn a_pinned_inlier_is_judged_at_the_99_percent_point() {
         use crate::estimators::LineCorrespondence;
         use crate::geometry::{Intrinsics, Segment, Vec2, Vec3};
         let mut problem = PoseProblem::new(Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0));
-        problem.lines.push(LineCorrespondence {
-            id: "pole".into(),
-            a: Vec3::zeros(),
-            b: Vec3::z(),
-            segment: Segment::new(Vec2::zeros(), Vec2::new(0.0, 10.0)),
-            sigma: 1.0,
-            end_sigma: None,
-            model_cov: None,
-        });
-        let at = |stat: f64, variance: f64| {
-            pinned(&problem, Pinned { obs: 0, hat: 0.9, stat, rows: 2, shift2: 100.0 }, variance)
-        };
+        for id in ["pole", "post"] {
+            problem.lines.push(LineCorrespondence {
+                id: id.into(),
+                a: Vec3::zeros(),
+                b: Vec3::z(),
+                segment: Segment::new(Vec2::zeros(), Vec2::new(0.0, 10.0)),
+                sigma: 1.0,
+                end_sigma: None,
+                model_cov: None,
+            });
+        }
+        let test = |obs: usize, stat: f64, rows: usize| Pinned { obs, hat: 0.9, stat, rows, shift2: 100.0 };
+        let at = |stat: f64, variance: f64| pinned(&problem, &[test(0, stat, 2)], variance);
         assert!(at(9.2, 1.0).is_none());
+        assert!(pinned(&problem, &[], 1.0).is_none());
         // in the fit's own noise: residuals 2x the stated noise take 4x the chi-square
         assert!(at(4.0 * 9.2, 4.0).is_none());
         assert!(at(4.0 * 9.3, 4.0).is_some());
@@ -701,6 +709,15 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+        let named = |tested: &[Pinned]| match pinned(&problem, tested, 1.0) {
+            Some(Suspicion::Pinned { id, stat, bound, .. }) => (id, stat, bound),
+            other => panic!("{other:?}"),
+        };
+        // one under its point beside one over it: the one over is named, whatever the order
+        assert_eq!(named(&[test(0, 5.0, 2), test(1, 9.3, 2)]).0, "post");
+        assert_eq!(named(&[test(1, 9.3, 2), test(0, 5.0, 2)]).0, "post");
+        let (id, stat, bound) = named(&[test(1, 24.0, 4), test(0, 18.0, 2)]);
+        assert!(id == "pole" && stat == 18.0 && (bound - 9.2103).abs() < 1e-3, "{id} {stat} {bound}");
     }
 
     /// The residuals' factor is shown to one decimal under 10 and whole
@@ -861,7 +878,7 @@ mod tests {
                 inlier_cut: Some(cut),
                 prior: None,
                 rival: None,
-                pinned: None,
+                pinned: &[],
                 sampled: true,
             })
         };
@@ -905,7 +922,7 @@ mod tests {
                 inlier_cut: Some(2.47),
                 prior: None,
                 rival: None,
-                pinned: None,
+                pinned: &[],
                 sampled: true,
             });
             let near = v.suspicions.iter().any(|s| matches!(s, Suspicion::NearMisses { near: 10, .. }));
@@ -969,7 +986,7 @@ mod tests {
             inlier_cut: cut,
             prior: None,
             rival: None,
-            pinned: None,
+            pinned: &[],
             sampled: true,
         };
         assess(&e)
@@ -990,7 +1007,7 @@ mod tests {
             inlier_cut: None,
             prior: Some(&prior),
             rival: None,
-            pinned: None,
+            pinned: &[],
             sampled: true,
         })
     }
@@ -1049,7 +1066,7 @@ mod tests {
                 inlier_cut: None,
                 prior: None,
                 rival: None,
-                pinned: None,
+                pinned: &[],
                 sampled: true,
             }),
             (20.0, 20, 14)
@@ -1243,7 +1260,7 @@ mod tests {
                 inlier_cut: None,
                 prior: None,
                 rival: None,
-                pinned: None,
+                pinned: &[],
                 sampled: false,
             })
         };
