@@ -379,8 +379,9 @@ fn ambiguity(r: Rival) -> Option<Suspicion> {
 /// tests ([`ambiguity`]) judge the choice between two poses. At most
 /// [`super::robust`]'s three challengers are tested a frame, and only those
 /// that move the pose beyond its 99.9 % region, so right poses are
-/// flagged in well under 1 % of frames (5 of 4000 frame-variants on the
-/// rendered outdoor scene without mismatches, seeds 201-240). The
+/// flagged in well under 1 % of frames (without mismatches, seeds
+/// 201-240, the six consensus variants: 5 of 2400 frame-variants on the
+/// rendered outdoor scene, none of 2400 each on the hallway and box). The
 /// chi-square is in the fit's own noise where the residuals test refutes
 /// the stated one (over `variance`, sigma0 squared then), as an externally
 /// studentized residual takes the estimated scale: residuals 6x the
