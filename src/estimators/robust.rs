@@ -887,4 +887,49 @@ mod tests {
         let p = (1.0 - 0.7f64.powi(3)).powi(k as i32);
         assert!(p <= 0.01 && (1.0 - 0.7f64.powi(3)).powi(k as i32 - 1) > 0.01, "k = {k}");
     }
+    /// The deleted residual's chi-square is `r' (Sigma + J C J')^-1 r` in
+    /// the rows' own units: the observation's rows at the others' pose,
+    /// their noise `Sigma = 1 / w` (2 px stated here: the whitening by
+    /// `sqrt(w)` must be undone exactly, and `w` is not 1) and the others'
+    /// covariance `C` carried in by the rows' Jacobian `J`. Stating 4 px
+    /// instead (every row's noise and the pose's covariance 4x) quarters
+    /// it. The others' pose is known well here, so the chi-square is about
+    /// the point's own: its offset of (-2, 2) px over 2 px, squared, 2.
+    #[test]
+    fn the_deleted_residual_is_a_chi_square_in_pixels() {
+        use super::super::PointCorrespondence;
+        use crate::geometry::{exp_so3, Intrinsics, Mat6, Vec2};
+        let k = Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0);
+        let pose = Pose::from_center(exp_so3(&Vec3::new(0.05, -0.1, 0.02)), &Vec3::new(0.3, -0.2, 0.1));
+        let with_sigma = |sigma: f64| {
+            let mut p = PoseProblem::new(k);
+            for (i, xyz) in [Vec3::new(0.5, 0.2, 6.0), Vec3::new(-1.0, 0.4, 7.0)].into_iter().enumerate() {
+                let uv = k.project(&pose.transform(&xyz)).unwrap() + Vec2::new(3.0 - 5.0 * i as f64, 2.0);
+                p.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv, sigma, cov: None, model_cov: None });
+            }
+            p
+        };
+        // the others' information: any positive definite matrix will do
+        let a = Mat6::from_fn(|i, j| ((i * 7 + j * 3) % 5) as f64 - 2.0 + if i == j { 4.0 } else { 0.0 });
+        let info = a * a.transpose() * 1e6;
+        let stat = |p: &PoseProblem, info: Mat6| {
+            let (pm, lm) = Variant::Msac.models();
+            let scorer = Objective::new(p, pm, lm, &pose);
+            let sol = Solution { pose, information: info, cost: 0.0, iterations: 0, converged: true, covariance: None };
+            let t = deleted_residual(&scorer, 1, &sol, 0.9, 30.0).expect("evaluated");
+            assert_eq!((t.obs, t.rows, t.hat, t.shift2), (1, 2, 0.9, 30.0));
+            let mut rows = Vec::new();
+            scorer.observation_rows(1, &pose, &mut rows).unwrap();
+            let r = nalgebra::DVector::from_iterator(2, rows.iter().map(|x| x.r));
+            let j = nalgebra::DMatrix::from_fn(2, 6, |a, b| rows[a].j[b]);
+            let noise =
+                nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(2, rows.iter().map(|x| 1.0 / x.w)));
+            let c = nalgebra::DMatrix::from_iterator(6, 6, info.try_inverse().unwrap().iter().copied());
+            let direct = r.dot(&((noise + &j * c * j.transpose()).try_inverse().unwrap() * &r));
+            assert!((t.stat - direct).abs() < 1e-9 * direct, "{} against {direct}", t.stat);
+            t.stat
+        };
+        let (at2, at4) = (stat(&with_sigma(2.0), info), stat(&with_sigma(4.0), info / 4.0));
+        assert!((at2 - 2.0).abs() < 0.1 && (at4 - at2 / 4.0).abs() < 1e-9 * at2, "{at2} {at4}");
+    }
 }

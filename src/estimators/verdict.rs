@@ -338,9 +338,7 @@ pub fn assess(e: &Evidence) -> Verdict {
     if let Some(a) = e.rival.and_then(ambiguity) {
         s.push(a);
     }
-    // the stated noise, unless the residuals test refutes it
-    let variance = if dof > 0 && chi2 > chi_square_999(dof) { chi2 / dof as f64 } else { 1.0 };
-    if let Some(p) = pinned(e.problem, e.pinned, variance) {
+    if let Some(p) = pinned(e.problem, e.pinned, noise_variance(chi2, dof)) {
         s.push(p);
     }
     Verdict { suspicions: s }
@@ -372,6 +370,18 @@ fn ambiguity(r: Rival) -> Option<Suspicion> {
         center: r.center,
         sigmas: r.distance2.sqrt(),
     })
+}
+
+/// The noise the Pinned test takes, as a multiple of the stated
+/// variance: the stated noise (1), unless the residuals test refutes it
+/// (`chi2` past its 99.9 % point with `dof` > 0), the fit's own sigma0
+/// squared then.
+fn noise_variance(chi2: f64, dof: usize) -> f64 {
+    if dof > 0 && chi2 > chi_square_999(dof) {
+        chi2 / dof as f64
+    } else {
+        1.0
+    }
 }
 
 /// An inlier that carries the pose, refuted by the others: its predicted
@@ -719,6 +729,19 @@ mod tests {
         assert_eq!(named(&[test(1, 9.3, 2), test(0, 5.0, 2)]).0, "post");
         let (id, stat, bound) = named(&[test(1, 24.0, 4), test(0, 18.0, 2)]);
         assert!(id == "pole" && stat == 18.0 && (bound - 9.2103).abs() < 1e-3, "{id} {stat} {bound}");
+    }
+
+    /// The Pinned test's noise: the stated one within the residuals test's
+    /// bound (sigma0 0.5 or 1.2 over 40 dof: 1, not 0.25 or 1.44), the
+    /// fit's own past it (sigma0 3 over 40 dof: 9), and the stated one
+    /// where there is no redundancy to estimate another.
+    #[test]
+    fn the_pinned_test_takes_the_fits_noise_only_past_the_residuals_bound() {
+        assert!(chi_square_999(40) > 1.44 * 40.0 && chi_square_999(40) < 9.0 * 40.0);
+        assert_eq!(noise_variance(0.25 * 40.0, 40), 1.0);
+        assert_eq!(noise_variance(1.44 * 40.0, 40), 1.0);
+        assert!((noise_variance(9.0 * 40.0, 40) - 9.0).abs() < 1e-12);
+        assert_eq!(noise_variance(100.0, 0), 1.0);
     }
 
     /// The residuals' factor is shown to one decimal under 10 and whole
