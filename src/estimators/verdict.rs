@@ -709,6 +709,8 @@ mod tests {
         let test = |obs: usize, stat: f64, rows: usize| Pinned { obs, hat: 0.9, stat, rows, shift2: 100.0 };
         let at = |stat: f64, variance: f64| pinned(&problem, &[test(0, stat, 2)], variance);
         assert!(at(9.2, 1.0).is_none());
+        // at the point itself, not yet
+        assert!(at(chi_square_quantile(2, 0.99), 1.0).is_none());
         assert!(pinned(&problem, &[], 1.0).is_none());
         // in the fit's own noise: residuals 2x the stated noise take 4x the chi-square
         assert!(at(4.0 * 9.2, 4.0).is_none());
@@ -742,6 +744,8 @@ mod tests {
         assert_eq!(noise_variance(1.44 * 40.0, 40), 1.0);
         assert!((noise_variance(9.0 * 40.0, 40) - 9.0).abs() < 1e-12);
         assert_eq!(noise_variance(100.0, 0), 1.0);
+        // at the bound itself the residuals test has not fired (it takes `>`)
+        assert_eq!(noise_variance(chi_square_999(40), 40), 1.0);
     }
 
     /// The residuals' factor is shown to one decimal under 10 and whole
