@@ -729,8 +729,10 @@ mod tests {
         // one under its point beside one over it: the one over is named, whatever the order
         assert_eq!(named(&[test(0, 5.0, 2), test(1, 9.3, 2)]).0, "post");
         assert_eq!(named(&[test(1, 9.3, 2), test(0, 5.0, 2)]).0, "post");
-        let (id, stat, bound) = named(&[test(1, 24.0, 4), test(0, 18.0, 2)]);
-        assert!(id == "pole" && stat == 18.0 && (bound - 9.2103).abs() < 1e-3, "{id} {stat} {bound}");
+        for tested in [[test(1, 24.0, 4), test(0, 18.0, 2)], [test(0, 18.0, 2), test(1, 24.0, 4)]] {
+            let (id, stat, bound) = named(&tested);
+            assert!(id == "pole" && stat == 18.0 && (bound - 9.2103).abs() < 1e-3, "{id} {stat} {bound}");
+        }
     }
 
     /// The Pinned test's noise: the stated one within the residuals test's
