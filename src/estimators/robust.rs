@@ -887,6 +887,7 @@ mod tests {
         let p = (1.0 - 0.7f64.powi(3)).powi(k as i32);
         assert!(p <= 0.01 && (1.0 - 0.7f64.powi(3)).powi(k as i32 - 1) > 0.01, "k = {k}");
     }
+
     /// The deleted residual's chi-square is `r' (Sigma + J C J')^-1 r` in
     /// the rows' own units: the observation's rows at the others' pose,
     /// their noise `Sigma = 1 / w` (2 px stated here: the whitening by

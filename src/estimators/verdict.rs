@@ -388,18 +388,15 @@ fn noise_variance(chi2: f64, dof: usize) -> f64 {
 /// residual's chi-square over the 99 % point of its rows, as the rival
 /// tests ([`ambiguity`]) judge the choice between two poses. At most
 /// [`super::robust`]'s three challengers are tested a frame, and only those
-/// that move the pose beyond its 99.9 % region, so right poses are
-/// flagged in well under 1 % of frames (without mismatches, seeds
-/// 201-240, the six consensus variants: 5 of 2400 frame-variants on the
-/// rendered outdoor scene, none of 2400 each on the hallway and box). The
-/// chi-square is in the fit's own noise where the residuals test refutes
-/// the stated one (over `variance`, sigma0 squared then), as an externally
-/// studentized residual takes the estimated scale: residuals 6x the
-/// stated noise (a real frame's features) make every prediction miss by
-/// 6x, and the Residuals test already says so. Within that test's bound
-/// the stated noise stands: a consensus a mismatch carries fits a little
-/// worse than the truth would (sigma0 1.4), and that is no reason to
-/// excuse it.
+/// that move the pose beyond its 99.9 % region, so right poses are rarely
+/// flagged (the measured rates are in `docs/methods.md`). The chi-square
+/// is in the fit's own noise where the residuals test refutes the stated
+/// one (over `variance`, sigma0 squared then), as an externally
+/// studentized residual takes the estimated scale: residuals far above the
+/// stated noise make every prediction miss, and the Residuals test already
+/// says so. Within that test's bound the stated noise stands: a consensus
+/// a mismatch carries fits a little worse than the truth would, and that
+/// is no reason to excuse it.
 fn pinned(problem: &PoseProblem, tested: &[Pinned], variance: f64) -> Option<Suspicion> {
     // each at the 99 % point of its own rows; the one reported, the most
     // refuted (the largest multiple of its bound)
@@ -671,6 +668,7 @@ pub struct Pinned {
     pub obs: usize,
     /// Its leverage in the estimate.
     pub hat: f64,
+    /// Its chi-square at the others' pose, in the stated noise.
     pub stat: f64,
     /// Its residual rows (the chi-square's dof).
     pub rows: usize,
