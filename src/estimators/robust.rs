@@ -150,6 +150,13 @@ pub struct RobustOptions {
     /// Seed of the subset draws. Default 0.
     #[arg(skip = RobustOptions::default().seed)]
     pub seed: u64,
+    /// A consensus scores each landmark by its best observation only:
+    /// observations that share an id are alternative candidates for one
+    /// landmark (the front end's wide first pass), of which at most one is
+    /// right, and a subset never takes two of them. Default false (each
+    /// observation counts, as the thesis' LMedS and MSAC count them).
+    #[arg(skip = RobustOptions::default().one_per_landmark)]
+    pub one_per_landmark: bool,
 }
 
 impl Default for RobustOptions {
@@ -166,6 +173,7 @@ impl Default for RobustOptions {
             quantile: 0.5,
             threshold: 2.0,
             seed: 0,
+            one_per_landmark: false,
         }
     }
 }
@@ -241,6 +249,30 @@ pub fn estimate_robust(
         Method::LeastMedian | Method::Msac => consensus(&task, &scorer, opts),
         Method::LeastSquares => unreachable!("least squares is not robust"),
     }
+}
+
+/// Two poses judged on one problem by MSAC's score (the truncated
+/// quadratic at `threshold` times [`INLIER_SCALE`], each landmark by its
+/// best observation): how the front end compares hypotheses verified on
+/// different matches, over the union of them. Returns both scores; four
+/// times their difference is the likelihood-ratio statistic that
+/// [`super::verdict`]'s ambiguity test takes.
+pub fn msac_scores(problem: &PoseProblem, variant: Variant, opts: &RobustOptions, a: &Pose, b: &Pose) -> (f64, f64) {
+    let (pm, lm) = variant.models();
+    let scorer = Objective::new(problem, pm, lm, a);
+    let cut = opts.threshold * opts.scale.unwrap_or(INLIER_SCALE);
+    let scoring = Scoring {
+        msac: true,
+        quantile: opts.quantile,
+        trunc: TruncatedQuadratic { a: cut },
+        groups: Groups::of(problem),
+    };
+    let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+    let mut score = |p: &Pose| {
+        scorer.normalized_errors(p, &mut rows, &mut u);
+        scoring.score(&u, &mut buf)
+    };
+    (score(a), score(b))
 }
 
 /// The loss's weight of each normalized error at `scale` (0 where infinite).
@@ -455,20 +487,81 @@ pub(super) fn degenerate_subset(problem: &PoseProblem, subset: &[usize]) -> bool
 }
 
 /// How a consensus scores its hypotheses: LMedS by the `quantile` of the
-/// squared errors, MSAC by the truncated quadratic at the fixed cut.
+/// squared errors, MSAC by the truncated quadratic at the fixed cut; with
+/// `groups`, each landmark by its best candidate (its least error).
 struct Scoring {
     msac: bool,
     quantile: f64,
     trunc: TruncatedQuadratic,
+    groups: Option<Groups>,
+}
+
+/// Observations that share an id, as alternatives for one landmark.
+#[derive(Clone)]
+struct Groups {
+    /// Each observation's group.
+    of: Vec<usize>,
+    n: usize,
+}
+
+impl Groups {
+    /// The problem's groups, or `None` when every id is observed once (the
+    /// grouped score is then the plain one).
+    fn of(problem: &PoseProblem) -> Option<Groups> {
+        let ids = problem.points.iter().map(|p| p.id.as_str()).chain(problem.lines.iter().map(|l| l.id.as_str()));
+        let mut index = std::collections::HashMap::new();
+        let of: Vec<usize> = ids
+            .map(|id| {
+                let n = index.len();
+                *index.entry(id).or_insert(n)
+            })
+            .collect();
+        (index.len() < of.len()).then_some(Groups { n: index.len(), of })
+    }
+
+    /// Each group's least value of `u`.
+    fn least(&self, u: &[f64], buf: &mut Vec<f64>) {
+        buf.clear();
+        buf.resize(self.n, f64::INFINITY);
+        for (e, &g) in u.iter().zip(&self.of) {
+            buf[g] = buf[g].min(*e);
+        }
+    }
+
+    /// Whether `subset` takes two candidates of one landmark.
+    fn repeats(&self, subset: &[usize]) -> bool {
+        subset.iter().enumerate().any(|(i, a)| subset[..i].iter().any(|b| self.of[*a] == self.of[*b]))
+    }
 }
 
 impl Scoring {
     fn score(&self, u: &[f64], buf: &mut Vec<f64>) -> f64 {
+        let mut least = Vec::new();
+        let u = match &self.groups {
+            Some(g) => {
+                g.least(u, &mut least);
+                &least[..]
+            }
+            None => u,
+        };
         if self.msac {
             u.iter().map(|e| self.trunc.rho(*e)).sum::<f64>()
         } else {
             quantile(u, self.quantile, buf)
         }
+    }
+
+    /// The fraction of observations within the cut: MSAC's inlier ratio
+    /// for eq. 3.15, the chance that one draw is an inlier (grouped or not:
+    /// a subset draws observations, not landmarks).
+    fn inlier_ratio(&self, u: &[f64]) -> f64 {
+        u.iter().filter(|e| **e <= self.trunc.a).count() as f64 / u.len().max(1) as f64
+    }
+
+    /// Whether a subset cannot be drawn: degenerate (section 3.4), or two
+    /// candidates of one landmark.
+    fn rejects(&self, problem: &PoseProblem, subset: &[usize]) -> bool {
+        degenerate_subset(problem, subset) || self.groups.as_ref().is_some_and(|g| g.repeats(subset))
     }
 }
 
@@ -481,7 +574,7 @@ fn lmeds_in_parallel(
     scorer: &Objective,
     subsets: &[Vec<usize>],
     sub_opts: &SolveOptions,
-    quantile_q: f64,
+    scoring: &Scoring,
     best: &mut Option<(f64, Pose)>,
 ) {
     use rayon::prelude::*;
@@ -494,12 +587,12 @@ fn lmeds_in_parallel(
             let mut buf = Vec::new();
             part.iter()
                 .map(|subset| {
-                    if degenerate_subset(task.problem, subset) {
+                    if scoring.rejects(task.problem, subset) {
                         return None;
                     }
                     let pose = fits.subset(subset, task.start, sub_opts)?;
                     fits.score_errors(&pose);
-                    Some((quantile(&fits.u, quantile_q, &mut buf), pose))
+                    Some((scoring.score(&fits.u, &mut buf), pose))
                 })
                 .collect()
         })
@@ -540,7 +633,8 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
     let mut buf = Vec::new();
     let mut idx: Vec<usize> = (0..n).collect();
     let fixed_cut = opts.threshold * opts.scale.unwrap_or(INLIER_SCALE);
-    let scoring = Scoring { msac, quantile: opts.quantile, trunc: TruncatedQuadratic { a: fixed_cut } };
+    let groups = if opts.one_per_landmark { Groups::of(problem) } else { None };
+    let scoring = Scoring { msac, quantile: opts.quantile, trunc: TruncatedQuadratic { a: fixed_cut }, groups };
     let mut k = match (msac, opts.outlier_fraction) {
         (false, Some(eps)) => opts.subsets_needed(eps, m).min(opts.subsets.max(1) * 10),
         _ => opts.subsets,
@@ -553,8 +647,7 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
         score.is_finite().then_some((score, *start))
     };
     if msac && best.is_some() {
-        let inliers = fits.u.iter().filter(|e| **e <= fixed_cut).count();
-        k = k.min(opts.subsets_needed(1.0 - inliers as f64 / n as f64, m).max(1));
+        k = k.min(opts.subsets_needed(1.0 - scoring.inlier_ratio(&fits.u), m).max(1));
     }
     let mut drawn = 0;
     let draw = |rng: &mut StdRng, idx: &mut Vec<usize>| {
@@ -571,13 +664,13 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
             })
             .collect();
         drawn = k;
-        lmeds_in_parallel(task, scorer, &subsets, &sub_opts, opts.quantile, &mut best);
+        lmeds_in_parallel(task, scorer, &subsets, &sub_opts, &scoring, &mut best);
     }
     while drawn < k {
         drawn += 1;
         draw(&mut rng, &mut idx);
         let subset = &idx[..m];
-        if degenerate_subset(problem, subset) {
+        if scoring.rejects(problem, subset) {
             continue;
         }
         let Some(pose) = fits.subset(subset, start, &sub_opts) else {
@@ -590,12 +683,11 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
             if msac {
                 // local optimization: least squares on the inliers, kept if it scores better
                 let (p2, _, _) = fits.refit(pose, &sub_opts, fixed_cut, 2);
-                let s2 = fits.u.iter().map(|e| scoring.trunc.rho(*e)).sum::<f64>();
+                let s2 = scoring.score(&fits.u, &mut buf);
                 if s2 < score {
                     cand = (s2, p2);
                 }
-                let inliers = fits.u.iter().filter(|e| **e <= fixed_cut).count();
-                k = k.min(opts.subsets_needed(1.0 - inliers as f64 / n as f64, m).max(drawn));
+                k = k.min(opts.subsets_needed(1.0 - scoring.inlier_ratio(&fits.u), m).max(drawn));
             }
             best = Some(cand);
         }
@@ -615,7 +707,8 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
     let (pose, iters) = fits.refit_soft(best_pose, task.solve, cut, opts.max_irls);
     let weights = soft_weights(&Tukey { a: 2.0 * cut }, &fits.u, cut);
     let est = finish(task, pose, iters.max(1), true, &weights, None)?;
-    challenge(task, scorer, est, cut, opts.max_irls)
+    let judge = Scoring { msac: true, trunc: TruncatedQuadratic { a: cut }, ..scoring };
+    challenge(task, scorer, est, &judge, opts.max_irls)
 }
 
 /// A consensus' final weights: the soft refinement's within the cut, 0 beyond.
@@ -650,15 +743,16 @@ fn challenge(
     task: &Task,
     scorer: &Objective,
     est: PoseEstimate,
-    cut: f64,
+    scoring: &Scoring,
     max_irls: usize,
 ) -> Result<PoseEstimate, PoseError> {
     let mut fits = Fitting::new(task, scorer);
+    let cut = scoring.trunc.a;
     let soft = Tukey { a: 2.0 * cut };
-    let (mut rows, mut u) = (Vec::new(), Vec::new());
-    let score = |p: &Pose, rows: &mut Vec<Row>, u: &mut Vec<f64>| {
+    let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+    let mut score = |p: &Pose, rows: &mut Vec<Row>, u: &mut Vec<f64>| {
         scorer.normalized_errors(p, rows, u);
-        u.iter().map(|e| TruncatedQuadratic { a: cut }.rho(*e)).sum::<f64>()
+        scoring.score(u, &mut buf)
     };
     let mut candidates = vec![(score(&est.pose, &mut rows, &mut u), est.pose)];
     let mut pinned = Vec::new();
@@ -757,6 +851,7 @@ fn rival(kind: RivalKind, score_gap: f64, est: &PoseEstimate, pose: &Pose) -> Ri
         distance2: d.dot(&(est.information * d)),
         rot_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
         center: Vec3::new(d[3], d[4], d[5]).norm(),
+        pose: *pose,
     }
 }
 
@@ -932,5 +1027,53 @@ mod tests {
         };
         let (at2, at4) = (stat(&with_sigma(2.0), info), stat(&with_sigma(4.0), info / 4.0));
         assert!((at2 - 2.0).abs() < 0.1 && (at4 - at2 / 4.0).abs() < 1e-9 * at2, "{at2} {at4}");
+    }
+    /// Candidates of one landmark are alternatives: a band of them that
+    /// agrees with a wrong pose outvotes the truth when each counts (the
+    /// plain MSAC score), not when the landmark counts once by its best
+    /// candidate (`one_per_landmark`, [`msac_scores`]). Six landmarks seen
+    /// right and a seventh ("band") seen once right and eight times where
+    /// a pose 0.3 units off puts it: plain, the wrong pose scores 7 cuts
+    /// against the truth's 8; grouped, 6 against 0. A subset with two
+    /// candidates of one landmark is not drawn.
+    #[test]
+    fn a_landmark_counts_once_by_its_best_candidate() {
+        use super::super::PointCorrespondence;
+        use crate::geometry::{exp_so3, Intrinsics, Vec2};
+        let k = Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0);
+        let truth = Pose::from_center(exp_so3(&Vec3::new(0.02, -0.05, 0.01)), &Vec3::new(0.1, -0.2, 0.0));
+        let wrong = Pose::from_center(truth.rotation, &(truth.center() + Vec3::new(0.3, 0.0, 0.0)));
+        let mut p = PoseProblem::new(k);
+        let mut add = |id: &str, xyz: Vec3, at: &Pose, du: f64| {
+            let uv = k.project(&at.transform(&xyz)).unwrap() + Vec2::new(du, 0.0);
+            p.points.push(PointCorrespondence { id: id.into(), xyz, uv, sigma: 1.0, cov: None, model_cov: None });
+        };
+        for i in 0..6 {
+            let xyz = Vec3::new(-1.0 + 0.4 * i as f64, 0.3 * (i % 3) as f64 - 0.3, 5.0 + 0.5 * i as f64);
+            add(&format!("p{i}"), xyz, &truth, 0.2);
+        }
+        let band = Vec3::new(0.2, 0.1, 6.0);
+        add("band", band, &truth, 0.0);
+        for j in 0..8 {
+            add("band", band, &wrong, 0.1 * j as f64 - 0.4);
+        }
+        let opts = RobustOptions::default();
+        let (pm, lm) = Variant::MsacMod.models();
+        let scorer = Objective::new(&p, pm, lm, &truth);
+        let cut = opts.threshold * INLIER_SCALE;
+        let plain = Scoring { msac: true, quantile: 0.5, trunc: TruncatedQuadratic { a: cut }, groups: None };
+        let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+        let mut plain_score = |pose: &Pose| {
+            scorer.normalized_errors(pose, &mut rows, &mut u);
+            plain.score(&u, &mut buf)
+        };
+        let full = cut * cut / 2.0;
+        let (pt, pw) = (plain_score(&truth), plain_score(&wrong));
+        assert!((pt - 8.0 * full).abs() < 0.5 * full && (pw - 7.0 * full).abs() < 0.5 * full, "plain {pt} {pw}");
+        let (gt, gw) = msac_scores(&p, Variant::MsacMod, &opts, &truth, &wrong);
+        assert!(gt < 0.1 * full && (gw - 6.0 * full).abs() < 0.5 * full, "grouped {gt} {gw}");
+        let groups = Groups::of(&p).expect("repeated ids");
+        assert_eq!(groups.n, 7);
+        assert!(groups.repeats(&[0, 6, 7]) && !groups.repeats(&[0, 1, 6]));
     }
 }

@@ -653,6 +653,8 @@ pub struct Rival {
     pub distance2: f64,
     pub rot_deg: f64,
     pub center: f64,
+    /// The rival pose itself (the front end verifies it as a second hypothesis).
+    pub pose: crate::geometry::Pose,
 }
 
 /// An inlier of a consensus tested against the others, where leaving it
@@ -1451,7 +1453,14 @@ mod tests {
     #[test]
     fn rivals_are_judged_by_their_bounds() {
         use crate::estimators::robust::{Rival, RivalKind};
-        let rival = |kind, score_gap, distance2| Rival { kind, score_gap, distance2, rot_deg: 1.0, center: 0.5 };
+        let rival = |kind, score_gap, distance2| Rival {
+            kind,
+            score_gap,
+            distance2,
+            rot_deg: 1.0,
+            center: 0.5,
+            pose: crate::geometry::Pose::identity(),
+        };
         let a = ambiguity(rival(RivalKind::Consensus, 1.6, 100.0));
         assert!(matches!(a, Some(Suspicion::Ambiguous { lr, .. }) if (lr - 6.4).abs() < 1e-12), "{a:?}");
         assert!(ambiguity(rival(RivalKind::Consensus, 1.7, 100.0)).is_none(), "LR 6.8 is past 6.63");

@@ -759,7 +759,10 @@ fn frame_observations(
     out
 }
 
-type Solved = Result<(PoseEstimate, Matches), Box<(Failure, Option<Matches>)>>;
+/// Why a frame has no pose, with the matches it had, if any.
+type Failed = Box<(Failure, Option<Matches>)>;
+
+type Solved = Result<(PoseEstimate, Matches), Failed>;
 
 /// Why the front end gave a frame no pose (its report's `failure` is this, as text).
 #[derive(Clone, Debug, thiserror::Error)]
@@ -792,6 +795,11 @@ pub enum Failure {
         reference.map_or(String::new(), |r| format!(" (the track kept {:.0} %)", 100.0 * r))
     )]
     EdgesLost { kept: usize, samples: usize, needed: f64, reference: Option<f64> },
+    /// Two hypotheses verified, far apart, that the frame's features fit alike.
+    #[error(
+        "two poses {rot_deg:.2} deg and {center:.3} units apart fit the features alike (likelihood ratio {lr:.1}, under the 99 % point {bound:.1} of 1 dof): they do not pin the pose down"
+    )]
+    Ambiguous { rot_deg: f64, center: f64, lr: f64, bound: f64 },
     #[error("after dropping what its pose does not see: {0}")]
     AfterRecheck(Box<Failure>),
 }
@@ -810,45 +818,131 @@ struct FrameInput<'a> {
 /// solved pose re-checks what it sees (a model with faces), and a match to
 /// a line or point it does not see is dropped and the frame solved again.
 fn match_and_solve(input: &FrameInput, pred: &Prediction, o: &FrontendOptions, sight: &mut Sight) -> Solved {
-    let (seq, k) = (input.seq, &input.k);
-    let sigma = seq.pixel_sigma.max(o.feature_sigma_px);
-    let mut pose = pred.pose;
-    let mut cov = pred.cov;
-    let mut last = None;
-    for pass in 0..2 {
-        // pass 1: wide gates, a few candidates per landmark, MSAC chooses;
-        // pass 2: the refined pose's tight gates, one unambiguous match each
-        let mo = if pass == 0 {
-            MatchOptions { candidates: o.matching.first_pass_candidates, ..o.matching.clone() }
-        } else {
-            o.matching.clone()
-        };
-        let seen = sight.at(&seq.model, k, &pose);
-        let view = matching::View { k, pose: &pose, pose_cov: &cov, sigma, seen: seen.as_ref() };
-        let mut m = match_model(&seq.model, &view, input.tracks, input.segments, &mo);
-        let features = if pass == 0 { first_pass_features(&mut m, input.tracks, o) } else { o.features };
-        let problem = problem_from(seq, input.f, &m, features, sigma);
-        let est = match solve_pass(&problem, pass, &pose, pred.prior.as_ref(), o) {
-            Ok(e) => e,
-            // a first pass whose wide matches the solver cannot fit at all
-            // (too few of a structure among the candidates: seen on a
-            // frame found from nothing, its tracks new) leaves the second
-            // pass to match from the prediction
-            Err(Failure::Solve { .. }) if pass == 0 => continue,
-            Err(why) => return Err(Box::new((why, Some(m)))),
-        };
-        // a first hypothesis whose own pose does not see most of its
-        // support is wrong (a camera put behind a wall): the second pass
-        // matches from the prediction instead
-        if pass == 0 && !sees_its_support(&seq.model, sight.at(&seq.model, k, &est.pose).as_ref(), &problem, &est) {
-            continue;
-        }
-        pose = est.pose;
-        cov = est.covariance;
-        last = Some((est, m));
-    }
-    let (est, m) = last.ok_or_else(|| Box::new((Failure::NoPass, None)))?;
+    let sigma = input.seq.pixel_sigma.max(o.feature_sigma_px);
+    // pass 1: wide gates, a few candidates per landmark, MSAC chooses
+    let starts = match hypothesize(input, pred, o, sight, sigma)? {
+        // a second consensus of the wide candidates, a basin away, is a
+        // hypothesis too (a band of parallel texture edges lines a model
+        // line up either way): both are verified, and [`choose`] keeps one
+        Some(h) => std::iter::once(h.pose).chain(h.rival.map(|r| r.pose)).map(|p| (p, h.covariance)).collect(),
+        None => vec![(pred.pose, pred.cov)],
+    };
+    // pass 2: each hypothesis' tight gates, one unambiguous match each
+    let verified: Vec<_> = starts.iter().map(|(pose, cov)| verify(input, pose, cov, pred, o, sight, sigma)).collect();
+    let Verified { est, matches: m } = choose(input, o, sigma, verified)?;
     recheck(input, est, m, pred.prior.as_ref(), o, sight, sigma)
+}
+
+/// The first pass' hypothesis: `None` when its wide matches cannot be
+/// solved at all (too few of a structure among the candidates: seen on a
+/// frame found from nothing, its tracks new), or when its own pose does not
+/// see most of its support (a camera put behind a wall); the second pass
+/// then matches from the prediction. Too few matches or inliers fail the frame.
+fn hypothesize(
+    input: &FrameInput,
+    pred: &Prediction,
+    o: &FrontendOptions,
+    sight: &mut Sight,
+    sigma: f64,
+) -> Result<Option<PoseEstimate>, Failed> {
+    let (seq, k) = (input.seq, &input.k);
+    let mo = MatchOptions { candidates: o.matching.first_pass_candidates, ..o.matching.clone() };
+    let seen = sight.at(&seq.model, k, &pred.pose);
+    let view = matching::View { k, pose: &pred.pose, pose_cov: &pred.cov, sigma, seen: seen.as_ref() };
+    let mut m = match_model(&seq.model, &view, input.tracks, input.segments, &mo);
+    let features = first_pass_features(&mut m, input.tracks, o);
+    let problem = problem_from(seq, input.f, &m, features, sigma);
+    let est = match solve_pass(&problem, 0, &pred.pose, pred.prior.as_ref(), o) {
+        Ok(e) => e,
+        Err(Failure::Solve { .. }) => return Ok(None),
+        Err(why) => return Err(Box::new((why, Some(m)))),
+    };
+    Ok(sees_its_support(&seq.model, sight.at(&seq.model, k, &est.pose).as_ref(), &problem, &est).then_some(est))
+}
+
+/// A hypothesis verified: its estimate and its matches.
+struct Verified {
+    est: PoseEstimate,
+    matches: Matches,
+}
+
+/// The second pass from one hypothesis: the model matched through its
+/// tight gates and solved, verified as every estimate is.
+fn verify(
+    input: &FrameInput,
+    pose: &Pose,
+    cov: &crate::geometry::Mat6,
+    pred: &Prediction,
+    o: &FrontendOptions,
+    sight: &mut Sight,
+    sigma: f64,
+) -> Result<Verified, Failed> {
+    let (seq, k) = (input.seq, &input.k);
+    let seen = sight.at(&seq.model, k, pose);
+    let view = matching::View { k, pose, pose_cov: cov, sigma, seen: seen.as_ref() };
+    let m = match_model(&seq.model, &view, input.tracks, input.segments, &o.matching);
+    let problem = problem_from(seq, input.f, &m, o.features, sigma);
+    match solve_pass(&problem, 1, pose, pred.prior.as_ref(), o) {
+        Ok(est) => Ok(Verified { est, matches: m }),
+        Err(why) => Err(Box::new((why, Some(m)))),
+    }
+}
+
+/// The better of the verified hypotheses, by MSAC's score over the union
+/// of their matches (each landmark by its best candidate). Two that lie
+/// beyond each other's 99.9 % region and that the score cannot tell apart
+/// (likelihood ratio under the 99 % point of 1 dof, as the verdicts'
+/// ambiguity test) fail the frame: its features do not pin the pose down,
+/// and whichever were reported its own verdict would pass.
+fn choose(
+    input: &FrameInput,
+    o: &FrontendOptions,
+    sigma: f64,
+    verified: Vec<Result<Verified, Failed>>,
+) -> Result<Verified, Failed> {
+    use crate::estimators::verdict::{chi_square_999, chi_square_quantile};
+    let mut oks = Vec::new();
+    let mut first_err = None;
+    for v in verified {
+        match v {
+            Ok(v) => oks.push(v),
+            Err(e) => {
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    if oks.len() < 2 {
+        return oks.pop().ok_or_else(|| first_err.unwrap_or_else(|| Box::new((Failure::NoPass, None))));
+    }
+    let (b, a) = (oks.pop().expect("two"), oks.pop().expect("two"));
+    let all = union(&a.matches, &b.matches);
+    let problem = problem_from(input.seq, input.f, &all, o.features, sigma);
+    let (sa, sb) = crate::estimators::robust::msac_scores(&problem, o.variant, &o.robust, &a.est.pose, &b.est.pose);
+    let (win, lose, gap) = if sb < sa { (b, a, sa - sb) } else { (a, b, sb - sa) };
+    let d = win.est.pose.difference(&lose.est.pose);
+    let (lr, bound) = (4.0 * gap, chi_square_quantile(1, 0.99));
+    if d.dot(&(win.est.information * d)) > chi_square_999(6) && lr < bound {
+        let rot_deg = nalgebra::Vector3::new(d[0], d[1], d[2]).norm().to_degrees();
+        let center = nalgebra::Vector3::new(d[3], d[4], d[5]).norm();
+        return Err(Box::new((Failure::Ambiguous { rot_deg, center, lr, bound }, Some(win.matches))));
+    }
+    Ok(win)
+}
+
+/// Two match sets as one (each match once).
+fn union(a: &Matches, b: &Matches) -> Matches {
+    let mut m = a.clone();
+    for p in &b.points {
+        if !m.points.iter().any(|q| q.landmark == p.landmark && q.track == p.track) {
+            m.points.push(p.clone());
+        }
+    }
+    for l in &b.lines {
+        if !m.lines.iter().any(|q| q.landmark == l.landmark && q.segment == l.segment) {
+            m.lines.push(l.clone());
+        }
+    }
+    m
 }
 
 /// Whether the pose of `est` sees at least half of its inliers (always, for
@@ -911,8 +1005,15 @@ fn solve_pass(
     }
     let (variant, robust) = if pass == 0 {
         let m = &o.matching;
-        let robust =
-            RobustOptions { subset_size: m.first_pass_subset_size, subsets: m.first_pass_subsets, ..o.robust.clone() };
+        // several candidates a landmark, at most one of them right: a pose
+        // that lines one model line up with a band of parallel texture
+        // edges must not count each of them as support
+        let robust = RobustOptions {
+            subset_size: m.first_pass_subset_size,
+            subsets: m.first_pass_subsets,
+            one_per_landmark: true,
+            ..o.robust.clone()
+        };
         (m.first_pass_variant, robust)
     } else {
         (o.variant, o.robust.clone())
