@@ -91,6 +91,9 @@ pub struct FrameResult {
     pub problem: PoseProblem,
     pub obs_index: Vec<usize>,
     pub start_kind: StartKind,
+    /// The track's motion test of the estimate, when the motion model
+    /// predicted it from the track.
+    pub motion: Option<MotionTest>,
     pub time_ms: f64,
 }
 
@@ -197,6 +200,117 @@ pub struct Tracked {
     pub pose: crate::geometry::Pose,
     /// The estimate's covariance (world rotation, center).
     pub cov: crate::geometry::Mat6,
+    /// Its departure from the motion model's prediction, when the motion
+    /// model predicted it from the track.
+    pub innovation: Option<crate::estimators::verdict::Innovation>,
+    /// The motion test passed (or did not run): the predictor follows only
+    /// trusted poses.
+    pub trusted: bool,
+    /// The earlier pose this frame's motion test refuted ([`MotionTest`]).
+    pub refutes: Option<usize>,
+}
+
+impl Tracked {
+    /// A solved frame as the track keeps it: trusted unless the motion test flagged it.
+    pub fn of(r: &FrameResult) -> Option<Tracked> {
+        let e = r.result.as_ref().ok()?;
+        let trusted = !e.verdict.suspicions.iter().any(|s| matches!(s, crate::estimators::Suspicion::Motion { .. }));
+        let (innovation, refutes) = r.motion.map_or((None, None), |m| (Some(m.innovation), m.refutes));
+        Some(Tracked { frame: r.frame, pose: e.pose, cov: e.covariance, innovation, trusted, refutes })
+    }
+}
+
+/// How many past innovations the motion test takes (the last of the track's).
+pub const MOTION_WINDOW: usize = 20;
+
+/// A tracked frame's motion test ([`motion_test`]).
+#[derive(Clone, Copy, Debug)]
+pub struct MotionTest {
+    /// The frame's departure from the track's prediction.
+    pub innovation: crate::estimators::verdict::Innovation,
+    /// The track's last pose, which this frame refutes: the frame departs
+    /// from the track with it and continues the track without it (a pose
+    /// the test passed that was off).
+    pub refutes: Option<usize>,
+}
+
+/// The motion test of `est` (frame `frame`) against the motion model's
+/// prediction from the trusted poses of `history`
+/// ([`crate::estimators::verdict::motion_departure`]). When it departs,
+/// the track's last pose may be the one off (it passed its own test, near
+/// the bound): when the track without it predicts this frame better than
+/// it predicted that pose (a smaller ratio, within the bound), that pose
+/// is refuted instead and this frame continues the track. Otherwise the
+/// estimate's verdict gains the Motion suspicion. `None` when the motion
+/// model cannot predict from the track (too few poses).
+pub fn motion_test(
+    history: &[Tracked],
+    frame: usize,
+    motion: Motion,
+    est: &mut crate::estimators::PoseEstimate,
+) -> Option<MotionTest> {
+    let track: Vec<&Tracked> = history.iter().filter(|t| t.trusted).collect();
+    let innovation = departure(&track, frame, motion, est)?;
+    if innovation.ratio <= innovation_bound(&track, est, &innovation) {
+        return Some(MotionTest { innovation, refutes: None });
+    }
+    let last = *track.last()?;
+    if let Some(without) = departure(&track[..track.len() - 1], frame, motion, est) {
+        let last_ratio = last.innovation.map_or(0.0, |i| i.ratio);
+        if without.ratio <= innovation_bound(&track[..track.len() - 1], est, &without) && without.ratio < last_ratio {
+            return Some(MotionTest { innovation: without, refutes: Some(last.frame) });
+        }
+    }
+    let past = past_innovations(&track);
+    if let Some(s) = crate::estimators::verdict::motion_departure(&innovation, &est.covariance, &past) {
+        est.verdict.suspicions.push(s);
+    }
+    Some(MotionTest { innovation, refutes: None })
+}
+
+/// The last [`MOTION_WINDOW`] innovations of `track`.
+fn past_innovations(track: &[&Tracked]) -> Vec<crate::estimators::verdict::Innovation> {
+    track.iter().rev().filter_map(|t| t.innovation).take(MOTION_WINDOW).collect()
+}
+
+/// The motion test's bound for `innovation` after `track` (infinite
+/// before the test runs).
+fn innovation_bound(
+    track: &[&Tracked],
+    est: &crate::estimators::PoseEstimate,
+    innovation: &crate::estimators::verdict::Innovation,
+) -> f64 {
+    crate::estimators::verdict::motion_ratio(innovation, &est.covariance, &past_innovations(track))
+        .map_or(f64::INFINITY, |(_, bound, _)| bound)
+}
+
+/// `est`'s departure from the prediction of `track` (trusted poses), its
+/// ratio to the track's spread filled in (0 before the test runs).
+fn departure(
+    track: &[&Tracked],
+    frame: usize,
+    motion: Motion,
+    est: &crate::estimators::PoseEstimate,
+) -> Option<crate::estimators::verdict::Innovation> {
+    use crate::estimators::verdict::{motion_ratio, Innovation};
+    let last = *track.last()?;
+    // how far ahead, in the spacing of the poses it extrapolates
+    let growth = match motion {
+        Motion::Static => 1.0,
+        Motion::ConstantVelocity => {
+            let before = track.get(track.len().checked_sub(2)?)?;
+            let s =
+                frame.saturating_sub(last.frame).max(1) as f64 / last.frame.saturating_sub(before.frame).max(1) as f64;
+            ((1.0 + s).powi(2) + s * s) / 5.0
+        }
+    };
+    let poses: Vec<(usize, Pose)> = track.iter().map(|t| (t.frame, t.pose)).collect();
+    let pred = predict(&poses, frame, motion)?;
+    let mut now = Innovation { v: pred.difference(&est.pose), growth, ratio: 0.0 };
+    if let Some((ratio, _, _)) = motion_ratio(&now, &est.covariance, &past_innovations(track)) {
+        now.ratio = ratio;
+    }
+    Some(now)
 }
 
 /// A frame's prediction: where its camera is expected, how uncertain that
@@ -271,9 +385,11 @@ pub fn prediction(seq: &Sequence, frame: usize, history: &[Tracked], o: &Predict
     if !o.tracking {
         return None;
     }
-    let poses: Vec<(usize, Pose)> = history.iter().map(|t| (t.frame, t.pose)).collect();
+    // the track: a pose the motion test flagged is not followed
+    let track: Vec<&Tracked> = history.iter().filter(|t| t.trusted).collect();
+    let poses: Vec<(usize, Pose)> = track.iter().map(|t| (t.frame, t.pose)).collect();
     let pose = predict(&poses, frame, o.motion)?;
-    let last = history.last()?;
+    let last = track.last()?;
     let steps = (frame.saturating_sub(last.frame)).max(1) as f64;
     let d = scene_distance(seq, &pose);
     let mut cov = last.cov;

@@ -30,6 +30,68 @@ pub fn ln_gamma(x: f64) -> f64 {
     0.5 * (2.0 * PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
 }
 
+/// The regularized incomplete beta function I_x(a, b): the continued
+/// fraction (modified Lentz) on the side where it converges fast.
+pub fn incomplete_beta(a: f64, b: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    if x >= 1.0 {
+        return 1.0;
+    }
+    let front = (ln_gamma(a + b) - ln_gamma(a) - ln_gamma(b) + a * x.ln() + b * (1.0 - x).ln()).exp();
+    if x > (a + 1.0) / (a + b + 2.0) {
+        return 1.0 - incomplete_beta(b, a, 1.0 - x);
+    }
+    let tiny = 1e-300;
+    let (mut c, mut d) = (1.0, 1.0 - (a + b) * x / (a + 1.0));
+    d = 1.0 / if d.abs() < tiny { tiny } else { d };
+    let mut h = d;
+    for m in 1..500 {
+        let m = m as f64;
+        for num in [
+            m * (b - m) * x / ((a + 2.0 * m - 1.0) * (a + 2.0 * m)),
+            -(a + m) * (a + b + m) * x / ((a + 2.0 * m) * (a + 2.0 * m + 1.0)),
+        ] {
+            d = 1.0 + num * d;
+            d = 1.0 / if d.abs() < tiny { tiny } else { d };
+            c = 1.0 + num / c;
+            if c.abs() < tiny {
+                c = tiny;
+            }
+            h *= d * c;
+        }
+        if (d * c - 1.0).abs() < 1e-15 {
+            break;
+        }
+    }
+    front * h / a
+}
+
+/// The `p` quantile of Snedecor's F distribution with (`d1`, `d2`)
+/// degrees of freedom: `x` with P(F <= x) = I_{d1 x/(d1 x + d2)}(d1/2, d2/2)
+/// = p, by bisection to a relative 1e-10. F(1, n) is Student's t with n, squared.
+pub fn f_quantile(d1: usize, d2: usize, p: f64) -> f64 {
+    let (d1, d2) = (d1.max(1) as f64, d2.max(1) as f64);
+    let cdf = |x: f64| incomplete_beta(d1 / 2.0, d2 / 2.0, d1 * x / (d1 * x + d2));
+    let (mut lo, mut hi) = (0.0, 1.0);
+    while cdf(hi) < p && hi < 1e300 {
+        hi *= 2.0;
+    }
+    for _ in 0..300 {
+        let mid = 0.5 * (lo + hi);
+        if cdf(mid) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo <= 1e-10 * hi {
+            break;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 /// The eigenvalues of a symmetric 3x3 matrix, ascending, in closed form
 /// (Smith 1961, the trigonometric solution of the characteristic cubic; as
 /// Eigen's `SelfAdjointEigenSolver::computeDirect`), about ten times
@@ -89,6 +151,25 @@ pub fn simd_enabled() -> bool {
 
 #[cfg(test)]
 mod tests {
+
+    /// F(1, n) is Student's t with n squared: its tables' two-sided points
+    /// (t(10) 97.5 % 2.228, t(5) 99.5 % 4.032, t(30) 99.95 % 3.646); F(6,
+    /// 10) at 99.9 % is 9.926 and F(3, 20) at 95 % 3.098 (the F tables);
+    /// I_x(1, 1) = x.
+    #[test]
+    fn f_quantiles_are_the_tables() {
+        for (n, p, t) in [(10, 0.95, 2.228_139), (5, 0.99, 4.032_143), (30, 0.999, 3.645_959), (1, 0.5, 1.0)] {
+            let q = f_quantile(1, n, p).sqrt();
+            assert!((q - t).abs() < 1e-5, "t({n}) at two-sided {p}: {q} against {t}");
+        }
+        for (d1, d2, p, f) in [(6, 10, 0.999, 9.926), (3, 20, 0.95, 3.098)] {
+            let q = f_quantile(d1, d2, p);
+            assert!((q - f).abs() < 2e-3, "F({d1}, {d2}) at {p}: {q} against {f}");
+        }
+        assert!((incomplete_beta(1.0, 1.0, 0.3) - 0.3).abs() < 1e-12);
+        assert!((incomplete_beta(2.0, 3.0, 0.4) - 0.5248).abs() < 1e-12);
+    }
+
     use super::*;
     use rand::{Rng, SeedableRng};
 

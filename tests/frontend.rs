@@ -574,3 +574,46 @@ fn model_house_edges_beyond_their_range_fail_rather_than_lie() {
     assert_eq!(wrong_oks(defaults.min_coverage, defaults.coverage_drop), 0);
     assert!(wrong_oks(0.0, 0.0) >= 1, "the control has no wrong ok frame");
 }
+
+/// The rendered street (outdoor, 40 frames, seed 1) with no observations:
+/// past frame 17 its features hold few landmarks (4-6 points, the lamp
+/// posts alike), and the building's base lines run along the horizon's band
+/// of parallel texture edges, which a pose some 10 ft aside and 3 degrees
+/// turned fits as well as the truth. The first frame that goes over 1 % of
+/// the depth off (frame 18) is not `ok`: it departs from the track (the
+/// motion test), and every `ok` frame before it is within 1 %. Measured
+/// on seeds 1-3 (`waymark run --variants msac_mod`, 120 frames): 28 frames
+/// `ok` and wrong (over 1 % and center NEES over 21.1) of 83 `ok`, 51 of
+/// 105 before the motion test, one candidate a landmark in the wide first
+/// pass and the second hypothesis (what they each take off: 11, 17 and 10
+/// with the other two in place); the rendered hallway and box lose none
+/// of their 240 `ok` frames. The rest drift off a little a frame, under any
+/// innovation test: a street this sparse needs the edges front end (none
+/// wrong there) or a prior on the motion.
+#[test]
+fn the_street_frame_that_leaves_its_track_is_not_ok() {
+    let (_tmp, _dir, seq) =
+        frames_only_with("outdoor", &SynthOptions { frames: 40, seed: 1, ..SynthOptions::default() }, 0.1);
+    let reps = frontend(&seq, &FrontendOptions::default(), &mut |_| {});
+    let mut s = seq.clone();
+    s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
+    let opts = RunOptions { variants: vec![Variant::MsacMod], ..RunOptions::default() };
+    let results = &solve_sequence(&s, &opts, &mut |_, _| {})[0];
+    let off = |f: usize| {
+        let e = results[f].result.as_ref().ok()?;
+        let gt = seq.ground_truth[&f];
+        Some((e.pose.center() - gt.center()).norm() / mean_depth(&seq, f))
+    };
+    let first = (0..40).find(|f| off(*f).is_some_and(|x| x > 0.01)).expect("a frame off by 1 %");
+    assert!(first >= 15, "frame {first} is off already: {:?}", off(first));
+    if let Some(r) = results[..first].iter().find(|r| r.class() != waymark::pipeline::VerdictClass::Ok) {
+        panic!("frame {}, before the first frame off, is not ok: {}", r.frame, r.status());
+    }
+    let e = results[first].result.as_ref().unwrap();
+    assert!(
+        e.verdict.suspicions.iter().any(|s| matches!(s, waymark::estimators::Suspicion::Motion { .. })),
+        "frame {first}, {:.1} % off: {}",
+        100.0 * off(first).unwrap(),
+        e.verdict.status()
+    );
+}

@@ -520,3 +520,63 @@ fn a_mismatch_that_carries_the_pose_alone_is_pinned() {
     assert!(clean.verdict.is_ok() && !w0, "without mismatches: {}", clean.verdict.status());
     assert!(clean.pinned.iter().all(|p| p.stat < 9.21), "{:?}", clean.pinned);
 }
+
+/// The motion test (`departs from the track`): a frame whose observations
+/// agree with one another on a pose off the track, as a consistent set of
+/// mismatches makes them, passes every test of its own evidence; the track
+/// refutes it. The hallway (40 frames, seed 31): frame 25 measured from a
+/// pose 0.5 ft aside and 0.3 degree turned, the truth unchanged. Its
+/// estimate lies there, wrong (over 1 % of the depth, center NEES over
+/// 21.1), and its one suspicion is the motion test's; the next frame, on
+/// the track again, is `ok` (the track goes on from the poses before the
+/// departure). The control, the three scenes at 40 frames, seeds 31-33,
+/// three variants (the motion test runs from frame 7 on): no frame departs
+/// (the test is at 99.9 %; at most 0.5 % may; measured: none of 1080).
+#[test]
+fn a_frame_that_departs_from_its_track_is_suspect() {
+    let variants = [Variant::RAndTMod, Variant::MsacMod, Variant::TukWts];
+    let opts = |seed| SynthOptions { frames: 40, seed, render: false, ..SynthOptions::default() };
+    let departs = |r: &FrameResult| {
+        r.result.as_ref().is_ok_and(|e| e.verdict.suspicions.iter().any(|s| matches!(s, Suspicion::Motion { .. })))
+    };
+    let (mut flagged, mut total) = (0, 0);
+    for name in ["hallway", "outdoor", "box"] {
+        for seed in 31..=33 {
+            for results in solve(&synthetic(name, &opts(seed)), &variants) {
+                total += results.len();
+                for r in results.iter().filter(|r| departs(r)) {
+                    eprintln!("{name} seed {seed} frame {} {}: {}", r.frame, r.variant, r.status());
+                    flagged += 1;
+                }
+            }
+        }
+    }
+    assert!(flagged * 200 <= total, "{flagged} of {total} frames depart from their tracks");
+
+    let mut seq = synthetic("hallway", &opts(31));
+    let mut s = scene("hallway", 40, 31).unwrap();
+    let p = s.poses[25];
+    let turn = waymark::geometry::exp_so3(&waymark::geometry::Vec3::new(0.0, 0.3f64.to_radians(), 0.0));
+    s.poses[25] = waymark::geometry::Pose::from_center(
+        p.rotation * turn,
+        &(p.center() + p.rotation.inverse() * waymark::geometry::Vec3::x() * 0.5),
+    );
+    let aside = synthesize(&s, &opts(31)).sequence;
+    seq.observations.retain(|o| o.frame != 25);
+    seq.observations.extend(aside.observations.into_iter().filter(|o| o.frame == 25));
+    // (sorted by frame, as the sequence keeps them)
+    seq.observations.sort_by_key(|o| o.frame);
+    for (vi, results) in solve(&seq, &variants).iter().enumerate() {
+        let r = results.iter().find(|r| r.frame == 25).unwrap();
+        let e = r.result.as_ref().unwrap();
+        assert!(wrong(&seq, 25, e), "{}: frame 25 is not off the truth: {}", variants[vi], e.verdict.status());
+        assert!(
+            e.verdict.suspicions.len() == 1 && departs(r),
+            "{}: frame 25's verdict is not the motion test's alone: {}",
+            variants[vi],
+            e.verdict.status()
+        );
+        let next = results.iter().find(|r| r.frame == 26).unwrap();
+        assert_eq!(next.class(), VerdictClass::Ok, "{}: frame 26: {}", variants[vi], next.status());
+    }
+}

@@ -173,6 +173,10 @@ pub enum Suspicion {
     /// inliers refute it ([`Pinned`]): its residual as they predict it is
     /// a chi-square `stat` over `bound`, the 99 % point of its rows.
     Pinned { id: String, hat: f64, sigmas: f64, stat: f64, bound: f64 },
+    /// The pose departs from the track's motion ([`motion_departure`]): on
+    /// one axis its innovation is `ratio` times the spread of the last
+    /// `frames` innovations (with its own variance), over `bound`.
+    Motion { rot_deg: f64, center: f64, ratio: f64, bound: f64, frames: usize },
 }
 
 impl fmt::Display for Suspicion {
@@ -243,8 +247,75 @@ impl fmt::Display for Suspicion {
                  inliers refute it: its residual predicted from them is chi-square {stat:.1}, over {bound:.1}: a \
                  mismatch near a feature of its own?"
             ),
+            Suspicion::Motion { rot_deg, center, ratio, bound, frames } => write!(
+                f,
+                "departs from the track: {rot_deg:.2} deg and {center:.3} units from its motion model's \
+                 prediction, {ratio:.1} times the spread of the last {frames} frames' departures on one axis \
+                 (over {bound:.1}, the 99.9 % point): a jump the camera did not make, or mismatches the track \
+                 does not continue?"
+            ),
         }
     }
+}
+
+/// Innovations a track needs before its motion is tested ([`motion_departure`]).
+pub const MOTION_MIN_FRAMES: usize = 5;
+
+/// A tracked frame's departure from its motion model's prediction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Innovation {
+    /// The estimate less the prediction (world rotation, center).
+    pub v: crate::geometry::Vec6,
+    /// How much a prediction this many frames ahead spreads, against one
+    /// frame ahead (1 for one frame): the constant-velocity extrapolation's
+    /// growth, ((1 + s)^2 + s^2) / 5 over s frames (the motion model
+    /// carries each pose's error to the prediction by those factors).
+    pub growth: f64,
+    /// Its ratio to the spread when it was tested ([`motion_ratio`]; 0
+    /// when it was not).
+    pub ratio: f64,
+}
+
+/// The motion test of a tracked frame, a Kalman filter's innovation test
+/// with the innovation spread estimated from the track itself, as an
+/// adaptive filter does (Mehra 1970): the motion model's stated noise is a
+/// search gate, loose on purpose, and the estimates' covariances do not
+/// say how their errors run from frame to frame. On each of the 6 axes
+/// (world rotation, center) the frame's innovation `v` squared is taken
+/// over the past innovations' mean square (each over its growth, times
+/// this one's `growth`) plus the estimate's own variance there (`cov`, a
+/// frame of weaker support departs more): F(1, n) distributed, n the past
+/// innovations, for a track that moves as it has. The largest axis is
+/// tested at the verdicts' 0.1 % over the six (Bonferroni). Fewer than
+/// [`MOTION_MIN_FRAMES`] innovations: no test.
+pub fn motion_departure(now: &Innovation, cov: &Mat6, past: &[Innovation]) -> Option<Suspicion> {
+    let (ratio, bound, frames) = motion_ratio(now, cov, past)?;
+    (ratio > bound).then(|| Suspicion::Motion {
+        rot_deg: now.v.fixed_rows::<3>(0).norm().to_degrees(),
+        center: now.v.fixed_rows::<3>(3).norm(),
+        ratio,
+        bound,
+        frames,
+    })
+}
+
+/// [`motion_departure`]'s statistic: the largest axis' ratio of the
+/// innovation to its spread, the bound, and the past innovations taken;
+/// `None` under [`MOTION_MIN_FRAMES`].
+pub fn motion_ratio(now: &Innovation, cov: &Mat6, past: &[Innovation]) -> Option<(f64, f64, usize)> {
+    let n = past.len();
+    if n < MOTION_MIN_FRAMES {
+        return None;
+    }
+    let v = &now.v;
+    let ratio2 = (0..6)
+        .map(|j| {
+            let ms = past.iter().map(|p| p.v[j] * p.v[j] / p.growth).sum::<f64>() / n as f64;
+            v[j] * v[j] / (ms * now.growth + cov[(j, j)].max(0.0)).max(1e-300)
+        })
+        .fold(0.0, f64::max);
+    let bound2 = crate::numeric::f_quantile(1, n, 1.0 - (1.0 - CONFIDENCE) / 6.0);
+    Some((ratio2.sqrt(), bound2.sqrt(), n))
 }
 
 /// The verdict of one estimate.
@@ -690,6 +761,46 @@ mod tests {
     /// several, each is judged at its own rows' point and the one named is
     /// the most refuted for its rows: a point's 18 (2 rows, 1.95x its 9.21)
     /// over two lines' 24 (4 rows, 1.81x their 13.28).
+    /// The motion test's bound is the F(1, n) point at 0.1 % over six
+    /// axes: past innovations of spread 2 on every axis (n = 10: the bound
+    /// is 5.83 times the spread), a departure on one axis just under and
+    /// just over it; the estimate's own variance and the prediction's
+    /// growth widen the spread as they say; under 5 innovations, no test.
+    #[test]
+    fn a_departure_from_the_track_is_judged_on_its_axis() {
+        use crate::geometry::Vec6;
+        let past: Vec<Innovation> = (0..10)
+            .map(|k| Innovation { v: Vec6::repeat(if k % 2 == 0 { 2.0 } else { -2.0 }), growth: 1.0, ratio: 0.0 })
+            .collect();
+        let bound = crate::numeric::f_quantile(1, 10, 1.0 - 0.001 / 6.0).sqrt();
+        assert!((bound - 5.83).abs() < 0.01, "{bound}");
+        let at = |x: f64, axis: usize, growth: f64, var: f64| {
+            let mut v = Vec6::zeros();
+            v[axis] = x;
+            motion_departure(&Innovation { v, growth, ratio: 0.0 }, &(Mat6::identity() * var), &past)
+        };
+        for axis in 0..6 {
+            assert!(at(2.0 * bound * 0.99, axis, 1.0, 0.0).is_none());
+            match at(2.0 * bound * 1.01, axis, 1.0, 0.0) {
+                Some(Suspicion::Motion { ratio, bound: b, frames: 10, .. }) => {
+                    assert!((ratio - 1.01 * bound).abs() < 1e-6 && (b - bound).abs() < 1e-9, "{ratio} {b}")
+                }
+                other => panic!("axis {axis}: {other:?}"),
+            }
+        }
+        // growth 4 doubles the spread; an own variance of 12 does too (4 + 12 = 16)
+        assert!(at(4.0 * bound * 0.99, 4, 4.0, 0.0).is_none() && at(4.0 * bound * 1.01, 4, 4.0, 0.0).is_some());
+        assert!(at(4.0 * bound * 0.99, 1, 1.0, 12.0).is_none() && at(4.0 * bound * 1.01, 1, 1.0, 12.0).is_some());
+        let v = Vec6::new(0.0, 0.0, 1.0, 0.0, 100.0, 0.0);
+        assert_eq!(motion_departure(&Innovation { v, growth: 1.0, ratio: 0.0 }, &Mat6::zeros(), &past[..4]), None);
+        match motion_departure(&Innovation { v, growth: 1.0, ratio: 0.0 }, &Mat6::zeros(), &past[..5]) {
+            Some(Suspicion::Motion { rot_deg, center, frames: 5, .. }) => {
+                assert!((rot_deg - 1f64.to_degrees()).abs() < 1e-9 && (center - 100.0).abs() < 1e-9)
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
     #[test]
     fn a_pinned_inlier_is_judged_at_the_99_percent_point() {
         use crate::estimators::LineCorrespondence;

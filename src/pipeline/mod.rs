@@ -204,7 +204,8 @@ fn solve_frame_from(
     let t0 = Instant::now();
     let (problem, obs_index) = frame_problem(seq, frame, opts.features);
     let predicted = start.cloned().or_else(|| prediction(seq, frame, history, &opts.predict_options()));
-    let (start_kind, result) = match predicted {
+    let predicted_by = predicted.as_ref().map(|p| p.kind);
+    let (start_kind, mut result) = match predicted {
         Some(p) if p.kind == StartKind::PriorFile => {
             (StartKind::PriorFile, estimate(&problem, variant, &p.pose, p.prior.as_ref(), &opts.solve, &opts.robust))
         }
@@ -268,19 +269,46 @@ fn solve_frame_from(
             (StartKind::Sampling, estimate_pose_without_initial(&problem, &sampling, &opts.solve).map(|r| r.best))
         }
     };
-    FrameResult { frame, variant, result, problem, obs_index, start_kind, time_ms: t0.elapsed().as_secs_f64() * 1e3 }
+    // the track's motion test (a frame the motion model predicted)
+    let motion = match (predicted_by, &mut result) {
+        (Some(StartKind::Motion), Ok(e)) => crate::frame::motion_test(history, frame, opts.predict_options().motion, e),
+        _ => None,
+    };
+    let time_ms = t0.elapsed().as_secs_f64() * 1e3;
+    FrameResult { frame, variant, result, problem, obs_index, start_kind, motion, time_ms }
 }
 
 /// The poses a variant's predictor keeps: the motion model reads the last
-/// two, so a long run holds no more.
-const HISTORY: usize = 2;
+/// two trusted ones, the motion test the innovations of the last
+/// [`crate::frame::MOTION_WINDOW`] (and a few flagged between them).
+const HISTORY: usize = 2 * crate::frame::MOTION_WINDOW;
 
-/// Appends a solved pose to a variant's history (of the last [`HISTORY`]).
+/// Flagged poses in a row after which the track follows them: the camera
+/// did move so (a new track starts there, its motion unknown).
+const RESTART: usize = 3;
+
+/// Appends a solved pose to a variant's history (of the last [`HISTORY`]),
+/// and distrusts the earlier pose it refutes ([`crate::frame::MotionTest`]).
+/// After [`RESTART`] poses in a row that the motion test flagged, the
+/// track restarts on them: they are trusted, and what came before is
+/// forgotten.
 pub fn remember(history: &mut Vec<Tracked>, t: Tracked) {
-    if history.len() >= HISTORY {
-        history.drain(..history.len() + 1 - HISTORY);
+    if let Some(f) = t.refutes {
+        for old in history.iter_mut().filter(|o| o.frame == f) {
+            old.trusted = false;
+        }
     }
     history.push(t);
+    let flagged = history.iter().rev().take_while(|t| !t.trusted).count();
+    if flagged >= RESTART {
+        history.drain(..history.len() - flagged);
+        for t in history.iter_mut() {
+            (t.trusted, t.innovation) = (true, None);
+        }
+    }
+    if history.len() > HISTORY {
+        history.drain(..history.len() - HISTORY);
+    }
 }
 
 /// Solves one frame with every variant, each from its own history, and
@@ -298,8 +326,8 @@ pub(crate) fn solve_frame_all(
     use rayon::prelude::*;
     let solve = |(vi, h): (usize, &mut Vec<Tracked>)| {
         let r = solve_frame_from(seq, frame, opts.variants[vi], h, opts, start);
-        if let Ok(e) = &r.result {
-            remember(h, Tracked { frame, pose: e.pose, cov: e.covariance });
+        if let Some(t) = Tracked::of(&r) {
+            remember(h, t);
         }
         r
     };
@@ -592,8 +620,8 @@ impl Producers<'_, '_> {
                 }
                 let r = self.pool.install(|| solve_frame(seq, f, variant, history, opts));
                 gate.update(|st| st.1 += 1);
-                if let Ok(e) = &r.result {
-                    remember(history, Tracked { frame: f, pose: e.pose, cov: e.covariance });
+                if let Some(t) = Tracked::of(&r) {
+                    remember(history, t);
                 }
                 if tx.send((vi, Ok(r))).is_err() {
                     return;
