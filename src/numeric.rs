@@ -73,11 +73,17 @@ pub fn incomplete_beta(a: f64, b: f64, x: f64) -> f64 {
 /// = p, by bisection to a relative 1e-10. F(1, n) is Student's t with n, squared.
 pub fn f_quantile(d1: usize, d2: usize, p: f64) -> f64 {
     let (d1, d2) = (d1.max(1) as f64, d2.max(1) as f64);
-    let cdf = |x: f64| incomplete_beta(d1 / 2.0, d2 / 2.0, d1 * x / (d1 * x + d2));
-    let (mut lo, mut hi) = (0.0, 1.0);
+    quantile_by_bisection(|x| incomplete_beta(d1 / 2.0, d2 / 2.0, d1 * x / (d1 * x + d2)), p, 1.0)
+}
+
+/// The `p` quantile of a distribution on x >= 0 from its increasing `cdf`:
+/// the bracket [0, `hi`] doubled until it holds it, then bisected to a
+/// relative 1e-10.
+pub fn quantile_by_bisection(cdf: impl Fn(f64) -> f64, p: f64, mut hi: f64) -> f64 {
     while cdf(hi) < p && hi < 1e300 {
         hi *= 2.0;
     }
+    let mut lo = 0.0;
     for _ in 0..300 {
         let mid = 0.5 * (lo + hi);
         if cdf(mid) < p {

@@ -42,19 +42,7 @@ pub fn chi_square_999(dof: usize) -> f64 {
 /// The `p` quantile of the chi-square distribution with `dof` degrees of freedom.
 pub fn chi_square_quantile(dof: usize, p: f64) -> f64 {
     let a = dof as f64 / 2.0;
-    let (mut lo, mut hi) = (0.0, dof as f64 + 20.0 * (dof as f64).sqrt() + 50.0);
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if gamma_p(a, mid / 2.0) < p {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-        if hi - lo <= 1e-10 * hi {
-            break;
-        }
-    }
-    0.5 * (lo + hi)
+    crate::numeric::quantile_by_bisection(|x| gamma_p(a, x / 2.0), p, dof as f64 + 20.0 * (dof as f64).sqrt() + 50.0)
 }
 
 /// The regularized lower incomplete gamma function P(a, x): its series
