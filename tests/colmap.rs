@@ -234,3 +234,64 @@ fn a_track_holding_an_image_twice_keeps_the_nearer_observation() {
         assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
     }
 }
+
+/// `import colmap --images --learn` learns the model's appearance at the
+/// model's own poses: the shipped hallway solved, exported and imported
+/// with its frames, every one of its 24 points carries descriptors (192
+/// from 10 frames, measured). The imported sequence with no observations,
+/// every frame solved from nothing (`--tracking off`): the first 6 frames
+/// are found (measured; the later ones see too few of the 24 points: 8-11
+/// inliers of the 12 pose from nothing needs, and fail), each within 0.5 %
+/// of the mean distance to the model of the imported pose (measured: at
+/// most 0.079 ft, about 0.3 %), and none is `ok` and off. The control,
+/// imported without `--learn`: no descriptors, and no frame is found.
+#[test]
+fn a_colmap_import_with_its_images_learns_and_finds_frames_from_nothing() {
+    let (tmp, exp, _) = exported();
+    let frames = Path::new(env!("CARGO_MANIFEST_DIR")).join("sequences/hallway/frames");
+    let found = |learn: bool| -> (usize, Vec<usize>) {
+        let seq_dir = tmp.path().join(format!("learned-{learn}"));
+        let (e, s, f) = (exp.to_str().unwrap(), seq_dir.to_str().unwrap(), frames.to_str().unwrap());
+        let mut args = vec!["import", "colmap", e, "--out", s, "--images", f];
+        if learn {
+            args.push("--learn");
+        }
+        ok(&args);
+        let seq = waymark::io::sequence::read_sequence(&seq_dir).unwrap();
+        let described =
+            seq.model.points.iter().filter(|p| seq.model.appearance.get(&p.id).is_some_and(|d| !d.is_empty())).count();
+        std::fs::remove_file(seq_dir.join("observations.csv")).unwrap();
+        let res = tmp.path().join(format!("res-{learn}"));
+        ok(&[
+            "run",
+            s,
+            "--tracking",
+            "off",
+            "--variants",
+            "msac_mod",
+            "--images",
+            "none",
+            "--results",
+            res.to_str().unwrap(),
+        ]);
+        let poses: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(res.join("poses.json")).unwrap()).unwrap();
+        let mut ok_frames = Vec::new();
+        for p in poses.as_array().unwrap().iter().filter(|p| p["status"] == "ok") {
+            let f = p["frame"].as_u64().unwrap() as usize;
+            let c: Vec<f64> = p["center"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let truth = seq.ground_truth[&f].center();
+            let depth =
+                seq.model.points.iter().map(|m| (m.xyz - truth).norm()).sum::<f64>() / seq.model.points.len() as f64;
+            let off = (waymark::geometry::Vec3::new(c[0], c[1], c[2]) - truth).norm() / depth;
+            assert!(off < 0.005, "frame {f}: {:.2} % of the depth off", 100.0 * off);
+            ok_frames.push(f);
+        }
+        (described, ok_frames)
+    };
+    let (described, frames_found) = found(true);
+    assert_eq!(described, 24, "points with descriptors");
+    assert!(frames_found.len() >= 6, "found from nothing: {frames_found:?}");
+    let (none, control) = found(false);
+    assert_eq!((none, control.len()), (0, 0), "without --learn: {none} described, {control:?} found");
+}
