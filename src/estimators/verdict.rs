@@ -302,7 +302,14 @@ pub fn motion_ratio(now: &Innovation, cov: &Mat6, past: &[Innovation]) -> Option
             v[j] * v[j] / (ms * now.growth + cov[(j, j)].max(0.0)).max(1e-300)
         })
         .fold(0.0, f64::max);
-    let bound2 = crate::numeric::f_quantile(1, n, 1.0 - (1.0 - CONFIDENCE) / 6.0);
+    // solved once per n and thread (a bisection over the incomplete beta
+    // function, for every tracked frame of every variant otherwise)
+    thread_local! {
+        static BOUNDS: std::cell::RefCell<std::collections::HashMap<usize, f64>> = Default::default();
+    }
+    let bound2 = BOUNDS.with(|b| {
+        *b.borrow_mut().entry(n).or_insert_with(|| crate::numeric::f_quantile(1, n, 1.0 - (1.0 - CONFIDENCE) / 6.0))
+    });
     Some((ratio2.sqrt(), bound2.sqrt(), n))
 }
 
