@@ -760,7 +760,8 @@ mod tests {
     /// axes: past innovations of spread 2 on every axis (n = 10: the bound
     /// is 5.83 times the spread), a departure on one axis just under and
     /// just over it; the estimate's own variance and the prediction's
-    /// growth widen the spread as they say; under 5 innovations, no test.
+    /// growth widen the spread as they say, and past departures count per
+    /// their own growth; under 5 innovations, no test.
     #[test]
     fn a_departure_from_the_track_is_judged_on_its_axis() {
         use crate::geometry::Vec6;
@@ -783,6 +784,15 @@ mod tests {
                 other => panic!("axis {axis}: {other:?}"),
             }
         }
+        // past departures predicted twice as far (growth 4) and twice as
+        // large are the same spread a frame ahead
+        let far: Vec<Innovation> = past.iter().map(|p| Innovation { v: p.v * 2.0, growth: 4.0, ratio: 0.0 }).collect();
+        let mut v = Vec6::zeros();
+        v[2] = 2.0 * bound * 1.01;
+        let once = Innovation { v, growth: 1.0, ratio: 0.0 };
+        assert!(motion_departure(&once, &Mat6::zeros(), &far).is_some());
+        v[2] = 2.0 * bound * 0.99;
+        assert!(motion_departure(&Innovation { v, ..once }, &Mat6::zeros(), &far).is_none());
         // growth 4 doubles the spread; an own variance of 12 does too (4 + 12 = 16)
         assert!(at(4.0 * bound * 0.99, 4, 4.0, 0.0).is_none() && at(4.0 * bound * 1.01, 4, 4.0, 0.0).is_some());
         assert!(at(4.0 * bound * 0.99, 1, 1.0, 12.0).is_none() && at(4.0 * bound * 1.01, 1, 1.0, 12.0).is_some());
