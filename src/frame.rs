@@ -250,49 +250,31 @@ pub fn motion_test(
     est: &mut crate::estimators::PoseEstimate,
 ) -> Option<MotionTest> {
     let track: Vec<&Tracked> = history.iter().filter(|t| t.trusted).collect();
-    let innovation = departure(&track, frame, motion, est)?;
-    if innovation.ratio <= innovation_bound(&track, est, &innovation) {
+    let (innovation, departs) = departure(&track, frame, motion, est)?;
+    let Some(departs) = departs else {
         return Some(MotionTest { innovation, refutes: None });
-    }
+    };
     let last = *track.last()?;
-    if let Some(without) = departure(&track[..track.len() - 1], frame, motion, est) {
-        let last_ratio = last.innovation.map_or(0.0, |i| i.ratio);
-        if without.ratio <= innovation_bound(&track[..track.len() - 1], est, &without) && without.ratio < last_ratio {
+    if let Some((without, None)) = departure(&track[..track.len() - 1], frame, motion, est) {
+        if without.ratio < last.innovation.map_or(0.0, |i| i.ratio) {
             return Some(MotionTest { innovation: without, refutes: Some(last.frame) });
         }
     }
-    let past = past_innovations(&track);
-    if let Some(s) = crate::estimators::verdict::motion_departure(&innovation, &est.covariance, &past) {
-        est.verdict.suspicions.push(s);
-    }
+    est.verdict.suspicions.push(departs);
     Some(MotionTest { innovation, refutes: None })
 }
 
-/// The last [`MOTION_WINDOW`] innovations of `track`.
-fn past_innovations(track: &[&Tracked]) -> Vec<crate::estimators::verdict::Innovation> {
-    track.iter().rev().filter_map(|t| t.innovation).take(MOTION_WINDOW).collect()
-}
-
-/// The motion test's bound for `innovation` after `track` (infinite
-/// before the test runs).
-fn innovation_bound(
-    track: &[&Tracked],
-    est: &crate::estimators::PoseEstimate,
-    innovation: &crate::estimators::verdict::Innovation,
-) -> f64 {
-    crate::estimators::verdict::motion_ratio(innovation, &est.covariance, &past_innovations(track))
-        .map_or(f64::INFINITY, |(_, bound, _)| bound)
-}
-
 /// `est`'s departure from the prediction of `track` (trusted poses), its
-/// ratio to the track's spread filled in (0 before the test runs).
+/// ratio to the track's spread filled in (0 before the test runs), and the
+/// Motion suspicion when it departs
+/// ([`crate::estimators::verdict::motion_departure`]).
 fn departure(
     track: &[&Tracked],
     frame: usize,
     motion: Motion,
     est: &crate::estimators::PoseEstimate,
-) -> Option<crate::estimators::verdict::Innovation> {
-    use crate::estimators::verdict::{motion_ratio, Innovation};
+) -> Option<(crate::estimators::verdict::Innovation, Option<crate::estimators::Suspicion>)> {
+    use crate::estimators::verdict::{motion_departure, motion_ratio, Innovation};
     let last = *track.last()?;
     // how far ahead, in the spacing of the poses it extrapolates
     let growth = match motion {
@@ -306,11 +288,11 @@ fn departure(
     };
     let poses: Vec<(usize, Pose)> = track.iter().map(|t| (t.frame, t.pose)).collect();
     let pred = predict(&poses, frame, motion)?;
+    let past: Vec<Innovation> = track.iter().rev().filter_map(|t| t.innovation).take(MOTION_WINDOW).collect();
     let mut now = Innovation { v: pred.difference(&est.pose), growth, ratio: 0.0 };
-    if let Some((ratio, _, _)) = motion_ratio(&now, &est.covariance, &past_innovations(track)) {
-        now.ratio = ratio;
-    }
-    Some(now)
+    now.ratio = motion_ratio(&now, &est.covariance, &past).map_or(0.0, |(ratio, _, _)| ratio);
+    let departs = motion_departure(&now, &est.covariance, &past);
+    Some((now, departs))
 }
 
 /// A frame's prediction: where its camera is expected, how uncertain that
