@@ -707,8 +707,7 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
     let (pose, iters) = fits.refit_soft(best_pose, task.solve, cut, opts.max_irls);
     let weights = soft_weights(&Tukey { a: 2.0 * cut }, &fits.u, cut);
     let est = finish(task, pose, iters.max(1), true, &weights, None)?;
-    let judge = Scoring { msac: true, trunc: TruncatedQuadratic { a: cut }, ..scoring };
-    challenge(task, scorer, est, &judge, opts.max_irls)
+    challenge(task, scorer, est, cut, scoring.groups, opts.max_irls)
 }
 
 /// A consensus' final weights: the soft refinement's within the cut, 0 beyond.
@@ -743,11 +742,13 @@ fn challenge(
     task: &Task,
     scorer: &Objective,
     est: PoseEstimate,
-    scoring: &Scoring,
+    cut: f64,
+    groups: Option<Groups>,
     max_irls: usize,
 ) -> Result<PoseEstimate, PoseError> {
     let mut fits = Fitting::new(task, scorer);
-    let cut = scoring.trunc.a;
+    // every candidate judged by MSAC's score at the consensus' cut, whatever the method
+    let scoring = Scoring { msac: true, quantile: 0.5, trunc: TruncatedQuadratic { a: cut }, groups };
     let soft = Tukey { a: 2.0 * cut };
     let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
     let mut score = |p: &Pose, rows: &mut Vec<Row>, u: &mut Vec<f64>| {
