@@ -580,3 +580,181 @@ fn a_frame_that_departs_from_its_track_is_suspect() {
         assert_eq!(next.class(), VerdictClass::Ok, "{}: frame 26: {}", variants[vi], next.status());
     }
 }
+
+/// A track along x at one unit a frame (identity rotation), frames
+/// `0..n` at `step` frames apart, each pose from the second on with a
+/// past innovation of 0.01 on every axis (so the track's spread is 0.01
+/// an axis, one frame ahead).
+fn straight_track(n: usize, step: usize) -> Vec<waymark::frame::Tracked> {
+    use nalgebra::UnitQuaternion;
+    use waymark::estimators::verdict::Innovation;
+    use waymark::geometry::{Mat6, Pose, Vec3, Vec6};
+    (0..n)
+        .map(|k| waymark::frame::Tracked {
+            frame: k * step,
+            pose: Pose::from_center(UnitQuaternion::identity(), &Vec3::new((k * step) as f64, 0.0, 0.0)),
+            cov: Mat6::identity() * 1e-8,
+            innovation: (k >= 2).then(|| {
+                let s = if k % 2 == 0 { 0.01 } else { -0.01 };
+                Innovation { v: Vec6::repeat(s), growth: 1.0, ratio: 0.5 }
+            }),
+            trusted: true,
+            refutes: None,
+        })
+        .collect()
+}
+
+/// An estimate (any solved frame's, its pose and covariance replaced) at
+/// `center` on the x axis, its verdict clean.
+fn estimate_at(center: f64) -> waymark::estimators::PoseEstimate {
+    use nalgebra::UnitQuaternion;
+    use waymark::geometry::{Mat6, Pose, Vec3};
+    let seq = synthetic("hallway", &SynthOptions { frames: 1, seed: 3, render: false, ..SynthOptions::default() });
+    let mut e = solve(&seq, &[Variant::RAndTMod]).remove(0).remove(0).result.unwrap();
+    e.pose = Pose::from_center(UnitQuaternion::identity(), &Vec3::new(center, 0.0, 0.0));
+    e.covariance = Mat6::identity() * 1e-8;
+    e.verdict.suspicions.clear();
+    e
+}
+
+/// The motion test of one frame, by hand: the track above predicts frame
+/// 10 at x = 10 (constant velocity), its spread 0.01 an axis; the test's
+/// ratio is the largest axis' departure over sqrt(spread^2 x growth +
+/// the estimate's own 1e-8), against sqrt(F(1, n)) at 0.1 % / 6 for n
+/// past innovations (here 8: about 5.7).
+/// - 0.02 off passes (ratio 2.0); 0.3 off departs (ratio 30), and the track
+///   without its last pose (0.3 over sqrt(1e-4 x 2.6) = 18.6) does not
+///   explain it: the frame is flagged, nothing refuted.
+/// - The last pose 0.05 off (passed at ratio 4): the frame at 10.01 departs
+///   from the track with it (0.09 / 0.01 = 9) but fits it without it at
+///   0.01 / sqrt(2.6e-4) = 0.62 (two frames ahead: growth ((1 + 2)^2 + 2^2)
+///   / 5 = 2.6). Under the last pose's own 4: that pose is refuted and the
+///   frame continues the track unflagged; had the last pose passed at 0.5
+///   (under 0.62) the frame would be flagged instead.
+/// - Untrusted poses are not followed; a spacing of 2 frames, 3 ahead,
+///   grows by ((1 + 1.5)^2 + 1.5^2) / 5 = 1.7; under 5 past innovations
+///   there is no test; one pose cannot predict at constant velocity.
+#[test]
+fn the_motion_test_flags_the_frame_or_refutes_the_last_pose() {
+    use waymark::frame::{motion_test, Motion};
+    let cv = Motion::ConstantVelocity;
+    let bound = waymark::numeric::f_quantile(1, 8, 1.0 - 0.001 / 6.0).sqrt();
+    let close = |a: f64, b: f64, what: &str| assert!((a - b).abs() <= 1e-3 * b.max(1.0), "{what}: {a} against {b}");
+    let motion = |s: &Suspicion| matches!(s, Suspicion::Motion { .. });
+    let track = straight_track(10, 1);
+
+    let mut e = estimate_at(10.02);
+    let t = motion_test(&track, 10, cv, &mut e).unwrap();
+    close(t.innovation.ratio, 0.02 / (1e-4f64 + 1e-8).sqrt(), "0.02 off: ratio");
+    close(t.innovation.v[3].abs(), 0.02, "0.02 off: innovation in x");
+    close(t.innovation.growth, 1.0, "one frame ahead: growth");
+    assert!(
+        t.refutes.is_none() && e.verdict.suspicions.is_empty(),
+        "0.02 off: {:?}, {}",
+        t.refutes,
+        e.verdict.status()
+    );
+
+    let mut e = estimate_at(10.3);
+    let t = motion_test(&track, 10, cv, &mut e).unwrap();
+    close(t.innovation.ratio, 0.3 / (1e-4f64 + 1e-8).sqrt(), "0.3 off: ratio");
+    assert!(t.refutes.is_none(), "0.3 off refutes frame {:?}", t.refutes);
+    match e.verdict.suspicions.as_slice() {
+        [Suspicion::Motion { ratio, bound: b, frames, center, .. }] => {
+            close(*ratio, 30.0, "0.3 off: the suspicion's ratio");
+            close(*b, bound, "the bound");
+            assert_eq!(*frames, 8, "past innovations taken");
+            close(*center, 0.3, "0.3 off: the center's departure");
+        }
+        other => panic!("0.3 off: {other:?}"),
+    }
+
+    for (last_ratio, refuted) in [(4.0, true), (0.5, false)] {
+        let mut off = track.clone();
+        off[9].pose =
+            waymark::geometry::Pose::from_center(off[9].pose.rotation, &waymark::geometry::Vec3::new(9.05, 0.0, 0.0));
+        off[9].innovation.as_mut().unwrap().ratio = last_ratio;
+        let mut e = estimate_at(10.01);
+        let t = motion_test(&off, 10, cv, &mut e).unwrap();
+        if refuted {
+            assert_eq!(t.refutes, Some(9), "the last pose passed at 4 is not refuted");
+            assert!(e.verdict.suspicions.is_empty(), "a refuting frame is flagged: {}", e.verdict.status());
+            close(t.innovation.growth, 2.6, "two frames ahead: growth");
+            close(t.innovation.ratio, 0.01 / (2.6e-4f64 + 1e-8).sqrt(), "without the last pose: ratio");
+        } else {
+            assert!(t.refutes.is_none(), "the last pose passed at 0.5 is refuted");
+            assert!(e.verdict.suspicions.iter().any(motion), "not flagged: {}", e.verdict.status());
+            close(t.innovation.ratio, 0.09 / (1e-4f64 + 1e-8).sqrt(), "with the last pose: ratio");
+        }
+    }
+
+    let mut wild = track.clone();
+    wild[9].pose =
+        waymark::geometry::Pose::from_center(wild[9].pose.rotation, &waymark::geometry::Vec3::new(50.0, 0.0, 0.0));
+    wild[9].trusted = false;
+    let mut e = estimate_at(10.0);
+    let t = motion_test(&wild, 10, cv, &mut e).unwrap();
+    assert!(
+        t.innovation.ratio < 0.1 && e.verdict.suspicions.is_empty(),
+        "an untrusted pose followed: {}",
+        t.innovation.ratio
+    );
+    close(t.innovation.growth, 2.6, "past an untrusted pose: growth");
+
+    let mut e = estimate_at(21.0);
+    let t = motion_test(&straight_track(10, 2), 21, cv, &mut e).unwrap();
+    close(t.innovation.growth, 1.7, "1.5 spacings ahead: growth");
+    let mut e = estimate_at(10.0);
+    close(motion_test(&track, 10, Motion::Static, &mut e).unwrap().innovation.growth, 1.0, "static: growth");
+
+    let mut e = estimate_at(13.0);
+    let t = motion_test(&track[..6], 6, cv, &mut e).unwrap();
+    assert!(
+        t.innovation.ratio == 0.0 && e.verdict.suspicions.is_empty(),
+        "tested on 4 innovations: {}",
+        e.verdict.status()
+    );
+    assert!(motion_test(&track[..1], 1, cv, &mut estimate_at(1.0)).is_none(), "one pose predicts at constant velocity");
+}
+
+/// The track's memory (`pipeline::remember`): the last 40 poses; a pose a
+/// later frame refutes is distrusted (that one only); three flagged in a
+/// row restart the track on them (trusted, their innovations forgotten,
+/// what came before dropped); two in a row, or three apart, do not.
+#[test]
+fn a_track_remembers_refutes_and_restarts() {
+    use waymark::pipeline::remember;
+    let push = |h: &mut Vec<waymark::frame::Tracked>, frame: usize, trusted: bool, refutes: Option<usize>| {
+        let mut t = straight_track(frame + 1, 1).pop().unwrap();
+        (t.trusted, t.refutes) = (trusted, refutes);
+        remember(h, t);
+    };
+    let frames = |h: &[waymark::frame::Tracked]| h.iter().map(|t| t.frame).collect::<Vec<_>>();
+
+    let mut h = Vec::new();
+    for f in 0..50 {
+        push(&mut h, f, true, None);
+    }
+    assert_eq!(frames(&h), (10..50).collect::<Vec<_>>(), "the last 40 kept");
+
+    let mut h = straight_track(6, 1);
+    push(&mut h, 6, true, Some(4));
+    let trusted: Vec<bool> = h.iter().map(|t| t.trusted).collect();
+    assert_eq!(trusted, [true, true, true, true, false, true, true], "refuting frame 4");
+
+    let mut h = straight_track(6, 1);
+    push(&mut h, 6, false, None);
+    push(&mut h, 7, false, None);
+    assert_eq!(h.len(), 8, "two flagged in a row restart the track");
+    assert!(!h[6].trusted && !h[7].trusted, "flagged poses trusted");
+    push(&mut h, 8, false, None);
+    assert_eq!(frames(&h), [6, 7, 8], "three flagged in a row: the track restarts on them");
+    assert!(h.iter().all(|t| t.trusted && t.innovation.is_none()), "a restarted track: {h:?}");
+
+    let mut h = straight_track(6, 1);
+    for (f, trusted) in [(6, false), (7, true), (8, false), (9, false)] {
+        push(&mut h, f, trusted, None);
+    }
+    assert_eq!(h.len(), 10, "three flagged apart restart the track");
+    assert_eq!(h.iter().filter(|t| !t.trusted).count(), 3, "flags kept");
+}

@@ -252,7 +252,9 @@ pub const MOTION_MIN_FRAMES: usize = 5;
 /// A tracked frame's departure from its motion model's prediction.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Innovation {
-    /// The estimate less the prediction (world rotation, center).
+    /// The departure of the estimate from the prediction, as
+    /// [`crate::geometry::Pose::difference`] gives it (world rotation,
+    /// center; the test takes its squares, so the sign is of no matter).
     pub v: crate::geometry::Vec6,
     /// How much a prediction this many frames ahead spreads, against one
     /// frame ahead (1 for one frame): the constant-velocity extrapolation's
