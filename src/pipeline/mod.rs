@@ -12,7 +12,8 @@
 use crate::error::Invalid;
 use crate::estimators::least_squares::Method;
 use crate::estimators::{
-    estimate, estimate_pose_without_initial, RobustOptions, SamplingOptions, SolveOptions, Variant,
+    estimate, estimate_pose_without_initial, PoseError, PoseEstimate, RobustOptions, SamplingOptions, SolveOptions,
+    Variant,
 };
 use crate::geometry::RotationGroup;
 use crate::io::sequence::Sequence;
@@ -204,78 +205,103 @@ fn solve_frame_from(
     let t0 = Instant::now();
     let (problem, obs_index) = frame_problem(seq, frame, opts.features);
     let predicted = start.cloned().or_else(|| prediction(seq, frame, history, &opts.predict_options()));
-    let predicted_by = predicted.as_ref().map(|p| p.kind);
-    let (start_kind, mut result) = match predicted {
-        Some(p) if p.kind == StartKind::PriorFile => {
-            (StartKind::PriorFile, estimate(&problem, variant, &p.pose, p.prior.as_ref(), &opts.solve, &opts.robust))
-        }
-        Some(p) => {
-            let mut result = estimate(&problem, variant, &p.pose, p.prior.as_ref(), &opts.solve, &opts.robust);
-            // Verify the hypothesis: a least-squares fit whose cost the noise
-            // cannot explain (beyond the 99.9 % point of its chi-square) may be a
-            // local minimum the prediction led into; solve from rotation sampling
-            // too and keep the lower cost. (With a prior the costs differ by the
-            // prior's term, and the prior is the user's word: no re-solve.)
-            if variant.method() == Method::LeastSquares && p.prior.is_none() {
-                let implausible = match &result {
-                    Ok(e) => e.verdict.residuals_fail(),
-                    Err(_) => true,
-                };
-                if implausible {
-                    let sampling = opts.sampling_options(variant);
-                    if let Ok(s) = estimate_pose_without_initial(&problem, &sampling, &opts.solve) {
-                        if result.as_ref().map_or(true, |e| s.best.cost < e.cost) {
-                            result = Ok(s.best);
-                        }
-                    }
-                }
-            }
-            // A robust variant's consensus from the prediction can settle on
-            // a wrong structure that passes every test when most
-            // observations are mismatched and the prediction is off. When
-            // fewer than half are inliers, or
-            // the verdict or the solve failed, the minimal solvers'
-            // consensus from nothing (as PoseLib always starts) is a second
-            // opinion, and the better MSAC score at the variant's cut wins.
-            // Frames with a majority of inliers are solved as before.
-            if variant.method() != Method::LeastSquares && p.prior.is_none() {
-                let weak = match &result {
-                    Ok(e) => 2 * e.n_inliers() < problem.n_obs() || !e.verdict.is_ok(),
-                    Err(_) => true,
-                };
-                if weak {
-                    let sampling = opts.sampling_options(variant);
-                    if let Ok(s) = estimate_pose_without_initial(&problem, &sampling, &opts.solve) {
-                        let better = match &result {
-                            Ok(e) => {
-                                let cut = e.inlier_cut.or(s.best.inlier_cut).unwrap_or(opts.robust.threshold);
-                                let score = |p: &crate::geometry::Pose| {
-                                    crate::estimators::robust::consensus_score(&problem, variant, p, cut)
-                                };
-                                score(&s.best.pose) < score(&e.pose)
-                            }
-                            Err(_) => true,
-                        };
-                        if better {
-                            result = Ok(s.best);
-                        }
-                    }
-                }
-            }
-            (p.kind, result)
-        }
-        None => {
-            let sampling = opts.sampling_options(variant);
-            (StartKind::Sampling, estimate_pose_without_initial(&problem, &sampling, &opts.solve).map(|r| r.best))
-        }
-    };
-    // the track's motion test (a frame the motion model predicted)
-    let motion = match (predicted_by, &mut result) {
-        (Some(StartKind::Motion), Ok(e)) => crate::frame::motion_test(history, frame, opts.predict_options().motion, e),
-        _ => None,
-    };
+    let start_kind = predicted.as_ref().map_or(StartKind::Sampling, |p| p.kind);
+    // A panic here is a bug of waymark's, not the data's: the frame fails
+    // with it (the default hook has printed where) and the run goes on. A
+    // producer thread of `run_windows` dying in a solve would also leave the
+    // others waiting for it. (Only `problem` and `predicted` are shared
+    // with the closure, and neither is read after a panic.)
+    let solved = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let mut result = solve_predicted(&problem, variant, predicted, opts);
+        // the track's motion test (a frame the motion model predicted)
+        let motion = match (start_kind, &mut result) {
+            (StartKind::Motion, Ok(e)) => crate::frame::motion_test(history, frame, opts.predict_options().motion, e),
+            _ => None,
+        };
+        (result, motion)
+    }));
+    let (result, motion) = solved.unwrap_or_else(|panic| (Err(PoseError::from_panic(&*panic)), None));
     let time_ms = t0.elapsed().as_secs_f64() * 1e3;
     FrameResult { frame, variant, result, problem, obs_index, start_kind, motion, time_ms }
+}
+
+/// A frame's solve from its prediction (a prior's, the motion model's, the
+/// front end's), or from nothing without one.
+fn solve_predicted(
+    problem: &crate::estimators::PoseProblem,
+    variant: Variant,
+    predicted: Option<crate::frame::Prediction>,
+    opts: &RunOptions,
+) -> Result<PoseEstimate, PoseError> {
+    let Some(p) = predicted else {
+        return estimate_pose_without_initial(problem, &opts.sampling_options(variant), &opts.solve).map(|r| r.best);
+    };
+    let result = estimate(problem, variant, &p.pose, p.prior.as_ref(), &opts.solve, &opts.robust);
+    if p.kind == StartKind::PriorFile || p.prior.is_some() {
+        // the prior is the user's word (and with it, costs differ by the
+        // prior's term): no second opinion
+        return result;
+    }
+    match variant.method() {
+        Method::LeastSquares => least_squares_second_opinion(problem, variant, result, opts),
+        _ => robust_second_opinion(problem, variant, result, opts),
+    }
+}
+
+/// Verifies a least-squares hypothesis: a fit whose cost the noise cannot
+/// explain (beyond the 99.9 % point of its chi-square) may be a local
+/// minimum the prediction led into; solved from rotation sampling too, the
+/// lower cost is kept.
+fn least_squares_second_opinion(
+    problem: &crate::estimators::PoseProblem,
+    variant: Variant,
+    result: Result<PoseEstimate, PoseError>,
+    opts: &RunOptions,
+) -> Result<PoseEstimate, PoseError> {
+    let implausible = result.as_ref().map_or(true, |e| e.verdict.residuals_fail());
+    if !implausible {
+        return result;
+    }
+    match estimate_pose_without_initial(problem, &opts.sampling_options(variant), &opts.solve) {
+        Ok(s) if result.as_ref().map_or(true, |e| s.best.cost < e.cost) => Ok(s.best),
+        _ => result,
+    }
+}
+
+/// A robust variant's consensus from the prediction can settle on a wrong
+/// structure that passes every test when most observations are mismatched
+/// and the prediction is off. When fewer than half are inliers, or the
+/// verdict or the solve failed, the minimal solvers' consensus from
+/// nothing (as PoseLib always starts) is a second opinion, and the better
+/// MSAC score at the variant's cut wins. Frames with a majority of inliers
+/// are kept as solved.
+fn robust_second_opinion(
+    problem: &crate::estimators::PoseProblem,
+    variant: Variant,
+    result: Result<PoseEstimate, PoseError>,
+    opts: &RunOptions,
+) -> Result<PoseEstimate, PoseError> {
+    let weak = result.as_ref().map_or(true, |e| 2 * e.n_inliers() < problem.n_obs() || !e.verdict.is_ok());
+    if !weak {
+        return result;
+    }
+    let Ok(s) = estimate_pose_without_initial(problem, &opts.sampling_options(variant), &opts.solve) else {
+        return result;
+    };
+    let better = match &result {
+        Ok(e) => {
+            let cut = e.inlier_cut.or(s.best.inlier_cut).unwrap_or(opts.robust.threshold);
+            let score =
+                |p: &crate::geometry::Pose| crate::estimators::robust::consensus_score(problem, variant, p, cut);
+            score(&s.best.pose) < score(&e.pose)
+        }
+        Err(_) => true,
+    };
+    if better {
+        Ok(s.best)
+    } else {
+        result
+    }
 }
 
 /// The poses a variant's predictor keeps: the motion model reads the last
@@ -547,13 +573,38 @@ pub(crate) fn run_windows<'a>(
     std::thread::scope(|s| {
         for (vi, history) in histories.iter_mut().enumerate() {
             let (tx, producers) = (tx.clone(), &producers);
-            s.spawn(move || producers.produce(vi, history, &tx));
+            s.spawn(move || {
+                // a producer that panics stops the others (the consumer then
+                // sees every sender gone), and the scope passes the panic on
+                let _stop = StopOnPanic(producers.gate);
+                producers.produce(vi, history, &tx)
+            });
         }
         drop(tx);
-        let outcome = consume(windows, &rx, first, nv, &gate, on_frame);
-        gate.update(|st| st.2 = true);
-        outcome
+        // the producers stop when the consumer is done, or panics
+        let _stop = Stop(&gate);
+        consume(windows, &rx, first, nv, &gate, on_frame)
     })
+}
+
+/// Stops a [`run_windows`]'s producers when dropped.
+struct Stop<'g>(&'g Gate);
+
+impl Drop for Stop<'_> {
+    fn drop(&mut self) {
+        self.0.update(|st| st.2 = true);
+    }
+}
+
+/// Stops them when dropped by a panic (a producer thread that dies).
+struct StopOnPanic<'g>(&'g Gate);
+
+impl Drop for StopOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.update(|st| st.2 = true);
+        }
+    }
 }
 
 /// A variant's frame result (or the window that could not be read), sent
@@ -780,5 +831,46 @@ impl SummaryBuilder {
             mean_time_ms: if self.frames == 0 { 0.0 } else { self.time_ms / self.frames as f64 },
             total_time_ms: self.time_ms,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::research::synth::{scene, synthesize, SynthOptions};
+
+    /// A consumer that panics mid-run (the recording's, a caller's
+    /// `on_frame`) passes its panic on, and the variants' threads, waiting
+    /// to run ahead of it, stop instead of waiting for ever: 12 frames in
+    /// windows of 2, three variants on two threads, a panic at frame 3.
+    #[test]
+    fn a_panicking_consumer_stops_the_run() {
+        let opts = SynthOptions { frames: 12, seed: 4, render: false, ..SynthOptions::default() };
+        let seq = synthesize(&scene("hallway", 12, 4).unwrap(), &opts).sequence;
+        let windows = Windows { seq: &seq, size: 2, cache: Default::default() };
+        let ro =
+            RunOptions { variants: vec![Variant::RAndT, Variant::MsacMod, Variant::TukWts], ..RunOptions::default() };
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let mut histories = vec![Vec::new(); 3];
+        let mut seen = Vec::new();
+        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            run_windows(&windows, 0..12, &mut histories, &ro, Some(&pool), &mut |_, f, rs| {
+                assert!(f != 3, "the consumer's panic");
+                seen.push((f, rs.len()));
+                true
+            })
+        }));
+        assert!(run.is_err(), "the consumer's panic was not passed on");
+        assert_eq!(seen, [(0, 3), (1, 3), (2, 3)], "frames consumed before the panic");
+    }
+
+    /// A panic inside a solve fails the frame with its message.
+    #[test]
+    fn a_panic_in_a_solve_is_an_internal_error() {
+        let e = std::panic::catch_unwind(|| -> usize { panic!("index 11 out of range") }).unwrap_err();
+        assert_eq!(PoseError::from_panic(&*e), PoseError::Internal("index 11 out of range".into()));
+        let e = std::panic::catch_unwind(|| -> usize { panic!("{} of {}", 11, 10) }).unwrap_err();
+        assert_eq!(PoseError::from_panic(&*e), PoseError::Internal("11 of 10".into()));
+        assert!(PoseError::from_panic(&*e).to_string().starts_with("internal error (a bug in waymark"));
     }
 }
