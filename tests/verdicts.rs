@@ -630,7 +630,8 @@ fn estimate_at(center: f64) -> waymark::estimators::PoseEstimate {
 ///   0.01 / sqrt(2.6e-4) = 0.62 (two frames ahead: growth ((1 + 2)^2 + 2^2)
 ///   / 5 = 2.6). Under the last pose's own 4: that pose is refuted and the
 ///   frame continues the track unflagged; had the last pose passed at 0.5
-///   (under 0.62) the frame would be flagged instead.
+///   (under 0.62) the frame would be flagged instead. A last pose never
+///   judged (no innovation) is not refuted.
 /// - Untrusted poses are not followed; a spacing of 2 frames, 3 ahead,
 ///   grows by ((1 + 1.5)^2 + 1.5^2) / 5 = 1.7; under 5 past innovations
 ///   there is no test; one pose cannot predict at constant velocity.
@@ -687,6 +688,17 @@ fn the_motion_test_flags_the_frame_or_refutes_the_last_pose() {
             close(t.innovation.ratio, 0.09 / (1e-4f64 + 1e-8).sqrt(), "with the last pose: ratio");
         }
     }
+
+    // a last pose the motion test never judged (no innovation: a restart,
+    // a prior) is not refuted, even by a frame on the track without it
+    let mut untested = track.clone();
+    untested[9].pose =
+        waymark::geometry::Pose::from_center(untested[9].pose.rotation, &waymark::geometry::Vec3::new(9.05, 0.0, 0.0));
+    untested[9].innovation = None;
+    let mut e = estimate_at(10.0);
+    let t = motion_test(&untested, 10, cv, &mut e).unwrap();
+    assert!(t.refutes.is_none(), "an untested last pose refuted");
+    assert!(e.verdict.suspicions.iter().any(motion), "off an untested last pose, not flagged: {}", e.verdict.status());
 
     let mut wild = track.clone();
     wild[9].pose =
