@@ -1,6 +1,6 @@
 //! A pose estimate with its evidence: the covariance, the per-observation
 //! report (residual, weight, inlier flag, leverage), the fit statistics and
-//! the verdict; and [`finish`], which every estimator ends with.
+//! the verdict; and `finish`, which every estimator ends with.
 
 use super::residuals::{Objective, PointModel};
 use super::solver::{self, Prior, SolveOptions};

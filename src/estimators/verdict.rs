@@ -705,9 +705,9 @@ fn prior_disagreement(e: &Evidence, p: &Prior) -> Option<Suspicion> {
 /// Where a [`Rival`] comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RivalKind {
-    /// A second consensus outside the estimate's 99.9 % region ([`super::robust::challenge`]).
+    /// A second consensus outside the estimate's 99.9 % region (the consensus's challenge, `robust::challenge`).
     Consensus,
-    /// An M-estimator's inliers refitted alone ([`super::robust::inliers_alone`]; score gap 0).
+    /// An M-estimator's inliers refitted alone (`robust::inliers_alone`; score gap 0).
     InliersAlone,
 }
 

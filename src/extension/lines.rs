@@ -33,7 +33,7 @@ pub struct LineView {
     pub end_sigma: [f64; 2],
 }
 
-/// A 3D line with its covariance in the chart of [`TriangulatedLine::update`].
+/// A 3D line with its covariance in the chart of [`update_line`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct TriangulatedLine {
     pub p: Vec3,
@@ -63,7 +63,7 @@ fn basis(d: &Vec3) -> (Vec3, Vec3) {
     (e1, d.cross(&e1))
 }
 
-/// The line moved by `x` in its chart (see [`update`]).
+/// The line moved by `x` in its chart (see `update`).
 pub fn update_line(p: &Vec3, d: &Vec3, x: &Vector4<f64>) -> (Vec3, Vec3) {
     update(p, d, x)
 }

@@ -319,7 +319,7 @@ pub struct EdgeInput<'a> {
 /// One frame's moving edges solved: the last search's sites, each pair's
 /// weight in that search's robust fit (a segment of two neighbouring sites
 /// each, in [`segments`]' order), the pose problem of the lines the fit
-/// kept (one segment each through its kept sites, [`line_fits`]), and that
+/// kept (one segment each through its kept sites, `line_fits`), and that
 /// problem's solve.
 #[derive(Clone, Debug)]
 pub struct EdgeSolve {

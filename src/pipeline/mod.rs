@@ -281,7 +281,7 @@ fn robust_second_opinion(
     result: Result<PoseEstimate, PoseError>,
     opts: &RunOptions,
 ) -> Result<PoseEstimate, PoseError> {
-    let weak = result.as_ref().map_or(true, |e| 2 * e.n_inliers() < problem.n_obs() || !e.verdict.is_ok());
+    let weak = result.as_ref().map_or(true, |e| 2 * e.n_inliers() <= problem.n_obs() || !e.verdict.is_ok());
     if !weak {
         return result;
     }

@@ -7,7 +7,7 @@
 //! - [`p3p`]: three points (Grunert's quartic);
 //! - [`p2p1l`]: two points and a line; [`p1p2l`]: a point and two lines;
 //!   [`p3l`]: three lines. The three with lines share one core
-//!   ([`line_rotation`]): every rotation that keeps one line's direction in
+//!   (`line_rotation`): every rotation that keeps one line's direction in
 //!   its image plane and satisfies two more equations linear in the
 //!   rotation's entries, from a polynomial of degree 8 (the problems' known
 //!   degree; PoseLib's p2p1ll / p1p2ll / p3ll solve the same problems).
