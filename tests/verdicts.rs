@@ -770,3 +770,28 @@ fn a_track_remembers_refutes_and_restarts() {
     assert_eq!(h.len(), 10, "three flagged apart restart the track");
     assert_eq!(h.iter().filter(|t| !t.trusted).count(), 3, "flags kept");
 }
+
+/// A robust consensus from the motion model's prediction that holds only
+/// half the observations is no majority: it gets the minimal solvers'
+/// second opinion from nothing like one under half, and the better MSAC
+/// score wins. The street at 50 % mismatches, seed 85, frame 6: the
+/// consensus from the prediction took 11 of 22, a pose 3-7 % of the depth
+/// off (NEES 116-655) that every verdict passed; from nothing the truth's
+/// consensus scores better. Every frame of the sequence, the three MSAC
+/// variants: none `ok` and wrong (the 1 % and NEES 21.1 of
+/// `examples/mismatch_verdicts`), and at least 9 of 10 `ok` (measured: 10
+/// each; the truth found, not the frame given up).
+#[test]
+fn a_consensus_of_half_the_observations_gets_a_second_opinion() {
+    let variants = [Variant::Msac, Variant::MsacImg, Variant::MsacMod];
+    let seq = synthetic("outdoor", &SynthOptions { outliers: 0.5, seed: 85, render: false, ..SynthOptions::default() });
+    for (vi, results) in solve(&seq, &variants).iter().enumerate() {
+        for r in results {
+            if let (VerdictClass::Ok, Ok(e)) = (r.class(), &r.result) {
+                assert!(!wrong(&seq, r.frame, e), "{} frame {} ok and wrong", variants[vi], r.frame);
+            }
+        }
+        let ok = results.iter().filter(|r| r.class() == VerdictClass::Ok).count();
+        assert!(ok >= 9, "{}: only {ok} of 10 frames ok", variants[vi]);
+    }
+}
