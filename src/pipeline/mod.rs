@@ -270,7 +270,7 @@ fn least_squares_second_opinion(
 
 /// A robust variant's consensus from the prediction can settle on a wrong
 /// structure that passes every test when most observations are mismatched
-/// and the prediction is off. When fewer than half are inliers, or the
+/// and the prediction is off. When half or fewer are inliers, or the
 /// verdict or the solve failed, the minimal solvers' consensus from
 /// nothing (as PoseLib always starts) is a second opinion, and the better
 /// MSAC score at the variant's cut wins. Frames with a majority of inliers
