@@ -640,6 +640,7 @@ fn the_motion_test_flags_the_frame_or_refutes_the_last_pose() {
     use waymark::frame::{motion_test, Motion};
     let cv = Motion::ConstantVelocity;
     let bound = waymark::numeric::f_quantile(1, 8, 1.0 - 0.001 / 6.0).sqrt();
+    // to 0.1 %: the figures above are rounded (30 is 29.9985, 2.6 exact)
     let close = |a: f64, b: f64, what: &str| assert!((a - b).abs() <= 1e-3 * b.max(1.0), "{what}: {a} against {b}");
     let motion = |s: &Suspicion| matches!(s, Suspicion::Motion { .. });
     let track = straight_track(10, 1);
