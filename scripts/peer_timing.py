@@ -21,9 +21,9 @@ PoseLib's (the same least-squares minimum: median and largest error equal
 to 1e-6 degree), and its median time is at most --refine-ratio (default
 0.6, the claim) times PoseLib's and below OpenCV's. The claims are
 0.6x (refine) and 0.5x (pose from nothing) PoseLib; CI checks them at 0.72 and 0.6 (a noise margin of 20 %). Each
-method's time is the least of five solves of each problem (waymark's
-`pose --repeat 5`, inside the binary; the peers' from Python, PoseLib's
-call overhead taken off as above). With --no-initial
+method's refine time is the least of 20 solves of each problem (waymark's
+`pose --repeat 20`, inside the binary; the peers' from Python, PoseLib's
+call overhead taken off as above); pose from nothing, the least of five. With --no-initial
 (and --pnpl), at every outlier rate: waymark's successes at least PoseLib's
 and its median time at most --time-ratio (default 0.5, the README's claim)
 times PoseLib's.
@@ -198,8 +198,11 @@ starts = [offset_start(p, 10.0, 0.10, rng) for p in probs]
 LSQ = {"loss_type": "TRIVIAL"}
 stats = {k: {"ms": [], "deg": [], "iters": []} for k in ["waymark r_and_t", "OpenCV solvePnP", "PoseLib refine"]}
 overheads = []
-# waymark timed as the peers are: the least of five solves of each problem
-res = waymark(["pose", "--variant", "r_and_t", "--repeat", "5"], pose_payload(probs, starts))["results"]
+# waymark timed as the peers are: the least of REPS solves of each problem
+# (20: at 5, PoseLib's net time, its refine less its zero-iteration call,
+# moved between 37 and 49 us from one CI run to the next)
+REPS = 20
+res = waymark(["pose", "--variant", "r_and_t", "--repeat", str(REPS)], pose_payload(probs, starts))["results"]
 for p, (r0, t0), r in zip(probs, starts, res):
     s = stats["waymark r_and_t"]
     s["ms"].append(r["time_ms"])
@@ -208,7 +211,7 @@ for p, (r0, t0), r in zip(probs, starts, res):
 
     rvec0, tvec0 = cv2.Rodrigues(r0)[0], t0.reshape(3, 1).copy()
     ms, out = best_of(lambda: cv2.solvePnP(p["xyz"], p["uv"], p["K"], None, rvec0.copy(), tvec0.copy(), True,
-                                           cv2.SOLVEPNP_ITERATIVE))
+                                           cv2.SOLVEPNP_ITERATIVE), REPS)
     stats["OpenCV solvePnP"]["ms"].append(ms)
     stats["OpenCV solvePnP"]["deg"].append(angle_deg(cv2.Rodrigues(out[1])[0], p["R"]))
 
@@ -217,10 +220,10 @@ for p, (r0, t0), r in zip(probs, starts, res):
     init = poselib.CameraPose()
     init.R = r0
     init.t = t0
-    ms, (pose, info) = best_of(lambda: poselib.refine_absolute_pose(p["uv"], p["xyz"], init, cam, LSQ))
+    ms, (pose, info) = best_of(lambda: poselib.refine_absolute_pose(p["uv"], p["xyz"], init, cam, LSQ), REPS)
     # the call's own cost (arrays converted, one cost evaluation): zero iterations
     zero, (_, zinfo) = best_of(lambda: poselib.refine_absolute_pose(p["uv"], p["xyz"], init, cam,
-                                                                      {**LSQ, "max_iterations": 0}))
+                                                                      {**LSQ, "max_iterations": 0}), REPS)
     assert zinfo.get("iterations", 0) == 0, zinfo
     overheads.append(zero)
     stats["PoseLib refine"]["ms"].append(max(ms - zero, 0.0))
