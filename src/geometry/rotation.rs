@@ -28,7 +28,7 @@ pub enum RotationGroup {
     Tetrahedral,
     /// 24 rotations of the octahedron and cube (Appendix B, second set).
     Octahedral,
-    /// 60 rotations of the icosahedron and dodecahedron (Horn [35]).
+    /// 60 rotations of the icosahedron and dodecahedron (Horn, ref. 35).
     Icosahedral,
 }
 

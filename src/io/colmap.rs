@@ -93,7 +93,7 @@ fn colmap_lens(model: &str) -> Option<(LensModel, usize)> {
 }
 
 /// The COLMAP camera line's model and parameters of intrinsics and a lens
-/// (the inverse of [`intrinsics`]): PINHOLE for a pinhole, otherwise the
+/// (the inverse of `intrinsics`): PINHOLE for a pinhole, otherwise the
 /// lens' own model, with `fx, fy` where COLMAP's model has them (the one-
 /// focal models take `fx = fy`; with `fx != fy` a SIMPLE_RADIAL or RADIAL
 /// lens is written as OPENCV, whose coefficients extend it exactly).

@@ -5,7 +5,7 @@
 //! (`"line_ends": "exact"`). `sequence.toml` may name such a file as its
 //! model, read at run time, and `waymark import cad FILE --out MODEL.json`
 //! writes it in the sequence format. A mesh's edges are its feature edges
-//! (see [`from_mesh`]), as CAD viewers draw them; a `.cao` names its own.
+//! (see `from_mesh`), as CAD viewers draw them; a `.cao` names its own.
 //!
 //! The `.cao` format (version `V1`), as ViSP's `vpMbTracker::loadCAOModel`
 //! reads it, `#` starting a comment to the end of its line:
@@ -50,7 +50,7 @@ pub fn is_cad(path: &Path) -> bool {
 }
 
 /// Reads a CAD file into a model: `.cao` as written, `.obj`, `.ply` and
-/// VRML `.wrl` meshes through their feature edges ([`from_mesh`]).
+/// VRML `.wrl` meshes through their feature edges (`from_mesh`).
 pub fn read(path: &Path) -> Result<Model, SeqError> {
     let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
     match ext.as_str() {
