@@ -307,8 +307,17 @@ fn stop_on_signal() -> Option<std::sync::Arc<std::sync::atomic::AtomicBool>> {
     use std::sync::atomic::Ordering;
     let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let seen = flag.clone();
+    let first = std::sync::OnceLock::new();
     ctrlc::set_handler(move || {
+        // `timeout` (without --foreground) sends its signal twice, to the
+        // child and to its process group, microseconds apart: a second
+        // signal counts only well after the first (no hand presses twice
+        // within 0.2 s)
+        let since = *first.get_or_init(Instant::now);
         if seen.swap(true, Ordering::SeqCst) {
+            if since.elapsed() < std::time::Duration::from_millis(200) {
+                return;
+            }
             waymark::io::remove_temporaries();
             std::process::exit(i32::from(INTERRUPTED));
         }
