@@ -199,8 +199,8 @@ LSQ = {"loss_type": "TRIVIAL"}
 stats = {k: {"ms": [], "deg": [], "iters": []} for k in ["waymark r_and_t", "OpenCV solvePnP", "PoseLib refine"]}
 overheads = []
 # waymark timed as the peers are: the least of REPS solves of each problem
-# (20: at 5, PoseLib's net time, its refine less its zero-iteration call,
-# moved between 37 and 49 us from one CI run to the next)
+# (enough that PoseLib's net time, its refine less its zero-iteration call,
+# holds from run to run: docs/benchmarks.md)
 REPS = 20
 res = waymark(["pose", "--variant", "r_and_t", "--repeat", str(REPS)], pose_payload(probs, starts))["results"]
 for p, (r0, t0), r in zip(probs, starts, res):
