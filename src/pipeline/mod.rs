@@ -313,9 +313,9 @@ const HISTORY: usize = 2 * crate::frame::MOTION_WINDOW;
 /// did move so (a new track starts there, its motion unknown).
 const RESTART: usize = 3;
 
-/// Appends a solved pose to a variant's history (of the last `HISTORY`, 40),
+/// Appends a solved pose to a variant's history (of the last `HISTORY`),
 /// and distrusts the earlier pose it refutes ([`crate::frame::MotionTest`]).
-/// After `RESTART` (3) poses in a row that the motion test flagged, the
+/// After `RESTART` poses in a row that the motion test flagged, the
 /// track restarts on them: they are trusted, and what came before is
 /// forgotten.
 pub fn remember(history: &mut Vec<Tracked>, t: Tracked) {
