@@ -61,8 +61,8 @@ fn main() {
     let r = waymark::geometry::exp_so3(&Vec3::new(tu[0], tu[1], tu[2]));
     let pose = Pose { rotation: r, translation: Vec3::new(t[0], t[1], t[2]) };
     let o = AppearanceOptions::default();
-    let mut learner = Learner::new(o.clone(), Default::default());
-    learner.add(&seq, 0, &pose, &waymark::geometry::Mat6::zeros()).unwrap();
+    let mut learner = Learner::new(o.clone(), Default::default(), Default::default());
+    learner.add(&seq, 0, &pose, &waymark::geometry::Mat6::zeros(), &[]).unwrap();
     let mut model = seq.model.clone();
     learner.apply(&mut model);
     let learned = learned_descriptors(&model);

@@ -105,6 +105,7 @@ CASES = {
     "model_bad_face": (lambda d: edit(d, "model.json", lambda t: t.replace('  "lines": [', '  "faces": [{"id": "f0", "vertices": [[0, 0, 5], [1, 0, 5]]}],\n  "lines": [')), ["model.json:8", "field 'vertices'", "at least 3"]),
     "model_bad_edges": (lambda d: edit(d, "model.json", lambda t: t.replace('  "lines": [', '  "edges": "painted",\n  "lines": [')), ["model.json:8", "field 'edges'", "painted"]),
     "model_bad_descriptor": (lambda d: edit(d, "model.json", lambda t: t.replace('"sigma": 0.01', '"sigma": 0.01, "descriptors": ["00ff"]')), ["model.json:5", "field 'descriptors'", "64 hex digits"]),
+    "model_zero_contrast": (lambda d: edit(d, "model.json", lambda t: t.replace('"b": [1.0, 0.5, 6.0]', '"b": [1.0, 0.5, 6.0], "contrast": 0')), ["model.json:9", "field 'contrast'", "never 0"]),
     "model_wrong_type": (lambda d: edit(d, "model.json", lambda t: t.replace('"xyz": [-1.0, 1.0, 6.5]', '"xyz": "here"')), ["model.json:6", "expected an array of length 3"]),
     "obs_missing_file": (lambda d: os.remove(os.path.join(d, "observations.csv")), ["observations.csv", "missing"]),
     "obs_not_a_number": (lambda d: edit(d, "observations.csv", lambda t: replace_line(t, 3, "0,point,p1,abc,10.0,,")), ["observations.csv:3", "field 'u'", "'abc' is not a number"]),

@@ -135,45 +135,6 @@ fn a_sequence_runs_on_a_cao_model() {
     assert_eq!(poses[0], poses[1], "the .cao and its model.json give other poses");
 }
 
-/// ViSP's teabox as a frames-only sequence: the model `model` (copied from
-/// the dataset, `model_units` if given), the camera of `teabox.xml` (no
-/// distortion), and frame 0's prior from `initial_pose.txt` (2 degrees, 1
-/// cm: the pose was found by eye, 1-2 px).
-fn teabox_sequence(root: &Path, data: &Path, model: &str, model_units: Option<&str>) -> std::path::PathBuf {
-    let seq = root.join(format!("teabox_{}", model.replace('.', "_")));
-    std::fs::create_dir_all(&seq).unwrap();
-    // (copied: a sequence's files stay inside its folder, links included)
-    std::fs::create_dir_all(seq.join("frames")).unwrap();
-    for e in std::fs::read_dir(data.join("frames")).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), seq.join("frames").join(e.file_name())).unwrap();
-    }
-    let units = model_units.map(|u| format!("model_units = \"{u}\"\n")).unwrap_or_default();
-    let toml = format!(
-        "format = \"waymark-sequence/1\"\nname = \"teabox\"\nunits = \"m\"\nmodel = \"{model}\"\n{units}frames = \"frames\"\n\n\
-         [camera]\nwidth = 640\nheight = 480\nfx = 839.21470\nfy = 839.44555\ncx = 325.66776\ncy = 243.69727\n\n\
-         [noise]\npixel_sigma = 1.0\n"
-    );
-    std::fs::write(seq.join("sequence.toml"), toml).unwrap();
-    let text = std::fs::read_to_string(data.join("initial_pose.txt")).unwrap();
-    let nums = |key: &str| -> Vec<f64> {
-        let l = text.lines().find(|l| l.starts_with(key)).unwrap();
-        l.split('=').nth(1).unwrap().split_whitespace().map(|x| x.parse().unwrap()).collect()
-    };
-    let (q, t) = (nums("qw qx qy qz"), nums("tx ty tz"));
-    let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
-    let c = -(r.inverse() * Vec3::new(t[0], t[1], t[2]));
-    std::fs::write(
-        seq.join("priors.csv"),
-        format!(
-            "frame,qw,qx,qy,qz,cx,cy,cz,sigma_rot_deg,sigma_cx,sigma_cy,sigma_cz\n0,{},{},{},{},{},{},{},2,0.01,0.01,0.01\n",
-            q[0], q[1], q[2], q[3], c.x, c.y, c.z
-        ),
-    )
-    .unwrap();
-    seq
-}
-
 /// The teabox video, frames only, its model read from `teabox.cao` and the
 /// prior of `initial_pose.txt`: every frame `ok`, and no edge or corner the
 /// solved pose cannot see matched in any frame. Hidden is judged
@@ -188,7 +149,7 @@ fn the_teabox_matches_only_what_it_sees() {
     use waymark::pipeline::{run_frontend, solve_sequence, NoObserver, RunOptions};
     let Some(data) = common::dataset("visp-teabox") else { return };
     let tmp = tempfile::tempdir().unwrap();
-    let dir = teabox_sequence(tmp.path(), &data, "teabox.cao", None);
+    let dir = common::teabox_sequence(tmp.path(), &data, "teabox.cao", None);
     std::fs::copy(data.join("teabox.cao"), dir.join("teabox.cao")).unwrap();
     let seq = waymark::io::sequence::read_sequence(&dir).unwrap();
     assert_eq!(seq.n_frames, 39);
@@ -271,7 +232,7 @@ fn the_teabox_vrml_and_a_model_in_mm_are_its_cao() {
         })
         .collect();
     let tmp = tempfile::tempdir().unwrap();
-    let dir = teabox_sequence(tmp.path(), &data, "teabox_mm.cao", Some("mm"));
+    let dir = common::teabox_sequence(tmp.path(), &data, "teabox_mm.cao", Some("mm"));
     std::fs::write(dir.join("teabox_mm.cao"), &mm).unwrap();
     let read = waymark::io::sequence::read_sequence(&dir).unwrap();
     assert!((read.model.points[1].xyz - cao.points[1].xyz).norm() < 1e-12, "{:?}", read.model.points[1]);

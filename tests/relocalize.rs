@@ -238,3 +238,84 @@ fn model_house_learned_at_its_reference_poses_finds_held_out_frames() {
         assert!(deg < 0.5, "house frame {} at {deg:.3} degrees", 2 * r.frame + 1);
     }
 }
+
+/// ViSP's teabox, moving edges (`--measure edges`, `tuk_wts`), learned on
+/// frame 0 at the edges' solve from `initial_pose.txt`: the learned model
+/// carries the contrast of every line frame 0's sites measured, as the
+/// frame measured it, and frames 1, 2 and 4, each found alone
+/// (`--tracking off`, no prior), lie within 1 px of the tracked run's
+/// poses at the box's 8 corners (measured when written: 0.12, 0.19 and
+/// 0.23 px; over frames 1-38, a median 0.42 px). Without the learned
+/// contrasts (the control) the same frames take the other step of the
+/// box's rounded, lit edges (docs/methods.md, Pose from nothing): measured
+/// 2.17, 2.10 and 1.52 px, and at least one must be beyond 1.4 px.
+#[test]
+fn teabox_frames_found_alone_rejoin_their_track_by_the_learned_contrast() {
+    use waymark::frontend::Measure;
+    use waymark::geometry::{Pose, Vec3};
+    let Some(data) = common::dataset("visp-teabox") else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let full = common::teabox_sequence(tmp.path(), &data, "teabox.cao", None);
+    std::fs::copy(data.join("teabox.cao"), full.join("teabox.cao")).unwrap();
+    // the folder with frames `picked` only (renumbered), a prior with `prior`
+    let folder = |name: &str, picked: &[usize], prior: bool| {
+        let dir = tmp.path().join(name);
+        std::fs::create_dir_all(dir.join("frames")).unwrap();
+        for (i, f) in picked.iter().enumerate() {
+            let from = full.join("frames").join(format!("{f:04}.png"));
+            std::fs::copy(from, dir.join("frames").join(format!("{i:04}.png"))).unwrap();
+        }
+        for file in ["sequence.toml", "teabox.cao"].into_iter().chain(prior.then_some("priors.csv")) {
+            std::fs::copy(full.join(file), dir.join(file)).unwrap();
+        }
+        dir
+    };
+    let edges = |dir: &Path, learn: bool, tracking: Tracking| {
+        let mut seq = read_sequence(dir).unwrap();
+        let mut o = PipelineOptions { learn, measure: Measure::Edges, ..PipelineOptions::default() };
+        o.run.tracking = tracking;
+        o.run.variants = vec!["tuk_wts".parse().unwrap()];
+        run_sequence(&mut seq, &o, &mut NoObserver).unwrap()
+    };
+    let learned = edges(&folder("learn", &[0], true), true, Tracking::On);
+    let measured = &learned.frontend.as_ref().unwrap()[0].edge_contrast;
+    assert!(measured.len() >= 6, "frame 0 measured {} lines", measured.len());
+    assert_eq!(learned.model.contrast.len(), measured.len());
+    for (li, c) in measured {
+        assert_eq!(learned.model.contrast.get(&learned.model.lines[*li].id), Some(c), "line {li}");
+    }
+    let tracked = edges(&folder("tracked", &[0, 1, 2, 3, 4], true), false, Tracking::On);
+    let pose_of = |r: &RunReport, f: usize| -> Pose {
+        let e = r.results[0][f].ok_estimate();
+        e.unwrap_or_else(|| panic!("frame {f} is not ok: {:?}", r.results[0][f].result)).pose
+    };
+    let seq = read_sequence(&full).unwrap();
+    let corners: Vec<Vec3> = seq.model.points.iter().map(|p| p.xyz).collect();
+    let k = seq.camera_for(0);
+    let apart = |a: &Pose, b: &Pose| {
+        let px = |p: &Pose, x: &Vec3| k.project(&p.transform(x)).unwrap();
+        corners.iter().map(|x| (px(a, x) - px(b, x)).norm()).fold(0.0, f64::max)
+    };
+    let alone = folder("alone", &[1, 2, 4], false);
+    use_learned_model(&learned, &alone);
+    std::fs::remove_file(alone.join("teabox.cao")).unwrap();
+    let toml = std::fs::read_to_string(alone.join("sequence.toml")).unwrap().replace("model = \"teabox.cao\"\n", "");
+    std::fs::write(alone.join("sequence.toml"), toml).unwrap();
+    let found = edges(&alone, false, Tracking::Off);
+    let d: Vec<f64> =
+        [1, 2, 4].iter().enumerate().map(|(i, f)| apart(&pose_of(&found, i), &pose_of(&tracked, *f))).collect();
+    eprintln!("teabox frames 1, 2, 4 alone: {d:.2?} px from the tracked run at the corners");
+    assert!(d.iter().all(|x| *x < 1.0), "{d:?}");
+    // the control: the learned model without its contrasts
+    let mut model: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(alone.join("model.json")).unwrap()).unwrap();
+    model["lines"].as_array_mut().unwrap().iter_mut().for_each(|l| {
+        l.as_object_mut().unwrap().remove("contrast");
+    });
+    std::fs::write(alone.join("model.json"), model.to_string()).unwrap();
+    let without = edges(&alone, false, Tracking::Off);
+    let d: Vec<f64> =
+        [1, 2, 4].iter().enumerate().map(|(i, f)| apart(&pose_of(&without, i), &pose_of(&tracked, *f))).collect();
+    eprintln!("without the learned contrasts: {d:.2?} px");
+    assert!(d.iter().any(|x| *x > 1.4), "{d:?}");
+}

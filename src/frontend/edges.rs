@@ -186,7 +186,8 @@ fn ridge(r: &[f64], i: usize, reach: usize) -> Option<(f64, f64)> {
 
 /// The sites along every model line `pose` sees (`seen`, or all without
 /// faces), each line's contrast continued from `last` (the previous
-/// frame's sites, by line index) when given. `exclusive` (for a pose near
+/// frame's sites, by line index) when given, else from the contrast the
+/// line learned ([`crate::model::Model::contrast`]) when it has one. `exclusive` (for a pose near
 /// the truth: the searches after the first) gives an edge to the nearest
 /// of the roughly parallel lines, not to every line whose range it is in.
 pub fn track(
@@ -221,7 +222,9 @@ pub fn track(
             })
             .map(|(_, s)| *s)
             .collect();
+        // the previous frame's contrast, else the one the line learned
         let prev = last.iter().find(|s| s.line == li).map(LineSites::contrast).filter(|c| *c != 0.0);
+        let prev = prev.or_else(|| model.contrast.get(&model.lines[li].id).copied());
         let mut ls = LineSites { line: li, projected, sites: Vec::new(), missed: 0 };
         let samples = (len / o.step).floor() as usize;
         for i in 0..samples {
@@ -551,6 +554,21 @@ mod tests {
         let mut flipped = found.clone();
         flipped[0].sites.iter_mut().for_each(|s| s.contrast = -s.contrast);
         assert!(search(&img, &line(3.0), &flipped)[0].sites.is_empty());
+        // a learned contrast gates as the last frame's does: the opposite
+        // sign or half the size finds nothing, the contrast found finds it
+        // all; the last frame's, when given, goes first
+        let c = found[0].contrast();
+        // (a to b runs down the image, its normal (-t.y, t.x) to the left, the bright side)
+        assert!(c > 50.0, "the bright side is the normal's: contrast {c}");
+        let learned = |l: f64| {
+            let mut m = line(3.0);
+            m.contrast.insert("e".into(), l);
+            m
+        };
+        assert!(search(&img, &learned(-c), &[])[0].sites.is_empty());
+        assert!(search(&img, &learned(2.5 * c), &[])[0].sites.is_empty());
+        assert_eq!(search(&img, &learned(c), &[])[0].sites.len(), s.sites.len());
+        assert_eq!(search(&img, &learned(-c), &found)[0].sites.len(), s.sites.len());
         // a dark stroke 2 px wide centred at x = 60.5, on a drawn line:
         // sites at its center; on an object's edge (steps), at a flank
         let mut stroke = Gray::new(w, h);

@@ -158,6 +158,10 @@ pub struct FrameReport {
     /// Moving edges: each site's line, where it was found, the sample it
     /// searched from and its robust weight (its pair's).
     pub sites: Vec<EdgeSite>,
+    /// Moving edges, an `ok` frame: each line's contrast that the next
+    /// frame continues (its last search's sites' median), by model line
+    /// index; `--learn` learns these.
+    pub edge_contrast: Vec<(usize, f64)>,
     /// Hybrid: the KLT points on faces tracked into the frame (its own
     /// pixels) and their weights in the edges' last fit.
     pub klt: Vec<(Vec2, f64)>,
@@ -509,6 +513,8 @@ impl Matcher {
                 rep.matched_lines =
                     solved.problem.lines.iter().map(|l| (l.id.clone(), px.raw_segment(&l.segment))).collect();
                 rep.pose = Some(e);
+                rep.edge_contrast =
+                    solved.sites.iter().map(|l| (l.line, l.contrast())).filter(|c| c.1 != 0.0).collect();
                 self.edge_sites = solved.sites;
                 self.edge_coverage.push(coverage);
                 if self.edge_coverage.len() > 5 {

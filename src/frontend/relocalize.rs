@@ -13,6 +13,7 @@
 //! from nothing only, as ViSP keeps `vpKeyPoint`'s learned points apart
 //! from its CAD model).
 
+use super::edges::{self, EdgeOptions};
 use super::image::Gray;
 use super::orb::{self, Keypoint, MatchRule, OrbOptions};
 use crate::estimators::{
@@ -23,7 +24,7 @@ use crate::geometry::{Intrinsics, Mat6, Pose, Vec2};
 use crate::model::appearance::Descriptor;
 use crate::model::visibility::Visibility;
 use crate::model::{Model, ModelPoint, Status};
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// Learning's and pose from nothing's settings.
 #[derive(Clone, Debug, PartialEq)]
@@ -334,27 +335,82 @@ fn next_new_id(model: &Model) -> usize {
     n.map_or(0, |n| n + 1)
 }
 
+/// A frame at a known pose, for its lines' edge contrasts: its image in
+/// pinhole pixels, the model, camera, pose and what the pose sees.
+pub struct EdgesAt<'a> {
+    pub img: &'a Gray,
+    pub model: &'a Model,
+    pub k: Intrinsics,
+    pub pose: &'a Pose,
+    pub seen: Option<&'a Visibility>,
+}
+
+/// Each visible line's edge contrast at a known pose, by line index: its
+/// sites' median (moving edges searched as a tracked frame's last search
+/// is, from the pose over the narrower `refine_range`, each edge to its
+/// nearest line). A line needs four sites, over two thirds of them on the
+/// median's side, or its edge is not one step (a printed border beside
+/// it, texture) and it learns nothing.
+pub fn line_contrasts(at: &EdgesAt, o: &EdgeOptions) -> Vec<(usize, f64)> {
+    let (solve, robust) = (SolveOptions::default(), RobustOptions::default());
+    let input = edges::EdgeInput {
+        img: at.img,
+        model: at.model,
+        k: at.k,
+        sigma: o.sigma_px,
+        points: &[],
+        solve: &solve,
+        robust: &robust,
+    };
+    let search = EdgeOptions { range: o.refine_range.min(o.range), ..o.clone() };
+    let mut out = Vec::new();
+    for ls in edges::track(&input, at.pose, at.seen, &[], &search, true) {
+        let c = ls.contrast();
+        let same = ls.sites.iter().filter(|s| s.contrast * c > 0.0).count();
+        if ls.sites.len() >= 4 && 3 * same > 2 * ls.sites.len() {
+            out.push((ls.line, c));
+        }
+    }
+    out
+}
+
 /// Learning over a run ([`learn`] on each frame whose pose is `ok`): the
 /// descriptors gathered per point (at most `max_per_point`, the first
-/// ones) and the new keypoints on faces, for the results' `model.json`.
+/// ones), the new keypoints on faces and the lines' edge contrasts
+/// ([`line_contrasts`]), for the results' `model.json`.
 pub struct Learner {
     o: AppearanceOptions,
     faces: crate::model::visibility::FaceAngles,
+    edges: EdgeOptions,
     pub appearance: crate::model::appearance::Appearance,
     pub new_points: Vec<ModelPoint>,
+    /// Each line's contrast in the frames learned from, by line id.
+    pub contrasts: BTreeMap<String, Vec<f64>>,
     /// Frames learned from.
     pub frames: usize,
     max_per_point: usize,
 }
 
 impl Learner {
-    pub fn new(o: AppearanceOptions, faces: crate::model::visibility::FaceAngles) -> Self {
-        Learner { o, faces, appearance: Default::default(), new_points: Vec::new(), frames: 0, max_per_point: 8 }
+    pub fn new(o: AppearanceOptions, faces: crate::model::visibility::FaceAngles, edges: EdgeOptions) -> Self {
+        Learner {
+            o,
+            faces,
+            edges,
+            appearance: Default::default(),
+            new_points: Vec::new(),
+            contrasts: BTreeMap::new(),
+            frames: 0,
+            max_per_point: 8,
+        }
     }
 
     /// Frame `f` of `seq`, solved `ok` at `pose` (covariance `cov`): its observed ids
     /// (given, or the front end's matches) and the points learned so far
-    /// take its keypoints. A frame whose image cannot be read teaches
+    /// take its keypoints, and its lines their edge contrasts: those moving
+    /// edges measured (`edge_contrast`, by line index, what a tracked run
+    /// continues into the next frame), else those found at the pose
+    /// ([`line_contrasts`]). A frame whose image cannot be read teaches
     /// nothing and says why.
     pub fn add(
         &mut self,
@@ -362,6 +418,7 @@ impl Learner {
         f: usize,
         pose: &Pose,
         cov: &Mat6,
+        edge_contrast: &[(usize, f64)],
     ) -> Result<(), super::Failure> {
         let img = super::read_frame(seq, f, 0.0)?;
         let px = super::LensPixels { k: seq.camera_for(f), lens: seq.lens_for(f) };
@@ -401,6 +458,19 @@ impl Learner {
             }
         }
         self.new_points.extend(learned.new_points.into_iter().map(|(p, _)| p));
+        if !edge_contrast.is_empty() {
+            for &(li, c) in edge_contrast {
+                self.contrasts.entry(seq.model.lines[li].id.clone()).or_default().push(c);
+            }
+        } else if !seq.model.lines.is_empty() {
+            let pinhole_img =
+                (!px.lens.is_pinhole()).then(|| super::UndistortMap::new(k, px.lens, img.w, img.h).apply(&img));
+            let at =
+                EdgesAt { img: pinhole_img.as_ref().unwrap_or(&img), model: &seq.model, k, pose, seen: seen.as_ref() };
+            for (li, c) in line_contrasts(&at, &self.edges) {
+                self.contrasts.entry(seq.model.lines[li].id.clone()).or_default().push(c);
+            }
+        }
         self.frames += 1;
         Ok(())
     }
@@ -410,10 +480,21 @@ impl Learner {
         self.appearance.values().map(Vec::len).sum()
     }
 
-    /// The learned appearance and new keypoints into `model` (the run's
-    /// model, after extension when it ran).
+    /// Lines that learned a contrast.
+    pub fn n_contrasts(&self) -> usize {
+        self.contrasts.len()
+    }
+
+    /// The learned appearance, new keypoints and contrasts (each line's
+    /// median over its frames) into `model` (the run's model, after
+    /// extension when it ran).
     pub fn apply(self, model: &mut Model) {
         model.keypoints.extend(self.new_points);
+        // a line that had learned its contrast before keeps it
+        for (id, mut cs) in self.contrasts {
+            cs.sort_by(f64::total_cmp);
+            model.contrast.entry(id).or_insert(cs[cs.len() / 2]);
+        }
         // a model that had learned before keeps what it had, and takes the
         // new descriptors that differ from those, up to twice a run's cap
         for (id, ds) in self.appearance {
@@ -430,6 +511,47 @@ impl Learner {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A bright rectangle (200) on a dark field (40), seen at a known pose:
+    /// its top and right edges learn +160 (the step, brighter on the
+    /// normal's side), the top traversed the other way -160; a line over
+    /// the flat field learns nothing, nor does one whose edge changes side
+    /// halfway (its sites split between the signs).
+    #[test]
+    fn lines_learn_their_edge_contrast_at_a_known_pose() {
+        let (w, h) = (240usize, 150usize);
+        let mut img = Gray::new(w, h);
+        for y in 0..h {
+            for x in 0..w {
+                let rect = (60..140).contains(&x) && (40..110).contains(&y);
+                let split = if y < 75 { x >= 191 } else { (170..191).contains(&x) };
+                img.data[y * w + x] = if rect || split { 200.0 } else { 40.0 };
+            }
+        }
+        let k = Intrinsics::new(w as f64, h as f64, 100.0, 100.0, 120.0, 75.0);
+        let at = |u: f64, v: f64| crate::geometry::Vec3::new((u - 120.0) / 100.0, (v - 75.0) / 100.0, 1.0);
+        let line =
+            |id: &str, a: (f64, f64), b: (f64, f64)| crate::model::ModelLine::exact(id, at(a.0, a.1), at(b.0, b.1));
+        let model = Model {
+            lines: vec![
+                line("top", (70.0, 39.5), (130.0, 39.5)),
+                line("top_back", (130.0, 39.5), (70.0, 39.5)),
+                line("right", (139.5, 50.0), (139.5, 100.0)),
+                line("flat", (70.0, 130.0), (130.0, 130.0)),
+                line("split", (190.5, 20.0), (190.5, 130.0)),
+            ],
+            ..Model::default()
+        };
+        let pose = Pose::identity();
+        let view = EdgesAt { img: &img, model: &model, k, pose: &pose, seen: None };
+        let learned: BTreeMap<&str, f64> = line_contrasts(&view, &EdgeOptions::default())
+            .into_iter()
+            .map(|(l, c)| (model.lines[l].id.as_str(), c))
+            .collect();
+        let near = |id: &str, c: f64| learned.get(id).is_some_and(|l| (l - c).abs() < 8.0);
+        assert!(near("top", 160.0) && near("top_back", -160.0) && near("right", 160.0), "{learned:?}");
+        assert_eq!(learned.len(), 3, "{learned:?}");
+    }
 
     /// Each simulated view maps its canvas back onto the frame: a bright
     /// spot's brightest canvas pixel lands within 1.5 px of the spot (the

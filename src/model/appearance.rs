@@ -3,6 +3,9 @@
 //! matched to the model without a pose (pose from nothing,
 //! relocalization). `model.json` stores them with their point as
 //! `"descriptors": ["<64 hex digits>", ...]` (docs/sequence-format.md).
+//! The model lines learn their edges' contrast ([`Contrasts`]), by which
+//! moving edges tell a line's own edge from its neighbours' on a frame
+//! with no previous frame to continue (pose from nothing, relocalization).
 
 use crate::error::Invalid;
 use std::collections::BTreeMap;
@@ -41,6 +44,16 @@ impl Descriptor {
 
 /// Each model point's descriptors, by point id (points without any are absent).
 pub type Appearance = BTreeMap<String, Vec<Descriptor>>;
+
+/// Each model line's learned edge contrast, by line id (lines without one
+/// are absent): the grey levels of the step across the line's projection,
+/// signed by the side that is brighter: positive when it is the side the
+/// normal (-t.y, t.x) of the projected direction t from `a` to `b` points
+/// to (the right of that direction as the image is viewed, y down).
+/// `model.json` stores it with its line as `"contrast": <grey levels>`.
+/// Moving edges take a site only where the response continues it, as they
+/// continue the previous frame's sites ([`crate::frontend::edges::track`]).
+pub type Contrasts = BTreeMap<String, f64>;
 
 #[cfg(test)]
 mod tests {

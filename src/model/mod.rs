@@ -174,6 +174,8 @@ pub struct Model {
     /// The points' learned descriptors ([`appearance`]), by point id
     /// (of `points` and `keypoints`).
     pub appearance: appearance::Appearance,
+    /// The lines' learned edge contrast ([`appearance::Contrasts`]), by line id.
+    pub contrast: appearance::Contrasts,
     /// Learned keypoints: 3D points on the faces where keypoints of a
     /// frame of known pose were seen (`--learn`), with their covariance
     /// and descriptors, for pose from nothing alone. They are no landmarks:
@@ -253,8 +255,9 @@ impl Model {
                 let cov6 = c6.map_or(serde_json::Value::Null, |m| {
                     serde_json::json!(m.transpose().iter().copied().collect::<Vec<f64>>())
                 });
-                serde_json::json!({"id": l.id, "a": [l.a.x, l.a.y, l.a.z], "b": [l.b.x, l.b.y, l.b.z],
-                                   "status": l.status, "cov": cov6, "n_views": l.n_views})
+                let v = serde_json::json!({"id": l.id, "a": [l.a.x, l.a.y, l.a.z], "b": [l.b.x, l.b.y, l.b.z],
+                                   "status": l.status, "cov": cov6, "n_views": l.n_views});
+                self.with_contrast(&l.id, v)
             })
             .collect();
         let mut v = self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }));
@@ -268,6 +271,14 @@ impl Model {
     fn with_descriptors(&self, id: &str, mut v: serde_json::Value) -> serde_json::Value {
         if let Some(ds) = self.appearance.get(id).filter(|d| !d.is_empty()) {
             v["descriptors"] = serde_json::json!(ds.iter().map(|d| d.to_hex()).collect::<Vec<_>>());
+        }
+        v
+    }
+
+    /// A line's JSON with its learned edge contrast, when it has one.
+    fn with_contrast(&self, id: &str, mut v: serde_json::Value) -> serde_json::Value {
+        if let Some(c) = self.contrast.get(id) {
+            v["contrast"] = serde_json::json!(c);
         }
         v
     }
@@ -316,7 +327,7 @@ impl Model {
                 if let Some(s) = sig(&l.cov) {
                     v["sigma"] = serde_json::json!(s);
                 }
-                v
+                self.with_contrast(&l.id, v)
             })
             .collect();
         let mut v = self.with_line_ends(serde_json::json!({ "points": points, "lines": lines }));

@@ -282,6 +282,8 @@ pub struct LearnedReport {
     pub points: usize,
     pub new_points: usize,
     pub descriptors: usize,
+    /// Model lines that learned their edge contrast.
+    pub lines: usize,
     pub skipped: Vec<(usize, String)>,
 }
 
@@ -289,8 +291,8 @@ impl LearnedReport {
     /// The summary's lines on it.
     pub fn text(&self) -> String {
         let mut t = format!(
-            "learned: {} descriptors on {} model points and {} new keypoints on faces, from {} frames\n",
-            self.descriptors, self.points, self.new_points, self.frames
+            "learned: {} descriptors on {} model points and {} new keypoints on faces, and the edge contrast of {} lines, from {} frames\n",
+            self.descriptors, self.points, self.new_points, self.lines, self.frames
         );
         for (f, why) in &self.skipped {
             t += &format!("  learning skipped frame {f}: {why}\n");
@@ -438,8 +440,17 @@ impl Tally {
         }
     }
 
-    /// A frame solved by every variant (`seq` holds its observations).
-    fn frame(&mut self, seq: &Sequence, f: usize, rs: Vec<FrameResult>, observer: &mut dyn Observer) -> Result<()> {
+    /// A frame solved by every variant (`seq` holds its observations),
+    /// with its lines' edge contrasts when moving edges measured it
+    /// ([`FrameReport::edge_contrast`]).
+    fn frame(
+        &mut self,
+        seq: &Sequence,
+        f: usize,
+        rs: Vec<FrameResult>,
+        edge_contrast: &[(usize, f64)],
+        observer: &mut dyn Observer,
+    ) -> Result<()> {
         observer.frame(seq, f, &rs)?;
         for (b, r) in self.summaries.iter_mut().zip(&rs) {
             b.add(seq, r);
@@ -449,7 +460,7 @@ impl Tally {
             w.frame(&rs)?;
         }
         if let (Some(l), Some(e)) = (&mut self.learner, rs.first().and_then(|r| r.ok_estimate())) {
-            if let Err(why) = l.add(seq, f, &e.pose, &e.covariance) {
+            if let Err(why) = l.add(seq, f, &e.pose, &e.covariance, edge_contrast) {
                 self.learn_skipped.push((f, why.to_string()));
             }
         }
@@ -549,7 +560,7 @@ impl Run<'_> {
             let rs = super::in_pool(self.pool, || {
                 super::solve_frame_all(&solved, f, histories, self.run_opts, rep.relocalization.as_ref())
             });
-            tally.frame(&solved, f, rs, observer)?;
+            tally.frame(&solved, f, rs, &rep.edge_contrast, observer)?;
             tally.frontend_frame(rep);
             if self.stopped() && f + 1 < seq.n_frames {
                 interrupted = Some(f + 1);
@@ -575,7 +586,7 @@ impl Run<'_> {
         let mut failure = None;
         let windows = super::Windows::new(seq, self.window);
         super::run_windows(&windows, 0..seq.n_frames, histories, self.run_opts, self.pool, &mut |s, f, rs| {
-            failure = tally.frame(s, f, rs, observer).err();
+            failure = tally.frame(s, f, rs, &[], observer).err();
             if failure.is_none() && self.stopped() && f + 1 < s.n_frames {
                 interrupted = Some(f + 1);
                 return false;
@@ -619,7 +630,8 @@ fn drive(
     let mut tally = Tally::new(seq, &plan, observer, keep, writer);
     if opts.learn {
         let fo = &opts.frontend_options;
-        tally.learner = Some(crate::frontend::relocalize::Learner::new(fo.appearance.clone(), fo.faces));
+        tally.learner =
+            Some(crate::frontend::relocalize::Learner::new(fo.appearance.clone(), fo.faces, fo.edges.clone()));
     }
     let streamed = seq.observation_file.is_some();
     let window = if streamed { WINDOW } else { seq.n_frames.max(1) };
@@ -659,6 +671,7 @@ fn drive(
             points: l.appearance.len() - l.new_points.len(),
             new_points: l.new_points.len(),
             descriptors: l.n_descriptors(),
+            lines: l.n_contrasts(),
             skipped: std::mem::take(&mut tally.learn_skipped),
         };
         l.apply(&mut model);
@@ -919,10 +932,10 @@ pub fn learn_at_known_poses(dir: &std::path::Path) -> Result<LearnedReport> {
         return Err(Error::Options(format!("--learn: {} has no frames (colmap: give --images)", dir.display())));
     }
     let fo = FrontendOptions::default();
-    let mut learner = crate::frontend::relocalize::Learner::new(fo.appearance.clone(), fo.faces);
+    let mut learner = crate::frontend::relocalize::Learner::new(fo.appearance.clone(), fo.faces, fo.edges.clone());
     let mut skipped = Vec::new();
     for (f, pose) in &seq.ground_truth {
-        if let Err(why) = learner.add(&seq, *f, pose, &crate::geometry::Mat6::zeros()) {
+        if let Err(why) = learner.add(&seq, *f, pose, &crate::geometry::Mat6::zeros(), &[]) {
             skipped.push((*f, why.to_string()));
         }
     }
@@ -931,6 +944,7 @@ pub fn learn_at_known_poses(dir: &std::path::Path) -> Result<LearnedReport> {
         points: learner.appearance.len() - learner.new_points.len(),
         new_points: learner.new_points.len(),
         descriptors: learner.n_descriptors(),
+        lines: learner.n_contrasts(),
         skipped,
     };
     let mut model = seq.model.clone();

@@ -139,6 +139,9 @@ struct LineJson {
     sigma: Option<f64>,
     #[serde(default)]
     cov: Option<Vec<f64>>,
+    /// Learned edge contrast, grey levels (signed).
+    #[serde(default)]
+    contrast: Option<f64>,
     /// As a point's: what a results `model.json` adds.
     #[serde(default)]
     #[allow(dead_code)]
@@ -308,20 +311,7 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
     }
     for l in m.lines {
         check_id(&l.id)?;
-        let cov = cov_of(path, &text, &l.id, l.sigma, end_point_cov(l.cov))?;
-        if (Vec3::from(l.a) - Vec3::from(l.b)).norm() == 0.0 {
-            let line = line_of(&text, &format!("\"{}\"", l.id), 0).unwrap_or(1);
-            return Err(SeqError::at(path, line, "b", format!("line {}: end points coincide", l.id)));
-        }
-        model.lines.push(ModelLine {
-            id: l.id,
-            a: Vec3::from(l.a),
-            b: Vec3::from(l.b),
-            cov,
-            cov6: None,
-            status: Status::Model,
-            n_views: 0,
-        });
+        model_line(path, &text, l, &mut model)?;
     }
     for f in m.faces {
         check_id(&f.id)?;
@@ -333,6 +323,33 @@ fn read_model(path: &Path) -> Result<Model, SeqError> {
         model.faces.push(face);
     }
     Ok(model)
+}
+
+/// A line of `model.json` (`text`, at `path`) into `model`: its
+/// covariance, its end points apart, and its learned contrast, never 0.
+fn model_line(path: &Path, text: &str, l: LineJson, model: &mut Model) -> Result<(), SeqError> {
+    let at = || line_of(text, &format!("\"{}\"", l.id), 0).unwrap_or(1);
+    let cov = cov_of(path, text, &l.id, l.sigma, end_point_cov(l.cov))?;
+    if (Vec3::from(l.a) - Vec3::from(l.b)).norm() == 0.0 {
+        return Err(SeqError::at(path, at(), "b", format!("line {}: end points coincide", l.id)));
+    }
+    if let Some(c) = l.contrast {
+        if c == 0.0 {
+            let why = format!("line {}: 0 (a learned contrast is signed, never 0)", l.id);
+            return Err(SeqError::at(path, at(), "contrast", why));
+        }
+        model.contrast.insert(l.id.clone(), c);
+    }
+    model.lines.push(ModelLine {
+        id: l.id,
+        a: Vec3::from(l.a),
+        b: Vec3::from(l.b),
+        cov,
+        cov6: None,
+        status: Status::Model,
+        n_views: 0,
+    });
+    Ok(())
 }
 
 fn unit_quaternion(row: &super::csv::Row, cols: [&str; 4]) -> Result<UnitQuaternion<f64>, SeqError> {
