@@ -326,3 +326,27 @@ fn a_consensus_needs_four_correspondences() {
         }
     }
 }
+
+/// A real pose problem from nothing (`tests/data/problems/far_wall.json`):
+/// a rendered hallway's frame (seed 11, frame 5) whose keypoints matched
+/// the appearance learned on frame 0, 82 matches, 63 of them learned
+/// keypoints on the far end wall (one plane 35 ft away, 2-3 ft across,
+/// through a 24-degree field of view), at their pyramid levels' noise (2-7
+/// px). Solved as pose from nothing solves it (`msac_mod` from nothing):
+/// the center within 1 % of the wall's distance of the truth (measured
+/// 0.23 ft, 0.66 %: the learned keypoints carry their learning frame's
+/// error). With eq. 3.15's count alone (`MIN_TRIPLES` 1, the control)
+/// MSAC stopped after four triples at a pose 5.1 ft off, the camera near
+/// the floor, that 74 of the 82 fit: `ok` and wrong.
+#[test]
+fn no_initial_estimate_is_not_taken_in_by_a_far_wall() {
+    use waymark::estimators::sampling::{estimate_pose_without_initial, SamplingOptions};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/problems/far_wall.json");
+    let p = waymark::io::problems::read_problems(&path).unwrap().remove(0).problem;
+    assert_eq!(p.points.len(), 82);
+    let truth = Vec3::new(0.29999003, 5.26315789, 5.04838308);
+    let so = SamplingOptions { refine: Variant::MsacMod, ..SamplingOptions::default() };
+    let r = estimate_pose_without_initial(&p, &so, &Default::default()).unwrap();
+    let off = (r.best.pose.center() - truth).norm();
+    assert!(off < 0.01 * 34.7, "{off} ft from the truth: {:?}", r.best.pose.center());
+}

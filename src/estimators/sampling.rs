@@ -267,6 +267,23 @@ pub fn p3p_starts(problem: &PoseProblem, keep: usize) -> Vec<Pose> {
     out
 }
 
+/// Triples [`minimal_consensus`] draws at the least, whatever eq. 3.15
+/// says. Eq. 3.15 counts the samples for one free of outliers, and takes
+/// any such sample's pose for a good one; a sample of inliers can still be
+/// near a degenerate configuration and give a wrong pose that most of the
+/// data fit. Measured: a rendered hallway's frame (seed 11, frame 5) found
+/// from nothing matched 82 keypoints, 63 of them learned on the far end
+/// wall (one plane, 35 ft away, 2-3 ft across, through a 24-degree field
+/// of view); triples of those fit a pose 5 ft off, the camera near the
+/// floor, within the noise of 74 of the 82, so eq. 3.15 stopped after four
+/// triples; the true pose, which a triple with one of the 19 landmarks
+/// nearer gives, fits 80 and scores 50 against 90. PoseLib draws at least
+/// 1000 (`RansacOptions::min_iterations`), three times eq. 3.15's count;
+/// 100 here keeps its cost a fraction of PoseLib's (docs/benchmarks.md)
+/// while a sample with a point off such a plane comes up with
+/// near-certainty unless those points are very few.
+pub const MIN_TRIPLES: usize = 100;
+
 /// MSAC over minimal-solver hypotheses (PoseLib's and OpenCV's start for a
 /// pose with no estimate): random triples of the observations, points and
 /// lines alike, each solved by the minimal solver of its kind (P3P, P2P1L,
@@ -274,8 +291,8 @@ pub fn p3p_starts(problem: &PoseProblem, keep: usize) -> Vec<Pose> {
 /// each pose scored over all the observations (E_p1 for points, E_3 for
 /// lines), truncated at the robust threshold; as many triples as eq. 3.15
 /// asks for the best inlier fraction so far at the robust confidence (three
-/// observations a sample), up to 50 times `subsets`. `None` with fewer than
-/// four observations or no pose.
+/// observations a sample), at least [`MIN_TRIPLES`], up to 50 times
+/// `subsets`. `None` with fewer than four observations or no pose.
 pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> Option<Pose> {
     use super::minimal::{p1p2l, p2p1l, p3l, p3p, SeenLine};
     let (pts, np) = (&problem.points, problem.points.len());
@@ -329,7 +346,8 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
             if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
                 scorer.normalized_errors(&pose, &mut rows, &mut u);
                 let inliers = u.iter().filter(|e| **e <= cut).count();
-                needed = opts.subsets_needed(1.0 - inliers as f64 / problem.n_obs() as f64, 3).max(drawn);
+                needed =
+                    opts.subsets_needed(1.0 - inliers as f64 / problem.n_obs() as f64, 3).max(drawn).max(MIN_TRIPLES);
                 best = Some((score, inliers, pose));
             }
         }
