@@ -796,3 +796,67 @@ fn a_consensus_of_half_the_observations_gets_a_second_opinion() {
         assert!(ok >= 9, "{}: only {ok} of 10 frames ok", variants[vi]);
     }
 }
+
+/// A plane's two poses: 40 points on a 1 x 1 square tilted 30 degrees
+/// from the line of sight, 1 px noise (fx 800), solved from nothing by
+/// `msac_mod`. Seen from 30 units (the square 27 px across), the pose
+/// tilted the other way fits as well and the verdict is `ambiguous` (the
+/// rival is the refit from the mirrored normal, `robust::planar_flip`);
+/// seen from 3 (the control, 270 px across, perspective tells the tilts
+/// apart) the frame is `ok` and right (its center within its covariance:
+/// NEES under 21.1, the 99.99 % point of 3 dof). Five seeds each.
+#[test]
+fn a_far_plane_is_ambiguous_and_a_near_one_is_not() {
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
+    use waymark::estimators::sampling::{estimate_pose_without_initial, SamplingOptions};
+    use waymark::estimators::{PointCorrespondence, PoseProblem};
+    use waymark::geometry::{Intrinsics, Pose, Vec2, Vec3};
+    let k = Intrinsics::new(640.0, 480.0, 800.0, 800.0, 320.0, 240.0);
+    for seed in 0..5u64 {
+        for distance in [30.0, 3.0] {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(40 + seed);
+            let tilt = 30f64.to_radians();
+            let eye = Vec3::new(distance * tilt.sin(), -distance * tilt.cos(), 0.0);
+            let truth = Pose::look_at(&eye, &Vec3::zeros(), &Vec3::z());
+            let noise = Normal::new(0.0, 1.0).unwrap();
+            let mut p = PoseProblem::new(k);
+            for i in 0..40 {
+                let x = Vec3::new(rng.gen_range(-0.5..0.5), 0.0, rng.gen_range(-0.5..0.5));
+                let uv = k.project(&truth.transform(&x)).unwrap()
+                    + Vec2::new(noise.sample(&mut rng), noise.sample(&mut rng));
+                p.points.push(PointCorrespondence {
+                    id: format!("p{i}"),
+                    xyz: x,
+                    uv,
+                    sigma: 1.0,
+                    cov: None,
+                    model_cov: None,
+                });
+            }
+            let so = SamplingOptions { refine: Variant::MsacMod, ..SamplingOptions::default() };
+            let e = estimate_pose_without_initial(&p, &so, &SolveOptions::default()).unwrap().best;
+            let off = (e.pose.center() - truth.center()).norm() / distance;
+            let ambiguous = e.verdict.suspicions.iter().any(|s| matches!(s, Suspicion::Ambiguous { .. }));
+            if distance > 10.0 {
+                assert!(
+                    ambiguous,
+                    "seed {seed}, far: {} ({:.1} % off) rival {:?} sd {:?}",
+                    e.verdict.status(),
+                    100.0 * off,
+                    e.rival.map(|r| (r.score_gap, r.distance2, r.center)),
+                    e.covariance.fixed_view::<3, 3>(3, 3).diagonal().map(f64::sqrt)
+                );
+            } else {
+                let dc = e.pose.center() - truth.center();
+                let nees = dc.dot(&(e.covariance.fixed_view::<3, 3>(3, 3).into_owned().try_inverse().unwrap() * dc));
+                assert!(
+                    e.verdict.is_ok() && nees < 21.1,
+                    "seed {seed}, near: {} ({:.2} % off, NEES {nees:.1})",
+                    e.verdict.status(),
+                    100.0 * off
+                );
+            }
+        }
+    }
+}

@@ -783,6 +783,21 @@ fn challenge(
             candidates.push((s, pose));
         }
     }
+    // a plane's other pose, when the inliers are points on one plane
+    let mut flip = None;
+    if let Some(start) = planar_flip(task.problem, &est) {
+        for (w, o) in fits.fit.obs_weights.iter_mut().zip(&est.observations) {
+            *w = if o.inlier { 1.0 } else { 0.0 };
+        }
+        if let Ok(sol) = minimize(&fits.fit, &start, task.prior, Params::All, task.solve) {
+            let (pose, _) = fits.refit_soft(sol.pose, task.solve, cut, max_irls);
+            let s = score(&pose, &mut rows, &mut u);
+            if s.is_finite() {
+                flip = Some(candidates.len());
+                candidates.push((s, pose));
+            }
+        }
+    }
     let best = (0..candidates.len()).min_by(|&a, &b| candidates[a].0.total_cmp(&candidates[b].0)).unwrap_or(0);
     let mut est = est;
     // a strictly better consensus replaces the estimate (and the estimate
@@ -805,14 +820,18 @@ fn challenge(
     let ours = members(&u);
     est.rival = candidates
         .iter()
-        .filter_map(|(s, p)| {
+        .enumerate()
+        .filter_map(|(i, (s, p))| {
             let rival = rival(RivalKind::Consensus, (s - winner).max(0.0), &est, p);
             // another consensus: support of its own that the estimate
             // rejects, not merely the estimate's with one observation fewer
-            // (which is the same consensus, pinned by that observation)
+            // (which is the same consensus, pinned by that observation); a
+            // plane's other pose needs none: it is the same support seen
+            // from elsewhere (the flip's refit, or the consensus it replaced)
             score(p, &mut rows, &mut u);
             let joins = members(&u).iter().zip(&ours).filter(|(t, o)| **t && !**o).count();
-            (rival.distance2 > super::verdict::chi_square_999(6) && joins >= MIN_JOINERS).then_some(rival)
+            let other = joins >= MIN_JOINERS || flip.is_some_and(|f| i == f || i == 0);
+            (rival.distance2 > super::verdict::chi_square_999(6) && other).then_some(rival)
         })
         .min_by(|a, b| a.score_gap.total_cmp(&b.score_gap));
     Ok(est)
@@ -841,6 +860,47 @@ fn deleted_residual(
     let s = nalgebra::DMatrix::identity(m, m) + &j * cov * j.transpose();
     let stat = r.dot(&(s.try_inverse()? * &r));
     stat.is_finite().then_some(super::verdict::Pinned { obs: i, hat, stat, rows: m, shift2 })
+}
+
+/// The start of a plane's other pose: when the estimate's inliers are
+/// points alone, on one plane (thickness under 6 % of their extent, as
+/// [`super::verdict`]'s planar consensus takes it), the plane's normal as
+/// the camera sees it reflected about the line of sight to the inliers'
+/// centroid, the centroid held where it is seen. A plane seen from afar,
+/// or small in view, looks alike from two poses, tilted toward the camera
+/// and away (the two solutions of IPPE, Collins and Bartoli 2014;
+/// Schweighofer and Pinz 2006 reach the second from such a start); its
+/// refit is [`challenge`]'s rival, which the verdict calls ambiguous when
+/// the data cannot tell the two apart. Measured: a rendered hallway's
+/// frames found from nothing whose keypoints were all on the far end wall
+/// (seed 14, frames 13-17, 16-32 matches) came out 3-5 ft off, `ok`.
+fn planar_flip(problem: &PoseProblem, est: &PoseEstimate) -> Option<Pose> {
+    let np = problem.points.len();
+    if est.observations.len() != problem.n_obs() || est.observations[np..].iter().any(|o| o.inlier) {
+        return None;
+    }
+    let pts: Vec<Vec3> =
+        problem.points.iter().zip(&est.observations).filter(|(_, o)| o.inlier).map(|(p, _)| p.xyz).collect();
+    if pts.len() < 4 {
+        return None;
+    }
+    let mean = pts.iter().sum::<Vec3>() / pts.len() as f64;
+    let scatter = pts.iter().fold(Mat3::zeros(), |m, p| m + (p - mean) * (p - mean).transpose());
+    let eig = scatter.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
+    let (thin, wide) = (eig.eigenvalues[order[0]].max(0.0).sqrt(), eig.eigenvalues[order[2]].max(0.0).sqrt());
+    if !(wide > 0.0 && thin < 0.06 * wide) {
+        return None;
+    }
+    let normal = est.pose.rotation * eig.eigenvectors.column(order[0]).into_owned();
+    let seen = est.pose.transform(&mean);
+    let v = seen.normalize();
+    let mirrored = 2.0 * v.dot(&normal) * v - normal;
+    let turn = nalgebra::UnitQuaternion::rotation_between(&normal, &mirrored)?;
+    let rotation = turn * est.pose.rotation;
+    let pose = Pose::new(rotation, seen - rotation * mean);
+    pose.translation.iter().all(|x| x.is_finite()).then_some(pose)
 }
 
 /// `pose` as a rival of `est`: its distance in `est`'s information.
