@@ -1601,11 +1601,13 @@ mod tests {
     #[test]
     fn near_misses_expect_what_their_regions_hold() {
         let mut problem = problem_of(&scatter());
-        // the points' regions scale with their sigma (1.5 px), the lines' with theirs (1)
+        // the points' regions scale with their sigma (1.5 px), the lines'
+        // with theirs (1 and 2: each line its own)
         for p in &mut problem.points {
             p.sigma = 1.5;
         }
         push_two_lines(&mut problem, 1.0);
+        problem.lines[1].sigma = 2.0;
         assert_eq!(problem.lines[0].rms_sigma(), 1.0);
         let cut = 2.0;
         let kept: Vec<bool> = (0..22).map(|i| i < 8).collect();
@@ -1624,7 +1626,7 @@ mod tests {
         let (area, diag) = (640.0 * 480.0, 640.0f64.hypot(480.0));
         let base = 8.0 * (-cut * cut).exp()
             + 12.0 * std::f64::consts::PI * 1.5f64.powi(2) * (r1 * r1 - r0 * r0) / area
-            + 2.0 * 2.0 * (r1 - r0) * diag / area;
+            + 2.0 * (1.0 + 2.0) * (r1 - r0) * diag / area;
         for (inlier_u, want) in [(1.0, base), (0.5, base + 0.05 * 8.0)] {
             let chi2: Vec<f64> = (0..22).map(|i| 2.0 * if i < 8 { inlier_u } else { u[i] }.powi(2)).collect();
             let v = judge(&problem, &kept, &chi2, Some(cut));
