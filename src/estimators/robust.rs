@@ -871,9 +871,8 @@ fn deleted_residual(
 /// and away (the two solutions of IPPE, Collins and Bartoli 2014;
 /// Schweighofer and Pinz 2006 reach the second from such a start); its
 /// refit is [`challenge`]'s rival, which the verdict calls ambiguous when
-/// the data cannot tell the two apart. Measured: a rendered hallway's
-/// frames found from nothing whose keypoints were all on the far end wall
-/// (seed 14, frames 13-17, 16-32 matches) came out 3-5 ft off, `ok`.
+/// the data cannot tell the two apart (docs/methods.md, Verdicts,
+/// Ambiguity, has what it changed).
 fn planar_flip(problem: &PoseProblem, est: &PoseEstimate) -> Option<Pose> {
     let np = problem.points.len();
     if est.observations.len() != problem.n_obs() || est.observations[np..].iter().any(|o| o.inlier) {

@@ -269,19 +269,12 @@ pub fn p3p_starts(problem: &PoseProblem, keep: usize) -> Vec<Pose> {
 
 /// Triples [`minimal_consensus`] draws at the least, whatever eq. 3.15
 /// says. Eq. 3.15 counts the samples for one free of outliers, and takes
-/// any such sample's pose for a good one; a sample of inliers can still be
-/// near a degenerate configuration and give a wrong pose that most of the
-/// data fit. Measured: a rendered hallway's frame (seed 11, frame 5) found
-/// from nothing matched 82 keypoints, 63 of them learned on the far end
-/// wall (one plane, 35 ft away, 2-3 ft across, through a 24-degree field
-/// of view); triples of those fit a pose 5 ft off, the camera near the
-/// floor, within the noise of 74 of the 82, so eq. 3.15 stopped after four
-/// triples; the true pose, which a triple with one of the 19 landmarks
-/// nearer gives, fits 80 and scores 50 against 90. PoseLib draws at least
-/// 1000 (`RansacOptions::min_iterations`), three times eq. 3.15's count;
-/// 100 here keeps its cost a fraction of PoseLib's (docs/benchmarks.md)
-/// while a sample with a point off such a plane comes up with
-/// near-certainty unless those points are very few.
+/// any such sample's pose for a good one; a sample of inliers near a
+/// degenerate configuration (three points of a far, small plane) can give
+/// a wrong pose that most of the data fit, and stop the count there
+/// (docs/methods.md, Robust estimators, has the frame that showed it).
+/// PoseLib draws at least 1000 (`RansacOptions::min_iterations`); 100
+/// keeps the cost a fraction of PoseLib's (docs/benchmarks.md).
 pub const MIN_TRIPLES: usize = 100;
 
 /// MSAC over minimal-solver hypotheses (PoseLib's and OpenCV's start for a
