@@ -863,8 +863,7 @@ fn deleted_residual(
 }
 
 /// The start of a plane's other pose: when the estimate's inliers are
-/// points alone, on one plane (thickness under 6 % of their extent, as
-/// [`super::verdict`]'s planar consensus takes it), the plane's normal as
+/// points alone, on one plane ([`super::verdict::thin_plane`]), the plane's normal as
 /// the camera sees it reflected about the line of sight to the inliers'
 /// centroid, the centroid held where it is seen. A plane seen from afar,
 /// or small in view, looks alike from two poses, tilted toward the camera
@@ -883,16 +882,8 @@ fn planar_flip(problem: &PoseProblem, est: &PoseEstimate) -> Option<Pose> {
     if pts.len() < 4 {
         return None;
     }
-    let mean = pts.iter().sum::<Vec3>() / pts.len() as f64;
-    let scatter = pts.iter().fold(Mat3::zeros(), |m, p| m + (p - mean) * (p - mean).transpose());
-    let eig = scatter.symmetric_eigen();
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
-    let (thin, wide) = (eig.eigenvalues[order[0]].max(0.0).sqrt(), eig.eigenvalues[order[2]].max(0.0).sqrt());
-    if !(wide > 0.0 && thin < 0.06 * wide) {
-        return None;
-    }
-    let normal = est.pose.rotation * eig.eigenvectors.column(order[0]).into_owned();
+    let (mean, normal, _, _) = super::verdict::thin_plane(&pts)?;
+    let normal = est.pose.rotation * normal;
     let seen = est.pose.transform(&mean);
     let v = seen.normalize();
     let mirrored = 2.0 * v.dot(&normal) * v - normal;

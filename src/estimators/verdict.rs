@@ -610,10 +610,27 @@ fn planar_consensus(e: &Evidence) -> Option<(f64, usize)> {
     if pts.len() < 3 || rejected.len() < 2 * MINIMAL_SET || rejected.len() * 10 < e.kept.len() {
         return None;
     }
+    let (mean, normal, thick, extent) = thin_plane(&pts)?;
+    let far = (5.0 * thick).max(0.05 * extent);
+    let off = |x: &Vec<crate::geometry::Vec3>| x.iter().any(|p| normal.dot(&(p - mean)).abs() > far);
+    let off_rejected = rejected.iter().filter(|x| off(x)).count();
+    let off_kept = kept.iter().filter(|x| off(x)).count();
+    let enough = off_rejected >= 2 * MINIMAL_SET && off_rejected * 10 >= e.kept.len() && off_rejected >= 4 * off_kept;
+    enough.then_some((thick / extent, off_rejected))
+}
+
+/// The plane through `pts` when they lie on one, as [`planar_consensus`]
+/// and [`super::robust`]'s planar rival take it: the RMS distance from the
+/// least-squares plane (the thickness) under 6 % of the RMS spread along
+/// the widest direction (the extent). (Centroid, unit normal, thickness,
+/// extent), or `None`.
+pub(super) fn thin_plane(
+    pts: &[crate::geometry::Vec3],
+) -> Option<(crate::geometry::Vec3, crate::geometry::Vec3, f64, f64)> {
     let n = pts.len() as f64;
     let mean = pts.iter().sum::<crate::geometry::Vec3>() / n;
     let mut m = Mat3::zeros();
-    for p in &pts {
+    for p in pts {
         let d = p - mean;
         m += d * d.transpose();
     }
@@ -625,13 +642,7 @@ fn planar_consensus(e: &Evidence) -> Option<(f64, usize)> {
     if extent.is_nan() || extent <= 0.0 || thick >= 0.06 * extent {
         return None;
     }
-    let normal = eig.eigenvectors.column(order[0]).into_owned();
-    let far = (5.0 * thick).max(0.05 * extent);
-    let off = |x: &Vec<crate::geometry::Vec3>| x.iter().any(|p| normal.dot(&(p - mean)).abs() > far);
-    let off_rejected = rejected.iter().filter(|x| off(x)).count();
-    let off_kept = kept.iter().filter(|x| off(x)).count();
-    let enough = off_rejected >= 2 * MINIMAL_SET && off_rejected * 10 >= e.kept.len() && off_rejected >= 4 * off_kept;
-    enough.then_some((thick / extent, off_rejected))
+    Some((mean, eig.eigenvectors.column(order[0]).into_owned(), thick, extent))
 }
 
 /// The ratio of the smallest to the middle eigenvalue of the kept rays'
