@@ -804,7 +804,9 @@ fn a_consensus_of_half_the_observations_gets_a_second_opinion() {
 /// rival is the refit from the mirrored normal, `robust::planar_flip`);
 /// seen from 3 (the control, 270 px across, perspective tells the tilts
 /// apart) the frame is `ok` and right (its center within its covariance:
-/// NEES under 21.1, the 99.99 % point of 3 dof). Five seeds each.
+/// NEES under 21.1, the 99.99 % point of 3 dof). Five seeds each; the odd
+/// ones also see two of the square's sides as lines, in its plane and as
+/// ambiguous.
 #[test]
 fn a_far_plane_is_ambiguous_and_a_near_one_is_not() {
     use rand::{Rng, SeedableRng};
@@ -833,6 +835,25 @@ fn a_far_plane_is_ambiguous_and_a_near_one_is_not() {
                     cov: None,
                     model_cov: None,
                 });
+            }
+            if seed % 2 == 1 {
+                // two of the square's sides as lines: in its plane, as ambiguous
+                for (a, b) in [
+                    (Vec3::new(-0.5, 0.0, -0.5), Vec3::new(0.5, 0.0, -0.5)),
+                    (Vec3::new(0.5, 0.0, -0.5), Vec3::new(0.5, 0.0, 0.5)),
+                ] {
+                    let (ua, ub) = (k.project(&truth.transform(&a)).unwrap(), k.project(&truth.transform(&b)).unwrap());
+                    let segment = waymark::geometry::Segment::new(ua, ub);
+                    p.lines.push(waymark::estimators::LineCorrespondence {
+                        id: format!("l{}", p.lines.len()),
+                        a,
+                        b,
+                        segment,
+                        sigma: 1.0,
+                        end_sigma: None,
+                        model_cov: None,
+                    });
+                }
             }
             let so = SamplingOptions { refine: Variant::MsacMod, ..SamplingOptions::default() };
             let e = estimate_pose_without_initial(&p, &so, &SolveOptions::default()).unwrap().best;

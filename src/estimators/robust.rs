@@ -862,8 +862,8 @@ fn deleted_residual(
     stat.is_finite().then_some(super::verdict::Pinned { obs: i, hat, stat, rows: m, shift2 })
 }
 
-/// The start of a plane's other pose: when the estimate's inliers are
-/// points alone, on one plane ([`super::verdict::thin_plane`]), the plane's normal as
+/// The start of a plane's other pose: when the estimate's inliers (points
+/// and lines' end points) lie on one plane ([`super::verdict::thin_plane`]), the plane's normal as
 /// the camera sees it reflected about the line of sight to the inliers'
 /// centroid, the centroid held where it is seen. A plane seen from afar,
 /// or small in view, looks alike from two poses, tilted toward the camera
@@ -874,11 +874,16 @@ fn deleted_residual(
 /// Ambiguity, has what it changed).
 fn planar_flip(problem: &PoseProblem, est: &PoseEstimate) -> Option<Pose> {
     let np = problem.points.len();
-    if est.observations.len() != problem.n_obs() || est.observations[np..].iter().any(|o| o.inlier) {
-        return None;
+    let mut pts = Vec::new();
+    for (i, _) in est.observations.iter().enumerate().filter(|(_, o)| o.inlier) {
+        match problem.points.get(i) {
+            Some(p) => pts.push(p.xyz),
+            None => {
+                let l = problem.lines.get(i - np)?;
+                pts.extend([l.a, l.b]);
+            }
+        }
     }
-    let pts: Vec<Vec3> =
-        problem.points.iter().zip(&est.observations).filter(|(_, o)| o.inlier).map(|(p, _)| p.xyz).collect();
     if pts.len() < 4 {
         return None;
     }
