@@ -327,6 +327,38 @@ fn a_consensus_needs_four_correspondences() {
     }
 }
 
+/// A frame carried by points and lines alike, solved from nothing: the rendered
+/// hallway at 60 % mismatches (seed 413, not otherwise used), frame 2, 50
+/// observations of which 20 are right (10 points, 10 lines). Each variant's
+/// consensus from nothing must land within 1 % of the mean depth (33.9
+/// ft) of the truth, the held-out checks' bound for a wrong pose
+/// (measured: 0.156 ft, 0.46 %, the three alike). Without the local optimization of the
+/// minimal consensus' new bests (`sampling::local_optimization`, the
+/// control, measured: 4.48 ft off), the three-observation poses of the true consensus
+/// scatter too far to outscore a wrong one of 14 observations with the
+/// camera 4.5 ft back along the corridor, whose axis the lines along it
+/// do not fix, and every variant below started there: `msac_img` ended
+/// `ok` 4.48 ft off, 7.2 degrees, in a run (the second opinion of a weak
+/// frame).
+#[test]
+fn no_initial_estimate_refits_its_best_consensus() {
+    use waymark::estimators::sampling::{estimate_pose_without_initial, SamplingOptions};
+    use waymark::research::synth::{scene, synthesize, SynthOptions};
+    let opts = SynthOptions { outliers: 0.6, seed: 413, render: false, ..SynthOptions::default() };
+    let seq = synthesize(&scene("hallway", opts.frames, opts.seed).unwrap(), &opts).sequence;
+    let (problem, _) = waymark::pipeline::frame_problem(&seq, 2, waymark::pipeline::Features::Both);
+    assert_eq!((problem.points.len() + problem.lines.len()), 50);
+    let gt = seq.ground_truth[&2];
+    let z: Vec<f64> = seq.model.points.iter().map(|p| gt.transform(&p.xyz).z).filter(|z| *z > 0.0).collect();
+    let depth = z.iter().sum::<f64>() / z.len() as f64;
+    for refine in [Variant::MsacImg, Variant::Msac, Variant::MsacMod] {
+        let so = SamplingOptions { refine, ..SamplingOptions::default() };
+        let r = estimate_pose_without_initial(&problem, &so, &Default::default()).unwrap();
+        let off = (r.best.pose.center() - gt.center()).norm();
+        assert!(off < 0.01 * depth, "{refine}: {off} ft from the truth (depth {depth}): {:?}", r.best.pose.center());
+    }
+}
+
 /// A real pose problem from nothing (`tests/data/problems/far_wall.json`):
 /// a rendered hallway's frame (seed 11, frame 5) whose keypoints matched
 /// the appearance learned on frame 0, 82 matches, 63 of them learned

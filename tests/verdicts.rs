@@ -405,38 +405,48 @@ fn huber_pulled_by_mismatches_is_suspect() {
 
 /// A consensus that leaving out one influential inlier turns into another
 /// of nearly the same score is ambiguous. Outdoor, 50 % mismatches, seed
-/// 9, frame 3, `msac`: of its 3 inliers of highest leverage each left out
-/// in turn, one refit settles outside the estimate's 99.9 % region with two
-/// or more observations the estimate rejects, and four times the score gap
-/// is under the 99 % point of 1 dof (6.63). The flag is earned: the
-/// estimate is outside its own covariance (center NEES 277, over 21.1).
-/// The same frame without mismatches is `ok`. The model's line ends are
-/// read as approximate (as a reconstructed model's): with the scene's exact
-/// ends, the mismatched line measured beside its model line's ends is an
-/// outlier to the consensus and the frame is solved right (NEES 9), and
-/// no frame of seeds 1-100 at 30, 50 and 60 % is ambiguous for the
-/// consensus variants. (Seed 43's frame 9, this test's case before E_1
-/// and E_2 were given the measured line's noise at the model end points,
-/// settles on another consensus since.)
+/// 9, frame 3, `msac` from a prediction 3 units above the truth: it settles on a consensus whose challenge finds a
+/// rival (of its 3 inliers of highest leverage each left out in turn, one
+/// refit settles outside the estimate's 99.9 % region with two or more
+/// observations the estimate rejects, and four times the score gap is
+/// under the 99 % point of 1 dof, 6.63). The flag is earned: the estimate
+/// is outside its own covariance (center NEES 284, over 21.1). From a
+/// prediction 3 units below, and without mismatches from the one above,
+/// the frame is `ok` and right (NEES 9 and 2, measured; a start 2-4 units
+/// above gave NEES 284-286 and the flag, 2-4 units along the other axes
+/// or below the truth NEES 8-10 and `ok`). The model's line
+/// ends are read as approximate (as a reconstructed model's): with the
+/// scene's exact ends, the mismatched line measured beside its model
+/// line's ends is an outlier to the consensus and the frame is solved
+/// right. (Until the consensus from nothing refitted its new bests, the
+/// pipeline's second opinion reached this consensus from the motion
+/// model's prediction; it now finds the truth's basin, and its estimate,
+/// NEES 23, is suspect for a pinned line.)
 #[test]
 fn a_consensus_with_a_close_rival_is_ambiguous() {
-    let frame = |rate: f64| -> (waymark::estimators::PoseEstimate, f64) {
+    let frame = |rate: f64, dz: f64| -> (waymark::estimators::PoseEstimate, f64) {
         let mut seq =
             synthetic("outdoor", &SynthOptions { outliers: rate, seed: 9, render: false, ..SynthOptions::default() });
         seq.model.exact_line_ends = false;
-        let r = solve(&seq, &[Variant::Msac]).into_iter().flatten().find(|r| r.frame == 3).unwrap();
-        let e = r.result.unwrap();
-        let dc = e.pose.center() - seq.ground_truth[&3].center();
+        let (problem, _) = waymark::pipeline::frame_problem(&seq, 3, waymark::pipeline::Features::Both);
+        let truth = seq.ground_truth[&3];
+        let up = truth.center() + waymark::geometry::Vec3::new(0.0, 0.0, dz);
+        let start = waymark::geometry::Pose::from_center(truth.rotation, &up);
+        let e = estimate(&problem, Variant::Msac, &start, None, &SolveOptions::default(), &RobustOptions::default())
+            .unwrap();
+        let dc = e.pose.center() - truth.center();
         let cc = e.covariance.fixed_view::<3, 3>(3, 3).into_owned();
         let nees = dc.dot(&(cc.try_inverse().unwrap() * dc));
         (e, nees)
     };
-    let (e, nees) = frame(0.5);
+    let (e, nees) = frame(0.5, 3.0);
     let amb = e.verdict.suspicions.iter().find(|s| matches!(s, Suspicion::Ambiguous { .. }));
     assert!(amb.is_some(), "not ambiguous: {} (NEES {nees:.0})", e.verdict.status());
     assert!(nees > 21.1, "the flag is not earned: NEES {nees:.1}, {}", e.verdict.status());
-    let (clean, nees0) = frame(0.0);
-    assert!(clean.verdict.is_ok(), "without mismatches: {} (NEES {nees0:.1})", clean.verdict.status());
+    for (rate, dz) in [(0.5, -3.0), (0.0, 3.0)] {
+        let (e, nees) = frame(rate, dz);
+        assert!(e.verdict.is_ok() && nees < 21.1, "{rate}, {dz}: {} (NEES {nees:.1})", e.verdict.status());
+    }
 }
 
 /// The center of `e` more than 1 % of the depth from the truth and outside

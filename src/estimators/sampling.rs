@@ -306,6 +306,8 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
     let mut rng = StdRng::seed_from_u64(opts.seed ^ 0x9393_0003);
     let (mut rows, mut u) = (Vec::new(), Vec::new());
     let mut best: Option<(f64, usize, Pose)> = None;
+    let mut fit =
+        Objective::new(problem, super::residuals::PointModel::Ep1, super::residuals::LineModel::E3, &Pose::identity());
     let cap = opts.subsets.max(1) * 50;
     let mut needed = cap;
     let mut drawn = 0;
@@ -338,6 +340,7 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
             let score = quick.score(&scorer, &pose, cut * cut, bound, &mut rows);
             if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
                 scorer.normalized_errors(&pose, &mut rows, &mut u);
+                let (pose, score) = local_optimization(&mut fit, &quick, &scorer, (pose, score), cut, &mut u);
                 let inliers = u.iter().filter(|e| **e <= cut).count();
                 needed =
                     opts.subsets_needed(1.0 - inliers as f64 / problem.n_obs() as f64, 3).max(drawn).max(MIN_TRIPLES);
@@ -346,6 +349,48 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
         }
     }
     best.filter(|(_, inl, _)| *inl >= 4).map(|(_, _, p)| p)
+}
+
+/// LO-RANSAC's local optimization (Chum, Matas and Kittler 2003; PoseLib
+/// runs it on every new best): a new best hypothesis refitted by least
+/// squares on its inliers (errors within `cut`, `u` the errors at it), the
+/// inliers taken again at the refit, twice; the refit is kept where it
+/// scores better. A hypothesis from three noisy observations scores its
+/// consensus by where those three put it: a true consensus of 20 whose
+/// minimal poses scatter lost to a wrong one of 14 until it was refitted
+/// (`no_initial_estimate_refits_its_best_consensus`). `u` ends at the pose
+/// returned.
+fn local_optimization(
+    fit: &mut Objective,
+    quick: &QuickScore,
+    scorer: &Objective,
+    (mut pose, mut score): (Pose, f64),
+    cut: f64,
+    u: &mut Vec<f64>,
+) -> (Pose, f64) {
+    use super::solver::{minimize, Params};
+    let opts = SolveOptions {
+        max_iterations: 3,
+        step_tolerance: 1e-6,
+        condition_check: false,
+        unchecked_steps: true,
+        ..SolveOptions::default()
+    };
+    let mut rows = Vec::new();
+    for _ in 0..2 {
+        fit.obs_weights = u.iter().map(|e| if *e <= cut { 1.0 } else { 0.0 }).collect();
+        if fit.obs_weights.iter().filter(|w| **w > 0.0).count() < 4 {
+            break;
+        }
+        let Ok(sol) = minimize(fit, &pose, None, Params::All, &opts) else { break };
+        let s = quick.score(scorer, &sol.pose, cut * cut, score, &mut rows);
+        if s.is_nan() || s >= score {
+            break;
+        }
+        (pose, score) = (sol.pose, s);
+        scorer.normalized_errors(&pose, &mut rows, u);
+    }
+    (pose, score)
 }
 
 /// A consensus score, truncated at `cut2`, of the sum of squared
