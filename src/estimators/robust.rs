@@ -962,6 +962,16 @@ mod tests {
         assert!(!degenerate_subset(&p, &[4, 6, 7]), "three independent directions");
         assert!(!degenerate_subset(&p, &[0, 4, 5]), "a point with lines");
         assert!(!degenerate_subset(&p, &[0, 1, 2, 4]), "collinear points with a line");
+        // the collinearity test is relative to the spread: points 100 apart,
+        // the middle one 1e-3 off their line (second spread about 7e-7,
+        // under 1e-6 of the first, 5000) are collinear; 1 off, not
+        let mut far = PoseProblem::new(p.camera);
+        for (i, y) in [0.0, 1e-3, 0.0, 1.0].into_iter().enumerate() {
+            let x = if i == 3 { 50.0 } else { 50.0 * i as f64 };
+            far.points.push(point(i, Vec3::new(x, y, 5.0)));
+        }
+        assert!(degenerate_subset(&far, &[0, 1, 2]), "nearly collinear points far apart");
+        assert!(!degenerate_subset(&far, &[0, 2, 3]), "a triangle far apart");
     }
 
     #[test]
