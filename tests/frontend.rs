@@ -617,3 +617,50 @@ fn the_street_frame_that_leaves_its_track_is_not_ok() {
         e.verdict.status()
     );
 }
+
+/// Hybrid on the Model House frames only (30 % of its points, all its
+/// lines, no faces, frame 0's reference pose as a prior): the camera turns
+/// about 10 degrees a frame, far beyond the motion model's prediction and
+/// the edges' search range. Without faces the KLT points are corners on a
+/// model point's projection ([`KltOptions::attach_px`]), where they
+/// contradict the prediction their own pose stands in for it, and a frame
+/// the motion model predicted needs 12 of them kept: its lines alone lock
+/// onto the photograph's other edges and still fit. Every frame is `ok`
+/// and within POINTS_LIMIT_DEG of the reference (absolutely), or not `ok`;
+/// frames 0-8 are `ok`. The control, with no points attached (`attach_px`
+/// 0), fails frames 1-9, as hybrid did before. Measured: frames 0-8
+/// 0.06-0.50 degrees (the features front end's 0.43-1.08, ROT_LIMIT_DEG),
+/// frame 9 fails (8 points kept); the control 1/10 `ok`. The limit is the
+/// worst measured with half as much again: under the features front end's
+/// worst.
+const POINTS_LIMIT_DEG: f64 = 0.75;
+
+#[test]
+fn model_house_hybrid_follows_its_model_points() {
+    let Some(data) = common::dataset("vgg-model-house") else { return };
+    let (_tmp, seq) = house_frames_only(&data);
+    let judged = |attach_px: f64| {
+        let klt = waymark::frontend::klt::KltOptions { attach_px, ..Default::default() };
+        let eo = FrontendOptions { measure: Measure::Hybrid, klt, ..FrontendOptions::default() };
+        let reps = frontend(&seq, &eo, &mut |_| {});
+        let mut s = seq.clone();
+        s.observations = reps.iter().flat_map(|r| r.observations.clone()).collect();
+        let opts = RunOptions { variants: vec![Variant::TukWts], ..RunOptions::default() };
+        let all = solve_sequence(&s, &opts, &mut |_, _| {});
+        let out: Vec<Option<f64>> = all[0]
+            .iter()
+            .map(|r| {
+                let e = r.result.as_ref().ok().filter(|e| e.verdict.is_ok())?;
+                Some(e.pose.angle_to(&seq.ground_truth[&r.frame]).to_degrees())
+            })
+            .collect();
+        let points: Vec<usize> = reps.iter().map(|r| r.matched.len()).collect();
+        eprintln!("attach_px {attach_px}: ok frames' rotation errors {out:.3?}, model points followed {points:?}");
+        out
+    };
+    let with = judged(waymark::frontend::klt::KltOptions::default().attach_px);
+    assert!(with[..9].iter().all(|e| e.is_some()), "{with:?}");
+    assert!(with.iter().flatten().all(|e| *e < POINTS_LIMIT_DEG), "{with:?}");
+    let without = judged(0.0);
+    assert!(without[1..].iter().all(|e| e.is_none()), "{without:?}");
+}

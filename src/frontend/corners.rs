@@ -242,6 +242,23 @@ pub fn detect(img: &Gray, opts: &CornerOptions, occupied: &[Vec2]) -> Vec<Vec2> 
     out
 }
 
+/// Positions tracked into a frame moved onto its sub-pixel corner (the
+/// refinement from where LK left each, kept when within 1.5 px of it), so
+/// that tracks do not drift with appearance frame on frame; `radius` 0
+/// leaves them. `pyr` is the frame's pyramid (its own full-resolution gradients).
+pub fn settle(pyr: &super::image::Pyramid, moved: &mut [Option<Vec2>], radius: usize) {
+    if radius == 0 {
+        return;
+    }
+    let sp = SubPix::new(radius);
+    for q in moved.iter_mut().flatten() {
+        let r = sp.refine(&pyr.gx[0], &pyr.gy[0], *q);
+        if (r - *q).norm() <= 1.5 {
+            *q = r;
+        }
+    }
+}
+
 /// Sub-pixel refinement: the point q where the window's gradients are
 /// orthogonal to (p - q), `q = (sum G G^T)^-1 sum G G^T p`, Gaussian-
 /// weighted, iterated (at most 8 times: it settles in 2-4); the start is

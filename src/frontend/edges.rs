@@ -313,8 +313,15 @@ pub struct EdgeInput<'a> {
     pub sigma: f64,
     /// Points that join the searches' fits (KLT points on faces, the
     /// hybrid mode's): they pull a fit to the frame's pose where edges lock
-    /// onto others. The frame's estimate is of its lines alone.
+    /// onto others. The frame's estimate is of its lines alone, unless
+    /// `points_measured`.
     pub points: &'a [PointCorrespondence],
+    /// The points are the model's own (corners followed on a model point's
+    /// projection, a model without faces): measurements the frame's
+    /// estimate keeps with its lines, those the last fit weighted. Points
+    /// cast on faces at the last pose are not (their positions come from
+    /// that pose: kept, the pose would be measured twice).
+    pub points_measured: bool,
     pub solve: &'a SolveOptions,
     pub robust: &'a RobustOptions,
 }
@@ -408,13 +415,26 @@ pub fn search_and_solve(
     // the points alone first, when there are enough to fit: they follow
     // motions beyond the search range, where the first search's sites lock
     // onto other edges
+    let mut own_prior = None;
     if input.points.len() >= 6 {
         let mut alone = PoseProblem::new(input.k);
         alone.points = input.points.to_vec();
         if let Ok(e) = estimate(&alone, o.variant, &pose, prior, input.solve, input.robust) {
             pose = e.pose;
+            if prior.is_some() && !e.verdict.is_ok() {
+                own_prior = points_prior(&alone, o, &pose, input);
+            }
         }
     }
+    // the points, where they contradict the prediction and are sure of
+    // their own pose, stand in for it (ViSP's KLT has no motion model at all)
+    let prior = match &own_prior {
+        Some(p) => {
+            pose = p.mean;
+            Some(p)
+        }
+        None => prior,
+    };
     let mut sites = Vec::new();
     let mut fit = Err(PoseError::TooFewCorrespondences { n: 0 });
     let mut problem = PoseProblem::new(input.k);
@@ -446,9 +466,32 @@ pub fn search_and_solve(
     let kept = line_fits(input, &sites, &fit_weights);
     let mut problem = PoseProblem { lines: kept, ..PoseProblem::new(input.k) };
     problem.exact_line_ends = input.model.exact_line_ends;
+    if input.points_measured {
+        let weighted = input.points.iter().zip(&point_weights).filter(|(_, w)| **w > 0.0);
+        problem.points = weighted.map(|(p, _)| p.clone()).collect();
+    }
     let estimate = estimate(&problem, o.variant, &fit.pose, prior, input.solve, input.robust);
     EdgeSolve { sites, fit_weights, point_weights, problem, estimate, passes }
 }
+
+/// The points followed alone, fitted without a prior from `start`: their
+/// pose and covariance (scaled up by sigma0 squared where the fit is
+/// rougher than stated) as a prior, when the fit is `ok` on at least
+/// [`POINTS_PRIOR_MIN`] points. A camera that moves far faster than the
+/// motion model allows (the Model House turns 10 degrees a frame) is
+/// then followed, and the edges judged against its points.
+fn points_prior(alone: &PoseProblem, o: &EdgeOptions, start: &Pose, input: &EdgeInput) -> Option<Prior> {
+    let e = estimate(alone, o.variant, start, None, input.solve, input.robust).ok()?;
+    let kept = e.observations.iter().filter(|ob| ob.weight > 0.0).count();
+    if !e.verdict.is_ok() || kept < POINTS_PRIOR_MIN {
+        return None;
+    }
+    let s0 = e.sigma0.unwrap_or(1.0).max(1.0);
+    Prior::from_covariance(e.pose, &(e.covariance * (s0 * s0)))
+}
+
+/// The points an own prior needs: twice a minimal solver's 6 unknowns.
+pub const POINTS_PRIOR_MIN: usize = 12;
 
 /// Each line's kept sites (those of the pairs whose fit weight is above 0)
 /// as one segment: the total least squares line through them, between
@@ -540,7 +583,16 @@ mod tests {
         let o = EdgeOptions::default();
         let (so, ro) = (SolveOptions::default(), RobustOptions::default());
         let search = |img: &Gray, m: &Model, last: &[LineSites]| {
-            let input = EdgeInput { img, model: m, k, sigma: 1.0, points: &[], solve: &so, robust: &ro };
+            let input = EdgeInput {
+                img,
+                model: m,
+                k,
+                sigma: 1.0,
+                points: &[],
+                points_measured: false,
+                solve: &so,
+                robust: &ro,
+            };
             track(&input, &pose, None, last, &o, false)
         };
         let found = search(&img, &line(3.0), &[]);
@@ -627,8 +679,16 @@ mod tests {
             let pose = scene.poses[f];
             let v = crate::model::visibility::visible(m, &h, &scene.camera, &pose, (Default::default(), 0.0), None);
             let (so, ro) = (SolveOptions::default(), RobustOptions::default());
-            let input =
-                EdgeInput { img: &img, model: m, k: scene.camera, sigma: 1.0, points: &[], solve: &so, robust: &ro };
+            let input = EdgeInput {
+                img: &img,
+                model: m,
+                k: scene.camera,
+                sigma: 1.0,
+                points: &[],
+                points_measured: false,
+                solve: &so,
+                robust: &ro,
+            };
             for ls in track(&input, &pose, Some(&v), &[], &EdgeOptions::default(), false) {
                 let l = &m.lines[ls.line];
                 let pl = scene.camera.k_inv().transpose() * pose.transform(&l.a).cross(&pose.transform(&l.b));

@@ -28,6 +28,12 @@ pub struct KltOptions {
     /// Corners this close to a face's outline, pixels, are left (they may
     /// lie on the background). Default 5 (ViSP's `mask_border`).
     pub border_px: f64,
+    /// A model without faces (points only, as the Model House): a corner
+    /// within this many pixels of a visible model point's projection at the
+    /// solved pose, and twice as far from any other's, follows that point;
+    /// one that has since drifted as far from it is dropped. Default 2.5
+    /// (pose from nothing's `attach_px`); 0 attaches none.
+    pub attach_px: f64,
 }
 
 impl Default for KltOptions {
@@ -38,18 +44,21 @@ impl Default for KltOptions {
             sigma_px: 2.0,
             min_points: 100,
             border_px: 5.0,
+            attach_px: 2.5,
         }
     }
 }
 
 /// One point on a face: where it was last seen (pinhole pixels), its 3D
-/// position and that position's covariance.
+/// position and that position's covariance; `landmark`, the model point
+/// it follows when the model has no faces (its index).
 #[derive(Clone, Debug, PartialEq)]
 pub struct FacePoint {
     pub id: usize,
     pub uv: Vec2,
     pub xyz: Vec3,
     pub cov: Mat3,
+    pub landmark: Option<usize>,
 }
 
 /// A solved frame as the points are cast at it: the model, the camera, the
@@ -88,7 +97,8 @@ impl FacePoints {
         let next = Pyramid::new(img, self.o.lk.levels);
         if let Some(prev) = &self.prev {
             let from: Vec<Vec2> = self.points.iter().map(|p| p.uv).collect();
-            let to = lk::track(prev, &next, &from, &self.o.lk);
+            let mut to = lk::track(prev, &next, &from, &self.o.lk);
+            corners::settle(&next, &mut to, self.o.corners.subpix_radius);
             let mut kept = Vec::with_capacity(self.points.len());
             for (p, q) in self.points.drain(..).zip(to) {
                 if let Some(uv) = q {
@@ -117,27 +127,95 @@ impl FacePoints {
             .collect()
     }
 
+    /// The points following a model point (a model without faces) that
+    /// `weights` (theirs, in [`FacePoints::correspondences`]' order) keep:
+    /// (model point id, point id, pinhole pixel), as the features front end
+    /// reports its matches.
+    pub fn followed(&self, weights: &[f64], model: &Model) -> Vec<(String, String, Vec2)> {
+        let kept = self.points.iter().zip(weights).filter(|(_, w)| **w > 0.0);
+        kept.filter_map(|(p, _)| {
+            let m = model.points.get(p.landmark?)?;
+            Some((m.id.clone(), format!("k{}", p.id), p.uv))
+        })
+        .collect()
+    }
+
     /// After a solved frame (`view`): keeps the points `keep` says, and
     /// when fewer than `min_points` are left, finds corners in `img` away
     /// from them and casts each onto the nearest visible face it lies
-    /// inside (by more than `border_px`).
+    /// inside (by more than `border_px`). A model without faces has its
+    /// points followed instead ([`KltOptions::attach_px`]): the corners
+    /// that lie on a model point's projection take its position, and a
+    /// followed point that has drifted off its model point's projection is
+    /// dropped, so that LK's drift, which builds up frame on frame, stays
+    /// under `attach_px` (a fresh corner takes the point up again).
     pub fn renew(&mut self, img: &Gray, view: &SolvedView, keep: &[bool]) {
         let mut i = 0;
         self.points.retain(|_| {
             i += 1;
             keep.get(i - 1).copied().unwrap_or(true)
         });
-        if self.points.len() >= self.o.min_points || view.model.faces.is_empty() {
+        let faceless = view.model.faces.is_empty();
+        if faceless {
+            let reach = self.o.attach_px;
+            self.points.retain(|p| project_point(view, &p.xyz).is_some_and(|q| (q - p.uv).norm() <= reach));
+        }
+        if self.points.len() >= self.o.min_points || (faceless && self.o.attach_px <= 0.0) {
             return;
         }
         let occupied: Vec<Vec2> = self.points.iter().map(|p| p.uv).collect();
-        for uv in corners::detect(img, &self.o.corners, &occupied) {
+        let found = corners::detect(img, &self.o.corners, &occupied);
+        if faceless {
+            let att = attach(view, &found, &self.points, self.o.attach_px);
+            for (uv, landmark) in att {
+                let m = &view.model.points[landmark];
+                let cov = m.cov.unwrap_or_else(Mat3::zeros);
+                let p = FacePoint { id: self.next_id, uv, xyz: m.xyz, cov, landmark: Some(landmark) };
+                self.points.push(p);
+                self.next_id += 1;
+            }
+            return;
+        }
+        for uv in found {
             if let Some((xyz, cov)) = cast(view, &uv, self.o.sigma_px, self.o.border_px) {
-                self.points.push(FacePoint { id: self.next_id, uv, xyz, cov });
+                self.points.push(FacePoint { id: self.next_id, uv, xyz, cov, landmark: None });
                 self.next_id += 1;
             }
         }
     }
+}
+
+/// Where the view's pose projects a model position (pinhole pixels), if in front of it.
+fn project_point(view: &SolvedView, xyz: &Vec3) -> Option<Vec2> {
+    view.k.project(&view.pose.transform(xyz))
+}
+
+/// The corners that lie on a visible model point's projection: within
+/// `reach` of it, and no other point's projection within twice that (a
+/// corner between two points follows neither); each model point taken
+/// once, and none already followed by one of `followed`.
+fn attach(view: &SolvedView, corners: &[Vec2], followed: &[FacePoint], reach: f64) -> Vec<(Vec2, usize)> {
+    let mut taken: Vec<bool> = vec![false; view.model.points.len()];
+    for p in followed {
+        if let Some(t) = p.landmark.and_then(|l| taken.get_mut(l)) {
+            *t = true;
+        }
+    }
+    let seen = |i: usize| view.seen.is_none_or(|s| s.points.get(i).copied().unwrap_or(true));
+    let projected: Vec<(usize, Vec2)> = (0..view.model.points.len())
+        .filter(|i| seen(*i))
+        .filter_map(|i| project_point(view, &view.model.points[i].xyz).map(|q| (i, q)))
+        .collect();
+    let mut out = Vec::new();
+    for uv in corners {
+        let mut near = projected.iter().filter(|(_, q)| (q - uv).norm() < 2.0 * reach);
+        let (Some((i, q)), None) = (near.next(), near.next()) else { continue };
+        if (q - uv).norm() <= reach && !taken[*i] {
+            taken[*i] = true;
+            out.push((*uv, *i));
+        }
+    }
+    out
 }
 
 /// Where the ray of pinhole pixel `uv` at the view's pose first meets a

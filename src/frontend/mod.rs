@@ -474,6 +474,7 @@ impl Matcher {
             k: px.k,
             sigma,
             points: &points,
+            points_measured: seq.model.faces.is_empty(),
             solve: &self.o.solve,
             robust: &self.o.robust,
         };
@@ -490,14 +491,30 @@ impl Matcher {
         let (kept, samples) = solved.kept_sites();
         let coverage = kept as f64 / samples.max(1) as f64;
         let (needed, reference) = self.coverage_needed(pred.kind);
+        // a model's own points followed (no faces) must carry a frame the
+        // motion model predicted: in a photograph's texture the lines alone
+        // lock onto others and still fit (the Model House, docs/methods.md)
+        let followed = solved.point_weights.iter().filter(|w| **w > 0.0).count();
+        let points_needed = hybrid && seq.model.faces.is_empty() && pred.prior.is_none();
         match solved.estimate {
             Ok(_) if coverage < needed => {
                 rep.failure = Some(Failure::EdgesLost { kept, samples, needed, reference }.to_string());
                 self.edge_sites.clear();
                 self.sight.reset();
             }
+            Ok(_) if points_needed && followed < edges::POINTS_PRIOR_MIN => {
+                let needed = edges::POINTS_PRIOR_MIN;
+                rep.failure = Some(Failure::FewFollowed { followed, needed }.to_string());
+                self.edge_sites.clear();
+                self.sight.reset();
+            }
             Ok(e) if e.verdict.is_ok() => {
                 let seen = self.sight.at(&seq.model, &px.k, &e.pose);
+                // the followed model points the fit weighted are the frame's point observations
+                rep.matched = self.klt.followed(&solved.point_weights, &seq.model);
+                for (_, _, uv) in &mut rep.matched {
+                    *uv = px.raw(uv);
+                }
                 if hybrid {
                     let keep: Vec<bool> = solved.point_weights.iter().map(|w| *w > 0.0).collect();
                     let view = klt::SolvedView {
@@ -534,6 +551,15 @@ impl Matcher {
         }
         let fsig = (sigma > seq.pixel_sigma).then_some(sigma);
         rep.observations = frame_observations(seq, f, rep, &self.tracker, fsig, px, false);
+        // the followed points at the KLT points' noise
+        let ksig = self.o.klt.sigma_px.max(seq.pixel_sigma);
+        let followed: std::collections::HashSet<&str> = rep.matched.iter().map(|m| m.0.as_str()).collect();
+        let given = seq.frame_observations(f).len();
+        for ob in rep.observations.iter_mut().skip(given) {
+            if matches!(ob.measurement, Measurement::Point(_)) && followed.contains(ob.id.as_str()) {
+                ob.sigma = (ksig > seq.pixel_sigma).then_some(ksig);
+            }
+        }
     }
 
     /// A frame's sites (with their search lines) and KLT points, with their
@@ -806,6 +832,10 @@ pub enum Failure {
         "two poses {rot_deg:.2} deg and {center:.3} units apart fit the features alike (likelihood ratio {lr:.1}, under the 99 % point {bound:.1} of 1 dof): they do not pin the pose down"
     )]
     Ambiguous { rot_deg: f64, center: f64, lr: f64, bound: f64 },
+    /// Hybrid on a model without faces: too few of its points followed
+    /// and kept for the lines to be trusted.
+    #[error("{followed} model points followed and kept, under {needed}: the lines alone do not hold the frame")]
+    FewFollowed { followed: usize, needed: usize },
     #[error("after dropping what its pose does not see: {0}")]
     AfterRecheck(Box<Failure>),
 }

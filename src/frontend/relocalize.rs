@@ -359,6 +359,7 @@ pub fn line_contrasts(at: &EdgesAt, o: &EdgeOptions) -> Vec<(usize, f64)> {
         k: at.k,
         sigma: o.sigma_px,
         points: &[],
+        points_measured: false,
         solve: &solve,
         robust: &robust,
     };

@@ -134,17 +134,7 @@ impl Tracker {
         };
         let pts: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
         let mut moved = track(prev, pyr, &pts, &self.opts.lk);
-        if self.opts.corners.subpix_radius > 0 {
-            // (the pyramid's own full-resolution gradients)
-            let (gx, gy) = (&pyr.gx[0], &pyr.gy[0]);
-            let sp = super::corners::SubPix::new(self.opts.corners.subpix_radius);
-            for q in moved.iter_mut().flatten() {
-                let r = sp.refine(gx, gy, *q);
-                if (r - *q).norm() <= 1.5 {
-                    *q = r;
-                }
-            }
-        }
+        super::corners::settle(pyr, &mut moved, self.opts.corners.subpix_radius);
         let mut kept = Vec::with_capacity(self.tracks.len());
         for (mut t, m) in std::mem::take(&mut self.tracks).into_iter().zip(&moved) {
             match m {
