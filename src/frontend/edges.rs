@@ -137,20 +137,29 @@ impl LineSites {
     }
 }
 
-/// The oriented mask's response at `q`: the mean of the mask's samples on
-/// the normal's side less the mean on the other (grey levels; a step edge
-/// of contrast C across the line gives C).
-fn response(img: &Gray, q: &Vec2, t: &Vec2, n: &Vec2, half: i32) -> f64 {
-    let mut s = 0.0f32;
-    for b in 1..=half {
-        for a in -half..=half {
-            let (a, b) = (a as f32, b as f32);
-            let (tx, ty, nx, ny) = (t.x as f32, t.y as f32, n.x as f32, n.y as f32);
-            let (x, y) = (q.x as f32 + a * tx, q.y as f32 + a * ty);
-            s += img.sample(x + b * nx, y + b * ny) - img.sample(x - b * nx, y - b * ny);
-        }
+/// The oriented mask's responses at `from + j n` for j in -reach..=reach:
+/// at each, the mean of the mask's samples on the normal's side less the
+/// mean on the other (grey levels; a step edge of contrast C across the
+/// line gives C). The positions are a pixel apart along the normal, so the
+/// mask's rows are shared: each row across the normal is sampled once, as
+/// its sum along the line (`2 half + 1` samples), and a response is
+/// differences of those sums, a third of the samples of masking each
+/// position on its own.
+fn responses(img: &Gray, from: &Vec2, t: &Vec2, n: &Vec2, half: i32, reach: i32, out: &mut Vec<f64>) {
+    let (tx, ty, nx, ny) = (t.x as f32, t.y as f32, n.x as f32, n.y as f32);
+    let rows: Vec<f32> = (-reach - half..=reach + half)
+        .map(|m| {
+            let (x, y) = (from.x as f32 + m as f32 * nx, from.y as f32 + m as f32 * ny);
+            (-half..=half).map(|a| img.sample(x + a as f32 * tx, y + a as f32 * ty)).sum()
+        })
+        .collect();
+    let norm = f64::from((2 * half + 1) * half);
+    out.clear();
+    for j in 0..=2 * reach as usize {
+        let c = j + half as usize;
+        let s: f32 = (1..=half as usize).map(|b| rows[c + b] - rows[c - b]).sum();
+        out.push(f64::from(s) / norm);
     }
-    f64::from(s) / f64::from((2 * half + 1) * half)
 }
 
 /// A parabola's vertex through the response at `i` and its neighbours,
@@ -227,19 +236,17 @@ pub fn track(
         let prev = prev.or_else(|| model.contrast.get(&model.lines[li].id).copied());
         let mut ls = LineSites { line: li, projected, sites: Vec::new(), missed: 0 };
         let samples = (len / o.step).floor() as usize;
+        let mut r = Vec::new();
         for i in 0..samples {
             let from = projected.a + t * (o.step * (i as f64 + 0.5) + (len - o.step * samples as f64) / 2.0);
             let range = o.range as i32;
-            let r: Vec<f64> = (-range - 1..=range + 1)
-                .map(|j| {
-                    let q = from + n * f64::from(j);
-                    if q.x < border || q.y < border || q.x > w - 1.0 - border || q.y > h - 1.0 - border {
-                        f64::NAN
-                    } else {
-                        response(img, &q, &t, &n, half)
-                    }
-                })
-                .collect();
+            responses(img, &from, &t, &n, half, range + 1, &mut r);
+            for (j, v) in (-range - 1..=range + 1).zip(r.iter_mut()) {
+                let q = from + n * f64::from(j);
+                if q.x < border || q.y < border || q.x > w - 1.0 - border || q.y > h - 1.0 - border {
+                    *v = f64::NAN;
+                }
+            }
             let accept = |c: f64| {
                 c.is_finite()
                     && c.abs() >= o.threshold
