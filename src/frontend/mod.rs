@@ -14,8 +14,8 @@ pub mod relocalize;
 pub mod tracks;
 
 use crate::estimators::{
-    estimate, LineCorrespondence, PointCorrespondence, PoseEstimate, PoseProblem, Prior, RobustOptions, SolveOptions,
-    Variant,
+    estimate, LineCorrespondence, PointCorrespondence, PoseError, PoseEstimate, PoseProblem, Prior, RobustOptions,
+    SolveOptions, Variant,
 };
 use crate::frame::{Features, Prediction};
 use crate::geometry::{Pose, Segment, Vec2};
@@ -450,7 +450,6 @@ impl Matcher {
         px: LensPixels,
         rep: &mut FrameReport,
     ) {
-        let f = rep.frame;
         let pred = match pred {
             Ok(p) => p,
             Err(e) => {
@@ -478,7 +477,7 @@ impl Matcher {
             solve: &self.o.solve,
             robust: &self.o.robust,
         };
-        let solved = edges::search_and_solve(
+        let mut solved = edges::search_and_solve(
             &input,
             &pred.pose,
             prior.as_ref(),
@@ -496,62 +495,73 @@ impl Matcher {
         // lock onto others and still fit (the Model House, docs/methods.md)
         let followed = solved.point_weights.iter().filter(|w| **w > 0.0).count();
         let points_needed = hybrid && seq.model.faces.is_empty() && pred.prior.is_none();
-        match solved.estimate {
-            Ok(_) if coverage < needed => {
-                rep.failure = Some(Failure::EdgesLost { kept, samples, needed, reference }.to_string());
-                self.edge_sites.clear();
-                self.sight.reset();
-            }
+        let estimate = std::mem::replace(&mut solved.estimate, Err(PoseError::TooFewCorrespondences { n: 0 }));
+        let failure = match estimate {
+            Ok(_) if coverage < needed => Some(Failure::EdgesLost { kept, samples, needed, reference }),
             Ok(_) if points_needed && followed < edges::POINTS_PRIOR_MIN => {
-                let needed = edges::POINTS_PRIOR_MIN;
-                rep.failure = Some(Failure::FewFollowed { followed, needed }.to_string());
-                self.edge_sites.clear();
-                self.sight.reset();
+                Some(Failure::FewFollowed { followed, needed: edges::POINTS_PRIOR_MIN })
             }
             Ok(e) if e.verdict.is_ok() => {
-                let seen = self.sight.at(&seq.model, &px.k, &e.pose);
-                // the followed model points the fit weighted are the frame's point observations
-                rep.matched = self.klt.followed(&solved.point_weights, &seq.model);
-                for (_, _, uv) in &mut rep.matched {
-                    *uv = px.raw(uv);
-                }
-                if hybrid {
-                    let keep: Vec<bool> = solved.point_weights.iter().map(|w| *w > 0.0).collect();
-                    let view = klt::SolvedView {
-                        model: &seq.model,
-                        k: px.k,
-                        pose: e.pose,
-                        pose_cov: e.covariance,
-                        seen: seen.as_ref(),
-                    };
-                    self.klt.renew(gray, &view, &keep);
-                }
-                self.sight.settle(seen);
-                rep.matched_lines =
-                    solved.problem.lines.iter().map(|l| (l.id.clone(), px.raw_segment(&l.segment))).collect();
-                rep.pose = Some(e);
-                rep.edge_contrast =
-                    solved.sites.iter().map(|l| (l.line, l.contrast())).filter(|c| c.1 != 0.0).collect();
-                self.edge_sites = solved.sites;
+                self.edges_ok(seq, gray, px, solved, e, rep);
                 self.edge_coverage.push(coverage);
                 if self.edge_coverage.len() > 5 {
                     self.edge_coverage.remove(0);
                 }
+                None
             }
-            Ok(e) => {
-                rep.failure = Some(Failure::Contradicted { pass, status: e.verdict.status() }.to_string());
-                self.edge_sites.clear();
-                self.sight.reset();
-            }
-            Err(error) => {
-                rep.failure = Some(Failure::Solve { pass, error }.to_string());
-                self.edge_sites.clear();
-                self.sight.reset();
-            }
+            Ok(e) => Some(Failure::Contradicted { pass, status: e.verdict.status() }),
+            Err(error) => Some(Failure::Solve { pass, error }),
+        };
+        if let Some(why) = failure {
+            rep.failure = Some(why.to_string());
+            self.edge_sites.clear();
+            self.sight.reset();
         }
+        self.edge_observations(seq, px, sigma, rep);
+    }
+
+    /// An `ok` moving-edges frame: what it saw, its KLT points renewed
+    /// (hybrid), its matches, pose and sites into the report, and its sites
+    /// carried to the next frame.
+    fn edges_ok(
+        &mut self,
+        seq: &Sequence,
+        gray: &image::Gray,
+        px: LensPixels,
+        solved: edges::EdgeSolve,
+        e: PoseEstimate,
+        rep: &mut FrameReport,
+    ) {
+        let seen = self.sight.at(&seq.model, &px.k, &e.pose);
+        // the followed model points the fit weighted are the frame's point observations
+        rep.matched = self.klt.followed(&solved.point_weights, &seq.model);
+        for (_, _, uv) in &mut rep.matched {
+            *uv = px.raw(uv);
+        }
+        if self.o.measure == Measure::Hybrid {
+            let keep: Vec<bool> = solved.point_weights.iter().map(|w| *w > 0.0).collect();
+            let view = klt::SolvedView {
+                model: &seq.model,
+                k: px.k,
+                pose: e.pose,
+                pose_cov: e.covariance,
+                seen: seen.as_ref(),
+            };
+            self.klt.renew(gray, &view, &keep);
+        }
+        self.sight.settle(seen);
+        rep.matched_lines = solved.problem.lines.iter().map(|l| (l.id.clone(), px.raw_segment(&l.segment))).collect();
+        rep.pose = Some(e);
+        rep.edge_contrast = solved.sites.iter().map(|l| (l.line, l.contrast())).filter(|c| c.1 != 0.0).collect();
+        self.edge_sites = solved.sites;
+    }
+
+    /// A moving-edges frame's observations: its lines at the sites' noise
+    /// (`sigma`), the model points its KLT points followed at theirs.
+    fn edge_observations(&self, seq: &Sequence, px: LensPixels, sigma: f64, rep: &mut FrameReport) {
+        let f = rep.frame;
         let fsig = (sigma > seq.pixel_sigma).then_some(sigma);
         rep.observations = frame_observations(seq, f, rep, &self.tracker, fsig, px, false);
-        // the followed points at the KLT points' noise
         let ksig = self.o.klt.sigma_px.max(seq.pixel_sigma);
         let followed: std::collections::HashSet<&str> = rep.matched.iter().map(|m| m.0.as_str()).collect();
         let given = seq.frame_observations(f).len();
