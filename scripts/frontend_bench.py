@@ -25,7 +25,10 @@ corner recall within 3 px and track reproduction each at least OpenCV's
 less one point (measured 0.635 / 0.616 and 0.685 / 0.676), and the Model
 House image work at most --time-ratio (1.0) times OpenCV's (measured
 0.59-0.78x on this 2-core VM, whose timings vary by 10 % and more; CI
-passes 1.2).
+passes 1.2), and hybrid on the Model House frames alone (30 % of its
+points, all its lines, no faces) at least --hybrid-fps (30) frames a second
+end to end with 9 of 10 frames ok, each within 0.75 degree of the reference
+(measured 42 frames/s, 9/10, worst 0.50; CI passes 25).
 """
 import argparse
 import csv
@@ -47,6 +50,8 @@ ap.add_argument("--data", default=os.path.join(os.path.dirname(__file__), "..", 
 ap.add_argument("--check", action="store_true", help="exit 1 when a README claim no longer holds")
 ap.add_argument("--time-ratio", type=float, default=1.0,
                 help="with --check: the largest Model House time ratio to OpenCV allowed (CI, on a shared VM, passes 1.2)")
+ap.add_argument("--hybrid-fps", type=float, default=30.0,
+                help="with --check: the fewest Model House hybrid frames a second allowed (CI passes 25)")
 a = ap.parse_args()
 failures = []
 
@@ -177,6 +182,31 @@ def report(name, runs, images, n, segments):
 ratio = report("Model House", runs, imgs, a.corners, house_segments)
 claim(ratio <= a.time_ratio, f"Model House image work {ratio:.2f}x OpenCV's time (at most {a.time_ratio})")
 
+# hybrid on the Model House frames alone (a model of 30 % of its points and
+# all its lines, no faces; frame 0's reference pose as a prior, 1 degree and
+# 0.1): `waymark run` end to end, process start to results written, best of
+# 3; the ok frames' rotation against the reference, from the run's summary
+with tempfile.TemporaryDirectory() as tmp:
+    seq = os.path.join(tmp, "house")
+    subprocess.run([BIN, "import", "vgg", data, "--out", seq, "--model-fraction", "0.3", "--line-fraction", "1"],
+                   check=True, capture_output=True)
+    os.unlink(os.path.join(seq, "observations.csv"))
+    subprocess.run([sys.executable, os.path.join(os.path.dirname(__file__), "make_prior.py"), seq,
+                    "--sigma-deg", "1", "--sigma-center", "0.1"], check=True, capture_output=True)
+    walls = []
+    for _ in range(3):
+        t = time.perf_counter()
+        out = subprocess.run([BIN, "run", seq, "--measure", "hybrid", "--variants", "tuk_wts",
+                              "--results", os.path.join(tmp, "res")], check=True, capture_output=True, text=True).stdout
+        walls.append(time.perf_counter() - t)
+    row = next(l.split() for l in out.splitlines() if l.startswith("tuk_wts "))
+    ok, rot_max = int(row[1].split("/")[0]), float(row[6])
+    fps = 10 / min(walls)
+    print(f"Model House frames alone, hybrid, end to end: {fps:.1f} frames/s ({1e3 * min(walls) / 10:.1f} ms a frame), "
+          f"{ok}/10 ok, worst frame solved {rot_max:.3f} deg from the reference")
+    claim(fps >= a.hybrid_fps, f"Model House hybrid {fps:.1f} frames/s (at least {a.hybrid_fps})")
+    claim(ok >= 9 and rot_max < 0.75, f"Model House hybrid {ok}/10 ok, worst {rot_max:.3f} deg (9 ok within 0.75 needed)")
+
 # the rendered frames of a synthetic scene (its own corner count: 400, the front end's default)
 with tempfile.TemporaryDirectory() as tmp:
     seq = os.path.join(tmp, a.synthetic)
@@ -197,5 +227,5 @@ with tempfile.TemporaryDirectory() as tmp:
 if a.check:
     for f in failures:
         print("CLAIM FAILED:", f)
-    print(f"frontend_bench: {3 - len(failures)} passed, {len(failures)} failed")
+    print(f"frontend_bench: {5 - len(failures)} passed, {len(failures)} failed")
     sys.exit(1 if failures else 0)

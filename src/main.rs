@@ -98,7 +98,7 @@ enum Command {
         undistort: waymark::frontend::Undistort,
         /// What the front end measures: features (corners and segments),
         /// edges (moving edges along the model's lines) or hybrid (edges and
-        /// KLT points on the model's faces).
+        /// KLT points on the model's faces, or on its points without faces).
         #[arg(long, value_enum, default_value_t)]
         measure: waymark::frontend::Measure,
     },

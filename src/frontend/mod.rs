@@ -86,7 +86,8 @@ pub enum Measure {
     /// are one line observation of the frame.
     Edges,
     /// Moving edges with KLT points on the model's visible faces
-    /// ([`klt`], ViSP's hybrid): the points join the edges' fits.
+    /// ([`klt`], ViSP's hybrid), or on its points when it has no faces:
+    /// the points join the edges' fits.
     Hybrid,
 }
 
@@ -162,7 +163,7 @@ pub struct FrameReport {
     /// frame continues (its last search's sites' median), by model line
     /// index; `--learn` learns these.
     pub edge_contrast: Vec<(usize, f64)>,
-    /// Hybrid: the KLT points on faces tracked into the frame (its own
+    /// Hybrid: the KLT points (on faces, or on the model's points) tracked into the frame (its own
     /// pixels) and their weights in the edges' last fit.
     pub klt: Vec<(Vec2, f64)>,
     /// (landmark, feature id, pixel) of the matched points.
@@ -439,7 +440,7 @@ impl Matcher {
     /// Moving edges on frame `rep.frame` (`gray` in the pinhole image): the
     /// search and solve from the prediction, with the prediction's
     /// covariance as the solve's prior ([`edges::search_and_solve`]), and
-    /// the KLT points on faces with [`Measure::Hybrid`]. Only an `ok` solve
+    /// the KLT points with [`Measure::Hybrid`]. Only an `ok` solve
     /// with the coverage its track needs gives the frame its observations
     /// (a segment a line); any other is the frame's failure.
     fn edge_frame(

@@ -66,7 +66,7 @@ pub struct PipelineOptions {
     /// What the front end measures: features (corners and segments detected,
     /// tracked and matched), edges (moving edges searched along each visible
     /// model line from the prediction; no detection) or hybrid (edges and
-    /// KLT points on the model's faces).
+    /// KLT points on the model's faces, or on its points without faces).
     #[arg(long, value_enum, default_value_t)]
     pub measure: crate::frontend::Measure,
     /// Learn the model's appearance: keypoint descriptors attached to the
