@@ -288,7 +288,40 @@ pub(crate) fn cast(view: &SolvedView, uv: &Vec2, sigma_px: f64, border_px: f64) 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::ModelFace;
+    use crate::model::{ModelFace, ModelPoint};
+
+    /// Without faces, a corner follows the model point it lies on: within
+    /// `reach` (2.5 px) of its projection and no other's within twice that.
+    /// Points A, B and C project to (300, 240), (400, 240) and (404, 240)
+    /// (depth 5, f 500): a corner 1 px from A follows A; one between B and
+    /// C (2 px from each) follows neither; one 3 px from A, none; a second
+    /// corner on A does not take it again, nor does one on a point already
+    /// followed.
+    #[test]
+    fn a_corner_follows_the_model_point_it_lies_on() {
+        let k = Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0);
+        let at = |u: f64| Vec3::new((u - 320.0) * 5.0 / 500.0, 0.0, 5.0);
+        let point = |id: &str, u: f64| ModelPoint {
+            id: id.into(),
+            xyz: at(u),
+            cov: None,
+            status: crate::model::Status::Model,
+            n_views: 0,
+            angle_deg: None,
+        };
+        let model = Model { points: vec![point("a", 300.0), point("b", 400.0), point("c", 404.0)], ..Model::default() };
+        let view = SolvedView { model: &model, k, pose: Pose::identity(), pose_cov: Mat6::zeros(), seen: None };
+        let c = |u: f64| Vec2::new(u, 240.0);
+        let got = attach(&view, &[c(301.0), c(402.0), c(303.0), c(300.5)], &[], 2.5);
+        assert_eq!(got, vec![(c(301.0), 0)], "{got:?}");
+        // B already followed: a corner on B does not take it again (reach
+        // 1.5, so that C, 4 px off, is beyond twice the reach); at 2.5 a
+        // corner on C is within twice the reach of B's projection
+        let followed = [FacePoint { id: 0, uv: c(400.0), xyz: at(400.0), cov: Mat3::zeros(), landmark: Some(1) }];
+        assert!(attach(&view, &[c(400.2)], &followed, 1.5).is_empty(), "B is taken");
+        assert_eq!(attach(&view, &[c(404.0)], &followed, 1.5), vec![(c(404.0), 2)]);
+        assert!(attach(&view, &[c(404.0)], &followed, 2.5).is_empty(), "B's projection is within 5 px of C's");
+    }
 
     /// A face of the plane z = 5 seen head on: a corner's ray meets it
     /// where the pixel back-projects at depth 5, and its covariance along
