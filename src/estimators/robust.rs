@@ -919,6 +919,46 @@ mod tests {
     /// collinear, lines all nearly parallel, three line directions nearly
     /// coplanar; a subset of points and lines, or points in general
     /// position, is solved. Indices are points first, then lines.
+    /// MSAC's score is the truncated quadratic of the normalized errors (a
+    /// point's is its two rows' rms, d / (sigma sqrt 2)): three points seen
+    /// exactly and one 10 px off (sigma 1, 7.07) at the cut of 2.5 score
+    /// 0.5 * 2.5^2 = 3.125 (the mismatch capped at the cut); 4 px off (2.83),
+    /// inside a cut of 5, 0.5 * 8 = 4; a pose that moves every point scores
+    /// more than the true one.
+    #[test]
+    fn the_consensus_score_is_the_truncated_quadratic() {
+        use super::super::PointCorrespondence;
+        use crate::geometry::{Intrinsics, Vec2};
+        let k = Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0);
+        let truth = Pose::identity();
+        let mut p = PoseProblem::new(k);
+        let xyz = [
+            Vec3::new(-1.0, -1.0, 5.0),
+            Vec3::new(1.0, -0.5, 6.0),
+            Vec3::new(0.5, 1.0, 4.0),
+            Vec3::new(-0.5, 0.8, 5.5),
+        ];
+        for (i, x) in xyz.iter().enumerate() {
+            let uv = k.project(x).unwrap() + if i == 3 { Vec2::new(10.0, 0.0) } else { Vec2::zeros() };
+            p.points.push(PointCorrespondence {
+                id: format!("p{i}"),
+                xyz: *x,
+                uv,
+                sigma: 1.0,
+                cov: None,
+                model_cov: None,
+            });
+        }
+        let v = Variant::MsacImg;
+        let s = consensus_score(&p, v, &truth, 2.5);
+        assert!((s - 3.125).abs() < 1e-9, "{s}");
+        p.points[3].uv = k.project(&xyz[3]).unwrap() + Vec2::new(0.0, 4.0);
+        let s = consensus_score(&p, v, &truth, 5.0);
+        assert!((s - 4.0).abs() < 1e-9, "{s}");
+        let off = truth.perturbed(&crate::geometry::Vec6::new(0.0, 0.0, 0.0, 0.05, 0.0, 0.0));
+        assert!(consensus_score(&p, v, &off, 5.0) > s + 1.0);
+    }
+
     #[test]
     fn degenerate_subsets_are_the_ones_section_3_4_names() {
         use super::super::{LineCorrespondence, PointCorrespondence};
