@@ -915,10 +915,6 @@ fn rival(kind: RivalKind, score_gap: f64, est: &PoseEstimate, pose: &Pose) -> Ri
 mod tests {
     use super::*;
 
-    /// The subsets rejected before a solve (section 3.4): points nearly
-    /// collinear, lines all nearly parallel, three line directions nearly
-    /// coplanar; a subset of points and lines, or points in general
-    /// position, is solved. Indices are points first, then lines.
     /// MSAC's score is the truncated quadratic of the normalized errors (a
     /// point's is its two rows' rms, d / (sigma sqrt 2)): three points seen
     /// exactly and one 10 px off (sigma 1, 7.07) at the cut of 2.5 score
@@ -959,6 +955,10 @@ mod tests {
         assert!(consensus_score(&p, v, &off, 5.0) > s + 1.0);
     }
 
+    /// The subsets rejected before a solve (section 3.4): points nearly
+    /// collinear, lines all nearly parallel, three line directions nearly
+    /// coplanar; a subset of points and lines, or points in general
+    /// position, is solved. Indices are points first, then lines.
     #[test]
     fn degenerate_subsets_are_the_ones_section_3_4_names() {
         use super::super::{LineCorrespondence, PointCorrespondence};
