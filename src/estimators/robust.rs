@@ -955,6 +955,51 @@ mod tests {
         assert!(consensus_score(&p, v, &off, 5.0) > s + 1.0);
     }
 
+    /// A plane's other pose from the fewest points that make a plane: the
+    /// four corners of a 1 x 1 square 10 units away, tilted 30 degrees from
+    /// the line of sight, solved exactly (`r_and_t` from the truth, all four
+    /// inliers). The flip turns the square's normal, as the camera sees it,
+    /// to its mirror about the line of sight to the centroid: the tilt
+    /// between the two poses is twice the normal's angle to that line (2 x
+    /// 30 = 60 degrees, to 1e-6), and the centroid is seen where it was (to
+    /// 1e-9). Three of the corners (no plane to flip) give none.
+    #[test]
+    fn four_points_on_a_plane_have_its_other_pose() {
+        use super::super::dispatch::estimate_pose;
+        use super::super::PointCorrespondence;
+        use crate::geometry::Intrinsics;
+        let k = Intrinsics::new(640.0, 480.0, 800.0, 800.0, 320.0, 240.0);
+        let tilt = 30f64.to_radians();
+        let eye = Vec3::new(10.0 * tilt.sin(), -10.0 * tilt.cos(), 0.0);
+        let truth = Pose::look_at(&eye, &Vec3::zeros(), &Vec3::z());
+        let corners = [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)].map(|(x, z)| Vec3::new(x, 0.0, z));
+        let mut p = PoseProblem::new(k);
+        for (i, x) in corners.iter().enumerate() {
+            let uv = k.project(&truth.transform(x)).unwrap();
+            p.points.push(PointCorrespondence {
+                id: format!("p{i}"),
+                xyz: *x,
+                uv,
+                sigma: 1.0,
+                cov: None,
+                model_cov: None,
+            });
+        }
+        let est = estimate_pose(&p, Variant::RAndT, &truth, None, &SolveOptions::default()).unwrap();
+        assert!(est.observations.iter().all(|o| o.inlier));
+        let flip = planar_flip(&p, &est).expect("four points on a plane have a flip");
+        let normal_seen = |pose: &Pose| pose.rotation * Vec3::y();
+        let v = truth.transform(&Vec3::zeros()).normalize();
+        let before = normal_seen(&est.pose).dot(&v).abs().acos().to_degrees();
+        let turned = normal_seen(&est.pose).angle(&normal_seen(&flip)).to_degrees();
+        assert!((turned - 2.0 * before).abs() < 1e-6, "turned {turned} deg, normal at {before} deg to the sight line");
+        assert!((before - 30.0).abs() < 1e-6, "{before}");
+        assert!((flip.transform(&Vec3::zeros()) - est.pose.transform(&Vec3::zeros())).norm() < 1e-9);
+        p.points.truncate(3);
+        let est = estimate_pose(&p, Variant::RAndT, &truth, None, &SolveOptions::default()).unwrap();
+        assert!(planar_flip(&p, &est).is_none(), "three points give no flip");
+    }
+
     /// The subsets rejected before a solve (section 3.4): points nearly
     /// collinear, lines all nearly parallel, three line directions nearly
     /// coplanar; a subset of points and lines, or points in general
