@@ -9,7 +9,8 @@ from initial_pose.txt in each of its three modes (edges, klt, hybrid), and
 runs waymark on the same frames from the same pose: `waymark run` with
 moving edges (`--measure edges`, tuk_wts), with moving edges and KLT points
 on faces (`--measure hybrid`) and with the features front end
-(med_r_and_t_mod). For each it reports:
+(med_r_and_t_mod), detecting every frame and in its tracking mode
+(`--detect when-short`). For each it reports:
 
 - edges within 1.5 px: every model edge on a face turned toward the camera
   (the teabox is convex: nothing else hides an edge), sampled at 1 px along
@@ -155,6 +156,7 @@ def waymark_run(name, *flags):
 rows.append(waymark_run("edges", "--measure", "edges"))
 rows.append(waymark_run("hybrid", "--measure", "hybrid"))
 rows.append(waymark_run("features", "--variants", "med_r_and_t_mod"))
+rows.append(waymark_run("features-tracking", "--variants", "med_r_and_t_mod", "--detect", "when-short"))
 
 print(f"teabox, {n} frames, from initial_pose.txt")
 print(f"{'tracker':26} {'frames':>6} {'edges<=1.5px':>12} {'ms/frame':>9} {'track ms':>9}  note")

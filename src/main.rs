@@ -101,6 +101,11 @@ enum Command {
         /// KLT points on the model's faces, or on its points without faces).
         #[arg(long, value_enum, default_value_t)]
         measure: waymark::frontend::Measure,
+        /// When corners and segments are detected: every-frame, or
+        /// when-short (the tracking mode: followed, and detected once they
+        /// fall under 70 % of what the last detection left).
+        #[arg(long, value_enum, default_value_t)]
+        detect: waymark::frontend::Detect,
     },
     /// Run many sequences, each with its results folder and recording under
     /// --out-dir, and write one summary row per sequence and variant
@@ -230,9 +235,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Project { file } => out!("{}", problems::project(&file)?),
         Command::Triangulate { file } => out!("{}", waymark::pipeline::single::triangulate_file(&file)?),
-        Command::Features { seq, out, rrd, corners, undistort, measure } => {
+        Command::Features { seq, out, rrd, corners, undistort, measure, detect } => {
             let mut fo = waymark::frontend::FrontendOptions { undistort, measure, ..Default::default() };
             fo.tracker.target_tracks = corners;
+            fo.tracker.detect_below = detect.below();
             features(&seq, &out, rrd.as_deref(), &fo)?
         }
         Command::Batch { seqs, manifest, shard, out_dir, pipeline, images, no_recording } => {

@@ -664,3 +664,53 @@ fn model_house_hybrid_follows_its_model_points() {
     let without = judged(0.0);
     assert!(without[1..].iter().all(|e| e.is_none()), "{without:?}");
 }
+
+/// The tracking mode (`--detect when-short`) on rendered frames alone: the
+/// hallway's 40 frames and the box's 20, from frame 0's prior. Corners and
+/// segments are followed and detected only where they run short (the
+/// segments: once under 70 % of the model lines they carried after the
+/// last detection). Every frame is `ok`, segments are detected in at most
+/// a quarter of the frames, and the centers are no farther off than with
+/// detection over every frame at the median, and at most 1.5 times at the
+/// worst frame (one frame's robust fit of 20 or 40: held out, seeds 2-5 of
+/// the three scenes, it ranged 0.47-1.38x). Measured: hallway 3 of 40
+/// detected, median 0.0120 ft against 0.0201, worst 0.079 against 0.089;
+/// box 2 of 20, median 1.35 mm against 5.94, worst 20.4 against 16.1.
+/// Control: searched 3 px each way instead of 8 (the prediction from the
+/// point flow is often 1-2 px off, and a thin line's far flank falls out of
+/// reach), its hallway median is over the bound.
+#[test]
+fn the_tracking_mode_detects_only_when_short() {
+    let run = |name: &str, frames: usize, center_sigma: f64, reach: f64| {
+        let (_tmp, _dir, seq) = frames_only(name, frames, center_sigma);
+        let every = solve_judged(&seq, &frontend(&seq, &FrontendOptions::default(), &mut |_| {}), Measure::Features);
+        let mut o = FrontendOptions::default();
+        o.tracker.detect_below = waymark::frontend::Detect::WhenShort.below();
+        o.tracker.follow_reach_px = reach;
+        let reps = frontend(&seq, &o, &mut |_| {});
+        let detected = reps.iter().filter(|r| r.segments_detected).count();
+        let judged = solve_judged(&seq, &reps, Measure::Features);
+        let errs =
+            |v: &[Option<(bool, f64)>]| v.iter().map(|e| e.map_or(f64::INFINITY, |(_, x)| x)).collect::<Vec<_>>();
+        let (ee, te) = (errs(&every), errs(&judged));
+        let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+        let what = format!(
+            "{name}, reach {reach}: segments detected in {detected} of {frames} frames; centers median {:.4} worst {:.4} against {:.4} {:.4}",
+            median(&te),
+            worst(&te),
+            median(&ee),
+            worst(&ee)
+        );
+        eprintln!("{what}");
+        let all_ok = judged.iter().all(|e| e.is_some_and(|(ok, _)| ok));
+        (all_ok, detected, median(&te) / median(&ee), worst(&te) / worst(&ee), what)
+    };
+    for (name, frames, center_sigma) in [("hallway", 40, 0.5), ("box", 20, 10.0)] {
+        let (all_ok, detected, med, worst, what) = run(name, frames, center_sigma, 8.0);
+        assert!(all_ok, "{what}");
+        assert!(4 * detected <= frames, "{what}");
+        assert!(med <= 1.0 && worst <= 1.5, "{what}");
+    }
+    let (_, _, med, _, what) = run("hallway", 40, 0.5, 3.0);
+    assert!(med > 1.0, "control: {what}");
+}

@@ -162,6 +162,161 @@ fn responses(img: &Gray, from: &Vec2, t: &Vec2, n: &Vec2, half: i32, reach: i32,
     }
 }
 
+/// A segment found again near where it is predicted (`predicted`), without
+/// detection (the features front end's tracking mode): sampled every 4 px
+/// (closer on a short one, six samples at least), each sample's step edges
+/// searched for within `reach` px along the normal (local peaks of 8 grey
+/// levels or more; a thin line's two flanks give its center, as LSD's
+/// segments of a thin line are merged into its midline). The contrast is
+/// the sign most samples' strongest peak has, and each sample keeps its
+/// peak of that sign nearest the prediction (the strongest may be a
+/// neighbouring parallel edge). The line through them is Siegel's repeated
+/// median (half of them may be on another edge, as where two edges meet),
+/// the edges within 1 px of it are refitted (total least squares), and the
+/// segment runs between the extreme ones' feet, then on past each end
+/// while the edge does (two missed samples end it): a followed segment
+/// grows with the view, as a detected one would. `None` when under half
+/// the samples, or under 4, are kept, or the kept stray over 0.5 px from
+/// their line (rms): the segment is lost.
+pub fn refind_segment(img: &Gray, predicted: &Segment, reach: f64) -> Option<Segment> {
+    const MIN_STEP: f64 = 8.0;
+    let (half, reach) = (2, reach.ceil().max(1.0) as i32);
+    let len = predicted.length();
+    if len < 8.0 {
+        return None;
+    }
+    let t = (predicted.b - predicted.a) / len;
+    let n = Vec2::new(-t.y, t.x);
+    let border = f64::from(reach + half + 1);
+    let inside =
+        |q: &Vec2| q.x >= border && q.y >= border && q.x < img.w as f64 - border && q.y < img.h as f64 - border;
+    // every 4 px, closer on a short segment (six samples at least)
+    let step = (len / 6.0).clamp(1.5, 4.0);
+    let samples = (len / step).floor() as usize;
+    let mut r = Vec::new();
+    // each sample's peaks: (offset along the normal, sign), strongest first
+    let mut found: Vec<(Vec2, Vec<(f64, f64)>)> = Vec::new();
+    for i in 0..samples {
+        let from = predicted.a + t * (step * (i as f64 + 0.5) + (len - step * samples as f64) / 2.0);
+        if !inside(&from) {
+            continue;
+        }
+        responses(img, &from, &t, &n, half, reach, &mut r);
+        let mut peaks: Vec<(f64, f64, f64)> = (1..r.len() - 1)
+            .filter(|&k| r[k].abs() >= MIN_STEP && r[k].abs() >= r[k - 1].abs() && r[k].abs() >= r[k + 1].abs())
+            .map(|k| {
+                let (at, first) = match ridge(&r, k, 4) {
+                    Some((first, x)) => (f64::from(k as i32 - reach) + x, first),
+                    None => (f64::from(k as i32 - reach) + peak_offset(&r, k), r[k]),
+                };
+                (at, first.signum(), r[k].abs())
+            })
+            .collect();
+        peaks.sort_by(|a, b| b.2.total_cmp(&a.2));
+        if !peaks.is_empty() {
+            found.push((from, peaks.into_iter().map(|p| (p.0, p.1)).collect()));
+        }
+    }
+    let positive = found.iter().filter(|f| f.1[0].1 > 0.0).count();
+    let sign = if 2 * positive >= found.len() { 1.0 } else { -1.0 };
+    let pts: Vec<Vec2> = found
+        .iter()
+        .filter_map(|(from, peaks)| {
+            let near = peaks.iter().filter(|p| p.1 == sign).min_by(|a, b| a.0.abs().total_cmp(&b.0.abs()))?;
+            Some(from + n * near.0)
+        })
+        .collect();
+    let enough = |kept: usize| kept >= 4 && 2 * kept >= samples;
+    if !enough(pts.len()) {
+        return None;
+    }
+    let pts = within_repeated_median(pts, &predicted.a, &t, &n, 1.0);
+    if !enough(pts.len()) {
+        return None;
+    }
+    let (c, dir, rms) = principal_line(&pts);
+    if rms > 0.5 {
+        return None;
+    }
+    // the predicted direction kept (LSD's segments are oriented by their contrast)
+    let dir = if dir.dot(&t) < 0.0 { -dir } else { dir };
+    let nrm = Vec2::new(-dir.y, dir.x);
+    // the contrast as seen along `nrm` (the normal of the refitted line)
+    let along = sign * nrm.dot(&n).signum();
+    let goes_on = |at: f64, r: &mut Vec<f64>| {
+        let from = c + dir * at;
+        inside(&from) && {
+            responses(img, &from, &dir, &nrm, half, 2, r);
+            // within a pixel of the line, the same contrast
+            (1..=3).any(|m| along * r[m] >= MIN_STEP)
+        }
+    };
+    let (mut lo, mut hi) = extent(&pts, &c, &dir);
+    for (end, way) in [(&mut hi, 1.0), (&mut lo, -1.0)] {
+        let (mut at, mut misses) = (*end, 0);
+        while misses < 2 && (at - *end).abs() < len {
+            at += way * step;
+            if goes_on(at, &mut r) {
+                (*end, misses) = (at, 0);
+            } else {
+                misses += 1;
+            }
+        }
+    }
+    Some(Segment::new(c + dir * lo, c + dir * hi))
+}
+
+/// The points within `tol` px of the line through them by Siegel's
+/// repeated median (robust to half of them off it), in a frame at `origin`
+/// with unit axes `t` and `n`: each point's offset `o` along `n` against
+/// its position `s` along `t`, the line `o = alpha + beta s` with `beta` the
+/// median over points of the median slope to the others, `alpha` the
+/// median intercept.
+fn within_repeated_median(pts: Vec<Vec2>, origin: &Vec2, t: &Vec2, n: &Vec2, tol: f64) -> Vec<Vec2> {
+    let so: Vec<(f64, f64)> = pts.iter().map(|p| ((p - origin).dot(t), (p - origin).dot(n))).collect();
+    let mut inner = Vec::with_capacity(so.len());
+    let mut slopes: Vec<f64> = so
+        .iter()
+        .map(|(si, oi)| {
+            inner.clear();
+            inner.extend(so.iter().filter(|(sj, _)| sj != si).map(|(sj, oj)| (oj - oi) / (sj - si)));
+            median_of(&mut inner)
+        })
+        .collect();
+    let beta = median_of(&mut slopes);
+    let mut at: Vec<f64> = so.iter().map(|(s, o)| o - beta * s).collect();
+    let alpha = median_of(&mut at);
+    let scale = (1.0 + beta * beta).sqrt();
+    pts.into_iter().zip(&so).filter(|(_, (s, o))| (o - alpha - beta * s).abs() / scale <= tol).map(|(p, _)| p).collect()
+}
+
+/// The median (the upper one of an even count) of `v`, reordered; `v` is not empty.
+fn median_of(v: &mut [f64]) -> f64 {
+    let k = v.len() / 2;
+    *v.select_nth_unstable_by(k, f64::total_cmp).1
+}
+
+/// The least and greatest of the points' positions along `dir` from `c`.
+fn extent(pts: &[Vec2], c: &Vec2, dir: &Vec2) -> (f64, f64) {
+    pts.iter().map(|p| (p - c).dot(dir)).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)))
+}
+
+/// The total least squares line through `pts`: its centroid, its unit
+/// direction (the scatter's principal axis) and the points' rms distance from it.
+fn principal_line(pts: &[Vec2]) -> (Vec2, Vec2, f64) {
+    let c = pts.iter().sum::<Vec2>() / pts.len() as f64;
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in pts {
+        let d = p - c;
+        (sxx, sxy, syy) = (sxx + d.x * d.x, sxy + d.x * d.y, syy + d.y * d.y);
+    }
+    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let dir = Vec2::new(theta.cos(), theta.sin());
+    let nrm = Vec2::new(-dir.y, dir.x);
+    let rms = (pts.iter().map(|p| (p - c).dot(&nrm).powi(2)).sum::<f64>() / pts.len() as f64).sqrt();
+    (c, dir, rms)
+}
+
 /// A parabola's vertex through the response at `i` and its neighbours,
 /// as an offset from `i` (within half a pixel).
 fn peak_offset(r: &[f64], i: usize) -> f64 {
@@ -520,19 +675,9 @@ fn line_fits(input: &EdgeInput, sites: &[LineSites], fit_weights: &[f64]) -> Vec
         if pts.len() < 4 {
             continue;
         }
-        let c = pts.iter().sum::<Vec2>() / pts.len() as f64;
-        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-        for p in &pts {
-            let d = p - c;
-            (sxx, sxy, syy) = (sxx + d.x * d.x, sxy + d.x * d.y, syy + d.y * d.y);
-        }
         // the principal direction of the scatter
-        let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-        let t = Vec2::new(theta.cos(), theta.sin());
-        let (lo, hi) = pts
-            .iter()
-            .map(|p| (p - c).dot(&t))
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        let (c, t, _) = principal_line(&pts);
+        let (lo, hi) = extent(&pts, &c, &t);
         let ml = &input.model.lines[ls.line];
         out.push(LineCorrespondence {
             id: ml.id.clone(),
@@ -709,5 +854,41 @@ mod tests {
         assert!(d.len() as f64 >= 0.9 * samples as f64, "{} sites of {samples} samples", d.len());
         assert!(d[d.len() / 2] < 0.25, "median {:.3} px", d[d.len() / 2]);
         assert!(within >= 0.95, "{:.1} % within 1.5 px", 100.0 * within);
+    }
+
+    /// The tracking mode's follower (`refind_segment`) on a bright field
+    /// (180) with two dark vertical strokes 3 px wide, from y = 40 to 160:
+    /// a faint one (40 grey levels) centered at x = 100.3 and a strong one
+    /// (80) at x = 107. Predicted 1.2 px right of the faint one's center,
+    /// over y 60-120, it is found at that center (to 0.15 px at both ends;
+    /// the strong one, 5.5 px off, is not taken) and grown to its ends (to
+    /// within one 4 px step). Searched 3 px each way instead of 8, its far
+    /// flank is out of reach and a flank is taken for the center (over 1
+    /// px off). Predicted over the blank field, it is lost.
+    #[test]
+    fn a_followed_segment_is_found_at_its_line_center() {
+        let (w, h) = (200usize, 200usize);
+        let mut img = Gray::new(w, h);
+        // pixel x covers [x - 0.5, x + 0.5]: its share of a stroke 3 px wide at `c`
+        let cover = |x: f64, c: f64| ((x + 0.5).min(c + 1.5) - (x - 0.5).max(c - 1.5)).max(0.0);
+        for y in 0..h {
+            for x in 0..w {
+                let on = (40..=160).contains(&y);
+                let (fx, strokes) = (x as f64, if on { 1.0 } else { 0.0 });
+                let v = 180.0 - strokes * (40.0 * cover(fx, 100.3) + 80.0 * cover(fx, 107.0));
+                img.data[y * w + x] = v as f32;
+            }
+        }
+        let predicted = Segment::new(Vec2::new(101.5, 60.0), Vec2::new(101.5, 120.0));
+        let s = refind_segment(&img, &predicted, 8.0).expect("the stroke is found");
+        for end in [s.a, s.b] {
+            assert!((end.x - 100.3).abs() < 0.15, "{s:?}");
+        }
+        let (top, bottom) = (s.a.y.min(s.b.y), s.a.y.max(s.b.y));
+        assert!(top < 44.0 && top > 36.0 && bottom > 156.0 && bottom < 164.0, "grown to {top:.1}-{bottom:.1}");
+        let near = refind_segment(&img, &predicted, 3.0).expect("a flank is found");
+        assert!((near.a.x - 100.3).abs() > 1.0, "reach 3: {near:?}");
+        let blank = Segment::new(Vec2::new(50.0, 60.0), Vec2::new(50.0, 120.0));
+        assert!(refind_segment(&img, &blank, 8.0).is_none());
     }
 }

@@ -117,6 +117,31 @@ pub enum Undistort {
     Image,
 }
 
+/// When the features front end detects corners and segments.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Detect {
+    /// Over every frame (corners topping the tracks up to their target).
+    #[default]
+    EveryFrame,
+    /// The tracking mode: the last frame's corners and segments followed
+    /// (LK; each segment's edge searched along its normal), and detection
+    /// only once they fall under [`DETECT_BELOW`] of what the last one left.
+    WhenShort,
+}
+
+/// The tracking mode's share of the last detection under which it detects again.
+pub const DETECT_BELOW: f64 = 0.7;
+
+impl Detect {
+    /// The tracker's [`TrackerOptions::detect_below`] for this mode.
+    pub fn below(self) -> Option<f64> {
+        match self {
+            Detect::EveryFrame => None,
+            Detect::WhenShort => Some(DETECT_BELOW),
+        }
+    }
+}
+
 impl Default for FrontendOptions {
     fn default() -> Self {
         FrontendOptions {
@@ -187,6 +212,9 @@ pub struct FrameReport {
     pub corner_ms: f64,
     pub track_ms: f64,
     pub segment_ms: f64,
+    /// The frame's segments were detected (with `--detect when-short`, only
+    /// some frames' are; the rest are followed).
+    pub segments_detected: bool,
 }
 
 /// One moving-edge site in a frame's report (the frame's own pixels).
@@ -413,6 +441,7 @@ impl Matcher {
         let to_raw = |uv: &Vec2| if in_pinhole { px.raw(uv) } else { *uv };
         rep.corners = ff.detected.iter().map(to_raw).collect();
         (rep.corner_ms, rep.track_ms, rep.segment_ms) = (ff.corner_ms, ff.track_ms, ff.segment_ms);
+        rep.segments_detected = ff.segments_detected;
         rep.segments = ff.segments.clone();
         if in_pinhole {
             for s in &mut rep.segments {

@@ -7,6 +7,7 @@ use super::image::{Gray, Pyramid};
 use super::lk::{track, LkOptions};
 use super::lsd::{detect as detect_segments, LsdOptions};
 use crate::geometry::{ImageLine, Segment, Vec2};
+use std::collections::HashSet;
 
 /// One live point track.
 #[derive(Clone, Debug, PartialEq)]
@@ -47,6 +48,20 @@ pub struct TrackerOptions {
     /// predicted line (px). Defaults 5 and 3.
     pub segment_angle_deg: f64,
     pub segment_distance_px: f64,
+    /// The tracking mode (`None`: detect every frame, the default): the
+    /// corners and segments of the last frame are followed (LK, and each
+    /// segment's edge searched along its normal), and each is detected
+    /// only where it runs short: corners once the tracks fall under this
+    /// fraction of `target_tracks`, segments once the model lines they
+    /// carry fall under this fraction of those carried after the last
+    /// detection ([`Tracker::step`]).
+    pub detect_below: Option<f64>,
+    /// The tracking mode: how far each way along its normal a segment is
+    /// searched for from where it is predicted (px). Default 8, the
+    /// teabox's moving-edge range (ViSP's `<ecm><range>`): a prediction
+    /// from the point flow is often 1-2 px off, and a thin line's two
+    /// flanks must both be within reach for its center to be found.
+    pub follow_reach_px: f64,
 }
 
 impl Default for TrackerOptions {
@@ -59,6 +74,8 @@ impl Default for TrackerOptions {
             history: 10,
             segment_angle_deg: 5.0,
             segment_distance_px: 3.0,
+            detect_below: None,
+            follow_reach_px: 8.0,
         }
     }
 }
@@ -73,6 +90,8 @@ pub struct FrameFeatures {
     /// Tracks lost (LK failed or the backward check).
     pub lost: usize,
     pub segments: Vec<SegmentTrack>,
+    /// The segments were detected (not only followed: the tracking mode).
+    pub segments_detected: bool,
     /// Time spent, ms: corners, tracking, segments.
     pub corner_ms: f64,
     pub track_ms: f64,
@@ -87,11 +106,25 @@ pub struct Tracker {
     prev: Option<Pyramid>,
     next_id: usize,
     next_seg: usize,
+    /// Tracking mode: the segments the last detection left.
+    detected_segments: usize,
+    /// Tracking mode: the model lines the segments carried in the first
+    /// frame after the last detection (`None` until that frame).
+    reference: Option<usize>,
 }
 
 impl Tracker {
     pub fn new(opts: TrackerOptions) -> Self {
-        Tracker { opts, tracks: Vec::new(), segments: Vec::new(), prev: None, next_id: 0, next_seg: 0 }
+        Tracker {
+            opts,
+            tracks: Vec::new(),
+            segments: Vec::new(),
+            prev: None,
+            next_id: 0,
+            next_seg: 0,
+            detected_segments: 0,
+            reference: None,
+        }
     }
 
     /// Forgets the tracks (a frame that could not be read, or a blank one):
@@ -100,6 +133,7 @@ impl Tracker {
         self.tracks.clear();
         self.segments.clear();
         self.prev = None;
+        self.reference = None;
     }
 
     /// Tracks into `img` and tops up with new corners; finds and links segments.
@@ -113,7 +147,10 @@ impl Tracker {
         self.top_up(img, &mut ff);
         ff.corner_ms = t1.elapsed().as_secs_f64() * 1e3;
         let t2 = std::time::Instant::now();
-        self.link_segments(img, &seg_flow);
+        match self.opts.detect_below {
+            Some(below) if self.prev.is_some() => self.follow_or_detect(img, &seg_flow, below, &mut ff),
+            _ => self.detect_and_link(img, &seg_flow, &mut ff),
+        }
         ff.segments = self.segments.clone();
         ff.segment_ms = t2.elapsed().as_secs_f64() * 1e3;
         self.prev = Some(pyr);
@@ -172,10 +209,13 @@ impl Tracker {
         seg_flow
     }
 
-    /// New corners where the tracks fall short of the target.
+    /// New corners where the tracks fall short of the target (in the
+    /// tracking mode, only once they fall under its fraction of it).
     fn top_up(&mut self, img: &Gray, ff: &mut FrameFeatures) {
         let want = self.opts.target_tracks.saturating_sub(self.tracks.len());
-        if want == 0 {
+        let short =
+            self.opts.detect_below.is_none_or(|b| (self.tracks.len() as f64) < b * self.opts.target_tracks as f64);
+        if want == 0 || (self.prev.is_some() && !short) {
             return;
         }
         let occupied: Vec<Vec2> = self.tracks.iter().map(|t| t.pos).collect();
@@ -246,6 +286,53 @@ impl Tracker {
             }
         }
         self.segments = next;
+    }
+}
+
+impl Tracker {
+    /// Segments detected (LSD) and linked to the last frame's.
+    fn detect_and_link(&mut self, img: &Gray, seg_flow: &[Option<Vec2>], ff: &mut FrameFeatures) {
+        self.link_segments(img, seg_flow);
+        self.detected_segments = self.segments.len();
+        self.reference = None;
+        ff.segments_detected = true;
+    }
+
+    /// The tracking mode's segments: the last frame's followed
+    /// ([`Self::follow_segments`]), or detected when the followed run
+    /// short. What runs short is the measurements: the model lines the
+    /// followed segments still carry, against those carried after the last
+    /// detection (the first frame after it, once matching has named them),
+    /// or, where none was matched (a model without lines), the segments
+    /// themselves against what the last detection found.
+    fn follow_or_detect(&mut self, img: &Gray, seg_flow: &[Option<Vec2>], below: f64, ff: &mut FrameFeatures) {
+        let measured = |v: &[SegmentTrack]| v.iter().filter_map(|s| s.landmark.as_ref()).collect::<HashSet<_>>().len();
+        let reference = *self.reference.get_or_insert_with(|| measured(&self.segments));
+        let followed = self.follow_segments(img, seg_flow);
+        let short = if reference > 0 {
+            (measured(&followed) as f64) < below * reference as f64
+        } else {
+            (followed.len() as f64) < below * self.detected_segments as f64
+        };
+        if short {
+            self.detect_and_link(img, seg_flow, ff);
+        } else {
+            self.segments = followed;
+        }
+    }
+
+    /// The last frame's segments, each searched for at its predicted place
+    /// (`seg_flow`) along its normal, `follow_reach_px` each way
+    /// ([`super::edges::refind_segment`]); a segment not found again is lost.
+    fn follow_segments(&self, img: &Gray, seg_flow: &[Option<Vec2>]) -> Vec<SegmentTrack> {
+        let mut out = Vec::with_capacity(self.segments.len());
+        for (i, st) in self.segments.iter().enumerate() {
+            let (Some(Some(a)), Some(Some(b))) = (seg_flow.get(2 * i), seg_flow.get(2 * i + 1)) else { continue };
+            if let Some(segment) = super::edges::refind_segment(img, &Segment::new(*a, *b), self.opts.follow_reach_px) {
+                out.push(SegmentTrack { segment, age: st.age + 1, ..st.clone() });
+            }
+        }
+        out
     }
 }
 

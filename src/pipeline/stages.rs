@@ -69,6 +69,11 @@ pub struct PipelineOptions {
     /// KLT points on the model's faces, or on its points without faces).
     #[arg(long, value_enum, default_value_t)]
     pub measure: crate::frontend::Measure,
+    /// When the features front end detects corners and segments: every-frame,
+    /// or when-short (the tracking mode: the last frame's are followed, and
+    /// detection runs once they fall under 70 % of what it last left).
+    #[arg(long, value_enum, default_value_t)]
+    pub detect: crate::frontend::Detect,
     /// Learn the model's appearance: keypoint descriptors attached to the
     /// model points at the first variant's `ok` poses (and, with faces, new
     /// keypoints where the frames' keypoints lie on them), written to the
@@ -98,6 +103,7 @@ impl Default for PipelineOptions {
             frontend: FrontendMode::Auto,
             undistort: crate::frontend::Undistort::default(),
             measure: crate::frontend::Measure::default(),
+            detect: crate::frontend::Detect::default(),
             learn: false,
             frontend_options: FrontendOptions::default(),
             stop: None,
@@ -314,6 +320,9 @@ pub struct FrontendTotals {
     pub rejected: usize,
     /// Frames started from nothing (keypoints matched to the learned appearance).
     pub relocalized: usize,
+    /// Frames whose segments were detected (all the features front end's,
+    /// but in its tracking mode; none with moving edges).
+    pub segments_detected: usize,
     pub time_ms: f64,
 }
 
@@ -328,6 +337,7 @@ impl FrontendTotals {
         self.line_matches += r.matched_lines.len();
         self.rejected += r.rejected;
         self.relocalized += r.relocalized as usize;
+        self.segments_detected += r.segments_detected as usize;
         self.time_ms += r.time_ms;
     }
 }
@@ -535,7 +545,7 @@ impl Run<'_> {
         histories: &mut Histories,
     ) -> Result<(Sequence, Option<usize>)> {
         let mut interrupted = None;
-        let fo = FrontendOptions {
+        let mut fo = FrontendOptions {
             features: self.run_opts.features,
             robust: self.run_opts.robust.clone(),
             undistort: self.opts.undistort,
@@ -543,6 +553,9 @@ impl Run<'_> {
             tracking: self.run_opts.tracking == super::Tracking::On,
             ..self.opts.frontend_options.clone()
         };
+        if let Some(below) = self.opts.detect.below() {
+            fo.tracker.detect_below = Some(below);
+        }
         let mut matcher = crate::frontend::Matcher::new(&fo);
         let mut solved = seq.clone();
         solved.observations.clear();
@@ -779,23 +792,42 @@ impl RunReport {
             text += &l.text();
         }
         if let Some(t) = &self.frontend_totals {
-            let n = t.frames.max(1) as f64;
-            o!(
-                "front end: {}/{} frames matched; per frame {:.1} corners detected, {:.1} live tracks, {:.1} \
-                 segments, {:.1} point and {:.1} line matches, {:.1} rejected; {:.1} ms",
-                t.matched_frames,
-                t.frames,
-                t.corners as f64 / n,
-                t.live_tracks as f64 / n,
-                t.segments as f64 / n,
-                t.point_matches as f64 / n,
-                t.line_matches as f64 / n,
-                t.rejected as f64 / n,
-                t.time_ms / n
-            );
-            if t.relocalized > 0 {
-                o!("  {} frames relocalized (pose from nothing by the learned appearance)", t.relocalized);
-            }
+            text += &t.text();
+        }
+        text
+    }
+}
+
+impl FrontendTotals {
+    /// The summary's lines on the front end.
+    fn text(&self) -> String {
+        use std::fmt::Write as _;
+        let mut text = String::new();
+        macro_rules! o {
+            ($($t:tt)*) => {{
+                let _ = writeln!(text, $($t)*);
+            }};
+        }
+        let t = self;
+        let n = t.frames.max(1) as f64;
+        o!(
+            "front end: {}/{} frames matched; per frame {:.1} corners detected, {:.1} live tracks, {:.1} \
+             segments, {:.1} point and {:.1} line matches, {:.1} rejected; {:.1} ms",
+            t.matched_frames,
+            t.frames,
+            t.corners as f64 / n,
+            t.live_tracks as f64 / n,
+            t.segments as f64 / n,
+            t.point_matches as f64 / n,
+            t.line_matches as f64 / n,
+            t.rejected as f64 / n,
+            t.time_ms / n
+        );
+        if t.relocalized > 0 {
+            o!("  {} frames relocalized (pose from nothing by the learned appearance)", t.relocalized);
+        }
+        if t.segments_detected > 0 && t.segments_detected < t.frames {
+            o!("  segments detected in {} of {} frames, followed in the others", t.segments_detected, t.frames);
         }
         text
     }
