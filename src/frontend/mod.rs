@@ -433,10 +433,27 @@ impl Matcher {
         let pred = self.relocalize(seq, &gray, pred, px, in_pinhole, &mut rep);
         if edges {
             self.edge_frame(seq, &gray, pred, px, &mut rep);
-            rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
-            return rep;
+        } else {
+            self.features_frame(seq, &gray, pred, px, in_pinhole, &mut rep);
         }
-        let ff = self.tracker.step(&gray);
+        rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
+        rep
+    }
+
+    /// The features front end on frame `rep.frame`: the tracks carried and
+    /// topped up, the segments detected or followed, matched to the model
+    /// from the prediction and solved; its observations into the report.
+    fn features_frame(
+        &mut self,
+        seq: &Sequence,
+        gray: &image::Gray,
+        pred: Result<Prediction, crate::frame::NoPrediction>,
+        px: LensPixels,
+        in_pinhole: bool,
+        rep: &mut FrameReport,
+    ) {
+        let (f, k) = (rep.frame, px.k);
+        let ff = self.tracker.step(gray);
         // the report is in the frame's own pixels
         let to_raw = |uv: &Vec2| if in_pinhole { px.raw(uv) } else { *uv };
         rep.corners = ff.detected.iter().map(to_raw).collect();
@@ -454,16 +471,14 @@ impl Matcher {
             Ok(p) => {
                 let input = FrameInput { seq, f, k, tracks: &tracks, segments: &segments };
                 let solved = match_and_solve(&input, &p, &self.o, &mut self.sight);
-                carry_associations(&mut rep, &mut self.tracker, solved, px);
+                carry_associations(rep, &mut self.tracker, solved, px);
             }
         }
         let fsig = (self.o.feature_sigma_px > seq.pixel_sigma).then_some(self.o.feature_sigma_px);
-        rep.observations = frame_observations(seq, f, &rep, &self.tracker, fsig, px, in_pinhole);
+        rep.observations = frame_observations(seq, f, rep, &self.tracker, fsig, px, in_pinhole);
         let tracker = &self.tracker;
         rep.paths = tracker.tracks.iter().map(|t| (t.id.clone(), t.path.iter().map(to_raw).collect())).collect();
         rep.live_tracks = tracker.tracks.len();
-        rep.time_ms = t0.elapsed().as_secs_f64() * 1e3;
-        rep
     }
 
     /// Moving edges on frame `rep.frame` (`gray` in the pinhole image): the
