@@ -230,6 +230,26 @@ fn features_command_and_run_auto_mode() {
         "{stdout}{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    assert!(!stdout.contains("segments detected in"), "{stdout}");
+    // the tracking mode says how many frames detected: on the hallway's 40
+    // frames (0.55 ft apart) a few (3 measured; under a quarter asked)
+    let (_tmp40, dir40, seq40) = frames_only("hallway", 40, 0.5);
+    waymark::io::sequence::write_sequence(&seq40, &dir40, true).unwrap();
+    let out = std::process::Command::new(bin)
+        .args(["run", dir40.to_str().unwrap(), "--detect", "when-short", "--variants", "med_r_and_t_mod"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let detected: Option<usize> = stdout.lines().find_map(|l| {
+        l.trim()
+            .strip_prefix("segments detected in ")?
+            .strip_suffix(" of 40 frames, followed in the others")?
+            .parse()
+            .ok()
+    });
+    eprintln!("tracking mode over the CLI: segments detected in {detected:?} of 40 frames");
+    assert!(detected.is_some_and(|n| (1..=10).contains(&n)), "{stdout}");
 }
 
 /// The Model House with no observations, a model of 30 % of its points and
