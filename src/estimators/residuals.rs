@@ -941,12 +941,112 @@ mod tests {
         }
     }
 
+    /// E_1's point rows ([`PixelPlanes`]) weigh the pixel error by its
+    /// noise. Exactly: a point at sigma 2 weighs a quarter of itself at 1,
+    /// as much as itself with the covariance 4 I, and an observation weight
+    /// of 0.5 halves it. Near the image center, the weighted squares of its
+    /// two rows are its image error's chi-square, `|e|^2 / sigma^2`, or
+    /// `e' C^-1 e` with a full covariance C (correlated), within 10 % (the
+    /// rows are the pixel error carried to the point's depth, the weights
+    /// take its range; measured 0.99 and 0.92 of it).
+    #[test]
+    fn pixel_planes_rows_weigh_the_pixel_error_by_its_noise() {
+        let (mut prob, pose) = problem();
+        let p0 = prob.points[0].clone();
+        prob.points[0].sigma = 2.0;
+        prob.points[1] = PointCorrespondence { id: "p1".into(), ..p0.clone() };
+        let four = nalgebra::Matrix2::new(4.0, 0.0, 0.0, 4.0);
+        prob.points.push(PointCorrespondence { id: "p2".into(), cov: Some(four), ..p0.clone() });
+        let x = Vec3::new(0.5, -0.5, 1.0);
+        let e = Vec2::new(0.9, -0.6);
+        let uv = prob.camera.project(&pose.transform(&x)).unwrap() + e;
+        let cov = nalgebra::Matrix2::new(4.0, 1.0, 1.0, 2.0);
+        prob.points.push(PointCorrespondence {
+            id: "p3".into(),
+            xyz: x,
+            uv,
+            sigma: 1.0,
+            model_cov: None,
+            cov: Some(cov),
+        });
+        let o = Objective::new(&prob, PointModel::E1, LineModel::E1, &pose);
+        let (r, c) = (pose.matrix(), pose.center());
+        let chi = |i: usize, ow: f64| {
+            let at = At { o: &o, i, ow, r: &r, c: &c, jacobian: true };
+            let mut rows = Vec::new();
+            PixelPlanes.rows(&at, &mut rows).unwrap();
+            assert_eq!(rows.len(), 2);
+            rows.iter().map(|r| r.w * r.r * r.r).sum::<f64>()
+        };
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs();
+        assert!(close(4.0 * chi(0, 1.0), chi(1, 1.0)), "sigma 2 against 1");
+        assert!(close(chi(0, 1.0), chi(2, 1.0)), "sigma 2 against the covariance 4 I");
+        assert!(close(2.0 * chi(0, 0.5), chi(0, 1.0)), "the observation's weight");
+        let offset = (prob.points[0].uv - prob.camera.project(&pose.transform(&p0.xyz)).unwrap()).norm_squared();
+        let full = (e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)];
+        for (i, want) in [(0, offset / 4.0), (3, full)] {
+            let got = chi(i, 0.5);
+            assert!((got / (0.5 * want) - 1.0).abs() < 0.1, "point {i}: {got} against {}", 0.5 * want);
+        }
+    }
+
+    /// E_R's row (eq. 2.30) is the cosine between the measured line's
+    /// projection plane normal and the rotated model direction `R (b - a)`
+    /// (unit): 0 at the true rotation for a segment on the line's
+    /// projection (to 1e-12), the sine of the tilt for a model direction
+    /// tilted out of that plane (0.02 rad here, to 1e-9), weighted
+    /// `(f / sigma)^2` times the observation's weight (exactly: sigma 2 a
+    /// quarter of sigma 1, and a weight of 0.5 half).
+    #[test]
+    fn the_rotation_row_is_the_cosine_to_the_plane_normal() {
+        let (mut prob, pose) = problem();
+        let k = prob.camera;
+        let l = prob.lines[0].clone();
+        let ends = [l.a, l.a + (l.b - l.a) * 0.7].map(|p| k.project(&pose.transform(&p)).unwrap());
+        prob.lines[0].segment = Segment::new(ends[0], ends[1]);
+        let mut tilted = prob.lines[0].clone();
+        // the model direction turned 0.02 rad about an axis in the plane, across the line
+        let n_world = pose.matrix().transpose() * tilted.segment.line().unwrap().plane_normal(&k);
+        let d = (l.b - l.a).normalize();
+        let axis = n_world.cross(&d).normalize();
+        tilted.b = tilted.a + exp_so3(&(axis * 0.02)) * (l.b - l.a);
+        tilted.sigma = 2.0;
+        tilted.id = "l1".into();
+        prob.lines.push(tilted);
+        let o = Objective::new(&prob, PointModel::Ep1, LineModel::ER, &pose);
+        let (r, c) = (pose.matrix(), pose.center());
+        let row = |i: usize, ow: f64| {
+            let at = At { o: &o, i: prob.points.len() + i, ow, r: &r, c: &c, jacobian: true };
+            let mut rows = Vec::new();
+            ER.rows(&at, &mut rows).unwrap();
+            assert_eq!(rows.len(), 1);
+            rows[0]
+        };
+        assert!(row(0, 1.0).r.abs() < 1e-12, "{}", row(0, 1.0).r);
+        assert!((row(1, 1.0).r.abs() - 0.02f64.sin()).abs() < 1e-9, "{}", row(1, 1.0).r);
+        let f = k.focal();
+        assert!((row(0, 1.0).w - f * f).abs() <= 1e-9 * f * f, "{}", row(0, 1.0).w);
+        assert!((row(1, 0.5).w - 0.5 * f * f / 4.0).abs() <= 1e-9 * f * f, "{}", row(1, 0.5).w);
+    }
+
     /// Every error model's analytic Jacobian agrees with central differences
     /// of its residual along each pose parameter (to 1e-5 relative: the
-    /// difference step is 1e-6 and the residuals are smooth).
+    /// difference step is 1e-6 and the residuals are smooth), a point
+    /// whitened by its full covariance among them.
     #[test]
     fn analytic_jacobians_match_finite_differences() {
-        let (prob, pose) = problem();
+        let (mut prob, pose) = problem();
+        // and a point with a full (correlated) image covariance, whitened by it
+        let uv = prob.camera.project(&pose.transform(&Vec3::new(0.5, -0.5, 1.0))).unwrap() + Vec2::new(0.9, -0.6);
+        let cov = Some(nalgebra::Matrix2::new(4.0, 1.0, 1.0, 2.0));
+        prob.points.push(PointCorrespondence {
+            id: "p2".into(),
+            xyz: Vec3::new(0.5, -0.5, 1.0),
+            uv,
+            sigma: 1.0,
+            model_cov: None,
+            cov,
+        });
         let models = [
             (PointModel::Ep1, LineModel::E3),
             (PointModel::E1, LineModel::E1),
