@@ -1029,6 +1029,35 @@ mod tests {
         assert!((row(1, 0.5).w - 0.5 * f * f / 4.0).abs() <= 1e-9 * f * f, "{}", row(1, 0.5).w);
     }
 
+    /// E_3's rows (eq. 2.33) are the measured segment's end points' pixel
+    /// distances from the projected model line (to 1e-9 px, against the
+    /// line through the model end points' projections), weighted by their
+    /// noise (sigma 2: a quarter). The projected line exists while one end
+    /// point is in front of the camera, and not when both are behind.
+    #[test]
+    fn e3_rows_are_the_segment_ends_pixel_distances() {
+        let (mut prob, pose) = problem();
+        prob.lines[0].sigma = 2.0;
+        let (k, l) = (prob.camera, prob.lines[0].clone());
+        let o = Objective::new(&prob, PointModel::Ep1, LineModel::E3, &pose);
+        let (r, c) = (pose.matrix(), pose.center());
+        let at = At { o: &o, i: prob.points.len(), ow: 1.0, r: &r, c: &c, jacobian: true };
+        let mut rows = Vec::new();
+        E3.rows(&at, &mut rows).unwrap();
+        let projected = [l.a, l.b].map(|p| k.project(&pose.transform(&p)).unwrap());
+        let line = crate::geometry::ImageLine::through(&projected[0], &projected[1]).unwrap();
+        for (row, q) in rows.iter().zip([l.segment.a, l.segment.b]) {
+            assert!((row.r.abs() - line.distance(&q).abs()).abs() < 1e-9, "{} against {}", row.r, line.distance(&q));
+            assert!((row.w - 0.25).abs() < 1e-12, "{}", row.w);
+        }
+        // the camera looks along +z of its frame: a point 1 unit behind it
+        let behind = pose.matrix().transpose() * Vec3::new(0.0, 0.0, -1.0) + c;
+        let one = LineCorrespondence { b: behind, ..l.clone() };
+        assert!(E3::projected_line(&o.kinv, &r, &c, &one).is_some(), "one end in front");
+        let both = LineCorrespondence { a: behind + Vec3::new(0.1, 0.0, 0.0), b: behind, ..l };
+        assert!(E3::projected_line(&o.kinv, &r, &c, &both).is_none(), "both ends behind");
+    }
+
     /// Every error model's analytic Jacobian agrees with central differences
     /// of its residual along each pose parameter (to 1e-5 relative: the
     /// difference step is 1e-6 and the residuals are smooth), a point
