@@ -1032,12 +1032,12 @@ mod tests {
     /// E_3's rows (eq. 2.33) are the measured segment's end points' pixel
     /// distances from the projected model line (to 1e-9 px, against the
     /// line through the model end points' projections), weighted by their
-    /// noise (sigma 2: a quarter). The projected line exists while one end
+    /// noise (sigma 3: a ninth). The projected line exists while one end
     /// point is in front of the camera, and not when both are behind.
     #[test]
     fn e3_rows_are_the_segment_ends_pixel_distances() {
         let (mut prob, pose) = problem();
-        prob.lines[0].sigma = 2.0;
+        prob.lines[0].sigma = 3.0;
         let (k, l) = (prob.camera, prob.lines[0].clone());
         let o = Objective::new(&prob, PointModel::Ep1, LineModel::E3, &pose);
         let (r, c) = (pose.matrix(), pose.center());
@@ -1048,7 +1048,7 @@ mod tests {
         let line = crate::geometry::ImageLine::through(&projected[0], &projected[1]).unwrap();
         for (row, q) in rows.iter().zip([l.segment.a, l.segment.b]) {
             assert!((row.r.abs() - line.distance(&q).abs()).abs() < 1e-9, "{} against {}", row.r, line.distance(&q));
-            assert!((row.w - 0.25).abs() < 1e-12, "{}", row.w);
+            assert!((row.w - 1.0 / 9.0).abs() < 1e-12, "{}", row.w);
         }
         // the camera looks along +z of its frame: a point 1 unit behind it
         let behind = pose.matrix().transpose() * Vec3::new(0.0, 0.0, -1.0) + c;
