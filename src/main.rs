@@ -102,8 +102,8 @@ enum Command {
         #[arg(long, value_enum, default_value_t)]
         measure: waymark::frontend::Measure,
         /// When corners and segments are detected: every-frame, or
-        /// when-short (the tracking mode: followed, and detected once they
-        /// fall under 70 % of what the last detection left).
+        /// when-short (the tracking mode: followed from frame to frame, and
+        /// detected only where they run short: docs/methods.md).
         #[arg(long, value_enum, default_value_t)]
         detect: waymark::frontend::Detect,
     },

@@ -124,8 +124,10 @@ pub enum Detect {
     #[default]
     EveryFrame,
     /// The tracking mode: the last frame's corners and segments followed
-    /// (LK; each segment's edge searched along its normal), and detection
-    /// only once they fall under [`DETECT_BELOW`] of what the last one left.
+    /// (LK; each segment's edge searched along its normal), each detected
+    /// only where it runs short (under [`DETECT_BELOW`]: corners of the
+    /// target, segments' model lines of those after the last detection;
+    /// [`tracks::TrackerOptions::detect_below`]).
     WhenShort,
 }
 

@@ -70,8 +70,8 @@ pub struct PipelineOptions {
     #[arg(long, value_enum, default_value_t)]
     pub measure: crate::frontend::Measure,
     /// When the features front end detects corners and segments: every-frame,
-    /// or when-short (the tracking mode: the last frame's are followed, and
-    /// detection runs once they fall under 70 % of what it last left).
+    /// or when-short (the tracking mode: followed from frame to frame, and
+    /// detected only where they run short: docs/methods.md).
     #[arg(long, value_enum, default_value_t)]
     pub detect: crate::frontend::Detect,
     /// Learn the model's appearance: keypoint descriptors attached to the
