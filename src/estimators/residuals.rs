@@ -683,10 +683,13 @@ impl ErrorModel for E3 {
                 let (a0, b0, a1, b1) = (wa(&two[0].2), wa(&two[0].3), wa(&two[1].2), wa(&two[1].3));
                 let cv = |x: &Vec3, y: &Vec3| x.dot(&(cov * y));
                 let (sa, sb) = (l.end_sigma(0), l.end_sigma(1));
+                // symmetric (Lambda is): one cross term for both places, as
+                // the Cholesky factorization reads only the lower triangle
+                let cross = cv(&a1, &a0) + cv(&b1, &b0);
                 let v = nalgebra::Matrix2::new(
                     sa * sa + cv(&a0, &a0) + cv(&b0, &b0),
-                    cv(&a0, &a1) + cv(&b0, &b1),
-                    cv(&a1, &a0) + cv(&b1, &b0),
+                    cross,
+                    cross,
                     sb * sb + cv(&a1, &a1) + cv(&b1, &b1),
                 );
                 let li = v.cholesky().ok_or(Behind { obs })?.l().try_inverse().ok_or(Behind { obs })?;
@@ -1056,6 +1059,74 @@ mod tests {
         assert!(E3::projected_line(&o.kinv, &r, &c, &one).is_some(), "one end in front");
         let both = LineCorrespondence { a: behind + Vec3::new(0.1, 0.0, 0.0), b: behind, ..l };
         assert!(E3::projected_line(&o.kinv, &r, &c, &both).is_none(), "both ends behind");
+    }
+
+    /// With a model covariance on the end points, E_3's two rows are the
+    /// segment ends' distances whitened by `L^-1`, `L L^T = V`, where `V` is
+    /// each end's own noise (sigma_a^2, sigma_b^2 on the diagonal) plus
+    /// `G_a Lambda G_a^T + G_b Lambda G_b^T`, `G_e` the distances' gradient by
+    /// model end point `e`. Here `G_e` comes from central differences of the
+    /// distances themselves (step 1e-5, smooth: agreement to 1e-6 of a row),
+    /// and `Lambda` is correlated and anisotropic, so every entry of `V`
+    /// (both ends' parts, the cross terms, the diagonal noise) moves the rows.
+    /// The rows must carry it without a Jacobian asked for, too.
+    #[test]
+    fn e3_rows_with_a_model_covariance_are_whitened_by_its_gradients() {
+        let (prob, pose) = problem();
+        let lambda = crate::geometry::Mat3::new(0.04, 0.01, -0.005, 0.01, 0.02, 0.004, -0.005, 0.004, 0.09);
+        let mut l = prob.lines[0].clone();
+        l.model_cov = Some(lambda);
+        l.end_sigma = Some([1.5, 0.7]);
+        let mut prob = prob;
+        prob.lines[0] = l.clone();
+        let o = Objective::new(&prob, PointModel::Ep1, LineModel::E3, &pose);
+        let (r, c) = (pose.matrix(), pose.center());
+        let dist = |l: &LineCorrespondence| {
+            let d = E3::projected_line(&o.kinv, &r, &c, l).unwrap().distances(l);
+            nalgebra::Vector2::new(d[0], d[1])
+        };
+        let h = 1e-5;
+        let mut v = nalgebra::Matrix2::new(1.5f64 * 1.5, 0.0, 0.0, 0.7 * 0.7);
+        for end in 0..2 {
+            let mut g = nalgebra::Matrix2x3::zeros();
+            for k in 0..3 {
+                let (mut lp, mut lm) = (l.clone(), l.clone());
+                let (p, m) = if end == 0 { (&mut lp.a, &mut lm.a) } else { (&mut lp.b, &mut lm.b) };
+                p[k] += h;
+                m[k] -= h;
+                g.set_column(k, &((dist(&lp) - dist(&lm)) / (2.0 * h)));
+            }
+            v += g * lambda * g.transpose();
+        }
+        // the model part is a sizable share of V, or the test would not see it
+        assert!(v[(0, 0)] > 1.2 * 1.5 * 1.5 && v[(1, 1)] > 1.2 * 0.7 * 0.7, "{v}");
+        assert!(v[(1, 0)].abs() > 0.05 * (v[(0, 0)] * v[(1, 1)]).sqrt(), "{v}");
+        let li = v.cholesky().unwrap().l().try_inverse().unwrap();
+        let want = li * dist(&l);
+        // the rows' Jacobians are the whitened ones of the unit-weight rows
+        let mut plain = prob.clone();
+        plain.lines[0].model_cov = None;
+        plain.lines[0].end_sigma = None;
+        let op = Objective::new(&plain, PointModel::Ep1, LineModel::E3, &pose);
+        let at = At { o: &op, i: prob.points.len(), ow: 1.0, r: &r, c: &c, jacobian: true };
+        let mut unit = Vec::new();
+        E3.rows(&at, &mut unit).unwrap();
+        let want_j = [0, 1].map(|i| unit[0].j * li[(i, 0)] + unit[1].j * li[(i, 1)]);
+        for jacobian in [false, true] {
+            let at = At { o: &o, i: prob.points.len(), ow: 1.0, r: &r, c: &c, jacobian };
+            let mut rows = Vec::new();
+            E3.rows(&at, &mut rows).unwrap();
+            assert_eq!(rows.len(), 2);
+            for (row, w) in rows.iter().zip(want.iter()) {
+                assert!((row.r - w).abs() < 1e-6 * (1.0 + w.abs()), "jacobian {jacobian}: {} against {w}", row.r);
+                assert_eq!(row.w, 1.0);
+            }
+            if jacobian {
+                for (row, j) in rows.iter().zip(want_j.iter()) {
+                    assert!((row.j - j).norm() < 1e-9 * (1.0 + j.norm()), "{} against {j}", row.j);
+                }
+            }
+        }
     }
 
     /// Every error model's analytic Jacobian agrees with central differences
