@@ -921,10 +921,24 @@ mod tests {
         assert!((sum - want).abs() < 1e-8 * want, "{sum} against {want}");
     }
 
-    /// The residual-only scoring gives the RMS of each observation's rows.
+    /// The residual-only scoring gives the RMS of each observation's rows:
+    /// its shortcut for a plain point (no covariance) at sigma 2 too, and
+    /// the full rows for a point with an image covariance only and one with
+    /// a model covariance only; with two lines, so that lines lie past the
+    /// points' indices on both sides of `np`.
     #[test]
     fn normalized_errors_match_the_rows() {
-        let (prob, pose) = problem();
+        let (mut prob, pose) = problem();
+        prob.points[0].sigma = 2.0;
+        let mut with_cov = prob.points[1].clone();
+        with_cov.cov = Some(nalgebra::Matrix2::new(4.0, 1.0, 1.0, 2.0));
+        let mut with_model = prob.points[1].clone();
+        with_model.xyz += Vec3::new(0.3, -0.2, 0.1);
+        with_model.model_cov = Some(crate::geometry::Mat3::from_diagonal(&Vec3::new(0.01, 0.02, 0.03)));
+        prob.points.extend([with_cov, with_model]);
+        let mut second = prob.lines[0].clone();
+        second.segment = Segment::new(second.segment.a + Vec2::new(2.0, -1.0), second.segment.b + Vec2::new(-1.5, 0.5));
+        prob.lines.push(second);
         let off = pose.perturbed(&Vec6::new(0.01, 0.02, -0.01, 0.1, -0.1, 0.05));
         for (pm, lm) in [
             (PointModel::Ep1, LineModel::E3),
