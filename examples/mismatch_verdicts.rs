@@ -8,7 +8,10 @@
 //! `--approximate-ends` reads the scenes' line ends as approximate (as a
 //! reconstructed model's), without the extent check of `beyond_ends`.
 //!
-//!     cargo run --release --example mismatch_verdicts [-- --seeds 101-110] [--rates 0,0.3,0.5,0.6] [--approximate-ends]
+//! `--unconfirmed` lets the covariance count confusable inliers too
+//! (`RobustOptions::confirm_matches` false), as before it took them out.
+//!
+//!     cargo run --release --example mismatch_verdicts [-- --seeds 101-110] [--rates 0,0.3,0.5,0.6] [--approximate-ends] [--unconfirmed]
 
 use waymark::estimators::{Method, Variant};
 use waymark::pipeline::{solve_sequence, RunOptions, VerdictClass};
@@ -31,6 +34,9 @@ fn main() {
         .map(|r| r.split(',').filter_map(|x| x.parse().ok()).collect())
         .unwrap_or_else(|| vec![0.0, 0.3, 0.5, 0.6]);
     let approximate = args.iter().any(|a| a == "--approximate-ends");
+    // `--unconfirmed`: the covariance counts every inlier, confusable ones too
+    // (`RobustOptions::confirm_matches` false), for comparison
+    let confirm = !args.iter().any(|a| a == "--unconfirmed");
     let robust: Vec<Variant> = Variant::ALL.iter().copied().filter(|v| v.method() != Method::LeastSquares).collect();
     println!("seeds {first}-{last}; variants {}", robust.iter().map(|v| v.name()).collect::<Vec<_>>().join(","));
     println!("{:<8} {:>5} {:>7} {:>7} {:>9} {:>14}", "scene", "rate", "frames", "ok", "not ok", "wrong but ok");
@@ -45,7 +51,11 @@ fn main() {
                 let s = scene(name, opts.frames, seed).expect("scene");
                 let mut seq = synthesize(&s, &opts).sequence;
                 seq.model.exact_line_ends &= !approximate;
-                let ro = RunOptions { variants: robust.clone(), ..RunOptions::default() };
+                let ro = RunOptions {
+                    variants: robust.clone(),
+                    robust: waymark::estimators::RobustOptions { confirm_matches: confirm, ..Default::default() },
+                    ..RunOptions::default()
+                };
                 for results in solve_sequence(&seq, &ro, &mut |_, _| {}) {
                     for r in &results {
                         frames += 1;

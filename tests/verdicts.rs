@@ -891,3 +891,48 @@ fn a_far_plane_is_ambiguous_and_a_near_one_is_not() {
         }
     }
 }
+
+/// An inlier that another model feature fits as well, where that feature's
+/// own match is rejected, is what a swap of ids looks like: the covariance
+/// counts only the other inliers (`RobustOptions::confirm_matches`,
+/// `estimators::confusion`). Outdoor, 50 % mismatches, seed 57, frame 8,
+/// and hallway, 60 %, seed 17, frame 2, `msac`: with every inlier counted
+/// the truth lies at a center NEES of 102 and 129 (2.7 % and 5.5 % of the
+/// depth off): `ok` and wrong (the control). Each has one confusable inlier,
+/// without which the pose's variance along one direction is 10 and 17
+/// times larger (measured); taking its information out leaves the pose
+/// where it was and puts the truth at NEES 14 and 11, under 21.1 (the
+/// 99.99 % point of 3 dof). Without mismatches neither frame has a
+/// confusable inlier and nothing changes.
+#[test]
+fn matches_another_feature_explains_as_well_are_not_counted() {
+    let frame = |scene: &str, rate: f64, seed: u64, frame: usize, confirm: bool| {
+        let seq = synthetic(scene, &SynthOptions { outliers: rate, seed, render: false, ..SynthOptions::default() });
+        let opts = RunOptions {
+            variants: vec![Variant::Msac],
+            robust: RobustOptions { confirm_matches: confirm, ..RobustOptions::default() },
+            ..RunOptions::default()
+        };
+        let r = solve_sequence(&seq, &opts, &mut |_, _| {}).into_iter().flatten().find(|r| r.frame == frame).unwrap();
+        let ok = r.class() == VerdictClass::Ok;
+        let e = r.result.unwrap();
+        let dc = e.pose.center() - seq.ground_truth[&frame].center();
+        let cc = e.covariance.fixed_view::<3, 3>(3, 3).into_owned();
+        let nees = cc.try_inverse().map_or(f64::INFINITY, |i| dc.dot(&(i * dc)));
+        let w = wrong(&seq, frame, &e);
+        (e, ok, nees, w)
+    };
+    for (scene, seed, f, rate) in [("outdoor", 57, 8, 0.5), ("hallway", 17, 2, 0.6)] {
+        let (e, ok, nees, w) = frame(scene, rate, seed, f, true);
+        let (e0, ok0, nees0, w0) = frame(scene, rate, seed, f, false);
+        let tag = format!("{scene} seed {seed} frame {f}");
+        assert!(ok0 && w0, "{tag}, the control: {} and wrong {w0} (NEES {nees0:.1})", e0.verdict.status());
+        let c = e.confusion.as_ref().expect("a confusable inlier");
+        assert!(!c.pairs.is_empty() && c.ratio > 2.0 && c.ratio.is_finite(), "{tag}: {c:?}");
+        assert!(ok && !w && nees < 21.1, "{tag}: {} and wrong {w} (NEES {nees:.1})", e.verdict.status());
+        assert!((e.pose.center() - e0.pose.center()).norm() < 1e-9 * (1.0 + e0.pose.center().norm()), "{tag}: moved");
+        let (e, _, nees, _) = frame(scene, 0.0, seed, f, true);
+        let (_, _, nees0, _) = frame(scene, 0.0, seed, f, false);
+        assert!(e.confusion.is_none() && nees == nees0, "{tag} at 0 %: {:?}, NEES {nees} against {nees0}", e.confusion);
+    }
+}

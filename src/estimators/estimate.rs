@@ -47,6 +47,9 @@ pub struct PoseEstimate {
     /// A consensus variant's inliers that carry the pose, each tested
     /// against the others ([`super::verdict::Pinned`]).
     pub pinned: Vec<super::verdict::Pinned>,
+    /// A robust variant's inliers that another model feature fits as well,
+    /// and their share of the information ([`super::confusion`]).
+    pub confusion: Option<super::confusion::Confusion>,
     /// What the estimate's own evidence says of it ([`super::verdict`]).
     pub verdict: super::verdict::Verdict,
 }
@@ -94,6 +97,7 @@ impl PoseEstimate {
             prior,
             rival: self.rival,
             pinned: &self.pinned,
+            confusion: self.confusion.as_ref(),
             sampled: matches!(
                 self.variant.method(),
                 super::variant::Method::LeastMedian | super::variant::Method::Msac
@@ -306,6 +310,7 @@ pub(crate) fn finish(
         inlier_cut: None,
         rival: None,
         pinned: Vec::new(),
+        confusion: None,
         verdict: Default::default(),
     })
 }

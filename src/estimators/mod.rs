@@ -3,6 +3,7 @@
 //! [`solver`] minimizes any of them; the named variants of chapter 2 are in
 //! [`least_squares`] and the pose without an initial estimate in [`sampling`].
 
+pub mod confusion;
 pub mod dispatch;
 pub mod error;
 pub mod estimate;

@@ -157,6 +157,12 @@ pub struct RobustOptions {
     /// observation counts, as the thesis' LMedS and MSAC count them).
     #[arg(skip = RobustOptions::default().one_per_landmark)]
     pub one_per_landmark: bool,
+    /// The covariance counts only the matches the data confirm: an inlier
+    /// that another model feature (whose own match is rejected) fits as
+    /// well adds no information to it ([`super::confusion`]). Default true;
+    /// false gives the fit's covariance as it is (for comparison).
+    #[arg(skip = RobustOptions::default().confirm_matches)]
+    pub confirm_matches: bool,
 }
 
 impl Default for RobustOptions {
@@ -174,6 +180,7 @@ impl Default for RobustOptions {
             threshold: 2.0,
             seed: 0,
             one_per_landmark: false,
+            confirm_matches: true,
         }
     }
 }
@@ -423,6 +430,9 @@ fn irls(task: &Task, kind: LossKind, scorer: &Objective, opts: &RobustOptions) -
     }
     est.inlier_cut = Some(cut);
     est.rival = inliers_alone(&mut fits.fit, &est, task.prior, task.solve);
+    if opts.confirm_matches {
+        super::confusion::apply(&mut est, &mut fits.fit, task.prior, cut);
+    }
     Ok(est)
 }
 
@@ -707,7 +717,7 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
     let (pose, iters) = fits.refit_soft(best_pose, task.solve, cut, opts.max_irls);
     let weights = soft_weights(&Tukey { a: 2.0 * cut }, &fits.u, cut);
     let est = finish(task, pose, iters.max(1), true, &weights, None)?;
-    challenge(task, scorer, est, cut, scoring.groups, opts.max_irls)
+    challenge(task, scorer, est, cut, scoring.groups, opts)
 }
 
 /// A consensus' final weights: the soft refinement's within the cut, 0 beyond.
@@ -744,8 +754,9 @@ fn challenge(
     est: PoseEstimate,
     cut: f64,
     groups: Option<Groups>,
-    max_irls: usize,
+    opts: &RobustOptions,
 ) -> Result<PoseEstimate, PoseError> {
+    let max_irls = opts.max_irls;
     let mut fits = Fitting::new(task, scorer);
     // every candidate judged by MSAC's score at the consensus' cut, whatever the method
     let scoring = Scoring { msac: true, quantile: 0.5, trunc: TruncatedQuadratic { a: cut }, groups };
@@ -834,6 +845,9 @@ fn challenge(
             (rival.distance2 > super::verdict::chi_square_999(6) && other).then_some(rival)
         })
         .min_by(|a, b| a.score_gap.total_cmp(&b.score_gap));
+    if opts.confirm_matches {
+        super::confusion::apply(&mut est, &mut fits.fit, task.prior, cut);
+    }
     Ok(est)
 }
 

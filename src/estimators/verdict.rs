@@ -165,6 +165,13 @@ pub enum Suspicion {
     /// one axis its innovation is `ratio` times the spread of the last
     /// `frames` innovations (with its own variance), over `bound`.
     Motion { rot_deg: f64, center: f64, ratio: f64, bound: f64, frames: usize },
+    /// The pose rests on matches the data cannot confirm
+    /// ([`super::confusion`]): `count` inliers fit the model feature of a
+    /// rejected observation as well as their own (`pairs`, the first
+    /// three, inlier then feature), and without them the pose's variance
+    /// along one direction is `ratio` times larger (infinite: undetermined),
+    /// over `bound`.
+    Confusable { pairs: Vec<(String, String)>, count: usize, ratio: f64, bound: f64 },
 }
 
 impl fmt::Display for Suspicion {
@@ -235,6 +242,22 @@ impl fmt::Display for Suspicion {
                  inliers refute it: its residual predicted from them is chi-square {stat:.1}, over {bound:.1}: a \
                  mismatch near a feature of its own?"
             ),
+            Suspicion::Confusable { pairs, count, ratio, bound } => {
+                let named: Vec<String> = pairs.iter().map(|(a, b)| format!("{a} fits {b}")).collect();
+                let more =
+                    if *count > pairs.len() { format!(" and {} more", count - pairs.len()) } else { String::new() };
+                let how = if ratio.is_finite() {
+                    format!("{:.0}x less certain along one direction (over {:.0}x)", ratio.sqrt(), bound.sqrt())
+                } else {
+                    "undetermined".to_string()
+                };
+                write!(
+                    f,
+                    "rests on matches another model feature explains as well: {}{more}, whose own match is \
+                     rejected (swapped ids?); without them the pose is {how}",
+                    named.join(", ")
+                )
+            }
             Suspicion::Motion { rot_deg, center, ratio, bound, frames } => write!(
                 f,
                 "departs from the track: {rot_deg:.2} deg and {center:.3} units from its motion model's \
@@ -361,6 +384,8 @@ pub struct Evidence<'a> {
     pub rival: Option<Rival>,
     /// A consensus variant's inliers that carry the pose, each tested against the others.
     pub pinned: &'a [Pinned],
+    /// A robust variant's inliers that another model feature fits as well.
+    pub confusion: Option<&'a super::confusion::Confusion>,
     /// The inliers are the best of a search over minimal samples (LMedS,
     /// MSAC), not of one descent from a start (the M-estimators).
     pub sampled: bool,
@@ -409,6 +434,9 @@ pub fn assess(e: &Evidence) -> Verdict {
     if let Some(p) = pinned(e.problem, e.pinned, noise_variance(chi2, dof)) {
         s.push(p);
     }
+    if let Some(c) = e.confusion.and_then(|c| confusable(e.problem, c)) {
+        s.push(c);
+    }
     Verdict { suspicions: s }
 }
 
@@ -438,6 +466,18 @@ fn ambiguity(r: Rival) -> Option<Suspicion> {
         center: r.center,
         sigmas: r.distance2.sqrt(),
     })
+}
+
+/// Confusable inliers ([`super::confusion`]) that carry the pose: without
+/// them its variance along one direction is over [`super::confusion::BOUND`]
+/// times larger, or unbounded.
+fn confusable(problem: &PoseProblem, c: &super::confusion::Confusion) -> Option<Suspicion> {
+    let bound = super::confusion::BOUND;
+    if c.ratio <= bound {
+        return None;
+    }
+    let pairs = c.pairs.iter().take(3).map(|&(i, j)| (problem.obs_id(i).to_string(), problem.obs_id(j).to_string()));
+    Some(Suspicion::Confusable { pairs: pairs.collect(), count: c.pairs.len(), ratio: c.ratio, bound })
 }
 
 /// The noise the Pinned test takes, as a multiple of the stated
@@ -819,6 +859,37 @@ mod tests {
         }
     }
 
+    /// Confusable inliers make the pose suspect only when they carry it:
+    /// over the bound's variance ratio (100: tenfold in standard deviation)
+    /// or where the others leave it undetermined, and the reason names the
+    /// pairs (inlier, then the feature it also fits).
+    #[test]
+    fn confusable_inliers_are_suspect_only_past_the_bound() {
+        use super::super::confusion::{Confusion, BOUND};
+        let mut problem = PoseProblem::new(crate::geometry::Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0));
+        for id in ["lamp1", "lamp3"] {
+            problem.points.push(super::super::PointCorrespondence {
+                id: id.into(),
+                xyz: crate::geometry::Vec3::zeros(),
+                uv: crate::geometry::Vec2::zeros(),
+                sigma: 1.0,
+                model_cov: None,
+                cov: None,
+            });
+        }
+        let at = |ratio: f64| confusable(&problem, &Confusion { pairs: vec![(0, 1)], ratio });
+        assert!(at(0.99 * BOUND).is_none());
+        match at(1.01 * BOUND) {
+            Some(s @ Suspicion::Confusable { .. }) => {
+                let text = s.to_string();
+                assert!(text.contains("lamp1 fits lamp3") && text.contains("10x less certain"), "{text}");
+            }
+            other => panic!("{other:?}"),
+        }
+        let undetermined = at(f64::INFINITY).unwrap().to_string();
+        assert!(undetermined.ends_with("undetermined"), "{undetermined}");
+    }
+
     #[test]
     fn a_pinned_inlier_is_judged_at_the_99_percent_point() {
         use crate::estimators::LineCorrespondence;
@@ -1038,6 +1109,7 @@ mod tests {
                 prior: None,
                 rival: None,
                 pinned: &[],
+                confusion: None,
                 sampled: true,
             })
         };
@@ -1082,6 +1154,7 @@ mod tests {
                 prior: None,
                 rival: None,
                 pinned: &[],
+                confusion: None,
                 sampled: true,
             });
             let near = v.suspicions.iter().any(|s| matches!(s, Suspicion::NearMisses { near: 10, .. }));
@@ -1146,6 +1219,7 @@ mod tests {
             prior: None,
             rival: None,
             pinned: &[],
+            confusion: None,
             sampled: true,
         };
         assess(&e)
@@ -1167,6 +1241,7 @@ mod tests {
             prior: Some(&prior),
             rival: None,
             pinned: &[],
+            confusion: None,
             sampled: true,
         })
     }
@@ -1226,6 +1301,7 @@ mod tests {
                 prior: None,
                 rival: None,
                 pinned: &[],
+                confusion: None,
                 sampled: true,
             }),
             (20.0, 20, 14)
@@ -1420,6 +1496,7 @@ mod tests {
                 prior: None,
                 rival: None,
                 pinned: &[],
+                confusion: None,
                 sampled: false,
             })
         };

@@ -1,0 +1,199 @@
+//! Matches the data cannot confirm: an inlier whose measurement another
+//! model feature of its kind fits just as well at the estimate, where that
+//! feature's own measurement is rejected. That is what a swap of ids looks
+//! like (the feature's own image taken for its neighbour's, its id given
+//! to another measurement): repeated structure (a row of lamp posts, the
+//! parallel edges of a box seen nearly edge-on) lets a consensus take such
+//! a match in, and the residuals, support and leaving one inlier out all
+//! pass, since the match fits. Whether it is the right match only the
+//! rest of the data can say, so the pose's covariance counts only the
+//! rest: the information of the confusable inliers is taken out of it
+//! (the pose itself stays, since they fit it). Where the rest leaves the
+//! pose undetermined (its variance along some direction over [`BOUND`]
+//! times larger), the verdict calls it suspect.
+//!
+//! Feature matchers guard against this before the pose, by the ratio of
+//! the best to the second-best descriptor distance (Lowe 2004); this is
+//! the same guard after it, in the pose's geometry, for matches (a model's
+//! ids, a tracker's) that carry no descriptor. Without it, the held-out
+//! mismatch scan had ok frames 1-3 % of the depth off at center NEES 26-285
+//! (docs/methods.md, Verdicts, has the figures).
+
+use super::residuals::{beyond_ends, Objective, E3};
+use super::solver::Prior;
+use super::{PoseEstimate, PoseProblem};
+use crate::geometry::{Mat6, Vec2};
+
+/// The variance ratio ([`Confusion::ratio`]) over which the pose rests on
+/// the confusable matches: without them its standard deviation along one
+/// direction grows more than tenfold (they carry over 99 % of its
+/// information there), and the verdict calls it suspect. Measured on the
+/// held-out mismatch scan (seeds 401-560, 30-60 % mismatches, every robust
+/// variant; 17449 ok frames with confusable inliers): the wrong ones left
+/// after the covariance takes them out lie at ratios 1.5-6.4 or 227-230,
+/// and 4 of the right ones lie over 100 (10 over 50, 342 over 10).
+pub const BOUND: f64 = 100.0;
+
+/// The confusable inliers of an estimate and how much of its information they carry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Confusion {
+    /// (inlier, the rejected observation whose model feature it also fits),
+    /// observations indexed points first, then lines.
+    pub pairs: Vec<(usize, usize)>,
+    /// The largest ratio of the pose's variance without the confusable
+    /// inliers to its variance with them, over all directions (the largest
+    /// generalized eigenvalue of the information with them against without);
+    /// infinite when the others leave the pose undetermined.
+    pub ratio: f64,
+}
+
+/// Per inlier, the first rejected observation of its kind whose model
+/// feature (of other geometry) also fits the inlier's measurement within
+/// `cut` at the estimate, in the scorer's normalized error: a point's
+/// image distance over `sqrt(2) sigma`, a line's RMS end point distance
+/// from the other line's projection over its sigma (E_3's rows), with the
+/// run past the other's ends where the model's line ends are exact.
+pub fn confusable(problem: &PoseProblem, est: &PoseEstimate, cut: f64) -> Vec<(usize, usize)> {
+    let np = problem.points.len();
+    let (r, c) = (est.pose.matrix(), est.pose.center());
+    let k = &problem.camera;
+    let inlier = |i: usize| est.observations.get(i).is_some_and(|o| o.inlier);
+    // (distinct geometry: far apart next to the scene's size)
+    let scale = problem.landmark_points().map(|x| (x - c).norm()).fold(0.0, f64::max);
+    let same = 1e-9 * scale;
+    let mut pairs = Vec::new();
+    // the rejected points' projections, sorted by u: an inlier looks only
+    // within its reach of its own u
+    let mut rejected: Vec<(Vec2, usize)> = (0..np)
+        .filter(|&j| !inlier(j))
+        .filter_map(|j| k.project(&(r * (problem.points[j].xyz - c))).map(|x| (x, j)))
+        .collect();
+    rejected.sort_by(|a, b| a.0.x.total_cmp(&b.0.x));
+    for (i, p) in problem.points.iter().enumerate().filter(|(i, _)| inlier(*i)) {
+        let reach = std::f64::consts::SQRT_2 * cut * p.sigma_max();
+        let from = rejected.partition_point(|(x, _)| x.x < p.uv.x - reach);
+        let hit = rejected[from..]
+            .iter()
+            .take_while(|(x, _)| x.x <= p.uv.x + reach)
+            .find(|(x, j)| (x - p.uv).norm() <= reach && (problem.points[*j].xyz - p.xyz).norm() > same);
+        if let Some((_, j)) = hit {
+            pairs.push((i, *j));
+        }
+    }
+    let kinv = k.k_inv();
+    for (i, l) in problem.lines.iter().enumerate().filter(|(i, _)| inlier(np + i)) {
+        let dir = (l.b - l.a).normalize();
+        let off = |x: &crate::geometry::Vec3| {
+            let v = x - l.a;
+            (v - dir * v.dot(&dir)).norm()
+        };
+        let fits = |m: &super::LineCorrespondence| {
+            // the same infinite line is the same constraint, whichever id it has
+            if off(&m.a) <= same && off(&m.b) <= same {
+                return false;
+            }
+            let swapped = super::LineCorrespondence { a: m.a, b: m.b, ..l.clone() };
+            let Some(pl) = E3::projected_line(&kinv, &r, &c, &swapped) else { return false };
+            let [da, db] = pl.distances(&swapped);
+            let mut e = ((da * da + db * db) / 2.0).sqrt() / l.rms_sigma();
+            if problem.exact_line_ends {
+                if let Some(b) = beyond_ends(k, &r, &c, &swapped) {
+                    e = e.max(b / l.rms_sigma());
+                }
+            }
+            e <= cut
+        };
+        let hit = (0..problem.lines.len()).find(|&j| j != i && !inlier(np + j) && fits(&problem.lines[j]));
+        if let Some(j) = hit {
+            pairs.push((np + i, np + j));
+        }
+    }
+    pairs
+}
+
+/// The estimate's [`Confusion`], when it has confusable inliers, with the
+/// information of its fit without them: its inliers at their weights (and
+/// the prior) at the estimate, in `fit`'s error model (whose observation
+/// weights are overwritten), less the confusable ones; `None` as the
+/// information when that leaves the pose undetermined.
+pub fn confusion(
+    fit: &mut Objective,
+    est: &PoseEstimate,
+    prior: Option<&Prior>,
+    cut: f64,
+) -> Option<(Confusion, Option<Mat6>)> {
+    let pairs = confusable(fit.problem, est, cut);
+    if pairs.is_empty() {
+        return None;
+    }
+    let mut rows = Vec::new();
+    let mut information = |fit: &mut Objective, keep: &dyn Fn(usize) -> bool| -> Option<Mat6> {
+        for (i, w) in fit.obs_weights.iter_mut().enumerate() {
+            let o = &est.observations[i];
+            *w = if o.inlier && keep(i) { o.weight } else { 0.0 };
+        }
+        let (a, _, _) = fit.normal_equations(&est.pose, &mut rows).ok()?;
+        Some(a + prior.map_or(Mat6::zeros(), |p| p.information))
+    };
+    let with = information(fit, &|_| true)?;
+    let without = information(fit, &|i| !pairs.iter().any(|(c, _)| *c == i))?;
+    let ratio = variance_ratio(&with, &without);
+    let kept = (ratio.is_finite() && super::solver::checked_covariance(&without).is_ok()).then_some(without);
+    Some((Confusion { pairs, ratio: if kept.is_some() { ratio } else { f64::INFINITY } }, kept))
+}
+
+/// Takes the confusable inliers' information out of the estimate's
+/// covariance ([`confusion`]); keeps it where the others leave the pose
+/// undetermined (infinite ratio; the verdict then says so, as it does over
+/// [`BOUND`]).
+pub fn apply(est: &mut PoseEstimate, fit: &mut Objective, prior: Option<&Prior>, cut: f64) {
+    let Some((c, without)) = confusion(fit, est, prior, cut) else { return };
+    if let Some(information) = without {
+        if let Ok(covariance) = super::solver::checked_covariance(&information) {
+            est.information = information;
+            est.covariance = covariance;
+        }
+    }
+    est.confusion = Some(c);
+}
+
+/// The largest generalized eigenvalue of `with` against `without`: the
+/// largest ratio, over directions, of the variance `without` gives to the
+/// variance `with` gives; infinite when `without` is singular.
+fn variance_ratio(with: &Mat6, without: &Mat6) -> f64 {
+    // Jacobi scaling first, so that rotation and translation (radians and
+    // model units) do not set the numerical floor
+    let d = with.map_diagonal(|x| if x > 0.0 { 1.0 / x.sqrt() } else { 1.0 });
+    let s = Mat6::from_diagonal(&d);
+    let (w, wo) = (s * with * s, s * without * s);
+    let Some(chol) = wo.cholesky() else { return f64::INFINITY };
+    let l_inv = chol.l().try_inverse().unwrap_or_else(Mat6::zeros);
+    let m = l_inv * w * l_inv.transpose();
+    let top = m.symmetric_eigen().eigenvalues.max();
+    // an information without that is nearly singular leaves the pose
+    // undetermined by the others: as good as infinite
+    if top.is_finite() && wo.symmetric_eigen().eigenvalues.min() > 1e-12 * w.symmetric_eigen().eigenvalues.max() {
+        top
+    } else {
+        f64::INFINITY
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The ratio is the worst direction's variance ratio: a diagonal pair
+    /// gives the largest ratio of their entries, whatever the scaling, and
+    /// a singular `without` gives infinity.
+    #[test]
+    fn the_variance_ratio_is_the_worst_directions() {
+        let with = Mat6::from_diagonal(&crate::geometry::Vec6::new(4.0, 1e6, 9.0, 1.0, 2.0, 1e-4));
+        let without = Mat6::from_diagonal(&crate::geometry::Vec6::new(4.0, 2.5e5, 1.0, 1.0, 2.0, 1e-4));
+        assert!((variance_ratio(&with, &without) - 9.0).abs() < 1e-9, "{}", variance_ratio(&with, &without));
+        assert!((variance_ratio(&with, &with) - 1.0).abs() < 1e-9);
+        let mut singular = without;
+        singular[(2, 2)] = 0.0;
+        assert_eq!(variance_ratio(&with, &singular), f64::INFINITY);
+    }
+}
