@@ -805,8 +805,9 @@ mod tests {
     fn a_cut_line_keeps_its_chi_square() {
         use rand::SeedableRng;
         use rand_distr::{Distribution, Normal};
+        // (the points stay: the line is observation np, after them)
         let (mut prob, pose) = problem();
-        prob.points.clear();
+        let np = prob.points.len();
         let k = prob.camera;
         let (a, b) = (prob.lines[0].a, prob.lines[0].b);
         let at = |t: f64| k.project(&pose.transform(&(a + (b - a) * t))).unwrap();
@@ -843,8 +844,9 @@ mod tests {
     /// half the shorter are not; the error is the run past the ends in sigmas.
     #[test]
     fn a_segment_beside_exact_ends_is_an_outlier() {
+        // (the points stay: the line is observation np, after them)
         let (mut prob, pose) = problem();
-        prob.points.clear();
+        let np = prob.points.len();
         let k = prob.camera;
         let (a, b) = (prob.lines[0].a, prob.lines[0].b);
         // a fraction t along the projected model segment, in the image
@@ -880,7 +882,7 @@ mod tests {
         for exact in [false, true] {
             prob.exact_line_ends = exact;
             let o = Objective::new(&prob, PointModel::Ep1, LineModel::E3, &pose);
-            let e = o.normalized_error(0, &r, &c, &mut rows);
+            let e = o.normalized_error(np, &r, &c, &mut rows);
             let want = if exact { 0.8 * len / sigma } else { 0.0 };
             assert!((e - want).abs() < 1e-6 * (1.0 + want), "exact ends {exact}: error {e}, want {want}");
         }
@@ -1141,6 +1143,31 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The image-space error: a point's reprojection distance in pixels (the
+    /// problem's points are measured (0.7, -0.4) px off their projections:
+    /// 0.806 px), a line's RMS distance of its measured end points from the
+    /// projected model line; `None` for a point behind the camera.
+    #[test]
+    fn image_errors_are_pixel_distances() {
+        let (mut prob, pose) = problem();
+        let (r, c, kinv) = (pose.matrix(), pose.center(), prob.camera.k_inv());
+        let want = Vec2::new(0.7, -0.4).norm();
+        for i in 0..2 {
+            let e = Objective::image_error(&prob, &r, &c, &kinv, i).unwrap();
+            assert!((e - want).abs() < 1e-9, "point {i}: {e} against {want}");
+        }
+        let l = &prob.lines[0];
+        let projected = [l.a, l.b].map(|p| prob.camera.project(&pose.transform(&p)).unwrap());
+        let line = crate::geometry::ImageLine::through(&projected[0], &projected[1]).unwrap();
+        let (da, db) = (line.distance(&l.segment.a), line.distance(&l.segment.b));
+        let want = ((da * da + db * db) / 2.0).sqrt();
+        let e = Objective::image_error(&prob, &r, &c, &kinv, 2).unwrap();
+        assert!(want > 1.0 && (e - want).abs() < 1e-9, "line: {e} against {want}");
+        // the camera looks along +z of its frame: a point 1 unit behind it
+        prob.points[0].xyz = r.transpose() * Vec3::new(0.0, 0.0, -1.0) + c;
+        assert_eq!(Objective::image_error(&prob, &r, &c, &kinv, 0), None);
     }
 
     /// Every error model's analytic Jacobian agrees with central differences
