@@ -805,9 +805,8 @@ mod tests {
     fn a_cut_line_keeps_its_chi_square() {
         use rand::SeedableRng;
         use rand_distr::{Distribution, Normal};
-        // (the points stay: the line is observation np, after them)
         let (mut prob, pose) = problem();
-        let np = prob.points.len();
+        prob.points.clear();
         let k = prob.camera;
         let (a, b) = (prob.lines[0].a, prob.lines[0].b);
         let at = |t: f64| k.project(&pose.transform(&(a + (b - a) * t))).unwrap();
