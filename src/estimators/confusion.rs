@@ -21,31 +21,9 @@
 
 use super::residuals::{beyond_ends, Objective, E3};
 use super::solver::Prior;
+pub use super::verdict::{Confusion, CONFUSION_BOUND as BOUND};
 use super::{PoseEstimate, PoseProblem};
 use crate::geometry::{Mat6, Vec2};
-
-/// The variance ratio ([`Confusion::ratio`]) over which the pose rests on
-/// the confusable matches: without them its standard deviation along one
-/// direction grows more than tenfold (they carry over 99 % of its
-/// information there), and the verdict calls it suspect. Measured on the
-/// held-out mismatch scan (seeds 401-560, 30-60 % mismatches, every robust
-/// variant; 17449 ok frames with confusable inliers): the wrong ones left
-/// after the covariance takes them out lie at ratios 1.5-6.4 or 227-230,
-/// and 4 of the right ones lie over 100 (10 over 50, 342 over 10).
-pub const BOUND: f64 = 100.0;
-
-/// The confusable inliers of an estimate and how much of its information they carry.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Confusion {
-    /// (inlier, the rejected observation whose model feature it also fits),
-    /// observations indexed points first, then lines.
-    pub pairs: Vec<(usize, usize)>,
-    /// The largest ratio of the pose's variance without the confusable
-    /// inliers to its variance with them, over all directions (the largest
-    /// generalized eigenvalue of the information with them against without);
-    /// infinite when the others leave the pose undetermined.
-    pub ratio: f64,
-}
 
 /// Per inlier, the first rejected observation of its kind whose model
 /// feature (of other geometry) also fits the inlier's measurement within
@@ -143,10 +121,13 @@ pub fn confusion(
 }
 
 /// Takes the confusable inliers' information out of the estimate's
-/// covariance ([`confusion`]); keeps it where the others leave the pose
-/// undetermined (infinite ratio; the verdict then says so, as it does over
-/// [`BOUND`]).
-pub fn apply(est: &mut PoseEstimate, fit: &mut Objective, prior: Option<&Prior>, cut: f64) {
+/// covariance ([`confusion`]) when `confirm` (`RobustOptions::confirm_matches`);
+/// keeps it where the others leave the pose undetermined (infinite ratio;
+/// the verdict then says so, as it does over [`BOUND`]).
+pub fn apply(est: &mut PoseEstimate, fit: &mut Objective, prior: Option<&Prior>, cut: f64, confirm: bool) {
+    if !confirm {
+        return;
+    }
     let Some((c, without)) = confusion(fit, est, prior, cut) else { return };
     if let Some(information) = without {
         if let Ok(covariance) = super::solver::checked_covariance(&information) {

@@ -49,7 +49,7 @@ pub struct PoseEstimate {
     pub pinned: Vec<super::verdict::Pinned>,
     /// A robust variant's inliers that another model feature fits as well,
     /// and their share of the information ([`super::confusion`]).
-    pub confusion: Option<super::confusion::Confusion>,
+    pub confusion: Option<super::verdict::Confusion>,
     /// What the estimate's own evidence says of it ([`super::verdict`]).
     pub verdict: super::verdict::Verdict,
 }

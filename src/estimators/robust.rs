@@ -430,9 +430,7 @@ fn irls(task: &Task, kind: LossKind, scorer: &Objective, opts: &RobustOptions) -
     }
     est.inlier_cut = Some(cut);
     est.rival = inliers_alone(&mut fits.fit, &est, task.prior, task.solve);
-    if opts.confirm_matches {
-        super::confusion::apply(&mut est, &mut fits.fit, task.prior, cut);
-    }
+    super::confusion::apply(&mut est, &mut fits.fit, task.prior, cut, opts.confirm_matches);
     Ok(est)
 }
 
@@ -756,7 +754,6 @@ fn challenge(
     groups: Option<Groups>,
     opts: &RobustOptions,
 ) -> Result<PoseEstimate, PoseError> {
-    let max_irls = opts.max_irls;
     let mut fits = Fitting::new(task, scorer);
     // every candidate judged by MSAC's score at the consensus' cut, whatever the method
     let scoring = Scoring { msac: true, quantile: 0.5, trunc: TruncatedQuadratic { a: cut }, groups };
@@ -788,7 +785,7 @@ fn challenge(
         }
         // it carries the pose: do the others refute it?
         pinned.extend(deleted_residual(scorer, left_out, &sol, est.observations[left_out].hat, shift2));
-        let (pose, _) = fits.refit_soft(sol.pose, task.solve, cut, max_irls);
+        let (pose, _) = fits.refit_soft(sol.pose, task.solve, cut, opts.max_irls);
         let s = score(&pose, &mut rows, &mut u);
         if s.is_finite() {
             candidates.push((s, pose));
@@ -801,7 +798,7 @@ fn challenge(
             *w = if o.inlier { 1.0 } else { 0.0 };
         }
         if let Ok(sol) = minimize(&fits.fit, &start, task.prior, Params::All, task.solve) {
-            let (pose, _) = fits.refit_soft(sol.pose, task.solve, cut, max_irls);
+            let (pose, _) = fits.refit_soft(sol.pose, task.solve, cut, opts.max_irls);
             let s = score(&pose, &mut rows, &mut u);
             if s.is_finite() {
                 flip = Some(candidates.len());
@@ -845,9 +842,7 @@ fn challenge(
             (rival.distance2 > super::verdict::chi_square_999(6) && other).then_some(rival)
         })
         .min_by(|a, b| a.score_gap.total_cmp(&b.score_gap));
-    if opts.confirm_matches {
-        super::confusion::apply(&mut est, &mut fits.fit, task.prior, cut);
-    }
+    super::confusion::apply(&mut est, &mut fits.fit, task.prior, cut, opts.confirm_matches);
     Ok(est)
 }
 

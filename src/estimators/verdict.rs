@@ -385,7 +385,7 @@ pub struct Evidence<'a> {
     /// A consensus variant's inliers that carry the pose, each tested against the others.
     pub pinned: &'a [Pinned],
     /// A robust variant's inliers that another model feature fits as well.
-    pub confusion: Option<&'a super::confusion::Confusion>,
+    pub confusion: Option<&'a Confusion>,
     /// The inliers are the best of a search over minimal samples (LMedS,
     /// MSAC), not of one descent from a start (the M-estimators).
     pub sampled: bool,
@@ -469,10 +469,10 @@ fn ambiguity(r: Rival) -> Option<Suspicion> {
 }
 
 /// Confusable inliers ([`super::confusion`]) that carry the pose: without
-/// them its variance along one direction is over [`super::confusion::BOUND`]
+/// them its variance along one direction is over [`CONFUSION_BOUND`]
 /// times larger, or unbounded.
-fn confusable(problem: &PoseProblem, c: &super::confusion::Confusion) -> Option<Suspicion> {
-    let bound = super::confusion::BOUND;
+fn confusable(problem: &PoseProblem, c: &Confusion) -> Option<Suspicion> {
+    let bound = CONFUSION_BOUND;
     if c.ratio <= bound {
         return None;
     }
@@ -762,6 +762,30 @@ pub enum RivalKind {
     InliersAlone,
 }
 
+/// The variance ratio ([`Confusion::ratio`]) over which the pose rests on
+/// the confusable matches (`estimators::confusion`): without them its standard deviation along one
+/// direction grows more than tenfold (they carry over 99 % of its
+/// information there), and the verdict calls it suspect. Measured on the
+/// held-out mismatch scan (seeds 401-560, 30-60 % mismatches, every robust
+/// variant; 17449 ok frames with confusable inliers): the wrong ones left
+/// after the covariance takes them out lie at ratios 1.5-6.4 or 227-230,
+/// and 4 of the right ones lie over 100 (10 over 50, 342 over 10).
+pub const CONFUSION_BOUND: f64 = 100.0;
+
+/// The confusable inliers of an estimate (`estimators::confusion`) and how
+/// much of its information they carry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Confusion {
+    /// (inlier, the rejected observation whose model feature it also fits),
+    /// observations indexed points first, then lines.
+    pub pairs: Vec<(usize, usize)>,
+    /// The largest ratio of the pose's variance without the confusable
+    /// inliers to its variance with them, over all directions (the largest
+    /// generalized eigenvalue of the information with them against without);
+    /// infinite when the others leave the pose undetermined.
+    pub ratio: f64,
+}
+
 /// A second pose the estimate's own data support, and how far it lies.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Rival {
@@ -865,7 +889,7 @@ mod tests {
     /// pairs (inlier, then the feature it also fits).
     #[test]
     fn confusable_inliers_are_suspect_only_past_the_bound() {
-        use super::super::confusion::{Confusion, BOUND};
+        use super::{Confusion, CONFUSION_BOUND as BOUND};
         let mut problem = PoseProblem::new(crate::geometry::Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0));
         for id in ["lamp1", "lamp3"] {
             problem.points.push(super::super::PointCorrespondence {
