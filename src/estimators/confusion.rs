@@ -164,6 +164,103 @@ fn variance_ratio(with: &Mat6, without: &Mat6) -> f64 {
 mod tests {
     use super::*;
 
+    /// Which inliers are confusable, at a known pose with cut 2.5 and unit
+    /// sigma (a point's reach sqrt(2) 2.5 = 3.54 px): a point 3 px from a
+    /// rejected point's projection is, 4 px or 3 px off in v only (inside
+    /// the u window, outside the reach) is not, nor is a rejected point of
+    /// the same geometry, nor a rejected point beside an outlier; a segment
+    /// 1 px beside a rejected parallel line's projection is, a rejected line
+    /// on the same infinite 3D line is not, and a rejected line on the same
+    /// image line whose ends lie past the segment is only with approximate
+    /// line ends.
+    #[test]
+    fn confusable_inliers_fit_a_rejected_feature_of_other_geometry() {
+        use crate::estimators::{LineCorrespondence, PointCorrespondence, Variant};
+        use crate::geometry::{exp_so3, Intrinsics, Pose, Segment, Vec3};
+        let k = Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0);
+        let pose = Pose::from_center(exp_so3(&Vec3::new(0.05, -0.1, 0.02)), &Vec3::new(0.2, 0.1, -8.0));
+        let r = pose.matrix();
+        let uv = |x: &Vec3| k.project(&pose.transform(x)).unwrap();
+        // a model point whose projection is `d` px from that of `x`
+        let beside = |x: &Vec3, d: Vec2| {
+            let z = (r * (x - pose.center())).z;
+            x + r.transpose() * Vec3::new(d.x * z / 500.0, d.y * z / 500.0, 0.0)
+        };
+        let point = |id: &str, xyz: Vec3, uv: Vec2| PointCorrespondence {
+            id: id.into(),
+            xyz,
+            uv,
+            sigma: 1.0,
+            model_cov: None,
+            cov: None,
+        };
+        let mut prob = PoseProblem::new(k);
+        let xs = [
+            Vec3::new(-1.0, -1.0, 0.0),
+            Vec3::new(1.0, -1.0, 0.5),
+            Vec3::new(-1.0, 1.0, 1.0),
+            Vec3::new(1.0, 1.0, -0.5),
+        ];
+        // inliers 0-3, each measured where it projects
+        for (i, x) in xs.iter().enumerate() {
+            prob.points.push(point(&format!("in{i}"), *x, uv(x)));
+        }
+        // rejected (their measurements elsewhere): beside in0 by 3 px (confusable),
+        // in1 by 4 px (outside the u window), in2 by (0.5, 4) px (inside the
+        // window, outside the reach), in3's own geometry under another id
+        let far = Vec2::new(600.0, 400.0);
+        prob.points.push(point("near0", beside(&xs[0], Vec2::new(3.0, 0.0)), far));
+        prob.points.push(point("off1", beside(&xs[1], Vec2::new(4.0, 0.0)), far));
+        prob.points.push(point("v2", beside(&xs[2], Vec2::new(0.5, 4.0)), far));
+        prob.points.push(point("same3", xs[3], far));
+        let np = prob.points.len();
+        // lines: an inlier, a rejected parallel one 1 px beside it in the image,
+        // a rejected one on the same 3D line, and (exact ends) one collinear in the
+        // image but far past the measured segment
+        let (a, b) = (Vec3::new(-1.5, 0.0, 0.2), Vec3::new(1.5, 0.3, 0.2));
+        let line = |id: &str, a: Vec3, b: Vec3, seg: Segment| LineCorrespondence {
+            id: id.into(),
+            a,
+            b,
+            segment: seg,
+            sigma: 1.0,
+            model_cov: None,
+            end_sigma: None,
+        };
+        let seg = Segment::new(uv(&(a + (b - a) * 0.2)), uv(&(a + (b - a) * 0.8)));
+        let off_seg = Segment::new(far, far + Vec2::new(0.0, 30.0));
+        prob.lines.push(line("l_in", a, b, seg));
+        let up = |x: &Vec3| beside(x, Vec2::new(0.0, 1.0));
+        prob.lines.push(line("l_par", up(&a), up(&b), off_seg));
+        prob.lines.push(line("l_same", a + (b - a) * 2.0, a + (b - a) * 3.0, off_seg));
+        let mut est = crate::estimators::estimate(
+            &prob,
+            Variant::RAndT,
+            &pose,
+            None,
+            &crate::estimators::SolveOptions::default(),
+            &crate::estimators::RobustOptions::default(),
+        )
+        .unwrap();
+        est.pose = pose;
+        for (i, o) in est.observations.iter_mut().enumerate() {
+            o.inlier = i < 4 || i == np;
+        }
+        assert_eq!(confusable(&prob, &est, 2.5), vec![(0, 4), (np, np + 1)]);
+        // the parallel line alone is what makes l_in confusable; with exact
+        // ends, a line far along the same image line is not
+        // (on the rays through the points 1.5 and 2.5 of the way along l_in,
+        // 1.3 times as far: the same image line, another 3D line)
+        let c = pose.center();
+        let ray = |t: f64| c + (a + (b - a) * t - c) * 1.3;
+        prob.lines.truncate(1);
+        prob.lines.push(line("l_far", ray(1.5), ray(2.5), off_seg));
+        prob.exact_line_ends = false;
+        assert!(confusable(&prob, &est, 2.5).contains(&(np, np + 1)), "approximate ends: l_far fits");
+        prob.exact_line_ends = true;
+        assert_eq!(confusable(&prob, &est, 2.5), vec![(0, 4)], "exact ends: l_far is past the segment");
+    }
+
     /// The ratio is the worst direction's variance ratio: a diagonal pair
     /// gives the largest ratio of their entries, whatever the scaling, and
     /// a singular `without` gives infinity.
