@@ -15,9 +15,8 @@
 //! Feature matchers guard against this before the pose, by the ratio of
 //! the best to the second-best descriptor distance (Lowe 2004); this is
 //! the same guard after it, in the pose's geometry, for matches (a model's
-//! ids, a tracker's) that carry no descriptor. Without it, the held-out
-//! mismatch scan had ok frames 1-3 % of the depth off at center NEES 26-285
-//! (docs/methods.md, Verdicts, has the figures).
+//! ids, a tracker's) that carry no descriptor (docs/methods.md, Verdicts,
+//! Confusable matches, has what it changed).
 
 use super::residuals::{beyond_ends, Objective, E3};
 use super::solver::Prior;

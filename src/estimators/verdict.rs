@@ -765,11 +765,8 @@ pub enum RivalKind {
 /// The variance ratio ([`Confusion::ratio`]) over which the pose rests on
 /// the confusable matches (`estimators::confusion`): without them its standard deviation along one
 /// direction grows more than tenfold (they carry over 99 % of its
-/// information there), and the verdict calls it suspect. Measured on the
-/// held-out mismatch scan (seeds 401-560, 30-60 % mismatches, every robust
-/// variant; 17449 ok frames with confusable inliers): the wrong ones left
-/// after the covariance takes them out lie at ratios 1.5-6.4 or 227-230,
-/// and 4 of the right ones lie over 100 (10 over 50, 342 over 10).
+/// information there), and the verdict calls it suspect. How it was chosen,
+/// on the mismatch scan: docs/methods.md, Verdicts, Confusable matches.
 pub const CONFUSION_BOUND: f64 = 100.0;
 
 /// The confusable inliers of an estimate (`estimators::confusion`) and how
