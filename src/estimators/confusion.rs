@@ -163,17 +163,27 @@ fn variance_ratio(with: &Mat6, without: &Mat6) -> f64 {
 mod tests {
     use super::*;
 
-    /// Which inliers are confusable, at a known pose with cut 2.5 and unit
-    /// sigma (a point's reach sqrt(2) 2.5 = 3.54 px): a point 3 px from a
-    /// rejected point's projection is, 4 px or 3 px off in v only (inside
-    /// the u window, outside the reach) is not, nor is a rejected point of
-    /// the same geometry, nor a rejected point beside an outlier; a segment
-    /// 1 px beside a rejected parallel line's projection is, a rejected line
-    /// on the same infinite 3D line is not, and a rejected line on the same
-    /// image line whose ends lie past the segment is only with approximate
-    /// line ends.
-    #[test]
-    fn confusable_inliers_fit_a_rejected_feature_of_other_geometry() {
+    /// The problem of the confusion tests, at a known pose with cut 2.5 and
+    /// unit sigma: inliers in0-in3 and l_in measured where they project;
+    /// rejected near0 (3 px beside in0), off1, v2, same3, l_par (1 px beside
+    /// l_in) and l_same (on l_in's 3D line), measured far off.
+    struct Fixture {
+        prob: PoseProblem,
+        est: PoseEstimate,
+        np: usize,
+        pose: crate::geometry::Pose,
+        line: fn(
+            &str,
+            crate::geometry::Vec3,
+            crate::geometry::Vec3,
+            crate::geometry::Segment,
+        ) -> crate::estimators::LineCorrespondence,
+        a: crate::geometry::Vec3,
+        b: crate::geometry::Vec3,
+        off_seg: crate::geometry::Segment,
+    }
+
+    fn fixture() -> Fixture {
         use crate::estimators::{LineCorrespondence, PointCorrespondence, Variant};
         use crate::geometry::{exp_so3, Intrinsics, Pose, Segment, Vec3};
         let k = Intrinsics::new(640.0, 480.0, 500.0, 500.0, 320.0, 240.0);
@@ -245,6 +255,21 @@ mod tests {
         for (i, o) in est.observations.iter_mut().enumerate() {
             o.inlier = i < 4 || i == np;
         }
+        Fixture { prob, est, np, pose, line, a, b, off_seg }
+    }
+
+    /// Which inliers are confusable, at a known pose with cut 2.5 and unit
+    /// sigma (a point's reach sqrt(2) 2.5 = 3.54 px): a point 3 px from a
+    /// rejected point's projection is, 4 px or 3 px off in v only (inside
+    /// the u window, outside the reach) is not, nor is a rejected point of
+    /// the same geometry, nor a rejected point beside an outlier; a segment
+    /// 1 px beside a rejected parallel line's projection is, a rejected line
+    /// on the same infinite 3D line is not, and a rejected line on the same
+    /// image line whose ends lie past the segment is only with approximate
+    /// line ends.
+    #[test]
+    fn confusable_inliers_fit_a_rejected_feature_of_other_geometry() {
+        let Fixture { mut prob, est, np, pose, line, a, b, off_seg } = fixture();
         assert_eq!(confusable(&prob, &est, 2.5), vec![(0, 4), (np, np + 1)]);
         // the parallel line alone is what makes l_in confusable; with exact
         // ends, a line far along the same image line is not
@@ -272,5 +297,63 @@ mod tests {
         let mut singular = without;
         singular[(2, 2)] = 0.0;
         assert_eq!(variance_ratio(&with, &singular), f64::INFINITY);
+    }
+
+    /// The covariance `apply` leaves is that of the inliers at their own
+    /// weights and the prior, less the confusable ones (in0 and l_in): it
+    /// equals the information built by hand from the other inliers (to
+    /// 1e-9 of its size), the ratio is that of the two informations, and
+    /// `confirm` false leaves the estimate as it was. With in3 rejected
+    /// too, the other inliers (in1 and in2: four rows) leave the pose
+    /// undetermined: the ratio is infinite and the covariance stays.
+    #[test]
+    fn confusable_inliers_information_is_taken_out_of_the_covariance() {
+        use crate::estimators::Variant;
+        use crate::geometry::Vec6;
+        let Fixture { prob, mut est, np, pose, .. } = fixture();
+        // in1 at half weight, so that the weights are seen to be kept
+        est.observations[1].weight = 0.5;
+        let prior = Prior { mean: pose, information: Mat6::from_diagonal(&Vec6::new(10.0, 20.0, 30.0, 1.0, 2.0, 3.0)) };
+        let (pm, lm) = Variant::RAndT.models();
+        let info_of = |weights: &[f64]| {
+            let mut obj = Objective::new(&prob, pm, lm, &pose);
+            obj.obs_weights = weights.to_vec();
+            obj.normal_equations(&pose, &mut Vec::new()).unwrap().0 + prior.information
+        };
+        let n = prob.n_obs();
+        let weights = |skip: &[usize]| -> Vec<f64> {
+            (0..n)
+                .map(|i| {
+                    let o = &est.observations[i];
+                    if o.inlier && !skip.contains(&i) {
+                        o.weight
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        };
+        let (with, without) = (info_of(&weights(&[])), info_of(&weights(&[0, np])));
+        let before = est.clone();
+        let mut fit = Objective::new(&prob, pm, lm, &pose);
+        apply(&mut est, &mut fit, Some(&prior), 2.5, false);
+        assert_eq!(est.covariance, before.covariance, "confirm false changes nothing");
+        assert!(est.confusion.is_none());
+        apply(&mut est, &mut fit, Some(&prior), 2.5, true);
+        let c = est.confusion.clone().expect("in0 and l_in are confusable");
+        assert_eq!(c.pairs, vec![(0, 4), (np, np + 1)]);
+        let size = without.norm();
+        assert!((est.information - without).norm() < 1e-9 * size, "{}", (est.information - without).norm() / size);
+        let cov = without.try_inverse().unwrap();
+        assert!((est.covariance - cov).norm() < 1e-9 * cov.norm());
+        let ratio = variance_ratio(&with, &without);
+        assert!(ratio > 1.5 && (c.ratio - ratio).abs() < 1e-9 * ratio, "{} against {ratio}", c.ratio);
+        // without the prior, in1 and in2 alone leave the pose undetermined
+        let Fixture { mut est, .. } = fixture();
+        est.observations[3].inlier = false;
+        let before = est.clone();
+        apply(&mut est, &mut fit, None, 2.5, true);
+        assert_eq!(est.confusion.as_ref().map(|c| c.ratio), Some(f64::INFINITY));
+        assert_eq!(est.covariance, before.covariance, "an undetermined pose keeps its covariance");
     }
 }
