@@ -11,7 +11,9 @@
 //! `--unconfirmed` lets the covariance count confusable inliers too
 //! (`RobustOptions::confirm_matches` false), as before it took them out.
 //!
-//!     cargo run --release --example mismatch_verdicts [-- --seeds 101-110] [--rates 0,0.3,0.5,0.6] [--approximate-ends] [--unconfirmed]
+//! `--scenes` and `--variants` (comma-separated names) narrow the scan.
+//!
+//!     cargo run --release --example mismatch_verdicts [-- --seeds 101-110] [--rates 0,0.3,0.5,0.6] [--scenes box] [--variants huber_img] [--approximate-ends] [--unconfirmed]
 
 use waymark::estimators::{Method, Variant};
 use waymark::pipeline::{solve_sequence, RunOptions, VerdictClass};
@@ -37,13 +39,22 @@ fn main() {
     // `--unconfirmed`: the covariance counts every inlier, confusable ones too
     // (`RobustOptions::confirm_matches` false), for comparison
     let confirm = !args.iter().any(|a| a == "--unconfirmed");
-    let robust: Vec<Variant> = Variant::ALL.iter().copied().filter(|v| v.method() != Method::LeastSquares).collect();
+    // `--scenes box` and `--variants huber_img,huber_mod` narrow the scan
+    let list = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).map(|l| l.split(',').map(String::from).collect::<Vec<_>>());
+    let scenes = list("--scenes").unwrap_or_else(|| vec!["hallway".into(), "outdoor".into(), "box".into()]);
+    let named = list("--variants");
+    let robust: Vec<Variant> = Variant::ALL
+        .iter()
+        .copied()
+        .filter(|v| v.method() != Method::LeastSquares)
+        .filter(|v| named.as_ref().is_none_or(|n| n.iter().any(|x| x == v.name())))
+        .collect();
     println!("seeds {first}-{last}; variants {}", robust.iter().map(|v| v.name()).collect::<Vec<_>>().join(","));
     println!("{:<8} {:>5} {:>7} {:>7} {:>9} {:>14}", "scene", "rate", "frames", "ok", "not ok", "wrong but ok");
     let mut worst: Vec<String> = Vec::new();
     // the frames not ok without mismatches, and why
     let mut clean: Vec<String> = Vec::new();
-    for name in ["hallway", "outdoor", "box"] {
+    for name in scenes.iter().map(String::as_str) {
         for &rate in &rates {
             let (mut frames, mut ok, mut wrong) = (0, 0, 0);
             for seed in first..=last {
