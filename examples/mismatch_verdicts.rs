@@ -40,7 +40,12 @@ fn main() {
     // (`RobustOptions::confirm_matches` false), for comparison
     let confirm = !args.iter().any(|a| a == "--unconfirmed");
     // `--scenes box` and `--variants huber_img,huber_mod` narrow the scan
-    let list = |flag: &str| args.iter().position(|a| a == flag).and_then(|i| args.get(i + 1)).map(|l| l.split(',').map(String::from).collect::<Vec<_>>());
+    let list = |flag: &str| {
+        args.iter()
+            .position(|a| a == flag)
+            .and_then(|i| args.get(i + 1))
+            .map(|l| l.split(',').map(String::from).collect::<Vec<_>>())
+    };
     let scenes = list("--scenes").unwrap_or_else(|| vec!["hallway".into(), "outdoor".into(), "box".into()]);
     let named = list("--variants");
     let robust: Vec<Variant> = Variant::ALL

@@ -403,6 +403,62 @@ fn huber_pulled_by_mismatches_is_suspect() {
     }
 }
 
+/// A start far off leaves the covariance of a start near: E_1 and E_2
+/// hold the measured lines' noise where the start projects the model end
+/// points, and from 30 degrees off (about six axes) that noise can be
+/// nearly singular where the estimate's is not. On the box (seeds 1-5, no
+/// mismatches), `r_and_t` and `r_and_t_img` from each such start, where
+/// they reach the fit from the truth (within 0.1 % of the distance), give
+/// a covariance within a variance ratio of 2 (`dispatch::NOISE_MOVED`, a
+/// factor sqrt 2 in standard deviation, in every direction) of that fit's:
+/// measured 1.41 (on scenes this test did not grow up with: the hallway
+/// 1.79, the street 1.98); with the covariance of the noise held from the
+/// start, up to 4.59 on the box (9 of the starts over 2) and 31.6 on the
+/// hallway. At least 300 of the 600 starts must reach it (353 do).
+#[test]
+fn a_start_far_off_leaves_the_covariance_of_a_start_near() {
+    use waymark::estimators::solver::variance_ratio;
+    let (mut reached, mut worst) = (0, (0.0, String::new()));
+    for seed in 1..=5 {
+        let seq = synthetic("box", &SynthOptions { outliers: 0.0, seed, render: false, ..SynthOptions::default() });
+        for f in 0..SynthOptions::default().frames {
+            let (problem, _) = waymark::frame::frame_problem(&seq, f, waymark::frame::Features::Both);
+            let truth = seq.ground_truth[&f];
+            for v in [Variant::RAndT, Variant::RAndTImg] {
+                let near =
+                    estimate(&problem, v, &truth, None, &SolveOptions::default(), &RobustOptions::default()).unwrap();
+                for axis in [
+                    [1.0, 0.0, 0.0],
+                    [0.0, 1.0, 0.0],
+                    [0.0, 0.0, 1.0],
+                    [1.0, 1.0, 0.0],
+                    [0.0, 1.0, 1.0],
+                    [1.0, 0.0, 1.0],
+                ] {
+                    let w = nalgebra::Vector3::from(axis).normalize() * 30f64.to_radians();
+                    let start = truth.perturbed(&nalgebra::Vector6::new(w.x, w.y, w.z, 0.0, 0.0, 0.0));
+                    let Ok(far) =
+                        estimate(&problem, v, &start, None, &SolveOptions::default(), &RobustOptions::default())
+                    else {
+                        continue;
+                    };
+                    if far.pose.difference(&near.pose).norm() > 1e-3 * truth.center().norm() {
+                        continue;
+                    }
+                    reached += 1;
+                    let ratio = variance_ratio(&far.covariance, &near.covariance)
+                        .max(variance_ratio(&near.covariance, &far.covariance));
+                    if ratio > worst.0 {
+                        worst = (ratio, format!("seed {seed} frame {f} {v} about {axis:?}"));
+                    }
+                }
+            }
+        }
+    }
+    assert!(reached >= 300, "only {reached} of 600 starts reached the fit from the truth");
+    assert!(worst.0 <= 2.0, "variance ratio {:.2} to the fit from the truth ({})", worst.0, worst.1);
+}
+
 /// A consensus that leaving out one influential inlier turns into another
 /// of nearly the same score is ambiguous. Outdoor, 50 % mismatches, seed
 /// 9, frame 3, `msac` from a prediction 3 units above the truth: it settles on a consensus whose challenge finds a

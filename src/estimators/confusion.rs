@@ -19,7 +19,7 @@
 //! Confusable matches, has what it changed).
 
 use super::residuals::{beyond_ends, Objective, E3};
-use super::solver::Prior;
+use super::solver::{variance_ratio, Prior};
 pub use super::verdict::{Confusion, CONFUSION_BOUND as BOUND};
 use super::{PoseEstimate, PoseProblem};
 use crate::geometry::{Mat6, Vec2};
@@ -135,28 +135,6 @@ pub fn apply(est: &mut PoseEstimate, fit: &mut Objective, prior: Option<&Prior>,
         }
     }
     est.confusion = Some(c);
-}
-
-/// The largest generalized eigenvalue of `with` against `without`: the
-/// largest ratio, over directions, of the variance `without` gives to the
-/// variance `with` gives; infinite when `without` is singular.
-fn variance_ratio(with: &Mat6, without: &Mat6) -> f64 {
-    // Jacobi scaling first, so that rotation and translation (radians and
-    // model units) do not set the numerical floor
-    let d = with.map_diagonal(|x| if x > 0.0 { 1.0 / x.sqrt() } else { 1.0 });
-    let s = Mat6::from_diagonal(&d);
-    let (w, wo) = (s * with * s, s * without * s);
-    let Some(chol) = wo.cholesky() else { return f64::INFINITY };
-    let l_inv = chol.l().try_inverse().unwrap_or_else(Mat6::zeros);
-    let m = l_inv * w * l_inv.transpose();
-    let top = m.symmetric_eigen().eigenvalues.max();
-    // an information without that is nearly singular leaves the pose
-    // undetermined by the others: as good as infinite
-    if top.is_finite() && wo.symmetric_eigen().eigenvalues.min() > 1e-12 * w.symmetric_eigen().eigenvalues.max() {
-        top
-    } else {
-        f64::INFINITY
-    }
 }
 
 #[cfg(test)]
@@ -283,20 +261,6 @@ mod tests {
         assert!(confusable(&prob, &est, 2.5).contains(&(np, np + 1)), "approximate ends: l_far fits");
         prob.exact_line_ends = true;
         assert_eq!(confusable(&prob, &est, 2.5), vec![(0, 4)], "exact ends: l_far is past the segment");
-    }
-
-    /// The ratio is the worst direction's variance ratio: a diagonal pair
-    /// gives the largest ratio of their entries, whatever the scaling, and
-    /// a singular `without` gives infinity.
-    #[test]
-    fn the_variance_ratio_is_the_worst_directions() {
-        let with = Mat6::from_diagonal(&crate::geometry::Vec6::new(4.0, 1e6, 9.0, 1.0, 2.0, 1e-4));
-        let without = Mat6::from_diagonal(&crate::geometry::Vec6::new(4.0, 2.5e5, 1.0, 1.0, 2.0, 1e-4));
-        assert!((variance_ratio(&with, &without) - 9.0).abs() < 1e-9, "{}", variance_ratio(&with, &without));
-        assert!((variance_ratio(&with, &with) - 1.0).abs() < 1e-9);
-        let mut singular = without;
-        singular[(2, 2)] = 0.0;
-        assert_eq!(variance_ratio(&with, &singular), f64::INFINITY);
     }
 
     /// The covariance `apply` leaves is that of the inliers at their own

@@ -33,11 +33,72 @@ pub fn estimate(
     opts.check().map_err(|e| PoseError::InvalidInput(e.0))?;
     if variant.method() != Method::LeastSquares {
         robust.check().map_err(|e| PoseError::InvalidInput(e.0))?;
-        let mut est = super::robust::estimate_robust(problem, variant, start, prior, opts, robust)?;
-        est.judge(problem, prior);
-        return Ok(est);
     }
-    let mut est = super::least_squares::solve(problem, variant, start, prior, opts)?;
+    let mut est = if variant.method() != Method::LeastSquares {
+        super::robust::estimate_robust(problem, variant, start, prior, opts, robust)?
+    } else {
+        super::least_squares::solve(problem, variant, start, prior, opts)?
+    };
+    noise_at_the_estimate(problem, variant, start, &mut est);
     est.judge(problem, prior);
     Ok(est)
+}
+
+/// The variance ratio (either way, in the worst direction) between the
+/// data's information at the estimate with the noise model taken at the
+/// start and with it taken at the estimate, past which the covariance
+/// takes the estimate's ([`noise_at_the_estimate`]): a standard deviation
+/// off by more than a factor sqrt 2.
+pub const NOISE_MOVED: f64 = 2.0;
+
+/// The covariance with the noise model of the estimate when the one the
+/// fit held differs materially. E_1's distance scales, and where along a
+/// measured line E_1 and E_2 take its noise (section 2.4.1,
+/// `residuals::Objective::new`), are taken at the start and held through
+/// the fit, as the thesis holds them (taken at each step's pose,
+/// Gauss-Newton wanders). The thesis' starts are close; a start far off (a
+/// motion model's prediction 30-50 degrees from the truth) can put both
+/// ends of a line's projection at one place along its measured segment,
+/// where the two distances' noise is nearly singular: the covariance then
+/// trusts that line's turn a hundredfold (the box at 30 % mismatches,
+/// `huber_img`: center NEES 1316, 2 % of the depth off, `ok`). The data's
+/// information at the estimate is computed with both noise models (the
+/// estimate's weights); when they differ by more than [`NOISE_MOVED`] in
+/// variance along some direction, the data's part of the covariance is
+/// exchanged: `C - H_start^-1 + H_est^-1`, which keeps what the robust
+/// estimators added to it (the confusable inliers taken out, the outliers'
+/// pull). The pose stays: fitted again from the estimate with the noise
+/// held there, the box's frames that were rightly suspect settled on
+/// wrong poses their own noise model passed `ok` (5 frames of 1600 at NEES
+/// 24-874), since the noise at the estimate lets the estimate choose where
+/// its lines are uncertain. Starts near the truth leave the ratio near 1
+/// and nothing changes (docs/methods.md, "A start far off").
+fn noise_at_the_estimate(problem: &PoseProblem, variant: Variant, start: &Pose, est: &mut PoseEstimate) {
+    use super::residuals::{LineModel, Objective, PointModel};
+    let (pm, lm) = variant.models();
+    let lines_move = !problem.lines.is_empty() && matches!(lm, LineModel::E1 | LineModel::E2);
+    if pm != PointModel::E1 && !lines_move {
+        return;
+    }
+    let information = |from: &Pose| {
+        let mut obj = Objective::new(problem, pm, lm, from);
+        for (w, o) in obj.obs_weights.iter_mut().zip(&est.observations) {
+            *w = o.weight;
+        }
+        obj.normal_equations(&est.pose, &mut Vec::new()).ok().map(|r| r.0)
+    };
+    let (Some(held), Some(here)) = (information(start), information(&est.pose)) else { return };
+    let ratio = super::solver::variance_ratio(&held, &here).max(super::solver::variance_ratio(&here, &held));
+    // (a singular information either way: nothing to compare)
+    if !(ratio.is_finite() && ratio > NOISE_MOVED) {
+        return;
+    }
+    let (Some(c_held), Some(c_here)) = (held.try_inverse(), here.try_inverse()) else { return };
+    let c = est.covariance - c_held + c_here;
+    let c = (c + c.transpose()) * 0.5;
+    // (kept only when it is a covariance: positive definite, well conditioned)
+    if let Ok(information) = super::solver::checked_covariance(&c) {
+        est.covariance = c;
+        est.information = information;
+    }
 }

@@ -299,6 +299,28 @@ pub fn checked_covariance(a: &Mat6) -> Result<Mat6, PoseError> {
     }
 }
 
+/// The largest generalized eigenvalue of `with` against `without`: the
+/// largest ratio, over directions, of the variance `without` gives to the
+/// variance `with` gives; infinite when `without` is singular.
+pub fn variance_ratio(with: &Mat6, without: &Mat6) -> f64 {
+    // Jacobi scaling first, so that rotation and translation (radians and
+    // model units) do not set the numerical floor
+    let d = with.map_diagonal(|x| if x > 0.0 { 1.0 / x.sqrt() } else { 1.0 });
+    let s = Mat6::from_diagonal(&d);
+    let (w, wo) = (s * with * s, s * without * s);
+    let Some(chol) = wo.cholesky() else { return f64::INFINITY };
+    let l_inv = chol.l().try_inverse().unwrap_or_else(Mat6::zeros);
+    let m = l_inv * w * l_inv.transpose();
+    let top = m.symmetric_eigen().eigenvalues.max();
+    // an information without that is nearly singular leaves the pose
+    // undetermined by the others: as good as infinite
+    if top.is_finite() && wo.symmetric_eigen().eigenvalues.min() > 1e-12 * w.symmetric_eigen().eigenvalues.max() {
+        top
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// [`check_condition`]'s decision for `m` (block `n` of `a`, the identity
 /// elsewhere) given `m^-1` (`None`: not positive definite).
 fn condition_from_inverse(m: &Mat6, inv: Option<&Mat6>, a: &Mat6, n: std::ops::Range<usize>) -> Result<(), PoseError> {
@@ -384,6 +406,21 @@ pub fn behind_error(obj: &Objective, pose: &Pose) -> PoseError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The ratio is the worst direction's variance ratio: a diagonal pair
+    /// gives the largest ratio of their entries, whatever the scaling, and
+    /// a singular `without` gives infinity.
+    #[test]
+    fn the_variance_ratio_is_the_worst_directions() {
+        let with = Mat6::from_diagonal(&Vec6::new(4.0, 1e6, 9.0, 1.0, 2.0, 1e-4));
+        let without = Mat6::from_diagonal(&Vec6::new(4.0, 2.5e5, 1.0, 1.0, 2.0, 1e-4));
+        assert!((variance_ratio(&with, &without) - 9.0).abs() < 1e-9, "{}", variance_ratio(&with, &without));
+        assert!((variance_ratio(&with, &with) - 1.0).abs() < 1e-9);
+        let mut singular = without;
+        singular[(2, 2)] = 0.0;
+        assert_eq!(variance_ratio(&with, &singular), f64::INFINITY);
+    }
+
     use rand::{Rng, SeedableRng};
 
     /// The norm bound never changes a decision: on random information
