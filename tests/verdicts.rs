@@ -403,6 +403,40 @@ fn huber_pulled_by_mismatches_is_suspect() {
     }
 }
 
+/// A pull that the pull test lets pass is still in the covariance: on the
+/// box at 30 % mismatches (seeds 7, 24 and 29), Huber's `ok` frames that
+/// its outliers pulled 3-4 % of the depth off the truth were outside their
+/// own covariance (center NEES 24-30, over the 21.1 of `wrong`) in five
+/// frame-variants before the covariance took the pull in (`C + b b^T`, `b`
+/// the estimate's offset from its inliers' own fit). The control: those
+/// frames are still `ok` and off by over 1 % of the depth (at least 3 of
+/// them; 8 are), so the test is of the covariance, not of a verdict that stopped
+/// passing them.
+#[test]
+fn huber_pulled_by_mismatches_is_within_its_covariance() {
+    let (mut wrong_ok, mut off_ok) = (Vec::new(), 0);
+    for seed in [7, 24, 29] {
+        let seq = synthetic("box", &SynthOptions { outliers: 0.3, seed, render: false, ..SynthOptions::default() });
+        for (v, results) in
+            [Variant::HuberImg, Variant::HuberMod].into_iter().zip(solve(&seq, &[Variant::HuberImg, Variant::HuberMod]))
+        {
+            for r in results {
+                let Ok(e) = &r.result else { continue };
+                if !e.verdict.is_ok() {
+                    continue;
+                }
+                let c = seq.ground_truth[&r.frame].center();
+                off_ok += ((e.pose.center() - c).norm() > 0.01 * c.norm()) as usize;
+                if wrong(&seq, r.frame, e) {
+                    wrong_ok.push(format!("seed {seed} frame {} {v}", r.frame));
+                }
+            }
+        }
+    }
+    assert!(wrong_ok.is_empty(), "ok but outside its covariance: {wrong_ok:?}");
+    assert!(off_ok >= 3, "only {off_ok} ok frames off by over 1 % of the distance: nothing tested");
+}
+
 /// A start far off leaves the covariance of a start near: E_1 and E_2
 /// hold the measured lines' noise where the start projects the model end
 /// points, and from 30 degrees off (about six axes) that noise can be

@@ -431,7 +431,35 @@ fn irls(task: &Task, kind: LossKind, scorer: &Objective, opts: &RobustOptions) -
     est.inlier_cut = Some(cut);
     est.rival = inliers_alone(&mut fits.fit, &est, task.prior, task.solve);
     super::confusion::apply(&mut est, &mut fits.fit, task.prior, cut, opts.confirm_matches);
+    // (without an outlier the inliers alone are every observation, and the
+    // offset is the loss's reweighting of noise, not a pull)
+    if let Some(alone) = est.rival.as_ref().map(|r| r.pose).filter(|_| est.observations.iter().any(|o| !o.inlier)) {
+        with_pull(&mut est, &alone);
+    }
     Ok(est)
+}
+
+/// An M-estimator's covariance with its outliers' pull in it: `C + b b^T`,
+/// where `b` is the estimate's offset from its inliers' own fit
+/// ([`inliers_alone`]), the mean square error about the truth when the
+/// inliers are right (the outliers' share of the estimate is a bias, not
+/// noise: Baarda's external reliability reads it so). The pull test
+/// ([`RivalKind::InliersAlone`]) calls a pull beyond the 99 % point of 6
+/// dof suspect; under it (a squared distance of 4.9-16.7 in the
+/// covariance's own units), a dozen mismatches pulling one way left Huber's
+/// estimate `ok` and outside its covariance (the box at 30 %: center NEES
+/// 22-39 in 8 of 1600 frame-variants), which now holds it
+/// (docs/methods.md, "The outliers' pull"). Without outliers `b` is the
+/// loss' reweighting of noise, and the caller leaves the covariance as it
+/// is.
+fn with_pull(est: &mut PoseEstimate, alone: &Pose) {
+    let b = est.pose.difference(alone);
+    let covariance = est.covariance + b * b.transpose();
+    // (the inverse of a covariance is checked as an information's is)
+    if let Ok(information) = super::solver::checked_covariance(&covariance) {
+        est.information = information;
+        est.covariance = covariance;
+    }
 }
 
 /// An M-estimator's pose refitted on its inliers alone (least squares from
