@@ -382,3 +382,20 @@ fn no_initial_estimate_is_not_taken_in_by_a_far_wall() {
     let off = (r.best.pose.center() - truth).norm();
     assert!(off < 0.01 * 34.7, "{off} ft from the truth: {:?}", r.best.pose.center());
 }
+
+/// The robust options are checked for the robust variants and only for
+/// them: a threshold of zero is an invalid input to `msac` and `tuk_wts`
+/// (named in the error), and no concern of `r_and_t`, which solves.
+#[test]
+fn robust_options_are_checked_for_robust_variants_only() {
+    let (p, truth, _) = points_problem(30, 0.0, 7);
+    let bad = RobustOptions { threshold: 0.0, ..RobustOptions::default() };
+    for v in [Variant::Msac, Variant::TukWts] {
+        match estimate(&p, v, &truth, None, &SolveOptions::default(), &bad) {
+            Err(PoseError::InvalidInput(why)) => assert!(why.contains("threshold"), "{v}: {why}"),
+            other => panic!("{v} with a zero threshold: {:?}", other.map(|e| e.verdict.status())),
+        }
+    }
+    let e = estimate(&p, Variant::RAndT, &truth, None, &SolveOptions::default(), &bad).unwrap();
+    assert!(e.pose.difference(&truth).norm() < 1e-2, "r_and_t off: {:?}", e.pose.difference(&truth));
+}
