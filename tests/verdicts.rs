@@ -493,6 +493,53 @@ fn a_start_far_off_leaves_the_covariance_of_a_start_near() {
     assert!(worst.0 <= 2.0, "variance ratio {:.2} to the fit from the truth ({})", worst.0, worst.1);
 }
 
+/// `r_then_t` takes E_1's weights (each point's distance from the center)
+/// at its own pose, so its covariance owes nothing to the start and the
+/// exchange of the noise model must leave it alone: on the box's points
+/// alone (seeds 1-5), from centers moved by half the distance to the scene
+/// along six directions (all 300 reach the fit from the truth), the
+/// covariance is within a variance ratio of 1.01 of that fit's (measured
+/// 1.00; exchanged as if its noise were the start's, 1.72).
+#[test]
+fn r_then_t_owes_its_covariance_nothing_from_the_start() {
+    use waymark::estimators::solver::variance_ratio;
+    let (mut reached, mut worst) = (0, (0.0, String::new()));
+    for seed in 1..=5 {
+        let seq = synthetic("box", &SynthOptions { outliers: 0.0, seed, render: false, ..SynthOptions::default() });
+        for f in 0..SynthOptions::default().frames {
+            let (mut problem, _) = waymark::frame::frame_problem(&seq, f, waymark::frame::Features::Both);
+            problem.lines.clear();
+            let truth = seq.ground_truth[&f];
+            let opts = (SolveOptions::default(), RobustOptions::default());
+            let Ok(near) = estimate(&problem, Variant::RThenT, &truth, None, &opts.0, &opts.1) else { continue };
+            let half = 0.5 * truth.center().norm();
+            for axis in [
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+                [-1.0, 0.0, 0.0],
+                [0.0, -1.0, 0.0],
+                [0.0, 0.0, -1.0],
+            ] {
+                let d = nalgebra::Vector3::from(axis) * half;
+                let start = truth.perturbed(&nalgebra::Vector6::new(0.0, 0.0, 0.0, d.x, d.y, d.z));
+                let Ok(far) = estimate(&problem, Variant::RThenT, &start, None, &opts.0, &opts.1) else { continue };
+                if far.pose.difference(&near.pose).norm() > 1e-3 * truth.center().norm() {
+                    continue;
+                }
+                reached += 1;
+                let ratio = variance_ratio(&far.covariance, &near.covariance)
+                    .max(variance_ratio(&near.covariance, &far.covariance));
+                if ratio > worst.0 {
+                    worst = (ratio, format!("seed {seed} frame {f} from {axis:?}"));
+                }
+            }
+        }
+    }
+    assert!(reached >= 250, "only {reached} of 300 starts reached the fit from the truth");
+    assert!(worst.0 <= 1.01, "variance ratio {:.2} to the fit from the truth ({})", worst.0, worst.1);
+}
+
 /// A consensus that leaving out one influential inlier turns into another
 /// of nearly the same score is ambiguous. Outdoor, 50 % mismatches, seed
 /// 9, frame 3, `msac` from a prediction 3 units above the truth: it settles on a consensus whose challenge finds a

@@ -39,7 +39,7 @@ pub fn estimate(
     } else {
         super::least_squares::solve(problem, variant, start, prior, opts)?
     };
-    noise_at_the_estimate(problem, variant, start, &mut est);
+    noise_at_the_estimate(problem, variant, &mut est);
     est.judge(problem, prior);
     Ok(est)
 }
@@ -56,7 +56,8 @@ pub const NOISE_MOVED: f64 = 2.0;
 /// measured line E_1 and E_2 take its noise (section 2.4.1,
 /// `residuals::Objective::new`), are taken at the start and held through
 /// the fit, as the thesis holds them (taken at each step's pose,
-/// Gauss-Newton wanders). The thesis' starts are close; a start far off (a
+/// Gauss-Newton wanders), and the covariance has them from there
+/// (`PoseEstimate::noise_from`; `r_then_t`'s are its own pose's). The thesis' starts are close; a start far off (a
 /// motion model's prediction 30-50 degrees from the truth) can put both
 /// ends of a line's projection at one place along its measured segment,
 /// where the two distances' noise is nearly singular: the covariance then
@@ -73,11 +74,14 @@ pub const NOISE_MOVED: f64 = 2.0;
 /// 24-874), since the noise at the estimate lets the estimate choose where
 /// its lines are uncertain. Starts near the truth leave the ratio near 1
 /// and nothing changes (docs/methods.md, "A start far off").
-fn noise_at_the_estimate(problem: &PoseProblem, variant: Variant, start: &Pose, est: &mut PoseEstimate) {
+fn noise_at_the_estimate(problem: &PoseProblem, variant: Variant, est: &mut PoseEstimate) {
     use super::residuals::{LineModel, Objective, PointModel};
     let (pm, lm) = variant.models();
     let lines_move = !problem.lines.is_empty() && matches!(lm, LineModel::E1 | LineModel::E2);
-    if pm != PointModel::E1 && !lines_move {
+    let start = est.noise_from;
+    // (E_p1 and E_3 take nothing from the start; `r_then_t`'s noise is its
+    // own pose's already)
+    if pm != PointModel::E1 && !lines_move || start == est.pose {
         return;
     }
     let information = |from: &Pose| {
@@ -87,7 +91,7 @@ fn noise_at_the_estimate(problem: &PoseProblem, variant: Variant, start: &Pose, 
         }
         obj.normal_equations(&est.pose, &mut Vec::new()).ok().map(|r| r.0)
     };
-    let (Some(held), Some(here)) = (information(start), information(&est.pose)) else { return };
+    let (Some(held), Some(here)) = (information(&start), information(&est.pose)) else { return };
     let ratio = super::solver::variance_ratio(&held, &here).max(super::solver::variance_ratio(&here, &held));
     // (a singular information either way: nothing to compare)
     if !(ratio.is_finite() && ratio > NOISE_MOVED) {

@@ -52,6 +52,10 @@ pub struct PoseEstimate {
     pub confusion: Option<super::verdict::Confusion>,
     /// What the estimate's own evidence says of it ([`super::verdict`]).
     pub verdict: super::verdict::Verdict,
+    /// Where the covariance's noise model was taken (E_1's distances, and
+    /// where along each measured line E_1 and E_2 take its noise): the
+    /// start, as the fit held it; `r_then_t`'s own pose.
+    pub noise_from: Pose,
 }
 
 /// What a fit says of one observation (points first, then lines).
@@ -312,6 +316,7 @@ pub(crate) fn finish(
         pinned: Vec::new(),
         confusion: None,
         verdict: Default::default(),
+        noise_from: weights_from,
     })
 }
 
