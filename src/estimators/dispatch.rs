@@ -92,9 +92,8 @@ fn noise_at_the_estimate(problem: &PoseProblem, variant: Variant, est: &mut Pose
         obj.normal_equations(&est.pose, &mut Vec::new()).ok().map(|r| r.0)
     };
     let (Some(held), Some(here)) = (information(&start), information(&est.pose)) else { return };
-    let ratio = super::solver::variance_ratio(&held, &here).max(super::solver::variance_ratio(&here, &held));
     // (a singular information either way: nothing to compare)
-    if !(ratio.is_finite() && ratio > NOISE_MOVED) {
+    if super::solver::within_variance_ratio(&held, &here, NOISE_MOVED) != Some(false) {
         return;
     }
     let (Some(c_held), Some(c_here)) = (held.try_inverse(), here.try_inverse()) else { return };

@@ -321,6 +321,22 @@ pub fn variance_ratio(with: &Mat6, without: &Mat6) -> f64 {
     }
 }
 
+/// Whether `a` and `b` give variances within a factor `k` of each other in
+/// every direction (`b / k <= a <= k b` in the Loewner order): `k a - b`
+/// and `k b - a` both positive definite, two Cholesky factorizations and
+/// no eigenvalues (the generalized eigenvalues of the pair all lie in
+/// `(1/k, k)` exactly then). `None` when `a` or `b` is not positive
+/// definite: nothing to compare. Jacobi-scaled by `a`'s diagonal first, as
+/// [`variance_ratio`] is.
+pub fn within_variance_ratio(a: &Mat6, b: &Mat6, k: f64) -> Option<bool> {
+    let d = a.map_diagonal(|x| if x > 0.0 { 1.0 / x.sqrt() } else { 1.0 });
+    let s = Mat6::from_diagonal(&d);
+    let (sa, sb) = (s * a * s, s * b * s);
+    sa.cholesky()?;
+    sb.cholesky()?;
+    Some((sa * k - sb).cholesky().is_some() && (sb * k - sa).cholesky().is_some())
+}
+
 /// [`check_condition`]'s decision for `m` (block `n` of `a`, the identity
 /// elsewhere) given `m^-1` (`None`: not positive definite).
 fn condition_from_inverse(m: &Mat6, inv: Option<&Mat6>, a: &Mat6, n: std::ops::Range<usize>) -> Result<(), PoseError> {
@@ -419,6 +435,22 @@ mod tests {
         let mut singular = without;
         singular[(2, 2)] = 0.0;
         assert_eq!(variance_ratio(&with, &singular), f64::INFINITY);
+        // within a factor k both ways exactly when the larger one-way ratio
+        // is under k, whichever comes first
+        let rotated = {
+            let q = nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 0.5).into_inner();
+            let mut r = Mat6::identity();
+            r.fixed_view_mut::<3, 3>(0, 0).copy_from(&q);
+            r * without * r.transpose()
+        };
+        for (a, b) in [(with, without), (without, with), (with, rotated), (rotated, with), (with, with * 1.5)] {
+            let both = variance_ratio(&a, &b).max(variance_ratio(&b, &a));
+            for k in [both * 0.99, both * 1.01] {
+                assert_eq!(within_variance_ratio(&a, &b, k), Some(both < k), "k {k}, ratio {both}");
+            }
+        }
+        assert_eq!(within_variance_ratio(&with, &singular, 2.0), None);
+        assert_eq!(within_variance_ratio(&singular, &with, 2.0), None);
     }
 
     use rand::{Rng, SeedableRng};
