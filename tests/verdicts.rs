@@ -451,29 +451,42 @@ fn huber_pulled_by_mismatches_is_within_its_covariance() {
 /// hallway. At least 300 of the 600 starts must reach it (353 do).
 #[test]
 fn a_start_far_off_leaves_the_covariance_of_a_start_near() {
+    let turns = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 1.0, 0.0], [0.0, 1.0, 1.0], [1.0, 0.0, 1.0]]
+        .map(|axis| {
+            let w = nalgebra::Vector3::from(axis).normalize() * 30f64.to_radians();
+            nalgebra::Vector6::new(w.x, w.y, w.z, 0.0, 0.0, 0.0)
+        });
+    let (reached, worst) = from_far_starts(&[Variant::RAndT, Variant::RAndTImg], false, &turns);
+    assert!(reached >= 300, "only {reached} of 600 starts reached the fit from the truth");
+    assert!(worst.0 <= 2.0, "variance ratio {:.2} to the fit from the truth ({})", worst.0, worst.1);
+}
+
+/// The box (seeds 1-5, no mismatches, its points alone when `points_only`)
+/// solved by each of `variants` from the truth and from the truth moved by
+/// each of `steps` (`Pose::perturbed`): how many of the moved starts reach
+/// the fit from the truth (within 0.1 % of the distance), and the worst
+/// variance ratio (either way) of their covariance to that fit's, with
+/// where it was.
+fn from_far_starts(
+    variants: &[Variant],
+    points_only: bool,
+    steps: &[nalgebra::Vector6<f64>],
+) -> (usize, (f64, String)) {
     use waymark::estimators::solver::variance_ratio;
     let (mut reached, mut worst) = (0, (0.0, String::new()));
+    let opts = (SolveOptions::default(), RobustOptions::default());
     for seed in 1..=5 {
         let seq = synthetic("box", &SynthOptions { outliers: 0.0, seed, render: false, ..SynthOptions::default() });
         for f in 0..SynthOptions::default().frames {
-            let (problem, _) = waymark::frame::frame_problem(&seq, f, waymark::frame::Features::Both);
+            let (mut problem, _) = waymark::frame::frame_problem(&seq, f, waymark::frame::Features::Both);
+            if points_only {
+                problem.lines.clear();
+            }
             let truth = seq.ground_truth[&f];
-            for v in [Variant::RAndT, Variant::RAndTImg] {
-                let near =
-                    estimate(&problem, v, &truth, None, &SolveOptions::default(), &RobustOptions::default()).unwrap();
-                for axis in [
-                    [1.0, 0.0, 0.0],
-                    [0.0, 1.0, 0.0],
-                    [0.0, 0.0, 1.0],
-                    [1.0, 1.0, 0.0],
-                    [0.0, 1.0, 1.0],
-                    [1.0, 0.0, 1.0],
-                ] {
-                    let w = nalgebra::Vector3::from(axis).normalize() * 30f64.to_radians();
-                    let start = truth.perturbed(&nalgebra::Vector6::new(w.x, w.y, w.z, 0.0, 0.0, 0.0));
-                    let Ok(far) =
-                        estimate(&problem, v, &start, None, &SolveOptions::default(), &RobustOptions::default())
-                    else {
+            for &v in variants {
+                let Ok(near) = estimate(&problem, v, &truth, None, &opts.0, &opts.1) else { continue };
+                for step in steps {
+                    let Ok(far) = estimate(&problem, v, &truth.perturbed(step), None, &opts.0, &opts.1) else {
                         continue;
                     };
                     if far.pose.difference(&near.pose).norm() > 1e-3 * truth.center().norm() {
@@ -483,59 +496,32 @@ fn a_start_far_off_leaves_the_covariance_of_a_start_near() {
                     let ratio = variance_ratio(&far.covariance, &near.covariance)
                         .max(variance_ratio(&near.covariance, &far.covariance));
                     if ratio > worst.0 {
-                        worst = (ratio, format!("seed {seed} frame {f} {v} about {axis:?}"));
+                        worst = (ratio, format!("seed {seed} frame {f} {v} from {step:?}"));
                     }
                 }
             }
         }
     }
-    assert!(reached >= 300, "only {reached} of 600 starts reached the fit from the truth");
-    assert!(worst.0 <= 2.0, "variance ratio {:.2} to the fit from the truth ({})", worst.0, worst.1);
+    (reached, worst)
 }
 
 /// `r_then_t` takes E_1's weights (each point's distance from the center)
 /// at its own pose, so its covariance owes nothing to the start and the
 /// exchange of the noise model must leave it alone: on the box's points
-/// alone (seeds 1-5), from centers moved by half the distance to the scene
+/// alone (seeds 1-5), from centers moved by half the first camera's distance
 /// along six directions (all 300 reach the fit from the truth), the
 /// covariance is within a variance ratio of 1.01 of that fit's (measured
 /// 1.00; exchanged as if its noise were the start's, 1.72).
 #[test]
 fn r_then_t_owes_its_covariance_nothing_from_the_start() {
-    use waymark::estimators::solver::variance_ratio;
-    let (mut reached, mut worst) = (0, (0.0, String::new()));
-    for seed in 1..=5 {
-        let seq = synthetic("box", &SynthOptions { outliers: 0.0, seed, render: false, ..SynthOptions::default() });
-        for f in 0..SynthOptions::default().frames {
-            let (mut problem, _) = waymark::frame::frame_problem(&seq, f, waymark::frame::Features::Both);
-            problem.lines.clear();
-            let truth = seq.ground_truth[&f];
-            let opts = (SolveOptions::default(), RobustOptions::default());
-            let Ok(near) = estimate(&problem, Variant::RThenT, &truth, None, &opts.0, &opts.1) else { continue };
-            let half = 0.5 * truth.center().norm();
-            for axis in [
-                [1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [0.0, 0.0, 1.0],
-                [-1.0, 0.0, 0.0],
-                [0.0, -1.0, 0.0],
-                [0.0, 0.0, -1.0],
-            ] {
-                let d = nalgebra::Vector3::from(axis) * half;
-                let start = truth.perturbed(&nalgebra::Vector6::new(0.0, 0.0, 0.0, d.x, d.y, d.z));
-                let Ok(far) = estimate(&problem, Variant::RThenT, &start, None, &opts.0, &opts.1) else { continue };
-                if far.pose.difference(&near.pose).norm() > 1e-3 * truth.center().norm() {
-                    continue;
-                }
-                reached += 1;
-                let ratio = variance_ratio(&far.covariance, &near.covariance)
-                    .max(variance_ratio(&near.covariance, &far.covariance));
-                if ratio > worst.0 {
-                    worst = (ratio, format!("seed {seed} frame {f} from {axis:?}"));
-                }
-            }
-        }
-    }
+    let half = 0.5
+        * synthetic("box", &SynthOptions { render: false, seed: 1, ..SynthOptions::default() }).ground_truth[&0]
+            .center()
+            .norm();
+    let moves =
+        [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
+            .map(|d| nalgebra::Vector6::new(0.0, 0.0, 0.0, d[0] * half, d[1] * half, d[2] * half));
+    let (reached, worst) = from_far_starts(&[Variant::RThenT], true, &moves);
     assert!(reached >= 250, "only {reached} of 300 starts reached the fit from the truth");
     assert!(worst.0 <= 1.01, "variance ratio {:.2} to the fit from the truth ({})", worst.0, worst.1);
 }
