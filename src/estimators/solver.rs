@@ -326,15 +326,14 @@ pub fn variance_ratio(with: &Mat6, without: &Mat6) -> f64 {
 /// and `k b - a` both positive definite, two Cholesky factorizations and
 /// no eigenvalues (the generalized eigenvalues of the pair all lie in
 /// `(1/k, k)` exactly then). `None` when `a` or `b` is not positive
-/// definite: nothing to compare. Jacobi-scaled by `a`'s diagonal first, as
-/// [`variance_ratio`] is.
+/// definite: nothing to compare. (No Jacobi scaling, unlike
+/// [`variance_ratio`]'s eigenvalues: Cholesky in floating point does as
+/// well as on the best diagonally scaled matrix, Demmel's result; scaling
+/// first made no measurable difference, a mutants run found.)
 pub fn within_variance_ratio(a: &Mat6, b: &Mat6, k: f64) -> Option<bool> {
-    let d = a.map_diagonal(|x| if x > 0.0 { 1.0 / x.sqrt() } else { 1.0 });
-    let s = Mat6::from_diagonal(&d);
-    let (sa, sb) = (s * a * s, s * b * s);
-    sa.cholesky()?;
-    sb.cholesky()?;
-    Some((sa * k - sb).cholesky().is_some() && (sb * k - sa).cholesky().is_some())
+    a.cholesky()?;
+    b.cholesky()?;
+    Some((a * k - b).cholesky().is_some() && (b * k - a).cholesky().is_some())
 }
 
 /// [`check_condition`]'s decision for `m` (block `n` of `a`, the identity
@@ -445,8 +444,12 @@ mod tests {
         };
         for (a, b) in [(with, without), (without, with), (with, rotated), (rotated, with), (with, with * 1.5)] {
             let both = variance_ratio(&a, &b).max(variance_ratio(&b, &a));
+            // and whatever the units (a change of units scales both alike)
+            let units = Mat6::from_diagonal(&Vec6::new(1e-6, 1e-3, 1.0, 1e3, 1e6, 1.0));
+            let (ua, ub) = (units * a * units, units * b * units);
             for k in [both * 0.99, both * 1.01] {
                 assert_eq!(within_variance_ratio(&a, &b, k), Some(both < k), "k {k}, ratio {both}");
+                assert_eq!(within_variance_ratio(&ua, &ub, k), Some(both < k), "in other units: k {k}, ratio {both}");
             }
         }
         assert_eq!(within_variance_ratio(&with, &singular, 2.0), None);
