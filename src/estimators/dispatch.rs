@@ -57,23 +57,24 @@ pub const NOISE_MOVED: f64 = 2.0;
 /// `residuals::Objective::new`), are taken at the start and held through
 /// the fit, as the thesis holds them (taken at each step's pose,
 /// Gauss-Newton wanders), and the covariance has them from there
-/// (`PoseEstimate::noise_from`; `r_then_t`'s are its own pose's). The thesis' starts are close; a start far off (a
-/// motion model's prediction 30-50 degrees from the truth) can put both
-/// ends of a line's projection at one place along its measured segment,
-/// where the two distances' noise is nearly singular: the covariance then
-/// trusts that line's turn a hundredfold (the box at 30 % mismatches,
-/// `huber_img`: center NEES 1316, 2 % of the depth off, `ok`). The data's
-/// information at the estimate is computed with both noise models (the
-/// estimate's weights); when they differ by more than [`NOISE_MOVED`] in
-/// variance along some direction, the data's part of the covariance is
-/// exchanged: `C - H_start^-1 + H_est^-1`, which keeps what the robust
-/// estimators added to it (the confusable inliers taken out, the outliers'
-/// pull). The pose stays: fitted again from the estimate with the noise
-/// held there, the box's frames that were rightly suspect settled on
-/// wrong poses their own noise model passed `ok` (5 frames of 1600 at NEES
-/// 24-874), since the noise at the estimate lets the estimate choose where
-/// its lines are uncertain. Starts near the truth leave the ratio near 1
-/// and nothing changes (docs/methods.md, "A start far off").
+/// (`PoseEstimate::noise_from`; `r_then_t`'s are its own pose's). The
+/// thesis' starts are close; a start far off (a motion model's prediction
+/// 30-50 degrees from the truth) can put both ends of a line's projection
+/// at one place along its measured segment, where the two distances' noise
+/// is nearly singular: the covariance then trusts that line's turn a
+/// hundredfold (the box at 30 % mismatches, `huber_img`: center NEES 1316,
+/// 2 % of the depth off, `ok`). The data's information at the estimate is
+/// computed with both noise models (the estimate's weights); when they
+/// differ by more than [`NOISE_MOVED`] in variance along some direction,
+/// the data's part of the covariance is exchanged:
+/// `C - H_from^-1 + H_est^-1`, which keeps what the robust estimators
+/// added to it (the confusable inliers taken out, the outliers' pull). The
+/// pose stays: fitted again from the estimate with the noise held there,
+/// the box's frames that were rightly suspect settled on wrong poses their
+/// own noise model passed `ok` (5 frames of 1600 at NEES 24-874), since
+/// the noise at the estimate lets the estimate choose where its lines are
+/// uncertain. Starts near the truth leave the ratio near 1 and nothing
+/// changes (docs/methods.md, "A start far off").
 fn noise_at_the_estimate(problem: &PoseProblem, variant: Variant, est: &mut PoseEstimate) {
     use super::residuals::{LineModel, Objective, PointModel};
     let (pm, lm) = variant.models();
