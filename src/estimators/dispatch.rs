@@ -59,22 +59,20 @@ pub const NOISE_MOVED: f64 = 2.0;
 /// Gauss-Newton wanders), and the covariance has them from there
 /// (`PoseEstimate::noise_from`; `r_then_t`'s are its own pose's). The
 /// thesis' starts are close; a start far off (a motion model's prediction
-/// 30-50 degrees from the truth) can put both ends of a line's projection
-/// at one place along its measured segment, where the two distances' noise
-/// is nearly singular: the covariance then trusts that line's turn a
-/// hundredfold (the box at 30 % mismatches, `huber_img`: center NEES 1316,
-/// 2 % of the depth off, `ok`). The data's information at the estimate is
-/// computed with both noise models (the estimate's weights); when they
+/// tens of degrees from the truth) can put both ends of a line's
+/// projection at one place along its measured segment, where the two
+/// distances' noise is nearly singular, and the covariance then trusts
+/// that line's turn far too much. The data's information at the estimate
+/// is computed with both noise models (the estimate's weights); when they
 /// differ by more than [`NOISE_MOVED`] in variance along some direction,
 /// the data's part of the covariance is exchanged:
 /// `C - H_from^-1 + H_est^-1`, which keeps what the robust estimators
 /// added to it (the confusable inliers taken out, the outliers' pull). The
-/// pose stays: fitted again from the estimate with the noise held there,
-/// the box's frames that were rightly suspect settled on wrong poses their
-/// own noise model passed `ok` (5 frames of 1600 at NEES 24-874), since
+/// pose stays: fitted again with the noise held at the estimate, rightly
+/// suspect frames settled on wrong poses that their own noise passed, since
 /// the noise at the estimate lets the estimate choose where its lines are
-/// uncertain. Starts near the truth leave the ratio near 1 and nothing
-/// changes (docs/methods.md, "A start far off").
+/// uncertain. Starts near the truth leave the two near each other and
+/// nothing changes. The figures: docs/methods.md, "A start far off".
 fn noise_at_the_estimate(problem: &PoseProblem, variant: Variant, est: &mut PoseEstimate) {
     use super::residuals::{LineModel, Objective, PointModel};
     let (pm, lm) = variant.models();

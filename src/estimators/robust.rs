@@ -445,13 +445,11 @@ fn irls(task: &Task, kind: LossKind, scorer: &Objective, opts: &RobustOptions) -
 /// inliers are right (the outliers' share of the estimate is a bias, not
 /// noise: Baarda's external reliability reads it so). The pull test
 /// ([`RivalKind::InliersAlone`]) calls a pull beyond the 99 % point of 6
-/// dof suspect; under it (a squared distance of 4.9-16.7 in the
-/// covariance's own units), a dozen mismatches pulling one way left Huber's
-/// estimate `ok` and outside its covariance (the box at 30 %: center NEES
-/// 22-39 in 8 of 1600 frame-variants), which now holds it
-/// (docs/methods.md, "The outliers' pull"). Without outliers `b` is the
-/// loss' reweighting of noise, and the caller leaves the covariance as it
-/// is.
+/// dof suspect; under it, a dozen mismatches pulling one way could leave
+/// Huber's estimate `ok` and outside its covariance, which now holds it
+/// (the figures: docs/methods.md, "The outliers' pull"). Without outliers
+/// `b` is the loss' reweighting of noise, and the caller leaves the
+/// covariance as it is.
 fn with_pull(est: &mut PoseEstimate, alone: &Pose) {
     let b = est.pose.difference(alone);
     let covariance = est.covariance + b * b.transpose();
