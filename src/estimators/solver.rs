@@ -328,8 +328,8 @@ pub fn variance_ratio(with: &Mat6, without: &Mat6) -> f64 {
 /// `(1/k, k)` exactly then). `None` when `a` or `b` is not positive
 /// definite: nothing to compare. (No Jacobi scaling, unlike
 /// [`variance_ratio`]'s eigenvalues: Cholesky in floating point does as
-/// well as on the best diagonally scaled matrix, Demmel's result; scaling
-/// first made no measurable difference, a mutants run found.)
+/// well as on the best diagonally scaled matrix, Demmel's result; the unit
+/// test checks the decision in units spanning 1e-6 to 1e6.)
 pub fn within_variance_ratio(a: &Mat6, b: &Mat6, k: f64) -> Option<bool> {
     a.cholesky()?;
     b.cholesky()?;
