@@ -22,7 +22,7 @@ use super::residuals::{beyond_ends, Objective, E3};
 use super::solver::{variance_ratio, Prior};
 pub use super::verdict::{Confusion, CONFUSION_BOUND as BOUND};
 use super::{PoseEstimate, PoseProblem};
-use crate::geometry::{Mat6, Vec2};
+use crate::geometry::{Mat6, Pose, Vec2};
 
 /// Per inlier, the first rejected observation of its kind whose model
 /// feature (of other geometry) also fits the inlier's measurement within
@@ -31,10 +31,20 @@ use crate::geometry::{Mat6, Vec2};
 /// from the other line's projection over its sigma (E_3's rows), with the
 /// run past the other's ends where the model's line ends are exact.
 pub fn confusable(problem: &PoseProblem, est: &PoseEstimate, cut: f64) -> Vec<(usize, usize)> {
+    confusable_at(problem, &est.pose, &|i| est.observations.get(i).is_some_and(|o| o.inlier), cut)
+}
+
+/// [`confusable`] at any `pose`, whose consensus takes in the observations
+/// `inlier` says (a rival's, `robust::challenge`).
+pub fn confusable_at(
+    problem: &PoseProblem,
+    pose: &Pose,
+    inlier: &dyn Fn(usize) -> bool,
+    cut: f64,
+) -> Vec<(usize, usize)> {
     let np = problem.points.len();
-    let (r, c) = (est.pose.matrix(), est.pose.center());
+    let (r, c) = (pose.matrix(), pose.center());
     let k = &problem.camera;
-    let inlier = |i: usize| est.observations.get(i).is_some_and(|o| o.inlier);
     // (distinct geometry: far apart next to the scene's size)
     let scale = problem.landmark_points().map(|x| (x - c).norm()).fold(0.0, f64::max);
     let same = 1e-9 * scale;
@@ -188,16 +198,18 @@ mod tests {
             Vec3::new(-1.0, 1.0, 1.0),
             Vec3::new(1.0, 1.0, -0.5),
         ];
-        // inliers 0-3, each measured where it projects
+        // inliers 0-3, each measured where it projects (in0 and in1 at 2 px)
         for (i, x) in xs.iter().enumerate() {
             prob.points.push(point(&format!("in{i}"), *x, uv(x)));
         }
-        // rejected (their measurements elsewhere): beside in0 by 3 px (confusable),
-        // in1 by 4 px (outside the u window), in2 by (0.5, 4) px (inside the
+        prob.points[0].sigma = 2.0;
+        prob.points[1].sigma = 2.0;
+        // rejected (their measurements elsewhere): beside in0 by 6 px (confusable),
+        // in1 by 7.5 px (outside the u window), in2 by (0.5, 4) px (inside the
         // window, outside the reach), in3's own geometry under another id
         let far = Vec2::new(600.0, 400.0);
-        prob.points.push(point("near0", beside(&xs[0], Vec2::new(3.0, 0.0)), far));
-        prob.points.push(point("off1", beside(&xs[1], Vec2::new(4.0, 0.0)), far));
+        prob.points.push(point("near0", beside(&xs[0], Vec2::new(6.0, 0.0)), far));
+        prob.points.push(point("off1", beside(&xs[1], Vec2::new(7.5, 0.0)), far));
         prob.points.push(point("v2", beside(&xs[2], Vec2::new(0.5, 4.0)), far));
         prob.points.push(point("same3", xs[3], far));
         let np = prob.points.len();
@@ -236,19 +248,30 @@ mod tests {
         Fixture { prob, est, np, pose, line, a, b, off_seg }
     }
 
-    /// Which inliers are confusable, at a known pose with cut 2.5 and unit
-    /// sigma (a point's reach sqrt(2) 2.5 = 3.54 px): a point 3 px from a
-    /// rejected point's projection is, 4 px or 3 px off in v only (inside
-    /// the u window, outside the reach) is not, nor is a rejected point of
-    /// the same geometry, nor a rejected point beside an outlier; a segment
-    /// 1 px beside a rejected parallel line's projection is, a rejected line
-    /// on the same infinite 3D line is not, and a rejected line on the same
-    /// image line whose ends lie past the segment is only with approximate
-    /// line ends.
+    /// Which inliers are confusable, at a known pose with cut 2.5 (a
+    /// point's reach sqrt(2) 2.5 sigma: 7.07 px at in0's and in1's 2 px,
+    /// 3.54 px at 1 px): a point 6 px from a rejected point's projection is,
+    /// 7.5 px off (in u) or 4 px (in v only: inside the u window, outside
+    /// the reach) is not, nor is a rejected point of the same geometry, nor
+    /// a rejected point beside an outlier; a segment 1 px beside a rejected
+    /// parallel line's projection is, a rejected line on the same infinite
+    /// 3D line is not (without the parallel one, nothing is), one that
+    /// shares an end with it and is 1 px off at the other is, and a rejected
+    /// line on the same image line whose ends lie past the segment is only
+    /// with approximate line ends.
     #[test]
     fn confusable_inliers_fit_a_rejected_feature_of_other_geometry() {
         let Fixture { mut prob, est, np, pose, line, a, b, off_seg } = fixture();
         assert_eq!(confusable(&prob, &est, 2.5), vec![(0, 4), (np, np + 1)]);
+        let mut alone = prob.clone();
+        alone.lines.remove(1);
+        assert_eq!(confusable(&alone, &est, 2.5), vec![(0, 4)], "l_same is l_in's line");
+        let up = |x: &crate::geometry::Vec3| {
+            let z = (pose.matrix() * (x - pose.center())).z;
+            x + pose.matrix().transpose() * crate::geometry::Vec3::new(0.0, z / 500.0, 0.0)
+        };
+        alone.lines.push(line("l_tilt", a, up(&b), off_seg));
+        assert_eq!(confusable(&alone, &est, 2.5), vec![(0, 4), (np, np + 2)], "l_tilt shares an end only");
         // the parallel line alone is what makes l_in confusable; with exact
         // ends, a line far along the same image line is not
         // (on the rays through the points 1.5 and 2.5 of the way along l_in,
@@ -261,6 +284,44 @@ mod tests {
         assert!(confusable(&prob, &est, 2.5).contains(&(np, np + 1)), "approximate ends: l_far fits");
         prob.exact_line_ends = true;
         assert_eq!(confusable(&prob, &est, 2.5), vec![(0, 4)], "exact ends: l_far is past the segment");
+    }
+
+    /// Two model points are one geometry when they are within 1e-9 of the
+    /// scene's size (its farthest landmark from the camera, about 9 here)
+    /// of each other, wherever the scene lies: a rejected point 1e-6 from in1
+    /// is another feature (confusable with it), one 2e-9 from in2 is in2's;
+    /// so again with the scene and camera 2e5 from the origin (georeferenced
+    /// coordinates), where the landmarks' own distance from the origin would
+    /// make 1e-6 the same.
+    #[test]
+    fn the_same_geometry_is_the_same_to_a_billionth_of_the_scene() {
+        use crate::geometry::Vec3;
+        let Fixture { mut prob, mut est, pose, .. } = fixture();
+        let mut twin = |id: &str, of: usize, d: f64| {
+            let mut p = prob.points[of].clone();
+            (p.id, p.xyz.x, p.uv) = (id.into(), p.xyz.x + d, Vec2::new(600.0, 400.0));
+            prob.points.push(p);
+        };
+        twin("twin1", 1, 1e-6);
+        twin("twin2", 2, 2e-9);
+        let (t1, t2) = (prob.points.len() - 2, prob.points.len() - 1);
+        // (the observations are indexed points first: the estimate's reports
+        // for the lines move along, the twins' are absent: rejected)
+        let (pts, lines) = est.observations.split_at(4 + 4);
+        est.observations =
+            pts.iter().cloned().chain([pts[4].clone(), pts[4].clone()]).chain(lines.iter().cloned()).collect();
+        let pairs = confusable(&prob, &est, 2.5);
+        assert!(pairs.contains(&(1, t1)) && !pairs.iter().any(|p| p.1 == t2), "{pairs:?}");
+        let far = Vec3::new(1e5, -2e5, 3e4);
+        for p in &mut prob.points {
+            p.xyz += far;
+        }
+        for l in &mut prob.lines {
+            (l.a, l.b) = (l.a + far, l.b + far);
+        }
+        est.pose = crate::geometry::Pose::from_center(pose.rotation, &(pose.center() + far));
+        let moved = confusable(&prob, &est, 2.5);
+        assert_eq!(moved, pairs, "the same pairs 2e5 from the origin");
     }
 
     /// The covariance `apply` leaves is that of the inliers at their own
