@@ -399,3 +399,55 @@ fn robust_options_are_checked_for_robust_variants_only() {
     let e = estimate(&p, Variant::RAndT, &truth, None, &SolveOptions::default(), &bad).unwrap();
     assert!(e.pose.difference(&truth).norm() < 1e-2, "r_and_t off: {:?}", e.pose.difference(&truth));
 }
+
+/// Two consensuses of equal support: `na` points seen from the truth and
+/// `nb` more (other model points) seen from a second pose 1.5 units to the
+/// side, as a row of repeated features mismatched one along gives it,
+/// noise-free, so that the two fit exactly alike. With 30 and 30 the data
+/// cannot say which is right: MSAC keeps the first it draws unless its
+/// search remembers the other (`robust::RunnersUp`, and
+/// `sampling::minimal_hypotheses` from nothing), so the verdict must be
+/// `ambiguous`, from a start near the truth and from nothing alike
+/// (without the runners-up, the control: `ok` from both, from nothing at
+/// the other pose, 1.5 off). From the start
+/// the search must draw six of the other's points (1.2 % of the subsets):
+/// at a confidence of 0.9999 (585 subsets) it misses with probability
+/// 0.1 %. With 36 and 24 the truth has twelve points more: `ok` at the
+/// truth, from both.
+#[test]
+fn a_tie_between_two_consensuses_is_ambiguous() {
+    use waymark::estimators::sampling::{estimate_pose_without_initial, SamplingOptions};
+    let k = Intrinsics::new(640.0, 480.0, 600.0, 600.0, 320.0, 240.0);
+    let truth = Pose::from_center(exp_so3(&Vec3::new(0.1, 0.2, -0.1)), &Vec3::new(0.5, -0.2, 0.1));
+    // moved 1.5 sideways: every image 75-225 px from where the truth puts it
+    let side = truth.rotation.inverse() * Vec3::x() * 1.5;
+    let other = truth.perturbed(&Vec6::new(0.0, 0.0, 0.0, side.x, side.y, side.z));
+    for (na, nb) in [(30, 30), (36, 24)] {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(31);
+        let mut p = PoseProblem::new(k);
+        for i in 0..na + nb {
+            let seen = if i < na { &truth } else { &other };
+            let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
+            let xyz = seen.rotation.inverse() * (k.backproject(&uv, rng.gen_range(4.0..12.0)) - seen.translation);
+            p.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv, sigma: 1.0, model_cov: None, cov: None });
+        }
+        let start = truth.perturbed(&Vec6::new(0.01, -0.01, 0.01, 0.05, 0.02, -0.02));
+        let ro = RobustOptions { confidence: 0.9999, ..RobustOptions::default() };
+        let near = estimate(&p, Variant::Msac, &start, None, &SolveOptions::default(), &ro).unwrap();
+        let so = SamplingOptions { refine: Variant::Msac, ..SamplingOptions::default() };
+        let far = estimate_pose_without_initial(&p, &so, &Default::default()).unwrap().best;
+        for (from, e) in [("a start near the truth", &near), ("nothing", &far)] {
+            let ambiguous = e.verdict.suspicions.iter().any(|s| matches!(s, Suspicion::Ambiguous { .. }));
+            let off = (e.pose.center() - truth.center()).norm();
+            if na == nb {
+                assert!(ambiguous, "{na} and {nb} points, from {from}: {} ({off} off)", e.verdict.status());
+            } else {
+                assert!(
+                    e.verdict.is_ok() && off < 1e-6,
+                    "{na} and {nb}, from {from}: {} ({off} off)",
+                    e.verdict.status()
+                );
+            }
+        }
+    }
+}

@@ -29,13 +29,27 @@ pub fn estimate(
     opts: &SolveOptions,
     robust: &RobustOptions,
 ) -> Result<PoseEstimate, PoseError> {
+    estimate_among(problem, variant, (start, &[]), prior, opts, robust)
+}
+
+/// [`estimate`] with other poses a consensus variant weighs as rivals of
+/// what it finds from `start` (a minimal solver's runners-up; the others
+/// ignore them).
+pub(crate) fn estimate_among(
+    problem: &PoseProblem,
+    variant: Variant,
+    (start, others): (&Pose, &[Pose]),
+    prior: Option<&Prior>,
+    opts: &SolveOptions,
+    robust: &RobustOptions,
+) -> Result<PoseEstimate, PoseError> {
     problem.check()?;
     opts.check().map_err(|e| PoseError::InvalidInput(e.0))?;
     if variant.method() != Method::LeastSquares {
         robust.check().map_err(|e| PoseError::InvalidInput(e.0))?;
     }
     let mut est = if variant.method() != Method::LeastSquares {
-        super::robust::estimate_robust(problem, variant, start, prior, opts, robust)?
+        super::robust::estimate_robust(problem, variant, (start, others), prior, opts, robust)?
     } else {
         super::least_squares::solve(problem, variant, start, prior, opts)?
     };

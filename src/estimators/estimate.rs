@@ -123,6 +123,9 @@ pub(crate) struct Task<'a> {
     pub problem: &'a PoseProblem,
     pub variant: Variant,
     pub start: &'a Pose,
+    /// Other poses a consensus weighs as rivals of what it finds (a
+    /// minimal solver's runners-up, when there was no estimate).
+    pub others: &'a [Pose],
     pub prior: Option<&'a Prior>,
     pub solve: &'a SolveOptions,
 }

@@ -21,7 +21,7 @@ pub(super) fn solve(
 ) -> Result<PoseEstimate, PoseError> {
     let (pm, lm) = variant.models();
     let n = problem.n_obs();
-    let task = Task { problem, variant, start, prior, solve: opts };
+    let task = Task { problem, variant, start, others: &[], prior, solve: opts };
     match variant {
         Variant::RThenT => {
             let (pose, iterations, converged) = r_then_t(problem, start, prior, opts)?;

@@ -163,6 +163,13 @@ pub struct RobustOptions {
     /// false gives the fit's covariance as it is (for comparison).
     #[arg(skip = RobustOptions::default().confirm_matches)]
     pub confirm_matches: bool,
+    /// A consensus variant weighs the other consensuses its search drew
+    /// (and those it was given: a minimal solver's, from nothing) as rivals
+    /// of its estimate (`RunnersUp`). Default true; the front end's wide
+    /// first pass, whose rival it verifies as a second hypothesis, takes
+    /// the challenge's rivals alone.
+    #[arg(skip = RobustOptions::default().runners_up)]
+    pub runners_up: bool,
 }
 
 impl Default for RobustOptions {
@@ -181,6 +188,7 @@ impl Default for RobustOptions {
             seed: 0,
             one_per_landmark: false,
             confirm_matches: true,
+            runners_up: true,
         }
     }
 }
@@ -243,12 +251,12 @@ pub(super) fn quantile(u: &[f64], q: f64, buf: &mut Vec<f64>) -> f64 {
 pub fn estimate_robust(
     problem: &PoseProblem,
     variant: Variant,
-    start: &Pose,
+    (start, others): (&Pose, &[Pose]),
     prior: Option<&Prior>,
     solve: &SolveOptions,
     opts: &RobustOptions,
 ) -> Result<PoseEstimate, PoseError> {
-    let task = Task { problem, variant, start, prior, solve };
+    let task = Task { problem, variant, start, others, prior, solve };
     let (pm, lm) = variant.models();
     let scorer = Objective::new(problem, pm, lm, start);
     match variant.method() {
@@ -610,11 +618,14 @@ fn lmeds_in_parallel(
     sub_opts: &SolveOptions,
     scoring: &Scoring,
     best: &mut Option<(f64, Pose)>,
+    seconds: &mut RunnersUp,
 ) {
     use rayon::prelude::*;
     // a few chunks a thread: each subset is microseconds of work
     let chunk = subsets.len().div_ceil(4 * rayon::current_num_threads()).max(1);
-    let scored: Vec<Vec<Option<(f64, Pose)>>> = subsets
+    // (a subset's score, pose and errors, for the runners-up)
+    type Scored = (f64, Pose, Vec<f64>);
+    let scored: Vec<Vec<Option<Scored>>> = subsets
         .par_chunks(chunk)
         .map(|part| {
             let mut fits = Fitting::new(task, scorer);
@@ -626,14 +637,15 @@ fn lmeds_in_parallel(
                     }
                     let pose = fits.subset(subset, task.start, sub_opts)?;
                     fits.score_errors(&pose);
-                    Some((scoring.score(&fits.u, &mut buf), pose))
+                    Some((scoring.score(&fits.u, &mut buf), pose, fits.u.clone()))
                 })
                 .collect()
         })
         .collect();
-    for s in scored.into_iter().flatten().flatten() {
-        if best.as_ref().is_none_or(|(b, _)| s.0 < *b) {
-            *best = Some(s);
+    for (score, pose, u) in scored.into_iter().flatten().flatten() {
+        seconds.offer(score, &pose, &u);
+        if best.as_ref().is_none_or(|(b, _)| score < *b) {
+            *best = Some((score, pose));
         }
     }
 }
@@ -653,16 +665,7 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
     }
     let msac = variant.method() == Method::Msac;
     let mut fits = Fitting::new(task, scorer);
-    // a subset's pose only has to rank: three plain Gauss-Newton steps from
-    // the start (quadratic convergence takes 10 degrees to about 1e-4), the
-    // score judges them; the refit on the inliers polishes the winner
-    let sub_opts = SolveOptions {
-        max_iterations: 3,
-        step_tolerance: 1e-6,
-        condition_check: false,
-        unchecked_steps: true,
-        ..task.solve.clone()
-    };
+    let sub_opts = subset_options(task.solve);
     let mut rng = StdRng::seed_from_u64(opts.seed);
     let mut buf = Vec::new();
     let mut idx: Vec<usize> = (0..n).collect();
@@ -673,13 +676,8 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
         (false, Some(eps)) => opts.subsets_needed(eps, m).min(opts.subsets.max(1) * 10),
         _ => opts.subsets,
     };
-    // the start is a hypothesis too (a prediction, or a minimal solver's
-    // consensus when there was no estimate): a subset must beat it
-    let mut best: Option<(f64, Pose)> = {
-        fits.score_errors(start);
-        let score = scoring.score(&fits.u, &mut buf);
-        score.is_finite().then_some((score, *start))
-    };
+    let mut seconds = RunnersUp::new(fixed_cut);
+    let mut best = first_hypotheses(task, &mut fits, &scoring, &mut seconds);
     if msac && best.is_some() {
         k = k.min(opts.subsets_needed(1.0 - scoring.inlier_ratio(&fits.u), m).max(1));
     }
@@ -698,7 +696,7 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
             })
             .collect();
         drawn = k;
-        lmeds_in_parallel(task, scorer, &subsets, &sub_opts, &scoring, &mut best);
+        lmeds_in_parallel(task, scorer, &subsets, &sub_opts, &scoring, &mut best, &mut seconds);
     }
     while drawn < k {
         drawn += 1;
@@ -712,12 +710,14 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
         };
         fits.score_errors(&pose);
         let score = scoring.score(&fits.u, &mut buf);
+        seconds.offer(score, &pose, &fits.u);
         if best.as_ref().is_none_or(|(b, _)| score < *b) {
             let mut cand = (score, pose);
             if msac {
                 // local optimization: least squares on the inliers, kept if it scores better
                 let (p2, _, _) = fits.refit(pose, &sub_opts, fixed_cut, 2);
                 let s2 = scoring.score(&fits.u, &mut buf);
+                seconds.offer(s2, &p2, &fits.u);
                 if s2 < score {
                     cand = (s2, p2);
                 }
@@ -741,12 +741,110 @@ fn consensus(task: &Task, scorer: &Objective, opts: &RobustOptions) -> Result<Po
     let (pose, iters) = fits.refit_soft(best_pose, task.solve, cut, opts.max_irls);
     let weights = soft_weights(&Tukey { a: 2.0 * cut }, &fits.u, cut);
     let est = finish(task, pose, iters.max(1), true, &weights, None)?;
-    challenge(task, scorer, est, cut, scoring.groups, opts)
+    challenge(task, scorer, est, cut, scoring.groups, opts, &seconds.poses())
+}
+
+/// A subset's pose only has to rank: three plain Gauss-Newton steps from
+/// the start (quadratic convergence takes 10 degrees to about 1e-4), the
+/// score judges them; the refit on the inliers polishes the winner.
+fn subset_options(solve: &SolveOptions) -> SolveOptions {
+    SolveOptions {
+        max_iterations: 3,
+        step_tolerance: 1e-6,
+        condition_check: false,
+        unchecked_steps: true,
+        ..solve.clone()
+    }
+}
+
+/// The consensus' first hypotheses: the task's other poses (a minimal
+/// solver's runners-up) offered to the runners-up, then the start (a
+/// prediction, or a minimal solver's consensus when there was no
+/// estimate), which a subset must beat: its score, when it has one;
+/// `fits.u` ends at the start.
+fn first_hypotheses(
+    task: &Task,
+    fits: &mut Fitting,
+    scoring: &Scoring,
+    seconds: &mut RunnersUp,
+) -> Option<(f64, Pose)> {
+    let mut buf = Vec::new();
+    for other in task.others {
+        fits.score_errors(other);
+        seconds.offer(scoring.score(&fits.u, &mut buf), other, &fits.u);
+    }
+    fits.score_errors(task.start);
+    let score = scoring.score(&fits.u, &mut buf);
+    seconds.offer(score, task.start, &fits.u);
+    score.is_finite().then_some((score, *task.start))
 }
 
 /// A consensus' final weights: the soft refinement's within the cut, 0 beyond.
 fn soft_weights(soft: &Tukey, u: &[f64], cut: f64) -> Vec<f64> {
     u.iter().map(|e| if *e <= cut { soft.weight(*e) } else { 0.0 }).collect()
+}
+
+/// How many distinct consensuses a search keeps for [`challenge`] ([`RunnersUp`]).
+const RUNNERS_UP: usize = 4;
+
+/// The best-scoring hypotheses of a consensus search that are distinct
+/// consensuses: their inlier sets (within the search's cut) differ by
+/// [`MIN_JOINERS`] or more either way; a hypothesis of one kept consensus
+/// replaces it when it scores better. RANSAC keeps its best hypothesis
+/// alone; on repeated structure (a row of lamp posts, every post's id
+/// given to the next) a wrong consensus can score as well as the true one,
+/// and the first drawn wins. Kept, the others are refitted and judged as
+/// rivals ([`challenge`]), so that such a tie is reported, not decided by
+/// the order of the draws.
+pub(super) struct RunnersUp {
+    cut: f64,
+    kept: Vec<(f64, Pose, Vec<bool>)>,
+}
+
+impl RunnersUp {
+    pub(super) fn new(cut: f64) -> Self {
+        RunnersUp { cut, kept: Vec::new() }
+    }
+
+    /// Offers a hypothesis of `score` (lower is better) whose normalized errors are `u`.
+    pub(super) fn offer(&mut self, score: f64, pose: &Pose, u: &[f64]) {
+        if !score.is_finite() {
+            return;
+        }
+        let cut = self.cut;
+        let same = |m: &[bool]| {
+            let (mut joins, mut leaves) = (0, 0);
+            for (e, k) in u.iter().zip(m) {
+                match (*e <= cut, *k) {
+                    (true, false) => joins += 1,
+                    (false, true) => leaves += 1,
+                    _ => {}
+                }
+            }
+            joins < MIN_JOINERS && leaves < MIN_JOINERS
+        };
+        let slot = match self.kept.iter().position(|(_, _, m)| same(m)) {
+            Some(i) if score < self.kept[i].0 => i,
+            Some(_) => return,
+            None if self.kept.len() < RUNNERS_UP => {
+                self.kept.push((f64::INFINITY, *pose, Vec::new()));
+                self.kept.len() - 1
+            }
+            None => {
+                let worst =
+                    (0..self.kept.len()).max_by(|&a, &b| self.kept[a].0.total_cmp(&self.kept[b].0)).unwrap_or(0);
+                if score >= self.kept[worst].0 {
+                    return;
+                }
+                worst
+            }
+        };
+        self.kept[slot] = (score, *pose, u.iter().map(|e| *e <= cut).collect());
+    }
+
+    pub(super) fn poses(&self) -> Vec<Pose> {
+        self.kept.iter().map(|(_, p, _)| *p).collect()
+    }
 }
 
 /// How many of the most influential inliers [`challenge`] leaves out, one at a time.
@@ -779,6 +877,7 @@ fn challenge(
     cut: f64,
     groups: Option<Groups>,
     opts: &RobustOptions,
+    runners_up: &[Pose],
 ) -> Result<PoseEstimate, PoseError> {
     let mut fits = Fitting::new(task, scorer);
     // every candidate judged by MSAC's score at the consensus' cut, whatever the method
@@ -832,6 +931,21 @@ fn challenge(
             }
         }
     }
+    // the search's other consensuses, refitted
+    let members = |u: &[f64]| -> Vec<bool> { u.iter().map(|e| *e <= cut).collect() };
+    score(&est.pose, &mut rows, &mut u);
+    let first = members(&u);
+    for p in runners_up.iter().filter(|_| opts.runners_up) {
+        score(p, &mut rows, &mut u);
+        if members(&u).iter().zip(&first).filter(|(t, o)| **t && !**o).count() < MIN_JOINERS {
+            continue;
+        }
+        let (pose, _) = fits.refit_soft(*p, task.solve, cut, opts.max_irls);
+        let s = score(&pose, &mut rows, &mut u);
+        if s.is_finite() {
+            candidates.push((s, pose));
+        }
+    }
     let best = (0..candidates.len()).min_by(|&a, &b| candidates[a].0.total_cmp(&candidates[b].0)).unwrap_or(0);
     let mut est = est;
     // a strictly better consensus replaces the estimate (and the estimate
@@ -847,29 +961,61 @@ fn challenge(
     est.inlier_cut = Some(cut);
     // (a better consensus found is another estimate: its inliers were not the ones tested)
     est.pinned = if best == 0 { pinned } else { Vec::new() };
-    let members = |u: &[f64]| -> Vec<bool> { u.iter().map(|e| *e <= cut).collect() };
-    // the score of the pose kept (should the better one's finish have
-    // failed, the estimate's own)
-    let winner = score(&est.pose, &mut rows, &mut u);
-    let ours = members(&u);
-    est.rival = candidates
-        .iter()
-        .enumerate()
-        .filter_map(|(i, (s, p))| {
-            let rival = rival(RivalKind::Consensus, (s - winner).max(0.0), &est, p);
-            // another consensus: support of its own that the estimate
-            // rejects, not merely the estimate's with one observation fewer
-            // (which is the same consensus, pinned by that observation); a
-            // plane's other pose needs none: it is the same support seen
-            // from elsewhere (the flip's refit, or the consensus it replaced)
-            score(p, &mut rows, &mut u);
-            let joins = members(&u).iter().zip(&ours).filter(|(t, o)| **t && !**o).count();
-            let other = joins >= MIN_JOINERS || flip.is_some_and(|f| i == f || i == 0);
-            (rival.distance2 > super::verdict::chi_square_999(6) && other).then_some(rival)
-        })
-        .min_by(|a, b| a.score_gap.total_cmp(&b.score_gap));
+    // rivals of the pose kept (the better one, or the estimate should the
+    // better one's finish have failed)
+    let poses: Vec<Pose> = candidates.iter().map(|c| c.1).collect();
+    est.rival =
+        consensus_rival(task.problem, scorer, &scoring, &est, &poses, |i| flip.is_some_and(|f| i == f || i == 0));
     super::confusion::apply(&mut est, &mut fits.fit, task.prior, cut, opts.confirm_matches);
     Ok(est)
+}
+
+/// The best-scoring of `candidates` (the estimate's among them) outside the
+/// estimate's 99.9 % region that is another consensus: support of its own
+/// that the estimate rejects ([`MIN_JOINERS`]), not merely the estimate's
+/// with one observation fewer (which is the same consensus, pinned by
+/// that observation); a plane's other pose (`same_support`: the flip's
+/// refit, or the consensus it replaced) needs none, being the same support
+/// seen from elsewhere. The two are compared on the matches both confirm:
+/// an inlier of either that another model feature explains as well
+/// ([`super::confusion::confusable_at`]: a lamp post's id on its
+/// neighbour's image) is evidence for neither, and its errors are left out
+/// of both scores.
+fn consensus_rival(
+    problem: &PoseProblem,
+    scorer: &Objective,
+    scoring: &Scoring,
+    est: &PoseEstimate,
+    candidates: &[Pose],
+    same_support: impl Fn(usize) -> bool,
+) -> Option<Rival> {
+    let cut = scoring.trunc.a;
+    let (mut rows, mut u, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+    let members = |u: &[f64]| -> Vec<bool> { u.iter().map(|e| *e <= cut).collect() };
+    let unconfirmed = |pose: &Pose, inliers: &[bool]| -> Vec<usize> {
+        let pairs = super::confusion::confusable_at(problem, pose, &|i| inliers[i], cut);
+        pairs.into_iter().map(|(i, _)| i).collect()
+    };
+    scorer.normalized_errors(&est.pose, &mut rows, &mut u);
+    let (ours, ours_u) = (members(&u), u.clone());
+    let ours_unconfirmed = unconfirmed(&est.pose, &ours);
+    candidates
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| {
+            scorer.normalized_errors(p, &mut rows, &mut u);
+            let theirs = members(&u);
+            let joins = theirs.iter().zip(&ours).filter(|(t, o)| **t && !**o).count();
+            let mut ours_u = ours_u.clone();
+            for j in ours_unconfirmed.iter().chain(&unconfirmed(p, &theirs)) {
+                (ours_u[*j], u[*j]) = (0.0, 0.0);
+            }
+            let gap = scoring.score(&u, &mut buf) - scoring.score(&ours_u, &mut buf);
+            let rival = rival(RivalKind::Consensus, gap.max(0.0), est, p);
+            let other = joins >= MIN_JOINERS || same_support(i);
+            (rival.distance2 > super::verdict::chi_square_999(6) && other).then_some(rival)
+        })
+        .min_by(|a, b| a.score_gap.total_cmp(&b.score_gap))
 }
 
 /// Observation `i` tested against the others' least-squares pose `sol`
@@ -1158,6 +1304,36 @@ mod tests {
         for o in &bad {
             assert!(o.check().is_err(), "{o:?} passed");
         }
+    }
+
+    /// The runners-up keep one hypothesis a consensus, its best: inlier
+    /// sets (errors within the cut of 1) that differ by one observation
+    /// each way are one consensus, by two (MIN_JOINERS) another; a full
+    /// pool takes a better consensus in place of its worst and refuses a
+    /// worse one; scores that are not finite are never kept.
+    #[test]
+    fn runners_up_keep_the_best_hypothesis_of_each_consensus() {
+        let pose = |x: f64| Pose::from_center(nalgebra::UnitQuaternion::identity(), &Vec3::new(x, 0.0, 0.0));
+        // a consensus: the observations whose error is 0 (the others 5)
+        let u = |inl: &[usize]| -> Vec<f64> { (0..10).map(|i| if inl.contains(&i) { 0.0 } else { 5.0 }).collect() };
+        let mut r = RunnersUp::new(1.0);
+        r.offer(10.0, &pose(0.0), &u(&[0, 1, 2, 3]));
+        r.offer(9.0, &pose(1.0), &u(&[0, 1, 2, 4]));
+        r.offer(11.0, &pose(2.0), &u(&[0, 1, 2, 4, 5]));
+        assert_eq!(r.poses(), vec![pose(1.0)], "one consensus, one each way apart: its best kept");
+        r.offer(f64::NAN, &pose(3.0), &u(&[6, 7, 8, 9]));
+        r.offer(f64::INFINITY, &pose(3.0), &u(&[6, 7, 8, 9]));
+        assert_eq!(r.poses().len(), 1, "no score, no runner-up");
+        r.offer(20.0, &pose(4.0), &u(&[0, 1, 2, 5, 6]));
+        assert_eq!(r.poses(), vec![pose(1.0), pose(4.0)], "two joined and two left: another consensus");
+        for (x, inl) in [(5.0, [6, 7, 8, 9]), (6.0, [3, 4, 8, 9])] {
+            r.offer(15.0 + x, &pose(x), &u(&inl));
+        }
+        assert_eq!(r.poses().len(), RUNNERS_UP);
+        r.offer(30.0, &pose(7.0), &u(&[0, 5, 7, 9]));
+        assert!(!r.poses().contains(&pose(7.0)), "a full pool refuses a consensus worse than all it holds");
+        r.offer(12.0, &pose(8.0), &u(&[2, 3, 7, 8, 9]));
+        assert_eq!(r.poses(), vec![pose(1.0), pose(4.0), pose(5.0), pose(8.0)], "a better one takes the worst's place");
     }
 
     #[test]

@@ -95,7 +95,8 @@ pub fn estimate_pose_without_initial(
     problem.check()?;
     if opts.refine.method() != super::variant::Method::LeastSquares {
         // outliers would mislead r_then_t: find the start by consensus first
-        let start = robust_start(problem, opts.refine, opts, solve, &opts.robust)?;
+        let starts = robust_start(problem, opts.refine, opts, solve, &opts.robust)?;
+        let start = starts[0];
         // from a minimal solver's consensus, the variant's own consensus has
         // the start as its first hypothesis and little left to find: a few
         // subsets, then its refinement (the consensus over the thesis'
@@ -107,7 +108,7 @@ pub fn estimate_pose_without_initial(
         } else {
             opts.robust.clone()
         };
-        let best = super::dispatch::estimate(problem, opts.refine, &start, None, solve, &robust)?;
+        let best = super::dispatch::estimate_among(problem, opts.refine, (&start, &starts[1..]), None, solve, &robust)?;
         let minima = vec![LocalMinimum { label: "P0".into(), estimate: best.clone(), starts: 1 }];
         let starts = vec![StartOutcome { start: start.rotation, result: Ok(best.clone()), minimum: Some(0) }];
         return Ok(SamplingResult { best, minima, starts });
@@ -287,11 +288,24 @@ pub const MIN_TRIPLES: usize = 100;
 /// observations a sample), at least [`MIN_TRIPLES`], up to 50 times
 /// `subsets`. `None` with fewer than four observations or no pose.
 pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> Option<Pose> {
+    minimal_hypotheses(problem, opts).first().copied()
+}
+
+/// A hypothesis' score, past the best one's, under which [`minimal_hypotheses`]
+/// keeps it as a runner-up: two observations' truncation (cut squared each).
+const RUNNER_UP_MARGIN: f64 = 2.0;
+
+/// [`minimal_consensus`]'s pose first, then the best-scoring hypotheses of
+/// other consensuses (inlier sets two or more apart, `robust::RunnersUp`)
+/// within [`RUNNER_UP_MARGIN`] of it: on repeated structure a wrong
+/// consensus can win by a little, and the variant's consensus weighs these
+/// as its rivals. Empty where [`minimal_consensus`] is `None`.
+pub fn minimal_hypotheses(problem: &PoseProblem, opts: &super::RobustOptions) -> Vec<Pose> {
     use super::minimal::{p1p2l, p2p1l, p3l, p3p, SeenLine};
     let (pts, np) = (&problem.points, problem.points.len());
     let n = np + problem.lines.len();
     if n < 4 {
-        return None;
+        return Vec::new();
     }
     // hypotheses are scored by the measurements' own error models (E_p1,
     // E_3), whose rows do not depend on a start: one scorer for all
@@ -306,6 +320,7 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
     let mut rng = StdRng::seed_from_u64(opts.seed ^ 0x9393_0003);
     let (mut rows, mut u) = (Vec::new(), Vec::new());
     let mut best: Option<(f64, usize, Pose)> = None;
+    let mut others = super::robust::RunnersUp::new(cut);
     let mut fit =
         Objective::new(problem, super::residuals::PointModel::Ep1, super::residuals::LineModel::E3, &Pose::identity());
     let cap = opts.subsets.max(1) * 50;
@@ -336,19 +351,29 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
             },
         };
         for pose in hypotheses {
-            let bound = best.as_ref().map_or(f64::INFINITY, |b| b.0);
+            let bound = best.as_ref().map_or(f64::INFINITY, |b| b.0 + RUNNER_UP_MARGIN * cut * cut);
             let score = quick.score(&scorer, &pose, cut * cut, bound, &mut rows);
-            if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
-                scorer.normalized_errors(&pose, &mut rows, &mut u);
+            if score >= bound {
+                continue;
+            }
+            scorer.normalized_errors(&pose, &mut rows, &mut u);
+            let (pose, score) = if best.as_ref().is_none_or(|(b, _, _)| score < *b) {
                 let (pose, score) = local_optimization(&mut fit, &quick, &scorer, (pose, score), cut, &mut u);
                 let inliers = u.iter().filter(|e| **e <= cut).count();
                 needed =
                     opts.subsets_needed(1.0 - inliers as f64 / problem.n_obs() as f64, 3).max(drawn).max(MIN_TRIPLES);
                 best = Some((score, inliers, pose));
-            }
+                (pose, score)
+            } else {
+                (pose, score)
+            };
+            others.offer(score, &pose, &u);
         }
     }
-    best.filter(|(_, inl, _)| *inl >= 4).map(|(_, _, p)| p)
+    let Some((_, _, pose)) = best.filter(|(_, inl, _)| *inl >= 4) else { return Vec::new() };
+    let mut out = vec![pose];
+    out.extend(others.poses().into_iter().filter(|p| *p != pose));
+    out
 }
 
 /// LO-RANSAC's local optimization (Chum, Matas and Kittler 2003; PoseLib
@@ -588,10 +613,11 @@ pub(super) fn robust_start(
     sampling: &SamplingOptions,
     solve: &SolveOptions,
     opts: &super::RobustOptions,
-) -> Result<Pose, PoseError> {
+) -> Result<Vec<Pose>, PoseError> {
     if sampling.minimal_starts > 0 && !sampling.thesis_robust_start {
-        if let Some(p) = minimal_consensus(problem, opts) {
-            return Ok(p);
+        let hypotheses = minimal_hypotheses(problem, opts);
+        if !hypotheses.is_empty() {
+            return Ok(hypotheses);
         }
     }
     let n = problem.n_obs();
@@ -631,7 +657,7 @@ pub(super) fn robust_start(
             best = Some((score, r.best.pose));
         }
     }
-    best.map(|(_, p)| p).ok_or_else(|| {
+    best.map(|(_, p)| vec![p]).ok_or_else(|| {
         PoseError::Degenerate(format!("{variant}: no subset could be solved without an initial estimate"))
     })
 }

@@ -1105,6 +1105,7 @@ fn solve_pass(
             subset_size: m.first_pass_subset_size,
             subsets: m.first_pass_subsets,
             one_per_landmark: true,
+            runners_up: false,
             ..o.robust.clone()
         };
         (m.first_pass_variant, robust)
