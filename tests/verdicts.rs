@@ -534,10 +534,12 @@ fn r_then_t_owes_its_covariance_nothing_from_the_start() {
 /// observations the estimate rejects, and four times the score gap is
 /// under the 99 % point of 1 dof, 6.63). The flag is earned: the estimate
 /// is outside its own covariance (center NEES 284, over 21.1). From a
-/// prediction 3 units below, and without mismatches from the one above,
-/// the frame is `ok` and right (NEES 9 and 2, measured; a start 2-4 units
-/// above gave NEES 284-286 and the flag, 2-4 units along the other axes
-/// or below the truth NEES 8-10 and `ok`). The model's line
+/// prediction 3 units below the search now draws both consensuses (its
+/// runners-up, `robust::RunnersUp`): the wrong one scores a little better
+/// (LR 4.7) and is kept, and its rival, the pose that was `ok` and right
+/// from there before (NEES 9), makes it ambiguous (NEES 34.8). Without
+/// mismatches, from the start above, the frame is `ok` and right (NEES 2,
+/// measured). The model's line
 /// ends are read as approximate (as a reconstructed model's): with the
 /// scene's exact ends, the mismatched line measured beside its model
 /// line's ends is an outlier to the consensus and the frame is solved
@@ -562,14 +564,14 @@ fn a_consensus_with_a_close_rival_is_ambiguous() {
         let nees = dc.dot(&(cc.try_inverse().unwrap() * dc));
         (e, nees)
     };
-    let (e, nees) = frame(0.5, 3.0);
-    let amb = e.verdict.suspicions.iter().find(|s| matches!(s, Suspicion::Ambiguous { .. }));
-    assert!(amb.is_some(), "not ambiguous: {} (NEES {nees:.0})", e.verdict.status());
-    assert!(nees > 21.1, "the flag is not earned: NEES {nees:.1}, {}", e.verdict.status());
-    for (rate, dz) in [(0.5, -3.0), (0.0, 3.0)] {
-        let (e, nees) = frame(rate, dz);
-        assert!(e.verdict.is_ok() && nees < 21.1, "{rate}, {dz}: {} (NEES {nees:.1})", e.verdict.status());
+    for dz in [3.0, -3.0] {
+        let (e, nees) = frame(0.5, dz);
+        let amb = e.verdict.suspicions.iter().find(|s| matches!(s, Suspicion::Ambiguous { .. }));
+        assert!(amb.is_some(), "from {dz}: not ambiguous: {} (NEES {nees:.0})", e.verdict.status());
+        assert!(nees > 21.1, "from {dz}: the flag is not earned: NEES {nees:.1}, {}", e.verdict.status());
     }
+    let (e, nees) = frame(0.0, 3.0);
+    assert!(e.verdict.is_ok() && nees < 21.1, "without mismatches: {} (NEES {nees:.1})", e.verdict.status());
 }
 
 /// The center of `e` more than 1 % of the depth from the truth and outside

@@ -151,9 +151,10 @@ pub fn apply(est: &mut PoseEstimate, fit: &mut Objective, prior: Option<&Prior>,
 mod tests {
     use super::*;
 
-    /// The problem of the confusion tests, at a known pose with cut 2.5 and
-    /// unit sigma: inliers in0-in3 and l_in measured where they project;
-    /// rejected near0 (3 px beside in0), off1, v2, same3, l_par (1 px beside
+    /// The problem of the confusion tests, at a known pose with cut 2.5
+    /// (in0, in1 and l_in stated at 2 px, the rest at 1): inliers in0-in3
+    /// and l_in measured where they project;
+    /// rejected near0 (6.8 px beside in0), off1, v2, same3, l_par (4 px beside
     /// l_in) and l_same (on l_in's 3D line), measured far off.
     struct Fixture {
         prob: PoseProblem,
@@ -204,11 +205,11 @@ mod tests {
         }
         prob.points[0].sigma = 2.0;
         prob.points[1].sigma = 2.0;
-        // rejected (their measurements elsewhere): beside in0 by 6 px (confusable),
+        // rejected (their measurements elsewhere): beside in0 by 6.8 px (confusable),
         // in1 by 7.5 px (outside the u window), in2 by (0.5, 4) px (inside the
         // window, outside the reach), in3's own geometry under another id
         let far = Vec2::new(600.0, 400.0);
-        prob.points.push(point("near0", beside(&xs[0], Vec2::new(6.0, 0.0)), far));
+        prob.points.push(point("near0", beside(&xs[0], Vec2::new(6.8, 0.0)), far));
         prob.points.push(point("off1", beside(&xs[1], Vec2::new(7.5, 0.0)), far));
         prob.points.push(point("v2", beside(&xs[2], Vec2::new(0.5, 4.0)), far));
         prob.points.push(point("same3", xs[3], far));
@@ -229,7 +230,9 @@ mod tests {
         let seg = Segment::new(uv(&(a + (b - a) * 0.2)), uv(&(a + (b - a) * 0.8)));
         let off_seg = Segment::new(far, far + Vec2::new(0.0, 30.0));
         prob.lines.push(line("l_in", a, b, seg));
-        let up = |x: &Vec3| beside(x, Vec2::new(0.0, 1.0));
+        // (l_in stated at 2 px: l_par's RMS distance is 2 sigma)
+        prob.lines[0].sigma = 2.0;
+        let up = |x: &Vec3| beside(x, Vec2::new(0.0, 4.0));
         prob.lines.push(line("l_par", up(&a), up(&b), off_seg));
         prob.lines.push(line("l_same", a + (b - a) * 2.0, a + (b - a) * 3.0, off_seg));
         let mut est = crate::estimators::estimate(
@@ -250,15 +253,17 @@ mod tests {
 
     /// Which inliers are confusable, at a known pose with cut 2.5 (a
     /// point's reach sqrt(2) 2.5 sigma: 7.07 px at in0's and in1's 2 px,
-    /// 3.54 px at 1 px): a point 6 px from a rejected point's projection is,
+    /// 3.54 px at 1 px): a point 6.8 px from a rejected point's projection is,
     /// 7.5 px off (in u) or 4 px (in v only: inside the u window, outside
     /// the reach) is not, nor is a rejected point of the same geometry, nor
-    /// a rejected point beside an outlier; a segment 1 px beside a rejected
-    /// parallel line's projection is, a rejected line on the same infinite
-    /// 3D line is not (without the parallel one, nothing is), one that
-    /// shares an end with it and is 1 px off at the other is, and a rejected
-    /// line on the same image line whose ends lie past the segment is only
-    /// with approximate line ends.
+    /// a rejected point beside an outlier; a segment of 2 px sigma 4 px
+    /// beside a rejected parallel line's projection is (2 sigma), a rejected
+    /// line on the same infinite 3D line is not (without the parallel one,
+    /// nothing is), one that shares an end with it and is 1 px off at the
+    /// other is, one through a measured end and 10 px off the other is not
+    /// (3.5 sigma), and a rejected line on
+    /// the same image line whose ends lie past the segment is only with
+    /// approximate line ends.
     #[test]
     fn confusable_inliers_fit_a_rejected_feature_of_other_geometry() {
         let Fixture { mut prob, est, np, pose, line, a, b, off_seg } = fixture();
@@ -266,12 +271,18 @@ mod tests {
         let mut alone = prob.clone();
         alone.lines.remove(1);
         assert_eq!(confusable(&alone, &est, 2.5), vec![(0, 4)], "l_same is l_in's line");
-        let up = |x: &crate::geometry::Vec3| {
+        let up = |x: &crate::geometry::Vec3, px: f64| {
             let z = (pose.matrix() * (x - pose.center())).z;
-            x + pose.matrix().transpose() * crate::geometry::Vec3::new(0.0, z / 500.0, 0.0)
+            x + pose.matrix().transpose() * crate::geometry::Vec3::new(0.0, px * z / 500.0, 0.0)
         };
-        alone.lines.push(line("l_tilt", a, up(&b), off_seg));
-        assert_eq!(confusable(&alone, &est, 2.5), vec![(0, 4), (np, np + 2)], "l_tilt shares an end only");
+        let mut tilt = alone.clone();
+        tilt.lines.push(line("l_tilt", a, up(&b, 1.0), off_seg));
+        assert_eq!(confusable(&tilt, &est, 2.5), vec![(0, 4), (np, np + 2)], "l_tilt shares an end only");
+        // through one measured end, 10 px off at the other: an RMS of 10 /
+        // sqrt(2) px, 3.5 sigma
+        let at = |t: f64| a + (b - a) * t;
+        alone.lines.push(line("l_wide", at(0.2), up(&at(0.8), 10.0), off_seg));
+        assert_eq!(confusable(&alone, &est, 2.5), vec![(0, 4)], "l_wide is 3.5 sigma off");
         // the parallel line alone is what makes l_in confusable; with exact
         // ends, a line far along the same image line is not
         // (on the rays through the points 1.5 and 2.5 of the way along l_in,

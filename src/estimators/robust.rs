@@ -931,13 +931,14 @@ fn challenge(
             }
         }
     }
-    // the search's other consensuses, refitted
+    // the search's other consensuses, refitted (unrefitted, one can score 10 worse)
     let members = |u: &[f64]| -> Vec<bool> { u.iter().map(|e| *e <= cut).collect() };
     score(&est.pose, &mut rows, &mut u);
     let first = members(&u);
     for p in runners_up.iter().filter(|_| opts.runners_up) {
         score(p, &mut rows, &mut u);
-        if members(&u).iter().zip(&first).filter(|(t, o)| **t && !**o).count() < MIN_JOINERS {
+        let joins = members(&u).iter().zip(&first).filter(|(t, o)| **t && !**o).count();
+        if joins < MIN_JOINERS {
             continue;
         }
         let (pose, _) = fits.refit_soft(*p, task.solve, cut, opts.max_irls);

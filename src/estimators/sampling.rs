@@ -291,8 +291,10 @@ pub fn minimal_consensus(problem: &PoseProblem, opts: &super::RobustOptions) -> 
     minimal_hypotheses(problem, opts).first().copied()
 }
 
-/// A hypothesis' score, past the best one's, under which [`minimal_hypotheses`]
-/// keeps it as a runner-up: two observations' truncation (cut squared each).
+/// How many observations' truncation (an outlier's cost, the cut squared)
+/// a minimal solver's hypothesis may score past the best and still be kept
+/// as a runner-up ([`minimal_hypotheses`]); the quick score stops summing
+/// there.
 const RUNNER_UP_MARGIN: f64 = 2.0;
 
 /// [`minimal_consensus`]'s pose first, then the best-scoring hypotheses of
