@@ -335,6 +335,25 @@ mod tests {
         assert_eq!(moved, pairs, "the same pairs 2e5 from the origin");
     }
 
+    /// An inlier within its reach of the image's left edge looks left of
+    /// itself too: one measured at u = 2 px (1 px sigma, reach 3.54 px) and
+    /// a rejected point projecting 1.7 px to its left are a pair.
+    #[test]
+    fn an_inlier_at_the_left_edge_looks_left_of_it_too() {
+        let Fixture { mut prob, mut est, pose, .. } = fixture();
+        let k = prob.camera;
+        let at = |u: f64| pose.rotation.inverse() * (k.backproject(&Vec2::new(u, 240.0), 8.0) - pose.translation);
+        let mut p = prob.points[2].clone();
+        (p.id, p.xyz, p.uv) = ("edge".into(), at(2.0), Vec2::new(2.0, 240.0));
+        let mut q = p.clone();
+        (q.id, q.xyz, q.uv) = ("left".into(), at(0.3), Vec2::new(600.0, 400.0));
+        prob.points.extend([p, q]);
+        let (pts, lines) = est.observations.split_at(8);
+        let (inlier, rejected) = (pts[0].clone(), pts[4].clone());
+        est.observations = pts.iter().cloned().chain([inlier, rejected]).chain(lines.iter().cloned()).collect();
+        assert!(confusable(&prob, &est, 2.5).contains(&(8, 9)), "{:?}", confusable(&prob, &est, 2.5));
+    }
+
     /// The covariance `apply` leaves is that of the inliers at their own
     /// weights and the prior, less the confusable ones (in0 and l_in): it
     /// equals the information built by hand from the other inliers (to
