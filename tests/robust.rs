@@ -413,7 +413,11 @@ fn robust_options_are_checked_for_robust_variants_only() {
 /// the search must draw six of the other's points (1.2 % of the subsets):
 /// at a confidence of 0.9999 (585 subsets) it misses with probability
 /// 0.1 %. With 36 and 24 the truth has twelve points more: `ok` at the
-/// truth, from both.
+/// truth, from both. With 30 and 29, two of the truth's 30 each 2 px from
+/// another model point's projection whose own match is wrong (confusable:
+/// `estimators::confusion`), the truth's one point more rests on matches
+/// the data cannot confirm; left out of both scores, the two tie again:
+/// `ambiguous` (scored with them, the control: `ok`).
 #[test]
 fn a_tie_between_two_consensuses_is_ambiguous() {
     use waymark::estimators::sampling::{estimate_pose_without_initial, SamplingOptions};
@@ -422,14 +426,31 @@ fn a_tie_between_two_consensuses_is_ambiguous() {
     // moved 1.5 sideways: every image 75-225 px from where the truth puts it
     let side = truth.rotation.inverse() * Vec3::x() * 1.5;
     let other = truth.perturbed(&Vec6::new(0.0, 0.0, 0.0, side.x, side.y, side.z));
-    for (na, nb) in [(30, 30), (36, 24)] {
+    // (points from the truth, from the other pose, and how many of the
+    // truth's have a model point 2 px beside them whose own match is
+    // wrong; whether the data can tell the two)
+    for (na, nb, nc, tie) in [(30, 30, 0, true), (36, 24, 0, false), (30, 29, 2, true)] {
         let mut rng = rand::rngs::StdRng::seed_from_u64(31);
         let mut p = PoseProblem::new(k);
         for i in 0..na + nb {
             let seen = if i < na { &truth } else { &other };
             let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
-            let xyz = seen.rotation.inverse() * (k.backproject(&uv, rng.gen_range(4.0..12.0)) - seen.translation);
+            let z = rng.gen_range(4.0..12.0);
+            let xyz = seen.rotation.inverse() * (k.backproject(&uv, z) - seen.translation);
             p.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv, sigma: 1.0, model_cov: None, cov: None });
+            if i < nc {
+                let xyz =
+                    truth.rotation.inverse() * (k.backproject(&(uv + Vec2::new(2.0, 0.0)), z) - truth.translation);
+                let far = Vec2::new((uv.x + 320.0) % 640.0, (uv.y + 240.0) % 480.0);
+                p.points.push(PointCorrespondence {
+                    id: format!("r{i}"),
+                    xyz,
+                    uv: far,
+                    sigma: 1.0,
+                    model_cov: None,
+                    cov: None,
+                });
+            }
         }
         let start = truth.perturbed(&Vec6::new(0.01, -0.01, 0.01, 0.05, 0.02, -0.02));
         let ro = RobustOptions { confidence: 0.9999, ..RobustOptions::default() };
@@ -439,12 +460,12 @@ fn a_tie_between_two_consensuses_is_ambiguous() {
         for (from, e) in [("a start near the truth", &near), ("nothing", &far)] {
             let ambiguous = e.verdict.suspicions.iter().any(|s| matches!(s, Suspicion::Ambiguous { .. }));
             let off = (e.pose.center() - truth.center()).norm();
-            if na == nb {
-                assert!(ambiguous, "{na} and {nb} points, from {from}: {} ({off} off)", e.verdict.status());
+            if tie {
+                assert!(ambiguous, "{na}, {nb} and {nc} points, from {from}: {} ({off} off)", e.verdict.status());
             } else {
                 assert!(
                     e.verdict.is_ok() && off < 1e-6,
-                    "{na} and {nb}, from {from}: {} ({off} off)",
+                    "{na}, {nb} and {nc}, from {from}: {} ({off} off)",
                     e.verdict.status()
                 );
             }
