@@ -606,9 +606,11 @@ pub fn dlt_start(problem: &PoseProblem) -> Option<Pose> {
 /// asks for 40 % outliers at `confidence`, at most `subsets`) are each
 /// solved with no initial estimate (rotation sampling, `r_then_t`, then the
 /// variant's least squares); the pose with the least median error over all
-/// the data wins. Modern systems use minimal solvers (P3P, P3L) here; the
-/// thesis' own machinery does the same job at the cost of a few tens of
-/// milliseconds, once per sequence.
+/// the data wins. Modern systems use minimal solvers (P3P, P3L) here, and
+/// so does this unless `thesis_robust_start`: their consensus first, then
+/// their runners-up ([`minimal_hypotheses`]); the thesis' own machinery
+/// does the same job at the cost of a few tens of milliseconds, once per
+/// sequence, and gives one pose.
 pub(super) fn robust_start(
     problem: &PoseProblem,
     variant: Variant,
