@@ -66,6 +66,11 @@ fn points_problem(n: usize, out_frac: f64, seed: u64) -> (PoseProblem, Pose, Vec
     noisy_points_problem(n, out_frac, 1.0, seed)
 }
 
+/// A model point stated at 1 px, with no covariances.
+fn point_at(id: String, xyz: Vec3, uv: Vec2) -> PointCorrespondence {
+    PointCorrespondence { id, xyz, uv, sigma: 1.0, model_cov: None, cov: None }
+}
+
 /// `n` points stated at 1 px, measured with `px` px of noise, the first
 /// `out_frac` of them mismatched among themselves.
 fn noisy_points_problem(n: usize, out_frac: f64, px: f64, seed: u64) -> (PoseProblem, Pose, Vec<usize>) {
@@ -78,14 +83,7 @@ fn noisy_points_problem(n: usize, out_frac: f64, px: f64, seed: u64) -> (PosePro
         let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
         let xyz = truth.rotation.inverse() * (k.backproject(&uv, rng.gen_range(4.0..12.0)) - truth.translation);
         let obs = uv + Vec2::new(noise.sample(&mut rng), noise.sample(&mut rng));
-        p.points.push(PointCorrespondence {
-            id: format!("p{i}"),
-            xyz,
-            uv: obs,
-            sigma: 1.0,
-            model_cov: None,
-            cov: None,
-        });
+        p.points.push(point_at(format!("p{i}"), xyz, obs));
     }
     let m = (out_frac * n as f64) as usize;
     let uvs: Vec<Vec2> = p.points[..m].iter().map(|q| q.uv).collect();
@@ -437,19 +435,12 @@ fn a_tie_between_two_consensuses_is_ambiguous() {
             let uv = Vec2::new(rng.gen_range(20.0..620.0), rng.gen_range(20.0..460.0));
             let z = rng.gen_range(4.0..12.0);
             let xyz = seen.rotation.inverse() * (k.backproject(&uv, z) - seen.translation);
-            p.points.push(PointCorrespondence { id: format!("p{i}"), xyz, uv, sigma: 1.0, model_cov: None, cov: None });
+            p.points.push(point_at(format!("p{i}"), xyz, uv));
             if i < nc {
                 let xyz =
                     truth.rotation.inverse() * (k.backproject(&(uv + Vec2::new(2.0, 0.0)), z) - truth.translation);
                 let far = Vec2::new((uv.x + 320.0) % 640.0, (uv.y + 240.0) % 480.0);
-                p.points.push(PointCorrespondence {
-                    id: format!("r{i}"),
-                    xyz,
-                    uv: far,
-                    sigma: 1.0,
-                    model_cov: None,
-                    cov: None,
-                });
+                p.points.push(point_at(format!("r{i}"), xyz, far));
             }
         }
         let start = truth.perturbed(&Vec6::new(0.01, -0.01, 0.01, 0.05, 0.02, -0.02));
