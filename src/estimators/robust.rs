@@ -931,7 +931,7 @@ fn challenge(
             }
         }
     }
-    // the search's other consensuses, refitted (unrefitted, one can score 10 worse)
+    // the search's other consensuses, refitted all (a subset's pose only ranks)
     let members = |u: &[f64]| -> Vec<bool> { u.iter().map(|e| *e <= cut).collect() };
     score(&est.pose, &mut rows, &mut u);
     let first = members(&u);
